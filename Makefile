@@ -1,0 +1,34 @@
+# One entry point for users and CI. `make test` and `make demo` create .venv on first use.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+export MUJOCO_GL ?= egl
+export PYTHONHASHSEED ?= 0
+
+.PHONY: setup test lint demo analyze clean
+
+$(VENV)/.installed: pyproject.toml
+	python3 -m venv $(VENV)
+	# CPU build of torch first: an unpinned torch would pull a multi-GB CUDA build.
+	$(PY) -m pip install --quiet torch==2.13.0
+	$(PY) -m pip install --quiet -e '.[train,dev]'
+	touch $@
+
+setup: $(VENV)/.installed
+
+test: setup
+	$(PY) -m pytest -q
+
+lint: setup
+	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
+	$(PY) -m mypy dogzilla_gait/policies dogzilla_gait/deploy
+	$(VENV)/bin/vermin -t=3.8- --violations --no-tips --eval-annotations dogzilla_gait/policies dogzilla_gait/deploy
+
+analyze: setup
+	$(VENV)/bin/dogzilla-gait analyze --out runs/analyze
+
+demo: setup
+	$(VENV)/bin/dogzilla-gait analyze --out runs/analyze
+
+clean:
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

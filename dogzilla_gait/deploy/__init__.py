@@ -1,0 +1,3 @@
+"""deploy part of dogzilla-gait."""
+
+from __future__ import annotations

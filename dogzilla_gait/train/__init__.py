@@ -1,0 +1,3 @@
+"""train part of dogzilla-gait."""
+
+from __future__ import annotations
