@@ -1,0 +1,252 @@
+"""Gait files: the plain-JSON parameter sets that evaluation reads and deploy replays.
+
+Schema (version 1)::
+
+    {
+      "schema_version": 1,
+      "kind": "dogzilla-gait/gait",
+      "xs_mm": -35.0, "xg_mm": 35.0, "ys_mm": 0.0, "yg_mm": 0.0,
+      "zn_mm": 105.0, "zm_mm": 15.0, "beta": 0.75, "period_s": 4.0,
+      "gait": "continuous", "shape": "rectangle",
+      "sample_period_s": 0.034,
+      "target_speed_mps": 0.1,            # optional: the speed these parameters are for
+      "model_hash": "3f2a...",            # hash of the MuJoCo model they were tuned on
+      "source": "free text",              # optional
+      "per_speed": [                      # optional gait table, one entry per target speed
+        {"target_speed_mps": 0.05, "xs_mm": ..., ...}
+      ],
+      "metadata": {...}                   # optional, free-form (run, seed, metrics)
+    }
+
+The top-level parameters are the default gait (the first speed of a table). Never a
+pickle: a file is data a human can read and the robot can check.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Tuple, Union
+
+from dogzilla_gait.errors import ArtifactError, ParameterError
+from dogzilla_gait.policies.gait import GaitParams
+
+SCHEMA_VERSION = 1
+KIND = "dogzilla-gait/gait"
+DEFAULT_SAMPLE_PERIOD_S = 0.034  # thesis listing 10
+PARAM_KEYS: Tuple[str, ...] = tuple(GaitParams().to_dict())
+_TOP_KEYS = {
+    "schema_version",
+    "kind",
+    "sample_period_s",
+    "target_speed_mps",
+    "model_hash",
+    "source",
+    "per_speed",
+    "metadata",
+}
+MODEL_XML = Path(__file__).resolve().parents[1] / "envs" / "assets" / "dogzilla" / "dogzilla.xml"
+
+
+def model_hash(path: Union[str, Path] = MODEL_XML) -> str:
+    """Short SHA-256 of the robot model file (no MuJoCo needed, so it works on the robot)."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise ArtifactError(
+            f"cannot read the robot model {path}: {exc.strerror}",
+            "reinstall dogzilla-gait (the model ships with the package)",
+        ) from None
+    return hashlib.sha256(data).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class GaitFile:
+    """The contents of a gait file.
+
+    Attributes:
+        params: the default gait.
+        model_hash: hash of the model the gait was tuned on (None if unknown).
+        sample_period_s: trajectory sample period for replay, s.
+        target_speed_mps: the speed ``params`` are for, m/s (None if not tuned for one).
+        per_speed: ``((speed_mps, params), ...)`` sorted by speed; empty for a single gait.
+        source: where the gait came from.
+        metadata: free-form extras (run directory, seed, metrics).
+    """
+
+    params: GaitParams
+    model_hash: Optional[str] = None
+    sample_period_s: float = DEFAULT_SAMPLE_PERIOD_S
+    target_speed_mps: Optional[float] = None
+    per_speed: Tuple[Tuple[float, GaitParams], ...] = ()
+    source: str = ""
+    metadata: Dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def speeds(self) -> List[float]:
+        """Target speeds of the table (m/s); the single target speed if there is no table."""
+        if self.per_speed:
+            return [speed for speed, _ in self.per_speed]
+        return [] if self.target_speed_mps is None else [self.target_speed_mps]
+
+    def params_for_speed(self, speed_mps: Optional[float]) -> GaitParams:
+        """The parameters tuned for the nearest target speed (the default gait if None)."""
+        if speed_mps is None or not self.per_speed:
+            return self.params
+        return min(self.per_speed, key=lambda item: abs(item[0] - speed_mps))[1]
+
+    def to_dict(self) -> Dict[str, Any]:
+        """The JSON document of this gait file."""
+        doc: Dict[str, Any] = {"schema_version": SCHEMA_VERSION, "kind": KIND}
+        doc.update(self.params.to_dict())
+        doc["sample_period_s"] = self.sample_period_s
+        if self.target_speed_mps is not None:
+            doc["target_speed_mps"] = self.target_speed_mps
+        doc["model_hash"] = self.model_hash
+        if self.source:
+            doc["source"] = self.source
+        if self.per_speed:
+            doc["per_speed"] = [
+                dict({"target_speed_mps": speed}, **params.to_dict())
+                for speed, params in self.per_speed
+            ]
+        if self.metadata:
+            doc["metadata"] = self.metadata
+        return doc
+
+
+def _number(doc: Dict[str, Any], key: str, where: str) -> float:
+    value = doc[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ArtifactError(f"{where}: {key} must be a number, got {value!r}", "fix the file")
+    return float(value)
+
+
+def _params(doc: Dict[str, Any], where: str) -> GaitParams:
+    missing = [key for key in ("xs_mm", "xg_mm", "zm_mm", "beta", "period_s") if key not in doc]
+    if missing:
+        raise ArtifactError(
+            f"{where}: missing gait parameter {missing[0]!r}",
+            f"a gait needs {', '.join(PARAM_KEYS)} (ys_mm, yg_mm, zn_mm, gait, shape optional)",
+        )
+    try:
+        return GaitParams.from_dict({key: doc[key] for key in PARAM_KEYS if key in doc})
+    except (ParameterError, TypeError) as exc:
+        cause = getattr(exc, "cause", str(exc))
+        fix = getattr(exc, "fix", "")
+        raise ParameterError(f"{where}: {cause}", fix) from None
+
+
+def gait_file_from_dict(doc: Any, where: str = "gait file") -> GaitFile:
+    """Validate a parsed JSON document and build a :class:`GaitFile`.
+
+    Raises:
+        ArtifactError: wrong schema, unknown key, missing or ill-typed field.
+        ParameterError: a parameter outside its range (the field is named).
+    """
+    if not isinstance(doc, dict):
+        raise ArtifactError(f"{where}: expected a JSON object", "see configs/gaits/thesis.json")
+    version = doc.get("schema_version")
+    if version != SCHEMA_VERSION:
+        raise ArtifactError(
+            f"{where}: schema_version {version!r} is not supported (expected {SCHEMA_VERSION})",
+            "re-export the gait with this version of dogzilla-gait",
+        )
+    unknown = sorted(set(doc) - _TOP_KEYS - set(PARAM_KEYS))
+    if unknown:
+        raise ArtifactError(
+            f"{where}: unknown key {unknown[0]!r}",
+            f"allowed keys: {', '.join(sorted(_TOP_KEYS | set(PARAM_KEYS)))}",
+        )
+    params = _params(doc, where)
+    table: List[Tuple[float, GaitParams]] = []
+    entries = doc.get("per_speed") or []
+    if not isinstance(entries, list):
+        raise ArtifactError(f"{where}: per_speed must be a list", "see the schema in the docs")
+    for i, entry in enumerate(entries):
+        label = f"{where}: per_speed[{i}]"
+        if not isinstance(entry, dict) or "target_speed_mps" not in entry:
+            raise ArtifactError(f"{label} needs target_speed_mps and the parameters", "fix it")
+        extra = sorted(set(entry) - set(PARAM_KEYS) - {"target_speed_mps", "metrics"})
+        if extra:
+            raise ArtifactError(f"{label}: unknown key {extra[0]!r}", "remove it")
+        table.append((_number(entry, "target_speed_mps", label), _params(entry, label)))
+    table.sort(key=lambda item: item[0])
+    sample_period = (
+        _number(doc, "sample_period_s", where) if "sample_period_s" in doc else DEFAULT_SAMPLE_PERIOD_S
+    )
+    if not 0.001 <= sample_period <= 1.0:
+        raise ParameterError(
+            f"{where}: sample_period_s = {sample_period} is outside [0.001, 1] s",
+            "use the thesis' 0.034 s or the simulator's control period",
+        )
+    target = _number(doc, "target_speed_mps", where) if doc.get("target_speed_mps") is not None else None
+    model = doc.get("model_hash")
+    if model is not None and not isinstance(model, str):
+        raise ArtifactError(f"{where}: model_hash must be a string or null", "fix the file")
+    metadata = doc.get("metadata") or {}
+    if not isinstance(metadata, dict):
+        raise ArtifactError(f"{where}: metadata must be an object", "fix the file")
+    return GaitFile(
+        params=params,
+        model_hash=model,
+        sample_period_s=sample_period,
+        target_speed_mps=target,
+        per_speed=tuple(table),
+        source=str(doc.get("source", "")),
+        metadata=metadata,
+    )
+
+
+def load_gait_file(path: Union[str, Path]) -> GaitFile:
+    """Read and validate a gait file.
+
+    Raises:
+        ArtifactError: the file is missing, not JSON, or not a gait file.
+        ParameterError: a parameter is out of range (the field is named).
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ArtifactError(
+            f"cannot read gait file {p}: {exc.strerror or exc}",
+            "check the path (configs/gaits/thesis.json is the shipped example)",
+        ) from None
+    try:
+        doc = json.loads(text)
+    except ValueError as exc:
+        raise ArtifactError(f"{p} is not valid JSON: {exc}", "fix or re-export the file") from None
+    return gait_file_from_dict(doc, where=str(p))
+
+
+def write_json_atomic(path: Union[str, Path], doc: Any, overwrite: bool = False) -> Path:
+    """Write JSON through a temporary file and a rename, so no half-written file remains.
+
+    Raises:
+        ArtifactError: the file exists and ``overwrite`` is False.
+    """
+    p = Path(path)
+    if p.exists() and not overwrite:
+        raise ArtifactError(f"{p} exists already", "choose another path or pass --force")
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=str(p.parent))
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            json.dump(doc, handle, indent=2, sort_keys=False)
+            handle.write("\n")
+        os.replace(tmp, p)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return p
+
+
+def save_gait_file(path: Union[str, Path], gait: GaitFile, overwrite: bool = False) -> Path:
+    """Write a gait file atomically (refuses to replace an existing file unless asked)."""
+    return write_json_atomic(path, gait.to_dict(), overwrite=overwrite)

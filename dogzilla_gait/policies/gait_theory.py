@@ -1,0 +1,229 @@
+"""Periodic gait theory of the thesis (§4.3-4.4, after De Santos et al. 2006), SI units.
+
+One function per equation, vectorised with numpy broadcasting. Symbols: ``h`` step height
+(= Zm, m), ``stroke`` Rx (m), ``vx``/``vz`` foot speeds during transfer (m/s), ``beta`` duty
+factor.
+"""
+
+from __future__ import annotations
+
+from itertools import combinations
+from typing import Optional, Sequence, Tuple
+
+import numpy as np
+
+
+
+def stride_length(stroke, beta):
+    """Stride λ = R / β of a periodic gait (thesis eq. 13), same unit as ``stroke``."""
+    return np.asarray(stroke, dtype=float) / np.asarray(beta, dtype=float)
+
+
+def lsm_continuous(beta, stroke):
+    """Longitudinal stability margin of the continuous wave gait (thesis eq. 14).
+
+    S_LSM_C = (β - 3/4) · Rx / 4; negative for β < 3/4 (not statically stable).
+    """
+    return (np.asarray(beta, dtype=float) - 0.75) * np.asarray(stroke, dtype=float) / 4.0
+
+
+def lsm_continuous_normalised(beta, stroke=1.0):
+    """Normalised margin S_LSM_CN = S_LSM_C / Rx = (β - 3/4) / 4 (thesis eq. 15).
+
+    ``stroke`` cancels out; it is accepted so the call mirrors :func:`lsm_continuous`.
+    """
+    return lsm_continuous(beta, stroke) / np.asarray(stroke, dtype=float)
+
+
+def lsm_discontinuous(stroke):
+    """Longitudinal stability margin of the discontinuous wave gait, Rx / 4 (thesis eq. 16)."""
+    return np.asarray(stroke, dtype=float) / 4.0
+
+
+def period_discontinuous(h, stroke, vx, vz):
+    """Period of the two-phase discontinuous gait (thesis eqs. 17-18), seconds.
+
+    T_D = 4(2h/Vz + Rx/Vx) + Rx/Vx = (8hVx + 5RxVz) / (VxVz): four leg transfers (lift,
+    forward, place) and two body-propulsion phases of Rx/2 each.
+    """
+    h, stroke, vx, vz = (np.asarray(a, dtype=float) for a in (h, stroke, vx, vz))
+    return (8.0 * h * vx + 5.0 * stroke * vz) / (vx * vz)
+
+
+def transfer_time(h, stroke, vx, vz):
+    """Transfer time of one leg t_t = 2h/Vz + Rx/Vx (thesis eq. 19), seconds."""
+    h, stroke, vx, vz = (np.asarray(a, dtype=float) for a in (h, stroke, vx, vz))
+    return 2.0 * h / vz + stroke / vx
+
+
+def period_continuous(h, stroke, vx, vz, beta):
+    """Period of the continuous gait T_C = t_t / (1 - β) (thesis eq. 20), seconds."""
+    return transfer_time(h, stroke, vx, vz) / (1.0 - np.asarray(beta, dtype=float))
+
+
+def speed_continuous(h, stroke, vx, vz, beta):
+    """Body speed of the continuous gait v_C = λ / T_C (thesis eq. 22), m/s.
+
+    v_C = λ(1 - β)VxVz / (2hVx + RxVz) with λ = Rx / β (eq. 13).
+    """
+    return stride_length(stroke, beta) / period_continuous(h, stroke, vx, vz, beta)
+
+
+def speed_discontinuous(h, stroke, vx, vz):
+    """Body speed of the discontinuous gait v_D = Rx / T_D (thesis eq. 23), m/s."""
+    return np.asarray(stroke, dtype=float) / period_discontinuous(h, stroke, vx, vz)
+
+
+def fractional(x):
+    """The thesis' fractional function F (eq. 28).
+
+    F(x) = frac(x) for x ≥ 0 and 1 - frac(|x|) for x < 0, so F(-0.25) = 0.75. As written
+    in the thesis it gives 1 (≡ 0 modulo one cycle) at negative integers.
+    """
+    x = np.asarray(x, dtype=float)
+    ax = np.abs(x)
+    frac = ax - np.floor(ax)
+    return np.where(x >= 0, frac, 1.0 - frac)
+
+
+def leg_phases(beta):
+    """Leg phases Φ of the +X wave gait (thesis eqs. 24-27), thesis leg order.
+
+    Order front-left, front-right, rear-left, rear-right (the project's LEGS order):
+    Φ1 = 0, Φ2 = 1/2, Φ3 = β, Φ4 = F(β - 1/2). Shape ``(..., 4)``.
+    """
+    b = np.asarray(beta, dtype=float)
+    return np.stack(
+        [np.zeros_like(b), np.full_like(b, 0.5), b, fractional(b - 0.5)], axis=-1
+    )
+
+
+def support_indicators(beta: float, n_samples: int, phases: Optional[Sequence[float]] = None):
+    """Support indicators of the four legs over one period (thesis listing 13).
+
+    Leg 1 is on the ground while ``t + Φ1·T < β·T``; every other leg's indicator is the
+    same signal circularly delayed by ``Φi·N`` samples.
+
+    Returns:
+        bool array ``(n_samples, 4)``; True means the foot is on the ground.
+    """
+    phi = leg_phases(beta) if phases is None else np.asarray(phases, dtype=float)
+    k = np.arange(n_samples)
+    base = (k + phi[0] * n_samples) < beta * n_samples
+    shifts = np.round(np.asarray(phi) * n_samples).astype(int)
+    return np.stack([np.roll(base, s) for s in shifts], axis=-1)
+
+
+# ---------------------------------------------------------------------------------------
+# Stability margins (thesis §2.2, §4.4)
+# ---------------------------------------------------------------------------------------
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def _hull_edges(feet: np.ndarray, contacts: np.ndarray):
+    """Yield (a, b, is_edge, interior_sign, off_line) for every pair of contact points.
+
+    A pair is an edge of the support polygon when every other contact lies on one side of
+    the line through it; ``interior_sign`` is +1 where the others are on the left.
+    """
+    n = feet.shape[-2]
+    for i, j in combinations(range(n), 2):
+        a, b = feet[..., i, :], feet[..., j, :]
+        e = b - a
+        length = np.hypot(e[..., 0], e[..., 1])
+        valid = contacts[..., i] & contacts[..., j] & (length > 1e-12)
+        others = [k for k in range(n) if k not in (i, j)]
+        tol = 1e-12 * np.maximum(length, 1e-12)
+        if others:
+            side = np.stack([_cross(e, feet[..., k, :] - a) for k in others], axis=-1)
+            on = contacts[..., others]
+            left = np.all((side >= -tol[..., None]) | ~on, axis=-1)
+            right = np.all((side <= tol[..., None]) | ~on, axis=-1)
+            off_line = np.any((np.abs(side) > tol[..., None]) & on, axis=-1)
+        else:
+            left = np.ones(valid.shape, dtype=bool)
+            right = left
+            off_line = np.zeros(valid.shape, dtype=bool)
+        yield a, b, valid & (left | right), np.where(left, 1.0, -1.0), valid & off_line
+
+
+def _prepare(com_xy, feet_xy, contacts) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    com = np.asarray(com_xy, dtype=float)[..., :2]
+    feet = np.asarray(feet_xy, dtype=float)[..., :2]
+    if contacts is None:
+        c = np.ones(feet.shape[:-1], dtype=bool)
+    else:
+        c = np.asarray(contacts, dtype=bool)
+    shape = np.broadcast_shapes(com.shape[:-1], feet.shape[:-2], c.shape[:-1])
+    n = feet.shape[-2]
+    return (
+        np.broadcast_to(com, shape + (2,)),
+        np.broadcast_to(feet, shape + (n, 2)),
+        np.broadcast_to(c, shape + (n,)),
+    )
+
+
+def static_stability_margin(com_xy, feet_xy, contacts=None):
+    """Static stability margin S_SM (thesis §2.2), metres, vectorised over samples.
+
+    Signed distance from the horizontal projection of the centre of mass to the nearest edge
+    of the support polygon (the convex hull of the feet in contact): positive inside,
+    negative outside. Two contacts make a segment and one a point, so the margin is then
+    minus the distance to it; no contact gives ``-inf``.
+
+    Args:
+        com_xy: centre of mass, ``(..., 2)`` (a z column, if given, is ignored).
+        feet_xy: foot positions, ``(..., n, 2)`` (or ``(..., n, 3)``).
+        contacts: bool ``(..., n)``, which feet are on the ground; all if None.
+
+    Returns:
+        Margin ``(...)`` in the unit of the inputs.
+    """
+    com, feet, c = _prepare(com_xy, feet_xy, contacts)
+    shape = com.shape[:-1]
+    best = np.full(shape, np.inf)
+    inside = np.ones(shape, dtype=bool)
+    has_area = np.zeros(shape, dtype=bool)
+    for a, b, is_edge, interior, off_line in _hull_edges(feet, c):
+        e = b - a
+        length_sq = np.maximum(np.sum(e * e, axis=-1), 1e-300)
+        s = np.clip(np.sum((com - a) * e, axis=-1) / length_sq, 0.0, 1.0)
+        dist = np.linalg.norm(com - (a + s[..., None] * e), axis=-1)
+        best = np.where(is_edge, np.minimum(best, dist), best)
+        inside &= ~is_edge | (interior * _cross(e, com - a) >= 0.0)
+        has_area |= off_line
+    margin = np.where(inside & has_area, best, -best)
+    count = c.sum(axis=-1)
+    single = np.linalg.norm(com - np.sum(feet * c[..., None], axis=-2), axis=-1)
+    margin = np.where(count == 1, -single, margin)
+    return np.where(count == 0, -np.inf, margin)
+
+
+def longitudinal_stability_margin(com_xy, feet_xy, contacts=None, direction=(1.0, 0.0)):
+    """Longitudinal stability margin S_LSM (thesis §2.2), metres, vectorised.
+
+    The smaller of the distances from the centre-of-mass projection to the front and rear
+    edges of the support polygon, measured along the direction of motion (for a direction
+    at an angle this is the crab margin S_CLSM). Where the centre of mass is outside the
+    polygon, or the polygon has no area, the static margin (negative) is returned instead.
+    """
+    com, feet, c = _prepare(com_xy, feet_xy, contacts)
+    u = np.asarray(direction, dtype=float)
+    u = u / np.linalg.norm(u)
+    shape = com.shape[:-1]
+    front = np.full(shape, -np.inf)
+    rear = np.full(shape, np.inf)
+    for a, b, is_edge, _, _ in _hull_edges(feet, c):
+        e = b - a
+        denom = _cross(np.broadcast_to(u, e.shape), e)
+        ok = is_edge & (np.abs(denom) > 1e-15)
+        safe = np.where(ok, denom, 1.0)
+        t = _cross(a - com, e) / safe
+        s = _cross(a - com, np.broadcast_to(u, e.shape)) / safe
+        hit = ok & (s >= -1e-12) & (s <= 1.0 + 1e-12)
+        front = np.where(hit, np.maximum(front, t), front)
+        rear = np.where(hit, np.minimum(rear, t), rear)
+    static = static_stability_margin(com, feet, c)
+    lsm = np.minimum(front, -rear)
+    return np.where((static > 0) & np.isfinite(lsm), lsm, static)
