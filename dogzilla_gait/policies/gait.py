@@ -94,7 +94,7 @@ class GaitParams:
                 )
             if not math.isfinite(value) or not lo <= value <= hi:
                 raise ParameterError(
-                    f"{name} = {value} is outside its allowed range [{lo:g}, {hi:g}] {unit}".rstrip(),
+                    f"{name} = {value} is outside its range [{lo:g}, {hi:g}] {unit}".strip(),
                     f"choose {name} between {lo:g} and {hi:g}",
                 )
         lowest = LEG_LIMIT_MM[2, 0]
@@ -190,9 +190,8 @@ class GaitParams:
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
-            raise ParameterError(
-                f"unknown gait parameter {unknown[0]!r}", f"allowed keys: {', '.join(sorted(known))}"
-            )
+            allowed = ", ".join(sorted(known))
+            raise ParameterError(f"unknown gait parameter {unknown[0]!r}", f"allowed: {allowed}")
         values = {}
         for key, value in data.items():
             if key in PARAM_RANGES and isinstance(value, int) and not isinstance(value, bool):

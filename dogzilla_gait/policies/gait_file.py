@@ -176,15 +176,17 @@ def gait_file_from_dict(doc: Any, where: str = "gait file") -> GaitFile:
             raise ArtifactError(f"{label}: unknown key {extra[0]!r}", "remove it")
         table.append((_number(entry, "target_speed_mps", label), _params(entry, label)))
     table.sort(key=lambda item: item[0])
-    sample_period = (
-        _number(doc, "sample_period_s", where) if "sample_period_s" in doc else DEFAULT_SAMPLE_PERIOD_S
-    )
+    sample_period = DEFAULT_SAMPLE_PERIOD_S
+    if "sample_period_s" in doc:
+        sample_period = _number(doc, "sample_period_s", where)
     if not 0.001 <= sample_period <= 1.0:
         raise ParameterError(
             f"{where}: sample_period_s = {sample_period} is outside [0.001, 1] s",
             "use the thesis' 0.034 s or the simulator's control period",
         )
-    target = _number(doc, "target_speed_mps", where) if doc.get("target_speed_mps") is not None else None
+    target = None
+    if doc.get("target_speed_mps") is not None:
+        target = _number(doc, "target_speed_mps", where)
     model = doc.get("model_hash")
     if model is not None and not isinstance(model, str):
         raise ArtifactError(f"{where}: model_hash must be a string or null", "fix the file")

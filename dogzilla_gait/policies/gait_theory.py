@@ -13,7 +13,6 @@ from typing import Optional, Sequence, Tuple
 import numpy as np
 
 
-
 def stride_length(stroke, beta):
     """Stride λ = R / β of a periodic gait (thesis eq. 13), same unit as ``stroke``."""
     return np.asarray(stroke, dtype=float) / np.asarray(beta, dtype=float)
