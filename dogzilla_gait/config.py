@@ -1,0 +1,227 @@
+"""Configuration files: YAML into frozen, validated values.
+
+A config section is checked against a *schema*: a frozen dataclass, or a callable whose
+typed keyword arguments (with defaults) are the allowed keys (the env's ``__init__`` is
+its own schema, so its tunables are written down once). Unknown keys and ill-typed values
+fail with the key, the file and the allowed values; nothing is ever ``eval``-ed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import typing
+from pathlib import Path
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union
+
+from dogzilla_gait.errors import ConfigError
+
+_MISSING = object()
+
+
+def schema_fields(schema: Union[type, Callable[..., Any]]) -> Dict[str, Tuple[Any, Any]]:
+    """``{key: (type hint, default)}`` of a dataclass or of a callable's keyword arguments."""
+    if dataclasses.is_dataclass(schema):
+        hints = typing.get_type_hints(schema)
+        out = {}
+        for f in dataclasses.fields(schema):
+            if f.default is not dataclasses.MISSING:
+                default = f.default
+            elif f.default_factory is not dataclasses.MISSING:
+                default = f.default_factory()
+            else:
+                default = _MISSING
+            out[f.name] = (hints.get(f.name, Any), default)
+        return out
+    hints = typing.get_type_hints(schema)
+    out = {}
+    for name, param in inspect.signature(schema).parameters.items():
+        if name == "self" or param.kind in (param.VAR_KEYWORD, param.VAR_POSITIONAL):
+            continue
+        default = _MISSING if param.default is param.empty else param.default
+        out[name] = (hints.get(name, Any), default)
+    return out
+
+
+def _type_name(hint: Any) -> str:
+    return getattr(hint, "__name__", None) or str(hint).replace("typing.", "")
+
+
+def coerce(value: Any, hint: Any, key: str, where: str) -> Any:
+    """Check ``value`` against a type hint, converting YAML lists to tuples and ints to floats.
+
+    Raises:
+        ConfigError: the value does not fit; the message names the key and the file.
+    """
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+
+    def bad(expected: str) -> ConfigError:
+        return ConfigError(
+            f"{where}: {key} = {value!r} is not {expected}", f"give {key} as {expected}"
+        )
+
+    if hint is Any:
+        return value
+    if origin is Union:
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for option in args:
+            if option is type(None):
+                continue
+            try:
+                return coerce(value, option, key, where)
+            except ConfigError as exc:
+                errors.append(exc)
+        raise bad(" or ".join(_type_name(a) for a in args))
+    if origin is typing.Literal:
+        if value not in args:
+            raise ConfigError(
+                f"{where}: {key} = {value!r} is not allowed",
+                f"choose one of {', '.join(repr(a) for a in args)}",
+            )
+        return value
+    if origin in (tuple, Tuple, list, List, Sequence):
+        if not isinstance(value, (list, tuple)):
+            raise bad(f"a list ({_type_name(hint)})")
+        if origin in (tuple, Tuple) and args and args[-1] is not Ellipsis:
+            if len(args) != len(value):
+                raise bad(f"a list of {len(args)} items")
+            return tuple(coerce(v, a, f"{key}[{i}]", where) for i, (v, a) in enumerate(zip(value, args)))
+        item = args[0] if args else Any
+        items = [coerce(v, item, f"{key}[{i}]", where) for i, v in enumerate(value)]
+        return tuple(items) if origin in (tuple, Tuple) else items
+    if origin in (dict, Dict, Mapping):
+        if not isinstance(value, dict):
+            raise bad("a mapping")
+        return dict(value)
+    if dataclasses.is_dataclass(hint):
+        if isinstance(value, hint):
+            return value
+        if not isinstance(value, dict):
+            raise bad(f"a mapping of {hint.__name__} keys")
+        return build(hint, value, where, prefix=f"{key}.")
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad("a number")
+        return float(value)
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise bad("an integer")
+        return value
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise bad("true or false")
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            raise bad("a string")
+        return value
+    if isinstance(hint, type) and not isinstance(value, hint):
+        raise bad(_type_name(hint))
+    return value
+
+
+def validate(
+    schema: Union[type, Callable[..., Any]],
+    data: Mapping[str, Any],
+    where: str,
+    prefix: str = "",
+    require_all: bool = False,
+) -> Dict[str, Any]:
+    """Check a mapping against a schema and return the coerced values (given keys only)."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{where}: {prefix or 'the config'} must be a mapping", "fix the YAML")
+    spec = schema_fields(schema)
+    out: Dict[str, Any] = {}
+    for key, value in data.items():
+        if key not in spec:
+            raise ConfigError(
+                f"{where}: unknown key {prefix}{key!r}",
+                f"allowed keys{' under ' + prefix.rstrip('.') if prefix else ''}: "
+                f"{', '.join(sorted(spec))}",
+            )
+        out[key] = coerce(value, spec[key][0], prefix + str(key), where)
+    if require_all:
+        missing = [k for k, (_, default) in spec.items() if default is _MISSING and k not in out]
+        if missing:
+            raise ConfigError(f"{where}: missing key {prefix}{missing[0]!r}", "add it")
+    return out
+
+
+def build(schema: type, data: Mapping[str, Any], where: str, prefix: str = "") -> Any:
+    """Validate ``data`` and construct the dataclass ``schema`` from it."""
+    values = validate(schema, data, where, prefix, require_all=True)
+    try:
+        return schema(**values)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{where}: {prefix.rstrip('.') or 'config'}: {exc}", "fix it") from None
+
+
+def load_yaml(path: Union[str, Path]) -> Dict[str, Any]:
+    """Read a YAML mapping; a missing, unreadable or malformed file raises ConfigError."""
+    import yaml
+
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(
+            f"cannot read config {p}: {exc.strerror or exc}", "check the path (see configs/)"
+        ) from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{p} is not valid YAML: {exc}", "fix the file") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{p}: the top level must be a mapping", "fix the file")
+    return data
+
+
+def apply_overrides(data: Dict[str, Any], overrides: Sequence[str]) -> Dict[str, Any]:
+    """Apply ``--set key.sub=value`` overrides (values parsed as YAML scalars or lists)."""
+    import copy
+
+    import yaml
+
+    out = copy.deepcopy(data)
+    for item in overrides:
+        if "=" not in item:
+            raise ConfigError(f"--set {item!r} has no '='", "write --set key=value")
+        key, raw = item.split("=", 1)
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError:
+            value = raw
+        node = out
+        parts = key.strip().split(".")
+        for part in parts[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"--set {key}: {part} is not a section", "check the key")
+            node = child
+        node[parts[-1]] = value
+    return out
+
+
+def load_config(
+    schema: type, path: Optional[Union[str, Path]], overrides: Sequence[str] = ()
+) -> Any:
+    """Load a YAML file (or nothing) plus overrides into the frozen dataclass ``schema``."""
+    data = load_yaml(path) if path is not None else {}
+    data = apply_overrides(data, overrides)
+    return build(schema, data, str(path) if path is not None else "--set")
+
+
+def to_plain(value: Any) -> Any:
+    """A dataclass tree as plain dicts/lists, for writing the resolved config."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: to_plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, (list, tuple)):
+        return [to_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: to_plain(v) for k, v in value.items()}
+    return value
