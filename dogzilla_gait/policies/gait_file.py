@@ -156,6 +156,13 @@ def gait_file_from_dict(doc: Any, where: str = "gait file") -> GaitFile:
             f"{where}: schema_version {version!r} is not supported (expected {SCHEMA_VERSION})",
             "re-export the gait with this version of dogzilla-gait",
         )
+    # Another artifact of this project (a run summary, a config) may carry the same schema
+    # version; its kind tells it apart. A file without a kind is taken as a gait.
+    if doc.get("kind", KIND) != KIND:
+        raise ArtifactError(
+            f"{where}: kind {doc.get('kind')!r} is not a gait file (expected {KIND!r})",
+            "pass a gait file, e.g. configs/gaits/thesis.json",
+        )
     unknown = sorted(set(doc) - _TOP_KEYS - set(PARAM_KEYS))
     if unknown:
         raise ArtifactError(
