@@ -1,0 +1,1 @@
+"""Unit tests of dogzilla_gait.policies (a package, so module names cannot clash)."""
