@@ -1,0 +1,216 @@
+"""Fixed-gait evaluation: run a parameter set in the env and report what it achieved.
+
+The same function scores the thesis baseline, a search result and a trained policy's
+chosen parameters, so every comparison in this project is made with one yardstick.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable, Dict, List, Optional, Sequence
+
+import numpy as np
+
+from dogzilla_gait.policies.gait import GaitParams
+from dogzilla_gait.policies.gait_file import GaitFile
+
+GRAVITY_MPS2 = 9.81
+# The evaluator flags a result when the body moves much faster than the feet command
+# (the simulation "walks", not the gait) or when the feet slide on the ground.
+SPEED_EXCESS_FACTOR = 1.5
+SPEED_EXCESS_MARGIN_MPS = 0.02
+SLIP_FLAG_MM = 10.0
+
+# The keys every metrics object has (also the top level of the JSON).
+METRIC_KEYS = (
+    "mean_speed_mps",
+    "target_speed_mps",
+    "speed_error_rms_mps",
+    "stability_margin_mean_m",
+    "stability_margin_min_m",
+    "max_tilt_deg",
+    "falls",
+    "episodes",
+    "cost_of_transport",
+    "kinematic_speed_mps",
+    "foot_slip_mm",
+)
+
+# Called with (params for this cycle, observation) -> params: lets a policy choose per cycle.
+Chooser = Callable[[np.ndarray, GaitParams], GaitParams]
+
+
+def evaluate_params(
+    env: Any,
+    params: GaitParams,
+    target_speed_mps: float,
+    episodes: int = 1,
+    seed: int = 0,
+    cycles: Optional[int] = None,
+    warmup_cycles: int = 1,
+    chooser: Optional[Chooser] = None,
+    progress: Optional[Callable[[int], None]] = None,
+) -> Dict[str, Any]:
+    """Run ``episodes`` episodes of one gait at one target speed.
+
+    Args:
+        env: a :class:`~dogzilla_gait.envs.gait_env.DogzillaGaitEnv` (unwrapped).
+        params: the gait (used every cycle unless ``chooser`` picks another).
+        target_speed_mps: V_ref for the tracking error.
+        episodes: number of episodes (seeds ``seed``, ``seed + 1``, ...).
+        seed: first episode seed.
+        cycles: cycles per episode (default: the env's ``max_cycles``).
+        warmup_cycles: first cycles of each episode left out of the speed and margin
+            statistics (the step from standing into the gait).
+        chooser: optional ``(obs, params) -> params`` called before every cycle.
+        progress: optional callback called with the number of cycles just run.
+
+    Returns:
+        The metrics dict (keys :data:`METRIC_KEYS` plus details); speeds m/s, margins m.
+    """
+    n_cycles = int(cycles or env.max_cycles)
+    speeds: List[float] = []
+    margins: List[float] = []
+    margin_min = math.inf
+    tilt = 0.0
+    slips: List[float] = []
+    energy = 0.0
+    distance = 0.0
+    falls = 0
+    rewards: List[float] = []
+    reasons: List[str] = []
+    kinematic: List[float] = []
+    for episode in range(int(episodes)):
+        obs, _ = env.reset(seed=seed + episode, options={"target_speed_mps": target_speed_mps})
+        current = params
+        for cycle in range(n_cycles):
+            if chooser is not None:
+                current = chooser(obs, current)
+            obs, reward, terminated, truncated, info = env.step_params(current)
+            if progress is not None:
+                progress(1)
+            rewards.append(float(reward))
+            kinematic.append(float(info["kinematic_speed_mps"]))
+            if "speed_mps" in info:
+                tilt = max(tilt, float(info["tilt_max_deg"]))
+                margin_min = min(margin_min, float(info["margin_min_m"]))
+                energy += float(info["energy_j"])
+                distance += float(info["distance_m"])
+                if cycle >= warmup_cycles:
+                    speeds.append(float(info["speed_mps"]))
+                    margins.append(float(info["margin_mean_m"]))
+                    slips.append(float(info["foot_slip_mm"]))
+            if terminated:
+                falls += 1
+                reasons.append(str(info.get("termination_reason", "fall")))
+                break
+    return summarize(
+        target_speed_mps=target_speed_mps,
+        speeds=speeds,
+        margins=margins,
+        margin_min=margin_min,
+        tilt=tilt,
+        slips=slips,
+        energy=energy,
+        distance=distance,
+        mass_kg=env.sim.total_mass_kg,
+        falls=falls,
+        episodes=int(episodes),
+        kinematic=kinematic,
+        rewards=rewards,
+        reasons=reasons,
+        params=params,
+    )
+
+
+def summarize(
+    target_speed_mps: float,
+    speeds: Sequence[float],
+    margins: Sequence[float],
+    margin_min: float,
+    tilt: float,
+    slips: Sequence[float],
+    energy: float,
+    distance: float,
+    mass_kg: float,
+    falls: int,
+    episodes: int,
+    kinematic: Sequence[float],
+    rewards: Sequence[float],
+    reasons: Sequence[str],
+    params: GaitParams,
+) -> Dict[str, Any]:
+    """Aggregate per-cycle numbers into the evaluator's metrics (see METRIC_KEYS)."""
+    v = np.asarray(speeds, dtype=float)
+    mean_speed = float(v.mean()) if v.size else 0.0
+    rms = float(np.sqrt(np.mean((v - target_speed_mps) ** 2))) if v.size else abs(target_speed_mps)
+    kin = float(np.mean(kinematic)) if len(kinematic) else params.kinematic_speed_mps
+    slip = float(np.mean(slips)) if len(slips) else 0.0
+    cot = energy / (mass_kg * GRAVITY_MPS2 * distance) if distance > 1e-6 else None
+    flags = []
+    if mean_speed > SPEED_EXCESS_FACTOR * abs(kin) + SPEED_EXCESS_MARGIN_MPS:
+        flags.append(
+            f"measured speed {mean_speed:.3f} m/s is far above the kinematic {kin:.3f} m/s: "
+            "the simulation moves the body, not the gait"
+        )
+    if slip > SLIP_FLAG_MM:
+        flags.append(f"feet slide {slip:.1f} mm per cycle while in contact")
+    return {
+        "mean_speed_mps": mean_speed,
+        "target_speed_mps": float(target_speed_mps),
+        "speed_error_rms_mps": rms,
+        "stability_margin_mean_m": float(np.mean(margins)) if len(margins) else None,
+        "stability_margin_min_m": float(margin_min) if math.isfinite(margin_min) else None,
+        "max_tilt_deg": float(tilt),
+        "falls": int(falls),
+        "episodes": int(episodes),
+        "cost_of_transport": cot,
+        "kinematic_speed_mps": kin,
+        "foot_slip_mm": slip,
+        "mean_reward": float(np.mean(rewards)) if len(rewards) else None,
+        "cycles": len(rewards),
+        "termination_reasons": sorted(set(reasons)),
+        "flags": flags,
+        "params": params.to_dict(),
+    }
+
+
+def evaluate_gait_file(
+    gait: GaitFile,
+    target_speeds: Sequence[float],
+    episodes: int = 1,
+    seed: int = 0,
+    cycles: int = 10,
+    env_kwargs: Optional[Dict[str, Any]] = None,
+    progress: Optional[Callable[[int], None]] = None,
+) -> Dict[str, Any]:
+    """Evaluate a gait file at one or several target speeds.
+
+    The first speed's metrics sit at the top level; with several speeds every speed's
+    metrics are also under ``per_speed`` (a list, in the order given).
+    """
+    from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
+
+    kwargs = dict(env_kwargs or {})
+    kwargs.setdefault("max_cycles", cycles)
+    env = DogzillaGaitEnv(control_period_s=gait.sample_period_s, **kwargs)
+    try:
+        results = [
+            evaluate_params(
+                env,
+                gait.params_for_speed(speed),
+                speed,
+                episodes=episodes,
+                seed=seed,
+                cycles=cycles,
+                progress=progress,
+            )
+            for speed in target_speeds
+        ]
+    finally:
+        env.close()
+    report: Dict[str, Any] = dict(results[0])
+    if len(results) > 1:
+        report["per_speed"] = results
+    report["model_hash"] = gait.model_hash
+    return report

@@ -1,0 +1,504 @@
+"""``DogzillaGait-v0``: step-function gait parameters in, the thesis' cost out."""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+from typing import Any, Dict, List, Optional, Tuple
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+from mujoco import rollout
+
+from dogzilla_gait.envs import sim
+from dogzilla_gait.errors import ConfigError
+from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams, leg_frame_targets
+from dogzilla_gait.policies.kinematics import JOINT_LIMITS_RAD, joint_angles_all, leg_frame_to_body
+
+# Physical range each action component maps onto ([-1, 1] -> [low, high]). Narrower than
+# PARAM_RANGES where the wide range only holds useless gaits (feet placed behind where they
+# lift, a one-millimetre step).
+ACTION_RANGES: Dict[str, Tuple[float, float]] = {
+    "xs_mm": (-35.0, 5.0),
+    "xg_mm": (-5.0, 35.0),
+    "ys_mm": (-18.0, 18.0),
+    "yg_mm": (-18.0, 18.0),
+    "zn_mm": (90.0, 110.0),
+    "zm_mm": (5.0, 30.0),
+    "beta": (0.5, 0.9),
+    "period_s": (0.4, 1.2),
+}
+DEFAULT_ACTION_FIELDS: Tuple[str, ...] = ("xs_mm", "xg_mm", "zm_mm", "beta")
+REWARD_TERMS: Tuple[str, ...] = ("velocity", "stability", "fall")
+
+# Observation scales: every entry is divided by its scale so a typical value is O(1).
+SPEED_SCALE_MPS = 0.2
+MARGIN_SCALE_M = 0.05
+ANGLE_SCALE_RAD = 0.5
+RATE_SCALE_RADPS = 2.0
+OBS_BOUND = 10.0
+
+
+@dataclass(frozen=True)
+class CycleMetrics:
+    """What one gait cycle achieved (all SI units)."""
+
+    speed_mps: float
+    lateral_speed_mps: float
+    margin_mean_m: float
+    margin_min_m: float
+    tilt_max_deg: float
+    roll_rad: float
+    pitch_rad: float
+    gyro_rms_radps: Tuple[float, float, float]
+    base_height_min_m: float
+    foot_slip_mm: float
+    energy_j: float
+    distance_m: float
+    duration_s: float
+
+
+class DogzillaGaitEnv(gym.Env):
+    """Gait-parameter environment of the DOGZILLA S1 (MuJoCo), one step per gait cycle.
+
+    The policy chooses the parameters of the thesis' step-function gait (eqs. 29-31) once per
+    cycle; the env turns them into foot targets, joint targets by closed-form IK, and runs
+    one cycle of physics. It can change the parameters every cycle, reacting to what it
+    observes (the PMTG idea) or settle on one set.
+
+    ## Action Space
+    ``Box(-1, 1, (k,))``, mapped linearly to the physical ranges of ``action_fields``
+    (default ``xs_mm`` [-35, 5] mm, ``xg_mm`` [-5, 35] mm, ``zm_mm`` [5, 30] mm, ``beta``
+    [0.5, 0.9]; ``ys_mm``, ``yg_mm`` [-18, 18] mm, ``zn_mm`` [90, 110] mm and ``period_s``
+    [0.4, 1.2] s can be added). Fields not in the action take the keyword values below.
+    Every range lies inside the vendor limits (LEG_LIMIT), so every action is safe.
+
+    ## Observation Space
+    ``Box(-10, 10, (8 + k,))``, normalised:
+
+    | idx | observation | unit / scale |
+    |---|---|---|
+    | 0 | target speed V_ref | m/s / 0.2 |
+    | 1 | forward speed over the last cycle (privileged: the robot cannot measure it) | m/s / 0.2 |
+    | 2 | mean stability margin, last cycle (privileged: true COM, contacts) | m / 0.05 |
+    | 3 | IMU roll at the end of the cycle | rad / 0.5 |
+    | 4 | IMU pitch at the end of the cycle | rad / 0.5 |
+    | 5-7 | RMS of the IMU gyro (x, y, z) over the cycle | rad/s / 2 |
+    | 8.. | the previous action (zeros after reset) | [-1, 1] |
+
+    ## Rewards
+    Thesis eqs. 32-34 per cycle, with weights that make both terms matter:
+    ``reward = -(w_v·δv² + w_s·δs²) - fall_penalty·fell`` with δv = V_ref - V_average (the
+    forward speed over the cycle, m/s) and δs = S_ref - S_average (the static stability
+    margin, thesis §2.2, measured every physics step from the centre of mass and the feet
+    actually in contact, clipped below at ``margin_floor_m``, averaged over the cycle, m).
+    The weighted terms are in ``info`` as ``reward_velocity``, ``reward_stability``,
+    ``reward_fall``; the reward is their sum.
+
+    ## Starting State
+    The ``home`` keyframe (feet 105 mm below the thigh joints), held for ``settle_s``; with
+    ``randomize`` the model's friction, masses, servo gains and command latency are drawn
+    anew each episode from the seeded generator.
+
+    ## Episode End
+    Terminates when the robot falls (tilt above ``fall_tilt_deg`` or base below
+    ``min_base_height_m``; penalty ``fall_penalty``) or when the simulation goes unstable
+    (NaN or a MuJoCo warning; ``info["termination_reason"]`` says which). Truncates after
+    ``max_cycles`` cycles.
+
+    ## Arguments
+    See :meth:`__init__`; every tunable is a typed keyword with a default, so configs and
+    ``gymnasium.make("DogzillaGait-v0", **kwargs)`` take the same keys.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+
+    def __init__(
+        self,
+        target_speed_mps: float = 0.10,
+        target_speed_range_mps: Optional[Tuple[float, float]] = None,
+        stability_ref_m: float = 0.01,
+        velocity_weight: float = 400.0,
+        stability_weight: float = 1000.0,
+        fall_penalty: float = 10.0,
+        action_fields: Tuple[str, ...] = DEFAULT_ACTION_FIELDS,
+        xs_mm: float = -20.0,
+        xg_mm: float = 20.0,
+        ys_mm: float = 0.0,
+        yg_mm: float = 0.0,
+        zn_mm: float = 105.0,
+        zm_mm: float = 15.0,
+        beta: float = 0.75,
+        period_s: float = 0.6,
+        gait: str = "continuous",
+        shape: str = "rectangle",
+        control_period_s: float = 0.02,
+        max_cycles: int = 10,
+        settle_s: float = 0.3,
+        fall_tilt_deg: float = 40.0,
+        min_base_height_m: float = 0.05,
+        margin_floor_m: float = -0.05,
+        latency_s: float = 0.0,
+        servo_speed_limit_radps: Optional[float] = None,
+        randomize: bool = False,
+        render_mode: Optional[str] = None,
+        render_width: int = 480,
+        render_height: int = 360,
+    ) -> None:
+        """Create the environment.
+
+        Args:
+            target_speed_mps: V_ref, forward speed to track, m/s.
+            target_speed_range_mps: if given, V_ref is drawn uniformly from it every reset.
+            stability_ref_m: S_ref, the reference static stability margin, m.
+            velocity_weight: w_v, 1/(m/s)²: a 0.05 m/s error costs 1 by default.
+            stability_weight: w_s, 1/m²: a 30 mm margin error costs 0.9 by default.
+            fall_penalty: subtracted once when the robot falls.
+            action_fields: gait parameters the action sets, in order (see Action Space).
+            xs_mm: Xs when not in the action, mm (leg frame).
+            xg_mm: Xg when not in the action, mm.
+            ys_mm: Ys when not in the action, mm.
+            yg_mm: Yg when not in the action, mm.
+            zn_mm: stance height Zn when not in the action, mm below the thigh joint.
+            zm_mm: step height Zm when not in the action, mm (> 0 lifts).
+            beta: duty factor when not in the action.
+            period_s: cycle period T when not in the action, s.
+            gait: ``"continuous"`` or ``"discontinuous"``.
+            shape: transfer path, ``"rectangle"`` (thesis eqs. 29-31) or ``"ellipse"``.
+            control_period_s: how often a new joint target is sent (zero-order hold), s.
+            max_cycles: episode length in cycles.
+            settle_s: standing time after reset before the first cycle, s.
+            fall_tilt_deg: tilt of the body's up axis that counts as a fall, degrees.
+            min_base_height_m: base height below which the robot has fallen, m.
+            margin_floor_m: stability margins below this are clipped before averaging, m.
+            latency_s: command latency (targets reach the servos this late), s.
+            servo_speed_limit_radps: limit on how fast targets may change, rad/s (None: no
+                limit beyond the servo model's own).
+            randomize: draw friction, masses, servo gains and latency (40-100 ms) anew
+                every episode.
+            render_mode: ``"rgb_array"`` or None.
+            render_width: frame width, pixels.
+            render_height: frame height, pixels.
+        """
+        self.render_mode = render_mode
+        if render_mode not in (None, "rgb_array"):
+            raise ConfigError(f"render_mode {render_mode!r} is not supported", "use 'rgb_array'")
+        unknown = [name for name in action_fields if name not in ACTION_RANGES]
+        if unknown or not action_fields or len(set(action_fields)) != len(action_fields):
+            raise ConfigError(
+                f"action_fields {tuple(action_fields)} is invalid",
+                f"choose distinct fields among {', '.join(ACTION_RANGES)}",
+            )
+        self.action_fields = tuple(action_fields)
+        self.target_speed_mps = float(target_speed_mps)
+        self.target_speed_range_mps = target_speed_range_mps
+        self.stability_ref_m = float(stability_ref_m)
+        self.velocity_weight = float(velocity_weight)
+        self.stability_weight = float(stability_weight)
+        self.fall_penalty = float(fall_penalty)
+        self.base_params = GaitParams(
+            xs_mm=xs_mm,
+            xg_mm=xg_mm,
+            ys_mm=ys_mm,
+            yg_mm=yg_mm,
+            zn_mm=zn_mm,
+            zm_mm=zm_mm,
+            beta=beta,
+            period_s=period_s,
+            gait=gait,
+            shape=shape,
+        )
+        self.control_period_s = float(control_period_s)
+        self.max_cycles = int(max_cycles)
+        self.settle_s = float(settle_s)
+        self.fall_tilt_deg = float(fall_tilt_deg)
+        self.min_base_height_m = float(min_base_height_m)
+        self.margin_floor_m = float(margin_floor_m)
+        self.latency_s = float(latency_s)
+        self.servo_speed_limit_radps = servo_speed_limit_radps
+        self.randomize = bool(randomize)
+        self.render_width = int(render_width)
+        self.render_height = int(render_height)
+
+        self.sim = sim.Simulation()
+        self.nominal_model = self.sim.model
+        self.model = self.nominal_model
+        self.data = mujoco.MjData(self.model)
+        self.dt = float(self.model.opt.timestep)
+
+        k = len(self.action_fields)
+        self._action_low = np.array([ACTION_RANGES[f][0] for f in self.action_fields])
+        self._action_high = np.array([ACTION_RANGES[f][1] for f in self.action_fields])
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(k,), dtype=np.float32)
+        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(8 + k,), dtype=np.float32)
+
+        self._renderer: Optional[mujoco.Renderer] = None
+        self._camera: Optional[mujoco.MjvCamera] = None
+        self.record_fps: float = 0.0  # > 0: step() also renders frames at this rate
+        self.frames: List[np.ndarray] = []
+        self.last_rollout: Optional[Dict[str, np.ndarray]] = None
+        self._reset_episode_state()
+
+    # ------------------------------------------------------------------------------------
+    # Action <-> parameters
+    # ------------------------------------------------------------------------------------
+    def action_to_params(self, action: np.ndarray) -> GaitParams:
+        """Map an action in [-1, 1]^k to gait parameters (clipped into the box first)."""
+        a = np.clip(np.asarray(action, dtype=float).reshape(-1), -1.0, 1.0)
+        values = self._action_low + (a + 1.0) * 0.5 * (self._action_high - self._action_low)
+        changes = {name: float(v) for name, v in zip(self.action_fields, values)}
+        if "zm_mm" in changes or "zn_mm" in changes:
+            zn = changes.get("zn_mm", self.base_params.zn_mm)
+            lowest = zn - PARAM_RANGES["zn_mm"][0]
+            changes["zm_mm"] = min(changes.get("zm_mm", self.base_params.zm_mm), lowest)
+        return self.base_params.replace(**changes)
+
+    def params_to_action(self, params: GaitParams) -> np.ndarray:
+        """Inverse of :meth:`action_to_params` (values outside the box are clipped)."""
+        values = np.array([getattr(params, f) for f in self.action_fields], dtype=float)
+        a = 2.0 * (values - self._action_low) / (self._action_high - self._action_low) - 1.0
+        return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+    # ------------------------------------------------------------------------------------
+    # Gymnasium API
+    # ------------------------------------------------------------------------------------
+    def _reset_episode_state(self) -> None:
+        self._cycle = 0
+        self._prev_action = np.zeros(len(self.action_fields), dtype=np.float32)
+        self._last_metrics: Optional[CycleMetrics] = None
+        self._pending_ctrl = np.zeros((0, self.model.nu))
+        self._latency_steps = int(round(self.latency_s / self.dt))
+        self.episode_randomization: Dict[str, Any] = {}
+
+    def reset(
+        self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None
+    ) -> Tuple[np.ndarray, Dict[str, Any]]:
+        """Stand the robot at ``home`` and return the first observation."""
+        super().reset(seed=seed)
+        options = options or {}
+        self._reset_episode_state()
+        if "target_speed_mps" in options:
+            self.target_speed = float(options["target_speed_mps"])
+        elif self.target_speed_range_mps is not None:
+            lo, hi = self.target_speed_range_mps
+            self.target_speed = float(self.np_random.uniform(lo, hi))
+        else:
+            self.target_speed = self.target_speed_mps
+        if self.randomize:
+            self.model = copy.deepcopy(self.nominal_model)
+            self.episode_randomization = sim.randomize_model(
+                self.model, self.nominal_model, self.np_random
+            )
+            self._latency_steps = int(round(self.episode_randomization["latency_s"] / self.dt))
+            self.data = mujoco.MjData(self.model)
+            self._renderer = None
+        self.sim.reset_home(self.model, self.data)
+        home = self.sim.home_ctrl
+        self._pending_ctrl = np.repeat(home[None], self._latency_steps, axis=0)
+        settle = np.repeat(home[None], max(1, int(round(self.settle_s / self.dt))), axis=0)
+        self._run(settle)
+        self.frames = []
+        info = {"target_speed_mps": self.target_speed, "randomization": self.episode_randomization}
+        return self._observation(), info
+
+    def step(self, action: np.ndarray):
+        """Run one gait cycle with the parameters the action chooses."""
+        params = self.action_to_params(action)
+        self._prev_action = np.clip(np.asarray(action, dtype=np.float32).reshape(-1), -1, 1)
+        return self.step_params(params)
+
+    def step_params(self, params: GaitParams):
+        """Run one gait cycle with explicit parameters (any valid set, not only the action box).
+
+        The evaluator uses this to replay a gait file; :meth:`step` maps an action to
+        parameters and calls it. Returns the same tuple as :meth:`step`.
+        """
+        ctrl, planned_contacts = self._cycle_ctrl(params)
+        result = self._run(ctrl)
+        self._cycle += 1
+        info: Dict[str, Any] = {
+            "params": params.to_dict(),
+            "target_speed_mps": self.target_speed,
+            "kinematic_speed_mps": params.kinematic_speed_mps,
+            "cycle": self._cycle,
+        }
+        if result["unstable"]:
+            info["termination_reason"] = result["unstable"]
+            terms = {"velocity": 0.0, "stability": 0.0, "fall": -self.fall_penalty}
+            info.update({f"reward_{k}": v for k, v in terms.items()})
+            info["fell"] = True
+            return self._observation(), float(sum(terms.values())), True, False, info
+        metrics = result["metrics"]
+        self._last_metrics = metrics
+        fell = metrics.tilt_max_deg > self.fall_tilt_deg or (
+            metrics.base_height_min_m < self.min_base_height_m
+        )
+        terms = self.reward_terms(metrics, fell)
+        reward = float(sum(terms.values()))
+        info.update({f"reward_{k}": v for k, v in terms.items()})
+        info.update(
+            {
+                "speed_mps": metrics.speed_mps,
+                "margin_mean_m": metrics.margin_mean_m,
+                "margin_min_m": metrics.margin_min_m,
+                "tilt_max_deg": metrics.tilt_max_deg,
+                "foot_slip_mm": metrics.foot_slip_mm,
+                "energy_j": metrics.energy_j,
+                "distance_m": metrics.distance_m,
+                "duration_s": metrics.duration_s,
+                "fell": fell,
+                "planned_contacts": planned_contacts,
+            }
+        )
+        if fell:
+            info["termination_reason"] = "fall"
+        truncated = self._cycle >= self.max_cycles and not fell
+        return self._observation(), reward, bool(fell), bool(truncated), info
+
+    def reward_terms(self, metrics: CycleMetrics, fell: bool) -> Dict[str, float]:
+        """The weighted reward terms of one cycle (thesis eqs. 32-34); reward = their sum."""
+        return {
+            "velocity": -self.velocity_weight * self._cost_velocity(metrics),
+            "stability": -self.stability_weight * self._cost_stability(metrics),
+            "fall": -self.fall_penalty * float(fell),
+        }
+
+    def _cost_velocity(self, metrics: CycleMetrics) -> float:
+        """δv² with δv = V_ref - V_average (thesis eq. 33), (m/s)²."""
+        return (self.target_speed - metrics.speed_mps) ** 2
+
+    def _cost_stability(self, metrics: CycleMetrics) -> float:
+        """δs² with δs = S_ref - S_average (thesis eq. 34), m²."""
+        return (self.stability_ref_m - metrics.margin_mean_m) ** 2
+
+    # ------------------------------------------------------------------------------------
+    # Simulation of one cycle
+    # ------------------------------------------------------------------------------------
+    def _cycle_ctrl(self, params: GaitParams) -> Tuple[np.ndarray, np.ndarray]:
+        """Joint targets of one cycle at every physics step (zero-order hold), (n, 12)."""
+        n = max(1, int(round(params.period_s / self.dt)))
+        t = np.arange(n) * self.dt
+        held = np.floor(t / self.control_period_s + 1e-9) * self.control_period_s
+        feet_mm, contacts = leg_frame_targets(params, held)
+        q, _ = joint_angles_all(leg_frame_to_body(feet_mm), return_mask=True)
+        q = np.clip(q, JOINT_LIMITS_RAD[:, 0], JOINT_LIMITS_RAD[:, 1])
+        ctrl = q.reshape(n, -1)
+        if self.servo_speed_limit_radps is not None:
+            start = self._pending_ctrl[-1] if len(self._pending_ctrl) else self.data.ctrl
+            ctrl = sim.rate_limit(ctrl, self.dt, self.servo_speed_limit_radps, start)
+        return ctrl, contacts
+
+    def _run(self, ctrl: np.ndarray) -> Dict[str, Any]:
+        """Roll out ``ctrl`` (after latency) from the current state; update the state."""
+        n = len(ctrl)
+        if self._latency_steps:
+            queue = np.concatenate([self._pending_ctrl, ctrl])
+            ctrl, self._pending_ctrl = queue[:n], queue[n:]
+        state0 = self.sim.get_state(self.model, self.data)
+        warnings_before = self.sim.warning_counts(self.data)
+        states, sensors = rollout.rollout(
+            self.model,
+            self.data,
+            initial_state=state0[None],
+            control=ctrl[None],
+            initial_warmstart=self.data.qacc_warmstart[None].copy(),
+        )
+        states, sensors = states[0], sensors[0]
+        self.sim.set_state(self.model, self.data, states[-1], ctrl[-1])
+        unstable = self.sim.instability(self.data, warnings_before, states)
+        self.last_rollout = {"state": states, "sensordata": sensors, "ctrl": ctrl}
+        if self.record_fps > 0:
+            self._record_frames(states)
+        metrics = None if unstable else self._metrics(state0, states, sensors)
+        return {"unstable": unstable, "metrics": metrics}
+
+    def _metrics(self, state0: np.ndarray, states: np.ndarray, sensors: np.ndarray) -> CycleMetrics:
+        s = self.sim.unpack(sensors)
+        duration = len(states) * self.dt
+        pos0 = self.sim.base_position(state0[None])[0]
+        pos = self.sim.base_position(states)
+        yaw0 = self.sim.yaw(state0[None])[0]
+        heading = np.array([math.cos(yaw0), math.sin(yaw0)])
+        disp = pos[-1, :2] - pos0[:2]
+        forward = float(disp @ heading)
+        lateral = float(disp @ np.array([-heading[1], heading[0]]))
+        margins = self.sim.stability_margins(s)
+        margins = np.maximum(margins, self.margin_floor_m)
+        up_z = np.clip(s["up_z"], -1.0, 1.0)
+        tilt = np.degrees(np.arccos(up_z))
+        roll, pitch = self.sim.roll_pitch(s["quat"][-1])
+        contact = s["contacts"]
+        feet = s["feet"][..., :2]
+        steps = np.linalg.norm(np.diff(feet, axis=0), axis=-1)
+        slip = float(np.sum(steps * (contact[1:] & contact[:-1])) / contact.shape[1]) * 1000
+        power = np.abs(s["actuator_force"] * s["joint_vel"]).sum(axis=-1)
+        return CycleMetrics(
+            speed_mps=forward / duration,
+            lateral_speed_mps=lateral / duration,
+            margin_mean_m=float(np.mean(margins)),
+            margin_min_m=float(np.min(margins)),
+            tilt_max_deg=float(np.max(tilt)),
+            roll_rad=roll,
+            pitch_rad=pitch,
+            gyro_rms_radps=tuple(float(v) for v in np.sqrt(np.mean(s["gyro"] ** 2, axis=0))),
+            base_height_min_m=float(np.min(pos[:, 2])),
+            foot_slip_mm=slip,
+            energy_j=float(np.sum(power) * self.dt),
+            distance_m=forward,
+            duration_s=duration,
+        )
+
+    def _observation(self) -> np.ndarray:
+        m = self._last_metrics
+        if m is None:
+            roll, pitch = self.sim.roll_pitch(self.data.qpos[3:7])
+            measured = [0.0, 0.0, roll, pitch, 0.0, 0.0, 0.0]
+        else:
+            measured = [m.speed_mps, m.margin_mean_m, m.roll_rad, m.pitch_rad, *m.gyro_rms_radps]
+        scales = [SPEED_SCALE_MPS, MARGIN_SCALE_M, ANGLE_SCALE_RAD, ANGLE_SCALE_RAD] + [
+            RATE_SCALE_RADPS
+        ] * 3
+        obs = np.concatenate(
+            [
+                [self.target_speed / SPEED_SCALE_MPS],
+                np.asarray(measured) / np.asarray(scales),
+                self._prev_action,
+            ]
+        )
+        obs = np.nan_to_num(obs, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND)
+        return np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
+
+    # ------------------------------------------------------------------------------------
+    # Rendering
+    # ------------------------------------------------------------------------------------
+    def _ensure_renderer(self) -> mujoco.Renderer:
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, self.render_height, self.render_width)
+            self._camera = self.sim.tracking_camera(self.model)
+        return self._renderer
+
+    def render(self) -> Optional[np.ndarray]:
+        """An RGB frame of the current state (camera following the robot), or None."""
+        if self.render_mode != "rgb_array":
+            return None
+        renderer = self._ensure_renderer()
+        renderer.update_scene(self.data, camera=self._camera)
+        return renderer.render().copy()
+
+    def _record_frames(self, states: np.ndarray) -> None:
+        renderer = self._ensure_renderer()
+        scratch = mujoco.MjData(self.model)
+        stride = max(1, int(round(1.0 / (self.record_fps * self.dt))))
+        for state in states[::stride]:
+            self.sim.set_state(self.model, scratch, state, None)
+            renderer.update_scene(scratch, camera=self._camera)
+            self.frames.append(renderer.render().copy())
+
+    def close(self) -> None:
+        """Free the renderer."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,208 @@
+"""The thin simulation layer the env and the evaluator stand on.
+
+Loads the DOGZILLA scene, adds the measurement sensors the cost needs (centre of mass,
+foot positions and touch, body axes, actuator power) through ``MjSpec`` so the robot model
+itself stays what the real robot has, and offers the vectorised measurements over a whole
+rollout: stability margin, tilt, slip, energy.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Dict, Optional, Tuple
+
+import mujoco
+import numpy as np
+
+from dogzilla_gait.envs import constants as C
+from dogzilla_gait.envs import model as model_lib
+from dogzilla_gait.policies.gait_theory import static_stability_margin
+
+STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+# Warnings that mean the physics can no longer be trusted (MuJoCo may silently reset the
+# state on a bad acceleration unless these counters are checked).
+_FATAL_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADCTRL,
+    mujoco.mjtWarning.mjWARN_CONTACTFULL,
+    mujoco.mjtWarning.mjWARN_CNSTRFULL,
+    mujoco.mjtWarning.mjWARN_INERTIA,
+)
+
+
+def _add_measurement_sensors(spec: mujoco.MjSpec) -> None:
+    """Sensors for evaluation only: the real robot has none of these."""
+    obj = mujoco.mjtObj
+    sensor = mujoco.mjtSensor
+    spec.add_sensor(
+        name="env_com", type=sensor.mjSENS_SUBTREECOM, objtype=obj.mjOBJ_BODY, objname=C.ROOT_BODY
+    )
+    spec.add_sensor(
+        name="env_base_zaxis",
+        type=sensor.mjSENS_FRAMEZAXIS,
+        objtype=obj.mjOBJ_XBODY,  # the body frame (mjOBJ_BODY would be its inertia frame)
+        objname=C.ROOT_BODY,
+    )
+    for site_name in C.FOOT_SITES:
+        spec.add_sensor(
+            name=f"env_{site_name}_pos",
+            type=sensor.mjSENS_FRAMEPOS,
+            objtype=obj.mjOBJ_SITE,
+            objname=site_name,
+        )
+    for actuator in C.ACTUATOR_NAMES:
+        spec.add_sensor(
+            name=f"env_{actuator}_force",
+            type=sensor.mjSENS_ACTUATORFRC,
+            objtype=obj.mjOBJ_ACTUATOR,
+            objname=actuator,
+        )
+
+
+class Simulation:
+    """The scene with measurement sensors, and vectorised measurements over rollouts."""
+
+    def __init__(self) -> None:
+        spec = model_lib.load_spec()
+        _add_measurement_sensors(spec)
+        self.model = spec.compile()
+        self.base_body_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, C.ROOT_BODY)
+        self.home_key_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, C.HOME_KEYFRAME)
+        self.home_ctrl = self.model.key_ctrl[self.home_key_id].copy()
+        self.state_size = mujoco.mj_stateSize(self.model, STATE_SPEC)
+        self.qpos_offset = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_TIME)
+        self._slices = self._sensor_slices()
+        self.total_mass_kg = float(self.model.body_subtreemass[self.base_body_id])
+
+    def _sensor_slices(self) -> Dict[str, Any]:
+        m = self.model
+
+        def sl(name: str) -> slice:
+            i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, name)
+            if i < 0:
+                raise KeyError(f"sensor {name} missing from the model")
+            adr, dim = int(m.sensor_adr[i]), int(m.sensor_dim[i])
+            return slice(adr, adr + dim)
+
+        def cat(names) -> np.ndarray:
+            return np.concatenate([np.arange(sl(n).start, sl(n).stop) for n in names])
+
+        return {
+            "com": sl("env_com"),
+            "quat": sl(C.IMU_QUAT_SENSOR),
+            "zaxis": sl("env_base_zaxis"),
+            "gyro": sl(C.GYRO_SENSOR),
+            "feet": cat([f"env_{s}_pos" for s in C.FOOT_SITES]),
+            "contacts": cat(C.FOOT_CONTACT_SENSORS),
+            "force": cat([f"env_{a}_force" for a in C.ACTUATOR_NAMES]),
+            "vel": cat(C.JOINT_VEL_SENSORS),
+        }
+
+    # --- state -------------------------------------------------------------------------
+    def reset_home(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        """Reset to the ``home`` keyframe (standing, ctrl at the home angles)."""
+        mujoco.mj_resetDataKeyframe(model, data, self.home_key_id)
+        mujoco.mj_forward(model, data)
+
+    def get_state(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+        """The full physics state vector (what ``mujoco.rollout`` starts from)."""
+        state = np.empty(self.state_size)
+        mujoco.mj_getState(model, data, state, STATE_SPEC)
+        return state
+
+    def set_state(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        state: np.ndarray,
+        ctrl: Optional[np.ndarray],
+    ) -> None:
+        """Load a state vector (and the ctrl in force) into ``data`` and recompute."""
+        mujoco.mj_setState(model, data, state, STATE_SPEC)
+        if ctrl is not None:
+            data.ctrl[:] = ctrl
+        mujoco.mj_forward(model, data)
+
+    @staticmethod
+    def warning_counts(data: mujoco.MjData) -> np.ndarray:
+        """Counters of the fatal MuJoCo warnings."""
+        return np.array([data.warning[int(w)].number for w in _FATAL_WARNINGS])
+
+    def instability(
+        self, data: mujoco.MjData, counts_before: np.ndarray, states: np.ndarray
+    ) -> Optional[str]:
+        """Why a rollout cannot be trusted (NaN, MuJoCo warning), or None."""
+        if not np.all(np.isfinite(states)):
+            return "nan_state"
+        grown = self.warning_counts(data) - counts_before
+        for warning, count in zip(_FATAL_WARNINGS, grown):
+            if count > 0:
+                return f"mujoco_warning:{warning.name}"
+        return None
+
+    # --- measurements over a rollout (vectorised over steps) --------------------------
+    def base_position(self, states: np.ndarray) -> np.ndarray:
+        """Base position (m, world), ``(n, 3)``, from state vectors."""
+        return states[:, self.qpos_offset : self.qpos_offset + 3]
+
+    def yaw(self, states: np.ndarray) -> np.ndarray:
+        """Heading of the base (rad) from the free joint's quaternion."""
+        q = states[:, self.qpos_offset + 3 : self.qpos_offset + 7]
+        w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+        return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+    @staticmethod
+    def roll_pitch(quat: np.ndarray) -> Tuple[float, float]:
+        """Roll and pitch (rad) of a (w, x, y, z) quaternion, as the IMU reports them."""
+        w, x, y, z = (float(v) for v in quat)
+        roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+        pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+        return roll, pitch
+
+    def unpack(self, sensors: np.ndarray) -> Dict[str, np.ndarray]:
+        """Split a ``(n, nsensordata)`` rollout into named arrays."""
+        s = self._slices
+        n = len(sensors)
+        return {
+            "com": sensors[:, s["com"]],
+            "quat": sensors[:, s["quat"]],
+            "up_z": sensors[:, s["zaxis"]][:, 2],
+            "gyro": sensors[:, s["gyro"]],
+            "feet": sensors[:, s["feet"]].reshape(n, -1, 3),
+            "contacts": sensors[:, s["contacts"]] > 0,
+            "actuator_force": sensors[:, s["force"]],
+            "joint_vel": sensors[:, s["vel"]],
+        }
+
+    @staticmethod
+    def stability_margins(s: Dict[str, np.ndarray]) -> np.ndarray:
+        """Static stability margin (m) at every step from COM and the feet in contact."""
+        return static_stability_margin(s["com"][:, :2], s["feet"][..., :2], s["contacts"])
+
+    def tracking_camera(self, model: mujoco.MjModel) -> mujoco.MjvCamera:
+        """A camera that follows the base from the front-left."""
+        cam = mujoco.MjvCamera()
+        cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+        cam.trackbodyid = self.base_body_id
+        cam.distance = 0.6
+        cam.azimuth = 135.0
+        cam.elevation = -20.0
+        return cam
+
+
+def randomize_model(
+    model: mujoco.MjModel,
+    nominal: mujoco.MjModel,
+    rng: np.random.Generator,
+    options: Optional[model_lib.SimOptions] = None,
+) -> Dict[str, Any]:
+    """Draw friction, masses, servo gains and latency for one episode into ``model``."""
+    opts = options if options is not None else model_lib.SimOptions(randomize=True)
+    return model_lib.randomize(model, rng, opts, nominal=nominal)
+
+
+def rate_limit(ctrl: np.ndarray, dt: float, max_speed: float, start: np.ndarray) -> np.ndarray:
+    """Limit how fast targets change (rad/s) starting from ``start``."""
+    return model_lib.rate_limit_ctrl(ctrl, dt, max_speed, start)

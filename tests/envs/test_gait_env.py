@@ -1,0 +1,159 @@
+"""Contract tests of DogzillaGait-v0 (Gymnasium's and SB3's checkers, seeding, reward sum)."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+
+import dogzilla_gait  # noqa: F401  (registers the env)
+from dogzilla_gait.envs.gait_env import ACTION_RANGES, REWARD_TERMS, DogzillaGaitEnv
+from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams
+from dogzilla_gait.policies.gait_file import load_gait_file
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = DogzillaGaitEnv(max_cycles=3)
+    yield e
+    e.close()
+
+
+def test_registered_with_gymnasium():
+    e = gym.make("DogzillaGait-v0", max_cycles=2)
+    obs, _ = e.reset(seed=1)
+    assert e.observation_space.contains(obs)
+    e.close()
+
+
+def test_gymnasium_check_env():
+    from gymnasium.utils.env_checker import check_env
+
+    e = DogzillaGaitEnv(max_cycles=2, period_s=0.4)
+    check_env(e, skip_render_check=True)
+    e.close()
+
+
+def test_sb3_check_env():
+    from stable_baselines3.common.env_checker import check_env
+
+    e = DogzillaGaitEnv(max_cycles=2, period_s=0.4)
+    check_env(e, warn=True)
+    e.close()
+
+
+def test_action_ranges_inside_vendor_limits():
+    for name, (lo, hi) in ACTION_RANGES.items():
+        plo, phi, _ = PARAM_RANGES[name]
+        assert plo <= lo < hi <= phi, name
+
+
+def test_action_mapping_endpoints(env):
+    low = env.action_to_params(-np.ones(4))
+    high = env.action_to_params(np.ones(4))
+    assert (low.xs_mm, low.xg_mm, low.zm_mm, low.beta) == (-35.0, -5.0, 5.0, 0.5)
+    assert (high.xs_mm, high.xg_mm, high.zm_mm, high.beta) == (5.0, 35.0, 30.0, 0.9)
+    mid = env.action_to_params(np.zeros(4))
+    assert mid.xs_mm == pytest.approx(-15.0) and mid.beta == pytest.approx(0.7)
+
+
+def test_same_seed_same_trajectory():
+    def run(seed):
+        e = DogzillaGaitEnv(max_cycles=3, randomize=True)
+        obs, _ = e.reset(seed=seed)
+        out = [obs]
+        for a in ([0.2, 0.3, 0.0, 0.5], [0.0, 0.5, -0.2, 0.4]):
+            obs, r, *_ = e.step(np.array(a, dtype=np.float32))
+            out.append(np.append(obs, r))
+        e.close()
+        return np.concatenate(out)
+
+    first, again, other = run(7), run(7), run(8)
+    np.testing.assert_array_equal(first, again)
+    assert not np.array_equal(first, other)
+
+
+def test_reward_is_sum_of_named_terms(env):
+    env.reset(seed=0)
+    for a in ([0.0, 0.0, 0.0, 0.0], [0.5, 0.8, 0.2, -0.5]):
+        _, reward, _, _, info = env.step(np.array(a, dtype=np.float32))
+        terms = [info[f"reward_{name}"] for name in REWARD_TERMS]
+        assert reward == pytest.approx(sum(terms), abs=1e-12)
+        # eqs. 32-34 from the measured averages, recomputed here
+        dv = info["target_speed_mps"] - info["speed_mps"]
+        ds = env.stability_ref_m - info["margin_mean_m"]
+        assert info["reward_velocity"] == pytest.approx(-env.velocity_weight * dv * dv)
+        assert info["reward_stability"] == pytest.approx(-env.stability_weight * ds * ds)
+
+
+def test_push_over_terminates_with_fall():
+    e = DogzillaGaitEnv(max_cycles=5)
+    e.reset(seed=0)
+    e.data.qvel[3] = 40.0  # a hard roll kick topples the robot
+    _, reward, terminated, truncated, info = e.step(np.zeros(4, dtype=np.float32))
+    assert terminated and not truncated
+    assert info["termination_reason"] == "fall"
+    assert info["reward_fall"] == -e.fall_penalty
+    e.close()
+
+
+def test_instability_ends_cleanly_with_reason():
+    e = DogzillaGaitEnv(max_cycles=5)
+    e.reset(seed=0)
+    e.data.qvel[:] = 1e12  # MuJoCo flags this and would silently reset the state
+    mujoco.mj_forward(e.model, e.data)
+    obs, reward, terminated, _, info = e.step(np.zeros(4, dtype=np.float32))
+    assert terminated
+    assert info["termination_reason"].startswith(("mujoco_warning", "nan_state"))
+    assert np.all(np.isfinite(obs)) and math.isfinite(reward)
+    e.close()
+
+
+def test_truncates_after_max_cycles():
+    e = DogzillaGaitEnv(max_cycles=2, period_s=0.4)
+    e.reset(seed=0)
+    _, _, term1, trunc1, _ = e.step(np.zeros(4, dtype=np.float32))
+    _, _, term2, trunc2, _ = e.step(np.zeros(4, dtype=np.float32))
+    assert not trunc1 and trunc2 and not (term1 or term2)
+    e.close()
+
+
+def test_thesis_baseline_walks_forward_without_falling():
+    gait = load_gait_file("configs/gaits/thesis.json")
+    e = DogzillaGaitEnv(max_cycles=10, control_period_s=gait.sample_period_s)
+    e.reset(seed=0)
+    speeds = []
+    for _ in range(10):
+        _, _, terminated, _, info = e.step_params(gait.params)
+        assert not terminated, info.get("termination_reason")
+        speeds.append(info["speed_mps"])
+    e.close()
+    assert np.mean(speeds[1:]) > 0.0
+    # the body cannot outrun what the feet command (eq. 13 stride over period) by much
+    assert np.mean(speeds[1:]) < 1.5 * gait.params.kinematic_speed_mps + 0.01
+
+
+def test_observation_finite_and_in_space(env):
+    obs, _ = env.reset(seed=3)
+    assert env.observation_space.contains(obs)
+    obs, *_ = env.step(env.action_space.sample())
+    assert env.observation_space.contains(obs) and np.all(np.isfinite(obs))
+
+
+def test_step_params_accepts_any_valid_gait(env):
+    env.reset(seed=0)
+    params = GaitParams(xs_mm=-10, xg_mm=10, zm_mm=10, beta=0.8, period_s=0.5)
+    _, _, _, _, info = env.step_params(params)
+    assert info["params"]["xs_mm"] == -10
+    assert info["kinematic_speed_mps"] == pytest.approx(0.020 / 0.8 / 0.5)
+
+
+def test_render_rgb_array():
+    e = DogzillaGaitEnv(max_cycles=1, render_mode="rgb_array", render_width=64, render_height=48)
+    e.reset(seed=0)
+    frame = e.render()
+    assert frame.shape == (48, 64, 3) and frame.dtype == np.uint8 and frame.std() > 1.0
+    e.close()
