@@ -1,0 +1,377 @@
+"""Loading the DOGZILLA S1 MuJoCo model, and the sim-to-real layer the env applies to it.
+
+The model (``assets/dogzilla/``) is described in its README: geometry from
+:mod:`dogzilla_gait.policies.kinematics`, masses from the Yahboom URDF plus the measured
+total of 0.875 kg, and twelve position servos with a 0.44 N·m torque limit whose speed
+limit (≈10.5 rad/s) comes from back-EMF damping.
+
+What the real robot adds on top of the physics lives here as pure array functions that the
+env applies to a precomputed ctrl trajectory of shape ``(n_steps, 12)`` (one row per
+physics step, actuator order of :mod:`dogzilla_gait.envs.constants`):
+
+- :func:`delay_ctrl`: command latency (serial link, STM32, servo bus);
+- :func:`rate_limit_ctrl`: a slew limit on the commanded angle;
+- :func:`randomize`: domain randomisation of foot friction, masses and servo gains.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any, Dict, Optional, Tuple, Union
+
+import mujoco
+import numpy as np
+
+from dogzilla_gait.envs import constants as consts
+from dogzilla_gait.errors import ArtifactError, ConfigError
+
+ASSET_DIR = Path(__file__).resolve().parent / "assets" / "dogzilla"
+ROBOT_XML = ASSET_DIR / "dogzilla.xml"
+SCENE_XML = ASSET_DIR / "scene.xml"
+
+PathLike = Union[str, Path]
+Range = Tuple[float, float]
+
+
+# ---------------------------------------------------------------------------------------
+# Loading
+# ---------------------------------------------------------------------------------------
+def load_spec(xml_path: Optional[PathLike] = None) -> mujoco.MjSpec:
+    """Parse an MJCF file (the scene by default) into an editable :class:`mujoco.MjSpec`.
+
+    Raises:
+        ArtifactError: the file is missing or does not parse.
+    """
+    path = Path(xml_path) if xml_path is not None else SCENE_XML
+    if not path.is_file():
+        raise ArtifactError(f"MuJoCo model {path} not found", "reinstall dogzilla-gait[sim]")
+    try:
+        return mujoco.MjSpec.from_file(str(path))
+    except ValueError as exc:  # MuJoCo reports parse errors as ValueError
+        raise ArtifactError(f"cannot parse {path}: {exc}", "fix the XML") from exc
+
+
+def load_model(xml_path: Optional[PathLike] = None) -> mujoco.MjModel:
+    """Compile the scene (robot on a floor) or another MJCF file into an MjModel.
+
+    Raises:
+        ArtifactError: the file is missing or does not compile.
+    """
+    path = Path(xml_path) if xml_path is not None else SCENE_XML
+    if not path.is_file():
+        raise ArtifactError(f"MuJoCo model {path} not found", "reinstall dogzilla-gait[sim]")
+    try:
+        return mujoco.MjModel.from_xml_path(str(path))
+    except ValueError as exc:
+        raise ArtifactError(f"cannot compile {path}: {exc}", "fix the XML") from exc
+
+
+def load_fixed_base_model(
+    base_height_m: float = 0.3, xml_path: Optional[PathLike] = None
+) -> mujoco.MjModel:
+    """The same robot with its free joint removed: the base is fixed in the air.
+
+    For servo bench tests (step responses with the legs hanging free). Compiled from the
+    same XML through MjSpec, so servos, masses and ranges are the ones of the free robot.
+    Keyframes keep only their joint part (``qpos[7:]`` of the free robot).
+
+    Args:
+        base_height_m: height of the base frame above the floor (m); 0.3 m keeps the
+            legs clear of it in every pose.
+        xml_path: MJCF file, the scene by default.
+    """
+    spec = load_spec(xml_path)
+    spec.delete(spec.joint(consts.ROOT_JOINT))
+    spec.body(consts.ROOT_BODY).pos = [0.0, 0.0, base_height_m]
+    for key in spec.keys:
+        qpos = list(key.qpos)
+        if qpos:
+            key.qpos = qpos[7:]
+        qvel = list(key.qvel)
+        if qvel:
+            key.qvel = qvel[6:]
+    return spec.compile()
+
+
+def home_key_id(model: mujoco.MjModel) -> int:
+    """Id of the ``home`` keyframe.
+
+    Raises:
+        ArtifactError: the model has no such keyframe.
+    """
+    key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, consts.HOME_KEYFRAME)
+    if key < 0:
+        raise ArtifactError(
+            f"the MuJoCo model has no {consts.HOME_KEYFRAME!r} keyframe",
+            "use the packaged scene.xml",
+        )
+    return key
+
+
+def home_ctrl(model: mujoco.MjModel) -> np.ndarray:
+    """Servo targets of the ``home`` stance (rad, (12,), actuator order); a copy."""
+    return model.key_ctrl[home_key_id(model)].copy()
+
+
+def reset_to_home(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    """Reset ``data`` to the ``home`` keyframe (standing, feet touching) and run forward."""
+    mujoco.mj_resetDataKeyframe(model, data, home_key_id(model))
+    mujoco.mj_forward(model, data)
+
+
+def check_simulation(data: mujoco.MjData) -> Optional[str]:
+    """Why the simulation can no longer be trusted, or None if it is healthy.
+
+    Looks at MuJoCo's warning counters (``data.warning``: bad qpos/qvel/qacc/ctrl,
+    contact or constraint buffers full, singular inertia) and for non-finite ``qpos`` or
+    ``qvel``. The env ends the episode (truncation) when this returns a reason.
+    """
+    for i in range(int(mujoco.mjtWarning.mjNWARNING)):
+        count = int(data.warning[i].number)
+        if count:
+            name = mujoco.mjtWarning(i).name
+            return (
+                f"MuJoCo warning {name} ({count}x, info {int(data.warning[i].lastinfo)}) "
+                f"at t = {data.time:.3f} s"
+            )
+    for field in ("qpos", "qvel"):
+        values = getattr(data, field)
+        if not np.all(np.isfinite(values)):
+            bad = int(np.flatnonzero(~np.isfinite(values))[0])
+            return f"non-finite {field}[{bad}] at t = {data.time:.3f} s"
+    return None
+
+
+# ---------------------------------------------------------------------------------------
+# Sim-to-real options
+# ---------------------------------------------------------------------------------------
+_RANGE_FIELDS = (
+    "foot_friction_range",
+    "mass_scale_range",
+    "kp_scale_range",
+    "kv_scale_range",
+    "latency_range_s",
+)
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    """Sim-to-real options: command latency, servo speed limit, domain randomisation.
+
+    Without ``randomize`` the env uses the model's nominal values and ``latency_s``; with
+    it, :func:`randomize` draws a new world per episode from the ranges below (uniform).
+    Sources: ``/work/shared/reference/dogzilla-s1.md`` and the model README.
+
+    Attributes:
+        latency_s: nominal command latency (s). Bench fit on an XGO-Lite2 servo: 39.9 ms.
+        servo_speed_limit_rad_s: slew limit on the commanded angles (rad/s), applied by
+            :func:`rate_limit_ctrl`; ``math.inf`` disables it. Servo datasheet: 0.1 s/60°.
+        randomize: draw friction, masses, servo gains and latency per episode.
+        foot_friction_range: sliding friction coefficient of the rubber feet.
+        mass_scale_range: factor on every body's mass and inertia (one draw per body).
+        kp_scale_range: factor on each servo's position gain kp (one draw per servo).
+        kv_scale_range: factor on each servo's velocity gain kv (one draw per servo).
+        latency_range_s: command latency (s); 33-77 ms measured onset, 40-100 ms quoted.
+        seed: seed of :meth:`make_rng` (None draws one from the OS).
+    """
+
+    latency_s: float = 0.040
+    servo_speed_limit_rad_s: float = 10.5
+    randomize: bool = False
+    foot_friction_range: Range = (0.6, 1.2)
+    mass_scale_range: Range = (0.9, 1.1)
+    kp_scale_range: Range = (0.8, 1.2)
+    kv_scale_range: Range = (0.8, 1.2)
+    latency_range_s: Range = (0.020, 0.080)
+    seed: Optional[int] = None
+
+    def __post_init__(self) -> None:
+        for name in _RANGE_FIELDS:
+            value = getattr(self, name)
+            try:
+                low, high = (float(v) for v in value)
+            except (TypeError, ValueError):
+                raise ConfigError(
+                    f"SimOptions.{name} must be a pair (low, high), got {value!r}",
+                    f"write {name}: [low, high]",
+                ) from None
+            if not (0.0 <= low <= high) or not math.isfinite(high):
+                raise ConfigError(
+                    f"SimOptions.{name} = ({low}, {high}) is not a range 0 <= low <= high",
+                    f"give {name} as [low, high] with 0 <= low <= high",
+                )
+            object.__setattr__(self, name, (low, high))  # YAML lists become tuples
+        if self.foot_friction_range[0] <= 0.0 or self.mass_scale_range[0] <= 0.0:
+            raise ConfigError(
+                "SimOptions friction and mass ranges must be strictly positive",
+                "raise the low end of foot_friction_range / mass_scale_range above 0",
+            )
+        if not (self.latency_s >= 0.0 and math.isfinite(self.latency_s)):
+            raise ConfigError(f"SimOptions.latency_s = {self.latency_s} must be >= 0", "fix it")
+        if not self.servo_speed_limit_rad_s > 0.0:
+            raise ConfigError(
+                f"SimOptions.servo_speed_limit_rad_s = {self.servo_speed_limit_rad_s} must be > 0",
+                "give a positive speed, or .inf to disable the limit",
+            )
+
+    @classmethod
+    def field_names(cls) -> Tuple[str, ...]:
+        """Names of all options (for config loaders that reject unknown keys)."""
+        return tuple(f.name for f in fields(cls))
+
+    def latency_steps(self, timestep_s: float) -> int:
+        """Nominal latency in whole physics steps of ``timestep_s``."""
+        return int(round(self.latency_s / timestep_s))
+
+    def make_rng(self) -> np.random.Generator:
+        """A generator seeded with :attr:`seed`."""
+        return np.random.default_rng(self.seed)
+
+
+def randomize(
+    model: mujoco.MjModel,
+    rng: np.random.Generator,
+    options: SimOptions,
+    nominal: Optional[mujoco.MjModel] = None,
+) -> Dict[str, Any]:
+    """Draw a randomised world and write it into ``model`` in place.
+
+    Changes foot friction, every body's mass and inertia, and each servo's kp and kv
+    (MuJoCo position actuator: ``force = kp·(ctrl − q) − kv·q̇``, so ``gainprm[0] = kp``,
+    ``biasprm[1] = −kp``, ``biasprm[2] = −kv``), then refreshes the derived constants
+    with ``mj_setConst``. Draws happen in a fixed order, so the same generator state gives
+    the same world. Latency is drawn here too but applied by :func:`delay_ctrl`.
+
+    Args:
+        model: the model to change (a copy of the nominal one, e.g. ``copy.copy(nominal)``).
+        rng: the generator (e.g. ``options.make_rng()`` once per env).
+        options: the ranges.
+        nominal: where the nominal values are read from; by default ``model`` itself, in
+            which case calling this twice on the same model compounds the factors. Pass the
+            nominal model to re-randomise one working copy every episode.
+
+    Returns:
+        What was drawn (plain values, ready for ``info`` or a log):
+        ``foot_friction`` (4,) sliding friction per foot, LEGS order;
+        ``mass_scale`` (nbody,) factor on each body's mass and inertia (1 for the world);
+        ``kp`` (12,) position gain per servo, N·m/rad, actuator order;
+        ``kv`` (12,) velocity gain per servo, N·m·s/rad;
+        ``latency_s`` command latency, s; ``latency_steps`` the same in physics steps
+        (rounded), for :func:`delay_ctrl`.
+    """
+    ids = consts.lookup_ids(model)
+    base = nominal if nominal is not None else model
+    nominal_mass = base.body_mass.copy()
+    nominal_inertia = base.body_inertia.copy()
+    nominal_kp = base.actuator_gainprm[ids.actuators, 0].copy()
+    nominal_kv = -base.actuator_biasprm[ids.actuators, 2]
+
+    friction = rng.uniform(*options.foot_friction_range, size=consts.NUM_LEGS)
+    mass_scale = np.ones(model.nbody)
+    mass_scale[1:] = rng.uniform(*options.mass_scale_range, size=model.nbody - 1)
+    kp = nominal_kp * rng.uniform(*options.kp_scale_range, size=consts.NUM_ACTUATORS)
+    kv = nominal_kv * rng.uniform(*options.kv_scale_range, size=consts.NUM_ACTUATORS)
+    latency_s = float(rng.uniform(*options.latency_range_s))
+
+    model.geom_friction[ids.foot_geoms, 0] = friction
+    model.body_mass[:] = nominal_mass * mass_scale
+    model.body_inertia[:] = nominal_inertia * mass_scale[:, None]
+    model.actuator_gainprm[ids.actuators, 0] = kp
+    model.actuator_biasprm[ids.actuators, 1] = -kp
+    model.actuator_biasprm[ids.actuators, 2] = -kv
+    mujoco.mj_setConst(model, mujoco.MjData(model))
+    return {
+        "foot_friction": friction,
+        "mass_scale": mass_scale,
+        "kp": kp,
+        "kv": kv,
+        "latency_s": latency_s,
+        "latency_steps": int(round(latency_s / model.opt.timestep)),
+    }
+
+
+# ---------------------------------------------------------------------------------------
+# Command pipeline: pure functions on (n_steps, n_actuators) ctrl trajectories
+# ---------------------------------------------------------------------------------------
+def _check_ctrl(ctrl: np.ndarray, initial: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    ctrl = np.asarray(ctrl, dtype=float)
+    if ctrl.ndim != 2:
+        raise ValueError(f"ctrl must have shape (n_steps, n_actuators), got {ctrl.shape}")
+    initial = np.broadcast_to(np.asarray(initial, dtype=float), ctrl.shape[1:])
+    return ctrl, initial
+
+
+def delay_ctrl(ctrl: np.ndarray, steps: Union[int, np.ndarray], initial: np.ndarray) -> np.ndarray:
+    """Delay a ctrl trajectory by a whole number of physics steps.
+
+    ``out[t] = ctrl[t − steps]``, and ``initial`` (the command in force before the
+    trajectory starts, e.g. the home pose) while ``t < steps``.
+
+    Args:
+        ctrl: commands, shape ``(n_steps, n_actuators)``, one row per physics step.
+        steps: latency in steps, one for all actuators or one per actuator ``(n_actuators,)``.
+        initial: command before the trajectory, ``(n_actuators,)`` or a scalar.
+
+    Returns:
+        The delayed trajectory, a new array of the same shape.
+    """
+    ctrl, initial = _check_ctrl(ctrl, initial)
+    n_steps, n_act = ctrl.shape
+    lag = np.broadcast_to(np.asarray(steps), (n_act,))
+    if not np.issubdtype(lag.dtype, np.integer) or np.any(lag < 0):
+        raise ValueError(f"steps must be non-negative integers, got {steps!r}")
+    source = np.arange(n_steps)[:, None] - lag[None, :]  # row each output reads
+    delayed = ctrl[np.maximum(source, 0), np.arange(n_act)[None, :]]
+    return np.where(source >= 0, delayed, initial[None, :])
+
+
+def rate_limit_ctrl(
+    ctrl: np.ndarray,
+    dt: float,
+    max_speed: Union[float, np.ndarray],
+    initial: np.ndarray,
+) -> np.ndarray:
+    """Limit how fast the commanded angles move (a slew-rate limiter).
+
+    ``out[t] = out[t−1] + clip(ctrl[t] − out[t−1], −max_speed·dt, +max_speed·dt)`` with
+    ``out[−1] = initial``. Rows where the command moves slowly enough pass unchanged.
+
+    The limiter is a nonlinear recursion with no cumulative closed form, so it loops over
+    time steps, once, with 12-wide numpy rows; and only over the stretches where the
+    limit is active: from a step the input itself exceeds the limit until the output has
+    caught up with the input. Smooth trajectories cost one vectorised pass.
+
+    Args:
+        ctrl: commands (rad), shape ``(n_steps, n_actuators)``, one row every ``dt``.
+        dt: time between rows (s).
+        max_speed: limit (rad/s), scalar or ``(n_actuators,)``; ``inf`` disables it.
+        initial: command before the trajectory (rad), ``(n_actuators,)`` or a scalar.
+
+    Returns:
+        The limited trajectory, a new array of the same shape.
+    """
+    ctrl, initial = _check_ctrl(ctrl, initial)
+    n_steps, n_act = ctrl.shape
+    max_step = np.broadcast_to(np.asarray(max_speed, dtype=float) * dt, (n_act,))
+    if np.any(max_step <= 0):
+        raise ValueError(f"max_speed * dt must be > 0, got {max_speed!r} * {dt!r}")
+    out = ctrl.copy()
+    jumps = np.abs(np.diff(ctrl, axis=0, prepend=initial[None, :]))
+    too_fast = np.flatnonzero(np.any(jumps > max_step, axis=1))
+    t = 0
+    for start in too_fast.tolist():
+        if start < t:  # still inside the stretch handled below
+            continue
+        prev = out[start - 1] if start > 0 else initial
+        t = start
+        while t < n_steps:
+            gap = ctrl[t] - prev
+            # Where the target is within reach take it exactly, so catching up is exact.
+            prev = np.where(np.abs(gap) <= max_step, ctrl[t], prev + np.sign(gap) * max_step)
+            out[t] = prev
+            t += 1
+            if np.array_equal(prev, ctrl[t - 1]):
+                break
+    return out
