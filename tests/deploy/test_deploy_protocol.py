@@ -1,0 +1,284 @@
+"""Wire protocol: vendor byte vectors, hand-computed conversions, parser properties."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from dogzilla_gait.deploy import protocol as P
+from dogzilla_gait.deploy.protocol import Frame, FrameParser
+
+HEX = bytes.fromhex
+
+
+# --- vendor vectors ------------------------------------------------------------------------
+def test_read_request_of_twelve_motor_angles_matches_the_vendor_document():
+    assert P.encode_read(0x50, 12) == HEX("55 00 09 02 50 0C 98 00 AA")
+
+
+def test_reply_with_all_angles_0x80_matches_the_vendor_document():
+    reply = HEX("55 00 14 12 50" + " 80" * 12 + " 89 00 AA")
+    assert P.encode_reply(0x50, b"\x80" * 12) == reply
+    assert FrameParser().feed(reply) == [Frame(0x12, 0x50, b"\x80" * 12)]
+
+
+def test_battery_read_request_matches_the_vendor_library():
+    # DOGZILLALib __read(0x01, 1): 255 - (9 + 2 + 1 + 1) = 0xF2
+    assert P.encode_read(P.BATTERY, 1) == HEX("55 00 09 02 01 01 F2 00 AA")
+
+
+def test_write_frames_in_both_write_modes():
+    # stand: LEN 9, CHK = 255 - (9 + 1 + 0x5D + 1) = 0x97; with mode 0x00 it is 0x98
+    assert P.encode_write(0x5D, [1]) == HEX("55 00 09 01 5D 01 97 00 AA")
+    assert P.encode_write(0x5D, [1], mode=P.MODE_WRITE_PDF) == HEX("55 00 09 00 5D 01 98 00 AA")
+    with pytest.raises(ValueError):
+        P.encode_write(0x5D, [1], mode=0x02)
+    with pytest.raises(ValueError):
+        P.encode_write(0x5D, [256])
+
+
+def test_standing_pose_reply_decodes_like_the_vendor_library():
+    # A real S1 standing (github TheQtCompanyRnD/dogzilla): bytes and read_motor's output
+    # [18.25, 40.0, 0.12, 17.24, 40.62, -0.12, 18.76, 46.24, 0.85, 18.76, 46.24, -0.12]
+    data = HEX("B3 AA 80 B1 AB 7F B4 B4 83 B4 B4 7F")
+    angles = np.round(P.decode_motor_angles(data, vendor=True), 2)
+    # LEGS order FL (vendor 1), FR (2), RL (4), RR (3); joints shoulder, thigh, calf
+    expected = [[0.12, 40.0, 18.25], [-0.12, 40.62, 17.24], [-0.12, 46.24, 18.76],
+                [0.85, 46.24, 18.76]]  # fmt: skip
+    np.testing.assert_allclose(angles, expected, atol=1e-9)
+
+
+# --- conversions, hand-computed ---------------------------------------------------------------
+@pytest.mark.parametrize(
+    "scale, value, byte",
+    [
+        (P.SymmetricScale(35.0), 0.0, 128),
+        (P.SymmetricScale(35.0), 17.5, 192),
+        (P.SymmetricScale(35.0), -17.5, 64),
+        (P.SymmetricScale(35.0), 10.0, 164),  # int(164.57)
+        (P.SymmetricScale(35.0), 34.99, 255),  # int(255.96): truncation
+        (P.SymmetricScale(35.0), -34.99, 0),
+        (P.SymmetricScale(35.0), 40.0, 255),  # clamped
+        (P.SymmetricScale(35.0), -40.0, 0),
+        (P.RangeScale(75.0, 115.0), 105.0, 191),  # int(191.25)
+        (P.RangeScale(75.0, 115.0), 105.1, 191),  # int(191.89): truncates, never rounds
+        (P.RangeScale(75.0, 115.0), 114.99, 254),
+        (P.RangeScale(75.0, 115.0), 115.0, 255),
+        (P.RangeScale(75.0, 115.0), 70.0, 0),
+        (P.MOTOR_SCALES[2], 0.0, 143),  # calf [-73, 57]: int(143.19)
+        (P.MOTOR_SCALES[1], 0.0, 105),  # thigh [-66, 93]: int(105.85)
+        (P.MOTOR_SCALES[0], 0.0, 127),  # shoulder [-31, 31]: int(127.5)
+        (P.MARK_TIME_SCALE, 10.0, 1),  # vendor mode=1: the minimum byte is 1
+        (P.MARK_TIME_SCALE, 5.0, 1),
+        (P.VX_SCALE, 10.0, 179),  # int(128 + 51.2)
+    ],
+)
+def test_value_to_byte_like_the_vendor(scale, value, byte):
+    assert scale.to_byte(value) == byte
+    assert int(scale.to_bytes(np.array([value]))[0]) == byte
+
+
+def test_vendor_ways_back_and_the_project_inverse():
+    calf = P.MOTOR_SCALES[2]
+    assert calf.to_value_vendor(143) == pytest.approx(143 / 255 * 130 - 73)  # -0.098
+    # the vendor's range inverse loses a byte in floating point (calf byte 2 -> 1)
+    assert calf.to_byte(calf.to_value_vendor(2)) == 1
+    assert calf.to_byte(calf.to_value(2)) == 2
+    x = P.SymmetricScale(35.0)
+    assert x.to_value_vendor(192) == pytest.approx(64 / 255 * 35)  # 8.78: half the scale
+    assert x.to_value(192) == pytest.approx(64.5 * 35 / 128)  # 17.64, 0.14 from 17.5
+
+
+ALL_SCALES = [
+    *P.LEG_SCALES,
+    *P.MOTOR_SCALES,
+    P.VX_SCALE,
+    P.VY_SCALE,
+    P.VYAW_SCALE,
+    *P.TRANSLATION_SCALES,
+    *P.ATTITUDE_SCALES,
+    P.MARK_TIME_SCALE,
+    P.PERIOD_SCALE,
+]
+
+
+@pytest.mark.parametrize("scale", ALL_SCALES, ids=repr)
+def test_every_byte_survives_value_and_back(scale):
+    for byte in range(scale.min_byte, 256):
+        assert scale.to_byte(scale.to_value(byte)) == byte
+
+
+@pytest.mark.parametrize("scale", ALL_SCALES, ids=repr)
+@given(u=st.floats(0.0, 1.0, exclude_max=True))
+@settings(max_examples=200, suppress_health_check=[HealthCheck.function_scoped_fixture])
+def test_value_round_trip_within_half_a_step(scale, u):
+    if isinstance(scale, P.SymmetricScale):
+        lo, hi, step = -scale.limit, scale.limit, scale.limit / 128
+    else:
+        lo, hi, step = scale.lo, scale.hi, (scale.hi - scale.lo) / 255
+    value = lo + u * (hi - lo)
+    byte = scale.to_byte(value)
+    if byte == scale.min_byte == 1:
+        return  # the vendor's mode=1 folds the lowest bin into byte 1
+    assert abs(scale.to_value(byte) - value) <= step / 2 + 1e-9
+
+
+def test_imu_float_and_firmware():
+    assert P.encode_float(1.5) == HEX("00 00 C0 3F")  # IEEE 754 0x3FC00000, little-endian
+    assert P.decode_float(HEX("00 00 C0 3F")) == 1.5
+    assert P.decode_firmware(b"\x00\x00EMU-0.1\x00") == "EMU-0.1"
+
+
+def test_leg_and_motor_wire_order():
+    # LEGS order FL, FR, RL, RR -> vendor slots 1 LF, 2 RF, 3 RR, 4 LR
+    feet = np.array([[0, 0, 75], [0, 0, 115], [35, 0, 95], [-35, 0, 95]], dtype=float)
+    z95 = int(255 / 40 * 20)  # 127
+    expected = bytes([128, 128, 0, 128, 128, 255, 0, 128, z95, 255, 128, z95])
+    assert P.encode_leg_positions(feet) == expected
+    decoded = P.decode_leg_positions(expected)
+    assert np.all(np.abs(decoded[:, 2] - feet[:, 2]) <= 40 / 255)
+    assert [P.motor_address(m) for m in (11, 12, 13, 21, 33, 43)] == [
+        0x50, 0x51, 0x52, 0x53, 0x58, 0x5B]  # fmt: skip
+    servo = np.zeros((4, 3))
+    servo[0] = [31.0, 93.0, 57.0]  # FL shoulder, thigh, calf at their maxima
+    data = P.encode_motor_angles(servo)
+    assert data[0:3] == bytes([255, 255, 255])  # motors 11 (calf), 12, 13 at 0x50..0x52
+    assert data[3:6] == bytes([143, 105, 127])  # FR at zero
+
+
+@pytest.mark.parametrize("reg", P.REGISTERS, ids=lambda r: r.name)
+def test_round_trip_of_every_register(reg):
+    data = bytes((i * 37 + reg.address) % 256 for i in range(reg.size))
+    write = P.encode_write(reg.address, data)
+    read = P.encode_read(reg.address, reg.size)
+    reply = P.encode_reply(reg.address, data)
+    assert len(write) == reg.size + 8 and write[2] == reg.size + 8
+    frames = FrameParser().feed(write + read + reply)
+    assert frames == [
+        Frame(P.MODE_WRITE, reg.address, data),
+        Frame(P.MODE_READ, reg.address, bytes([reg.size])),
+        Frame(P.MODE_REPLY, reg.address, data),
+    ]
+    assert P.register_name(reg.address) == reg.name
+
+
+# --- the parser -------------------------------------------------------------------------------
+frames_st = st.lists(
+    st.tuples(
+        st.sampled_from([P.MODE_WRITE, P.MODE_WRITE_PDF, P.MODE_READ, P.MODE_REPLY]),
+        st.integers(0, 255),
+        st.binary(min_size=0, max_size=40),
+    ),
+    min_size=1,
+    max_size=6,
+)
+
+
+def _feed_in_chunks(parser: FrameParser, data: bytes, cuts) -> list:
+    out = []
+    points = sorted({c % (len(data) + 1) for c in cuts}) + [len(data)]
+    start = 0
+    for point in points:
+        out += parser.feed(data[start:point])
+        start = point
+    return out
+
+
+@given(noise=st.binary(max_size=400), cuts=st.lists(st.integers(0, 10_000), max_size=8))
+@settings(max_examples=300)
+def test_random_bytes_never_raise_and_yield_only_present_frames(noise, cuts):
+    parser = FrameParser()
+    frames = _feed_in_chunks(parser, noise, cuts) + parser.flush()
+    for frame in frames:  # anything accepted must be an intact frame of the input
+        assert P.encode_frame(*frame) in noise
+
+
+@given(
+    frames=frames_st,
+    noise=st.lists(st.binary(max_size=30), min_size=7, max_size=7),
+    cuts=st.lists(st.integers(0, 10_000), max_size=10),
+)
+@settings(max_examples=300)
+def test_every_intact_frame_after_noise_is_recovered(frames, noise, cuts):
+    stream = b""
+    for i, frame in enumerate(frames):
+        stream += noise[i] + P.encode_frame(*frame)
+    stream += noise[-1]
+    parser = FrameParser()
+    got = _feed_in_chunks(parser, stream, cuts) + parser.flush()
+    assert got == [Frame(*f) for f in frames]
+
+
+mutation_st = st.one_of(
+    st.tuples(st.just("flip"), st.integers(0, 10_000), st.integers(1, 255)),
+    st.tuples(st.just("delete"), st.integers(0, 10_000), st.just(0)),
+    st.tuples(st.just("insert"), st.integers(0, 10_000), st.integers(0, 255)),
+    st.tuples(st.just("truncate"), st.integers(0, 10_000), st.just(0)),
+)
+
+
+def _mutate(frame: bytes, mutation) -> bytes:
+    kind, pos, value = mutation
+    i = pos % len(frame)
+    if kind == "flip":
+        return frame[:i] + bytes([(frame[i] + value) % 256]) + frame[i + 1 :]
+    if kind == "delete":
+        return frame[:i] + frame[i + 1 :]
+    if kind == "insert":
+        return frame[:i] + bytes([value]) + frame[i:]
+    return frame[: max(1, i)]
+
+
+@given(bad=frames_st, good=frames_st, mutation=mutation_st, cuts=st.lists(st.integers(0, 9999)))
+@settings(max_examples=400)
+def test_a_mutated_frame_is_dropped_and_the_next_ones_recovered(bad, good, mutation, cuts):
+    corrupted = _mutate(P.encode_frame(*bad[0]), mutation)
+    stream = corrupted + b"".join(P.encode_frame(*f) for f in good)
+    parser = FrameParser()
+    got = _feed_in_chunks(parser, stream, cuts) + parser.flush()
+    intact = [Frame(*f) for f in good]
+    if len(got) == len(intact) + 1:
+        # only when the mutation left a valid frame (a byte inserted before the header or
+        # after the tail): it must then be really there, byte for byte
+        assert P.encode_frame(*got[0]) in corrupted
+        got = got[1:]
+    assert got == intact
+    assert parser.stats.dropped + parser.stats.noise_bytes > 0
+
+
+def test_a_header_inside_data_is_not_taken_for_a_frame():
+    inner = P.encode_write(0x40, b"\x01")  # a whole valid frame inside the data
+    outer = P.encode_write(0x13, b"\x55\x00" + inner + b"\x55")
+    parser = FrameParser()
+    assert parser.feed(outer) == [Frame(P.MODE_WRITE, 0x13, b"\x55\x00" + inner + b"\x55")]
+    # after a truncated frame the parser rescans byte by byte: the outer frame still wins
+    # over the header inside its data, because it starts first
+    truncated = P.encode_reply(0x50, b"\x80" * 12)[:9]
+    got = FrameParser().feed(truncated + outer + P.encode_read(1, 1))
+    assert Frame(P.MODE_WRITE, 0x13, b"\x55\x00" + inner + b"\x55") in got
+    assert got[-1] == Frame(P.MODE_READ, 1, b"\x01")
+
+
+def test_drop_counters():
+    good = P.encode_read(1, 1)
+    bad_chk = good[:6] + bytes([good[6] ^ 1]) + good[7:]
+    bad_tail = good[:-1] + b"\xab"
+    parser = FrameParser()
+    assert parser.feed(b"\x01\x02\x03" + bad_chk + bad_tail + good) == [Frame(2, 1, b"\x01")]
+    assert parser.stats.bad_checksum == 1
+    assert parser.stats.bad_tail == 1
+    assert parser.stats.noise_bytes >= 3
+    assert parser.stats.frames == 1
+    short = FrameParser(max_frame_len=20)
+    assert short.feed(b"\x55\x00\x30" + good) == [Frame(2, 1, b"\x01")]
+    assert short.stats.bad_length == 1
+
+
+def test_resync_releases_a_frame_behind_a_corrupted_length():
+    good = P.encode_reply(1, b"\x50")
+    parser = FrameParser()
+    assert parser.feed(b"\x55\x00\xff\x12\x01" + good) == []  # waits for 255 bytes
+    assert parser.pending > 0
+    assert parser.resync() == [Frame(P.MODE_REPLY, 1, b"\x50")]
