@@ -1,0 +1,655 @@
+"""Serial driver of the DOGZILLA S1: typed commands over :mod:`dogzilla_gait.deploy.protocol`.
+
+The port is opened with :func:`serial.serial_for_url`, so a device path (``/dev/ttyAMA0``),
+``loop://``, ``socket://host:port`` and ``spy://PORT?file=log.txt`` all work.
+
+Safety (the robot can be hurt):
+
+- every foot position and servo angle is checked against LEG_LIMIT / MOTOR_LIMIT before a
+  byte is sent; a violation raises :class:`~dogzilla_gait.errors.SafetyError` and sends
+  nothing;
+- every read has a timeout and bounded retries, and all traffic is serialised by a lock
+  (interleaved reads corrupt each other on the robot); commands are at least
+  ``min_interval_s`` (1 ms, the vendor's advice) apart;
+- used as a context manager, the driver sends *stop* then *stand* on every way out
+  (normal exit, exception, SIGINT, SIGTERM). A signal that arrives while a frame is being
+  written is deferred until the frame is complete, so the robot never sees half a frame
+  followed by the stop.
+
+Leg and motor order: methods take arrays in the project's LEGS order (FL, FR, RL, RR) and
+joint order (shoulder, thigh, calf); on the wire they go in the vendor's leg order
+(1 LF, 2 RF, 3 RR, 4 LR, via ``leg.vendor_id``) and motor order (11 calf, 12 thigh,
+13 shoulder, 21, ...).
+"""
+
+from __future__ import annotations
+
+import collections
+import signal
+import threading
+import time
+from dataclasses import dataclass
+from types import FrameType, TracebackType
+from typing import Any, Callable, Deque, Dict, List, NamedTuple, Optional, Tuple, Type
+
+import numpy as np
+
+from dogzilla_gait.deploy import protocol as P
+from dogzilla_gait.errors import LinkError, SafetyError
+from dogzilla_gait.policies.kinematics import LEG_LIMIT_MM, LEGS, MOTOR_LIMIT_DEG, get_leg
+
+DEFAULT_PORT = "/dev/ttyAMA0"
+DEFAULT_BAUDRATE = 115200
+DEFAULT_TIMEOUT_S = 0.5  # the vendor library's read timeout
+DEFAULT_RETRIES = 3
+DEFAULT_BAD_REPLY_RETRIES = 20
+MIN_INTERVAL_S = 0.001  # "at least 1 ms between commands" (XGO protocol page)
+POLL_S = 0.001  # serial read granularity inside a read's own deadline
+# Longest reply this driver asks for is 24 bytes (raw IMU); allow for replies that carry
+# more than asked (one project saw 15 for 12) but reject absurd LENs at once.
+MAX_REPLY_LEN = P.FRAME_OVERHEAD + 40
+REPLY_GRACE_S = 0.003  # wait this much beyond the bytes still due of a long reply
+LIMIT_TOL = 1e-6
+_JOINTS = ("shoulder", "thigh", "calf")
+_AXES = ("x", "y", "z")
+
+
+class Imu(NamedTuple):
+    """IMU attitude, degrees (the firmware's float32 registers 0x62-0x64)."""
+
+    roll_deg: float
+    pitch_deg: float
+    yaw_deg: float
+
+
+class SentFrame(NamedTuple):
+    """A frame the driver wrote, with its monotonic send time (s)."""
+
+    t: float
+    frame: P.Frame
+
+
+@dataclass
+class DriverStats:
+    """Traffic counters of one :class:`Dogzilla`."""
+
+    writes: int = 0
+    read_requests: int = 0  # request frames sent (every attempt)
+    reads_ok: int = 0
+    retries: int = 0  # attempts beyond the first of each read
+    reads_failed: int = 0  # reads that gave up (raised or returned None)
+    bytes_sent: int = 0
+    bytes_received: int = 0
+
+
+# ---------------------------------------------------------------------------------------
+# Limit checks (pure): they run before any byte leaves
+# ---------------------------------------------------------------------------------------
+def leg_limit_violations(feet_mm: np.ndarray, max_items: int = 5) -> List[str]:
+    """Describe every foot position (mm, leg frame, ``(..., 4, 3)``) outside LEG_LIMIT."""
+    feet = np.asarray(feet_mm, dtype=float)
+    lo, hi = LEG_LIMIT_MM[:, 0], LEG_LIMIT_MM[:, 1]
+    bad = ~np.isfinite(feet) | (feet < lo - LIMIT_TOL) | (feet > hi + LIMIT_TOL)
+    out: List[str] = []
+    for index in np.argwhere(bad)[:max_items]:
+        *sample, leg_i, axis = (int(i) for i in index)
+        where = f"sample {sample[0]} " if sample else ""
+        value = feet[tuple(index)]
+        out.append(
+            f"{where}{LEGS[leg_i].name} {_AXES[axis]} = {value:.2f} mm "
+            f"not in [{lo[axis]:g}, {hi[axis]:g}]"
+        )
+    extra = int(bad.sum()) - len(out)
+    if extra > 0:
+        out.append(f"and {extra} more")
+    return out
+
+
+def motor_limit_violations(servo_deg: np.ndarray, max_items: int = 5) -> List[str]:
+    """Describe every servo angle (deg, ``(..., 4, 3)``, joint order) outside MOTOR_LIMIT."""
+    angles = np.asarray(servo_deg, dtype=float)
+    lo, hi = MOTOR_LIMIT_DEG[:, 0], MOTOR_LIMIT_DEG[:, 1]
+    bad = ~np.isfinite(angles) | (angles < lo - LIMIT_TOL) | (angles > hi + LIMIT_TOL)
+    out: List[str] = []
+    for index in np.argwhere(bad)[:max_items]:
+        *sample, leg_i, joint = (int(i) for i in index)
+        where = f"sample {sample[0]} " if sample else ""
+        value = angles[tuple(index)]
+        out.append(
+            f"{where}{LEGS[leg_i].name} {_JOINTS[joint]} = {value:.2f} deg "
+            f"not in [{lo[joint]:g}, {hi[joint]:g}]"
+        )
+    extra = int(bad.sum()) - len(out)
+    if extra > 0:
+        out.append(f"and {extra} more")
+    return out
+
+
+def check_leg_positions(feet_mm: np.ndarray) -> np.ndarray:
+    """Return ``feet_mm`` as a ``(4, 3)`` array or raise SafetyError (nothing sent)."""
+    feet = np.asarray(feet_mm, dtype=float)
+    if feet.shape != (P.N_LEGS, 3):
+        raise SafetyError(f"foot positions must have shape (4, 3), got {feet.shape}", "")
+    bad = leg_limit_violations(feet)
+    if bad:
+        raise SafetyError(
+            "foot position outside LEG_LIMIT, nothing sent: " + "; ".join(bad),
+            "keep feet within x ±35, y ±18, z 75-115 mm (leg frame)",
+        )
+    return feet
+
+
+def check_motor_angles(servo_deg: np.ndarray) -> np.ndarray:
+    """Return ``servo_deg`` as a ``(4, 3)`` array or raise SafetyError (nothing sent)."""
+    angles = np.asarray(servo_deg, dtype=float)
+    if angles.shape != (P.N_LEGS, 3):
+        raise SafetyError(f"servo angles must have shape (4, 3), got {angles.shape}", "")
+    bad = motor_limit_violations(angles)
+    if bad:
+        raise SafetyError(
+            "servo angle outside MOTOR_LIMIT, nothing sent: " + "; ".join(bad),
+            "keep shoulder in [-31, 31], thigh in [-66, 93], calf in [-73, 57] deg",
+        )
+    return angles
+
+
+# ---------------------------------------------------------------------------------------
+# Frame builders (pure): what each command puts on the wire
+# ---------------------------------------------------------------------------------------
+def _block_frames(address: int, block: bytes, mode: int, per_byte: bool) -> List[bytes]:
+    if per_byte:  # the vendor library's way: one frame per byte
+        return [P.encode_write(address + i, block[i : i + 1], mode) for i in range(len(block))]
+    return [P.encode_write(address, block, mode)]
+
+
+def leg_position_frames(
+    feet_mm: np.ndarray, mode: int = P.MODE_WRITE, per_byte: bool = False
+) -> List[bytes]:
+    """Frames that set all four feet (mm, leg frame, LEGS order); limits checked first."""
+    block = P.encode_leg_positions(check_leg_positions(feet_mm))
+    return _block_frames(P.LEG_POS, block, mode, per_byte)
+
+
+def motor_angle_frames(
+    servo_deg: np.ndarray, mode: int = P.MODE_WRITE, per_byte: bool = False
+) -> List[bytes]:
+    """Frames that set all twelve servos (deg, LEGS order, joint order); limits checked."""
+    block = P.encode_motor_angles(check_motor_angles(servo_deg))
+    return _block_frames(P.MOTOR_ANGLE, block, mode, per_byte)
+
+
+def stop_frames(mode: int = P.MODE_WRITE) -> List[bytes]:
+    """Vendor ``stop()``: VX = VY = 128, mark time 0, VYAW = 128, one byte per frame."""
+    return [
+        P.encode_write(P.VX, [P.SPEED_ZERO], mode),
+        P.encode_write(P.VY, [P.SPEED_ZERO], mode),
+        P.encode_write(P.MARK_TIME, [0], mode),
+        P.encode_write(P.VYAW, [P.SPEED_ZERO], mode),
+    ]
+
+
+def stand_frames(mode: int = P.MODE_WRITE) -> List[bytes]:
+    """Return to the standing pose (0x5D = 1)."""
+    return [P.encode_write(P.STAND, [1], mode)]
+
+
+class _BadReply(Exception):
+    pass
+
+
+class Dogzilla:
+    """The robot over a serial link.
+
+    Args:
+        port: device path or pyserial URL (``loop://``, ``socket://host:port``, ``spy://...``).
+        baudrate: 115200 on the S1.
+        timeout_s: how long one read attempt waits for its reply.
+        retries: attempts of a read that may time out beyond the first, before it gives
+            up (LinkError).
+        bad_reply_retries: attempts that may end in a corrupted reply (a noisy but live
+            link) before a read gives up.
+        write_mode: :data:`~protocol.MODE_WRITE` (0x01, DOGZILLALib) or
+            :data:`~protocol.MODE_WRITE_PDF` (0x00, the vendor PDF and XGO library).
+        per_byte: send LEG_POS/MOTOR_ANGLE blocks one byte per frame as the vendor library
+            does, instead of one 12-byte frame.
+        min_interval_s: least time between two commands.
+        handle_signals: as a context manager, turn SIGINT/SIGTERM into KeyboardInterrupt
+            (deferred past a frame being written) so that the exit path stops the robot.
+        serial_factory: replaces :func:`serial.serial_for_url` (tests).
+
+    Raises:
+        LinkError: the port cannot be opened (the message names the port and the cause).
+    """
+
+    def __init__(
+        self,
+        port: str = DEFAULT_PORT,
+        *,
+        baudrate: int = DEFAULT_BAUDRATE,
+        timeout_s: float = DEFAULT_TIMEOUT_S,
+        retries: int = DEFAULT_RETRIES,
+        bad_reply_retries: int = DEFAULT_BAD_REPLY_RETRIES,
+        write_mode: int = P.MODE_WRITE,
+        per_byte: bool = False,
+        min_interval_s: float = MIN_INTERVAL_S,
+        handle_signals: bool = True,
+        log_size: int = 512,
+        serial_factory: Optional[Callable[..., Any]] = None,
+    ) -> None:
+        if write_mode not in P.WRITE_MODES:
+            raise ValueError(f"write_mode must be 0x01 or 0x00, got {write_mode!r}")
+        if timeout_s <= 0 or retries < 0:
+            raise ValueError("timeout_s must be > 0 and retries >= 0")
+        self.port = port
+        self.baudrate = baudrate
+        self.timeout_s = float(timeout_s)
+        self.retries = int(retries)
+        self.bad_reply_retries = int(bad_reply_retries)
+        self.write_mode = write_mode
+        self.per_byte = per_byte
+        self.min_interval_s = float(min_interval_s)
+        self.handle_signals = handle_signals
+        self.stats = DriverStats()
+        self.sent: Deque[SentFrame] = collections.deque(maxlen=log_size)
+        self._parser = P.FrameParser(max_frame_len=MAX_REPLY_LEN)
+        self._lock = threading.RLock()
+        self._last_command_t = -1.0
+        self._in_write = False
+        self._deferred_signal: Optional[int] = None
+        self._stopping = False
+        self._old_handlers: Dict[int, Any] = {}
+        self._stopped_clean = False
+        self._ser: Any = None
+        self._open(serial_factory)
+
+    # --- link ---------------------------------------------------------------------------
+    def _open(self, factory: Optional[Callable[..., Any]]) -> None:
+        import serial  # pyserial; imported here so that the protocol works without it
+
+        make = factory or serial.serial_for_url
+        try:
+            self._ser = make(
+                self.port, baudrate=self.baudrate, timeout=POLL_S, write_timeout=self.timeout_s
+            )
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise LinkError(
+                f"cannot open {self.port}: {exc}",
+                "check the port name (robot: /dev/ttyAMA0) and that no other program uses it",
+            ) from None
+
+    @property
+    def is_open(self) -> bool:
+        """True while the port is open."""
+        return self._ser is not None and bool(getattr(self._ser, "is_open", True))
+
+    def close(self) -> None:
+        """Close the port (no stop is sent: use the context manager or :meth:`safe_stop`)."""
+        ser, self._ser = self._ser, None
+        if ser is not None:
+            try:
+                ser.close()
+            except Exception:  # noqa: BLE001 - closing a vanished port must not mask the cause
+                pass
+
+    def _link_error(self, what: str, exc: BaseException) -> LinkError:
+        return LinkError(
+            f"{self.port}: {what} failed: {exc}",
+            "check that the robot is on and the cable/port is connected",
+        )
+
+    def _pace(self) -> None:
+        wait = self._last_command_t + self.min_interval_s - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
+
+    def _send(self, frame: bytes) -> float:
+        """Write one frame; returns its send time. Signals are deferred meanwhile."""
+        import serial
+
+        if self._ser is None:
+            raise LinkError(f"{self.port}: the port is closed", "open a new Dogzilla")
+        self._pace()
+        self._in_write = True
+        try:
+            t = time.monotonic()
+            self._ser.write(frame)
+            self._last_command_t = time.monotonic()
+        except (serial.SerialException, OSError) as exc:
+            raise self._link_error("write", exc) from None
+        finally:
+            self._in_write = False
+        self.stats.bytes_sent += len(frame)
+        self.sent.append(SentFrame(t, P.parse_frames(frame)[0]))
+        if self._deferred_signal is not None and not self._stopping:
+            self._deferred_signal = None
+            raise KeyboardInterrupt("signal received while writing")
+        return t
+
+    # --- raw register access ------------------------------------------------------------
+    def write(self, address: int, data: bytes) -> float:
+        """Write bytes to consecutive registers from ``address`` (no limit check: raw).
+
+        Returns:
+            The monotonic time the frame was handed to the port.
+        """
+        frame = P.encode_write(address, data, self.write_mode)
+        with self._lock:
+            self._stopped_clean = False
+            t = self._send(frame)
+            self.stats.writes += 1
+            return t
+
+    def write_frames(self, frames: List[bytes]) -> float:
+        """Send pre-built write frames in order (from :func:`leg_position_frames` and the
+        other builders, which check the limits); returns the first frame's send time."""
+        with self._lock:
+            self._stopped_clean = False
+            t0 = -1.0
+            for frame in frames:
+                t = self._send(frame)
+                self.stats.writes += 1
+                t0 = t if t0 < 0 else t0
+            return t0
+
+    def read(
+        self,
+        address: int,
+        n: int,
+        *,
+        timeout_s: Optional[float] = None,
+        retries: Optional[int] = None,
+    ) -> bytes:
+        """Read ``n`` bytes from ``address``: request, wait for the 0x12 reply, retry.
+
+        The reply is parsed by its LEN; it may carry more than ``n`` bytes (all returned).
+        Two budgets bound the attempts: ``retries`` timeouts (a dead link costs at most
+        ``(1 + retries) * timeout_s``) and ``bad_reply_retries`` corrupted replies (cheap:
+        a corrupted reply is recognised as soon as it has arrived).
+
+        Raises:
+            LinkError: a budget ran out, or the port failed.
+        """
+        timeout = self.timeout_s if timeout_s is None else float(timeout_s)
+        max_timeouts = self.retries if retries is None else int(retries)
+        timeouts = bad = 0
+        cause = "no reply"
+        with self._lock:
+            while True:
+                try:
+                    data = self._read_once(address, n, time.monotonic() + timeout)
+                except _BadReply as exc:
+                    cause = str(exc)
+                    bad += 1
+                    if bad > self.bad_reply_retries:
+                        break
+                else:
+                    if data is not None:
+                        self.stats.reads_ok += 1
+                        return data
+                    cause = f"no reply within {timeout * 1000:.0f} ms"
+                    timeouts += 1
+                    if timeouts > max_timeouts:
+                        break
+                self.stats.retries += 1
+            self.stats.reads_failed += 1
+        raise LinkError(
+            f"{self.port}: read of {P.register_name(address)} (0x{address:02X}, {n} bytes) "
+            f"failed after {timeouts + bad} attempts: {cause}",
+            "check that the robot is on, the baud rate is 115200 and nothing else uses the port",
+        )
+
+    def poll(self, address: int, n: int, until: float, attempt_s: float = 0.010) -> Optional[bytes]:
+        """Read with as many attempts as fit before the monotonic time ``until``.
+
+        Returns None (no exception) when no valid reply came in time; raises LinkError only
+        when the port itself fails. The replay's heartbeat.
+        """
+        with self._lock:
+            first = True
+            while time.monotonic() + 0.0005 < until:
+                if not first:
+                    self.stats.retries += 1
+                first = False
+                end = min(until, time.monotonic() + attempt_s)
+                try:
+                    data = self._read_once(address, n, end)
+                except _BadReply:
+                    continue
+                if data is not None:
+                    self.stats.reads_ok += 1
+                    return data
+            self.stats.reads_failed += 1
+            return None
+
+    def _read_once(self, address: int, n: int, end: float) -> Optional[bytes]:
+        import serial
+
+        ser = self._ser
+        if ser is None:
+            raise LinkError(f"{self.port}: the port is closed", "open a new Dogzilla")
+        request = P.encode_read(address, n)
+        try:
+            ser.reset_input_buffer()
+        except (serial.SerialException, OSError) as exc:
+            raise self._link_error("flush", exc) from None
+        self._parser.reset()
+        self._send(request)
+        self.stats.read_requests += 1
+        received = 0
+        expected = n + P.FRAME_OVERHEAD
+        give_up = end
+        while True:
+            try:
+                waiting = ser.in_waiting
+                chunk = ser.read(waiting if waiting else 1)
+            except (serial.SerialException, OSError) as exc:
+                raise self._link_error("read", exc) from None
+            received += len(chunk)
+            self.stats.bytes_received += len(chunk)
+            frames = self._parser.feed(chunk) if chunk else []
+            if not frames and time.monotonic() >= give_up:
+                frames = self._parser.resync()
+                if not frames:
+                    if received >= expected:
+                        raise _BadReply("corrupted reply")
+                    return None
+            for frame in frames:
+                if frame.mode != P.MODE_REPLY or frame.address != address:
+                    # An echo (loop://) or a stale reply: not evidence of corruption.
+                    received -= len(frame.data) + P.FRAME_OVERHEAD
+                    continue
+                if len(frame.data) < n:
+                    raise _BadReply(f"short reply: {len(frame.data)} of {n} bytes")
+                return frame.data
+            if received >= expected and give_up == end:
+                if self._parser.pending == 0:
+                    # A whole reply's worth of bytes arrived and nothing is pending: it
+                    # was corrupted; no need to wait for the timeout.
+                    raise _BadReply("corrupted reply")
+                # A frame is pending: a reply longer than asked for, or a corrupted LEN.
+                # Wait only as long as the longest acceptable reply takes to arrive.
+                extra = (MAX_REPLY_LEN - expected) * 10.0 / self.baudrate
+                give_up = min(end, time.monotonic() + REPLY_GRACE_S + extra)
+
+    # --- typed reads ----------------------------------------------------------------
+    def read_status(self) -> int:
+        """Status register (0x00)."""
+        return self.read(P.STATUS, 1)[0]
+
+    def read_battery(self) -> int:
+        """Battery charge, %."""
+        return self.read(P.BATTERY, 1)[0]
+
+    def read_firmware(self) -> str:
+        """Firmware version string (as DOGZILLALib decodes it: bytes 2..9)."""
+        return P.decode_firmware(self.read(P.FIRMWARE_VERSION, P.FIRMWARE_LEN))
+
+    def read_motor_angles(self) -> np.ndarray:
+        """Servo angles, deg (servo frame), ``(4, 3)``: LEGS order, (shoulder, thigh, calf).
+
+        Resolution one byte step: calf 0.51°, thigh 0.62°, shoulder 0.24°.
+        """
+        return P.decode_motor_angles(self.read(P.MOTOR_ANGLE, P.N_MOTORS))
+
+    def read_imu(self) -> Imu:
+        """Roll, pitch, yaw (deg) from the IMU's three float32 registers."""
+        values = [
+            P.decode_float(self.read(a, P.FLOAT_LEN)) for a in (P.IMU_ROLL, P.IMU_PITCH, P.IMU_YAW)
+        ]
+        return Imu(*values)
+
+    # --- typed writes (limits checked before sending) -------------------------------------
+    def write_leg_positions(self, feet_mm: np.ndarray, per_byte: Optional[bool] = None) -> float:
+        """Set all four feet (mm, leg frame, ``(4, 3)`` in LEGS order).
+
+        Args:
+            feet_mm: x forward, y left, z down from the thigh joint.
+            per_byte: one frame per byte (vendor) instead of one 12-byte frame; default
+                the driver's ``per_byte``.
+
+        Raises:
+            SafetyError: a coordinate is outside LEG_LIMIT (nothing sent).
+        """
+        single = self.per_byte if per_byte is None else per_byte
+        return self.write_frames(leg_position_frames(feet_mm, self.write_mode, single))
+
+    def write_leg(self, leg: Any, xyz_mm: Tuple[float, float, float]) -> float:
+        """Set one foot (a Leg, name or LEGS index), vendor-style: three one-byte frames."""
+        chosen = get_leg(leg)
+        feet = np.zeros((P.N_LEGS, 3))
+        feet[:] = [0.0, 0.0, 100.0]
+        feet[chosen.index] = xyz_mm
+        check_leg_positions(feet)
+        block = P.encode_leg_positions(feet)
+        slot = P.leg_slot(chosen.vendor_id)
+        frames = [
+            P.encode_write(P.LEG_POS + slot + i, block[slot + i : slot + i + 1], self.write_mode)
+            for i in range(3)
+        ]
+        return self.write_frames(frames)
+
+    def write_motor_angles(self, servo_deg: np.ndarray, per_byte: Optional[bool] = None) -> float:
+        """Set all twelve servos (deg, servo frame, ``(4, 3)``: LEGS order, joint order).
+
+        Raises:
+            SafetyError: an angle is outside MOTOR_LIMIT (nothing sent).
+        """
+        single = self.per_byte if per_byte is None else per_byte
+        return self.write_frames(motor_angle_frames(servo_deg, self.write_mode, single))
+
+    def write_motor(self, motor_id: int, angle_deg: float) -> float:
+        """Set one servo by vendor motor id (11..43), degrees in the servo frame."""
+        address = P.motor_address(motor_id)
+        joint = 3 - motor_id % 10  # 1 calf -> 2, 2 thigh -> 1, 3 shoulder -> 0
+        lo, hi = MOTOR_LIMIT_DEG[joint]
+        if not (np.isfinite(angle_deg) and lo - LIMIT_TOL <= angle_deg <= hi + LIMIT_TOL):
+            raise SafetyError(
+                f"motor {motor_id} ({_JOINTS[joint]}) angle {angle_deg} deg not in "
+                f"[{lo:g}, {hi:g}], nothing sent",
+                "keep servo angles within MOTOR_LIMIT",
+            )
+        byte = P.MOTOR_SCALES[joint].to_byte(float(angle_deg))
+        return self.write(address, bytes((byte,)))
+
+    def set_body_speed(self, vx: float = 0.0, vy: float = 0.0, vyaw: float = 0.0) -> None:
+        """Walk with the firmware's own gait (vendor units: |vx| <= 25, |vy| <= 18,
+        |vyaw| <= 100)."""
+        for name, value, scale in (
+            ("vx", vx, P.VX_SCALE),
+            ("vy", vy, P.VY_SCALE),
+            ("vyaw", vyaw, P.VYAW_SCALE),
+        ):
+            if not (np.isfinite(value) and abs(value) <= scale.limit):
+                raise SafetyError(
+                    f"{name} = {value} is outside ±{scale.limit:g}, nothing sent",
+                    f"keep {name} within ±{scale.limit:g}",
+                )
+        self.write_frames(
+            [
+                P.encode_write(P.VX, [P.VX_SCALE.to_byte(vx)], self.write_mode),
+                P.encode_write(P.VY, [P.VY_SCALE.to_byte(vy)], self.write_mode),
+                P.encode_write(P.VYAW, [P.VYAW_SCALE.to_byte(vyaw)], self.write_mode),
+            ]
+        )
+
+    def stop(self) -> None:
+        """Vendor ``stop()``: zero speeds and mark time."""
+        self.write_frames(stop_frames(self.write_mode))
+
+    def stand(self) -> None:
+        """Return to the standing pose (0x5D = 1)."""
+        self.write_frames(stand_frames(self.write_mode))
+
+    def reset(self) -> None:
+        """Vendor ``reset()``: action 255 (stops and returns every parameter to its start)."""
+        self.write(P.ACTION, bytes((P.ACTION_RESET,)))
+
+    def load_motors(self, leg: Any = None) -> None:
+        """Power the servos: all (``leg=None``) or one leg (a Leg, name or index)."""
+        value = P.LOAD_ALL if leg is None else 0x20 + get_leg(leg).vendor_id
+        self.write(P.MOTOR_LOAD, bytes((value,)))
+
+    def unload_motors(self, leg: Any = None) -> None:
+        """Let the servos go limp: all (``leg=None``) or one leg. The robot falls!"""
+        value = P.UNLOAD_ALL if leg is None else 0x10 + get_leg(leg).vendor_id
+        self.write(P.MOTOR_LOAD, bytes((value,)))
+
+    def set_motor_speed(self, speed: int) -> None:
+        """Servo speed 1-255 (only for single-servo commands, per the vendor)."""
+        if not 1 <= int(speed) <= 255:
+            raise SafetyError(f"motor speed {speed} not in [1, 255], nothing sent", "use 1-255")
+        self.write(P.MOTOR_SPEED, bytes((int(speed),)))
+
+    # --- stopping -------------------------------------------------------------------------
+    def safe_stop(self) -> Tuple[bool, str]:
+        """Send stop, then stand; never raises. Signals are deferred meanwhile.
+
+        Returns:
+            ``(sent, message)``: whether both commands were written, and why not.
+        """
+        if self._ser is None:
+            return False, f"{self.port} is closed"
+        self._stopping = True
+        try:
+            self.stop()
+            self.stand()
+            self._stopped_clean = True
+            return True, "stop and stand sent"
+        except LinkError as exc:
+            return False, f"could not send stop/stand: {exc.cause}"
+        finally:
+            self._stopping = False
+
+    def last_commands(self, n: int = 5) -> List[P.Frame]:
+        """The last ``n`` write frames sent (read requests left out), oldest first."""
+        writes = [s.frame for s in self.sent if s.frame.mode in P.WRITE_MODES]
+        return writes[-n:]
+
+    # --- context manager --------------------------------------------------------------
+    def _on_signal(self, signum: int, frame: Optional[FrameType]) -> None:
+        if self._in_write or self._stopping:
+            self._deferred_signal = signum
+            return
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    def __enter__(self) -> Dogzilla:
+        if self.handle_signals and threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old_handlers[sig] = signal.getsignal(sig)
+                signal.signal(sig, self._on_signal)
+        return self
+
+    def __exit__(
+        self,
+        exc_type: Optional[Type[BaseException]],
+        exc: Optional[BaseException],
+        tb: Optional[TracebackType],
+    ) -> None:
+        try:
+            if not self._stopped_clean:
+                self.safe_stop()
+        finally:
+            for sig, handler in self._old_handlers.items():
+                signal.signal(sig, handler)
+            self._old_handlers.clear()
+            self.close()
