@@ -307,15 +307,21 @@ class DogzillaGaitEnv(gym.Env):
     def step(self, action: np.ndarray):
         """Run one gait cycle with the parameters the action chooses."""
         params = self.action_to_params(action)
-        self._prev_action = np.clip(np.asarray(action, dtype=np.float32).reshape(-1), -1, 1)
-        return self.step_params(params)
+        prev = np.clip(np.asarray(action, dtype=np.float32).reshape(-1), -1, 1)
+        return self._step(params, prev)
 
     def step_params(self, params: GaitParams):
         """Run one gait cycle with explicit parameters (any valid set, not only the action box).
 
         The evaluator uses this to replay a gait file; :meth:`step` maps an action to
-        parameters and calls it. Returns the same tuple as :meth:`step`.
+        parameters and runs the same cycle. Returns the same tuple as :meth:`step`. The
+        observation's previous action is :meth:`params_to_action` of ``params``, so a policy
+        evaluated through this method sees what it saw in training.
         """
+        return self._step(params, self.params_to_action(params))
+
+    def _step(self, params: GaitParams, prev_action: np.ndarray):
+        self._prev_action = prev_action
         ctrl, planned_contacts = self._cycle_ctrl(params)
         result = self._run(ctrl)
         self._cycle += 1
