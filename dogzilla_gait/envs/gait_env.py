@@ -14,6 +14,7 @@ from gymnasium import spaces
 from mujoco import rollout
 
 from dogzilla_gait.envs import sim
+from dogzilla_gait.envs.model import SimOptions
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams, leg_frame_targets
 from dogzilla_gait.policies.kinematics import JOINT_LIMITS_RAD, joint_angles_all, leg_frame_to_body
@@ -144,6 +145,7 @@ class DogzillaGaitEnv(gym.Env):
         latency_s: float = 0.0,
         servo_speed_limit_radps: Optional[float] = None,
         randomize: bool = False,
+        randomize_options: Optional[SimOptions] = None,
         render_mode: Optional[str] = None,
         render_width: int = 480,
         render_height: int = 360,
@@ -177,8 +179,11 @@ class DogzillaGaitEnv(gym.Env):
             latency_s: command latency (targets reach the servos this late), s.
             servo_speed_limit_radps: limit on how fast targets may change, rad/s (None: no
                 limit beyond the servo model's own).
-            randomize: draw friction, masses, servo gains and latency (40-100 ms) anew
-                every episode.
+            randomize: draw friction, masses, servo gains and latency anew every episode.
+            randomize_options: the ranges ``randomize`` draws from (its ``*_range*``
+                fields; the others are ignored here). Default: ``SimOptions()``'s ranges,
+                whose latency is 20-80 ms; pass ``latency_range_s=(0.040, 0.100)`` for the
+                40-100 ms quoted for XGO-class robots.
             render_mode: ``"rgb_array"`` or None.
             render_width: frame width, pixels.
             render_height: frame height, pixels.
@@ -220,6 +225,7 @@ class DogzillaGaitEnv(gym.Env):
         self.latency_s = float(latency_s)
         self.servo_speed_limit_radps = servo_speed_limit_radps
         self.randomize = bool(randomize)
+        self.randomize_options = randomize_options
         self.render_width = int(render_width)
         self.render_height = int(render_height)
 
@@ -290,11 +296,11 @@ class DogzillaGaitEnv(gym.Env):
         if self.randomize:
             self.model = copy.deepcopy(self.nominal_model)
             self.episode_randomization = sim.randomize_model(
-                self.model, self.nominal_model, self.np_random
+                self.model, self.nominal_model, self.np_random, self.randomize_options
             )
             self._latency_steps = int(round(self.episode_randomization["latency_s"] / self.dt))
             self.data = mujoco.MjData(self.model)
-            self._renderer = None
+            self.close()  # the renderer holds the previous model (and a GL context)
         self.sim.reset_home(self.model, self.data)
         home = self.sim.home_ctrl
         self._pending_ctrl = np.repeat(home[None], self._latency_steps, axis=0)
