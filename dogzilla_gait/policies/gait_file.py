@@ -233,6 +233,13 @@ def load_gait_file(path: Union[str, Path]) -> GaitFile:
     return gait_file_from_dict(doc, where=str(p))
 
 
+def current_umask() -> int:
+    """The process umask (read by setting and restoring it)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def write_json_atomic(path: Union[str, Path], doc: Any, overwrite: bool = False) -> Path:
     """Write JSON through a temporary file and a rename, so no half-written file remains.
 
@@ -245,6 +252,8 @@ def write_json_atomic(path: Union[str, Path], doc: Any, overwrite: bool = False)
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=str(p.parent))
     try:
+        # mkstemp makes the file private (0600); give it the mode open() would have given
+        os.chmod(tmp, 0o666 & ~current_umask())
         with os.fdopen(fd, "w", encoding="utf-8") as handle:
             json.dump(doc, handle, indent=2, sort_keys=False)
             handle.write("\n")

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import stat
 from pathlib import Path
 
 import pytest
@@ -162,3 +164,12 @@ def test_model_hash(tmp_path):
     assert model_hash(model) == "ba7816bf8f01cfea"  # SHA-256("abc"), FIPS 180-2 example
     with pytest.raises(ArtifactError, match="cannot read the robot model"):
         model_hash(tmp_path / "missing.xml")
+
+
+def test_atomic_write_gives_the_usual_file_mode(tmp_path):
+    old = os.umask(0o022)
+    try:
+        path = write_json_atomic(tmp_path / "g.json", {"a": 1})
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o644  # like open(): 0666 minus the umask
