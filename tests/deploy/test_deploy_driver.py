@@ -232,3 +232,23 @@ def test_socket_url(tmp_path):
     thread.join(timeout=2)
     server.close()
     assert robot.stand_count == 1  # the exit path's stand arrived
+
+
+class LongReplies(VirtualDogzilla):
+    """Answers a 12-byte read with 15 bytes, as one project saw a real S1 do."""
+
+    def handle(self, frame):
+        if frame.mode == P.MODE_READ and frame.address == P.MOTOR_ANGLE:
+            return P.encode_reply(frame.address, bytes([0x80] * 12) + b"\x01\x02\x03")
+        return super().handle(frame)
+
+
+def test_replies_are_parsed_by_their_length_not_by_the_count_asked(make_emulator):
+    emu = make_emulator(LongReplies())
+    with Dogzilla(emu.path, handle_signals=False) as dog:
+        assert dog.read(P.MOTOR_ANGLE, 12) == bytes([0x80] * 12) + b"\x01\x02\x03"
+        angles = dog.read_motor_angles()
+        assert dog.stats.retries == 0
+    # byte 0x80 = 128: centre of its bin, (128.5) / 255 * span + lo
+    expected = [(128.5 / 255 * 62) - 31, (128.5 / 255 * 159) - 66, (128.5 / 255 * 130) - 73]
+    np.testing.assert_allclose(angles, np.tile(expected, (4, 1)))

@@ -1,0 +1,238 @@
+"""``dogzilla-gait deploy`` and ``dogzilla-gait emulate``.
+
+Only numpy, pyserial and :mod:`dogzilla_gait.policies` are imported: both commands run on
+the robot's Raspberry Pi without MuJoCo, gymnasium or torch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+from typing import IO, Any, Optional
+
+from dogzilla_gait.deploy import protocol as P
+from dogzilla_gait.errors import ArtifactError, LinkError, SafetyError
+
+DEFAULT_MIN_BATTERY = 20  # %; the robot itself lies down below 9 %
+
+
+def _warn(message: str) -> None:
+    print(f"dogzilla-gait: warning: {message}", file=sys.stderr)
+
+
+# ---------------------------------------------------------------------------------------
+# deploy
+# ---------------------------------------------------------------------------------------
+def configure_deploy(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``deploy``."""
+    parser.add_argument("gait", metavar="GAIT.json", help="gait file to replay")
+    parser.add_argument("--port", help="serial port or pyserial URL (robot: /dev/ttyAMA0)")
+    parser.add_argument("--speed", type=float, help="target speed, m/s (picks from per_speed)")
+    length = parser.add_mutually_exclusive_group()
+    length.add_argument("--cycles", type=float, help="gait cycles to play (default 1)")
+    length.add_argument("--duration", type=float, help="gait time to play, s")
+    parser.add_argument(
+        "--period", type=float, help="sample period, s (default: the gait file's, thesis 0.034)"
+    )
+    parser.add_argument(
+        "--dry-run", action="store_true", help="print the frames, do not open the port"
+    )
+    parser.add_argument("--ramp", type=float, default=1.0, help="ramp in/out duration, s")
+    parser.add_argument("--settle", type=float, default=1.0, help="wait after the stand command, s")
+    parser.add_argument(
+        "--command",
+        choices=("feet", "motors"),
+        default="feet",
+        help="stream foot positions (LEG_POS) or servo angles through the IK (MOTOR_ANGLE)",
+    )
+    parser.add_argument(
+        "--per-byte", action="store_true", help="one byte per frame, like the vendor library"
+    )
+    parser.add_argument(
+        "--write-mode",
+        type=lambda s: int(s, 0),
+        choices=P.WRITE_MODES,
+        default=P.MODE_WRITE,
+        help="write MODE byte: 1 (DOGZILLALib, default) or 0 (vendor PDF / XGO library)",
+    )
+    parser.add_argument(
+        "--min-battery", type=int, default=DEFAULT_MIN_BATTERY, help="refuse below this, %%"
+    )
+    parser.add_argument(
+        "--allow-model-mismatch",
+        action="store_true",
+        help="replay even if the gait was tuned on another model (warns)",
+    )
+    parser.add_argument(
+        "--link-timeout",
+        type=float,
+        help="stop when the robot is silent this long, s (default one period)",
+    )
+    parser.add_argument("--timeout", type=float, default=0.5, help="read timeout, s")
+
+
+def _check_model_hash(gait_hash: Optional[str], allow: bool) -> None:
+    from dogzilla_gait.policies.gait_file import model_hash
+
+    if gait_hash is None:
+        _warn("the gait file has no model hash (not tuned on a model): not checked")
+        return
+    try:
+        current: Optional[str] = model_hash()
+    except ArtifactError as exc:
+        current = None
+        problem = f"cannot compute this install's model hash ({exc.cause})"
+    else:
+        problem = f"the gait was tuned on model {gait_hash}, this install has {current}"
+    if current == gait_hash:
+        return
+    if allow:
+        _warn(problem + "; replaying anyway (--allow-model-mismatch)")
+        return
+    raise ArtifactError(
+        problem, "re-export the gait for this model, or pass --allow-model-mismatch"
+    )
+
+
+def run_deploy(args: argparse.Namespace) -> int:
+    """Check everything, then replay the gait (or print its frames with --dry-run)."""
+    from dogzilla_gait.deploy.replay import dry_run_frames, plan_replay, require_safe
+    from dogzilla_gait.policies.gait_file import load_gait_file
+
+    gait = load_gait_file(args.gait)
+    if args.speed is not None and not gait.per_speed:
+        _warn(f"{args.gait} has no per-speed table; --speed {args.speed} ignored")
+    params = gait.params_for_speed(args.speed)
+    period = gait.sample_period_s if args.period is None else args.period
+    plan = plan_replay(
+        params,
+        period,
+        cycles=args.cycles,
+        duration_s=args.duration,
+        ramp_s=args.ramp,
+        command=args.command,
+    )
+    require_safe(plan)  # before any port is opened
+    _check_model_hash(gait.model_hash, args.allow_model_mismatch)
+    print(
+        f"gait {args.gait}: {params.gait} {params.shape}, T = {params.period_s:g} s, "
+        f"beta = {params.beta:g}, {params.kinematic_speed_mps:.3f} m/s; "
+        f"{plan.n_samples} samples every {period * 1000:.1f} ms "
+        f"({plan.duration_s:.2f} s with ramps); all within the limits"
+    )
+    if args.dry_run:
+        frames = dry_run_frames(plan, args.write_mode, args.per_byte)
+        for t, frame in frames:
+            print(f"{t:8.3f} s  {frame.hex(' ')}  {P.describe_frame(P.parse_frames(frame)[0])}")
+        print(f"dry run: {len(frames)} frames (plus heartbeat reads), port not opened")
+        return 0
+    if not args.port:
+        raise LinkError("no --port given", "pass --port /dev/ttyAMA0 (or --dry-run)")
+    return _deploy_on_robot(args, plan)
+
+
+def _deploy_on_robot(args: argparse.Namespace, plan: Any) -> int:
+    from dogzilla_gait.deploy.driver import Dogzilla
+    from dogzilla_gait.deploy.replay import run_replay
+
+    with Dogzilla(
+        args.port, timeout_s=args.timeout, write_mode=args.write_mode, per_byte=args.per_byte
+    ) as dog:
+        battery = dog.read_battery()
+        if battery < args.min_battery:
+            raise SafetyError(
+                f"battery at {battery} %, below the {args.min_battery} % minimum",
+                "charge the robot (or lower --min-battery)",
+            )
+        print(f"robot on {args.port}: battery {battery} %", flush=True)
+        dog.stand()
+        time.sleep(max(0.0, args.settle))
+        report = run_replay(dog, plan, link_timeout_s=args.link_timeout)
+    print(report.summary(), flush=True)
+    if not report.completed:
+        raise LinkError(
+            f"replay stopped early: {report.reason}; {report.stop_message}",
+            "check the robot and the link, then run again",
+        )
+    return 0
+
+
+# ---------------------------------------------------------------------------------------
+# emulate
+# ---------------------------------------------------------------------------------------
+def configure_emulate(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``emulate``."""
+    parser.add_argument(
+        "--pty", action="store_true", help="serve on a pseudo-terminal (the only transport)"
+    )
+    parser.add_argument(
+        "--sim", action="store_true", help="drive the MuJoCo model (needs dogzilla_gait.envs)"
+    )
+    parser.add_argument("--battery", type=int, default=80, help="battery charge to report, %%")
+    parser.add_argument("--drop", type=float, default=0.0, help="fraction of bytes dropped")
+    parser.add_argument("--corrupt", type=float, default=0.0, help="fraction of bytes corrupted")
+    parser.add_argument(
+        "--fault-on",
+        choices=("replies", "requests", "both"),
+        default="replies",
+        help="which direction the faults hit",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the fault generator")
+    parser.add_argument("--delay", type=float, default=0.0, help="delay every reply, s")
+    parser.add_argument("--silent-after", type=float, help="stop answering after S seconds")
+    parser.add_argument("--silent-file", help="stop answering while this file exists")
+    parser.add_argument("--close-after", type=float, help="close the pty after S seconds")
+    parser.add_argument("--record", help="append one JSON line per received frame to this file")
+    parser.add_argument("--duration", type=float, help="exit after S seconds (default: never)")
+
+
+def run_emulate(args: argparse.Namespace) -> int:
+    """Serve a virtual robot until SIGINT/SIGTERM; SIGUSR1 toggles silence."""
+    from dogzilla_gait.deploy.emulator import Faults, PtyEmulator, VirtualDogzilla, make_body
+
+    body = make_body("sim" if args.sim else "kinematic")
+    faults = Faults(
+        drop=args.drop,
+        corrupt=args.corrupt,
+        apply_to=args.fault_on,
+        seed=args.seed,
+        delay_s=args.delay,
+        silent_after_s=args.silent_after,
+        silent_file=args.silent_file,
+        close_after_s=args.close_after,
+    )
+    record: Optional[IO[str]] = open(args.record, "a", encoding="utf-8") if args.record else None
+    emu = PtyEmulator(VirtualDogzilla(body, battery=args.battery), faults, record_to=record)
+    done = threading.Event()
+
+    def _stop(signum: int, frame: Any) -> None:
+        done.set()
+
+    def _toggle(signum: int, frame: Any) -> None:
+        emu.silent = not emu.silent
+
+    old = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    old[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, _toggle)
+    try:
+        path = emu.start()
+        print(f"PTY {path}", flush=True)
+        end = None if args.duration is None else time.monotonic() + args.duration
+        while not done.is_set() and (end is None or time.monotonic() < end):
+            done.wait(0.1)
+    finally:
+        emu.stop()
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+        if record is not None:
+            record.close()
+    stats = emu.parser_stats
+    dropped, corrupted = emu.fault_counts
+    print(
+        f"received {stats.frames} frames ({stats.dropped} rejected), sent {emu.replies} replies;"
+        f" faults: {dropped} bytes dropped, {corrupted} corrupted",
+        flush=True,
+    )
+    return 0

@@ -1,0 +1,138 @@
+"""The emulator as the vendor library sees it, its faults, and the body-backend seam."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import pytest
+import serial
+
+from dogzilla_gait.deploy import protocol as P
+from dogzilla_gait.deploy.emulator import Faults, VirtualDogzilla, make_body
+from dogzilla_gait.errors import ConfigError
+
+HEX = bytes.fromhex
+
+
+def vendor_exchange(port: serial.Serial, request: bytes, wait_s: float = 0.05) -> bytes:
+    """What DOGZILLALib does: flush, write, sleep 50 ms, read what is waiting."""
+    port.reset_input_buffer()
+    port.write(request)
+    time.sleep(wait_s)
+    return port.read(port.in_waiting)
+
+
+@pytest.fixture
+def raw(emulator):
+    port = serial.Serial(emulator.path, 115200, timeout=0.5)
+    yield port
+    port.close()
+
+
+def test_answers_the_vendor_library_byte_for_byte(emulator, raw):
+    # motor angles all 0x80, written one byte per frame as DOGZILLALib does (mode 0x01)
+    for i in range(12):
+        raw.write(P.encode_write(0x50 + i, b"\x80"))
+        time.sleep(0.002)
+    reply = vendor_exchange(raw, HEX("55 00 09 02 50 0C 98 00 AA"))
+    assert reply == HEX("55 00 14 12 50" + " 80" * 12 + " 89 00 AA")  # the vendor's vector
+    # battery: LEN 9, data 80 (0x50), CHK = 255 - (9 + 0x12 + 1 + 80) % 256 = 0x93
+    assert vendor_exchange(raw, HEX("55 00 09 02 01 01 F2 00 AA")) == HEX(
+        "55 00 09 12 01 50 93 00 AA"
+    )
+    for address in (P.IMU_ROLL, P.IMU_PITCH, P.IMU_YAW):
+        frames = P.parse_frames(vendor_exchange(raw, P.encode_read(address, 4)))
+        assert frames == [P.Frame(P.MODE_REPLY, address, b"\0\0\0\0")]
+    frames = P.parse_frames(vendor_exchange(raw, P.encode_read(P.FIRMWARE_VERSION, 10)))
+    assert P.decode_firmware(frames[0].data) == "EMU-0.1"
+    frames = P.parse_frames(vendor_exchange(raw, P.encode_read(P.IMU_RAW, 24)))
+    assert len(frames[0].data) == 24
+
+
+def test_pdf_write_mode_is_accepted_too(emulator, raw):
+    raw.write(P.encode_write(P.VX, [200], mode=P.MODE_WRITE_PDF))
+    time.sleep(0.05)
+    assert emulator.robot.memory[P.VX] == 200
+
+
+def test_records_frames_with_timestamps(emulator, raw):
+    t0 = time.monotonic()
+    raw.write(P.encode_write(P.STAND, [1]))
+    time.sleep(0.05)
+    raw.write(P.encode_write(P.VX, [128]))
+    time.sleep(0.05)
+    got = emulator.received
+    assert [r.frame.address for r in got] == [P.STAND, P.VX]
+    assert t0 <= got[0].t < got[1].t
+    assert got[1].t - got[0].t == pytest.approx(0.05, abs=0.03)
+
+
+def test_corruption_is_seeded_and_delay_applies(make_emulator):
+    counts = []
+    for _ in range(2):
+        emu = make_emulator(corrupt=0.2, seed=11)
+        port = serial.Serial(emu.path, 115200, timeout=0.2)
+        replies = [vendor_exchange(port, P.encode_read(P.BATTERY, 1), 0.01) for _ in range(20)]
+        port.close()
+        counts.append((emu.fault_counts, replies))
+    assert counts[0] == counts[1]  # same seed, same faults
+    assert counts[0][0][1] > 0
+    slow = make_emulator(delay_s=0.08)
+    port = serial.Serial(slow.path, 115200, timeout=0.3)
+    t0 = time.monotonic()
+    port.write(P.encode_read(P.BATTERY, 1))
+    reply = port.read(9)
+    port.close()
+    assert len(reply) == 9 and time.monotonic() - t0 >= 0.075
+
+
+def test_goes_silent_after_a_time_or_on_a_file(make_emulator, tmp_path):
+    emu = make_emulator(silent_after_s=0.1)
+    port = serial.Serial(emu.path, 115200, timeout=0.05)
+    assert vendor_exchange(port, P.encode_read(P.BATTERY, 1), 0.02)
+    time.sleep(0.1)
+    assert vendor_exchange(port, P.encode_read(P.BATTERY, 1), 0.02) == b""
+    port.close()
+    flag = tmp_path / "silent"
+    emu = make_emulator(silent_file=str(flag))
+    port = serial.Serial(emu.path, 115200, timeout=0.05)
+    assert vendor_exchange(port, P.encode_read(P.BATTERY, 1), 0.02)
+    flag.touch()
+    assert vendor_exchange(port, P.encode_read(P.BATTERY, 1), 0.02) == b""
+    assert emu.received[-1].silent
+    os.unlink(flag)
+    assert vendor_exchange(port, P.encode_read(P.BATTERY, 1), 0.02)
+    port.close()
+
+
+def test_close_after_makes_the_port_disappear(make_emulator):
+    emu = make_emulator(close_after_s=0.05)
+    port = serial.Serial(emu.path, 115200, timeout=0.05)
+    time.sleep(0.15)
+    with pytest.raises(serial.SerialException):
+        port.write(P.encode_read(P.BATTERY, 1))
+        port.read(9)
+    port.close()
+    assert emu.closed
+
+
+def test_faults_and_bodies_are_validated():
+    with pytest.raises(ConfigError):
+        Faults(corrupt=1.5)
+    with pytest.raises(ConfigError):
+        Faults(apply_to="sideways")
+    with pytest.raises(ConfigError, match="unknown body"):
+        make_body("hydraulic")
+    assert VirtualDogzilla(make_body("kinematic")).battery == 80
+
+
+def test_sim_backend_is_a_seam_not_a_fake():
+    try:
+        import dogzilla_gait.envs.model  # noqa: F401
+    except ImportError:
+        with pytest.raises(ConfigError, match="cannot be imported"):
+            make_body("sim")
+    else:
+        with pytest.raises(ConfigError, match="not written yet"):
+            make_body("sim")

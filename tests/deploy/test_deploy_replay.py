@@ -1,0 +1,254 @@
+"""Replay end to end against the emulator: trajectory, period, faults, refusals."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from dogzilla_gait import cli
+from dogzilla_gait.deploy import protocol as P
+from dogzilla_gait.deploy.driver import Dogzilla
+from dogzilla_gait.deploy.emulator import VirtualDogzilla
+from dogzilla_gait.deploy.replay import (
+    PHASE_GAIT,
+    ReplayPlan,
+    jitter_stats_ms,
+    plan_replay,
+    require_safe,
+    run_replay,
+)
+from dogzilla_gait.errors import SafetyError
+from dogzilla_gait.policies.gait import GaitParams
+
+PERIOD = 0.034
+STOP_AND_STAND = [P.VX, P.VY, P.MARK_TIME, P.VYAW, P.STAND]
+# Resolution of the LEG_POS bytes (mm): x and y decode to bin centres, z likewise.
+HALF_STEP = np.array([35 / 128, 18 / 128, 40 / 255]) / 2
+
+
+def decode_by_hand(data: bytes) -> np.ndarray:
+    """Independent decoding of 12 LEG_POS bytes into LEGS order (FL, FR, RL, RR)."""
+    b = np.frombuffer(data, dtype=np.uint8).reshape(4, 3).astype(float)  # vendor legs 1-4
+    feet = np.empty((4, 3))
+    feet[:, 0] = (b[:, 0] - 127.5) * 35 / 128
+    feet[:, 1] = (b[:, 1] - 127.5) * 18 / 128
+    feet[:, 2] = np.where(b[:, 2] == 255, 115.0, 75 + (b[:, 2] + 0.5) * 40 / 255)
+    return feet[[0, 1, 3, 2]]  # vendor 1 LF, 2 RF, 4 LR, 3 RR
+
+
+def small_plan(**kwargs) -> ReplayPlan:
+    params = GaitParams(xs_mm=-25.0, xg_mm=25.0, zm_mm=12.0, period_s=1.0)
+    options = dict(duration_s=1.5, ramp_s=0.2)
+    options.update(kwargs)
+    return plan_replay(params, PERIOD, **options)
+
+
+def test_plan_ramps_from_stance_into_the_gait_and_back():
+    plan = small_plan()
+    n_ramp = round(0.2 / PERIOD)
+    assert plan.n_samples == 2 * n_ramp + round(1.5 / PERIOD)
+    np.testing.assert_allclose(plan.feet_mm[0], np.tile([0.0, 0.0, 105.0], (4, 1)))
+    np.testing.assert_allclose(plan.feet_mm[-1], np.tile([0.0, 0.0, 105.0], (4, 1)))
+    assert list(plan.phase[: n_ramp + 1]) == [0] * n_ramp + [PHASE_GAIT]
+    # smoothstep ramp over 6 samples: the first move is 7.4 % of the gait's offset (<= 40 mm)
+    assert np.abs(plan.feet_mm[1] - plan.feet_mm[0]).max() < 0.08 * 40
+    assert np.abs(plan.feet_mm[-2] - plan.feet_mm[-1]).max() < 0.08 * 40
+
+
+def test_out_of_limit_plan_is_refused_and_sends_zero_bytes(emulator):
+    plan = small_plan()
+    feet = plan.feet_mm.copy()
+    feet[7, 2, 2] = 120.0  # RL z beyond 115
+    feet[9, 0, 0] = -36.0
+    bad = ReplayPlan(plan.params, PERIOD, feet, plan.phase)
+    with pytest.raises(SafetyError) as info:
+        require_safe(bad)
+    assert "sample 7 RL z = 120.00 mm" in info.value.cause
+    assert "sample 9 FL x = -36.00 mm" in info.value.cause
+    with Dogzilla(emulator.path, handle_signals=False) as dog:
+        with pytest.raises(SafetyError):
+            run_replay(dog, bad)
+        assert dog.stats.bytes_sent == 0
+        dog._stopped_clean = True  # nothing moved: skip the exit stop to see zero bytes
+    time.sleep(0.05)
+    assert emulator.received == []
+
+
+def test_motor_command_plan_checks_joint_limits():
+    plan = small_plan(command="motors")
+    require_safe(plan)  # the IK of this gait is inside MOTOR_LIMIT
+    assert plan.servo_deg is not None and plan.servo_deg.shape == plan.feet_mm.shape
+    servo = plan.servo_deg.copy()
+    servo[3, 1, 2] = 70.0  # FR calf beyond 57
+    bad = ReplayPlan(plan.params, PERIOD, plan.feet_mm, plan.phase, "motors", servo,
+                     plan.reachable)  # fmt: skip
+    with pytest.raises(SafetyError, match="sample 3 FR calf = 70.00 deg"):
+        require_safe(bad)
+
+
+def report_numbers(capsys, title, report, received_t):
+    p50, p99, worst = report.jitter_ms()
+    e50, e99, emax = jitter_stats_ms(np.diff(received_t) - PERIOD)
+    with capsys.disabled():
+        print(
+            f"\n[{title}] driver send period error p50 {p50:.3f} / p99 {p99:.3f} / max "
+            f"{worst:.3f} ms; emulator receive p50 {e50:.3f} / p99 {e99:.3f} / max {emax:.3f} ms;"
+            f" heartbeats {report.heartbeats}, retries {report.heartbeat_retries}"
+        )
+    return p99, e99
+
+
+def test_replay_delivers_the_planned_trajectory_at_the_period(emulator, capsys):
+    plan = small_plan(duration_s=2.0)
+    with Dogzilla(emulator.path) as dog:
+        report = run_replay(dog, plan)
+    time.sleep(0.05)
+    assert report.completed and report.sent == plan.n_samples and report.stop_sent
+    frames = emulator.writes(P.LEG_POS)
+    assert len(frames) == plan.n_samples
+    for k, received in enumerate(frames):
+        error = np.abs(decode_by_hand(received.frame.data) - plan.feet_mm[k])
+        assert np.all(error <= HALF_STEP + 1e-9), f"sample {k}"
+    assert [r.frame.address for r in emulator.writes()[-5:]] == STOP_AND_STAND
+    t = np.array([r.t for r in frames])
+    # drift-free: the whole run lasts (N - 1) periods (absolute deadlines)
+    assert abs((t[-1] - t[0]) - (len(t) - 1) * PERIOD) < 0.004
+    p99, e99 = report_numbers(capsys, "replay", report, t)
+    assert np.median(np.abs(np.diff(t) - PERIOD)) < 0.002
+    assert p99 < 0.010 * 1000 and e99 < 0.010 * 1000  # loose: a loaded 2-core machine
+
+
+def test_per_byte_replay_and_speed_selection(emulator):
+    plan = small_plan(duration_s=0.3, ramp_s=0.0)
+    with Dogzilla(emulator.path, per_byte=True, handle_signals=False) as dog:
+        report = run_replay(dog, plan)
+    time.sleep(0.05)
+    assert report.completed
+    last_bytes = [r for r in emulator.writes() if r.frame.address == 0x4B]
+    assert len(last_bytes) == plan.n_samples
+    assert all(len(r.frame.data) == 1 for r in emulator.writes(0x40))
+
+
+def test_replay_finishes_with_five_percent_corrupted_replies(make_emulator, capsys):
+    emu = make_emulator(corrupt=0.05, seed=5)
+    plan = small_plan(duration_s=1.5)
+    with Dogzilla(emu.path) as dog:
+        report = run_replay(dog, plan)
+    time.sleep(0.05)
+    assert report.completed, report.reason
+    assert report.heartbeat_retries > 0 and emu.fault_counts[1] > 0
+    assert len(emu.writes(P.LEG_POS)) == plan.n_samples
+    report_numbers(capsys, "replay, 5% corrupted replies", report,
+                   [r.t for r in emu.writes(P.LEG_POS)])  # fmt: skip
+
+
+def test_silent_robot_stops_the_replay_within_one_period(emulator, capsys):
+    plan = small_plan()
+    onset = []
+
+    def go_silent(k):
+        if k == 15:
+            emulator.silent = True
+            onset.append(time.monotonic())
+
+    with Dogzilla(emulator.path) as dog:
+        report = run_replay(dog, plan, on_sample=go_silent)
+    time.sleep(0.05)
+    assert not report.completed
+    assert "no reply from the robot" in report.reason
+    latency = report.stop_t - onset[0]
+    after = [t for t in report.send_times if t > onset[0]]
+    with capsys.disabled():
+        print(
+            f"\n[silent robot] stop {1000 * latency:.1f} ms after the silence began "
+            f"(period {1000 * PERIOD:.0f} ms); {len(after)} sample(s) sent meanwhile"
+        )
+    assert latency <= PERIOD + 0.005
+    assert len(after) <= 1
+    assert report.stop_sent
+    assert [r.frame.address for r in emulator.writes()[-5:]] == STOP_AND_STAND
+    assert report.sent < plan.n_samples
+
+
+def test_vanishing_port_stops_the_replay_within_one_period(emulator):
+    plan = small_plan()
+    onset = []
+
+    def unplug(k):
+        if k == 10:
+            emulator.close_port()
+            onset.append(time.monotonic())
+
+    with Dogzilla(emulator.path) as dog:
+        report = run_replay(dog, plan, on_sample=unplug)
+    assert not report.completed
+    assert emulator.path in report.reason and "failed" in report.reason
+    assert report.stop_t - onset[0] <= PERIOD + 0.005
+    assert not report.stop_sent and "could not send stop/stand" in report.stop_message
+
+
+def test_sigint_during_replay_stops_and_stands(emulator):
+    plan = small_plan()
+
+    def interrupt(k):
+        if k == 5:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(KeyboardInterrupt):
+        with Dogzilla(emulator.path) as dog:
+            run_replay(dog, plan, on_sample=interrupt)
+    time.sleep(0.05)
+    assert [r.frame.address for r in emulator.writes()[-5:]] == STOP_AND_STAND
+    assert len(emulator.writes(P.LEG_POS)) < plan.n_samples
+
+
+def test_deploy_command_checks_battery_and_model_hash(make_emulator, gait_file, monkeypatch,
+                                                      capsys):  # fmt: skip
+    emu = make_emulator(VirtualDogzilla(battery=10))
+    path = gait_file()
+    args = ["deploy", str(path), "--port", emu.path, "--settle", "0", "--ramp", "0"]
+    assert cli.main(args + ["--duration", "0.1"]) == 2
+    assert "battery at 10 %, below the 20 % minimum" in capsys.readouterr().err
+    assert emu.writes(P.LEG_POS) == []
+
+    monkeypatch.setattr("dogzilla_gait.policies.gait_file.model_hash", lambda: "abc123")
+    tuned = gait_file("tuned.json", model_hash="fff000")
+    assert cli.main(["deploy", str(tuned), "--dry-run", "--duration", "0.1"]) == 2
+    assert "tuned on model fff000, this install has abc123" in capsys.readouterr().err
+    assert cli.main(["deploy", str(tuned), "--dry-run", "--duration", "0.1",
+                     "--allow-model-mismatch"]) == 0  # fmt: skip
+    assert "replaying anyway" in capsys.readouterr().err
+    same = gait_file("same.json", model_hash="abc123")
+    assert cli.main(["deploy", str(same), "--dry-run", "--duration", "0.1"]) == 0
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_deploy_command_replays_on_the_emulator(emulator, gait_file, capsys):
+    path = gait_file(period_s=1.0)
+    code = cli.main(["deploy", str(path), "--port", emulator.path, "--settle", "0",
+                     "--ramp", "0.1", "--duration", "0.5"])  # fmt: skip
+    out = capsys.readouterr().out
+    assert code == 0
+    assert "robot on" in out and "battery 80 %" in out
+    assert "period error p50" in out and "stop and stand sent" in out
+    time.sleep(0.05)
+    assert len(emulator.writes(P.LEG_POS)) == round(0.5 / PERIOD) + 2 * round(0.1 / PERIOD)
+
+
+def test_speed_picks_the_gait_of_the_nearest_target_speed(gait_file, capsys):
+    table = [
+        {"target_speed_mps": 0.05, "xs_mm": -10.0, "xg_mm": 10.0, "zm_mm": 15.0,
+         "beta": 0.75, "period_s": 1.0},
+        {"target_speed_mps": 0.1, "xs_mm": -30.0, "xg_mm": 30.0, "zm_mm": 15.0,
+         "beta": 0.75, "period_s": 1.0},
+    ]  # fmt: skip
+    path = gait_file("table.json", per_speed=table)
+    # continuous gait: stride = stroke / beta (thesis eq. 13), speed = stride / T
+    for speed, expected in ((0.12, 0.060 / 0.75), (0.04, 0.020 / 0.75)):
+        args = ["deploy", str(path), "--dry-run", "--speed", str(speed), "--ramp", "0"]
+        assert cli.main(args) == 0
+        assert f"{expected:.3f} m/s" in capsys.readouterr().out
