@@ -1,0 +1,233 @@
+"""Sub-commands of the policies part: ``analyze`` (the thesis' design figures) and ``bench ik``.
+
+matplotlib (analyze) and SciPy (bench ik) are imported inside the ``run_*`` functions, so
+``--help`` and the robot-side commands never load them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import math
+import subprocess
+import sys
+import time
+import timeit
+from pathlib import Path
+from typing import Any, Callable, Dict, Optional
+
+import numpy as np
+
+from dogzilla_gait.errors import ArtifactError, DogzillaError, ParameterError
+from dogzilla_gait.policies.gait_file import load_gait_file, write_json_atomic
+from dogzilla_gait.policies.kinematics import (
+    LEG_NAMES,
+    LEGS,
+    foot_positions,
+    joint_angles,
+    joint_angles_all,
+    leg_frame_to_body,
+    sample_leg_limit_box,
+)
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_GAIT = REPO_ROOT / "configs" / "gaits" / "thesis.json"
+SUMMARY_NAME = "summary.json"
+# Issue 2: the vectorised IK must be at least this many times faster than least squares.
+REQUIRED_IK_RATIO = 1000.0
+
+
+def _git_revision() -> Optional[str]:
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=str(REPO_ROOT),
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=True,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
+
+
+def _require(module: str, purpose: str) -> None:
+    if importlib.util.find_spec(module) is None:
+        raise DogzillaError(
+            f"{purpose} needs {module}, which is not installed",
+            f"pip install {module} (or install the project's dev extra)",
+        )
+
+
+def _positive(name: str, value: int) -> None:
+    if value < 1:
+        raise ParameterError(f"{name} = {value} must be at least 1", f"give a positive {name}")
+
+
+# ---------------------------------------------------------------------------------------
+# analyze
+# ---------------------------------------------------------------------------------------
+def configure_analyze(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``dogzilla-gait analyze``."""
+    parser.add_argument("--out", required=True, help="directory for the PNGs and summary.json")
+    parser.add_argument(
+        "--gait",
+        default=str(DEFAULT_GAIT),
+        help="gait file of the trajectory, gait-diagram and margin figures; its step height "
+        "and stroke also set figs. 14-15 (default: configs/gaits/thesis.json)",
+    )
+    parser.add_argument(
+        "--samples", type=int, default=20000, help="joint-angle samples of the workspace figure"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the workspace samples")
+    parser.add_argument(
+        "--force", action="store_true", help="write into a non-empty --out, replacing files"
+    )
+
+
+def _prepare_out_dir(path: str, force: bool) -> Path:
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise ArtifactError(f"{out} exists and is not a directory", "choose another --out")
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise ArtifactError(
+            f"{out} is not empty", "choose a new --out directory, or pass --force to overwrite"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def run_analyze(args: argparse.Namespace) -> int:
+    """Reproduce the thesis' design figures from the library functions."""
+    _positive("--samples", args.samples)
+    _require("matplotlib", "analyze")
+    from dogzilla_gait.policies import figures
+
+    gait = load_gait_file(args.gait)
+    out = _prepare_out_dir(args.out, args.force)
+    numbers = figures.write_all(out, gait.params, gait.sample_period_s, args.samples, args.seed)
+    summary: Dict[str, Any] = {
+        "schema_version": 1,
+        "kind": "dogzilla-gait/analyze",
+        "command": " ".join(["dogzilla-gait"] + sys.argv[1:]),
+        "git_revision": _git_revision(),
+        "gait_file": str(args.gait),
+        "gait": gait.params.to_dict(),
+        "sample_period_s": gait.sample_period_s,
+    }
+    summary.update(numbers)
+    write_json_atomic(out / SUMMARY_NAME, summary, overwrite=args.force)
+    print(f"analyze: wrote {len(numbers['figures'])} figures and {SUMMARY_NAME} to {out}")
+    for name in sorted(numbers["figures"].values()):
+        print(f"  {out / name}")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------
+# bench ik
+# ---------------------------------------------------------------------------------------
+def configure_bench_ik(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``dogzilla-gait bench ik``."""
+    parser.add_argument(
+        "--targets",
+        type=int,
+        default=1000,
+        help="foot targets inside LEG_LIMIT, spread over the four legs (rounded up to a "
+        "multiple of 4)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the targets")
+    parser.add_argument("--json", help="also write the numbers to this JSON file")
+    parser.add_argument("--force", action="store_true", help="overwrite an existing --json file")
+    parser.add_argument(
+        "--min-ratio",
+        type=float,
+        default=0.0,
+        help="exit 1 if the speed ratio is below this (the issue asks for "
+        f"{REQUIRED_IK_RATIO:g}); 0 only reports",
+    )
+
+
+def _seconds_per_call(fn: Callable[[], Any], repeats: int = 3) -> float:
+    """Best time of one call of a fast function (timeit's autorange, best of repeats)."""
+    timer = timeit.Timer(fn)
+    loops, _ = timer.autorange()
+    return min(timer.repeat(repeat=repeats, number=loops)) / loops
+
+
+def run_bench_ik(args: argparse.Namespace) -> int:
+    """Closed-form vectorised IK against the thesis' per-target least-squares solve."""
+    _positive("--targets", args.targets)
+    _require("scipy", "bench ik")
+    from dogzilla_gait.policies import ik_numeric
+
+    if args.json and Path(args.json).exists() and not args.force:
+        raise ArtifactError(f"{args.json} exists already", "choose another path or pass --force")
+    per_leg = math.ceil(args.targets / len(LEGS))
+    n = per_leg * len(LEGS)
+    rng = np.random.default_rng(args.seed)
+    box = sample_leg_limit_box(n, rng).reshape(per_leg, len(LEGS), 3)
+    targets = leg_frame_to_body(box)  # (per_leg, 4, 3), body frame, m
+
+    q_vec = joint_angles_all(targets)
+    t_all = _seconds_per_call(lambda: joint_angles_all(targets))
+    t_legs = _seconds_per_call(
+        lambda: [joint_angles(targets[:, i], name) for i, name in enumerate(LEG_NAMES)]
+    )
+
+    q_ls = np.empty_like(q_vec)
+    residual = np.empty(q_vec.shape[:-1])
+    ik_numeric.solve_least_squares(targets[0, 0], LEG_NAMES[0])  # import SciPy untimed
+    start = time.perf_counter()
+    for i, name in enumerate(LEG_NAMES):
+        for k in range(per_leg):
+            q_ls[k, i], residual[k, i] = ik_numeric.solve_least_squares(targets[k, i], name)
+    t_ls = time.perf_counter() - start
+
+    rate_all = n / t_all
+    rate_legs = n / t_legs
+    rate_ls = n / t_ls
+    ratio = rate_all / rate_ls
+    worst_rad = float(np.abs(q_vec - q_ls).max())
+    worst_m = float(np.linalg.norm(foot_positions(q_vec) - foot_positions(q_ls), axis=-1).max())
+    vec_error_m = float(np.linalg.norm(foot_positions(q_vec) - targets, axis=-1).max())
+    unconverged = int(np.sum(residual > 1e-9))
+    result = {
+        "schema_version": 1,
+        "kind": "dogzilla-gait/bench-ik",
+        "targets": n,
+        "seed": args.seed,
+        "vectorised_all_legs_solutions_per_s": rate_all,
+        "vectorised_per_leg_solutions_per_s": rate_legs,
+        "least_squares_solutions_per_s": rate_ls,
+        "ratio": ratio,
+        "required_ratio": REQUIRED_IK_RATIO,
+        "meets_requirement": bool(ratio >= REQUIRED_IK_RATIO),
+        "worst_disagreement_rad": worst_rad,
+        "worst_disagreement_m": worst_m,
+        "vectorised_max_foot_error_m": vec_error_m,
+        "least_squares_max_residual_m": float(residual.max()),
+        "least_squares_unconverged": unconverged,
+        "python": sys.version.split()[0],
+        "numpy": np.__version__,
+    }
+    verdict = "met" if result["meets_requirement"] else "NOT met"
+    print(f"bench ik: {n} foot targets inside LEG_LIMIT, {per_leg} per leg, seed {args.seed}")
+    print(f"  vectorised, joint_angles_all (4 legs at once): {rate_all:12.4g} solutions/s")
+    print(f"  vectorised, joint_angles (one call per leg):   {rate_legs:12.4g} solutions/s")
+    print(f"  least squares on eq. 12, one solve per target: {rate_ls:12.4g} solutions/s")
+    print(
+        f"  ratio vectorised / least squares: {ratio:.0f}x "
+        f"(issue 2 asks for >= {REQUIRED_IK_RATIO:g}x: {verdict})"
+    )
+    print(
+        f"  worst disagreement: {worst_rad:.2e} rad in a joint angle, {worst_m:.2e} m at the "
+        f"foot; least-squares residual <= {residual.max():.1e} m, {unconverged} unconverged"
+    )
+    if args.json:
+        write_json_atomic(args.json, result, overwrite=True)
+        print(f"  wrote {args.json}")
+    if ratio < args.min_ratio:
+        print(f"bench ik: ratio {ratio:.0f}x is below --min-ratio {args.min_ratio:g}")
+        return 1
+    return 0
