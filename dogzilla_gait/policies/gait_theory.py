@@ -92,9 +92,7 @@ def leg_phases(beta):
     Φ1 = 0, Φ2 = 1/2, Φ3 = β, Φ4 = F(β - 1/2). Shape ``(..., 4)``.
     """
     b = np.asarray(beta, dtype=float)
-    return np.stack(
-        [np.zeros_like(b), np.full_like(b, 0.5), b, fractional(b - 0.5)], axis=-1
-    )
+    return np.stack([np.zeros_like(b), np.full_like(b, 0.5), b, fractional(b - 0.5)], axis=-1)
 
 
 def support_indicators(beta: float, n_samples: int, phases: Optional[Sequence[float]] = None):

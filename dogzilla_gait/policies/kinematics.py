@@ -377,9 +377,7 @@ def sample_workspace(
     return q, foot_position(q, leg, geometry)
 
 
-def sample_leg_limit_box(
-    n: int, rng: Union[np.random.Generator, int, None] = None
-) -> np.ndarray:
+def sample_leg_limit_box(n: int, rng: Union[np.random.Generator, int, None] = None) -> np.ndarray:
     """Sample leg-frame foot positions (mm, (n, 3)) uniformly inside LEG_LIMIT_MM."""
     gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
     return gen.uniform(LEG_LIMIT_MM[:, 0], LEG_LIMIT_MM[:, 1], size=(n, 3))
