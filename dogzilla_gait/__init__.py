@@ -18,11 +18,12 @@ __version__ = "0.1.0"
 
 
 def _register_envs() -> None:
+    from dogzilla_gait.envs import register_envs
+
     try:
-        from dogzilla_gait.envs import register_envs
-    except ImportError:  # the robot has no gymnasium/mujoco: nothing to register
+        register_envs()
+    except ImportError:  # the robot has no gymnasium: nothing to register
         return
-    register_envs()
 
 
 _register_envs()
