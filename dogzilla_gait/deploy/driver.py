@@ -197,6 +197,18 @@ class _BadReply(Exception):
     pass
 
 
+def _link_errors() -> Tuple[Type[BaseException], ...]:
+    """Exceptions that mean the port failed (termios.error is not an OSError)."""
+    import serial
+
+    errors: Tuple[Type[BaseException], ...] = (serial.SerialException, OSError)
+    try:
+        import termios
+    except ImportError:  # not on POSIX
+        return errors
+    return errors + (termios.error,)
+
+
 class Dogzilla:
     """The robot over a serial link.
 
@@ -250,6 +262,7 @@ class Dogzilla:
         self.min_interval_s = float(min_interval_s)
         self.handle_signals = handle_signals
         self.stats = DriverStats()
+        self.last_rx_t = -1.0  # monotonic time of the last byte received (any byte)
         self.sent: Deque[SentFrame] = collections.deque(maxlen=log_size)
         self._parser = P.FrameParser(max_frame_len=MAX_REPLY_LEN)
         self._lock = threading.RLock()
@@ -304,7 +317,6 @@ class Dogzilla:
 
     def _send(self, frame: bytes) -> float:
         """Write one frame; returns its send time. Signals are deferred meanwhile."""
-        import serial
 
         if self._ser is None:
             raise LinkError(f"{self.port}: the port is closed", "open a new Dogzilla")
@@ -314,7 +326,7 @@ class Dogzilla:
             t = time.monotonic()
             self._ser.write(frame)
             self._last_command_t = time.monotonic()
-        except (serial.SerialException, OSError) as exc:
+        except _link_errors() as exc:
             raise self._link_error("write", exc) from None
         finally:
             self._in_write = False
@@ -422,7 +434,6 @@ class Dogzilla:
             return None
 
     def _read_once(self, address: int, n: int, end: float) -> Optional[bytes]:
-        import serial
 
         ser = self._ser
         if ser is None:
@@ -430,7 +441,7 @@ class Dogzilla:
         request = P.encode_read(address, n)
         try:
             ser.reset_input_buffer()
-        except (serial.SerialException, OSError) as exc:
+        except _link_errors() as exc:
             raise self._link_error("flush", exc) from None
         self._parser.reset()
         self._send(request)
@@ -442,8 +453,10 @@ class Dogzilla:
             try:
                 waiting = ser.in_waiting
                 chunk = ser.read(waiting if waiting else 1)
-            except (serial.SerialException, OSError) as exc:
+            except _link_errors() as exc:
                 raise self._link_error("read", exc) from None
+            if chunk:
+                self.last_rx_t = time.monotonic()
             received += len(chunk)
             self.stats.bytes_received += len(chunk)
             frames = self._parser.feed(chunk) if chunk else []

@@ -10,10 +10,11 @@
    a SafetyError before any port is opened.
 3. :func:`run_replay` sends sample k at the absolute deadline ``t0 + k * period`` on the
    monotonic clock (never ``sleep(period)``, so errors do not accumulate), and between
-   samples keeps a heartbeat: it reads the battery every third of a period. When no valid
-   reply has come for ``link_timeout_s`` (one period by default) or the port fails, the
-   replay stops at once, and its last frames are stop and stand (when the link still
-   takes writes). The report gives the timing jitter (p50/p99/max period error).
+   samples keeps a heartbeat: it reads the battery every third of a period. When the
+   robot has sent nothing for one period, has sent only garbage for half a second, or the
+   port fails, the replay stops at once, and its last frames are stop and stand (when the
+   link still takes writes). The report gives the timing jitter (p50/p99/max period
+   error).
 """
 
 from __future__ import annotations
@@ -54,6 +55,8 @@ PHASE_NAMES = ("ramp-in", "gait", "ramp-out")
 COMMANDS = ("feet", "motors")
 HEARTBEAT_FRACTION = 1.0 / 3.0  # heartbeat every third of a period
 SEND_MARGIN_S = 0.002  # a heartbeat ends this long before the next deadline
+CONFIRM_S = 0.005  # the last read before declaring a silent robot
+GARBLED_TIMEOUT_S = 0.5  # longest time without a valid reply (the vendor's read timeout)
 
 
 @dataclass(frozen=True)
@@ -280,6 +283,7 @@ def run_replay(
     plan: ReplayPlan,
     *,
     link_timeout_s: Optional[float] = None,
+    garbled_timeout_s: float = GARBLED_TIMEOUT_S,
     heartbeat: bool = True,
     lead_s: float = 0.02,
     clock: Callable[[], float] = time.monotonic,
@@ -288,12 +292,20 @@ def run_replay(
 ) -> ReplayReport:
     """Stream the plan on an absolute schedule; stop and stand on every way out.
 
+    Link supervision (with ``heartbeat``): the battery is read every third of a period.
+    The robot counts as *silent* when no byte at all has come back for ``link_timeout_s``
+    and a last short confirmation read gets nothing either (so a stall of this process
+    is not mistaken for a silent robot); corrupted replies are bytes, so a noisy link is
+    not silent, but one that has given no valid reply for ``garbled_timeout_s`` is lost
+    too. With the defaults a silent robot is noticed within one period of its last byte.
+
     Args:
         driver: an open driver.
         plan: a plan that passed :func:`require_safe` (checked again here).
-        link_timeout_s: the link counts as lost when no valid heartbeat reply came for this
-            long (default one period).
-        heartbeat: read the battery between samples to notice a silent robot.
+        link_timeout_s: silence budget before the confirmation read (default one period
+            less the confirmation window).
+        garbled_timeout_s: longest time without a valid reply, s.
+        heartbeat: supervise the link (reads between samples).
         lead_s: time from the call to the first deadline.
         clock: monotonic clock (s).
         sleep: sleep function (s).
@@ -306,31 +318,52 @@ def run_replay(
     require_safe(plan)
     frames = plan.frames(driver.write_mode, driver.per_byte)  # encoded before the clock starts
     period = plan.period_s
-    timeout = period if link_timeout_s is None else float(link_timeout_s)
+    confirm_s = min(CONFIRM_S, period / 4.0)
+    timeout = period - confirm_s if link_timeout_s is None else float(link_timeout_s)
     hb_interval = period * HEARTBEAT_FRACTION
     report = ReplayReport(planned=plan.n_samples, period_s=period)
     t0 = clock() + lead_s
     last_ok = clock()
     retries0 = driver.stats.retries
+
+    def supervise(now: float) -> bool:
+        """Raise _LinkLost if the robot is gone; True if a read was made (time passed)."""
+        nonlocal last_ok
+        if now - last_ok > garbled_timeout_s:
+            raise _LinkLost(
+                f"no valid reply from the robot for {1000 * (now - last_ok):.0f} ms, "
+                "only corrupted ones (garbled link)"
+            )
+        alive = max(last_ok, driver.last_rx_t)
+        if now - alive <= timeout:
+            return False
+        rx_before = driver.last_rx_t
+        report.heartbeats += 1
+        if driver.poll(P.BATTERY, 1, clock() + confirm_s) is not None:
+            last_ok = report.last_reply_t = clock()
+            return True
+        report.heartbeat_failures += 1
+        if driver.last_rx_t > rx_before:
+            return True  # bytes came back: noisy, not silent
+        silent_ms = 1000 * (clock() - alive)
+        raise _LinkLost(f"no reply from the robot for {silent_ms:.0f} ms")
+
     try:
         for k in range(plan.n_samples):
             deadline = t0 + k * period
             while True:
                 now = clock()
-                if heartbeat and now - last_ok > timeout:
-                    raise _LinkLost(
-                        f"no reply from the robot for {1000 * (now - last_ok):.0f} ms "
-                        f"(link timeout {1000 * timeout:.0f} ms)"
-                    )
+                if heartbeat and supervise(now):
+                    continue
                 if now >= deadline:
                     break
                 due = last_ok + hb_interval
                 if heartbeat and now >= due and deadline - now > SEND_MARGIN_S + 0.001:
-                    until = min(deadline - SEND_MARGIN_S, last_ok + timeout)
+                    alive = max(last_ok, driver.last_rx_t)
+                    until = min(deadline - SEND_MARGIN_S, alive + timeout)
                     report.heartbeats += 1
                     if driver.poll(P.BATTERY, 1, until) is not None:
-                        last_ok = clock()
-                        report.last_reply_t = last_ok
+                        last_ok = report.last_reply_t = clock()
                     else:
                         report.heartbeat_failures += 1
                     continue

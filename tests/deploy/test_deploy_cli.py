@@ -90,19 +90,6 @@ def blocked_env(tmp_path):
     return env
 
 
-def require_package_imports(env):
-    """xfail (loudly) while ``import dogzilla_gait`` itself needs gymnasium."""
-    probe = subprocess.run(
-        [sys.executable, "-c", "import dogzilla_gait"], capture_output=True, text=True, env=env
-    )
-    if probe.returncode != 0:
-        last = probe.stderr.strip().splitlines()[-1]
-        pytest.xfail(
-            "import dogzilla_gait fails without gymnasium, so nothing runs on the robot: "
-            f"dogzilla_gait/__init__.py's _register_envs lets register_envs() raise ({last})"
-        )
-
-
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_emulate_serves_a_pty_until_a_signal(sig):
     proc, path = start_emulator("--battery", "55")
@@ -162,7 +149,6 @@ def test_replay_stops_when_the_emulator_goes_silent(tmp_path):
 
 
 def test_sim_flag_needs_the_model(blocked_env):
-    require_package_imports(blocked_env)
     result = run_cli("emulate", "--pty", "--sim", env=blocked_env)
     assert result.returncode != 0
     assert "PTY" not in result.stdout
@@ -174,7 +160,6 @@ def test_deploy_path_runs_without_mujoco_gymnasium_torch(blocked_env):
         [sys.executable, "-c", "import mujoco"], capture_output=True, text=True, env=blocked_env
     )
     assert check.returncode != 0 and "blocked" in check.stderr  # the blocker does block
-    require_package_imports(blocked_env)
     script = textwrap.dedent(
         f"""
         import sys

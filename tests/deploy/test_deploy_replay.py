@@ -252,3 +252,18 @@ def test_speed_picks_the_gait_of_the_nearest_target_speed(gait_file, capsys):
         args = ["deploy", str(path), "--dry-run", "--speed", str(speed), "--ramp", "0"]
         assert cli.main(args) == 0
         assert f"{expected:.3f} m/s" in capsys.readouterr().out
+
+
+def test_garbled_link_stops_the_replay(emulator):
+    plan = small_plan()
+
+    def garble(k):
+        if k == 5:
+            emulator.faults.corrupt = 1.0  # every reply byte from now on
+
+    with Dogzilla(emulator.path) as dog:
+        report = run_replay(dog, plan, garbled_timeout_s=0.2, on_sample=garble)
+    time.sleep(0.05)
+    assert not report.completed and "only corrupted ones" in report.reason
+    assert 5 < report.sent <= 6 + round(0.25 / PERIOD)
+    assert [r.frame.address for r in emulator.writes()[-5:]] == STOP_AND_STAND
