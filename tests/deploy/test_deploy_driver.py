@@ -85,11 +85,13 @@ def test_per_byte_mode_sends_one_frame_per_byte(emulator):
         dog.write_leg_positions(np.tile([0.0, 0.0, 105.0], (4, 1)))
         settle(emulator, len(dog.sent))
         frames = emulator.writes()
+        sent_t = [s.t for s in dog.sent]
     assert [(r.frame.address, len(r.frame.data)) for r in frames[:12]] == [
         (0x40 + i, 1) for i in range(12)
     ]
-    gaps = np.diff([r.t for r in frames[:12]])
-    assert np.all(gaps > 0.0008)  # at least ~1 ms between commands (received side)
+    # at least 1 ms between commands (measured where they leave: the receiving thread may
+    # read two frames at once)
+    assert np.min(np.diff(sent_t[:12])) >= 0.001 - 1e-6
 
 
 def test_out_of_limit_commands_send_nothing(emulator):
