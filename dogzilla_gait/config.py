@@ -73,7 +73,11 @@ def coerce(value: Any, hint: Any, key: str, where: str) -> Any:
             try:
                 return coerce(value, option, key, where)
             except ConfigError as exc:
-                errors.append(exc)
+                errors.append((option, exc))
+        # A mapping given for the one dataclass option: its own error names the bad key.
+        sections = [exc for option, exc in errors if dataclasses.is_dataclass(option)]
+        if isinstance(value, dict) and len(sections) == 1:
+            raise sections[0]
         raise bad(" or ".join(_type_name(a) for a in args))
     if origin is typing.Literal:
         if value not in args:
@@ -88,7 +92,9 @@ def coerce(value: Any, hint: Any, key: str, where: str) -> Any:
         if origin in (tuple, Tuple) and args and args[-1] is not Ellipsis:
             if len(args) != len(value):
                 raise bad(f"a list of {len(args)} items")
-            return tuple(coerce(v, a, f"{key}[{i}]", where) for i, (v, a) in enumerate(zip(value, args)))
+            return tuple(
+                coerce(v, a, f"{key}[{i}]", where) for i, (v, a) in enumerate(zip(value, args))
+            )
         item = args[0] if args else Any
         items = [coerce(v, item, f"{key}[{i}]", where) for i, v in enumerate(value)]
         return tuple(items) if origin in (tuple, Tuple) else items

@@ -1,0 +1,171 @@
+"""Run directories: atomic writes, the resolved config, and ``run.json`` provenance.
+
+Every file goes through a temporary file in the same directory and a rename, so a
+reader (or a crash) never sees half a file. A run directory that exists is refused
+unless the caller resumes it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any, Dict, Iterator, Optional, Union
+
+from dogzilla_gait.errors import ArtifactError
+from dogzilla_gait.policies.gait_file import write_json_atomic
+
+RUN_KIND = "dogzilla-gait/run"
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+@contextlib.contextmanager
+def atomic_path(path: Union[str, Path]) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it onto ``path`` if the block succeeds.
+
+    The temporary name keeps ``path``'s suffix, so writers that add a missing suffix
+    (SB3's ``save``, matplotlib) write exactly there.
+    """
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.stem}.", suffix=f".tmp{p.suffix}", dir=str(p.parent))
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give what open() would
+        os.replace(tmp, p)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def write_text_atomic(path: Union[str, Path], text: str) -> Path:
+    """Write a text file atomically (replacing it)."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return Path(path)
+
+
+def write_yaml_atomic(path: Union[str, Path], data: Any) -> Path:
+    """Write plain data as YAML atomically (keys in the order given)."""
+    import yaml
+
+    return write_text_atomic(path, yaml.safe_dump(data, sort_keys=False, default_flow_style=None))
+
+
+def new_run_dir(path: Union[str, Path]) -> Path:
+    """Create an empty run directory; refuse one that already holds files.
+
+    Raises:
+        ArtifactError: the directory exists and is not empty.
+    """
+    p = Path(path)
+    if p.exists() and (not p.is_dir() or any(p.iterdir())):
+        raise ArtifactError(
+            f"run directory {p} exists already",
+            "choose another --out, or pass --resume to continue that run",
+        )
+    p.mkdir(parents=True, exist_ok=True)
+    return p
+
+
+def default_run_dir(prefix: str) -> Path:
+    """``runs/<prefix>-<YYYYmmdd-HHMMSS>`` (relative to the working directory)."""
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    return Path("runs") / f"{prefix}-{stamp}"
+
+
+def git_revision(root: Path = REPO_ROOT) -> Dict[str, Any]:
+    """The commit and whether the tree had uncommitted changes (None outside a checkout)."""
+
+    def git(*args: str) -> Optional[str]:
+        try:
+            out = subprocess.run(
+                ["git", *args], cwd=root, capture_output=True, text=True, timeout=10, check=True
+            )
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return out.stdout.strip()
+
+    commit = git("rev-parse", "HEAD")
+    status = git("status", "--porcelain", "--untracked-files=no") if commit else None
+    return {"commit": commit, "dirty": bool(status) if status is not None else None}
+
+
+def versions() -> Dict[str, Optional[str]]:
+    """Versions of the libraries a run's numbers depend on."""
+    from importlib import metadata
+
+    out: Dict[str, Optional[str]] = {"python": platform.python_version()}
+    for name in (
+        "dogzilla-gait",
+        "numpy",
+        "mujoco",
+        "gymnasium",
+        "stable-baselines3",
+        "torch",
+        "optuna",
+    ):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def run_record(command: str, seed: int, **extra: Any) -> Dict[str, Any]:
+    """The provenance document of a new run (written as ``run.json``)."""
+    doc: Dict[str, Any] = {
+        "schema_version": 1,
+        "kind": RUN_KIND,
+        "command": command,
+        "argv": list(sys.argv),
+        "cwd": os.getcwd(),
+        "git": git_revision(),
+        "seed": int(seed),
+        "started": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
+        "machine": {
+            "platform": platform.platform(),
+            "cpu_count": os.cpu_count(),
+            "hostname": platform.node(),
+        },
+        "versions": versions(),
+    }
+    doc.update(extra)
+    return doc
+
+
+def write_run_json(run_dir: Union[str, Path], doc: Dict[str, Any]) -> Path:
+    """(Re)write ``run.json`` atomically."""
+    return write_json_atomic(Path(run_dir) / "run.json", doc, overwrite=True)
+
+
+def read_json(path: Union[str, Path], what: str) -> Dict[str, Any]:
+    """Read a JSON object; missing or corrupt raises ArtifactError naming ``what``."""
+    import json
+
+    p = Path(path)
+    try:
+        doc = json.loads(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ArtifactError(
+            f"cannot read {what} {p}: {exc.strerror or exc}", "check the run directory"
+        ) from None
+    except ValueError as exc:
+        raise ArtifactError(
+            f"{p} is not valid JSON: {exc}", "the run directory is damaged"
+        ) from None
+    if not isinstance(doc, dict):
+        raise ArtifactError(f"{p} is not a JSON object", "the run directory is damaged")
+    return doc

@@ -1,0 +1,253 @@
+"""Sub-commands of the training part: ``train``, ``search`` and ``bench optimizers``.
+
+Heavy imports (torch, SB3, Optuna, MuJoCo) happen inside ``run_*`` so ``--help`` is fast.
+Ctrl-C (SIGINT) asks the running job to stop at the next env step or trial; it then
+saves a resumable state and the command exits with 130. A second Ctrl-C aborts at once.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import shlex
+import signal
+import sys
+from pathlib import Path
+from typing import Any, Iterator
+
+from dogzilla_gait.errors import ArtifactError, ConfigError
+
+EXIT_INTERRUPTED = 130
+
+
+def _command_line() -> str:
+    return " ".join(shlex.quote(a) for a in ["dogzilla-gait", *sys.argv[1:]])
+
+
+@contextlib.contextmanager
+def stop_on_sigint(stop: Any, what: str) -> Iterator[None]:
+    """While inside, the first SIGINT sets ``stop``; the second raises KeyboardInterrupt."""
+
+    def handler(signum: int, frame: Any) -> None:
+        if stop.requested:
+            raise KeyboardInterrupt
+        stop.request("signal")
+        print(
+            f"\ninterrupt: {what} (Ctrl-C again to abort without saving)",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+# --------------------------------------------------------------------------------------
+# train
+# --------------------------------------------------------------------------------------
+def configure_train(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``dogzilla-gait train``."""
+    parser.add_argument("--config", help="train config (YAML), e.g. configs/quickstart.yaml")
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config key, e.g. --set ppo.n_timesteps=20000 (repeatable)",
+    )
+    parser.add_argument("--out", help="run directory to create (default runs/<config>-<time>)")
+    parser.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its model.zip")
+    parser.add_argument("--seed", type=int, help="seed (overrides the config's)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run_train(args: argparse.Namespace) -> int:
+    """Train PPO into a run directory (or resume one)."""
+    from dogzilla_gait.train import config as C
+    from dogzilla_gait.train import ppo
+    from dogzilla_gait.train.policy import CONFIG_FILE
+
+    overrides = list(args.overrides)
+    if args.resume:
+        if args.config or args.out or args.seed is not None:
+            raise ConfigError(
+                "--resume continues a run with its own config, output and seed",
+                "drop --config/--out/--seed (use --set ppo.n_timesteps=N to train longer)",
+            )
+        run_dir = Path(args.resume)
+        if not (run_dir / CONFIG_FILE).exists():
+            raise ArtifactError(
+                f"{run_dir} has no {CONFIG_FILE}: nothing to resume",
+                "pass a run directory made by `train`",
+            )
+        config = C.load(C.TrainConfig, run_dir / CONFIG_FILE, overrides)
+        if overrides:  # e.g. a longer n_timesteps: the resolved config follows
+            from dogzilla_gait.config import to_plain
+            from dogzilla_gait.train.artifacts import write_yaml_atomic
+
+            write_yaml_atomic(run_dir / CONFIG_FILE, to_plain(config))
+    else:
+        if not args.config:
+            raise ConfigError(
+                "no config given", "pass --config configs/quickstart.yaml (or --resume RUN_DIR)"
+            )
+        if args.seed is not None:
+            overrides.append(f"seed={args.seed}")
+        config = C.load(C.TrainConfig, args.config, overrides)
+        from dogzilla_gait.train.artifacts import default_run_dir
+
+        run_dir = Path(args.out) if args.out else default_run_dir(Path(args.config).stem)
+    stop = ppo.StopFlag()
+    print(f"run directory {run_dir}", flush=True)
+    with stop_on_sigint(stop, "saving a resumable checkpoint"):
+        record = ppo.train(
+            config,
+            run_dir,
+            _command_line(),
+            resume=bool(args.resume),
+            stop=stop,
+            progress=not args.no_progress,
+        )
+    progress = record.get("progress", {})
+    print(
+        f"{record['status']}: {progress.get('timesteps')} timesteps, "
+        f"{progress.get('sim_s', 0):.0f} simulated s, {progress.get('wall_s', 0):.0f} s wall; "
+        f"best held-out reward {progress.get('best_score')}",
+        flush=True,
+    )
+    print(f"gait table: {run_dir / 'best_gait.json'}", flush=True)
+    if record["status"] == "interrupted":
+        print(f"resume with: dogzilla-gait train --resume {run_dir}", file=sys.stderr, flush=True)
+        return EXIT_INTERRUPTED
+    return 0
+
+
+# --------------------------------------------------------------------------------------
+# search
+# --------------------------------------------------------------------------------------
+def configure_search(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``dogzilla-gait search``."""
+    parser.add_argument("--config", help="search config (YAML), e.g. configs/search.yaml")
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config key, e.g. --set search.sampler=tpe",
+    )
+    parser.add_argument("--out", help="output directory to create (default runs/<config>-<time>)")
+    parser.add_argument(
+        "--resume", action="store_true", help="continue the studies of an existing --out"
+    )
+    parser.add_argument("--storage", help="Optuna RDB URL (default: sqlite:///OUT/search.db)")
+    parser.add_argument("--study", help="study-name prefix (default: the config's search.study)")
+    parser.add_argument(
+        "--trials", type=int, help="completed trials per study (default: the config's)"
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run_search(args: argparse.Namespace) -> int:
+    """Optuna search per target speed; writes best_gait.json."""
+    from dogzilla_gait.train import config as C
+    from dogzilla_gait.train import search as S
+    from dogzilla_gait.train.artifacts import default_run_dir, read_json
+    from dogzilla_gait.train.policy import CONFIG_FILE, RUN_FILE
+    from dogzilla_gait.train.ppo import StopFlag
+
+    if args.resume:
+        if not args.out:
+            raise ConfigError(
+                "--resume needs --out DIR", "pass the directory of the search to continue"
+            )
+        out = Path(args.out)
+        if not (out / CONFIG_FILE).exists():
+            raise ArtifactError(
+                f"{out} has no {CONFIG_FILE}: nothing to resume",
+                "pass a directory made by `search`",
+            )
+        config = C.load(C.SearchConfig, out / CONFIG_FILE, args.overrides)
+        record = read_json(out / RUN_FILE, "run record")
+        storage = args.storage or record.get("storage")
+    else:
+        if not args.config:
+            raise ConfigError("no config given", "pass --config configs/search.yaml")
+        config = C.load(C.SearchConfig, args.config, args.overrides)
+        out = Path(args.out) if args.out else default_run_dir(Path(args.config).stem)
+        storage = args.storage
+    if args.trials is not None and args.trials < 1:
+        raise ConfigError("--trials must be at least 1", "e.g. --trials 40")
+    if not storage:
+        storage = f"sqlite:///{(out / S.DB_FILE).resolve()}"
+    prefix = (
+        args.study or (record.get("study_prefix") if args.resume else None) or config.search.study
+    )
+    n_trials = args.trials or config.search.n_trials
+    record = S.start_search_dir(config, out, args.resume, _command_line(), storage, prefix)
+    print(f"search directory {out}; storage {S.safe_url(storage)}; studies {prefix}-v*", flush=True)
+    stop = StopFlag()
+    with stop_on_sigint(stop, "stopping after this trial"):
+        result = S.run_search(
+            config, out, record, storage, prefix, n_trials, stop=stop, progress=not args.no_progress
+        )
+    for b in result.best:
+        p = b["params"]
+        print(
+            f"V_ref {b['target_speed_mps']:.3f} m/s: best trial {b['trial']} "
+            f"value {b['value']:.4f} (xs {p.xs_mm:.1f} xg {p.xg_mm:.1f} zm {p.zm_mm:.1f} mm, "
+            f"beta {p.beta:.3f}, T {p.period_s:.2f} s)"
+        )
+    print(
+        f"{result.status}: {result.sim_s:.0f} simulated s, {result.wall_s:.0f} s wall", flush=True
+    )
+    if result.best:
+        print(f"gait table: {result.gait_path}")
+    if result.status == "interrupted":
+        print(f"resume with: dogzilla-gait search --resume --out {out}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return 0
+
+
+# --------------------------------------------------------------------------------------
+# bench optimizers
+# --------------------------------------------------------------------------------------
+def configure_bench_optimizers(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``dogzilla-gait bench optimizers``."""
+    parser.add_argument(
+        "--budget",
+        type=float,
+        default=6000.0,
+        metavar="SIM_SECONDS",
+        help="simulated seconds each method may consume (default 6000)",
+    )
+    parser.add_argument("--json", help="write the table (and every metric) to this JSON file")
+    parser.add_argument("--out", help="directory for the methods' runs (default runs/bench-<time>)")
+    parser.add_argument(
+        "--ppo-config", default="configs/ppo.yaml", help="PPO config (default configs/ppo.yaml)"
+    )
+    parser.add_argument(
+        "--search-config",
+        default="configs/search.yaml",
+        help="search config (default configs/search.yaml)",
+    )
+    parser.add_argument(
+        "--baseline", default="configs/gaits/thesis.json", help="baseline gait file"
+    )
+    parser.add_argument(
+        "--methods", default="baseline,ppo,cmaes,random", help="comma-separated subset"
+    )
+    parser.add_argument("--episodes", type=int, default=2, help="held-out episodes per speed")
+    parser.add_argument("--seed", type=int, default=0, help="seed of every method")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def run_bench_optimizers(args: argparse.Namespace) -> int:
+    """PPO, CMA-ES, random search and the baseline at one simulated-time budget."""
+    from dogzilla_gait.train import bench
+
+    return bench.run(args, _command_line())

@@ -1,0 +1,306 @@
+"""Schemas of the ``train`` and ``search`` configs: frozen, validated dataclasses.
+
+The ``env:`` section of both is checked against :class:`DogzillaGaitEnv`'s keyword
+arguments (``EnvConfig`` is generated from that signature, so the env's tunables are
+written down once). The ``ppo:`` section uses the keys of rl-baselines3-zoo's
+hyperparameter files. Strings are never ``eval``-ed: a linear schedule is written
+``lin_3e-4``, an activation function by name.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Dict, Literal, Optional, Sequence, Tuple, Union
+
+from dogzilla_gait.config import apply_overrides, build, load_yaml, schema_fields
+from dogzilla_gait.envs.gait_env import ACTION_RANGES, DogzillaGaitEnv
+from dogzilla_gait.errors import ConfigError
+from dogzilla_gait.policies.gait import PARAM_RANGES
+
+
+def _env_config_class() -> type:
+    """A frozen dataclass whose fields are exactly the env's keyword arguments."""
+    fields = [
+        (name, hint, field(default=default))
+        for name, (hint, default) in schema_fields(DogzillaGaitEnv.__init__).items()
+    ]
+    cls = dataclasses.make_dataclass("EnvConfig", fields, frozen=True)
+    cls.__module__ = __name__
+    cls.__doc__ = "Keyword arguments of DogzillaGaitEnv (see its docstring for units)."
+    return cls
+
+
+EnvConfig = _env_config_class()
+
+
+def parse_schedule(value: Union[float, str], key: str) -> Tuple[str, float]:
+    """``0.0003`` -> ("constant", 3e-4); ``"lin_3e-4"`` -> ("linear", 3e-4) (zoo notation)."""
+    if isinstance(value, str):
+        if not value.startswith("lin_"):
+            raise ValueError(f"{key} = {value!r}: write a number or lin_<number>")
+        try:
+            return "linear", float(value[4:])
+        except ValueError:
+            raise ValueError(f"{key} = {value!r}: lin_ must be followed by a number") from None
+    return "constant", float(value)
+
+
+def schedule(value: Union[float, str]) -> Union[float, Callable[[float], float]]:
+    """The SB3 form of a schedule: a float, or ``progress_remaining -> value``."""
+    kind, initial = parse_schedule(value, "schedule")
+    if kind == "constant":
+        return initial
+    return LinearSchedule(initial)
+
+
+@dataclass(frozen=True)
+class LinearSchedule:
+    """``initial * progress_remaining`` (progress_remaining goes from 1 to 0)."""
+
+    initial: float
+
+    def __call__(self, progress_remaining: float) -> float:
+        return progress_remaining * self.initial
+
+
+@dataclass(frozen=True)
+class NormalizeConfig:
+    """VecNormalize settings (``normalize: true`` means these defaults)."""
+
+    norm_obs: bool = True
+    norm_reward: bool = False
+    clip_obs: float = 10.0
+    clip_reward: float = 10.0
+
+
+@dataclass(frozen=True)
+class PolicyKwargs:
+    """``policy_kwargs`` of the zoo files, with names instead of Python expressions."""
+
+    net_arch: Union[Tuple[int, ...], Dict[str, Tuple[int, ...]]] = (64, 64)
+    activation_fn: Literal["tanh", "relu", "elu", "leaky_relu"] = "tanh"
+    log_std_init: float = 0.0
+    ortho_init: bool = True
+
+    def __post_init__(self) -> None:
+        arch = self.net_arch
+        layers = list(arch.values()) if isinstance(arch, dict) else [arch]
+        if isinstance(arch, dict) and set(arch) - {"pi", "vf"}:
+            raise ValueError("net_arch as a mapping takes the keys pi and vf")
+        for sizes in layers:
+            if not all(isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in sizes):
+                raise ValueError(f"net_arch {arch!r}: layer sizes must be positive integers")
+
+    def to_sb3(self) -> Dict[str, Any]:
+        """The ``policy_kwargs`` dict SB3 takes."""
+        import torch.nn as nn
+
+        activations = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU}
+        arch = self.net_arch
+        net_arch: Any = (
+            {k: list(v) for k, v in arch.items()} if isinstance(arch, dict) else list(arch)
+        )
+        return {
+            "net_arch": net_arch,
+            "activation_fn": activations[self.activation_fn],
+            "log_std_init": self.log_std_init,
+            "ortho_init": self.ortho_init,
+        }
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO hyperparameters, keyed like rl-baselines3-zoo's ``hyperparams/ppo.yml``."""
+
+    n_timesteps: int = 50_000
+    policy: Literal["MlpPolicy"] = "MlpPolicy"
+    n_envs: int = 2
+    vec_env: Literal["subproc", "dummy"] = "subproc"
+    n_steps: int = 256
+    batch_size: int = 64
+    gamma: float = 0.9
+    learning_rate: Union[float, str] = 3e-4
+    ent_coef: float = 0.0
+    clip_range: Union[float, str] = 0.2
+    n_epochs: int = 10
+    gae_lambda: float = 0.95
+    max_grad_norm: float = 0.5
+    vf_coef: float = 0.5
+    target_kl: Optional[float] = None
+    normalize: Union[bool, NormalizeConfig] = True
+    policy_kwargs: PolicyKwargs = PolicyKwargs()
+
+    def __post_init__(self) -> None:
+        parse_schedule(self.learning_rate, "learning_rate")
+        parse_schedule(self.clip_range, "clip_range")
+        for name in ("n_timesteps", "n_envs", "n_steps", "n_epochs"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} = {getattr(self, name)} must be at least 1")
+        if not 1 < self.batch_size <= self.n_steps * self.n_envs:
+            raise ValueError(
+                f"batch_size = {self.batch_size} must be in [2, n_steps * n_envs = "
+                f"{self.n_steps * self.n_envs}]"
+            )
+        if not (0.0 < self.gamma <= 1.0 and 0.0 <= self.gae_lambda <= 1.0):
+            raise ValueError("gamma must be in (0, 1] and gae_lambda in [0, 1]")
+
+    @property
+    def normalize_config(self) -> Optional[NormalizeConfig]:
+        """The VecNormalize settings, or None without normalisation."""
+        if isinstance(self.normalize, NormalizeConfig):
+            return self.normalize
+        return NormalizeConfig() if self.normalize else None
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Held-out evaluation: the same seeds and target speeds for every method and run.
+
+    Attributes:
+        target_speeds_mps: V_ref values evaluated (and exported in ``best_gait.json``), m/s.
+        seed: first episode seed; training envs use ``seed`` of the top level plus the env
+            index, kept apart from these by choosing a large value here.
+        episodes: episodes per target speed.
+        cycles: gait cycles per episode.
+    """
+
+    target_speeds_mps: Tuple[float, ...] = (0.05, 0.10, 0.15, 0.20)
+    seed: int = 100_000
+    episodes: int = 1
+    cycles: int = 10
+
+    def __post_init__(self) -> None:
+        if not self.target_speeds_mps:
+            raise ValueError("target_speeds_mps needs at least one speed")
+        if self.episodes < 1 or self.cycles < 2:
+            raise ValueError("episodes must be at least 1 and cycles at least 2")
+
+
+@dataclass(frozen=True)
+class GaitExportConfig:
+    """How a policy becomes a fixed gait: run it ``cycles`` cycles, average the last ones."""
+
+    cycles: int = 10
+    average_last: int = 5
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.average_last <= self.cycles:
+            raise ValueError("average_last must be in [1, cycles]")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything ``train`` reads. ``seed`` can also come from ``--seed``."""
+
+    seed: int = 0
+    torch_threads: int = 1
+    eval_freq_timesteps: int = 5000
+    checkpoint_freq_timesteps: int = 10_000
+    env: EnvConfig = EnvConfig()  # type: ignore[valid-type]
+    ppo: PPOConfig = PPOConfig()
+    eval: EvalConfig = EvalConfig()
+    gait_export: GaitExportConfig = GaitExportConfig()
+
+    def __post_init__(self) -> None:
+        if self.torch_threads < 1:
+            raise ValueError("torch_threads must be at least 1")
+
+    def env_kwargs(self) -> Dict[str, Any]:
+        """The env's keyword arguments (a fresh dict)."""
+        return dataclasses.asdict(self.env)
+
+
+@dataclass(frozen=True)
+class SearchSettings:
+    """Direct search over gait parameters with Optuna.
+
+    Attributes:
+        sampler: ``cmaes`` (default), ``tpe`` or ``random``.
+        n_trials: completed trials per study (one study per target speed); with several
+            workers on one storage, they stop together when the study has this many.
+        cycles: cycles per trial; the objective is the mean reward of the cycles after
+            ``warmup_cycles``, a fall counting ``-fall_penalty`` for every cycle it cut off.
+        warmup_cycles: first cycles of a trial left out of the objective.
+        episode_seed: seed of the episode every trial is scored on.
+        ranges: named ranges ``{field: [low, high]}`` to search (physical units); empty
+            means the env's action box (its ``action_fields`` and their ranges).
+        study: study-name prefix; each study is ``<study>-v<speed>``.
+        heartbeat_interval_s: Optuna heartbeat, so a killed worker's trial is failed.
+        grace_period_s: seconds without heartbeat before a trial is failed (None: 2x).
+        max_retry: how often a trial failed by a dead worker is re-queued.
+    """
+
+    sampler: Literal["cmaes", "tpe", "random"] = "cmaes"
+    n_trials: int = 60
+    cycles: int = 4
+    warmup_cycles: int = 1
+    episode_seed: int = 0
+    ranges: Optional[Dict[str, Tuple[float, float]]] = None
+    study: str = "search"
+    heartbeat_interval_s: int = 60
+    grace_period_s: Optional[int] = None
+    max_retry: int = 3
+
+    def __post_init__(self) -> None:
+        if self.n_trials < 1:
+            raise ValueError("n_trials must be at least 1")
+        if not 0 <= self.warmup_cycles < self.cycles:
+            raise ValueError("warmup_cycles must be in [0, cycles)")
+        for name, bounds in (self.ranges or {}).items():
+            if name not in PARAM_RANGES:
+                raise ValueError(
+                    f"ranges: unknown field {name!r} (allowed: {', '.join(PARAM_RANGES)})"
+                )
+            lo, hi, _ = PARAM_RANGES[name]
+            if (
+                not isinstance(bounds, (list, tuple))
+                or len(bounds) != 2
+                or not all(isinstance(b, (int, float)) and math.isfinite(b) for b in bounds)
+                or not lo <= bounds[0] < bounds[1] <= hi
+            ):
+                raise ValueError(
+                    f"ranges.{name} = {bounds!r} must be [low, high] inside [{lo}, {hi}]"
+                )
+
+    def space(self, action_fields: Sequence[str]) -> Dict[str, Tuple[float, float]]:
+        """The search box ``{field: (low, high)}`` in physical units."""
+        if self.ranges:
+            return {k: (float(v[0]), float(v[1])) for k, v in self.ranges.items()}
+        return {name: ACTION_RANGES[name] for name in action_fields}
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """Everything ``search`` reads; ``seed`` seeds the samplers (speed i: seed + i)."""
+
+    seed: int = 0
+    env: EnvConfig = EnvConfig()  # type: ignore[valid-type]
+    search: SearchSettings = SearchSettings()
+    eval: EvalConfig = EvalConfig()
+
+    def env_kwargs(self) -> Dict[str, Any]:
+        """The env's keyword arguments (a fresh dict)."""
+        return dataclasses.asdict(self.env)
+
+
+def load(schema: type, path: Optional[Union[str, Path]], overrides: Sequence[str] = ()) -> Any:
+    """A YAML file plus ``--set`` overrides as a validated ``schema``, the env checked too.
+
+    Raises:
+        ConfigError: unknown or ill-typed key (named, with the file and the allowed keys),
+            or env arguments the env itself refuses.
+    """
+    data = load_yaml(path) if path is not None else {}
+    data = apply_overrides(data, overrides)
+    where = str(path) if path is not None else "--set"
+    config = build(schema, data, where)
+    try:
+        DogzillaGaitEnv(**config.env_kwargs()).close()
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: env: {exc.cause}", exc.fix) from None
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{where}: env: {exc}", "fix the env section") from None
+    return config
