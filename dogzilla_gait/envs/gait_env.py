@@ -5,7 +5,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Mapping, Optional, Tuple
 
 import gymnasium as gym
 import mujoco
@@ -181,9 +181,10 @@ class DogzillaGaitEnv(gym.Env):
                 limit beyond the servo model's own).
             randomize: draw friction, masses, servo gains and latency anew every episode.
             randomize_options: the ranges ``randomize`` draws from (its ``*_range*``
-                fields; the others are ignored here). Default: ``SimOptions()``'s ranges,
-                whose latency is 20-80 ms; pass ``latency_range_s=(0.040, 0.100)`` for the
-                40-100 ms quoted for XGO-class robots.
+                fields; the others are ignored here), or a mapping of its fields.
+                Default: ``SimOptions()``'s ranges, whose latency is 20-80 ms; pass
+                ``latency_range_s=(0.040, 0.100)`` for the 40-100 ms quoted for XGO-class
+                robots.
             render_mode: ``"rgb_array"`` or None.
             render_width: frame width, pixels.
             render_height: frame height, pixels.
@@ -225,6 +226,8 @@ class DogzillaGaitEnv(gym.Env):
         self.latency_s = float(latency_s)
         self.servo_speed_limit_radps = servo_speed_limit_radps
         self.randomize = bool(randomize)
+        if isinstance(randomize_options, Mapping):  # from a config (dataclasses.asdict)
+            randomize_options = SimOptions(**randomize_options)
         self.randomize_options = randomize_options
         self.render_width = int(render_width)
         self.render_height = int(render_height)
