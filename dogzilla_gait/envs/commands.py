@@ -6,15 +6,17 @@ import argparse
 import sys
 import time
 from pathlib import Path
-from typing import Any, Dict, List
+from typing import Any, List, Optional, Tuple
 
-from dogzilla_gait.errors import ArtifactError, ConfigError
+from dogzilla_gait.errors import ArtifactError, ConfigError, DogzillaError
 
 
 def configure_evaluate(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``dogzilla-gait evaluate``."""
     parser.add_argument(
-        "run_dir", nargs="?", help="a training run directory (evaluates its policy)"
+        "run_dir",
+        nargs="?",
+        help="a training run directory: its policy chooses the parameters every cycle",
     )
     parser.add_argument(
         "--gait", help="a gait file (JSON) to evaluate, e.g. configs/gaits/thesis.json"
@@ -25,87 +27,221 @@ def configure_evaluate(parser: argparse.ArgumentParser) -> None:
         "--target-speed",
         type=float,
         action="append",
-        help="target speed (m/s); repeat for several (default: the gait's, else 0.10)",
+        help="target speed (m/s); repeat for several (default: the gait's or run's, else 0.10)",
     )
     parser.add_argument("--cycles", type=int, default=10, help="gait cycles per episode")
+    parser.add_argument(
+        "--randomize",
+        action="store_true",
+        help="also evaluate in randomised worlds (foot friction, masses, servo gains, "
+        "40-100 ms latency; one world per episode) and report what the gait keeps",
+    )
     parser.add_argument("--json", help="write the metrics to this JSON file")
-    parser.add_argument("--force", action="store_true", help="overwrite an existing --json file")
+    parser.add_argument("--video", help="write a video of the first episodes to this .mp4")
+    parser.add_argument(
+        "--report",
+        metavar="DIR",
+        help="write a report folder (report.html, MP4, GIF, plots, JSON); "
+        "default for a run: RUN_DIR/report",
+    )
+    parser.add_argument(
+        "--no-report", action="store_true", help="no report folder (for a run directory)"
+    )
+    parser.add_argument(
+        "--video-size",
+        default="480x360",
+        metavar="WxH",
+        help="video frame size in pixels (default 480x360)",
+    )
+    parser.add_argument(
+        "--fps", type=float, default=30.0, help="video frames per simulated second (default 30)"
+    )
+    parser.add_argument(
+        "--force", action="store_true", help="replace existing --json/--video/--report outputs"
+    )
 
 
-def _format_table(results: List[Dict[str, Any]]) -> str:
-    cols = [
-        ("target m/s", "target_speed_mps", "{:.3f}"),
-        ("speed m/s", "mean_speed_mps", "{:.3f}"),
-        ("kinem. m/s", "kinematic_speed_mps", "{:.3f}"),
-        ("rms err m/s", "speed_error_rms_mps", "{:.3f}"),
-        ("margin mm", "stability_margin_mean_m", "{:.1f}"),
-        ("min mm", "stability_margin_min_m", "{:.1f}"),
-        ("tilt deg", "max_tilt_deg", "{:.1f}"),
-        ("slip mm", "foot_slip_mm", "{:.1f}"),
-        ("CoT", "cost_of_transport", "{:.2f}"),
-        ("falls", "falls", "{}"),
-    ]
-    lines = ["  ".join(f"{name:>11}" for name, _, _ in cols)]
-    for r in results:
-        cells = []
-        for _, key, fmt in cols:
-            value = r.get(key)
-            if value is None:
-                cells.append(f"{'-':>11}")
-                continue
-            if key.endswith("_m") and "margin" in key:
-                value = value * 1000.0
-            cells.append(f"{fmt.format(value):>11}")
-        lines.append("  ".join(cells))
-    return "\n".join(lines)
+def _video_size(text: str) -> Tuple[int, int]:
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise ConfigError(
+            f"--video-size {text!r} is not WIDTHxHEIGHT", "use e.g. --video-size 480x360"
+        ) from None
+    return width, height
 
 
-def run_evaluate(args: argparse.Namespace) -> int:
-    """Evaluate a gait file (or a run's policy) and print/write the metrics."""
-    from dogzilla_gait.policies.gait_file import load_gait_file, model_hash, write_json_atomic
+def _gait_subject(path: str, speeds: Optional[List[float]]):
+    """A gait file as something to evaluate, and its default target speeds."""
+    from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
+    from dogzilla_gait.envs.report import Subject
+    from dogzilla_gait.policies.gait_file import load_gait_file, model_hash
 
-    if args.run_dir and not args.gait:
-        run = Path(args.run_dir)
-        candidate = run / "best_gait.json"
-        try:
-            from dogzilla_gait.train import policy_eval  # noqa: F401  (issue 7)
-        except ImportError:
-            if not candidate.exists():
-                raise ArtifactError(
-                    f"{run} has no best_gait.json", "pass a run directory made by `train`"
-                ) from None
-            args.gait = str(candidate)
-        else:
-            return int(policy_eval.run_evaluate_run(args))
-    if not args.gait:
-        raise ConfigError("nothing to evaluate", "pass --gait FILE.json or a run directory")
-    if args.episodes < 1 or args.cycles < 1:
-        raise ConfigError("--episodes and --cycles must be at least 1", "use e.g. --episodes 3")
-    if args.json and Path(args.json).exists() and not args.force:
-        raise ArtifactError(f"{args.json} exists already", "choose another path or pass --force")
-    gait = load_gait_file(args.gait)
-    speeds = args.target_speed or (gait.speeds or [0.10])
+    gait = load_gait_file(path)
     current = model_hash()
     if gait.model_hash and gait.model_hash != current:
         print(
-            f"warning: {args.gait} was tuned on model {gait.model_hash}, this is {current}",
+            f"warning: {path} was tuned on model {gait.model_hash}, this is {current}",
             file=sys.stderr,
         )
-    from dogzilla_gait.envs.evaluate import evaluate_gait_file
 
-    report = evaluate_gait_file(
-        gait, speeds, episodes=args.episodes, seed=args.seed, cycles=args.cycles
+    def make_env(**overrides: Any) -> Any:
+        return DogzillaGaitEnv(control_period_s=gait.sample_period_s, **overrides)
+
+    subject = Subject(
+        name=f"gait {path}",
+        kind="gait",
+        make_env=make_env,
+        params_for_speed=gait.params_for_speed,
+        model_hash=gait.model_hash,
+        source={"gait_file": str(path)},
     )
-    report["gait_file"] = str(args.gait)
-    rows = report.get("per_speed", [report])
-    print(f"gait {args.gait}: {args.episodes} episode(s) x {args.cycles} cycles per speed")
-    print(_format_table(rows))
-    for row in rows:
-        for flag in row["flags"]:
-            print(f"flag at {row['target_speed_mps']:.3f} m/s: {flag}")
-    if args.json:
-        write_json_atomic(args.json, report, overwrite=args.force)
-        print(f"wrote {args.json}")
+    return subject, speeds or gait.speeds or [0.10]
+
+
+def load_trained_run(run_dir: Path, which: str = "auto") -> Any:
+    """``dogzilla_gait.train.policy.load_run`` with project errors for every failure.
+
+    Raises:
+        ArtifactError: the directory is missing, or the run cannot be loaded.
+        ConfigError: the training part (issue 6) is not installed.
+    """
+    if not run_dir.is_dir():
+        raise ArtifactError(
+            f"run directory {run_dir} does not exist",
+            "pass a directory made by `dogzilla-gait train`, or --gait FILE.json",
+        )
+    try:
+        from dogzilla_gait.train.policy import load_run
+    except ImportError as exc:
+        raise ConfigError(
+            f"loading a trained run needs dogzilla_gait.train.policy ({exc})",
+            f"install the train extra, or evaluate its gait file: --gait {run_dir}/best_gait.json",
+        ) from None
+    try:
+        return load_run(run_dir, which=which)
+    except DogzillaError:
+        raise
+    except Exception as exc:  # a corrupt zip/pickle/YAML surfaces as many exception types
+        raise ArtifactError(
+            f"cannot load the run in {run_dir}: {type(exc).__name__}: {exc}",
+            "re-run training, or evaluate its gait file with --gait",
+        ) from None
+
+
+def run_speeds(run: Any) -> List[float]:
+    """The target speeds a run is judged at: its held-out evaluation speeds (config
+    ``eval.target_speeds_mps``), else its training speed or the ends and middle of its range."""
+    speeds = getattr(getattr(getattr(run, "config", None), "eval", None), "target_speeds_mps", None)
+    if speeds:
+        return [float(v) for v in speeds]
+    kwargs = dict(getattr(run, "env_kwargs", {}) or {})
+    span = kwargs.get("target_speed_range_mps")
+    if span:
+        lo, hi = (float(v) for v in span)
+        return [lo, (lo + hi) / 2.0, hi] if hi > lo else [lo]
+    return [float(kwargs.get("target_speed_mps", 0.10))]
+
+
+def _policy_subject(run_dir: Path, speeds: Optional[List[float]]):
+    """A trained run's policy as something to evaluate, and its default target speeds."""
+    from dogzilla_gait.envs.report import Subject
+
+    run = load_trained_run(run_dir)
+    probe = run.make_env()
+    base = probe.base_params  # where a cycle starts; the policy replaces it every cycle
+    probe.close()
+
+    def make_chooser(env: Any):
+        def choose(obs, _params):
+            return env.action_to_params(run.predict(obs))
+
+        return choose
+
+    def steady_params(chosen: List[Any]) -> Any:
+        # The definition the run's best_gait.json uses (train.policy.steady_state_params).
+        from dogzilla_gait.train.policy import average_params
+
+        last = run.config.gait_export.average_last
+        return average_params(chosen[-last:], base)
+
+    record = getattr(run, "record", {}) or {}
+    subject = Subject(
+        name=f"run {run_dir} ({getattr(run, 'which', '?')} model)",
+        kind="policy",
+        make_env=run.make_env,
+        params_for_speed=lambda _speed: base,
+        make_chooser=make_chooser,
+        steady_params=steady_params,
+        model_hash=record.get("model_hash"),
+        source={"run_dir": str(run_dir), "model": getattr(run, "which", None)},
+    )
+    return subject, speeds or run_speeds(run)
+
+
+def run_evaluate(args: argparse.Namespace) -> int:
+    """Evaluate a gait file or a run's policy; print a table, write JSON, video, report."""
+    import shutil
+
+    from dogzilla_gait.envs import report as rep
+
+    if args.run_dir and args.gait:
+        raise ConfigError(
+            "give either a run directory or --gait, not both",
+            f"to evaluate the run's exported gait: --gait {args.run_dir}/best_gait.json",
+        )
+    if not args.run_dir and not args.gait:
+        raise ConfigError("nothing to evaluate", "pass --gait FILE.json or a run directory")
+    width, height = _video_size(args.video_size)
+    report_dir: Optional[Path] = Path(args.report) if args.report else None
+    if args.run_dir and report_dir is None and not args.no_report:
+        report_dir = Path(args.run_dir) / "report"
+    if args.no_report:
+        report_dir = None
+    rep.check_outputs(args.json, args.video, report_dir, args.force)
+    if args.run_dir:
+        subject, speeds = _policy_subject(Path(args.run_dir), args.target_speed)
+    else:
+        subject, speeds = _gait_subject(args.gait, args.target_speed)
+    render = bool(args.video or report_dir)
+    settings = rep.Settings(
+        speeds=tuple(speeds),
+        episodes=args.episodes,
+        seed=args.seed,
+        cycles=args.cycles,
+        randomize=args.randomize,
+        render=render,
+        width=width,
+        height=height,
+        fps=args.fps,
+    )
+    work_dir = rep.make_work_dir(report_dir, args.video) if render else None
+    try:
+        evaluation = rep.evaluate(subject, settings, work_dir=work_dir)
+        worlds = " (nominal and randomised worlds)" if args.randomize else ""
+        print(
+            f"{subject.name}: {args.episodes} episode(s) x {args.cycles} cycles per speed{worlds}"
+        )
+        print(rep.format_table(evaluation.rows))
+        for row in evaluation.rows:
+            for flag in row["flags"]:
+                print(f"flag at {row['target_speed_mps']:.3f} m/s ({row['condition']}): {flag}")
+        for line in rep.robustness_lines(evaluation.report):
+            print(line)
+        written = rep.write_outputs(
+            evaluation,
+            work_dir,
+            title=f"Evaluation of {subject.name}",
+            json_path=args.json,
+            video_path=args.video,
+            report_dir=report_dir,
+            force=args.force,
+        )
+    finally:
+        if work_dir is not None and work_dir.exists():
+            shutil.rmtree(work_dir, ignore_errors=True)
+    for path in written:
+        print(f"wrote {path}")
     return 0
 
 
