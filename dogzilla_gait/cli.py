@@ -26,7 +26,7 @@ COMMANDS: Dict[str, Tuple[str, str]] = {
     "search": ("dogzilla_gait.train.commands", "direct parameter search (Optuna)"),
     "tune": ("dogzilla_gait.train.commands", "tune PPO hyperparameters (Optuna)"),
     "study": ("dogzilla_gait.train.commands", "inspect an Optuna study"),
-    "export": ("dogzilla_gait.train.commands", "export a run's deployable gait file"),
+    "export": ("dogzilla_gait.envs.export", "export a run's deployable gait file"),
     "deploy": ("dogzilla_gait.deploy.commands", "replay a gait on the robot"),
     "emulate": ("dogzilla_gait.deploy.commands", "run a virtual DOGZILLA on a pty"),
 }

@@ -1,0 +1,139 @@
+"""``dogzilla-gait export RUN_DIR --out gait.json``: a run's deployable gait file.
+
+A policy chooses the gait parameters every cycle; the robot replays one fixed gait per
+target speed. The export is the computation training already uses for the run's
+``best_gait.json`` (``dogzilla_gait.train.ppo.export_gait_doc``: run the policy
+deterministically at each target speed, average the parameters of its last cycles, and
+score the resulting table with the fixed-gait evaluator), written to a path of the user's
+choosing, with the model hash and sample period of the gait-file schema.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+from typing import Any, Dict
+
+from dogzilla_gait.errors import ArtifactError, ConfigError
+
+
+def configure_export(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``dogzilla-gait export``."""
+    parser.add_argument("run_dir", help="a training run directory")
+    parser.add_argument("--out", required=True, help="the gait file to write (.json)")
+    parser.add_argument(
+        "--target-speed",
+        type=float,
+        action="append",
+        help="target speed (m/s) of a table row; repeat for several "
+        "(default: the run's evaluation speeds)",
+    )
+    parser.add_argument(
+        "--model",
+        choices=("auto", "best", "last"),
+        default="auto",
+        help="which saved policy: best_model.zip, model.zip, or best if there is one",
+    )
+    parser.add_argument("--force", action="store_true", help="overwrite an existing --out")
+
+
+class _Spinner:
+    """A rich spinner with elapsed time on stderr while one long call runs (terminal only)."""
+
+    def __init__(self, text: str) -> None:
+        self.text = text
+        self._progress: Any = None
+
+    def __enter__(self) -> _Spinner:
+        if not sys.stderr.isatty():
+            return self
+        try:
+            from rich.console import Console
+            from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+        except ImportError:
+            return self
+        self._progress = Progress(
+            SpinnerColumn(),
+            TextColumn(self.text),
+            TimeElapsedColumn(),
+            console=Console(stderr=True),
+            transient=True,
+        )
+        self._progress.start()
+        self._progress.add_task(self.text, total=None)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self._progress is not None:
+            self._progress.stop()
+
+
+def _summary_lines(doc: Dict[str, Any]) -> str:
+    header = (
+        f"{'target m/s':>10}  {'xs mm':>7}  {'xg mm':>7}  {'zm mm':>6}  {'beta':>5}  "
+        f"{'T s':>5}  {'speed m/s':>9}  {'margin mm':>9}  {'falls':>5}"
+    )
+    lines = [header]
+    for row in doc.get("per_speed", []):
+        m = row.get("metrics") or {}
+        margin = m.get("stability_margin_mean_m")
+        speed = m.get("mean_speed_mps")
+        lines.append(
+            f"{row['target_speed_mps']:>10.3f}  {row['xs_mm']:>7.1f}  {row['xg_mm']:>7.1f}  "
+            f"{row['zm_mm']:>6.1f}  {row['beta']:>5.2f}  {row['period_s']:>5.2f}  "
+            f"{'-' if speed is None else f'{speed:.3f}':>9}  "
+            f"{'-' if margin is None else f'{margin * 1000:.1f}':>9}  {m.get('falls', '-'):>5}"
+        )
+    return "\n".join(lines)
+
+
+def run_export(args: argparse.Namespace) -> int:
+    """Write the deployable gait file of a run (the schema of ``configs/gaits/*.json``)."""
+    from dogzilla_gait.envs.commands import load_trained_run
+    from dogzilla_gait.policies.gait_file import gait_file_from_dict, write_json_atomic
+
+    out = Path(args.out)
+    if out.suffix.lower() != ".json":
+        raise ConfigError(f"--out {out} is not a .json file", "name it e.g. gait.json")
+    if out.is_dir():
+        raise ArtifactError(f"--out {out} is a directory", "give a file path")
+    if out.exists() and not args.force:
+        raise ArtifactError(f"{out} exists already", "choose another path or pass --force")
+    run_dir = Path(args.run_dir)
+    if not run_dir.is_dir():
+        raise ArtifactError(
+            f"run directory {run_dir} does not exist",
+            "pass a directory made by `dogzilla-gait train`",
+        )
+    run = load_trained_run(run_dir, which=args.model)
+    try:
+        from dogzilla_gait.train.ppo import export_gait_doc
+    except ImportError as exc:
+        raise ConfigError(
+            f"export needs dogzilla_gait.train.ppo ({exc})", "install the train extra"
+        ) from None
+    config = run.config
+    if args.target_speed:
+        speeds = tuple(dict.fromkeys(float(v) for v in args.target_speed))
+        config = dataclasses.replace(
+            config, eval=dataclasses.replace(config.eval, target_speeds_mps=speeds)
+        )
+    with _Spinner(f"exporting {run_dir} at {len(config.eval.target_speeds_mps)} speed(s)"):
+        doc = export_gait_doc(
+            run.model,
+            run.normalizer,
+            config,
+            source=f"PPO run {run_dir} ({run.which} model), dogzilla-gait export",
+        )
+    doc.setdefault("metadata", {}).update(
+        {"run_dir": str(run_dir), "model": run.which, "seed": getattr(config, "seed", None)}
+    )
+    gait_file_from_dict(doc, where=str(out))  # what we write must load
+    write_json_atomic(out, doc, overwrite=args.force)
+    print(f"{run_dir} ({run.which} model): steady-state gait per target speed")
+    print(_summary_lines(doc))
+    print(f"model hash {doc.get('model_hash')}, sample period {doc['sample_period_s']} s")
+    print(f"wrote {out}")
+    return 0
