@@ -190,7 +190,7 @@ def robustness(nominal: Dict[str, Any], randomised: Dict[str, Any]) -> Dict[str,
 class _Progress:
     """A tqdm bar on stderr (only when stderr is a terminal), or nothing without tqdm."""
 
-    def __init__(self, total: int, desc: str, enabled: bool = True) -> None:
+    def __init__(self, total: int, desc: str, enabled: bool = True, unit: str = "cycle") -> None:
         self._bar = None
         if not enabled:
             return
@@ -198,7 +198,7 @@ class _Progress:
             from tqdm.auto import tqdm
         except ImportError:
             return
-        self._bar = tqdm(total=total, desc=desc, unit="cycle", leave=False, disable=None)
+        self._bar = tqdm(total=total, desc=desc, unit=unit, leave=False, disable=None)
 
     def update(self, n: int = 1) -> None:
         if self._bar is not None:
@@ -485,7 +485,7 @@ def _copy_atomic(src: Path, dst: Path) -> None:
         raise
 
 
-def _replace_dir(staging: Path, target: Path) -> None:
+def replace_dir(staging: Path, target: Path) -> None:
     """Move a finished staging directory to ``target``, replacing an old one last."""
     if target.exists():
         trash = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=target.parent))
@@ -509,7 +509,7 @@ def write_report_dir(
     from dogzilla_gait.policies.gait_file import write_json_atomic
 
     speeds = list(dict.fromkeys(t.target_speed_mps for t in evaluation.traces))
-    bar = _Progress(4 * len(speeds), "plots", enabled=progress)
+    bar = _Progress(4 * len(speeds), "plots", enabled=progress, unit="figure")
     figures: Dict[str, List[str]] = {}
     try:
         for i, speed in enumerate(speeds):
@@ -569,7 +569,7 @@ def write_outputs(
         written.append(Path(json_path))
     if report_dir is not None:
         write_report_dir(evaluation, work_dir, title, progress=progress)
-        _replace_dir(work_dir, Path(report_dir))
+        replace_dir(work_dir, Path(report_dir))
         written.append(Path(report_dir) / HTML_NAME)
     return written
 
