@@ -179,9 +179,13 @@ def run_search(
         progress: show a progress bar.
         on_trial: called after every trial.
     """
+    import warnings
+
     import optuna
     from optuna.trial import TrialState
 
+    # Heartbeats are "experimental" in Optuna; they are what multi-worker runs need.
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     stop = stop or StopFlag()
     s = config.search
@@ -197,7 +201,12 @@ def run_search(
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=n_trials * len(speeds), unit="trial", dynamic_ncols=True, mininterval=1.0)
+        bar = tqdm(
+            total=None if budget_sim_s is not None else n_trials * len(speeds),
+            unit="trial",
+            dynamic_ncols=True,
+            mininterval=1.0,
+        )
     t0 = time.perf_counter()
     sim_total = 0.0
     best: List[Dict[str, Any]] = []

@@ -1,0 +1,46 @@
+# PPO on DogzillaGait-v0: the full run (about 20 minutes on 2 CPU cores).
+#   dogzilla-gait train --config configs/ppo.yaml --out runs/ppo
+#   dogzilla-gait train --resume runs/ppo            # after Ctrl-C, or to train longer:
+#   dogzilla-gait train --resume runs/ppo --set ppo.n_timesteps=200000
+# Keys of the ppo section follow rl-baselines3-zoo's hyperparameter files (strings are
+# never evaluated: a linear schedule is lin_<value>, an activation a name); env takes
+# every keyword argument of DogzillaGaitEnv (see its docstring for units).
+seed: 0
+torch_threads: 1            # pinned: float reductions (hence results) depend on it
+eval_freq_timesteps: 5000   # held-out evaluation every N timesteps (= gait cycles)
+checkpoint_freq_timesteps: 10000
+
+env:
+  target_speed_range_mps: [0.03, 0.22]   # one policy for all speeds; obs[0] is V_ref
+  max_cycles: 10
+
+ppo:
+  n_timesteps: 100000
+  policy: MlpPolicy
+  n_envs: 2
+  # subproc, measured on this 2-core machine (bench in the issue-6 report): one env step
+  # is a whole gait cycle (~300 physics steps, ~11 ms), so the envs dominate and two
+  # worker processes beat stepping both envs in the policy's process; the pipe costs
+  # well under a millisecond per step. With more envs than cores, use dummy.
+  vec_env: subproc
+  n_steps: 512
+  batch_size: 64
+  gamma: 0.9                # one step is one whole gait cycle: a short horizon suffices
+  gae_lambda: 0.95
+  learning_rate: lin_1.0e-3
+  ent_coef: 0.0
+  clip_range: 0.2
+  n_epochs: 10
+  max_grad_norm: 0.5
+  normalize: {norm_obs: true, norm_reward: false}
+  policy_kwargs: {net_arch: [64, 64], activation_fn: tanh, log_std_init: -0.5}
+
+eval:
+  target_speeds_mps: [0.05, 0.10, 0.15, 0.20]
+  seed: 100000
+  episodes: 1
+  cycles: 10
+
+gait_export:
+  cycles: 10
+  average_last: 5

@@ -1,0 +1,235 @@
+"""``bench optimizers``: PPO, CMA-ES, random search and the thesis gait, one budget.
+
+Every method may consume the same number of simulated seconds in its own training or
+search envs (settling after resets included); evaluation does not count against it.
+Every result is then scored by the same yardstick,
+:func:`~dogzilla_gait.envs.evaluate.evaluate_params`, on the same held-out seeds and
+target speeds. PPO is scored twice: the policy choosing parameters every cycle, and its
+steady-state gait file (what deploy replays). PPO is trained without periodic
+evaluation here, so no method selects anything on the held-out episodes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Sequence
+
+import numpy as np
+
+from dogzilla_gait.envs.evaluate import evaluate_gait_file, evaluate_params
+from dogzilla_gait.errors import ConfigError
+from dogzilla_gait.policies.gait_file import load_gait_file, write_json_atomic
+
+SPEEDS_MPS = (0.05, 0.10, 0.15, 0.20)
+HELD_OUT_SEED = 200_000  # apart from training seeds (0..) and the configs' eval seeds
+CYCLES = 10
+METHODS = ("baseline", "ppo", "cmaes", "random")
+# PPO stops on the budget; this only has to be out of reach.
+UNREACHABLE_TIMESTEPS = 10**9
+
+
+def _config_path(path: str, what: str) -> Path:
+    p = Path(path)
+    if not p.exists():
+        raise ConfigError(
+            f"{what} {p} does not exist", "run from the repository root or pass the config path"
+        )
+    return p
+
+
+def row(
+    method: str, results: Sequence[Dict[str, Any]], wall_s: float, sim_s: float
+) -> Dict[str, Any]:
+    """One table row from the evaluator's metrics at each speed."""
+    margins = [
+        r["stability_margin_mean_m"] for r in results if r["stability_margin_mean_m"] is not None
+    ]
+    minima = [
+        r["stability_margin_min_m"] for r in results if r["stability_margin_min_m"] is not None
+    ]
+    return {
+        "method": method,
+        "rms_err_mps": {f"{r['target_speed_mps']:.2f}": r["speed_error_rms_mps"] for r in results},
+        "margin_mean_mm": 1000 * float(np.mean(margins)) if margins else None,
+        "margin_min_mm": 1000 * float(np.min(minima)) if minima else None,
+        "max_tilt_deg": max(r["max_tilt_deg"] for r in results),
+        "falls": int(sum(r["falls"] for r in results)),
+        "wall_s": wall_s,
+        "sim_s": sim_s,
+        "per_speed": list(results),
+    }
+
+
+def format_table(rows: Sequence[Dict[str, Any]], speeds: Sequence[float]) -> str:
+    """The printed table (tracking error per speed, margin, tilt, falls, costs)."""
+    head = ["method".ljust(14)] + [f"err@{v:.2f}" for v in speeds]
+    head += ["margin mm", "min mm", "tilt deg", "falls", "wall s", "sim s"]
+    lines = ["  ".join(f"{h:>9}" if i else h for i, h in enumerate(head))]
+    for r in rows:
+        cells = [r["method"].ljust(14)]
+        cells += [f"{r['rms_err_mps'][f'{v:.2f}']:9.3f}" for v in speeds]
+
+        def fmt(value: Optional[float], spec: str) -> str:
+            return f"{'-':>9}" if value is None else format(value, spec)
+
+        cells += [
+            fmt(r["margin_mean_mm"], "9.1f"),
+            fmt(r["margin_min_mm"], "9.1f"),
+            f"{r['max_tilt_deg']:9.1f}",
+            f"{r['falls']:9d}",
+            f"{r['wall_s']:9.0f}",
+            f"{r['sim_s']:9.0f}",
+        ]
+        lines.append("  ".join(cells))
+    return "\n".join(lines)
+
+
+def _gait_results(path: Path, episodes: int) -> List[Dict[str, Any]]:
+    report = evaluate_gait_file(
+        load_gait_file(path), list(SPEEDS_MPS), episodes=episodes, seed=HELD_OUT_SEED, cycles=CYCLES
+    )
+    return report.get("per_speed", [report])
+
+
+def run(args: argparse.Namespace, command: str) -> int:
+    """Run the benchmark; print the table; write --json."""
+    from dogzilla_gait.train import config as C
+    from dogzilla_gait.train import ppo, search
+    from dogzilla_gait.train.artifacts import (
+        default_run_dir,
+        new_run_dir,
+        run_record,
+        write_run_json,
+    )
+    from dogzilla_gait.train.commands import stop_on_sigint
+    from dogzilla_gait.train.policy import GAIT_FILE, load_run
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown or not methods:
+        raise ConfigError(
+            f"--methods {args.methods!r}: unknown {unknown}", f"choose among {', '.join(METHODS)}"
+        )
+    if args.budget <= 0 or args.episodes < 1:
+        raise ConfigError(
+            "--budget and --episodes must be positive", "e.g. --budget 6000 --episodes 2"
+        )
+    if args.json and Path(args.json).exists():
+        raise ConfigError(f"{args.json} exists already", "choose another --json path")
+    out = new_run_dir(Path(args.out) if args.out else default_run_dir("bench"))
+    record = run_record(command, args.seed, budget_sim_s=args.budget, methods=methods)
+    write_run_json(out, record)
+    show = not args.no_progress
+    rows: List[Dict[str, Any]] = []
+    stop = ppo.StopFlag()
+    print(
+        f"bench optimizers: budget {args.budget:.0f} simulated s per method; runs in {out}",
+        flush=True,
+    )
+    with stop_on_sigint(stop, "stopping the current method"):
+        if "baseline" in methods:
+            rows.append(
+                row("thesis gait", _gait_results(Path(args.baseline), args.episodes), 0.0, 0.0)
+            )
+            print(format_table(rows[-1:], SPEEDS_MPS), flush=True)
+        if "ppo" in methods and not stop.requested:
+            cfg = C.load(
+                C.TrainConfig,
+                _config_path(args.ppo_config, "PPO config"),
+                [f"seed={args.seed}", f"ppo.n_timesteps={UNREACHABLE_TIMESTEPS}"],
+            )
+            t0 = time.perf_counter()
+            rec = ppo.train(
+                cfg,
+                out / "ppo",
+                command,
+                stop=stop,
+                budget_sim_s=args.budget,
+                progress=show,
+                evaluate_during=False,
+            )
+            wall = time.perf_counter() - t0
+            sim_s = float(rec["progress"]["sim_s"])
+            trained = load_run(out / "ppo", which="last")
+            env = trained.make_env(target_speed_range_mps=None, max_cycles=CYCLES)
+            chooser = trained.chooser(env)
+            policy = [
+                evaluate_params(
+                    env,
+                    env.base_params,
+                    v,
+                    episodes=args.episodes,
+                    seed=HELD_OUT_SEED,
+                    cycles=CYCLES,
+                    chooser=chooser,
+                )
+                for v in SPEEDS_MPS
+            ]
+            env.close()
+            rows.append(row("PPO policy", policy, wall, sim_s))
+            rows.append(
+                row(
+                    "PPO gait file",
+                    _gait_results(out / "ppo" / GAIT_FILE, args.episodes),
+                    wall,
+                    sim_s,
+                )
+            )
+            print(format_table(rows[-2:], SPEEDS_MPS), flush=True)
+        for sampler, label in (("cmaes", "CMA-ES"), ("random", "random search")):
+            if sampler not in methods or stop.requested:
+                continue
+            cfg = C.load(
+                C.SearchConfig,
+                _config_path(args.search_config, "search config"),
+                [f"search.sampler={sampler}", f"seed={args.seed}"],
+            )
+            run_dir = out / sampler
+            url = f"sqlite:///{(run_dir / search.DB_FILE).resolve()}"
+            rec = search.start_search_dir(cfg, run_dir, False, command, url, sampler)
+            t0 = time.perf_counter()
+            result = search.run_search(
+                cfg,
+                run_dir,
+                rec,
+                url,
+                sampler,
+                UNREACHABLE_TIMESTEPS,
+                stop=stop,
+                budget_sim_s=args.budget,
+                progress=show,
+            )
+            wall = time.perf_counter() - t0
+            if not result.best:
+                break
+            rows.append(
+                row(label, _gait_results(result.gait_path, args.episodes), wall, result.sim_s)
+            )
+            print(format_table(rows[-1:], SPEEDS_MPS), flush=True)
+    print()
+    print(
+        f"held-out: seeds {HELD_OUT_SEED}.., {args.episodes} episode(s) x {CYCLES} cycles "
+        f"per speed; budget {args.budget:.0f} simulated s; rms tracking error in m/s"
+    )
+    print(format_table(rows, SPEEDS_MPS))
+    doc = {
+        "kind": "dogzilla-gait/bench-optimizers",
+        "command": command,
+        "budget_sim_s": args.budget,
+        "speeds_mps": list(SPEEDS_MPS),
+        "held_out_seed": HELD_OUT_SEED,
+        "episodes": args.episodes,
+        "cycles": CYCLES,
+        "machine": record["machine"],
+        "git": record["git"],
+        "rows": rows,
+        "table": format_table(rows, SPEEDS_MPS),
+        "interrupted": stop.requested,
+    }
+    write_json_atomic(out / "bench.json", doc, overwrite=True)
+    if args.json:
+        write_json_atomic(args.json, doc)
+        print(f"wrote {args.json}")
+    return 130 if stop.requested else 0
