@@ -16,6 +16,8 @@ from __future__ import annotations
 import csv
 import io
 import json
+import os
+import socket
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -221,12 +223,14 @@ def run_search(
                 sampler=make_sampler(s.sampler, config.seed + i),
                 load_if_exists=True,
             )
-            check_study(study, speed, space)
+            check_study(study, speed, space, env)
             spent = {"sim_s": 0.0}
 
             def objective(
                 trial: optuna.Trial, speed: float = speed, spent: Dict[str, float] = spent
             ) -> float:
+                claim_slot(trial, n_trials)
+                trial.set_user_attr("worker", WORKER)
                 values = {k: trial.suggest_float(k, lo, hi) for k, (lo, hi) in space.items()}
                 try:
                     params = trial_params(env.base_params, values)
@@ -263,9 +267,10 @@ def run_search(
             if bar is not None:
                 bar.update(min(done, n_trials))
             if done < n_trials and not stop.requested:
+                # No per-worker count: MaxTrialsCallback stops every worker when the
+                # study (shared by all of them) has n_trials completed trials.
                 study.optimize(
                     objective,
-                    n_trials=n_trials - done if per_study_budget is None else None,
                     callbacks=[
                         optuna.study.MaxTrialsCallback(n_trials, states=(TrialState.COMPLETE,)),
                         after,
@@ -333,13 +338,24 @@ def run_search(
     return SearchResult(gait_path, best, sim_total, wall, status)
 
 
-def check_study(study: Any, speed: float, space: Dict[str, Tuple[float, float]]) -> None:
-    """Tag a new study with its speed and space; refuse to continue a different one."""
+def check_study(
+    study: Any, speed: float, space: Dict[str, Tuple[float, float]], env: DogzillaGaitEnv
+) -> None:
+    """Tag a new study with its speed and space; refuse to continue a different one.
+
+    A new study also records the gait its trials start from, the sample period and the
+    model hash, so ``study show`` can rebuild the best gait from the storage alone.
+    """
+    from dogzilla_gait.policies.gait_file import model_hash
+
     attrs = study.user_attrs
     mine = {"target_speed_mps": speed, "space": {k: list(v) for k, v in space.items()}}
     if not attrs:
         for key, value in mine.items():
             study.set_user_attr(key, value)
+        study.set_user_attr("base_params", env.base_params.to_dict())
+        study.set_user_attr("sample_period_s", env.control_period_s)
+        study.set_user_attr("model_hash", model_hash())
         return
     theirs = {k: attrs.get(k) for k in mine}
     if json.dumps(theirs, sort_keys=True) != json.dumps(mine, sort_keys=True):
@@ -347,6 +363,44 @@ def check_study(study: Any, speed: float, space: Dict[str, Tuple[float, float]])
             f"study {study.study_name} was made for {theirs}, not {mine}",
             "pass another --study name or the config the study was made with",
         )
+
+
+SLOT_POLL_S = 0.5
+WORKER = f"{socket.gethostname()}:{os.getpid()}"  # who ran a trial (shared studies)
+
+
+def claim_slot(trial: Any, n_trials: int) -> None:
+    """Let a trial run only if it can be one of the study's first ``n_trials`` completions.
+
+    Workers sharing a study stop when it has ``n_trials`` completed trials, but near the
+    end several of them could start trials at once and overshoot. A trial may run while
+    the completed trials plus the running ones started before it (lower numbers) are
+    fewer than ``n_trials``. Otherwise it waits: when they complete it is pruned (the
+    study is done); when one of their workers dies, the surviving workers fail its stale
+    trial here (heartbeats), Optuna re-queues it, and this trial gives its slot to the
+    re-queued one, which the same worker picks up next. A re-queued trial always goes
+    before a new one. So the study ends with exactly ``n_trials`` completed trials, and
+    a killed trial is re-run once instead of being lost.
+
+    Raises:
+        optuna.TrialPruned: the slot is taken (the trial did no work).
+    """
+    import optuna
+    from optuna.trial import TrialState
+
+    study = trial.study
+    while True:
+        trials = study.get_trials(deepcopy=False)
+        complete = sum(t.state == TrialState.COMPLETE for t in trials)
+        ahead = sum(t.state == TrialState.RUNNING and t.number < trial.number for t in trials)
+        if complete >= n_trials:
+            raise optuna.TrialPruned("the study has all its trials")
+        if any(t.state == TrialState.WAITING for t in trials):
+            raise optuna.TrialPruned("a re-queued trial goes first")
+        if complete + ahead < n_trials:
+            return
+        optuna.storages.fail_stale_trials(study)
+        time.sleep(SLOT_POLL_S)
 
 
 def write_trials(path: Path, storage: Any, names: List[str]) -> None:

@@ -1,0 +1,105 @@
+"""Sub-commands for studies shared by many machines: ``tune`` and ``study show``.
+
+Workers on any machine join one Optuna study by storage URL (PostgreSQL for several
+machines; an SQLite file for one)::
+
+    dogzilla-gait search --config configs/search.yaml --storage postgresql://... --study S
+    dogzilla-gait tune   --config configs/tune.yaml   --storage postgresql://... --study T
+    dogzilla-gait study show --storage postgresql://... --study S
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import sys
+import time
+from pathlib import Path
+
+from dogzilla_gait.errors import ConfigError
+
+
+def configure_tune(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``dogzilla-gait tune``."""
+    parser.add_argument("--config", default="configs/tune.yaml", help="tune config (YAML)")
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config key, e.g. --set tune.n_timesteps=2000 (repeatable)",
+    )
+    parser.add_argument("--out", help="this worker's directory (default runs/tune-<time>-<pid>)")
+    parser.add_argument("--storage", help="Optuna RDB URL (default: SQLite in --out)")
+    parser.add_argument("--study", help="study name (default: the config's tune.study)")
+    parser.add_argument("--trials", type=int, help="completed trials the study should reach")
+
+
+def run_tune(args: argparse.Namespace) -> int:
+    """Tune PPO hyperparameters on short runs; write best_ppo.yaml."""
+    from dogzilla_gait.train.artifacts import new_run_dir
+    from dogzilla_gait.train.commands import EXIT_INTERRUPTED, stop_on_sigint
+    from dogzilla_gait.train.ppo import StopFlag
+    from dogzilla_gait.train.search import safe_url
+    from dogzilla_gait.train.tune import BEST_CONFIG_FILE, load_tune_config
+    from dogzilla_gait.train.tune import run_tune as tune
+
+    config = load_tune_config(args.config, args.overrides)
+    if args.trials is not None and args.trials < 1:
+        raise ConfigError("--trials must be at least 1", "e.g. --trials 20")
+    out = Path(args.out or f"runs/tune-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}")
+    new_run_dir(out)
+    storage = args.storage or f"sqlite:///{(out / 'tune.db').resolve()}"
+    study = args.study or config.tune.study
+    n_trials = args.trials or config.tune.n_trials
+    print(f"tune: study {study} on {safe_url(storage)}, {n_trials} trials, worker dir {out}")
+    stop = StopFlag()
+    command = " ".join(shlex.quote(a) for a in ["dogzilla-gait", *sys.argv[1:]])
+    with stop_on_sigint(stop, "stopping after the current trial"):
+        summary = tune(config, out, storage, study, n_trials, command, stop=stop)
+    if "best_trial" in summary:
+        print(
+            f"tune: best trial {summary['best_trial']} score {summary['best_value']:.4f}: "
+            f"{summary['best_params']}\n  ready config: {out / BEST_CONFIG_FILE}"
+        )
+    return EXIT_INTERRUPTED if summary["status"] == "interrupted" else 0
+
+
+def configure_study(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``dogzilla-gait study``."""
+    parser.add_argument("action", choices=["show"], help="what to do with the study")
+    parser.add_argument("--storage", required=True, help="Optuna RDB URL")
+    parser.add_argument("--study", required=True, help="study name (a search's NAME-v* too)")
+    parser.add_argument("--json", help="write the summaries as JSON")
+    parser.add_argument("--gait-out", help="write the best gaits as a gait file (search)")
+    parser.add_argument("--force", action="store_true", help="overwrite --json/--gait-out")
+
+
+def run_study(args: argparse.Namespace) -> int:
+    """Print (and optionally write) what a shared study holds, from any machine."""
+    from dogzilla_gait.policies.gait_file import GaitFile, write_json_atomic
+    from dogzilla_gait.train import studies
+    from dogzilla_gait.train.search import make_storage
+
+    storage = make_storage(args.storage, heartbeat_interval_s=60, grace_period_s=None, max_retry=0)
+    summaries = studies.show(storage, args.study)
+    print(studies.format_summaries(summaries))
+    if args.json:
+        write_json_atomic(args.json, {"studies": summaries}, overwrite=args.force)
+    table = studies.gait_table(summaries)
+    if args.gait_out:
+        if not table:
+            raise ConfigError(f"study {args.study} holds no gait", "use a search study")
+        first = next(s for s in summaries if s.get("best_gait"))
+        gait = GaitFile(
+            params=table[0][1],
+            model_hash=first.get("model_hash"),
+            sample_period_s=first.get("sample_period_s") or 0.02,
+            per_speed=tuple(table),
+            source=f"best trials of study {args.study} ({studies.safe(args.storage)})",
+        )
+        write_json_atomic(args.gait_out, gait.to_dict(), overwrite=args.force)
+        print(f"wrote {args.gait_out}")
+    return 0

@@ -1,0 +1,128 @@
+"""Reading shared Optuna studies back, from any machine: ``dogzilla-gait study show``.
+
+A search writes one study per target speed (``<name>-v<speed>``) and tags each with its
+target speed, search box and the gait it starts from, so the best gait can be rebuilt
+from the storage alone; a ``tune`` study is tagged ``kind: tune`` and holds PPO
+hyperparameters.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Dict, List, Optional
+
+from dogzilla_gait.errors import ConfigError
+from dogzilla_gait.policies.gait import GaitParams
+
+STATES = ("COMPLETE", "RUNNING", "WAITING", "FAIL", "PRUNED")
+
+
+def matching_studies(storage: Any, name: str) -> List[str]:
+    """Study names equal to ``name`` or of the form ``name-v<speed>``, sorted."""
+    import optuna
+
+    names = optuna.study.get_all_study_names(storage=storage)
+    found = sorted(n for n in names if n == name or n.startswith(f"{name}-v"))
+    if not found:
+        listed = ", ".join(sorted(names)) or "none"
+        raise ConfigError(
+            f"no study named {name!r} (or {name}-v<speed>) in this storage",
+            f"studies there: {listed}",
+        )
+    return found
+
+
+def best_gait_of(study: Any) -> Optional[GaitParams]:
+    """The gait of a search study's best trial (None for other studies or no trial)."""
+    from dogzilla_gait.train.search import trial_params
+
+    base = study.user_attrs.get("base_params")
+    if not base or not _has_complete(study):
+        return None
+    return trial_params(GaitParams.from_dict(base), study.best_trial.params)
+
+
+def _has_complete(study: Any) -> bool:
+    from optuna.trial import TrialState
+
+    return bool(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
+
+
+def summarize_study(study: Any) -> Dict[str, Any]:
+    """Counts per trial state, the best trial and (search studies) the best gait."""
+    counts = {state: 0 for state in STATES}
+    retried = 0
+    for trial in study.get_trials(deepcopy=False):
+        counts[trial.state.name] = counts.get(trial.state.name, 0) + 1
+        if "retry_history" in trial.system_attrs:
+            retried += 1
+    out: Dict[str, Any] = {
+        "study": study.study_name,
+        "kind": study.user_attrs.get("kind", "search"),
+        "target_speed_mps": study.user_attrs.get("target_speed_mps"),
+        "trials": counts,
+        "retried_trials": retried,
+        "best_value": None,
+        "best_trial": None,
+        "best_params": None,
+    }
+    if _has_complete(study):
+        best = study.best_trial
+        out.update(
+            {"best_value": best.value, "best_trial": best.number, "best_params": best.params}
+        )
+        gait = best_gait_of(study)
+        if gait is not None:
+            out["best_gait"] = gait.to_dict()
+            out["sample_period_s"] = study.user_attrs.get("sample_period_s")
+            out["model_hash"] = study.user_attrs.get("model_hash")
+    return out
+
+
+def safe(url: str) -> str:
+    """The storage URL with any password hidden."""
+    from dogzilla_gait.train.search import safe_url
+
+    return safe_url(url)
+
+
+def show(storage: Any, name: str) -> List[Dict[str, Any]]:
+    """Summaries of every study matching ``name`` (see :func:`matching_studies`)."""
+    import optuna
+
+    return [
+        summarize_study(optuna.load_study(study_name=n, storage=storage))
+        for n in matching_studies(storage, name)
+    ]
+
+
+def gait_table(summaries: List[Dict[str, Any]]) -> List[Any]:
+    """``[(speed, GaitParams), ...]`` of the search studies that have a best gait."""
+    rows = [
+        (float(s["target_speed_mps"]), GaitParams.from_dict(s["best_gait"]))
+        for s in summaries
+        if s.get("best_gait") and s.get("target_speed_mps") is not None
+    ]
+    return sorted(rows, key=lambda row: row[0])
+
+
+def format_summaries(summaries: List[Dict[str, Any]]) -> str:
+    """A small text table for the terminal."""
+    lines = [
+        f"{'study':<28}{'speed':>7}{'done':>6}{'run':>5}{'fail':>6}{'retried':>9}"
+        f"{'best':>10}  best parameters"
+    ]
+    for s in summaries:
+        t = s["trials"]
+        speed = "-" if s["target_speed_mps"] is None else f"{s['target_speed_mps']:.3f}"
+        best = "-" if s["best_value"] is None else f"{s['best_value']:.4f}"
+        params = s.get("best_gait") or s.get("best_params") or {}
+        shown = ", ".join(
+            f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}"
+            for k, v in params.items()
+            if k not in ("gait", "shape", "ys_mm", "yg_mm")
+        )
+        lines.append(
+            f"{s['study']:<28}{speed:>7}{t['COMPLETE']:>6}{t['RUNNING']:>5}{t['FAIL']:>6}"
+            f"{s['retried_trials']:>9}{best:>10}  {shown}"
+        )
+    return "\n".join(lines)
