@@ -1,0 +1,330 @@
+"""The emulator's MuJoCo body: commands received on the wire move the simulated robot.
+
+:class:`SimBody` implements :class:`dogzilla_gait.deploy.emulator.BodyBackend` on the
+scene of :func:`dogzilla_gait.envs.model.load_model`, so ``dogzilla-gait emulate --pty
+--sim`` is a virtual robot whose replay can be measured through the real wire protocol.
+
+Time: the simulation follows the emulator's monotonic clock. Every call with a time
+``t_s`` first steps the physics (the ctrl in force held) up to ``t_s`` on the simulation's
+clock, then applies the new command; the emulator's serving thread also calls
+:meth:`SimBody.advance` between frames (about every 20 ms when idle), so time passes while
+no frame comes. A call never steps more than ``max_catchup_s`` of simulated time, nor for
+longer than ``max_step_wall_s`` of wall-clock time, so the emulator keeps answering: when
+the thread was stalled, or the physics runs slower than real time (a loaded machine), the
+rest of the gap is skipped (the world pauses for it, and the command lands at the time it
+arrived). Skipped time is counted in ``summary()["skipped_s"]``, and the part of it after
+the first foot or servo command in ``"skipped_commanded_s"``: a replay with any of that
+was not simulated faithfully (``emulate --sim`` says so in its summary line).
+
+Commands, with the same limit checks as the emulator's kinematic body:
+
+- feet (vendor leg frame, mm, LEGS order) → body frame → closed-form IK → servo angles;
+  a leg whose target is out of reach keeps its previous target;
+- servo angles (deg) clipped to MOTOR_LIMIT → joint angles (servo_to_joint) → ctrl,
+  clipped to the actuators' ctrl range (the joint ranges);
+- stand → the ``home`` keyframe's ctrl (feet 105 mm below the thigh joints).
+
+Reads report the simulated joint angles as servo angles (joint_to_servo) and the base's
+roll, pitch, yaw in degrees, like the robot's registers.
+
+Measurements for the user (:meth:`SimBody.summary`): base position, distance along world
+x, mean forward speed over the commanded window, max tilt, falls, simulation
+instabilities. An instability (MuJoCo warning, NaN, see
+:func:`~dogzilla_gait.envs.model.check_simulation`; or a MuJoCo fatal error) resets the
+robot to ``home`` and is counted; it never raises into the emulator's serving thread.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from typing import Any, Dict, List, Optional, Tuple
+
+import mujoco
+import numpy as np
+
+from dogzilla_gait.envs import constants as consts
+from dogzilla_gait.envs import model as model_lib
+from dogzilla_gait.policies.kinematics import (
+    MOTOR_LIMIT_DEG,
+    joint_angles_all,
+    joint_to_servo,
+    leg_frame_to_body,
+    servo_to_joint,
+)
+
+DEFAULT_MAX_CATCHUP_S = 0.25  # simulated time per call: 125 steps, about 2.5 ms here
+DEFAULT_MAX_STEP_WALL_S = 0.010  # compute per call: well below a 34 ms sample period
+# Fall criteria: the defaults of DogzillaGaitEnv (fall_tilt_deg, min_base_height_m).
+DEFAULT_FALL_TILT_DEG = 40.0
+DEFAULT_MIN_BASE_HEIGHT_M = 0.05
+MAX_REASONS = 5  # instability reasons kept for the summary
+
+
+def quat_to_rpy(quat: np.ndarray) -> Tuple[float, float, float]:
+    """Roll, pitch, yaw (rad, ZYX Euler angles) of a unit quaternion (w, x, y, z)."""
+    w, x, y, z = (float(v) for v in quat)
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def tilt_deg(quat: np.ndarray) -> float:
+    """Angle between the body's up axis and the world's (deg) of a quaternion (w, x, y, z)."""
+    _, x, y, _ = (float(v) for v in quat)
+    up_z = 1.0 - 2.0 * (x * x + y * y)  # z of the rotated z axis
+    return math.degrees(math.acos(max(-1.0, min(1.0, up_z))))
+
+
+class SimBody:
+    """A :class:`~dogzilla_gait.deploy.emulator.BodyBackend` that steps the MuJoCo model.
+
+    All public methods take an internal lock: the emulator's serving thread calls the
+    backend methods while another thread may read :meth:`summary`.
+
+    Args:
+        model: the model to simulate (default: the packaged scene).
+        max_catchup_s: most simulated time one call steps, s (see the module docstring).
+        max_step_wall_s: most wall-clock time one call spends stepping, s.
+        fall_tilt_deg: tilt of the body's up axis that counts as a fall, deg.
+        min_base_height_m: base height below which the robot has fallen, m. The robot is
+            upright again (and can fall again) once its tilt is below half of
+            ``fall_tilt_deg`` and its base above this height.
+
+    Attributes:
+        model, data: the MuJoCo model and its state (hold :attr:`lock` to read ``data``).
+        ids: the model's ids (:func:`~dogzilla_gait.envs.constants.lookup_ids`).
+    """
+
+    def __init__(
+        self,
+        model: Optional[mujoco.MjModel] = None,
+        max_catchup_s: float = DEFAULT_MAX_CATCHUP_S,
+        max_step_wall_s: float = DEFAULT_MAX_STEP_WALL_S,
+        fall_tilt_deg: float = DEFAULT_FALL_TILT_DEG,
+        min_base_height_m: float = DEFAULT_MIN_BASE_HEIGHT_M,
+    ) -> None:
+        if not (max_catchup_s > 0 and max_step_wall_s > 0):
+            raise ValueError(
+                f"max_catchup_s and max_step_wall_s must be > 0, got {max_catchup_s!r}, "
+                f"{max_step_wall_s!r}"
+            )
+        self.model = model if model is not None else model_lib.load_model()
+        self.data = mujoco.MjData(self.model)
+        self.ids = consts.lookup_ids(self.model)
+        self.max_catchup_s = float(max_catchup_s)
+        self.max_step_wall_s = float(max_step_wall_s)
+        self.fall_tilt_deg = float(fall_tilt_deg)
+        self.min_base_height_m = float(min_base_height_m)
+        self.lock = threading.RLock()
+        self.dt = float(self.model.opt.timestep)
+        self._home_ctrl = model_lib.home_ctrl(self.model)
+        self._ctrl_low = self.model.actuator_ctrlrange[self.ids.actuators, 0].reshape(4, 3)
+        self._ctrl_high = self.model.actuator_ctrlrange[self.ids.actuators, 1].reshape(4, 3)
+        root = self.model.joint(consts.ROOT_JOINT)
+        self._root_qpos = int(root.qposadr[0])
+        # Measurements, cumulative over resets.
+        self._distance_before_m = 0.0  # x displacement of the segments before the last reset
+        self._time_before_s = 0.0  # simulated time of those segments
+        self._skipped_s = 0.0
+        self._skipped_commanded_s = 0.0
+        self._max_tilt_deg = 0.0
+        self._falls = 0
+        self._fallen = False
+        self._instabilities = 0
+        self._reasons: List[str] = []
+        self._unreachable = 0
+        self._counts = {"feet": 0, "motors": 0, "stand": 0}
+        self._first_cmd: Optional[Tuple[float, float]] = None  # (elapsed s, distance m)
+        self._last_cmd: Optional[Tuple[float, float]] = None
+        self._t0: Optional[float] = None
+        self._home_x = 0.0
+        self._good_x = 0.0
+        self._reset_state()
+
+    # --- BodyBackend ----------------------------------------------------------------------
+    def reset(self) -> None:
+        """Back to the ``home`` keyframe (measurements keep accumulating)."""
+        with self.lock:
+            self._end_segment(self._good_x)
+            self._reset_state()
+
+    def stand(self, t_s: float) -> None:
+        """Command the ``home`` stance."""
+        with self.lock:
+            self._advance(t_s)
+            self.data.ctrl[self.ids.actuators] = self._home_ctrl[self.ids.actuators]
+            self._counts["stand"] += 1
+
+    def command_feet(self, feet_mm: np.ndarray, t_s: float) -> None:
+        """Move the feet to leg-frame targets (mm, (4, 3), LEGS order) by the IK."""
+        with self.lock:
+            self._advance(t_s)
+            q, reachable = joint_angles_all(
+                leg_frame_to_body(np.asarray(feet_mm, dtype=float).reshape(4, 3)),
+                return_mask=True,
+            )
+            servo = joint_to_servo(q)
+            keep = ~np.asarray(reachable)
+            self._unreachable += int(keep.sum())
+            servo[keep] = joint_to_servo(self._ctrl_q())[keep]
+            self._apply_servo(servo)
+            self._counts["feet"] += 1
+            self._mark_command()
+
+    def command_motors(self, servo_deg: np.ndarray, t_s: float) -> None:
+        """Move the servos to these angles (deg, (4, 3), LEGS and joint order)."""
+        with self.lock:
+            self._advance(t_s)
+            self._apply_servo(np.asarray(servo_deg, dtype=float).reshape(4, 3))
+            self._counts["motors"] += 1
+            self._mark_command()
+
+    def motor_angles_deg(self, t_s: float) -> np.ndarray:
+        """The simulated joint angles as servo angles (deg, (4, 3))."""
+        with self.lock:
+            self._advance(t_s)
+            return joint_to_servo(self.joint_angles_rad())
+
+    def imu_deg(self, t_s: float) -> Tuple[float, float, float]:
+        """Roll, pitch, yaw of the base (deg)."""
+        with self.lock:
+            self._advance(t_s)
+            rpy = quat_to_rpy(self._quat())
+            return (math.degrees(rpy[0]), math.degrees(rpy[1]), math.degrees(rpy[2]))
+
+    # --- measurements ---------------------------------------------------------------------
+    def advance(self, t_s: float) -> None:
+        """Step the physics up to the emulator time ``t_s``, the last command held (capped
+        like every call)."""
+        with self.lock:
+            self._advance(t_s)
+
+    def joint_angles_rad(self) -> np.ndarray:
+        """Simulated joint angles (rad, (4, 3), LEGS and joint order)."""
+        with self.lock:
+            return self.data.qpos[self.ids.qpos_adr].reshape(4, 3).copy()
+
+    def base_position_m(self) -> np.ndarray:
+        """Base position in the world (m, (3,))."""
+        with self.lock:
+            return self.data.qpos[self._root_qpos : self._root_qpos + 3].copy()
+
+    @property
+    def distance_x_m(self) -> float:
+        """Displacement of the base along world x since the start, summed over resets (m)."""
+        with self.lock:
+            return self._distance_before_m + (self._good_x - self._home_x)
+
+    @property
+    def elapsed_s(self) -> float:
+        """Simulated time since the start, summed over resets (s)."""
+        with self.lock:
+            return self._time_before_s + float(self.data.time)
+
+    def summary(self) -> Dict[str, Any]:
+        """What the simulated robot did (plain values, ready for JSON).
+
+        ``mean_speed_mps`` is the distance along x between the first and the last foot or
+        servo command divided by the simulated time between them (0 before two commands).
+        """
+        with self.lock:
+            first, last = self._first_cmd, self._last_cmd
+            window = last[0] - first[0] if first and last else 0.0
+            walked = last[1] - first[1] if first and last else 0.0
+            return {
+                "distance_x_m": self.distance_x_m,
+                "commanded_s": window,
+                "commanded_distance_x_m": walked,
+                "mean_speed_mps": walked / window if window > 0 else 0.0,
+                "base_position_m": [float(v) for v in self.base_position_m()],
+                "max_tilt_deg": self._max_tilt_deg,
+                "falls": self._falls,
+                "fallen": self._fallen,
+                "instabilities": self._instabilities,
+                "instability_reasons": list(self._reasons),
+                "sim_time_s": self.elapsed_s,
+                "skipped_s": self._skipped_s,
+                "skipped_commanded_s": self._skipped_commanded_s,
+                "unreachable_targets": self._unreachable,
+                "commands": dict(self._counts),
+            }
+
+    # --- internals ------------------------------------------------------------------------
+    def _quat(self) -> np.ndarray:
+        return self.data.qpos[self._root_qpos + 3 : self._root_qpos + 7]
+
+    def _ctrl_q(self) -> np.ndarray:
+        return self.data.ctrl[self.ids.actuators].reshape(4, 3).copy()
+
+    def _apply_servo(self, servo_deg: np.ndarray) -> None:
+        servo = np.clip(servo_deg, MOTOR_LIMIT_DEG[:, 0], MOTOR_LIMIT_DEG[:, 1])
+        q = np.clip(servo_to_joint(servo), self._ctrl_low, self._ctrl_high)
+        self.data.ctrl[self.ids.actuators] = q.reshape(-1)
+
+    def _mark_command(self) -> None:
+        point = (self.elapsed_s, self.distance_x_m)
+        if self._first_cmd is None:
+            self._first_cmd = point
+        self._last_cmd = point
+
+    def _reset_state(self) -> None:
+        model_lib.reset_to_home(self.model, self.data)
+        self._home_x = self._good_x = float(self.data.qpos[self._root_qpos])
+        self._t0 = None  # anchored by the next timed call
+
+    def _skip(self, gap_s: float) -> None:
+        """Leave ``gap_s`` of emulator time unsimulated."""
+        self._skipped_s += gap_s
+        if self._first_cmd is not None:
+            self._skipped_commanded_s += gap_s
+        assert self._t0 is not None
+        self._t0 += gap_s
+
+    def _end_segment(self, x_m: float) -> None:
+        self._distance_before_m += x_m - self._home_x
+        self._time_before_s += float(self.data.time)
+
+    def _advance(self, t_s: float) -> None:
+        if self._t0 is None:
+            self._t0 = t_s - float(self.data.time)
+        lag = (t_s - self._t0) - float(self.data.time)
+        if lag > self.max_catchup_s:
+            self._skip(lag - self.max_catchup_s)
+            lag = self.max_catchup_s
+        n = int(math.floor(lag / self.dt + 1e-9))
+        if n <= 0:
+            return
+        max_tilt, falls, fallen = self._max_tilt_deg, self._falls, self._fallen
+        z_adr = self._root_qpos + 2
+        qpos = self.data.qpos
+        give_up = time.perf_counter() + self.max_step_wall_s
+        reason: Optional[str] = None
+        for i in range(n):
+            if time.perf_counter() > give_up:
+                self._skip((n - i) * self.dt)
+                break
+            try:
+                mujoco.mj_step(self.model, self.data)
+            except mujoco.FatalError as exc:
+                reason = f"MuJoCo error at t = {self.data.time:.3f} s: {exc}"
+                break
+            tilt = tilt_deg(qpos[z_adr + 1 : z_adr + 5])
+            height = float(qpos[z_adr])
+            max_tilt = max(max_tilt, tilt)
+            if not fallen and (tilt > self.fall_tilt_deg or height < self.min_base_height_m):
+                fallen, falls = True, falls + 1
+            elif fallen and tilt < self.fall_tilt_deg / 2 and height > self.min_base_height_m:
+                fallen = False
+        reason = reason or model_lib.check_simulation(self.data)
+        if reason is not None or not math.isfinite(max_tilt):
+            self._instabilities += 1
+            self._reasons = (self._reasons + [reason or "non-finite tilt"])[-MAX_REASONS:]
+            self._end_segment(self._good_x)
+            self._reset_state()
+            self._t0 = t_s  # resume from home now
+            return
+        self._max_tilt_deg, self._falls, self._fallen = max_tilt, falls, fallen
+        self._good_x = float(qpos[self._root_qpos])
