@@ -7,14 +7,15 @@ the robot's Raspberry Pi without MuJoCo, gymnasium or torch.
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
 import time
-from typing import IO, Any, Optional
+from typing import IO, Any, Dict, Optional, cast
 
 from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.errors import ArtifactError, LinkError, SafetyError
+from dogzilla_gait.errors import ArtifactError, ConfigError, LinkError, SafetyError
 
 DEFAULT_MIN_BATTERY = 20  # %; the robot itself lies down below 9 %
 
@@ -171,6 +172,11 @@ def configure_emulate(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--sim", action="store_true", help="drive the MuJoCo model (needs dogzilla_gait.envs)"
     )
+    parser.add_argument(
+        "--sim-log",
+        metavar="FILE.json",
+        help="with --sim: write the sim summary (distance, speed, tilt, falls) here at exit",
+    )
     parser.add_argument("--battery", type=int, default=80, help="battery charge to report, %%")
     parser.add_argument("--drop", type=float, default=0.0, help="fraction of bytes dropped")
     parser.add_argument("--corrupt", type=float, default=0.0, help="fraction of bytes corrupted")
@@ -190,9 +196,18 @@ def configure_emulate(parser: argparse.ArgumentParser) -> None:
 
 
 def run_emulate(args: argparse.Namespace) -> int:
-    """Serve a virtual robot until SIGINT/SIGTERM; SIGUSR1 toggles silence."""
+    """Serve a virtual robot until SIGINT/SIGTERM; SIGUSR1 toggles silence.
+
+    With ``--sim`` the body is the MuJoCo model; at exit its summary is printed as one line
+    and, with ``--sim-log``, written as JSON (atomically; an existing file is refused at
+    start, before the pty opens).
+    """
     from dogzilla_gait.deploy.emulator import Faults, PtyEmulator, VirtualDogzilla, make_body
 
+    if args.sim_log and not args.sim:
+        raise ConfigError("--sim-log needs --sim", "add --sim, or drop --sim-log")
+    if args.sim_log and os.path.exists(args.sim_log):
+        raise ArtifactError(f"{args.sim_log} exists already", "choose another --sim-log path")
     body = make_body("sim" if args.sim else "kinematic")
     faults = Faults(
         drop=args.drop,
@@ -235,4 +250,28 @@ def run_emulate(args: argparse.Namespace) -> int:
         f" faults: {dropped} bytes dropped, {corrupted} corrupted",
         flush=True,
     )
+    if args.sim:
+        summary: Dict[str, Any] = cast(Any, body).summary()  # SimBody
+        print(sim_summary_line(summary), flush=True)
+        if args.sim_log:
+            from dogzilla_gait.policies.gait_file import write_json_atomic
+
+            write_json_atomic(args.sim_log, summary)
     return 0
+
+
+def sim_summary_line(summary: Dict[str, Any]) -> str:
+    """One line from :meth:`dogzilla_gait.envs.emulated_body.SimBody.summary`."""
+    line = (
+        f"sim: walked {1000 * summary['distance_x_m']:.1f} mm along x "
+        f"({1000 * summary['commanded_distance_x_m']:.1f} mm in {summary['commanded_s']:.2f} s "
+        f"of commands, {summary['mean_speed_mps']:.3f} m/s), "
+        f"max tilt {summary['max_tilt_deg']:.1f} deg, {summary['falls']} falls, "
+        f"{summary['instabilities']} instabilities"
+    )
+    if summary["skipped_commanded_s"] > 0:
+        line += (
+            f"; {summary['skipped_commanded_s']:.3f} s not simulated (the physics fell "
+            "behind the clock)"
+        )
+    return line

@@ -5,9 +5,9 @@ Three layers:
 - :class:`VirtualDogzilla`: the robot's memory table and command semantics, pure (frames in,
   reply frames out), with a pluggable *body* that turns commands into motion;
 - a body backend (:class:`BodyBackend`): :class:`KinematicBody` by default (servo angles by
-  the project's inverse kinematics, level IMU, no physics). ``--sim`` will plug in a
-  MuJoCo body built on ``dogzilla_gait.envs.model``; that backend is not written yet (see
-  :func:`make_body`), and the seam is this protocol;
+  the project's inverse kinematics, level IMU, no physics); ``--sim`` plugs in
+  :class:`dogzilla_gait.envs.emulated_body.SimBody`, which steps the MuJoCo model with the
+  received targets and reports its joint angles and attitude (see :func:`make_body`);
 - :class:`PtyEmulator`: a pty transport on a thread, with fault injection (dropped or
   corrupted bytes, reply delay, silence, a vanishing port) and a timestamped record of
   every frame received.
@@ -70,6 +70,9 @@ class BodyBackend(Protocol):
     def imu_deg(self, t_s: float) -> Tuple[float, float, float]:
         """Current roll, pitch, yaw (deg)."""
 
+    def advance(self, t_s: float) -> None:
+        """Let time pass up to ``t_s``, the last command held (called between frames)."""
+
 
 class KinematicBody:
     """The default body: servos reach their targets at once, the body stays level.
@@ -104,33 +107,33 @@ class KinematicBody:
     def imu_deg(self, t_s: float) -> Tuple[float, float, float]:
         return (0.0, 0.0, 0.0)
 
+    def advance(self, t_s: float) -> None:
+        pass  # no dynamics: the servos are where they were sent
+
 
 def make_body(name: str = "kinematic") -> BodyBackend:
     """The body backend called ``name``: ``"kinematic"`` or ``"sim"``.
 
-    ``"sim"`` needs ``dogzilla_gait.envs.model`` (MuJoCo). The MuJoCo body backend itself is
-    not written yet: it will implement :class:`BodyBackend` by stepping the model with the
-    received feet/servo targets and reading its joint sensors and IMU site.
+    ``"sim"`` is :class:`dogzilla_gait.envs.emulated_body.SimBody`, imported here and only
+    here, so the deploy package runs without MuJoCo (on the robot).
 
     Raises:
-        ConfigError: unknown name, model not importable, or the backend not written yet.
+        ConfigError: unknown name, or MuJoCo / the model not importable.
     """
     if name == "kinematic":
         return KinematicBody()
     if name != "sim":
         raise ConfigError(f"unknown body backend {name!r}", "use 'kinematic' or 'sim'")
     try:
-        importlib.import_module("dogzilla_gait.envs.model")
+        module = importlib.import_module("dogzilla_gait.envs.emulated_body")
     except ImportError as exc:
         raise ConfigError(
             f"--sim needs the MuJoCo model dogzilla_gait.envs.model, which cannot be "
             f"imported here ({exc})",
             "install the sim extra (pip install -e '.[sim]') or run without --sim",
         ) from None
-    raise ConfigError(
-        "--sim: the MuJoCo body backend of the emulator is not written yet",
-        "run without --sim (kinematic body); see BodyBackend in dogzilla_gait/deploy/emulator.py",
-    )
+    body: BodyBackend = module.SimBody()
+    return body
 
 
 @dataclass(frozen=True)
@@ -237,6 +240,10 @@ class VirtualDogzilla:
         if frame.mode == P.MODE_READ and len(frame.data) == 1 and frame.data[0] > 0:
             return P.encode_reply(frame.address, self.read(frame.address, frame.data[0]))
         return None
+
+    def tick(self) -> None:
+        """Let the body's time pass up to now (the emulator calls this between frames)."""
+        self.body.advance(self.clock())
 
     def leg_positions_mm(self) -> np.ndarray:
         """The foot positions last written (mm, leg frame, LEGS order)."""
@@ -453,6 +460,7 @@ class PtyEmulator:
                 for frame in self._parser.resync():
                     self._on_frame(frame, now)
             self._flush_outbox(time.monotonic())
+            self.robot.tick()  # a simulated body keeps pace with the clock while idle
 
     def _on_bytes(self, data: bytes, now: float) -> None:
         if self.faults.apply_to in ("requests", "both"):
