@@ -127,12 +127,11 @@ def test_faults_and_bodies_are_validated():
     assert VirtualDogzilla(make_body("kinematic")).battery == 80
 
 
-def test_sim_backend_is_a_seam_not_a_fake():
+def test_sim_backend_needs_the_model():
     try:
         import dogzilla_gait.envs.model  # noqa: F401
     except ImportError:
         with pytest.raises(ConfigError, match="cannot be imported"):
             make_body("sim")
-    else:
-        with pytest.raises(ConfigError, match="not written yet"):
-            make_body("sim")
+    else:  # the MuJoCo body itself is tested in test_deploy_sim.py
+        assert type(make_body("sim")).__name__ == "SimBody"
