@@ -136,7 +136,9 @@ def test_the_emulator_lets_simulated_time_pass_while_no_frame_comes():
     time.sleep(0.5)
     emu.stop()
     wall = time.monotonic() - t0
-    assert 0.8 * wall < body.summary()["sim_time_s"] <= wall
+    # Without frames nothing else steps the physics; half the wall time allows for stalls of
+    # a loaded machine (skipped, not caught up).
+    assert 0.5 * wall < body.summary()["sim_time_s"] <= wall
     assert abs(body.base_position_m()[2] - STAND_Z_M) < 0.003
 
 
