@@ -299,6 +299,7 @@ class Trainer:
         self.eval_env: Optional[DogzillaGaitEnv] = None
         self.bar: Any = None
         self.last_result: Optional[Dict[str, Any]] = None
+        self.budget_spent = False
         freq_eval = config.eval_freq_timesteps if evaluate_during else 0
         self.freq_eval = freq_eval
         self.freq_ckpt = config.checkpoint_freq_timesteps
@@ -330,10 +331,10 @@ class Trainer:
             self.checkpoint()
             self.next_ckpt = self._next_multiple(self.freq_ckpt, steps)
         if self.budget_sim_s is not None and self.sim_s >= self.budget_sim_s:
-            self.stop.request("budget")
+            self.budget_spent = True
         if self.bar is not None:
             self._postfix()
-        return not self.stop.requested
+        return not (self.stop.requested or self.budget_spent)
 
     def _postfix(self) -> None:
         info: Dict[str, Any] = {"sim_s": f"{self.sim_s:.0f}"}
@@ -490,7 +491,9 @@ class Trainer:
                     progress_bar=False,
                 )
             if self.stop.requested:
-                status = "interrupted" if self.stop.reason == "signal" else self.stop.reason
+                status = "interrupted"
+            elif self.budget_spent:
+                status = "budget spent"
             elif self.evaluate_during and self.last_eval != int(self.model.num_timesteps):
                 self.evaluate()
         finally:
