@@ -337,6 +337,7 @@ def evaluate(
     if len(per_speed) > 1:
         report["per_speed"] = per_speed
     report["model_hash"] = subject.model_hash
+    report["evaluated_model_hash"] = current_model_hash()
     report.update(subject.source)
     report["settings"] = {
         "speeds_mps": list(settings.speeds),
@@ -359,8 +360,18 @@ def evaluate(
     )
 
 
+def current_model_hash() -> str:
+    """Hash of the robot model this evaluation ran on (gait files carry the one they were
+    tuned on, which may differ)."""
+    from dogzilla_gait.policies.gait_file import model_hash
+
+    return model_hash()
+
+
 def _make_env(subject: Subject, settings: Settings, condition: str) -> Any:
-    overrides: Dict[str, Any] = {"max_cycles": settings.cycles}
+    # Explicit both ways: a run trained with randomisation is still judged in the nominal
+    # world and in the same randomised worlds as everything else.
+    overrides: Dict[str, Any] = {"max_cycles": settings.cycles, "randomize": False}
     if condition == "randomised":
         overrides.update(randomize=True, randomize_options=RANDOMIZE_OPTIONS)
     if settings.render:
@@ -416,21 +427,21 @@ def robustness_lines(report: Dict[str, Any]) -> List[str]:
         if not rob:
             continue
         nominal = r["nominal"]
-
-        def pct(x: Optional[float]) -> str:
-            return "n/a" if x is None else f"{x * 100:.0f} %"
-
+        speed = f"{r['mean_speed_mps']:.3f} vs {nominal['mean_speed_mps']:.3f} m/s nominal" + (
+            "" if rob["speed_kept"] is None else f" ({rob['speed_kept'] * 100:.0f} % kept)"
+        )
         margin_n = nominal["stability_margin_mean_m"]
         margin_r = r["stability_margin_mean_m"]
-        margins = (
-            "n/a"
-            if margin_n is None or margin_r is None
-            else f"{margin_r * 1000:.1f} vs {margin_n * 1000:.1f} mm"
-        )
+        if margin_n is None or margin_r is None:
+            margin = "margin n/a"
+        else:
+            margin = f"margin {margin_r * 1000:.1f} vs {margin_n * 1000:.1f} mm nominal"
+            if rob["margin_kept"] is not None:
+                margin += f" ({rob['margin_kept'] * 100:.0f} % kept)"
+            else:
+                margin += " (no ratio: the nominal margin is not positive)"
         lines.append(
-            f"randomised at {r['target_speed_mps']:.3f} m/s: keeps {pct(rob['speed_kept'])} of "
-            f"the nominal speed ({r['mean_speed_mps']:.3f} vs {nominal['mean_speed_mps']:.3f} "
-            f"m/s) and {pct(rob['margin_kept'])} of the margin ({margins}); "
+            f"randomised at {r['target_speed_mps']:.3f} m/s: speed {speed}, {margin}; "
             f"falls {rob['falls']}/{rob['episodes']}"
         )
     return lines
@@ -727,7 +738,8 @@ def render_html(evaluation: Evaluation, figures: Dict[str, List[str]], title: st
         f"<title>{_e(title)}</title><style>{_CSS}</style><script>{_SCRIPT}</script></head>",
         "<body>",
         f"<h1>{_e(title)}</h1>",
-        f"<p class='meta'>{_e(when)} · model hash {_e(report.get('model_hash') or 'unknown')}"
+        f"<p class='meta'>{_e(when)} · tuned on model {_e(report.get('model_hash') or 'unknown')}"
+        f", evaluated on model {_e(report.get('evaluated_model_hash') or 'unknown')}"
         f" · {settings.get('episodes', '?')} episode(s) × {settings.get('cycles', '?')} cycles"
         f" per speed · seed {settings.get('seed', '?')} · the first cycle of each episode"
         " (the step from standing) is left out of speed and margin · "

@@ -381,7 +381,7 @@ def test_cli_randomize_reports_what_is_kept(tmp_path):
         doc["mean_speed_mps"] / doc["nominal"]["mean_speed_mps"]
     )
     assert doc["randomization_ranges"]["latency_s"] == [0.04, 0.1]
-    assert "keeps" in result.stdout
+    assert "% kept" in result.stdout
 
 
 @pytest.mark.parametrize(
