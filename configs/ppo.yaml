@@ -23,11 +23,11 @@ ppo:
   # worker processes beat stepping both envs in the policy's process; the pipe costs
   # well under a millisecond per step. With more envs than cores, use dummy.
   vec_env: subproc
-  n_steps: 512
+  n_steps: 256
   batch_size: 64
   gamma: 0.9                # one step is one whole gait cycle: a short horizon suffices
   gae_lambda: 0.95
-  learning_rate: lin_1.0e-3
+  learning_rate: 1.0e-3     # constant: bench optimizers stops PPO on a budget, not a step count
   ent_coef: 0.0
   clip_range: 0.2
   n_epochs: 10
