@@ -18,10 +18,11 @@ ppo:
   n_timesteps: 100000
   policy: MlpPolicy
   n_envs: 2
-  # subproc, measured on this 2-core machine (bench in the issue-6 report): one env step
-  # is a whole gait cycle (~300 physics steps, ~11 ms), so the envs dominate and two
-  # worker processes beat stepping both envs in the policy's process; the pipe costs
-  # well under a millisecond per step. With more envs than cores, use dummy.
+  # subproc: one env step is a whole gait cycle (300 physics steps, ~11 ms), so the envs
+  # dominate and two worker processes use both cores. Measured on the 2-core dev machine
+  # (python -m dogzilla_gait.train.vecbench, PPO learn loop, 512-step rollouts, others
+  # mostly idle): dummy 79, subproc 104 steps/s with 2 envs; dummy 78, subproc 109 with
+  # 4. When other jobs already fill both cores the two are equal (~60-85 steps/s).
   vec_env: subproc
   n_steps: 256
   batch_size: 64

@@ -17,7 +17,7 @@ ppo:
   n_timesteps: 20000
   policy: MlpPolicy
   n_envs: 2
-  vec_env: subproc          # measured on 2 cores: see configs/ppo.yaml
+  vec_env: subproc          # 1.3x dummy on 2 cores, measured: see configs/ppo.yaml
   n_steps: 256
   batch_size: 64
   gamma: 0.9                # one step is one whole gait cycle: a short horizon suffices

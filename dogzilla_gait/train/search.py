@@ -280,6 +280,8 @@ def run_search(
             if stop.requested:
                 status = "interrupted"
                 break
+            if per_study_budget is not None and spent["sim_s"] >= per_study_budget:
+                status = "budget spent"
             completed = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
             if not completed:
                 raise ConfigError(
