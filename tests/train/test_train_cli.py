@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -166,8 +167,15 @@ def test_sigint_leaves_a_resumable_run(tiny_train_config, tmp_path):
     out = tmp_path / "interrupted"
     cmd = [sys.executable, "-m", "dogzilla_gait", "train", "--config", str(tiny_train_config)]
     cmd += ["--out", str(out), "--set", "ppo.n_timesteps=100000", "--set", "eval_freq_timesteps=0"]
+    # its own process group, so the signal reaches main process and env workers alike, as
+    # a terminal's Ctrl-C does
     proc = subprocess.Popen(
-        cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        cmd,
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
     )
     try:
         deadline = time.monotonic() + 120
@@ -179,11 +187,11 @@ def test_sigint_leaves_a_resumable_run(tiny_train_config, tmp_path):
             time.sleep(0.2)
         else:
             pytest.fail("training did not reach its first checkpoint")
-        proc.send_signal(signal.SIGINT)
+        os.killpg(proc.pid, signal.SIGINT)
         stdout, stderr = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
-            proc.kill()
+            os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 130, stderr
     assert "Traceback" not in stderr and "--resume" in stderr
     record = json.loads((out / "run.json").read_text())
