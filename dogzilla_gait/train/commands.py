@@ -174,6 +174,11 @@ def run_search(args: argparse.Namespace) -> int:
         config = C.load(C.SearchConfig, out / CONFIG_FILE, args.overrides)
         record = read_json(out / RUN_FILE, "run record")
         storage = args.storage or record.get("storage")
+        if storage and "***" in storage:  # run.json keeps no passwords
+            raise ConfigError(
+                f"{out} used the storage {storage}, whose password is not stored",
+                "pass --storage with the full URL again",
+            )
     else:
         if not args.config:
             raise ConfigError("no config given", "pass --config configs/search.yaml")
