@@ -440,8 +440,11 @@ class DogzillaGaitEnv(gym.Env):
         disp = pos[-1, :2] - pos0[:2]
         forward = float(disp @ heading)
         lateral = float(disp @ np.array([-heading[1], heading[0]]))
-        margins = self.sim.stability_margins(s)
-        margins = np.maximum(margins, self.margin_floor_m)
+        raw_margins = self.sim.stability_margins(s)
+        # The floor keeps the average finite (no contact gives -inf); the minimum is the
+        # true one (a steady crawl does roll onto two feet for a few milliseconds).
+        margins = np.maximum(raw_margins, self.margin_floor_m)
+        finite = raw_margins[np.isfinite(raw_margins)]
         up_z = np.clip(s["up_z"], -1.0, 1.0)
         tilt = np.degrees(np.arccos(up_z))
         roll, pitch = self.sim.roll_pitch(s["quat"][-1])
@@ -454,7 +457,7 @@ class DogzillaGaitEnv(gym.Env):
             speed_mps=forward / duration,
             lateral_speed_mps=lateral / duration,
             margin_mean_m=float(np.mean(margins)),
-            margin_min_m=float(np.min(margins)),
+            margin_min_m=float(np.min(finite)) if finite.size else self.margin_floor_m,
             tilt_max_deg=float(np.max(tilt)),
             roll_rad=roll,
             pitch_rad=pitch,
