@@ -141,9 +141,17 @@ def run_record(command: str, seed: int, **extra: Any) -> Dict[str, Any]:
             "hostname": platform.node(),
         },
         "versions": versions(),
+        "model_hash": _model_hash(),
     }
     doc.update(extra)
     return doc
+
+
+def _model_hash() -> str:
+    """Hash of the robot model this run trains on (what its gaits are tuned on)."""
+    from dogzilla_gait.policies.gait_file import model_hash
+
+    return model_hash()
 
 
 def write_run_json(run_dir: Union[str, Path], doc: Dict[str, Any]) -> Path:
