@@ -7,13 +7,12 @@ state, no display).
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import List, Sequence, Tuple, Union
 
 import numpy as np
 
+from dogzilla_gait.atomic import atomic_path
 from dogzilla_gait.envs.trace import EpisodeTrace
 from dogzilla_gait.policies.gait import PARAM_RANGES
 from dogzilla_gait.policies.kinematics import LEG_NAMES
@@ -42,15 +41,8 @@ def _save(fig, path: PathLike) -> Path:
 
     p = Path(path)
     FigureCanvasAgg(fig)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.stem}.", suffix=".png", dir=p.parent)
-    os.close(fd)
-    try:
+    with atomic_path(p) as tmp:
         fig.savefig(tmp, format="png", dpi=DPI)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return p
 
 

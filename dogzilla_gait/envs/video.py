@@ -15,6 +15,7 @@ from typing import Any, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
+from dogzilla_gait.atomic import atomic_path
 from dogzilla_gait.errors import ArtifactError
 
 PathLike = Union[str, Path]
@@ -234,9 +235,7 @@ def write_gif(path: PathLike, frames: Sequence[np.ndarray], fps: float) -> Path:
 
     p = Path(path)
     images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.stem}.", suffix=".gif", dir=p.parent)
-    os.close(fd)
-    try:
+    with atomic_path(p) as tmp:
         images[0].save(
             tmp,
             format="GIF",
@@ -246,11 +245,6 @@ def write_gif(path: PathLike, frames: Sequence[np.ndarray], fps: float) -> Path:
             loop=0,
             optimize=False,
         )
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return p
 
 

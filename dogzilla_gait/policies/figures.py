@@ -11,17 +11,15 @@ global state, no display), so this module imports on the robot, which has no mat
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Dict, List, Sequence, Tuple, Union
 
 import numpy as np
 
+from dogzilla_gait.atomic import atomic_path
 from dogzilla_gait.errors import DogzillaError
 from dogzilla_gait.policies import gait_theory as theory
 from dogzilla_gait.policies.gait import GaitParams, leg_frame_targets, sample_times
-from dogzilla_gait.policies.gait_file import current_umask
 from dogzilla_gait.policies.kinematics import (
     DEFAULT_GEOMETRY,
     JOINT_LIMITS_RAD,
@@ -91,16 +89,8 @@ def _figure(width_in: float, height_in: float) -> Figure:
 def _save(fig: Figure, path: PathLike) -> Path:
     """Write the PNG through a temporary file and a rename (no half-written figure)."""
     p = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".png", dir=str(p.parent))
-    os.close(fd)
-    try:
-        os.chmod(tmp, 0o666 & ~current_umask())  # mkstemp's 0600 is not what open() gives
+    with atomic_path(p) as tmp:
         fig.savefig(tmp, format="png")
-        os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return p
 
 

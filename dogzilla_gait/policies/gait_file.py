@@ -26,12 +26,11 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Tuple, Union
 
+from dogzilla_gait.atomic import atomic_path
 from dogzilla_gait.errors import ArtifactError, ParameterError
 from dogzilla_gait.policies.gait import GaitParams
 
@@ -233,13 +232,6 @@ def load_gait_file(path: Union[str, Path]) -> GaitFile:
     return gait_file_from_dict(doc, where=str(p))
 
 
-def current_umask() -> int:
-    """The process umask (read by setting and restoring it)."""
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
 def write_json_atomic(path: Union[str, Path], doc: Any, overwrite: bool = False) -> Path:
     """Write JSON through a temporary file and a rename, so no half-written file remains.
 
@@ -249,19 +241,10 @@ def write_json_atomic(path: Union[str, Path], doc: Any, overwrite: bool = False)
     p = Path(path)
     if p.exists() and not overwrite:
         raise ArtifactError(f"{p} exists already", "choose another path or pass --force")
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=str(p.parent))
-    try:
-        # mkstemp makes the file private (0600); give it the mode open() would have given
-        os.chmod(tmp, 0o666 & ~current_umask())
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+    with atomic_path(p) as tmp:
+        with open(tmp, "w", encoding="utf-8") as handle:
             json.dump(doc, handle, indent=2, sort_keys=False)
             handle.write("\n")
-        os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return p
 
 

@@ -7,47 +7,20 @@ unless the caller resumes it.
 
 from __future__ import annotations
 
-import contextlib
 import datetime as _dt
 import os
 import platform
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
-from typing import Any, Dict, Iterator, Optional, Union
+from typing import Any, Dict, Optional, Union
 
+from dogzilla_gait.atomic import atomic_path
 from dogzilla_gait.errors import ArtifactError
 from dogzilla_gait.policies.gait_file import write_json_atomic
 
 RUN_KIND = "dogzilla-gait/run"
 REPO_ROOT = Path(__file__).resolve().parents[2]
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-@contextlib.contextmanager
-def atomic_path(path: Union[str, Path]) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; rename it onto ``path`` if the block succeeds.
-
-    The temporary name keeps ``path``'s suffix, so writers that add a missing suffix
-    (SB3's ``save``, matplotlib) write exactly there.
-    """
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.stem}.", suffix=f".tmp{p.suffix}", dir=str(p.parent))
-    os.close(fd)
-    try:
-        yield Path(tmp)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give what open() would
-        os.replace(tmp, p)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 def write_text_atomic(path: Union[str, Path], text: str) -> Path:
