@@ -119,7 +119,9 @@ def test_two_workers_one_killed_mid_trial_no_trial_lost_or_doubled(pg_url, tmp_p
     assert killed.state == TrialState.FAIL
     retries = [t for t in trials if killed_trial in t.system_attrs.get("retry_history", [])]
     assert len(retries) == 1 and retries[0].state == TrialState.COMPLETE
-    assert retries[0].params == killed.params
+    # the re-run keeps what the killed trial had drawn (if it died between two
+    # suggestions, the rest is drawn anew)
+    assert killed.params.items() <= retries[0].params.items()
     # both workers did real work
     workers = {t.user_attrs.get("worker") for t in complete}
     assert any(w.endswith(f":{victim.pid}") for w in workers)
