@@ -45,20 +45,25 @@ def stop_on_sigint(stop: Any, what: str) -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
-# --------------------------------------------------------------------------------------
-# train
-# --------------------------------------------------------------------------------------
-def configure_train(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``dogzilla-gait train``."""
-    parser.add_argument("--config", help="train config (YAML), e.g. configs/quickstart.yaml")
+def add_set_argument(parser: argparse.ArgumentParser, example: str) -> None:
+    """The repeatable ``--set KEY=VALUE`` config override every config command takes."""
     parser.add_argument(
         "--set",
         dest="overrides",
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="override a config key, e.g. --set ppo.n_timesteps=20000 (repeatable)",
+        help=f"override a config key, e.g. --set {example} (repeatable)",
     )
+
+
+# --------------------------------------------------------------------------------------
+# train
+# --------------------------------------------------------------------------------------
+def configure_train(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``dogzilla-gait train``."""
+    parser.add_argument("--config", help="train config (YAML), e.g. configs/quickstart.yaml")
+    add_set_argument(parser, "ppo.n_timesteps=20000")
     parser.add_argument("--out", help="run directory to create (default runs/<config>-<time>)")
     parser.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its model.zip")
     parser.add_argument("--seed", type=int, help="seed (overrides the config's)")
@@ -132,14 +137,7 @@ def run_train(args: argparse.Namespace) -> int:
 def configure_search(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``dogzilla-gait search``."""
     parser.add_argument("--config", help="search config (YAML), e.g. configs/search.yaml")
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a config key, e.g. --set search.sampler=tpe",
-    )
+    add_set_argument(parser, "search.sampler=tpe")
     parser.add_argument("--out", help="output directory to create (default runs/<config>-<time>)")
     parser.add_argument(
         "--resume", action="store_true", help="continue the studies of an existing --out"

@@ -18,7 +18,12 @@ from typing import Any, Dict, List, Literal, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from dogzilla_gait.envs.evaluate import Chooser, evaluate_gait_file, evaluate_params
+from dogzilla_gait.envs.evaluate import (
+    METRIC_KEYS,
+    Chooser,
+    evaluate_gait_file,
+    evaluate_params,
+)
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
 from dogzilla_gait.errors import ArtifactError, ConfigError
 from dogzilla_gait.policies.gait import GaitParams
@@ -176,19 +181,8 @@ def gait_document(
     )
     rows = report.get("per_speed", [report])
     doc = gait.to_dict()
-    keep = (
-        "mean_speed_mps",
-        "speed_error_rms_mps",
-        "stability_margin_mean_m",
-        "stability_margin_min_m",
-        "max_tilt_deg",
-        "falls",
-        "episodes",
-        "cost_of_transport",
-        "foot_slip_mm",
-        "mean_reward",
-        "flags",
-    )
+    keep = [k for k in METRIC_KEYS if k not in ("target_speed_mps", "kinematic_speed_mps")]
+    keep += ["mean_reward", "flags"]
     by_speed = {round(r["target_speed_mps"], 6): r for r in rows}
     for entry in doc["per_speed"]:
         found = by_speed.get(round(entry["target_speed_mps"], 6))

@@ -23,14 +23,9 @@ from dogzilla_gait.errors import ConfigError
 def configure_tune(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``dogzilla-gait tune``."""
     parser.add_argument("--config", default="configs/tune.yaml", help="tune config (YAML)")
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a config key, e.g. --set tune.n_timesteps=2000 (repeatable)",
-    )
+    from dogzilla_gait.train.commands import add_set_argument
+
+    add_set_argument(parser, "tune.n_timesteps=2000")
     parser.add_argument("--out", help="this worker's directory (default runs/tune-<time>-<pid>)")
     parser.add_argument("--storage", help="Optuna RDB URL (default: SQLite in --out)")
     parser.add_argument("--study", help="study name (default: the config's tune.study)")
