@@ -86,9 +86,14 @@ def format_table(rows: Sequence[Dict[str, Any]], speeds: Sequence[float]) -> str
     return "\n".join(lines)
 
 
-def _gait_results(path: Path, episodes: int) -> List[Dict[str, Any]]:
+def _gait_results(path: Path, episodes: int, randomize: bool) -> List[Dict[str, Any]]:
     report = evaluate_gait_file(
-        load_gait_file(path), list(SPEEDS_MPS), episodes=episodes, seed=HELD_OUT_SEED, cycles=CYCLES
+        load_gait_file(path),
+        list(SPEEDS_MPS),
+        episodes=episodes,
+        seed=HELD_OUT_SEED,
+        cycles=CYCLES,
+        env_kwargs={"randomize": randomize},
     )
     return report.get("per_speed", [report])
 
@@ -119,9 +124,18 @@ def run(args: argparse.Namespace, command: str) -> int:
     if args.json and Path(args.json).exists():
         raise ConfigError(f"{args.json} exists already", "choose another --json path")
     out = new_run_dir(Path(args.out) if args.out else default_run_dir("bench"))
-    record = run_record(command, args.seed, budget_sim_s=args.budget, methods=methods)
+    record = run_record(
+        command, args.seed, budget_sim_s=args.budget, methods=methods, randomize=args.randomize
+    )
     write_run_json(out, record)
     show = not args.no_progress
+    # --randomize: every method trains/searches and is scored in randomised worlds.
+    randomized = ["env.randomize=true"] if args.randomize else []
+    search_randomized = randomized + (["search.vary_episode_seed=true"] if args.randomize else [])
+
+    def results(gait_path: Path) -> List[Dict[str, Any]]:
+        return _gait_results(gait_path, args.episodes, args.randomize)
+
     rows: List[Dict[str, Any]] = []
     stop = ppo.StopFlag()
     print(
@@ -131,14 +145,19 @@ def run(args: argparse.Namespace, command: str) -> int:
     with stop_on_sigint(stop, "stopping the current method"):
         if "baseline" in methods:
             rows.append(
-                row("thesis gait", _gait_results(Path(args.baseline), args.episodes), 0.0, 0.0)
+                row(
+                    "thesis gait",
+                    _gait_results(Path(args.baseline), args.episodes, args.randomize),
+                    0.0,
+                    0.0,
+                )
             )
             print(format_table(rows[-1:], SPEEDS_MPS), flush=True)
         if "ppo" in methods and not stop.requested:
             cfg = C.load(
                 C.TrainConfig,
                 _config_path(args.ppo_config, "PPO config"),
-                [f"seed={args.seed}", f"ppo.n_timesteps={UNREACHABLE_TIMESTEPS}"],
+                [f"seed={args.seed}", f"ppo.n_timesteps={UNREACHABLE_TIMESTEPS}"] + randomized,
             )
             t0 = time.perf_counter()
             rec = ppo.train(
@@ -153,7 +172,9 @@ def run(args: argparse.Namespace, command: str) -> int:
             wall = time.perf_counter() - t0
             sim_s = float(rec["progress"]["sim_s"])
             trained = load_run(out / "ppo", which="last")
-            env = trained.make_env(target_speed_range_mps=None, max_cycles=CYCLES)
+            env = trained.make_env(
+                target_speed_range_mps=None, max_cycles=CYCLES, randomize=args.randomize
+            )
             chooser = trained.chooser(env)
             policy = [
                 evaluate_params(
@@ -172,7 +193,7 @@ def run(args: argparse.Namespace, command: str) -> int:
             rows.append(
                 row(
                     "PPO gait file",
-                    _gait_results(out / "ppo" / GAIT_FILE, args.episodes),
+                    results(out / "ppo" / GAIT_FILE),
                     wall,
                     sim_s,
                 )
@@ -184,7 +205,7 @@ def run(args: argparse.Namespace, command: str) -> int:
             cfg = C.load(
                 C.SearchConfig,
                 _config_path(args.search_config, "search config"),
-                [f"search.sampler={sampler}", f"seed={args.seed}"],
+                [f"search.sampler={sampler}", f"seed={args.seed}"] + search_randomized,
             )
             run_dir = out / sampler
             url = f"sqlite:///{(run_dir / search.DB_FILE).resolve()}"
@@ -205,13 +226,19 @@ def run(args: argparse.Namespace, command: str) -> int:
             if not result.best:
                 break
             rows.append(
-                row(label, _gait_results(result.gait_path, args.episodes), wall, result.sim_s)
+                row(
+                    label,
+                    _gait_results(result.gait_path, args.episodes, args.randomize),
+                    wall,
+                    result.sim_s,
+                )
             )
             print(format_table(rows[-1:], SPEEDS_MPS), flush=True)
     print()
     print(
         f"held-out: seeds {HELD_OUT_SEED}.., {args.episodes} episode(s) x {CYCLES} cycles "
-        f"per speed; budget {args.budget:.0f} simulated s; rms tracking error in m/s"
+        f"per speed{', randomised worlds' if args.randomize else ''}; budget "
+        f"{args.budget:.0f} simulated s; rms tracking error in m/s"
     )
     print(format_table(rows, SPEEDS_MPS))
     doc = {
@@ -222,6 +249,7 @@ def run(args: argparse.Namespace, command: str) -> int:
         "held_out_seed": HELD_OUT_SEED,
         "episodes": args.episodes,
         "cycles": CYCLES,
+        "randomize": args.randomize,
         "machine": record["machine"],
         "git": record["git"],
         "rows": rows,

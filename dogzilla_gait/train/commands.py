@@ -245,6 +245,12 @@ def configure_bench_optimizers(parser: argparse.ArgumentParser) -> None:
         "--methods", default="baseline,ppo,cmaes,random", help="comma-separated subset"
     )
     parser.add_argument("--episodes", type=int, default=2, help="held-out episodes per speed")
+    parser.add_argument(
+        "--randomize",
+        action="store_true",
+        help="train, search and evaluate every method in randomised worlds (friction, "
+        "masses, servo gains, latency drawn per episode; search trials on varying seeds)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of every method")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 

@@ -225,6 +225,9 @@ class SearchSettings:
             ``warmup_cycles``, a fall counting ``-fall_penalty`` for every cycle it cut off.
         warmup_cycles: first cycles of a trial left out of the objective.
         episode_seed: seed of the episode every trial is scored on.
+        vary_episode_seed: score trial ``n`` on seed ``episode_seed + n`` instead, so in a
+            randomised env (``env.randomize``) every trial meets another world and the
+            search cannot tune to one draw.
         ranges: named ranges ``{field: [low, high]}`` to search (physical units); empty
             means the env's action box (its ``action_fields`` and their ranges).
         study: study-name prefix; each study is ``<study>-v<speed>``.
@@ -238,6 +241,7 @@ class SearchSettings:
     cycles: int = 4
     warmup_cycles: int = 1
     episode_seed: int = 0
+    vary_episode_seed: bool = False
     ranges: Optional[Dict[str, Tuple[float, float]]] = None
     study: str = "search"
     heartbeat_interval_s: int = 60

@@ -236,8 +236,9 @@ def run_search(
                     params = trial_params(env.base_params, values)
                 except ParameterError as exc:
                     raise optuna.TrialPruned(exc.cause) from None
+                seed = s.episode_seed + (trial.number if s.vary_episode_seed else 0)
                 value, sim_s, fell = score_params(
-                    env, params, speed, s.cycles, s.warmup_cycles, s.episode_seed
+                    env, params, speed, s.cycles, s.warmup_cycles, seed
                 )
                 spent["sim_s"] += sim_s
                 trial.set_user_attr("sim_s", sim_s)

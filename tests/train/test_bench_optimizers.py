@@ -34,3 +34,23 @@ def test_bench_optimizers_smoke(tmp_path):
     assert "thesis gait" in proc.stdout and "CMA-ES" in proc.stdout
     for sub in ("ppo", "cmaes", "random"):
         assert (out / sub / "best_gait.json").is_file()
+
+
+def test_bench_randomize_scores_in_randomised_worlds(tmp_path):
+    def baseline(*extra):
+        table = tmp_path / f"b{len(extra)}.json"
+        cli(
+            "bench", "optimizers", "--methods", "baseline", "--budget", "1", "--episodes", "2",
+            "--json", str(table), "--out", str(tmp_path / f"o{len(extra)}"), "--no-progress",
+            *extra, timeout=300,
+        )  # fmt: skip
+        return json.loads(table.read_text())
+
+    nominal, randomised = baseline(), baseline("--randomize")
+    assert nominal["randomize"] is False and randomised["randomize"] is True
+    worlds = [r["per_speed"][0] for r in (nominal["rows"][0], randomised["rows"][0])]
+    # the same gait on the same seeds meets other worlds: tilt and margin move
+    assert worlds[0]["max_tilt_deg"] != pytest.approx(worlds[1]["max_tilt_deg"], abs=1e-6)
+    assert worlds[0]["stability_margin_mean_m"] != pytest.approx(
+        worlds[1]["stability_margin_mean_m"], abs=1e-9
+    )
