@@ -30,7 +30,7 @@ import threading
 import time
 from dataclasses import dataclass
 from types import FrameType, TracebackType
-from typing import Any, Callable, Deque, Dict, List, NamedTuple, Optional, Tuple, Type
+from typing import Any, Callable, Deque, Dict, List, NamedTuple, Optional, Sequence, Tuple, Type
 
 import numpy as np
 
@@ -85,44 +85,35 @@ class DriverStats:
 # ---------------------------------------------------------------------------------------
 # Limit checks (pure): they run before any byte leaves
 # ---------------------------------------------------------------------------------------
-def leg_limit_violations(feet_mm: np.ndarray, max_items: int = 5) -> List[str]:
-    """Describe every foot position (mm, leg frame, ``(..., 4, 3)``) outside LEG_LIMIT."""
-    feet = np.asarray(feet_mm, dtype=float)
-    lo, hi = LEG_LIMIT_MM[:, 0], LEG_LIMIT_MM[:, 1]
-    bad = ~np.isfinite(feet) | (feet < lo - LIMIT_TOL) | (feet > hi + LIMIT_TOL)
+def _limit_violations(
+    values: np.ndarray, limits: np.ndarray, names: Sequence[str], unit: str, max_items: int
+) -> List[str]:
+    """Describe every entry of ``values`` (``(..., 4, 3)``) outside ``limits`` (3, 2)."""
+    v = np.asarray(values, dtype=float)
+    lo, hi = limits[:, 0], limits[:, 1]
+    bad = ~np.isfinite(v) | (v < lo - LIMIT_TOL) | (v > hi + LIMIT_TOL)
     out: List[str] = []
     for index in np.argwhere(bad)[:max_items]:
-        *sample, leg_i, axis = (int(i) for i in index)
+        *sample, leg_i, k = (int(i) for i in index)
         where = f"sample {sample[0]} " if sample else ""
-        value = feet[tuple(index)]
         out.append(
-            f"{where}{LEGS[leg_i].name} {_AXES[axis]} = {value:.2f} mm "
-            f"not in [{lo[axis]:g}, {hi[axis]:g}]"
+            f"{where}{LEGS[leg_i].name} {names[k]} = {v[tuple(index)]:.2f} {unit} "
+            f"not in [{lo[k]:g}, {hi[k]:g}]"
         )
     extra = int(bad.sum()) - len(out)
     if extra > 0:
         out.append(f"and {extra} more")
     return out
+
+
+def leg_limit_violations(feet_mm: np.ndarray, max_items: int = 5) -> List[str]:
+    """Describe every foot position (mm, leg frame, ``(..., 4, 3)``) outside LEG_LIMIT."""
+    return _limit_violations(feet_mm, LEG_LIMIT_MM, _AXES, "mm", max_items)
 
 
 def motor_limit_violations(servo_deg: np.ndarray, max_items: int = 5) -> List[str]:
     """Describe every servo angle (deg, ``(..., 4, 3)``, joint order) outside MOTOR_LIMIT."""
-    angles = np.asarray(servo_deg, dtype=float)
-    lo, hi = MOTOR_LIMIT_DEG[:, 0], MOTOR_LIMIT_DEG[:, 1]
-    bad = ~np.isfinite(angles) | (angles < lo - LIMIT_TOL) | (angles > hi + LIMIT_TOL)
-    out: List[str] = []
-    for index in np.argwhere(bad)[:max_items]:
-        *sample, leg_i, joint = (int(i) for i in index)
-        where = f"sample {sample[0]} " if sample else ""
-        value = angles[tuple(index)]
-        out.append(
-            f"{where}{LEGS[leg_i].name} {_JOINTS[joint]} = {value:.2f} deg "
-            f"not in [{lo[joint]:g}, {hi[joint]:g}]"
-        )
-    extra = int(bad.sum()) - len(out)
-    if extra > 0:
-        out.append(f"and {extra} more")
-    return out
+    return _limit_violations(servo_deg, MOTOR_LIMIT_DEG, _JOINTS, "deg", max_items)
 
 
 def check_leg_positions(feet_mm: np.ndarray) -> np.ndarray:
