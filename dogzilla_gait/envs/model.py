@@ -59,12 +59,11 @@ def load_model(xml_path: Optional[PathLike] = None) -> mujoco.MjModel:
     Raises:
         ArtifactError: the file is missing or does not compile.
     """
-    path = Path(xml_path) if xml_path is not None else SCENE_XML
-    if not path.is_file():
-        raise ArtifactError(f"MuJoCo model {path} not found", "reinstall dogzilla-gait[sim]")
+    spec = load_spec(xml_path)
     try:
-        return mujoco.MjModel.from_xml_path(str(path))
+        return spec.compile()
     except ValueError as exc:
+        path = xml_path if xml_path is not None else SCENE_XML
         raise ArtifactError(f"cannot compile {path}: {exc}", "fix the XML") from exc
 
 
