@@ -35,6 +35,7 @@ from dogzilla_gait.train.config import SearchConfig
 from dogzilla_gait.train.ppo import StopFlag
 
 DB_FILE = "search.db"
+STORAGE_ATTEMPTS = 6
 TRIALS_FILE = "trials.csv"
 
 
@@ -108,25 +109,35 @@ def make_storage(
 ) -> Any:
     """An RDB storage with heartbeats and retry of trials whose worker died."""
     import optuna
+    import sqlalchemy.exc
 
     engine_kwargs: Dict[str, Any] = {}
     if url.startswith("sqlite"):
         engine_kwargs["connect_args"] = {"timeout": 60}  # several local workers may wait
-    try:
-        return optuna.storages.RDBStorage(
-            url,
-            engine_kwargs=engine_kwargs,
-            heartbeat_interval=heartbeat_interval_s,
-            grace_period=grace_period_s,
-            heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(
-                max_retry=max_retry
-            ),
-        )
-    except Exception as exc:  # bad URL, missing driver, unreachable server
-        raise ConfigError(
-            f"cannot open Optuna storage {safe_url(url)}: {type(exc).__name__}: {exc}",
-            "pass an RDB URL such as sqlite:///runs/x/search.db or postgresql://user@host/db",
-        ) from None
+    for attempt in range(STORAGE_ATTEMPTS):
+        try:
+            return optuna.storages.RDBStorage(
+                url,
+                engine_kwargs=engine_kwargs,
+                heartbeat_interval=heartbeat_interval_s,
+                grace_period=grace_period_s,
+                heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(
+                    max_retry=max_retry
+                ),
+            )
+        except (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.ProgrammingError) as exc:
+            # Workers started together on a fresh database race to create Optuna's
+            # tables (PostgreSQL: "duplicate key ... pg_type_typname_nsp_index"); the
+            # loser finds them made on its next try.
+            error: Exception = exc
+            time.sleep(0.2 * (attempt + 1))
+        except Exception as exc:  # bad URL, missing driver, unreachable server
+            error = exc
+            break
+    raise ConfigError(
+        f"cannot open Optuna storage {safe_url(url)}: {type(error).__name__}: {error}",
+        "pass an RDB URL such as sqlite:///runs/x/search.db or postgresql://user@host/db",
+    ) from None
 
 
 def safe_url(url: str) -> str:

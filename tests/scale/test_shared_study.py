@@ -60,7 +60,11 @@ def worker(url: str, out: Path, extra=()) -> subprocess.Popen:
 def load(url: str):
     import optuna
 
-    return optuna.load_study(study_name=f"{STUDY}-v0.100", storage=url)
+    from dogzilla_gait.train.search import make_storage
+
+    # the project's storage: it survives the workers' race to create the schema
+    storage = make_storage(url, heartbeat_interval_s=1, grace_period_s=3, max_retry=3)
+    return optuna.load_study(study_name=f"{STUDY}-v0.100", storage=storage)
 
 
 def wait_for_running_trial_of(url: str, pid: int, timeout_s: float = 120.0):
@@ -153,3 +157,34 @@ def test_two_workers_one_killed_mid_trial_no_trial_lost_or_doubled(pg_url, tmp_p
         env=dict(os.environ, PYTHONPATH=str(REPO)),
     )  # fmt: skip
     assert gait.returncode == 0, gait.stderr
+
+
+def test_workers_starting_together_on_a_fresh_database_all_get_a_storage(pg_url):
+    """Optuna's schema creation races on PostgreSQL; make_storage retries the loser."""
+    import threading
+
+    import sqlalchemy
+
+    from dogzilla_gait.train.search import make_storage
+
+    admin = sqlalchemy.create_engine(pg_url, isolation_level="AUTOCOMMIT")
+    with admin.connect() as conn:
+        conn.execute(sqlalchemy.text("CREATE DATABASE race"))
+    admin.dispose()
+    url = pg_url.rsplit("/", 1)[0] + "/race"
+    results, start = [], threading.Barrier(4)
+
+    def open_storage() -> None:
+        start.wait()
+        try:
+            results.append(make_storage(url, 60, None, 0))
+        except Exception as exc:  # noqa: BLE001  (the assertion below reports it)
+            results.append(exc)
+
+    threads = [threading.Thread(target=open_storage) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=60)
+    assert len(results) == 4
+    assert not [r for r in results if isinstance(r, Exception)], results
