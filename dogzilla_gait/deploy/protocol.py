@@ -615,6 +615,16 @@ _MODE_NAMES = {
 }
 
 
+def _per_leg(values: np.ndarray, unit: str) -> str:
+    """``FL=(x,y,z) FR=(...) ... unit`` of a ``(4, 3)`` array in LEGS order."""
+    legs = " ".join(
+        f"{leg.name}=({values[leg.index, 0]:.1f},{values[leg.index, 1]:.1f},"
+        f"{values[leg.index, 2]:.1f})"
+        for leg in LEGS
+    )
+    return f"{legs} {unit}"
+
+
 def describe_frame(frame: Frame) -> str:
     """One line: mode, register, raw bytes and, for the blocks this project sends, values."""
     mode = _MODE_NAMES.get(frame.mode, f"mode 0x{frame.mode:02X}")
@@ -623,21 +633,9 @@ def describe_frame(frame: Frame) -> str:
     text = f"{mode:6s} {name:<16s} [{raw}]"
     values: Optional[str] = None
     if frame.mode in WRITE_MODES and frame.address == LEG_POS and len(frame.data) == N_MOTORS:
-        feet = decode_leg_positions(frame.data)
-        values = " ".join(
-            f"{leg.name}=({feet[leg.index, 0]:.1f},{feet[leg.index, 1]:.1f},"
-            f"{feet[leg.index, 2]:.1f})"
-            for leg in LEGS
-        )
-        values += " mm"
+        values = _per_leg(decode_leg_positions(frame.data), "mm")
     elif frame.mode in WRITE_MODES and frame.address == MOTOR_ANGLE and len(frame.data) == 12:
-        angles = decode_motor_angles(frame.data)
-        values = " ".join(
-            f"{leg.name}=({angles[leg.index, 0]:.1f},{angles[leg.index, 1]:.1f},"
-            f"{angles[leg.index, 2]:.1f})"
-            for leg in LEGS
-        )
-        values += " deg"
+        values = _per_leg(decode_motor_angles(frame.data), "deg")
     elif frame.mode == MODE_READ and len(frame.data) == 1:
         values = f"{frame.data[0]} bytes"
     return text if values is None else f"{text} {values}"
