@@ -134,10 +134,19 @@ def make_storage(
         except Exception as exc:  # bad URL, missing driver, unreachable server
             error = exc
             break
-    raise ConfigError(
-        f"cannot open Optuna storage {safe_url(url)}: {type(error).__name__}: {error}",
-        "pass an RDB URL such as sqlite:///runs/x/search.db or postgresql://user@host/db",
-    ) from None
+    if isinstance(error, sqlalchemy.exc.OperationalError) or isinstance(
+        error.__cause__, sqlalchemy.exc.OperationalError
+    ):
+        fix = (
+            "check that the database server is running, reachable from this machine, and"
+            " has a free connection (PostgreSQL: max_connections)"
+        )
+    else:
+        fix = "pass an RDB URL such as sqlite:///runs/x/search.db or postgresql://user@host/db"
+    cause = f"{type(error).__name__}: {error}"
+    if error.__cause__ is not None:  # Optuna wraps SQLAlchemy's errors in its own
+        cause += f" ({type(error.__cause__).__name__}: {error.__cause__})"
+    raise ConfigError(f"cannot open Optuna storage {safe_url(url)}: {cause}", fix) from None
 
 
 def safe_url(url: str) -> str:
@@ -362,16 +371,39 @@ def check_study(
     """
     from dogzilla_gait.policies.gait_file import model_hash
 
+    tags = {
+        "target_speed_mps": speed,
+        "space": {k: list(v) for k, v in space.items()},
+        "base_params": env.base_params.to_dict(),
+        "sample_period_s": env.control_period_s,
+        "model_hash": model_hash(),  # written last: marks the tags complete
+    }
+    tag_study(study, tags, checked=("target_speed_mps", "space"))
+
+
+TAG_WAIT_S = 15.0
+
+
+def tag_study(study: Any, tags: Dict[str, Any], checked: Tuple[str, ...]) -> None:
+    """Write ``tags`` on a new study, or check that a joined study's ``checked`` tags agree.
+
+    Optuna stores study attributes one by one. The last tag marks the set complete: a
+    worker that joins while another is still writing waits for it (up to TAG_WAIT_S)
+    instead of reading half the tags. Two workers tagging a new study at once both read
+    back what was stored last; if their tags differ, the one that lost refuses.
+    """
+    last = list(tags)[-1]
     attrs = study.user_attrs
-    mine = {"target_speed_mps": speed, "space": {k: list(v) for k, v in space.items()}}
     if not attrs:
-        for key, value in mine.items():
+        for key, value in tags.items():
             study.set_user_attr(key, value)
-        study.set_user_attr("base_params", env.base_params.to_dict())
-        study.set_user_attr("sample_period_s", env.control_period_s)
-        study.set_user_attr("model_hash", model_hash())
-        return
-    theirs = {k: attrs.get(k) for k in mine}
+        attrs = study.user_attrs
+    deadline = time.monotonic() + TAG_WAIT_S
+    while last not in attrs and time.monotonic() < deadline:
+        time.sleep(0.1)
+        attrs = study.user_attrs
+    theirs = {k: attrs.get(k) for k in checked}
+    mine = {k: tags[k] for k in checked}
     if json.dumps(theirs, sort_keys=True) != json.dumps(mine, sort_keys=True):
         raise ConfigError(
             f"study {study.study_name} was made for {theirs}, not {mine}",

@@ -194,7 +194,7 @@ def run_tune(
 
     from dogzilla_gait.train import ppo as ppo_lib
     from dogzilla_gait.train.artifacts import write_text_atomic
-    from dogzilla_gait.train.search import make_sampler, make_storage
+    from dogzilla_gait.train.search import make_sampler, make_storage, tag_study
 
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -212,9 +212,7 @@ def run_tune(
         sampler=make_sampler(s.sampler, config.seed),
         load_if_exists=True,
     )
-    if not study.user_attrs:
-        study.set_user_attr("kind", "tune")
-        study.set_user_attr("base_config", config.base_config)
+    tag_study(study, {"base_config": config.base_config, "kind": "tune"}, checked=("kind",))
     stop = stop or ppo_lib.StopFlag()
     trials_dir = out_dir / TRIALS_DIR
     trials_dir.mkdir(parents=True, exist_ok=True)

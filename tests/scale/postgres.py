@@ -77,8 +77,10 @@ class PostgresServer:
             shutil.chown(self.root, "postgres", "postgres")
             shutil.chown(self.sock, "postgres", "postgres")
         self._run(["initdb", "-D", str(self.data), "-U", "postgres", "--auth=trust", "-E", "UTF8"])
+        # Few connections on purpose: the tests need about a dozen (two workers with a
+        # heartbeat thread each, the test, `study show`), so a leak fails here first.
         options = (
-            f"-p {self.port} -k {self.sock} -c listen_addresses=127.0.0.1 -c max_connections=50"
+            f"-p {self.port} -k {self.sock} -c listen_addresses=127.0.0.1 -c max_connections=30"
         )
         log = str(self.root / "server.log")  # else the server holds our pipes open
         self._run(

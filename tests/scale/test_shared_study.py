@@ -57,14 +57,21 @@ def worker(url: str, out: Path, extra=()) -> subprocess.Popen:
     )
 
 
+_STORAGES: dict = {}
+
+
 def load(url: str):
     import optuna
 
     from dogzilla_gait.train.search import make_storage
 
-    # the project's storage: it survives the workers' race to create the schema
-    storage = make_storage(url, heartbeat_interval_s=1, grace_period_s=3, max_retry=3)
-    return optuna.load_study(study_name=f"{STUDY}-v0.100", storage=storage)
+    # One storage per URL for the whole module: the test polls the study many times a
+    # second, and a storage made per poll keeps its pooled connections until the garbage
+    # collector runs (CI ran the server out of connections that way).
+    if url not in _STORAGES:
+        # the project's storage: it survives the workers' race to create the schema
+        _STORAGES[url] = make_storage(url, heartbeat_interval_s=1, grace_period_s=3, max_retry=3)
+    return optuna.load_study(study_name=f"{STUDY}-v0.100", storage=_STORAGES[url])
 
 
 def wait_for_running_trial_of(url: str, pid: int, timeout_s: float = 120.0):
@@ -91,7 +98,7 @@ def wait_for_running_trial_of(url: str, pid: int, timeout_s: float = 120.0):
             for t in mine:
                 if t.state == TrialState.RUNNING:
                     return t.number
-        time.sleep(0.05)
+        time.sleep(0.1)
     raise AssertionError(f"worker {pid} never ran a trial")
 
 
@@ -188,3 +195,5 @@ def test_workers_starting_together_on_a_fresh_database_all_get_a_storage(pg_url)
         t.join(timeout=60)
     assert len(results) == 4
     assert not [r for r in results if isinstance(r, Exception)], results
+    for storage in results:
+        storage.engine.dispose()

@@ -94,3 +94,46 @@ def test_trial_params_caps_step_height_like_the_env():
     p = S.trial_params(base, {"zm_mm": 30.0})
     assert p.zm_mm == pytest.approx(25.0)  # the foot may rise to z = 75 mm, no higher
     assert S.safe_url("postgresql://me:secret@db/x") == "postgresql://me:***@db/x"
+
+
+def _new_study():
+    import optuna
+
+    return optuna.create_study(storage=optuna.storages.InMemoryStorage())
+
+
+TAGS = {"target_speed_mps": 0.1, "space": {"xs_mm": [-35.0, 5.0]}, "model_hash": "abc"}
+
+
+def test_tag_study_waits_for_a_worker_still_writing_the_tags():
+    """CI once saw a worker read a study tagged half-way by the other and refuse it."""
+    import threading
+
+    study = _new_study()
+    study.set_user_attr("target_speed_mps", 0.1)  # the other worker is mid-way
+    finish = threading.Timer(0.3, lambda: [study.set_user_attr(k, TAGS[k]) for k in TAGS])
+    finish.start()
+    try:
+        S.tag_study(study, TAGS, checked=("target_speed_mps", "space"))
+    finally:
+        finish.join()
+    assert study.user_attrs == TAGS
+
+
+def test_tag_study_refuses_a_study_made_with_another_space():
+    from dogzilla_gait.errors import ConfigError
+
+    study = _new_study()
+    S.tag_study(study, TAGS, checked=("target_speed_mps", "space"))
+    other = dict(TAGS, space={"xs_mm": [-20.0, 5.0]})
+    with pytest.raises(ConfigError, match="was made for") as err:
+        S.tag_study(study, other, checked=("target_speed_mps", "space"))
+    assert "--study" in err.value.fix
+
+
+def test_storage_on_a_server_that_is_not_there_says_so():
+    from dogzilla_gait.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="127.0.0.1") as err:
+        S.make_storage("postgresql+psycopg2://postgres@127.0.0.1:1/optuna", 60, None, 0)
+    assert "server is running" in err.value.fix
