@@ -14,7 +14,7 @@ import typing
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
-from dogzilla_gait.errors import ConfigError
+from dogzilla_gait.errors import ConfigError, DogzillaError
 
 _MISSING = object()
 
@@ -159,10 +159,15 @@ def validate(
 def build(schema: type, data: Mapping[str, Any], where: str, prefix: str = "") -> Any:
     """Validate ``data`` and construct the dataclass ``schema`` from it."""
     values = validate(schema, data, where, prefix, require_all=True)
+    section = prefix.rstrip(".") or "config"
     try:
         return schema(**values)
+    except DogzillaError as exc:  # a check shared with the CLI: keep its fix, add the file
+        raise ConfigError(f"{where}: {section}: {exc.cause}", exc.fix) from None
     except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{where}: {prefix.rstrip('.') or 'config'}: {exc}", "fix it") from None
+        raise ConfigError(
+            f"{where}: {section}: {exc}", f"change that value in {where} or its --set override"
+        ) from None
 
 
 def load_yaml(path: Union[str, Path]) -> Dict[str, Any]:

@@ -7,6 +7,7 @@ the robot's Raspberry Pi without MuJoCo, gymnasium or torch.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import sys
@@ -15,9 +16,12 @@ import time
 from typing import IO, Any, Dict, Optional, cast
 
 from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.errors import ArtifactError, ConfigError, LinkError, SafetyError
+from dogzilla_gait.errors import ArtifactError, ConfigError, LinkError, ParameterError, SafetyError
 
 DEFAULT_MIN_BATTERY = 20  # %; the robot itself lies down below 9 %
+
+
+SPEED_MATCH_MPS = 0.025  # a --speed farther than this from every table row is warned about
 
 
 def _warn(message: str) -> None:
@@ -104,9 +108,19 @@ def run_deploy(args: argparse.Namespace) -> int:
     from dogzilla_gait.policies.gait_file import load_gait_file
 
     gait = load_gait_file(args.gait)
+    if args.speed is not None and not (math.isfinite(args.speed) and args.speed >= 0):
+        raise ParameterError(f"--speed {args.speed} is not a forward speed", "e.g. --speed 0.1")
     if args.speed is not None and not gait.per_speed:
         _warn(f"{args.gait} has no per-speed table; --speed {args.speed} ignored")
     params = gait.params_for_speed(args.speed)
+    if args.speed is not None and gait.per_speed:
+        tuned = min((v for v, _ in gait.per_speed), key=lambda v: abs(v - args.speed))
+        note = f"--speed {args.speed:g} m/s: the gait tuned for {tuned:.3f} m/s"
+        if abs(tuned - args.speed) > SPEED_MATCH_MPS:
+            table = ", ".join(f"{v:.3f}" for v, _ in gait.per_speed)
+            _warn(f"{note} is the nearest in the table ({table} m/s)")
+        else:
+            print(note)
     period = gait.sample_period_s if args.period is None else args.period
     plan = plan_replay(
         params,

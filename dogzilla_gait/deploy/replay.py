@@ -49,6 +49,7 @@ from dogzilla_gait.policies.kinematics import (
 
 THESIS_PERIOD_S = 0.034
 DEFAULT_RAMP_S = 1.0
+MAX_REPLAY_S = 3600.0  # one replay plays at most an hour of gait (and of ramps)
 DEFAULT_STANCE_MM = (0.0, 0.0, DEFAULT_STANCE_Z_MM)
 PHASE_RAMP_IN, PHASE_GAIT, PHASE_RAMP_OUT = 0, 1, 2
 PHASE_NAMES = ("ramp-in", "gait", "ramp-out")
@@ -137,8 +138,13 @@ def plan_replay(
     gait_s = float(cycles) * params.period_s if cycles is not None else float(duration_s or 0)
     if not (np.isfinite(gait_s) and gait_s > 0):
         raise ParameterError(f"cycles/duration must be positive, got {gait_s} s", "e.g. 2")
-    if not (np.isfinite(ramp_s) and ramp_s >= 0):
-        raise ParameterError(f"ramp = {ramp_s} s must be >= 0", "e.g. 1.0")
+    if gait_s > MAX_REPLAY_S:
+        raise ParameterError(
+            f"cycles/duration give {gait_s:g} s of gait, more than {MAX_REPLAY_S:g} s",
+            "replay at most an hour at a time; run deploy again to go on",
+        )
+    if not (np.isfinite(ramp_s) and 0 <= ramp_s <= 60):
+        raise ParameterError(f"ramp = {ramp_s} s is outside [0, 60] s", "e.g. 1.0")
     if command not in COMMANDS:
         raise ParameterError(f"command {command!r} is unknown", f"use one of {COMMANDS}")
     n_gait = max(1, int(round(gait_s / period_s)))

@@ -35,6 +35,26 @@ ACTION_RANGES: Dict[str, Tuple[float, float]] = {
 DEFAULT_ACTION_FIELDS: Tuple[str, ...] = ("xs_mm", "xg_mm", "zm_mm", "beta")
 REWARD_TERMS: Tuple[str, ...] = ("velocity", "stability", "fall")
 
+# V_ref accepted anywhere (env, evaluator, configs), m/s: the action box only walks
+# forward, and 0.5 m/s is more than twice what an S1 reaches (dogzilla-s1.md).
+TARGET_SPEED_RANGE_MPS = (0.0, 0.5)
+
+
+def check_target_speed(value: Any, what: str = "target speed") -> float:
+    """``value`` as a float V_ref in m/s; ConfigError when it is outside the accepted range."""
+    lo, hi = TARGET_SPEED_RANGE_MPS
+    try:
+        speed = float(value)
+    except (TypeError, ValueError):
+        speed = math.nan
+    if not (math.isfinite(speed) and lo <= speed <= hi):
+        raise ConfigError(
+            f"{what} = {value!r} m/s is outside [{lo}, {hi}] m/s",
+            "give a forward speed such as 0.1 (the gait walks forward only)",
+        )
+    return speed
+
+
 # Observation scales: every entry is divided by its scale so a typical value is O(1).
 SPEED_SCALE_MPS = 0.2
 MARGIN_SCALE_M = 0.05
@@ -199,7 +219,16 @@ class DogzillaGaitEnv(gym.Env):
                 f"choose distinct fields among {', '.join(ACTION_RANGES)}",
             )
         self.action_fields = tuple(action_fields)
-        self.target_speed_mps = float(target_speed_mps)
+        self.target_speed_mps = check_target_speed(target_speed_mps, "target_speed_mps")
+        if target_speed_range_mps is not None:
+            what = "target_speed_range_mps"
+            lo, hi = (check_target_speed(v, what) for v in target_speed_range_mps)
+            if lo > hi:
+                raise ConfigError(
+                    f"target_speed_range_mps {tuple(target_speed_range_mps)} is reversed",
+                    "give (low, high)",
+                )
+            target_speed_range_mps = (lo, hi)
         self.target_speed_range_mps = target_speed_range_mps
         self.stability_ref_m = float(stability_ref_m)
         self.velocity_weight = float(velocity_weight)
@@ -290,7 +319,7 @@ class DogzillaGaitEnv(gym.Env):
         options = options or {}
         self._reset_episode_state()
         if "target_speed_mps" in options:
-            self.target_speed = float(options["target_speed_mps"])
+            self.target_speed = check_target_speed(options["target_speed_mps"], "target_speed_mps")
         elif self.target_speed_range_mps is not None:
             lo, hi = self.target_speed_range_mps
             self.target_speed = float(self.np_random.uniform(lo, hi))

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import datetime as _dt
 import html
-import math
 import os
 import shutil
 import tempfile
@@ -25,6 +24,7 @@ import numpy as np
 from dogzilla_gait.atomic import atomic_path
 from dogzilla_gait.envs import plots
 from dogzilla_gait.envs.evaluate import Chooser, evaluate_params
+from dogzilla_gait.envs.gait_env import check_target_speed
 from dogzilla_gait.envs.model import SimOptions
 from dogzilla_gait.envs.trace import EpisodeTrace, TraceRecorder
 from dogzilla_gait.envs.video import VideoWriter, overlay
@@ -112,8 +112,10 @@ class Settings:
         object.__setattr__(self, "speeds", tuple(dict.fromkeys(float(v) for v in self.speeds)))
         if self.episodes < 1 or self.cycles < 1:
             raise ConfigError("--episodes and --cycles must be at least 1", "use e.g. --episodes 3")
-        if not self.speeds or not all(math.isfinite(v) for v in self.speeds):
-            raise ConfigError(f"target speeds {self.speeds} are invalid", "give finite m/s values")
+        if not self.speeds:
+            raise ConfigError("no target speed to evaluate", "give e.g. --target-speed 0.1")
+        for v in self.speeds:
+            check_target_speed(v, "--target-speed")
         if not (16 <= self.width <= 3840 and 16 <= self.height <= 2160):
             raise ConfigError(
                 f"video size {self.width}x{self.height} is out of range",

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any, Callable, Dict, Literal, Optional, Sequence, Tuple, Union
 
 from dogzilla_gait.config import apply_overrides, build, load_yaml, schema_fields
-from dogzilla_gait.envs.gait_env import ACTION_RANGES, DogzillaGaitEnv
+from dogzilla_gait.envs.gait_env import ACTION_RANGES, DogzillaGaitEnv, check_target_speed
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies.gait import PARAM_RANGES
 
@@ -175,6 +175,8 @@ class EvalConfig:
     def __post_init__(self) -> None:
         if not self.target_speeds_mps:
             raise ValueError("target_speeds_mps needs at least one speed")
+        for v in self.target_speeds_mps:
+            check_target_speed(v, "target_speeds_mps")
         if self.episodes < 1 or self.cycles < 2:
             raise ValueError("episodes must be at least 1 and cycles at least 2")
 

@@ -134,18 +134,19 @@ def make_storage(
         except Exception as exc:  # bad URL, missing driver, unreachable server
             error = exc
             break
-    if isinstance(error, sqlalchemy.exc.OperationalError) or isinstance(
-        error.__cause__, sqlalchemy.exc.OperationalError
-    ):
+    cause = f"{type(error).__name__}: {error}"
+    if not isinstance(error, sqlalchemy.exc.SQLAlchemyError) and error.__cause__ is not None:
+        error = error.__cause__  # Optuna wraps SQLAlchemy's errors in its own
+        cause += f" ({type(error).__name__}: {error})"
+    if not isinstance(error, sqlalchemy.exc.OperationalError):
+        fix = "pass an RDB URL such as sqlite:///runs/x/search.db or postgresql://user@host/db"
+    elif url.startswith("sqlite"):
+        fix = "check that the database file's folder exists and is writable"
+    else:
         fix = (
             "check that the database server is running, reachable from this machine, and"
             " has a free connection (PostgreSQL: max_connections)"
         )
-    else:
-        fix = "pass an RDB URL such as sqlite:///runs/x/search.db or postgresql://user@host/db"
-    cause = f"{type(error).__name__}: {error}"
-    if error.__cause__ is not None:  # Optuna wraps SQLAlchemy's errors in its own
-        cause += f" ({type(error.__cause__).__name__}: {error.__cause__})"
     raise ConfigError(f"cannot open Optuna storage {safe_url(url)}: {cause}", fix) from None
 
 

@@ -251,7 +251,30 @@ def test_speed_picks_the_gait_of_the_nearest_target_speed(gait_file, capsys):
     for speed, expected in ((0.12, 0.060 / 0.75), (0.04, 0.020 / 0.75)):
         args = ["deploy", str(path), "--dry-run", "--speed", str(speed), "--ramp", "0"]
         assert cli.main(args) == 0
-        assert f"{expected:.3f} m/s" in capsys.readouterr().out
+        out, err = capsys.readouterr()
+        assert f"{expected:.3f} m/s" in out and "nearest in the table" not in err
+    # far from every row: still the nearest row, but the user is told
+    assert cli.main(["deploy", str(path), "--dry-run", "--speed", "0.3", "--ramp", "0"]) == 0
+    err = capsys.readouterr().err
+    assert "tuned for 0.100 m/s is the nearest in the table (0.050, 0.100 m/s)" in err
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--speed", "-0.1"], "not a forward speed"),
+        (["--speed", "nan"], "not a forward speed"),
+        (["--duration", "1e9"], "more than 3600 s"),
+        (["--cycles", "1e6"], "more than 3600 s"),
+        (["--ramp", "1e9"], "outside [0, 60] s"),
+    ],
+)
+def test_absurd_replay_requests_are_refused_before_any_byte(gait_file, capsys, args, message):
+    path = gait_file("gait.json")
+    assert cli.main(["deploy", str(path), "--port", "loop://", *args]) == 2
+    out, err = capsys.readouterr()
+    assert message in err and "Traceback" not in err
+    assert " s  55 00" not in out  # nothing planned was printed or sent
 
 
 def test_garbled_link_stops_the_replay(emulator):

@@ -11,6 +11,7 @@ import pytest
 
 import dogzilla_gait  # noqa: F401  (registers the env)
 from dogzilla_gait.envs.gait_env import ACTION_RANGES, REWARD_TERMS, DogzillaGaitEnv
+from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams
 from dogzilla_gait.policies.gait_file import load_gait_file
 
@@ -157,3 +158,22 @@ def test_render_rgb_array():
     frame = e.render()
     assert frame.shape == (48, 64, 3) and frame.dtype == np.uint8 and frame.std() > 1.0
     e.close()
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"target_speed_mps": -0.1},
+        {"target_speed_mps": float("inf")},
+        {"target_speed_range_mps": (0.05, 0.9)},
+        {"target_speed_range_mps": (0.2, 0.1)},
+    ],
+)
+def test_target_speed_outside_the_forward_range_is_refused(kwargs):
+    with pytest.raises(ConfigError, match="target_speed"):
+        DogzillaGaitEnv(**kwargs)
+
+
+def test_reset_refuses_a_bad_target_speed(env):
+    with pytest.raises(ConfigError, match="outside"):
+        env.reset(seed=0, options={"target_speed_mps": -1.0})

@@ -396,6 +396,8 @@ def test_cli_randomize_reports_what_is_kept(tmp_path):
         (["--gait", "gait.json", "--video", "v.avi"], "not an .mp4"),
         (["--gait", "gait.json", "--video", "v.mp4", "--video-size", "big"], "WIDTHxHEIGHT"),
         (["--gait", "gait.json", "--cycles", "0"], "at least 1"),
+        (["--gait", "gait.json", "--target-speed", "-5"], "outside [0.0, 0.5] m/s"),
+        (["--gait", "gait.json", "--target-speed", "nan"], "outside [0.0, 0.5] m/s"),
     ],
 )
 def test_cli_bad_input_is_a_one_line_error(tmp_path, args, message):

@@ -137,3 +137,11 @@ def test_storage_on_a_server_that_is_not_there_says_so():
     with pytest.raises(ConfigError, match="127.0.0.1") as err:
         S.make_storage("postgresql+psycopg2://postgres@127.0.0.1:1/optuna", 60, None, 0)
     assert "server is running" in err.value.fix
+
+
+def test_storage_in_a_missing_folder_says_so(tmp_path):
+    from dogzilla_gait.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="unable to open database file") as err:
+        S.make_storage(f"sqlite:///{tmp_path}/no/such/dir/x.db", 60, None, 0)
+    assert "folder exists" in err.value.fix
