@@ -233,7 +233,17 @@ def run_emulate(args: argparse.Namespace) -> int:
         silent_file=args.silent_file,
         close_after_s=args.close_after,
     )
-    record: Optional[IO[str]] = open(args.record, "a", encoding="utf-8") if args.record else None
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise ConfigError(f"--duration {args.duration} is not a time", "give seconds > 0")
+    record: Optional[IO[str]] = None
+    if args.record:
+        try:
+            record = open(args.record, "a", encoding="utf-8")
+        except OSError as exc:
+            raise ArtifactError(
+                f"cannot open --record {args.record}: {exc.strerror}",
+                "give a file in an existing, writable folder",
+            ) from None
     emu = PtyEmulator(VirtualDogzilla(body, battery=args.battery), faults, record_to=record)
     done = threading.Event()
 

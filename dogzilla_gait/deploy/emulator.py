@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import math
 import os
 import select
 import threading
@@ -282,6 +283,11 @@ class Faults:
                 raise ConfigError(f"fault {name} = {value} is not a fraction", "use 0-1")
         if self.apply_to not in ("replies", "requests", "both"):
             raise ConfigError(f"fault apply_to = {self.apply_to!r}", "replies/requests/both")
+        for name in ("delay_s", "silent_after_s", "close_after_s"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value >= 0):
+                flag = "--" + name[: -len("_s")].replace("_", "-")
+                raise ConfigError(f"{flag} {value} is not a time", f"give {flag} seconds >= 0")
 
 
 class _FaultInjector:

@@ -110,8 +110,14 @@ class Settings:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "speeds", tuple(dict.fromkeys(float(v) for v in self.speeds)))
-        if self.episodes < 1 or self.cycles < 1:
-            raise ConfigError("--episodes and --cycles must be at least 1", "use e.g. --episodes 3")
+        if self.episodes < 1:
+            raise ConfigError("--episodes must be at least 1", "use e.g. --episodes 3")
+        if self.cycles < 2:
+            raise ConfigError(
+                f"--cycles {self.cycles}: at least 2 are needed, the first (the step from"
+                " standing into the gait) is not scored",
+                "use e.g. --cycles 10",
+            )
         if not self.speeds:
             raise ConfigError("no target speed to evaluate", "give e.g. --target-speed 0.1")
         for v in self.speeds:

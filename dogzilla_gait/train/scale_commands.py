@@ -78,6 +78,15 @@ def run_study(args: argparse.Namespace) -> int:
     from dogzilla_gait.train import studies
     from dogzilla_gait.train.search import make_storage
 
+    if args.storage.startswith("sqlite"):  # else SQLite makes an empty database file
+        from sqlalchemy.engine import make_url
+
+        database = make_url(args.storage).database
+        if not database or not os.path.isfile(database):
+            raise ConfigError(
+                f"no SQLite database at {database or '(in memory)'}",
+                "give the search.db of a run, e.g. --storage sqlite:///runs/NAME/search.db",
+            )
     storage = make_storage(args.storage, heartbeat_interval_s=60, grace_period_s=None, max_retry=0)
     summaries = studies.show(storage, args.study)
     print(studies.format_summaries(summaries))

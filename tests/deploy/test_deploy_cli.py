@@ -218,3 +218,20 @@ def test_sigusr1_toggles_silence():
     finally:
         code, _, err = stop_process(proc)
     assert code == 0, err
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--delay", "-1"], "--delay -1.0 is not a time"),
+        (["--silent-after", "nan"], "--silent-after nan is not a time"),
+        (["--duration", "-1"], "--duration -1.0 is not a time"),
+        (["--drop", "2"], "is not a fraction"),
+        (["--record", "/nonexistent-dir/x.jsonl"], "cannot open --record"),
+    ],
+)
+def test_emulate_bad_options_are_one_line_errors_before_the_pty(args, message):
+    result = run_cli("emulate", "--pty", "--duration", "5", *args)
+    assert result.returncode == 2
+    assert message in result.stderr and "Traceback" not in result.stderr
+    assert "PTY " not in result.stdout

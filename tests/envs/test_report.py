@@ -291,7 +291,7 @@ def test_cli_evaluate_run_dir_writes_its_report_into_the_run(run_dir, run_report
     best = json.loads((run_dir / "best_gait.json").read_text())["per_speed"][0]
     for key in ("xs_mm", "xg_mm", "zm_mm", "beta"):
         assert doc["params"][key] == pytest.approx(best[key], abs=1e-3), key
-    again = _cli("evaluate", run_dir, "--cycles", 1, cwd=run_dir.parent)
+    again = _cli("evaluate", run_dir, "--cycles", 2, cwd=run_dir.parent)
     assert again.returncode != 0 and "exists already" in again.stderr
 
 
@@ -395,7 +395,9 @@ def test_cli_randomize_reports_what_is_kept(tmp_path):
         (["--gait", "gait.json", "--report", "exists-dir"], "exists already"),
         (["--gait", "gait.json", "--video", "v.avi"], "not an .mp4"),
         (["--gait", "gait.json", "--video", "v.mp4", "--video-size", "big"], "WIDTHxHEIGHT"),
-        (["--gait", "gait.json", "--cycles", "0"], "at least 1"),
+        (["--gait", "gait.json", "--cycles", "0"], "at least 2 are needed"),
+        (["--gait", "gait.json", "--cycles", "1"], "at least 2 are needed"),
+        (["--gait", "gait.json", "--episodes", "0"], "at least 1"),
         (["--gait", "gait.json", "--target-speed", "-5"], "outside [0.0, 0.5] m/s"),
         (["--gait", "gait.json", "--target-speed", "nan"], "outside [0.0, 0.5] m/s"),
     ],

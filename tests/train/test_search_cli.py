@@ -145,3 +145,10 @@ def test_storage_in_a_missing_folder_says_so(tmp_path):
     with pytest.raises(ConfigError, match="unable to open database file") as err:
         S.make_storage(f"sqlite:///{tmp_path}/no/such/dir/x.db", 60, None, 0)
     assert "folder exists" in err.value.fix
+
+
+def test_study_show_of_a_missing_sqlite_file_creates_nothing(tmp_path):
+    db = tmp_path / "none.db"
+    result = cli("study", "show", "--storage", f"sqlite:///{db}", "--study", "x", check=False)
+    assert result.returncode == 2 and "no SQLite database at" in result.stderr
+    assert not db.exists()
