@@ -13,7 +13,7 @@ import signal
 import sys
 import threading
 import time
-from typing import IO, Any, Dict, Optional, cast
+from typing import IO, Any, Callable, Dict, Optional, cast
 
 from dogzilla_gait.deploy import protocol as P
 from dogzilla_gait.errors import ArtifactError, ConfigError, LinkError, ParameterError, SafetyError
@@ -77,6 +77,12 @@ def configure_deploy(parser: argparse.ArgumentParser) -> None:
         help="stop when the robot is silent this long, s (default one period)",
     )
     parser.add_argument("--timeout", type=float, default=0.5, help="read timeout, s")
+    parser.add_argument(
+        "--assume-stance",
+        action="store_true",
+        help="ramp from the default stance (0, 0, 105) mm instead of the feet read back"
+        " after the stand command",
+    )
 
 
 def _check_model_hash(gait_hash: Optional[str], allow: bool) -> None:
@@ -104,7 +110,12 @@ def _check_model_hash(gait_hash: Optional[str], allow: bool) -> None:
 
 def run_deploy(args: argparse.Namespace) -> int:
     """Check everything, then replay the gait (or print its frames with --dry-run)."""
-    from dogzilla_gait.deploy.replay import dry_run_frames, plan_replay, require_safe
+    from dogzilla_gait.deploy.replay import (
+        DEFAULT_STANCE_MM,
+        dry_run_frames,
+        plan_replay,
+        require_safe,
+    )
     from dogzilla_gait.policies.gait_file import load_gait_file
 
     gait = load_gait_file(args.gait)
@@ -122,15 +133,21 @@ def run_deploy(args: argparse.Namespace) -> int:
         else:
             print(note)
     period = gait.sample_period_s if args.period is None else args.period
-    plan = plan_replay(
-        params,
-        period,
-        cycles=args.cycles,
-        duration_s=args.duration,
-        ramp_s=args.ramp,
-        command=args.command,
-    )
-    require_safe(plan)  # before any port is opened
+
+    def make_plan(stance_mm: Any = DEFAULT_STANCE_MM) -> Any:
+        plan = plan_replay(
+            params,
+            period,
+            cycles=args.cycles,
+            duration_s=args.duration,
+            ramp_s=args.ramp,
+            command=args.command,
+            stance_mm=stance_mm,
+        )
+        require_safe(plan)
+        return plan
+
+    plan = make_plan()  # checked before any port is opened
     _check_model_hash(gait.model_hash, args.allow_model_mismatch)
     print(
         f"gait {args.gait}: {params.gait} {params.shape}, T = {params.period_s:g} s, "
@@ -146,12 +163,14 @@ def run_deploy(args: argparse.Namespace) -> int:
         return 0
     if not args.port:
         raise LinkError("no --port given", "pass --port /dev/ttyAMA0 (or --dry-run)")
-    return _deploy_on_robot(args, plan)
+    return _deploy_on_robot(args, make_plan)
 
 
-def _deploy_on_robot(args: argparse.Namespace, plan: Any) -> int:
+def _deploy_on_robot(args: argparse.Namespace, make_plan: Callable[..., Any]) -> int:
+    import numpy as np
+
     from dogzilla_gait.deploy.driver import Dogzilla
-    from dogzilla_gait.deploy.replay import run_replay
+    from dogzilla_gait.deploy.replay import DEFAULT_STANCE_MM, measured_stance, run_replay
 
     with Dogzilla(
         args.port, timeout_s=args.timeout, write_mode=args.write_mode, per_byte=args.per_byte
@@ -165,6 +184,13 @@ def _deploy_on_robot(args: argparse.Namespace, plan: Any) -> int:
         print(f"robot on {args.port}: battery {battery} %", flush=True)
         dog.stand()
         time.sleep(max(0.0, args.settle))
+        if args.assume_stance:
+            plan = make_plan()
+        else:  # ramp from where the feet are, not from where they should be
+            stance = measured_stance(dog.read_motor_angles())
+            off = np.linalg.norm(stance - np.asarray(DEFAULT_STANCE_MM), axis=-1).max()
+            plan = make_plan(stance)
+            print(f"standing: feet within {off:.1f} mm of the default stance", flush=True)
         report = run_replay(dog, plan, link_timeout_s=args.link_timeout)
     print(report.summary(), flush=True)
     if not report.completed:

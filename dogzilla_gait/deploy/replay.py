@@ -4,7 +4,9 @@
    project's generator (:func:`~dogzilla_gait.policies.gait.leg_frame_targets`) at the
    sample period (the thesis streams every 34 ms), wrapped in a ramp from the standing
    pose into the gait and back out: the gait's deviation from the stance is scaled by a
-   smoothstep from 0 to 1 (and back), so the first and last samples are the stance.
+   smoothstep from 0 to 1 (and back), so the first and last samples are the stance. On
+   the robot the stance is the one read back after the stand command
+   (:func:`measured_stance`), so the first sample does not jump from where the feet are.
 2. :func:`check_plan` tests every sample against LEG_LIMIT (and, when servo angles are
    streamed, the joint limits and MOTOR_LIMIT); :func:`require_safe` turns violations into
    a SafetyError before any port is opened.
@@ -41,6 +43,8 @@ from dogzilla_gait.policies.kinematics import (
     DEFAULT_STANCE_Z_MM,
     JOINT_LIMITS_RAD,
     LEGS,
+    body_to_leg_frame,
+    foot_positions,
     joint_angles_all,
     joint_to_servo,
     leg_frame_to_body,
@@ -51,6 +55,10 @@ THESIS_PERIOD_S = 0.034
 DEFAULT_RAMP_S = 1.0
 MAX_REPLAY_S = 3600.0  # one replay plays at most an hour of gait (and of ramps)
 DEFAULT_STANCE_MM = (0.0, 0.0, DEFAULT_STANCE_Z_MM)
+# A foot read back farther than this from DEFAULT_STANCE_MM after the stand command means
+# the robot is not standing as expected (lying, held, a leg blocked): the replay refuses.
+# The vendor's reset pose itself stands the feet 9.4 mm behind and 1.4 mm below it.
+STANCE_TOLERANCE_MM = 25.0
 PHASE_RAMP_IN, PHASE_GAIT, PHASE_RAMP_OUT = 0, 1, 2
 PHASE_NAMES = ("ramp-in", "gait", "ramp-out")
 COMMANDS = ("feet", "motors")
@@ -123,7 +131,8 @@ def plan_replay(
         cycles: gait cycles to play (default 1 when ``duration_s`` is not given either).
         duration_s: gait time to play instead of whole cycles, s.
         ramp_s: duration of each ramp, s (0 for none).
-        stance_mm: the standing foot position (leg frame, mm) the ramps start and end at.
+        stance_mm: the standing foot positions (leg frame, mm; ``(3,)`` for all legs or
+            ``(4, 3)`` per leg) the ramps start and end at.
         command: ``"feet"`` or ``"motors"``.
 
     Raises:
@@ -152,7 +161,9 @@ def plan_replay(
     k = np.arange(n_ramp + n_gait + n_ramp)
     t = (k - n_ramp) * period_s  # the gait clock starts with the gait phase
     gait_mm, _ = leg_frame_targets(params, t)
-    stance = np.asarray(stance_mm, dtype=float).reshape(3)
+    stance = np.asarray(stance_mm, dtype=float)
+    if stance.shape not in ((3,), (len(LEGS), 3)) or not np.all(np.isfinite(stance)):
+        raise ParameterError(f"stance of shape {stance.shape} is invalid", "give (3,) or (4, 3) mm")
     amplitude = np.ones(k.shape)
     phase = np.full(k.shape, PHASE_GAIT)
     if n_ramp:
@@ -167,6 +178,35 @@ def plan_replay(
         q, reachable = joint_angles_all(leg_frame_to_body(feet), return_mask=True)
         servo = joint_to_servo(q)
     return ReplayPlan(params, float(period_s), feet, phase, command, servo, reachable)
+
+
+def measured_stance(
+    servo_deg: np.ndarray,
+    expected_mm: Sequence[float] = DEFAULT_STANCE_MM,
+    tolerance_mm: float = STANCE_TOLERANCE_MM,
+) -> np.ndarray:
+    """The feet (leg frame, mm, ``(4, 3)``) of servo angles read back from a standing robot.
+
+    Forward kinematics of the read angles (servo calibration of
+    :func:`~dogzilla_gait.policies.kinematics.servo_to_joint`, thesis eq. 11).
+
+    Raises:
+        SafetyError: a foot is outside LEG_LIMIT or farther than ``tolerance_mm`` from
+            ``expected_mm``: the robot is not standing the way the replay assumes.
+    """
+    feet = body_to_leg_frame(foot_positions(servo_to_joint(np.asarray(servo_deg, dtype=float))))
+    off = np.linalg.norm(feet - np.asarray(expected_mm, dtype=float), axis=-1)
+    bad = leg_limit_violations(feet) + [
+        f"{leg.name} foot at ({x:.1f}, {y:.1f}, {z:.1f}) mm is {d:.0f} mm from the stance"
+        for leg, (x, y, z), d in zip(LEGS, feet, off)
+        if d > tolerance_mm
+    ]
+    if bad:
+        raise SafetyError(
+            "the robot is not standing as expected after the stand command: " + "; ".join(bad),
+            "put the robot on its feet on flat ground, clear its legs, and run again",
+        )
+    return feet
 
 
 def check_plan(plan: ReplayPlan, max_items: int = 5) -> List[str]:

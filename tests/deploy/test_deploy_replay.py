@@ -12,11 +12,12 @@ import pytest
 from dogzilla_gait import cli
 from dogzilla_gait.deploy import protocol as P
 from dogzilla_gait.deploy.driver import Dogzilla
-from dogzilla_gait.deploy.emulator import VirtualDogzilla
+from dogzilla_gait.deploy.emulator import KinematicBody, VirtualDogzilla
 from dogzilla_gait.deploy.replay import (
     PHASE_GAIT,
     ReplayPlan,
     jitter_stats_ms,
+    measured_stance,
     plan_replay,
     require_safe,
     run_replay,
@@ -237,6 +238,64 @@ def test_deploy_command_replays_on_the_emulator(emulator, gait_file, capsys):
     assert "period error p50" in out and "stop and stand sent" in out
     time.sleep(0.05)
     assert len(emulator.writes(P.LEG_POS)) == round(0.5 / PERIOD) + 2 * round(0.1 / PERIOD)
+
+
+def test_measured_stance_is_the_planar_two_link_foot_of_the_reset_pose():
+    # vendor reset pose: thigh servo 48 deg, calf 14 deg; calibration: thigh joint -48 deg,
+    # knee 90 - 14 = 76 deg; planar two-link leg L2 = 60, L3 = 75 mm
+    x = 60 * np.sin(np.radians(-48)) + 75 * np.sin(np.radians(-48 + 76))
+    z = 60 * np.cos(np.radians(-48)) + 75 * np.cos(np.radians(-48 + 76))
+    feet = measured_stance(np.tile([0.0, 48.0, 14.0], (4, 1)))
+    np.testing.assert_allclose(feet, np.tile([x, 0.0, z], (4, 1)), atol=1e-9)
+    assert x == pytest.approx(-9.38, abs=0.01) and z == pytest.approx(106.37, abs=0.01)
+
+
+def test_a_leg_far_from_the_stance_is_refused_by_name():
+    servo = np.tile([0.0, 48.0, 14.0], (4, 1))
+    servo[2] = [0.0, 48.0, 60.0]  # RL knee folded
+    with pytest.raises(SafetyError, match="not standing as expected") as err:
+        measured_stance(servo)
+    assert "RL foot" in str(err.value) and "FL foot" not in str(err.value)
+
+
+class _FoldedLegBody(KinematicBody):
+    """A robot whose RL leg stays folded after the stand command (held, blocked)."""
+
+    def stand(self, t_s: float) -> None:
+        super().stand(t_s)
+        self._servo[2] = [0.0, 48.0, 60.0]
+
+
+def test_deploy_ramps_from_the_feet_read_back_after_stand(emulator, gait_file, capsys):
+    path = gait_file(period_s=1.0)
+    args = ["deploy", str(path), "--port", emulator.path, "--settle", "0", "--ramp", "0.1",
+            "--duration", "0.2"]  # fmt: skip
+    assert cli.main(args) == 0
+    # 48 and 14 deg come back as 47.8 and 13.9 deg through the motor-angle bytes, so
+    # the feet read back stand (-8.9, 0, 106.4) mm: 9.0 mm from (0, 0, 105)
+    assert "standing: feet within 9.0 mm of the default stance" in capsys.readouterr().out
+    time.sleep(0.05)
+    first = decode_by_hand(emulator.writes(P.LEG_POS)[0].frame.data)
+    expected = measured_stance(np.tile([0.0, 48.0, 14.0], (4, 1)))
+    # the reset pose read back through the motor-angle bytes (~0.6 deg steps), then
+    # sent through the LEG_POS bytes
+    np.testing.assert_allclose(first, expected, atol=1.0)
+    assert np.abs(first[:, 0] - expected[:, 0]).max() < np.abs(first[:, 0]).min()
+    n = len(emulator.writes(P.LEG_POS))
+    assert cli.main(args + ["--assume-stance"]) == 0
+    time.sleep(0.05)
+    first = decode_by_hand(emulator.writes(P.LEG_POS)[n].frame.data)
+    assert np.all(np.abs(first - [0.0, 0.0, 105.0]) <= HALF_STEP + 1e-9), first
+
+
+def test_deploy_refuses_a_robot_that_is_not_standing(make_emulator, gait_file, capsys):
+    emu = make_emulator(VirtualDogzilla(_FoldedLegBody()))
+    args = ["deploy", str(gait_file()), "--port", emu.path, "--settle", "0", "--duration", "1"]
+    assert cli.main(args) == 2
+    assert "RL foot" in capsys.readouterr().err
+    time.sleep(0.05)
+    assert emu.writes(P.LEG_POS) == []
+    assert [r.frame.address for r in emu.writes()[-5:]] == STOP_AND_STAND
 
 
 def test_speed_picks_the_gait_of_the_nearest_target_speed(gait_file, capsys):
