@@ -57,6 +57,13 @@ def configure_evaluate(parser: argparse.ArgumentParser) -> None:
         "--fps", type=float, default=30.0, help="video frames per simulated second (default 30)"
     )
     parser.add_argument(
+        "--render-quality",
+        choices=("full", "fast"),
+        default="full",
+        help="full: shadows and floor reflections; fast: neither, about 4x faster to render"
+        " without a GPU (default full)",
+    )
+    parser.add_argument(
         "--force", action="store_true", help="replace existing --json/--video/--report outputs"
     )
 
@@ -214,6 +221,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
         width=width,
         height=height,
         fps=args.fps,
+        quality=args.render_quality,
     )
     work_dir = rep.make_work_dir(report_dir, args.video) if render else None
     try:

@@ -55,6 +55,8 @@ def check_target_speed(value: Any, what: str = "target speed") -> float:
     return speed
 
 
+RENDER_QUALITIES = ("full", "fast")
+
 # Observation scales: every entry is divided by its scale so a typical value is O(1).
 SPEED_SCALE_MPS = 0.2
 MARGIN_SCALE_M = 0.05
@@ -169,6 +171,7 @@ class DogzillaGaitEnv(gym.Env):
         render_mode: Optional[str] = None,
         render_width: int = 480,
         render_height: int = 360,
+        render_quality: str = "full",
     ) -> None:
         """Create the environment.
 
@@ -208,6 +211,8 @@ class DogzillaGaitEnv(gym.Env):
             render_mode: ``"rgb_array"`` or None.
             render_width: frame width, pixels.
             render_height: frame height, pixels.
+            render_quality: ``"full"`` (shadows and floor reflections) or ``"fast"``
+                (neither: about 4x faster on Mesa's software renderer).
         """
         self.render_mode = render_mode
         if render_mode not in (None, "rgb_array"):
@@ -260,6 +265,11 @@ class DogzillaGaitEnv(gym.Env):
         self.randomize_options = randomize_options
         self.render_width = int(render_width)
         self.render_height = int(render_height)
+        if render_quality not in RENDER_QUALITIES:
+            raise ConfigError(
+                f"render_quality {render_quality!r} is unknown", f"use one of {RENDER_QUALITIES}"
+            )
+        self.render_quality = render_quality
 
         self.sim = sim.Simulation()
         self.nominal_model = self.sim.model
@@ -524,6 +534,10 @@ class DogzillaGaitEnv(gym.Env):
     def _ensure_renderer(self) -> mujoco.Renderer:
         if self._renderer is None:
             self._renderer = mujoco.Renderer(self.model, self.render_height, self.render_width)
+            if self.render_quality == "fast":
+                flags = self._renderer.scene.flags
+                flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+                flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
             self._camera = self.sim.tracking_camera(self.model)
         return self._renderer
 

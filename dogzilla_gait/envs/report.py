@@ -96,6 +96,7 @@ class Settings:
         width: frame width, pixels.
         height: frame height, pixels.
         fps: rendering rate, frames/s of simulated time (the video plays in real time).
+        quality: render quality, ``"full"`` or ``"fast"`` (the env's ``render_quality``).
     """
 
     speeds: Tuple[float, ...]
@@ -107,6 +108,7 @@ class Settings:
     width: int = 480
     height: int = 360
     fps: float = DEFAULT_FPS
+    quality: str = "full"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "speeds", tuple(dict.fromkeys(float(v) for v in self.speeds)))
@@ -385,7 +387,10 @@ def _make_env(subject: Subject, settings: Settings, condition: str) -> Any:
         overrides.update(randomize=True, randomize_options=RANDOMIZE_OPTIONS)
     if settings.render:
         overrides.update(
-            render_mode="rgb_array", render_width=settings.width, render_height=settings.height
+            render_mode="rgb_array",
+            render_width=settings.width,
+            render_height=settings.height,
+            render_quality=settings.quality,
         )
     env = subject.make_env(**overrides)
     return getattr(env, "unwrapped", env)

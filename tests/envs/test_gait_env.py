@@ -160,6 +160,25 @@ def test_render_rgb_array():
     e.close()
 
 
+def test_fast_render_quality_drops_shadows_and_reflections():
+    frames = {}
+    for quality in ("full", "fast"):
+        e = DogzillaGaitEnv(render_mode="rgb_array", render_width=160, render_height=120,
+                            render_quality=quality)  # fmt: skip
+        e.reset(seed=0)
+        frames[quality] = e.render().astype(float)
+        flags = e._renderer.scene.flags
+        assert flags[mujoco.mjtRndFlag.mjRND_SHADOW] == (quality == "full")
+        assert flags[mujoco.mjtRndFlag.mjRND_REFLECTION] == (quality == "full")
+        e.close()
+    assert frames["fast"].shape == frames["full"].shape
+    # the same scene from the same camera, without the shadow and the reflective floor
+    assert np.abs(frames["full"] - frames["fast"]).mean() > 2.0
+    np.testing.assert_array_equal(frames["full"][:5], frames["fast"][:5])  # the sky
+    with pytest.raises(ConfigError, match="render_quality"):
+        DogzillaGaitEnv(render_quality="ultra")
+
+
 @pytest.mark.parametrize(
     "kwargs",
     [
