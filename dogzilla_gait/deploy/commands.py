@@ -160,6 +160,11 @@ def run_deploy(args: argparse.Namespace) -> int:
         for t, frame in frames:
             print(f"{t:8.3f} s  {frame.hex(' ')}  {P.describe_frame(P.parse_frames(frame)[0])}")
         print(f"dry run: {len(frames)} frames (plus heartbeat reads), port not opened")
+        if not args.assume_stance:
+            print(
+                "on the robot the ramps start from the feet read back after the stand"
+                " command, not from the (0, 0, 105) mm shown here (--assume-stance)"
+            )
         return 0
     if not args.port:
         raise LinkError("no --port given", "pass --port /dev/ttyAMA0 (or --dry-run)")
