@@ -63,6 +63,11 @@ def test_tune_refuses_an_unknown_hyperparameter(tmp_path):
 
 
 def test_study_show_names_the_missing_study(tmp_path):
-    result = run("study", "show", "--storage", f"sqlite:///{tmp_path / 'none.db'}", "--study", "x")
+    import optuna
+
+    url = f"sqlite:///{tmp_path / 'empty.db'}"
+    optuna.create_study(study_name="other", storage=url)
+    result = run("study", "show", "--storage", url, "--study", "x")
     assert result.returncode != 0
     assert "no study named 'x'" in result.stderr and "Traceback" not in result.stderr
+    assert "studies there: other" in result.stderr
