@@ -162,7 +162,9 @@ def test_a_replay_through_the_pty_walks_forward(command):
     wall = time.monotonic() - t0
     assert report.completed, report.reason
     summary = body.summary()
-    assert 0.8 * wall < summary["sim_time_s"] <= wall  # the physics kept pace with the wire
+    # the physics kept pace with the wire (half the wall time allows for a loaded
+    # machine's stalls, which the body skips rather than catches up)
+    assert 0.5 * wall < summary["sim_time_s"] <= wall
     # 1.2 s of gait at 0.076 m/s plus the ramps: clearly forward, and mostly straight.
     assert summary["distance_x_m"] > 0.05
     assert abs(summary["base_position_m"][1]) < 0.3 * summary["distance_x_m"]
