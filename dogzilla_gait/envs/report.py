@@ -114,10 +114,10 @@ class Settings:
         object.__setattr__(self, "speeds", tuple(dict.fromkeys(float(v) for v in self.speeds)))
         if self.episodes < 1:
             raise ConfigError("--episodes must be at least 1", "use e.g. --episodes 3")
-        if self.cycles < 2:
+        if self.cycles <= WARMUP_CYCLES:
             raise ConfigError(
-                f"--cycles {self.cycles}: at least 2 are needed, the first (the step from"
-                " standing into the gait) is not scored",
+                f"--cycles {self.cycles}: at least {WARMUP_CYCLES + 1} are needed, since"
+                f" {WARMUP_CYCLES} (the step from standing into the gait) is not scored",
                 "use e.g. --cycles 10",
             )
         if not self.speeds:
@@ -358,6 +358,13 @@ def evaluate(
         "warmup_cycles": WARMUP_CYCLES,
         "randomize": settings.randomize,
     }
+    if settings.render:
+        report["settings"]["render"] = {
+            "width": settings.width,
+            "height": settings.height,
+            "fps": settings.fps,
+            "quality": settings.quality,
+        }
     if settings.randomize:
         report["randomization_ranges"] = {k: list(v) for k, v in RANDOMIZE_RANGES.items()}
     video = gif = None

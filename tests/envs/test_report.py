@@ -286,6 +286,9 @@ def test_cli_evaluate_run_dir_writes_its_report_into_the_run(run_dir, run_report
     assert (count, size) == (_expected_frames(), (WIDTH, HEIGHT))
     doc = json.loads((report_dir / rep.JSON_NAME).read_text())
     assert set(METRIC_KEYS) <= set(doc) and doc["run_dir"] == str(run_dir)
+    assert doc["settings"]["render"] == {
+        "width": WIDTH, "height": HEIGHT, "fps": pytest.approx(FPS), "quality": "full"
+    }  # fmt: skip
     # The policy chose the parameters: their steady state is what training exported
     # (same deterministic episode, same averaging), computed by the train code.
     best = json.loads((run_dir / "best_gait.json").read_text())["per_speed"][0]
