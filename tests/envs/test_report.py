@@ -330,19 +330,26 @@ def test_cli_corrupt_run_is_a_one_line_error(run_dir, tmp_path):
 # ---------------------------------------------------------------------------------------
 # The page in a real browser
 # ---------------------------------------------------------------------------------------
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+@pytest.fixture(scope="module")
+def chromium() -> str:
+    """Debian's Chromium, installed by the test when missing (skips only without apt-get)."""
+    from tests.debian import find_or_install
+
+    path, why = find_or_install("chromium", "chromium", "chromium-browser")
+    if path is None:
+        pytest.skip(f"needs Chromium, which could not be installed here ({why})")
+    return path
 
 
-@pytest.mark.skipif(CHROMIUM is None, reason="needs Chromium: apt-get install -y chromium (Debian)")
 @pytest.mark.parametrize("which", ["gait", "run"])
-def test_report_opens_in_headless_chromium(which, request, tmp_path):
+def test_report_opens_in_headless_chromium(which, request, tmp_path, chromium):
     if which == "gait":
         root, _ = request.getfixturevalue("made")
         folder = root / "rep"
     else:
         folder, _ = request.getfixturevalue("run_report")
     url = (folder / rep.HTML_NAME).resolve().as_uri()
-    common = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--mute-audio"]
+    common = [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--mute-audio"]
     dom = subprocess.run(
         [*common, "--enable-logging=stderr", "--virtual-time-budget=5000", "--dump-dom", url],
         capture_output=True,

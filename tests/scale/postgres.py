@@ -17,6 +17,8 @@ import time
 from pathlib import Path
 from typing import List, Optional
 
+from tests.debian import apt_install
+
 
 def _bin_dir() -> Optional[Path]:
     found = sorted(glob.glob("/usr/lib/postgresql/*/bin/initdb"))
@@ -26,18 +28,12 @@ def _bin_dir() -> Optional[Path]:
 def ensure_installed() -> Path:
     """The directory of initdb/pg_ctl, installing Debian's postgresql if needed."""
     bin_dir = _bin_dir()
-    if bin_dir is None and shutil.which("apt-get"):
-        env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
-        subprocess.run(["apt-get", "update", "-q"], check=False, env=env, capture_output=True)
-        subprocess.run(
-            ["apt-get", "install", "-y", "-q", "postgresql"],
-            check=True,
-            env=env,
-            capture_output=True,
-        )
+    why = None
+    if bin_dir is None:
+        why = apt_install("postgresql")
         bin_dir = _bin_dir()
     if bin_dir is None:
-        raise RuntimeError("PostgreSQL is not installed and apt-get could not install it")
+        raise RuntimeError(f"PostgreSQL is not installed and could not be: {why}")
     return bin_dir
 
 
