@@ -125,7 +125,7 @@ def run_deploy(args: argparse.Namespace) -> int:
         _warn(f"{args.gait} has no per-speed table; --speed {args.speed} ignored")
     params = gait.params_for_speed(args.speed)
     if args.speed is not None and gait.per_speed:
-        tuned = min((v for v, _ in gait.per_speed), key=lambda v: abs(v - args.speed))
+        tuned = gait.nearest_row(args.speed)[0]
         note = f"--speed {args.speed:g} m/s: the gait tuned for {tuned:.3f} m/s"
         if abs(tuned - args.speed) > SPEED_MATCH_MPS:
             table = ", ".join(f"{v:.3f}" for v, _ in gait.per_speed)

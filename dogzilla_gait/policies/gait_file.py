@@ -96,7 +96,13 @@ class GaitFile:
         """The parameters tuned for the nearest target speed (the default gait if None)."""
         if speed_mps is None or not self.per_speed:
             return self.params
-        return min(self.per_speed, key=lambda item: abs(item[0] - speed_mps))[1]
+        return self.nearest_row(speed_mps)[1]
+
+    def nearest_row(self, speed_mps: float) -> Tuple[float, GaitParams]:
+        """The ``per_speed`` row (target speed, parameters) nearest ``speed_mps``."""
+        if not self.per_speed:
+            raise ArtifactError("the gait file has no per_speed table", "export it from a run")
+        return min(self.per_speed, key=lambda item: abs(item[0] - speed_mps))
 
     def to_dict(self) -> Dict[str, Any]:
         """The JSON document of this gait file."""
