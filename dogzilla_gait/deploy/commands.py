@@ -83,6 +83,12 @@ def configure_deploy(parser: argparse.ArgumentParser) -> None:
         help="ramp from the default stance (0, 0, 105) mm instead of the feet read back"
         " after the stand command",
     )
+    parser.add_argument(
+        "--calibration",
+        metavar="F.json",
+        help="this robot's leg geometry and servo zero (from dogzilla-gait fit); default"
+        " the assumed ones",
+    )
 
 
 def _check_model_hash(gait_hash: Optional[str], allow: bool) -> None:
@@ -116,8 +122,10 @@ def run_deploy(args: argparse.Namespace) -> int:
         plan_replay,
         require_safe,
     )
+    from dogzilla_gait.policies.calibration import load_calibration
     from dogzilla_gait.policies.gait_file import load_gait_file
 
+    calibration = load_calibration(args.calibration) if args.calibration else None
     gait = load_gait_file(args.gait)
     if args.speed is not None and not (math.isfinite(args.speed) and args.speed >= 0):
         raise ParameterError(f"--speed {args.speed} is not a forward speed", "e.g. --speed 0.1")
@@ -143,6 +151,7 @@ def run_deploy(args: argparse.Namespace) -> int:
             ramp_s=args.ramp,
             command=args.command,
             stance_mm=stance_mm,
+            calibration=calibration,
         )
         require_safe(plan)
         return plan
@@ -168,10 +177,12 @@ def run_deploy(args: argparse.Namespace) -> int:
         return 0
     if not args.port:
         raise LinkError("no --port given", "pass --port /dev/ttyAMA0 (or --dry-run)")
-    return _deploy_on_robot(args, make_plan)
+    return _deploy_on_robot(args, make_plan, calibration)
 
 
-def _deploy_on_robot(args: argparse.Namespace, make_plan: Callable[..., Any]) -> int:
+def _deploy_on_robot(
+    args: argparse.Namespace, make_plan: Callable[..., Any], calibration: Any = None
+) -> int:
     import numpy as np
 
     from dogzilla_gait.deploy.driver import Dogzilla
@@ -192,7 +203,7 @@ def _deploy_on_robot(args: argparse.Namespace, make_plan: Callable[..., Any]) ->
         if args.assume_stance:
             plan = make_plan()
         else:  # ramp from where the feet are, not from where they should be
-            stance = measured_stance(dog.read_motor_angles())
+            stance = measured_stance(dog.read_motor_angles(), calibration=calibration)
             off = np.linalg.norm(stance - np.asarray(DEFAULT_STANCE_MM), axis=-1).max()
             plan = make_plan(stance)
             print(f"standing: feet within {off:.1f} mm of the default stance", flush=True)
@@ -221,6 +232,17 @@ def configure_emulate(parser: argparse.ArgumentParser) -> None:
         "--sim-log",
         metavar="FILE.json",
         help="with --sim: write the sim summary (distance, speed, tilt, falls) here at exit",
+    )
+    parser.add_argument(
+        "--calibration",
+        metavar="TRUTH.json",
+        help="make the emulated robot one of this geometry and servo zero (its firmware IK"
+        " and servo angles follow it; clients are not told)",
+    )
+    parser.add_argument(
+        "--lifted",
+        action="store_true",
+        help="the robot on a stand, legs free (with --sim the base is held in the air)",
     )
     parser.add_argument("--battery", type=int, default=80, help="battery charge to report, %%")
     parser.add_argument("--drop", type=float, default=0.0, help="fraction of bytes dropped")
@@ -253,7 +275,10 @@ def run_emulate(args: argparse.Namespace) -> int:
         raise ConfigError("--sim-log needs --sim", "add --sim, or drop --sim-log")
     if args.sim_log and os.path.exists(args.sim_log):
         raise ArtifactError(f"{args.sim_log} exists already", "choose another --sim-log path")
-    body = make_body("sim" if args.sim else "kinematic")
+    from dogzilla_gait.policies.calibration import load_calibration
+
+    calibration = load_calibration(args.calibration) if args.calibration else None
+    body = make_body("sim" if args.sim else "kinematic", calibration, args.lifted)
     faults = Faults(
         drop=args.drop,
         corrupt=args.corrupt,

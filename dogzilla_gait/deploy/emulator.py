@@ -33,15 +33,24 @@ import numpy as np
 
 from dogzilla_gait.deploy import protocol as P
 from dogzilla_gait.errors import ConfigError
+from dogzilla_gait.policies.calibration import Calibration
 from dogzilla_gait.policies.kinematics import (
+    DEFAULT_GEOMETRY,
     MOTOR_LIMIT_DEG,
+    body_to_leg_frame,
+    foot_position,
+    joint_angles,
     joint_angles_all,
     joint_to_servo,
     leg_frame_to_body,
+    servo_to_joint,
 )
 
 # Vendor "reset" pose (dogzilla-s1.md), servo degrees, joint order (shoulder, thigh, calf).
 STAND_SERVO_DEG = np.array([0.0, 48.0, 14.0])
+# Where that pose puts a foot on the assumed robot (leg frame, mm): about 9 mm behind and
+# 106 mm below the thigh joint.
+STAND_FEET_MM = body_to_leg_frame(foot_position(servo_to_joint(STAND_SERVO_DEG), "FL"), "FL")
 DEFAULT_FIRMWARE = b"\x00\x00" + b"EMU-0.1\x00"
 IDLE_RESYNC_S = 0.05  # a frame not completed within this is abandoned
 
@@ -75,26 +84,46 @@ class BodyBackend(Protocol):
         """Let time pass up to ``t_s``, the last command held (called between frames)."""
 
 
+def stand_servo_deg(calibration: Optional[Calibration] = None) -> np.ndarray:
+    """The servo angles (deg, joint order) of the firmware's standing pose.
+
+    The firmware stands its feet where the vendor reset pose puts them on the assumed
+    robot (:data:`STAND_FEET_MM`); a robot of another geometry or servo zero reaches that
+    foot position with other servo angles, which its firmware IK gives.
+    """
+    if calibration is None or calibration.kinematics.is_default():
+        return STAND_SERVO_DEG.copy()
+    g = calibration.geometry
+    q = joint_angles(leg_frame_to_body(STAND_FEET_MM, "FL", g), "FL", geometry=g)
+    return np.asarray(joint_to_servo(q, calibration))
+
+
 class KinematicBody:
     """The default body: servos reach their targets at once, the body stays level.
 
-    Foot targets go through the project's inverse kinematics and the servo calibration
-    of :mod:`~dogzilla_gait.policies.kinematics`; results are clipped to MOTOR_LIMIT, as a
-    servo cannot go further. No dynamics, no falling, yaw does not drift.
+    Foot targets go through the firmware's inverse kinematics: the project's, with this
+    body's own calibration (geometry and servo zero; default the assumed ones), which may
+    differ from what a client assumes. Results are clipped to MOTOR_LIMIT, as a servo
+    cannot go further. No dynamics, no ground (the legs always move freely, as on a stand),
+    no falling, yaw does not drift.
     """
 
-    def __init__(self) -> None:
-        self._servo = np.tile(STAND_SERVO_DEG, (P.N_LEGS, 1))
+    def __init__(self, calibration: Optional[Calibration] = None) -> None:
+        self.calibration = calibration
+        self._geometry = calibration.geometry if calibration is not None else DEFAULT_GEOMETRY
+        self._stand = np.tile(stand_servo_deg(calibration), (P.N_LEGS, 1))
+        self._servo = self._stand.copy()
 
     def reset(self) -> None:
-        self._servo = np.tile(STAND_SERVO_DEG, (P.N_LEGS, 1))
+        self._servo = self._stand.copy()
 
     def stand(self, t_s: float) -> None:
         self.reset()
 
     def command_feet(self, feet_mm: np.ndarray, t_s: float) -> None:
-        q, reachable = joint_angles_all(leg_frame_to_body(feet_mm), return_mask=True)
-        servo = joint_to_servo(q)
+        feet = leg_frame_to_body(feet_mm, None, self._geometry)
+        q, reachable = joint_angles_all(feet, geometry=self._geometry, return_mask=True)
+        servo = joint_to_servo(q, self.calibration)
         keep = ~np.asarray(reachable)
         servo[keep] = self._servo[keep]
         self.command_motors(servo, t_s)
@@ -112,17 +141,25 @@ class KinematicBody:
         pass  # no dynamics: the servos are where they were sent
 
 
-def make_body(name: str = "kinematic") -> BodyBackend:
+def make_body(
+    name: str = "kinematic", calibration: Optional[Calibration] = None, lifted: bool = False
+) -> BodyBackend:
     """The body backend called ``name``: ``"kinematic"`` or ``"sim"``.
 
     ``"sim"`` is :class:`dogzilla_gait.envs.emulated_body.SimBody`, imported here and only
     here, so the deploy package runs without MuJoCo (on the robot).
 
+    Args:
+        name: ``"kinematic"`` or ``"sim"``.
+        calibration: the (hidden) geometry and servo zero of the emulated robot.
+        lifted: the robot on a stand: the simulated base is held in the air (the
+            kinematic body has no ground anyway).
+
     Raises:
         ConfigError: unknown name, or MuJoCo / the model not importable.
     """
     if name == "kinematic":
-        return KinematicBody()
+        return KinematicBody(calibration)
     if name != "sim":
         raise ConfigError(f"unknown body backend {name!r}", "use 'kinematic' or 'sim'")
     try:
@@ -133,7 +170,7 @@ def make_body(name: str = "kinematic") -> BodyBackend:
             f"imported here ({exc})",
             "install the sim extra (pip install -e '.[sim]') or run without --sim",
         ) from None
-    body: BodyBackend = module.SimBody()
+    body: BodyBackend = module.SimBody(calibration=calibration, lifted=lifted)
     return body
 
 

@@ -38,14 +38,16 @@ from dogzilla_gait.deploy.driver import (
     stop_frames,
 )
 from dogzilla_gait.errors import LinkError, ParameterError, SafetyError
+from dogzilla_gait.policies.calibration import UNCALIBRATED_HINT, Calibration
 from dogzilla_gait.policies.gait import GaitParams, leg_frame_targets
 from dogzilla_gait.policies.kinematics import (
+    DEFAULT_GEOMETRY,
     DEFAULT_STANCE_Z_MM,
-    JOINT_LIMITS_RAD,
     LEGS,
     body_to_leg_frame,
     foot_positions,
     joint_angles_all,
+    joint_limits_rad,
     joint_to_servo,
     leg_frame_to_body,
     servo_to_joint,
@@ -80,6 +82,7 @@ class ReplayPlan:
         command: ``"feet"`` (LEG_POS) or ``"motors"`` (MOTOR_ANGLE through the IK).
         servo_deg: ``(N, 4, 3)`` servo angles when ``command == "motors"``.
         reachable: ``(N, 4)`` IK reachability when ``command == "motors"``.
+        calibration: the robot's geometry and servo zero (None: the assumed ones).
     """
 
     params: GaitParams
@@ -89,6 +92,7 @@ class ReplayPlan:
     command: str = "feet"
     servo_deg: Optional[np.ndarray] = None
     reachable: Optional[np.ndarray] = None
+    calibration: Optional[Calibration] = None
 
     @property
     def n_samples(self) -> int:
@@ -122,6 +126,7 @@ def plan_replay(
     ramp_s: float = DEFAULT_RAMP_S,
     stance_mm: Sequence[float] = DEFAULT_STANCE_MM,
     command: str = "feet",
+    calibration: Optional[Calibration] = None,
 ) -> ReplayPlan:
     """The samples of a replay: ramp-in, ``cycles`` cycles (or ``duration_s``), ramp-out.
 
@@ -134,6 +139,7 @@ def plan_replay(
         stance_mm: the standing foot positions (leg frame, mm; ``(3,)`` for all legs or
             ``(4, 3)`` per leg) the ramps start and end at.
         command: ``"feet"`` or ``"motors"``.
+        calibration: the robot's geometry and servo zero for the IK of ``"motors"``.
 
     Raises:
         ParameterError: a bad period, duration, ramp or command.
@@ -175,26 +181,33 @@ def plan_replay(
     feet = stance + amplitude[:, None, None] * (gait_mm - stance)
     servo = reachable = None
     if command == "motors":
-        q, reachable = joint_angles_all(leg_frame_to_body(feet), return_mask=True)
-        servo = joint_to_servo(q)
-    return ReplayPlan(params, float(period_s), feet, phase, command, servo, reachable)
+        g = calibration.geometry if calibration is not None else DEFAULT_GEOMETRY
+        q, reachable = joint_angles_all(
+            leg_frame_to_body(feet, None, g), geometry=g, return_mask=True
+        )
+        servo = joint_to_servo(q, calibration)
+    return ReplayPlan(params, float(period_s), feet, phase, command, servo, reachable, calibration)
 
 
 def measured_stance(
     servo_deg: np.ndarray,
     expected_mm: Sequence[float] = DEFAULT_STANCE_MM,
     tolerance_mm: float = STANCE_TOLERANCE_MM,
+    calibration: Optional[Calibration] = None,
 ) -> np.ndarray:
     """The feet (leg frame, mm, ``(4, 3)``) of servo angles read back from a standing robot.
 
-    Forward kinematics of the read angles (servo calibration of
-    :func:`~dogzilla_gait.policies.kinematics.servo_to_joint`, thesis eq. 11).
+    Forward kinematics of the read angles (thesis eq. 11) through ``calibration``'s servo
+    zero and geometry (default the assumed ones of
+    :func:`~dogzilla_gait.policies.kinematics.servo_to_joint`).
 
     Raises:
         SafetyError: a foot is outside LEG_LIMIT or farther than ``tolerance_mm`` from
             ``expected_mm``: the robot is not standing the way the replay assumes.
     """
-    feet = body_to_leg_frame(foot_positions(servo_to_joint(np.asarray(servo_deg, dtype=float))))
+    g = calibration.geometry if calibration is not None else DEFAULT_GEOMETRY
+    q = servo_to_joint(np.asarray(servo_deg, dtype=float), calibration)
+    feet = body_to_leg_frame(foot_positions(q, g), None, g)
     off = np.linalg.norm(feet - np.asarray(expected_mm, dtype=float), axis=-1)
     bad = leg_limit_violations(feet) + [
         f"{leg.name} foot at ({x:.1f}, {y:.1f}, {z:.1f}) mm is {d:.0f} mm from the stance"
@@ -202,9 +215,12 @@ def measured_stance(
         if d > tolerance_mm
     ]
     if bad:
+        fix = "put the robot on its feet on flat ground, clear its legs, and run again"
+        if calibration is None:
+            fix += "; " + UNCALIBRATED_HINT
         raise SafetyError(
             "the robot is not standing as expected after the stand command: " + "; ".join(bad),
-            "put the robot on its feet on flat ground, clear its legs, and run again",
+            fix,
         )
     return feet
 
@@ -223,14 +239,15 @@ def check_plan(plan: ReplayPlan, max_items: int = 5) -> List[str]:
 
 def _joint_limit_violations(plan: ReplayPlan, max_items: int) -> List[str]:
     assert plan.servo_deg is not None
-    q = servo_to_joint(plan.servo_deg)
-    lo, hi = JOINT_LIMITS_RAD[:, 0], JOINT_LIMITS_RAD[:, 1]
+    q = servo_to_joint(plan.servo_deg, plan.calibration)
+    limits = joint_limits_rad(plan.calibration)
+    lo, hi = limits[:, 0], limits[:, 1]
     bad = (q < lo - 1e-9) | (q > hi + 1e-9)
     out = []
     for sample, leg_i, joint in np.argwhere(bad)[:max_items]:
         out.append(
             f"sample {int(sample)} {LEGS[int(leg_i)].name} joint {int(joint)} = "
-            f"{np.rad2deg(q[sample, leg_i, joint]):.1f} deg outside JOINT_LIMITS_RAD"
+            f"{np.rad2deg(q[sample, leg_i, joint]):.1f} deg outside the joint limits"
         )
     return out
 

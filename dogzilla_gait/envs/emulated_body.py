@@ -46,7 +46,9 @@ import numpy as np
 
 from dogzilla_gait.envs import constants as consts
 from dogzilla_gait.envs import model as model_lib
+from dogzilla_gait.policies.calibration import Calibration
 from dogzilla_gait.policies.kinematics import (
+    DEFAULT_GEOMETRY,
     MOTOR_LIMIT_DEG,
     joint_angles_all,
     joint_to_servo,
@@ -92,6 +94,11 @@ class SimBody:
         min_base_height_m: base height below which the robot has fallen, m. The robot is
             upright again (and can fall again) once its tilt is below half of
             ``fall_tilt_deg`` and its base above this height.
+        calibration: the geometry and servo zero of this robot's firmware (its IK of foot
+            commands, its servo angles); default the assumed ones. Pass a ``model`` built
+            for the same calibration (:func:`~dogzilla_gait.envs.model.load_model`).
+        lifted: without a ``model``, build one whose base is held in the air (the robot
+            on a stand, legs free).
 
     Attributes:
         model, data: the MuJoCo model and its state (hold :attr:`lock` to read ``data``).
@@ -105,13 +112,19 @@ class SimBody:
         max_step_wall_s: float = DEFAULT_MAX_STEP_WALL_S,
         fall_tilt_deg: float = DEFAULT_FALL_TILT_DEG,
         min_base_height_m: float = DEFAULT_MIN_BASE_HEIGHT_M,
+        calibration: Optional[Calibration] = None,
+        lifted: bool = False,
     ) -> None:
         if not (max_catchup_s > 0 and max_step_wall_s > 0):
             raise ValueError(
                 f"max_catchup_s and max_step_wall_s must be > 0, got {max_catchup_s!r}, "
                 f"{max_step_wall_s!r}"
             )
-        self.model = model if model is not None else model_lib.load_model()
+        self.calibration = calibration
+        self._geometry = calibration.geometry if calibration is not None else DEFAULT_GEOMETRY
+        if model is None:
+            model = model_lib.load_model(calibration=calibration, lifted=lifted)
+        self.model = model
         self.data = mujoco.MjData(self.model)
         self.ids = consts.lookup_ids(self.model)
         self.max_catchup_s = float(max_catchup_s)
@@ -162,14 +175,14 @@ class SimBody:
         """Move the feet to leg-frame targets (mm, (4, 3), LEGS order) by the IK."""
         with self.lock:
             self._advance(t_s)
-            q, reachable = joint_angles_all(
-                leg_frame_to_body(np.asarray(feet_mm, dtype=float).reshape(4, 3)),
-                return_mask=True,
+            feet = leg_frame_to_body(
+                np.asarray(feet_mm, dtype=float).reshape(4, 3), None, self._geometry
             )
-            servo = joint_to_servo(q)
+            q, reachable = joint_angles_all(feet, geometry=self._geometry, return_mask=True)
+            servo = joint_to_servo(q, self.calibration)
             keep = ~np.asarray(reachable)
             self._unreachable += int(keep.sum())
-            servo[keep] = joint_to_servo(self._ctrl_q())[keep]
+            servo[keep] = joint_to_servo(self._ctrl_q(), self.calibration)[keep]
             self._apply_servo(servo)
             self._counts["feet"] += 1
             self._mark_command()
@@ -186,7 +199,7 @@ class SimBody:
         """The simulated joint angles as servo angles (deg, (4, 3))."""
         with self.lock:
             self._advance(t_s)
-            return joint_to_servo(self.joint_angles_rad())
+            return joint_to_servo(self.joint_angles_rad(), self.calibration)
 
     def imu_deg(self, t_s: float) -> Tuple[float, float, float]:
         """Roll, pitch, yaw of the base (deg)."""
@@ -261,7 +274,7 @@ class SimBody:
 
     def _apply_servo(self, servo_deg: np.ndarray) -> None:
         servo = np.clip(servo_deg, MOTOR_LIMIT_DEG[:, 0], MOTOR_LIMIT_DEG[:, 1])
-        q = np.clip(servo_to_joint(servo), self._ctrl_low, self._ctrl_high)
+        q = np.clip(servo_to_joint(servo, self.calibration), self._ctrl_low, self._ctrl_high)
         self.data.ctrl[self.ids.actuators] = q.reshape(-1)
 
     def _mark_command(self) -> None:

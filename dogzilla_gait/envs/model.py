@@ -26,6 +26,8 @@ import numpy as np
 
 from dogzilla_gait.envs import constants as consts
 from dogzilla_gait.errors import ArtifactError, ConfigError
+from dogzilla_gait.policies import kinematics as kin_lib
+from dogzilla_gait.policies.calibration import STANCE_MM, Calibration
 
 ASSET_DIR = Path(__file__).resolve().parent / "assets" / "dogzilla"
 ROBOT_XML = ASSET_DIR / "dogzilla.xml"
@@ -53,18 +55,94 @@ def load_spec(xml_path: Optional[PathLike] = None) -> mujoco.MjSpec:
         raise ArtifactError(f"cannot parse {path}: {exc}", "fix the XML") from exc
 
 
-def load_model(xml_path: Optional[PathLike] = None) -> mujoco.MjModel:
+def load_model(
+    xml_path: Optional[PathLike] = None,
+    calibration: Optional[Calibration] = None,
+    lifted: bool = False,
+) -> mujoco.MjModel:
     """Compile the scene (robot on a floor) or another MJCF file into an MjModel.
+
+    Args:
+        xml_path: MJCF file, the scene by default.
+        calibration: a robot's measured geometry and servo zero; the model is rebuilt for
+            it by :func:`apply_calibration` (None or the defaults: the XML as it is).
+        lifted: hold the base in the air (:func:`lift`), legs free: the robot on a stand.
 
     Raises:
         ArtifactError: the file is missing or does not compile.
     """
     spec = load_spec(xml_path)
+    if calibration is not None and not calibration.kinematics.is_default():
+        apply_calibration(spec, calibration)
+    if lifted:
+        lift(spec)
     try:
         return spec.compile()
     except ValueError as exc:
         path = xml_path if xml_path is not None else SCENE_XML
         raise ArtifactError(f"cannot compile {path}: {exc}", "fix the XML") from exc
+
+
+def apply_calibration(spec: mujoco.MjSpec, calibration: Calibration) -> None:
+    """Rebuild the legs of ``spec`` in place for a calibration.
+
+    Segment lengths become body positions (thigh joint L1 out of the shoulder axis, calf
+    joint L2 below the thigh joint, foot site, foot sphere and visual capsules L3 below
+    the calf joint); joint ranges become MOTOR_LIMIT through the calibration's servo zero
+    (the actuators inherit them); the ``home`` keyframe is the stance (0, 0, 105) mm of
+    the leg frame solved by the inverse kinematics of this geometry.
+    """
+    kin = calibration.kinematics
+    g = kin.geometry
+    for leg in kin_lib.LEGS:
+        thigh = spec.body(consts.LEG_BODIES[consts.actuator_index(leg, "thigh")])
+        thigh.pos = [0.0, leg.side * g.l1_m, 0.0]
+        for geom in thigh.geoms:
+            if geom.type == mujoco.mjtGeom.mjGEOM_CAPSULE:
+                geom.fromto = [0.0, 0.0, 0.0, 0.0, 0.0, -g.l2_m]
+        calf = spec.body(consts.LEG_BODIES[consts.actuator_index(leg, "calf")])
+        calf.pos = [0.0, 0.0, -g.l2_m]
+        for geom in calf.geoms:
+            if geom.type == mujoco.mjtGeom.mjGEOM_CAPSULE:
+                geom.fromto = [0.0, 0.0, 0.0, 0.0, 0.0, -g.l3_m]
+            elif geom.type == mujoco.mjtGeom.mjGEOM_SPHERE:
+                geom.pos = [0.0, 0.0, -g.l3_m]
+        for site in calf.sites:
+            site.pos = [0.0, 0.0, -g.l3_m]
+    limits = kin.joint_limits_rad
+    for index, name in enumerate(consts.JOINT_NAMES):
+        spec.joint(name).range = limits[index % consts.JOINTS_PER_LEG]
+    stance = kin_lib.leg_frame_to_body(np.tile(STANCE_MM, (consts.NUM_LEGS, 1)), None, g)
+    q = kin_lib.joint_angles_all(stance, geometry=g).reshape(-1)
+    for key in spec.keys:
+        if key.name == consts.HOME_KEYFRAME:
+            qpos = np.array(key.qpos, dtype=float)
+            qpos[7:] = q
+            key.qpos = qpos
+            key.ctrl = q.copy()
+
+
+LIFT_HEIGHT_M = 0.3  # base frame above the floor on the stand: the feet never touch it
+
+
+def lift(spec: mujoco.MjSpec, height_m: float = LIFT_HEIGHT_M) -> None:
+    """Weld the base to the world at ``height_m`` (the robot on a stand, legs free).
+
+    The free joint stays (so the state layout, the IMU and the base position read the
+    same as on the floor); a weld equality holds the base where the ``home`` keyframe
+    puts it.
+    """
+    spec.body(consts.ROOT_BODY).pos = [0.0, 0.0, height_m]
+    for key in spec.keys:
+        qpos = np.array(key.qpos, dtype=float)
+        if qpos.size:
+            qpos[2] = height_m
+            key.qpos = qpos
+    weld = spec.add_equality(
+        type=mujoco.mjtEq.mjEQ_WELD, name1=consts.ROOT_BODY, objtype=mujoco.mjtObj.mjOBJ_BODY
+    )
+    # anchor (3), pose of the world in the base frame (pos 3, quat 4), torque scale.
+    weld.data = np.array([0.0, 0.0, 0.0, 0.0, 0.0, -height_m, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0])
 
 
 def load_fixed_base_model(

@@ -29,7 +29,7 @@ either way).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Tuple, Union
+from typing import Optional, Protocol, Tuple, Union
 
 import numpy as np
 
@@ -147,23 +147,51 @@ SERVO_SIGN = np.array([1.0, -1.0, -1.0])
 SERVO_OFFSET_DEG = np.array([0.0, 0.0, 90.0])
 
 
-def servo_to_joint(servo_deg: np.ndarray) -> np.ndarray:
-    """Vendor servo angles (deg, (..., 3) in joint order) to joint angles (rad)."""
-    return np.deg2rad(SERVO_OFFSET_DEG + SERVO_SIGN * np.asarray(servo_deg, dtype=float))
+class ServoMapping(Protocol):
+    """What a servo <-> joint conversion needs from a calibration (joint order arrays).
+
+    :class:`dogzilla_gait.policies.calibration.Calibration` and its ``Kinematics`` are
+    ones; None stands for the assumed mapping above.
+    """
+
+    @property
+    def servo_offset_deg(self) -> np.ndarray: ...
+
+    @property
+    def servo_sign(self) -> np.ndarray: ...
 
 
-def joint_to_servo(q: np.ndarray) -> np.ndarray:
+def _servo_zero(calibration: Optional[ServoMapping]) -> Tuple[np.ndarray, np.ndarray]:
+    if calibration is None:
+        return SERVO_OFFSET_DEG, SERVO_SIGN
+    return calibration.servo_offset_deg, calibration.servo_sign
+
+
+def servo_to_joint(servo_deg: np.ndarray, calibration: Optional[ServoMapping] = None) -> np.ndarray:
+    """Vendor servo angles (deg, (..., 3) in joint order) to joint angles (rad).
+
+    ``q = offset + sign * servo`` per joint kind, from ``calibration`` (default: the
+    assumed SERVO_OFFSET_DEG and SERVO_SIGN).
+    """
+    offset, sign = _servo_zero(calibration)
+    return np.deg2rad(offset + sign * np.asarray(servo_deg, dtype=float))
+
+
+def joint_to_servo(q: np.ndarray, calibration: Optional[ServoMapping] = None) -> np.ndarray:
     """Joint angles (rad, (..., 3)) to vendor servo angles (deg); inverse of servo_to_joint."""
-    return (np.rad2deg(np.asarray(q, dtype=float)) - SERVO_OFFSET_DEG) * SERVO_SIGN
+    offset, sign = _servo_zero(calibration)
+    return (np.rad2deg(np.asarray(q, dtype=float)) - offset) * sign
 
 
-def _joint_limits_rad() -> np.ndarray:
-    ends = servo_to_joint(MOTOR_LIMIT_DEG.T)  # (2, 3): both ends of every joint
+def joint_limits_rad(calibration: Optional[ServoMapping] = None) -> np.ndarray:
+    """Joint ranges (rad, rows shoulder/thigh/calf, columns low/high): MOTOR_LIMIT mapped
+    through the servo zero of ``calibration``."""
+    ends = servo_to_joint(MOTOR_LIMIT_DEG.T, calibration)  # (2, 3): both ends of every joint
     return np.sort(ends, axis=0).T
 
 
 # Joint ranges (rad), rows (shoulder, thigh, calf), columns (low, high).
-JOINT_LIMITS_RAD: np.ndarray = _joint_limits_rad()
+JOINT_LIMITS_RAD: np.ndarray = joint_limits_rad()
 JOINT_LIMITS_RAD.setflags(write=False)
 
 # Vendor LEG_LIMIT (library 2.0.7, the stricter y), leg frame, mm: rows x, y, z.
@@ -172,10 +200,14 @@ LEG_LIMIT_MM.setflags(write=False)
 DEFAULT_STANCE_Z_MM = 105.0
 
 
-def within_joint_limits(q: np.ndarray, tol_rad: float = 1e-9) -> np.ndarray:
-    """True where all three joint angles of ``q`` (..., 3) are inside JOINT_LIMITS_RAD."""
+def within_joint_limits(
+    q: np.ndarray, tol_rad: float = 1e-9, calibration: Optional[ServoMapping] = None
+) -> np.ndarray:
+    """True where all three joint angles of ``q`` (..., 3) are inside the joint ranges
+    (JOINT_LIMITS_RAD, or those of ``calibration``)."""
     q = np.asarray(q, dtype=float)
-    lo, hi = JOINT_LIMITS_RAD[:, 0], JOINT_LIMITS_RAD[:, 1]
+    limits = JOINT_LIMITS_RAD if calibration is None else joint_limits_rad(calibration)
+    lo, hi = limits[:, 0], limits[:, 1]
     return np.all((q >= lo - tol_rad) & (q <= hi + tol_rad), axis=-1)
 
 

@@ -1,0 +1,392 @@
+"""One robot's calibration as data: leg geometry and servo zero (pupper style).
+
+Every layer that turns servo angles into joint angles or foot positions takes a
+:class:`Calibration` (default: the values assumed in :mod:`~dogzilla_gait.policies.kinematics`):
+the kinematics, the MuJoCo model built for it, the emulator's firmware IK, deploy's stance
+and limit checks. A calibration measured on a robot (``dogzilla-gait calibrate
+--kinematics`` then ``dogzilla-gait fit``) changes all of them together.
+
+The file (JSON, schema version 1) has one section per kind of calibration::
+
+    {
+      "schema_version": 1,
+      "kinematics": {
+        "l1_mm": 31.6, "l2_mm": 60.0, "l3_mm": 75.0,
+        "shoulder": {"servo_offset_deg": 0.0, "servo_sign": 1},
+        "thigh": {"servo_offset_deg": 0.0, "servo_sign": -1},
+        "calf": {"servo_offset_deg": 90.0, "servo_sign": -1},
+        "fit": {...}
+      },
+      "servos": {...}
+    }
+
+``kinematics.fit`` (optional) is what the fit reports (residuals, spread, logs, date);
+``servos`` is the servo-dynamics section, kept as it is read (its own fit validates it),
+so that writing the kinematics section never drops it. Joint angle from servo angle, per
+joint kind: ``q_deg = servo_offset_deg + servo_sign * servo_deg``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Dict, List, Mapping, Optional, Tuple, Union
+
+import numpy as np
+
+from dogzilla_gait.atomic import atomic_path
+from dogzilla_gait.errors import ConfigError
+from dogzilla_gait.policies.kinematics import (
+    DEFAULT_STANCE_Z_MM,
+    JOINT_NAMES,
+    L1_M,
+    L2_M,
+    L3_M,
+    MOTOR_LIMIT_DEG,
+    SERVO_OFFSET_DEG,
+    SERVO_SIGN,
+    LegGeometry,
+    joint_angles,
+    joint_limits_rad,
+    joint_to_servo,
+    leg_frame_to_body,
+)
+
+SCHEMA_VERSION = 1
+SECTIONS = ("schema_version", "kinematics", "servos")
+MAX_LENGTH_MM = 500.0  # a segment longer than half a metre is a typo, not a DOGZILLA
+STANCE_MM = (0.0, 0.0, DEFAULT_STANCE_Z_MM)  # leg frame: 105 mm below the thigh joint
+
+PathLike = Union[str, Path]
+# What to tell a user whose robot does not match the assumed servo mapping.
+UNCALIBRATED_HINT = (
+    "if it is standing, its servo mapping or leg geometry may differ from the assumed one: "
+    "lift it onto a stand, run dogzilla-gait calibrate --kinematics --port PORT --out DIR, "
+    "then dogzilla-gait fit DIR --out calibration.json, and deploy with --calibration "
+    "calibration.json"
+)
+
+
+@dataclass(frozen=True)
+class ServoZero:
+    """How one joint kind's servo angle maps onto its joint angle.
+
+    Attributes:
+        servo_offset_deg: joint angle (deg) at servo angle zero.
+        servo_sign: +1 or -1, the joint's direction per servo degree.
+    """
+
+    servo_offset_deg: float
+    servo_sign: int
+
+
+@dataclass(frozen=True)
+class Kinematics:
+    """Segment lengths (mm) and the servo zero of each joint kind.
+
+    Defaults are the thesis' kinematic spec (table 9) and the mapping assumed in
+    :mod:`~dogzilla_gait.policies.kinematics`. The hip spacing (body length and width)
+    cannot be seen from one leg's servo angles and stays the spec's.
+    """
+
+    l1_mm: float = L1_M * 1000.0
+    l2_mm: float = L2_M * 1000.0
+    l3_mm: float = L3_M * 1000.0
+    shoulder: ServoZero = ServoZero(float(SERVO_OFFSET_DEG[0]), int(SERVO_SIGN[0]))
+    thigh: ServoZero = ServoZero(float(SERVO_OFFSET_DEG[1]), int(SERVO_SIGN[1]))
+    calf: ServoZero = ServoZero(float(SERVO_OFFSET_DEG[2]), int(SERVO_SIGN[2]))
+    fit: Optional[Dict[str, Any]] = field(default=None, compare=False, hash=False)
+
+    @property
+    def geometry(self) -> LegGeometry:
+        """The segment lengths as the kinematics' :class:`LegGeometry` (metres)."""
+        return LegGeometry(
+            l1_m=self.l1_mm / 1000.0, l2_m=self.l2_mm / 1000.0, l3_m=self.l3_mm / 1000.0
+        )
+
+    @property
+    def servo_offset_deg(self) -> np.ndarray:
+        """Offsets (3,) in joint order (shoulder, thigh, calf), deg."""
+        return np.array([z.servo_offset_deg for z in (self.shoulder, self.thigh, self.calf)])
+
+    @property
+    def servo_sign(self) -> np.ndarray:
+        """Signs (3,) in joint order, as floats."""
+        return np.array([float(z.servo_sign) for z in (self.shoulder, self.thigh, self.calf)])
+
+    @property
+    def joint_limits_rad(self) -> np.ndarray:
+        """Joint ranges (rad, rows shoulder/thigh/calf, columns low/high): MOTOR_LIMIT mapped."""
+        return joint_limits_rad(self)
+
+    def is_default(self) -> bool:
+        """True when every number equals the assumed defaults."""
+        return self == DEFAULT_KINEMATICS
+
+
+DEFAULT_KINEMATICS = Kinematics()
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Everything measured about one robot.
+
+    Attributes:
+        kinematics: leg geometry and servo zero.
+        servos: the servo-dynamics section as read (None when absent).
+        source: the file it was read from ("" for the defaults).
+    """
+
+    kinematics: Kinematics = DEFAULT_KINEMATICS
+    servos: Optional[Dict[str, Any]] = field(default=None, compare=False, hash=False)
+    source: str = field(default="", compare=False, hash=False)
+
+    @property
+    def geometry(self) -> LegGeometry:
+        """Shortcut for ``kinematics.geometry``."""
+        return self.kinematics.geometry
+
+    @property
+    def servo_offset_deg(self) -> np.ndarray:
+        """Shortcut for ``kinematics.servo_offset_deg`` (a kinematics.ServoMapping)."""
+        return self.kinematics.servo_offset_deg
+
+    @property
+    def servo_sign(self) -> np.ndarray:
+        """Shortcut for ``kinematics.servo_sign``."""
+        return self.kinematics.servo_sign
+
+    @property
+    def joint_limits_rad(self) -> np.ndarray:
+        """Shortcut for ``kinematics.joint_limits_rad``."""
+        return self.kinematics.joint_limits_rad
+
+    def to_dict(self) -> Dict[str, Any]:
+        """The file's JSON document."""
+        k = self.kinematics
+        section: Dict[str, Any] = {"l1_mm": k.l1_mm, "l2_mm": k.l2_mm, "l3_mm": k.l3_mm}
+        for name in JOINT_NAMES:
+            zero = getattr(k, name)
+            section[name] = {
+                "servo_offset_deg": zero.servo_offset_deg,
+                "servo_sign": zero.servo_sign,
+            }
+        if k.fit is not None:
+            section["fit"] = k.fit
+        doc: Dict[str, Any] = {"schema_version": SCHEMA_VERSION, "kinematics": section}
+        if self.servos is not None:
+            doc["servos"] = self.servos
+        return doc
+
+
+DEFAULT_CALIBRATION = Calibration()
+
+
+def kinematics_of(calibration: Optional[Calibration]) -> Kinematics:
+    """The kinematics of ``calibration``, the defaults for None."""
+    return DEFAULT_KINEMATICS if calibration is None else calibration.kinematics
+
+
+# ---------------------------------------------------------------------------------------
+# Validation
+# ---------------------------------------------------------------------------------------
+def _bad(where: str, key: str, problem: str, fix: str) -> ConfigError:
+    return ConfigError(f"{where}: {key} {problem}", fix)
+
+
+def _number(value: Any, where: str, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise _bad(where, key, f"= {value!r} is not a number", f"write {key} as a number")
+    if not math.isfinite(float(value)):
+        raise _bad(where, key, f"= {value!r} is not finite", f"write a finite {key}")
+    return float(value)
+
+
+def _keys(data: Any, allowed: Tuple[str, ...], where: str, prefix: str) -> Mapping[str, Any]:
+    if not isinstance(data, Mapping):
+        raise _bad(where, prefix or "the document", "is not an object", "write a JSON object")
+    unknown = sorted(set(data) - set(allowed))
+    if unknown:
+        key = f"{prefix}.{unknown[0]}" if prefix else unknown[0]
+        raise _bad(where, key, "is not a known key", f"use only {', '.join(allowed)}")
+    return data
+
+
+def _servo_zero(data: Any, where: str, key: str) -> ServoZero:
+    fields_ = _keys(data, ("servo_offset_deg", "servo_sign"), where, key)
+    for name in ("servo_offset_deg", "servo_sign"):
+        if name not in fields_:
+            raise _bad(where, f"{key}.{name}", "is missing", f"give {key}.{name}")
+    offset = _number(fields_["servo_offset_deg"], where, f"{key}.servo_offset_deg")
+    if abs(offset) > 180.0:
+        raise _bad(
+            where, f"{key}.servo_offset_deg", f"= {offset} is not in [-180, 180]", "use degrees"
+        )
+    sign = fields_["servo_sign"]
+    if isinstance(sign, bool) or sign not in (1, -1):
+        raise _bad(where, f"{key}.servo_sign", f"= {sign!r} is not +1 or -1", "write 1 or -1")
+    return ServoZero(offset, int(sign))
+
+
+def kinematics_from_dict(data: Any, where: str = "calibration") -> Kinematics:
+    """Build and check a ``kinematics`` section (missing keys take the defaults).
+
+    Raises:
+        ConfigError: an unknown key, a value that is not a number, a length that is not
+            positive, a sign that is not ±1; the message names the key and ``where``.
+    """
+    allowed = ("l1_mm", "l2_mm", "l3_mm") + JOINT_NAMES + ("fit",)
+    section = _keys(data, allowed, where, "kinematics")
+    values: Dict[str, Any] = {}
+    for name in ("l1_mm", "l2_mm", "l3_mm"):
+        if name in section:
+            length = _number(section[name], where, f"kinematics.{name}")
+            if not 0.0 < length <= MAX_LENGTH_MM:
+                raise _bad(
+                    where,
+                    f"kinematics.{name}",
+                    f"= {length} mm is not a length in (0, 500]",
+                    "give the segment length in millimetres",
+                )
+            values[name] = length
+    for name in JOINT_NAMES:
+        if name in section:
+            values[name] = _servo_zero(section[name], where, f"kinematics.{name}")
+    fit = section.get("fit")
+    if fit is not None and not isinstance(fit, Mapping):
+        raise _bad(where, "kinematics.fit", "is not an object", "write the fit report as an object")
+    values["fit"] = dict(fit) if fit is not None else None
+    return Kinematics(**values)
+
+
+def stance_problem(
+    kin: Kinematics, stance_mm: Tuple[float, float, float] = STANCE_MM
+) -> Optional[str]:
+    """Why legs of this geometry and servo zero cannot stand at ``stance_mm``, or None.
+
+    The stance (leg frame) must be within the legs' reach and its joint angles inside the
+    joint ranges that MOTOR_LIMIT allows through this servo zero.
+    """
+    g = kin.geometry
+    p = leg_frame_to_body(np.asarray(stance_mm, dtype=float), "FL", g)
+    q, reachable = joint_angles(p, "FL", geometry=g, return_mask=True)
+    x, y, z = stance_mm
+    if not bool(reachable):
+        reach = kin.l2_mm + kin.l3_mm
+        low = abs(kin.l2_mm - kin.l3_mm)
+        return (
+            f"the stance ({x:g}, {y:g}, {z:g}) mm is out of reach of thigh {kin.l2_mm:g} mm + "
+            f"calf {kin.l3_mm:g} mm (reach {low:g}-{reach:g} mm from the thigh joint)"
+        )
+    servo = joint_to_servo(q, kin)
+    lo, hi = MOTOR_LIMIT_DEG[:, 0], MOTOR_LIMIT_DEG[:, 1]
+    for j, name in enumerate(JOINT_NAMES):
+        if not lo[j] - 1e-9 <= servo[j] <= hi[j] + 1e-9:
+            return (
+                f"the stance ({x:g}, {y:g}, {z:g}) mm needs the {name} servo at "
+                f"{servo[j]:.1f} deg, outside MOTOR_LIMIT [{lo[j]:g}, {hi[j]:g}]"
+            )
+    return None
+
+
+def check_stance(kin: Kinematics, where: str = "calibration") -> None:
+    """Raise ConfigError when :func:`stance_problem` finds one."""
+    problem = stance_problem(kin)
+    if problem is not None:
+        raise ConfigError(
+            f"{where}: {problem}",
+            "check the lengths and servo zero (or calibrate again with the robot lifted)",
+        )
+
+
+# ---------------------------------------------------------------------------------------
+# Files
+# ---------------------------------------------------------------------------------------
+def calibration_from_dict(doc: Any, where: str = "calibration") -> Calibration:
+    """Build and check a whole calibration document (stance included).
+
+    Raises:
+        ConfigError: wrong schema version, unknown key, bad value, or a geometry that
+            cannot reach the stance.
+    """
+    data = _keys(doc, SECTIONS, where, "")
+    version = data.get("schema_version")
+    if version != SCHEMA_VERSION:
+        raise _bad(
+            where,
+            "schema_version",
+            f"= {version!r} is not {SCHEMA_VERSION}",
+            "write a calibration with this version of dogzilla-gait (dogzilla-gait fit)",
+        )
+    kin = kinematics_from_dict(data.get("kinematics", {}), where)
+    check_stance(kin, where)
+    servos = data.get("servos")
+    if servos is not None and not isinstance(servos, Mapping):
+        raise _bad(where, "servos", "is not an object", "write the servo section as an object")
+    return Calibration(kin, dict(servos) if servos is not None else None, where)
+
+
+def read_calibration_doc(path: PathLike) -> Dict[str, Any]:
+    """The raw JSON document of a calibration file.
+
+    Raises:
+        ConfigError: the file is missing or not JSON.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(
+            f"cannot read calibration {p}: {exc.strerror}", "give an existing file"
+        ) from None
+    try:
+        doc = json.loads(text)
+    except ValueError as exc:
+        raise ConfigError(
+            f"{p} is not JSON ({exc})", "give a file written by dogzilla-gait fit"
+        ) from None
+    if not isinstance(doc, dict):
+        raise ConfigError(f"{p}: the document is not an object", "give a calibration file")
+    return doc
+
+
+def load_calibration(path: PathLike) -> Calibration:
+    """Read and check a calibration file (see the module docstring for its schema)."""
+    return calibration_from_dict(read_calibration_doc(path), str(path))
+
+
+def save_calibration(path: PathLike, calibration: Calibration) -> Path:
+    """Write the calibration atomically (replacing the file as a whole)."""
+    p = Path(path)
+    with atomic_path(p) as tmp:
+        with open(tmp, "w", encoding="utf-8") as handle:
+            json.dump(calibration.to_dict(), handle, indent=2)
+            handle.write("\n")
+    return p
+
+
+def merge_kinematics(path: PathLike, kin: Kinematics) -> Calibration:
+    """Write ``kin`` as the kinematics section of ``path``, keeping its other sections.
+
+    A missing file is created. The merged document is checked before it is written.
+    """
+    p = Path(path)
+    doc: Dict[str, Any] = {"schema_version": SCHEMA_VERSION}
+    if p.exists():
+        doc = read_calibration_doc(p)
+        calibration_from_dict(doc, str(p))  # refuse to merge into a broken file
+    doc["kinematics"] = Calibration(kin).to_dict()["kinematics"]
+    merged = calibration_from_dict(doc, str(p))
+    save_calibration(p, merged)
+    return merged
+
+
+def describe(kin: Kinematics) -> List[str]:
+    """Lines for the user: lengths and the servo zero of each joint kind."""
+    lines = [f"L1 {kin.l1_mm:.2f} mm, L2 {kin.l2_mm:.2f} mm, L3 {kin.l3_mm:.2f} mm"]
+    for name in JOINT_NAMES:
+        zero = getattr(kin, name)
+        lines.append(f"{name}: offset {zero.servo_offset_deg:+.2f} deg, sign {zero.servo_sign:+d}")
+    return lines
