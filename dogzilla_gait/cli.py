@@ -30,6 +30,8 @@ COMMANDS: Dict[str, Tuple[str, str]] = {
     "export": ("dogzilla_gait.envs.export", "export a run's deployable gait file"),
     "deploy": ("dogzilla_gait.deploy.commands", "replay a gait on the robot"),
     "emulate": ("dogzilla_gait.deploy.commands", "run a virtual DOGZILLA on a pty"),
+    "calibrate": ("dogzilla_gait.deploy.calibrate", "log a lifted robot's foot/servo pairs"),
+    "fit": ("dogzilla_gait.identify.commands", "fit a calibration file to calibrate logs"),
 }
 
 # bench target -> (module, help); the module defines configure_bench_<t> and run_bench_<t>.
