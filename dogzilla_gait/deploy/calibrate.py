@@ -20,8 +20,9 @@ The session, robot side (Python 3.8, numpy + pyserial, the deploy driver):
 The log (JSON lines, :data:`LOG_SCHEMA_VERSION`): a ``header`` record (firmware, battery,
 the plan, the limits), one ``pose`` record per pose (the foot command as asked and as the
 wire carries it, the read-back in degrees and raw bytes, monotonic send and receive
-times, whether it settled), and an ``end`` record. It is written to a ``.part`` file and
-renamed when the session completes, so a log that exists is a whole one.
+times, whether it settled, the IMU's roll, pitch, yaw), and an ``end`` record. It is
+written to a ``.part`` file and renamed when the session completes, so a log that exists
+is a whole one.
 """
 
 from __future__ import annotations
@@ -292,6 +293,8 @@ def run_kinematics(
             "sent_t_s": sent,
         }
         record.update(_settle(dog, plan, clock))
+        # A lifted body stays level whatever the legs do; one standing on them tilts.
+        record["imu_deg"] = [round(float(v), 4) for v in dog.read_imu()]
         log.write(json.dumps(record) + "\n")
         if on_pose is not None:
             on_pose(index, record)

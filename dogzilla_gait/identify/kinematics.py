@@ -13,8 +13,8 @@ problem (``scipy.optimize.least_squares``) in L1, L2, L3 and the three offsets w
 residual ``(predicted - read back) / step`` (so every joint weighs by its resolution), and
 keeps the combination with the lowest cost. The spread of each parameter is the standard
 deviation from the Jacobian at the optimum, ``sqrt(diag((JᵀJ)⁻¹) · σ²)``. Read-backs at the
-ends of a servo's byte range (0 or 255) are left out: the firmware clipped them to
-MOTOR_LIMIT, so they do not carry the IK's angle.
+ends of a servo's range (within :data:`LIMIT_MARGIN_DEG` of MOTOR_LIMIT) are left out:
+the firmware may have clipped them, so they do not carry the IK's angle.
 """
 
 from __future__ import annotations
@@ -41,6 +41,7 @@ from dogzilla_gait.policies.calibration import (
 from dogzilla_gait.policies.kinematics import (
     JOINT_NAMES,
     LEG_NAMES,
+    MOTOR_LIMIT_DEG,
     joint_angles_all,
     joint_to_servo,
     leg_frame_to_body,
@@ -59,9 +60,13 @@ SERVO_STEP_DEG = np.array([scale.step for scale in P.MOTOR_SCALES])  # joint ord
 QUANTISATION_SD_STEPS = 1.0 / np.sqrt(12.0)  # uniform error within one byte step
 MIN_MOVE_BYTES = 4  # a joint whose read-back spans fewer bytes than this did not move
 MIN_POSES = 8  # more than the 6 continuous parameters, with room for the residual
-DEFAULT_MAX_RMS_STEPS = 1.5  # worse than this: the servos did not follow the firmware IK
+DEFAULT_MAX_RMS_STEPS = 1.0  # worse than this: the servos did not follow the firmware IK
+MAX_TILT_RANGE_DEG = 5.0  # a lifted body stays level; one standing on its legs tilts
 SIGN_COST_RATIO = 4.0  # the best sign combination must beat the next by this factor
 LENGTH_BOUNDS_MM = (5.0, 300.0)
+# A read-back this close to a MOTOR_LIMIT end may be a servo the firmware clipped (its
+# target beyond the end) that stopped just short of it: it does not carry the IK's angle.
+LIMIT_MARGIN_DEG = 1.5
 
 
 @dataclass(frozen=True)
@@ -72,6 +77,7 @@ class KinematicPairs:
         feet_mm: ``(N, 4, 3)`` foot commands as the wire carried them (leg frame, mm).
         servo_bytes: ``(N, 4, 3)`` read-back bytes (joint order; 0-255).
         settled: ``(N,)`` whether the read-back had settled.
+        imu_deg: ``(N, 3)`` roll, pitch, yaw at each pose (NaN where not logged).
         sources: the log files.
         firmware: firmware versions seen.
     """
@@ -79,6 +85,7 @@ class KinematicPairs:
     feet_mm: np.ndarray
     servo_bytes: np.ndarray
     settled: np.ndarray
+    imu_deg: np.ndarray
     sources: Tuple[str, ...] = ()
     firmware: Tuple[str, ...] = ()
 
@@ -114,7 +121,8 @@ def simulate_pairs(truth: Kinematics, feet_mm: np.ndarray) -> KinematicPairs:
     feet = np.stack([P.decode_leg_positions(P.encode_leg_positions(f)) for f in feet_mm])
     servo = np.stack([P.encode_motor_angles(s) for s in predict_servo_deg(truth, feet)])
     angles = np.stack([P.decode_motor_angles(bytes(b)) for b in servo])
-    return KinematicPairs(feet, servo_bytes_from_deg(angles), np.ones(len(feet), dtype=bool))
+    level = np.zeros((len(feet), 3))
+    return KinematicPairs(feet, servo_bytes_from_deg(angles), np.ones(len(feet), dtype=bool), level)
 
 
 # ---------------------------------------------------------------------------------------
@@ -149,6 +157,7 @@ def load_kinematic_logs(paths: Sequence[PathLike]) -> KinematicPairs:
     feet: List[Any] = []
     servo: List[Any] = []
     settled: List[bool] = []
+    imu: List[Any] = []
     sources: List[str] = []
     firmware: List[str] = []
     for path in paths:
@@ -193,6 +202,7 @@ def load_kinematic_logs(paths: Sequence[PathLike]) -> KinematicPairs:
                 feet.append(f)
                 servo.append(servo_bytes_from_deg(angles))
                 settled.append(bool(record.get("settled", False)))
+                imu.append(record.get("imu_deg") or [np.nan] * 3)
             elif kind == "end":
                 ended = True
         if not ended:
@@ -200,7 +210,12 @@ def load_kinematic_logs(paths: Sequence[PathLike]) -> KinematicPairs:
     if not feet:
         raise ArtifactError("the logs hold no poses", "run dogzilla-gait calibrate --kinematics")
     return KinematicPairs(
-        np.array(feet), np.array(servo), np.array(settled), tuple(sources), tuple(firmware)
+        np.array(feet),
+        np.array(servo),
+        np.array(settled),
+        np.array(imu, dtype=float),
+        tuple(sources),
+        tuple(firmware),
     )
 
 
@@ -256,13 +271,14 @@ def _kinematics(theta: np.ndarray, signs: Sequence[int]) -> Kinematics:
 
 def _usable(pairs: KinematicPairs) -> Tuple[np.ndarray, Dict[str, int]]:
     """Mask ``(N, 4, 3)`` of read-backs to fit, and the counts of those left out."""
-    b = pairs.servo_bytes
-    clipped = (b <= 0) | (b >= 255)
-    unsettled = np.broadcast_to(~pairs.settled[:, None, None], b.shape)
-    use = ~clipped & ~unsettled
+    angles = pairs.servo_deg
+    lo, hi = MOTOR_LIMIT_DEG[:, 0], MOTOR_LIMIT_DEG[:, 1]
+    at_limit = (angles <= lo + LIMIT_MARGIN_DEG) | (angles >= hi - LIMIT_MARGIN_DEG)
+    unsettled = np.broadcast_to(~pairs.settled[:, None, None], angles.shape)
+    use = ~at_limit & ~unsettled
     return use, {
-        "clipped_at_motor_limit": int(clipped.sum()),
-        "not_settled": int((unsettled & ~clipped).sum()),
+        "at_motor_limit": int(at_limit.sum()),
+        "not_settled": int((unsettled & ~at_limit).sum()),
     }
 
 
@@ -284,6 +300,15 @@ def check_moved(pairs: KinematicPairs) -> None:
         raise ArtifactError(
             f"these joints did not move over {len(pairs.feet_mm)} poses: {', '.join(still)}",
             "check those servos and that nothing holds the legs, then calibrate again",
+        )
+    attitude = pairs.imu_deg[:, :2]
+    logged = np.all(np.isfinite(attitude), axis=1)
+    tilt = np.ptp(attitude[logged], axis=0) if logged.any() else np.zeros(2)
+    if np.any(tilt > MAX_TILT_RANGE_DEG):
+        raise ArtifactError(
+            f"the body tilted while the legs moved (roll range {tilt[0]:.1f} deg, pitch range "
+            f"{tilt[1]:.1f} deg): the robot stood on its legs instead of hanging from a stand",
+            "lift the robot onto a stand with its legs free, and calibrate again",
         )
     distinct = len(np.unique(np.round(pairs.feet_mm.reshape(len(pairs.feet_mm), -1), 3), axis=0))
     if distinct < MIN_POSES:
