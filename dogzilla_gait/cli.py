@@ -39,6 +39,7 @@ BENCHES: Dict[str, Tuple[str, str]] = {
     "ik": ("dogzilla_gait.policies.commands", "vectorised IK against least squares"),
     "env": ("dogzilla_gait.envs.commands", "env physics steps/s against raw mj_step"),
     "optimizers": ("dogzilla_gait.train.commands", "PPO, CMA-ES, random, baseline"),
+    "kinematics": ("dogzilla_gait.identify.commands", "kinematic calibration: hidden truths found"),
 }
 
 

@@ -69,6 +69,24 @@ LENGTH_BOUNDS_MM = (5.0, 300.0)
 LIMIT_MARGIN_DEG = 1.5
 
 
+def _truth(
+    l1: float, l2: float, l3: float, offsets: Sequence[float], signs: Sequence[int]
+) -> Kinematics:
+    s, t, c = (ServoZero(float(o), int(g)) for o, g in zip(offsets, signs))
+    return Kinematics(l1, l2, l3, s, t, c)
+
+
+# Hidden robots of ``dogzilla-gait bench kinematics``: the vendor CAD's lengths, zeros a few
+# degrees off, and servos mounted the other way.
+BENCH_TRUTHS: Tuple[Tuple[str, Kinematics], ...] = (
+    ("assumed", DEFAULT_KINEMATICS),
+    ("calf80", _truth(31.6, 60.0, 80.0, (0.0, 6.0, 90.0), (1, -1, -1))),
+    ("mixed", _truth(33.0, 58.0, 80.0, (-2.0, 6.0, 95.0), (1, -1, -1))),
+    ("cad", _truth(49.3, 60.0, 84.6, (0.0, 0.0, 90.0), (1, -1, -1))),
+    ("flipped", _truth(31.6, 60.0, 75.0, (1.5, -30.0, 90.0), (-1, 1, 1))),
+)
+
+
 @dataclass(frozen=True)
 class KinematicPairs:
     """The pairs of one or more calibration logs.
