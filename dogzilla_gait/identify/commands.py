@@ -10,8 +10,6 @@ from __future__ import annotations
 import argparse
 from typing import Any, List, Tuple
 
-from dogzilla_gait.identify.kinematics import DEFAULT_MAX_RMS_STEPS
-
 
 def configure_fit(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``fit``."""
@@ -22,14 +20,15 @@ def configure_fit(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--max-rms-steps",
         type=float,
-        default=DEFAULT_MAX_RMS_STEPS,
-        help="refuse a fit whose residual RMS exceeds this many read-back byte steps",
+        help="refuse a fit whose residual RMS exceeds this many read-back byte steps"
+        " (default 1.0; the byte rounding alone gives 0.29)",
     )
 
 
 def run_fit(args: argparse.Namespace) -> int:
     """Fit, print the table, merge the section into ``--out``."""
     from dogzilla_gait.identify.kinematics import (
+        DEFAULT_MAX_RMS_STEPS,
         fit_kinematics,
         fit_table,
         load_kinematic_logs,
@@ -38,7 +37,8 @@ def run_fit(args: argparse.Namespace) -> int:
     from dogzilla_gait.policies.calibration import merge_kinematics
 
     pairs = load_kinematic_logs(args.logs)
-    fit = fit_kinematics(pairs, max_rms_steps=args.max_rms_steps)
+    limit = DEFAULT_MAX_RMS_STEPS if args.max_rms_steps is None else args.max_rms_steps
+    fit = fit_kinematics(pairs, max_rms_steps=limit)
     kin = with_report(fit, pairs.sources, pairs.firmware)
     for line in fit_table(fit):
         print(line)

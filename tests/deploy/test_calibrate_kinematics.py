@@ -19,8 +19,9 @@ from test_deploy_cli import blocked_env, run_cli, start_emulator, stop_process  
 
 from dogzilla_gait.deploy import protocol as P
 from dogzilla_gait.deploy.calibrate import plan_kinematics
-from dogzilla_gait.deploy.driver import leg_limit_violations
+from dogzilla_gait.deploy.driver import Dogzilla, leg_limit_violations
 from dogzilla_gait.deploy.emulator import KinematicBody, PtyEmulator, VirtualDogzilla, make_body
+from dogzilla_gait.policies import kinematics as kin
 from dogzilla_gait.policies.calibration import load_calibration
 
 # A robot whose stance, read through the assumed mapping, is 30 mm off: deploy refuses it.
@@ -187,3 +188,27 @@ def test_fit_of_a_log_where_nothing_moved_writes_nothing(tmp_path):
     fit = run_cli("fit", str(tmp_path / "run"), "--out", str(tmp_path / "cal.json"))
     assert fit.returncode == 2 and "no leg moved" in fit.stderr and "Traceback" not in fit.stderr
     assert not (tmp_path / "cal.json").exists()
+
+
+def test_emulate_sim_lifted_is_the_hidden_robot_on_a_stand(truth_file):
+    feet = np.tile([10.0, 5.0, 100.0], (4, 1))
+    proc, port = start_emulator("--sim", "--lifted", "--calibration", str(truth_file))
+    try:
+        with Dogzilla(port, handle_signals=False) as dog:
+            dog.write_leg_positions(feet)
+            time.sleep(1.0)
+            servo = dog.read_motor_angles()
+            imu = dog.read_imu()
+    finally:
+        code, _, err = stop_process(proc)
+    assert code == 0, err
+    # The hidden robot's own IK of that foot, not the assumed robot's (3+ degrees apart).
+    truth = load_calibration(truth_file)
+    g = truth.geometry
+    hidden = kin.joint_to_servo(
+        kin.joint_angles_all(kin.leg_frame_to_body(feet, None, g), geometry=g), truth
+    )
+    assumed = kin.joint_to_servo(kin.joint_angles_all(kin.leg_frame_to_body(feet)))
+    np.testing.assert_allclose(servo, hidden, atol=1.0)
+    assert np.abs(servo - assumed).max() > 3.0
+    assert abs(imu.roll_deg) < 1.0 and abs(imu.pitch_deg) < 1.0  # held level in the air
