@@ -143,6 +143,8 @@ MOTOR_LIMIT_DEG = np.array([[-31.0, 31.0], [-66.0, 93.0], [-73.0, 57.0]])
 #   shoulder: θ1 = s1        thigh: θ2 = -s2        calf: θ3 = 90° - s3
 # Check: the vendor reset pose (calf 14°, thigh 48°) gives the foot 106 mm below the thigh
 # joint and 9 mm behind it, the vendor's default stance height (≈105 mm).
+# A measured robot's geometry and servo zero: dogzilla_gait.policies.calibration, passed as
+# ``calibration`` to the conversions below (its ``geometry`` to FK and IK).
 SERVO_SIGN = np.array([1.0, -1.0, -1.0])
 SERVO_OFFSET_DEG = np.array([0.0, 0.0, 90.0])
 

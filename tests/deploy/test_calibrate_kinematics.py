@@ -92,6 +92,24 @@ def test_the_emulated_robot_applies_its_own_firmware_ik(truth_file):
     np.testing.assert_allclose(body.motor_angles_deg(0.0)[0], [2.0, 6.0, 57.0], atol=1e-3)
 
 
+def test_stance_check_reads_the_feet_through_the_calibration(truth_file):
+    from dogzilla_gait.deploy.emulator import stand_servo_deg
+    from dogzilla_gait.deploy.replay import measured_stance
+    from dogzilla_gait.errors import SafetyError
+
+    truth = load_calibration(truth_file)
+    servo = np.tile(stand_servo_deg(truth), (4, 1))  # what the hidden robot reports standing
+    feet = measured_stance(servo, calibration=truth)
+    # The vendor reset pose's feet on the assumed robot: 9.4 mm behind, 106.4 mm below.
+    np.testing.assert_allclose(feet, np.tile([-9.38, 0.0, 106.37], (4, 1)), atol=0.01)
+    with pytest.raises(SafetyError, match="30 mm from the stance") as err:
+        measured_stance(servo)
+    assert "calibrate --kinematics" in err.value.fix
+    with pytest.raises(SafetyError) as err:  # a robot truly not standing, calibration given
+        measured_stance(np.tile([0.0, 0.0, 0.0], (4, 1)), calibration=truth)
+    assert "calibrate" not in err.value.fix
+
+
 def test_ctrl_c_stops_and_stands_and_leaves_no_log(tmp_path):
     with PtyEmulator(VirtualDogzilla()) as emu:
         proc = subprocess.Popen(
