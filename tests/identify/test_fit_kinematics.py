@@ -185,3 +185,13 @@ def test_fitting_standing_pairs_from_the_simulated_robot_is_refused_and_lifted_o
     np.testing.assert_array_equal(k.servo_sign, h.servo_sign)
     with pytest.raises(ArtifactError, match="stood on its legs|do not follow the foot commands"):
         fit_kinematics(session(lifted=False))
+
+
+def test_bench_kinematics_prints_every_truth_found(capsys):
+    from dogzilla_gait import cli
+
+    assert cli.main(["bench", "kinematics", "--grid", "3", "2", "3"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("| + - - |") >= 4 and "WRONG" not in out
+    worst = out.strip().splitlines()[-1].split()  # "worst error: X mm, Y deg"
+    assert float(worst[2]) < TOL_MM and float(worst[4]) < TOL_DEG
