@@ -22,12 +22,12 @@ from dogzilla_gait.errors import DogzillaError
 # name -> (module, help). The module defines configure_<name> and run_<name>.
 COMMANDS: Dict[str, Tuple[str, str]] = {
     "analyze": ("dogzilla_gait.policies.commands", "reproduce the thesis' design figures"),
-    "evaluate": ("dogzilla_gait.envs.commands", "evaluate a gait file or a trained run"),
+    "evaluate": ("dogzilla_gait.evaluation.commands", "evaluate a gait file or a trained run"),
     "train": ("dogzilla_gait.train.commands", "train a PPO agent"),
     "search": ("dogzilla_gait.train.commands", "direct parameter search (Optuna)"),
     "tune": ("dogzilla_gait.train.scale_commands", "tune PPO hyperparameters (Optuna)"),
     "study": ("dogzilla_gait.train.scale_commands", "inspect a shared Optuna study"),
-    "export": ("dogzilla_gait.envs.export", "export a run's deployable gait file"),
+    "export": ("dogzilla_gait.evaluation.export", "export a run's deployable gait file"),
     "deploy": ("dogzilla_gait.deploy.commands", "replay a gait on the robot"),
     "emulate": ("dogzilla_gait.deploy.commands", "run a virtual DOGZILLA on a pty"),
 }
@@ -35,7 +35,7 @@ COMMANDS: Dict[str, Tuple[str, str]] = {
 # bench target -> (module, help); the module defines configure_bench_<t> and run_bench_<t>.
 BENCHES: Dict[str, Tuple[str, str]] = {
     "ik": ("dogzilla_gait.policies.commands", "vectorised IK against least squares"),
-    "env": ("dogzilla_gait.envs.commands", "env physics steps/s against raw mj_step"),
+    "env": ("dogzilla_gait.evaluation.commands", "env physics steps/s against raw mj_step"),
     "optimizers": ("dogzilla_gait.train.commands", "PPO, CMA-ES, random, baseline"),
 }
 

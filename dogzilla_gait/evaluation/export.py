@@ -91,7 +91,7 @@ def _summary_lines(doc: Dict[str, Any]) -> str:
 
 def run_export(args: argparse.Namespace) -> int:
     """Write the deployable gait file of a run (the schema of ``configs/gaits/*.json``)."""
-    from dogzilla_gait.envs.commands import load_trained_run
+    from dogzilla_gait.evaluation.commands import load_trained_run
     from dogzilla_gait.policies.gait_file import gait_file_from_dict, write_json_atomic
 
     out = Path(args.out)

@@ -81,7 +81,7 @@ def _video_size(text: str) -> Tuple[int, int]:
 def _gait_subject(path: str, speeds: Optional[List[float]]):
     """A gait file as something to evaluate, and its default target speeds."""
     from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
-    from dogzilla_gait.envs.report import Subject
+    from dogzilla_gait.evaluation.report import Subject
     from dogzilla_gait.policies.gait_file import load_gait_file, model_hash
 
     gait = load_gait_file(path)
@@ -152,7 +152,7 @@ def run_speeds(run: Any) -> List[float]:
 
 def _policy_subject(run_dir: Path, speeds: Optional[List[float]]):
     """A trained run's policy as something to evaluate, and its default target speeds."""
-    from dogzilla_gait.envs.report import Subject
+    from dogzilla_gait.evaluation.report import Subject
 
     run = load_trained_run(run_dir)
     probe = run.make_env()
@@ -190,7 +190,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     """Evaluate a gait file or a run's policy; print a table, write JSON, video, report."""
     import shutil
 
-    from dogzilla_gait.envs import report as rep
+    from dogzilla_gait.evaluation import report as rep
 
     if args.run_dir and args.gait:
         raise ConfigError(

@@ -3,7 +3,7 @@
 :func:`evaluate` runs a :class:`Subject` (a gait file, or a trained policy that chooses the
 parameters every cycle) through :func:`~dogzilla_gait.envs.evaluate.evaluate_params` at
 one or several target speeds, optionally also in randomised worlds, and traces the first
-episode of each (speed, world) with :class:`~dogzilla_gait.envs.trace.TraceRecorder`.
+episode of each (speed, world) with :class:`~dogzilla_gait.evaluation.trace.TraceRecorder`.
 :func:`write_outputs` turns the result into the files the user asked for, each written
 atomically: nothing half-written stays behind when something fails.
 """
@@ -22,13 +22,13 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 import numpy as np
 
 from dogzilla_gait.atomic import atomic_path
-from dogzilla_gait.envs import plots
 from dogzilla_gait.envs.evaluate import Chooser, evaluate_params
 from dogzilla_gait.envs.gait_env import check_target_speed
 from dogzilla_gait.envs.model import SimOptions
-from dogzilla_gait.envs.trace import EpisodeTrace, TraceRecorder
-from dogzilla_gait.envs.video import VideoWriter, overlay
 from dogzilla_gait.errors import ArtifactError, ConfigError
+from dogzilla_gait.evaluation import plots
+from dogzilla_gait.evaluation.trace import EpisodeTrace, TraceRecorder
+from dogzilla_gait.evaluation.video import VideoWriter, overlay
 from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams
 
 PathLike = Union[str, Path]

@@ -1,6 +1,6 @@
 """The report's figures: feet against the step function, gait diagram, speed and margin, parameters.
 
-Each function takes :class:`~dogzilla_gait.envs.trace.EpisodeTrace` objects, writes one PNG
+Each function takes :class:`~dogzilla_gait.evaluation.trace.EpisodeTrace` objects, writes one PNG
 and returns its path. Figures are drawn with matplotlib's Agg canvas directly (no pyplot
 state, no display).
 """
@@ -13,7 +13,7 @@ from typing import List, Sequence, Tuple, Union
 import numpy as np
 
 from dogzilla_gait.atomic import atomic_path
-from dogzilla_gait.envs.trace import EpisodeTrace
+from dogzilla_gait.evaluation.trace import EpisodeTrace
 from dogzilla_gait.policies.gait import PARAM_RANGES
 from dogzilla_gait.policies.kinematics import LEG_NAMES
 

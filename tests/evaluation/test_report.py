@@ -20,15 +20,15 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from dogzilla_gait.envs import report as rep  # noqa: E402
 from dogzilla_gait.envs.evaluate import METRIC_KEYS  # noqa: E402
-from dogzilla_gait.envs.trace import (  # noqa: E402
+from dogzilla_gait.evaluation import report as rep  # noqa: E402
+from dogzilla_gait.evaluation.trace import (  # noqa: E402
     feet_in_leg_frame,
     planned_leg_targets,
     quat_to_matrix,
     trailing_mean,
 )
-from dogzilla_gait.envs.video import VideoWriter, overlay, read_video  # noqa: E402
+from dogzilla_gait.evaluation.video import VideoWriter, overlay, read_video  # noqa: E402
 from dogzilla_gait.policies.gait import GaitParams  # noqa: E402
 from dogzilla_gait.policies.gait_file import GaitFile, save_gait_file  # noqa: E402
 from dogzilla_gait.policies.kinematics import body_to_leg_frame, foot_positions  # noqa: E402
