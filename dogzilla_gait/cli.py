@@ -21,7 +21,7 @@ from dogzilla_gait.errors import DogzillaError
 
 # name -> (module, help). The module defines configure_<name> and run_<name>.
 COMMANDS: Dict[str, Tuple[str, str]] = {
-    "analyze": ("dogzilla_gait.policies.commands", "reproduce the thesis' design figures"),
+    "analyze": ("dogzilla_gait.evaluation.analyze", "reproduce the thesis' design figures"),
     "evaluate": ("dogzilla_gait.evaluation.commands", "evaluate a gait file or a trained run"),
     "train": ("dogzilla_gait.train.commands", "train a PPO agent"),
     "search": ("dogzilla_gait.train.commands", "direct parameter search (Optuna)"),
@@ -34,7 +34,7 @@ COMMANDS: Dict[str, Tuple[str, str]] = {
 
 # bench target -> (module, help); the module defines configure_bench_<t> and run_bench_<t>.
 BENCHES: Dict[str, Tuple[str, str]] = {
-    "ik": ("dogzilla_gait.policies.commands", "vectorised IK against least squares"),
+    "ik": ("dogzilla_gait.evaluation.analyze", "vectorised IK against least squares"),
     "env": ("dogzilla_gait.evaluation.commands", "env physics steps/s against raw mj_step"),
     "optimizers": ("dogzilla_gait.train.commands", "PPO, CMA-ES, random, baseline"),
 }

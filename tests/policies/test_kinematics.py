@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from scipy.optimize import least_squares
 
 from dogzilla_gait.errors import DogzillaError, UnreachableError
-from dogzilla_gait.policies import ik_numeric
+from dogzilla_gait.evaluation import ik_numeric
 from dogzilla_gait.policies.kinematics import (
     JOINT_LIMITS_RAD,
     LEG_LIMIT_MM,

@@ -102,7 +102,7 @@ def run_analyze(args: argparse.Namespace) -> int:
     """Reproduce the thesis' design figures from the library functions."""
     _positive("--samples", args.samples)
     _require("matplotlib", "analyze")
-    from dogzilla_gait.policies import figures
+    from dogzilla_gait.evaluation import figures
 
     gait = load_gait_file(args.gait)
     out = _prepare_out_dir(args.out, args.force)
@@ -159,7 +159,7 @@ def run_bench_ik(args: argparse.Namespace) -> int:
     """Closed-form vectorised IK against the thesis' per-target least-squares solve."""
     _positive("--targets", args.targets)
     _require("scipy", "bench ik")
-    from dogzilla_gait.policies import ik_numeric
+    from dogzilla_gait.evaluation import ik_numeric
 
     if args.json and Path(args.json).exists() and not args.force:
         raise ArtifactError(f"{args.json} exists already", "choose another path or pass --force")

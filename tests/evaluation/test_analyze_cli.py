@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
@@ -132,8 +132,8 @@ class Block:
         if name.split(".")[0] in ("matplotlib", "scipy"):
             raise ImportError("blocked " + name)
 sys.meta_path.insert(0, Block())
-import dogzilla_gait.policies.commands, dogzilla_gait.policies.figures
-import dogzilla_gait.policies.ik_numeric, dogzilla_gait.policies.gait_file
+import dogzilla_gait.evaluation.analyze, dogzilla_gait.evaluation.figures
+import dogzilla_gait.evaluation.ik_numeric, dogzilla_gait.policies.gait_file
 from dogzilla_gait.cli import build_parser
 build_parser().parse_args(["analyze", "--out", "x"])
 assert not any(m.split(".")[0] in ("matplotlib", "scipy") for m in sys.modules)
