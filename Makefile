@@ -23,6 +23,8 @@ lint: setup
 	$(PY) -m ruff format --check .
 	$(PY) -m mypy dogzilla_gait/policies dogzilla_gait/deploy
 	$(VENV)/bin/vermin -t=3.8- --violations --no-tips --eval-annotations dogzilla_gait/policies dogzilla_gait/deploy dogzilla_gait/atomic.py dogzilla_gait/errors.py
+	# The layers (pyproject.toml [tool.importlinter]): which part may import which.
+	$(VENV)/bin/lint-imports
 
 analyze: setup
 	$(VENV)/bin/dogzilla-gait analyze --out runs/analyze

@@ -240,10 +240,11 @@ def configure_emulate(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, help="exit after S seconds (default: never)")
 
 
-def run_emulate(args: argparse.Namespace) -> int:
+def run_emulate(args: argparse.Namespace, sim_body: Optional[Callable[[], Any]] = None) -> int:
     """Serve a virtual robot until SIGINT/SIGTERM; SIGUSR1 toggles silence.
 
-    With ``--sim`` the body is the MuJoCo model; at exit its summary is printed as one line
+    With ``--sim`` the body is the MuJoCo model, made by ``sim_body`` (handed in by the
+    command line: deploy imports no simulator); at exit its summary is printed as one line
     and, with ``--sim-log``, written as JSON (atomically; an existing file is refused at
     start, before the pty opens).
     """
@@ -253,7 +254,7 @@ def run_emulate(args: argparse.Namespace) -> int:
         raise ConfigError("--sim-log needs --sim", "add --sim, or drop --sim-log")
     if args.sim_log and os.path.exists(args.sim_log):
         raise ArtifactError(f"{args.sim_log} exists already", "choose another --sim-log path")
-    body = make_body("sim" if args.sim else "kinematic")
+    body = make_body("sim" if args.sim else "kinematic", sim_body=sim_body)
     faults = Faults(
         drop=args.drop,
         corrupt=args.corrupt,

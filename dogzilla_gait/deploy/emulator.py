@@ -18,7 +18,6 @@ angles, IMU roll/pitch/yaw (and the 24-byte raw IMU of library 3.1.9, as zeros).
 
 from __future__ import annotations
 
-import importlib
 import json
 import math
 import os
@@ -112,29 +111,28 @@ class KinematicBody:
         pass  # no dynamics: the servos are where they were sent
 
 
-def make_body(name: str = "kinematic") -> BodyBackend:
+def make_body(
+    name: str = "kinematic", sim_body: Optional[Callable[[], BodyBackend]] = None
+) -> BodyBackend:
     """The body backend called ``name``: ``"kinematic"`` or ``"sim"``.
 
-    ``"sim"`` is :class:`dogzilla_gait.envs.emulated_body.SimBody`, imported here and only
-    here, so the deploy package runs without MuJoCo (on the robot).
+    The deploy package knows no simulator (it runs on the robot without MuJoCo): a
+    ``"sim"`` body is made by ``sim_body``, a factory handed in from above (the command
+    line hands in :class:`dogzilla_gait.envs.emulated_body.SimBody`).
 
     Raises:
-        ConfigError: unknown name, or MuJoCo / the model not importable.
+        ConfigError: unknown name, or ``"sim"`` without a ``sim_body`` factory.
     """
     if name == "kinematic":
         return KinematicBody()
     if name != "sim":
         raise ConfigError(f"unknown body backend {name!r}", "use 'kinematic' or 'sim'")
-    try:
-        module = importlib.import_module("dogzilla_gait.envs.emulated_body")
-    except ImportError as exc:
+    if sim_body is None:
         raise ConfigError(
-            f"--sim needs the MuJoCo model dogzilla_gait.envs.model, which cannot be "
-            f"imported here ({exc})",
-            "install the sim extra (pip install -e '.[sim]') or run without --sim",
-        ) from None
-    body: BodyBackend = module.SimBody()
-    return body
+            "no simulated body was handed to the emulator",
+            "run it as `dogzilla-gait emulate --sim`, or without --sim",
+        )
+    return sim_body()
 
 
 @dataclass(frozen=True)

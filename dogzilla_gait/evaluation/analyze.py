@@ -1,4 +1,4 @@
-"""Sub-commands of the policies part: ``analyze`` (the thesis' design figures) and ``bench ik``.
+"""``analyze`` (the thesis' design figures) and ``bench ik`` (closed-form IK against least squares).
 
 matplotlib (analyze) and SciPy (bench ik) are imported inside the ``run_*`` functions, so
 ``--help`` and the robot-side commands never load them.

@@ -1,10 +1,9 @@
-"""Sub-commands of the simulation part: ``evaluate`` and ``bench env``."""
+"""``dogzilla-gait evaluate``: a gait file or a trained run's policy, scored and reported."""
 
 from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 from typing import Any, List, Optional, Tuple
 
@@ -159,12 +158,6 @@ def _policy_subject(run_dir: Path, speeds: Optional[List[float]]):
     base = probe.base_params  # where a cycle starts; the policy replaces it every cycle
     probe.close()
 
-    def make_chooser(env: Any):
-        def choose(obs, _params):
-            return env.action_to_params(run.predict(obs))
-
-        return choose
-
     def steady_params(chosen: List[Any]) -> Any:
         # The definition the run's best_gait.json uses (train.policy.steady_state_params).
         from dogzilla_gait.train.policy import average_params
@@ -178,7 +171,7 @@ def _policy_subject(run_dir: Path, speeds: Optional[List[float]]):
         kind="policy",
         make_env=run.make_env,
         params_for_speed=lambda _speed: base,
-        make_chooser=make_chooser,
+        make_chooser=run.chooser,
         steady_params=steady_params,
         model_hash=record.get("model_hash"),
         source={"run_dir": str(run_dir), "model": getattr(run, "which", None)},
@@ -250,69 +243,4 @@ def run_evaluate(args: argparse.Namespace) -> int:
             shutil.rmtree(work_dir, ignore_errors=True)
     for path in written:
         print(f"wrote {path}")
-    return 0
-
-
-def configure_bench_env(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``dogzilla-gait bench env``."""
-    parser.add_argument("--cycles", type=int, default=20, help="env cycles to time")
-    parser.add_argument("--repeats", type=int, default=3, help="alternating timing rounds")
-    parser.add_argument("--json", help="write raw_steps_per_s, env_steps_per_s, ratio here")
-
-
-def run_bench_env(args: argparse.Namespace) -> int:
-    """Raw ``mj_step`` throughput against the env's physics steps per second, one process.
-
-    Both sides do the same physics: the env walks ``--cycles`` cycles from ``home``, and
-    the raw loop replays exactly the joint targets the env sent, from the same state, with
-    nothing but ``data.ctrl[:] = row; mj_step`` per step. Rounds alternate so machine
-    noise hits both alike; the medians are compared.
-    """
-    import mujoco
-    import numpy as np
-
-    from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
-    from dogzilla_gait.policies.gait_file import write_json_atomic
-
-    env = DogzillaGaitEnv(max_cycles=10**9)
-    model = env.model
-    data = mujoco.MjData(model)
-    action = np.zeros(env.action_space.shape, dtype=np.float32)
-    raw_rates, env_rates = [], []
-    steps = 0
-    for _ in range(max(1, args.repeats)):
-        env.reset(seed=0)
-        start_state = env.sim.get_state(model, env.data)
-        start_ctrl = env.data.ctrl.copy()
-        sent = []
-        steps = 0
-        start = time.perf_counter()
-        for _ in range(args.cycles):
-            env.step(action)
-            steps += len(env.last_rollout["ctrl"])
-            sent.append(env.last_rollout["ctrl"])
-        env_rates.append(steps / (time.perf_counter() - start))
-        ctrl = np.concatenate(sent)
-        env.sim.set_state(model, data, start_state, start_ctrl)
-        start = time.perf_counter()
-        for row in ctrl:
-            data.ctrl[:] = row
-            mujoco.mj_step(model, data)
-        raw_rates.append(len(ctrl) / (time.perf_counter() - start))
-    raw = float(np.median(raw_rates))
-    env_rate = float(np.median(env_rates))
-    result = {
-        "raw_steps_per_s": raw,
-        "env_steps_per_s": env_rate,
-        "ratio": env_rate / raw,
-        "physics_steps": steps,
-        "cycles": args.cycles,
-        "repeats": args.repeats,
-    }
-    print(f"raw mj_step loop  {raw:12.0f} steps/s")
-    print(f"env step()        {env_rate:12.0f} physics steps/s")
-    print(f"ratio env/raw     {result['ratio']:12.3f}   (same model, state and targets)")
-    if args.json:
-        write_json_atomic(args.json, result, overwrite=True)
-    env.close()
     return 0

@@ -9,7 +9,7 @@ import pytest
 import serial
 
 from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.deploy.emulator import Faults, VirtualDogzilla, make_body
+from dogzilla_gait.deploy.emulator import Faults, KinematicBody, VirtualDogzilla, make_body
 from dogzilla_gait.errors import ConfigError
 
 HEX = bytes.fromhex
@@ -127,11 +127,8 @@ def test_faults_and_bodies_are_validated():
     assert VirtualDogzilla(make_body("kinematic")).battery == 80
 
 
-def test_sim_backend_needs_the_model():
-    try:
-        import dogzilla_gait.envs.model  # noqa: F401
-    except ImportError:
-        with pytest.raises(ConfigError, match="cannot be imported"):
-            make_body("sim")
-    else:  # the MuJoCo body itself is tested in test_deploy_sim.py
-        assert type(make_body("sim")).__name__ == "SimBody"
+def test_sim_backend_is_handed_in_never_imported():
+    with pytest.raises(ConfigError, match="no simulated body was handed"):
+        make_body("sim")
+    body = KinematicBody()
+    assert make_body("sim", sim_body=lambda: body) is body  # the MuJoCo body: test_deploy_sim

@@ -121,7 +121,7 @@ def test_an_unstable_simulation_is_counted_and_reset_to_home():
 
 
 def test_make_body_sim_is_the_mujoco_body():
-    body = make_body("sim")
+    body = make_body("sim", sim_body=SimBody)
     assert isinstance(body, SimBody)
     np.testing.assert_allclose(
         body.motor_angles_deg(0.0), np.tile(STANCE_SERVO_DEG, (4, 1)), atol=0.1
