@@ -183,7 +183,9 @@ def run_evaluate(args: argparse.Namespace) -> int:
     """Evaluate a gait file or a run's policy; print a table, write JSON, video, report."""
     import shutil
 
+    from dogzilla_gait.evaluation import outputs
     from dogzilla_gait.evaluation import report as rep
+    from dogzilla_gait.evaluation.tables import format_metrics, robustness_lines
 
     if args.run_dir and args.gait:
         raise ConfigError(
@@ -198,7 +200,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
         report_dir = Path(args.run_dir) / "report"
     if args.no_report:
         report_dir = None
-    rep.check_outputs(args.json, args.video, report_dir, args.force)
+    outputs.check_outputs(args.json, args.video, report_dir, args.force)
     if args.run_dir:
         subject, speeds = _policy_subject(Path(args.run_dir), args.target_speed)
     else:
@@ -216,20 +218,20 @@ def run_evaluate(args: argparse.Namespace) -> int:
         fps=args.fps,
         quality=args.render_quality,
     )
-    work_dir = rep.make_work_dir(report_dir, args.video) if render else None
+    work_dir = outputs.make_work_dir(report_dir, args.video) if render else None
     try:
         evaluation = rep.evaluate(subject, settings, work_dir=work_dir)
         worlds = " (nominal and randomised worlds)" if args.randomize else ""
         print(
             f"{subject.name}: {args.episodes} episode(s) x {args.cycles} cycles per speed{worlds}"
         )
-        print(rep.format_table(evaluation.rows))
+        print(format_metrics(evaluation.rows))
         for row in evaluation.rows:
             for flag in row["flags"]:
                 print(f"flag at {row['target_speed_mps']:.3f} m/s ({row['condition']}): {flag}")
-        for line in rep.robustness_lines(evaluation.report):
+        for line in robustness_lines(evaluation.report):
             print(line)
-        written = rep.write_outputs(
+        written = outputs.write_outputs(
             evaluation,
             work_dir,
             title=f"Evaluation of {subject.name}",

@@ -12,11 +12,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import sys
 from pathlib import Path
-from typing import Any, Dict
+from typing import Any
 
 from dogzilla_gait.errors import ArtifactError, ConfigError
+from dogzilla_gait.evaluation.progress import Spinner
+from dogzilla_gait.tables import Column, format_table
 
 
 def configure_export(parser: argparse.ArgumentParser) -> None:
@@ -39,54 +40,21 @@ def configure_export(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--force", action="store_true", help="overwrite an existing --out")
 
 
-class _Spinner:
-    """A rich spinner with elapsed time on stderr while one long call runs (terminal only)."""
-
-    def __init__(self, text: str) -> None:
-        self.text = text
-        self._progress: Any = None
-
-    def __enter__(self) -> _Spinner:
-        if not sys.stderr.isatty():
-            return self
-        try:
-            from rich.console import Console
-            from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
-        except ImportError:
-            return self
-        self._progress = Progress(
-            SpinnerColumn(),
-            TextColumn(self.text),
-            TimeElapsedColumn(),
-            console=Console(stderr=True),
-            transient=True,
-        )
-        self._progress.start()
-        self._progress.add_task(self.text, total=None)
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        if self._progress is not None:
-            self._progress.stop()
+def _metric(key: str) -> Any:
+    return lambda row: (row.get("metrics") or {}).get(key)
 
 
-def _summary_lines(doc: Dict[str, Any]) -> str:
-    header = (
-        f"{'target m/s':>10}  {'xs mm':>7}  {'xg mm':>7}  {'zm mm':>6}  {'beta':>5}  "
-        f"{'T s':>5}  {'speed m/s':>9}  {'margin mm':>9}  {'falls':>5}"
-    )
-    lines = [header]
-    for row in doc.get("per_speed", []):
-        m = row.get("metrics") or {}
-        margin = m.get("stability_margin_mean_m")
-        speed = m.get("mean_speed_mps")
-        lines.append(
-            f"{row['target_speed_mps']:>10.3f}  {row['xs_mm']:>7.1f}  {row['xg_mm']:>7.1f}  "
-            f"{row['zm_mm']:>6.1f}  {row['beta']:>5.2f}  {row['period_s']:>5.2f}  "
-            f"{'-' if speed is None else f'{speed:.3f}':>9}  "
-            f"{'-' if margin is None else f'{margin * 1000:.1f}':>9}  {m.get('falls', '-'):>5}"
-        )
-    return "\n".join(lines)
+SUMMARY_COLUMNS = (
+    Column("target m/s", "target_speed_mps", "{:.3f}"),
+    Column("xs mm", "xs_mm", "{:.1f}"),
+    Column("xg mm", "xg_mm", "{:.1f}"),
+    Column("zm mm", "zm_mm", "{:.1f}"),
+    Column("beta", "beta", "{:.2f}"),
+    Column("T s", "period_s", "{:.2f}"),
+    Column("speed m/s", _metric("mean_speed_mps"), "{:.3f}"),
+    Column("margin mm", _metric("stability_margin_mean_m"), "{:.1f}", 1000.0),
+    Column("falls", _metric("falls")),
+)
 
 
 def run_export(args: argparse.Namespace) -> int:
@@ -120,7 +88,7 @@ def run_export(args: argparse.Namespace) -> int:
         config = dataclasses.replace(
             config, eval=dataclasses.replace(config.eval, target_speeds_mps=speeds)
         )
-    with _Spinner(f"exporting {run_dir} at {len(config.eval.target_speeds_mps)} speed(s)"):
+    with Spinner(f"exporting {run_dir} at {len(config.eval.target_speeds_mps)} speed(s)"):
         doc = export_gait_doc(
             run.model,
             run.normalizer,
@@ -133,7 +101,7 @@ def run_export(args: argparse.Namespace) -> int:
     gait_file_from_dict(doc, where=str(out))  # what we write must load
     write_json_atomic(out, doc, overwrite=args.force)
     print(f"{run_dir} ({run.which} model): steady-state gait per target speed")
-    print(_summary_lines(doc))
+    print(format_table(doc.get("per_speed", []), SUMMARY_COLUMNS))
     print(f"model hash {doc.get('model_hash')}, sample period {doc['sample_period_s']} s")
     print(f"wrote {out}")
     return 0

@@ -1,37 +1,29 @@
-"""Evaluation with pictures: metrics, an MP4 and GIF of the robot, plots, and ``report.html``.
+"""Evaluating a gait file or a trained policy: metrics per speed and world, traces, video.
 
 :func:`evaluate` runs a :class:`Subject` (a gait file, or a trained policy that chooses the
 parameters every cycle) through :func:`~dogzilla_gait.envs.evaluate.evaluate_params` at
 one or several target speeds, optionally also in randomised worlds, and traces the first
 episode of each (speed, world) with :class:`~dogzilla_gait.evaluation.trace.TraceRecorder`.
-:func:`write_outputs` turns the result into the files the user asked for, each written
-atomically: nothing half-written stays behind when something fails.
+:mod:`~dogzilla_gait.evaluation.tables` prints the result, :mod:`~dogzilla_gait.evaluation.outputs`
+writes the files the user asked for and :mod:`~dogzilla_gait.evaluation.html` the page.
 """
 
 from __future__ import annotations
 
-import datetime as _dt
-import html
-import os
-import shutil
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
+from typing import Any, Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 
-from dogzilla_gait.atomic import atomic_path
 from dogzilla_gait.envs.evaluate import Chooser, evaluate_params
 from dogzilla_gait.envs.gait_env import check_target_speed
 from dogzilla_gait.envs.model import SimOptions
-from dogzilla_gait.errors import ArtifactError, ConfigError
-from dogzilla_gait.evaluation import plots
+from dogzilla_gait.errors import ConfigError
+from dogzilla_gait.evaluation.progress import Progress
 from dogzilla_gait.evaluation.trace import EpisodeTrace, TraceRecorder
 from dogzilla_gait.evaluation.video import VideoWriter, overlay
-from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams
-
-PathLike = Union[str, Path]
+from dogzilla_gait.policies.gait import GaitParams
 
 # The worlds ``--randomize`` draws, one per episode: foot friction, every body's mass,
 # each servo's kp and kv (SimOptions' ranges), and the 40-100 ms command latency quoted
@@ -198,32 +190,6 @@ def robustness(nominal: Dict[str, Any], randomised: Dict[str, Any]) -> Dict[str,
     }
 
 
-class _Progress:
-    """A tqdm bar on stderr (only when stderr is a terminal), or nothing without tqdm."""
-
-    def __init__(self, total: int, desc: str, enabled: bool = True, unit: str = "cycle") -> None:
-        self._bar = None
-        if not enabled:
-            return
-        try:
-            from tqdm.auto import tqdm
-        except ImportError:
-            return
-        self._bar = tqdm(total=total, desc=desc, unit=unit, leave=False, disable=None)
-
-    def update(self, n: int = 1) -> None:
-        if self._bar is not None:
-            self._bar.update(n)
-
-    def set_description(self, text: str) -> None:
-        if self._bar is not None:
-            self._bar.set_description(text)
-
-    def close(self) -> None:
-        if self._bar is not None:
-            self._bar.close()
-
-
 def _signed(value: float, digits: int) -> str:
     """Fixed-width number without a "-0.000" (a tiny negative rounds to zero)."""
     text = f"{value:6.{digits}f}"
@@ -286,54 +252,24 @@ def evaluate(
     if settings.render and work_dir is None:
         raise ValueError("rendering needs a work_dir")
     sink = _FrameSink(work_dir, settings) if settings.render else None
-    bar = _Progress(settings.total_cycles, "evaluate", enabled=progress)
+    bar = Progress(settings.total_cycles, "evaluate", enabled=progress)
     rows: List[Dict[str, Any]] = []
     traces: List[EpisodeTrace] = []
     per_speed: List[Dict[str, Any]] = []
-    envs: Dict[str, Any] = {}
-    choosers: Dict[str, Optional[Chooser]] = {}
+    worlds = _Worlds(subject, settings)
     try:
         for speed in settings.speeds:
             mine: List[Dict[str, Any]] = []
             for condition in settings.conditions:
-                if condition not in envs:
-                    envs[condition] = _make_env(subject, settings, condition)
-                    make = subject.make_chooser
-                    choosers[condition] = make(envs[condition]) if make else None
                 bar.set_description(f"evaluate {speed:.3f} m/s {condition}")
-                recorder = TraceRecorder(envs[condition], condition, sink, fps=settings.fps)
-                metrics = evaluate_params(
-                    recorder,
-                    subject.params_for_speed(speed),
-                    speed,
-                    episodes=settings.episodes_for(condition),
-                    seed=settings.seed,
-                    cycles=settings.cycles,
-                    warmup_cycles=WARMUP_CYCLES,
-                    chooser=choosers[condition],
-                    progress=bar.update,
+                metrics, trace = evaluate_world(
+                    subject, settings, worlds, speed, condition, sink, bar.update
                 )
-                metrics["condition"] = condition
-                if subject.kind == "policy":
-                    # evaluate_params reports the parameters it started from; a policy's
-                    # are the steady state of what it chose (first episode).
-                    trace = recorder.trace
-                    steady = subject.steady_params
-                    chosen = [c.params for c in trace.cycles] if trace else []
-                    metrics["params"] = steady(chosen).to_dict() if steady and chosen else None
-                    metrics["params_source"] = "steady state of the policy's choices"
                 mine.append(metrics)
-                if recorder.trace is not None:
-                    if subject.kind == "policy":
-                        recorder.trace.chosen_fields = tuple(envs[condition].action_fields)
-                    traces.append(recorder.trace)
+                if trace is not None:
+                    traces.append(trace)
             rows.extend(mine)
-            # The reported row of a speed is its last world (randomised when asked).
-            main = dict(mine[-1])
-            if settings.randomize:
-                main["nominal"] = dict(mine[0])
-                main["robustness"] = robustness(mine[0], mine[-1])
-            per_speed.append(main)
+            per_speed.append(speed_result(mine, settings.randomize))
         if sink is not None:
             sink.close()
     except BaseException:
@@ -342,8 +278,92 @@ def evaluate(
         raise
     finally:
         bar.close()
-        for env in envs.values():
+        worlds.close()
+    report = build_report(per_speed, subject, settings)
+    video = gif = None
+    size = None
+    if sink is not None and sink.writer is not None:
+        video = work_dir / VIDEO_NAME
+        gif = work_dir / GIF_NAME if (work_dir / GIF_NAME).exists() else None
+        size = sink.writer.size
+    return Evaluation(
+        report=report, rows=rows, traces=traces, video=video, gif=gif, video_size=size
+    )
+
+
+class _Worlds:
+    """One env (and, for a policy, its chooser) per world, made on first use."""
+
+    def __init__(self, subject: Subject, settings: Settings) -> None:
+        self.subject = subject
+        self.settings = settings
+        self.envs: Dict[str, Any] = {}
+        self.choosers: Dict[str, Optional[Chooser]] = {}
+
+    def get(self, condition: str) -> Tuple[Any, Optional[Chooser]]:
+        if condition not in self.envs:
+            env = _make_env(self.subject, self.settings, condition)
+            self.envs[condition] = env
+            make = self.subject.make_chooser
+            self.choosers[condition] = make(env) if make else None
+        return self.envs[condition], self.choosers[condition]
+
+    def close(self) -> None:
+        for env in self.envs.values():
             env.close()
+
+
+def evaluate_world(
+    subject: Subject,
+    settings: Settings,
+    worlds: _Worlds,
+    speed: float,
+    condition: str,
+    sink: Optional[_FrameSink],
+    progress: Callable[[int], None],
+) -> Tuple[Dict[str, Any], Optional[EpisodeTrace]]:
+    """The metrics of one (speed, world), and the trace of its first episode."""
+    env, chooser = worlds.get(condition)
+    recorder = TraceRecorder(env, condition, sink, fps=settings.fps)
+    metrics = evaluate_params(
+        recorder,
+        subject.params_for_speed(speed),
+        speed,
+        episodes=settings.episodes_for(condition),
+        seed=settings.seed,
+        cycles=settings.cycles,
+        warmup_cycles=WARMUP_CYCLES,
+        chooser=chooser,
+        progress=progress,
+    )
+    metrics["condition"] = condition
+    trace = recorder.trace
+    if subject.kind == "policy":
+        # evaluate_params reports the parameters it started from; a policy's are the
+        # steady state of what it chose (first episode).
+        steady = subject.steady_params
+        chosen = [c.params for c in trace.cycles] if trace else []
+        metrics["params"] = steady(chosen).to_dict() if steady and chosen else None
+        metrics["params_source"] = "steady state of the policy's choices"
+        if trace is not None:
+            trace.chosen_fields = tuple(env.action_fields)
+    return metrics, trace
+
+
+def speed_result(worlds: List[Dict[str, Any]], randomize: bool) -> Dict[str, Any]:
+    """The reported row of a speed: its last world (randomised when asked), with the
+    nominal world and the robustness beside it."""
+    main = dict(worlds[-1])
+    if randomize:
+        main["nominal"] = dict(worlds[0])
+        main["robustness"] = robustness(worlds[0], worlds[-1])
+    return main
+
+
+def build_report(
+    per_speed: List[Dict[str, Any]], subject: Subject, settings: Settings
+) -> Dict[str, Any]:
+    """The evaluation's JSON document: first speed on top, the settings and the origin."""
     report: Dict[str, Any] = dict(per_speed[0])
     if len(per_speed) > 1:
         report["per_speed"] = per_speed
@@ -367,15 +387,7 @@ def evaluate(
         }
     if settings.randomize:
         report["randomization_ranges"] = {k: list(v) for k, v in RANDOMIZE_RANGES.items()}
-    video = gif = None
-    size = None
-    if sink is not None and sink.writer is not None:
-        video = work_dir / VIDEO_NAME
-        gif = work_dir / GIF_NAME if (work_dir / GIF_NAME).exists() else None
-        size = sink.writer.size
-    return Evaluation(
-        report=report, rows=rows, traces=traces, video=video, gif=gif, video_size=size
-    )
+    return report
 
 
 def current_model_hash() -> str:
@@ -401,429 +413,3 @@ def _make_env(subject: Subject, settings: Settings, condition: str) -> Any:
         )
     env = subject.make_env(**overrides)
     return getattr(env, "unwrapped", env)
-
-
-# ---------------------------------------------------------------------------------------
-# Tables
-# ---------------------------------------------------------------------------------------
-TABLE_COLUMNS: Tuple[Tuple[str, str, str, float], ...] = (
-    ("target m/s", "target_speed_mps", "{:.3f}", 1.0),
-    ("world", "condition", "{}", 1.0),
-    ("speed m/s", "mean_speed_mps", "{:.3f}", 1.0),
-    ("kinem. m/s", "kinematic_speed_mps", "{:.3f}", 1.0),
-    ("rms err m/s", "speed_error_rms_mps", "{:.3f}", 1.0),
-    ("margin mm", "stability_margin_mean_m", "{:.1f}", 1000.0),
-    ("min mm", "stability_margin_min_m", "{:.1f}", 1000.0),
-    ("tilt deg", "max_tilt_deg", "{:.1f}", 1.0),
-    ("slip mm", "foot_slip_mm", "{:.1f}", 1.0),
-    ("CoT", "cost_of_transport", "{:.2f}", 1.0),
-    ("falls", "falls", "{}", 1.0),
-    ("episodes", "episodes", "{}", 1.0),
-)
-
-
-def cell(row: Dict[str, Any], key: str, fmt: str, scale: float) -> str:
-    """One formatted table cell (``-`` for a missing value)."""
-    value = row.get(key)
-    if value is None:
-        return "-"
-    if isinstance(value, float):
-        value = value * scale
-    return fmt.format(value)
-
-
-def format_table(rows: Sequence[Dict[str, Any]]) -> str:
-    """The metrics as a fixed-width text table, one line per (speed, world)."""
-    lines = ["  ".join(f"{name:>11}" for name, _, _, _ in TABLE_COLUMNS)]
-    for r in rows:
-        lines.append("  ".join(f"{cell(r, k, f, s):>11}" for _, k, f, s in TABLE_COLUMNS))
-    return "\n".join(lines)
-
-
-def robustness_lines(report: Dict[str, Any]) -> List[str]:
-    """One sentence per speed: how much speed and margin the randomised worlds kept."""
-    lines = []
-    for r in report.get("per_speed", [report]):
-        rob = r.get("robustness")
-        if not rob:
-            continue
-        nominal = r["nominal"]
-        speed = f"{r['mean_speed_mps']:.3f} vs {nominal['mean_speed_mps']:.3f} m/s nominal" + (
-            "" if rob["speed_kept"] is None else f" ({rob['speed_kept'] * 100:.0f} % kept)"
-        )
-        margin_n = nominal["stability_margin_mean_m"]
-        margin_r = r["stability_margin_mean_m"]
-        if margin_n is None or margin_r is None:
-            margin = "margin n/a"
-        else:
-            margin = f"margin {margin_r * 1000:.1f} vs {margin_n * 1000:.1f} mm nominal"
-            if rob["margin_kept"] is not None:
-                margin += f" ({rob['margin_kept'] * 100:.0f} % kept)"
-            else:
-                margin += " (no ratio: the nominal margin is not positive)"
-        lines.append(
-            f"randomised at {r['target_speed_mps']:.3f} m/s: speed {speed}, {margin}; "
-            f"falls {rob['falls']}/{rob['episodes']}"
-        )
-    return lines
-
-
-# ---------------------------------------------------------------------------------------
-# Files
-# ---------------------------------------------------------------------------------------
-def check_outputs(
-    json_path: Optional[PathLike],
-    video_path: Optional[PathLike],
-    report_dir: Optional[PathLike],
-    force: bool,
-) -> None:
-    """Refuse outputs that exist (without ``force``) or have the wrong form, before any work.
-
-    Raises:
-        ArtifactError: an output exists already or is a directory where a file is meant.
-        ConfigError: the video path does not end in ``.mp4``.
-    """
-    for label, path in (("--json", json_path), ("--video", video_path)):
-        if path is None:
-            continue
-        p = Path(path)
-        if p.is_dir():
-            raise ArtifactError(f"{label} {p} is a directory", "give a file path")
-        if p.exists() and not force:
-            raise ArtifactError(f"{p} exists already", "choose another path or pass --force")
-    if video_path is not None and Path(video_path).suffix.lower() != ".mp4":
-        raise ConfigError(f"--video {video_path} is not an .mp4 file", "name it e.g. run.mp4")
-    if report_dir is not None:
-        p = Path(report_dir)
-        if p.exists() and not p.is_dir():
-            raise ArtifactError(f"--report {p} is a file", "give a directory path")
-        if p.exists() and not force:
-            raise ArtifactError(
-                f"report directory {p} exists already",
-                "choose another --report DIR or pass --force to replace it",
-            )
-
-
-def _copy_atomic(src: Path, dst: Path) -> None:
-    with atomic_path(dst) as tmp:
-        shutil.copyfile(src, tmp)
-
-
-def replace_dir(staging: Path, target: Path) -> None:
-    """Move a finished staging directory to ``target``, replacing an old one last."""
-    if target.exists():
-        trash = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=target.parent))
-        os.replace(target, trash / target.name)
-        os.replace(staging, target)
-        shutil.rmtree(trash, ignore_errors=True)
-    else:
-        os.replace(staging, target)
-
-
-def write_report_dir(
-    evaluation: Evaluation, directory: Path, title: str, progress: bool = True
-) -> Dict[str, List[str]]:
-    """Write the plots, the JSON and ``report.html`` into ``directory`` (which exists).
-
-    The MP4 and GIF are expected in ``directory`` already (rendered there).
-
-    Returns:
-        The figure file names per traced episode label.
-    """
-    from dogzilla_gait.policies.gait_file import write_json_atomic
-
-    speeds = list(dict.fromkeys(t.target_speed_mps for t in evaluation.traces))
-    bar = _Progress(4 * len(speeds), "plots", enabled=progress, unit="figure")
-    figures: Dict[str, List[str]] = {}
-    try:
-        for i, speed in enumerate(speeds):
-            group = [t for t in evaluation.traces if t.target_speed_mps == speed]
-            main = group[-1]
-            stem = f"speed{i + 1}"
-            names = [
-                f"{stem}_feet.png",
-                f"{stem}_gait_diagram.png",
-                f"{stem}_speed_margin.png",
-                f"{stem}_parameters.png",
-            ]
-            plots.plot_foot_trajectories(main, directory / names[0])
-            bar.update()
-            plots.plot_gait_diagram(main, directory / names[1])
-            bar.update()
-            plots.plot_speed_margin(group, directory / names[2])
-            bar.update()
-            plots.plot_parameters(group, directory / names[3])
-            bar.update()
-            figures[f"{speed!r}"] = names
-    finally:
-        bar.close()
-    write_json_atomic(directory / JSON_NAME, evaluation.report, overwrite=True)
-    page = render_html(evaluation, figures, title)
-    tmp = directory / f".{HTML_NAME}.tmp"
-    tmp.write_text(page, encoding="utf-8")
-    os.replace(tmp, directory / HTML_NAME)
-    return figures
-
-
-def write_outputs(
-    evaluation: Evaluation,
-    work_dir: Path,
-    title: str,
-    json_path: Optional[PathLike] = None,
-    video_path: Optional[PathLike] = None,
-    report_dir: Optional[PathLike] = None,
-    force: bool = False,
-    progress: bool = True,
-) -> List[Path]:
-    """Write what was asked; ``work_dir`` (holding the rendered video) is consumed.
-
-    With ``report_dir`` the work directory becomes the report (it must be a sibling
-    created by :func:`make_work_dir`). Returns the paths written.
-    """
-    from dogzilla_gait.policies.gait_file import write_json_atomic
-
-    written: List[Path] = []
-    if video_path is not None:
-        if evaluation.video is None:
-            raise ArtifactError("no video was rendered", "evaluate with rendering enabled")
-        _copy_atomic(evaluation.video, Path(video_path))
-        written.append(Path(video_path))
-    if json_path is not None:
-        write_json_atomic(json_path, evaluation.report, overwrite=force)
-        written.append(Path(json_path))
-    if report_dir is not None:
-        write_report_dir(evaluation, work_dir, title, progress=progress)
-        replace_dir(work_dir, Path(report_dir))
-        written.append(Path(report_dir) / HTML_NAME)
-    return written
-
-
-def make_work_dir(report_dir: Optional[PathLike], video_path: Optional[PathLike]) -> Path:
-    """A fresh hidden directory beside the report (or the video), so renames stay atomic."""
-    anchor = Path(report_dir) if report_dir is not None else Path(video_path or ".")
-    parent = anchor.parent if report_dir is not None or video_path else Path(".")
-    parent.mkdir(parents=True, exist_ok=True)
-    name = anchor.name or "report"
-    work = Path(tempfile.mkdtemp(prefix=f".{name}.tmp.", dir=parent))
-    work.chmod(0o755)  # it becomes the report folder: readable like any other
-    return work
-
-
-# ---------------------------------------------------------------------------------------
-# report.html
-# ---------------------------------------------------------------------------------------
-_CSS = """
-body { font-family: system-ui, sans-serif; margin: 1.5em auto; max-width: 1150px;
-       color: #222; padding: 0 1em; }
-h1 { font-size: 1.5em; margin-bottom: 0.2em; } h2 { margin-top: 1.6em; }
-.meta { color: #555; font-size: 0.9em; }
-table { border-collapse: collapse; font-size: 0.88em; margin: 0.6em 0; }
-th, td { border: 1px solid #ccc; padding: 0.25em 0.55em; text-align: right; }
-th { background: #f0f0f0; } td.l, th.l { text-align: left; }
-tr.kept td { background: #fff7e6; }
-figure { margin: 1em 0; } figure img { max-width: 100%; border: 1px solid #ddd; }
-figcaption { font-size: 0.88em; color: #444; margin-top: 0.3em; }
-.media { display: flex; gap: 1.5em; flex-wrap: wrap; align-items: flex-start; }
-.flag { color: #a15c00; } .missing { color: #b00020; font-weight: bold; }
-code { background: #f4f4f4; padding: 0 0.2em; }
-"""
-# Marks a file the page could not load (moved report, missing file) in the page itself
-# and in body[data-broken], so a headless browser check can see it.
-_SCRIPT = """
-function broken(el) {
-  var name = el.getAttribute('src') || el.currentSrc || '?';
-  document.body.dataset.broken = (document.body.dataset.broken || '') + name + ' ';
-  var note = document.createElement('p');
-  note.className = 'missing';
-  note.textContent = 'could not load ' + name + ' (keep report.html inside its folder)';
-  el.insertAdjacentElement('afterend', note);
-}
-"""
-
-
-def _e(text: Any) -> str:
-    return html.escape(str(text), quote=True)
-
-
-def _metrics_table(rows: Sequence[Dict[str, Any]]) -> str:
-    head = "".join(
-        f'<th class="{"l" if k == "condition" else ""}">{_e(n)}</th>'
-        for n, k, _, _ in TABLE_COLUMNS
-    )
-    body = []
-    for r in rows:
-        cells = "".join(
-            f'<td class="{"l" if k == "condition" else ""}">{_e(cell(r, k, f, s))}</td>'
-            for _, k, f, s in TABLE_COLUMNS
-        )
-        body.append(f"<tr>{cells}</tr>")
-    return f"<table><tr>{head}</tr>{''.join(body)}</table>"
-
-
-def _robustness_table(report: Dict[str, Any]) -> str:
-    rows = []
-    for r in report.get("per_speed", [report]):
-        rob = r.get("robustness")
-        if not rob:
-            continue
-
-        def pct(x: Optional[float]) -> str:
-            return "-" if x is None else f"{x * 100:.0f} %"
-
-        change = rob["margin_change_m"]
-        rows.append(
-            f"<tr class='kept'><td>{r['target_speed_mps']:.3f}</td>"
-            f"<td>{pct(rob['speed_kept'])}</td><td>{rob['speed_change_mps']:+.3f}</td>"
-            f"<td>{pct(rob['margin_kept'])}</td>"
-            f"<td>{'-' if change is None else f'{change * 1000:+.1f}'}</td>"
-            f"<td>{rob['falls']}/{rob['episodes']}</td></tr>"
-        )
-    if not rows:
-        return ""
-    ranges = ", ".join(_range_text(k, lo, hi) for k, (lo, hi) in RANDOMIZE_RANGES.items())
-    return (
-        "<h2>Robustness</h2><p>What the gait keeps in randomised worlds (one world per "
-        f"episode, uniform draws: {ranges}; mass and gains as factors on the nominal "
-        "values), against the nominal world.</p><table><tr><th>target m/s</th>"
-        "<th>speed kept</th><th>Δ speed m/s</th><th>margin kept</th><th>Δ margin mm</th>"
-        f"<th>falls</th></tr>{''.join(rows)}</table>"
-    )
-
-
-def _range_text(name: str, low: float, high: float) -> str:
-    if name == "latency_s":
-        return f"latency {low * 1000:g}-{high * 1000:g} ms"
-    return f"{_e(name)} {low:g}-{high:g}"
-
-
-def _params_table(rows: Sequence[Dict[str, Any]]) -> str:
-    names = list(PARAM_RANGES) + ["gait", "shape"]
-    head = "<th>target m/s</th><th class='l'>world</th>" + "".join(f"<th>{n}</th>" for n in names)
-    body = []
-    for r in rows:
-        p = r.get("params") or {}
-        cells = "".join(
-            f"<td>{_e(f'{p[n]:.3g}' if isinstance(p.get(n), float) else p.get(n, '-'))}</td>"
-            for n in names
-        )
-        body.append(
-            f"<tr><td>{r['target_speed_mps']:.3f}</td><td class='l'>{_e(r['condition'])}</td>"
-            f"{cells}</tr>"
-        )
-    return f"<table><tr>{head}</tr>{''.join(body)}</table>"
-
-
-def _figure(src: str, caption: str) -> str:
-    return (
-        f'<figure><img src="{_e(src)}" alt="{_e(caption)}" onerror="broken(this)">'
-        f"<figcaption>{caption}</figcaption></figure>"
-    )
-
-
-def _trace_notes(trace: EpisodeTrace) -> str:
-    notes = [f"latency {trace.latency_s * 1000:.0f} ms", f"{len(trace.cycles)} cycles"]
-    draws = trace.randomization
-    if draws.get("foot_friction"):
-        fr = draws["foot_friction"]
-        notes.append(f"foot friction {min(fr):.2f}-{max(fr):.2f}")
-    if draws.get("mass_scale"):
-        ms = draws["mass_scale"][1:]
-        notes.append(f"mass factors {min(ms):.2f}-{max(ms):.2f}")
-    fell = [c.index for c in trace.cycles if c.fell]
-    if fell:
-        notes.append(f"episode ended in cycle {fell[0]}")
-    return "; ".join(notes)
-
-
-def render_html(evaluation: Evaluation, figures: Dict[str, List[str]], title: str) -> str:
-    """The static report page: relative links only, no server, no external URL."""
-    report = evaluation.report
-    settings = report.get("settings", {})
-    per_speed = report.get("per_speed", [report])
-    flags = [
-        f"<li class='flag'>{r['target_speed_mps']:.3f} m/s ({_e(r['condition'])}): {_e(f)}</li>"
-        for r in evaluation.rows
-        for f in r.get("flags", [])
-    ]
-    when = _dt.datetime.now().strftime("%Y-%m-%d %H:%M")
-    parts = [
-        "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
-        f"<title>{_e(title)}</title><style>{_CSS}</style><script>{_SCRIPT}</script></head>",
-        "<body>",
-        f"<h1>{_e(title)}</h1>",
-        f"<p class='meta'>{_e(when)} · tuned on model {_e(report.get('model_hash') or 'unknown')}"
-        f", evaluated on model {_e(report.get('evaluated_model_hash') or 'unknown')}"
-        f" · {settings.get('episodes', '?')} episode(s) × {settings.get('cycles', '?')} cycles"
-        f" per speed · seed {settings.get('seed', '?')} · the first cycle of each episode"
-        " (the step from standing) is left out of speed and margin · "
-        f"<a href='{JSON_NAME}'>{JSON_NAME}</a></p>",
-        "<h2>Results</h2>",
-        _metrics_table(evaluation.rows),
-        "<p class='meta'>speed: mean forward speed per cycle; kinem.: stride / period, what "
-        "the feet command; margin: static stability margin (distance of the centre of mass "
-        "to the support polygon's edge, mean and minimum); slip: foot travel while in "
-        "contact per cycle; CoT: cost of transport.</p>",
-    ]
-    if flags:
-        parts.append(f"<ul>{''.join(flags)}</ul>")
-    parts.append(_robustness_table(report))
-    parts.append("<h2>Parameters</h2>")
-    parts.append(_params_table(evaluation.rows))
-    if evaluation.video is not None:
-        parts.append(
-            "<h2>Video</h2><div class='media'>"
-            f"<figure><video src='{VIDEO_NAME}' controls muted loop playsinline preload='metadata'"
-            " onerror='broken(this)' onloadedmetadata='this.dataset.ok=1'"
-            f" width='{min(640, (evaluation.video_size or (640, 0))[0])}'></video>"
-            f"<figcaption><a href='{VIDEO_NAME}'>{VIDEO_NAME}</a>: the first episode of each "
-            "target speed and world in real time, camera following the robot. Top left: "
-            "target speed, speed and margin averaged over the last cycle; bottom: speed gauge "
-            "(0 to twice the target; white tick: target; green within ±20 %).</figcaption>"
-            "</figure>"
-        )
-        if evaluation.gif is not None:
-            parts.append(
-                f"<figure><img src='{GIF_NAME}' alt='animated preview' onerror='broken(this)'>"
-                f"<figcaption><a href='{GIF_NAME}'>{GIF_NAME}</a>: small preview "
-                "(8 frames/s, the first 10 s).</figcaption></figure>"
-            )
-        parts.append("</div>")
-    for r in per_speed:
-        speed = r["target_speed_mps"]
-        names = figures.get(f"{speed!r}")
-        if not names:
-            continue
-        group = [t for t in evaluation.traces if t.target_speed_mps == speed]
-        main = group[-1]
-        parts.append(f"<h2>Target {speed:.3f} m/s</h2>")
-        parts.append(
-            "<p class='meta'>"
-            + "<br>".join(f"{_e(t.label)}: {_e(_trace_notes(t))}" for t in group)
-            + "</p>"
-        )
-        parts.append(
-            _figure(
-                names[0],
-                f"Feet in the leg frame ({_e(main.label)}): planned step function (dashed, "
-                "thesis eqs. 29-31, as sent to the servos) against the measured foot "
-                "relative to the body (solid, from the foot sensors and the base pose). The "
-                "measured curve trails the plan by the command latency and the servo lag.",
-            )
-        )
-        parts.append(
-            _figure(
-                names[1],
-                f"Gait diagram ({_e(main.label)}): measured foot contact (dark) inside the "
-                "planned support phases (light). The percentage is the time the two agree.",
-            )
-        )
-        parts.append(
-            _figure(
-                names[2],
-                "Forward speed against the target V_ref and the stability margin against "
-                "S_ref; dotted: the kinematic speed the parameters command.",
-            )
-        )
-        parts.append(_figure(names[3], "The gait parameters of every cycle."))
-    parts.append("</body></html>")
-    return "\n".join(p for p in parts if p)

@@ -14,13 +14,15 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any, Dict, List, Sequence
 
 import numpy as np
 
+from dogzilla_gait import tables
 from dogzilla_gait.envs.evaluate import evaluate_gait_file, evaluate_params
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies.gait_file import load_gait_file, write_json_atomic
+from dogzilla_gait.tables import Column
 
 SPEEDS_MPS = (0.05, 0.10, 0.15, 0.20)
 HELD_OUT_SEED = 200_000  # apart from training seeds (0..) and the configs' eval seeds
@@ -62,28 +64,23 @@ def row(
     }
 
 
+def _error_at(speed: float) -> Column:
+    key = f"{speed:.2f}"
+    return Column(f"err@{key}", lambda r: r["rms_err_mps"][key], "{:.3f}")
+
+
 def format_table(rows: Sequence[Dict[str, Any]], speeds: Sequence[float]) -> str:
     """The printed table (tracking error per speed, margin, tilt, falls, costs)."""
-    head = ["method".ljust(14)] + [f"err@{v:.2f}" for v in speeds]
-    head += ["margin mm", "min mm", "tilt deg", "falls", "wall s", "sim s"]
-    lines = ["  ".join(f"{h:>9}" if i else h for i, h in enumerate(head))]
-    for r in rows:
-        cells = [r["method"].ljust(14)]
-        cells += [f"{r['rms_err_mps'][f'{v:.2f}']:9.3f}" for v in speeds]
-
-        def fmt(value: Optional[float], spec: str) -> str:
-            return f"{'-':>9}" if value is None else format(value, spec)
-
-        cells += [
-            fmt(r["margin_mean_mm"], "9.1f"),
-            fmt(r["margin_min_mm"], "9.1f"),
-            f"{r['max_tilt_deg']:9.1f}",
-            f"{r['falls']:9d}",
-            f"{r['wall_s']:9.0f}",
-            f"{r['sim_s']:9.0f}",
-        ]
-        lines.append("  ".join(cells))
-    return "\n".join(lines)
+    columns = [Column("method", "method", left=True)] + [_error_at(v) for v in speeds]
+    columns += [
+        Column("margin mm", "margin_mean_mm", "{:.1f}"),
+        Column("min mm", "margin_min_mm", "{:.1f}"),
+        Column("tilt deg", "max_tilt_deg", "{:.1f}"),
+        Column("falls", "falls"),
+        Column("wall s", "wall_s", "{:.0f}"),
+        Column("sim s", "sim_s", "{:.0f}"),
+    ]
+    return tables.format_table(rows, columns)
 
 
 def _gait_results(path: Path, episodes: int, randomize: bool) -> List[Dict[str, Any]]:
