@@ -101,6 +101,8 @@ def coerce(value: Any, hint: Any, key: str, where: str) -> Any:
     if origin in (dict, Dict, Mapping):
         if not isinstance(value, dict):
             raise bad("a mapping")
+        if len(args) == 2 and dataclasses.is_dataclass(args[1]):  # e.g. {name: ParamSpace}
+            return {k: coerce(v, args[1], f"{key}.{k}", where) for k, v in value.items()}
         return dict(value)
     if dataclasses.is_dataclass(hint):
         if isinstance(value, hint):
@@ -219,12 +221,30 @@ def apply_overrides(data: Dict[str, Any], overrides: Sequence[str]) -> Dict[str,
 
 
 def load_config(
-    schema: type, path: Optional[Union[str, Path]], overrides: Sequence[str] = ()
+    schema: type,
+    path: Optional[Union[str, Path]],
+    overrides: Sequence[str] = (),
+    check: Optional[Callable[[Any, str], None]] = None,
 ) -> Any:
-    """Load a YAML file (or nothing) plus overrides into the frozen dataclass ``schema``."""
+    """Load a YAML file (or nothing) plus ``--set`` overrides into the frozen dataclass ``schema``.
+
+    Args:
+        schema: the config's dataclass.
+        path: the YAML file (None: defaults and overrides only).
+        overrides: ``key.sub=value`` strings (:func:`apply_overrides`).
+        check: optional ``(config, where) -> None`` for what the schema cannot say (e.g.
+            that the env accepts its arguments); raises ConfigError.
+
+    Raises:
+        ConfigError: unreadable file, unknown or ill-typed key (named, with the file).
+    """
     data = load_yaml(path) if path is not None else {}
     data = apply_overrides(data, overrides)
-    return build(schema, data, str(path) if path is not None else "--set")
+    where = str(path) if path is not None else "--set"
+    config = build(schema, data, where)
+    if check is not None:
+        check(config, where)
+    return config
 
 
 def to_plain(value: Any) -> Any:

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Dict, Literal, Optional, Sequence, Tuple, Union
 
-from dogzilla_gait.config import apply_overrides, build, load_yaml, schema_fields
+from dogzilla_gait.config import load_config, schema_fields
 from dogzilla_gait.envs.gait_env import ACTION_RANGES, DogzillaGaitEnv, check_target_speed
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies.gait import PARAM_RANGES
@@ -292,6 +292,16 @@ class SearchConfig:
         return dataclasses.asdict(self.env)
 
 
+def _check_env(config: Any, where: str) -> None:
+    """The env itself accepts the config's env arguments (it checks more than their types)."""
+    try:
+        DogzillaGaitEnv(**config.env_kwargs()).close()
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: env: {exc.cause}", exc.fix) from None
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{where}: env: {exc}", "fix the env section") from None
+
+
 def load(schema: type, path: Optional[Union[str, Path]], overrides: Sequence[str] = ()) -> Any:
     """A YAML file plus ``--set`` overrides as a validated ``schema``, the env checked too.
 
@@ -299,14 +309,4 @@ def load(schema: type, path: Optional[Union[str, Path]], overrides: Sequence[str
         ConfigError: unknown or ill-typed key (named, with the file and the allowed keys),
             or env arguments the env itself refuses.
     """
-    data = load_yaml(path) if path is not None else {}
-    data = apply_overrides(data, overrides)
-    where = str(path) if path is not None else "--set"
-    config = build(schema, data, where)
-    try:
-        DogzillaGaitEnv(**config.env_kwargs()).close()
-    except ConfigError as exc:
-        raise ConfigError(f"{where}: env: {exc.cause}", exc.fix) from None
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{where}: env: {exc}", "fix the env section") from None
-    return config
+    return load_config(schema, path, overrides, check=_check_env)

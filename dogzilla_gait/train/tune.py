@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, List, Literal, Optional, Sequence, Tuple
 
-from dogzilla_gait.config import build, load_yaml, to_plain
+from dogzilla_gait.config import load_config, to_plain
 from dogzilla_gait.errors import ConfigError
 
 BEST_CONFIG_FILE = "best_ppo.yaml"
@@ -118,19 +118,7 @@ class TuneConfig:
 
 def load_tune_config(path: Optional[str], overrides: Sequence[str] = ()) -> TuneConfig:
     """A tune YAML (plus ``--set`` overrides) as a validated :class:`TuneConfig`."""
-    from dogzilla_gait.config import apply_overrides
-
-    data = apply_overrides(load_yaml(path) if path else {}, overrides)
-    where = path or "--set"
-    space = (data.get("tune") or {}).get("space")
-    if isinstance(space, dict):
-        data["tune"]["space"] = {
-            name: build(ParamSpace, spec, where, prefix=f"tune.space.{name}.")
-            if isinstance(spec, dict)
-            else spec
-            for name, spec in space.items()
-        }
-    return build(TuneConfig, data, where)
+    return load_config(TuneConfig, path or None, overrides)
 
 
 def suggest(trial: Any, space: Dict[str, ParamSpace]) -> Dict[str, Any]:
