@@ -7,10 +7,13 @@ this way, so a reader or a crash never sees half a file. Runs on the robot's Pyt
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import tempfile
 from pathlib import Path
-from typing import Iterator, Union
+from typing import Any, Iterator, Union
+
+from dogzilla_gait.errors import ArtifactError
 
 
 def current_umask() -> int:
@@ -40,3 +43,22 @@ def atomic_path(path: Union[str, Path]) -> Iterator[Path]:
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def write_text_atomic(path: Union[str, Path], text: str) -> Path:
+    """Write a text file atomically (replacing it)."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return Path(path)
+
+
+def write_json_atomic(path: Union[str, Path], doc: Any, overwrite: bool = False) -> Path:
+    """Write JSON (2-space indent, keys in the order given) atomically.
+
+    Raises:
+        ArtifactError: the file exists and ``overwrite`` is False.
+    """
+    p = Path(path)
+    if p.exists() and not overwrite:
+        raise ArtifactError(f"{p} exists already", "choose another path or pass --force")
+    return write_text_atomic(p, json.dumps(doc, indent=2, sort_keys=False) + "\n")

@@ -310,7 +310,7 @@ def run_emulate(args: argparse.Namespace, sim_body: Optional[Callable[[], Any]] 
         summary: Dict[str, Any] = cast(Any, body).summary()  # SimBody
         print(sim_summary_line(summary), flush=True)
         if args.sim_log:
-            from dogzilla_gait.policies.gait_file import write_json_atomic
+            from dogzilla_gait.atomic import write_json_atomic
 
             write_json_atomic(args.sim_log, summary)
     return 0

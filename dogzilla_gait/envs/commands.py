@@ -24,8 +24,8 @@ def run_bench_env(args: argparse.Namespace) -> int:
     import mujoco
     import numpy as np
 
+    from dogzilla_gait.atomic import write_json_atomic
     from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
-    from dogzilla_gait.policies.gait_file import write_json_atomic
 
     env = DogzillaGaitEnv(max_cycles=10**9)
     model = env.model

@@ -51,7 +51,6 @@ FOOT_GEOMS: Tuple[str, ...] = _per_leg("{leg}_foot_collision")
 BASE_GEOM = "base_collision"
 FLOOR_GEOM = "floor"  # scene.xml only
 IMU_SITE = "imu"
-TRACK_CAMERA = "track"
 HOME_KEYFRAME = "home"
 
 # Sensors.

@@ -21,22 +21,7 @@ SPEED_EXCESS_FACTOR = 1.5
 SPEED_EXCESS_MARGIN_MPS = 0.02
 SLIP_FLAG_MM = 10.0
 
-# The keys every metrics object has (also the top level of the JSON).
-METRIC_KEYS = (
-    "mean_speed_mps",
-    "target_speed_mps",
-    "speed_error_rms_mps",
-    "stability_margin_mean_m",
-    "stability_margin_min_m",
-    "max_tilt_deg",
-    "falls",
-    "episodes",
-    "cost_of_transport",
-    "kinematic_speed_mps",
-    "foot_slip_mm",
-)
-
-# Called with (params for this cycle, observation) -> params: lets a policy choose per cycle.
+# Called with (observation, params of the last cycle) -> params: lets a policy choose per cycle.
 Chooser = Callable[[np.ndarray, GaitParams], GaitParams]
 
 
@@ -66,7 +51,8 @@ def evaluate_params(
         progress: optional callback called with the number of cycles just run.
 
     Returns:
-        The metrics dict (keys :data:`METRIC_KEYS` plus details); speeds m/s, margins m.
+        The metrics dict (keys :data:`~dogzilla_gait.envs.metrics.METRIC_KEYS` plus
+        details); speeds m/s, margins m.
     """
     n_cycles = int(cycles or env.max_cycles)
     speeds: List[float] = []
@@ -140,7 +126,7 @@ def summarize(
     reasons: Sequence[str],
     params: GaitParams,
 ) -> Dict[str, Any]:
-    """Aggregate per-cycle numbers into the evaluator's metrics (see METRIC_KEYS)."""
+    """Aggregate per-cycle numbers into the evaluator's metrics (see envs.metrics)."""
     v = np.asarray(speeds, dtype=float)
     mean_speed = float(v.mean()) if v.size else 0.0
     rms = float(np.sqrt(np.mean((v - target_speed_mps) ** 2))) if v.size else abs(target_speed_mps)

@@ -26,9 +26,9 @@ import numpy as np
 
 from dogzilla_gait.envs import constants as consts
 from dogzilla_gait.errors import ArtifactError, ConfigError
+from dogzilla_gait.policies.gait_file import MODEL_XML
 
-ASSET_DIR = Path(__file__).resolve().parent / "assets" / "dogzilla"
-ROBOT_XML = ASSET_DIR / "dogzilla.xml"
+ASSET_DIR = MODEL_XML.parent  # the robot model's folder, named once (gait_file.MODEL_XML)
 SCENE_XML = ASSET_DIR / "scene.xml"
 
 PathLike = Union[str, Path]

@@ -18,8 +18,9 @@ from typing import Any, Callable, Dict, Optional
 
 import numpy as np
 
+from dogzilla_gait.atomic import write_json_atomic
 from dogzilla_gait.errors import ArtifactError, DogzillaError, ParameterError
-from dogzilla_gait.policies.gait_file import load_gait_file, write_json_atomic
+from dogzilla_gait.policies.gait_file import load_gait_file
 from dogzilla_gait.policies.kinematics import (
     LEG_NAMES,
     LEGS,

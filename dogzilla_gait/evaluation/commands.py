@@ -105,25 +105,27 @@ def _gait_subject(path: str, speeds: Optional[List[float]]):
     return subject, speeds or gait.speeds or [0.10]
 
 
-def load_trained_run(run_dir: Path, which: str = "auto") -> Any:
+def load_trained_run(
+    run_dir: Path,
+    which: str = "auto",
+    fix: str = "pass a directory made by `dogzilla-gait train`, or --gait FILE.json",
+) -> Any:
     """``dogzilla_gait.train.policy.load_run`` with project errors for every failure.
 
     Raises:
-        ArtifactError: the directory is missing, or the run cannot be loaded.
-        ConfigError: the training part (issue 6) is not installed.
+        ArtifactError: the directory is missing (``fix`` says what to pass instead), or the
+            run cannot be loaded.
+        ConfigError: the training part is not installed.
     """
-    if not run_dir.is_dir():
-        raise ArtifactError(
-            f"run directory {run_dir} does not exist",
-            "pass a directory made by `dogzilla-gait train`, or --gait FILE.json",
-        )
     try:
+        from dogzilla_gait.train.artifacts import require_run_dir
         from dogzilla_gait.train.policy import load_run
     except ImportError as exc:
         raise ConfigError(
             f"loading a trained run needs dogzilla_gait.train.policy ({exc})",
             f"install the train extra, or evaluate its gait file: --gait {run_dir}/best_gait.json",
         ) from None
+    require_run_dir(run_dir, fix)
     try:
         return load_run(run_dir, which=which)
     except DogzillaError:
@@ -183,6 +185,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     """Evaluate a gait file or a run's policy; print a table, write JSON, video, report."""
     import shutil
 
+    from dogzilla_gait.envs import metrics as M
     from dogzilla_gait.evaluation import outputs
     from dogzilla_gait.evaluation import report as rep
     from dogzilla_gait.evaluation.tables import format_metrics, robustness_lines
@@ -228,7 +231,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
         print(format_metrics(evaluation.rows))
         for row in evaluation.rows:
             for flag in row["flags"]:
-                print(f"flag at {row['target_speed_mps']:.3f} m/s ({row['condition']}): {flag}")
+                print(f"flag at {row[M.TARGET_SPEED]:.3f} m/s ({row['condition']}): {flag}")
         for line in robustness_lines(evaluation.report):
             print(line)
         written = outputs.write_outputs(

@@ -15,6 +15,7 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
+from dogzilla_gait.envs import metrics as M
 from dogzilla_gait.errors import ArtifactError, ConfigError
 from dogzilla_gait.evaluation.progress import Spinner
 from dogzilla_gait.tables import Column, format_table
@@ -51,16 +52,17 @@ SUMMARY_COLUMNS = (
     Column("zm mm", "zm_mm", "{:.1f}"),
     Column("beta", "beta", "{:.2f}"),
     Column("T s", "period_s", "{:.2f}"),
-    Column("speed m/s", _metric("mean_speed_mps"), "{:.3f}"),
-    Column("margin mm", _metric("stability_margin_mean_m"), "{:.1f}", 1000.0),
-    Column("falls", _metric("falls")),
+    Column("speed m/s", _metric(M.MEAN_SPEED), "{:.3f}"),
+    Column("margin mm", _metric(M.MARGIN_MEAN), "{:.1f}", 1000.0),
+    Column("falls", _metric(M.FALLS)),
 )
 
 
 def run_export(args: argparse.Namespace) -> int:
     """Write the deployable gait file of a run (the schema of ``configs/gaits/*.json``)."""
+    from dogzilla_gait.atomic import write_json_atomic
     from dogzilla_gait.evaluation.commands import load_trained_run
-    from dogzilla_gait.policies.gait_file import gait_file_from_dict, write_json_atomic
+    from dogzilla_gait.policies.gait_file import gait_file_from_dict
 
     out = Path(args.out)
     if out.suffix.lower() != ".json":
@@ -70,12 +72,9 @@ def run_export(args: argparse.Namespace) -> int:
     if out.exists() and not args.force:
         raise ArtifactError(f"{out} exists already", "choose another path or pass --force")
     run_dir = Path(args.run_dir)
-    if not run_dir.is_dir():
-        raise ArtifactError(
-            f"run directory {run_dir} does not exist",
-            "pass a directory made by `dogzilla-gait train`",
-        )
-    run = load_trained_run(run_dir, which=args.model)
+    run = load_trained_run(
+        run_dir, which=args.model, fix="pass a directory made by `dogzilla-gait train`"
+    )
     try:
         from dogzilla_gait.train.ppo import export_gait_doc
     except ImportError as exc:

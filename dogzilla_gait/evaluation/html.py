@@ -11,6 +11,7 @@ import datetime as _dt
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence
 
+from dogzilla_gait.envs import metrics as M
 from dogzilla_gait.evaluation.report import (
     GIF_NAME,
     JSON_NAME,
@@ -48,7 +49,7 @@ def robustness_rows(report: Dict[str, Any]) -> List[List[str]]:
         change = rob["margin_change_m"]
         rows.append(
             [
-                f"{r['target_speed_mps']:.3f}",
+                f"{r[M.TARGET_SPEED]:.3f}",
                 _percent(rob["speed_kept"]),
                 f"{rob['speed_change_mps']:+.3f}",
                 _percent(rob["margin_kept"]),
@@ -66,7 +67,7 @@ def params_rows(rows: Sequence[Dict[str, Any]], names: Sequence[str]) -> List[Di
         p = r.get("params") or {}
         cells = [f"{p[n]:.3g}" if isinstance(p.get(n), float) else p.get(n, MISSING) for n in names]
         table.append(
-            {"speed": f"{r['target_speed_mps']:.3f}", "condition": r["condition"], "cells": cells}
+            {"speed": f"{r[M.TARGET_SPEED]:.3f}", "condition": r["condition"], "cells": cells}
         )
     return table
 
@@ -91,7 +92,7 @@ def speed_sections(evaluation: Evaluation, figures: Dict[str, List[str]]) -> Lis
     """Per reported speed with figures: its traced episodes' notes and its four figures."""
     sections = []
     for r in evaluation.report.get("per_speed", [evaluation.report]):
-        speed = r["target_speed_mps"]
+        speed = r[M.TARGET_SPEED]
         names = figures.get(f"{speed!r}")
         if not names:
             continue
@@ -134,7 +135,7 @@ def page_data(evaluation: Evaluation, figures: Dict[str, List[str]], title: str)
             "rows": [[(c.cell(r), c.left) for c in METRIC_COLUMNS] for r in evaluation.rows],
         },
         "flags": [
-            {"speed": f"{r['target_speed_mps']:.3f}", "condition": r["condition"], "text": f}
+            {"speed": f"{r[M.TARGET_SPEED]:.3f}", "condition": r["condition"], "text": f}
             for r in evaluation.rows
             for f in r.get("flags", [])
         ],

@@ -13,7 +13,7 @@ import tempfile
 from pathlib import Path
 from typing import Dict, List, Optional, Union
 
-from dogzilla_gait.atomic import atomic_path
+from dogzilla_gait.atomic import atomic_path, write_json_atomic, write_text_atomic
 from dogzilla_gait.errors import ArtifactError, ConfigError
 from dogzilla_gait.evaluation import plots
 from dogzilla_gait.evaluation.html import render_html
@@ -82,8 +82,6 @@ def write_report_dir(
     Returns:
         The figure file names per traced episode label.
     """
-    from dogzilla_gait.policies.gait_file import write_json_atomic
-
     speeds = list(dict.fromkeys(t.target_speed_mps for t in evaluation.traces))
     bar = Progress(4 * len(speeds), "plots", enabled=progress, unit="figure")
     figures: Dict[str, List[str]] = {}
@@ -111,9 +109,7 @@ def write_report_dir(
         bar.close()
     write_json_atomic(directory / JSON_NAME, evaluation.report, overwrite=True)
     page = render_html(evaluation, figures, title)
-    tmp = directory / f".{HTML_NAME}.tmp"
-    tmp.write_text(page, encoding="utf-8")
-    os.replace(tmp, directory / HTML_NAME)
+    write_text_atomic(directory / HTML_NAME, page)
     return figures
 
 
@@ -132,8 +128,6 @@ def write_outputs(
     With ``report_dir`` the work directory becomes the report (it must be a sibling
     created by :func:`make_work_dir`). Returns the paths written.
     """
-    from dogzilla_gait.policies.gait_file import write_json_atomic
-
     written: List[Path] = []
     if video_path is not None:
         if evaluation.video is None:

@@ -7,21 +7,22 @@ from __future__ import annotations
 
 from typing import Any, Dict, List, Sequence, Tuple
 
+from dogzilla_gait.envs import metrics as M
 from dogzilla_gait.tables import Column, format_table
 
 METRIC_COLUMNS: Tuple[Column, ...] = (
-    Column("target m/s", "target_speed_mps", "{:.3f}"),
+    Column("target m/s", M.TARGET_SPEED, "{:.3f}"),
     Column("world", "condition", left=True),
-    Column("speed m/s", "mean_speed_mps", "{:.3f}"),
-    Column("kinem. m/s", "kinematic_speed_mps", "{:.3f}"),
-    Column("rms err m/s", "speed_error_rms_mps", "{:.3f}"),
-    Column("margin mm", "stability_margin_mean_m", "{:.1f}", 1000.0),
-    Column("min mm", "stability_margin_min_m", "{:.1f}", 1000.0),
-    Column("tilt deg", "max_tilt_deg", "{:.1f}"),
-    Column("slip mm", "foot_slip_mm", "{:.1f}"),
-    Column("CoT", "cost_of_transport", "{:.2f}"),
-    Column("falls", "falls"),
-    Column("episodes", "episodes"),
+    Column("speed m/s", M.MEAN_SPEED, "{:.3f}"),
+    Column("kinem. m/s", M.KINEMATIC_SPEED, "{:.3f}"),
+    Column("rms err m/s", M.SPEED_ERROR_RMS, "{:.3f}"),
+    Column("margin mm", M.MARGIN_MEAN, "{:.1f}", 1000.0),
+    Column("min mm", M.MARGIN_MIN, "{:.1f}", 1000.0),
+    Column("tilt deg", M.MAX_TILT, "{:.1f}"),
+    Column("slip mm", M.FOOT_SLIP, "{:.1f}"),
+    Column("CoT", M.COST_OF_TRANSPORT, "{:.2f}"),
+    Column("falls", M.FALLS),
+    Column("episodes", M.EPISODES),
 )
 
 
@@ -38,11 +39,11 @@ def robustness_lines(report: Dict[str, Any]) -> List[str]:
         if not rob:
             continue
         nominal = r["nominal"]
-        speed = f"{r['mean_speed_mps']:.3f} vs {nominal['mean_speed_mps']:.3f} m/s nominal" + (
+        speed = f"{r[M.MEAN_SPEED]:.3f} vs {nominal[M.MEAN_SPEED]:.3f} m/s nominal" + (
             "" if rob["speed_kept"] is None else f" ({rob['speed_kept'] * 100:.0f} % kept)"
         )
-        margin_n = nominal["stability_margin_mean_m"]
-        margin_r = r["stability_margin_mean_m"]
+        margin_n = nominal[M.MARGIN_MEAN]
+        margin_r = r[M.MARGIN_MEAN]
         if margin_n is None or margin_r is None:
             margin = "margin n/a"
         else:
@@ -52,7 +53,7 @@ def robustness_lines(report: Dict[str, Any]) -> List[str]:
             else:
                 margin += " (no ratio: the nominal margin is not positive)"
         lines.append(
-            f"randomised at {r['target_speed_mps']:.3f} m/s: speed {speed}, {margin}; "
+            f"randomised at {r[M.TARGET_SPEED]:.3f} m/s: speed {speed}, {margin}; "
             f"falls {rob['falls']}/{rob['episodes']}"
         )
     return lines

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Tuple, Union
 
-from dogzilla_gait.atomic import atomic_path
+from dogzilla_gait.atomic import write_json_atomic
 from dogzilla_gait.errors import ArtifactError, ParameterError
 from dogzilla_gait.policies.gait import GaitParams
 
@@ -48,6 +48,8 @@ _TOP_KEYS = {
     "per_speed",
     "metadata",
 }
+# The robot model file (MuJoCo Menagerie layout: dogzilla.xml beside scene.xml). Named here,
+# in the lowest layer, because the robot hashes it without MuJoCo; envs.model reads it too.
 MODEL_XML = Path(__file__).resolve().parents[1] / "envs" / "assets" / "dogzilla" / "dogzilla.xml"
 
 
@@ -236,22 +238,6 @@ def load_gait_file(path: Union[str, Path]) -> GaitFile:
     except ValueError as exc:
         raise ArtifactError(f"{p} is not valid JSON: {exc}", "fix or re-export the file") from None
     return gait_file_from_dict(doc, where=str(p))
-
-
-def write_json_atomic(path: Union[str, Path], doc: Any, overwrite: bool = False) -> Path:
-    """Write JSON through a temporary file and a rename, so no half-written file remains.
-
-    Raises:
-        ArtifactError: the file exists and ``overwrite`` is False.
-    """
-    p = Path(path)
-    if p.exists() and not overwrite:
-        raise ArtifactError(f"{p} exists already", "choose another path or pass --force")
-    with atomic_path(p) as tmp:
-        with open(tmp, "w", encoding="utf-8") as handle:
-            json.dump(doc, handle, indent=2, sort_keys=False)
-            handle.write("\n")
-    return p
 
 
 def save_gait_file(path: Union[str, Path], gait: GaitFile, overwrite: bool = False) -> Path:

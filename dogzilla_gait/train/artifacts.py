@@ -15,19 +15,11 @@ import sys
 from pathlib import Path
 from typing import Any, Dict, Optional, Union
 
-from dogzilla_gait.atomic import atomic_path
+from dogzilla_gait.atomic import write_json_atomic, write_text_atomic
 from dogzilla_gait.errors import ArtifactError
-from dogzilla_gait.policies.gait_file import write_json_atomic
 
 RUN_KIND = "dogzilla-gait/run"
 REPO_ROOT = Path(__file__).resolve().parents[2]
-
-
-def write_text_atomic(path: Union[str, Path], text: str) -> Path:
-    """Write a text file atomically (replacing it)."""
-    with atomic_path(path) as tmp:
-        tmp.write_text(text, encoding="utf-8")
-    return Path(path)
 
 
 def write_yaml_atomic(path: Union[str, Path], data: Any) -> Path:
@@ -50,6 +42,20 @@ def new_run_dir(path: Union[str, Path]) -> Path:
             "choose another --out, or pass --resume to continue that run",
         )
     p.mkdir(parents=True, exist_ok=True)
+    return p
+
+
+def require_run_dir(
+    path: Union[str, Path], fix: str = "pass a directory made by `dogzilla-gait train`"
+) -> Path:
+    """The run directory ``path``, checked to exist (the one check every reader uses).
+
+    Raises:
+        ArtifactError: ``path`` is not a directory; ``fix`` says what to pass instead.
+    """
+    p = Path(path)
+    if not p.is_dir():
+        raise ArtifactError(f"run directory {p} does not exist", fix)
     return p
 
 

@@ -19,9 +19,11 @@ from typing import Any, Dict, List, Sequence
 import numpy as np
 
 from dogzilla_gait import tables
+from dogzilla_gait.atomic import write_json_atomic
+from dogzilla_gait.envs import metrics as M
 from dogzilla_gait.envs.evaluate import evaluate_gait_file, evaluate_params
 from dogzilla_gait.errors import ConfigError
-from dogzilla_gait.policies.gait_file import load_gait_file, write_json_atomic
+from dogzilla_gait.policies.gait_file import load_gait_file
 from dogzilla_gait.tables import Column
 
 SPEEDS_MPS = (0.05, 0.10, 0.15, 0.20)
@@ -45,19 +47,15 @@ def row(
     method: str, results: Sequence[Dict[str, Any]], wall_s: float, sim_s: float
 ) -> Dict[str, Any]:
     """One table row from the evaluator's metrics at each speed."""
-    margins = [
-        r["stability_margin_mean_m"] for r in results if r["stability_margin_mean_m"] is not None
-    ]
-    minima = [
-        r["stability_margin_min_m"] for r in results if r["stability_margin_min_m"] is not None
-    ]
+    margins = [r[M.MARGIN_MEAN] for r in results if r[M.MARGIN_MEAN] is not None]
+    minima = [r[M.MARGIN_MIN] for r in results if r[M.MARGIN_MIN] is not None]
     return {
         "method": method,
-        "rms_err_mps": {f"{r['target_speed_mps']:.2f}": r["speed_error_rms_mps"] for r in results},
+        "rms_err_mps": {f"{r[M.TARGET_SPEED]:.2f}": r[M.SPEED_ERROR_RMS] for r in results},
         "margin_mean_mm": 1000 * float(np.mean(margins)) if margins else None,
         "margin_min_mm": 1000 * float(np.min(minima)) if minima else None,
-        "max_tilt_deg": max(r["max_tilt_deg"] for r in results),
-        "falls": int(sum(r["falls"] for r in results)),
+        "max_tilt_deg": max(r[M.MAX_TILT] for r in results),
+        "falls": int(sum(r[M.FALLS] for r in results)),
         "wall_s": wall_s,
         "sim_s": sim_s,
         "per_speed": list(results),

@@ -18,12 +18,8 @@ from typing import Any, Dict, List, Literal, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from dogzilla_gait.envs.evaluate import (
-    METRIC_KEYS,
-    Chooser,
-    evaluate_gait_file,
-    evaluate_params,
-)
+from dogzilla_gait.envs import metrics as M
+from dogzilla_gait.envs.evaluate import Chooser, evaluate_gait_file, evaluate_params
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
 from dogzilla_gait.errors import ArtifactError, ConfigError
 from dogzilla_gait.policies.gait import GaitParams
@@ -181,9 +177,9 @@ def gait_document(
     )
     rows = report.get("per_speed", [report])
     doc = gait.to_dict()
-    keep = [k for k in METRIC_KEYS if k not in ("target_speed_mps", "kinematic_speed_mps")]
-    keep += ["mean_reward", "flags"]
-    by_speed = {round(r["target_speed_mps"], 6): r for r in rows}
+    keep = [k for k in M.METRIC_KEYS if k not in (M.TARGET_SPEED, M.KINEMATIC_SPEED)]
+    keep += [M.MEAN_REWARD, M.FLAGS]
+    by_speed = {round(r[M.TARGET_SPEED], 6): r for r in rows}
     for entry in doc["per_speed"]:
         found = by_speed.get(round(entry["target_speed_mps"], 6))
         if found is not None:
@@ -255,13 +251,9 @@ def load_run(
         ArtifactError: a file is missing or corrupt, or the model does not fit the env.
     """
     from dogzilla_gait.train import config as train_config
-    from dogzilla_gait.train.artifacts import read_json
+    from dogzilla_gait.train.artifacts import read_json, require_run_dir
 
-    run = Path(run_dir)
-    if not run.is_dir():
-        raise ArtifactError(
-            f"run directory {run} does not exist", "pass a directory made by `train`"
-        )
+    run = require_run_dir(run_dir)
     try:
         config = train_config.load(train_config.TrainConfig, run / CONFIG_FILE)
     except ConfigError as exc:

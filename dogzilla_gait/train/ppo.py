@@ -35,18 +35,14 @@ from typing import Any, Dict, List, Optional
 import gymnasium as gym
 import numpy as np
 
+from dogzilla_gait.atomic import atomic_path, write_text_atomic
 from dogzilla_gait.config import to_plain
+from dogzilla_gait.envs import metrics as M
 from dogzilla_gait.envs.evaluate import evaluate_params
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
 from dogzilla_gait.errors import ArtifactError
 from dogzilla_gait.train import policy as P
-from dogzilla_gait.train.artifacts import (
-    atomic_path,
-    read_json,
-    write_run_json,
-    write_text_atomic,
-    write_yaml_atomic,
-)
+from dogzilla_gait.train.artifacts import read_json, write_run_json, write_yaml_atomic
 from dogzilla_gait.train.config import TrainConfig, schedule
 
 
@@ -162,7 +158,7 @@ def evaluate_policy(
         )
         for v in ev.target_speeds_mps
     ]
-    score = float(np.mean([r["mean_reward"] for r in rows]))
+    score = float(np.mean([r[M.MEAN_REWARD] for r in rows]))
     return {"score": score, "per_speed": rows}
 
 
@@ -177,20 +173,18 @@ def metrics_header(speeds: List[float]) -> List[str]:
 def metrics_row(timesteps: int, sim_s: float, wall_s: float, result: Dict[str, Any]) -> List[Any]:
     """One metrics.csv row (same order as :func:`metrics_header`)."""
     rows = result["per_speed"]
-    margins = [
-        r["stability_margin_mean_m"] for r in rows if r["stability_margin_mean_m"] is not None
-    ]
+    margins = [r[M.MARGIN_MEAN] for r in rows if r[M.MARGIN_MEAN] is not None]
     out: List[Any] = [
         timesteps,
         round(sim_s, 3),
         round(wall_s, 2),
         f"{result['score']:.6f}",
-        sum(r["falls"] for r in rows),
+        sum(r[M.FALLS] for r in rows),
         f"{1000 * np.mean(margins):.3f}" if margins else "",
-        f"{max(r['max_tilt_deg'] for r in rows):.3f}",
+        f"{max(r[M.MAX_TILT] for r in rows):.3f}",
     ]
     for r in rows:
-        out += [f"{r['mean_speed_mps']:.5f}", f"{r['speed_error_rms_mps']:.5f}"]
+        out += [f"{r[M.MEAN_SPEED]:.5f}", f"{r[M.SPEED_ERROR_RMS]:.5f}"]
     return out
 
 
@@ -343,7 +337,7 @@ class Trainer:
             info["ep_rew"] = f"{np.mean([e['r'] for e in buf]):.2f}"
         if self.last_result is not None:
             info["eval"] = f"{self.last_result['score']:.3f}"
-            errs = [r["speed_error_rms_mps"] for r in self.last_result["per_speed"]]
+            errs = [r[M.SPEED_ERROR_RMS] for r in self.last_result["per_speed"]]
             info["rms_err"] = f"{np.mean(errs):.3f}"
         if self.best_score is not None:
             info["best"] = f"{self.best_score:.3f}"
@@ -366,8 +360,8 @@ class Trainer:
         logger.record("eval/score", result["score"])
         logger.record("eval/sim_s", self.sim_s)
         for r in result["per_speed"]:
-            tag = f"{r['target_speed_mps']:.3f}"
-            logger.record(f"eval/rms_err_mps_{tag}", r["speed_error_rms_mps"])
+            tag = f"{r[M.TARGET_SPEED]:.3f}"
+            logger.record(f"eval/rms_err_mps_{tag}", r[M.SPEED_ERROR_RMS])
             logger.record(f"eval/falls_{tag}", r["falls"])
         logger.dump(steps)
         if self.best_score is None or result["score"] > self.best_score:
@@ -535,7 +529,7 @@ class Trainer:
         doc["metadata"].update(
             {"run_dir": str(self.run_dir), "model": which, "seed": self.config.seed}
         )
-        from dogzilla_gait.policies.gait_file import write_json_atomic
+        from dogzilla_gait.atomic import write_json_atomic
 
         write_json_atomic(path, doc, overwrite=True)
         return path
@@ -562,8 +556,8 @@ def export_gait_doc(
             )
             table.append((float(v), params))
             policy_metrics[f"{v:.3f}"] = {
-                "speed_error_rms_mps": metrics["speed_error_rms_mps"],
-                "falls": metrics["falls"],
+                M.SPEED_ERROR_RMS: metrics[M.SPEED_ERROR_RMS],
+                M.FALLS: metrics[M.FALLS],
             }
     finally:
         env.close()

@@ -74,7 +74,8 @@ def configure_study(parser: argparse.ArgumentParser) -> None:
 
 def run_study(args: argparse.Namespace) -> int:
     """Print (and optionally write) what a shared study holds, from any machine."""
-    from dogzilla_gait.policies.gait_file import GaitFile, write_json_atomic
+    from dogzilla_gait.atomic import write_json_atomic
+    from dogzilla_gait.policies.gait_file import GaitFile
     from dogzilla_gait.train import studies
     from dogzilla_gait.train.search import make_storage
 

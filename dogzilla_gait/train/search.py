@@ -350,7 +350,7 @@ def run_search(
             eval_seed=config.eval.seed,
             eval_cycles=config.eval.cycles,
         )
-        from dogzilla_gait.policies.gait_file import write_json_atomic
+        from dogzilla_gait.atomic import write_json_atomic
 
         write_json_atomic(gait_path, doc, overwrite=True)
     record["status"] = status

@@ -180,8 +180,8 @@ def run_tune(
     import yaml
     from optuna.trial import TrialState
 
+    from dogzilla_gait.atomic import write_text_atomic
     from dogzilla_gait.train import ppo as ppo_lib
-    from dogzilla_gait.train.artifacts import write_text_atomic
     from dogzilla_gait.train.search import make_sampler, make_storage, tag_study
 
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)

@@ -8,7 +8,7 @@ import shutil
 
 import pytest
 
-from dogzilla_gait.envs.evaluate import METRIC_KEYS
+from dogzilla_gait.envs.metrics import METRIC_KEYS
 from dogzilla_gait.evaluation import report as rep
 from dogzilla_gait.evaluation.video import read_video
 from tests.evaluation.conftest import FPS, HEIGHT, WIDTH, cli, expected_frames, gait_file
