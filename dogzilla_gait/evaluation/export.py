@@ -2,7 +2,7 @@
 
 A policy chooses the gait parameters every cycle; the robot replays one fixed gait per
 target speed. The export is the computation training already uses for the run's
-``best_gait.json`` (``dogzilla_gait.train.ppo.export_gait_doc``: run the policy
+``best_gait.json`` (``dogzilla_gait.train.gait_export.export_gait_doc``: run the policy
 deterministically at each target speed, average the parameters of its last cycles, and
 score the resulting table with the fixed-gait evaluator), written to a path of the user's
 choosing, with the model hash and sample period of the gait-file schema.
@@ -76,10 +76,10 @@ def run_export(args: argparse.Namespace) -> int:
         run_dir, which=args.model, fix="pass a directory made by `dogzilla-gait train`"
     )
     try:
-        from dogzilla_gait.train.ppo import export_gait_doc
+        from dogzilla_gait.train.gait_export import export_gait_doc
     except ImportError as exc:
         raise ConfigError(
-            f"export needs dogzilla_gait.train.ppo ({exc})", "install the train extra"
+            f"export needs dogzilla_gait.train.gait_export ({exc})", "install the train extra"
         ) from None
     config = run.config
     if args.target_speed:

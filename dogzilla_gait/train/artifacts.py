@@ -13,10 +13,14 @@ import platform
 import subprocess
 import sys
 from pathlib import Path
-from typing import Any, Dict, Optional, Union
+from typing import TYPE_CHECKING, Any, Dict, Optional, Union
 
 from dogzilla_gait.atomic import write_json_atomic, write_text_atomic
+from dogzilla_gait.config import to_plain
 from dogzilla_gait.errors import ArtifactError
+
+if TYPE_CHECKING:
+    from dogzilla_gait.train.config import TrainConfig
 
 RUN_KIND = "dogzilla-gait/run"
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -156,3 +160,35 @@ def read_json(path: Union[str, Path], what: str) -> Dict[str, Any]:
     if not isinstance(doc, dict):
         raise ArtifactError(f"{p} is not a JSON object", "the run directory is damaged")
     return doc
+
+
+def start_run(config: TrainConfig, run_dir: Path, command: str) -> Dict[str, Any]:
+    """Write config.yaml and run.json of a new run; return the record."""
+    from dogzilla_gait.train import policy  # its file names; it imports the env
+
+    new_run_dir(run_dir)
+    write_yaml_atomic(run_dir / policy.CONFIG_FILE, to_plain(config))
+    record = run_record(command, config.seed, status="starting", progress={})
+    write_run_json(run_dir, record)
+    return record
+
+
+def resume_record(run_dir: Path, command: str) -> Dict[str, Any]:
+    """The record of a run to resume, with this resumption noted."""
+    from dogzilla_gait.train import policy  # its file names; it imports the env
+
+    for name in (policy.CONFIG_FILE, policy.RUN_FILE, policy.MODEL_FILE):
+        if not (run_dir / name).exists():
+            raise ArtifactError(
+                f"{run_dir} has no {name}: nothing to resume",
+                "pass a run directory made by `train`",
+            )
+    record = read_json(run_dir / policy.RUN_FILE, "run record")
+    record.setdefault("resumed", []).append(
+        {
+            "command": command,
+            "git": git_revision(),
+            "from_timesteps": record.get("progress", {}).get("timesteps"),
+        }
+    )
+    return record

@@ -75,6 +75,7 @@ def run_train(args: argparse.Namespace) -> int:
     from dogzilla_gait.train import config as C
     from dogzilla_gait.train import ppo
     from dogzilla_gait.train.policy import CONFIG_FILE
+    from dogzilla_gait.train.stop import StopFlag
 
     overrides = list(args.overrides)
     if args.resume:
@@ -106,7 +107,7 @@ def run_train(args: argparse.Namespace) -> int:
         from dogzilla_gait.train.artifacts import default_run_dir
 
         run_dir = Path(args.out) if args.out else default_run_dir(Path(args.config).stem)
-    stop = ppo.StopFlag()
+    stop = StopFlag()
     print(f"run directory {run_dir}", flush=True)
     with stop_on_sigint(stop, "saving a resumable checkpoint"):
         record = ppo.train(
@@ -156,7 +157,7 @@ def run_search(args: argparse.Namespace) -> int:
     from dogzilla_gait.train import search as S
     from dogzilla_gait.train.artifacts import default_run_dir, read_json
     from dogzilla_gait.train.policy import CONFIG_FILE, RUN_FILE
-    from dogzilla_gait.train.ppo import StopFlag
+    from dogzilla_gait.train.stop import StopFlag
 
     if args.resume:
         if not args.out:

@@ -5,7 +5,10 @@ reproduces); the envs run in ``SubprocVecEnv`` workers or in-process (``DummyVec
 wrapped by ``VecNormalize``. One callback does the bookkeeping: counting simulated
 seconds, periodic evaluation with :func:`~dogzilla_gait.envs.evaluate.evaluate_params` on
 fixed held-out seeds and target speeds, best model, checkpoints, the progress bar, and
-stopping on a budget or a Ctrl-C (the caller's :class:`StopFlag`).
+stopping on a budget or a Ctrl-C (the caller's :class:`~dogzilla_gait.train.stop.StopFlag`).
+The training envs are built by :mod:`~dogzilla_gait.train.vec_env`, ``metrics.csv`` and the
+curve written by :mod:`~dogzilla_gait.train.learning_curve`, ``best_gait.json`` by
+:mod:`~dogzilla_gait.train.gait_export`.
 
 Run directory (names in :mod:`dogzilla_gait.train.policy`)::
 
@@ -22,118 +25,34 @@ Run directory (names in :mod:`dogzilla_gait.train.policy`)::
 
 from __future__ import annotations
 
-import csv
-import io
 import math
-import os
-import signal
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Dict, List, Optional
 
-import gymnasium as gym
 import numpy as np
 
-from dogzilla_gait.atomic import atomic_path, write_text_atomic
-from dogzilla_gait.config import to_plain
+from dogzilla_gait.atomic import atomic_path
 from dogzilla_gait.envs import metrics as M
 from dogzilla_gait.envs.evaluate import evaluate_params
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
-from dogzilla_gait.errors import ArtifactError
 from dogzilla_gait.train import policy as P
-from dogzilla_gait.train.artifacts import read_json, write_run_json, write_yaml_atomic
+from dogzilla_gait.train.artifacts import (
+    resume_record,
+    start_run,
+    write_run_json,
+)
 from dogzilla_gait.train.config import TrainConfig, schedule
-
-
-class StopFlag:
-    """Set by a signal handler (or a test); training stops at the next env step."""
-
-    def __init__(self) -> None:
-        self.requested = False
-        self.reason = ""
-
-    def request(self, reason: str) -> None:
-        self.requested = True
-        self.reason = reason
-
-
-class SimClock(gym.Wrapper):
-    """Counts the simulated seconds an env consumes (settling and cycles).
-
-    Each step's ``info["sim_s"]`` carries the seconds of that cycle plus those of any
-    reset since the previous step, so summing it over steps counts everything.
-    """
-
-    def __init__(self, env: gym.Env) -> None:
-        super().__init__(env)
-        self._pending = 0.0
-
-    def _consumed(self) -> float:
-        base = self.env.unwrapped
-        rollout = base.last_rollout
-        return 0.0 if rollout is None else len(rollout["ctrl"]) * base.dt
-
-    def reset(self, **kwargs: Any):
-        obs, info = self.env.reset(**kwargs)
-        self._pending += self._consumed()
-        return obs, info
-
-    def step(self, action: Any):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        info["sim_s"] = self._pending + self._consumed()
-        self._pending = 0.0
-        return obs, reward, terminated, truncated, info
-
-
-@dataclass(frozen=True)
-class EnvFactory:
-    """Builds one training env (picklable, so SubprocVecEnv workers can call it)."""
-
-    env_kwargs: Dict[str, Any]
-    ignore_sigint: bool = False
-
-    def __call__(self) -> gym.Env:
-        from stable_baselines3.common.monitor import Monitor
-
-        if self.ignore_sigint:
-            # Ctrl-C reaches the whole process group; the main process alone decides to
-            # stop, save and close the workers.
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-        return Monitor(SimClock(DogzillaGaitEnv(**self.env_kwargs)))
-
-
-def pin_threads(n: int) -> None:
-    """One fixed torch thread count (float reductions, hence results, depend on it)."""
-    import torch
-
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ[var] = str(n)  # inherited by env workers
-    torch.set_num_threads(n)
-    try:
-        torch.set_num_interop_threads(n)
-    except RuntimeError:  # already set in this process (a second run in one interpreter)
-        pass
-
-
-def make_vec_env(config: TrainConfig) -> Any:
-    """The training envs: ``n_envs`` of them, vectorised as configured."""
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
-
-    ppo = config.ppo
-    kwargs = config.env_kwargs()
-    if ppo.vec_env == "subproc":
-        fns = [EnvFactory(kwargs, ignore_sigint=True) for _ in range(ppo.n_envs)]
-        return SubprocVecEnv(fns, start_method="forkserver")
-    return DummyVecEnv([EnvFactory(kwargs) for _ in range(ppo.n_envs)])
-
-
-def eval_env(config: TrainConfig) -> DogzillaGaitEnv:
-    """The held-out evaluation env: the training env at one fixed speed per episode."""
-    kwargs = config.env_kwargs()
-    kwargs["target_speed_range_mps"] = None
-    kwargs["max_cycles"] = config.eval.cycles
-    return DogzillaGaitEnv(**kwargs)
+from dogzilla_gait.train.gait_export import export_gait_doc
+from dogzilla_gait.train.learning_curve import (
+    metrics_header,
+    metrics_row,
+    plot_learning_curve,
+    read_metrics,
+    write_metrics,
+)
+from dogzilla_gait.train.stop import StopFlag
+from dogzilla_gait.train.vec_env import eval_env, make_vec_env, pin_threads
 
 
 def evaluate_policy(
@@ -160,82 +79,6 @@ def evaluate_policy(
     ]
     score = float(np.mean([r[M.MEAN_REWARD] for r in rows]))
     return {"score": score, "per_speed": rows}
-
-
-def metrics_header(speeds: List[float]) -> List[str]:
-    """Columns of metrics.csv."""
-    cols = ["timesteps", "sim_s", "wall_s", "score", "falls", "margin_mean_mm", "max_tilt_deg"]
-    for v in speeds:
-        cols += [f"speed_mps@{v:.3f}", f"rms_err_mps@{v:.3f}"]
-    return cols
-
-
-def metrics_row(timesteps: int, sim_s: float, wall_s: float, result: Dict[str, Any]) -> List[Any]:
-    """One metrics.csv row (same order as :func:`metrics_header`)."""
-    rows = result["per_speed"]
-    margins = [r[M.MARGIN_MEAN] for r in rows if r[M.MARGIN_MEAN] is not None]
-    out: List[Any] = [
-        timesteps,
-        round(sim_s, 3),
-        round(wall_s, 2),
-        f"{result['score']:.6f}",
-        sum(r[M.FALLS] for r in rows),
-        f"{1000 * np.mean(margins):.3f}" if margins else "",
-        f"{max(r[M.MAX_TILT] for r in rows):.3f}",
-    ]
-    for r in rows:
-        out += [f"{r[M.MEAN_SPEED]:.5f}", f"{r[M.SPEED_ERROR_RMS]:.5f}"]
-    return out
-
-
-def read_metrics(path: Path) -> List[List[str]]:
-    """Rows of an existing metrics.csv, without the header (empty if none)."""
-    if not path.exists():
-        return []
-    with open(path, newline="", encoding="utf-8") as handle:
-        rows = list(csv.reader(handle))
-    return rows[1:]
-
-
-def write_metrics(path: Path, header: List[str], rows: List[List[Any]]) -> None:
-    """Rewrite metrics.csv atomically."""
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(header)
-    writer.writerows(rows)
-    write_text_atomic(path, buf.getvalue())
-
-
-def plot_learning_curve(path: Path, header: List[str], rows: List[List[Any]]) -> None:
-    """learning_curve.png: evaluation score and per-speed tracking error over timesteps."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    if not rows:
-        return
-    data = {
-        name: [float(r[i]) if r[i] != "" else math.nan for r in rows]
-        for i, name in enumerate(header)
-    }
-    steps = data["timesteps"]
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
-    ax1.plot(steps, data["score"], marker="o")
-    ax1.set_ylabel("held-out reward / cycle")
-    ax1.grid(True, alpha=0.3)
-    for name in header:
-        if name.startswith("rms_err_mps@"):
-            ax2.plot(steps, data[name], marker=".", label=f"V_ref {name.split('@')[1]} m/s")
-    ax2.set_ylabel("speed rms error, m/s")
-    ax2.set_xlabel("timesteps (gait cycles)")
-    ax2.grid(True, alpha=0.3)
-    ax2.legend(fontsize=8)
-    fig.suptitle("PPO on DogzillaGait-v0: held-out evaluation")
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=90)
-    plt.close(fig)
 
 
 def save_model(model: Any, vecnorm: Any, model_path: Path, stats_path: Path) -> None:
@@ -533,79 +376,6 @@ class Trainer:
 
         write_json_atomic(path, doc, overwrite=True)
         return path
-
-
-def export_gait_doc(
-    model: Any, normalizer: Optional[P.ObsNormalizer], config: TrainConfig, source: str
-) -> Dict[str, Any]:
-    """The gait-file document of a policy: its steady state at every eval target speed."""
-    env = eval_env(config)
-    try:
-        ex = config.gait_export
-        chooser = P.policy_chooser(model, normalizer, env)
-        table = []
-        policy_metrics = {}
-        for v in config.eval.target_speeds_mps:
-            params, metrics = P.steady_state_params(
-                env,
-                chooser,
-                v,
-                seed=config.eval.seed,
-                cycles=ex.cycles,
-                average_last=ex.average_last,
-            )
-            table.append((float(v), params))
-            policy_metrics[f"{v:.3f}"] = {
-                M.SPEED_ERROR_RMS: metrics[M.SPEED_ERROR_RMS],
-                M.FALLS: metrics[M.FALLS],
-            }
-    finally:
-        env.close()
-    return P.gait_document(
-        table,
-        sample_period_s=config.env.control_period_s,
-        source=source,
-        metadata={
-            "policy_run_metrics": policy_metrics,
-            "steady_state": {"cycles": ex.cycles, "average_last": ex.average_last},
-        },
-        eval_speeds=config.eval.target_speeds_mps,
-        eval_episodes=config.eval.episodes,
-        eval_seed=config.eval.seed,
-        eval_cycles=config.eval.cycles,
-    )
-
-
-def start_run(config: TrainConfig, run_dir: Path, command: str) -> Dict[str, Any]:
-    """Write config.yaml and run.json of a new run; return the record."""
-    from dogzilla_gait.train.artifacts import new_run_dir, run_record
-
-    new_run_dir(run_dir)
-    write_yaml_atomic(run_dir / P.CONFIG_FILE, to_plain(config))
-    record = run_record(command, config.seed, status="starting", progress={})
-    write_run_json(run_dir, record)
-    return record
-
-
-def resume_record(run_dir: Path, command: str) -> Dict[str, Any]:
-    """The record of a run to resume, with this resumption noted."""
-    from dogzilla_gait.train.artifacts import git_revision
-
-    for name in (P.CONFIG_FILE, P.RUN_FILE, P.MODEL_FILE):
-        if not (run_dir / name).exists():
-            raise ArtifactError(
-                f"{run_dir} has no {name}: nothing to resume",
-                "pass a run directory made by `train`",
-            )
-    record = read_json(run_dir / P.RUN_FILE, "run record")
-    record.setdefault("resumed", []).append(
-        {
-            "command": command,
-            "git": git_revision(),
-            "from_timesteps": record.get("progress", {}).get("timesteps"),
-        }
-    )
-    return record
 
 
 def train(

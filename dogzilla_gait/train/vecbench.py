@@ -21,7 +21,7 @@ def learn_rate(kind: str, n_envs: int, timesteps: int) -> float:
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
-    from dogzilla_gait.train.ppo import EnvFactory, pin_threads
+    from dogzilla_gait.train.vec_env import EnvFactory, pin_threads
 
     pin_threads(1)
     kwargs = {"target_speed_range_mps": (0.03, 0.22), "max_cycles": 10}
