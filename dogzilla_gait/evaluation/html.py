@@ -19,7 +19,7 @@ from dogzilla_gait.evaluation.report import (
     VIDEO_NAME,
     Evaluation,
 )
-from dogzilla_gait.evaluation.tables import METRIC_COLUMNS
+from dogzilla_gait.evaluation.tables import METRIC_COLUMNS, randomised_rows
 from dogzilla_gait.evaluation.trace import EpisodeTrace
 from dogzilla_gait.policies.gait import PARAM_RANGES
 from dogzilla_gait.tables import MISSING
@@ -42,10 +42,7 @@ def _range_text(name: str, low: float, high: float) -> str:
 def robustness_rows(report: Dict[str, Any]) -> List[List[str]]:
     """The robustness table's cells, one row per speed evaluated in randomised worlds."""
     rows = []
-    for r in report.get("per_speed", [report]):
-        rob = r.get("robustness")
-        if not rob:
-            continue
+    for r, rob in randomised_rows(report):
         change = rob["margin_change_m"]
         rows.append(
             [

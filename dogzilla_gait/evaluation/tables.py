@@ -5,7 +5,7 @@ The same columns head the HTML report's results table (:mod:`dogzilla_gait.evalu
 
 from __future__ import annotations
 
-from typing import Any, Dict, List, Sequence, Tuple
+from typing import Any, Dict, Iterator, List, Sequence, Tuple
 
 from dogzilla_gait.envs import metrics as M
 from dogzilla_gait.tables import Column, format_table
@@ -31,13 +31,17 @@ def format_metrics(rows: Sequence[Dict[str, Any]]) -> str:
     return format_table(rows, METRIC_COLUMNS)
 
 
+def randomised_rows(report: Dict[str, Any]) -> Iterator[Tuple[Dict[str, Any], Dict[str, Any]]]:
+    """``(row, robustness)`` of every speed that was also evaluated in randomised worlds."""
+    for r in report.get("per_speed", [report]):
+        if r.get("robustness"):
+            yield r, r["robustness"]
+
+
 def robustness_lines(report: Dict[str, Any]) -> List[str]:
     """One sentence per speed: how much speed and margin the randomised worlds kept."""
     lines = []
-    for r in report.get("per_speed", [report]):
-        rob = r.get("robustness")
-        if not rob:
-            continue
+    for r, rob in randomised_rows(report):
         nominal = r["nominal"]
         speed = f"{r[M.MEAN_SPEED]:.3f} vs {nominal[M.MEAN_SPEED]:.3f} m/s nominal" + (
             "" if rob["speed_kept"] is None else f" ({rob['speed_kept'] * 100:.0f} % kept)"

@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
-from typing import Any, Dict, List, Sequence
+from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
@@ -95,8 +95,6 @@ def _gait_results(path: Path, episodes: int, randomize: bool) -> List[Dict[str, 
 
 def run(args: argparse.Namespace, command: str) -> int:
     """Run the benchmark; print the table; write --json."""
-    from dogzilla_gait.train import config as C
-    from dogzilla_gait.train import ppo, search
     from dogzilla_gait.train.artifacts import (
         default_run_dir,
         new_run_dir,
@@ -104,130 +102,35 @@ def run(args: argparse.Namespace, command: str) -> int:
         write_run_json,
     )
     from dogzilla_gait.train.commands import stop_on_sigint
-    from dogzilla_gait.train.policy import GAIT_FILE, load_run
+    from dogzilla_gait.train.stop import StopFlag
 
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    unknown = [m for m in methods if m not in METHODS]
-    if unknown or not methods:
-        raise ConfigError(
-            f"--methods {args.methods!r}: unknown {unknown}", f"choose among {', '.join(METHODS)}"
-        )
-    if args.budget <= 0 or args.episodes < 1:
-        raise ConfigError(
-            "--budget and --episodes must be positive", "e.g. --budget 6000 --episodes 2"
-        )
-    if args.json and Path(args.json).exists():
-        raise ConfigError(f"{args.json} exists already", "choose another --json path")
+    methods = check_args(args)
     out = new_run_dir(Path(args.out) if args.out else default_run_dir("bench"))
     record = run_record(
         command, args.seed, budget_sim_s=args.budget, methods=methods, randomize=args.randomize
     )
     write_run_json(out, record)
-    show = not args.no_progress
-    # --randomize: every method trains/searches and is scored in randomised worlds.
-    randomized = ["env.randomize=true"] if args.randomize else []
-    search_randomized = randomized + (["search.vary_episode_seed=true"] if args.randomize else [])
-
-    def results(gait_path: Path) -> List[Dict[str, Any]]:
-        return _gait_results(gait_path, args.episodes, args.randomize)
-
     rows: List[Dict[str, Any]] = []
-    stop = ppo.StopFlag()
+    stop = StopFlag()
     print(
         f"bench optimizers: budget {args.budget:.0f} simulated s per method; runs in {out}",
         flush=True,
     )
     with stop_on_sigint(stop, "stopping the current method"):
         if "baseline" in methods:
-            rows.append(
-                row(
-                    "thesis gait",
-                    _gait_results(Path(args.baseline), args.episodes, args.randomize),
-                    0.0,
-                    0.0,
-                )
-            )
+            results = _gait_results(Path(args.baseline), args.episodes, args.randomize)
+            rows.append(row("thesis gait", results, 0.0, 0.0))
             print(format_table(rows[-1:], SPEEDS_MPS), flush=True)
         if "ppo" in methods and not stop.requested:
-            cfg = C.load(
-                C.TrainConfig,
-                _config_path(args.ppo_config, "PPO config"),
-                [f"seed={args.seed}", f"ppo.n_timesteps={UNREACHABLE_TIMESTEPS}"] + randomized,
-            )
-            t0 = time.perf_counter()
-            rec = ppo.train(
-                cfg,
-                out / "ppo",
-                command,
-                stop=stop,
-                budget_sim_s=args.budget,
-                progress=show,
-                evaluate_during=False,
-            )
-            wall = time.perf_counter() - t0
-            sim_s = float(rec["progress"]["sim_s"])
-            trained = load_run(out / "ppo", which="last")
-            env = trained.make_env(
-                target_speed_range_mps=None, max_cycles=CYCLES, randomize=args.randomize
-            )
-            chooser = trained.chooser(env)
-            policy = [
-                evaluate_params(
-                    env,
-                    env.base_params,
-                    v,
-                    episodes=args.episodes,
-                    seed=HELD_OUT_SEED,
-                    cycles=CYCLES,
-                    chooser=chooser,
-                )
-                for v in SPEEDS_MPS
-            ]
-            env.close()
-            rows.append(row("PPO policy", policy, wall, sim_s))
-            rows.append(
-                row(
-                    "PPO gait file",
-                    results(out / "ppo" / GAIT_FILE),
-                    wall,
-                    sim_s,
-                )
-            )
+            rows += bench_ppo(args, out / "ppo", command, stop)
             print(format_table(rows[-2:], SPEEDS_MPS), flush=True)
         for sampler, label in (("cmaes", "CMA-ES"), ("random", "random search")):
             if sampler not in methods or stop.requested:
                 continue
-            cfg = C.load(
-                C.SearchConfig,
-                _config_path(args.search_config, "search config"),
-                [f"search.sampler={sampler}", f"seed={args.seed}"] + search_randomized,
-            )
-            run_dir = out / sampler
-            url = f"sqlite:///{(run_dir / search.DB_FILE).resolve()}"
-            rec = search.start_search_dir(cfg, run_dir, False, command, url, sampler)
-            t0 = time.perf_counter()
-            result = search.run_search(
-                cfg,
-                run_dir,
-                rec,
-                url,
-                sampler,
-                UNREACHABLE_TIMESTEPS,
-                stop=stop,
-                budget_sim_s=args.budget,
-                progress=show,
-            )
-            wall = time.perf_counter() - t0
-            if not result.best:
+            found = bench_search(args, out / sampler, command, stop, sampler, label)
+            if found is None:
                 break
-            rows.append(
-                row(
-                    label,
-                    _gait_results(result.gait_path, args.episodes, args.randomize),
-                    wall,
-                    result.sim_s,
-                )
-            )
+            rows.append(found)
             print(format_table(rows[-1:], SPEEDS_MPS), flush=True)
     print()
     print(
@@ -256,3 +159,104 @@ def run(args: argparse.Namespace, command: str) -> int:
         write_json_atomic(args.json, doc)
         print(f"wrote {args.json}")
     return 130 if stop.requested else 0
+
+
+def check_args(args: argparse.Namespace) -> List[str]:
+    """The methods to run; refuses unknown ones, a non-positive budget, an existing --json."""
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown or not methods:
+        raise ConfigError(
+            f"--methods {args.methods!r}: unknown {unknown}", f"choose among {', '.join(METHODS)}"
+        )
+    if args.budget <= 0 or args.episodes < 1:
+        raise ConfigError(
+            "--budget and --episodes must be positive", "e.g. --budget 6000 --episodes 2"
+        )
+    if args.json and Path(args.json).exists():
+        raise ConfigError(f"{args.json} exists already", "choose another --json path")
+    return methods
+
+
+def _randomized(args: argparse.Namespace) -> List[str]:
+    # --randomize: every method trains/searches and is scored in randomised worlds.
+    return ["env.randomize=true"] if args.randomize else []
+
+
+def bench_ppo(
+    args: argparse.Namespace, run_dir: Path, command: str, stop: Any
+) -> List[Dict[str, Any]]:
+    """PPO to the budget, scored twice: the policy choosing per cycle, and its gait file."""
+    from dogzilla_gait.train import config as C
+    from dogzilla_gait.train import ppo
+    from dogzilla_gait.train.policy import GAIT_FILE, load_run
+
+    cfg = C.load(
+        C.TrainConfig,
+        _config_path(args.ppo_config, "PPO config"),
+        [f"seed={args.seed}", f"ppo.n_timesteps={UNREACHABLE_TIMESTEPS}"] + _randomized(args),
+    )
+    t0 = time.perf_counter()
+    rec = ppo.train(
+        cfg,
+        run_dir,
+        command,
+        stop=stop,
+        budget_sim_s=args.budget,
+        progress=not args.no_progress,
+        evaluate_during=False,
+    )
+    wall = time.perf_counter() - t0
+    sim_s = float(rec["progress"]["sim_s"])
+    trained = load_run(run_dir, which="last")
+    env = trained.make_env(target_speed_range_mps=None, max_cycles=CYCLES, randomize=args.randomize)
+    chooser = trained.chooser(env)
+    policy = [
+        evaluate_params(
+            env,
+            env.base_params,
+            v,
+            episodes=args.episodes,
+            seed=HELD_OUT_SEED,
+            cycles=CYCLES,
+            chooser=chooser,
+        )
+        for v in SPEEDS_MPS
+    ]
+    env.close()
+    gait = _gait_results(run_dir / GAIT_FILE, args.episodes, args.randomize)
+    return [row("PPO policy", policy, wall, sim_s), row("PPO gait file", gait, wall, sim_s)]
+
+
+def bench_search(
+    args: argparse.Namespace, run_dir: Path, command: str, stop: Any, sampler: str, label: str
+) -> Optional[Dict[str, Any]]:
+    """A direct search with ``sampler`` to the budget, its gait file scored (None: no result)."""
+    from dogzilla_gait.train import config as C
+    from dogzilla_gait.train import search
+
+    varied = ["search.vary_episode_seed=true"] if args.randomize else []
+    cfg = C.load(
+        C.SearchConfig,
+        _config_path(args.search_config, "search config"),
+        [f"search.sampler={sampler}", f"seed={args.seed}"] + _randomized(args) + varied,
+    )
+    url = f"sqlite:///{(run_dir / search.DB_FILE).resolve()}"
+    rec = search.start_search_dir(cfg, run_dir, False, command, url, sampler)
+    t0 = time.perf_counter()
+    result = search.run_search(
+        cfg,
+        run_dir,
+        rec,
+        url,
+        sampler,
+        UNREACHABLE_TIMESTEPS,
+        stop=stop,
+        budget_sim_s=args.budget,
+        progress=not args.no_progress,
+    )
+    wall = time.perf_counter() - t0
+    if not result.best:
+        return None
+    results = _gait_results(result.gait_path, args.episodes, args.randomize)
+    return row(label, results, wall, result.sim_s)

@@ -174,14 +174,53 @@ def run_tune(
     stop: Any = None,
 ) -> Dict[str, Any]:
     """Run (or join) the tuning study; write ``best_ppo.yaml`` and return a summary."""
+    import optuna
+    from optuna.trial import TrialState
+
+    from dogzilla_gait.train.stop import StopFlag
+
+    study = open_study(config, storage_url, study_name)
+    stop = stop or StopFlag()
+    trials_dir = out_dir / TRIALS_DIR
+    trials_dir.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+
+    def after(study: optuna.Study, trial: Any) -> None:
+        done = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
+        print(
+            f"tune: trial {trial.number} {trial.state.name} value={trial.value} "
+            f"({done}/{n_trials} complete)",
+            flush=True,
+        )
+        if stop.requested:
+            study.stop()
+
+    study.optimize(
+        make_objective(config, trials_dir, command, stop),
+        callbacks=[optuna.study.MaxTrialsCallback(n_trials, states=(TrialState.COMPLETE,)), after],
+    )
+    completed = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    summary: Dict[str, Any] = {
+        "study": study_name,
+        "completed_trials": len(completed),
+        "wall_s": round(time.perf_counter() - t0, 2),
+        "status": "interrupted" if stop.requested else "finished",
+    }
+    if completed:
+        best = study.best_trial
+        write_best_config(config, best, len(completed), study_name, out_dir / BEST_CONFIG_FILE)
+        summary.update(
+            {"best_trial": best.number, "best_value": best.value, "best_params": best.params}
+        )
+    return summary
+
+
+def open_study(config: TuneConfig, storage_url: str, study_name: str) -> Any:
+    """Create or join the tuning study (tagged ``kind: tune``) in the storage."""
     import warnings
 
     import optuna
-    import yaml
-    from optuna.trial import TrialState
 
-    from dogzilla_gait.atomic import write_text_atomic
-    from dogzilla_gait.train import ppo as ppo_lib
     from dogzilla_gait.train.search import make_sampler, make_storage, tag_study
 
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
@@ -201,13 +240,17 @@ def run_tune(
         load_if_exists=True,
     )
     tag_study(study, {"base_config": config.base_config, "kind": "tune"}, checked=("kind",))
-    stop = stop or ppo_lib.StopFlag()
-    trials_dir = out_dir / TRIALS_DIR
-    trials_dir.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
+    return study
+
+
+def make_objective(config: TuneConfig, trials_dir: Path, command: str, stop: Any) -> Any:
+    """The study's objective: one short PPO run per trial, scored by its best evaluation."""
+    import optuna
+
+    from dogzilla_gait.train import ppo as ppo_lib
 
     def objective(trial: optuna.Trial) -> float:
-        values = suggest(trial, s.space)
+        values = suggest(trial, config.tune.space)
         try:
             train_config = trial_config(config, values)
         except ConfigError as exc:
@@ -223,45 +266,28 @@ def run_tune(
             raise optuna.TrialPruned("the run made no evaluation")
         return float(score)
 
-    def after(study: optuna.Study, trial: Any) -> None:
-        done = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
-        print(
-            f"tune: trial {trial.number} {trial.state.name} value={trial.value} "
-            f"({done}/{n_trials} complete)",
-            flush=True,
-        )
-        if stop.requested:
-            study.stop()
+    return objective
 
-    study.optimize(
-        objective,
-        callbacks=[optuna.study.MaxTrialsCallback(n_trials, states=(TrialState.COMPLETE,)), after],
+
+def write_best_config(
+    config: TuneConfig, best: Any, completed: int, study_name: str, path: Path
+) -> None:
+    """The best trial's hyperparameters as a ready train config (the base config's length)."""
+    import yaml
+
+    from dogzilla_gait.atomic import write_text_atomic
+    from dogzilla_gait.train import config as C
+
+    best_config = trial_config(config, best.params)
+    # The ready config trains as long as the base config asks, not the short budget.
+    base = C.load(C.TrainConfig, config.base_config, list(config.base_overrides))
+    best_config = dataclasses.replace(
+        best_config, ppo=dataclasses.replace(best_config.ppo, n_timesteps=base.ppo.n_timesteps)
     )
-    completed = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
-    summary: Dict[str, Any] = {
-        "study": study_name,
-        "completed_trials": len(completed),
-        "wall_s": round(time.perf_counter() - t0, 2),
-        "status": "interrupted" if stop.requested else "finished",
-    }
-    if completed:
-        best = study.best_trial
-        best_config = trial_config(config, best.params)
-        # The ready config trains as long as the base config asks, not the short budget.
-        from dogzilla_gait.train import config as C
-
-        base = C.load(C.TrainConfig, config.base_config, list(config.base_overrides))
-        best_config = dataclasses.replace(
-            best_config, ppo=dataclasses.replace(best_config.ppo, n_timesteps=base.ppo.n_timesteps)
-        )
-        header = (
-            f"# Best PPO hyperparameters of study {study_name} (trial {best.number}, "
-            f"score {best.value:.4f}, {len(completed)} trials of {config.tune.n_timesteps} "
-            f"timesteps)\n# Train with: dogzilla-gait train --config {out_dir / BEST_CONFIG_FILE}\n"
-        )
-        body = yaml.safe_dump(to_plain(best_config), sort_keys=False, default_flow_style=None)
-        write_text_atomic(out_dir / BEST_CONFIG_FILE, header + body)
-        summary.update(
-            {"best_trial": best.number, "best_value": best.value, "best_params": best.params}
-        )
-    return summary
+    header = (
+        f"# Best PPO hyperparameters of study {study_name} (trial {best.number}, "
+        f"score {best.value:.4f}, {completed} trials of {config.tune.n_timesteps} "
+        f"timesteps)\n# Train with: dogzilla-gait train --config {path}\n"
+    )
+    body = yaml.safe_dump(to_plain(best_config), sort_keys=False, default_flow_style=None)
+    write_text_atomic(path, header + body)
