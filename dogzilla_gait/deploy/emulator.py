@@ -6,8 +6,9 @@ Three layers:
   reply frames out), with a pluggable *body* that turns commands into motion;
 - a body backend (:class:`BodyBackend`): :class:`KinematicBody` by default (servo angles by
   the project's inverse kinematics, level IMU, no physics); ``--sim`` plugs in
-  :class:`dogzilla_gait.envs.emulated_body.SimBody`, which steps the MuJoCo model with the
-  received targets and reports its joint angles and attitude (see :func:`make_body`);
+  :class:`dogzilla_gait.envs.emulated_body.SimBody` (handed in, never imported), which
+  steps the MuJoCo model with the received targets and reports its joint angles and
+  attitude (see :func:`make_body`);
 - :class:`PtyEmulator`: a pty transport on a thread, with fault injection (dropped or
   corrupted bytes, reply delay, silence, a vanishing port) and a timestamped record of
   every frame received.

@@ -36,8 +36,8 @@ def run_tune(args: argparse.Namespace) -> int:
     """Tune PPO hyperparameters on short runs; write best_ppo.yaml."""
     from dogzilla_gait.train.artifacts import new_run_dir
     from dogzilla_gait.train.commands import EXIT_INTERRUPTED, stop_on_sigint
-    from dogzilla_gait.train.search import safe_url
     from dogzilla_gait.train.stop import StopFlag
+    from dogzilla_gait.train.studies import safe_url
     from dogzilla_gait.train.tune import BEST_CONFIG_FILE, load_tune_config
     from dogzilla_gait.train.tune import run_tune as tune
 
@@ -77,7 +77,7 @@ def run_study(args: argparse.Namespace) -> int:
     from dogzilla_gait.atomic import write_json_atomic
     from dogzilla_gait.policies.gait_file import GaitFile
     from dogzilla_gait.train import studies
-    from dogzilla_gait.train.search import make_storage
+    from dogzilla_gait.train.studies import make_storage
 
     if args.storage.startswith("sqlite"):  # else SQLite makes an empty database file
         from sqlalchemy.engine import make_url

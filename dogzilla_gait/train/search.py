@@ -15,9 +15,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
-import os
-import socket
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,10 +29,17 @@ from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams
 from dogzilla_gait.train import policy as P
 from dogzilla_gait.train.artifacts import write_run_json, write_text_atomic, write_yaml_atomic
 from dogzilla_gait.train.config import SearchConfig
-from dogzilla_gait.train.ppo import StopFlag
+from dogzilla_gait.train.stop import StopFlag
+from dogzilla_gait.train.studies import (
+    WORKER,
+    claim_slot,
+    make_sampler,
+    make_storage,
+    safe_url,
+    tag_study,
+)
 
 DB_FILE = "search.db"
-STORAGE_ATTEMPTS = 6
 TRIALS_FILE = "trials.csv"
 
 
@@ -89,75 +93,6 @@ def score_params(
     scored = cycles - warmup_cycles
     rewards += [-env.fall_penalty] * (scored - len(rewards))
     return float(np.mean(rewards)), sim_s, fell
-
-
-def make_sampler(kind: str, seed: int) -> Any:
-    """The Optuna sampler by name (CMA-ES by default)."""
-    import optuna
-
-    if kind == "cmaes":
-        return optuna.samplers.CmaEsSampler(seed=seed, warn_independent_sampling=False)
-    if kind == "tpe":
-        return optuna.samplers.TPESampler(seed=seed, multivariate=True)
-    if kind == "random":
-        return optuna.samplers.RandomSampler(seed=seed)
-    raise ConfigError(f"sampler {kind!r} is unknown", "use cmaes, tpe or random")
-
-
-def make_storage(
-    url: str, heartbeat_interval_s: int, grace_period_s: Optional[int], max_retry: int
-) -> Any:
-    """An RDB storage with heartbeats and retry of trials whose worker died."""
-    import optuna
-    import sqlalchemy.exc
-
-    engine_kwargs: Dict[str, Any] = {}
-    if url.startswith("sqlite"):
-        engine_kwargs["connect_args"] = {"timeout": 60}  # several local workers may wait
-    for attempt in range(STORAGE_ATTEMPTS):
-        try:
-            return optuna.storages.RDBStorage(
-                url,
-                engine_kwargs=engine_kwargs,
-                heartbeat_interval=heartbeat_interval_s,
-                grace_period=grace_period_s,
-                heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(
-                    max_retry=max_retry
-                ),
-            )
-        except (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.ProgrammingError) as exc:
-            # Workers started together on a fresh database race to create Optuna's
-            # tables (PostgreSQL: "duplicate key ... pg_type_typname_nsp_index"); the
-            # loser finds them made on its next try.
-            error: Exception = exc
-            time.sleep(0.2 * (attempt + 1))
-        except Exception as exc:  # bad URL, missing driver, unreachable server
-            error = exc
-            break
-    cause = f"{type(error).__name__}: {error}"
-    if not isinstance(error, sqlalchemy.exc.SQLAlchemyError) and error.__cause__ is not None:
-        error = error.__cause__  # Optuna wraps SQLAlchemy's errors in its own
-        cause += f" ({type(error).__name__}: {error})"
-    if not isinstance(error, sqlalchemy.exc.OperationalError):
-        fix = "pass an RDB URL such as sqlite:///runs/x/search.db or postgresql://user@host/db"
-    elif url.startswith("sqlite"):
-        fix = "check that the database file's folder exists and is writable"
-    else:
-        fix = (
-            "check that the database server is running, reachable from this machine, and"
-            " has a free connection (PostgreSQL: max_connections)"
-        )
-    raise ConfigError(f"cannot open Optuna storage {safe_url(url)}: {cause}", fix) from None
-
-
-def safe_url(url: str) -> str:
-    """The URL with any password hidden (for logs and run.json)."""
-    try:
-        from sqlalchemy.engine import make_url
-
-        return make_url(url).render_as_string(hide_password=True)
-    except Exception:
-        return url.split("@")[-1] if "@" in url else url
 
 
 def study_name(prefix: str, speed: float) -> str:
@@ -380,74 +315,6 @@ def check_study(
         "model_hash": model_hash(),  # written last: marks the tags complete
     }
     tag_study(study, tags, checked=("target_speed_mps", "space"))
-
-
-TAG_WAIT_S = 15.0
-
-
-def tag_study(study: Any, tags: Dict[str, Any], checked: Tuple[str, ...]) -> None:
-    """Write ``tags`` on a new study, or check that a joined study's ``checked`` tags agree.
-
-    Optuna stores study attributes one by one. The last tag marks the set complete: a
-    worker that joins while another is still writing waits for it (up to TAG_WAIT_S)
-    instead of reading half the tags. Two workers tagging a new study at once both read
-    back what was stored last; if their tags differ, the one that lost refuses.
-    """
-    last = list(tags)[-1]
-    attrs = study.user_attrs
-    if not attrs:
-        for key, value in tags.items():
-            study.set_user_attr(key, value)
-        attrs = study.user_attrs
-    deadline = time.monotonic() + TAG_WAIT_S
-    while last not in attrs and time.monotonic() < deadline:
-        time.sleep(0.1)
-        attrs = study.user_attrs
-    theirs = {k: attrs.get(k) for k in checked}
-    mine = {k: tags[k] for k in checked}
-    if json.dumps(theirs, sort_keys=True) != json.dumps(mine, sort_keys=True):
-        raise ConfigError(
-            f"study {study.study_name} was made for {theirs}, not {mine}",
-            "pass another --study name or the config the study was made with",
-        )
-
-
-SLOT_POLL_S = 0.5
-WORKER = f"{socket.gethostname()}:{os.getpid()}"  # who ran a trial (shared studies)
-
-
-def claim_slot(trial: Any, n_trials: int) -> None:
-    """Let a trial run only if it can be one of the study's first ``n_trials`` completions.
-
-    Workers sharing a study stop when it has ``n_trials`` completed trials, but near the
-    end several of them could start trials at once and overshoot. A trial may run while
-    the completed trials plus the running ones started before it (lower numbers) are
-    fewer than ``n_trials``. Otherwise it waits: when they complete it is pruned (the
-    study is done); when one of their workers dies, the surviving workers fail its stale
-    trial here (heartbeats), Optuna re-queues it, and this trial gives its slot to the
-    re-queued one, which the same worker picks up next. A re-queued trial always goes
-    before a new one. So the study ends with exactly ``n_trials`` completed trials, and
-    a killed trial is re-run once instead of being lost.
-
-    Raises:
-        optuna.TrialPruned: the slot is taken (the trial did no work).
-    """
-    import optuna
-    from optuna.trial import TrialState
-
-    study = trial.study
-    while True:
-        trials = study.get_trials(deepcopy=False)
-        complete = sum(t.state == TrialState.COMPLETE for t in trials)
-        ahead = sum(t.state == TrialState.RUNNING and t.number < trial.number for t in trials)
-        if complete >= n_trials:
-            raise optuna.TrialPruned("the study has all its trials")
-        if any(t.state == TrialState.WAITING for t in trials):
-            raise optuna.TrialPruned("a re-queued trial goes first")
-        if complete + ahead < n_trials:
-            return
-        optuna.storages.fail_stale_trials(study)
-        time.sleep(SLOT_POLL_S)
 
 
 def write_trials(path: Path, storage: Any, names: List[str]) -> None:

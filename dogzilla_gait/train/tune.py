@@ -221,7 +221,7 @@ def open_study(config: TuneConfig, storage_url: str, study_name: str) -> Any:
 
     import optuna
 
-    from dogzilla_gait.train.search import make_sampler, make_storage, tag_study
+    from dogzilla_gait.train.studies import make_sampler, make_storage, tag_study
 
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     optuna.logging.set_verbosity(optuna.logging.WARNING)

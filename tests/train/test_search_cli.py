@@ -11,6 +11,7 @@ from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
 from dogzilla_gait.policies.gait import GaitParams
 from dogzilla_gait.policies.gait_file import load_gait_file, model_hash
 from dogzilla_gait.train import search as S
+from dogzilla_gait.train import studies
 from tests.train.conftest import TINY_SEARCH, cli, write_yaml
 
 
@@ -93,7 +94,7 @@ def test_trial_params_caps_step_height_like_the_env():
     base = GaitParams(zn_mm=100.0)
     p = S.trial_params(base, {"zm_mm": 30.0})
     assert p.zm_mm == pytest.approx(25.0)  # the foot may rise to z = 75 mm, no higher
-    assert S.safe_url("postgresql://me:secret@db/x") == "postgresql://me:***@db/x"
+    assert studies.safe_url("postgresql://me:secret@db/x") == "postgresql://me:***@db/x"
 
 
 def _new_study():
@@ -114,7 +115,7 @@ def test_tag_study_waits_for_a_worker_still_writing_the_tags():
     finish = threading.Timer(0.3, lambda: [study.set_user_attr(k, TAGS[k]) for k in TAGS])
     finish.start()
     try:
-        S.tag_study(study, TAGS, checked=("target_speed_mps", "space"))
+        studies.tag_study(study, TAGS, checked=("target_speed_mps", "space"))
     finally:
         finish.join()
     assert study.user_attrs == TAGS
@@ -124,10 +125,10 @@ def test_tag_study_refuses_a_study_made_with_another_space():
     from dogzilla_gait.errors import ConfigError
 
     study = _new_study()
-    S.tag_study(study, TAGS, checked=("target_speed_mps", "space"))
+    studies.tag_study(study, TAGS, checked=("target_speed_mps", "space"))
     other = dict(TAGS, space={"xs_mm": [-20.0, 5.0]})
     with pytest.raises(ConfigError, match="was made for") as err:
-        S.tag_study(study, other, checked=("target_speed_mps", "space"))
+        studies.tag_study(study, other, checked=("target_speed_mps", "space"))
     assert "--study" in err.value.fix
 
 
@@ -135,7 +136,7 @@ def test_storage_on_a_server_that_is_not_there_says_so():
     from dogzilla_gait.errors import ConfigError
 
     with pytest.raises(ConfigError, match="127.0.0.1") as err:
-        S.make_storage("postgresql+psycopg2://postgres@127.0.0.1:1/optuna", 60, None, 0)
+        studies.make_storage("postgresql+psycopg2://postgres@127.0.0.1:1/optuna", 60, None, 0)
     assert "server is running" in err.value.fix
 
 
@@ -143,7 +144,7 @@ def test_storage_in_a_missing_folder_says_so(tmp_path):
     from dogzilla_gait.errors import ConfigError
 
     with pytest.raises(ConfigError, match="unable to open database file") as err:
-        S.make_storage(f"sqlite:///{tmp_path}/no/such/dir/x.db", 60, None, 0)
+        studies.make_storage(f"sqlite:///{tmp_path}/no/such/dir/x.db", 60, None, 0)
     assert "folder exists" in err.value.fix
 
 
