@@ -262,10 +262,11 @@ def configure_emulate(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, help="exit after S seconds (default: never)")
 
 
-def run_emulate(args: argparse.Namespace) -> int:
+def run_emulate(args: argparse.Namespace, sim_body: Optional[Callable[[], Any]] = None) -> int:
     """Serve a virtual robot until SIGINT/SIGTERM; SIGUSR1 toggles silence.
 
-    With ``--sim`` the body is the MuJoCo model; at exit its summary is printed as one line
+    With ``--sim`` the body is the MuJoCo model, made by ``sim_body`` (handed in by the
+    command line: deploy imports no simulator); at exit its summary is printed as one line
     and, with ``--sim-log``, written as JSON (atomically; an existing file is refused at
     start, before the pty opens).
     """
@@ -278,7 +279,9 @@ def run_emulate(args: argparse.Namespace) -> int:
     from dogzilla_gait.policies.calibration import load_calibration
 
     calibration = load_calibration(args.calibration) if args.calibration else None
-    body = make_body("sim" if args.sim else "kinematic", calibration, args.lifted)
+    body = make_body(
+        "sim" if args.sim else "kinematic", calibration, args.lifted, sim_body=sim_body
+    )
     faults = Faults(
         drop=args.drop,
         corrupt=args.corrupt,
@@ -334,7 +337,7 @@ def run_emulate(args: argparse.Namespace) -> int:
         summary: Dict[str, Any] = cast(Any, body).summary()  # SimBody
         print(sim_summary_line(summary), flush=True)
         if args.sim_log:
-            from dogzilla_gait.policies.gait_file import write_json_atomic
+            from dogzilla_gait.atomic import write_json_atomic
 
             write_json_atomic(args.sim_log, summary)
     return 0

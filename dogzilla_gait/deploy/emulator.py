@@ -6,8 +6,9 @@ Three layers:
   reply frames out), with a pluggable *body* that turns commands into motion;
 - a body backend (:class:`BodyBackend`): :class:`KinematicBody` by default (servo angles by
   the project's inverse kinematics, level IMU, no physics); ``--sim`` plugs in
-  :class:`dogzilla_gait.envs.emulated_body.SimBody`, which steps the MuJoCo model with the
-  received targets and reports its joint angles and attitude (see :func:`make_body`);
+  :class:`dogzilla_gait.envs.emulated_body.SimBody` (handed in, never imported), which
+  steps the MuJoCo model with the received targets and reports its joint angles and
+  attitude (see :func:`make_body`);
 - :class:`PtyEmulator`: a pty transport on a thread, with fault injection (dropped or
   corrupted bytes, reply delay, silence, a vanishing port) and a timestamped record of
   every frame received.
@@ -18,7 +19,6 @@ angles, IMU roll/pitch/yaw (and the 24-byte raw IMU of library 3.1.9, as zeros).
 
 from __future__ import annotations
 
-import importlib
 import json
 import math
 import os
@@ -142,12 +142,16 @@ class KinematicBody:
 
 
 def make_body(
-    name: str = "kinematic", calibration: Optional[Calibration] = None, lifted: bool = False
+    name: str = "kinematic",
+    calibration: Optional[Calibration] = None,
+    lifted: bool = False,
+    sim_body: Optional[Callable[..., BodyBackend]] = None,
 ) -> BodyBackend:
     """The body backend called ``name``: ``"kinematic"`` or ``"sim"``.
 
-    ``"sim"`` is :class:`dogzilla_gait.envs.emulated_body.SimBody`, imported here and only
-    here, so the deploy package runs without MuJoCo (on the robot).
+    The deploy package knows no simulator (it runs on the robot without MuJoCo): a
+    ``"sim"`` body is made by ``sim_body``, a factory handed in from above (the command
+    line hands in :class:`dogzilla_gait.envs.emulated_body.SimBody`).
 
     Args:
         name: ``"kinematic"`` or ``"sim"``.
@@ -156,22 +160,18 @@ def make_body(
             kinematic body has no ground anyway).
 
     Raises:
-        ConfigError: unknown name, or MuJoCo / the model not importable.
+        ConfigError: unknown name, or ``"sim"`` without a ``sim_body`` factory.
     """
     if name == "kinematic":
         return KinematicBody(calibration)
     if name != "sim":
         raise ConfigError(f"unknown body backend {name!r}", "use 'kinematic' or 'sim'")
-    try:
-        module = importlib.import_module("dogzilla_gait.envs.emulated_body")
-    except ImportError as exc:
+    if sim_body is None:
         raise ConfigError(
-            f"--sim needs the MuJoCo model dogzilla_gait.envs.model, which cannot be "
-            f"imported here ({exc})",
-            "install the sim extra (pip install -e '.[sim]') or run without --sim",
-        ) from None
-    body: BodyBackend = module.SimBody(calibration=calibration, lifted=lifted)
-    return body
+            "no simulated body was handed to the emulator",
+            "run it as `dogzilla-gait emulate --sim`, or without --sim",
+        )
+    return sim_body(calibration=calibration, lifted=lifted)
 
 
 @dataclass(frozen=True)

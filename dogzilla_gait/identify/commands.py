@@ -131,7 +131,14 @@ def _session_pairs(truth: Any, plan: Any, sim: bool) -> Any:
     from dogzilla_gait.identify.kinematics import load_kinematic_logs
     from dogzilla_gait.policies.calibration import Calibration
 
-    body = make_body("sim" if sim else "kinematic", Calibration(truth), lifted=True)
+    sim_body = None
+    if sim:
+        from dogzilla_gait.envs.emulated_body import SimBody
+
+        sim_body = SimBody
+    body = make_body(
+        "sim" if sim else "kinematic", Calibration(truth), lifted=True, sim_body=sim_body
+    )
     header = {"type": "header", "schema_version": LOG_SCHEMA_VERSION, "kind": LOG_KIND}
     with tempfile.TemporaryDirectory() as folder:
         log = Path(folder) / LOG_NAME

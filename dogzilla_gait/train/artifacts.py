@@ -13,21 +13,17 @@ import platform
 import subprocess
 import sys
 from pathlib import Path
-from typing import Any, Dict, Optional, Union
+from typing import TYPE_CHECKING, Any, Dict, Optional, Union
 
-from dogzilla_gait.atomic import atomic_path
+from dogzilla_gait.atomic import write_json_atomic, write_text_atomic
+from dogzilla_gait.config import to_plain
 from dogzilla_gait.errors import ArtifactError
-from dogzilla_gait.policies.gait_file import write_json_atomic
+
+if TYPE_CHECKING:
+    from dogzilla_gait.train.config import TrainConfig
 
 RUN_KIND = "dogzilla-gait/run"
 REPO_ROOT = Path(__file__).resolve().parents[2]
-
-
-def write_text_atomic(path: Union[str, Path], text: str) -> Path:
-    """Write a text file atomically (replacing it)."""
-    with atomic_path(path) as tmp:
-        tmp.write_text(text, encoding="utf-8")
-    return Path(path)
 
 
 def write_yaml_atomic(path: Union[str, Path], data: Any) -> Path:
@@ -50,6 +46,20 @@ def new_run_dir(path: Union[str, Path]) -> Path:
             "choose another --out, or pass --resume to continue that run",
         )
     p.mkdir(parents=True, exist_ok=True)
+    return p
+
+
+def require_run_dir(
+    path: Union[str, Path], fix: str = "pass a directory made by `dogzilla-gait train`"
+) -> Path:
+    """The run directory ``path``, checked to exist (the one check every reader uses).
+
+    Raises:
+        ArtifactError: ``path`` is not a directory; ``fix`` says what to pass instead.
+    """
+    p = Path(path)
+    if not p.is_dir():
+        raise ArtifactError(f"run directory {p} does not exist", fix)
     return p
 
 
@@ -150,3 +160,35 @@ def read_json(path: Union[str, Path], what: str) -> Dict[str, Any]:
     if not isinstance(doc, dict):
         raise ArtifactError(f"{p} is not a JSON object", "the run directory is damaged")
     return doc
+
+
+def start_run(config: TrainConfig, run_dir: Path, command: str) -> Dict[str, Any]:
+    """Write config.yaml and run.json of a new run; return the record."""
+    from dogzilla_gait.train import policy  # its file names; it imports the env
+
+    new_run_dir(run_dir)
+    write_yaml_atomic(run_dir / policy.CONFIG_FILE, to_plain(config))
+    record = run_record(command, config.seed, status="starting", progress={})
+    write_run_json(run_dir, record)
+    return record
+
+
+def resume_record(run_dir: Path, command: str) -> Dict[str, Any]:
+    """The record of a run to resume, with this resumption noted."""
+    from dogzilla_gait.train import policy  # its file names; it imports the env
+
+    for name in (policy.CONFIG_FILE, policy.RUN_FILE, policy.MODEL_FILE):
+        if not (run_dir / name).exists():
+            raise ArtifactError(
+                f"{run_dir} has no {name}: nothing to resume",
+                "pass a run directory made by `train`",
+            )
+    record = read_json(run_dir / policy.RUN_FILE, "run record")
+    record.setdefault("resumed", []).append(
+        {
+            "command": command,
+            "git": git_revision(),
+            "from_timesteps": record.get("progress", {}).get("timesteps"),
+        }
+    )
+    return record

@@ -1,4 +1,4 @@
-"""Sub-commands of the policies part: ``analyze`` (the thesis' design figures) and ``bench ik``.
+"""``analyze`` (the thesis' design figures) and ``bench ik`` (closed-form IK against least squares).
 
 matplotlib (analyze) and SciPy (bench ik) are imported inside the ``run_*`` functions, so
 ``--help`` and the robot-side commands never load them.
@@ -18,8 +18,9 @@ from typing import Any, Callable, Dict, Optional
 
 import numpy as np
 
+from dogzilla_gait.atomic import write_json_atomic
 from dogzilla_gait.errors import ArtifactError, DogzillaError, ParameterError
-from dogzilla_gait.policies.gait_file import load_gait_file, write_json_atomic
+from dogzilla_gait.policies.gait_file import load_gait_file
 from dogzilla_gait.policies.kinematics import (
     LEG_NAMES,
     LEGS,
@@ -102,7 +103,7 @@ def run_analyze(args: argparse.Namespace) -> int:
     """Reproduce the thesis' design figures from the library functions."""
     _positive("--samples", args.samples)
     _require("matplotlib", "analyze")
-    from dogzilla_gait.policies import figures
+    from dogzilla_gait.evaluation import figures
 
     gait = load_gait_file(args.gait)
     out = _prepare_out_dir(args.out, args.force)
@@ -159,7 +160,7 @@ def run_bench_ik(args: argparse.Namespace) -> int:
     """Closed-form vectorised IK against the thesis' per-target least-squares solve."""
     _positive("--targets", args.targets)
     _require("scipy", "bench ik")
-    from dogzilla_gait.policies import ik_numeric
+    from dogzilla_gait.evaluation import ik_numeric
 
     if args.json and Path(args.json).exists() and not args.force:
         raise ArtifactError(f"{args.json} exists already", "choose another path or pass --force")
