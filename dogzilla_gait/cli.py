@@ -6,38 +6,51 @@ import heavy libraries (MuJoCo, torch, ...) inside ``run_*`` only, so ``--help``
 robot-side commands start fast and work without them.
 
 Errors a user can cause (:class:`dogzilla_gait.errors.DogzillaError`) are printed as one
-line with their fix, without a traceback, and exit non-zero.
+line with their fix, without a traceback, and exit non-zero. So is a command run on an
+install without the extra it needs (the robot's ``pip install .`` has numpy and pyserial
+only): it names the extra before doing anything. Output piped into ``head`` or ``less``
+ends quietly when the reader stops reading.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import os
 import sys
 from typing import Callable, Dict, List, Optional, Tuple
 
 from dogzilla_gait.errors import DogzillaError
 
-# name -> (module, help). The module defines configure_<name> and run_<name>.
-COMMANDS: Dict[str, Tuple[str, str]] = {
-    "analyze": ("dogzilla_gait.policies.commands", "reproduce the thesis' design figures"),
-    "evaluate": ("dogzilla_gait.envs.commands", "evaluate a gait file or a trained run"),
-    "train": ("dogzilla_gait.train.commands", "train a PPO agent"),
-    "search": ("dogzilla_gait.train.commands", "direct parameter search (Optuna)"),
-    "tune": ("dogzilla_gait.train.scale_commands", "tune PPO hyperparameters (Optuna)"),
-    "study": ("dogzilla_gait.train.scale_commands", "inspect a shared Optuna study"),
-    "export": ("dogzilla_gait.envs.export", "export a run's deployable gait file"),
-    "deploy": ("dogzilla_gait.deploy.commands", "replay a gait on the robot"),
-    "emulate": ("dogzilla_gait.deploy.commands", "run a virtual DOGZILLA on a pty"),
+# name -> (module, help, extra it needs). The module defines configure_<name> and run_<name>.
+COMMANDS: Dict[str, Tuple[str, str, Optional[str]]] = {
+    "analyze": ("dogzilla_gait.policies.commands", "reproduce the thesis' design figures", "sim"),
+    "evaluate": ("dogzilla_gait.envs.commands", "evaluate a gait file or a trained run", "sim"),
+    "train": ("dogzilla_gait.train.commands", "train a PPO agent", "train"),
+    "search": ("dogzilla_gait.train.commands", "direct parameter search (Optuna)", "train"),
+    "tune": ("dogzilla_gait.train.scale_commands", "tune PPO hyperparameters (Optuna)", "train"),
+    "study": ("dogzilla_gait.train.scale_commands", "inspect a shared Optuna study", "train"),
+    "export": ("dogzilla_gait.envs.export", "export a run's deployable gait file", "train"),
+    "deploy": ("dogzilla_gait.deploy.commands", "replay a gait on the robot", None),
+    "emulate": ("dogzilla_gait.deploy.commands", "run a virtual DOGZILLA on a pty", None),
 }
 
-# bench target -> (module, help); the module defines configure_bench_<t> and run_bench_<t>.
-BENCHES: Dict[str, Tuple[str, str]] = {
-    "ik": ("dogzilla_gait.policies.commands", "vectorised IK against least squares"),
-    "env": ("dogzilla_gait.envs.commands", "env physics steps/s against raw mj_step"),
-    "optimizers": ("dogzilla_gait.train.commands", "PPO, CMA-ES, random, baseline"),
+# bench target -> (module, help, extra); the module defines configure_bench_<t>, run_bench_<t>.
+BENCHES: Dict[str, Tuple[str, str, Optional[str]]] = {
+    "ik": ("dogzilla_gait.policies.commands", "vectorised IK against least squares", "dev"),
+    "env": ("dogzilla_gait.envs.commands", "env physics steps/s against raw mj_step", "sim"),
+    "optimizers": ("dogzilla_gait.train.commands", "PPO, CMA-ES, random, baseline", "train"),
 }
+
+# The importable modules each extra of pyproject.toml brings (``train`` includes ``sim``),
+# and so which extra a missing module belongs to.
+EXTRA_MODULES: Dict[str, Tuple[str, ...]] = {
+    "sim": ("mujoco", "gymnasium", "yaml", "matplotlib", "imageio", "imageio_ffmpeg", "tqdm"),
+    "train": ("stable_baselines3", "torch", "optuna", "cmaes", "tensorboard", "rich"),
+    "dev": ("scipy",),
+}
+INCLUDED_EXTRAS: Dict[str, Tuple[str, ...]] = {"train": ("sim",)}
 
 
 def _lookup(module_name: str, attr: str) -> Optional[Callable]:
@@ -50,6 +63,41 @@ def _lookup(module_name: str, attr: str) -> Optional[Callable]:
     return getattr(module, attr, None)
 
 
+def extra_of(module: str) -> Optional[str]:
+    """The extra that installs the top-level module of ``module`` (None: not one of ours)."""
+    top = module.split(".")[0]
+    return next((extra for extra, mods in EXTRA_MODULES.items() if top in mods), None)
+
+
+def _importable(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):  # a finder that refuses it, a half-removed package
+        return False
+
+
+def missing_extra_error(command: str, extra: str, module: str) -> DogzillaError:
+    """The one-line error of a command whose extra is not installed."""
+    return DogzillaError(
+        f"{command} needs the '{extra}' extra, which this install lacks (no module {module})",
+        f"in the project checkout: pip install '.[{extra}]'",
+    )
+
+
+def check_extra(command: str, extra: Optional[str]) -> None:
+    """Refuse a command whose extra is missing before it does anything (writes no folder).
+
+    Raises:
+        DogzillaError: a module of the extra (or of an extra it includes) is not installed.
+    """
+    if extra is None:
+        return
+    for needed in (*INCLUDED_EXTRAS.get(extra, ()), extra):
+        for module in EXTRA_MODULES[needed]:
+            if not _importable(module):
+                raise missing_extra_error(command, extra, module)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every available sub-command."""
     parser = argparse.ArgumentParser(
@@ -58,25 +106,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name, (module_name, help_text) in COMMANDS.items():
+    for name, (module_name, help_text, extra) in COMMANDS.items():
         configure = _lookup(module_name, f"configure_{name.replace('-', '_')}")
         runner = _lookup(module_name, f"run_{name.replace('-', '_')}")
         if configure is None or runner is None:
             continue
         cmd = sub.add_parser(name, help=help_text, description=help_text)
         configure(cmd)
-        cmd.set_defaults(_run=runner)
+        cmd.set_defaults(_run=runner, _extra=extra, _name=name)
     bench = sub.add_parser("bench", help="benchmarks that print speed ratios")
     bench_sub = bench.add_subparsers(dest="bench", metavar="TARGET")
     bench_sub.required = True
-    for name, (module_name, help_text) in BENCHES.items():
+    for name, (module_name, help_text, extra) in BENCHES.items():
         configure = _lookup(module_name, f"configure_bench_{name}")
         runner = _lookup(module_name, f"run_bench_{name}")
         if configure is None or runner is None:
             continue
         cmd = bench_sub.add_parser(name, help=help_text, description=help_text)
         configure(cmd)
-        cmd.set_defaults(_run=runner)
+        cmd.set_defaults(_run=runner, _extra=extra, _name=f"bench {name}")
     return parser
 
 
@@ -87,7 +135,24 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args._run(args) or 0)
+        check_extra(args._name, args._extra)
+        try:
+            code = int(args._run(args) or 0)
+        except ModuleNotFoundError as exc:
+            # A module of an extra imported deeper than the up-front check looks (e.g. a
+            # flag's optional path): the same one line, not a traceback.
+            extra = extra_of(exc.name or "")
+            if extra is None:
+                raise
+            raise missing_extra_error(args._name, extra, exc.name or "?") from None
+        sys.stdout.flush()  # a closed pipe shows here, inside the handler below
+        return code
+    except BrokenPipeError:
+        # The reader (head, less) stopped reading: that ends the output, not an error.
+        # Point stdout at devnull so the interpreter's final flush does not fail again.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
     except DogzillaError as exc:
         print(f"dogzilla-gait: error: {exc.cause}", file=sys.stderr)
         if exc.fix:

@@ -110,8 +110,9 @@ def load_trained_run(run_dir: Path, which: str = "auto") -> Any:
     """``dogzilla_gait.train.policy.load_run`` with project errors for every failure.
 
     Raises:
-        ArtifactError: the directory is missing, or the run cannot be loaded.
-        ConfigError: the training part (issue 6) is not installed.
+        ArtifactError: the directory is missing or holds no run, or the run cannot be
+            loaded (damaged).
+        ConfigError: the train extra (stable-baselines3, torch) is not installed.
     """
     if not run_dir.is_dir():
         raise ArtifactError(
@@ -119,12 +120,18 @@ def load_trained_run(run_dir: Path, which: str = "auto") -> Any:
             "pass a directory made by `dogzilla-gait train`, or --gait FILE.json",
         )
     try:
-        from dogzilla_gait.train.policy import load_run
+        from dogzilla_gait.train.policy import CONFIG_FILE, RUN_FILE, load_run
     except ImportError as exc:
         raise ConfigError(
             f"loading a trained run needs dogzilla_gait.train.policy ({exc})",
             f"install the train extra, or evaluate its gait file: --gait {run_dir}/best_gait.json",
         ) from None
+    if not (run_dir / RUN_FILE).exists() and not (run_dir / CONFIG_FILE).exists():
+        # Not a damaged run: no run at all (an empty folder, a report folder, a typo).
+        raise ArtifactError(
+            f"{run_dir} has no {RUN_FILE} or {CONFIG_FILE}: not a run directory",
+            "give a run directory made by `dogzilla-gait train`, or a gait file: --gait FILE.json",
+        )
     try:
         return load_run(run_dir, which=which)
     except DogzillaError:

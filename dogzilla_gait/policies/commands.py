@@ -1,13 +1,13 @@
 """Sub-commands of the policies part: ``analyze`` (the thesis' design figures) and ``bench ik``.
 
 matplotlib (analyze) and SciPy (bench ik) are imported inside the ``run_*`` functions, so
-``--help`` and the robot-side commands never load them.
+``--help`` and the robot-side commands never load them; the CLI refuses either command
+up front, naming the extra, when its library is not installed.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import math
 import subprocess
 import sys
@@ -18,7 +18,7 @@ from typing import Any, Callable, Dict, Optional
 
 import numpy as np
 
-from dogzilla_gait.errors import ArtifactError, DogzillaError, ParameterError
+from dogzilla_gait.errors import ArtifactError, ParameterError
 from dogzilla_gait.policies.gait_file import load_gait_file, write_json_atomic
 from dogzilla_gait.policies.kinematics import (
     LEG_NAMES,
@@ -33,7 +33,8 @@ from dogzilla_gait.policies.kinematics import (
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_GAIT = REPO_ROOT / "configs" / "gaits" / "thesis.json"
 SUMMARY_NAME = "summary.json"
-# Issue 2: the vectorised IK must be at least this many times faster than least squares.
+# The requirement on the closed-form IK: at least this many times the solutions per second
+# of the thesis' least-squares IK (one solve per target), on the same targets.
 REQUIRED_IK_RATIO = 1000.0
 
 
@@ -50,14 +51,6 @@ def _git_revision() -> Optional[str]:
     except (OSError, subprocess.SubprocessError):
         return None
     return out.stdout.strip() or None
-
-
-def _require(module: str, purpose: str) -> None:
-    if importlib.util.find_spec(module) is None:
-        raise DogzillaError(
-            f"{purpose} needs {module}, which is not installed",
-            f"pip install {module} (or install the project's dev extra)",
-        )
 
 
 def _positive(name: str, value: int) -> None:
@@ -101,7 +94,6 @@ def _prepare_out_dir(path: str, force: bool) -> Path:
 def run_analyze(args: argparse.Namespace) -> int:
     """Reproduce the thesis' design figures from the library functions."""
     _positive("--samples", args.samples)
-    _require("matplotlib", "analyze")
     from dogzilla_gait.policies import figures
 
     gait = load_gait_file(args.gait)
@@ -143,7 +135,7 @@ def configure_bench_ik(parser: argparse.ArgumentParser) -> None:
         "--min-ratio",
         type=float,
         default=0.0,
-        help="exit 1 if the speed ratio is below this (the issue asks for "
+        help="exit 1 if the speed ratio is below this (the requirement is "
         f"{REQUIRED_IK_RATIO:g}); 0 only reports",
     )
 
@@ -158,7 +150,6 @@ def _seconds_per_call(fn: Callable[[], Any], repeats: int = 3) -> float:
 def run_bench_ik(args: argparse.Namespace) -> int:
     """Closed-form vectorised IK against the thesis' per-target least-squares solve."""
     _positive("--targets", args.targets)
-    _require("scipy", "bench ik")
     from dogzilla_gait.policies import ik_numeric
 
     if args.json and Path(args.json).exists() and not args.force:
@@ -218,7 +209,7 @@ def run_bench_ik(args: argparse.Namespace) -> int:
     print(f"  least squares on eq. 12, one solve per target: {rate_ls:12.4g} solutions/s")
     print(
         f"  ratio vectorised / least squares: {ratio:.0f}x "
-        f"(issue 2 asks for >= {REQUIRED_IK_RATIO:g}x: {verdict})"
+        f"(required: at least {REQUIRED_IK_RATIO:g}x the least-squares rate: {verdict})"
     )
     print(
         f"  worst disagreement: {worst_rad:.2e} rad in a joint angle, {worst_m:.2e} m at the "

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import select
 import shutil
 import signal
@@ -19,28 +18,12 @@ from conftest import REPO, THESIS_GAIT
 from dogzilla_gait.deploy import protocol as P
 from dogzilla_gait.deploy.driver import Dogzilla
 from dogzilla_gait.errors import LinkError
+from tests import blocking
 
 # The first LEG_POS frame of every replay: all feet at the stance (0, 0, 105) mm.
 # x, y: 128 + 128 * 0 / L = 0x80; z: int(255 / 40 * 30) = 191 = 0xBF;
 # CHK = 255 - (20 + 1 + 0x40 + 4 * (128 + 128 + 191)) % 256 = 0xAE
 STANCE_FRAME = "55 00 14 01 40" + " 80 80 bf" * 4 + " ae 00 aa"
-
-BLOCKER = textwrap.dedent(
-    '''
-    """Make mujoco, gymnasium and torch unimportable, as on the robot."""
-    import sys
-
-    class _Block:
-        BLOCKED = ("mujoco", "gymnasium", "torch")
-
-        def find_spec(self, name, path=None, target=None):
-            if name.split(".")[0] in self.BLOCKED:
-                raise ImportError(f"{name} is blocked (the robot has no {name})")
-            return None
-
-    sys.meta_path.insert(0, _Block())
-    '''
-)
 
 
 def run_cli(*args, env=None, timeout=60):
@@ -82,12 +65,8 @@ def stop_process(proc, sig=signal.SIGINT):
 
 @pytest.fixture
 def blocked_env(tmp_path):
-    site = tmp_path / "blocker"
-    site.mkdir()
-    (site / "sitecustomize.py").write_text(BLOCKER)
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(site), str(REPO), env.get("PYTHONPATH", "")])
-    return env
+    """mujoco, gymnasium and torch unimportable, as on the robot."""
+    return blocking.blocked_env(tmp_path)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
