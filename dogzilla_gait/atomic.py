@@ -1,13 +1,16 @@
 """Atomic file writes: a temporary file beside the target, renamed onto it when complete.
 
 Every artifact of the project (gait files, run directories, figures, videos) is written
-this way, so a reader or a crash never sees half a file. Runs on the robot's Python 3.8.
+this way, so a reader or a crash never sees half a file; and an output folder whose command
+fails before its work is removed again (:func:`undone_on_error`). Runs on the robot's
+Python 3.8.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import tempfile
 from pathlib import Path
 from typing import Iterator, Union
@@ -40,3 +43,34 @@ def atomic_path(path: Union[str, Path]) -> Iterator[Path]:
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+@contextlib.contextmanager
+def undone_on_error(path: Union[str, Path]) -> Iterator[Path]:
+    """If the block raises, put the directory ``path`` back as it was before the block.
+
+    A command makes its output folder, writes its first files (config, run record) and
+    opens what can still refuse it (a storage, an env, a model) before its work starts.
+    A failure there must not leave a half-made folder, which the retry would refuse as
+    existing. On an exception, every entry the block added to ``path`` is removed, then
+    ``path`` and its parents if the block made them; what was there before stays.
+    """
+    p = Path(path)
+    absent = [d for d in (p, *p.parents) if not d.exists()]  # deepest first
+    before = set(os.listdir(p)) if p.is_dir() else set()
+    try:
+        yield p
+    except BaseException:
+        added = set(os.listdir(p)) - before if p.is_dir() else set()
+        for name in added:
+            entry = p / name
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry, ignore_errors=True)
+            else:
+                entry.unlink()
+        for d in absent:
+            try:
+                d.rmdir()
+            except OSError:  # never made, or not empty: someone else wrote there meanwhile
+                break
+        raise

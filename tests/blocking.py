@@ -22,7 +22,8 @@ class _Block:
 
     def find_spec(self, name, path=None, target=None):
         if name.split(".")[0] in self.BLOCKED:
-            raise ImportError(f"{{name}} is blocked (this install has no {{name}})")
+            message = f"{{name}} is blocked (this install has no {{name}})"
+            raise ModuleNotFoundError(message, name=name)  # what a missing package raises
         return None
 
 

@@ -123,15 +123,34 @@ def run(args: argparse.Namespace, command: str) -> int:
         )
     if args.json and Path(args.json).exists():
         raise ConfigError(f"{args.json} exists already", "choose another --json path")
+    # --randomize: every method trains/searches and is scored in randomised worlds.
+    randomized = ["env.randomize=true"] if args.randomize else []
+    search_randomized = randomized + (["search.vary_episode_seed=true"] if args.randomize else [])
+    # Every input is read before the output folder is made: a typo fails with no folder.
+    if "baseline" in methods:
+        load_gait_file(args.baseline)
+    ppo_cfg = None
+    if "ppo" in methods:
+        ppo_cfg = C.load(
+            C.TrainConfig,
+            _config_path(args.ppo_config, "PPO config"),
+            [f"seed={args.seed}", f"ppo.n_timesteps={UNREACHABLE_TIMESTEPS}"] + randomized,
+        )
+    search_cfgs = {
+        sampler: C.load(
+            C.SearchConfig,
+            _config_path(args.search_config, "search config"),
+            [f"search.sampler={sampler}", f"seed={args.seed}"] + search_randomized,
+        )
+        for sampler in ("cmaes", "random")
+        if sampler in methods
+    }
     out = new_run_dir(Path(args.out) if args.out else default_run_dir("bench"))
     record = run_record(
         command, args.seed, budget_sim_s=args.budget, methods=methods, randomize=args.randomize
     )
     write_run_json(out, record)
     show = not args.no_progress
-    # --randomize: every method trains/searches and is scored in randomised worlds.
-    randomized = ["env.randomize=true"] if args.randomize else []
-    search_randomized = randomized + (["search.vary_episode_seed=true"] if args.randomize else [])
 
     def results(gait_path: Path) -> List[Dict[str, Any]]:
         return _gait_results(gait_path, args.episodes, args.randomize)
@@ -153,15 +172,10 @@ def run(args: argparse.Namespace, command: str) -> int:
                 )
             )
             print(format_table(rows[-1:], SPEEDS_MPS), flush=True)
-        if "ppo" in methods and not stop.requested:
-            cfg = C.load(
-                C.TrainConfig,
-                _config_path(args.ppo_config, "PPO config"),
-                [f"seed={args.seed}", f"ppo.n_timesteps={UNREACHABLE_TIMESTEPS}"] + randomized,
-            )
+        if ppo_cfg is not None and not stop.requested:
             t0 = time.perf_counter()
             rec = ppo.train(
-                cfg,
+                ppo_cfg,
                 out / "ppo",
                 command,
                 stop=stop,
@@ -200,13 +214,9 @@ def run(args: argparse.Namespace, command: str) -> int:
             )
             print(format_table(rows[-2:], SPEEDS_MPS), flush=True)
         for sampler, label in (("cmaes", "CMA-ES"), ("random", "random search")):
-            if sampler not in methods or stop.requested:
+            if sampler not in search_cfgs or stop.requested:
                 continue
-            cfg = C.load(
-                C.SearchConfig,
-                _config_path(args.search_config, "search config"),
-                [f"search.sampler={sampler}", f"seed={args.seed}"] + search_randomized,
-            )
+            cfg = search_cfgs[sampler]
             run_dir = out / sampler
             url = f"sqlite:///{(run_dir / search.DB_FILE).resolve()}"
             rec = search.start_search_dir(cfg, run_dir, False, command, url, sampler)
@@ -215,7 +225,7 @@ def run(args: argparse.Namespace, command: str) -> int:
                 cfg,
                 run_dir,
                 rec,
-                url,
+                search.open_search(cfg, url, sampler),
                 sampler,
                 UNREACHABLE_TIMESTEPS,
                 stop=stop,

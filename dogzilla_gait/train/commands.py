@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any, Iterator
 
+from dogzilla_gait.atomic import undone_on_error
 from dogzilla_gait.errors import ArtifactError, ConfigError
 
 EXIT_INTERRUPTED = 130
@@ -191,12 +192,15 @@ def run_search(args: argparse.Namespace) -> int:
         args.study or (record.get("study_prefix") if args.resume else None) or config.search.study
     )
     n_trials = args.trials or config.search.n_trials
-    record = S.start_search_dir(config, out, args.resume, _command_line(), storage, prefix)
+    # A new search whose storage or studies refuse it leaves no folder behind.
+    with contextlib.nullcontext() if args.resume else undone_on_error(out):
+        record = S.start_search_dir(config, out, args.resume, _command_line(), storage, prefix)
+        opened = S.open_search(config, storage, prefix)
     print(f"search directory {out}; storage {S.safe_url(storage)}; studies {prefix}-v*", flush=True)
     stop = StopFlag()
     with stop_on_sigint(stop, "stopping after this trial"):
         result = S.run_search(
-            config, out, record, storage, prefix, n_trials, stop=stop, progress=not args.no_progress
+            config, out, record, opened, prefix, n_trials, stop=stop, progress=not args.no_progress
         )
     for b in result.best:
         p = b["params"]

@@ -22,6 +22,7 @@ Run directory (names in :mod:`dogzilla_gait.train.policy`)::
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import math
@@ -35,6 +36,7 @@ from typing import Any, Dict, List, Optional
 import gymnasium as gym
 import numpy as np
 
+from dogzilla_gait.atomic import undone_on_error
 from dogzilla_gait.config import to_plain
 from dogzilla_gait.envs.evaluate import evaluate_params
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
@@ -474,8 +476,15 @@ class Trainer:
         if self.show_progress:
             from tqdm import tqdm
 
+            # PPO collects whole rollouts (n_steps per env), so it stops at the first
+            # multiple of a rollout at or past the target: that is the work to show. On a
+            # simulated-time budget the step count is not known in advance.
+            rollout = int(self.model.n_steps) * int(self.model.n_envs)
+            planned = int(self.model.num_timesteps) + rollout * math.ceil(
+                max(remaining, 0) / rollout
+            )
             self.bar = tqdm(
-                total=target,
+                total=None if self.budget_sim_s is not None else planned,
                 initial=int(self.model.num_timesteps),
                 unit="step",
                 dynamic_ncols=True,
@@ -626,9 +635,11 @@ def train(
 ) -> Dict[str, Any]:
     """Train (or resume) a run; return its final ``run.json`` record (``status``: how it ended)."""
     stop = stop or StopFlag()
-    record = resume_record(run_dir, command) if resume else start_run(config, run_dir, command)
-    trainer = Trainer(config, run_dir, record, stop, budget_sim_s, progress, evaluate_during)
-    trainer.build(resume)
+    # A new run that fails before training (env, model) leaves no folder behind.
+    with contextlib.nullcontext() if resume else undone_on_error(run_dir):
+        record = resume_record(run_dir, command) if resume else start_run(config, run_dir, command)
+        trainer = Trainer(config, run_dir, record, stop, budget_sim_s, progress, evaluate_during)
+        trainer.build(resume)
     try:
         status = trainer.learn(resume)
         trainer.finish(status)

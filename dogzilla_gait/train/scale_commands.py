@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+from dogzilla_gait.atomic import undone_on_error
 from dogzilla_gait.errors import ConfigError
 
 
@@ -37,23 +38,25 @@ def run_tune(args: argparse.Namespace) -> int:
     from dogzilla_gait.train.artifacts import new_run_dir
     from dogzilla_gait.train.commands import EXIT_INTERRUPTED, stop_on_sigint
     from dogzilla_gait.train.ppo import StopFlag
-    from dogzilla_gait.train.search import safe_url
-    from dogzilla_gait.train.tune import BEST_CONFIG_FILE, load_tune_config
+    from dogzilla_gait.train.storage import safe_url
+    from dogzilla_gait.train.tune import BEST_CONFIG_FILE, load_tune_config, open_tune_study
     from dogzilla_gait.train.tune import run_tune as tune
 
     config = load_tune_config(args.config, args.overrides)
     if args.trials is not None and args.trials < 1:
         raise ConfigError("--trials must be at least 1", "e.g. --trials 20")
     out = Path(args.out or f"runs/tune-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}")
-    new_run_dir(out)
     storage = args.storage or f"sqlite:///{(out / 'tune.db').resolve()}"
-    study = args.study or config.tune.study
+    name = args.study or config.tune.study
     n_trials = args.trials or config.tune.n_trials
-    print(f"tune: study {study} on {safe_url(storage)}, {n_trials} trials, worker dir {out}")
+    with undone_on_error(out):  # a storage or study that refuses the worker leaves no folder
+        new_run_dir(out)
+        study = open_tune_study(config, storage, name)
+    print(f"tune: study {name} on {safe_url(storage)}, {n_trials} trials, worker dir {out}")
     stop = StopFlag()
     command = " ".join(shlex.quote(a) for a in ["dogzilla-gait", *sys.argv[1:]])
     with stop_on_sigint(stop, "stopping after the current trial"):
-        summary = tune(config, out, storage, study, n_trials, command, stop=stop)
+        summary = tune(config, out, study, n_trials, command, stop=stop)
     if "best_trial" in summary:
         print(
             f"tune: best trial {summary['best_trial']} score {summary['best_value']:.4f}: "
@@ -76,7 +79,7 @@ def run_study(args: argparse.Namespace) -> int:
     """Print (and optionally write) what a shared study holds, from any machine."""
     from dogzilla_gait.policies.gait_file import GaitFile, write_json_atomic
     from dogzilla_gait.train import studies
-    from dogzilla_gait.train.search import make_storage
+    from dogzilla_gait.train.storage import make_storage
 
     if args.storage.startswith("sqlite"):  # else SQLite makes an empty database file
         from sqlalchemy.engine import make_url

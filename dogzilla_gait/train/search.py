@@ -4,8 +4,9 @@ A trial is one fixed parameter set, run for a few cycles with
 :meth:`DogzillaGaitEnv.step_params`; its value is the env's reward (thesis eqs. 32-34).
 The best trial of each study becomes one row of the gait table in ``best_gait.json``.
 
-Storage is an Optuna RDB URL: an SQLite file in the output directory by default, any
-other URL (PostgreSQL, MySQL) to share studies between workers. Trials carry a
+Storage is an Optuna RDB URL (:mod:`dogzilla_gait.train.storage`): an SQLite file in the
+output directory by default, any other URL (PostgreSQL, MySQL) to share studies between
+workers. Trials carry a
 heartbeat, so the trial of a worker that died is failed and re-queued (up to
 ``max_retry`` times) instead of staying RUNNING for ever. ``n_trials`` counts completed
 trials of the study, so several workers on one storage stop together.
@@ -33,9 +34,9 @@ from dogzilla_gait.train import policy as P
 from dogzilla_gait.train.artifacts import write_run_json, write_text_atomic, write_yaml_atomic
 from dogzilla_gait.train.config import SearchConfig
 from dogzilla_gait.train.ppo import StopFlag
+from dogzilla_gait.train.storage import fail_stale_trials, make_storage, safe_url
 
 DB_FILE = "search.db"
-STORAGE_ATTEMPTS = 6
 TRIALS_FILE = "trials.csv"
 
 
@@ -104,62 +105,6 @@ def make_sampler(kind: str, seed: int) -> Any:
     raise ConfigError(f"sampler {kind!r} is unknown", "use cmaes, tpe or random")
 
 
-def make_storage(
-    url: str, heartbeat_interval_s: int, grace_period_s: Optional[int], max_retry: int
-) -> Any:
-    """An RDB storage with heartbeats and retry of trials whose worker died."""
-    import optuna
-    import sqlalchemy.exc
-
-    engine_kwargs: Dict[str, Any] = {}
-    if url.startswith("sqlite"):
-        engine_kwargs["connect_args"] = {"timeout": 60}  # several local workers may wait
-    for attempt in range(STORAGE_ATTEMPTS):
-        try:
-            return optuna.storages.RDBStorage(
-                url,
-                engine_kwargs=engine_kwargs,
-                heartbeat_interval=heartbeat_interval_s,
-                grace_period=grace_period_s,
-                heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(
-                    max_retry=max_retry
-                ),
-            )
-        except (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.ProgrammingError) as exc:
-            # Workers started together on a fresh database race to create Optuna's
-            # tables (PostgreSQL: "duplicate key ... pg_type_typname_nsp_index"); the
-            # loser finds them made on its next try.
-            error: Exception = exc
-            time.sleep(0.2 * (attempt + 1))
-        except Exception as exc:  # bad URL, missing driver, unreachable server
-            error = exc
-            break
-    cause = f"{type(error).__name__}: {error}"
-    if not isinstance(error, sqlalchemy.exc.SQLAlchemyError) and error.__cause__ is not None:
-        error = error.__cause__  # Optuna wraps SQLAlchemy's errors in its own
-        cause += f" ({type(error).__name__}: {error})"
-    if not isinstance(error, sqlalchemy.exc.OperationalError):
-        fix = "pass an RDB URL such as sqlite:///runs/x/search.db or postgresql://user@host/db"
-    elif url.startswith("sqlite"):
-        fix = "check that the database file's folder exists and is writable"
-    else:
-        fix = (
-            "check that the database server is running, reachable from this machine, and"
-            " has a free connection (PostgreSQL: max_connections)"
-        )
-    raise ConfigError(f"cannot open Optuna storage {safe_url(url)}: {cause}", fix) from None
-
-
-def safe_url(url: str) -> str:
-    """The URL with any password hidden (for logs and run.json)."""
-    try:
-        from sqlalchemy.engine import make_url
-
-        return make_url(url).render_as_string(hide_password=True)
-    except Exception:
-        return url.split("@")[-1] if "@" in url else url
-
-
 def study_name(prefix: str, speed: float) -> str:
     """``<prefix>-v<speed>``, e.g. ``search-v0.100``."""
     return f"{prefix}-v{speed:.3f}"
@@ -176,11 +121,62 @@ class SearchResult:
     status: str
 
 
+@dataclass
+class OpenSearch:
+    """What a search works on, opened and checked before its first trial."""
+
+    env: DogzillaGaitEnv
+    space: Dict[str, Tuple[float, float]]
+    storage: Any
+    studies: List[Tuple[float, Any]]  # (target speed m/s, its Optuna study)
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def open_search(config: SearchConfig, storage_url: str, study_prefix: str) -> OpenSearch:
+    """The env, the search space, the storage and one checked study per target speed.
+
+    Everything that can refuse a search (a space the env does not have, a storage that
+    does not open, a study made with another config) fails here, before the first trial,
+    so a caller can remove the output folder it made for nothing.
+
+    Raises:
+        ConfigError: any of those.
+    """
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    s = config.search
+    kwargs = config.env_kwargs()
+    kwargs["target_speed_range_mps"] = None
+    kwargs["max_cycles"] = s.cycles
+    env = DogzillaGaitEnv(**kwargs)
+    try:
+        space = s.space(env.action_fields)
+        storage = make_storage(storage_url, s.heartbeat_interval_s, s.grace_period_s, s.max_retry)
+        studies = []
+        for i, speed in enumerate(float(v) for v in config.eval.target_speeds_mps):
+            study = optuna.create_study(
+                study_name=study_name(study_prefix, speed),
+                storage=storage,
+                direction="maximize",
+                sampler=make_sampler(s.sampler, config.seed + i),
+                load_if_exists=True,
+            )
+            check_study(study, speed, space, env)
+            studies.append((speed, study))
+    except BaseException:
+        env.close()
+        raise
+    return OpenSearch(env, space, storage, studies)
+
+
 def run_search(
     config: SearchConfig,
     out_dir: Path,
     record: Dict[str, Any],
-    storage_url: str,
+    opened: OpenSearch,
     study_prefix: str,
     n_trials: int,
     stop: Optional[StopFlag] = None,
@@ -188,13 +184,13 @@ def run_search(
     progress: bool = True,
     on_trial: Optional[Callable[[], None]] = None,
 ) -> SearchResult:
-    """Run (or continue) one study per eval target speed; write best_gait.json.
+    """Run (or continue) the studies of :func:`open_search`; write best_gait.json.
 
     Args:
         config: the search config.
         out_dir: the output directory (exists; config.yaml written by the caller).
         record: the run.json document (updated and rewritten here).
-        storage_url: Optuna RDB URL.
+        opened: the env, space, storage and studies (closed here).
         study_prefix: study-name prefix.
         n_trials: completed trials per study to reach.
         stop: set it to stop after the current trial.
@@ -202,30 +198,19 @@ def run_search(
         progress: show a progress bar.
         on_trial: called after every trial.
     """
-    import warnings
-
     import optuna
     from optuna.trial import TrialState
 
-    # Heartbeats are "experimental" in Optuna; they are what multi-worker runs need.
-    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
     stop = stop or StopFlag()
     s = config.search
-    speeds = [float(v) for v in config.eval.target_speeds_mps]
-    kwargs = config.env_kwargs()
-    kwargs["target_speed_range_mps"] = None
-    kwargs["max_cycles"] = s.cycles
-    env = DogzillaGaitEnv(**kwargs)
-    space = s.space(env.action_fields)
-    storage = make_storage(storage_url, s.heartbeat_interval_s, s.grace_period_s, s.max_retry)
-    per_study_budget = None if budget_sim_s is None else budget_sim_s / len(speeds)
+    env, space, storage = opened.env, opened.space, opened.storage
+    per_study_budget = None if budget_sim_s is None else budget_sim_s / len(opened.studies)
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(
-            total=None if budget_sim_s is not None else n_trials * len(speeds),
+            total=None if budget_sim_s is not None else n_trials * len(opened.studies),
             unit="trial",
             dynamic_ncols=True,
             mininterval=1.0,
@@ -235,16 +220,8 @@ def run_search(
     best: List[Dict[str, Any]] = []
     status = "finished"
     try:
-        for i, speed in enumerate(speeds):
-            name = study_name(study_prefix, speed)
-            study = optuna.create_study(
-                study_name=name,
-                storage=storage,
-                direction="maximize",
-                sampler=make_sampler(s.sampler, config.seed + i),
-                load_if_exists=True,
-            )
-            check_study(study, speed, space, env)
+        for speed, study in opened.studies:
+            name = study.study_name
             spent = {"sim_s": 0.0}
 
             def objective(
@@ -272,8 +249,8 @@ def run_search(
                 spent: Dict[str, float] = spent,
                 speed: float = speed,
             ) -> None:
-                if bar is not None:
-                    bar.update(1)
+                if bar is not None and trial.state == TrialState.COMPLETE:
+                    bar.update(1)  # the total counts completed trials, not pruned slots
                     if study.best_trials:
                         bar.set_postfix(
                             {"v": f"{speed:.2f}", "best": f"{study.best_value:.3f}"}, refresh=False
@@ -323,7 +300,7 @@ def run_search(
     finally:
         if bar is not None:
             bar.close()
-        env.close()
+        opened.close()
     wall = time.perf_counter() - t0
     gait_path = out_dir / P.GAIT_FILE
     if best:
@@ -446,7 +423,7 @@ def claim_slot(trial: Any, n_trials: int) -> None:
             raise optuna.TrialPruned("a re-queued trial goes first")
         if complete + ahead < n_trials:
             return
-        optuna.storages.fail_stale_trials(study)
+        fail_stale_trials(study)
         time.sleep(SLOT_POLL_S)
 
 

@@ -80,7 +80,7 @@ def summarize_study(study: Any) -> Dict[str, Any]:
 
 def safe(url: str) -> str:
     """The storage URL with any password hidden."""
-    from dogzilla_gait.train.search import safe_url
+    from dogzilla_gait.train.storage import safe_url
 
     return safe_url(url)
 

@@ -176,27 +176,18 @@ def trial_config(config: TuneConfig, values: Dict[str, Any]) -> Any:
     return train_config
 
 
-def run_tune(
-    config: TuneConfig,
-    out_dir: Path,
-    storage_url: str,
-    study_name: str,
-    n_trials: int,
-    command: str,
-    stop: Any = None,
-) -> Dict[str, Any]:
-    """Run (or join) the tuning study; write ``best_ppo.yaml`` and return a summary."""
-    import warnings
+def open_tune_study(config: TuneConfig, storage_url: str, study_name: str) -> Any:
+    """The tuning study, created or joined and checked, before any trial runs.
 
+    Raises:
+        ConfigError: the sampler cannot draw the space, the storage does not open, or
+            the study was made for something else.
+    """
     import optuna
-    import yaml
-    from optuna.trial import TrialState
 
-    from dogzilla_gait.train import ppo as ppo_lib
-    from dogzilla_gait.train.artifacts import write_text_atomic
-    from dogzilla_gait.train.search import make_sampler, make_storage, tag_study
+    from dogzilla_gait.train.search import make_sampler, tag_study
+    from dogzilla_gait.train.storage import make_storage
 
-    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     s = config.tune
     if s.sampler == "cmaes" and any(p.choices is not None for p in s.space.values()):
@@ -213,6 +204,27 @@ def run_tune(
         load_if_exists=True,
     )
     tag_study(study, {"base_config": config.base_config, "kind": "tune"}, checked=("kind",))
+    return study
+
+
+def run_tune(
+    config: TuneConfig,
+    out_dir: Path,
+    study: Any,
+    n_trials: int,
+    command: str,
+    stop: Any = None,
+) -> Dict[str, Any]:
+    """Run the tuning study of :func:`open_tune_study`; write ``best_ppo.yaml``; summarise."""
+    import optuna
+    import yaml
+    from optuna.trial import TrialState
+
+    from dogzilla_gait.train import ppo as ppo_lib
+    from dogzilla_gait.train.artifacts import write_text_atomic
+
+    s = config.tune
+    study_name = study.study_name
     stop = stop or ppo_lib.StopFlag()
     trials_dir = out_dir / TRIALS_DIR
     trials_dir.mkdir(parents=True, exist_ok=True)

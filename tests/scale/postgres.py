@@ -92,6 +92,17 @@ class PostgresServer:
         self._run(["createdb", "-h", "127.0.0.1", "-p", str(self.port), "-U", "postgres", "optuna"])
         return f"postgresql+psycopg2://postgres@127.0.0.1:{self.port}/optuna"
 
+    def add_password_user(self, name: str, password: str, database: str) -> None:
+        """A login role that must give ``password`` over TCP (the rest stays trusted),
+        and a database it owns."""
+        hba = self.data / "pg_hba.conf"
+        rule = f"host all {name} 127.0.0.1/32 scram-sha-256\n"  # first matching line wins
+        hba.write_text(rule + hba.read_text())
+        psql = ["psql", "-h", "127.0.0.1", "-p", str(self.port), "-U", "postgres", "-d", "optuna"]
+        self._run(psql + ["-c", f"CREATE ROLE {name} LOGIN PASSWORD '{password}'"])
+        self._run(psql + ["-c", f"CREATE DATABASE {database} OWNER {name}"])
+        self._run(["pg_ctl", "-D", str(self.data), "reload"])
+
     def stop(self) -> None:
         """Stop the server (fast shutdown); safe to call twice."""
         if (self.data / "postmaster.pid").exists():

@@ -1,4 +1,4 @@
-"""One search study shared by several workers on a real PostgreSQL server (issue 8).
+"""One search study shared by several workers on a real PostgreSQL server.
 
 The server is Debian's PostgreSQL, started by this module on loopback in a temporary
 directory and stopped afterwards (see postgres.py). Two `dogzilla-gait search` worker
@@ -63,7 +63,7 @@ _STORAGES: dict = {}
 def load(url: str):
     import optuna
 
-    from dogzilla_gait.train.search import make_storage
+    from dogzilla_gait.train.storage import make_storage
 
     # One storage per URL for the whole module: the test polls the study many times a
     # second, and a storage made per poll keeps its pooled connections until the garbage
@@ -172,7 +172,7 @@ def test_workers_starting_together_on_a_fresh_database_all_get_a_storage(pg_url)
 
     import sqlalchemy
 
-    from dogzilla_gait.train.search import make_storage
+    from dogzilla_gait.train.storage import make_storage
 
     admin = sqlalchemy.create_engine(pg_url, isolation_level="AUTOCOMMIT")
     with admin.connect() as conn:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 
 import pytest
 
@@ -19,12 +20,12 @@ def search_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("search")
     config = write_yaml(root / "tiny_search.yaml", TINY_SEARCH)
     out = root / "out"
-    cli("search", "--config", str(config), "--out", str(out), "--trials", "4", "--no-progress")
-    return config, out
+    proc = cli("search", "--config", str(config), "--out", str(out), "--trials", "4")
+    return config, out, proc
 
 
 def test_search_writes_a_gait_table_from_sqlite(search_run):
-    _, out = search_run
+    _, out, _ = search_run
     assert (out / "search.db").is_file()
     gait = load_gait_file(out / "best_gait.json")
     assert gait.speeds == [0.05, 0.10]
@@ -44,8 +45,19 @@ def test_search_writes_a_gait_table_from_sqlite(search_run):
     assert record["progress"]["sim_s"] == pytest.approx(2 * 4 * 1.5, abs=0.05)
 
 
+def test_search_and_study_show_print_no_warning_a_user_cannot_act_on(search_run):
+    """Optuna calls heartbeats "experimental"; the project relies on them on purpose."""
+    _, out, proc = search_run
+    shown = cli("study", "show", "--storage", f"sqlite:///{out / 'search.db'}", "--study", "search")
+    for stderr in (proc.stderr, shown.stderr):
+        assert "Warning" not in stderr, stderr
+    # the bar counts completed trials: 4 per study, 2 studies
+    counts = re.findall(r"(\d+)/(\d+) ", proc.stderr.replace("\r", "\n"))
+    assert counts and counts[-1] == ("8", "8"), proc.stderr[-500:]
+
+
 def test_search_gait_loads_in_evaluate(search_run):
-    _, out = search_run
+    _, out, _ = search_run
     proc = cli("evaluate", "--gait", str(out / "best_gait.json"), "--cycles", "2")
     assert "0.100" in proc.stdout
 
@@ -53,7 +65,7 @@ def test_search_gait_loads_in_evaluate(search_run):
 def test_search_resume_adds_trials_and_new_dir_is_refused(search_run, tmp_path):
     import shutil
 
-    config, out = search_run
+    config, out, _ = search_run
     again = cli("search", "--config", str(config), "--out", str(out), check=False)
     assert again.returncode == 2 and "exists already" in again.stderr
     copy = tmp_path / "copy"
@@ -93,7 +105,6 @@ def test_trial_params_caps_step_height_like_the_env():
     base = GaitParams(zn_mm=100.0)
     p = S.trial_params(base, {"zm_mm": 30.0})
     assert p.zm_mm == pytest.approx(25.0)  # the foot may rise to z = 75 mm, no higher
-    assert S.safe_url("postgresql://me:secret@db/x") == "postgresql://me:***@db/x"
 
 
 def _new_study():
@@ -129,22 +140,6 @@ def test_tag_study_refuses_a_study_made_with_another_space():
     with pytest.raises(ConfigError, match="was made for") as err:
         S.tag_study(study, other, checked=("target_speed_mps", "space"))
     assert "--study" in err.value.fix
-
-
-def test_storage_on_a_server_that_is_not_there_says_so():
-    from dogzilla_gait.errors import ConfigError
-
-    with pytest.raises(ConfigError, match="127.0.0.1") as err:
-        S.make_storage("postgresql+psycopg2://postgres@127.0.0.1:1/optuna", 60, None, 0)
-    assert "server is running" in err.value.fix
-
-
-def test_storage_in_a_missing_folder_says_so(tmp_path):
-    from dogzilla_gait.errors import ConfigError
-
-    with pytest.raises(ConfigError, match="unable to open database file") as err:
-        S.make_storage(f"sqlite:///{tmp_path}/no/such/dir/x.db", 60, None, 0)
-    assert "folder exists" in err.value.fix
 
 
 def test_study_show_of_a_missing_sqlite_file_creates_nothing(tmp_path):

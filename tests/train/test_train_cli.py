@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -161,6 +162,17 @@ def test_resume_continues_from_the_saved_step_count(trained_run, tmp_path):
     assert (run / "checkpoints" / "step_384.zip").exists()
     proc = cli("train", "--resume", str(run), "--seed", "4", check=False)
     assert proc.returncode == 2 and "--resume" in proc.stderr
+
+
+def test_the_progress_bar_total_is_the_steps_ppo_runs(trained_run, tmp_path):
+    """PPO collects whole rollouts: 2 envs x 64 steps = 128 per rollout, so asking for 300
+    from 256 runs one more rollout, to 384, and the bar must count to that, not past 300."""
+    run = tmp_path / "longer"
+    shutil.copytree(trained_run, run)
+    proc = cli("train", "--resume", str(run), "--set", "ppo.n_timesteps=300")
+    counts = re.findall(r"(\d+)/(\d+) ", proc.stderr.replace("\r", "\n"))
+    assert counts and counts[-1] == ("384", "384"), proc.stderr[-500:]
+    assert json.loads((run / "run.json").read_text())["progress"]["timesteps"] == 384
 
 
 def test_sigint_leaves_a_resumable_run(tiny_train_config, tmp_path):
