@@ -27,15 +27,16 @@ lint: setup
 analyze: setup
 	$(VENV)/bin/dogzilla-gait analyze --out runs/analyze
 
-# The main job: a quickstart PPO run (about 5 min on 2 cores), then its gait against the
-# thesis baseline at 0.10 m/s, both scored by the same evaluator.
+# The main job: a quickstart PPO run (4.5-8 min on 2 cores, depending on their load), then
+# its gait against the thesis baseline at 0.10 m/s, both scored by the same evaluator.
 DEMO_STAMP := $(shell date +%Y%m%d-%H%M%S)
 DEMO_RUN ?= runs/quickstart-$(DEMO_STAMP)
 demo: setup
 	$(VENV)/bin/dogzilla-gait train --config configs/quickstart.yaml --out $(DEMO_RUN)
 	$(VENV)/bin/dogzilla-gait evaluate --gait configs/gaits/thesis.json --target-speed 0.1
 	$(VENV)/bin/dogzilla-gait evaluate --gait $(DEMO_RUN)/best_gait.json --target-speed 0.1
-	@echo "run directory: $(DEMO_RUN)  (report with video: dogzilla-gait evaluate $(DEMO_RUN))"
+	@echo "run directory: $(DEMO_RUN)  (report with video: $(VENV)/bin/dogzilla-gait evaluate $(DEMO_RUN))"
+	@echo "the commands are in $(VENV): . $(VENV)/bin/activate, then dogzilla-gait --help"
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -219,3 +219,43 @@ def test_nothing_a_user_reads_speaks_of_the_tracker():
             if TRACKER_WORDS.search(line):
                 found.append(f"{path.relative_to(REPO)}:{number}: {line.strip()}")
     assert not found, "\n".join(found)
+
+
+def readme_commands() -> Set[str]:
+    """Every ``dogzilla-gait ...`` command the README shows, in code blocks or inline."""
+    text = (REPO / "README.md").read_text(encoding="utf-8")
+    found = set()
+    for block in re.findall(r"```bash\n(.*?)```", text, re.S):
+        for line in block.splitlines():
+            line = line.split("  #")[0].strip().rstrip("&").strip()
+            if re.match(r"(nice )?dogzilla-gait \w", line):
+                found.add(line)
+    for inline in re.findall(r"`((?:nice )?dogzilla-gait \w[^`]*)`", text.replace("\n", " ")):
+        found.add(inline)
+    return found
+
+
+def subcommand_parser(parser, argv):
+    """The argparse parser of ``argv``'s sub-command (``bench``/``study`` take one more word)."""
+    choices = parser._subparsers._group_actions[0].choices
+    sub = choices[argv[0]]
+    if argv[0] == "bench":
+        sub = sub._subparsers._group_actions[0].choices[argv[1]]
+    return sub
+
+
+def test_every_command_the_readme_shows_parses():
+    """Concrete commands parse as written; a synopsis names only options that exist."""
+    import shlex
+
+    parser = cli.build_parser()
+    commands = readme_commands()
+    assert len(commands) > 20
+    for line in commands:
+        argv = shlex.split(line.removeprefix("nice "))[1:]
+        if any(c in line for c in "[]|"):  # a synopsis, not a command to paste
+            known = set(subcommand_parser(parser, argv)._option_string_actions)
+            flags = set(re.findall(r"(--[a-z-]+)", line))
+            assert flags <= known, f"{line}: {flags - known}"
+        else:
+            parser.parse_args(argv)  # an unknown option exits, failing the test
