@@ -202,7 +202,7 @@ def test_evaluate_of_a_damaged_run_says_damaged(tmp_path):
     assert "damaged" in result.stderr or "re-run training" in result.stderr
 
 
-TRACKER_WORDS = re.compile(r"\b(issues?\s*#?\d+|tracker)\b", re.IGNORECASE)
+TRACKER_WORDS = re.compile(r"\b(issues?\s*#?\d+|the issue|tracker)\b", re.IGNORECASE)
 
 
 def test_nothing_a_user_reads_speaks_of_the_tracker():

@@ -51,6 +51,8 @@ def test_tune_writes_a_ready_train_config(tmp_path):
     show = run("study", "show", "--storage", f"sqlite:///{out / 'tune.db'}", "--study", "tune")
     assert show.returncode == 0, show.stderr
     assert "tune" in show.stdout and "learning_rate" in show.stdout
+    for stderr in (result.stderr, show.stderr):  # Optuna's "experimental": nothing to act on
+        assert "ExperimentalWarning" not in stderr, stderr
 
 
 def test_tune_refuses_an_unknown_hyperparameter(tmp_path):
