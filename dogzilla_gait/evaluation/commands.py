@@ -113,19 +113,25 @@ def load_trained_run(
     """``dogzilla_gait.train.policy.load_run`` with project errors for every failure.
 
     Raises:
-        ArtifactError: the directory is missing (``fix`` says what to pass instead), or the
-            run cannot be loaded.
-        ConfigError: the training part is not installed.
+        ArtifactError: the directory is missing (``fix`` says what to pass instead), holds
+            no run, or the run cannot be loaded (damaged).
+        ConfigError: the train extra (stable-baselines3, torch) is not installed.
     """
     try:
         from dogzilla_gait.train.artifacts import require_run_dir
-        from dogzilla_gait.train.policy import load_run
+        from dogzilla_gait.train.policy import CONFIG_FILE, RUN_FILE, load_run
     except ImportError as exc:
         raise ConfigError(
             f"loading a trained run needs dogzilla_gait.train.policy ({exc})",
             f"install the train extra, or evaluate its gait file: --gait {run_dir}/best_gait.json",
         ) from None
     require_run_dir(run_dir, fix)
+    if not (run_dir / RUN_FILE).exists() and not (run_dir / CONFIG_FILE).exists():
+        # Not a damaged run: no run at all (an empty folder, a report folder, a typo).
+        raise ArtifactError(
+            f"{run_dir} has no {RUN_FILE} or {CONFIG_FILE}: not a run directory",
+            "give a run directory made by `dogzilla-gait train`, or a gait file: --gait FILE.json",
+        )
     try:
         return load_run(run_dir, which=which)
     except DogzillaError:

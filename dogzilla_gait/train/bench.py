@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -105,6 +105,8 @@ def run(args: argparse.Namespace, command: str) -> int:
     from dogzilla_gait.train.stop import StopFlag
 
     methods = check_args(args)
+    # Every input is read before the output folder is made: a typo fails with no folder.
+    ppo_cfg, search_cfgs = load_inputs(args, methods)
     out = new_run_dir(Path(args.out) if args.out else default_run_dir("bench"))
     record = run_record(
         command, args.seed, budget_sim_s=args.budget, methods=methods, randomize=args.randomize
@@ -121,13 +123,13 @@ def run(args: argparse.Namespace, command: str) -> int:
             results = _gait_results(Path(args.baseline), args.episodes, args.randomize)
             rows.append(row("thesis gait", results, 0.0, 0.0))
             print(format_table(rows[-1:], SPEEDS_MPS), flush=True)
-        if "ppo" in methods and not stop.requested:
-            rows += bench_ppo(args, out / "ppo", command, stop)
+        if ppo_cfg is not None and not stop.requested:
+            rows += bench_ppo(args, ppo_cfg, out / "ppo", command, stop)
             print(format_table(rows[-2:], SPEEDS_MPS), flush=True)
         for sampler, label in (("cmaes", "CMA-ES"), ("random", "random search")):
-            if sampler not in methods or stop.requested:
+            if sampler not in search_cfgs or stop.requested:
                 continue
-            found = bench_search(args, out / sampler, command, stop, sampler, label)
+            found = bench_search(args, search_cfgs[sampler], out / sampler, command, stop, label)
             if found is None:
                 break
             rows.append(found)
@@ -183,19 +185,43 @@ def _randomized(args: argparse.Namespace) -> List[str]:
     return ["env.randomize=true"] if args.randomize else []
 
 
+def load_inputs(args: argparse.Namespace, methods: List[str]) -> Tuple[Any, Dict[str, Any]]:
+    """The baseline gait checked, the PPO config and one search config per sampler, loaded.
+
+    Raises:
+        DogzillaError: a file is missing or invalid (before any output folder exists).
+    """
+    from dogzilla_gait.train import config as C
+
+    if "baseline" in methods:
+        load_gait_file(args.baseline)
+    ppo_cfg = None
+    if "ppo" in methods:
+        ppo_cfg = C.load(
+            C.TrainConfig,
+            _config_path(args.ppo_config, "PPO config"),
+            [f"seed={args.seed}", f"ppo.n_timesteps={UNREACHABLE_TIMESTEPS}"] + _randomized(args),
+        )
+    varied = ["search.vary_episode_seed=true"] if args.randomize else []
+    search_cfgs = {
+        sampler: C.load(
+            C.SearchConfig,
+            _config_path(args.search_config, "search config"),
+            [f"search.sampler={sampler}", f"seed={args.seed}"] + _randomized(args) + varied,
+        )
+        for sampler in ("cmaes", "random")
+        if sampler in methods
+    }
+    return ppo_cfg, search_cfgs
+
+
 def bench_ppo(
-    args: argparse.Namespace, run_dir: Path, command: str, stop: Any
+    args: argparse.Namespace, cfg: Any, run_dir: Path, command: str, stop: Any
 ) -> List[Dict[str, Any]]:
     """PPO to the budget, scored twice: the policy choosing per cycle, and its gait file."""
-    from dogzilla_gait.train import config as C
     from dogzilla_gait.train import ppo
     from dogzilla_gait.train.policy import GAIT_FILE, load_run
 
-    cfg = C.load(
-        C.TrainConfig,
-        _config_path(args.ppo_config, "PPO config"),
-        [f"seed={args.seed}", f"ppo.n_timesteps={UNREACHABLE_TIMESTEPS}"] + _randomized(args),
-    )
     t0 = time.perf_counter()
     rec = ppo.train(
         cfg,
@@ -229,18 +255,12 @@ def bench_ppo(
 
 
 def bench_search(
-    args: argparse.Namespace, run_dir: Path, command: str, stop: Any, sampler: str, label: str
+    args: argparse.Namespace, cfg: Any, run_dir: Path, command: str, stop: Any, label: str
 ) -> Optional[Dict[str, Any]]:
-    """A direct search with ``sampler`` to the budget, its gait file scored (None: no result)."""
-    from dogzilla_gait.train import config as C
+    """A direct search (``cfg``'s sampler) to the budget, its gait file scored (None: none)."""
     from dogzilla_gait.train import search
 
-    varied = ["search.vary_episode_seed=true"] if args.randomize else []
-    cfg = C.load(
-        C.SearchConfig,
-        _config_path(args.search_config, "search config"),
-        [f"search.sampler={sampler}", f"seed={args.seed}"] + _randomized(args) + varied,
-    )
+    sampler = cfg.search.sampler
     url = f"sqlite:///{(run_dir / search.DB_FILE).resolve()}"
     rec = search.start_search_dir(cfg, run_dir, False, command, url, sampler)
     t0 = time.perf_counter()
@@ -248,7 +268,7 @@ def bench_search(
         cfg,
         run_dir,
         rec,
-        url,
+        search.open_search(cfg, url, sampler),
         sampler,
         UNREACHABLE_TIMESTEPS,
         stop=stop,

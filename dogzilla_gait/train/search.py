@@ -4,8 +4,9 @@ A trial is one fixed parameter set, run for a few cycles with
 :meth:`DogzillaGaitEnv.step_params`; its value is the env's reward (thesis eqs. 32-34).
 The best trial of each study becomes one row of the gait table in ``best_gait.json``.
 
-Storage is an Optuna RDB URL: an SQLite file in the output directory by default, any
-other URL (PostgreSQL, MySQL) to share studies between workers. Trials carry a
+Storage is an Optuna RDB URL (:mod:`dogzilla_gait.train.storage`): an SQLite file in the
+output directory by default, any other URL (PostgreSQL, MySQL) to share studies between
+workers. Trials carry a
 heartbeat, so the trial of a worker that died is failed and re-queued (up to
 ``max_retry`` times) instead of staying RUNNING for ever. ``n_trials`` counts completed
 trials of the study, so several workers on one storage stop together.
@@ -30,14 +31,8 @@ from dogzilla_gait.train import policy as P
 from dogzilla_gait.train.artifacts import write_run_json, write_text_atomic, write_yaml_atomic
 from dogzilla_gait.train.config import SearchConfig
 from dogzilla_gait.train.stop import StopFlag
-from dogzilla_gait.train.studies import (
-    WORKER,
-    claim_slot,
-    make_sampler,
-    make_storage,
-    safe_url,
-    tag_study,
-)
+from dogzilla_gait.train.storage import make_storage, safe_url
+from dogzilla_gait.train.studies import WORKER, claim_slot, make_sampler, tag_study
 
 DB_FILE = "search.db"
 TRIALS_FILE = "trials.csv"
@@ -111,11 +106,62 @@ class SearchResult:
     status: str
 
 
+@dataclass
+class OpenSearch:
+    """What a search works on, opened and checked before its first trial."""
+
+    env: DogzillaGaitEnv
+    space: Dict[str, Tuple[float, float]]
+    storage: Any
+    studies: List[Tuple[float, Any]]  # (target speed m/s, its Optuna study)
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def open_search(config: SearchConfig, storage_url: str, study_prefix: str) -> OpenSearch:
+    """The env, the search space, the storage and one checked study per target speed.
+
+    Everything that can refuse a search (a space the env does not have, a storage that
+    does not open, a study made with another config) fails here, before the first trial,
+    so a caller can remove the output folder it made for nothing.
+
+    Raises:
+        ConfigError: any of those.
+    """
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    s = config.search
+    kwargs = config.env_kwargs()
+    kwargs["target_speed_range_mps"] = None
+    kwargs["max_cycles"] = s.cycles
+    env = DogzillaGaitEnv(**kwargs)
+    try:
+        space = s.space(env.action_fields)
+        storage = make_storage(storage_url, s.heartbeat_interval_s, s.grace_period_s, s.max_retry)
+        studies = []
+        for i, speed in enumerate(float(v) for v in config.eval.target_speeds_mps):
+            study = optuna.create_study(
+                study_name=study_name(study_prefix, speed),
+                storage=storage,
+                direction="maximize",
+                sampler=make_sampler(s.sampler, config.seed + i),
+                load_if_exists=True,
+            )
+            check_study(study, speed, space, env)
+            studies.append((speed, study))
+    except BaseException:
+        env.close()
+        raise
+    return OpenSearch(env, space, storage, studies)
+
+
 def run_search(
     config: SearchConfig,
     out_dir: Path,
     record: Dict[str, Any],
-    storage_url: str,
+    opened: OpenSearch,
     study_prefix: str,
     n_trials: int,
     stop: Optional[StopFlag] = None,
@@ -123,13 +169,13 @@ def run_search(
     progress: bool = True,
     on_trial: Optional[Callable[[], None]] = None,
 ) -> SearchResult:
-    """Run (or continue) one study per eval target speed; write best_gait.json.
+    """Run (or continue) the studies of :func:`open_search`; write best_gait.json.
 
     Args:
         config: the search config.
         out_dir: the output directory (exists; config.yaml written by the caller).
         record: the run.json document (updated and rewritten here).
-        storage_url: Optuna RDB URL.
+        opened: the env, space, storage and studies (closed here).
         study_prefix: study-name prefix.
         n_trials: completed trials per study to reach.
         stop: set it to stop after the current trial.
@@ -137,30 +183,19 @@ def run_search(
         progress: show a progress bar.
         on_trial: called after every trial.
     """
-    import warnings
-
     import optuna
     from optuna.trial import TrialState
 
-    # Heartbeats are "experimental" in Optuna; they are what multi-worker runs need.
-    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
     stop = stop or StopFlag()
     s = config.search
-    speeds = [float(v) for v in config.eval.target_speeds_mps]
-    kwargs = config.env_kwargs()
-    kwargs["target_speed_range_mps"] = None
-    kwargs["max_cycles"] = s.cycles
-    env = DogzillaGaitEnv(**kwargs)
-    space = s.space(env.action_fields)
-    storage = make_storage(storage_url, s.heartbeat_interval_s, s.grace_period_s, s.max_retry)
-    per_study_budget = None if budget_sim_s is None else budget_sim_s / len(speeds)
+    env, space, storage = opened.env, opened.space, opened.storage
+    per_study_budget = None if budget_sim_s is None else budget_sim_s / len(opened.studies)
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(
-            total=None if budget_sim_s is not None else n_trials * len(speeds),
+            total=None if budget_sim_s is not None else n_trials * len(opened.studies),
             unit="trial",
             dynamic_ncols=True,
             mininterval=1.0,
@@ -170,16 +205,8 @@ def run_search(
     best: List[Dict[str, Any]] = []
     status = "finished"
     try:
-        for i, speed in enumerate(speeds):
-            name = study_name(study_prefix, speed)
-            study = optuna.create_study(
-                study_name=name,
-                storage=storage,
-                direction="maximize",
-                sampler=make_sampler(s.sampler, config.seed + i),
-                load_if_exists=True,
-            )
-            check_study(study, speed, space, env)
+        for speed, study in opened.studies:
+            name = study.study_name
             spent = {"sim_s": 0.0}
 
             def objective(
@@ -207,8 +234,8 @@ def run_search(
                 spent: Dict[str, float] = spent,
                 speed: float = speed,
             ) -> None:
-                if bar is not None:
-                    bar.update(1)
+                if bar is not None and trial.state == TrialState.COMPLETE:
+                    bar.update(1)  # the total counts completed trials, not pruned slots
                     if study.best_trials:
                         bar.set_postfix(
                             {"v": f"{speed:.2f}", "best": f"{study.best_value:.3f}"}, refresh=False
@@ -258,7 +285,7 @@ def run_search(
     finally:
         if bar is not None:
             bar.close()
-        env.close()
+        opened.close()
     wall = time.perf_counter() - t0
     gait_path = out_dir / P.GAIT_FILE
     if best:

@@ -17,9 +17,9 @@ from typing import Any, Dict, List, Optional, Tuple
 
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies.gait import GaitParams
+from dogzilla_gait.train.storage import fail_stale_trials, safe_url
 
 STATES = ("COMPLETE", "RUNNING", "WAITING", "FAIL", "PRUNED")
-STORAGE_ATTEMPTS = 6
 
 
 def make_sampler(kind: str, seed: int) -> Any:
@@ -33,62 +33,6 @@ def make_sampler(kind: str, seed: int) -> Any:
     if kind == "random":
         return optuna.samplers.RandomSampler(seed=seed)
     raise ConfigError(f"sampler {kind!r} is unknown", "use cmaes, tpe or random")
-
-
-def make_storage(
-    url: str, heartbeat_interval_s: int, grace_period_s: Optional[int], max_retry: int
-) -> Any:
-    """An RDB storage with heartbeats and retry of trials whose worker died."""
-    import optuna
-    import sqlalchemy.exc
-
-    engine_kwargs: Dict[str, Any] = {}
-    if url.startswith("sqlite"):
-        engine_kwargs["connect_args"] = {"timeout": 60}  # several local workers may wait
-    for attempt in range(STORAGE_ATTEMPTS):
-        try:
-            return optuna.storages.RDBStorage(
-                url,
-                engine_kwargs=engine_kwargs,
-                heartbeat_interval=heartbeat_interval_s,
-                grace_period=grace_period_s,
-                heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(
-                    max_retry=max_retry
-                ),
-            )
-        except (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.ProgrammingError) as exc:
-            # Workers started together on a fresh database race to create Optuna's
-            # tables (PostgreSQL: "duplicate key ... pg_type_typname_nsp_index"); the
-            # loser finds them made on its next try.
-            error: Exception = exc
-            time.sleep(0.2 * (attempt + 1))
-        except Exception as exc:  # bad URL, missing driver, unreachable server
-            error = exc
-            break
-    cause = f"{type(error).__name__}: {error}"
-    if not isinstance(error, sqlalchemy.exc.SQLAlchemyError) and error.__cause__ is not None:
-        error = error.__cause__  # Optuna wraps SQLAlchemy's errors in its own
-        cause += f" ({type(error).__name__}: {error})"
-    if not isinstance(error, sqlalchemy.exc.OperationalError):
-        fix = "pass an RDB URL such as sqlite:///runs/x/search.db or postgresql://user@host/db"
-    elif url.startswith("sqlite"):
-        fix = "check that the database file's folder exists and is writable"
-    else:
-        fix = (
-            "check that the database server is running, reachable from this machine, and"
-            " has a free connection (PostgreSQL: max_connections)"
-        )
-    raise ConfigError(f"cannot open Optuna storage {safe_url(url)}: {cause}", fix) from None
-
-
-def safe_url(url: str) -> str:
-    """The URL with any password hidden (for logs and run.json)."""
-    try:
-        from sqlalchemy.engine import make_url
-
-        return make_url(url).render_as_string(hide_password=True)
-    except Exception:
-        return url.split("@")[-1] if "@" in url else url
 
 
 TAG_WAIT_S = 15.0
@@ -155,7 +99,7 @@ def claim_slot(trial: Any, n_trials: int) -> None:
             raise optuna.TrialPruned("a re-queued trial goes first")
         if complete + ahead < n_trials:
             return
-        optuna.storages.fail_stale_trials(study)
+        fail_stale_trials(study)
         time.sleep(SLOT_POLL_S)
 
 

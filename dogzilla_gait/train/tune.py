@@ -167,19 +167,18 @@ def trial_config(config: TuneConfig, values: Dict[str, Any]) -> Any:
 def run_tune(
     config: TuneConfig,
     out_dir: Path,
-    storage_url: str,
-    study_name: str,
+    study: Any,
     n_trials: int,
     command: str,
     stop: Any = None,
 ) -> Dict[str, Any]:
-    """Run (or join) the tuning study; write ``best_ppo.yaml`` and return a summary."""
+    """Run the tuning study of :func:`open_tune_study`; write ``best_ppo.yaml``; summarise."""
     import optuna
     from optuna.trial import TrialState
 
     from dogzilla_gait.train.stop import StopFlag
 
-    study = open_study(config, storage_url, study_name)
+    study_name = study.study_name
     stop = stop or StopFlag()
     trials_dir = out_dir / TRIALS_DIR
     trials_dir.mkdir(parents=True, exist_ok=True)
@@ -215,15 +214,18 @@ def run_tune(
     return summary
 
 
-def open_study(config: TuneConfig, storage_url: str, study_name: str) -> Any:
-    """Create or join the tuning study (tagged ``kind: tune``) in the storage."""
-    import warnings
+def open_tune_study(config: TuneConfig, storage_url: str, study_name: str) -> Any:
+    """The tuning study, created or joined and checked, before any trial runs.
 
+    Raises:
+        ConfigError: the sampler cannot draw the space, the storage does not open, or
+            the study was made for something else.
+    """
     import optuna
 
-    from dogzilla_gait.train.studies import make_sampler, make_storage, tag_study
+    from dogzilla_gait.train.storage import make_storage
+    from dogzilla_gait.train.studies import make_sampler, tag_study
 
-    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     s = config.tune
     if s.sampler == "cmaes" and any(p.choices is not None for p in s.space.values()):
