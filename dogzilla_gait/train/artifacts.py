@@ -13,7 +13,7 @@ import platform
 import subprocess
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Dict, Optional, Union
+from typing import TYPE_CHECKING, Any, Dict, Optional, Sequence, Union
 
 from dogzilla_gait.atomic import write_json_atomic, write_text_atomic
 from dogzilla_gait.config import to_plain
@@ -60,6 +60,21 @@ def require_run_dir(
     p = Path(path)
     if not p.is_dir():
         raise ArtifactError(f"run directory {p} does not exist", fix)
+    return p
+
+
+def require_resumable(
+    path: Union[str, Path], names: Sequence[str], fix: str = "pass a run directory made by `train`"
+) -> Path:
+    """The directory ``path`` of a run to resume, checked to hold the files ``names``.
+
+    Raises:
+        ArtifactError: the first missing file, named; ``fix`` says what to pass instead.
+    """
+    p = Path(path)
+    for name in names:
+        if not (p / name).exists():
+            raise ArtifactError(f"{p} has no {name}: nothing to resume", fix)
     return p
 
 
@@ -177,12 +192,7 @@ def resume_record(run_dir: Path, command: str) -> Dict[str, Any]:
     """The record of a run to resume, with this resumption noted."""
     from dogzilla_gait.train import policy  # its file names; it imports the env
 
-    for name in (policy.CONFIG_FILE, policy.RUN_FILE, policy.MODEL_FILE):
-        if not (run_dir / name).exists():
-            raise ArtifactError(
-                f"{run_dir} has no {name}: nothing to resume",
-                "pass a run directory made by `train`",
-            )
+    require_resumable(run_dir, (policy.CONFIG_FILE, policy.RUN_FILE, policy.MODEL_FILE))
     record = read_json(run_dir / policy.RUN_FILE, "run record")
     record.setdefault("resumed", []).append(
         {

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any, Iterator
 
-from dogzilla_gait.errors import ArtifactError, ConfigError
+from dogzilla_gait.errors import ConfigError
 
 EXIT_INTERRUPTED = 130
 
@@ -74,6 +74,7 @@ def run_train(args: argparse.Namespace) -> int:
     """Train PPO into a run directory (or resume one)."""
     from dogzilla_gait.train import config as C
     from dogzilla_gait.train import ppo
+    from dogzilla_gait.train.artifacts import require_resumable
     from dogzilla_gait.train.policy import CONFIG_FILE
     from dogzilla_gait.train.stop import StopFlag
 
@@ -84,12 +85,7 @@ def run_train(args: argparse.Namespace) -> int:
                 "--resume continues a run with its own config, output and seed",
                 "drop --config/--out/--seed (use --set ppo.n_timesteps=N to train longer)",
             )
-        run_dir = Path(args.resume)
-        if not (run_dir / CONFIG_FILE).exists():
-            raise ArtifactError(
-                f"{run_dir} has no {CONFIG_FILE}: nothing to resume",
-                "pass a run directory made by `train`",
-            )
+        run_dir = require_resumable(args.resume, (CONFIG_FILE,))
         config = C.load(C.TrainConfig, run_dir / CONFIG_FILE, overrides)
         if overrides:  # e.g. a longer n_timesteps: the resolved config follows
             from dogzilla_gait.config import to_plain
@@ -155,7 +151,7 @@ def run_search(args: argparse.Namespace) -> int:
     """Optuna search per target speed; writes best_gait.json."""
     from dogzilla_gait.train import config as C
     from dogzilla_gait.train import search as S
-    from dogzilla_gait.train.artifacts import default_run_dir, read_json
+    from dogzilla_gait.train.artifacts import default_run_dir, read_json, require_resumable
     from dogzilla_gait.train.policy import CONFIG_FILE, RUN_FILE
     from dogzilla_gait.train.stop import StopFlag
 
@@ -164,12 +160,7 @@ def run_search(args: argparse.Namespace) -> int:
             raise ConfigError(
                 "--resume needs --out DIR", "pass the directory of the search to continue"
             )
-        out = Path(args.out)
-        if not (out / CONFIG_FILE).exists():
-            raise ArtifactError(
-                f"{out} has no {CONFIG_FILE}: nothing to resume",
-                "pass a directory made by `search`",
-            )
+        out = require_resumable(args.out, (CONFIG_FILE,), "pass a directory made by `search`")
         config = C.load(C.SearchConfig, out / CONFIG_FILE, args.overrides)
         record = read_json(out / RUN_FILE, "run record")
         storage = args.storage or record.get("storage")
