@@ -17,6 +17,7 @@ from typing import Any, Dict, List, Optional, Tuple
 
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies.gait import GaitParams
+from dogzilla_gait.tables import Column, format_table
 
 STATES = ("COMPLETE", "RUNNING", "WAITING", "FAIL", "PRUNED")
 STORAGE_ATTEMPTS = 6
@@ -246,24 +247,27 @@ def gait_table(summaries: List[Dict[str, Any]]) -> List[Any]:
     return sorted(rows, key=lambda row: row[0])
 
 
+def _best_parameters(summary: Dict[str, Any]) -> str:
+    params = summary.get("best_gait") or summary.get("best_params") or {}
+    return ", ".join(
+        f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}"
+        for k, v in params.items()
+        if k not in ("gait", "shape", "ys_mm", "yg_mm")
+    )
+
+
+SUMMARY_COLUMNS = (
+    Column("study", "study", left=True),
+    Column("speed", "target_speed_mps", "{:.3f}"),
+    Column("done", lambda s: s["trials"]["COMPLETE"]),
+    Column("run", lambda s: s["trials"]["RUNNING"]),
+    Column("fail", lambda s: s["trials"]["FAIL"]),
+    Column("retried", "retried_trials"),
+    Column("best", "best_value", "{:.4f}"),
+    Column("best parameters", _best_parameters, left=True),
+)
+
+
 def format_summaries(summaries: List[Dict[str, Any]]) -> str:
     """A small text table for the terminal."""
-    lines = [
-        f"{'study':<28}{'speed':>7}{'done':>6}{'run':>5}{'fail':>6}{'retried':>9}"
-        f"{'best':>10}  best parameters"
-    ]
-    for s in summaries:
-        t = s["trials"]
-        speed = "-" if s["target_speed_mps"] is None else f"{s['target_speed_mps']:.3f}"
-        best = "-" if s["best_value"] is None else f"{s['best_value']:.4f}"
-        params = s.get("best_gait") or s.get("best_params") or {}
-        shown = ", ".join(
-            f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}"
-            for k, v in params.items()
-            if k not in ("gait", "shape", "ys_mm", "yg_mm")
-        )
-        lines.append(
-            f"{s['study']:<28}{speed:>7}{t['COMPLETE']:>6}{t['RUNNING']:>5}{t['FAIL']:>6}"
-            f"{s['retried_trials']:>9}{best:>10}  {shown}"
-        )
-    return "\n".join(lines)
+    return format_table(summaries, SUMMARY_COLUMNS)
