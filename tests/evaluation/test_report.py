@@ -22,3 +22,14 @@ def test_robustness_ratios():
     assert (rob["falls"], rob["episodes"]) == (1, 4)
     unstable = rep.robustness(dict(nominal, stability_margin_mean_m=-0.01), randomised)
     assert unstable["margin_kept"] is None  # no ratio of a negative margin
+
+
+def test_page_escapes_what_it_is_given():
+    from dogzilla_gait.evaluation.html import render_html
+
+    row = {"target_speed_mps": 0.1, "condition": "nominal", "flags": ["a <b> & 'c'"]}
+    evaluation = rep.Evaluation(report={"settings": {}, **row}, rows=[row], traces=[])
+    page = render_html(evaluation, {}, title="gait <script>alert(1)</script>")
+    assert "<script>alert" not in page
+    assert "gait &lt;script&gt;alert(1)&lt;/script&gt;" in page
+    assert "a &lt;b&gt; &amp; &#39;c&#39;" in page  # a flag is text, not markup
