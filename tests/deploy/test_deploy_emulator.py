@@ -131,4 +131,4 @@ def test_sim_backend_is_handed_in_never_imported():
     with pytest.raises(ConfigError, match="no simulated body was handed"):
         make_body("sim")
     body = KinematicBody()
-    assert make_body("sim", sim_body=lambda: body) is body  # the MuJoCo body: test_deploy_sim
+    assert make_body("sim", sim_body=lambda **_: body) is body  # the MuJoCo body: test_deploy_sim
