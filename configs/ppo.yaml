@@ -1,4 +1,4 @@
-# PPO on DogzillaGait-v0: the full run (about 20 minutes on 2 CPU cores).
+# PPO on DogzillaGait-v1: the full run (about 20 minutes on 2 CPU cores).
 #   dogzilla-gait train --config configs/ppo.yaml --out runs/ppo
 #   dogzilla-gait train --resume runs/ppo            # after Ctrl-C, or to train longer:
 #   dogzilla-gait train --resume runs/ppo --set ppo.n_timesteps=200000

@@ -6,11 +6,11 @@ MuJoCo is imported by the modules that need it.
 
 from __future__ import annotations
 
-ENV_ID = "DogzillaGait-v0"
+ENV_ID = "DogzillaGait-v1"
 
 
 def register_envs() -> None:
-    """Register ``DogzillaGait-v0`` with Gymnasium (idempotent)."""
+    """Register ``DogzillaGait-v1`` with Gymnasium (idempotent)."""
     import gymnasium
 
     if ENV_ID not in gymnasium.registry:

@@ -21,19 +21,25 @@ SPEED_EXCESS_FACTOR = 1.5
 SPEED_EXCESS_MARGIN_MPS = 0.02
 SLIP_FLAG_MM = 10.0
 
-# The keys every metrics object has (also the top level of the JSON).
+# The keys every metrics object has (also the top level of the JSON): the one vocabulary
+# of reported metrics. Margins are the true (unclipped) static stability margin over the
+# physics steps with a foot on the ground; ``..._clipped_m`` is the reward's clipped mean;
+# ``airborne_fraction`` the share of steps with no foot down. ``contact_slip_mm``: sliding
+# at the feet's contact points per foot and cycle (rolling excluded; the env docstring).
 METRIC_KEYS = (
     "mean_speed_mps",
     "target_speed_mps",
     "speed_error_rms_mps",
     "stability_margin_mean_m",
     "stability_margin_min_m",
+    "stability_margin_mean_clipped_m",
+    "airborne_fraction",
     "max_tilt_deg",
     "falls",
     "episodes",
     "cost_of_transport",
     "kinematic_speed_mps",
-    "foot_slip_mm",
+    "contact_slip_mm",
 )
 
 # Called with (params for this cycle, observation) -> params: lets a policy choose per cycle.
@@ -71,6 +77,8 @@ def evaluate_params(
     n_cycles = int(cycles or env.max_cycles)
     speeds: List[float] = []
     margins: List[float] = []
+    margins_clipped: List[float] = []
+    airborne: List[float] = []
     margin_min = math.inf
     tilt = 0.0
     slips: List[float] = []
@@ -99,7 +107,9 @@ def evaluate_params(
                 if cycle >= warmup_cycles:
                     speeds.append(float(info["speed_mps"]))
                     margins.append(float(info["margin_mean_m"]))
-                    slips.append(float(info["foot_slip_mm"]))
+                    margins_clipped.append(float(info["margin_mean_clipped_m"]))
+                    airborne.append(float(info["airborne_fraction"]))
+                    slips.append(float(info["contact_slip_mm"]))
             if terminated:
                 falls += 1
                 reasons.append(str(info.get("termination_reason", "fall")))
@@ -108,6 +118,8 @@ def evaluate_params(
         target_speed_mps=target_speed_mps,
         speeds=speeds,
         margins=margins,
+        margins_clipped=margins_clipped,
+        airborne=airborne,
         margin_min=margin_min,
         tilt=tilt,
         slips=slips,
@@ -127,6 +139,8 @@ def summarize(
     target_speed_mps: float,
     speeds: Sequence[float],
     margins: Sequence[float],
+    margins_clipped: Sequence[float],
+    airborne: Sequence[float],
     margin_min: float,
     tilt: float,
     slips: Sequence[float],
@@ -140,7 +154,11 @@ def summarize(
     reasons: Sequence[str],
     params: GaitParams,
 ) -> Dict[str, Any]:
-    """Aggregate per-cycle numbers into the evaluator's metrics (see METRIC_KEYS)."""
+    """Aggregate per-cycle numbers into the evaluator's metrics (see METRIC_KEYS).
+
+    ``margins`` are the cycles' unclipped mean margins, ``margins_clipped`` the clipped
+    ones, ``airborne`` their airborne fractions, ``slips`` their contact slips (mm).
+    """
     v = np.asarray(speeds, dtype=float)
     mean_speed = float(v.mean()) if v.size else 0.0
     rms = float(np.sqrt(np.mean((v - target_speed_mps) ** 2))) if v.size else abs(target_speed_mps)
@@ -154,25 +172,31 @@ def summarize(
             "the simulation moves the body, not the gait"
         )
     if slip > SLIP_FLAG_MM:
-        flags.append(f"feet slide {slip:.1f} mm per cycle while in contact")
+        flags.append(f"feet slide {slip:.1f} mm per cycle at their contact points")
     return {
         "mean_speed_mps": mean_speed,
         "target_speed_mps": float(target_speed_mps),
         "speed_error_rms_mps": rms,
-        "stability_margin_mean_m": float(np.mean(margins)) if len(margins) else None,
+        "stability_margin_mean_m": _mean(margins),
         "stability_margin_min_m": float(margin_min) if math.isfinite(margin_min) else None,
+        "stability_margin_mean_clipped_m": _mean(margins_clipped),
+        "airborne_fraction": _mean(airborne),
         "max_tilt_deg": float(tilt),
         "falls": int(falls),
         "episodes": int(episodes),
         "cost_of_transport": cot,
         "kinematic_speed_mps": kin,
-        "foot_slip_mm": slip,
+        "contact_slip_mm": slip,
         "mean_reward": float(np.mean(rewards)) if len(rewards) else None,
         "cycles": len(rewards),
         "termination_reasons": sorted(set(reasons)),
         "flags": flags,
         "params": params.to_dict(),
     }
+
+
+def _mean(values: Sequence[float]) -> Optional[float]:
+    return float(np.mean(values)) if len(values) else None
 
 
 def evaluate_gait_file(

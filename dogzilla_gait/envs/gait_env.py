@@ -1,4 +1,4 @@
-"""``DogzillaGait-v0``: step-function gait parameters in, the thesis' cost out."""
+"""``DogzillaGait-v1``: step-function gait parameters in, the thesis' cost out."""
 
 from __future__ import annotations
 
@@ -33,7 +33,7 @@ ACTION_RANGES: Dict[str, Tuple[float, float]] = {
     "period_s": (0.4, 1.2),
 }
 DEFAULT_ACTION_FIELDS: Tuple[str, ...] = ("xs_mm", "xg_mm", "zm_mm", "beta")
-REWARD_TERMS: Tuple[str, ...] = ("velocity", "stability", "fall")
+REWARD_TERMS: Tuple[str, ...] = ("velocity", "stability", "fall", "termination")
 
 # V_ref accepted anywhere (env, evaluator, configs), m/s: the action box only walks
 # forward, and 0.5 m/s is more than twice what an S1 reaches (dogzilla-s1.md).
@@ -72,13 +72,15 @@ class CycleMetrics:
     speed_mps: float
     lateral_speed_mps: float
     margin_mean_m: float
+    margin_mean_clipped_m: float
     margin_min_m: float
+    airborne_fraction: float
     tilt_max_deg: float
     roll_rad: float
     pitch_rad: float
     gyro_rms_radps: Tuple[float, float, float]
     base_height_min_m: float
-    foot_slip_mm: float
+    contact_slip_mm: float
     energy_j: float
     distance_m: float
     duration_s: float
@@ -106,7 +108,7 @@ class DogzillaGaitEnv(gym.Env):
     |---|---|---|
     | 0 | target speed V_ref | m/s / 0.2 |
     | 1 | forward speed over the last cycle (privileged: the robot cannot measure it) | m/s / 0.2 |
-    | 2 | mean stability margin, last cycle (privileged: true COM, contacts) | m / 0.05 |
+    | 2 | mean clipped stability margin, last cycle (privileged: true COM, contacts) | m / 0.05 |
     | 3 | IMU roll at the end of the cycle | rad / 0.5 |
     | 4 | IMU pitch at the end of the cycle | rad / 0.5 |
     | 5-7 | RMS of the IMU gyro (x, y, z) over the cycle | rad/s / 2 |
@@ -114,12 +116,22 @@ class DogzillaGaitEnv(gym.Env):
 
     ## Rewards
     Thesis eqs. 32-34 per cycle, with weights that make both terms matter:
-    ``reward = -(w_v·δv² + w_s·δs²) - fall_penalty·fell`` with δv = V_ref - V_average (the
-    forward speed over the cycle, m/s) and δs = S_ref - S_average (the static stability
-    margin, thesis §2.2, measured every physics step from the centre of mass and the feet
-    actually in contact, clipped below at ``margin_floor_m``, averaged over the cycle, m).
-    The weighted terms are in ``info`` as ``reward_velocity``, ``reward_stability``,
-    ``reward_fall``; the reward is their sum.
+    ``reward = -(w_v·δv² + w_s·δs²)`` with δv = V_ref - V_average (the forward speed over
+    the cycle, m/s) and δs = S_ref - S_average (the static stability margin, thesis §2.2,
+    measured every physics step from the centre of mass and the feet actually in contact,
+    clipped into [``margin_floor_m``, ``margin_ceiling_m``], averaged over the cycle, m).
+    δv is clipped to ±``speed_error_clip_mps``. Both clips bound the cost of one cycle by
+
+        W = w_v·speed_error_clip_mps² + w_s·max(S_ref - margin_floor_m, margin_ceiling_m - S_ref)²
+
+    (``worst_cycle_cost``; 108.1 with the defaults; neither clip binds for a cycle the
+    robot walks through). A cycle that ends the episode (a fall or an unstable simulation,
+    see Episode End) costs W for itself, ``fall_penalty`` once, and W for every cycle up to
+    ``max_cycles`` that it cuts off. So from any state, an episode that falls or blows up
+    returns strictly less (by at least ``fall_penalty``) than any episode that stays up
+    from that state to ``max_cycles``: falling never pays. The weighted terms are in
+    ``info`` as ``reward_velocity``, ``reward_stability``, ``reward_fall`` and
+    ``reward_termination`` (the cut-off cycles); the reward is their sum.
 
     ## Starting State
     The ``home`` keyframe (feet 105 mm below the thigh joints), held for ``settle_s``; with
@@ -128,13 +140,23 @@ class DogzillaGaitEnv(gym.Env):
 
     ## Episode End
     Terminates when the robot falls (tilt above ``fall_tilt_deg`` or base below
-    ``min_base_height_m``; penalty ``fall_penalty``) or when the simulation goes unstable
-    (NaN or a MuJoCo warning; ``info["termination_reason"]`` says which). Truncates after
-    ``max_cycles`` cycles.
+    ``min_base_height_m``) or when the simulation goes unstable (NaN or a MuJoCo warning;
+    ``info["termination_reason"]`` says which). Both are charged alike: W for the cycle,
+    ``fall_penalty``, and W for each of the ``max_cycles - cycle`` cycles cut off (see
+    Rewards). Truncates after ``max_cycles`` cycles.
+
+    ## Measurements in ``info``
+    ``margin_mean_m`` and ``margin_min_m`` are the unclipped static stability margin over
+    the physics steps with at least one foot on the ground (``airborne_fraction`` is the
+    share of steps with none); ``margin_mean_clipped_m`` is the clipped mean the reward
+    and the observation use. ``contact_slip_mm`` is how far the feet slide at their
+    contact points, per foot and cycle (mm): the tangential velocity of the material point
+    of each foot sphere touching the floor, integrated over the steps the foot is in
+    contact (rolling and pivoting do not count; see ``sim.contact_slip_m``).
 
     ## Arguments
     See :meth:`__init__`; every tunable is a typed keyword with a default, so configs and
-    ``gymnasium.make("DogzillaGait-v0", **kwargs)`` take the same keys.
+    ``gymnasium.make("DogzillaGait-v1", **kwargs)`` take the same keys.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
@@ -164,6 +186,8 @@ class DogzillaGaitEnv(gym.Env):
         fall_tilt_deg: float = 40.0,
         min_base_height_m: float = 0.05,
         margin_floor_m: float = -0.05,
+        margin_ceiling_m: float = 0.10,
+        speed_error_clip_mps: float = 0.5,
         latency_s: float = 0.0,
         servo_speed_limit_radps: Optional[float] = None,
         randomize: bool = False,
@@ -181,7 +205,9 @@ class DogzillaGaitEnv(gym.Env):
             stability_ref_m: S_ref, the reference static stability margin, m.
             velocity_weight: w_v, 1/(m/s)²: a 0.05 m/s error costs 1 by default.
             stability_weight: w_s, 1/m²: a 30 mm margin error costs 0.9 by default.
-            fall_penalty: subtracted once when the robot falls.
+            fall_penalty: subtracted once when the robot falls or the simulation goes
+                unstable, on top of the cut-off cycles (see Rewards); > 0 makes falling
+                strictly worse than the worst standing episode.
             action_fields: gait parameters the action sets, in order (see Action Space).
             xs_mm: Xs when not in the action, mm (leg frame).
             xg_mm: Xg when not in the action, mm.
@@ -198,7 +224,12 @@ class DogzillaGaitEnv(gym.Env):
             settle_s: standing time after reset before the first cycle, s.
             fall_tilt_deg: tilt of the body's up axis that counts as a fall, degrees.
             min_base_height_m: base height below which the robot has fallen, m.
-            margin_floor_m: stability margins below this are clipped before averaging, m.
+            margin_floor_m: stability margins below this are clipped before averaging for
+                the reward and the observation, m.
+            margin_ceiling_m: margins above this are clipped likewise, m (bounds the
+                stability cost; the S1's feet cannot make a margin this large).
+            speed_error_clip_mps: |δv| is clipped to this in the reward, m/s (bounds the
+                velocity cost; V_ref is at most 0.5 m/s).
             latency_s: command latency (targets reach the servos this late), s.
             servo_speed_limit_radps: limit on how fast targets may change, rad/s (None: no
                 limit beyond the servo model's own).
@@ -257,6 +288,19 @@ class DogzillaGaitEnv(gym.Env):
         self.fall_tilt_deg = float(fall_tilt_deg)
         self.min_base_height_m = float(min_base_height_m)
         self.margin_floor_m = float(margin_floor_m)
+        self.margin_ceiling_m = float(margin_ceiling_m)
+        self.speed_error_clip_mps = float(speed_error_clip_mps)
+        if not (self.margin_floor_m < self.stability_ref_m < self.margin_ceiling_m):
+            raise ConfigError(
+                f"stability_ref_m {stability_ref_m} is not between margin_floor_m "
+                f"{margin_floor_m} and margin_ceiling_m {margin_ceiling_m}",
+                "give margin_floor_m < stability_ref_m < margin_ceiling_m",
+            )
+        if not self.speed_error_clip_mps > 0.0:
+            raise ConfigError(
+                f"speed_error_clip_mps = {speed_error_clip_mps} is not positive",
+                "give a clip such as 0.5 m/s",
+            )
         self.latency_s = float(latency_s)
         self.servo_speed_limit_radps = servo_speed_limit_radps
         self.randomize = bool(randomize)
@@ -380,8 +424,9 @@ class DogzillaGaitEnv(gym.Env):
             "cycle": self._cycle,
         }
         if result["unstable"]:
+            # The metrics of a blown-up branch cannot be trusted: charged like a fall.
             info["termination_reason"] = result["unstable"]
-            terms = {"velocity": 0.0, "stability": 0.0, "fall": -self.fall_penalty}
+            terms = self.reward_terms(None, ended=True)
             info.update({f"reward_{k}": v for k, v in terms.items()})
             info["fell"] = True
             return self._observation(), float(sum(terms.values())), True, False, info
@@ -390,16 +435,18 @@ class DogzillaGaitEnv(gym.Env):
         fell = metrics.tilt_max_deg > self.fall_tilt_deg or (
             metrics.base_height_min_m < self.min_base_height_m
         )
-        terms = self.reward_terms(metrics, fell)
+        terms = self.reward_terms(metrics, ended=fell)
         reward = float(sum(terms.values()))
         info.update({f"reward_{k}": v for k, v in terms.items()})
         info.update(
             {
                 "speed_mps": metrics.speed_mps,
                 "margin_mean_m": metrics.margin_mean_m,
+                "margin_mean_clipped_m": metrics.margin_mean_clipped_m,
                 "margin_min_m": metrics.margin_min_m,
+                "airborne_fraction": metrics.airborne_fraction,
                 "tilt_max_deg": metrics.tilt_max_deg,
-                "foot_slip_mm": metrics.foot_slip_mm,
+                "contact_slip_mm": metrics.contact_slip_mm,
                 "energy_j": metrics.energy_j,
                 "distance_m": metrics.distance_m,
                 "duration_s": metrics.duration_s,
@@ -412,21 +459,53 @@ class DogzillaGaitEnv(gym.Env):
         truncated = self._cycle >= self.max_cycles and not fell
         return self._observation(), reward, bool(fell), bool(truncated), info
 
-    def reward_terms(self, metrics: CycleMetrics, fell: bool) -> Dict[str, float]:
-        """The weighted reward terms of one cycle (thesis eqs. 32-34); reward = their sum."""
+    @property
+    def worst_velocity_cost(self) -> float:
+        """The largest velocity term one cycle can cost, w_v·speed_error_clip_mps²."""
+        return self.velocity_weight * self.speed_error_clip_mps**2
+
+    @property
+    def worst_stability_cost(self) -> float:
+        """The largest stability term one cycle can cost (margin clipped into its range)."""
+        worst = max(
+            self.stability_ref_m - self.margin_floor_m, self.margin_ceiling_m - self.stability_ref_m
+        )
+        return self.stability_weight * worst**2
+
+    @property
+    def worst_cycle_cost(self) -> float:
+        """W: the most one cycle can cost without falling (see Rewards)."""
+        return self.worst_velocity_cost + self.worst_stability_cost
+
+    def reward_terms(self, metrics: Optional[CycleMetrics], ended: bool) -> Dict[str, float]:
+        """The weighted reward terms of one cycle (thesis eqs. 32-34); reward = their sum.
+
+        ``ended`` (a fall, or ``metrics`` None after an unstable simulation) charges the
+        cycle at its worst, the fall penalty, and the cycles it cuts off (see Rewards).
+        """
+        if ended or metrics is None:
+            cut_off = max(0, self.max_cycles - self._cycle)
+            return {
+                "velocity": -self.worst_velocity_cost,
+                "stability": -self.worst_stability_cost,
+                "fall": -self.fall_penalty,
+                "termination": -self.worst_cycle_cost * cut_off,
+            }
         return {
             "velocity": -self.velocity_weight * self._cost_velocity(metrics),
             "stability": -self.stability_weight * self._cost_stability(metrics),
-            "fall": -self.fall_penalty * float(fell),
+            "fall": 0.0,
+            "termination": 0.0,
         }
 
     def _cost_velocity(self, metrics: CycleMetrics) -> float:
-        """δv² with δv = V_ref - V_average (thesis eq. 33), (m/s)²."""
-        return (self.target_speed - metrics.speed_mps) ** 2
+        """δv² with δv = V_ref - V_average (thesis eq. 33) clipped to the bound, (m/s)²."""
+        clip = self.speed_error_clip_mps
+        return float(np.clip(self.target_speed - metrics.speed_mps, -clip, clip)) ** 2
 
     def _cost_stability(self, metrics: CycleMetrics) -> float:
-        """δs² with δs = S_ref - S_average (thesis eq. 34), m²."""
-        return (self.stability_ref_m - metrics.margin_mean_m) ** 2
+        """δs² with δs = S_ref - S_average, S clipped per step (thesis eq. 34), m²."""
+        return (self.stability_ref_m - metrics.margin_mean_clipped_m) ** 2
 
     # ------------------------------------------------------------------------------------
     # Simulation of one cycle
@@ -480,29 +559,29 @@ class DogzillaGaitEnv(gym.Env):
         forward = float(disp @ heading)
         lateral = float(disp @ np.array([-heading[1], heading[0]]))
         raw_margins = self.sim.stability_margins(s)
-        # The floor keeps the average finite (no contact gives -inf); the minimum is the
-        # true one (a steady crawl does roll onto two feet for a few milliseconds).
-        margins = np.maximum(raw_margins, self.margin_floor_m)
+        # The clipped margin shapes the reward (finite: no contact gives -inf, and bounded);
+        # the reported mean and minimum are the true ones over the steps with support.
+        clipped = np.clip(raw_margins, self.margin_floor_m, self.margin_ceiling_m)
         finite = raw_margins[np.isfinite(raw_margins)]
         up_z = np.clip(s["up_z"], -1.0, 1.0)
         tilt = np.degrees(np.arccos(up_z))
         roll, pitch = self.sim.roll_pitch(s["quat"][-1])
-        contact = s["contacts"]
-        feet = s["feet"][..., :2]
-        steps = np.linalg.norm(np.diff(feet, axis=0), axis=-1)
-        slip = float(np.sum(steps * (contact[1:] & contact[:-1])) / contact.shape[1]) * 1000
+        slip_mm = float(np.mean(self.sim.foot_slip_m(s, self.dt))) * 1000
         power = np.abs(s["actuator_force"] * s["joint_vel"]).sum(axis=-1)
         return CycleMetrics(
             speed_mps=forward / duration,
             lateral_speed_mps=lateral / duration,
-            margin_mean_m=float(np.mean(margins)),
+            # no step with support (airborne all cycle): the floor, the worst the reward sees
+            margin_mean_m=float(np.mean(finite)) if finite.size else self.margin_floor_m,
+            margin_mean_clipped_m=float(np.mean(clipped)),
             margin_min_m=float(np.min(finite)) if finite.size else self.margin_floor_m,
+            airborne_fraction=1.0 - finite.size / raw_margins.size,
             tilt_max_deg=float(np.max(tilt)),
             roll_rad=roll,
             pitch_rad=pitch,
             gyro_rms_radps=tuple(float(v) for v in np.sqrt(np.mean(s["gyro"] ** 2, axis=0))),
             base_height_min_m=float(np.min(pos[:, 2])),
-            foot_slip_mm=slip,
+            contact_slip_mm=slip_mm,
             energy_j=float(np.sum(power) * self.dt),
             distance_m=forward,
             duration_s=duration,
@@ -514,7 +593,13 @@ class DogzillaGaitEnv(gym.Env):
             roll, pitch = self.sim.roll_pitch(self.data.qpos[3:7])
             measured = [0.0, 0.0, roll, pitch, 0.0, 0.0, 0.0]
         else:
-            measured = [m.speed_mps, m.margin_mean_m, m.roll_rad, m.pitch_rad, *m.gyro_rms_radps]
+            measured = [
+                m.speed_mps,
+                m.margin_mean_clipped_m,
+                m.roll_rad,
+                m.pitch_rad,
+                *m.gyro_rms_radps,
+            ]
         scales = [SPEED_SCALE_MPS, MARGIN_SCALE_M, ANGLE_SCALE_RAD, ANGLE_SCALE_RAD] + [
             RATE_SCALE_RADPS
         ] * 3

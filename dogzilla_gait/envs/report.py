@@ -415,7 +415,7 @@ TABLE_COLUMNS: Tuple[Tuple[str, str, str, float], ...] = (
     ("margin mm", "stability_margin_mean_m", "{:.1f}", 1000.0),
     ("min mm", "stability_margin_min_m", "{:.1f}", 1000.0),
     ("tilt deg", "max_tilt_deg", "{:.1f}", 1.0),
-    ("slip mm", "foot_slip_mm", "{:.1f}", 1.0),
+    ("slip mm", "contact_slip_mm", "{:.1f}", 1.0),
     ("CoT", "cost_of_transport", "{:.2f}", 1.0),
     ("falls", "falls", "{}", 1.0),
     ("episodes", "episodes", "{}", 1.0),

@@ -1,9 +1,9 @@
 """The thin simulation layer the env and the evaluator stand on.
 
 Loads the DOGZILLA scene, adds the measurement sensors the cost needs (centre of mass,
-foot positions and touch, body axes, actuator power) through ``MjSpec`` so the robot model
-itself stays what the real robot has, and offers the vectorised measurements over a whole
-rollout: stability margin, tilt, slip, energy.
+foot positions, velocities and touch, body axes, actuator power) through ``MjSpec`` so the
+robot model itself stays what the real robot has, and offers the vectorised measurements
+over a whole rollout: stability margin, tilt, slip, energy.
 """
 
 from __future__ import annotations
@@ -52,6 +52,17 @@ def _add_measurement_sensors(spec: mujoco.MjSpec) -> None:
             objtype=obj.mjOBJ_SITE,
             objname=site_name,
         )
+    for site_name in C.FOOT_SITES:
+        # World-frame velocities of the foot sphere's centre: with the radius they give the
+        # velocity of the material point touching the ground (contact_slip_m).
+        for kind, sensor_type in (("linvel", sensor.mjSENS_FRAMELINVEL),
+                                  ("angvel", sensor.mjSENS_FRAMEANGVEL)):  # fmt: skip
+            spec.add_sensor(
+                name=f"env_{site_name}_{kind}",
+                type=sensor_type,
+                objtype=obj.mjOBJ_SITE,
+                objname=site_name,
+            )
     for actuator in C.ACTUATOR_NAMES:
         spec.add_sensor(
             name=f"env_{actuator}_force",
@@ -75,6 +86,10 @@ class Simulation:
         self.qpos_offset = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_TIME)
         self._slices = self._sensor_slices()
         self.total_mass_kg = float(self.model.body_subtreemass[self.base_body_id])
+        foot_geoms = [
+            mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in C.FOOT_GEOMS
+        ]
+        self.foot_radius_m = self.model.geom_size[foot_geoms, 0].copy()  # spheres
 
     def _sensor_slices(self) -> Dict[str, Any]:
         m = self.model
@@ -95,6 +110,8 @@ class Simulation:
             "zaxis": sl("env_base_zaxis"),
             "gyro": sl(C.GYRO_SENSOR),
             "feet": cat([f"env_{s}_pos" for s in C.FOOT_SITES]),
+            "feet_linvel": cat([f"env_{s}_linvel" for s in C.FOOT_SITES]),
+            "feet_angvel": cat([f"env_{s}_angvel" for s in C.FOOT_SITES]),
             "contacts": cat(C.FOOT_CONTACT_SENSORS),
             "force": cat([f"env_{a}_force" for a in C.ACTUATOR_NAMES]),
             "vel": cat(C.JOINT_VEL_SENSORS),
@@ -171,6 +188,8 @@ class Simulation:
             "up_z": sensors[:, s["zaxis"]][:, 2],
             "gyro": sensors[:, s["gyro"]],
             "feet": sensors[:, s["feet"]].reshape(n, -1, 3),
+            "feet_linvel": sensors[:, s["feet_linvel"]].reshape(n, -1, 3),
+            "feet_angvel": sensors[:, s["feet_angvel"]].reshape(n, -1, 3),
             "contacts": sensors[:, s["contacts"]] > 0,
             "actuator_force": sensors[:, s["force"]],
             "joint_vel": sensors[:, s["vel"]],
@@ -181,6 +200,15 @@ class Simulation:
         """Static stability margin (m) at every step from COM and the feet in contact."""
         return static_stability_margin(s["com"][:, :2], s["feet"][..., :2], s["contacts"])
 
+    def foot_slip_m(self, s: Dict[str, np.ndarray], dt: float) -> np.ndarray:
+        """Sliding distance of each foot's contact point over a rollout (m), ``(n_feet,)``.
+
+        See :func:`contact_slip_m`; the floor is flat, so its normal is world z.
+        """
+        return contact_slip_m(
+            s["feet_linvel"], s["feet_angvel"], self.foot_radius_m, s["contacts"], dt
+        )
+
     def tracking_camera(self, model: mujoco.MjModel) -> mujoco.MjvCamera:
         """A camera that follows the base from the front-left."""
         cam = mujoco.MjvCamera()
@@ -190,6 +218,41 @@ class Simulation:
         cam.azimuth = 135.0
         cam.elevation = -20.0
         return cam
+
+
+def contact_slip_m(
+    centre_vel_mps: np.ndarray,
+    ang_vel_radps: np.ndarray,
+    radius_m: Any,
+    loaded: np.ndarray,
+    dt_s: float,
+    normal: Any = (0.0, 0.0, 1.0),
+) -> np.ndarray:
+    """How far each sphere foot slides at its contact point (m), vectorised over steps.
+
+    The material point of a sphere of radius r touching a surface of unit normal n is
+    c - r·n (c the centre), so its velocity is v_c = v + ω × (-r·n). Its tangential part
+    v_t = v_c - (v_c·n)·n is the sliding velocity: zero while the foot rolls or pivots
+    without sliding, whatever the centre does. Slip is ∫|v_t| dt over the steps in which
+    the foot is loaded (in contact with the ground).
+
+    Args:
+        centre_vel_mps: linear velocity of each sphere's centre, world frame, ``(n, k, 3)``.
+        ang_vel_radps: angular velocity of each foot, world frame, ``(n, k, 3)``.
+        radius_m: sphere radius, scalar or ``(k,)``.
+        loaded: bool ``(n, k)``, feet carrying load at each step.
+        dt_s: step length, s.
+        normal: unit surface normal, ``(3,)`` (world z for a flat floor).
+
+    Returns:
+        Sliding distance per foot, ``(k,)``, m.
+    """
+    n = np.asarray(normal, dtype=float)
+    r = np.asarray(radius_m, dtype=float)[..., None]  # (k, 1) or (1,): per foot
+    point_vel = centre_vel_mps + np.cross(ang_vel_radps, -r * n)
+    tangential = point_vel - (point_vel @ n)[..., None] * n
+    speed = np.linalg.norm(tangential, axis=-1)
+    return np.sum(speed * np.asarray(loaded, dtype=bool), axis=0) * dt_s
 
 
 def randomize_model(

@@ -7,6 +7,7 @@ factor.
 
 from __future__ import annotations
 
+from functools import lru_cache
 from itertools import combinations
 from typing import Optional, Sequence, Tuple
 
@@ -161,6 +162,28 @@ def _prepare(com_xy, feet_xy, contacts) -> Tuple[np.ndarray, np.ndarray, np.ndar
     )
 
 
+@lru_cache(maxsize=None)
+def _pattern_tables(n: int):
+    """Per contact pattern of ``n`` feet (2**n of them): which pairs and others count.
+
+    Pattern ``p`` has foot ``k`` on the ground when bit ``k`` of ``p`` is set. For every
+    pair ``(i, j)`` of feet the tables say whether both are down (a candidate edge) and
+    which of the other feet are down (the ones that must lie on one side of the edge).
+
+    Returns:
+        ``(i, j, others, pair_down, others_down)``: the pair indices ``(P,)``, the other
+        feet of each pair ``(P, n - 2)``, and bool tables ``(2**n, P)``, ``(2**n, P, n - 2)``.
+    """
+    pairs = list(combinations(range(n), 2))
+    i = np.array([a for a, _ in pairs], dtype=int)
+    j = np.array([b for _, b in pairs], dtype=int)
+    others = np.array(
+        [[k for k in range(n) if k not in pair] for pair in pairs], dtype=int
+    ).reshape(len(pairs), max(n - 2, 0))
+    down = ((np.arange(2**n)[:, None] >> np.arange(n)) & 1).astype(bool)
+    return i, j, others, down[:, i] & down[:, j], down[:, others]
+
+
 def static_stability_margin(com_xy, feet_xy, contacts=None):
     """Static stability margin S_SM (thesis §2.2), metres, vectorised over samples.
 
@@ -168,6 +191,11 @@ def static_stability_margin(com_xy, feet_xy, contacts=None):
     of the support polygon (the convex hull of the feet in contact): positive inside,
     negative outside. Two contacts make a segment and one a point, so the margin is then
     minus the distance to it; no contact gives ``-inf``.
+
+    Every sample's contact pattern (one of ``2**n``) looks up, in tables built once per
+    ``n``, which foot pairs are candidate hull edges and which other feet must lie on one
+    side of each; all samples and all pairs are then tested in one pass of array
+    operations (no Python loop over samples or pairs).
 
     Args:
         com_xy: centre of mass, ``(..., 2)`` (a z column, if given, is ignored).
@@ -179,22 +207,40 @@ def static_stability_margin(com_xy, feet_xy, contacts=None):
     """
     com, feet, c = _prepare(com_xy, feet_xy, contacts)
     shape = com.shape[:-1]
-    best = np.full(shape, np.inf)
-    inside = np.ones(shape, dtype=bool)
-    has_area = np.zeros(shape, dtype=bool)
-    for a, b, is_edge, interior, off_line in _hull_edges(feet, c):
-        e = b - a
-        length_sq = np.maximum(np.sum(e * e, axis=-1), 1e-300)
-        s = np.clip(np.sum((com - a) * e, axis=-1) / length_sq, 0.0, 1.0)
-        dist = np.linalg.norm(com - (a + s[..., None] * e), axis=-1)
-        best = np.where(is_edge, np.minimum(best, dist), best)
-        inside &= ~is_edge | (interior * _cross(e, com - a) >= 0.0)
-        has_area |= off_line
+    n = feet.shape[-2]
+    px, py = com.reshape(-1, 2).T[:, :, None]  # (m, 1): broadcast against pairs
+    fx, fy = feet.reshape(-1, n, 2).transpose(2, 0, 1)  # (m, n) each
+    c = c.reshape(-1, n)
+    i, j, others, pair_down, others_down = _pattern_tables(n)
+    pattern = c.astype(np.int64) @ (1 << np.arange(n, dtype=np.int64))
+    # Every pair at once, (m, P): edge start a, direction e, COM relative to a.
+    ax, ay = fx[:, i], fy[:, i]
+    ex, ey = fx[:, j] - ax, fy[:, j] - ay
+    qx, qy = px - ax, py - ay
+    length = np.hypot(ex, ey)
+    valid = pair_down[pattern] & (length > 1e-12)
+    tol = 1e-12 * np.maximum(length, 1e-12)
+    left = right = np.ones(valid.shape, dtype=bool)
+    off_line = np.zeros(valid.shape, dtype=bool)
+    down = others_down[pattern]
+    for k in range(others.shape[1]):  # the n - 2 other feet of each pair, not samples
+        side = ex * (fy[:, others[:, k]] - ay) - ey * (fx[:, others[:, k]] - ax)
+        up = ~down[..., k]
+        left = left & ((side >= -tol) | up)
+        right = right & ((side <= tol) | up)
+        off_line = off_line | ((np.abs(side) > tol) & ~up)
+    is_edge = valid & (left | right)
+    interior = np.where(left, 1.0, -1.0)  # +1: the polygon lies left of the edge
+    s = np.clip((qx * ex + qy * ey) / np.maximum(length * length, 1e-300), 0.0, 1.0)
+    dist = np.hypot(qx - s * ex, qy - s * ey)
+    best = np.min(np.where(is_edge, dist, np.inf), axis=-1, initial=np.inf)
+    inside = ~np.any(is_edge & (interior * (ex * qy - ey * qx) < 0.0), axis=-1)
+    has_area = np.any(valid & off_line, axis=-1)
     margin = np.where(inside & has_area, best, -best)
     count = c.sum(axis=-1)
-    single = np.linalg.norm(com - np.sum(feet * c[..., None], axis=-2), axis=-1)
+    single = np.hypot(px[:, 0] - np.sum(fx * c, axis=-1), py[:, 0] - np.sum(fy * c, axis=-1))
     margin = np.where(count == 1, -single, margin)
-    return np.where(count == 0, -np.inf, margin)
+    return np.where(count == 0, -np.inf, margin).reshape(shape)
 
 
 def longitudinal_stability_margin(com_xy, feet_xy, contacts=None, direction=(1.0, 0.0)):

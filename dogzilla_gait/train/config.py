@@ -224,7 +224,8 @@ class SearchSettings:
         n_trials: completed trials per study (one study per target speed); with several
             workers on one storage, they stop together when the study has this many.
         cycles: cycles per trial; the objective is the mean reward of the cycles after
-            ``warmup_cycles``, a fall counting ``-fall_penalty`` for every cycle it cut off.
+            ``warmup_cycles``; a fall costs as in the env's reward (its cycle and every
+            scored cycle it cut off at the worst cycle cost, plus ``fall_penalty``).
         warmup_cycles: first cycles of a trial left out of the objective.
         episode_seed: seed of the episode every trial is scored on.
         vary_episode_seed: score trial ``n`` on seed ``episode_seed + n`` instead, so in a

@@ -237,7 +237,7 @@ def plot_learning_curve(path: Path, header: List[str], rows: List[List[Any]]) ->
     ax2.set_xlabel("timesteps (gait cycles)")
     ax2.grid(True, alpha=0.3)
     ax2.legend(fontsize=8)
-    fig.suptitle("PPO on DogzillaGait-v0: held-out evaluation")
+    fig.suptitle("PPO on DogzillaGait-v1: held-out evaluation")
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=90)

@@ -23,8 +23,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional, Tuple
 
-import numpy as np
-
 from dogzilla_gait.config import to_plain
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
 from dogzilla_gait.errors import ConfigError, ParameterError
@@ -68,27 +66,31 @@ def score_params(
 ) -> Tuple[float, float, bool]:
     """The objective of one parameter set: mean reward of the cycles after the warm-up.
 
-    A fall ends the episode; every scored cycle it cut off counts ``-fall_penalty``, so
-    falling early is never cheaper than walking badly.
+    A fall (or unstable simulation) ends the episode; as in the env's reward, the cycle
+    costs the worst cycle cost W and ``fall_penalty``, and every scored cycle it cut off
+    costs W, so falling early is never cheaper than walking badly.
 
     Returns:
         ``(value, simulated seconds used, fell)``.
     """
     env.reset(seed=seed, options={"target_speed_mps": target_speed_mps})
     sim_s = consumed_sim_s(env)
-    rewards: List[float] = []
+    total = 0.0
     fell = False
+    scored = cycles - warmup_cycles
     for cycle in range(cycles):
-        _, reward, terminated, _, _ = env.step_params(params)
+        _, reward, terminated, _, info = env.step_params(params)
         sim_s += consumed_sim_s(env)
         if cycle >= warmup_cycles:
-            rewards.append(float(reward))
+            # the env charges the cycles up to its own max_cycles; count this run's instead
+            total += float(reward) - info.get("reward_termination", 0.0)
         if terminated:
             fell = True
+            total -= env.worst_cycle_cost * (cycles - 1 - max(cycle, warmup_cycles - 1))
+            if cycle < warmup_cycles:
+                total -= env.fall_penalty
             break
-    scored = cycles - warmup_cycles
-    rewards += [-env.fall_penalty] * (scored - len(rewards))
-    return float(np.mean(rewards)), sim_s, fell
+    return total / scored, sim_s, fell
 
 
 def make_sampler(kind: str, seed: int) -> Any:

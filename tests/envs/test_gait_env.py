@@ -1,4 +1,4 @@
-"""Contract tests of DogzillaGait-v0 (Gymnasium's and SB3's checkers, seeding, reward sum)."""
+"""Contract tests of DogzillaGait-v1 (Gymnasium's and SB3's checkers, seeding, reward sum)."""
 
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ def env():
 
 
 def test_registered_with_gymnasium():
-    e = gym.make("DogzillaGait-v0", max_cycles=2)
+    e = gym.make("DogzillaGait-v1", max_cycles=2)
     obs, _ = e.reset(seed=1)
     assert e.observation_space.contains(obs)
     e.close()
@@ -85,9 +85,12 @@ def test_reward_is_sum_of_named_terms(env):
         assert reward == pytest.approx(sum(terms), abs=1e-12)
         # eqs. 32-34 from the measured averages, recomputed here
         dv = info["target_speed_mps"] - info["speed_mps"]
-        ds = env.stability_ref_m - info["margin_mean_m"]
+        ds = env.stability_ref_m - info["margin_mean_clipped_m"]
         assert info["reward_velocity"] == pytest.approx(-env.velocity_weight * dv * dv)
         assert info["reward_stability"] == pytest.approx(-env.stability_weight * ds * ds)
+        assert info["reward_fall"] == 0.0 and info["reward_termination"] == 0.0
+        # the clipped mean the reward uses never lies below the true mean
+        assert info["margin_mean_clipped_m"] >= info["margin_mean_m"] - 1e-12
 
 
 def test_push_over_terminates_with_fall():
@@ -98,6 +101,71 @@ def test_push_over_terminates_with_fall():
     assert terminated and not truncated
     assert info["termination_reason"] == "fall"
     assert info["reward_fall"] == -e.fall_penalty
+    terms = [info[f"reward_{name}"] for name in REWARD_TERMS]
+    assert reward == pytest.approx(sum(terms), abs=1e-9)
+    e.close()
+
+
+# W, the worst cost of one cycle, from the Rewards section's formula and the defaults:
+# w_v·0.5² + w_s·max(S_ref - floor, ceiling - S_ref)² = 400·0.25 + 1000·0.09².
+WORST_CYCLE_COST = 400.0 * 0.5**2 + 1000.0 * max(0.01 + 0.05, 0.10 - 0.01) ** 2
+POOR_GAIT = GaitParams(xs_mm=-2.0, xg_mm=2.0, zm_mm=10.0, beta=0.8, period_s=0.6)
+
+
+def _episode_return(env, params, tilt_deg=0.0, blow_up=False):
+    env.reset(seed=0, options={"target_speed_mps": 0.15})
+    if tilt_deg:
+        half = math.radians(tilt_deg) / 2  # roll about the body's x axis
+        env.data.qpos[3:7] = [math.cos(half), math.sin(half), 0.0, 0.0]
+        env.data.qpos[2] += 0.05  # clear of the floor: tilted, not buried
+        env.data.qvel[:] = 0.0
+    if blow_up:
+        env.data.qvel[:] = 1e12
+    mujoco.mj_forward(env.model, env.data)
+    total, infos = 0.0, []
+    for _ in range(env.max_cycles):
+        _, reward, terminated, truncated, info = env.step_params(params)
+        total += reward
+        infos.append(info)
+        if terminated or truncated:
+            break
+    return total, infos
+
+
+@pytest.mark.parametrize("how", ["tilted", "blow_up"])
+def test_falling_or_blowing_up_returns_less_than_walking_badly(how):
+    e = DogzillaGaitEnv(max_cycles=4)
+    poor, poor_infos = _episode_return(e, POOR_GAIT)
+    assert len(poor_infos) == 4 and not any(i["fell"] for i in poor_infos)  # stays up
+    assert poor < -4 * 1.0  # and walks badly: more than 1 per cycle
+    if how == "tilted":
+        ended, infos = _episode_return(e, POOR_GAIT, tilt_deg=e.fall_tilt_deg + 15.0)
+        assert infos[-1]["termination_reason"] == "fall"
+    else:
+        ended, infos = _episode_return(e, POOR_GAIT, blow_up=True)
+        assert infos[-1]["termination_reason"].startswith(("mujoco_warning", "nan_state"))
+    assert len(infos) == 1 and math.isfinite(ended)
+    assert ended < poor
+    # worse than the worst episode of the same length that stays up (every cycle at W)
+    assert ended == pytest.approx(-4 * WORST_CYCLE_COST - e.fall_penalty)
+    assert ended < -4 * WORST_CYCLE_COST <= poor
+    # a blow-up keeps every term, charged at its worst, and the sum still holds
+    info = infos[-1]
+    assert info["reward_velocity"] == pytest.approx(-400.0 * 0.5**2)
+    assert info["reward_stability"] == pytest.approx(-1000.0 * 0.09**2)
+    assert info["reward_termination"] == pytest.approx(-3 * WORST_CYCLE_COST)
+    assert ended == pytest.approx(sum(info[f"reward_{name}"] for name in REWARD_TERMS))
+    e.close()
+
+
+def test_a_late_fall_still_costs_more_than_staying_up():
+    # Falling in the last cycle cuts nothing off, yet costs W + fall_penalty: more than the
+    # worst cycle that stays up.
+    e = DogzillaGaitEnv(max_cycles=1, fall_tilt_deg=0.1)  # any tilt is a fall
+    e.reset(seed=0)
+    _, reward, terminated, _, info = e.step_params(POOR_GAIT)
+    assert terminated and info["reward_termination"] == 0.0
+    assert reward == pytest.approx(-WORST_CYCLE_COST - e.fall_penalty)
     e.close()
 
 
@@ -110,6 +178,8 @@ def test_instability_ends_cleanly_with_reason():
     assert terminated
     assert info["termination_reason"].startswith(("mujoco_warning", "nan_state"))
     assert np.all(np.isfinite(obs)) and math.isfinite(reward)
+    # charged at least like a fall in the same cycle (see the return test below)
+    assert reward <= -5 * WORST_CYCLE_COST - e.fall_penalty + 1e-9
     e.close()
 
 

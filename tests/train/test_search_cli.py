@@ -73,7 +73,10 @@ def test_objective_counts_a_fall_against_every_lost_cycle():
     env = DogzillaGaitEnv(max_cycles=3, fall_tilt_deg=0.1)
     params = GaitParams(period_s=0.6)
     value, sim_s, fell = S.score_params(env, params, 0.1, cycles=3, warmup_cycles=1, seed=0)
-    assert fell and value == pytest.approx(-env.fall_penalty)
+    # both scored cycles cut off at the worst cycle cost (the env's docstring formula),
+    # and the fall penalty once, over the two scored cycles
+    worst = 400.0 * 0.5**2 + 1000.0 * 0.09**2
+    assert fell and value == pytest.approx((-2 * worst - env.fall_penalty) / 2)
     assert sim_s == pytest.approx(0.3 + 0.6, abs=0.01)  # settling and the one cycle it ran
     env.close()
 
