@@ -203,10 +203,16 @@ class Simulation:
     def foot_slip_m(self, s: Dict[str, np.ndarray], dt: float) -> np.ndarray:
         """Sliding distance of each foot's contact point over a rollout (m), ``(n_feet,)``.
 
-        See :func:`contact_slip_m`; the floor is flat, so its normal is world z.
+        See :func:`contact_slip_m`; the floor is the plane z = 0, so its normal is world z
+        and a foot centre's height above it is its z.
         """
         return contact_slip_m(
-            s["feet_linvel"], s["feet_angvel"], self.foot_radius_m, s["contacts"], dt
+            s["feet_linvel"],
+            s["feet_angvel"],
+            self.foot_radius_m,
+            s["contacts"],
+            dt,
+            centre_height_m=s["feet"][..., 2],
         )
 
     def tracking_camera(self, model: mujoco.MjModel) -> mujoco.MjvCamera:
@@ -227,12 +233,15 @@ def contact_slip_m(
     loaded: np.ndarray,
     dt_s: float,
     normal: Any = (0.0, 0.0, 1.0),
+    centre_height_m: Optional[np.ndarray] = None,
 ) -> np.ndarray:
     """How far each sphere foot slides at its contact point (m), vectorised over steps.
 
-    The material point of a sphere of radius r touching a surface of unit normal n is
-    c - r·n (c the centre), so its velocity is v_c = v + ω × (-r·n). Its tangential part
-    v_t = v_c - (v_c·n)·n is the sliding velocity: zero while the foot rolls or pivots
+    The contact point of a sphere of radius r on a surface of unit normal n lies d below
+    its centre c (d = r for a rigid contact; MuJoCo's soft contact sinks the sphere to a
+    centre height h < r and puts the point midway through the overlap, d = (r + h) / 2).
+    The body's material point there moves at v_p = v + ω × (-d·n); its tangential part
+    v_t = v_p - (v_p·n)·n is the sliding velocity: zero while the foot rolls or pivots
     without sliding, whatever the centre does. Slip is ∫|v_t| dt over the steps in which
     the foot is loaded (in contact with the ground).
 
@@ -243,13 +252,17 @@ def contact_slip_m(
         loaded: bool ``(n, k)``, feet carrying load at each step.
         dt_s: step length, s.
         normal: unit surface normal, ``(3,)`` (world z for a flat floor).
+        centre_height_m: height of each centre above the surface, ``(n, k)``; None takes
+            the rigid contact point (d = r).
 
     Returns:
         Sliding distance per foot, ``(k,)``, m.
     """
     n = np.asarray(normal, dtype=float)
-    r = np.asarray(radius_m, dtype=float)[..., None]  # (k, 1) or (1,): per foot
-    point_vel = centre_vel_mps + np.cross(ang_vel_radps, -r * n)
+    depth = np.asarray(radius_m, dtype=float)
+    if centre_height_m is not None:
+        depth = 0.5 * (depth + np.minimum(np.asarray(centre_height_m, dtype=float), depth))
+    point_vel = centre_vel_mps + np.cross(ang_vel_radps, -depth[..., None] * n)
     tangential = point_vel - (point_vel @ n)[..., None] * n
     speed = np.linalg.norm(tangential, axis=-1)
     return np.sum(speed * np.asarray(loaded, dtype=bool), axis=0) * dt_s

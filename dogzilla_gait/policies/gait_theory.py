@@ -189,8 +189,9 @@ def static_stability_margin(com_xy, feet_xy, contacts=None):
 
     Signed distance from the horizontal projection of the centre of mass to the nearest edge
     of the support polygon (the convex hull of the feet in contact): positive inside,
-    negative outside. Two contacts make a segment and one a point, so the margin is then
-    minus the distance to it; no contact gives ``-inf``.
+    negative outside. Two contacts (or several on one line) make a segment and one (or
+    several on one spot) a point, so the margin is then minus the distance to it; no
+    contact gives ``-inf``.
 
     Every sample's contact pattern (one of ``2**n``) looks up, in tables built once per
     ``n``, which foot pairs are candidate hull edges and which other feet must lie on one
@@ -238,8 +239,13 @@ def static_stability_margin(com_xy, feet_xy, contacts=None):
     has_area = np.any(valid & off_line, axis=-1)
     margin = np.where(inside & has_area, best, -best)
     count = c.sum(axis=-1)
-    single = np.hypot(px[:, 0] - np.sum(fx * c, axis=-1), py[:, 0] - np.sum(fy * c, axis=-1))
-    margin = np.where(count == 1, -single, margin)
+    # One contact, or several on one spot (no edge of non-zero length): minus the distance
+    # to that point (their mean).
+    mean = np.maximum(count, 1)
+    single = np.hypot(
+        px[:, 0] - np.sum(fx * c, axis=-1) / mean, py[:, 0] - np.sum(fy * c, axis=-1) / mean
+    )
+    margin = np.where((count == 1) | np.isinf(best), -single, margin)
     return np.where(count == 0, -np.inf, margin).reshape(shape)
 
 

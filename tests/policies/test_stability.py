@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy.spatial import ConvexHull
+from scipy.spatial import ConvexHull, QhullError
 
 from dogzilla_gait.policies.gait_theory import (
     longitudinal_stability_margin,
@@ -148,3 +148,47 @@ def test_longitudinal_margin_with_three_contacts_and_vectorised():
     got = longitudinal_stability_margin(np.array([[0.0, 0.0], [-0.5, 0.0]]), feet, contacts)
     # second: COM at (-0.5, 0): rear edge x = -1 (0.5), front along the hypotenuse x = -y -> 0.5
     np.testing.assert_allclose(got, [1.0, 0.5])
+
+
+def _support_oracle(com, points):
+    """Signed margin to the support set of ``points`` (hull, segment or point); -inf if none."""
+    if len(points) == 0:
+        return -math.inf
+    if len(np.unique(points, axis=0)) >= 3:
+        try:
+            return _hull_oracle(com, points)
+        except QhullError:  # all on one line
+            pass
+    order = np.lexsort(points.T[::-1])  # the two ends of the (possibly one-point) segment
+    a, b = points[order[0]], points[order[-1]]
+    if np.array_equal(a, b):
+        return -float(np.linalg.norm(com - a))
+    return -_segment_distance(com, a, b)
+
+
+@settings(max_examples=100, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 6))
+def test_every_contact_pattern_of_a_batch_matches_the_oracle(seed, n):
+    # One batch holds every kind of sample at once, as a rollout does: each sample has its
+    # own contact pattern (none to all), some with feet on one line or on the same spot.
+    rng = np.random.default_rng(seed)
+    m = 64
+    feet = rng.uniform(-1, 1, size=(m, n, 2))
+    kind = rng.integers(0, 3, size=m)
+    if n >= 2:
+        feet[kind == 1, -1] = feet[kind == 1, 0]  # two feet on the same spot
+    feet[kind == 2, :, 1] = 0.25  # every foot on one line
+    contacts = rng.random((m, n)) < rng.uniform(0.2, 1.0)
+    coms = rng.uniform(-1.5, 1.5, size=(m, 2))
+    got = static_stability_margin(coms, feet, contacts)
+    assert got.shape == (m,)
+    for k in range(m):
+        on = feet[k][contacts[k]]
+        distinct = np.unique(on, axis=0)
+        if kind[k] == 0 and len(distinct) >= 3 and ConvexHull(distinct).volume < 1e-3:
+            continue  # nearly collinear by chance: the oracle's qhull gets fragile
+        expected = _support_oracle(coms[k], on)
+        if math.isinf(expected):
+            assert got[k] == expected
+        else:
+            assert got[k] == pytest.approx(expected, abs=1e-9), (k, kind[k], contacts[k])
