@@ -259,13 +259,19 @@ def contact_slip_m(
         Sliding distance per foot, ``(k,)``, m.
     """
     n = np.asarray(normal, dtype=float)
+    loaded = np.asarray(loaded, dtype=bool)
     depth = np.asarray(radius_m, dtype=float)
     if centre_height_m is not None:
         depth = 0.5 * (depth + np.minimum(np.asarray(centre_height_m, dtype=float), depth))
-    point_vel = centre_vel_mps + np.cross(ang_vel_radps, -depth[..., None] * n)
-    tangential = point_vel - (point_vel @ n)[..., None] * n
-    speed = np.linalg.norm(tangential, axis=-1)
-    return np.sum(speed * np.asarray(loaded, dtype=bool), axis=0) * dt_s
+    # As matrix products (one call each, cheaper than np.cross): ω × n = ω @ [n]x, and the
+    # tangential part of a vector u is u @ (I - n nᵀ); ω × n is tangential already.
+    n_cross = np.array([[0.0, -n[2], n[1]], [n[2], 0.0, -n[0]], [-n[1], n[0], 0.0]])
+    tangent = np.eye(3) - np.outer(n, n)
+    sliding = centre_vel_mps @ tangent - np.broadcast_to(depth, loaded.shape)[..., None] * (
+        ang_vel_radps @ n_cross
+    )
+    speed = np.sqrt(np.einsum("...i,...i->...", sliding, sliding))
+    return np.sum(speed, axis=0, where=loaded) * dt_s
 
 
 def randomize_model(
