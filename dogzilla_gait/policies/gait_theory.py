@@ -209,42 +209,38 @@ def static_stability_margin(com_xy, feet_xy, contacts=None):
     com, feet, c = _prepare(com_xy, feet_xy, contacts)
     shape = com.shape[:-1]
     n = feet.shape[-2]
-    px, py = com.reshape(-1, 2).T[:, :, None]  # (m, 1): broadcast against pairs
-    fx, fy = feet.reshape(-1, n, 2).transpose(2, 0, 1)  # (m, n) each
+    # Points as complex numbers x + iy, so one product conj(e)·w gives both the dot
+    # (real part) and the cross product (imaginary part) of e and w: fewer array passes.
+    z = feet[..., 0].reshape(-1, n) + 1j * feet[..., 1].reshape(-1, n)  # (m, n)
+    p = (com[..., 0] + 1j * com[..., 1]).reshape(-1, 1)  # (m, 1): broadcast against pairs
     c = c.reshape(-1, n)
     i, j, others, pair_down, others_down = _pattern_tables(n)
     pattern = c.astype(np.int64) @ (1 << np.arange(n, dtype=np.int64))
-    # Every pair at once, (m, P): edge start a, direction e, COM relative to a.
-    ax, ay = fx[:, i], fy[:, i]
-    ex, ey = fx[:, j] - ax, fy[:, j] - ay
-    qx, qy = px - ax, py - ay
-    length = np.hypot(ex, ey)
+    # Every pair at once, (m, P): edge start a and direction e, the COM relative to a.
+    a = z[:, i]
+    e = z[:, j] - a
+    q = p - a
+    length = np.abs(e)
     valid = pair_down[pattern] & (length > 1e-12)
-    tol = 1e-12 * np.maximum(length, 1e-12)
+    tol = 1e-12 * length
+    e_conj = e.conj()
+    up = ~others_down[pattern]  # (m, P, n - 2): the pair's other feet in the air
     left = right = np.ones(valid.shape, dtype=bool)
-    off_line = np.zeros(valid.shape, dtype=bool)
-    down = others_down[pattern]
-    for k in range(others.shape[1]):  # the n - 2 other feet of each pair, not samples
-        side = ex * (fy[:, others[:, k]] - ay) - ey * (fx[:, others[:, k]] - ax)
-        up = ~down[..., k]
-        left = left & ((side >= -tol) | up)
-        right = right & ((side <= tol) | up)
-        off_line = off_line | ((np.abs(side) > tol) & ~up)
+    for k in range(others.shape[1]):  # the n - 2 other feet of each pair (not samples)
+        side = (e_conj * (z[:, others[:, k]] - a)).imag  # cross(e, foot - a)
+        left = left & ((side >= -tol) | up[..., k])  # all others left of (or on) the line
+        right = right & ((side <= tol) | up[..., k])
     is_edge = valid & (left | right)
-    interior = np.where(left, 1.0, -1.0)  # +1: the polygon lies left of the edge
-    s = np.clip((qx * ex + qy * ey) / np.maximum(length * length, 1e-300), 0.0, 1.0)
-    dist = np.hypot(qx - s * ex, qy - s * ey)
-    best = np.min(np.where(is_edge, dist, np.inf), axis=-1, initial=np.inf)
-    inside = ~np.any(is_edge & (interior * (ex * qy - ey * qx) < 0.0), axis=-1)
-    has_area = np.any(valid & off_line, axis=-1)
-    margin = np.where(inside & has_area, best, -best)
+    has_area = np.any(valid & ~(left & right), axis=-1)  # some contact off the line
+    w = e_conj * q  # real: dot(e, q); imaginary: cross(e, q), > 0 with the COM on the left
+    outside = np.any(is_edge & np.where(left, w.imag < 0.0, w.imag > 0.0), axis=-1)
+    s = np.clip(w.real / np.maximum(length * length, 1e-300), 0.0, 1.0)
+    best = np.min(np.where(is_edge, np.abs(q - s * e), np.inf), axis=-1, initial=np.inf)
+    margin = np.where(has_area & ~outside, best, -best)
     count = c.sum(axis=-1)
     # One contact, or several on one spot (no edge of non-zero length): minus the distance
     # to that point (their mean).
-    mean = np.maximum(count, 1)
-    single = np.hypot(
-        px[:, 0] - np.sum(fx * c, axis=-1) / mean, py[:, 0] - np.sum(fy * c, axis=-1) / mean
-    )
+    single = np.abs(p[:, 0] - np.sum(z * c, axis=-1) / np.maximum(count, 1))
     margin = np.where((count == 1) | np.isinf(best), -single, margin)
     return np.where(count == 0, -np.inf, margin).reshape(shape)
 
