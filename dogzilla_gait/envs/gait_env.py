@@ -131,7 +131,9 @@ class DogzillaGaitEnv(gym.Env):
     returns strictly less (by at least ``fall_penalty``) than any episode that stays up
     from that state to ``max_cycles``: falling never pays. The weighted terms are in
     ``info`` as ``reward_velocity``, ``reward_stability``, ``reward_fall`` and
-    ``reward_termination`` (the cut-off cycles); the reward is their sum.
+    ``reward_termination`` (the cut-off cycles); the reward is their sum. (``-v0`` charged
+    a fall ``fall_penalty`` once, so falling early was cheaper than walking badly, and a
+    blow-up dropped its cycle's velocity and stability terms.)
 
     ## Starting State
     The ``home`` keyframe (feet 105 mm below the thigh joints), held for ``settle_s``; with
