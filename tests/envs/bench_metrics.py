@@ -1,0 +1,95 @@
+"""Where an env step's time goes: MuJoCo's rollout, the metrics, the margin, the slip, ctrl.
+
+Run from the repository root: ``nice python -m tests.envs.bench_metrics [--cycles 30]``.
+Prints two splits of ``env.step`` with the default action: cProfile's cumulative times
+(which charge Python's per-call overhead to the many small numpy calls of the metrics,
+so they overstate them against the one C call of the rollout) and CPU time
+(``time.process_time``, medians of alternating rounds, less disturbed by other jobs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import pstats
+import time
+from typing import Dict, List
+
+import numpy as np
+
+from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
+from dogzilla_gait.envs.sim import Simulation
+
+
+def _env() -> DogzillaGaitEnv:
+    env = DogzillaGaitEnv(max_cycles=10**9)
+    env.reset(seed=0)
+    for _ in range(3):  # past the step from standing
+        env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+    return env
+
+
+def profile_split(cycles: int) -> None:
+    """cProfile over ``cycles`` steps: cumulative time of each part, % of the step."""
+    env = _env()
+    action = np.zeros(env.action_space.shape, dtype=np.float32)
+    profiler = cProfile.Profile()
+    profiler.enable()
+    for _ in range(cycles):
+        env.step(action)
+    profiler.disable()
+    stats = pstats.Stats(profiler).stats  # type: ignore[attr-defined]
+
+    def cumulative(function: str, file: str = "") -> float:
+        return sum(v[3] for k, v in stats.items() if k[2] == function and file in k[0])
+
+    step = cumulative("step", "gait_env")
+    parts = {
+        "rollout (MuJoCo)": cumulative("<built-in method mujoco._rollout.rollout>"),
+        "metrics": cumulative("_metrics"),
+        "  margin": cumulative("static_stability_margin"),
+        "  slip": cumulative("contact_slip_m"),
+        "ctrl (gait, IK)": cumulative("_cycle_ctrl"),
+    }
+    print(f"cProfile, {cycles} cycles: step {1000 * step / cycles:.2f} ms per cycle")
+    for name, seconds in parts.items():
+        print(f"  {name:18s} {100 * seconds / step:5.1f} %")
+
+
+def cpu_split(cycles: int, rounds: int = 7) -> None:
+    """CPU time per call of the step and of its measurement parts, medians of ``rounds``."""
+    env = _env()
+    action = np.zeros(env.action_space.shape, dtype=np.float32)
+    rollout = env.last_rollout
+    assert rollout is not None
+    states, sensors = rollout["state"], rollout["sensordata"]
+    unpacked = env.sim.unpack(sensors)
+    calls = {
+        "step": (lambda: env.step(action), cycles),
+        "metrics": (lambda: env._metrics(states[0], states, sensors), 10 * cycles),
+        "  margin": (lambda: Simulation.stability_margins(unpacked), 10 * cycles),
+        "  slip": (lambda: env.sim.foot_slip_m(unpacked, env.dt), 10 * cycles),
+    }
+    times: Dict[str, List[float]] = {name: [] for name in calls}
+    for _ in range(rounds):
+        for name, (call, n) in calls.items():
+            start = time.process_time()
+            for _ in range(n):
+                call()
+            times[name].append((time.process_time() - start) / n)
+    step = float(np.median(times["step"]))
+    print(f"CPU time: step {1000 * step:.2f} ms per cycle")
+    for name in list(calls)[1:]:
+        print(f"  {name:18s} {100 * float(np.median(times[name])) / step:5.1f} %")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--cycles", type=int, default=30)
+    args = parser.parse_args()
+    profile_split(args.cycles)
+    cpu_split(args.cycles)
+
+
+if __name__ == "__main__":
+    main()
