@@ -11,6 +11,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
+from dogzilla_gait.envs import metrics as M
 from dogzilla_gait.policies.gait import GaitParams
 from dogzilla_gait.policies.gait_file import GaitFile
 
@@ -57,6 +58,8 @@ def evaluate_params(
     n_cycles = int(cycles or env.max_cycles)
     speeds: List[float] = []
     margins: List[float] = []
+    margins_clipped: List[float] = []
+    airborne: List[float] = []
     margin_min = math.inf
     tilt = 0.0
     slips: List[float] = []
@@ -85,7 +88,9 @@ def evaluate_params(
                 if cycle >= warmup_cycles:
                     speeds.append(float(info["speed_mps"]))
                     margins.append(float(info["margin_mean_m"]))
-                    slips.append(float(info["foot_slip_mm"]))
+                    margins_clipped.append(float(info["margin_mean_clipped_m"]))
+                    airborne.append(float(info["airborne_fraction"]))
+                    slips.append(float(info["contact_slip_mm"]))
             if terminated:
                 falls += 1
                 reasons.append(str(info.get("termination_reason", "fall")))
@@ -94,6 +99,8 @@ def evaluate_params(
         target_speed_mps=target_speed_mps,
         speeds=speeds,
         margins=margins,
+        margins_clipped=margins_clipped,
+        airborne=airborne,
         margin_min=margin_min,
         tilt=tilt,
         slips=slips,
@@ -113,6 +120,8 @@ def summarize(
     target_speed_mps: float,
     speeds: Sequence[float],
     margins: Sequence[float],
+    margins_clipped: Sequence[float],
+    airborne: Sequence[float],
     margin_min: float,
     tilt: float,
     slips: Sequence[float],
@@ -126,7 +135,11 @@ def summarize(
     reasons: Sequence[str],
     params: GaitParams,
 ) -> Dict[str, Any]:
-    """Aggregate per-cycle numbers into the evaluator's metrics (see envs.metrics)."""
+    """Aggregate per-cycle numbers into the evaluator's metrics (see envs.metrics).
+
+    ``margins`` are the cycles' unclipped mean margins, ``margins_clipped`` the clipped
+    ones, ``airborne`` their airborne fractions, ``slips`` their contact slips (mm).
+    """
     v = np.asarray(speeds, dtype=float)
     mean_speed = float(v.mean()) if v.size else 0.0
     rms = float(np.sqrt(np.mean((v - target_speed_mps) ** 2))) if v.size else abs(target_speed_mps)
@@ -140,25 +153,31 @@ def summarize(
             "the simulation moves the body, not the gait"
         )
     if slip > SLIP_FLAG_MM:
-        flags.append(f"feet slide {slip:.1f} mm per cycle while in contact")
+        flags.append(f"feet slide {slip:.1f} mm per cycle at their contact points")
     return {
-        "mean_speed_mps": mean_speed,
-        "target_speed_mps": float(target_speed_mps),
-        "speed_error_rms_mps": rms,
-        "stability_margin_mean_m": float(np.mean(margins)) if len(margins) else None,
-        "stability_margin_min_m": float(margin_min) if math.isfinite(margin_min) else None,
-        "max_tilt_deg": float(tilt),
-        "falls": int(falls),
-        "episodes": int(episodes),
-        "cost_of_transport": cot,
-        "kinematic_speed_mps": kin,
-        "foot_slip_mm": slip,
-        "mean_reward": float(np.mean(rewards)) if len(rewards) else None,
+        M.MEAN_SPEED: mean_speed,
+        M.TARGET_SPEED: float(target_speed_mps),
+        M.SPEED_ERROR_RMS: rms,
+        M.MARGIN_MEAN: _mean(margins),
+        M.MARGIN_MIN: float(margin_min) if math.isfinite(margin_min) else None,
+        M.MARGIN_MEAN_CLIPPED: _mean(margins_clipped),
+        M.AIRBORNE: _mean(airborne),
+        M.MAX_TILT: float(tilt),
+        M.FALLS: int(falls),
+        M.EPISODES: int(episodes),
+        M.COST_OF_TRANSPORT: cot,
+        M.KINEMATIC_SPEED: kin,
+        M.CONTACT_SLIP: slip,
+        M.MEAN_REWARD: float(np.mean(rewards)) if len(rewards) else None,
         "cycles": len(rewards),
         "termination_reasons": sorted(set(reasons)),
-        "flags": flags,
+        M.FLAGS: flags,
         "params": params.to_dict(),
     }
+
+
+def _mean(values: Sequence[float]) -> Optional[float]:
+    return float(np.mean(values)) if len(values) else None
 
 
 def evaluate_gait_file(

@@ -1,9 +1,9 @@
 """The thin simulation layer the env and the evaluator stand on.
 
 Loads the DOGZILLA scene, adds the measurement sensors the cost needs (centre of mass,
-foot positions and touch, body axes, actuator power) through ``MjSpec`` so the robot model
-itself stays what the real robot has, and offers the vectorised measurements over a whole
-rollout: stability margin, tilt, slip, energy.
+foot positions, velocities and touch, body axes, actuator power) through ``MjSpec`` so the
+robot model itself stays what the real robot has, and offers the vectorised measurements
+over a whole rollout: stability margin, tilt, slip, energy.
 """
 
 from __future__ import annotations
@@ -52,6 +52,17 @@ def _add_measurement_sensors(spec: mujoco.MjSpec) -> None:
             objtype=obj.mjOBJ_SITE,
             objname=site_name,
         )
+    for site_name in C.FOOT_SITES:
+        # World-frame velocities of the foot sphere's centre: with the radius they give the
+        # velocity of the material point touching the ground (contact_slip_m).
+        for kind, sensor_type in (("linvel", sensor.mjSENS_FRAMELINVEL),
+                                  ("angvel", sensor.mjSENS_FRAMEANGVEL)):  # fmt: skip
+            spec.add_sensor(
+                name=f"env_{site_name}_{kind}",
+                type=sensor_type,
+                objtype=obj.mjOBJ_SITE,
+                objname=site_name,
+            )
     for actuator in C.ACTUATOR_NAMES:
         spec.add_sensor(
             name=f"env_{actuator}_force",
@@ -75,6 +86,10 @@ class Simulation:
         self.qpos_offset = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_TIME)
         self._slices = self._sensor_slices()
         self.total_mass_kg = float(self.model.body_subtreemass[self.base_body_id])
+        foot_geoms = [
+            mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in C.FOOT_GEOMS
+        ]
+        self.foot_radius_m = self.model.geom_size[foot_geoms, 0].copy()  # spheres
 
     def _sensor_slices(self) -> Dict[str, Any]:
         m = self.model
@@ -95,6 +110,8 @@ class Simulation:
             "zaxis": sl("env_base_zaxis"),
             "gyro": sl(C.GYRO_SENSOR),
             "feet": cat([f"env_{s}_pos" for s in C.FOOT_SITES]),
+            "feet_linvel": cat([f"env_{s}_linvel" for s in C.FOOT_SITES]),
+            "feet_angvel": cat([f"env_{s}_angvel" for s in C.FOOT_SITES]),
             "contacts": cat(C.FOOT_CONTACT_SENSORS),
             "force": cat([f"env_{a}_force" for a in C.ACTUATOR_NAMES]),
             "vel": cat(C.JOINT_VEL_SENSORS),
@@ -171,6 +188,8 @@ class Simulation:
             "up_z": sensors[:, s["zaxis"]][:, 2],
             "gyro": sensors[:, s["gyro"]],
             "feet": sensors[:, s["feet"]].reshape(n, -1, 3),
+            "feet_linvel": sensors[:, s["feet_linvel"]].reshape(n, -1, 3),
+            "feet_angvel": sensors[:, s["feet_angvel"]].reshape(n, -1, 3),
             "contacts": sensors[:, s["contacts"]] > 0,
             "actuator_force": sensors[:, s["force"]],
             "joint_vel": sensors[:, s["vel"]],
@@ -181,6 +200,21 @@ class Simulation:
         """Static stability margin (m) at every step from COM and the feet in contact."""
         return static_stability_margin(s["com"][:, :2], s["feet"][..., :2], s["contacts"])
 
+    def foot_slip_m(self, s: Dict[str, np.ndarray], dt: float) -> np.ndarray:
+        """Sliding distance of each foot's contact point over a rollout (m), ``(n_feet,)``.
+
+        See :func:`contact_slip_m`; the floor is the plane z = 0, so its normal is world z
+        and a foot centre's height above it is its z.
+        """
+        return contact_slip_m(
+            s["feet_linvel"],
+            s["feet_angvel"],
+            self.foot_radius_m,
+            s["contacts"],
+            dt,
+            centre_height_m=s["feet"][..., 2],
+        )
+
     def tracking_camera(self, model: mujoco.MjModel) -> mujoco.MjvCamera:
         """A camera that follows the base from the front-left."""
         cam = mujoco.MjvCamera()
@@ -190,6 +224,54 @@ class Simulation:
         cam.azimuth = 135.0
         cam.elevation = -20.0
         return cam
+
+
+def contact_slip_m(
+    centre_vel_mps: np.ndarray,
+    ang_vel_radps: np.ndarray,
+    radius_m: Any,
+    loaded: np.ndarray,
+    dt_s: float,
+    normal: Any = (0.0, 0.0, 1.0),
+    centre_height_m: Optional[np.ndarray] = None,
+) -> np.ndarray:
+    """How far each sphere foot slides at its contact point (m), vectorised over steps.
+
+    The contact point of a sphere of radius r on a surface of unit normal n lies d below
+    its centre c (d = r for a rigid contact; MuJoCo's soft contact sinks the sphere to a
+    centre height h < r and puts the point midway through the overlap, d = (r + h) / 2).
+    The body's material point there moves at v_p = v + ω × (-d·n); its tangential part
+    v_t = v_p - (v_p·n)·n is the sliding velocity: zero while the foot rolls or pivots
+    without sliding, whatever the centre does. Slip is ∫|v_t| dt over the steps in which
+    the foot is loaded (in contact with the ground).
+
+    Args:
+        centre_vel_mps: linear velocity of each sphere's centre, world frame, ``(n, k, 3)``.
+        ang_vel_radps: angular velocity of each foot, world frame, ``(n, k, 3)``.
+        radius_m: sphere radius, scalar or ``(k,)``.
+        loaded: bool ``(n, k)``, feet carrying load at each step.
+        dt_s: step length, s.
+        normal: unit surface normal, ``(3,)`` (world z for a flat floor).
+        centre_height_m: height of each centre above the surface, ``(n, k)``; None takes
+            the rigid contact point (d = r).
+
+    Returns:
+        Sliding distance per foot, ``(k,)``, m.
+    """
+    n = np.asarray(normal, dtype=float)
+    loaded = np.asarray(loaded, dtype=bool)
+    depth = np.asarray(radius_m, dtype=float)
+    if centre_height_m is not None:
+        depth = 0.5 * (depth + np.minimum(np.asarray(centre_height_m, dtype=float), depth))
+    # As matrix products (one call each, cheaper than np.cross): ω × n = ω @ [n]x, and the
+    # tangential part of a vector u is u @ (I - n nᵀ); ω × n is tangential already.
+    n_cross = np.array([[0.0, -n[2], n[1]], [n[2], 0.0, -n[0]], [-n[1], n[0], 0.0]])
+    tangent = np.eye(3) - np.outer(n, n)
+    sliding = centre_vel_mps @ tangent - np.broadcast_to(depth, loaded.shape)[..., None] * (
+        ang_vel_radps @ n_cross
+    )
+    speed = np.sqrt(np.einsum("...i,...i->...", sliding, sliding))
+    return np.sum(speed, axis=0, where=loaded) * dt_s
 
 
 def randomize_model(

@@ -19,7 +19,7 @@ METRIC_COLUMNS: Tuple[Column, ...] = (
     Column("margin mm", M.MARGIN_MEAN, "{:.1f}", 1000.0),
     Column("min mm", M.MARGIN_MIN, "{:.1f}", 1000.0),
     Column("tilt deg", M.MAX_TILT, "{:.1f}"),
-    Column("slip mm", M.FOOT_SLIP, "{:.1f}"),
+    Column("slip mm", M.CONTACT_SLIP, "{:.1f}"),
     Column("CoT", M.COST_OF_TRANSPORT, "{:.2f}"),
     Column("falls", M.FALLS),
     Column("episodes", M.EPISODES),

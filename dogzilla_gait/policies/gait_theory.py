@@ -7,6 +7,7 @@ factor.
 
 from __future__ import annotations
 
+from functools import lru_cache
 from itertools import combinations
 from typing import Optional, Sequence, Tuple
 
@@ -161,13 +162,41 @@ def _prepare(com_xy, feet_xy, contacts) -> Tuple[np.ndarray, np.ndarray, np.ndar
     )
 
 
+@lru_cache(maxsize=None)
+def _pattern_tables(n: int):
+    """Per contact pattern of ``n`` feet (2**n of them): which pairs and others count.
+
+    Pattern ``p`` has foot ``k`` on the ground when bit ``k`` of ``p`` is set. For every
+    pair ``(i, j)`` of feet the tables say whether both are down (a candidate edge) and
+    which of the other feet are down (the ones that must lie on one side of the edge).
+
+    Returns:
+        ``(i, j, others, pair_down, others_down)``: the pair indices ``(P,)``, the other
+        feet of each pair ``(P, n - 2)``, and bool tables ``(2**n, P)``, ``(2**n, P, n - 2)``.
+    """
+    pairs = list(combinations(range(n), 2))
+    i = np.array([a for a, _ in pairs], dtype=int)
+    j = np.array([b for _, b in pairs], dtype=int)
+    others = np.array(
+        [[k for k in range(n) if k not in pair] for pair in pairs], dtype=int
+    ).reshape(len(pairs), max(n - 2, 0))
+    down = ((np.arange(2**n)[:, None] >> np.arange(n)) & 1).astype(bool)
+    return i, j, others, down[:, i] & down[:, j], down[:, others]
+
+
 def static_stability_margin(com_xy, feet_xy, contacts=None):
     """Static stability margin S_SM (thesis §2.2), metres, vectorised over samples.
 
     Signed distance from the horizontal projection of the centre of mass to the nearest edge
     of the support polygon (the convex hull of the feet in contact): positive inside,
-    negative outside. Two contacts make a segment and one a point, so the margin is then
-    minus the distance to it; no contact gives ``-inf``.
+    negative outside. Two contacts (or several on one line) make a segment and one (or
+    several on one spot) a point, so the margin is then minus the distance to it; no
+    contact gives ``-inf``.
+
+    Every sample's contact pattern (one of ``2**n``) looks up, in tables built once per
+    ``n``, which foot pairs are candidate hull edges and which other feet must lie on one
+    side of each; all samples and all pairs are then tested in one pass of array
+    operations (no Python loop over samples or pairs).
 
     Args:
         com_xy: centre of mass, ``(..., 2)`` (a z column, if given, is ignored).
@@ -179,22 +208,41 @@ def static_stability_margin(com_xy, feet_xy, contacts=None):
     """
     com, feet, c = _prepare(com_xy, feet_xy, contacts)
     shape = com.shape[:-1]
-    best = np.full(shape, np.inf)
-    inside = np.ones(shape, dtype=bool)
-    has_area = np.zeros(shape, dtype=bool)
-    for a, b, is_edge, interior, off_line in _hull_edges(feet, c):
-        e = b - a
-        length_sq = np.maximum(np.sum(e * e, axis=-1), 1e-300)
-        s = np.clip(np.sum((com - a) * e, axis=-1) / length_sq, 0.0, 1.0)
-        dist = np.linalg.norm(com - (a + s[..., None] * e), axis=-1)
-        best = np.where(is_edge, np.minimum(best, dist), best)
-        inside &= ~is_edge | (interior * _cross(e, com - a) >= 0.0)
-        has_area |= off_line
-    margin = np.where(inside & has_area, best, -best)
+    n = feet.shape[-2]
+    # Points as complex numbers x + iy, so one product conj(e)·w gives both the dot
+    # (real part) and the cross product (imaginary part) of e and w: fewer array passes.
+    z = feet[..., 0].reshape(-1, n) + 1j * feet[..., 1].reshape(-1, n)  # (m, n)
+    p = (com[..., 0] + 1j * com[..., 1]).reshape(-1, 1)  # (m, 1): broadcast against pairs
+    c = c.reshape(-1, n)
+    i, j, others, pair_down, others_down = _pattern_tables(n)
+    pattern = c.astype(np.int64) @ (1 << np.arange(n, dtype=np.int64))
+    # Every pair at once, (m, P): edge start a and direction e, the COM relative to a.
+    a = z[:, i]
+    e = z[:, j] - a
+    q = p - a
+    length = np.abs(e)
+    valid = pair_down[pattern] & (length > 1e-12)
+    tol = 1e-12 * length
+    e_conj = e.conj()
+    up = ~others_down[pattern]  # (m, P, n - 2): the pair's other feet in the air
+    left = right = np.ones(valid.shape, dtype=bool)
+    for k in range(others.shape[1]):  # the n - 2 other feet of each pair (not samples)
+        side = (e_conj * (z[:, others[:, k]] - a)).imag  # cross(e, foot - a)
+        left = left & ((side >= -tol) | up[..., k])  # all others left of (or on) the line
+        right = right & ((side <= tol) | up[..., k])
+    is_edge = valid & (left | right)
+    has_area = np.any(valid & ~(left & right), axis=-1)  # some contact off the line
+    w = e_conj * q  # real: dot(e, q); imaginary: cross(e, q), > 0 with the COM on the left
+    outside = np.any(is_edge & np.where(left, w.imag < 0.0, w.imag > 0.0), axis=-1)
+    s = np.clip(w.real / np.maximum(length * length, 1e-300), 0.0, 1.0)
+    best = np.min(np.where(is_edge, np.abs(q - s * e), np.inf), axis=-1, initial=np.inf)
+    margin = np.where(has_area & ~outside, best, -best)
     count = c.sum(axis=-1)
-    single = np.linalg.norm(com - np.sum(feet * c[..., None], axis=-2), axis=-1)
-    margin = np.where(count == 1, -single, margin)
-    return np.where(count == 0, -np.inf, margin)
+    # One contact, or several on one spot (no edge of non-zero length): minus the distance
+    # to that point (their mean).
+    single = np.abs(p[:, 0] - np.sum(z * c, axis=-1) / np.maximum(count, 1))
+    margin = np.where((count == 1) | np.isinf(best), -single, margin)
+    return np.where(count == 0, -np.inf, margin).reshape(shape)
 
 
 def longitudinal_stability_margin(com_xy, feet_xy, contacts=None, direction=(1.0, 0.0)):
