@@ -110,7 +110,7 @@ def _check_model_hash(gait_hash: Optional[str], allow: bool) -> None:
 
 def run_deploy(args: argparse.Namespace) -> int:
     """Check everything, then replay the gait (or print its frames with --dry-run)."""
-    from dogzilla_gait.deploy.replay import (
+    from dogzilla_gait.deploy.plan import (
         DEFAULT_STANCE_MM,
         dry_run_frames,
         plan_replay,
@@ -175,7 +175,8 @@ def _deploy_on_robot(args: argparse.Namespace, make_plan: Callable[..., Any]) ->
     import numpy as np
 
     from dogzilla_gait.deploy.driver import Dogzilla
-    from dogzilla_gait.deploy.replay import DEFAULT_STANCE_MM, measured_stance, run_replay
+    from dogzilla_gait.deploy.plan import DEFAULT_STANCE_MM, measured_stance
+    from dogzilla_gait.deploy.replay import run_replay
 
     with Dogzilla(
         args.port, timeout_s=args.timeout, write_mode=args.write_mode, per_byte=args.per_byte

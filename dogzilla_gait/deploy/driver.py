@@ -6,8 +6,8 @@ The port is opened with :func:`serial.serial_for_url`, so a device path (``/dev/
 Safety (the robot can be hurt):
 
 - every foot position and servo angle is checked against LEG_LIMIT / MOTOR_LIMIT before a
-  byte is sent; a violation raises :class:`~dogzilla_gait.errors.SafetyError` and sends
-  nothing;
+  byte is sent (the pure checks and frame builders of :mod:`dogzilla_gait.deploy.frames`);
+  a violation raises :class:`~dogzilla_gait.errors.SafetyError` and sends nothing;
 - every read has a timeout and bounded retries, and all traffic is serialised by a lock
   (interleaved reads corrupt each other on the robot); commands are at least
   ``min_interval_s`` (1 ms, the vendor's advice) apart;
@@ -30,13 +30,22 @@ import threading
 import time
 from dataclasses import dataclass
 from types import FrameType, TracebackType
-from typing import Any, Callable, Deque, Dict, List, NamedTuple, Optional, Sequence, Tuple, Type
+from typing import Any, Callable, Deque, Dict, List, NamedTuple, Optional, Tuple, Type
 
 import numpy as np
 
 from dogzilla_gait.deploy import protocol as P
+from dogzilla_gait.deploy.frames import (
+    body_speed_frames,
+    check_motor_angle,
+    leg_position_frames,
+    motor_angle_frames,
+    single_leg_frames,
+    stand_frames,
+    stop_frames,
+)
 from dogzilla_gait.errors import LinkError, SafetyError
-from dogzilla_gait.policies.kinematics import LEG_LIMIT_MM, LEGS, MOTOR_LIMIT_DEG, get_leg
+from dogzilla_gait.policies.kinematics import get_leg
 
 DEFAULT_PORT = "/dev/ttyAMA0"
 DEFAULT_BAUDRATE = 115200
@@ -49,9 +58,6 @@ POLL_S = 0.001  # serial read granularity inside a read's own deadline
 # more than asked (one project saw 15 for 12) but reject absurd LENs at once.
 MAX_REPLY_LEN = P.FRAME_OVERHEAD + 40
 REPLY_GRACE_S = 0.003  # wait this much beyond the bytes still due of a long reply
-LIMIT_TOL = 1e-6
-_JOINTS = ("shoulder", "thigh", "calf")
-_AXES = ("x", "y", "z")
 
 
 class Imu(NamedTuple):
@@ -80,108 +86,6 @@ class DriverStats:
     reads_failed: int = 0  # reads that gave up (raised or returned None)
     bytes_sent: int = 0
     bytes_received: int = 0
-
-
-# ---------------------------------------------------------------------------------------
-# Limit checks (pure): they run before any byte leaves
-# ---------------------------------------------------------------------------------------
-def _limit_violations(
-    values: np.ndarray, limits: np.ndarray, names: Sequence[str], unit: str, max_items: int
-) -> List[str]:
-    """Describe every entry of ``values`` (``(..., 4, 3)``) outside ``limits`` (3, 2)."""
-    v = np.asarray(values, dtype=float)
-    lo, hi = limits[:, 0], limits[:, 1]
-    bad = ~np.isfinite(v) | (v < lo - LIMIT_TOL) | (v > hi + LIMIT_TOL)
-    out: List[str] = []
-    for index in np.argwhere(bad)[:max_items]:
-        *sample, leg_i, k = (int(i) for i in index)
-        where = f"sample {sample[0]} " if sample else ""
-        out.append(
-            f"{where}{LEGS[leg_i].name} {names[k]} = {v[tuple(index)]:.2f} {unit} "
-            f"not in [{lo[k]:g}, {hi[k]:g}]"
-        )
-    extra = int(bad.sum()) - len(out)
-    if extra > 0:
-        out.append(f"and {extra} more")
-    return out
-
-
-def leg_limit_violations(feet_mm: np.ndarray, max_items: int = 5) -> List[str]:
-    """Describe every foot position (mm, leg frame, ``(..., 4, 3)``) outside LEG_LIMIT."""
-    return _limit_violations(feet_mm, LEG_LIMIT_MM, _AXES, "mm", max_items)
-
-
-def motor_limit_violations(servo_deg: np.ndarray, max_items: int = 5) -> List[str]:
-    """Describe every servo angle (deg, ``(..., 4, 3)``, joint order) outside MOTOR_LIMIT."""
-    return _limit_violations(servo_deg, MOTOR_LIMIT_DEG, _JOINTS, "deg", max_items)
-
-
-def check_leg_positions(feet_mm: np.ndarray) -> np.ndarray:
-    """Return ``feet_mm`` as a ``(4, 3)`` array or raise SafetyError (nothing sent)."""
-    feet = np.asarray(feet_mm, dtype=float)
-    if feet.shape != (P.N_LEGS, 3):
-        raise SafetyError(f"foot positions must have shape (4, 3), got {feet.shape}", "")
-    bad = leg_limit_violations(feet)
-    if bad:
-        raise SafetyError(
-            "foot position outside LEG_LIMIT, nothing sent: " + "; ".join(bad),
-            "keep feet within x ±35, y ±18, z 75-115 mm (leg frame)",
-        )
-    return feet
-
-
-def check_motor_angles(servo_deg: np.ndarray) -> np.ndarray:
-    """Return ``servo_deg`` as a ``(4, 3)`` array or raise SafetyError (nothing sent)."""
-    angles = np.asarray(servo_deg, dtype=float)
-    if angles.shape != (P.N_LEGS, 3):
-        raise SafetyError(f"servo angles must have shape (4, 3), got {angles.shape}", "")
-    bad = motor_limit_violations(angles)
-    if bad:
-        raise SafetyError(
-            "servo angle outside MOTOR_LIMIT, nothing sent: " + "; ".join(bad),
-            "keep shoulder in [-31, 31], thigh in [-66, 93], calf in [-73, 57] deg",
-        )
-    return angles
-
-
-# ---------------------------------------------------------------------------------------
-# Frame builders (pure): what each command puts on the wire
-# ---------------------------------------------------------------------------------------
-def _block_frames(address: int, block: bytes, mode: int, per_byte: bool) -> List[bytes]:
-    if per_byte:  # the vendor library's way: one frame per byte
-        return [P.encode_write(address + i, block[i : i + 1], mode) for i in range(len(block))]
-    return [P.encode_write(address, block, mode)]
-
-
-def leg_position_frames(
-    feet_mm: np.ndarray, mode: int = P.MODE_WRITE, per_byte: bool = False
-) -> List[bytes]:
-    """Frames that set all four feet (mm, leg frame, LEGS order); limits checked first."""
-    block = P.encode_leg_positions(check_leg_positions(feet_mm))
-    return _block_frames(P.LEG_POS, block, mode, per_byte)
-
-
-def motor_angle_frames(
-    servo_deg: np.ndarray, mode: int = P.MODE_WRITE, per_byte: bool = False
-) -> List[bytes]:
-    """Frames that set all twelve servos (deg, LEGS order, joint order); limits checked."""
-    block = P.encode_motor_angles(check_motor_angles(servo_deg))
-    return _block_frames(P.MOTOR_ANGLE, block, mode, per_byte)
-
-
-def stop_frames(mode: int = P.MODE_WRITE) -> List[bytes]:
-    """Vendor ``stop()``: VX = VY = 128, mark time 0, VYAW = 128, one byte per frame."""
-    return [
-        P.encode_write(P.VX, [P.SPEED_ZERO], mode),
-        P.encode_write(P.VY, [P.SPEED_ZERO], mode),
-        P.encode_write(P.MARK_TIME, [0], mode),
-        P.encode_write(P.VYAW, [P.SPEED_ZERO], mode),
-    ]
-
-
-def stand_frames(mode: int = P.MODE_WRITE) -> List[bytes]:
-    """Return to the standing pose (0x5D = 1)."""
-    return [P.encode_write(P.STAND, [1], mode)]
 
 
 class _BadReply(Exception):
@@ -519,18 +423,7 @@ class Dogzilla:
 
     def write_leg(self, leg: Any, xyz_mm: Tuple[float, float, float]) -> float:
         """Set one foot (a Leg, name or LEGS index), vendor-style: three one-byte frames."""
-        chosen = get_leg(leg)
-        feet = np.zeros((P.N_LEGS, 3))
-        feet[:] = [0.0, 0.0, 100.0]
-        feet[chosen.index] = xyz_mm
-        check_leg_positions(feet)
-        block = P.encode_leg_positions(feet)
-        slot = P.leg_slot(chosen.vendor_id)
-        frames = [
-            P.encode_write(P.LEG_POS + slot + i, block[slot + i : slot + i + 1], self.write_mode)
-            for i in range(3)
-        ]
-        return self.write_frames(frames)
+        return self.write_frames(single_leg_frames(get_leg(leg).index, xyz_mm, self.write_mode))
 
     def write_motor_angles(self, servo_deg: np.ndarray, per_byte: Optional[bool] = None) -> float:
         """Set all twelve servos (deg, servo frame, ``(4, 3)``: LEGS order, joint order).
@@ -542,39 +435,18 @@ class Dogzilla:
         return self.write_frames(motor_angle_frames(servo_deg, self.write_mode, single))
 
     def write_motor(self, motor_id: int, angle_deg: float) -> float:
-        """Set one servo by vendor motor id (11..43), degrees in the servo frame."""
+        """Set one servo by vendor motor id (11..43), degrees in the servo frame.
+
+        Raises:
+            SafetyError: the angle is outside MOTOR_LIMIT (nothing sent).
+        """
         address = P.motor_address(motor_id)
-        joint = 3 - motor_id % 10  # 1 calf -> 2, 2 thigh -> 1, 3 shoulder -> 0
-        lo, hi = MOTOR_LIMIT_DEG[joint]
-        if not (np.isfinite(angle_deg) and lo - LIMIT_TOL <= angle_deg <= hi + LIMIT_TOL):
-            raise SafetyError(
-                f"motor {motor_id} ({_JOINTS[joint]}) angle {angle_deg} deg not in "
-                f"[{lo:g}, {hi:g}], nothing sent",
-                "keep servo angles within MOTOR_LIMIT",
-            )
-        byte = P.MOTOR_SCALES[joint].to_byte(float(angle_deg))
-        return self.write(address, bytes((byte,)))
+        return self.write(address, bytes((check_motor_angle(motor_id, angle_deg),)))
 
     def set_body_speed(self, vx: float = 0.0, vy: float = 0.0, vyaw: float = 0.0) -> None:
         """Walk with the firmware's own gait (vendor units: |vx| <= 25, |vy| <= 18,
         |vyaw| <= 100)."""
-        for name, value, scale in (
-            ("vx", vx, P.VX_SCALE),
-            ("vy", vy, P.VY_SCALE),
-            ("vyaw", vyaw, P.VYAW_SCALE),
-        ):
-            if not (np.isfinite(value) and abs(value) <= scale.limit):
-                raise SafetyError(
-                    f"{name} = {value} is outside ±{scale.limit:g}, nothing sent",
-                    f"keep {name} within ±{scale.limit:g}",
-                )
-        self.write_frames(
-            [
-                P.encode_write(P.VX, [P.VX_SCALE.to_byte(vx)], self.write_mode),
-                P.encode_write(P.VY, [P.VY_SCALE.to_byte(vy)], self.write_mode),
-                P.encode_write(P.VYAW, [P.VYAW_SCALE.to_byte(vyaw)], self.write_mode),
-            ]
-        )
+        self.write_frames(body_speed_frames(vx, vy, vyaw, self.write_mode))
 
     def stop(self) -> None:
         """Vendor ``stop()``: zero speeds and mark time."""

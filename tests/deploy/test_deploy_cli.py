@@ -167,7 +167,8 @@ def test_deploy_path_runs_without_mujoco_gymnasium_torch(blocked_env):
         assert cli.main(["deploy", {str(THESIS_GAIT)!r}, "--dry-run", "--duration", "0.1"]) == 0
         from dogzilla_gait.deploy.emulator import PtyEmulator
         from dogzilla_gait.deploy.driver import Dogzilla
-        from dogzilla_gait.deploy.replay import plan_replay, run_replay
+        from dogzilla_gait.deploy.plan import plan_replay
+        from dogzilla_gait.deploy.replay import run_replay
         from dogzilla_gait.policies.gait_file import load_gait_file
         plan = plan_replay(load_gait_file({str(THESIS_GAIT)!r}).params, 0.034,
                            duration_s=0.3, ramp_s=0.1)

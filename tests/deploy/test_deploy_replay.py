@@ -1,4 +1,7 @@
-"""Replay end to end against the emulator: trajectory, period, faults, refusals."""
+"""Replay end to end against the emulator: trajectory, period, faults, refusals.
+
+The pure planning (ramps, limits, the stance read back) is in test_deploy_plan.py.
+"""
 
 from __future__ import annotations
 
@@ -13,15 +16,8 @@ from dogzilla_gait import cli
 from dogzilla_gait.deploy import protocol as P
 from dogzilla_gait.deploy.driver import Dogzilla
 from dogzilla_gait.deploy.emulator import KinematicBody, VirtualDogzilla
-from dogzilla_gait.deploy.replay import (
-    PHASE_GAIT,
-    ReplayPlan,
-    jitter_stats_ms,
-    measured_stance,
-    plan_replay,
-    require_safe,
-    run_replay,
-)
+from dogzilla_gait.deploy.plan import ReplayPlan, measured_stance, plan_replay, require_safe
+from dogzilla_gait.deploy.replay import jitter_stats_ms, run_replay
 from dogzilla_gait.errors import SafetyError
 from dogzilla_gait.policies.gait import GaitParams
 
@@ -48,18 +44,6 @@ def small_plan(**kwargs) -> ReplayPlan:
     return plan_replay(params, PERIOD, **options)
 
 
-def test_plan_ramps_from_stance_into_the_gait_and_back():
-    plan = small_plan()
-    n_ramp = round(0.2 / PERIOD)
-    assert plan.n_samples == 2 * n_ramp + round(1.5 / PERIOD)
-    np.testing.assert_allclose(plan.feet_mm[0], np.tile([0.0, 0.0, 105.0], (4, 1)))
-    np.testing.assert_allclose(plan.feet_mm[-1], np.tile([0.0, 0.0, 105.0], (4, 1)))
-    assert list(plan.phase[: n_ramp + 1]) == [0] * n_ramp + [PHASE_GAIT]
-    # smoothstep ramp over 6 samples: the first move is 7.4 % of the gait's offset (<= 40 mm)
-    assert np.abs(plan.feet_mm[1] - plan.feet_mm[0]).max() < 0.08 * 40
-    assert np.abs(plan.feet_mm[-2] - plan.feet_mm[-1]).max() < 0.08 * 40
-
-
 def test_out_of_limit_plan_is_refused_and_sends_zero_bytes(emulator):
     plan = small_plan()
     feet = plan.feet_mm.copy()
@@ -77,18 +61,6 @@ def test_out_of_limit_plan_is_refused_and_sends_zero_bytes(emulator):
         dog._stopped_clean = True  # nothing moved: skip the exit stop to see zero bytes
     time.sleep(0.05)
     assert emulator.received == []
-
-
-def test_motor_command_plan_checks_joint_limits():
-    plan = small_plan(command="motors")
-    require_safe(plan)  # the IK of this gait is inside MOTOR_LIMIT
-    assert plan.servo_deg is not None and plan.servo_deg.shape == plan.feet_mm.shape
-    servo = plan.servo_deg.copy()
-    servo[3, 1, 2] = 70.0  # FR calf beyond 57
-    bad = ReplayPlan(plan.params, PERIOD, plan.feet_mm, plan.phase, "motors", servo,
-                     plan.reachable)  # fmt: skip
-    with pytest.raises(SafetyError, match="sample 3 FR calf = 70.00 deg"):
-        require_safe(bad)
 
 
 def report_numbers(capsys, title, report, received_t):
@@ -238,24 +210,6 @@ def test_deploy_command_replays_on_the_emulator(emulator, gait_file, capsys):
     assert "period error p50" in out and "stop and stand sent" in out
     time.sleep(0.05)
     assert len(emulator.writes(P.LEG_POS)) == round(0.5 / PERIOD) + 2 * round(0.1 / PERIOD)
-
-
-def test_measured_stance_is_the_planar_two_link_foot_of_the_reset_pose():
-    # vendor reset pose: thigh servo 48 deg, calf 14 deg; calibration: thigh joint -48 deg,
-    # knee 90 - 14 = 76 deg; planar two-link leg L2 = 60, L3 = 75 mm
-    x = 60 * np.sin(np.radians(-48)) + 75 * np.sin(np.radians(-48 + 76))
-    z = 60 * np.cos(np.radians(-48)) + 75 * np.cos(np.radians(-48 + 76))
-    feet = measured_stance(np.tile([0.0, 48.0, 14.0], (4, 1)))
-    np.testing.assert_allclose(feet, np.tile([x, 0.0, z], (4, 1)), atol=1e-9)
-    assert x == pytest.approx(-9.38, abs=0.01) and z == pytest.approx(106.37, abs=0.01)
-
-
-def test_a_leg_far_from_the_stance_is_refused_by_name():
-    servo = np.tile([0.0, 48.0, 14.0], (4, 1))
-    servo[2] = [0.0, 48.0, 60.0]  # RL knee folded
-    with pytest.raises(SafetyError, match="not standing as expected") as err:
-        measured_stance(servo)
-    assert "RL foot" in str(err.value) and "FL foot" not in str(err.value)
 
 
 class _FoldedLegBody(KinematicBody):

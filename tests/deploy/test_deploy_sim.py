@@ -14,7 +14,8 @@ pytest.importorskip("mujoco")
 
 from dogzilla_gait.deploy.driver import Dogzilla  # noqa: E402
 from dogzilla_gait.deploy.emulator import PtyEmulator, VirtualDogzilla, make_body  # noqa: E402
-from dogzilla_gait.deploy.replay import plan_replay, run_replay  # noqa: E402
+from dogzilla_gait.deploy.plan import plan_replay  # noqa: E402
+from dogzilla_gait.deploy.replay import run_replay  # noqa: E402
 from dogzilla_gait.envs.emulated_body import SimBody  # noqa: E402
 from dogzilla_gait.policies.gait import GaitParams  # noqa: E402
 
