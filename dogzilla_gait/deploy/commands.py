@@ -171,40 +171,99 @@ def run_deploy(args: argparse.Namespace) -> int:
     return _deploy_on_robot(args, make_plan)
 
 
+def _say(text: str, stream: Optional[IO[str]] = None) -> None:
+    """Print one line; a terminal that has gone (hang-up, closed pipe) is not an error.
+
+    After a hang-up every write to the terminal fails (EIO): the robot has been told what
+    to do already, so the rest of the output goes to /dev/null instead of a traceback.
+    """
+    out = sys.stdout if stream is None else stream
+    try:
+        print(text, file=out, flush=True)
+    except OSError:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        for fd in (1, 2):
+            try:
+                os.dup2(devnull, fd)
+            except OSError:
+                pass
+        os.close(devnull)
+
+
 def _deploy_on_robot(args: argparse.Namespace, make_plan: Callable[..., Any]) -> int:
+    from dogzilla_gait.deploy.driver import Dogzilla, SessionEnded, signal_text
+    from dogzilla_gait.deploy.portlock import describe, is_device_path, other_users
+
+    # restore_signals=False: after the first session-ending signal (or the end), a second
+    # Ctrl-C is only recorded, so the way out is never interrupted by a traceback.
+    dog = Dogzilla(
+        args.port,
+        timeout_s=args.timeout,
+        write_mode=args.write_mode,
+        per_byte=args.per_byte,
+        restore_signals=False,
+    )
+    if is_device_path(args.port) and not args.port.startswith("/dev/pts/"):
+        others = other_users(args.port)  # programs that opened it without any lock
+        if others:
+            users = ", ".join(describe(pid) for pid in others[:3])
+            _warn(f"{args.port} is also open in {users}; if it writes to the robot, stop it")
+    if dog.lock is not None and dog.lock.note:
+        _warn(f"{dog.lock.note}: the port is locked with flock only")
+    report = None
+    try:
+        with dog:
+            report = _replay_session(dog, args, make_plan)
+    except SessionEnded:
+        pass  # reported below, as when a signal came while stop and stand were sent
+    finally:
+        ended = dog.ended_by
+        if ended is None:  # no signal: give the caller its handlers back
+            dog.restore_signal_handlers()
+    if ended is not None:
+        _say(report.summary() if report is not None else _exit_stop_line(dog), sys.stderr)
+        _say(f"dogzilla-gait: stopped by {signal_text(ended)}", sys.stderr)
+        return 128 + ended
+    assert report is not None
+    _say(report.summary())
+    if not report.completed:
+        fix = "check the robot and the link, then run again"
+        if report.paused:
+            fix = "keep deploy running in the foreground (no Ctrl-Z) on an idle Pi, then run again"
+        raise LinkError(f"replay stopped early: {report.reason}; {report.stop_message}", fix)
+    return 0
+
+
+def _exit_stop_line(dog: Any) -> str:
+    """What the last stop did (the replay's or the driver's exit path), one line."""
+    stop = dog.last_stop
+    return stop.message if stop is not None else "stop and stand NOT sent (nothing moved)"
+
+
+def _replay_session(dog: Any, args: argparse.Namespace, make_plan: Callable[..., Any]) -> Any:
+    """Battery, stand, the stance read back, the replay: everything on an open port."""
     import numpy as np
 
-    from dogzilla_gait.deploy.driver import Dogzilla
     from dogzilla_gait.deploy.plan import DEFAULT_STANCE_MM, measured_stance
     from dogzilla_gait.deploy.replay import run_replay
 
-    with Dogzilla(
-        args.port, timeout_s=args.timeout, write_mode=args.write_mode, per_byte=args.per_byte
-    ) as dog:
-        battery = dog.read_battery()
-        if battery < args.min_battery:
-            raise SafetyError(
-                f"battery at {battery} %, below the {args.min_battery} % minimum",
-                "charge the robot (or lower --min-battery)",
-            )
-        print(f"robot on {args.port}: battery {battery} %", flush=True)
-        dog.stand()
-        time.sleep(max(0.0, args.settle))
-        if args.assume_stance:
-            plan = make_plan()
-        else:  # ramp from where the feet are, not from where they should be
-            stance = measured_stance(dog.read_motor_angles())
-            off = np.linalg.norm(stance - np.asarray(DEFAULT_STANCE_MM), axis=-1).max()
-            plan = make_plan(stance)
-            print(f"standing: feet within {off:.1f} mm of the default stance", flush=True)
-        report = run_replay(dog, plan, link_timeout_s=args.link_timeout)
-    print(report.summary(), flush=True)
-    if not report.completed:
-        raise LinkError(
-            f"replay stopped early: {report.reason}; {report.stop_message}",
-            "check the robot and the link, then run again",
+    battery = dog.read_battery()
+    if battery < args.min_battery:
+        raise SafetyError(
+            f"battery at {battery} %, below the {args.min_battery} % minimum",
+            "charge the robot (or lower --min-battery)",
         )
-    return 0
+    _say(f"robot on {args.port}: battery {battery} %")
+    dog.stand()
+    time.sleep(max(0.0, args.settle))
+    if args.assume_stance:
+        plan = make_plan()
+    else:  # ramp from where the feet are, not from where they should be
+        stance = measured_stance(dog.read_motor_angles())
+        off = np.linalg.norm(stance - np.asarray(DEFAULT_STANCE_MM), axis=-1).max()
+        plan = make_plan(stance)
+        _say(f"standing: feet within {off:.1f} mm of the default stance")
+    return run_replay(dog, plan, link_timeout_s=args.link_timeout)
 
 
 # ---------------------------------------------------------------------------------------

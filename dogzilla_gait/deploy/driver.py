@@ -11,10 +11,17 @@ Safety (the robot can be hurt):
 - every read has a timeout and bounded retries, and all traffic is serialised by a lock
   (interleaved reads corrupt each other on the robot); commands are at least
   ``min_interval_s`` (1 ms, the vendor's advice) apart;
+- a device path is used by one program at a time: a UUCP lock file and an exclusive
+  (``flock``) open (:mod:`dogzilla_gait.deploy.portlock`); a second driver on the port is
+  refused before it sends a byte, with the holder named;
 - used as a context manager, the driver sends *stop* then *stand* on every way out
-  (normal exit, exception, SIGINT, SIGTERM). A signal that arrives while a frame is being
+  (normal exit, exception, and the signals that end a session: SIGHUP when the terminal
+  or ssh session closes, SIGINT, SIGQUIT, SIGTERM), then reads back what it can to
+  confirm them (:meth:`Dogzilla.safe_stop`). A signal that arrives while a frame is being
   written is deferred until the frame is complete, so the robot never sees half a frame
-  followed by the stop.
+  followed by the stop; signals after the first are only recorded, so a second Ctrl-C
+  cannot interrupt the stop. SIGKILL and power loss cannot be caught: the robot then
+  holds the last pose it was sent.
 
 Leg and motor order: methods take arrays in the project's LEGS order (FL, FR, RL, RR) and
 joint order (shoulder, thigh, calf); on the wire they go in the vendor's leg order
@@ -41,9 +48,12 @@ from dogzilla_gait.deploy.frames import (
     leg_position_frames,
     motor_angle_frames,
     single_leg_frames,
+    speeds_stopped,
     stand_frames,
+    stand_settled,
     stop_frames,
 )
+from dogzilla_gait.deploy.portlock import PortLock, busy_error, describe, flock_holder
 from dogzilla_gait.errors import LinkError, SafetyError
 from dogzilla_gait.policies.kinematics import get_leg
 
@@ -58,6 +68,59 @@ POLL_S = 0.001  # serial read granularity inside a read's own deadline
 # more than asked (one project saw 15 for 12) but reject absurd LENs at once.
 MAX_REPLY_LEN = P.FRAME_OVERHEAD + 40
 REPLY_GRACE_S = 0.003  # wait this much beyond the bytes still due of a long reply
+STOP_CONFIRM_S = 1.0  # longest time spent confirming stop and stand on the way out
+CONFIRM_READ_S = 0.05  # one read-back attempt of a confirmation
+SETTLE_READ_S = 0.02  # time between two servo reads that should agree (at rest)
+# The signals that end a session on the Pi, and what they mean to the user.
+SESSION_SIGNALS: Dict[str, str] = {
+    "SIGHUP": "hang-up: the terminal or ssh session closed",
+    "SIGINT": "Ctrl-C",
+    "SIGQUIT": "Ctrl-\\",
+    "SIGTERM": "terminated",
+}
+
+
+def session_signals() -> List[int]:
+    """The catchable signals that end a session, those this platform has."""
+    return [getattr(signal, name) for name in SESSION_SIGNALS if hasattr(signal, name)]
+
+
+def signal_text(signum: int) -> str:
+    """``SIGHUP (hang-up: the terminal or ssh session closed)``."""
+    name = signal.Signals(signum).name
+    meaning = SESSION_SIGNALS.get(name)
+    return f"{name} ({meaning})" if meaning else name
+
+
+class SessionEnded(KeyboardInterrupt):
+    """A signal ended the session (SIGHUP, SIGINT, SIGQUIT, SIGTERM).
+
+    A KeyboardInterrupt, so code that handles Ctrl-C handles these alike.
+
+    Attributes:
+        signum: the signal.
+    """
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+        super().__init__(signal_text(signum))
+
+
+class StopOutcome(NamedTuple):
+    """What :meth:`Dogzilla.safe_stop` achieved.
+
+    Attributes:
+        sent: stop and stand were written (at least once).
+        message: one line for the user: what was sent and what the robot confirmed.
+        confirmed: the robot read back stopped (speed registers) and standing (servo
+            angles at rest near the stance).
+        attempts: how many times stop + stand were written.
+    """
+
+    sent: bool
+    message: str
+    confirmed: bool = False
+    attempts: int = 0
 
 
 class Imu(NamedTuple):
@@ -120,12 +183,19 @@ class Dogzilla:
         per_byte: send LEG_POS/MOTOR_ANGLE blocks one byte per frame as the vendor library
             does, instead of one 12-byte frame.
         min_interval_s: least time between two commands.
-        handle_signals: as a context manager, turn SIGINT/SIGTERM into KeyboardInterrupt
-            (deferred past a frame being written) so that the exit path stops the robot.
+        handle_signals: as a context manager, turn SIGHUP, SIGINT, SIGQUIT and SIGTERM into
+            :class:`SessionEnded` (a KeyboardInterrupt, deferred past a frame being
+            written) so that the exit path stops the robot.
+        restore_signals: restore the previous signal handlers on exit. A program that ends
+            after the robot was stopped passes False: a late Ctrl-C is then only recorded
+            (:attr:`ended_by` keeps the first) and never interrupts the way out.
+        lock_dir: directory of the port's lock file (default ``$DOGZILLA_LOCK_DIR`` or
+            /var/lock; device paths only).
         serial_factory: replaces :func:`serial.serial_for_url` (tests).
 
     Raises:
-        LinkError: the port cannot be opened (the message names the port and the cause).
+        LinkError: the port cannot be opened (the message names the port and the cause),
+            or another program holds it (the message names it).
     """
 
     def __init__(
@@ -140,6 +210,8 @@ class Dogzilla:
         per_byte: bool = False,
         min_interval_s: float = MIN_INTERVAL_S,
         handle_signals: bool = True,
+        restore_signals: bool = True,
+        lock_dir: Optional[str] = None,
         log_size: int = 512,
         serial_factory: Optional[Callable[..., Any]] = None,
     ) -> None:
@@ -156,6 +228,10 @@ class Dogzilla:
         self.per_byte = per_byte
         self.min_interval_s = float(min_interval_s)
         self.handle_signals = handle_signals
+        self.restore_signals = restore_signals
+        self.ended_by: Optional[int] = None  # the first session-ending signal received
+        self.lock: Optional[PortLock] = None
+        self._lock_dir = lock_dir
         self.stats = DriverStats()
         self.last_rx_t = -1.0  # monotonic time of the last byte received (any byte)
         self.sent: Deque[SentFrame] = collections.deque(maxlen=log_size)
@@ -164,6 +240,10 @@ class Dogzilla:
         self._last_command_t = -1.0
         self._in_write = False
         self._deferred_signal: Optional[int] = None
+        self._quiet = False
+        self.last_stop: Optional[StopOutcome] = None  # the last safe_stop's outcome
+        # Servo angles (deg) last read back, until a command moves them: where the robot is.
+        self.last_servo_read_deg: Optional[np.ndarray] = None
         self._stopping = False
         self._old_handlers: Dict[int, Any] = {}
         self._stopped_clean = False
@@ -174,12 +254,26 @@ class Dogzilla:
     def _open(self, factory: Optional[Callable[..., Any]]) -> None:
         import serial  # pyserial; imported here so that the protocol works without it
 
+        from dogzilla_gait.deploy.portlock import is_device_path
+
         make = factory or serial.serial_for_url
+        options: Dict[str, Any] = dict(
+            baudrate=self.baudrate, timeout=POLL_S, write_timeout=self.timeout_s
+        )
+        if is_device_path(self.port):
+            self.lock = PortLock(self.port, self._lock_dir)
+            self.lock.acquire()  # refuses a port another program has locked
+            options["exclusive"] = True  # flock: refuses one locked without a lock file
         try:
-            self._ser = make(
-                self.port, baudrate=self.baudrate, timeout=POLL_S, write_timeout=self.timeout_s
-            )
+            self._ser = make(self.port, **options)
         except (serial.SerialException, OSError, ValueError) as exc:
+            if self.lock is not None:
+                self.lock.release()
+            holder = flock_holder(self.port) if "exclusive" in options else None
+            if holder is not None or "exclusively lock" in str(exc):
+                raise busy_error(
+                    self.port, describe(holder) if holder else "another program (flock)"
+                ) from None
             raise LinkError(
                 f"cannot open {self.port}: {exc}",
                 "check the port name (robot: /dev/ttyAMA0) and that no other program uses it",
@@ -198,6 +292,8 @@ class Dogzilla:
                 ser.close()
             except Exception:  # noqa: BLE001 - closing a vanished port must not mask the cause
                 pass
+        if self.lock is not None:
+            self.lock.release()
 
     def _link_error(self, what: str, exc: BaseException) -> LinkError:
         return LinkError(
@@ -228,8 +324,8 @@ class Dogzilla:
         self.stats.bytes_sent += len(frame)
         self.sent.append(SentFrame(t, P.parse_frames(frame)[0]))
         if self._deferred_signal is not None and not self._stopping:
-            self._deferred_signal = None
-            raise KeyboardInterrupt("signal received while writing")
+            signum, self._deferred_signal = self._deferred_signal, None
+            raise SessionEnded(signum)  # deferred until the frame was complete
         return t
 
     # --- raw register access ------------------------------------------------------------
@@ -242,6 +338,7 @@ class Dogzilla:
         frame = P.encode_write(address, data, self.write_mode)
         with self._lock:
             self._stopped_clean = False
+            self.last_servo_read_deg = None  # a command may move the servos
             t = self._send(frame)
             self.stats.writes += 1
             return t
@@ -251,6 +348,7 @@ class Dogzilla:
         other builders, which check the limits); returns the first frame's send time."""
         with self._lock:
             self._stopped_clean = False
+            self.last_servo_read_deg = None  # a command may move the servos
             t0 = -1.0
             for frame in frames:
                 t = self._send(frame)
@@ -397,7 +495,9 @@ class Dogzilla:
 
         Resolution one byte step: calf 0.51°, thigh 0.62°, shoulder 0.24°.
         """
-        return P.decode_motor_angles(self.read(P.MOTOR_ANGLE, P.N_MOTORS))
+        angles = P.decode_motor_angles(self.read(P.MOTOR_ANGLE, P.N_MOTORS))
+        self.last_servo_read_deg = angles
+        return angles
 
     def read_imu(self) -> Imu:
         """Roll, pitch, yaw (deg) from the IMU's three float32 registers."""
@@ -477,24 +577,107 @@ class Dogzilla:
         self.write(P.MOTOR_SPEED, bytes((int(speed),)))
 
     # --- stopping -------------------------------------------------------------------------
-    def safe_stop(self) -> Tuple[bool, str]:
-        """Send stop, then stand; never raises. Signals are deferred meanwhile.
+    def safe_stop(self, confirm_s: float = STOP_CONFIRM_S) -> StopOutcome:
+        """Send stop, then stand, and confirm them; never raises. Signals are deferred.
 
-        Returns:
-            ``(sent, message)``: whether both commands were written, and why not.
+        After sending, the speed registers (VX, VY, VYAW, mark time) are read back and the
+        servo angles read twice, :data:`SETTLE_READ_S` apart, until they agree near the
+        stance (:func:`~dogzilla_gait.deploy.frames.stand_settled`). Stop and stand are
+        written again when a speed reads back non-zero (the stop was lost) and every half
+        of ``confirm_s`` while the robot has not confirmed; after ``confirm_s`` the outcome
+        says what was and was not confirmed.
+
+        Args:
+            confirm_s: time budget of the confirmation, s (0: send only).
         """
         if self._ser is None:
-            return False, f"{self.port} is closed"
+            return StopOutcome(False, f"could not send stop/stand: {self.port} is closed")
         self._stopping = True
         try:
-            self.stop()
-            self.stand()
-            self._stopped_clean = True
-            return True, "stop and stand sent"
-        except LinkError as exc:
-            return False, f"could not send stop/stand: {exc.cause}"
+            self.last_stop = self._stop_and_confirm(confirm_s)
+            return self.last_stop
         finally:
             self._stopping = False
+
+    def _stop_and_confirm(self, confirm_s: float) -> StopOutcome:
+        t_end = time.monotonic() + max(0.0, confirm_s)
+        resend_every = max(confirm_s, 1e-3) / 2.0
+        attempts = 0
+        stopped = standing = False
+        speed_reads_unanswered = 0
+        offset = float("nan")
+        before: Optional[np.ndarray] = None
+        next_resend = 0.0
+        while True:
+            now = time.monotonic()
+            if now >= next_resend and not (stopped and standing):
+                try:
+                    self.stop()
+                    self.stand()
+                except LinkError as exc:
+                    if not attempts:
+                        return StopOutcome(False, f"could not send stop/stand: {exc.cause}")
+                    return StopOutcome(
+                        True, f"stop and stand sent, then the link failed: {exc.cause}"
+                    )
+                attempts += 1
+                self._stopped_clean = True
+                next_resend = time.monotonic() + resend_every
+                before = None
+            if (stopped and standing) or time.monotonic() >= t_end:
+                break
+            if not stopped and speed_reads_unanswered < 2:
+                speeds = self._confirm_read(P.VX, 3, t_end)
+                mark = self._confirm_read(P.MARK_TIME, 1, t_end) if speeds is not None else None
+                if speeds is None or mark is None:
+                    speed_reads_unanswered += 1
+                elif speeds_stopped(speeds, mark[0]):
+                    stopped = True
+                else:
+                    next_resend = 0.0  # a speed is not zero: the stop was lost, send again
+                    continue
+            if not standing:
+                angles = self._confirm_read(P.MOTOR_ANGLE, P.N_MOTORS, t_end)
+                if angles is not None:
+                    after = P.decode_motor_angles(angles)
+                    if before is not None:
+                        standing, offset = stand_settled(before, after)
+                    before = after
+                time.sleep(max(0.0, min(SETTLE_READ_S, t_end - time.monotonic())))
+        return self._stop_outcome(attempts, stopped, standing, offset, speed_reads_unanswered)
+
+    def _confirm_read(self, address: int, n: int, t_end: float) -> Optional[bytes]:
+        until = min(t_end, time.monotonic() + CONFIRM_READ_S)
+        try:
+            return self.poll(address, n, until)
+        except LinkError:
+            return None
+
+    def _stop_outcome(
+        self, attempts: int, stopped: bool, standing: bool, offset_mm: float, unanswered: int
+    ) -> StopOutcome:
+        times = "" if attempts == 1 else f" ({attempts} times)"
+        if stopped and standing:
+            return StopOutcome(
+                True,
+                f"stop and stand sent{times}; the robot confirmed: speeds 0, feet at rest "
+                f"{offset_mm:.1f} mm from the stance",
+                True,
+                attempts,
+            )
+        missing = []
+        if not stopped:
+            why = "no reply" if unanswered else "a speed not zero"
+            missing.append(f"speeds not read back as 0 ({why})")
+        if not standing:
+            where = "" if offset_mm != offset_mm else f", {offset_mm:.1f} mm from the stance"
+            missing.append(f"feet not read back at rest near the stance{where}")
+        return StopOutcome(
+            True,
+            f"stop and stand sent{times}; the robot did NOT confirm: " + "; ".join(missing),
+            False,
+            attempts,
+        )
 
     def last_commands(self, n: int = 5) -> List[P.Frame]:
         """The last ``n`` write frames sent (read requests left out), oldest first."""
@@ -503,14 +686,18 @@ class Dogzilla:
 
     # --- context manager --------------------------------------------------------------
     def _on_signal(self, signum: int, frame: Optional[FrameType]) -> None:
+        if self.ended_by is not None or self._quiet:
+            self.ended_by = signum if self.ended_by is None else self.ended_by
+            return  # the session is ending already: nothing may interrupt the stop
+        self.ended_by = signum
         if self._in_write or self._stopping:
             self._deferred_signal = signum
             return
-        raise KeyboardInterrupt(f"signal {signum}")
+        raise SessionEnded(signum)
 
     def __enter__(self) -> Dogzilla:
         if self.handle_signals and threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
+            for sig in session_signals():
                 self._old_handlers[sig] = signal.getsignal(sig)
                 signal.signal(sig, self._on_signal)
         return self
@@ -525,7 +712,14 @@ class Dogzilla:
             if not self._stopped_clean:
                 self.safe_stop()
         finally:
-            for sig, handler in self._old_handlers.items():
-                signal.signal(sig, handler)
-            self._old_handlers.clear()
+            if self.restore_signals:
+                self.restore_signal_handlers()
+            else:  # the handler stays, quiet: it only records (see restore_signals)
+                self._quiet = True
             self.close()
+
+    def restore_signal_handlers(self) -> None:
+        """Put back the signal handlers that were in place before ``with``."""
+        for sig, handler in self._old_handlers.items():
+            signal.signal(sig, handler)
+        self._old_handlers.clear()

@@ -9,17 +9,36 @@ from the limit constants, never typed in. The serial class on top is
 
 from __future__ import annotations
 
-from typing import List, Sequence
+import math
+from typing import List, Sequence, Tuple, Union
 
 import numpy as np
 
 from dogzilla_gait.deploy import protocol as P
 from dogzilla_gait.errors import SafetyError
-from dogzilla_gait.policies.kinematics import LEG_LIMIT_MM, LEGS, MOTOR_LIMIT_DEG
+from dogzilla_gait.policies.kinematics import (
+    DEFAULT_STANCE_Z_MM,
+    LEG_LIMIT_MM,
+    LEGS,
+    MOTOR_LIMIT_DEG,
+    body_to_leg_frame,
+    foot_positions,
+    joint_angles_all,
+    leg_frame_to_body,
+    servo_to_joint,
+)
 
 LIMIT_TOL = 1e-6
 JOINT_NAMES = ("shoulder", "thigh", "calf")
 AXIS_NAMES = ("x", "y", "z")
+DEFAULT_STANCE_MM = (0.0, 0.0, DEFAULT_STANCE_Z_MM)
+# A foot read back farther than this from DEFAULT_STANCE_MM after the stand command means
+# the robot is not standing as expected (lying, held, a leg blocked): the replay refuses.
+# The vendor's reset pose itself stands the feet 9.4 mm behind and 1.4 mm below it.
+STANCE_TOLERANCE_MM = 25.0
+# Two reads of the servo angles whose feet differ by less than this: the servos have come
+# to rest. One byte step of the thigh (0.62 deg) moves a standing foot about 1.2 mm.
+SETTLED_MM = 1.5
 
 
 # ---------------------------------------------------------------------------------------
@@ -192,3 +211,144 @@ def stop_frames(mode: int = P.MODE_WRITE) -> List[bytes]:
 def stand_frames(mode: int = P.MODE_WRITE) -> List[bytes]:
     """Return to the standing pose (0x5D = 1)."""
     return [P.encode_write(P.STAND, [1], mode)]
+
+
+# ---------------------------------------------------------------------------------------
+# What the robot reports back: did it stop, does it stand
+# ---------------------------------------------------------------------------------------
+def feet_of_servo_deg(servo_deg: np.ndarray) -> np.ndarray:
+    """The feet (leg frame, mm, ``(..., 4, 3)``) of servo angles read back (deg).
+
+    Forward kinematics of the servo calibration of
+    :func:`~dogzilla_gait.policies.kinematics.servo_to_joint` (thesis eq. 11).
+    """
+    return body_to_leg_frame(foot_positions(servo_to_joint(np.asarray(servo_deg, dtype=float))))
+
+
+def speeds_stopped(speed_bytes: bytes, mark_time: int) -> bool:
+    """Whether VX, VY, VYAW (0x30-0x32, read as one block) are 128 and mark time is off."""
+    return (
+        len(speed_bytes) >= 3
+        and all(b == P.SPEED_ZERO for b in speed_bytes[:3])
+        and (mark_time == 0)
+    )
+
+
+def stand_settled(
+    before_deg: np.ndarray, after_deg: np.ndarray, tolerance_mm: float = STANCE_TOLERANCE_MM
+) -> Tuple[bool, float]:
+    """Whether two successive servo reads show a robot at rest near the stance.
+
+    Returns:
+        ``(settled, offset_mm)``: every foot moved less than :data:`SETTLED_MM` between the
+        reads and lies within ``tolerance_mm`` of :data:`DEFAULT_STANCE_MM`; the largest
+        distance of a foot from that stance, mm.
+    """
+    before, after = feet_of_servo_deg(before_deg), feet_of_servo_deg(after_deg)
+    moved = float(np.linalg.norm(after - before, axis=-1).max())
+    offset = float(np.linalg.norm(after - np.asarray(DEFAULT_STANCE_MM), axis=-1).max())
+    return moved < SETTLED_MM and offset <= tolerance_mm, offset
+
+
+# ---------------------------------------------------------------------------------------
+# Continuity: a stream of targets the servos can follow
+# ---------------------------------------------------------------------------------------
+# Servo speed: 0.1 s per 60 deg (Yahboom "About servo", shared/reference/dogzilla-s1.md).
+SERVO_TIME_PER_60_DEG_S = 0.1
+SERVO_SPEED_RAD_S = math.radians(60.0) / SERVO_TIME_PER_60_DEG_S  # 10.47 rad/s
+
+
+def joints_of_feet_mm(feet_mm: np.ndarray) -> np.ndarray:
+    """Joint angles (rad, ``(..., 4, 3)``) of foot targets (leg frame, mm); NaN where a
+    target is out of reach (closed-form IK, thesis eq. 12)."""
+    q, reachable = joint_angles_all(
+        leg_frame_to_body(np.asarray(feet_mm, dtype=float)), return_mask=True
+    )
+    return np.where(np.asarray(reachable)[..., None], q, np.nan)
+
+
+def sent_targets(frames: Sequence[Sequence[bytes]]) -> Tuple[np.ndarray, np.ndarray]:
+    """What the robot receives: joints (rad) and feet (mm), ``(N, 4, 3)`` each, decoded
+    from the bytes of each sample's frames (LEG_POS or MOTOR_ANGLE blocks, whole or one
+    byte per frame)."""
+    feet, joints = [], []
+    for sample in frames:
+        block = bytearray(P.N_MOTORS)
+        address = -1
+        for raw in sample:
+            frame = P.parse_frames(raw)[0]
+            base = (
+                P.LEG_POS if P.LEG_POS <= frame.address < P.LEG_POS + P.N_MOTORS else P.MOTOR_ANGLE
+            )
+            address = base
+            offset = frame.address - base
+            block[offset : offset + len(frame.data)] = frame.data
+        if address == P.MOTOR_ANGLE:
+            q = servo_to_joint(P.decode_motor_angles(bytes(block)))
+            joints.append(q)
+            feet.append(feet_of_servo_deg(P.decode_motor_angles(bytes(block))))
+        else:
+            f = P.decode_leg_positions(bytes(block))
+            feet.append(f)
+            joints.append(joints_of_feet_mm(f))
+    return np.asarray(joints), np.asarray(feet)
+
+
+def servo_joint_steps(joints_rad: np.ndarray) -> np.ndarray:
+    """|q[k+1] - q[k]| of a joint trajectory ``(N, 4, 3)`` (rad): ``(N - 1, 4, 3)``."""
+    q = np.asarray(joints_rad, dtype=float)
+    return np.abs(np.diff(q, axis=0))
+
+
+def continuity_violations(
+    joints_rad: np.ndarray,
+    feet_mm: np.ndarray,
+    interval_s: Union[np.ndarray, float],
+    speed_rad_s: float = SERVO_SPEED_RAD_S,
+    max_items: int = 5,
+    first_sample: int = 0,
+) -> List[str]:
+    """Describe every step between consecutive targets that the servos cannot follow.
+
+    Derivation. A position servo turns towards its target at most at its speed, 0.1 s per
+    60 deg, so ``omega = (pi / 3) / 0.1 s = 10.47 rad/s``. Between two targets sent
+    ``dt`` apart a joint covers at most ``omega * dt`` (at the thesis' 34 ms period,
+    0.356 rad = 20.4 deg). Each foot is placed by its three joints; the foot reaches the
+    next target within one interval if and only if every joint does, i.e. if
+    ``|q_i[k+1] - q_i[k]| <= omega * dt`` for the joint angles of both targets (from the
+    closed-form inverse kinematics of thesis eq. 12; no linearisation, so no Jacobian is needed:
+    the foot's move ``dp ~ J(q) dq`` is bounded exactly where every ``dq_i`` is). The
+    check is therefore made on joint angles, and the message also gives the foot's move
+    in mm. It ignores acceleration (the servo is taken at full speed at once), so it is
+    necessary, not sufficient: a stream it refuses cannot be followed.
+
+    Args:
+        joints_rad: ``(N, 4, 3)`` joint angles of consecutive targets, rad.
+        feet_mm: ``(N, 4, 3)`` the same targets as feet (leg frame, mm), for the message.
+        interval_s: time between consecutive targets, s (a scalar or ``(N - 1,)``).
+        speed_rad_s: servo speed, rad/s.
+        max_items: at most this many descriptions (and "and N more").
+        first_sample: index of the first target, for the message.
+    """
+    q = np.asarray(joints_rad, dtype=float)
+    if q.shape[0] < 2:
+        return []
+    dt = np.broadcast_to(np.asarray(interval_s, dtype=float), (q.shape[0] - 1,))
+    allowed = speed_rad_s * dt[:, None, None]
+    step = servo_joint_steps(q)
+    bad = ~np.isfinite(step) | (step > allowed + 1e-9)
+    moves = np.linalg.norm(np.diff(np.asarray(feet_mm, dtype=float), axis=0), axis=-1)
+    out: List[str] = []
+    for k, leg_i, joint in np.argwhere(bad)[:max_items]:
+        k, leg_i, joint = int(k), int(leg_i), int(joint)
+        out.append(
+            f"sample {first_sample + k} -> {first_sample + k + 1}: {LEGS[leg_i].name} foot moves "
+            f"{moves[k, leg_i]:.1f} mm, its {JOINT_NAMES[joint]} would turn "
+            f"{math.degrees(step[k, leg_i, joint]):.1f} deg in {1000 * dt[k]:.0f} ms; the servo "
+            f"follows at most {math.degrees(allowed[k, 0, 0]):.1f} deg "
+            f"({SERVO_TIME_PER_60_DEG_S:g} s/60 deg)"
+        )
+    extra = int(bad.sum()) - len(out)
+    if extra > 0:
+        out.append(f"and {extra} more")
+    return out

@@ -23,6 +23,11 @@ import numpy as np
 
 from dogzilla_gait.deploy import protocol as P
 from dogzilla_gait.deploy.frames import (
+    DEFAULT_STANCE_MM,
+    STANCE_TOLERANCE_MM,
+    continuity_violations,
+    feet_of_servo_deg,
+    joints_of_feet_mm,
     leg_limit_text,
     leg_limit_violations,
     leg_position_frames,
@@ -34,11 +39,8 @@ from dogzilla_gait.deploy.frames import (
 from dogzilla_gait.errors import ParameterError, SafetyError
 from dogzilla_gait.policies.gait import GaitParams, leg_frame_targets
 from dogzilla_gait.policies.kinematics import (
-    DEFAULT_STANCE_Z_MM,
     JOINT_LIMITS_RAD,
     LEGS,
-    body_to_leg_frame,
-    foot_positions,
     joint_angles_all,
     joint_to_servo,
     leg_frame_to_body,
@@ -48,11 +50,6 @@ from dogzilla_gait.policies.kinematics import (
 THESIS_PERIOD_S = 0.034
 DEFAULT_RAMP_S = 1.0
 MAX_REPLAY_S = 3600.0  # one replay plays at most an hour of gait (and of ramps)
-DEFAULT_STANCE_MM = (0.0, 0.0, DEFAULT_STANCE_Z_MM)
-# A foot read back farther than this from DEFAULT_STANCE_MM after the stand command means
-# the robot is not standing as expected (lying, held, a leg blocked): the replay refuses.
-# The vendor's reset pose itself stands the feet 9.4 mm behind and 1.4 mm below it.
-STANCE_TOLERANCE_MM = 25.0
 PHASE_RAMP_IN, PHASE_GAIT, PHASE_RAMP_OUT = 0, 1, 2
 COMMANDS = ("feet", "motors")
 
@@ -183,7 +180,7 @@ def measured_stance(
         SafetyError: a foot is outside LEG_LIMIT or farther than ``tolerance_mm`` from
             ``expected_mm``: the robot is not standing the way the replay assumes.
     """
-    feet = body_to_leg_frame(foot_positions(servo_to_joint(np.asarray(servo_deg, dtype=float))))
+    feet = feet_of_servo_deg(servo_deg)
     off = np.linalg.norm(feet - np.asarray(expected_mm, dtype=float), axis=-1)
     bad = leg_limit_violations(feet) + [
         f"{leg.name} foot at ({x:.1f}, {y:.1f}, {z:.1f}) mm is {d:.0f} mm from the stance"
@@ -198,8 +195,22 @@ def measured_stance(
     return feet
 
 
+def plan_joint_angles(plan: ReplayPlan) -> np.ndarray:
+    """The joint angles (rad, ``(N, 4, 3)``) the plan asks of the servos."""
+    if plan.command == "motors":
+        assert plan.servo_deg is not None
+        return servo_to_joint(plan.servo_deg)
+    return joints_of_feet_mm(plan.feet_mm)
+
+
 def check_plan(plan: ReplayPlan, max_items: int = 5) -> List[str]:
-    """Every limit the plan violates, described (empty when safe to send)."""
+    """Every limit the plan violates, described (empty when safe to send).
+
+    LEG_LIMIT for every sample; for servo commands the reach, MOTOR_LIMIT and the joint
+    limits; and continuity: no step between consecutive samples, ramps included, that the
+    servos cannot follow in one period
+    (:func:`~dogzilla_gait.deploy.frames.continuity_violations`).
+    """
     problems = leg_limit_violations(plan.feet_mm, max_items)
     if plan.command == "motors":
         assert plan.servo_deg is not None and plan.reachable is not None
@@ -207,6 +218,11 @@ def check_plan(plan: ReplayPlan, max_items: int = 5) -> List[str]:
             problems.append(f"sample {int(sample)} {LEGS[int(leg_i)].name}: out of reach")
         problems.extend(motor_limit_violations(plan.servo_deg, max_items))
         problems.extend(_joint_limit_violations(plan, max_items))
+    problems.extend(
+        continuity_violations(
+            plan_joint_angles(plan), plan.feet_mm, plan.period_s, max_items=max_items
+        )
+    )
     return problems
 
 
@@ -230,7 +246,8 @@ def require_safe(plan: ReplayPlan) -> None:
     if problems:
         raise SafetyError(
             f"the replay would leave the limits, nothing was sent: {'; '.join(problems)}",
-            f"fix the gait file (feet within LEG_LIMIT: {leg_limit_text()})",
+            f"fix the gait file (feet within LEG_LIMIT: {leg_limit_text()}; steps the servos"
+            " can follow: a longer period_s, a shorter sample period or a longer ramp)",
         )
 
 

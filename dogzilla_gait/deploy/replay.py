@@ -7,6 +7,13 @@ every third of a period. When the robot has sent nothing for one period, has sen
 garbage for half a second, or the port fails, the replay stops at once, and its last
 frames are stop and stand (when the link still takes writes). The report gives the timing
 jitter (p50/p99/max period error).
+
+Time as a watchdog sees it: the loop never waits longer than a period between two looks
+at the clock, so a larger gap means this process did not run (SIGSTOP, Ctrl-Z, CPU
+starvation). A gap over two periods restarts the link budgets (the robot is not blamed
+for our absence); a gap over :data:`PAUSE_PERIODS` periods (at least :data:`PAUSE_MIN_S`)
+ends the replay with "deploy was paused for X s", since the robot held one pose meanwhile
+and the missed samples cannot be caught up without a jump.
 """
 
 from __future__ import annotations
@@ -19,13 +26,18 @@ import numpy as np
 
 from dogzilla_gait.deploy import protocol as P
 from dogzilla_gait.deploy.driver import Dogzilla
+from dogzilla_gait.deploy.frames import continuity_violations, feet_of_servo_deg, sent_targets
 from dogzilla_gait.deploy.plan import ReplayPlan, require_safe
-from dogzilla_gait.errors import LinkError
+from dogzilla_gait.errors import LinkError, SafetyError
+from dogzilla_gait.policies.kinematics import servo_to_joint
 
 HEARTBEAT_FRACTION = 1.0 / 3.0  # heartbeat every third of a period
 SEND_MARGIN_S = 0.002  # a heartbeat ends this long before the next deadline
 CONFIRM_S = 0.005  # the last read before declaring a silent robot
 GARBLED_TIMEOUT_S = 0.5  # longest time without a valid reply (the vendor's read timeout)
+STALL_PERIODS = 2.0  # a gap between two looks at the clock this long: we stalled
+PAUSE_PERIODS = 8.0  # ... and this long (at least PAUSE_MIN_S): we were paused, stop
+PAUSE_MIN_S = 0.25
 
 
 @dataclass
@@ -40,7 +52,10 @@ class ReplayReport:
         deadlines: their scheduled times.
         completed: True if every sample was sent.
         reason: why the replay stopped early ("" if it completed).
+        paused: the replay stopped because this process was paused (``reason`` says how
+            long), not because of the link.
         stop_sent: whether stop and stand were written at the end.
+        stop_confirmed: whether the robot read back stopped and standing.
         stop_message: what happened to stop/stand.
         stop_t: monotonic time of the stop (s).
         last_reply_t: monotonic time of the last valid heartbeat reply (s).
@@ -54,7 +69,9 @@ class ReplayReport:
     deadlines: List[float] = field(default_factory=list)
     completed: bool = False
     reason: str = ""
+    paused: bool = False
     stop_sent: bool = False
+    stop_confirmed: bool = False
     stop_message: str = ""
     stop_t: float = 0.0
     last_reply_t: float = 0.0
@@ -87,7 +104,8 @@ class ReplayReport:
             f"period error p50 {p50:.3f} ms, p99 {p99:.3f} ms, max {worst:.3f} ms; "
             f"latest send {1000 * float(late.max()) if late.size else 0.0:.3f} ms after deadline",
             f"heartbeat reads {self.heartbeats} ({self.heartbeat_retries} retries, "
-            f"{self.heartbeat_failures} without reply); {self.stop_message}",
+            f"{self.heartbeat_failures} without reply)",
+            self.stop_message,
         ]
         return "\n".join(lines)
 
@@ -102,6 +120,42 @@ def jitter_stats_ms(errors_s: np.ndarray) -> Tuple[float, float, float]:
 
 class _LinkLost(Exception):
     pass
+
+
+class _Paused(Exception):
+    pass
+
+
+class _Watchdog:
+    """This process's own view of time: stalls and pauses between two looks at the clock.
+
+    Args:
+        clock: monotonic clock, s.
+        period_s: the replay's period.
+        on_stall: called with the time the process resumed after a stall.
+    """
+
+    def __init__(
+        self, clock: Callable[[], float], period_s: float, on_stall: Callable[[float], None]
+    ) -> None:
+        self.clock = clock
+        self.stall_s = STALL_PERIODS * period_s
+        self.pause_s = max(PAUSE_MIN_S, PAUSE_PERIODS * period_s)
+        self.on_stall = on_stall
+        self.last_t = clock()
+
+    def now(self) -> float:
+        """The time now; raises _Paused after a gap longer than the pause limit."""
+        now = self.clock()
+        gap, self.last_t = now - self.last_t, now
+        if gap > self.pause_s:
+            raise _Paused(
+                f"deploy was paused for {gap:.1f} s (SIGSTOP or CPU starvation); the robot "
+                "held its last pose meanwhile"
+            )
+        if gap > self.stall_s:
+            self.on_stall(now)
+        return now
 
 
 class _LinkWatch:
@@ -135,11 +189,16 @@ class _LinkWatch:
         self.interval_s = interval_s
         self.clock = clock
         self.last_ok = clock()
+        self.resumed_t = self.last_ok  # budgets count from here after a stall of ours
+
+    def resume(self, now: float) -> None:
+        """This process stalled until ``now``: the robot's silence counts from here."""
+        self.resumed_t = now
 
     @property
     def alive_t(self) -> float:
-        """The last sign of life: a valid reply, or any byte at all."""
-        return max(self.last_ok, self.driver.last_rx_t)
+        """The last sign of life: a valid reply, any byte at all, or our own return."""
+        return max(self.last_ok, self.driver.last_rx_t, self.resumed_t)
 
     @property
     def next_beat_t(self) -> float:
@@ -148,9 +207,10 @@ class _LinkWatch:
 
     def check(self, now: float) -> bool:
         """Raise _LinkLost if the robot is gone; True if a read was made (time passed)."""
-        if now - self.last_ok > self.garbled_timeout_s:
+        valid = max(self.last_ok, self.resumed_t)
+        if now - valid > self.garbled_timeout_s:
             raise _LinkLost(
-                f"no valid reply from the robot for {1000 * (now - self.last_ok):.0f} ms, "
+                f"no valid reply from the robot for {1000 * (now - valid):.0f} ms, "
                 "only corrupted ones (garbled link)"
             )
         alive = self.alive_t
@@ -176,12 +236,12 @@ class _LinkWatch:
 def _wait_for(
     deadline: float,
     watch: Optional[_LinkWatch],
-    clock: Callable[[], float],
+    dog: _Watchdog,
     sleep: Callable[[float], None],
 ) -> None:
     """Until ``deadline``: supervise the link and beat when due, otherwise sleep."""
     while True:
-        now = clock()
+        now = dog.now()
         if watch is not None and watch.check(now):
             continue
         if now >= deadline:
@@ -235,6 +295,7 @@ def run_replay(
     """
     require_safe(plan)
     frames = plan.frames(driver.write_mode, driver.per_byte)  # encoded before the clock starts
+    _require_followable(frames, plan.period_s, driver.last_servo_read_deg)
     period = plan.period_s
     confirm_s = min(CONFIRM_S, period / 4.0)
     timeout = period - confirm_s if link_timeout_s is None else float(link_timeout_s)
@@ -244,17 +305,20 @@ def run_replay(
     if heartbeat:
         interval = period * HEARTBEAT_FRACTION
         watch = _LinkWatch(driver, report, timeout, confirm_s, garbled_timeout_s, interval, clock)
+    dog = _Watchdog(clock, period, watch.resume if watch is not None else lambda now: None)
     retries0 = driver.stats.retries
     try:
         for k in range(plan.n_samples):
             deadline = t0 + k * period
-            _wait_for(deadline, watch, clock, sleep)
+            _wait_for(deadline, watch, dog, sleep)
             report.send_times.append(driver.write_frames(frames[k]))
             report.deadlines.append(deadline)
             report.sent = k + 1
             if on_sample is not None:
                 on_sample(k)
         report.completed = True
+    except _Paused as exc:
+        report.reason, report.paused = str(exc), True
     except _LinkLost as exc:
         report.reason = str(exc)
     except LinkError as exc:
@@ -262,5 +326,28 @@ def run_replay(
     finally:
         report.heartbeat_retries = driver.stats.retries - retries0
         report.stop_t = clock()
-        report.stop_sent, report.stop_message = driver.safe_stop()
+        outcome = driver.safe_stop()
+        report.stop_sent, report.stop_confirmed = outcome.sent, outcome.confirmed
+        report.stop_message = outcome.message
     return report
+
+
+def _require_followable(
+    frames: List[List[bytes]], period_s: float, start_servo_deg: Optional[np.ndarray]
+) -> None:
+    """Continuity of what is actually sent: the bytes of every sample, decoded, from the
+    pose the robot was last read in (when known) on; SafetyError before any byte."""
+    joints, feet = sent_targets(frames)
+    first = 0
+    if start_servo_deg is not None:
+        start = np.asarray(start_servo_deg, dtype=float)[None]
+        joints = np.concatenate([servo_to_joint(start), joints])
+        feet = np.concatenate([feet_of_servo_deg(start), feet])
+        first = -1
+    problems = continuity_violations(joints, feet, period_s, first_sample=first)
+    if problems:
+        raise SafetyError(
+            "the frames of the replay jump further than the servos can follow, nothing was "
+            f"sent: {'; '.join(problems)} (sample -1 is the pose read back)",
+            "replay with a ramp (--ramp 1) from the stance read back, or a slower gait",
+        )

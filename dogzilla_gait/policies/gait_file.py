@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Tuple, Union
@@ -48,6 +49,9 @@ _TOP_KEYS = {
     "per_speed",
     "metadata",
 }
+# Target speeds a gait file may carry, m/s: forward, and below what the servos allow (a foot
+# moves at about 1 m/s at the servos' 10.5 rad/s).
+TARGET_SPEED_RANGE_MPS = (0.0, 1.0)
 MODEL_XML = Path(__file__).resolve().parents[1] / "envs" / "assets" / "dogzilla" / "dogzilla.xml"
 
 
@@ -131,6 +135,17 @@ def _number(doc: Dict[str, Any], key: str, where: str) -> float:
     return float(value)
 
 
+def _target_speed(doc: Dict[str, Any], where: str) -> float:
+    value = _number(doc, "target_speed_mps", where)
+    lo, hi = TARGET_SPEED_RANGE_MPS
+    if not (math.isfinite(value) and lo <= value <= hi):
+        raise ParameterError(
+            f"{where}: target_speed_mps = {value} is outside [{lo:g}, {hi:g}] m/s",
+            f"give the forward speed the parameters were tuned for, {lo:g} to {hi:g} m/s",
+        )
+    return value
+
+
 def _params(doc: Dict[str, Any], where: str) -> GaitParams:
     missing = [key for key in ("xs_mm", "xg_mm", "zm_mm", "beta", "period_s") if key not in doc]
     if missing:
@@ -186,8 +201,14 @@ def gait_file_from_dict(doc: Any, where: str = "gait file") -> GaitFile:
         extra = sorted(set(entry) - set(PARAM_KEYS) - {"target_speed_mps", "metrics"})
         if extra:
             raise ArtifactError(f"{label}: unknown key {extra[0]!r}", "remove it")
-        table.append((_number(entry, "target_speed_mps", label), _params(entry, label)))
+        table.append((_target_speed(entry, label), _params(entry, label)))
     table.sort(key=lambda item: item[0])
+    for (a, _), (b, _) in zip(table, table[1:]):
+        if a == b:  # two rows for one speed: which one --speed picks would be arbitrary
+            raise ArtifactError(
+                f"{where}: per_speed has two rows for target_speed_mps = {a:g}",
+                "keep one row per target speed",
+            )
     sample_period = DEFAULT_SAMPLE_PERIOD_S
     if "sample_period_s" in doc:
         sample_period = _number(doc, "sample_period_s", where)
@@ -198,7 +219,7 @@ def gait_file_from_dict(doc: Any, where: str = "gait file") -> GaitFile:
         )
     target = None
     if doc.get("target_speed_mps") is not None:
-        target = _number(doc, "target_speed_mps", where)
+        target = _target_speed(doc, where)
     model = doc.get("model_hash")
     if model is not None and not isinstance(model, str):
         raise ArtifactError(f"{where}: model_hash must be a string or null", "fix the file")

@@ -14,6 +14,15 @@ REPO = Path(__file__).resolve().parents[2]
 THESIS_GAIT = REPO / "configs" / "gaits" / "thesis.json"
 
 
+@pytest.fixture(autouse=True)
+def lock_dir(tmp_path, monkeypatch):
+    """The port lock files of a test go to its own folder (subprocesses inherit it)."""
+    folder = tmp_path / "lock"
+    folder.mkdir()
+    monkeypatch.setenv("DOGZILLA_LOCK_DIR", str(folder))
+    return folder
+
+
 @pytest.fixture
 def emulator():
     """A started emulator without faults; stopped after the test."""

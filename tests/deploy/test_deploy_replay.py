@@ -100,7 +100,7 @@ def test_per_byte_replay_and_speed_selection(emulator):
     with Dogzilla(emulator.path, per_byte=True, handle_signals=False) as dog:
         report = run_replay(dog, plan)
     time.sleep(0.05)
-    assert report.completed
+    assert report.completed, report.reason
     last_bytes = [r for r in emulator.writes() if r.frame.address == 0x4B]
     assert len(last_bytes) == plan.n_samples
     assert all(len(r.frame.data) == 1 for r in emulator.writes(0x40))
@@ -201,7 +201,7 @@ def test_deploy_command_checks_battery_and_model_hash(make_emulator, gait_file, 
 
 
 def test_deploy_command_replays_on_the_emulator(emulator, gait_file, capsys):
-    path = gait_file(period_s=1.0)
+    path = gait_file(period_s=1.5)
     code = cli.main(["deploy", str(path), "--port", emulator.path, "--settle", "0",
                      "--ramp", "0.1", "--duration", "0.5"])  # fmt: skip
     out = capsys.readouterr().out
@@ -221,7 +221,7 @@ class _FoldedLegBody(KinematicBody):
 
 
 def test_deploy_ramps_from_the_feet_read_back_after_stand(emulator, gait_file, capsys):
-    path = gait_file(period_s=1.0)
+    path = gait_file(period_s=1.5)
     args = ["deploy", str(path), "--port", emulator.path, "--settle", "0", "--ramp", "0.1",
             "--duration", "0.2"]  # fmt: skip
     assert cli.main(args) == 0
@@ -257,11 +257,11 @@ def test_speed_picks_the_gait_of_the_nearest_target_speed(gait_file, capsys):
         {"target_speed_mps": 0.05, "xs_mm": -10.0, "xg_mm": 10.0, "zm_mm": 15.0,
          "beta": 0.75, "period_s": 1.0},
         {"target_speed_mps": 0.1, "xs_mm": -30.0, "xg_mm": 30.0, "zm_mm": 15.0,
-         "beta": 0.75, "period_s": 1.0},
+         "beta": 0.75, "period_s": 2.0},
     ]  # fmt: skip
     path = gait_file("table.json", per_speed=table)
     # continuous gait: stride = stroke / beta (thesis eq. 13), speed = stride / T
-    for speed, expected in ((0.12, 0.060 / 0.75), (0.04, 0.020 / 0.75)):
+    for speed, expected in ((0.12, 0.060 / 0.75 / 2.0), (0.04, 0.020 / 0.75)):
         args = ["deploy", str(path), "--dry-run", "--speed", str(speed), "--ramp", "0"]
         assert cli.main(args) == 0
         out, err = capsys.readouterr()

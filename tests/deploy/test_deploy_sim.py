@@ -28,10 +28,12 @@ STAND_Z_M = 0.105 + 0.006
 # 90 - 78.46), and the thigh leans back atan2(75 sin, 60 + 75 cos) = 44.42 deg.
 STANCE_SERVO_DEG = np.array([0.0, 44.42, 11.54])
 # A gait that walks forward in the env: `dogzilla-gait evaluate` of this gait with the
-# 34 ms sample period reports 0.076 m/s over cycles 2-4 (kinematic 0.089 m/s).
+# 34 ms sample period reports 0.054 m/s over cycles 2-4 (kinematic 0.071 m/s). With a
+# shorter period its fastest step turns a thigh further in 34 ms than the servos can
+# (0.1 s/60 deg), and deploy refuses it.
 # These tests are about walking, not link supervision: tolerate a loaded machine's stalls.
 LINK_TIMEOUT_S = 0.2
-WALKING = dict(xs_mm=-20.0, xg_mm=20.0, zm_mm=15.0, beta=0.75, period_s=0.6)
+WALKING = dict(xs_mm=-20.0, xg_mm=20.0, zm_mm=15.0, beta=0.75, period_s=0.75)
 
 
 def hold(body: SimBody, t_from: float, t_to: float, command=None) -> float:
@@ -166,7 +168,7 @@ def test_a_replay_through_the_pty_walks_forward(command):
     # the physics kept pace with the wire (half the wall time allows for a loaded
     # machine's stalls, which the body skips rather than catches up)
     assert 0.5 * wall < summary["sim_time_s"] <= wall
-    # 1.2 s of gait at 0.076 m/s plus the ramps: clearly forward, and mostly straight.
+    # 1.5 s of gait at 0.054 m/s plus the ramps: clearly forward, and mostly straight.
     assert summary["distance_x_m"] > 0.05
     assert abs(summary["base_position_m"][1]) < 0.3 * summary["distance_x_m"]
     assert summary["falls"] == 0 and summary["instabilities"] == 0
@@ -204,7 +206,7 @@ def test_emulate_sim_and_deploy_walk_forward_and_log_it(tmp_path, gait_file):
     summary = json.loads(log.read_text())
     assert summary["distance_x_m"] > 0.05
     assert summary["falls"] == 0 and summary["instabilities"] == 0
-    assert summary["commands"]["feet"] == round(2 * 0.6 / PERIOD) + 2 * round(0.5 / PERIOD)
+    assert summary["commands"]["feet"] == round(2 * 0.75 / PERIOD) + 2 * round(0.5 / PERIOD)
 
 
 def test_sim_log_needs_sim_and_a_new_file(tmp_path):

@@ -84,6 +84,11 @@ def test_defaults_of_optional_fields():
     assert gait.sample_period_s == 0.034 and gait.per_speed == () and gait.speeds == []
 
 
+# A valid table row; json.dumps writes NaN and Infinity, which json.loads reads back.
+TABLE_ROW = {"target_speed_mps": 0.1, "xs_mm": -10.0, "xg_mm": 10.0, "zm_mm": 15.0,
+             "beta": 0.75, "period_s": 2.0}  # fmt: skip
+
+
 @pytest.mark.parametrize(
     "change, error, named",
     [
@@ -99,6 +104,23 @@ def test_defaults_of_optional_fields():
         ({"sample_period_s": 0.0}, ParameterError, "sample_period_s"),
         ({"sample_period_s": "x"}, ArtifactError, "sample_period_s"),
         ({"target_speed_mps": "x"}, ArtifactError, "target_speed_mps"),
+        ({"target_speed_mps": float("nan")}, ParameterError, "target_speed_mps = nan"),
+        ({"target_speed_mps": -0.1}, ParameterError, "target_speed_mps = -0.1"),
+        (
+            {"per_speed": [{**TABLE_ROW, "target_speed_mps": float("nan")}]},
+            ParameterError,
+            r"per_speed\[0\]: target_speed_mps = nan",
+        ),
+        (
+            {"per_speed": [{**TABLE_ROW, "target_speed_mps": float("inf")}]},
+            ParameterError,
+            r"per_speed\[0\]: target_speed_mps = inf",
+        ),
+        (
+            {"per_speed": [dict(TABLE_ROW), dict(TABLE_ROW, xs_mm=-20.0)]},
+            ArtifactError,
+            "two rows for target_speed_mps = 0.1",
+        ),
         ({"model_hash": 5}, ArtifactError, "model_hash"),
         ({"metadata": [1]}, ArtifactError, "metadata"),
         ({"per_speed": {"a": 1}}, ArtifactError, "per_speed"),
