@@ -191,7 +191,7 @@ def _say(text: str, stream: Optional[IO[str]] = None) -> None:
 
 
 def _deploy_on_robot(args: argparse.Namespace, make_plan: Callable[..., Any]) -> int:
-    from dogzilla_gait.deploy.driver import Dogzilla, SessionEnded, signal_text
+    from dogzilla_gait.deploy.driver import Dogzilla, SessionEnded, session_signals, signal_text
     from dogzilla_gait.deploy.portlock import describe, is_device_path, other_users
 
     # restore_signals=False: after the first session-ending signal (or the end), a second
@@ -223,6 +223,10 @@ def _deploy_on_robot(args: argparse.Namespace, make_plan: Callable[..., Any]) ->
     if ended is not None:
         _say(report.summary() if report is not None else _exit_stop_line(dog), sys.stderr)
         _say(f"dogzilla-gait: stopped by {signal_text(ended)}", sys.stderr)
+        # Python restores the default handlers while it shuts down, and a Ctrl-C then
+        # kills the process; ignored signals stay ignored, so the exit status stays 128 + N.
+        for sig in session_signals():
+            signal.signal(sig, signal.SIG_IGN)
         return 128 + ended
     assert report is not None
     _say(report.summary())

@@ -71,6 +71,9 @@ REPLY_GRACE_S = 0.003  # wait this much beyond the bytes still due of a long rep
 STOP_CONFIRM_S = 1.0  # longest time spent confirming stop and stand on the way out
 CONFIRM_READ_S = 0.05  # one read-back attempt of a confirmation
 SETTLE_READ_S = 0.02  # time between two servo reads that should agree (at rest)
+# Confirmation reads of the speed registers without a valid reply before they are given up
+# (the firmware may not answer reads of 0x30-0x32: then the servo angles confirm alone).
+SPEED_READS_TRIED = 4
 # The signals that end a session on the Pi, and what they mean to the user.
 SESSION_SIGNALS: Dict[str, str] = {
     "SIGHUP": "hang-up: the terminal or ssh session closed",
@@ -626,7 +629,7 @@ class Dogzilla:
                 before = None
             if (stopped and standing) or time.monotonic() >= t_end:
                 break
-            if not stopped and speed_reads_unanswered < 2:
+            if not stopped and speed_reads_unanswered < SPEED_READS_TRIED:
                 speeds = self._confirm_read(P.VX, 3, t_end)
                 mark = self._confirm_read(P.MARK_TIME, 1, t_end) if speeds is not None else None
                 if speeds is None or mark is None:
