@@ -174,19 +174,19 @@ def run_deploy(args: argparse.Namespace) -> int:
 def _say(text: str, stream: Optional[IO[str]] = None) -> None:
     """Print one line; a terminal that has gone (hang-up, closed pipe) is not an error.
 
-    After a hang-up every write to the terminal fails (EIO): the robot has been told what
-    to do already, so the rest of the output goes to /dev/null instead of a traceback.
+    After a hang-up every write to the terminal fails (EIO), after ``| head`` every write to
+    the pipe (EPIPE): the replay goes on or has stopped the robot already, so the rest of
+    that stream's output goes to /dev/null instead of a traceback.
     """
     out = sys.stdout if stream is None else stream
     try:
         print(text, file=out, flush=True)
     except OSError:
         devnull = os.open(os.devnull, os.O_WRONLY)
-        for fd in (1, 2):
-            try:
-                os.dup2(devnull, fd)
-            except OSError:
-                pass
+        try:
+            os.dup2(devnull, out.fileno())  # also the flush at exit must not fail
+        except (OSError, ValueError):
+            pass
         os.close(devnull)
 
 

@@ -208,6 +208,7 @@ def test_deploy_command_replays_on_the_emulator(emulator, gait_file, capsys):
     assert code == 0
     assert "robot on" in out and "battery 80 %" in out
     assert "period error p50" in out and "stop and stand sent" in out
+    assert "the robot confirmed: speeds 0" in out.strip().splitlines()[-1]
     time.sleep(0.05)
     assert len(emulator.writes(P.LEG_POS)) == round(0.5 / PERIOD) + 2 * round(0.1 / PERIOD)
 

@@ -135,7 +135,9 @@ def test_a_port_locked_by_another_program_without_a_lock_file_is_refused(emulato
     assert emulator.received == []
 
 
-@pytest.mark.parametrize("sig", [signal.SIGHUP, signal.SIGQUIT, signal.SIGTERM, signal.SIGINT])
+@pytest.mark.parametrize(
+    "sig", [signal.SIGHUP, signal.SIGQUIT, signal.SIGTERM, signal.SIGINT], ids=lambda s: s.name
+)
 def test_a_session_ending_signal_stops_and_stands(tmp_path, slow_gait, sig):
     record = tmp_path / "record.jsonl"
     emulator, path = start_emulator("--record", str(record))
@@ -300,3 +302,22 @@ def test_the_first_sample_is_checked_against_the_pose_read_back(emulator):
         dog._stopped_clean = True  # nothing moved: skip the exit stop to see zero writes
     time.sleep(0.05)
     assert emulator.writes() == []
+
+
+def test_a_closed_output_pipe_does_not_stop_the_replay_half_way(tmp_path, slow_gait):
+    # `deploy ... | head -1`: the reader goes away after the first line.
+    record = tmp_path / "record.jsonl"
+    emulator, path = start_emulator("--record", str(record))
+    try:
+        deploy = start_deploy(slow_gait, path, "--duration", "1")
+        assert deploy.stdout.readline().startswith("gait ")
+        deploy.stdout.close()
+        err = deploy.stderr.read()
+        deploy.wait(timeout=30)
+    finally:
+        stop_process(emulator)
+    assert deploy.returncode == 0, err
+    assert "Traceback" not in err
+    writes = write_addresses(recorded(record))
+    assert writes.count(P.LEG_POS) == round(1 / 0.034) + 2 * round(0.2 / 0.034)
+    assert writes[-5:] == STOP_AND_STAND
