@@ -191,8 +191,9 @@ def _say(text: str, stream: Optional[IO[str]] = None) -> None:
 
 
 def _deploy_on_robot(args: argparse.Namespace, make_plan: Callable[..., Any]) -> int:
-    from dogzilla_gait.deploy.driver import Dogzilla, SessionEnded, session_signals, signal_text
+    from dogzilla_gait.deploy.driver import Dogzilla
     from dogzilla_gait.deploy.portlock import describe, is_device_path, other_users
+    from dogzilla_gait.deploy.session import SessionEnded, session_signals, signal_text
 
     # restore_signals=False: after the first session-ending signal (or the end), a second
     # Ctrl-C is only recorded, so the way out is never interrupted by a traceback.

@@ -48,12 +48,18 @@ from dogzilla_gait.deploy.frames import (
     leg_position_frames,
     motor_angle_frames,
     single_leg_frames,
-    speeds_stopped,
     stand_frames,
-    stand_settled,
     stop_frames,
 )
-from dogzilla_gait.deploy.portlock import PortLock, busy_error, describe, flock_holder
+from dogzilla_gait.deploy.portlock import (
+    PortLock,
+    busy_error,
+    describe,
+    flock_holder,
+    is_device_path,
+)
+from dogzilla_gait.deploy.session import SessionEnded, session_signals
+from dogzilla_gait.deploy.stopping import STOP_CONFIRM_S, StopConfirmation, StopOutcome
 from dogzilla_gait.errors import LinkError, SafetyError
 from dogzilla_gait.policies.kinematics import get_leg
 
@@ -68,62 +74,6 @@ POLL_S = 0.001  # serial read granularity inside a read's own deadline
 # more than asked (one project saw 15 for 12) but reject absurd LENs at once.
 MAX_REPLY_LEN = P.FRAME_OVERHEAD + 40
 REPLY_GRACE_S = 0.003  # wait this much beyond the bytes still due of a long reply
-STOP_CONFIRM_S = 1.0  # longest time spent confirming stop and stand on the way out
-CONFIRM_READ_S = 0.05  # one read-back attempt of a confirmation
-SETTLE_READ_S = 0.02  # time between two servo reads that should agree (at rest)
-# Confirmation reads of the speed registers without a valid reply before they are given up
-# (the firmware may not answer reads of 0x30-0x32: then the servo angles confirm alone).
-SPEED_READS_TRIED = 4
-# The signals that end a session on the Pi, and what they mean to the user.
-SESSION_SIGNALS: Dict[str, str] = {
-    "SIGHUP": "hang-up: the terminal or ssh session closed",
-    "SIGINT": "Ctrl-C",
-    "SIGQUIT": "Ctrl-\\",
-    "SIGTERM": "terminated",
-}
-
-
-def session_signals() -> List[int]:
-    """The catchable signals that end a session, those this platform has."""
-    return [getattr(signal, name) for name in SESSION_SIGNALS if hasattr(signal, name)]
-
-
-def signal_text(signum: int) -> str:
-    """``SIGHUP (hang-up: the terminal or ssh session closed)``."""
-    name = signal.Signals(signum).name
-    meaning = SESSION_SIGNALS.get(name)
-    return f"{name} ({meaning})" if meaning else name
-
-
-class SessionEnded(KeyboardInterrupt):
-    """A signal ended the session (SIGHUP, SIGINT, SIGQUIT, SIGTERM).
-
-    A KeyboardInterrupt, so code that handles Ctrl-C handles these alike.
-
-    Attributes:
-        signum: the signal.
-    """
-
-    def __init__(self, signum: int) -> None:
-        self.signum = signum
-        super().__init__(signal_text(signum))
-
-
-class StopOutcome(NamedTuple):
-    """What :meth:`Dogzilla.safe_stop` achieved.
-
-    Attributes:
-        sent: stop and stand were written (at least once).
-        message: one line for the user: what was sent and what the robot confirmed.
-        confirmed: the robot read back stopped (speed registers) and standing (servo
-            angles at rest near the stance).
-        attempts: how many times stop + stand were written.
-    """
-
-    sent: bool
-    message: str
-    confirmed: bool = False
-    attempts: int = 0
 
 
 class Imu(NamedTuple):
@@ -256,8 +206,6 @@ class Dogzilla:
     # --- link ---------------------------------------------------------------------------
     def _open(self, factory: Optional[Callable[..., Any]]) -> None:
         import serial  # pyserial; imported here so that the protocol works without it
-
-        from dogzilla_gait.deploy.portlock import is_device_path
 
         make = factory or serial.serial_for_url
         options: Dict[str, Any] = dict(
@@ -583,12 +531,9 @@ class Dogzilla:
     def safe_stop(self, confirm_s: float = STOP_CONFIRM_S) -> StopOutcome:
         """Send stop, then stand, and confirm them; never raises. Signals are deferred.
 
-        After sending, the speed registers (VX, VY, VYAW, mark time) are read back and the
-        servo angles read twice, :data:`SETTLE_READ_S` apart, until they agree near the
-        stance (:func:`~dogzilla_gait.deploy.frames.stand_settled`). Stop and stand are
-        written again when a speed reads back non-zero (the stop was lost) and every half
-        of ``confirm_s`` while the robot has not confirmed; after ``confirm_s`` the outcome
-        says what was and was not confirmed.
+        Then the speed registers and the servo angles are read back, and both are sent
+        again while the robot has not confirmed, for at most ``confirm_s``
+        (:class:`~dogzilla_gait.deploy.stopping.StopConfirmation`).
 
         Args:
             confirm_s: time budget of the confirmation, s (0: send only).
@@ -597,90 +542,11 @@ class Dogzilla:
             return StopOutcome(False, f"could not send stop/stand: {self.port} is closed")
         self._stopping = True
         try:
-            self.last_stop = self._stop_and_confirm(confirm_s)
+            self.last_stop = StopConfirmation(self, confirm_s).run()
+            self._stopped_clean = self.last_stop.sent
             return self.last_stop
         finally:
             self._stopping = False
-
-    def _stop_and_confirm(self, confirm_s: float) -> StopOutcome:
-        t_end = time.monotonic() + max(0.0, confirm_s)
-        resend_every = max(confirm_s, 1e-3) / 2.0
-        attempts = 0
-        stopped = standing = False
-        speed_reads_unanswered = 0
-        offset = float("nan")
-        before: Optional[np.ndarray] = None
-        next_resend = 0.0
-        while True:
-            now = time.monotonic()
-            if now >= next_resend and not (stopped and standing):
-                try:
-                    self.stop()
-                    self.stand()
-                except LinkError as exc:
-                    if not attempts:
-                        return StopOutcome(False, f"could not send stop/stand: {exc.cause}")
-                    return StopOutcome(
-                        True, f"stop and stand sent, then the link failed: {exc.cause}"
-                    )
-                attempts += 1
-                self._stopped_clean = True
-                next_resend = time.monotonic() + resend_every
-                before = None
-            if (stopped and standing) or time.monotonic() >= t_end:
-                break
-            if not stopped and speed_reads_unanswered < SPEED_READS_TRIED:
-                speeds = self._confirm_read(P.VX, 3, t_end)
-                mark = self._confirm_read(P.MARK_TIME, 1, t_end) if speeds is not None else None
-                if speeds is None or mark is None:
-                    speed_reads_unanswered += 1
-                elif speeds_stopped(speeds, mark[0]):
-                    stopped = True
-                else:
-                    next_resend = 0.0  # a speed is not zero: the stop was lost, send again
-                    continue
-            if not standing:
-                angles = self._confirm_read(P.MOTOR_ANGLE, P.N_MOTORS, t_end)
-                if angles is not None:
-                    after = P.decode_motor_angles(angles)
-                    if before is not None:
-                        standing, offset = stand_settled(before, after)
-                    before = after
-                time.sleep(max(0.0, min(SETTLE_READ_S, t_end - time.monotonic())))
-        return self._stop_outcome(attempts, stopped, standing, offset, speed_reads_unanswered)
-
-    def _confirm_read(self, address: int, n: int, t_end: float) -> Optional[bytes]:
-        until = min(t_end, time.monotonic() + CONFIRM_READ_S)
-        try:
-            return self.poll(address, n, until)
-        except LinkError:
-            return None
-
-    def _stop_outcome(
-        self, attempts: int, stopped: bool, standing: bool, offset_mm: float, unanswered: int
-    ) -> StopOutcome:
-        times = "" if attempts == 1 else f" ({attempts} times)"
-        if stopped and standing:
-            return StopOutcome(
-                True,
-                f"stop and stand sent{times}; the robot confirmed: speeds 0, feet at rest "
-                f"{offset_mm:.1f} mm from the stance",
-                True,
-                attempts,
-            )
-        missing = []
-        if not stopped:
-            why = "no reply" if unanswered else "a speed not zero"
-            missing.append(f"speeds not read back as 0 ({why})")
-        if not standing:
-            where = "" if offset_mm != offset_mm else f", {offset_mm:.1f} mm from the stance"
-            missing.append(f"feet not read back at rest near the stance{where}")
-        return StopOutcome(
-            True,
-            f"stop and stand sent{times}; the robot did NOT confirm: " + "; ".join(missing),
-            False,
-            attempts,
-        )
 
     def last_commands(self, n: int = 5) -> List[P.Frame]:
         """The last ``n`` write frames sent (read requests left out), oldest first."""
