@@ -291,7 +291,13 @@ def run_replay(
 
     Returns:
         The report; ``completed`` is False when the link was lost (``reason`` says why).
-        KeyboardInterrupt (SIGINT/SIGTERM) propagates after stop and stand were sent.
+        :class:`~dogzilla_gait.deploy.session.SessionEnded` (a KeyboardInterrupt: SIGHUP,
+        SIGINT, SIGQUIT, SIGTERM) propagates after stop and stand were sent.
+
+    Raises:
+        SafetyError: the plan, or the bytes it would send, break a limit or take a step the
+            servos cannot follow (from the servo angles last read back, when known), before
+            any byte.
     """
     require_safe(plan)
     frames = plan.frames(driver.write_mode, driver.per_byte)  # encoded before the clock starts

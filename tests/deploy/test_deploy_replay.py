@@ -304,3 +304,21 @@ def test_garbled_link_stops_the_replay(emulator):
     assert not report.completed and "only corrupted ones" in report.reason
     assert 5 < report.sent <= 6 + round(0.25 / PERIOD)
     assert [r.frame.address for r in emulator.writes()[-5:]] == STOP_AND_STAND
+
+
+def test_the_row_speed_picks_is_checked_for_steps_the_servos_can_follow(gait_file, capsys):
+    # Row 0.2 m/s crosses 60 mm in a sixteenth of its 1 s period: a 38 mm step per 34 ms
+    # sample; the default gait and row 0.05 m/s are slow enough.
+    table = [
+        {"target_speed_mps": 0.05, "xs_mm": -10.0, "xg_mm": 10.0, "zm_mm": 15.0,
+         "beta": 0.75, "period_s": 2.0},
+        {"target_speed_mps": 0.2, "xs_mm": -30.0, "xg_mm": 30.0, "zm_mm": 15.0,
+         "beta": 0.75, "period_s": 1.0},
+    ]  # fmt: skip
+    path = gait_file("table.json", per_speed=table)
+    args = ["deploy", str(path), "--dry-run", "--duration", "1"]
+    assert cli.main(args + ["--speed", "0.05"]) == 0
+    capsys.readouterr()
+    assert cli.main(args + ["--speed", "0.2"]) == 2
+    out, err = capsys.readouterr()
+    assert "the servo follows at most 20.4 deg" in err and " s  55 00" not in out
