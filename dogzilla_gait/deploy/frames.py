@@ -269,29 +269,21 @@ def joints_of_feet_mm(feet_mm: np.ndarray) -> np.ndarray:
 
 def sent_targets(frames: Sequence[Sequence[bytes]]) -> Tuple[np.ndarray, np.ndarray]:
     """What the robot receives: joints (rad) and feet (mm), ``(N, 4, 3)`` each, decoded
-    from the bytes of each sample's frames (LEG_POS or MOTOR_ANGLE blocks, whole or one
-    byte per frame)."""
-    feet, joints = [], []
-    for sample in frames:
-        block = bytearray(P.N_MOTORS)
-        address = -1
-        for raw in sample:
-            frame = P.parse_frames(raw)[0]
-            base = (
-                P.LEG_POS if P.LEG_POS <= frame.address < P.LEG_POS + P.N_MOTORS else P.MOTOR_ANGLE
-            )
-            address = base
-            offset = frame.address - base
-            block[offset : offset + len(frame.data)] = frame.data
-        if address == P.MOTOR_ANGLE:
-            q = servo_to_joint(P.decode_motor_angles(bytes(block)))
-            joints.append(q)
-            feet.append(feet_of_servo_deg(P.decode_motor_angles(bytes(block))))
-        else:
-            f = P.decode_leg_positions(bytes(block))
-            feet.append(f)
-            joints.append(joints_of_feet_mm(f))
-    return np.asarray(joints), np.asarray(feet)
+    from the bytes of each sample's frames (a LEG_POS or MOTOR_ANGLE block, in one frame or
+    one byte per frame, as the builders above make them), all samples at once."""
+    if not frames:
+        return np.zeros((0, P.N_LEGS, 3)), np.zeros((0, P.N_LEGS, 3))
+    # DATA sits between the 5 header bytes (55 00 LEN MODE ADDR) and CHK 00 AA.
+    raw = b"".join(frame[5:-3] for sample in frames for frame in sample)
+    blocks = np.frombuffer(raw, dtype=np.uint8).reshape(len(frames), P.N_MOTORS).astype(float)
+    slots = np.array([P.leg_slot(leg.vendor_id) for leg in LEGS])
+    if frames[0][0][4] == P.MOTOR_ANGLE:  # wire order per leg: calf, thigh, shoulder
+        servo = np.stack(
+            [P.MOTOR_SCALES[j].to_values(blocks[:, slots + 2 - j]) for j in range(3)], axis=-1
+        )
+        return servo_to_joint(servo), feet_of_servo_deg(servo)
+    feet = np.stack([P.LEG_SCALES[a].to_values(blocks[:, slots + a]) for a in range(3)], axis=-1)
+    return joints_of_feet_mm(feet), feet
 
 
 def servo_joint_steps(joints_rad: np.ndarray) -> np.ndarray:

@@ -37,7 +37,7 @@ CONFIRM_S = 0.005  # the last read before declaring a silent robot
 GARBLED_TIMEOUT_S = 0.5  # longest time without a valid reply (the vendor's read timeout)
 STALL_PERIODS = 2.0  # a gap between two looks at the clock this long: we stalled
 PAUSE_PERIODS = 8.0  # ... and this long (at least PAUSE_MIN_S): we were paused, stop
-PAUSE_MIN_S = 0.25
+PAUSE_MIN_S = 0.5
 
 
 @dataclass

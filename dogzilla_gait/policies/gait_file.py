@@ -49,9 +49,10 @@ _TOP_KEYS = {
     "per_speed",
     "metadata",
 }
-# Target speeds a gait file may carry, m/s: forward, and below what the servos allow (a foot
-# moves at about 1 m/s at the servos' 10.5 rad/s).
-TARGET_SPEED_RANGE_MPS = (0.0, 1.0)
+# Target speeds a gait file may carry, m/s: the env's V_ref range (envs/gait_env.py keeps
+# the same numbers; it should import these): forward only, and 0.5 m/s is more than twice
+# what an S1 reaches (dogzilla-s1.md).
+TARGET_SPEED_RANGE_MPS = (0.0, 0.5)
 MODEL_XML = Path(__file__).resolve().parents[1] / "envs" / "assets" / "dogzilla" / "dogzilla.xml"
 
 

@@ -31,9 +31,14 @@ from dogzilla_gait.policies.gait import GaitParams
 STOP_AND_STAND = [P.VX, P.VY, P.MARK_TIME, P.VYAW, P.STAND]
 
 
+# These tests are about the ways out, not link supervision: tolerate a loaded machine's
+# stalls of the emulator (a silence of one period would end the replay early otherwise).
+LINK_TIMEOUT_S = "0.3"
+
+
 def deploy_args(gait, port, *extra):
     return [sys.executable, "-m", "dogzilla_gait", "deploy", str(gait), "--port", port,
-            "--settle", "0", "--ramp", "0.2", *extra]  # fmt: skip
+            "--settle", "0", "--ramp", "0.2", "--link-timeout", LINK_TIMEOUT_S, *extra]  # fmt: skip
 
 
 def start_deploy(gait, port, *extra, **popen):
@@ -43,19 +48,33 @@ def start_deploy(gait, port, *extra, **popen):
 
 
 def wait_for_output(stream, needle, timeout_s=30.0):
-    """Read lines from a text stream until one contains ``needle``; return all read."""
-    seen = []
+    """Read a child's pipe until ``needle`` came; return what was read.
+
+    Reads the file descriptor itself: a text stream's readline may buffer the following
+    lines too, and select() would then wait for output that has already arrived.
+    """
+    seen = b""
+    fd = stream.fileno()
+    end = time.monotonic() + timeout_s
+    while needle.encode() not in seen and time.monotonic() < end:
+        if select.select([fd], [], [], 0.5)[0]:
+            chunk = os.read(fd, 4096)
+            if not chunk:
+                break
+            seen += chunk
+    assert needle.encode() in seen, f"{needle!r} never came; read {seen!r}"
+    return seen.decode()
+
+
+def wait_for_samples(record, n=5, timeout_s=30.0):
+    """Wait until the emulator has received ``n`` LEG_POS frames: the replay is under way."""
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
-        ready, _, _ = select.select([stream], [], [], 0.5)
-        if ready:
-            line = stream.readline()
-            seen.append(line)
-            if needle in line:
-                return "".join(seen)
-            if not line:
-                break
-    raise AssertionError(f"{needle!r} never came; read {''.join(seen)!r}")
+        text = record.read_text() if record.exists() else ""
+        if text.count(f'"address": {P.LEG_POS},') >= n:  # the last line may be half written
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"fewer than {n} samples arrived")
 
 
 def recorded(path):
@@ -142,20 +161,20 @@ def test_a_session_ending_signal_stops_and_stands(tmp_path, slow_gait, sig):
     record = tmp_path / "record.jsonl"
     emulator, path = start_emulator("--record", str(record))
     try:
-        deploy = start_deploy(slow_gait, path, "--duration", "6")
+        deploy = start_deploy(slow_gait, path, "--duration", "20")
         wait_for_output(deploy.stdout, "standing:")
-        time.sleep(0.3)
+        wait_for_samples(record)
         deploy.send_signal(sig)
         out, err = deploy.communicate(timeout=30)
     finally:
         stop_process(emulator)
-    assert deploy.returncode == 128 + sig, err
+    assert deploy.returncode == 128 + sig, out + err
     assert "Traceback" not in err
-    assert f"stopped by {signal.Signals(sig).name}" in err.strip().splitlines()[-1]
+    assert f"stopped by {signal.Signals(sig).name}" in err.strip().splitlines()[-1], out + err
     assert "the robot confirmed" in err
     writes = write_addresses(recorded(record))
     assert writes[-5:] == STOP_AND_STAND
-    assert 0 < writes.count(P.LEG_POS) < 6 / 0.034
+    assert 0 < writes.count(P.LEG_POS) < 20 / 0.034
 
 
 def test_a_terminal_hang_up_stops_and_stands(tmp_path, slow_gait):
@@ -169,7 +188,7 @@ def test_a_terminal_hang_up_stops_and_stands(tmp_path, slow_gait):
     try:
         with open(errors, "w") as err_file:
             deploy = start_deploy(
-                slow_gait, path, "--duration", "6",
+                slow_gait, path, "--duration", "20",
                 stdin=slave, stdout=slave, stderr=err_file, text=False,
                 start_new_session=True,
                 preexec_fn=lambda: fcntl.ioctl(0, termios.TIOCSCTTY, 0),
@@ -181,11 +200,11 @@ def test_a_terminal_hang_up_stops_and_stands(tmp_path, slow_gait):
             if select.select([master], [], [], 0.5)[0]:
                 seen += os.read(master, 1024)
         assert b"standing:" in seen, seen
+        wait_for_samples(record)
         # the pty is deploy's controlling terminal (field 7 of /proc/PID/stat: tty_nr)
         with open(f"/proc/{deploy.pid}/stat") as stat:
             tty_nr = int(stat.read().rsplit(")", 1)[1].split()[4])
         assert tty_nr == os.stat(terminal).st_rdev
-        time.sleep(0.3)
         os.close(master)  # the terminal closes
         deploy.wait(timeout=30)
     finally:
@@ -196,7 +215,7 @@ def test_a_terminal_hang_up_stops_and_stands(tmp_path, slow_gait):
     assert "stopped by SIGHUP (hang-up: the terminal or ssh session closed)" in err
     writes = write_addresses(recorded(record))
     assert writes[-5:] == STOP_AND_STAND
-    assert 0 < writes.count(P.LEG_POS) < 6 / 0.034
+    assert 0 < writes.count(P.LEG_POS) < 20 / 0.034
 
 
 @pytest.mark.parametrize("second_after_s", [0.0, 0.01, 0.05, 0.2])
@@ -205,18 +224,22 @@ def test_a_second_ctrl_c_during_the_shutdown_gives_no_traceback(tmp_path, slow_g
     record = tmp_path / "record.jsonl"
     emulator, path = start_emulator("--record", str(record))
     try:
-        deploy = start_deploy(slow_gait, path, "--duration", "6")
+        deploy = start_deploy(slow_gait, path, "--duration", "20")
         wait_for_output(deploy.stdout, "standing:")
-        time.sleep(0.3)
+        wait_for_samples(record)
         deploy.send_signal(signal.SIGINT)
         time.sleep(second_after_s)
         deploy.send_signal(signal.SIGINT)
         out, err = deploy.communicate(timeout=30)
     finally:
         stop_process(emulator)
-    assert deploy.returncode == 128 + signal.SIGINT, err
+    assert deploy.returncode == 128 + signal.SIGINT, (
+        out,
+        err,
+        write_addresses(recorded(record))[-6:],
+    )
     assert "Traceback" not in err and "KeyboardInterrupt" not in err
-    assert "stopped by SIGINT (Ctrl-C)" in err
+    assert "stopped by SIGINT (Ctrl-C)" in err, out + err
     assert write_addresses(recorded(record))[-5:] == STOP_AND_STAND
 
 
@@ -224,9 +247,9 @@ def test_a_paused_deploy_says_so_instead_of_blaming_the_link(tmp_path, slow_gait
     record = tmp_path / "record.jsonl"
     emulator, path = start_emulator("--record", str(record))
     try:
-        deploy = start_deploy(slow_gait, path, "--duration", "8")
+        deploy = start_deploy(slow_gait, path, "--duration", "20")
         wait_for_output(deploy.stdout, "standing:")
-        time.sleep(0.3)
+        wait_for_samples(record)
         deploy.send_signal(signal.SIGSTOP)
         time.sleep(2.0)
         deploy.send_signal(signal.SIGCONT)
