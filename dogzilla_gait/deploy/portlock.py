@@ -120,13 +120,12 @@ def flock_holder(device: str) -> Optional[int]:
     return None
 
 
-def busy_error(port: str, holder: str) -> LinkError:
-    """The refusal: the port is in use by ``holder``."""
-    return LinkError(
-        f"{port} is in use by {holder}; nothing was sent",
-        "wait until that program has finished, or stop it; only one program may drive the"
-        " robot at a time",
-    )
+def busy_error(port: str, holder: str, lock_file: str = "") -> LinkError:
+    """The refusal: the port is in use by ``holder`` (named in ``lock_file``, if given)."""
+    fix = "wait until that program has finished, or stop it; one program drives the robot"
+    if lock_file:  # a PID reused by an unrelated program keeps a dead deploy's lock alive
+        fix += f" (if that program does not use the port, remove {lock_file})"
+    return LinkError(f"{port} is in use by {holder}; nothing was sent", fix)
 
 
 class PortLock:
@@ -156,7 +155,7 @@ class PortLock:
             except FileExistsError:
                 pid = self._owner()
                 if pid is not None and (_alive(pid) if pid != os.getpid() else self.path in _OWN):
-                    raise busy_error(self.device, describe(pid)) from None
+                    raise busy_error(self.device, describe(pid), self.path) from None
                 self._remove_stale()
                 continue
             except OSError as exc:
