@@ -175,7 +175,7 @@ def plan_kinematics(
         SafetyError: a sample outside LEG_LIMIT (cannot happen with a valid grid; checked
             anyway, since nothing may be sent that was not checked).
     """
-    from dogzilla_gait.deploy.driver import leg_limit_violations
+    from dogzilla_gait.deploy.frames import leg_limit_violations
 
     checks = (
         ("step", step_mm, 0.1, 20.0, "mm"),

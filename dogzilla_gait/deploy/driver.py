@@ -6,15 +6,22 @@ The port is opened with :func:`serial.serial_for_url`, so a device path (``/dev/
 Safety (the robot can be hurt):
 
 - every foot position and servo angle is checked against LEG_LIMIT / MOTOR_LIMIT before a
-  byte is sent; a violation raises :class:`~dogzilla_gait.errors.SafetyError` and sends
-  nothing;
+  byte is sent (the pure checks and frame builders of :mod:`dogzilla_gait.deploy.frames`);
+  a violation raises :class:`~dogzilla_gait.errors.SafetyError` and sends nothing;
 - every read has a timeout and bounded retries, and all traffic is serialised by a lock
   (interleaved reads corrupt each other on the robot); commands are at least
   ``min_interval_s`` (1 ms, the vendor's advice) apart;
+- a device path is used by one program at a time: a UUCP lock file and an exclusive
+  (``flock``) open (:mod:`dogzilla_gait.deploy.portlock`); a second driver on the port is
+  refused before it sends a byte, with the holder named;
 - used as a context manager, the driver sends *stop* then *stand* on every way out
-  (normal exit, exception, SIGINT, SIGTERM). A signal that arrives while a frame is being
+  (normal exit, exception, and the signals that end a session: SIGHUP when the terminal
+  or ssh session closes, SIGINT, SIGQUIT, SIGTERM), then reads back what it can to
+  confirm them (:meth:`Dogzilla.safe_stop`). A signal that arrives while a frame is being
   written is deferred until the frame is complete, so the robot never sees half a frame
-  followed by the stop.
+  followed by the stop; signals after the first are only recorded, so a second Ctrl-C
+  cannot interrupt the stop. SIGKILL and power loss cannot be caught: the robot then
+  holds the last pose it was sent.
 
 Leg and motor order: methods take arrays in the project's LEGS order (FL, FR, RL, RR) and
 joint order (shoulder, thigh, calf); on the wire they go in the vendor's leg order
@@ -30,13 +37,32 @@ import threading
 import time
 from dataclasses import dataclass
 from types import FrameType, TracebackType
-from typing import Any, Callable, Deque, Dict, List, NamedTuple, Optional, Sequence, Tuple, Type
+from typing import Any, Callable, Deque, Dict, List, NamedTuple, Optional, Tuple, Type
 
 import numpy as np
 
 from dogzilla_gait.deploy import protocol as P
+from dogzilla_gait.deploy.frames import (
+    body_speed_frames,
+    check_motor_angle,
+    leg_position_frames,
+    motor_angle_frames,
+    single_leg_frames,
+    stand_frames,
+    stop_frames,
+)
+from dogzilla_gait.deploy.portlock import (
+    PortLock,
+    busy_error,
+    describe,
+    flock_holder,
+    is_device_path,
+)
+from dogzilla_gait.deploy.session import SessionEnded, session_signals
+from dogzilla_gait.deploy.stopping import STOP_CONFIRM_S, StopConfirmation, StopOutcome
 from dogzilla_gait.errors import LinkError, SafetyError
-from dogzilla_gait.policies.kinematics import LEG_LIMIT_MM, LEGS, MOTOR_LIMIT_DEG, get_leg
+from dogzilla_gait.policies.calibration import Calibration
+from dogzilla_gait.policies.kinematics import get_leg
 
 DEFAULT_PORT = "/dev/ttyAMA0"
 DEFAULT_BAUDRATE = 115200
@@ -49,9 +75,6 @@ POLL_S = 0.001  # serial read granularity inside a read's own deadline
 # more than asked (one project saw 15 for 12) but reject absurd LENs at once.
 MAX_REPLY_LEN = P.FRAME_OVERHEAD + 40
 REPLY_GRACE_S = 0.003  # wait this much beyond the bytes still due of a long reply
-LIMIT_TOL = 1e-6
-_JOINTS = ("shoulder", "thigh", "calf")
-_AXES = ("x", "y", "z")
 
 
 class Imu(NamedTuple):
@@ -80,108 +103,6 @@ class DriverStats:
     reads_failed: int = 0  # reads that gave up (raised or returned None)
     bytes_sent: int = 0
     bytes_received: int = 0
-
-
-# ---------------------------------------------------------------------------------------
-# Limit checks (pure): they run before any byte leaves
-# ---------------------------------------------------------------------------------------
-def _limit_violations(
-    values: np.ndarray, limits: np.ndarray, names: Sequence[str], unit: str, max_items: int
-) -> List[str]:
-    """Describe every entry of ``values`` (``(..., 4, 3)``) outside ``limits`` (3, 2)."""
-    v = np.asarray(values, dtype=float)
-    lo, hi = limits[:, 0], limits[:, 1]
-    bad = ~np.isfinite(v) | (v < lo - LIMIT_TOL) | (v > hi + LIMIT_TOL)
-    out: List[str] = []
-    for index in np.argwhere(bad)[:max_items]:
-        *sample, leg_i, k = (int(i) for i in index)
-        where = f"sample {sample[0]} " if sample else ""
-        out.append(
-            f"{where}{LEGS[leg_i].name} {names[k]} = {v[tuple(index)]:.2f} {unit} "
-            f"not in [{lo[k]:g}, {hi[k]:g}]"
-        )
-    extra = int(bad.sum()) - len(out)
-    if extra > 0:
-        out.append(f"and {extra} more")
-    return out
-
-
-def leg_limit_violations(feet_mm: np.ndarray, max_items: int = 5) -> List[str]:
-    """Describe every foot position (mm, leg frame, ``(..., 4, 3)``) outside LEG_LIMIT."""
-    return _limit_violations(feet_mm, LEG_LIMIT_MM, _AXES, "mm", max_items)
-
-
-def motor_limit_violations(servo_deg: np.ndarray, max_items: int = 5) -> List[str]:
-    """Describe every servo angle (deg, ``(..., 4, 3)``, joint order) outside MOTOR_LIMIT."""
-    return _limit_violations(servo_deg, MOTOR_LIMIT_DEG, _JOINTS, "deg", max_items)
-
-
-def check_leg_positions(feet_mm: np.ndarray) -> np.ndarray:
-    """Return ``feet_mm`` as a ``(4, 3)`` array or raise SafetyError (nothing sent)."""
-    feet = np.asarray(feet_mm, dtype=float)
-    if feet.shape != (P.N_LEGS, 3):
-        raise SafetyError(f"foot positions must have shape (4, 3), got {feet.shape}", "")
-    bad = leg_limit_violations(feet)
-    if bad:
-        raise SafetyError(
-            "foot position outside LEG_LIMIT, nothing sent: " + "; ".join(bad),
-            "keep feet within x ±35, y ±18, z 75-115 mm (leg frame)",
-        )
-    return feet
-
-
-def check_motor_angles(servo_deg: np.ndarray) -> np.ndarray:
-    """Return ``servo_deg`` as a ``(4, 3)`` array or raise SafetyError (nothing sent)."""
-    angles = np.asarray(servo_deg, dtype=float)
-    if angles.shape != (P.N_LEGS, 3):
-        raise SafetyError(f"servo angles must have shape (4, 3), got {angles.shape}", "")
-    bad = motor_limit_violations(angles)
-    if bad:
-        raise SafetyError(
-            "servo angle outside MOTOR_LIMIT, nothing sent: " + "; ".join(bad),
-            "keep shoulder in [-31, 31], thigh in [-66, 93], calf in [-73, 57] deg",
-        )
-    return angles
-
-
-# ---------------------------------------------------------------------------------------
-# Frame builders (pure): what each command puts on the wire
-# ---------------------------------------------------------------------------------------
-def _block_frames(address: int, block: bytes, mode: int, per_byte: bool) -> List[bytes]:
-    if per_byte:  # the vendor library's way: one frame per byte
-        return [P.encode_write(address + i, block[i : i + 1], mode) for i in range(len(block))]
-    return [P.encode_write(address, block, mode)]
-
-
-def leg_position_frames(
-    feet_mm: np.ndarray, mode: int = P.MODE_WRITE, per_byte: bool = False
-) -> List[bytes]:
-    """Frames that set all four feet (mm, leg frame, LEGS order); limits checked first."""
-    block = P.encode_leg_positions(check_leg_positions(feet_mm))
-    return _block_frames(P.LEG_POS, block, mode, per_byte)
-
-
-def motor_angle_frames(
-    servo_deg: np.ndarray, mode: int = P.MODE_WRITE, per_byte: bool = False
-) -> List[bytes]:
-    """Frames that set all twelve servos (deg, LEGS order, joint order); limits checked."""
-    block = P.encode_motor_angles(check_motor_angles(servo_deg))
-    return _block_frames(P.MOTOR_ANGLE, block, mode, per_byte)
-
-
-def stop_frames(mode: int = P.MODE_WRITE) -> List[bytes]:
-    """Vendor ``stop()``: VX = VY = 128, mark time 0, VYAW = 128, one byte per frame."""
-    return [
-        P.encode_write(P.VX, [P.SPEED_ZERO], mode),
-        P.encode_write(P.VY, [P.SPEED_ZERO], mode),
-        P.encode_write(P.MARK_TIME, [0], mode),
-        P.encode_write(P.VYAW, [P.SPEED_ZERO], mode),
-    ]
-
-
-def stand_frames(mode: int = P.MODE_WRITE) -> List[bytes]:
-    """Return to the standing pose (0x5D = 1)."""
-    return [P.encode_write(P.STAND, [1], mode)]
 
 
 class _BadReply(Exception):
@@ -216,12 +137,21 @@ class Dogzilla:
         per_byte: send LEG_POS/MOTOR_ANGLE blocks one byte per frame as the vendor library
             does, instead of one 12-byte frame.
         min_interval_s: least time between two commands.
-        handle_signals: as a context manager, turn SIGINT/SIGTERM into KeyboardInterrupt
-            (deferred past a frame being written) so that the exit path stops the robot.
+        handle_signals: as a context manager, turn SIGHUP, SIGINT, SIGQUIT and SIGTERM into
+            :class:`SessionEnded` (a KeyboardInterrupt, deferred past a frame being
+            written) so that the exit path stops the robot.
+        restore_signals: restore the previous signal handlers on exit. A program that ends
+            after the robot was stopped passes False: a late Ctrl-C is then only recorded
+            (:attr:`ended_by` keeps the first) and never interrupts the way out.
+        lock_dir: directory of the port's lock file (default ``$DOGZILLA_LOCK_DIR`` or
+            /var/lock; device paths only).
+        calibration: this robot's geometry and servo zero, for reading its feet back
+            from the servo angles when a stop is confirmed (None: the assumed ones).
         serial_factory: replaces :func:`serial.serial_for_url` (tests).
 
     Raises:
-        LinkError: the port cannot be opened (the message names the port and the cause).
+        LinkError: the port cannot be opened (the message names the port and the cause),
+            or another program holds it (the message names it).
     """
 
     def __init__(
@@ -236,6 +166,9 @@ class Dogzilla:
         per_byte: bool = False,
         min_interval_s: float = MIN_INTERVAL_S,
         handle_signals: bool = True,
+        restore_signals: bool = True,
+        lock_dir: Optional[str] = None,
+        calibration: Optional[Calibration] = None,
         log_size: int = 512,
         serial_factory: Optional[Callable[..., Any]] = None,
     ) -> None:
@@ -252,6 +185,13 @@ class Dogzilla:
         self.per_byte = per_byte
         self.min_interval_s = float(min_interval_s)
         self.handle_signals = handle_signals
+        self.restore_signals = restore_signals
+        # This robot's geometry and servo zero: how its servo read-backs become feet when
+        # the stop is confirmed (None: the assumed ones).
+        self.calibration = calibration
+        self.ended_by: Optional[int] = None  # the first session-ending signal received
+        self.lock: Optional[PortLock] = None
+        self._lock_dir = lock_dir
         self.stats = DriverStats()
         self.last_rx_t = -1.0  # monotonic time of the last byte received (any byte)
         self.sent: Deque[SentFrame] = collections.deque(maxlen=log_size)
@@ -260,6 +200,10 @@ class Dogzilla:
         self._last_command_t = -1.0
         self._in_write = False
         self._deferred_signal: Optional[int] = None
+        self._quiet = False
+        self.last_stop: Optional[StopOutcome] = None  # the last safe_stop's outcome
+        # Servo angles (deg) last read back, until a command moves them: where the robot is.
+        self.last_servo_read_deg: Optional[np.ndarray] = None
         self._stopping = False
         self._old_handlers: Dict[int, Any] = {}
         self._stopped_clean = False
@@ -271,11 +215,23 @@ class Dogzilla:
         import serial  # pyserial; imported here so that the protocol works without it
 
         make = factory or serial.serial_for_url
+        options: Dict[str, Any] = dict(
+            baudrate=self.baudrate, timeout=POLL_S, write_timeout=self.timeout_s
+        )
+        if is_device_path(self.port):
+            self.lock = PortLock(self.port, self._lock_dir)
+            self.lock.acquire()  # refuses a port another program has locked
+            options["exclusive"] = True  # flock: refuses one locked without a lock file
         try:
-            self._ser = make(
-                self.port, baudrate=self.baudrate, timeout=POLL_S, write_timeout=self.timeout_s
-            )
+            self._ser = make(self.port, **options)
         except (serial.SerialException, OSError, ValueError) as exc:
+            if self.lock is not None:
+                self.lock.release()
+            holder = flock_holder(self.port) if "exclusive" in options else None
+            if holder is not None or "exclusively lock" in str(exc):
+                raise busy_error(
+                    self.port, describe(holder) if holder else "another program (flock)"
+                ) from None
             raise LinkError(
                 f"cannot open {self.port}: {exc}",
                 "check the port name (robot: /dev/ttyAMA0) and that no other program uses it",
@@ -294,6 +250,8 @@ class Dogzilla:
                 ser.close()
             except Exception:  # noqa: BLE001 - closing a vanished port must not mask the cause
                 pass
+        if self.lock is not None:
+            self.lock.release()
 
     def _link_error(self, what: str, exc: BaseException) -> LinkError:
         return LinkError(
@@ -324,8 +282,8 @@ class Dogzilla:
         self.stats.bytes_sent += len(frame)
         self.sent.append(SentFrame(t, P.parse_frames(frame)[0]))
         if self._deferred_signal is not None and not self._stopping:
-            self._deferred_signal = None
-            raise KeyboardInterrupt("signal received while writing")
+            signum, self._deferred_signal = self._deferred_signal, None
+            raise SessionEnded(signum)  # deferred until the frame was complete
         return t
 
     # --- raw register access ------------------------------------------------------------
@@ -338,6 +296,7 @@ class Dogzilla:
         frame = P.encode_write(address, data, self.write_mode)
         with self._lock:
             self._stopped_clean = False
+            self.last_servo_read_deg = None  # a command may move the servos
             t = self._send(frame)
             self.stats.writes += 1
             return t
@@ -347,6 +306,7 @@ class Dogzilla:
         other builders, which check the limits); returns the first frame's send time."""
         with self._lock:
             self._stopped_clean = False
+            self.last_servo_read_deg = None  # a command may move the servos
             t0 = -1.0
             for frame in frames:
                 t = self._send(frame)
@@ -493,7 +453,9 @@ class Dogzilla:
 
         Resolution one byte step: calf 0.51°, thigh 0.62°, shoulder 0.24°.
         """
-        return P.decode_motor_angles(self.read(P.MOTOR_ANGLE, P.N_MOTORS))
+        angles = P.decode_motor_angles(self.read(P.MOTOR_ANGLE, P.N_MOTORS))
+        self.last_servo_read_deg = angles
+        return angles
 
     def read_imu(self) -> Imu:
         """Roll, pitch, yaw (deg) from the IMU's three float32 registers."""
@@ -519,18 +481,7 @@ class Dogzilla:
 
     def write_leg(self, leg: Any, xyz_mm: Tuple[float, float, float]) -> float:
         """Set one foot (a Leg, name or LEGS index), vendor-style: three one-byte frames."""
-        chosen = get_leg(leg)
-        feet = np.zeros((P.N_LEGS, 3))
-        feet[:] = [0.0, 0.0, 100.0]
-        feet[chosen.index] = xyz_mm
-        check_leg_positions(feet)
-        block = P.encode_leg_positions(feet)
-        slot = P.leg_slot(chosen.vendor_id)
-        frames = [
-            P.encode_write(P.LEG_POS + slot + i, block[slot + i : slot + i + 1], self.write_mode)
-            for i in range(3)
-        ]
-        return self.write_frames(frames)
+        return self.write_frames(single_leg_frames(get_leg(leg).index, xyz_mm, self.write_mode))
 
     def write_motor_angles(self, servo_deg: np.ndarray, per_byte: Optional[bool] = None) -> float:
         """Set all twelve servos (deg, servo frame, ``(4, 3)``: LEGS order, joint order).
@@ -542,39 +493,18 @@ class Dogzilla:
         return self.write_frames(motor_angle_frames(servo_deg, self.write_mode, single))
 
     def write_motor(self, motor_id: int, angle_deg: float) -> float:
-        """Set one servo by vendor motor id (11..43), degrees in the servo frame."""
+        """Set one servo by vendor motor id (11..43), degrees in the servo frame.
+
+        Raises:
+            SafetyError: the angle is outside MOTOR_LIMIT (nothing sent).
+        """
         address = P.motor_address(motor_id)
-        joint = 3 - motor_id % 10  # 1 calf -> 2, 2 thigh -> 1, 3 shoulder -> 0
-        lo, hi = MOTOR_LIMIT_DEG[joint]
-        if not (np.isfinite(angle_deg) and lo - LIMIT_TOL <= angle_deg <= hi + LIMIT_TOL):
-            raise SafetyError(
-                f"motor {motor_id} ({_JOINTS[joint]}) angle {angle_deg} deg not in "
-                f"[{lo:g}, {hi:g}], nothing sent",
-                "keep servo angles within MOTOR_LIMIT",
-            )
-        byte = P.MOTOR_SCALES[joint].to_byte(float(angle_deg))
-        return self.write(address, bytes((byte,)))
+        return self.write(address, bytes((check_motor_angle(motor_id, angle_deg),)))
 
     def set_body_speed(self, vx: float = 0.0, vy: float = 0.0, vyaw: float = 0.0) -> None:
         """Walk with the firmware's own gait (vendor units: |vx| <= 25, |vy| <= 18,
         |vyaw| <= 100)."""
-        for name, value, scale in (
-            ("vx", vx, P.VX_SCALE),
-            ("vy", vy, P.VY_SCALE),
-            ("vyaw", vyaw, P.VYAW_SCALE),
-        ):
-            if not (np.isfinite(value) and abs(value) <= scale.limit):
-                raise SafetyError(
-                    f"{name} = {value} is outside ±{scale.limit:g}, nothing sent",
-                    f"keep {name} within ±{scale.limit:g}",
-                )
-        self.write_frames(
-            [
-                P.encode_write(P.VX, [P.VX_SCALE.to_byte(vx)], self.write_mode),
-                P.encode_write(P.VY, [P.VY_SCALE.to_byte(vy)], self.write_mode),
-                P.encode_write(P.VYAW, [P.VYAW_SCALE.to_byte(vyaw)], self.write_mode),
-            ]
-        )
+        self.write_frames(body_speed_frames(vx, vy, vyaw, self.write_mode))
 
     def stop(self) -> None:
         """Vendor ``stop()``: zero speeds and mark time."""
@@ -605,22 +535,23 @@ class Dogzilla:
         self.write(P.MOTOR_SPEED, bytes((int(speed),)))
 
     # --- stopping -------------------------------------------------------------------------
-    def safe_stop(self) -> Tuple[bool, str]:
-        """Send stop, then stand; never raises. Signals are deferred meanwhile.
+    def safe_stop(self, confirm_s: float = STOP_CONFIRM_S) -> StopOutcome:
+        """Send stop, then stand, and confirm them; never raises. Signals are deferred.
 
-        Returns:
-            ``(sent, message)``: whether both commands were written, and why not.
+        Then the speed registers and the servo angles are read back, and both are sent
+        again while the robot has not confirmed, for at most ``confirm_s``
+        (:class:`~dogzilla_gait.deploy.stopping.StopConfirmation`).
+
+        Args:
+            confirm_s: time budget of the confirmation, s (0: send only).
         """
         if self._ser is None:
-            return False, f"{self.port} is closed"
+            return StopOutcome(False, f"could not send stop/stand: {self.port} is closed")
         self._stopping = True
         try:
-            self.stop()
-            self.stand()
-            self._stopped_clean = True
-            return True, "stop and stand sent"
-        except LinkError as exc:
-            return False, f"could not send stop/stand: {exc.cause}"
+            self.last_stop = StopConfirmation(self, confirm_s).run()
+            self._stopped_clean = self.last_stop.sent
+            return self.last_stop
         finally:
             self._stopping = False
 
@@ -631,14 +562,18 @@ class Dogzilla:
 
     # --- context manager --------------------------------------------------------------
     def _on_signal(self, signum: int, frame: Optional[FrameType]) -> None:
+        if self.ended_by is not None or self._quiet:
+            self.ended_by = signum if self.ended_by is None else self.ended_by
+            return  # the session is ending already: nothing may interrupt the stop
+        self.ended_by = signum
         if self._in_write or self._stopping:
             self._deferred_signal = signum
             return
-        raise KeyboardInterrupt(f"signal {signum}")
+        raise SessionEnded(signum)
 
     def __enter__(self) -> Dogzilla:
         if self.handle_signals and threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
+            for sig in session_signals():
                 self._old_handlers[sig] = signal.getsignal(sig)
                 signal.signal(sig, self._on_signal)
         return self
@@ -653,7 +588,14 @@ class Dogzilla:
             if not self._stopped_clean:
                 self.safe_stop()
         finally:
-            for sig, handler in self._old_handlers.items():
-                signal.signal(sig, handler)
-            self._old_handlers.clear()
+            if self.restore_signals:
+                self.restore_signal_handlers()
+            else:  # the handler stays, quiet: it only records (see restore_signals)
+                self._quiet = True
             self.close()
+
+    def restore_signal_handlers(self) -> None:
+        """Put back the signal handlers that were in place before ``with``."""
+        for sig, handler in self._old_handlers.items():
+            signal.signal(sig, handler)
+        self._old_handlers.clear()

@@ -17,6 +17,7 @@ from dogzilla_gait.envs import sim
 from dogzilla_gait.envs.model import SimOptions
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams, leg_frame_targets
+from dogzilla_gait.policies.gait_file import TARGET_SPEED_RANGE_MPS
 from dogzilla_gait.policies.kinematics import JOINT_LIMITS_RAD, joint_angles_all, leg_frame_to_body
 
 # Physical range each action component maps onto ([-1, 1] -> [low, high]). Narrower than
@@ -35,9 +36,8 @@ ACTION_RANGES: Dict[str, Tuple[float, float]] = {
 DEFAULT_ACTION_FIELDS: Tuple[str, ...] = ("xs_mm", "xg_mm", "zm_mm", "beta")
 REWARD_TERMS: Tuple[str, ...] = ("velocity", "stability", "fall", "termination")
 
-# V_ref accepted anywhere (env, evaluator, configs), m/s: the action box only walks
-# forward, and 0.5 m/s is more than twice what an S1 reaches (dogzilla-s1.md).
-TARGET_SPEED_RANGE_MPS = (0.0, 0.5)
+# V_ref accepted anywhere (env, evaluator, configs, gait files): TARGET_SPEED_RANGE_MPS,
+# m/s, defined once beside the gait-file schema.
 
 
 def check_target_speed(value: Any, what: str = "target speed") -> float:

@@ -19,8 +19,9 @@ from test_deploy_cli import blocked_env, run_cli, start_emulator, stop_process  
 
 from dogzilla_gait.deploy import protocol as P
 from dogzilla_gait.deploy.calibrate import plan_kinematics
-from dogzilla_gait.deploy.driver import Dogzilla, leg_limit_violations
+from dogzilla_gait.deploy.driver import Dogzilla
 from dogzilla_gait.deploy.emulator import KinematicBody, PtyEmulator, VirtualDogzilla, make_body
+from dogzilla_gait.deploy.frames import leg_limit_violations
 from dogzilla_gait.policies import kinematics as kin
 from dogzilla_gait.policies.calibration import load_calibration
 
@@ -94,7 +95,7 @@ def test_the_emulated_robot_applies_its_own_firmware_ik(truth_file):
 
 def test_stance_check_reads_the_feet_through_the_calibration(truth_file):
     from dogzilla_gait.deploy.emulator import stand_servo_deg
-    from dogzilla_gait.deploy.replay import measured_stance
+    from dogzilla_gait.deploy.plan import measured_stance
     from dogzilla_gait.errors import SafetyError
 
     truth = load_calibration(truth_file)
