@@ -22,7 +22,10 @@ from dogzilla_gait.errors import ArtifactError, ConfigError
 def configure_export(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``dogzilla-gait export``."""
     parser.add_argument("run_dir", help="a training run directory")
-    parser.add_argument("--out", required=True, help="the gait file to write (.json)")
+    parser.add_argument("--out", help="the gait file to write (.json)")
+    parser.add_argument(
+        "--policy", help="the policy file to write (.npz: the actor and its normalisation)"
+    )
     parser.add_argument(
         "--target-speed",
         type=float,
@@ -90,17 +93,24 @@ def _summary_lines(doc: Dict[str, Any]) -> str:
 
 
 def run_export(args: argparse.Namespace) -> int:
-    """Write the deployable gait file of a run (the schema of ``configs/gaits/*.json``)."""
+    """Write the deployable gait file (``configs/gaits/*.json``) and/or policy file of a run."""
     from dogzilla_gait.envs.commands import load_trained_run
     from dogzilla_gait.policies.gait_file import gait_file_from_dict, write_json_atomic
 
-    out = Path(args.out)
-    if out.suffix.lower() != ".json":
-        raise ConfigError(f"--out {out} is not a .json file", "name it e.g. gait.json")
-    if out.is_dir():
-        raise ArtifactError(f"--out {out} is a directory", "give a file path")
-    if out.exists() and not args.force:
-        raise ArtifactError(f"{out} exists already", "choose another path or pass --force")
+    if args.out is None and args.policy is None:
+        raise ConfigError("export needs --out, --policy or both", "e.g. --out gait.json")
+    if args.policy is not None:
+        from dogzilla_gait.train.policy_export import check_policy_path, export_policy
+
+        check_policy_path(args.policy, args.force)
+    out = Path(args.out or "")
+    if args.out is not None:
+        if out.suffix.lower() != ".json":
+            raise ConfigError(f"--out {out} is not a .json file", "name it e.g. gait.json")
+        if out.is_dir():
+            raise ArtifactError(f"--out {out} is a directory", "give a file path")
+        if out.exists() and not args.force:
+            raise ArtifactError(f"{out} exists already", "choose another path or pass --force")
     run_dir = Path(args.run_dir)
     if not run_dir.is_dir():
         raise ArtifactError(
@@ -108,6 +118,10 @@ def run_export(args: argparse.Namespace) -> int:
             "pass a directory made by `dogzilla-gait train`",
         )
     run = load_trained_run(run_dir, which=args.model)
+    if args.policy is not None:  # seconds, before the gait export's evaluations
+        export_policy(run, args.policy, force=args.force)
+    if args.out is None:
+        return 0
     try:
         from dogzilla_gait.train.ppo import export_gait_doc
     except ImportError as exc:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
-from typing import Any, Dict, List, Mapping, Optional, Tuple
+from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Tuple
 
 import gymnasium as gym
 import mujoco
@@ -16,6 +16,7 @@ from mujoco import rollout
 from dogzilla_gait.envs import sim
 from dogzilla_gait.envs.model import SimOptions
 from dogzilla_gait.errors import ConfigError
+from dogzilla_gait.policies.actor import action_to_values
 from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams, leg_frame_targets
 from dogzilla_gait.policies.kinematics import JOINT_LIMITS_RAD, joint_angles_all, leg_frame_to_body
 
@@ -63,6 +64,30 @@ MARGIN_SCALE_M = 0.05
 ANGLE_SCALE_RAD = 0.5
 RATE_SCALE_RADPS = 2.0
 OBS_BOUND = 10.0
+
+
+class ObsField(NamedTuple):
+    """One observation entry: its reading, unit, the scale it is divided by, and whether
+    only the simulator knows it (``privileged``: the robot cannot measure it)."""
+
+    name: str
+    unit: str
+    scale: float
+    privileged: bool
+
+
+# Entries 0-7 of the observation (the table in DogzillaGaitEnv's docstring); _observation
+# builds exactly these, and an exported policy carries them so deploy can build the same.
+OBS_FIELDS: Tuple[ObsField, ...] = (
+    ObsField("target_speed_mps", "m/s", SPEED_SCALE_MPS, False),
+    ObsField("speed_mps", "m/s", SPEED_SCALE_MPS, True),
+    ObsField("margin_mean_m", "m", MARGIN_SCALE_M, True),
+    ObsField("roll_rad", "rad", ANGLE_SCALE_RAD, False),
+    ObsField("pitch_rad", "rad", ANGLE_SCALE_RAD, False),
+    ObsField("gyro_x_rms_radps", "rad/s", RATE_SCALE_RADPS, False),
+    ObsField("gyro_y_rms_radps", "rad/s", RATE_SCALE_RADPS, False),
+    ObsField("gyro_z_rms_radps", "rad/s", RATE_SCALE_RADPS, False),
+)
 
 
 @dataclass(frozen=True)
@@ -290,13 +315,19 @@ class DogzillaGaitEnv(gym.Env):
         self.last_rollout: Optional[Dict[str, np.ndarray]] = None
         self._reset_episode_state()
 
+    @property
+    def observation_fields(self) -> Tuple[ObsField, ...]:
+        """The observation layout, entry by entry (the previous action last, scale 1)."""
+        prev = tuple(ObsField(f"prev_action_{f}", "1", 1.0, False) for f in self.action_fields)
+        return OBS_FIELDS + prev
+
     # ------------------------------------------------------------------------------------
     # Action <-> parameters
     # ------------------------------------------------------------------------------------
     def action_to_params(self, action: np.ndarray) -> GaitParams:
         """Map an action in [-1, 1]^k to gait parameters (clipped into the box first)."""
-        a = np.clip(np.asarray(action, dtype=float).reshape(-1), -1.0, 1.0)
-        values = self._action_low + (a + 1.0) * 0.5 * (self._action_high - self._action_low)
+        a = np.asarray(action, dtype=float).reshape(-1)
+        values = action_to_values(a, self._action_low, self._action_high)
         changes = {name: float(v) for name, v in zip(self.action_fields, values)}
         if "zm_mm" in changes or "zn_mm" in changes:
             zn = changes.get("zn_mm", self.base_params.zn_mm)
@@ -515,13 +546,11 @@ class DogzillaGaitEnv(gym.Env):
             measured = [0.0, 0.0, roll, pitch, 0.0, 0.0, 0.0]
         else:
             measured = [m.speed_mps, m.margin_mean_m, m.roll_rad, m.pitch_rad, *m.gyro_rms_radps]
-        scales = [SPEED_SCALE_MPS, MARGIN_SCALE_M, ANGLE_SCALE_RAD, ANGLE_SCALE_RAD] + [
-            RATE_SCALE_RADPS
-        ] * 3
+        scales = [f.scale for f in OBS_FIELDS]
         obs = np.concatenate(
             [
-                [self.target_speed / SPEED_SCALE_MPS],
-                np.asarray(measured) / np.asarray(scales),
+                [self.target_speed / scales[0]],
+                np.asarray(measured) / np.asarray(scales[1:]),
                 self._prev_action,
             ]
         )
