@@ -37,6 +37,7 @@ BENCHES: Dict[str, Tuple[str, str]] = {
     "ik": ("dogzilla_gait.policies.commands", "vectorised IK against least squares"),
     "env": ("dogzilla_gait.envs.commands", "env physics steps/s against raw mj_step"),
     "optimizers": ("dogzilla_gait.train.commands", "PPO, CMA-ES, random, baseline"),
+    "policy": ("dogzilla_gait.train.policy_bench", "numpy actor per tick against torch predict"),
 }
 
 

@@ -1,0 +1,124 @@
+"""``dogzilla-gait bench policy RUN_DIR|POLICY.npz``: the numpy actor's time per tick.
+
+On the robot the exported policy is asked once per decision, one observation at a time, by
+:meth:`~dogzilla_gait.policies.actor.ActorPolicy.act`. This bench times exactly that call
+against what the PC side does for the same observation (VecNormalize scaling, then SB3's
+``model.predict(deterministic=True)`` on torch), call by call, and checks on the same
+observations that both give the same action.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+from typing import Any, Callable, Dict, List
+
+import numpy as np
+
+# The per-tick budget of the closed loop on the robot, s.
+TICK_BUDGET_S = 1e-3
+
+
+def configure_bench_policy(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``dogzilla-gait bench policy``."""
+    parser.add_argument("target", help="a training run directory, or a policy file (.npz)")
+    parser.add_argument("--calls", type=int, default=10_000, help="calls per side (default 10000)")
+    parser.add_argument("--rounds", type=int, default=5, help="alternating rounds (default 5)")
+    parser.add_argument(
+        "--model",
+        choices=("auto", "best", "last"),
+        default="auto",
+        help="which saved policy of a run directory (a policy file names its own)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the observations")
+    parser.add_argument("--json", help="also write the numbers to this JSON file")
+
+
+def _time_calls(call: Callable[[np.ndarray], Any], observations: np.ndarray) -> List[float]:
+    times = []
+    for obs in observations:
+        start = time.perf_counter()
+        call(obs)
+        times.append(time.perf_counter() - start)
+    return times
+
+
+def run_bench_policy(args: argparse.Namespace) -> int:
+    """Time the numpy actor and the torch policy per call on the same observations."""
+    import torch
+
+    from dogzilla_gait.errors import ArtifactError, ConfigError
+    from dogzilla_gait.policies.actor import load_policy
+    from dogzilla_gait.policies.gait_file import write_json_atomic
+    from dogzilla_gait.train.policy import load_run
+    from dogzilla_gait.train.policy_export import actor_from_run
+
+    if args.calls < 100 or args.rounds < 1:
+        raise ConfigError(
+            f"--calls {args.calls} / --rounds {args.rounds} is too few for a p99",
+            "use --calls 1000 or more and --rounds 1 or more",
+        )
+    target = Path(args.target)
+    if target.suffix.lower() == ".npz":
+        actor = load_policy(target)
+        source = actor.metadata.get("source") or {}
+        if not source.get("run_dir"):
+            raise ArtifactError(
+                f"{target} names no run directory to compare with",
+                "pass the run directory instead: dogzilla-gait bench policy RUN_DIR",
+            )
+        run = load_run(source["run_dir"], which=source.get("model", "auto"))
+    else:
+        run = load_run(target, which=args.model)
+        actor = actor_from_run(run)
+    # One thread: a tick is one small observation, where extra threads only add overhead.
+    torch.set_num_threads(1)
+    space = run.model.observation_space
+    rng = np.random.default_rng(args.seed)
+    observations = rng.uniform(space.low, space.high, size=(args.calls, space.shape[0]))
+    observations = observations.astype(np.float32)
+    max_diff = float(np.max(np.abs(actor.act(observations) - run.predict(observations))))
+
+    numpy_s: List[float] = []
+    torch_s: List[float] = []
+    for chunk in np.array_split(observations, args.rounds):  # alternate: noise hits both
+        numpy_s += _time_calls(actor.act, chunk)
+        torch_s += _time_calls(run.predict, chunk)
+    result: Dict[str, Any] = {
+        "target": str(target),
+        "calls": args.calls,
+        "numpy_median_s": float(np.median(numpy_s)),
+        "numpy_p99_s": float(np.percentile(numpy_s, 99)),
+        "torch_median_s": float(np.median(torch_s)),
+        "torch_p99_s": float(np.percentile(torch_s, 99)),
+        "max_abs_action_diff": max_diff,
+        "load_average_1min": os.getloadavg()[0],
+        "cpu_count": os.cpu_count(),
+        "tick_budget_s": TICK_BUDGET_S,
+    }
+    result["ratio_torch_over_numpy"] = result["torch_median_s"] / result["numpy_median_s"]
+    sizes = [w.shape[0] for w, _ in actor.hidden]
+    print(
+        f"policy {actor.metadata['network']['activation']} {sizes}, "
+        f"{len(actor.obs_fields)} observations -> {len(actor.action_fields)} actions; "
+        f"{args.calls} single-observation calls per side"
+    )
+    print(
+        f"numpy actor.act      median {result['numpy_median_s'] * 1e6:8.1f} us   "
+        f"p99 {result['numpy_p99_s'] * 1e6:8.1f} us"
+    )
+    print(
+        f"torch model.predict  median {result['torch_median_s'] * 1e6:8.1f} us   "
+        f"p99 {result['torch_p99_s'] * 1e6:8.1f} us   (with VecNormalize scaling, 1 thread)"
+    )
+    verdict = "within" if result["numpy_p99_s"] < TICK_BUDGET_S else "OVER"
+    print(
+        f"ratio torch/numpy {result['ratio_torch_over_numpy']:.1f}x; numpy p99 {verdict} the "
+        f"{TICK_BUDGET_S * 1e3:.0f} ms tick budget; max |action difference| {max_diff:.2e}; "
+        f"load average {result['load_average_1min']:.2f} on {result['cpu_count']} CPUs"
+    )
+    if args.json:
+        write_json_atomic(args.json, result, overwrite=True)
+    return 0
