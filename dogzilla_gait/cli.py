@@ -27,7 +27,7 @@ COMMANDS: Dict[str, Tuple[str, str]] = {
     "search": ("dogzilla_gait.train.commands", "direct parameter search (Optuna)"),
     "tune": ("dogzilla_gait.train.scale_commands", "tune PPO hyperparameters (Optuna)"),
     "study": ("dogzilla_gait.train.scale_commands", "inspect a shared Optuna study"),
-    "export": ("dogzilla_gait.envs.export", "export a run's deployable gait file"),
+    "export": ("dogzilla_gait.envs.export", "export a run's gait file and/or policy file"),
     "deploy": ("dogzilla_gait.deploy.commands", "replay a gait on the robot"),
     "emulate": ("dogzilla_gait.deploy.commands", "run a virtual DOGZILLA on a pty"),
 }

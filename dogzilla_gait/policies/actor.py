@@ -110,12 +110,13 @@ class ActorPolicy:
     obs_mean: Optional[np.ndarray]
     obs_var: Optional[np.ndarray]
     metadata: Dict[str, Any]
-    _cache: Dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+    _cache: Dict[str, Any] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         # float64 copies of the float32 weights, transposed once: the forward pass then
         # evaluates the float32 network exactly (up to float64 rounding), per call cheap.
-        cache = self._cache
+        cache: Dict[str, Any] = {}
+        object.__setattr__(self, "_cache", cache)
         cache["layers"] = [
             (np.ascontiguousarray(w.astype(np.float64).T), b.astype(np.float64))
             for w, b in self.hidden
