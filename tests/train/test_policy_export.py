@@ -216,6 +216,19 @@ def test_numpy_actor_equals_torch_on_default_size_networks(activation, tmp_path)
         assert np.max(np.abs(got - _float64_predict(policy, normalized))) <= TOLERANCE_VS_FLOAT64
 
 
+def test_a_run_without_normalisation_exports_no_statistics(tmp_path):
+    from dogzilla_gait.policies.actor import save_policy
+
+    policy = _wide_policy(torch.nn.Tanh, seed=2, gain=20.0)
+    actor = actor_from_model(SimpleNamespace(policy=policy), None, _layout(12, 4))
+    path = save_policy(tmp_path / "plain.npz", actor)
+    with np.load(path, allow_pickle=False) as npz:
+        assert "obs_mean" not in npz.files and "obs_var" not in npz.files
+    obs = _random_observations(12, seed=4)
+    expected, _ = policy.predict(obs, deterministic=True)
+    assert np.max(np.abs(load_policy(path).act(obs) - expected)) <= TOLERANCE_VS_FLOAT32
+
+
 def test_policies_numpy_cannot_compute_are_refused():
     sde = ActorCriticPolicy(
         spaces.Box(-1.0, 1.0, (3,), np.float32),
