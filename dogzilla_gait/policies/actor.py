@@ -63,8 +63,8 @@ METADATA_KEY = "metadata"
 _REEXPORT = "re-export it: dogzilla-gait export RUN_DIR --policy FILE.npz"
 
 
-class PolicyOutputError(SafetyError):
-    """The policy was given or produced a non-finite number: nothing may be sent."""
+class NotFiniteError(SafetyError):
+    """An observation or action of the policy is NaN or inf: nothing derived from it may be sent."""
 
 
 def action_to_values(action: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
@@ -196,7 +196,7 @@ class ActorPolicy:
         the policy has no ``squash_output``).
 
         Raises:
-            PolicyOutputError: the observation or the action is not finite (NaN or inf);
+            NotFiniteError: the observation or the action is not finite (NaN or inf);
                 the caller must not send anything derived from it.
         """
         x = np.asarray(obs, dtype=np.float64)
@@ -205,13 +205,13 @@ class ActorPolicy:
             names = self.obs_fields
             index = int(np.argwhere(bad_in)[0][-1])
             name = names[index] if index < len(names) else str(index)
-            raise PolicyOutputError(
+            raise NotFiniteError(
                 f"observation entry {name} is {x[bad_in].flat[0]}",
                 "stop and stand; check the sensor reading behind it",
             )
         mean = self.mean_action(x)
         if not np.isfinite(mean).all():
-            raise PolicyOutputError(
+            raise NotFiniteError(
                 "the policy's action is not finite (NaN or inf)",
                 "stop and stand; re-export the policy from a healthy run",
             )

@@ -21,7 +21,7 @@ from dogzilla_gait.errors import ArtifactError, DogzillaError, SafetyError
 from dogzilla_gait.policies import actor as actor_module
 from dogzilla_gait.policies.actor import (
     ActorPolicy,
-    PolicyOutputError,
+    NotFiniteError,
     action_to_values,
     check_model_hash,
     load_policy,
@@ -290,13 +290,13 @@ def test_nan_in_or_out_raises_a_safety_error():
         metadata=_metadata("relu", hidden_layers=8),
     )
     assert np.isfinite(overflow.act(np.array([-5.0, 0.0]))).all()  # relu(-) = 0: fine
-    with pytest.raises(PolicyOutputError, match="not finite") as info:
+    with pytest.raises(NotFiniteError, match="not finite") as info:
         overflow.act(np.array([5.0, 0.0]))
     assert isinstance(info.value, SafetyError)
     _one_line(info.value)
-    with pytest.raises(PolicyOutputError, match="pitch_rad is nan"):
+    with pytest.raises(NotFiniteError, match="pitch_rad is nan"):
         hand_policy().act(np.array([0.1, np.nan]))
-    with pytest.raises(PolicyOutputError, match="roll_rad is inf"):
+    with pytest.raises(NotFiniteError, match="roll_rad is inf"):
         hand_policy().act(np.array([[0.1, 0.2], [np.inf, 0.0]]))
 
 
