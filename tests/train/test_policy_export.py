@@ -5,11 +5,12 @@ The oracle is SB3 itself: ``VecNormalize.normalize_obs`` (loaded from the run's 
 
 Tolerances. SB3 runs the network in float32: every dot product of n terms is rounded
 about n times at u = 2**-24 ≈ 6e-8 relative, so torch's action differs from the exact value
-of its own float32 weights by ~√n·u·Σ|w·x| — 1e-8 to 1e-7 for these 16- and 64-unit layers
-with O(1) activations. The numpy actor evaluates those same weights in float64, so against
-float32 torch the bound of the requirement, 1e-6, holds with a margin of 10x or more, and
-against the float64 cast of the torch policy (identical arithmetic up to float64 rounding)
-the difference is below 1e-12.
+of its own float32 weights by roughly √n·u·Σ|w·h|, growing with the size of the action
+means. The numpy actor evaluates those same weights in float64, so its difference from
+float32 torch is torch's own rounding: measured 8e-9 on this tiny 16x16 run, 3e-7 on a
+quickstart 64x64 run (means up to ±1.5), under the 1e-6 of the requirement. Against the
+float64 cast of the torch policy (the same arithmetic up to float64 rounding) the
+difference is below 1e-12 at any size.
 """
 
 from __future__ import annotations
