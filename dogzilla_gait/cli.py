@@ -40,7 +40,11 @@ COMMANDS: Dict[str, Tuple[str, str, Optional[str]]] = {
     "search": ("dogzilla_gait.train.commands", "direct parameter search (Optuna)", "train"),
     "tune": ("dogzilla_gait.train.scale_commands", "tune PPO hyperparameters (Optuna)", "train"),
     "study": ("dogzilla_gait.train.scale_commands", "inspect a shared Optuna study", "train"),
-    "export": ("dogzilla_gait.evaluation.export", "export a run's deployable gait file", "train"),
+    "export": (
+        "dogzilla_gait.evaluation.export",
+        "export a run's gait file and/or policy file",
+        "train",
+    ),
     "deploy": ("dogzilla_gait.deploy.commands", "replay a gait on the robot", None),
     "emulate": ("dogzilla_gait.deploy.commands", "run a virtual DOGZILLA on a pty", None),
     "calibrate": ("dogzilla_gait.deploy.calibrate", "log a lifted robot's foot/servo pairs", None),
@@ -56,6 +60,11 @@ BENCHES: Dict[str, Tuple[str, str, Optional[str]]] = {
         "dogzilla_gait.identify.commands",
         "kinematic calibration: hidden truths found",
         "sim",
+    ),
+    "policy": (
+        "dogzilla_gait.train.policy_bench",
+        "numpy actor per tick against torch predict",
+        "train",
     ),
 }
 
