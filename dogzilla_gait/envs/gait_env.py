@@ -16,7 +16,13 @@ from mujoco import rollout
 from dogzilla_gait.envs import sim
 from dogzilla_gait.envs.model import SimOptions
 from dogzilla_gait.errors import ConfigError
-from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams, leg_frame_targets
+from dogzilla_gait.policies.gait import (
+    PARAM_RANGES,
+    GaitParams,
+    check_samples_per_cycle,
+    leg_frame_targets,
+    min_period_s,
+)
 from dogzilla_gait.policies.kinematics import JOINT_LIMITS_RAD, joint_angles_all, leg_frame_to_body
 
 # Physical range each action component maps onto ([-1, 1] -> [low, high]). Narrower than
@@ -30,7 +36,7 @@ ACTION_RANGES: Dict[str, Tuple[float, float]] = {
     "zn_mm": (90.0, 110.0),
     "zm_mm": (5.0, 30.0),
     "beta": (0.5, 0.9),
-    "period_s": (0.4, 1.2),
+    "period_s": (PARAM_RANGES["period_s"][0], 1.2),  # raised to 8 control periods
 }
 DEFAULT_ACTION_FIELDS: Tuple[str, ...] = ("xs_mm", "xg_mm", "zm_mm", "beta")
 REWARD_TERMS: Tuple[str, ...] = ("velocity", "stability", "fall")
@@ -96,7 +102,8 @@ class DogzillaGaitEnv(gym.Env):
     ``Box(-1, 1, (k,))``, mapped linearly to the physical ranges of ``action_fields``
     (default ``xs_mm`` [-35, 5] mm, ``xg_mm`` [-5, 35] mm, ``zm_mm`` [5, 30] mm, ``beta``
     [0.5, 0.9]; ``ys_mm``, ``yg_mm`` [-18, 18] mm, ``zn_mm`` [90, 110] mm and ``period_s``
-    [0.4, 1.2] s can be added). Fields not in the action take the keyword values below.
+    [8·control_period_s, 1.2] s can be added). Fields not in the action take the keyword
+    values below; the phase order (walk or trot) is the ``phase_order`` keyword.
     Every range lies inside the vendor limits (LEG_LIMIT), so every action is safe.
 
     ## Observation Space
@@ -158,6 +165,7 @@ class DogzillaGaitEnv(gym.Env):
         period_s: float = 0.6,
         gait: str = "continuous",
         shape: str = "rectangle",
+        phase_order: str = "walk",
         control_period_s: float = 0.02,
         max_cycles: int = 10,
         settle_s: float = 0.3,
@@ -193,6 +201,7 @@ class DogzillaGaitEnv(gym.Env):
             period_s: cycle period T when not in the action, s.
             gait: ``"continuous"`` or ``"discontinuous"``.
             shape: transfer path, ``"rectangle"`` (thesis eqs. 29-31) or ``"ellipse"``.
+            phase_order: ``"walk"`` (thesis eqs. 24-27) or ``"trot"`` (diagonal pairs).
             control_period_s: how often a new joint target is sent (zero-order hold), s.
             max_cycles: episode length in cycles.
             settle_s: standing time after reset before the first cycle, s.
@@ -250,6 +259,7 @@ class DogzillaGaitEnv(gym.Env):
             period_s=period_s,
             gait=gait,
             shape=shape,
+            phase_order=phase_order,
         )
         self.control_period_s = float(control_period_s)
         self.max_cycles = int(max_cycles)
@@ -280,6 +290,9 @@ class DogzillaGaitEnv(gym.Env):
         k = len(self.action_fields)
         self._action_low = np.array([ACTION_RANGES[f][0] for f in self.action_fields])
         self._action_high = np.array([ACTION_RANGES[f][1] for f in self.action_fields])
+        if "period_s" in self.action_fields:  # every cycle gets 8 control periods or more
+            i = self.action_fields.index("period_s")
+            self._action_low[i] = max(self._action_low[i], min_period_s(self.control_period_s))
         self.action_space = spaces.Box(-1.0, 1.0, shape=(k,), dtype=np.float32)
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(8 + k,), dtype=np.float32)
 
@@ -433,6 +446,7 @@ class DogzillaGaitEnv(gym.Env):
     # ------------------------------------------------------------------------------------
     def _cycle_ctrl(self, params: GaitParams) -> Tuple[np.ndarray, np.ndarray]:
         """Joint targets of one cycle at every physics step (zero-order hold), (n, 12)."""
+        check_samples_per_cycle(params, self.control_period_s, "env")
         n = max(1, int(round(params.period_s / self.dt)))
         t = np.arange(n) * self.dt
         held = np.floor(t / self.control_period_s + 1e-9) * self.control_period_s

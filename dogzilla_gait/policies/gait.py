@@ -33,11 +33,28 @@ from dogzilla_gait.policies.kinematics import (
 
 GAITS: Tuple[str, ...] = ("continuous", "discontinuous")
 SHAPES: Tuple[str, ...] = ("rectangle", "ellipse")
+# Which legs move together: "walk" is the thesis' wave gait order (eqs. 24-27, one leg at
+# a time); "trot" moves the diagonal pairs FL+RR and FR+RL half a cycle apart.
+PHASE_ORDERS: Tuple[str, ...] = ("walk", "trot")
+
+# A cycle must be streamed as at least this many foot targets, or the step function
+# (lift, carry, place: eqs. 29-31) degenerates into a few jumps.
+MIN_SAMPLES_PER_CYCLE = 8
+# The shortest sample period the gait is streamed at (deploy over the 115200 baud link,
+# and the env's default control period), s.
+FASTEST_SAMPLE_PERIOD_S = 0.020
+
+
+def min_period_s(sample_period_s: float) -> float:
+    """The shortest cycle period that still gives MIN_SAMPLES_PER_CYCLE samples, s."""
+    return MIN_SAMPLES_PER_CYCLE * float(sample_period_s)
+
 
 # Allowed range of every numeric field: (low, high, unit). Foot coordinates are the
 # vendor LEG_LIMIT. The period range is wider than the firmware's own gait (PERIOD
 # 1.5-8 s) because streamed foot targets are limited by servo speed, not by that setting;
-# below 0.4 s a transfer would be shorter than a few 34 ms samples.
+# its low end is MIN_SAMPLES_PER_CYCLE samples of the fastest sample period (a given
+# sample period may need more: check_samples_per_cycle).
 PARAM_RANGES: Dict[str, Tuple[float, float, str]] = {
     "xs_mm": (float(LEG_LIMIT_MM[0, 0]), float(LEG_LIMIT_MM[0, 1]), "mm"),
     "xg_mm": (float(LEG_LIMIT_MM[0, 0]), float(LEG_LIMIT_MM[0, 1]), "mm"),
@@ -46,7 +63,7 @@ PARAM_RANGES: Dict[str, Tuple[float, float, str]] = {
     "zn_mm": (float(LEG_LIMIT_MM[2, 0]), float(LEG_LIMIT_MM[2, 1]), "mm"),
     "zm_mm": (0.0, float(LEG_LIMIT_MM[2, 1] - LEG_LIMIT_MM[2, 0]), "mm"),
     "beta": (0.5, 0.95, ""),
-    "period_s": (0.4, 8.0, "s"),
+    "period_s": (min_period_s(FASTEST_SAMPLE_PERIOD_S), 8.0, "s"),
 }
 # The discontinuous gait needs time for its two body-propulsion phases: 4(1 - β) < 1.
 DISCONTINUOUS_MIN_BETA = 0.76
@@ -69,6 +86,8 @@ class GaitParams:
             gait: the body moves only while all four feet are down, eqs. 17-18).
         shape: transfer path, ``"rectangle"`` (eqs. 29-31) or ``"ellipse"`` (the thesis'
             Webots version).
+        phase_order: ``"walk"`` (the thesis' wave gait phases, eqs. 24-27) or ``"trot"``
+            (diagonal pairs FL+RR, FR+RL half a cycle apart; continuous gait only).
 
     Raises:
         ParameterError: a field is outside its range; the message names it.
@@ -84,6 +103,7 @@ class GaitParams:
     period_s: float = 1.0
     gait: str = "continuous"
     shape: str = "rectangle"
+    phase_order: str = "walk"
 
     def __post_init__(self) -> None:
         for name, (lo, hi, unit) in PARAM_RANGES.items():
@@ -108,6 +128,15 @@ class GaitParams:
             raise ParameterError(f"gait = {self.gait!r} is unknown", f"use one of {GAITS}")
         if self.shape not in SHAPES:
             raise ParameterError(f"shape = {self.shape!r} is unknown", f"use one of {SHAPES}")
+        if self.phase_order not in PHASE_ORDERS:
+            raise ParameterError(
+                f"phase_order = {self.phase_order!r} is unknown", f"use one of {PHASE_ORDERS}"
+            )
+        if self.phase_order == "trot" and self.gait == "discontinuous":
+            raise ParameterError(
+                "phase_order = 'trot' needs the continuous gait",
+                "use gait: continuous with a trot (the discontinuous gait moves one leg at a time)",
+            )
         if self.gait == "discontinuous" and self.beta < DISCONTINUOUS_MIN_BETA:
             raise ParameterError(
                 f"beta = {self.beta} is too small for the discontinuous gait",
@@ -131,7 +160,8 @@ class GaitParams:
         """Stride λ, the distance the body travels per cycle, m.
 
         Continuous gait: λ = Rx / β (thesis eq. 13). Discontinuous gait: the body moves
-        Rx per cycle (eq. 23's v_D = Rx / T_D).
+        Rx per cycle (eq. 23's v_D = Rx / T_D). Eq. 13 holds for the trot as for the walk:
+        it only assumes that every foot supports for β·T while the body moves one stroke.
         """
         stroke_m = self.stroke_mm / 1000.0
         if self.gait == "discontinuous":
@@ -150,8 +180,17 @@ class GaitParams:
 
     @property
     def theoretical_lsm_m(self) -> float:
-        """Longitudinal stability margin of the ideal gait: eq. 14 or eq. 16, m."""
+        """Longitudinal stability margin of the ideal gait: eq. 14 or eq. 16, m.
+
+        The thesis has no margin for the trot; :func:`gait_theory.lsm_trot` computes it
+        (the worst moment on two diagonal feet, never positive) with the centre of mass
+        at the centre of the hips, as eq. 14 assumes.
+        """
         stroke_m = self.stroke_mm / 1000.0
+        if self.phase_order == "trot":
+            hip = leg_frame_to_body(np.zeros(3), "FL")  # FL leg-frame origin, body frame
+            xs, xg, ys, yg = np.array([self.xs_mm, self.xg_mm, self.ys_mm, self.yg_mm]) / 1000.0
+            return float(theory.lsm_trot(self.beta, xs, xg, ys, yg, hip[0], hip[1]))
         if self.gait == "discontinuous":
             return float(theory.lsm_discontinuous(stroke_m))
         return float(theory.lsm_continuous(self.beta, stroke_m))
@@ -206,17 +245,44 @@ class GaitParams:
 def lift_phases(params: GaitParams) -> np.ndarray:
     """Fraction of the cycle at which each leg lifts off (transfer start), LEGS order.
 
-    Continuous gait: leg i touches down at its phase Φi (eqs. 24-27) and is in support for
-    β of the cycle, so it lifts at F(Φi + β). Discontinuous gait: the legs transfer one at a
-    time in the thesis' sequence 4-2-3-1 (rear-right, front-right, then rear-left,
-    front-left), with a body-propulsion phase after each pair.
+    Continuous gait: leg i touches down at its phase Φi (eqs. 24-27 for the walk,
+    :func:`gait_theory.trot_phases` for the trot) and is in support for β of the cycle, so
+    it lifts at F(Φi + β). Discontinuous gait: the legs transfer one at a time in the
+    thesis' sequence 4-2-3-1 (rear-right, front-right, then rear-left, front-left), with a
+    body-propulsion phase after each pair.
     """
     a = 1.0 - params.beta
     if params.gait == "discontinuous":
         b = _propulsion_fraction(params)
         # LEGS order FL, FR, RL, RR
         return np.array([3 * a + b, a, 2 * a + b, 0.0])
-    return theory.fractional(theory.leg_phases(params.beta) + params.beta) % 1.0
+    return theory.fractional(touchdown_phases(params) + params.beta) % 1.0
+
+
+def touchdown_phases(params: GaitParams) -> np.ndarray:
+    """Phase Φi at which each leg touches down, LEGS order (continuous gait), cycles."""
+    if params.phase_order == "trot":
+        return theory.trot_phases(params.beta)
+    return theory.leg_phases(params.beta)
+
+
+def check_samples_per_cycle(
+    params: GaitParams, sample_period_s: float, where: str = "gait"
+) -> None:
+    """Refuse a cycle streamed as fewer than MIN_SAMPLES_PER_CYCLE samples.
+
+    Raises:
+        ParameterError: ``params.period_s`` is too short for ``sample_period_s``.
+    """
+    shortest = min_period_s(sample_period_s)
+    if params.period_s < shortest - 1e-9:
+        raise ParameterError(
+            f"{where}: period_s = {params.period_s:g} s is only "
+            f"{params.period_s / sample_period_s:.1f} samples of {sample_period_s:g} s "
+            f"(at least {MIN_SAMPLES_PER_CYCLE} per cycle)",
+            f"use period_s >= {shortest:g} s, or a sample period <= "
+            f"{params.period_s / MIN_SAMPLES_PER_CYCLE:g} s",
+        )
 
 
 def _propulsion_fraction(params: GaitParams) -> float:

@@ -7,7 +7,7 @@ Schema (version 1)::
       "kind": "dogzilla-gait/gait",
       "xs_mm": -35.0, "xg_mm": 35.0, "ys_mm": 0.0, "yg_mm": 0.0,
       "zn_mm": 105.0, "zm_mm": 15.0, "beta": 0.75, "period_s": 4.0,
-      "gait": "continuous", "shape": "rectangle",
+      "gait": "continuous", "shape": "rectangle", "phase_order": "walk",
       "sample_period_s": 0.034,
       "target_speed_mps": 0.1,            # optional: the speed these parameters are for
       "model_hash": "3f2a...",            # hash of the MuJoCo model they were tuned on
@@ -32,7 +32,7 @@ from typing import Any, Dict, List, Optional, Tuple, Union
 
 from dogzilla_gait.atomic import atomic_path
 from dogzilla_gait.errors import ArtifactError, ParameterError
-from dogzilla_gait.policies.gait import GaitParams
+from dogzilla_gait.policies.gait import GaitParams, check_samples_per_cycle
 
 SCHEMA_VERSION = 1
 KIND = "dogzilla-gait/gait"
@@ -136,7 +136,8 @@ def _params(doc: Dict[str, Any], where: str) -> GaitParams:
     if missing:
         raise ArtifactError(
             f"{where}: missing gait parameter {missing[0]!r}",
-            f"a gait needs {', '.join(PARAM_KEYS)} (ys_mm, yg_mm, zn_mm, gait, shape optional)",
+            f"a gait needs {', '.join(PARAM_KEYS)}"
+            " (ys_mm, yg_mm, zn_mm, gait, shape, phase_order optional)",
         )
     try:
         return GaitParams.from_dict({key: doc[key] for key in PARAM_KEYS if key in doc})
@@ -196,6 +197,9 @@ def gait_file_from_dict(doc: Any, where: str = "gait file") -> GaitFile:
             f"{where}: sample_period_s = {sample_period} is outside [0.001, 1] s",
             "use the thesis' 0.034 s or the simulator's control period",
         )
+    check_samples_per_cycle(params, sample_period, where)
+    for speed, row in table:
+        check_samples_per_cycle(row, sample_period, f"{where}: per_speed row {speed:g} m/s")
     target = None
     if doc.get("target_speed_mps") is not None:
         target = _number(doc, "target_speed_mps", where)

@@ -95,6 +95,55 @@ def leg_phases(beta):
     return np.stack([np.zeros_like(b), np.full_like(b, 0.5), b, fractional(b - 0.5)], axis=-1)
 
 
+def trot_phases(beta):
+    """Touch-down phases Φ of the trot, LEGS order (FL, FR, RL, RR), shape ``(..., 4)``.
+
+    Not in the thesis (its eqs. 24-27 move one leg at a time): the diagonal pairs FL+RR
+    and FR+RL touch down together, half a cycle apart, Φ = (0, 1/2, 1/2, 0). With β = 1/2
+    one pair lifts as the other lands; with β > 1/2 all four feet are down for β - 1/2
+    of each half cycle.
+    """
+    b = np.asarray(beta, dtype=float)
+    half = np.full_like(b, 0.5)
+    return np.stack([np.zeros_like(b), half, half, np.zeros_like(b)], axis=-1)
+
+
+def lsm_trot(beta, xs, xg, ys, yg, half_length, half_width):
+    """Smallest longitudinal stability margin of the ideal continuous trot, metres.
+
+    The thesis' eq. 14 covers only its walk. In a trot one diagonal pair stands alone
+    while the other transfers, for (1 - β)·T of every half cycle: the support polygon is
+    then a segment and the margin minus the distance from the centre of mass to it, so
+    the result is never positive (0 only when the COM lies on the diagonal). Feet of a
+    pair share their leg-frame position (x, y), which runs linearly from (xg, yg) at
+    touch-down to (xs, ys) at lift-off over β·T; a pair stands alone from β - 1/2 to 1/2
+    cycle after its touch-down. The COM sits at the centre of the leg-frame origins,
+    (±half_length, ±half_width) in the body frame, as eq. 14 assumes. For the pair
+    FL+RR the distance is |b·x - a·y| / √(a² + b²) (FR+RL: |b·x + a·y|); being convex in
+    time, its worst value is at one end of the two-foot stretch.
+
+    Args:
+        beta: duty factor, in [1/2, 1).
+        xs, xg, ys, yg: foot x, y at lift-off and touch-down (leg frame), metres.
+        half_length: a, the x of the front leg-frame origins, metres.
+        half_width: b, the y of the left leg-frame origins, metres.
+
+    Returns:
+        The margin, metres (≤ 0), broadcast over the inputs.
+    """
+    beta, xs, xg, ys, yg, a, b = (
+        np.asarray(v, dtype=float) for v in (beta, xs, xg, ys, yg, half_length, half_width)
+    )
+    worst = np.zeros(np.broadcast_shapes(*(v.shape for v in (beta, xs, xg, ys, yg, a, b))))
+    for since_touchdown in (beta - 0.5, np.full_like(beta, 0.5)):
+        u = since_touchdown / beta  # fraction of the support stroke done
+        x = xg + (xs - xg) * u
+        y = yg + (ys - yg) * u
+        for sign in (-1.0, 1.0):
+            worst = np.maximum(worst, np.abs(b * x + sign * a * y) / np.hypot(a, b))
+    return -worst
+
+
 def support_indicators(beta: float, n_samples: int, phases: Optional[Sequence[float]] = None):
     """Support indicators of the four legs over one period (thesis listing 13).
 

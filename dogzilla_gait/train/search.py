@@ -28,7 +28,7 @@ import numpy as np
 from dogzilla_gait.config import to_plain
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
 from dogzilla_gait.errors import ConfigError, ParameterError
-from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams
+from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams, check_samples_per_cycle
 from dogzilla_gait.train import policy as P
 from dogzilla_gait.train.artifacts import write_run_json, write_text_atomic, write_yaml_atomic
 from dogzilla_gait.train.config import SearchConfig
@@ -255,6 +255,7 @@ def run_search(
                 values = {k: trial.suggest_float(k, lo, hi) for k, (lo, hi) in space.items()}
                 try:
                     params = trial_params(env.base_params, values)
+                    check_samples_per_cycle(params, env.control_period_s, "trial")
                 except ParameterError as exc:
                     raise optuna.TrialPruned(exc.cause) from None
                 seed = s.episode_seed + (trial.number if s.vary_episode_seed else 0)

@@ -337,7 +337,7 @@ RANGES = {
     "zn_mm": (75, 115),
     "zm_mm": (0, 40),
     "beta": (0.5, 0.95),
-    "period_s": (0.4, 8.0),
+    "period_s": (0.16, 8.0),  # 8 samples of the fastest 20 ms sample period
 }
 
 
