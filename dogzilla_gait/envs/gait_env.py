@@ -13,7 +13,7 @@ import numpy as np
 from gymnasium import spaces
 from mujoco import rollout
 
-from dogzilla_gait.envs import sim
+from dogzilla_gait.envs import realism, sim
 from dogzilla_gait.envs.model import SimOptions
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies.gait import (
@@ -39,7 +39,7 @@ ACTION_RANGES: Dict[str, Tuple[float, float]] = {
     "period_s": (PARAM_RANGES["period_s"][0], 1.2),  # raised to 8 control periods
 }
 DEFAULT_ACTION_FIELDS: Tuple[str, ...] = ("xs_mm", "xg_mm", "zm_mm", "beta")
-REWARD_TERMS: Tuple[str, ...] = ("velocity", "stability", "fall")
+REWARD_TERMS: Tuple[str, ...] = ("velocity", "stability", "fall", "realism")
 
 # V_ref accepted anywhere (env, evaluator, configs), m/s: the action box only walks
 # forward, and 0.5 m/s is more than twice what an S1 reaches (dogzilla-s1.md).
@@ -125,8 +125,12 @@ class DogzillaGaitEnv(gym.Env):
     forward speed over the cycle, m/s) and δs = S_ref - S_average (the static stability
     margin, thesis §2.2, measured every physics step from the centre of mass and the feet
     actually in contact, clipped below at ``margin_floor_m``, averaged over the cycle, m).
+    Optional (``realism_weight`` > 0, off by default): ``- realism_weight·c`` with c the
+    realism gate's cost (:mod:`dogzilla_gait.envs.realism`: how far the cycle's speed is
+    above ``realism_speed_factor`` x the kinematic speed, its foot slip above
+    ``realism_slip_mm``, plus 1 for a MuJoCo warning).
     The weighted terms are in ``info`` as ``reward_velocity``, ``reward_stability``,
-    ``reward_fall``; the reward is their sum.
+    ``reward_fall``, ``reward_realism``; the reward is their sum.
 
     ## Starting State
     The ``home`` keyframe (feet 105 mm below the thigh joints), held for ``settle_s``; with
@@ -154,6 +158,9 @@ class DogzillaGaitEnv(gym.Env):
         velocity_weight: float = 400.0,
         stability_weight: float = 1000.0,
         fall_penalty: float = 10.0,
+        realism_weight: float = 0.0,
+        realism_speed_factor: float = 1.1,
+        realism_slip_mm: float = 5.0,
         action_fields: Tuple[str, ...] = DEFAULT_ACTION_FIELDS,
         xs_mm: float = -20.0,
         xg_mm: float = 20.0,
@@ -190,6 +197,9 @@ class DogzillaGaitEnv(gym.Env):
             velocity_weight: w_v, 1/(m/s)²: a 0.05 m/s error costs 1 by default.
             stability_weight: w_s, 1/m²: a 30 mm margin error costs 0.9 by default.
             fall_penalty: subtracted once when the robot falls.
+            realism_weight: weight of the realism term (0: off).
+            realism_speed_factor: the gate's limit on measured / kinematic speed.
+            realism_slip_mm: the gate's limit on foot slip per stance, mm.
             action_fields: gait parameters the action sets, in order (see Action Space).
             xs_mm: Xs when not in the action, mm (leg frame).
             xg_mm: Xg when not in the action, mm.
@@ -248,6 +258,8 @@ class DogzillaGaitEnv(gym.Env):
         self.velocity_weight = float(velocity_weight)
         self.stability_weight = float(stability_weight)
         self.fall_penalty = float(fall_penalty)
+        self.realism_weight = float(realism_weight)
+        self.realism_limits = realism.RealismLimits(realism_speed_factor, realism_slip_mm)
         self.base_params = GaitParams(
             xs_mm=xs_mm,
             xg_mm=xg_mm,
@@ -395,6 +407,8 @@ class DogzillaGaitEnv(gym.Env):
         if result["unstable"]:
             info["termination_reason"] = result["unstable"]
             terms = {"velocity": 0.0, "stability": 0.0, "fall": -self.fall_penalty}
+            untrusted = {realism.REASONS_KEY: [result["unstable"]]}
+            terms["realism"] = -self.realism_weight * realism.cost(untrusted, self.realism_limits)
             info.update({f"reward_{k}": v for k, v in terms.items()})
             info["fell"] = True
             return self._observation(), float(sum(terms.values())), True, False, info
@@ -404,6 +418,7 @@ class DogzillaGaitEnv(gym.Env):
             metrics.base_height_min_m < self.min_base_height_m
         )
         terms = self.reward_terms(metrics, fell)
+        terms["realism"] = -self.realism_weight * self._cost_realism(metrics, params)
         reward = float(sum(terms.values()))
         info.update({f"reward_{k}": v for k, v in terms.items()})
         info.update(
@@ -440,6 +455,15 @@ class DogzillaGaitEnv(gym.Env):
     def _cost_stability(self, metrics: CycleMetrics) -> float:
         """δs² with δs = S_ref - S_average (thesis eq. 34), m²."""
         return (self.stability_ref_m - metrics.margin_mean_m) ** 2
+
+    def _cost_realism(self, metrics: CycleMetrics, params: GaitParams) -> float:
+        """The realism gate's cost of one cycle (dimensionless, 0 when realistic)."""
+        measured = {
+            realism.SPEED_KEY: metrics.speed_mps,
+            realism.KINEMATIC_KEY: params.kinematic_speed_mps,
+            realism.SLIP_KEY: metrics.foot_slip_mm,
+        }
+        return realism.cost(measured, self.realism_limits)
 
     # ------------------------------------------------------------------------------------
     # Simulation of one cycle

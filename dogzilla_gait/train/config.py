@@ -236,6 +236,10 @@ class SearchSettings:
         heartbeat_interval_s: Optuna heartbeat, so a killed worker's trial is failed.
         grace_period_s: seconds without heartbeat before a trial is failed (None: 2x).
         max_retry: how often a trial failed by a dead worker is re-queued.
+        realism: ``reject`` scores a gait that fails the realism gate (speed above
+            ``env.realism_speed_factor`` x kinematic, foot slip above
+            ``env.realism_slip_mm``, a MuJoCo warning) like a fall; ``off`` (default)
+            leaves the objective alone. To penalise instead, set ``env.realism_weight``.
     """
 
     sampler: Literal["cmaes", "tpe", "random"] = "cmaes"
@@ -249,6 +253,7 @@ class SearchSettings:
     heartbeat_interval_s: int = 60
     grace_period_s: Optional[int] = None
     max_retry: int = 3
+    realism: Literal["off", "reject"] = "off"
 
     def __post_init__(self) -> None:
         if self.n_trials < 1:

@@ -26,6 +26,7 @@ from typing import Any, Callable, Dict, List, Optional, Tuple
 import numpy as np
 
 from dogzilla_gait.config import to_plain
+from dogzilla_gait.envs import realism
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
 from dogzilla_gait.errors import ConfigError, ParameterError
 from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams, check_samples_per_cycle
@@ -65,11 +66,13 @@ def score_params(
     cycles: int,
     warmup_cycles: int,
     seed: int,
+    infos: Optional[List[Dict[str, Any]]] = None,
 ) -> Tuple[float, float, bool]:
     """The objective of one parameter set: mean reward of the cycles after the warm-up.
 
     A fall ends the episode; every scored cycle it cut off counts ``-fall_penalty``, so
-    falling early is never cheaper than walking badly.
+    falling early is never cheaper than walking badly. ``infos``, if given, collects the
+    env's info of every scored cycle.
 
     Returns:
         ``(value, simulated seconds used, fell)``.
@@ -79,16 +82,29 @@ def score_params(
     rewards: List[float] = []
     fell = False
     for cycle in range(cycles):
-        _, reward, terminated, _, _ = env.step_params(params)
+        _, reward, terminated, _, info = env.step_params(params)
         sim_s += consumed_sim_s(env)
         if cycle >= warmup_cycles:
             rewards.append(float(reward))
+            if infos is not None:
+                infos.append(info)
         if terminated:
             fell = True
             break
     scored = cycles - warmup_cycles
     rewards += [-env.fall_penalty] * (scored - len(rewards))
     return float(np.mean(rewards)), sim_s, fell
+
+
+def realism_gate(
+    trial: Any, env: DogzillaGaitEnv, infos: List[Dict[str, Any]], value: float
+) -> float:
+    """A trial's value after the realism gate: a gait that fails it scores like a fall."""
+    failed = realism.violations(realism.cycle_metrics(infos), env.realism_limits)
+    if not failed:
+        return value
+    trial.set_user_attr("realism_violations", list(failed))
+    return min(value, -env.fall_penalty)
 
 
 def make_sampler(kind: str, seed: int) -> Any:
@@ -259,9 +275,12 @@ def run_search(
                 except ParameterError as exc:
                     raise optuna.TrialPruned(exc.cause) from None
                 seed = s.episode_seed + (trial.number if s.vary_episode_seed else 0)
+                infos: List[Dict[str, Any]] = []
                 value, sim_s, fell = score_params(
-                    env, params, speed, s.cycles, s.warmup_cycles, seed
+                    env, params, speed, s.cycles, s.warmup_cycles, seed, infos
                 )
+                if s.realism == "reject":
+                    value = realism_gate(trial, env, infos, value)
                 spent["sim_s"] += sim_s
                 trial.set_user_attr("sim_s", sim_s)
                 trial.set_user_attr("fell", fell)
@@ -343,6 +362,7 @@ def run_search(
                     "cycles": s.cycles,
                     "warmup_cycles": s.warmup_cycles,
                     "episode_seed": s.episode_seed,
+                    "realism": s.realism,
                 },
                 "space": {k: list(v) for k, v in space.items()},
             },
