@@ -28,6 +28,10 @@ COMMANDS: Dict[str, Tuple[str, str]] = {
     "tune": ("dogzilla_gait.train.scale_commands", "tune PPO hyperparameters (Optuna)"),
     "study": ("dogzilla_gait.train.scale_commands", "inspect a shared Optuna study"),
     "export": ("dogzilla_gait.envs.export", "export a run's deployable gait file"),
+    "convergence": (
+        "dogzilla_gait.envs.convergence",
+        "re-evaluate a gait at finer timesteps and varied contacts (is it trustworthy?)",
+    ),
     "deploy": ("dogzilla_gait.deploy.commands", "replay a gait on the robot"),
     "emulate": ("dogzilla_gait.deploy.commands", "run a virtual DOGZILLA on a pty"),
 }

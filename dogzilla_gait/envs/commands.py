@@ -31,6 +31,12 @@ def configure_evaluate(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--cycles", type=int, default=10, help="gait cycles per episode")
     parser.add_argument(
+        "--physics-timestep",
+        type=float,
+        metavar="S",
+        help="physics timestep, s (default: the model's 0.002)",
+    )
+    parser.add_argument(
         "--randomize",
         action="store_true",
         help="also evaluate in randomised worlds (foot friction, masses, servo gains, "
@@ -66,6 +72,17 @@ def configure_evaluate(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--force", action="store_true", help="replace existing --json/--video/--report outputs"
     )
+
+
+def _with_timestep(subject: Any, timestep_s: float) -> Any:
+    """The subject with every env it makes at this physics timestep."""
+    import dataclasses
+
+    from dogzilla_gait.envs.physics import check_timestep
+
+    dt = check_timestep(timestep_s, "--physics-timestep")
+    make = subject.make_env
+    return dataclasses.replace(subject, make_env=lambda **kw: make(**kw, physics_timestep_s=dt))
 
 
 def _video_size(text: str) -> Tuple[int, int]:
@@ -210,6 +227,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
         subject, speeds = _policy_subject(Path(args.run_dir), args.target_speed)
     else:
         subject, speeds = _gait_subject(args.gait, args.target_speed)
+    if args.physics_timestep is not None:
+        subject = _with_timestep(subject, args.physics_timestep)
     render = bool(args.video or report_dir)
     settings = rep.Settings(
         speeds=tuple(speeds),

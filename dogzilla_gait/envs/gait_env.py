@@ -13,7 +13,7 @@ import numpy as np
 from gymnasium import spaces
 from mujoco import rollout
 
-from dogzilla_gait.envs import realism, sim
+from dogzilla_gait.envs import physics, realism, sim
 from dogzilla_gait.envs.model import SimOptions
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies.gait import (
@@ -183,6 +183,9 @@ class DogzillaGaitEnv(gym.Env):
         servo_speed_limit_radps: Optional[float] = None,
         randomize: bool = False,
         randomize_options: Optional[SimOptions] = None,
+        physics_timestep_s: Optional[float] = None,
+        impratio: Optional[float] = None,
+        foot_radius_mm: Optional[float] = None,
         render_mode: Optional[str] = None,
         render_width: int = 480,
         render_height: int = 360,
@@ -227,6 +230,10 @@ class DogzillaGaitEnv(gym.Env):
                 Default: ``SimOptions()``'s ranges, whose latency is 20-80 ms; pass
                 ``latency_range_s=(0.040, 0.100)`` for the 40-100 ms quoted for XGO-class
                 robots.
+            physics_timestep_s: physics timestep, s (None: the model's 2 ms, or
+                ``randomize_options.physics_timestep_s`` if that is set).
+            impratio: MuJoCo's frictional/normal impedance ratio (None: the model's 100).
+            foot_radius_mm: radius of the foot collision spheres, mm (None: the model's 6).
             render_mode: ``"rgb_array"`` or None.
             render_width: frame width, pixels.
             render_height: frame height, pixels.
@@ -294,6 +301,10 @@ class DogzillaGaitEnv(gym.Env):
         self.render_quality = render_quality
 
         self.sim = sim.Simulation()
+        if physics_timestep_s is None and randomize_options is not None:
+            physics_timestep_s = randomize_options.physics_timestep_s
+        self.physics = physics.PhysicsSettings(physics_timestep_s, impratio, foot_radius_mm)
+        physics.apply(self.sim.model, self.physics)
         self.nominal_model = self.sim.model
         self.model = self.nominal_model
         self.data = mujoco.MjData(self.model)

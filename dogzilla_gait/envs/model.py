@@ -25,6 +25,7 @@ import mujoco
 import numpy as np
 
 from dogzilla_gait.envs import constants as consts
+from dogzilla_gait.envs.physics import check_timestep
 from dogzilla_gait.errors import ArtifactError, ConfigError
 
 ASSET_DIR = Path(__file__).resolve().parent / "assets" / "dogzilla"
@@ -174,6 +175,7 @@ class SimOptions:
         kv_scale_range: factor on each servo's velocity gain kv (one draw per servo).
         latency_range_s: command latency (s); 33-77 ms measured onset, 40-100 ms quoted.
         seed: seed of :meth:`make_rng` (None draws one from the OS).
+        physics_timestep_s: physics timestep of the simulation, s (None: the model's).
     """
 
     latency_s: float = 0.040
@@ -185,8 +187,10 @@ class SimOptions:
     kv_scale_range: Range = (0.8, 1.2)
     latency_range_s: Range = (0.020, 0.080)
     seed: Optional[int] = None
+    physics_timestep_s: Optional[float] = None
 
     def __post_init__(self) -> None:
+        check_timestep(self.physics_timestep_s, "SimOptions.physics_timestep_s")
         for name in _RANGE_FIELDS:
             value = getattr(self, name)
             try:

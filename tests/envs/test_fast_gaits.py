@@ -2,15 +2,25 @@
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from dogzilla_gait.envs import realism
+from dogzilla_gait.envs import constants as consts
+from dogzilla_gait.envs import convergence, realism
 from dogzilla_gait.envs.evaluate import evaluate_params
 from dogzilla_gait.envs.gait_env import REWARD_TERMS, DogzillaGaitEnv
 from dogzilla_gait.envs.model import SimOptions
 from dogzilla_gait.errors import ConfigError, ParameterError
 from dogzilla_gait.policies.gait import GaitParams
+from dogzilla_gait.policies.gait_file import GaitFile, save_gait_file
+
+REPO = Path(__file__).resolve().parents[2]
 
 FL, FR, RL, RR = range(4)
 
@@ -147,3 +157,113 @@ def test_search_objective_rejects_a_slipping_gait(world, rejected):
         assert trial.user_attrs["realism_violations"] == ["foot_slip"]
     else:
         assert gated == value and not trial.user_attrs
+
+
+# ---------------------------------------------------------------------------------------
+# Physics settings and the convergence check
+# ---------------------------------------------------------------------------------------
+def test_physics_settings_reach_the_model():
+    env = DogzillaGaitEnv(physics_timestep_s=0.001, impratio=10.0, foot_radius_mm=7.0)
+    try:
+        assert env.dt == 0.001 and env.model.opt.timestep == 0.001
+        assert env.model.opt.impratio == 10.0
+        ids = consts.lookup_ids(env.model)
+        np.testing.assert_allclose(env.model.geom_size[ids.foot_geoms, 0], 0.007)
+    finally:
+        env.close()
+    options = SimOptions(physics_timestep_s=0.0005)
+    env = DogzillaGaitEnv(randomize_options=options)
+    try:
+        assert env.dt == 0.0005
+    finally:
+        env.close()
+    for bad in (0.0, 0.05, float("nan"), "fast"):
+        with pytest.raises(ConfigError, match="physics_timestep_s"):
+            DogzillaGaitEnv(physics_timestep_s=bad)
+        with pytest.raises(ConfigError, match="physics_timestep_s"):
+            SimOptions(physics_timestep_s=bad)
+    with pytest.raises(ConfigError, match="foot_radius_mm"):
+        DogzillaGaitEnv(foot_radius_mm=-1.0)
+
+
+def _standing_height_m(**kwargs) -> float:
+    env = DogzillaGaitEnv(settle_s=0.5, **kwargs)
+    try:
+        env.reset(seed=0)
+        return float(env.data.qpos[2])
+    finally:
+        env.close()
+
+
+def test_a_larger_foot_lifts_the_standing_body_by_the_radius_change():
+    """MuJoCo's own contact: 2 mm more foot radius stands the base ~2 mm higher."""
+    lift_m = _standing_height_m(foot_radius_mm=8.0) - _standing_height_m(foot_radius_mm=6.0)
+    assert lift_m == pytest.approx(0.002, abs=0.0005)
+
+
+def test_judge_by_hand():
+    ref = {"mean_speed_mps": 0.100}
+    rows = [
+        ("a", {"mean_speed_mps": 0.104}),  # 4 %
+        ("b", {"mean_speed_mps": 0.094}),  # 6 %
+        ("c", {"mean_speed_mps": 0.100, "termination_reasons": ["mujoco_warning:x"]}),
+    ]
+    verdict = convergence.judge(ref, rows)
+    assert [r["ok"] for r in verdict["variants"]] == [True, False, False]
+    assert verdict["variants"][0]["change"] == pytest.approx(0.04)
+    assert verdict["variants"][1]["change"] == pytest.approx(0.06)
+    assert not verdict["trustworthy"]
+    assert convergence.judge(ref, rows[:1])["trustworthy"]
+    names = [name for name, _ in convergence.variants(0.002, 100.0, 6.0)]
+    assert names == [
+        "timestep 1 ms",
+        "timestep 0.5 ms",
+        "impratio 10",
+        "impratio 1000",
+        "foot radius 5 mm",
+        "foot radius 7 mm",
+    ]
+
+
+def test_a_stable_gait_is_trustworthy():
+    verdict = convergence.check_convergence(STEPPING, 0.06, cycles=6)
+    assert verdict["trustworthy"], convergence.report_lines(verdict)
+    assert verdict["baseline"] == {"timestep_s": 0.002, "impratio": 100.0, "foot_radius_mm": 6.0}
+
+
+def test_a_gait_evaluated_at_a_huge_timestep_is_not():
+    verdict = convergence.check_convergence(STEPPING, 0.06, {"physics_timestep_s": 0.01}, cycles=6)
+    assert not verdict["trustworthy"]
+    failed = {r["name"] for r in verdict["variants"] if not r["ok"]}
+    assert {"timestep 1 ms", "timestep 0.5 ms"} <= failed
+
+
+def _cli(*args, cwd):
+    env = dict(os.environ, MUJOCO_GL="egl", PYTHONPATH=str(REPO))
+    return subprocess.run(
+        [sys.executable, "-m", "dogzilla_gait", *map(str, args)],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def test_convergence_and_evaluate_commands(tmp_path):
+    gait = save_gait_file(
+        tmp_path / "gait.json",
+        GaitFile(params=STEPPING, sample_period_s=0.02, target_speed_mps=0.06),
+    )
+    out = _cli("convergence", gait, "--cycles", 4, "--json", tmp_path / "c.json", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert "trustworthy" in out.stdout
+    doc = json.loads((tmp_path / "c.json").read_text())
+    assert doc["trustworthy"] and len(doc["per_speed"][0]["variants"]) == 6
+    out = _cli("convergence", gait, "--cycles", 4, "--physics-timestep", 0.01, cwd=tmp_path)
+    assert out.returncode == 1 and "NOT trustworthy" in out.stdout
+    out = _cli("evaluate", "--gait", gait, "--cycles", 3, "--physics-timestep", 0.001, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    out = _cli("evaluate", "--gait", gait, "--physics-timestep", 1.0, cwd=tmp_path)
+    assert out.returncode != 0 and "--physics-timestep" in out.stderr
+    assert "Traceback" not in out.stderr
