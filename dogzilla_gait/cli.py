@@ -41,6 +41,7 @@ BENCHES: Dict[str, Tuple[str, str]] = {
     "ik": ("dogzilla_gait.policies.commands", "vectorised IK against least squares"),
     "env": ("dogzilla_gait.envs.commands", "env physics steps/s against raw mj_step"),
     "optimizers": ("dogzilla_gait.train.commands", "PPO, CMA-ES, random, baseline"),
+    "top-speed": ("dogzilla_gait.envs.top_speed", "highest target a gait table honestly tracks"),
 }
 
 
@@ -74,8 +75,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench_sub = bench.add_subparsers(dest="bench", metavar="TARGET")
     bench_sub.required = True
     for name, (module_name, help_text) in BENCHES.items():
-        configure = _lookup(module_name, f"configure_bench_{name}")
-        runner = _lookup(module_name, f"run_bench_{name}")
+        configure = _lookup(module_name, f"configure_bench_{name.replace('-', '_')}")
+        runner = _lookup(module_name, f"run_bench_{name.replace('-', '_')}")
         if configure is None or runner is None:
             continue
         cmd = bench_sub.add_parser(name, help=help_text, description=help_text)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from dogzilla_gait.envs import constants as consts
-from dogzilla_gait.envs import convergence, realism
+from dogzilla_gait.envs import convergence, realism, top_speed
 from dogzilla_gait.envs.evaluate import evaluate_params
 from dogzilla_gait.envs.gait_env import REWARD_TERMS, DogzillaGaitEnv
 from dogzilla_gait.envs.model import SimOptions
@@ -267,3 +267,42 @@ def test_convergence_and_evaluate_commands(tmp_path):
     out = _cli("evaluate", "--gait", gait, "--physics-timestep", 1.0, cwd=tmp_path)
     assert out.returncode != 0 and "--physics-timestep" in out.stderr
     assert "Traceback" not in out.stderr
+
+
+# ---------------------------------------------------------------------------------------
+# bench top-speed
+# ---------------------------------------------------------------------------------------
+def test_top_speed_gates_by_hand():
+    good = {"mean_speed_mps": 0.27, "max_tilt_deg": 9.9, "foot_slip_mm": 4.9, "falls": 0}
+    assert all(top_speed.gates(0.25, good, True, 5.0).values())  # 8 % over the target
+    assert not top_speed.gates(0.25, dict(good, mean_speed_mps=0.224), True, 5.0)["tracked"]
+    assert not top_speed.gates(0.25, dict(good, max_tilt_deg=10.5), True, 5.0)["tilt"]
+    assert not top_speed.gates(0.25, dict(good, foot_slip_mm=5.1), True, 5.0)["slip"]
+    assert not top_speed.gates(0.25, dict(good, falls=1), True, 5.0)["no_falls"]
+    assert not top_speed.gates(0.25, good, False, 5.0)["converged"]
+    rows = [
+        {"target_speed_mps": 0.1, "gates": {"a": True}},
+        {"target_speed_mps": 0.2, "gates": {"a": True}},
+        {"target_speed_mps": 0.3, "gates": {"a": False}},
+    ]
+    assert top_speed.top_speed(rows) == 0.2
+    assert top_speed.top_speed(rows[2:]) is None
+
+
+def test_bench_top_speed_command(tmp_path):
+    gait = save_gait_file(
+        tmp_path / "gait.json",
+        GaitFile(params=STEPPING, sample_period_s=0.02, per_speed=((0.06, STEPPING),)),
+    )
+    out = _cli(
+        "bench", "top-speed", gait, "--episodes", 1, "--cycles", 4, "--json", tmp_path / "t.json",
+        cwd=tmp_path,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    doc = json.loads((tmp_path / "t.json").read_text())
+    row = doc["rows"][0]
+    measured = row["metrics"]["mean_speed_mps"]
+    expected = top_speed.gates(0.06, row["metrics"], row["convergence"]["trustworthy"], 5.0)
+    assert row["gates"] == expected
+    assert doc["top_speed_mps"] == (0.06 if all(expected.values()) else None)
+    assert f"{measured:.3f} m/s randomised" in out.stdout

@@ -19,6 +19,9 @@ def test_shipped_configs_load():
         assert cfg.eval.target_speeds_mps == (0.05, 0.10, 0.15, 0.20)
     search = C.load(C.SearchConfig, REPO / "configs" / "search.yaml")
     assert search.search.sampler == "cmaes"
+    fast = C.load(C.SearchConfig, REPO / "configs" / "fast.yaml")
+    assert fast.env.phase_order == "trot" and "period_s" in fast.env.action_fields
+    assert fast.eval.target_speeds_mps == (0.05, 0.10, 0.15, 0.20, 0.25, 0.30)
 
 
 def test_config_is_frozen():
