@@ -18,7 +18,7 @@ from dogzilla_gait.envs.gait_env import REWARD_TERMS, DogzillaGaitEnv
 from dogzilla_gait.envs.model import SimOptions
 from dogzilla_gait.errors import ConfigError, ParameterError
 from dogzilla_gait.policies.gait import GaitParams
-from dogzilla_gait.policies.gait_file import GaitFile, save_gait_file
+from dogzilla_gait.policies.gait_file import GaitFile, load_gait_file, save_gait_file
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -306,3 +306,11 @@ def test_bench_top_speed_command(tmp_path):
     assert row["gates"] == expected
     assert doc["top_speed_mps"] == (0.06 if all(expected.values()) else None)
     assert f"{measured:.3f} m/s randomised" in out.stdout
+
+
+def test_shipped_fast_table_is_a_valid_trot_table():
+    gait = load_gait_file(REPO / "configs" / "gaits" / "fast.json")
+    assert gait.speeds == [0.05, 0.10, 0.15, 0.20, 0.25, 0.30]
+    assert gait.sample_period_s == 0.02
+    for _, params in gait.per_speed:
+        assert params.phase_order == "trot" and params.period_s >= 8 * 0.02
