@@ -45,6 +45,11 @@ COMMANDS: Dict[str, Tuple[str, str, Optional[str]]] = {
         "export a run's gait file and/or policy file",
         "train",
     ),
+    "convergence": (
+        "dogzilla_gait.evaluation.convergence",
+        "re-evaluate a gait at finer timesteps and varied contacts (is it trustworthy?)",
+        "sim",
+    ),
     "deploy": ("dogzilla_gait.deploy.commands", "replay a gait on the robot", None),
     "emulate": ("dogzilla_gait.deploy.commands", "run a virtual DOGZILLA on a pty", None),
     "calibrate": ("dogzilla_gait.deploy.calibrate", "log a lifted robot's foot/servo pairs", None),
@@ -65,6 +70,11 @@ BENCHES: Dict[str, Tuple[str, str, Optional[str]]] = {
         "dogzilla_gait.train.policy_bench",
         "numpy actor per tick against torch predict",
         "train",
+    ),
+    "top-speed": (
+        "dogzilla_gait.evaluation.top_speed",
+        "highest target a gait table honestly tracks",
+        "sim",
     ),
 }
 
@@ -174,7 +184,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench_sub = bench.add_subparsers(dest="bench", metavar="TARGET")
     bench_sub.required = True
     for name, (module_name, help_text, extra) in BENCHES.items():
-        _add_command(bench_sub, name, module_name, help_text, f"bench_{name}", extra)
+        _add_command(
+            bench_sub, name, module_name, help_text, f"bench_{name.replace('-', '_')}", extra
+        )
     return parser
 
 

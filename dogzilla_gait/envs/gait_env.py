@@ -13,11 +13,17 @@ import numpy as np
 from gymnasium import spaces
 from mujoco import rollout
 
-from dogzilla_gait.envs import sim
+from dogzilla_gait.envs import physics, realism, sim
 from dogzilla_gait.envs.model import SimOptions
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies.actor import action_to_values
-from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams, leg_frame_targets
+from dogzilla_gait.policies.gait import (
+    PARAM_RANGES,
+    GaitParams,
+    check_samples_per_cycle,
+    leg_frame_targets,
+    min_period_s,
+)
 from dogzilla_gait.policies.gait_file import TARGET_SPEED_RANGE_MPS
 from dogzilla_gait.policies.kinematics import JOINT_LIMITS_RAD, joint_angles_all, leg_frame_to_body
 
@@ -32,10 +38,10 @@ ACTION_RANGES: Dict[str, Tuple[float, float]] = {
     "zn_mm": (90.0, 110.0),
     "zm_mm": (5.0, 30.0),
     "beta": (0.5, 0.9),
-    "period_s": (0.4, 1.2),
+    "period_s": (PARAM_RANGES["period_s"][0], 1.2),  # raised to 8 control periods
 }
 DEFAULT_ACTION_FIELDS: Tuple[str, ...] = ("xs_mm", "xg_mm", "zm_mm", "beta")
-REWARD_TERMS: Tuple[str, ...] = ("velocity", "stability", "fall", "termination")
+REWARD_TERMS: Tuple[str, ...] = ("velocity", "stability", "realism", "fall", "termination")
 
 # V_ref accepted anywhere (env, evaluator, configs, gait files): TARGET_SPEED_RANGE_MPS,
 # m/s, defined once beside the gait-file schema.
@@ -123,7 +129,8 @@ class DogzillaGaitEnv(gym.Env):
     ``Box(-1, 1, (k,))``, mapped linearly to the physical ranges of ``action_fields``
     (default ``xs_mm`` [-35, 5] mm, ``xg_mm`` [-5, 35] mm, ``zm_mm`` [5, 30] mm, ``beta``
     [0.5, 0.9]; ``ys_mm``, ``yg_mm`` [-18, 18] mm, ``zn_mm`` [90, 110] mm and ``period_s``
-    [0.4, 1.2] s can be added). Fields not in the action take the keyword values below.
+    [8·control_period_s, 1.2] s can be added). Fields not in the action take the keyword
+    values below; the phase order (walk or trot) is the ``phase_order`` keyword.
     Every range lies inside the vendor limits (LEG_LIMIT), so every action is safe.
 
     ## Observation Space
@@ -141,13 +148,18 @@ class DogzillaGaitEnv(gym.Env):
 
     ## Rewards
     Thesis eqs. 32-34 per cycle, with weights that make both terms matter:
-    ``reward = -(w_v·δv² + w_s·δs²)`` with δv = V_ref - V_average (the forward speed over
-    the cycle, m/s) and δs = S_ref - S_average (the static stability margin, thesis §2.2,
-    measured every physics step from the centre of mass and the feet actually in contact,
-    clipped into [``margin_floor_m``, ``margin_ceiling_m``], averaged over the cycle, m).
-    δv is clipped to ±``speed_error_clip_mps``. Both clips bound the cost of one cycle by
+    ``reward = -(w_v·δv² + w_s·δs² + w_r·c)`` with δv = V_ref - V_average (the forward
+    speed over the cycle, m/s), δs = S_ref - S_average (the static stability margin, thesis
+    §2.2, measured every physics step from the centre of mass and the feet actually in
+    contact, clipped into [``margin_floor_m``, ``margin_ceiling_m``], averaged over the
+    cycle, m) and, optional (w_r = ``realism_weight`` > 0, off by default), c the realism
+    gate's cost (:mod:`dogzilla_gait.envs.realism`: how far the cycle's speed is above
+    ``realism_speed_factor`` x the kinematic speed, its contact slip above
+    ``realism_slip_mm``, plus 1 for a MuJoCo warning), clipped to ``realism_cost_clip``.
+    δv is clipped to ±``speed_error_clip_mps``. The clips bound the cost of one cycle by
 
         W = w_v·speed_error_clip_mps² + w_s·max(S_ref - margin_floor_m, margin_ceiling_m - S_ref)²
+            + w_r·realism_cost_clip
 
     (``worst_cycle_cost``; 108.1 with the defaults; neither clip binds for a cycle the
     robot walks through). A cycle that ends the episode (a fall or an unstable simulation,
@@ -155,10 +167,10 @@ class DogzillaGaitEnv(gym.Env):
     ``max_cycles`` that it cuts off. So from any state, an episode that falls or blows up
     returns strictly less (by at least ``fall_penalty``) than any episode that stays up
     from that state to ``max_cycles``: falling never pays. The weighted terms are in
-    ``info`` as ``reward_velocity``, ``reward_stability``, ``reward_fall`` and
-    ``reward_termination`` (the cut-off cycles); the reward is their sum. (``-v0`` charged
-    a fall ``fall_penalty`` once, so falling early was cheaper than walking badly, and a
-    blow-up dropped its cycle's velocity and stability terms.)
+    ``info`` as ``reward_velocity``, ``reward_stability``, ``reward_realism``,
+    ``reward_fall`` and ``reward_termination`` (the cut-off cycles); the reward is their
+    sum. (``-v0`` charged a fall ``fall_penalty`` once, so falling early was cheaper than
+    walking badly, and a blow-up dropped its cycle's velocity and stability terms.)
 
     ## Starting State
     The ``home`` keyframe (feet 105 mm below the thigh joints), held for ``settle_s``; with
@@ -196,6 +208,10 @@ class DogzillaGaitEnv(gym.Env):
         velocity_weight: float = 400.0,
         stability_weight: float = 1000.0,
         fall_penalty: float = 10.0,
+        realism_weight: float = 0.0,
+        realism_speed_factor: float = 1.1,
+        realism_slip_mm: float = 5.0,
+        realism_cost_clip: float = 3.0,
         action_fields: Tuple[str, ...] = DEFAULT_ACTION_FIELDS,
         xs_mm: float = -20.0,
         xg_mm: float = 20.0,
@@ -207,6 +223,7 @@ class DogzillaGaitEnv(gym.Env):
         period_s: float = 0.6,
         gait: str = "continuous",
         shape: str = "rectangle",
+        phase_order: str = "walk",
         control_period_s: float = 0.02,
         max_cycles: int = 10,
         settle_s: float = 0.3,
@@ -219,6 +236,9 @@ class DogzillaGaitEnv(gym.Env):
         servo_speed_limit_radps: Optional[float] = None,
         randomize: bool = False,
         randomize_options: Optional[SimOptions] = None,
+        physics_timestep_s: Optional[float] = None,
+        impratio: Optional[float] = None,
+        foot_radius_mm: Optional[float] = None,
         render_mode: Optional[str] = None,
         render_width: int = 480,
         render_height: int = 360,
@@ -235,6 +255,10 @@ class DogzillaGaitEnv(gym.Env):
             fall_penalty: subtracted once when the robot falls or the simulation goes
                 unstable, on top of the cut-off cycles (see Rewards); > 0 makes falling
                 strictly worse than the worst standing episode.
+            realism_weight: w_r, weight of the realism term (0: off).
+            realism_speed_factor: the gate's limit on measured / kinematic speed.
+            realism_slip_mm: the gate's limit on contact slip per stance, mm.
+            realism_cost_clip: the realism cost of one cycle is clipped to this (bounds W).
             action_fields: gait parameters the action sets, in order (see Action Space).
             xs_mm: Xs when not in the action, mm (leg frame).
             xg_mm: Xg when not in the action, mm.
@@ -246,6 +270,7 @@ class DogzillaGaitEnv(gym.Env):
             period_s: cycle period T when not in the action, s.
             gait: ``"continuous"`` or ``"discontinuous"``.
             shape: transfer path, ``"rectangle"`` (thesis eqs. 29-31) or ``"ellipse"``.
+            phase_order: ``"walk"`` (thesis eqs. 24-27) or ``"trot"`` (diagonal pairs).
             control_period_s: how often a new joint target is sent (zero-order hold), s.
             max_cycles: episode length in cycles.
             settle_s: standing time after reset before the first cycle, s.
@@ -266,6 +291,10 @@ class DogzillaGaitEnv(gym.Env):
                 Default: ``SimOptions()``'s ranges, whose latency is 20-80 ms; pass
                 ``latency_range_s=(0.040, 0.100)`` for the 40-100 ms quoted for XGO-class
                 robots.
+            physics_timestep_s: physics timestep, s (None: the model's 2 ms, or
+                ``randomize_options.physics_timestep_s`` if that is set).
+            impratio: MuJoCo's frictional/normal impedance ratio (None: the model's 100).
+            foot_radius_mm: radius of the foot collision spheres, mm (None: the model's 6).
             render_mode: ``"rgb_array"`` or None.
             render_width: frame width, pixels.
             render_height: frame height, pixels.
@@ -297,6 +326,15 @@ class DogzillaGaitEnv(gym.Env):
         self.velocity_weight = float(velocity_weight)
         self.stability_weight = float(stability_weight)
         self.fall_penalty = float(fall_penalty)
+        self.realism_weight = float(realism_weight)
+        self.realism_limits = realism.RealismLimits(realism_speed_factor, realism_slip_mm)
+        self.realism_cost_clip = float(realism_cost_clip)
+        if not (self.realism_weight >= 0.0 and self.realism_cost_clip > 0.0):
+            raise ConfigError(
+                f"realism_weight {realism_weight} must be >= 0 and realism_cost_clip "
+                f"{realism_cost_clip} > 0",
+                "use e.g. realism_weight 5 and realism_cost_clip 3",
+            )
         self.base_params = GaitParams(
             xs_mm=xs_mm,
             xg_mm=xg_mm,
@@ -308,6 +346,7 @@ class DogzillaGaitEnv(gym.Env):
             period_s=period_s,
             gait=gait,
             shape=shape,
+            phase_order=phase_order,
         )
         self.control_period_s = float(control_period_s)
         self.max_cycles = int(max_cycles)
@@ -343,6 +382,10 @@ class DogzillaGaitEnv(gym.Env):
         self.render_quality = render_quality
 
         self.sim = sim.Simulation()
+        if physics_timestep_s is None and randomize_options is not None:
+            physics_timestep_s = randomize_options.physics_timestep_s
+        self.physics = physics.PhysicsSettings(physics_timestep_s, impratio, foot_radius_mm)
+        physics.apply(self.sim.model, self.physics)
         self.nominal_model = self.sim.model
         self.model = self.nominal_model
         self.data = mujoco.MjData(self.model)
@@ -351,6 +394,9 @@ class DogzillaGaitEnv(gym.Env):
         k = len(self.action_fields)
         self._action_low = np.array([ACTION_RANGES[f][0] for f in self.action_fields])
         self._action_high = np.array([ACTION_RANGES[f][1] for f in self.action_fields])
+        if "period_s" in self.action_fields:  # every cycle gets 8 control periods or more
+            i = self.action_fields.index("period_s")
+            self._action_low[i] = max(self._action_low[i], min_period_s(self.control_period_s))
         self.action_space = spaces.Box(-1.0, 1.0, shape=(k,), dtype=np.float32)
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(8 + k,), dtype=np.float32)
 
@@ -468,7 +514,7 @@ class DogzillaGaitEnv(gym.Env):
         fell = metrics.tilt_max_deg > self.fall_tilt_deg or (
             metrics.base_height_min_m < self.min_base_height_m
         )
-        terms = self.reward_terms(metrics, ended=fell)
+        terms = self.reward_terms(metrics, ended=fell, params=params)
         reward = float(sum(terms.values()))
         info.update({f"reward_{k}": v for k, v in terms.items()})
         info.update(
@@ -506,27 +552,43 @@ class DogzillaGaitEnv(gym.Env):
         return self.stability_weight * worst**2
 
     @property
+    def worst_realism_cost(self) -> float:
+        """The largest realism term one cycle can cost, w_r·realism_cost_clip."""
+        return self.realism_weight * self.realism_cost_clip
+
+    @property
     def worst_cycle_cost(self) -> float:
         """W: the most one cycle can cost without falling (see Rewards)."""
-        return self.worst_velocity_cost + self.worst_stability_cost
+        return self.worst_velocity_cost + self.worst_stability_cost + self.worst_realism_cost
 
-    def reward_terms(self, metrics: Optional[CycleMetrics], ended: bool) -> Dict[str, float]:
+    def reward_terms(
+        self,
+        metrics: Optional[CycleMetrics],
+        ended: bool,
+        params: Optional[GaitParams] = None,
+    ) -> Dict[str, float]:
         """The weighted reward terms of one cycle (thesis eqs. 32-34); reward = their sum.
 
         ``ended`` (a fall, or ``metrics`` None after an unstable simulation) charges the
         cycle at its worst, the fall penalty, and the cycles it cuts off (see Rewards).
+        ``params`` (the cycle's gait) gives the kinematic speed the realism term needs.
         """
         if ended or metrics is None:
             cut_off = max(0, self.max_cycles - self._cycle)
             return {
                 "velocity": -self.worst_velocity_cost,
                 "stability": -self.worst_stability_cost,
+                "realism": -self.worst_realism_cost,
                 "fall": -self.fall_penalty,
                 "termination": -self.worst_cycle_cost * cut_off,
             }
+        realism_cost = 0.0
+        if self.realism_weight > 0.0:
+            realism_cost = self._cost_realism(metrics, params or self.base_params)
         return {
             "velocity": -self.velocity_weight * self._cost_velocity(metrics),
             "stability": -self.stability_weight * self._cost_stability(metrics),
+            "realism": -self.realism_weight * realism_cost,
             "fall": 0.0,
             "termination": 0.0,
         }
@@ -540,11 +602,22 @@ class DogzillaGaitEnv(gym.Env):
         """δs² with δs = S_ref - S_average, S clipped per step (thesis eq. 34), m²."""
         return (self.stability_ref_m - metrics.margin_mean_clipped_m) ** 2
 
+    def _cost_realism(self, metrics: CycleMetrics, params: GaitParams) -> float:
+        """The realism gate's cost of one cycle (dimensionless, 0 when realistic), clipped
+        to ``realism_cost_clip`` so that it cannot outgrow the worst cycle cost W."""
+        measured = {
+            realism.SPEED_KEY: metrics.speed_mps,
+            realism.KINEMATIC_KEY: params.kinematic_speed_mps,
+            realism.SLIP_KEY: metrics.contact_slip_mm,
+        }
+        return min(realism.cost(measured, self.realism_limits), self.realism_cost_clip)
+
     # ------------------------------------------------------------------------------------
     # Simulation of one cycle
     # ------------------------------------------------------------------------------------
     def _cycle_ctrl(self, params: GaitParams) -> Tuple[np.ndarray, np.ndarray]:
         """Joint targets of one cycle at every physics step (zero-order hold), (n, 12)."""
+        check_samples_per_cycle(params, self.control_period_s, "env")
         n = max(1, int(round(params.period_s / self.dt)))
         t = np.arange(n) * self.dt
         held = np.floor(t / self.control_period_s + 1e-9) * self.control_period_s

@@ -22,9 +22,10 @@ from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional, Tuple
 
 from dogzilla_gait.config import to_plain
+from dogzilla_gait.envs import realism
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
 from dogzilla_gait.errors import ConfigError, ParameterError
-from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams
+from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams, check_samples_per_cycle
 from dogzilla_gait.train import policy as P
 from dogzilla_gait.train.artifacts import write_run_json, write_text_atomic, write_yaml_atomic
 from dogzilla_gait.train.config import SearchConfig
@@ -62,12 +63,14 @@ def score_params(
     cycles: int,
     warmup_cycles: int,
     seed: int,
+    infos: Optional[List[Dict[str, Any]]] = None,
 ) -> Tuple[float, float, bool]:
     """The objective of one parameter set: mean reward of the cycles after the warm-up.
 
     A fall (or unstable simulation) ends the episode; as in the env's reward, the cycle
     costs the worst cycle cost W and ``fall_penalty``, and every scored cycle it cut off
     costs W, so falling early is never cheaper than walking badly.
+    ``infos``, if given, collects the env's info of every scored cycle.
 
     Returns:
         ``(value, simulated seconds used, fell)``.
@@ -83,6 +86,8 @@ def score_params(
         if cycle >= warmup_cycles:
             # the env charges the cycles up to its own max_cycles; count this run's instead
             total += float(reward) - info.get("reward_termination", 0.0)
+            if infos is not None:
+                infos.append(info)
         if terminated:
             fell = True
             total -= env.worst_cycle_cost * (cycles - 1 - max(cycle, warmup_cycles - 1))
@@ -90,6 +95,18 @@ def score_params(
                 total -= env.fall_penalty
             break
     return total / scored, sim_s, fell
+
+
+def realism_gate(
+    trial: Any, env: DogzillaGaitEnv, infos: List[Dict[str, Any]], value: float
+) -> float:
+    """A trial's value after the realism gate: a gait that fails it scores no better than
+    one that falls in its first scored cycle (W for every scored cycle, and the penalty)."""
+    failed = realism.violations(realism.cycle_metrics(infos), env.realism_limits)
+    if not failed:
+        return value
+    trial.set_user_attr("realism_violations", list(failed))
+    return min(value, -env.worst_cycle_cost - env.fall_penalty)
 
 
 def study_name(prefix: str, speed: float) -> str:
@@ -219,12 +236,16 @@ def run_search(
                 values = {k: trial.suggest_float(k, lo, hi) for k, (lo, hi) in space.items()}
                 try:
                     params = trial_params(env.base_params, values)
+                    check_samples_per_cycle(params, env.control_period_s, "trial")
                 except ParameterError as exc:
                     raise optuna.TrialPruned(exc.cause) from None
                 seed = s.episode_seed + (trial.number if s.vary_episode_seed else 0)
+                infos: List[Dict[str, Any]] = []
                 value, sim_s, fell = score_params(
-                    env, params, speed, s.cycles, s.warmup_cycles, seed
+                    env, params, speed, s.cycles, s.warmup_cycles, seed, infos
                 )
+                if s.realism == "reject":
+                    value = realism_gate(trial, env, infos, value)
                 spent["sim_s"] += sim_s
                 trial.set_user_attr("sim_s", sim_s)
                 trial.set_user_attr("fell", fell)
@@ -306,6 +327,7 @@ def run_search(
                     "cycles": s.cycles,
                     "warmup_cycles": s.warmup_cycles,
                     "episode_seed": s.episode_seed,
+                    "realism": s.realism,
                 },
                 "space": {k: list(v) for k, v in space.items()},
             },
