@@ -202,109 +202,26 @@ def run_search(
         progress: show a progress bar.
         on_trial: called after every trial.
     """
-    import optuna
-    from optuna.trial import TrialState
-
     stop = stop or StopFlag()
-    s = config.search
-    env, space, storage = opened.env, opened.space, opened.storage
     per_study_budget = None if budget_sim_s is None else budget_sim_s / len(opened.studies)
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(
-            total=None if budget_sim_s is not None else n_trials * len(opened.studies),
-            unit="trial",
-            dynamic_ncols=True,
-            mininterval=1.0,
-        )
+    bar = _progress_bar(
+        progress, None if budget_sim_s is not None else n_trials * len(opened.studies)
+    )
     t0 = time.perf_counter()
     sim_total = 0.0
     best: List[Dict[str, Any]] = []
     status = "finished"
     try:
         for speed, study in opened.studies:
-            name = study.study_name
-            spent = {"sim_s": 0.0}
-
-            def objective(
-                trial: optuna.Trial, speed: float = speed, spent: Dict[str, float] = spent
-            ) -> float:
-                claim_slot(trial, n_trials)
-                trial.set_user_attr("worker", WORKER)
-                values = {k: trial.suggest_float(k, lo, hi) for k, (lo, hi) in space.items()}
-                try:
-                    params = trial_params(env.base_params, values)
-                    check_samples_per_cycle(params, env.control_period_s, "trial")
-                except ParameterError as exc:
-                    raise optuna.TrialPruned(exc.cause) from None
-                seed = s.episode_seed + (trial.number if s.vary_episode_seed else 0)
-                infos: List[Dict[str, Any]] = []
-                value, sim_s, fell = score_params(
-                    env, params, speed, s.cycles, s.warmup_cycles, seed, infos
-                )
-                if s.realism == "reject":
-                    value = realism_gate(trial, env, infos, value)
-                spent["sim_s"] += sim_s
-                trial.set_user_attr("sim_s", sim_s)
-                trial.set_user_attr("fell", fell)
-                return value
-
-            def after(
-                study: optuna.Study,
-                trial: Any,
-                spent: Dict[str, float] = spent,
-                speed: float = speed,
-            ) -> None:
-                if bar is not None and trial.state == TrialState.COMPLETE:
-                    bar.update(1)  # the total counts completed trials, not pruned slots
-                    if study.best_trials:
-                        bar.set_postfix(
-                            {"v": f"{speed:.2f}", "best": f"{study.best_value:.3f}"}, refresh=False
-                        )
-                if on_trial is not None:
-                    on_trial()
-                if stop.requested or (
-                    per_study_budget is not None and spent["sim_s"] >= per_study_budget
-                ):
-                    study.stop()
-
-            done = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
-            if bar is not None:
-                bar.update(min(done, n_trials))
-            if done < n_trials and not stop.requested:
-                # No per-worker count: MaxTrialsCallback stops every worker when the
-                # study (shared by all of them) has n_trials completed trials.
-                study.optimize(
-                    objective,
-                    callbacks=[
-                        optuna.study.MaxTrialsCallback(n_trials, states=(TrialState.COMPLETE,)),
-                        after,
-                    ],
-                )
-            sim_total += spent["sim_s"]
+            run = _StudyRun(config, opened, speed, study, n_trials, stop, per_study_budget)
+            run.optimize(bar, on_trial)
+            sim_total += run.spent_sim_s
             if stop.requested:
                 status = "interrupted"
                 break
-            if per_study_budget is not None and spent["sim_s"] >= per_study_budget:
+            if run.budget_spent:
                 status = "budget spent"
-            completed = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
-            if not completed:
-                raise ConfigError(
-                    f"study {name} has no completed trial", "raise --trials or widen the ranges"
-                )
-            top = study.best_trial
-            best.append(
-                {
-                    "target_speed_mps": speed,
-                    "study": name,
-                    "trial": top.number,
-                    "value": top.value,
-                    "params": trial_params(env.base_params, top.params),
-                    "completed_trials": len(completed),
-                }
-            )
+            best.append(run.best_row())
     finally:
         if bar is not None:
             bar.close()
@@ -312,33 +229,7 @@ def run_search(
     wall = time.perf_counter() - t0
     gait_path = out_dir / P.GAIT_FILE
     if best:
-        write_trials(
-            out_dir / TRIALS_FILE,
-            storage,
-            [study_name(study_prefix, b["target_speed_mps"]) for b in best],
-        )
-        doc = P.gait_document(
-            [(b["target_speed_mps"], b["params"]) for b in best],
-            sample_period_s=env.control_period_s,
-            source=f"{s.sampler} search {out_dir} (studies {study_prefix}-v*)",
-            metadata={
-                "studies": [{k: v for k, v in b.items() if k != "params"} for b in best],
-                "objective": {
-                    "cycles": s.cycles,
-                    "warmup_cycles": s.warmup_cycles,
-                    "episode_seed": s.episode_seed,
-                    "realism": s.realism,
-                },
-                "space": {k: list(v) for k, v in space.items()},
-            },
-            eval_speeds=[b["target_speed_mps"] for b in best],
-            eval_episodes=config.eval.episodes,
-            eval_seed=config.eval.seed,
-            eval_cycles=config.eval.cycles,
-        )
-        from dogzilla_gait.atomic import write_json_atomic
-
-        write_json_atomic(gait_path, doc, overwrite=True)
+        write_best(config, out_dir, opened, study_prefix, best)
     record["status"] = status
     progress_doc = record.setdefault("progress", {})
     progress_doc["sim_s"] = round(float(progress_doc.get("sim_s", 0.0)) + sim_total, 3)
@@ -346,6 +237,159 @@ def run_search(
     record["studies"] = [{k: v for k, v in b.items() if k != "params"} for b in best]
     write_run_json(out_dir, record)
     return SearchResult(gait_path, best, sim_total, wall, status)
+
+
+def _progress_bar(show: bool, total: Optional[int]) -> Any:
+    """A tqdm bar of completed trials (None when not shown)."""
+    if not show:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="trial", dynamic_ncols=True, mininterval=1.0)
+
+
+class _StudyRun:
+    """One study of a search: its objective, its callback, its budget and its best row."""
+
+    def __init__(
+        self,
+        config: SearchConfig,
+        opened: OpenSearch,
+        speed: float,
+        study: Any,
+        n_trials: int,
+        stop: StopFlag,
+        budget_sim_s: Optional[float],
+    ) -> None:
+        self.config = config
+        self.env = opened.env
+        self.space = opened.space
+        self.speed = speed
+        self.study = study
+        self.n_trials = n_trials
+        self.stop = stop
+        self.budget_sim_s = budget_sim_s
+        self.spent_sim_s = 0.0
+
+    @property
+    def budget_spent(self) -> bool:
+        """The study used its share of the simulated-time budget."""
+        return self.budget_sim_s is not None and self.spent_sim_s >= self.budget_sim_s
+
+    def objective(self, trial: Any) -> float:
+        """One trial: claim a slot, draw parameters, score them (thesis eqs. 32-34)."""
+        import optuna
+
+        s = self.config.search
+        claim_slot(trial, self.n_trials)
+        trial.set_user_attr("worker", WORKER)
+        values = {k: trial.suggest_float(k, lo, hi) for k, (lo, hi) in self.space.items()}
+        try:
+            params = trial_params(self.env.base_params, values)
+            check_samples_per_cycle(params, self.env.control_period_s, "trial")
+        except ParameterError as exc:
+            raise optuna.TrialPruned(exc.cause) from None
+        seed = s.episode_seed + (trial.number if s.vary_episode_seed else 0)
+        infos: List[Dict[str, Any]] = []
+        value, sim_s, fell = score_params(
+            self.env, params, self.speed, s.cycles, s.warmup_cycles, seed, infos
+        )
+        if s.realism == "reject":
+            value = realism_gate(trial, self.env, infos, value)
+        self.spent_sim_s += sim_s
+        trial.set_user_attr("sim_s", sim_s)
+        trial.set_user_attr("fell", fell)
+        return value
+
+    def optimize(self, bar: Any, on_trial: Optional[Callable[[], None]]) -> None:
+        """Run trials until the study has ``n_trials`` completed ones, a stop or the budget."""
+        import optuna
+        from optuna.trial import TrialState
+
+        def after(study: Any, trial: Any) -> None:
+            if bar is not None and trial.state == TrialState.COMPLETE:
+                bar.update(1)  # the total counts completed trials, not pruned slots
+                if study.best_trials:
+                    bar.set_postfix(
+                        {"v": f"{self.speed:.2f}", "best": f"{study.best_value:.3f}"},
+                        refresh=False,
+                    )
+            if on_trial is not None:
+                on_trial()
+            if self.stop.requested or self.budget_spent:
+                study.stop()
+
+        done = len(self.study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
+        if bar is not None:
+            bar.update(min(done, self.n_trials))
+        if done < self.n_trials and not self.stop.requested:
+            # No per-worker count: MaxTrialsCallback stops every worker when the study
+            # (shared by all of them) has n_trials completed trials.
+            self.study.optimize(
+                self.objective,
+                callbacks=[
+                    optuna.study.MaxTrialsCallback(self.n_trials, states=(TrialState.COMPLETE,)),
+                    after,
+                ],
+            )
+
+    def best_row(self) -> Dict[str, Any]:
+        """The study's best trial as a gait-table row (ConfigError when none completed)."""
+        from optuna.trial import TrialState
+
+        name = self.study.study_name
+        completed = self.study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+        if not completed:
+            raise ConfigError(
+                f"study {name} has no completed trial", "raise --trials or widen the ranges"
+            )
+        top = self.study.best_trial
+        return {
+            "target_speed_mps": self.speed,
+            "study": name,
+            "trial": top.number,
+            "value": top.value,
+            "params": trial_params(self.env.base_params, top.params),
+            "completed_trials": len(completed),
+        }
+
+
+def write_best(
+    config: SearchConfig,
+    out_dir: Path,
+    opened: OpenSearch,
+    study_prefix: str,
+    best: List[Dict[str, Any]],
+) -> None:
+    """trials.csv and best_gait.json (one row per study's best trial)."""
+    from dogzilla_gait.atomic import write_json_atomic
+
+    s = config.search
+    write_trials(
+        out_dir / TRIALS_FILE,
+        opened.storage,
+        [study_name(study_prefix, b["target_speed_mps"]) for b in best],
+    )
+    doc = P.gait_document(
+        [(b["target_speed_mps"], b["params"]) for b in best],
+        sample_period_s=opened.env.control_period_s,
+        source=f"{s.sampler} search {out_dir} (studies {study_prefix}-v*)",
+        metadata={
+            "studies": [{k: v for k, v in b.items() if k != "params"} for b in best],
+            "objective": {
+                "cycles": s.cycles,
+                "warmup_cycles": s.warmup_cycles,
+                "episode_seed": s.episode_seed,
+                "realism": s.realism,
+            },
+            "space": {k: list(v) for k, v in opened.space.items()},
+        },
+        eval_speeds=[b["target_speed_mps"] for b in best],
+        eval_episodes=config.eval.episodes,
+        eval_seed=config.eval.seed,
+        eval_cycles=config.eval.cycles,
+    )
+    write_json_atomic(out_dir / P.GAIT_FILE, doc, overwrite=True)
 
 
 def check_study(
