@@ -38,6 +38,11 @@ COMMANDS: Dict[str, Tuple[str, str, Optional[str]]] = {
     ),
     "train": ("dogzilla_gait.train.commands", "train a PPO agent", "train"),
     "search": ("dogzilla_gait.train.commands", "direct parameter search (Optuna)", "train"),
+    "pareto": (
+        "dogzilla_gait.evaluation.pareto",
+        "Pareto front of speed, cost of transport and minimum margin (Optuna)",
+        "train",
+    ),
     "tune": ("dogzilla_gait.train.scale_commands", "tune PPO hyperparameters (Optuna)", "train"),
     "study": ("dogzilla_gait.train.scale_commands", "inspect a shared Optuna study", "train"),
     "export": (

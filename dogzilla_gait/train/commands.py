@@ -21,7 +21,8 @@ from dogzilla_gait.errors import ConfigError
 EXIT_INTERRUPTED = 130
 
 
-def _command_line() -> str:
+def command_line() -> str:
+    """The command as typed (shell-quoted), for the run record."""
     return " ".join(shlex.quote(a) for a in ["dogzilla-gait", *sys.argv[1:]])
 
 
@@ -110,7 +111,7 @@ def run_train(args: argparse.Namespace) -> int:
         record = ppo.train(
             config,
             run_dir,
-            _command_line(),
+            command_line(),
             resume=bool(args.resume),
             stop=stop,
             progress=not args.no_progress,
@@ -186,7 +187,7 @@ def run_search(args: argparse.Namespace) -> int:
     n_trials = args.trials or config.search.n_trials
     # A new search whose storage or studies refuse it leaves no folder behind.
     with contextlib.nullcontext() if args.resume else undone_on_error(out):
-        record = S.start_search_dir(config, out, args.resume, _command_line(), storage, prefix)
+        record = S.start_search_dir(config, out, args.resume, command_line(), storage, prefix)
         opened = S.open_search(config, storage, prefix)
     print(f"search directory {out}; storage {S.safe_url(storage)}; studies {prefix}-v*", flush=True)
     stop = StopFlag()
@@ -255,4 +256,4 @@ def run_bench_optimizers(args: argparse.Namespace) -> int:
     """PPO, CMA-ES, random search and the baseline at one simulated-time budget."""
     from dogzilla_gait.train import bench
 
-    return bench.run(args, _command_line())
+    return bench.run(args, command_line())

@@ -18,7 +18,7 @@ from typing import Any, Callable, Dict, Literal, Optional, Sequence, Tuple, Unio
 from dogzilla_gait.config import load_config, schema_fields
 from dogzilla_gait.envs.gait_env import ACTION_RANGES, DogzillaGaitEnv, check_target_speed
 from dogzilla_gait.errors import ConfigError
-from dogzilla_gait.policies.gait import PARAM_RANGES
+from dogzilla_gait.policies.gait import PARAM_RANGES, PHASE_ORDERS
 
 
 def _env_config_class() -> type:
@@ -215,6 +215,35 @@ class TrainConfig:
         return dataclasses.asdict(self.env)
 
 
+def check_ranges(ranges: Optional[Dict[str, Tuple[float, float]]]) -> None:
+    """Named search ranges ``{field: [low, high]}`` lie inside the gait's parameter limits.
+
+    Raises:
+        ValueError: an unknown field, or bounds that are not an increasing pair inside them.
+    """
+    for name, bounds in (ranges or {}).items():
+        if name not in PARAM_RANGES:
+            raise ValueError(f"ranges: unknown field {name!r} (allowed: {', '.join(PARAM_RANGES)})")
+        lo, hi, _ = PARAM_RANGES[name]
+        if (
+            not isinstance(bounds, (list, tuple))
+            or len(bounds) != 2
+            or not all(isinstance(b, (int, float)) and math.isfinite(b) for b in bounds)
+            or not lo <= bounds[0] < bounds[1] <= hi
+        ):
+            raise ValueError(f"ranges.{name} = {bounds!r} must be [low, high] inside [{lo}, {hi}]")
+
+
+def search_space(
+    ranges: Optional[Dict[str, Tuple[float, float]]], action_fields: Sequence[str]
+) -> Dict[str, Tuple[float, float]]:
+    """The search box ``{field: (low, high)}`` in physical units: ``ranges``, or else the
+    env's action box (its ``action_fields`` and their ranges)."""
+    if ranges:
+        return {k: (float(v[0]), float(v[1])) for k, v in ranges.items()}
+    return {name: ACTION_RANGES[name] for name in action_fields}
+
+
 @dataclass(frozen=True)
 class SearchSettings:
     """Direct search over gait parameters with Optuna.
@@ -261,27 +290,11 @@ class SearchSettings:
             raise ValueError("n_trials must be at least 1")
         if not 0 <= self.warmup_cycles < self.cycles:
             raise ValueError("warmup_cycles must be in [0, cycles)")
-        for name, bounds in (self.ranges or {}).items():
-            if name not in PARAM_RANGES:
-                raise ValueError(
-                    f"ranges: unknown field {name!r} (allowed: {', '.join(PARAM_RANGES)})"
-                )
-            lo, hi, _ = PARAM_RANGES[name]
-            if (
-                not isinstance(bounds, (list, tuple))
-                or len(bounds) != 2
-                or not all(isinstance(b, (int, float)) and math.isfinite(b) for b in bounds)
-                or not lo <= bounds[0] < bounds[1] <= hi
-            ):
-                raise ValueError(
-                    f"ranges.{name} = {bounds!r} must be [low, high] inside [{lo}, {hi}]"
-                )
+        check_ranges(self.ranges)
 
     def space(self, action_fields: Sequence[str]) -> Dict[str, Tuple[float, float]]:
         """The search box ``{field: (low, high)}`` in physical units."""
-        if self.ranges:
-            return {k: (float(v[0]), float(v[1])) for k, v in self.ranges.items()}
-        return {name: ACTION_RANGES[name] for name in action_fields}
+        return search_space(self.ranges, action_fields)
 
 
 @dataclass(frozen=True)
@@ -292,6 +305,78 @@ class SearchConfig:
     env: EnvConfig = EnvConfig()  # type: ignore[valid-type]
     search: SearchSettings = SearchSettings()
     eval: EvalConfig = EvalConfig()
+
+    def env_kwargs(self) -> Dict[str, Any]:
+        """The env's keyword arguments (a fresh dict)."""
+        return dataclasses.asdict(self.env)
+
+
+@dataclass(frozen=True)
+class ParetoSettings:
+    """A multi-objective Optuna study: speed, cost of transport, minimum stability margin.
+
+    Attributes:
+        sampler: ``nsga2`` (Optuna's NSGAIISampler, default) or ``tpe`` (its TPESampler,
+            multi-objective).
+        population_size: individuals per NSGA-II generation.
+        n_trials: completed trials of the study (gaits that stayed up and passed the
+            realism gate); shared by all workers on one storage.
+        cycles: cycles of a trial's rollout; the evaluator's statistics leave out the
+            first ``warmup_cycles`` (its minimum margin covers every cycle).
+        warmup_cycles: first cycles left out of the speed and cost statistics.
+        episode_seed: seed of the episode every trial (and every reference gait) runs.
+        target_speed_mps: V_ref of the rollouts; it changes only the reported speed error.
+        ranges: named ranges ``{field: [low, high]}`` (physical units); empty means the
+            env's action box.
+        phase_orders: phase orders searched as a categorical parameter (e.g. ``[walk,
+            trot]``); empty means the env's ``phase_order`` only.
+        study: study name.
+        heartbeat_interval_s: Optuna heartbeat, so a killed worker's trial is failed.
+        grace_period_s: seconds without heartbeat before a trial is failed (None: 2x).
+        max_retry: how often a trial failed by a dead worker is re-queued.
+    """
+
+    sampler: Literal["nsga2", "tpe"] = "nsga2"
+    population_size: int = 24
+    n_trials: int = 200
+    cycles: int = 4
+    warmup_cycles: int = 1
+    episode_seed: int = 0
+    target_speed_mps: float = 0.15
+    ranges: Optional[Dict[str, Tuple[float, float]]] = None
+    phase_orders: Tuple[str, ...] = ()
+    study: str = "pareto"
+    heartbeat_interval_s: int = 60
+    grace_period_s: Optional[int] = None
+    max_retry: int = 3
+
+    def __post_init__(self) -> None:
+        if self.n_trials < 1:
+            raise ValueError("n_trials must be at least 1")
+        if self.population_size < 2:
+            raise ValueError("population_size must be at least 2")
+        if not 0 <= self.warmup_cycles < self.cycles:
+            raise ValueError("warmup_cycles must be in [0, cycles)")
+        check_target_speed(self.target_speed_mps, "target_speed_mps")
+        check_ranges(self.ranges)
+        unknown = [p for p in self.phase_orders if p not in PHASE_ORDERS]
+        if unknown or len(set(self.phase_orders)) != len(self.phase_orders):
+            raise ValueError(
+                f"phase_orders {list(self.phase_orders)} must be distinct names of {PHASE_ORDERS}"
+            )
+
+    def space(self, action_fields: Sequence[str]) -> Dict[str, Tuple[float, float]]:
+        """The search box ``{field: (low, high)}`` in physical units."""
+        return search_space(self.ranges, action_fields)
+
+
+@dataclass(frozen=True)
+class ParetoConfig:
+    """Everything ``pareto`` reads; ``seed`` seeds the sampler."""
+
+    seed: int = 0
+    env: EnvConfig = EnvConfig()  # type: ignore[valid-type]
+    pareto: ParetoSettings = ParetoSettings()
 
     def env_kwargs(self) -> Dict[str, Any]:
         """The env's keyword arguments (a fresh dict)."""

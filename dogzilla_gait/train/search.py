@@ -19,7 +19,7 @@ import io
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Dict, List, Optional, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 from dogzilla_gait.config import to_plain
 from dogzilla_gait.envs import realism
@@ -368,8 +368,13 @@ def check_study(
     tag_study(study, tags, checked=("target_speed_mps", "space"))
 
 
-def write_trials(path: Path, storage: Any, names: List[str]) -> None:
-    """trials.csv: every trial of the studies (state, value, parameters, sim seconds)."""
+def write_trials(
+    path: Path, storage: Any, names: List[str], value_names: Sequence[str] = ("value",)
+) -> None:
+    """trials.csv: every trial of the studies (state, value, parameters, sim seconds).
+
+    A multi-objective study names its objectives in ``value_names`` (one column each).
+    """
     import optuna
 
     rows: List[Dict[str, Any]] = []
@@ -377,17 +382,13 @@ def write_trials(path: Path, storage: Any, names: List[str]) -> None:
     for name in names:
         study = optuna.load_study(study_name=name, storage=storage)
         for t in study.get_trials(deepcopy=False):
-            row = {
-                "study": name,
-                "trial": t.number,
-                "state": t.state.name,
-                "value": t.value,
-                "sim_s": t.user_attrs.get("sim_s"),
-            }
+            row = {"study": name, "trial": t.number, "state": t.state.name}
+            row.update(zip(value_names, t.values or [None] * len(value_names)))
+            row["sim_s"] = t.user_attrs.get("sim_s")
             row.update(t.params)
             rows.append(row)
             keys += [k for k in t.params if k not in keys]
-    header = ["study", "trial", "state", "value", "sim_s"] + keys
+    header = ["study", "trial", "state", *value_names, "sim_s"] + keys
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=header, lineterminator="\n")
     writer.writeheader()

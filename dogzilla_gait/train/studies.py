@@ -23,17 +23,23 @@ from dogzilla_gait.train.storage import fail_stale_trials, safe_url
 STATES = ("COMPLETE", "RUNNING", "WAITING", "FAIL", "PRUNED")
 
 
-def make_sampler(kind: str, seed: int) -> Any:
-    """The Optuna sampler by name (CMA-ES by default)."""
+def make_sampler(kind: str, seed: int, population_size: int = 50) -> Any:
+    """The Optuna sampler by name (CMA-ES by default).
+
+    ``tpe`` also serves multi-objective studies; ``nsga2`` (NSGA-II, multi-objective, with
+    ``population_size`` trials per generation) serves only those.
+    """
     import optuna
 
+    if kind == "nsga2":
+        return optuna.samplers.NSGAIISampler(population_size=population_size, seed=seed)
     if kind == "cmaes":
         return optuna.samplers.CmaEsSampler(seed=seed, warn_independent_sampling=False)
     if kind == "tpe":
         return optuna.samplers.TPESampler(seed=seed, multivariate=True)
     if kind == "random":
         return optuna.samplers.RandomSampler(seed=seed)
-    raise ConfigError(f"sampler {kind!r} is unknown", "use cmaes, tpe or random")
+    raise ConfigError(f"sampler {kind!r} is unknown", "use cmaes, tpe, random or nsga2")
 
 
 TAG_WAIT_S = 15.0

@@ -1,0 +1,202 @@
+"""``dogzilla-gait pareto``: the front of speed, cost of transport and minimum margin.
+
+The study and the reference gaits' evaluation are :mod:`dogzilla_gait.train.pareto`; this
+module is the command (it needs the study from the train layer and the figure from this
+one) and the figure: speed against cost of transport, every completed trial coloured by
+its minimum stability margin, the front ringed, the reference gaits marked and named.
+Heavy imports (Optuna, MuJoCo, matplotlib) happen inside the functions.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any, Dict, List, Union
+
+from dogzilla_gait.envs import metrics as M
+
+DEFAULT_BASELINE = "configs/gaits/thesis.json"
+REFERENCE_MARKERS = ("*", "D", "P", "X", "s", "^", "v", "h")
+
+
+def configure_pareto(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``dogzilla-gait pareto``."""
+    from dogzilla_gait.train.commands import add_set_argument
+
+    parser.add_argument("--config", help="pareto config (YAML), e.g. configs/pareto.yaml")
+    add_set_argument(parser, "pareto.sampler=tpe")
+    parser.add_argument("--out", help="output directory to create (default runs/<config>-<time>)")
+    parser.add_argument("--storage", help="Optuna RDB URL (default: sqlite:///OUT/pareto.db)")
+    parser.add_argument("--study", help="study name (default: the config's pareto.study)")
+    parser.add_argument("--trials", type=int, help="completed trials (default: the config's)")
+    parser.add_argument(
+        "--baseline",
+        default=DEFAULT_BASELINE,
+        help=f"the baseline gait placed on the front (default {DEFAULT_BASELINE})",
+    )
+    parser.add_argument(
+        "--reference",
+        nargs="+",
+        default=[],
+        metavar="FILE.json",
+        help="more gait files placed on the front, every row of a table "
+        "(e.g. configs/gaits/fast.json, a run's best_gait.json)",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run_pareto(args: argparse.Namespace) -> int:
+    """Run the study; write pareto.json, pareto.png, pareto.txt and trials.csv."""
+    from dogzilla_gait.atomic import undone_on_error, write_json_atomic, write_text_atomic
+    from dogzilla_gait.errors import ConfigError
+    from dogzilla_gait.policies.gait_file import load_gait_file
+    from dogzilla_gait.train import config as C
+    from dogzilla_gait.train import pareto as P
+    from dogzilla_gait.train.artifacts import default_run_dir, write_run_json
+    from dogzilla_gait.train.commands import command_line, stop_on_sigint
+    from dogzilla_gait.train.search import start_search_dir
+    from dogzilla_gait.train.stop import StopFlag
+
+    if not args.config:
+        raise ConfigError("no config given", "pass --config configs/pareto.yaml")
+    if args.trials is not None and args.trials < 1:
+        raise ConfigError("--trials must be at least 1", "e.g. --trials 40")
+    config = C.load(C.ParetoConfig, args.config, args.overrides)
+    # Refuse an unreadable reference before anything is made.
+    gaits = [(path, load_gait_file(path)) for path in [args.baseline, *args.reference]]
+    out = Path(args.out) if args.out else default_run_dir(Path(args.config).stem)
+    storage = args.storage or f"sqlite:///{(out / P.DB_FILE).resolve()}"
+    study_name = args.study or config.pareto.study
+    n_trials = args.trials or config.pareto.n_trials
+    stop = StopFlag()
+    # Nothing half-made: the folder goes again if anything fails before its files are written.
+    with undone_on_error(out):
+        record = start_search_dir(config, out, False, command_line(), storage, study_name)
+        opened = P.open_pareto(config, storage, study_name)
+        sample_period_s = opened.env.control_period_s
+        print(f"pareto directory {out}; storage {P.safe_url(storage)}; study {study_name}")
+        with stop_on_sigint(stop, "stopping after this trial"):
+            result = P.run_pareto(config, opened, n_trials, stop, progress=not args.no_progress)
+        references = P.evaluate_references(config, gaits, result.front)
+        doc = P.pareto_document(config, result, references, study_name, storage, sample_period_s)
+        table = P.format_front(doc)
+        P.write_trials_csv(out / P.TRIALS_FILE, storage, study_name, config)
+        plot_pareto(doc, out / P.PLOT_FILE)
+        write_text_atomic(out / P.TABLE_FILE, table + "\n")
+        write_json_atomic(out / P.JSON_FILE, doc)
+        record["status"] = result.status
+        record["progress"] = {"sim_s": round(result.sim_s, 3), "wall_s": round(result.wall_s, 2)}
+        record["trials"] = doc["trials"]
+        write_run_json(out, record)
+    print(table)
+    print(
+        f"{result.status}: {len(result.completed)} gaits scored, {len(result.excluded)} "
+        f"excluded (fell, realism gate, no progress), {len(result.front)} on the front; "
+        f"{result.sim_s:.0f} simulated s, {result.wall_s:.0f} s wall"
+    )
+    print(f"front: {out / P.JSON_FILE}, {out / P.PLOT_FILE}")
+    return 130 if result.status == "interrupted" else 0
+
+
+def plot_pareto(doc: Dict[str, Any], path: Union[str, Path]) -> Path:
+    """Speed against cost of transport; colour: minimum stability margin (mm).
+
+    Every completed trial is a small dot, the front's trials are ringed in black, and
+    each reference gait file has its marker, every row named (hollow grey when it would
+    have been excluded as a trial).
+    The cost of transport is drawn on a log axis: slow gaits spend orders of magnitude
+    more energy per metre than fast ones.
+    """
+    from matplotlib import colormaps
+    from matplotlib.colors import Normalize
+
+    from dogzilla_gait.evaluation.plots import _figure, _save
+
+    completed = doc["completed"]
+    front_ids = {row["trial"] for row in doc["front"]}
+    placed = [r for r in doc["references"] if r["excluded"] is None]
+    margins_mm = [1000.0 * row[M.MARGIN_MIN] for row in completed]
+    margins_mm += [1000.0 * r["objectives"][M.MARGIN_MIN] for r in placed]
+    norm = Normalize(vmin=min(margins_mm), vmax=max(margins_mm))
+    cmap = colormaps["viridis"]
+    fig = _figure(9.0, 7.0)
+    ax = fig.subplots()
+    ax.set_yscale("log")
+
+    def column(rows: List[Dict[str, Any]], key: str, scale: float = 1.0) -> List[float]:
+        return [scale * row[key] for row in rows]
+
+    others = [row for row in completed if row["trial"] not in front_ids]
+    on_front = [row for row in completed if row["trial"] in front_ids]
+    ax.scatter(
+        column(others, M.MEAN_SPEED),
+        column(others, M.COST_OF_TRANSPORT),
+        c=column(others, M.MARGIN_MIN, 1000.0),
+        cmap=cmap,
+        norm=norm,
+        s=12,
+        alpha=0.5,
+        linewidths=0,
+        label=f"scored trials, dominated ({len(others)})",
+    )
+    points = ax.scatter(
+        column(on_front, M.MEAN_SPEED),
+        column(on_front, M.COST_OF_TRANSPORT),
+        c=column(on_front, M.MARGIN_MIN, 1000.0),
+        cmap=cmap,
+        norm=norm,
+        s=46,
+        edgecolors="black",
+        linewidths=1.0,
+        label=f"Pareto front ({len(on_front)})",
+    )
+    files = list(dict.fromkeys(ref["file"] for ref in doc["references"]))
+    for i, file in enumerate(files):
+        marker = REFERENCE_MARKERS[i % len(REFERENCE_MARKERS)]
+        refs = [ref for ref in doc["references"] if ref["file"] == file]
+        good = [ref for ref in refs if ref["excluded"] is None]
+        bad = [ref for ref in refs if ref["excluded"] is not None]
+        # an excluded gait that got nowhere has no cost of transport: nowhere to draw it
+        drawn_bad = [ref for ref in bad if (ref["metrics"][M.COST_OF_TRANSPORT] or 0.0) > 0.0]
+        on_front = sum(not ref["dominated_by"] for ref in good)
+        ax.scatter(
+            [ref["metrics"][M.MEAN_SPEED] for ref in good],
+            [ref["metrics"][M.COST_OF_TRANSPORT] for ref in good],
+            c=[1000.0 * ref["objectives"][M.MARGIN_MIN] for ref in good],
+            cmap=cmap,
+            norm=norm,
+            marker=marker,
+            s=150,
+            edgecolors="red",
+            linewidths=1.2,
+            label=f"{Path(file).stem}: {on_front} on the front, {len(good) - on_front} "
+            f"dominated, {len(bad)} excluded (hollow)",
+        )
+        ax.scatter(
+            [ref["metrics"][M.MEAN_SPEED] for ref in drawn_bad],
+            [ref["metrics"][M.COST_OF_TRANSPORT] for ref in drawn_bad],
+            marker=marker,
+            s=150,
+            facecolors="none",
+            edgecolors="grey",
+        )
+        for ref in good + drawn_bad:
+            ax.annotate(
+                ref["label"],
+                (ref["metrics"][M.MEAN_SPEED], ref["metrics"][M.COST_OF_TRANSPORT]),
+                textcoords="offset points",
+                xytext=(7, 5),
+                fontsize=8,
+            )
+    fig.colorbar(points, ax=ax, label="minimum stability margin, mm")
+    ax.set_xlabel("measured speed, m/s")
+    ax.set_ylabel("cost of transport (log)")
+    rollout = doc["rollout"]
+    ax.set_title(
+        f"Speed / cost of transport / minimum margin: {doc['trials']['completed']} gaits scored, "
+        f"{doc['trials']['excluded']} excluded ({rollout['cycles']} cycles each)",
+        fontsize=10,
+    )
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2)
+    return _save(fig, path)
