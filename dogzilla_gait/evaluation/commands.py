@@ -41,6 +41,11 @@ def configure_evaluate(parser: argparse.ArgumentParser) -> None:
         help="also evaluate in randomised worlds (foot friction, masses, servo gains, "
         "40-100 ms latency; one world per episode) and report what the gait keeps",
     )
+    parser.add_argument(
+        "--pareto",
+        metavar="PARETO.json",
+        help="add the front of a `pareto` run (its pareto.json) to the report",
+    )
     parser.add_argument("--json", help="write the metrics to this JSON file")
     parser.add_argument("--video", help="write a video of the first episodes to this .mp4")
     parser.add_argument(
@@ -227,6 +232,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     if args.no_report:
         report_dir = None
     outputs.check_outputs(args.json, args.video, report_dir, args.force)
+    pareto = outputs.read_pareto(args.pareto, report_dir) if args.pareto else None
     if args.run_dir:
         subject, speeds = _policy_subject(Path(args.run_dir), args.target_speed)
     else:
@@ -267,6 +273,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
             video_path=args.video,
             report_dir=report_dir,
             force=args.force,
+            pareto=pareto,
         )
     finally:
         if work_dir is not None and work_dir.exists():

@@ -15,6 +15,7 @@ from dogzilla_gait.envs import metrics as M
 from dogzilla_gait.evaluation.report import (
     GIF_NAME,
     JSON_NAME,
+    PARETO_FIGURE,
     RANDOMIZE_RANGES,
     VIDEO_NAME,
     Evaluation,
@@ -105,7 +106,47 @@ def speed_sections(evaluation: Evaluation, figures: Dict[str, List[str]]) -> Lis
     return sections
 
 
-def page_data(evaluation: Evaluation, figures: Dict[str, List[str]], title: str) -> Dict[str, Any]:
+def pareto_section(doc: Optional[Dict[str, Any]]) -> Optional[Dict[str, Any]]:
+    """The Pareto section of the page: its figure, what was searched, the front (by
+    speed) and the reference gaits with their place (None without a pareto.json)."""
+    if doc is None:
+        return None
+
+    def row(name: str, r: Dict[str, Any], place: str) -> List[str]:
+        m = r["metrics"]
+        cot = m.get(M.COST_OF_TRANSPORT)
+        margin = m.get(M.MARGIN_MIN)
+        return [
+            name,
+            r["params"]["phase_order"],
+            f"{m[M.MEAN_SPEED]:.3f}",
+            MISSING if cot is None else f"{cot:.2f}",
+            MISSING if margin is None else f"{margin * 1000:.1f}",
+            place,
+        ]
+
+    def place(r: Dict[str, Any]) -> str:
+        if r["excluded"]:
+            return "excluded: " + r["excluded"]
+        return f"dominated by {len(r['dominated_by'])}" if r["dominated_by"] else "on the front"
+
+    rows = [row(f"trial {r['trial']}", r, "on the front") for r in doc["front"]]
+    rows += [row(r["label"], r, place(r)) for r in doc["references"]]
+    return {
+        "figure": PARETO_FIGURE,
+        "study": doc["study"],
+        "trials": doc["trials"],
+        "cycles": doc["rollout"]["cycles"],
+        "rows": rows,
+    }
+
+
+def page_data(
+    evaluation: Evaluation,
+    figures: Dict[str, List[str]],
+    title: str,
+    pareto: Optional[Dict[str, Any]] = None,
+) -> Dict[str, Any]:
     """Everything the page shows, as strings, lists and dicts (no markup)."""
     report = evaluation.report
     settings = report.get("settings", {})
@@ -143,10 +184,16 @@ def page_data(evaluation: Evaluation, figures: Dict[str, List[str]], title: str)
         "params": {"names": param_names, "rows": params_rows(evaluation.rows, param_names)},
         "video": video,
         "speeds": speed_sections(evaluation, figures),
+        "pareto": pareto_section(pareto),
     }
 
 
-def render_html(evaluation: Evaluation, figures: Dict[str, List[str]], title: str) -> str:
+def render_html(
+    evaluation: Evaluation,
+    figures: Dict[str, List[str]],
+    title: str,
+    pareto: Optional[Dict[str, Any]] = None,
+) -> str:
     """The static report page: relative links only, no server, no external URL."""
     import jinja2
 
@@ -157,4 +204,4 @@ def render_html(evaluation: Evaluation, figures: Dict[str, List[str]], title: st
         trim_blocks=True,
         lstrip_blocks=True,
     )
-    return env.get_template(TEMPLATE_NAME).render(**page_data(evaluation, figures, title))
+    return env.get_template(TEMPLATE_NAME).render(**page_data(evaluation, figures, title, pareto))

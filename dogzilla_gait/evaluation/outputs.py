@@ -11,14 +11,14 @@ import os
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Dict, List, Optional, Union
+from typing import Any, Dict, List, Optional, Union
 
 from dogzilla_gait.atomic import atomic_path, write_json_atomic, write_text_atomic
 from dogzilla_gait.errors import ArtifactError, ConfigError
 from dogzilla_gait.evaluation import plots
 from dogzilla_gait.evaluation.html import render_html
 from dogzilla_gait.evaluation.progress import Progress
-from dogzilla_gait.evaluation.report import HTML_NAME, JSON_NAME, Evaluation
+from dogzilla_gait.evaluation.report import HTML_NAME, JSON_NAME, PARETO_FIGURE, Evaluation
 
 PathLike = Union[str, Path]
 
@@ -56,6 +56,30 @@ def check_outputs(
             )
 
 
+def read_pareto(path: PathLike, report_dir: Optional[PathLike]) -> Dict[str, Any]:
+    """A ``pareto.json`` for the report, checked before any work.
+
+    Raises:
+        ConfigError: there is no report to add it to.
+        ArtifactError: the file is unreadable or not a pareto.json.
+    """
+    from dogzilla_gait.train.artifacts import read_json
+    from dogzilla_gait.train.pareto import KIND
+
+    if report_dir is None:
+        raise ConfigError(
+            "--pareto adds a section to the report, and no report is written",
+            "add --report DIR (or drop --no-report)",
+        )
+    doc = read_json(path, "pareto file")
+    if doc.get("kind") != KIND:
+        raise ArtifactError(
+            f"{path} is not a pareto.json (kind {doc.get('kind')!r})",
+            "pass the pareto.json that `dogzilla-gait pareto` wrote",
+        )
+    return doc
+
+
 def _copy_atomic(src: Path, dst: Path) -> None:
     with atomic_path(dst) as tmp:
         shutil.copyfile(src, tmp)
@@ -73,11 +97,16 @@ def replace_dir(staging: Path, target: Path) -> None:
 
 
 def write_report_dir(
-    evaluation: Evaluation, directory: Path, title: str, progress: bool = True
+    evaluation: Evaluation,
+    directory: Path,
+    title: str,
+    progress: bool = True,
+    pareto: Optional[Dict[str, Any]] = None,
 ) -> Dict[str, List[str]]:
     """Write the plots, the JSON and ``report.html`` into ``directory`` (which exists).
 
-    The MP4 and GIF are expected in ``directory`` already (rendered there).
+    The MP4 and GIF are expected in ``directory`` already (rendered there). ``pareto``, a
+    ``pareto.json`` document, adds its figure and front to the page.
 
     Returns:
         The figure file names per traced episode label.
@@ -108,7 +137,11 @@ def write_report_dir(
     finally:
         bar.close()
     write_json_atomic(directory / JSON_NAME, evaluation.report, overwrite=True)
-    page = render_html(evaluation, figures, title)
+    if pareto is not None:
+        from dogzilla_gait.evaluation.pareto import plot_pareto
+
+        plot_pareto(pareto, directory / PARETO_FIGURE)
+    page = render_html(evaluation, figures, title, pareto)
     write_text_atomic(directory / HTML_NAME, page)
     return figures
 
@@ -122,6 +155,7 @@ def write_outputs(
     report_dir: Optional[PathLike] = None,
     force: bool = False,
     progress: bool = True,
+    pareto: Optional[Dict[str, Any]] = None,
 ) -> List[Path]:
     """Write what was asked; ``work_dir`` (holding the rendered video) is consumed.
 
@@ -138,7 +172,7 @@ def write_outputs(
         write_json_atomic(json_path, evaluation.report, overwrite=force)
         written.append(Path(json_path))
     if report_dir is not None:
-        write_report_dir(evaluation, work_dir, title, progress=progress)
+        write_report_dir(evaluation, work_dir, title, progress=progress, pareto=pareto)
         replace_dir(work_dir, Path(report_dir))
         written.append(Path(report_dir) / HTML_NAME)
     return written

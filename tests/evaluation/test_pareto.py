@@ -195,3 +195,31 @@ def test_dominated_by_on_hand_made_points():
         [False, True],
         [False, False],
     ]
+
+
+def test_the_report_shows_the_front_of_a_pareto_json(pareto_run, tmp_path):
+    from tests.evaluation.conftest import gait_file
+
+    _, out, _, doc, _ = pareto_run
+    gait = gait_file(tmp_path)
+    report = tmp_path / "report"
+    args = ["evaluate", "--gait", str(gait), "--cycles", "2", "--video-size", "160x120"]
+    refused = cli(*args, "--report", str(report), "--pareto", str(gait), check=False)
+    assert refused.returncode != 0 and "is not a pareto.json" in refused.stderr
+    assert not report.exists()
+    cli(
+        *args,
+        "--render-quality",
+        "fast",
+        "--report",
+        str(report),
+        "--pareto",
+        str(out / P.JSON_FILE),
+    )
+    page = (report / "report.html").read_text()
+    assert "<h2>Pareto front</h2>" in page and 'src="pareto.png"' in page
+    assert (report / "pareto.png").stat().st_size > 10_000
+    for row in doc["front"]:
+        assert f"trial {row['trial']}</td>" in page
+    for ref in doc["references"]:
+        assert f">{ref['label']}</td>" in page
