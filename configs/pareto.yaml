@@ -7,6 +7,8 @@
 # 1.1 x the kinematic speed, a MuJoCo warning) or makes no progress is a failed trial,
 # never on the front. The thesis gait (configs/gaits/thesis.json) and every --reference
 # gait file are evaluated the same way and placed on the front.
+# Measured: 8 min 27 s wall (80 s CPU) on 2 cores at load average 6-10; 400 scored gaits
+# and 341 excluded ones.
 seed: 0
 
 env:

@@ -117,3 +117,12 @@ def test_analyze_with_a_bad_gait_file_leaves_no_folder(tmp_path):
     assert "none.json" in stderr and not out.exists()
     failed("analyze", "--out", str(out), "--samples", "0")
     assert not out.exists()
+
+
+def test_pareto_whose_storage_or_reference_refuses_it_leaves_no_folder(tmp_path):
+    out = tmp_path / "fronts" / "p1"
+    args = ("pareto", "--config", "configs/pareto.yaml", "--out", str(out))
+    stderr = failed(*args, "--storage", closed_port_url())
+    assert "nothing accepts connections" in stderr and not (tmp_path / "fronts").exists()
+    stderr = failed(*args, "--reference", str(tmp_path / "missing.json"))
+    assert "missing.json" in stderr and not (tmp_path / "fronts").exists()

@@ -111,6 +111,7 @@ def plot_pareto(doc: Dict[str, Any], path: Union[str, Path]) -> Path:
     from matplotlib.colors import Normalize
 
     from dogzilla_gait.evaluation.plots import _figure, _save
+    from dogzilla_gait.train.pareto import reference_name
 
     completed = doc["completed"]
     front_ids = {row["trial"] for row in doc["front"]}
@@ -169,7 +170,7 @@ def plot_pareto(doc: Dict[str, Any], path: Union[str, Path]) -> Path:
             s=150,
             edgecolors="red",
             linewidths=1.2,
-            label=f"{Path(file).stem}: {on_front} on the front, {len(good) - on_front} "
+            label=f"{reference_name(file)}: {on_front} on the front, {len(good) - on_front} "
             f"dominated, {len(bad)} excluded (hollow)",
         )
         ax.scatter(

@@ -36,6 +36,7 @@ from dogzilla_gait.policies.gait import GaitParams, check_samples_per_cycle
 from dogzilla_gait.policies.gait_file import GaitFile
 from dogzilla_gait.tables import Column, format_table
 from dogzilla_gait.train.config import ParetoConfig
+from dogzilla_gait.train.policy import GAIT_FILE
 from dogzilla_gait.train.search import trial_params, write_trials
 from dogzilla_gait.train.stop import StopFlag
 from dogzilla_gait.train.storage import make_storage, safe_url
@@ -358,9 +359,16 @@ def evaluate_references(
     return rows
 
 
+def reference_name(path: str) -> str:
+    """A reference file's name on the plot: its stem (a run's gait table: the run's folder)."""
+    p = Path(path)
+    return p.parent.name if p.name == GAIT_FILE and p.parent.name else p.stem
+
+
 def _label(path: str, speed: Optional[float], rows: int) -> str:
-    stem = Path(path).stem
-    return stem if rows == 1 or speed is None else f"{stem} {speed:.2f}"
+    """The file's name and, for a row of a table, the row's target speed."""
+    name = reference_name(path)
+    return name if rows == 1 or speed is None else f"{name} {speed:.2f}"
 
 
 def pareto_document(
