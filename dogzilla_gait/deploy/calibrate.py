@@ -1,4 +1,9 @@
-"""``dogzilla-gait calibrate --kinematics``: pairs of foot commands and servo angles.
+"""``dogzilla-gait calibrate``: log a session the robot's calibration is fitted to.
+
+``--kinematics`` (this module): pairs of foot commands and servo angles. ``--stand`` and
+``--floor`` (:mod:`~dogzilla_gait.deploy.servo_session`): servo commands and their
+read-backs, for the servo dynamics. Both share the confirmation, the log's ``.part``
+file and the driver's stop and stand on every way out.
 
 The firmware does its own inverse kinematics for foot-position writes (LEG_POS, 0x40-0x4B)
 and reports the servo angles it chose (MOTOR_ANGLE, 0x50-0x5B). On a robot lifted onto a
@@ -40,9 +45,14 @@ from typing import IO, Any, Callable, Dict, List, Optional, Sequence
 import numpy as np
 
 from dogzilla_gait.deploy import protocol as P
+from dogzilla_gait.deploy.servo_session import (
+    DEFAULT_CHIRP_S,
+    DEFAULT_COMMAND_PERIOD_S,
+    DEFAULT_FREQUENCIES_HZ,
+)
 from dogzilla_gait.errors import ArtifactError, ConfigError, LinkError, ParameterError, SafetyError
 from dogzilla_gait.policies.calibration import STANCE_MM
-from dogzilla_gait.policies.kinematics import LEG_LIMIT_MM, LEG_NAMES, MOTOR_LIMIT_DEG
+from dogzilla_gait.policies.kinematics import JOINT_NAMES, LEG_LIMIT_MM, LEG_NAMES, MOTOR_LIMIT_DEG
 
 LOG_SCHEMA_VERSION = 1
 LOG_KIND = "kinematics"
@@ -321,9 +331,21 @@ def configure_calibrate(parser: argparse.ArgumentParser) -> None:
         help="log foot commands and servo read-backs to identify leg geometry and servo zero"
         " (robot lifted)",
     )
+    parser.add_argument(
+        "--stand",
+        action="store_true",
+        help="excite the servos of a robot lifted onto a stand (legs free), for fit",
+    )
+    parser.add_argument(
+        "--floor",
+        action="store_true",
+        help="excite the servos of a robot standing on the floor (small amplitudes), for fit",
+    )
     parser.add_argument("--port", help="serial port or pyserial URL (robot: /dev/ttyAMA0)")
     parser.add_argument("--out", metavar="DIR", help="folder for the log (created)")
-    parser.add_argument("--yes", action="store_true", help="the robot is lifted: do not ask")
+    parser.add_argument(
+        "--yes", action="store_true", help="the robot is in the chosen mode: do not ask"
+    )
     parser.add_argument("--dry-run", action="store_true", help="print the plan, send nothing")
     parser.add_argument(
         "--grid",
@@ -353,29 +375,76 @@ def configure_calibrate(parser: argparse.ArgumentParser) -> None:
         "--min-battery", type=int, default=DEFAULT_MIN_BATTERY, help="refuse below this, %%"
     )
     parser.add_argument("--timeout", type=float, default=0.5, help="read timeout, s")
+    servo = parser.add_argument_group("servo sessions (--stand, --floor)")
+    servo.add_argument(
+        "--joints", nargs="+", default=list(JOINT_NAMES), choices=JOINT_NAMES,
+        help="joint kinds to excite (default all three)",
+    )  # fmt: skip
+    servo.add_argument(
+        "--amplitudes", type=float, nargs="+", metavar="RAD",
+        help="step and sine amplitudes, rad (default --stand 0.1 0.2 0.4, --floor 0.03 0.06 0.1;"
+        " capped at 0.4 and 0.1)",
+    )  # fmt: skip
+    servo.add_argument(
+        "--frequencies", type=float, nargs="*", default=list(DEFAULT_FREQUENCIES_HZ),
+        metavar="HZ", help="sine frequencies, Hz (default 0.5 1 2 4)",
+    )  # fmt: skip
+    servo.add_argument(
+        "--chirp", type=float, default=DEFAULT_CHIRP_S, metavar="S",
+        help="duration of the 0.5-4 Hz chirp, s (0: none)",
+    )  # fmt: skip
+    servo.add_argument(
+        "--command-period", type=float, default=DEFAULT_COMMAND_PERIOD_S, metavar="S",
+        help="time between motor-angle writes, s (read-backs fill the time between)",
+    )  # fmt: skip
+    servo.add_argument(
+        "--calibration", metavar="F",
+        help="the robot's calibration file (its servo zero gives the stand pose)",
+    )  # fmt: skip
 
 
-def _confirm_lifted(assume_yes: bool) -> str:
-    """How the user confirmed that the robot is lifted (``"--yes"`` or ``"prompt"``)."""
+# What each mode asks of the robot's situation: (question, how to put it there).
+_SITUATIONS = {
+    "lifted": (
+        "Is the robot lifted onto a stand, all four legs free to move?",
+        "lift the robot onto a stand with its legs free",
+    ),
+    "floor": (
+        "Is the robot standing on a flat floor, nothing within half a metre?",
+        "stand the robot on a flat floor with room around it",
+    ),
+}
+
+
+def _confirm(assume_yes: bool, situation: str = "lifted") -> str:
+    """How the user confirmed the robot's situation (``"--yes"`` or ``"prompt"``)."""
+    question, how = _SITUATIONS[situation]
     if assume_yes:
         return "--yes"
     if not sys.stdin.isatty():
         raise SafetyError(
-            "cannot ask whether the robot is lifted (no terminal), nothing was sent",
-            "lift the robot onto a stand with its legs free, then pass --yes",
+            f"cannot ask whether the robot is {situation} (no terminal), nothing was sent",
+            f"{how}, then pass --yes",
         )
-    answer = input("Is the robot lifted onto a stand, all four legs free to move? [y/N] ")
+    answer = input(f"{question} [y/N] ")
     if answer.strip().lower() not in ("y", "yes"):
-        raise SafetyError("the robot is not lifted, nothing was sent", "lift it, then run again")
+        raise SafetyError(
+            f"the robot is not {situation}, nothing was sent", f"{how}, then run again"
+        )
     return "prompt"
 
 
 def run_calibrate(args: argparse.Namespace) -> int:
     """Plan, check, confirm, then log the session (or print the plan with --dry-run)."""
-    if not args.kinematics:
+    chosen = [name for name in ("kinematics", "stand", "floor") if getattr(args, name)]
+    if len(chosen) != 1:
         raise ConfigError(
-            "choose what to calibrate", "pass --kinematics (leg geometry and servo zero)"
+            "choose one thing to calibrate" + (f", not {' and '.join(chosen)}" if chosen else ""),
+            "pass --kinematics (leg geometry and servo zero), --stand (servos, robot lifted) "
+            "or --floor (servos, robot standing)",
         )
+    if not args.kinematics:
+        return _run_servo_calibration(args, chosen[0])
     plan = plan_kinematics(
         args.grid,
         args.step,
@@ -396,23 +465,25 @@ def run_calibrate(args: argparse.Namespace) -> int:
             print(f"pose {index:3d}: {feet} mm, {len(plan.ramps_mm[index])} ramp steps")
         print("dry run: nothing sent, port not opened")
         return 0
+    out = _check_out(args, LOG_NAME)
+    how = _confirm(args.yes, "lifted")
+    return _calibrate_on_robot(args, plan, out, how)
+
+
+def _check_out(args: argparse.Namespace, log_name: str) -> Path:
+    """The log folder, checked before anything is sent."""
     if not args.port:
         raise LinkError("no --port given", "pass --port /dev/ttyAMA0 (or --dry-run)")
     if not args.out:
         raise ConfigError("no --out given", "pass --out DIR, a folder for the log")
     out = Path(args.out)
-    final = out / LOG_NAME
+    final = out / log_name
     if final.exists():
         raise ArtifactError(f"{final} exists already", "choose another --out folder")
-    how = _confirm_lifted(args.yes)
-    return _calibrate_on_robot(args, plan, out, how)
+    return out
 
 
 def _calibrate_on_robot(args: argparse.Namespace, plan: KinematicPlan, out: Path, how: str) -> int:
-    from dogzilla_gait.deploy.driver import Dogzilla
-
-    created = not out.exists()
-    part = out / (LOG_NAME + ".part")
     header = {
         "type": "header",
         "schema_version": LOG_SCHEMA_VERSION,
@@ -426,6 +497,46 @@ def _calibrate_on_robot(args: argparse.Namespace, plan: KinematicPlan, out: Path
         "leg_limit_mm": LEG_LIMIT_MM.tolist(),
         "motor_limit_deg": MOTOR_LIMIT_DEG.tolist(),
     }
+
+    def session(dog: Any, log: IO[str]) -> Dict[str, Any]:
+        return run_kinematics(
+            dog,
+            plan,
+            log,
+            header,
+            on_pose=lambda i, r: print(
+                f"pose {i + 1}/{plan.n_poses}: "
+                + ("settled" if r["settled"] else "NOT settled")
+                + f" after {r['reads']} reads",
+                flush=True,
+            ),
+        )
+
+    end = _logged_session(args, out, LOG_NAME, session)
+    print(
+        f"logged {end['poses']} poses in {end['duration_s']:.1f} s to {out / LOG_NAME}; "
+        f"next: dogzilla-gait fit {out} --out calibration.json",
+        flush=True,
+    )
+    return 0
+
+
+def _logged_session(
+    args: argparse.Namespace,
+    out: Path,
+    log_name: str,
+    session: Callable[[Any, IO[str]], Dict[str, Any]],
+) -> Dict[str, Any]:
+    """Open the driver, check the battery, run ``session`` into ``out/log_name``.
+
+    The log is written to a ``.part`` file renamed when the session returns; a session
+    that did not complete leaves nothing behind (and no folder it created). The driver
+    sends stop and stand on every way out.
+    """
+    from dogzilla_gait.deploy.driver import Dogzilla
+
+    created = not out.exists()
+    part = out / (log_name + ".part")
     with Dogzilla(args.port, timeout_s=args.timeout) as dog:
         battery = dog.read_battery()
         if battery < args.min_battery:
@@ -433,23 +544,12 @@ def _calibrate_on_robot(args: argparse.Namespace, plan: KinematicPlan, out: Path
                 f"battery at {battery} %, below the {args.min_battery} % minimum",
                 "charge the robot (or lower --min-battery)",
             )
-        print(f"robot on {args.port}: battery {battery} %; logging to {out / LOG_NAME}", flush=True)
+        print(f"robot on {args.port}: battery {battery} %; logging to {out / log_name}", flush=True)
         out.mkdir(parents=True, exist_ok=True)
         try:
             with open(part, "w", encoding="utf-8") as log:
-                end = run_kinematics(
-                    dog,
-                    plan,
-                    log,
-                    header,
-                    on_pose=lambda i, r: print(
-                        f"pose {i + 1}/{plan.n_poses}: "
-                        + ("settled" if r["settled"] else "NOT settled")
-                        + f" after {r['reads']} reads",
-                        flush=True,
-                    ),
-                )
-            os.replace(part, out / LOG_NAME)
+                end = session(dog, log)
+            os.replace(part, out / log_name)
         except BaseException:
             # A session that did not complete leaves nothing behind (fit needs it whole).
             if part.exists():
@@ -457,8 +557,77 @@ def _calibrate_on_robot(args: argparse.Namespace, plan: KinematicPlan, out: Path
             if created and out.exists() and not any(out.iterdir()):
                 out.rmdir()
             raise
+    return end
+
+
+def _run_servo_calibration(args: argparse.Namespace, mode: str) -> int:
+    """``--stand`` / ``--floor``: plan (checked), print it, confirm, log the session."""
+    from dogzilla_gait.deploy import servo_session as S
+    from dogzilla_gait.deploy.emulator import stand_servo_deg
+    from dogzilla_gait.policies.calibration import load_calibration
+
+    calibration = load_calibration(args.calibration) if args.calibration else None
+    plan = S.plan_servos(
+        mode,
+        stand_servo_deg(calibration),
+        args.joints,
+        args.amplitudes,
+        args.frequencies,
+        args.chirp,
+        args.command_period,
+    )
+    cap = S.MODE_CAP_RAD[mode]
     print(
-        f"logged {end['poses']} poses in {end['duration_s']:.1f} s to {out / LOG_NAME}; "
+        f"servo calibration --{mode}: {len(plan.segments)} segments of {', '.join(plan.joints)}"
+        f" around the stand pose {plan.stand_deg.tolist()} deg, {plan.n_rows} motor-angle writes"
+        f" every {plan.command_period_s * 1000:g} ms, {plan.duration_s:.1f} s (+ about 1 s of"
+        f" ramps); amplitudes capped at {cap:g} rad and MOTOR_LIMIT - {S.LIMIT_MARGIN_DEG:g} deg"
+    )
+    if args.dry_run:
+        for index, seg in enumerate(plan.segments):
+            d = seg.describe(plan.command_period_s)
+            rows = plan.servo_deg[seg.start : seg.stop]
+            swing = np.abs(rows - plan.stand_deg).max(axis=(0, 1))
+            print(
+                f"segment {index:2d}: {seg.kind:5s} {seg.amplitude_rad:.3f} rad"
+                + (f" {seg.frequency_hz:g} Hz" if seg.kind != "step" else "")
+                + f", {d['start_s']:6.2f}-{d['start_s'] + d['duration_s']:6.2f} s, largest swing "
+                + " ".join(f"{n} {v:.1f}" for n, v in zip(JOINT_NAMES, swing))
+                + " deg"
+            )
+        print("dry run: nothing sent, port not opened")
+        return 0
+    out = _check_out(args, S.LOG_NAME)
+    how = _confirm(args.yes, "lifted" if mode == "stand" else "floor")
+    header = {
+        "type": "header",
+        "schema_version": S.LOG_SCHEMA_VERSION,
+        "kind": S.LOG_KIND,
+        "created": _utc_now(),
+        "port": args.port,
+        "mode": mode,
+        "mode_confirmed_by": how,
+        "calibration": args.calibration,
+        "plan": plan.describe(),
+        "legs": list(LEG_NAMES),
+        "units": {"servo": "deg, LEGS order, joint order shoulder thigh calf", "t": "s, monotonic"},
+        "motor_limit_deg": MOTOR_LIMIT_DEG.tolist(),
+        "mode_cap_rad": cap,
+    }
+
+    def session(dog: Any, log: IO[str]) -> Dict[str, Any]:
+        return S.run_servos(
+            dog,
+            plan,
+            log,
+            header,
+            on_segment=lambda i: print(f"segment {i + 1}/{len(plan.segments)} done", flush=True),
+        )
+
+    end = _logged_session(args, out, S.LOG_NAME, session)
+    print(
+        f"logged {end['segments']} segments, {end['reads']} read-backs in "
+        f"{end['duration_s']:.1f} s to {out / S.LOG_NAME}; "
         f"next: dogzilla-gait fit {out} --out calibration.json",
         flush=True,
     )
