@@ -24,6 +24,14 @@ Commands, with the same limit checks as the emulator's kinematic body:
   clipped to the actuators' ctrl range (the joint ranges);
 - stand → the ``home`` keyframe's ctrl (feet 105 mm below the thigh joints).
 
+With a calibration that has a ``servos`` section the robot's servos are those: the model's
+native terms (kp, kv, damping, frictionloss, armature: :func:`~dogzilla_gait.envs.model.
+load_model`), and each command reaches the servos ``delay_s`` after it arrived, slewed
+no faster than ``max_speed_radps`` and through the ``deadband_rad``
+(:func:`~dogzilla_gait.envs.model.rate_limit_ctrl`, :func:`~dogzilla_gait.envs.model.
+deadband_ctrl` on each stretch of physics steps, their state carried between stretches).
+Without one, a command is the ctrl at once (the nominal emulator).
+
 Reads report the simulated joint angles as servo angles (joint_to_servo) and the base's
 roll, pitch, yaw in degrees, like the robot's registers.
 
@@ -36,10 +44,11 @@ robot to ``home`` and is counted; it never raises into the emulator's serving th
 
 from __future__ import annotations
 
+import collections
 import math
 import threading
 import time
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, Deque, Dict, List, Optional, Tuple
 
 import mujoco
 import numpy as np
@@ -155,6 +164,14 @@ class SimBody:
         self._t0: Optional[float] = None
         self._home_x = 0.0
         self._good_x = 0.0
+        servos = calibration.servos if calibration is not None else None
+        self._servos = servos
+        if servos is not None:
+            self._delay_s = model_lib.servo_arrays(servos, "delay_s")
+            self._max_speed = model_lib.servo_arrays(servos, "max_speed_radps")
+            self._deadband = model_lib.servo_arrays(servos, "deadband_rad")
+        # Commands on their way to the servos: (sim time they arrived, actuator ctrl (12,)).
+        self._queue: Deque[Tuple[float, np.ndarray]] = collections.deque()
         self._reset_state()
 
     # --- BodyBackend ----------------------------------------------------------------------
@@ -168,7 +185,7 @@ class SimBody:
         """Command the ``home`` stance."""
         with self.lock:
             self._advance(t_s)
-            self.data.ctrl[self.ids.actuators] = self._home_ctrl[self.ids.actuators]
+            self._command(self._home_ctrl[self.ids.actuators])
             self._counts["stand"] += 1
 
     def command_feet(self, feet_mm: np.ndarray, t_s: float) -> None:
@@ -270,12 +287,43 @@ class SimBody:
         return self.data.qpos[self._root_qpos + 3 : self._root_qpos + 7]
 
     def _ctrl_q(self) -> np.ndarray:
-        return self.data.ctrl[self.ids.actuators].reshape(4, 3).copy()
+        """The last command (rad, (4, 3)), whether or not it has reached the servos."""
+        latest = self._queue[-1][1] if self._queue else self._last_command
+        return latest.reshape(4, 3).copy()
 
     def _apply_servo(self, servo_deg: np.ndarray) -> None:
         servo = np.clip(servo_deg, MOTOR_LIMIT_DEG[:, 0], MOTOR_LIMIT_DEG[:, 1])
         q = np.clip(servo_to_joint(servo, self.calibration), self._ctrl_low, self._ctrl_high)
-        self.data.ctrl[self.ids.actuators] = q.reshape(-1)
+        self._command(q.reshape(-1))
+
+    def _command(self, q: np.ndarray) -> None:
+        """A new command (actuator order): the ctrl now, or in ``delay_s`` with servos."""
+        q = np.array(q, dtype=float)
+        self._last_command = q
+        if self._servos is None:
+            self.data.ctrl[self.ids.actuators] = q
+            return
+        self._queue.append((float(self.data.time), q))
+
+    def _servo_rows(self, n: int) -> np.ndarray:
+        """The ctrl of the next ``n`` physics steps, through the servo model (12 columns)."""
+        times = float(self.data.time) + np.arange(n) * self.dt
+        raw = np.tile(self._commanded, (n, 1))
+        if self._queue:
+            arrived = np.array([entry[0] for entry in self._queue])
+            sent = np.array([entry[1] for entry in self._queue])
+            # Per actuator: the latest command that arrived delay_s before each step.
+            latest = np.searchsorted(arrived, times[:, None] - self._delay_s[None, :] + 1e-12) - 1
+            columns = np.arange(consts.NUM_ACTUATORS)[None, :]
+            raw = np.where(latest >= 0, sent[np.maximum(latest, 0), columns], raw)
+            self._commanded = raw[-1].copy()
+            passed = times[-1] - float(self._delay_s.max()) + 1e-12
+            while self._queue and self._queue[0][0] <= passed:
+                self._queue.popleft()
+        limited = model_lib.rate_limit_ctrl(raw, self.dt, self._max_speed, self._slewed)
+        followed = model_lib.deadband_ctrl(limited, self._deadband, self._followed)
+        self._slewed, self._followed = limited[-1].copy(), followed[-1].copy()
+        return followed
 
     def _mark_command(self) -> None:
         point = (self.elapsed_s, self.distance_x_m)
@@ -285,6 +333,10 @@ class SimBody:
 
     def _reset_state(self) -> None:
         model_lib.reset_to_home(self.model, self.data)
+        home = self.data.ctrl[self.ids.actuators].copy()
+        self._commanded, self._slewed, self._followed = home, home.copy(), home.copy()
+        self._last_command = home.copy()
+        self._queue.clear()
         self._home_x = self._good_x = float(self.data.qpos[self._root_qpos])
         self._t0 = None  # anchored by the next timed call
 
@@ -315,10 +367,13 @@ class SimBody:
         qpos = self.data.qpos
         give_up = time.perf_counter() + self.max_step_wall_s
         reason: Optional[str] = None
+        rows = self._servo_rows(n) if self._servos is not None else None
         for i in range(n):
             if time.perf_counter() > give_up:
                 self._skip((n - i) * self.dt)
                 break
+            if rows is not None:
+                self.data.ctrl[self.ids.actuators] = rows[i]
             try:
                 mujoco.mj_step(self.model, self.data)
             except mujoco.FatalError as exc:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Tuple
 
 import gymnasium as gym
@@ -13,9 +14,11 @@ import numpy as np
 from gymnasium import spaces
 from mujoco import rollout
 
+from dogzilla_gait.envs import model as model_lib
 from dogzilla_gait.envs import sim
 from dogzilla_gait.envs.model import SimOptions
 from dogzilla_gait.errors import ConfigError
+from dogzilla_gait.policies.calibration import Calibration, load_calibration
 from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams, leg_frame_targets
 from dogzilla_gait.policies.kinematics import JOINT_LIMITS_RAD, joint_angles_all, leg_frame_to_body
 
@@ -172,6 +175,7 @@ class DogzillaGaitEnv(gym.Env):
         render_width: int = 480,
         render_height: int = 360,
         render_quality: str = "full",
+        calibration: Any = None,
     ) -> None:
         """Create the environment.
 
@@ -213,6 +217,11 @@ class DogzillaGaitEnv(gym.Env):
             render_height: frame height, pixels.
             render_quality: ``"full"`` (shadows and floor reflections) or ``"fast"``
                 (neither: about 4x faster on Mesa's software renderer).
+            calibration: a robot's calibration (a file path or a ``Calibration``): the
+                model is built for its geometry and servos; its servo delay (the largest
+                of the joint kinds) adds to ``latency_s``, its speed limit replaces a
+                ``servo_speed_limit_radps`` of None, and its deadband shapes the targets.
+                Domain randomisation draws around the calibrated model.
         """
         self.render_mode = render_mode
         if render_mode not in (None, "rgb_array"):
@@ -271,7 +280,18 @@ class DogzillaGaitEnv(gym.Env):
             )
         self.render_quality = render_quality
 
-        self.sim = sim.Simulation()
+        if isinstance(calibration, (str, Path)):
+            calibration = load_calibration(calibration)
+        self.calibration: Optional[Calibration] = calibration
+        servos = calibration.servos if calibration is not None else None
+        self._deadband_rad: Optional[np.ndarray] = None
+        if servos is not None:
+            self.latency_s += float(servos.per_joint("delay_s").max())
+            if self.servo_speed_limit_radps is None:
+                self.servo_speed_limit_radps = model_lib.servo_arrays(servos, "max_speed_radps")
+            if np.any(servos.per_joint("deadband_rad") > 0):
+                self._deadband_rad = model_lib.servo_arrays(servos, "deadband_rad")
+        self.sim = sim.Simulation(calibration)
         self.nominal_model = self.sim.model
         self.model = self.nominal_model
         self.data = mujoco.MjData(self.model)
@@ -440,9 +460,11 @@ class DogzillaGaitEnv(gym.Env):
         q, _ = joint_angles_all(leg_frame_to_body(feet_mm), return_mask=True)
         q = np.clip(q, JOINT_LIMITS_RAD[:, 0], JOINT_LIMITS_RAD[:, 1])
         ctrl = q.reshape(n, -1)
+        start = self._pending_ctrl[-1] if len(self._pending_ctrl) else self.data.ctrl
         if self.servo_speed_limit_radps is not None:
-            start = self._pending_ctrl[-1] if len(self._pending_ctrl) else self.data.ctrl
             ctrl = sim.rate_limit(ctrl, self.dt, self.servo_speed_limit_radps, start)
+        if self._deadband_rad is not None:
+            ctrl = model_lib.deadband_ctrl(ctrl, self._deadband_rad, start)
         return ctrl, contacts
 
     def _run(self, ctrl: np.ndarray) -> Dict[str, Any]:

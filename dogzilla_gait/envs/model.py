@@ -11,7 +11,13 @@ physics step, actuator order of :mod:`dogzilla_gait.envs.constants`):
 
 - :func:`delay_ctrl`: command latency (serial link, STM32, servo bus);
 - :func:`rate_limit_ctrl`: a slew limit on the commanded angle;
+- :func:`deadband_ctrl`: a deadband, the command moving that far before the servo follows;
+- :func:`servo_ctrl`: the three of them with one calibration's servo parameters;
 - :func:`randomize`: domain randomisation of foot friction, masses and servo gains.
+
+A calibration's ``servos`` section (:class:`~dogzilla_gait.policies.calibration.Servos`)
+sets the native terms in the model (:func:`set_servos`: kp, kv, damping, frictionloss,
+armature) and gives the ctrl path its delay, speed limit and deadband.
 """
 
 from __future__ import annotations
@@ -27,7 +33,7 @@ import numpy as np
 from dogzilla_gait.envs import constants as consts
 from dogzilla_gait.errors import ArtifactError, ConfigError
 from dogzilla_gait.policies import kinematics as kin_lib
-from dogzilla_gait.policies.calibration import STANCE_MM, Calibration
+from dogzilla_gait.policies.calibration import STANCE_MM, Calibration, Servos
 
 ASSET_DIR = Path(__file__).resolve().parent / "assets" / "dogzilla"
 ROBOT_XML = ASSET_DIR / "dogzilla.xml"
@@ -68,19 +74,67 @@ def load_model(
             it by :func:`apply_calibration` (None or the defaults: the XML as it is).
         lifted: hold the base in the air (:func:`lift`), legs free: the robot on a stand.
 
+    The calibration's servo section, if any, sets the servos' native terms
+    (:func:`set_servos`); its delay, speed limit and deadband are the ctrl path's
+    (:func:`servo_ctrl`).
+
     Raises:
         ArtifactError: the file is missing or does not compile.
     """
     spec = load_spec(xml_path)
+    prepare_spec(spec, calibration, lifted)
+    try:
+        model = spec.compile()
+    except ValueError as exc:
+        path = xml_path if xml_path is not None else SCENE_XML
+        raise ArtifactError(f"cannot compile {path}: {exc}", "fix the XML") from exc
+    if calibration is not None and calibration.servos is not None:
+        set_servos(model, calibration.servos)
+    return model
+
+
+def prepare_spec(
+    spec: mujoco.MjSpec, calibration: Optional[Calibration] = None, lifted: bool = False
+) -> None:
+    """Edit ``spec`` for a calibration's geometry and for a robot on a stand (in place)."""
     if calibration is not None and not calibration.kinematics.is_default():
         apply_calibration(spec, calibration)
     if lifted:
         lift(spec)
-    try:
-        return spec.compile()
-    except ValueError as exc:
-        path = xml_path if xml_path is not None else SCENE_XML
-        raise ArtifactError(f"cannot compile {path}: {exc}", "fix the XML") from exc
+
+
+def servo_arrays(servos: Servos, key: str) -> np.ndarray:
+    """One servo parameter per actuator, ``(12,)`` in actuator order."""
+    return np.tile(servos.per_joint(key), consts.NUM_LEGS)
+
+
+def set_servos(
+    model: mujoco.MjModel,
+    servos: Servos,
+    overrides: Optional[Dict[str, np.ndarray]] = None,
+) -> None:
+    """Write the native servo terms into ``model`` in place.
+
+    Position actuator ``force = kp·(ctrl − q) − kv·q̇`` (``gainprm[0] = kp``, ``biasprm[1]
+    = −kp``, ``biasprm[2] = −kv``); the joint's ``damping``, ``frictionloss`` and
+    ``armature``. ``overrides`` maps a key to a ``(12,)`` array that replaces the
+    calibration's (the fit's candidates). ``mj_setConst`` refreshes the derived constants.
+    """
+    ids = consts.lookup_ids(model)
+
+    def value(key: str) -> np.ndarray:
+        if overrides is not None and key in overrides:
+            return np.asarray(overrides[key], dtype=float)
+        return servo_arrays(servos, key)
+
+    kp = value("kp")
+    model.actuator_gainprm[ids.actuators, 0] = kp
+    model.actuator_biasprm[ids.actuators, 1] = -kp
+    model.actuator_biasprm[ids.actuators, 2] = -value("kv")
+    model.dof_damping[ids.dof_adr] = value("damping")
+    model.dof_frictionloss[ids.dof_adr] = value("frictionloss")
+    model.dof_armature[ids.dof_adr] = value("armature")
+    mujoco.mj_setConst(model, mujoco.MjData(model))
 
 
 def apply_calibration(spec: mujoco.MjSpec, calibration: Calibration) -> None:
@@ -452,3 +506,72 @@ def rate_limit_ctrl(
             if np.array_equal(prev, ctrl[t - 1]):
                 break
     return out
+
+
+def deadband_ctrl(
+    ctrl: np.ndarray, deadband: Union[float, np.ndarray], initial: np.ndarray
+) -> np.ndarray:
+    """A servo deadband on a ctrl trajectory (the play operator).
+
+    ``out[t] = clip(out[t−1], ctrl[t] − deadband, ctrl[t] + deadband)`` with ``out[−1] =
+    initial``: the target the servo follows moves only once the command has moved more
+    than ``deadband`` away from it, and then trails it by ``deadband``. Zero passes the
+    commands unchanged.
+
+    Like :func:`rate_limit_ctrl`, a recursion: it loops over time steps with 12-wide (or
+    batch-wide) numpy rows, only over the rows where some column moves.
+
+    Args:
+        ctrl: commands (rad), ``(n_steps, n_actuators)``.
+        deadband: half-width (rad), scalar or ``(n_actuators,)``, >= 0.
+        initial: target before the trajectory (rad), ``(n_actuators,)`` or a scalar.
+
+    Returns:
+        The trajectory the servos follow, a new array of the same shape.
+    """
+    ctrl, initial = _check_ctrl(ctrl, initial)
+    n_steps, n_act = ctrl.shape
+    band = np.broadcast_to(np.asarray(deadband, dtype=float), (n_act,))
+    if np.any(band < 0):
+        raise ValueError(f"deadband must be >= 0, got {deadband!r}")
+    if not np.any(band > 0):
+        return ctrl.copy()
+    out = np.empty_like(ctrl)
+    moves = np.flatnonzero(np.any(np.diff(ctrl, axis=0, prepend=initial[None, :]) != 0, axis=1))
+    prev = initial.copy()
+    last = 0
+    for t in moves.tolist():
+        out[last:t] = prev  # a command that does not change leaves the target where it is
+        prev = np.clip(prev, ctrl[t] - band, ctrl[t] + band)
+        out[t] = prev
+        last = t + 1
+    out[last:] = prev
+    return out
+
+
+def servo_ctrl(
+    ctrl: np.ndarray,
+    dt: float,
+    delay_s: np.ndarray,
+    max_speed_radps: np.ndarray,
+    deadband_rad: np.ndarray,
+    initial: np.ndarray,
+) -> np.ndarray:
+    """What the servos follow when sent ``ctrl``: delay, then slew limit, then deadband.
+
+    The serial link and the servo bus delay the command; the servo's controller slews
+    its target no faster than its speed limit and ignores moves within its deadband.
+
+    Args:
+        ctrl: commands (rad), ``(n_steps, n_actuators)`` every ``dt``.
+        dt: physics timestep, s.
+        delay_s, max_speed_radps, deadband_rad: per actuator ``(n_actuators,)`` (or
+            scalars); the delay is rounded to whole steps.
+        initial: the command in force before ``ctrl`` (rad).
+    """
+    ctrl, initial = _check_ctrl(ctrl, initial)
+    n_act = ctrl.shape[1]
+    steps = np.rint(np.broadcast_to(np.asarray(delay_s, dtype=float), (n_act,)) / dt)
+    out = delay_ctrl(ctrl, steps.astype(int), initial)
+    out = rate_limit_ctrl(out, dt, max_speed_radps, initial)
+    return deadband_ctrl(out, deadband_rad, initial)

@@ -16,6 +16,7 @@ import numpy as np
 
 from dogzilla_gait.envs import constants as C
 from dogzilla_gait.envs import model as model_lib
+from dogzilla_gait.policies.calibration import Calibration
 from dogzilla_gait.policies.gait_theory import static_stability_margin
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -62,12 +63,20 @@ def _add_measurement_sensors(spec: mujoco.MjSpec) -> None:
 
 
 class Simulation:
-    """The scene with measurement sensors, and vectorised measurements over rollouts."""
+    """The scene with measurement sensors, and vectorised measurements over rollouts.
 
-    def __init__(self) -> None:
+    Args:
+        calibration: the robot's geometry and servos the model is built for (default the
+            nominal model; see :func:`~dogzilla_gait.envs.model.load_model`).
+    """
+
+    def __init__(self, calibration: Optional[Calibration] = None) -> None:
         spec = model_lib.load_spec()
+        model_lib.prepare_spec(spec, calibration)
         _add_measurement_sensors(spec)
         self.model = spec.compile()
+        if calibration is not None and calibration.servos is not None:
+            model_lib.set_servos(self.model, calibration.servos)
         self.base_body_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, C.ROOT_BODY)
         self.home_key_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, C.HOME_KEYFRAME)
         self.home_ctrl = self.model.key_ctrl[self.home_key_id].copy()

@@ -1,8 +1,11 @@
 """``dogzilla-gait fit``: a calibration file from the logs of ``dogzilla-gait calibrate``.
 
-The logs say what they hold (their header's ``kind``); kinematic logs give the file's
-``kinematics`` section (:mod:`dogzilla_gait.identify.kinematics`). The section is merged
-into ``--out`` atomically: other sections of an existing file are kept.
+The log folders say what they hold: kinematic logs (``calibrate --kinematics``) give the
+file's ``kinematics`` section (:mod:`dogzilla_gait.identify.kinematics`), servo logs
+(``calibrate --stand`` or ``--floor``) its ``servos`` section
+(:mod:`dogzilla_gait.identify.servos`, replayed on the geometry of ``--out``'s kinematics
+section if it has one). The section is merged into ``--out`` atomically: other sections
+of an existing file are kept.
 """
 
 from __future__ import annotations
@@ -23,10 +26,45 @@ def configure_fit(parser: argparse.ArgumentParser) -> None:
         help="refuse a fit whose residual RMS exceeds this many read-back byte steps"
         " (default 1.0; the byte rounding alone gives 0.29)",
     )
+    servo = parser.add_argument_group("servo logs (calibrate --stand, --floor)")
+    servo.add_argument(
+        "--report", metavar="DIR", help="write measured vs simulated traces (PNG) and fit.json"
+    )
+    servo.add_argument(
+        "--sharing", choices=("shared", "per-kind"), default="shared",
+        help="one parameter set for all joints, or one per joint kind (default shared)",
+    )  # fmt: skip
+    servo.add_argument(
+        "--generations", type=int, default=40, help="CMA-ES generations (default 40)"
+    )
+    servo.add_argument("--population", type=int, default=10, help="CMA-ES population (default 10)")
+    servo.add_argument(
+        "--bootstrap", type=int, default=3,
+        help="bootstrap refits over resampled segments, for the spread (default 3)",
+    )  # fmt: skip
+    servo.add_argument("--seed", type=int, default=0, help="CMA-ES seed")
+
+
+def _holds(folder: str, name: str) -> bool:
+    from pathlib import Path
+
+    p = Path(folder)
+    return (p / name).exists() or (p / (name + ".part")).exists() or p.name == name
 
 
 def run_fit(args: argparse.Namespace) -> int:
     """Fit, print the table, merge the section into ``--out``."""
+    from dogzilla_gait.deploy.servo_session import LOG_NAME as SERVO_LOG
+    from dogzilla_gait.errors import ConfigError
+
+    servo = [_holds(folder, SERVO_LOG) for folder in args.logs]
+    if any(servo):
+        if not all(servo):
+            raise ConfigError(
+                "the folders mix servo logs and other logs",
+                "fit servo sessions (calibrate --stand/--floor) and kinematic ones separately",
+            )
+        return _fit_servos(args)
     from dogzilla_gait.identify.kinematics import (
         DEFAULT_MAX_RMS_STEPS,
         fit_kinematics,
@@ -44,6 +82,43 @@ def run_fit(args: argparse.Namespace) -> int:
         print(line)
     merge_kinematics(args.out, kin)
     print(f"wrote the kinematics section of {args.out}; deploy with --calibration {args.out}")
+    return 0
+
+
+def _fit_servos(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from dogzilla_gait.errors import ArtifactError
+    from dogzilla_gait.identify import servos as S
+    from dogzilla_gait.policies.calibration import (
+        DEFAULT_KINEMATICS,
+        load_calibration,
+        merge_servos,
+    )
+
+    out = Path(args.out)
+    kin = load_calibration(out).kinematics if out.exists() else DEFAULT_KINEMATICS
+    if args.report and Path(args.report).exists():
+        raise ArtifactError(f"{args.report} exists already", "choose another --report folder")
+    logs = S.load_servo_logs(args.logs, kin)
+    print(
+        f"{len(logs.windows)} segments of {len(logs.sources)} --{logs.mode} session(s); "
+        f"CMA-ES, {args.generations} generations of {args.population}, {args.sharing} "
+        "parameters",
+        flush=True,
+    )
+    fit = S.fit_servos(
+        logs, kin, args.sharing, args.generations, args.population, args.bootstrap, args.seed
+    )
+    for line in S.fit_table(fit):
+        print(line)
+    if args.report:
+        from dogzilla_gait.identify.servo_report import write_report
+
+        written = write_report(args.report, fit, logs, S.Replay(logs.mode, kin, 2))
+        print(f"report: {', '.join(str(p) for p in written)}")
+    merge_servos(out, S.with_report(fit, logs))
+    print(f"wrote the servos section of {out}; train or emulate with --calibration {out}")
     return 0
 
 

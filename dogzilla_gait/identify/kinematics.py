@@ -146,22 +146,25 @@ def simulate_pairs(truth: Kinematics, feet_mm: np.ndarray) -> KinematicPairs:
 # ---------------------------------------------------------------------------------------
 # Logs
 # ---------------------------------------------------------------------------------------
-def _log_path(path: PathLike) -> Path:
+def log_path(path: PathLike, log_name: str = LOG_NAME, how: str = "--kinematics") -> Path:
+    """The log file of a folder calibrate wrote (or the file itself).
+
+    Raises:
+        ArtifactError: no such folder or file, or only an unfinished ``.part`` log.
+    """
     p = Path(path)
     if p.is_dir():
-        log = p / LOG_NAME
+        log = p / log_name
         if not log.exists():
-            partial = p / (LOG_NAME + ".part")
+            partial = p / (log_name + ".part")
             if partial.exists():
                 raise ArtifactError(
                     f"{partial} is an unfinished session", "run dogzilla-gait calibrate again"
                 )
-            raise ArtifactError(
-                f"{p} holds no {LOG_NAME}", "give a folder calibrate --kinematics wrote"
-            )
+            raise ArtifactError(f"{p} holds no {log_name}", f"give a folder calibrate {how} wrote")
         return log
     if not p.is_file():
-        raise ArtifactError(f"{p} does not exist", "give a folder calibrate --kinematics wrote")
+        raise ArtifactError(f"{p} does not exist", f"give a folder calibrate {how} wrote")
     return p
 
 
@@ -179,7 +182,7 @@ def load_kinematic_logs(paths: Sequence[PathLike]) -> KinematicPairs:
     sources: List[str] = []
     firmware: List[str] = []
     for path in paths:
-        log = _log_path(path)
+        log = log_path(path)
         sources.append(str(log))
         lines = log.read_text(encoding="utf-8").splitlines()
         ended = False

@@ -20,10 +20,25 @@ The file (JSON, schema version 1) has one section per kind of calibration::
       "servos": {...}
     }
 
-``kinematics.fit`` (optional) is what the fit reports (residuals, spread, logs, date);
-``servos`` is the servo-dynamics section, kept as it is read (its own fit validates it),
-so that writing the kinematics section never drops it. Joint angle from servo angle, per
-joint kind: ``q_deg = servo_offset_deg + servo_sign * servo_deg``.
+``kinematics.fit`` (optional) is what the fit reports (residuals, spread, logs, date).
+Joint angle from servo angle, per joint kind: ``q_deg = servo_offset_deg + servo_sign *
+servo_deg``.
+
+``servos`` holds the servo dynamics of each joint kind (SI units; missing keys take the
+model's nominal values, :data:`NOMINAL_SERVO`)::
+
+    "servos": {
+      "shoulder": {"kp": 5.59, "kv": 0.036, "damping": 0.0419, "frictionloss": 0.0172,
+                   "armature": 0.00056, "delay_s": 0.04, "deadband_rad": 0.0,
+                   "max_speed_radps": 10.5},
+      "thigh": {...}, "calf": {...},
+      "fit": {"logs": [...], "date": "...", "rmse_before_rad": 0.1, "rmse_after_rad": 0.01}
+    }
+
+``kp`` (N·m/rad) and ``kv`` (N·m·s/rad) are the position actuator's gains, ``damping``
+(N·m·s/rad), ``frictionloss`` (N·m) and ``armature`` (kg·m²) the joint's; ``delay_s`` is
+the command latency, ``deadband_rad`` how far the command may move before the servo
+follows, ``max_speed_radps`` the slew limit of its target.
 """
 
 from __future__ import annotations
@@ -55,6 +70,27 @@ from dogzilla_gait.policies.kinematics import (
 )
 
 SCHEMA_VERSION = 1
+SERVO_KEYS = (
+    "kp",
+    "kv",
+    "damping",
+    "frictionloss",
+    "armature",
+    "delay_s",
+    "deadband_rad",
+    "max_speed_radps",
+)
+# Upper bounds that catch a typo or a unit slip (deg for rad, ms for s), not a robot.
+SERVO_MAX = {
+    "kp": 100.0,
+    "kv": 10.0,
+    "damping": 10.0,
+    "frictionloss": 5.0,
+    "armature": 0.1,
+    "delay_s": 1.0,
+    "deadband_rad": 0.5,
+    "max_speed_radps": 1000.0,
+}
 SECTIONS = ("schema_version", "kinematics", "servos")
 MAX_LENGTH_MM = 500.0  # a segment longer than half a metre is a typo, not a DOGZILLA
 STANCE_MM = (0.0, 0.0, DEFAULT_STANCE_Z_MM)  # leg frame: 105 mm below the thigh joint
@@ -130,17 +166,77 @@ DEFAULT_KINEMATICS = Kinematics()
 
 
 @dataclass(frozen=True)
+class ServoParams:
+    """One joint kind's servo dynamics (SI units; see the module docstring).
+
+    Defaults: the model's nominal servo (``envs/assets/dogzilla/dogzilla.xml``, fitted on
+    an XGO-Lite2 servo) and the env's nominal latency and speed limit.
+    """
+
+    kp: float = 5.59
+    kv: float = 0.036
+    damping: float = 0.0419
+    frictionloss: float = 0.0172
+    armature: float = 0.00056
+    delay_s: float = 0.040
+    deadband_rad: float = 0.0
+    max_speed_radps: float = 10.5
+
+    def to_dict(self) -> Dict[str, float]:
+        """The section of one joint kind."""
+        return {key: float(getattr(self, key)) for key in SERVO_KEYS}
+
+
+NOMINAL_SERVO = ServoParams()
+
+
+@dataclass(frozen=True)
+class Servos:
+    """The servo dynamics of the three joint kinds, and the fit that measured them.
+
+    Attributes:
+        shoulder, thigh, calf: each kind's parameters.
+        fit: provenance and held-out quality (``rmse_before_rad``, ``rmse_after_rad``).
+    """
+
+    shoulder: ServoParams = NOMINAL_SERVO
+    thigh: ServoParams = NOMINAL_SERVO
+    calf: ServoParams = NOMINAL_SERVO
+    fit: Optional[Dict[str, Any]] = field(default=None, compare=False, hash=False)
+
+    def kinds(self) -> Tuple[ServoParams, ServoParams, ServoParams]:
+        """The parameters in joint order (shoulder, thigh, calf)."""
+        return (self.shoulder, self.thigh, self.calf)
+
+    def per_joint(self, key: str) -> np.ndarray:
+        """One parameter per joint kind, ``(3,)`` in joint order."""
+        return np.array([float(getattr(p, key)) for p in self.kinds()])
+
+    def to_dict(self) -> Dict[str, Any]:
+        """The file's ``servos`` section."""
+        doc: Dict[str, Any] = {name: p.to_dict() for name, p in zip(JOINT_NAMES, self.kinds())}
+        if self.fit is not None:
+            doc["fit"] = self.fit
+        return doc
+
+    def is_nominal(self) -> bool:
+        """True when every kind has the nominal parameters."""
+        return all(p == NOMINAL_SERVO for p in self.kinds())
+
+
+@dataclass(frozen=True)
 class Calibration:
     """Everything measured about one robot.
 
     Attributes:
         kinematics: leg geometry and servo zero.
-        servos: the servo-dynamics section as read (None when absent).
+        servos: the servo dynamics (None when the file has no such section: the model's
+            nominal servos).
         source: the file it was read from ("" for the defaults).
     """
 
     kinematics: Kinematics = DEFAULT_KINEMATICS
-    servos: Optional[Dict[str, Any]] = field(default=None, compare=False, hash=False)
+    servos: Optional[Servos] = None
     source: str = field(default="", compare=False, hash=False)
 
     @property
@@ -177,7 +273,7 @@ class Calibration:
             section["fit"] = k.fit
         doc: Dict[str, Any] = {"schema_version": SCHEMA_VERSION, "kinematics": section}
         if self.servos is not None:
-            doc["servos"] = self.servos
+            doc["servos"] = self.servos.to_dict()
         return doc
 
 
@@ -261,6 +357,53 @@ def kinematics_from_dict(data: Any, where: str = "calibration") -> Kinematics:
     return Kinematics(**values)
 
 
+def servo_params_from_dict(data: Any, where: str, key: str) -> ServoParams:
+    """One joint kind's servo section (missing keys: the nominal values).
+
+    Raises:
+        ConfigError: an unknown key, a value that is not a number, a negative value, a
+            gain ``kp`` or speed limit that is not positive, a value beyond
+            :data:`SERVO_MAX` (a unit slip); the message names the key.
+    """
+    section = _keys(data, SERVO_KEYS, where, key)
+    values: Dict[str, float] = {}
+    for name in SERVO_KEYS:
+        if name not in section:
+            continue
+        value = _number(section[name], where, f"{key}.{name}")
+        strict = name in ("kp", "max_speed_radps")
+        if value < 0 or (strict and value == 0):
+            raise _bad(
+                where,
+                f"{key}.{name}",
+                f"= {value:g} is {'not positive' if strict else 'negative'}",
+                f"give {name} {'> 0' if strict else '>= 0'} (SI units)",
+            )
+        if value > SERVO_MAX[name]:
+            raise _bad(
+                where,
+                f"{key}.{name}",
+                f"= {value:g} is above {SERVO_MAX[name]:g}",
+                f"give {name} in SI units (rad, s, N·m)",
+            )
+        values[name] = value
+    return ServoParams(**values)
+
+
+def servos_from_dict(data: Any, where: str = "calibration") -> Servos:
+    """Build and check a ``servos`` section (missing kinds: the nominal servo)."""
+    section = _keys(data, JOINT_NAMES + ("fit",), where, "servos")
+    kinds = {
+        name: servo_params_from_dict(section[name], where, f"servos.{name}")
+        for name in JOINT_NAMES
+        if name in section
+    }
+    fit = section.get("fit")
+    if fit is not None and not isinstance(fit, Mapping):
+        raise _bad(where, "servos.fit", "is not an object", "write the fit report as an object")
+    return Servos(fit=dict(fit) if fit is not None else None, **kinds)
+
+
 def stance_problem(
     kin: Kinematics, stance_mm: Tuple[float, float, float] = STANCE_MM
 ) -> Optional[str]:
@@ -323,9 +466,7 @@ def calibration_from_dict(doc: Any, where: str = "calibration") -> Calibration:
     kin = kinematics_from_dict(data.get("kinematics", {}), where)
     check_stance(kin, where)
     servos = data.get("servos")
-    if servos is not None and not isinstance(servos, Mapping):
-        raise _bad(where, "servos", "is not an object", "write the servo section as an object")
-    return Calibration(kin, dict(servos) if servos is not None else None, where)
+    return Calibration(kin, servos_from_dict(servos, where) if servos is not None else None, where)
 
 
 def read_calibration_doc(path: PathLike) -> Dict[str, Any]:
@@ -378,6 +519,23 @@ def merge_kinematics(path: PathLike, kin: Kinematics) -> Calibration:
         doc = read_calibration_doc(p)
         calibration_from_dict(doc, str(p))  # refuse to merge into a broken file
     doc["kinematics"] = Calibration(kin).to_dict()["kinematics"]
+    merged = calibration_from_dict(doc, str(p))
+    save_calibration(p, merged)
+    return merged
+
+
+def merge_servos(path: PathLike, servos: Servos) -> Calibration:
+    """Write ``servos`` as the servo section of ``path``, keeping its other sections.
+
+    A missing file is created; an existing one must be a valid calibration. The merged
+    document is checked before it replaces the file (atomically).
+    """
+    p = Path(path)
+    doc: Dict[str, Any] = {"schema_version": SCHEMA_VERSION}
+    if p.exists():
+        doc = read_calibration_doc(p)
+        calibration_from_dict(doc, str(p))  # refuse to merge into a broken file
+    doc["servos"] = servos.to_dict()
     merged = calibration_from_dict(doc, str(p))
     save_calibration(p, merged)
     return merged

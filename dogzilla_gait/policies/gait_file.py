@@ -51,8 +51,15 @@ _TOP_KEYS = {
 MODEL_XML = Path(__file__).resolve().parents[1] / "envs" / "assets" / "dogzilla" / "dogzilla.xml"
 
 
-def model_hash(path: Union[str, Path] = MODEL_XML) -> str:
-    """Short SHA-256 of the robot model file (no MuJoCo needed, so it works on the robot)."""
+def model_hash(path: Union[str, Path] = MODEL_XML, calibration: Any = None) -> str:
+    """Short SHA-256 of the robot model file and the calibration it is built for.
+
+    No MuJoCo needed, so it works on the robot. The calibration (a
+    :class:`~dogzilla_gait.policies.calibration.Calibration`) enters through what it
+    changes in the model: its kinematics and servo numbers (not the fit's provenance), as
+    canonical JSON. Without one, or with the defaults throughout, the hash is the file's
+    alone, so gait files tuned on the nominal model keep their hash.
+    """
     try:
         data = Path(path).read_bytes()
     except OSError as exc:
@@ -60,7 +67,19 @@ def model_hash(path: Union[str, Path] = MODEL_XML) -> str:
             f"cannot read the robot model {path}: {exc.strerror}",
             "reinstall dogzilla-gait (the model ships with the package)",
         ) from None
-    return hashlib.sha256(data).hexdigest()[:16]
+    digest = hashlib.sha256(data)
+    if calibration is not None:
+        doc = calibration.to_dict()
+        doc.get("kinematics", {}).pop("fit", None)
+        servos = doc.get("servos")
+        if servos is not None:
+            servos.pop("fit", None)
+        nominal = calibration.kinematics.is_default() and (
+            calibration.servos is None or calibration.servos.is_nominal()
+        )
+        if not nominal:
+            digest.update(json.dumps(doc, sort_keys=True).encode("utf-8"))
+    return digest.hexdigest()[:16]
 
 
 @dataclass(frozen=True)

@@ -145,7 +145,7 @@ def test_calibrate_and_fit_find_the_hidden_robot_and_deploy_then_accepts_it(tmp_
         result = run_cli("fit", str(log), "--out", str(out))
         assert result.returncode == 0, result.stderr
         fitted = load_calibration(out)
-        assert fitted.servos == {"calf": {"kp": 5.0}}  # the other section is kept
+        assert fitted.servos.calf.kp == 5.0  # the other section is kept
         k, t = fitted.kinematics, TRUTH["kinematics"]
         np.testing.assert_allclose(
             [k.l1_mm, k.l2_mm, k.l3_mm], [t["l1_mm"], t["l2_mm"], t["l3_mm"]], atol=1.0

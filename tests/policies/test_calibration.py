@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,14 +15,20 @@ from dogzilla_gait.policies.calibration import (
     DEFAULT_CALIBRATION,
     Calibration,
     Kinematics,
+    ServoParams,
+    Servos,
     ServoZero,
     load_calibration,
     merge_kinematics,
+    merge_servos,
     save_calibration,
     stance_problem,
 )
 
 TRUTH = Kinematics(l3_mm=80.0, thigh=ServoZero(6.0, -1))
+
+
+REPO_XML = Path(__file__).resolve().parents[2] / "dogzilla_gait/envs/assets/dogzilla/dogzilla.xml"
 
 
 def write(tmp_path, doc, name="cal.json"):
@@ -65,10 +72,10 @@ def test_geometry_reaches_forward_kinematics():
 
 
 def test_file_round_trip_keeps_every_section(tmp_path):
-    cal = Calibration(TRUTH, servos={"thigh": {"kp": 4.0}})
+    cal = Calibration(TRUTH, servos=Servos(thigh=ServoParams(kp=4.0)))
     path = save_calibration(tmp_path / "cal.json", cal)
     back = load_calibration(path)
-    assert back == cal and back.servos == {"thigh": {"kp": 4.0}}
+    assert back == cal and back.servos.thigh.kp == 4.0 and back.servos.calf == ServoParams()
     doc = json.loads(path.read_text())
     assert doc["schema_version"] == 1
     assert doc["kinematics"]["thigh"] == {"servo_offset_deg": 6.0, "servo_sign": -1}
@@ -78,7 +85,7 @@ def test_merge_replaces_kinematics_and_keeps_the_servo_section(tmp_path):
     path = write(tmp_path, {"schema_version": 1, "servos": {"calf": {"kp": 5.0}}})
     merged = merge_kinematics(path, TRUTH)
     doc = json.loads(path.read_text())
-    assert doc["servos"] == {"calf": {"kp": 5.0}} and doc["kinematics"]["l3_mm"] == 80.0
+    assert doc["servos"]["calf"]["kp"] == 5.0 and doc["kinematics"]["l3_mm"] == 80.0
     assert merged.kinematics == TRUTH
     fresh = merge_kinematics(tmp_path / "new.json", TRUTH)  # a missing file is created
     assert load_calibration(tmp_path / "new.json") == fresh
@@ -139,3 +146,41 @@ def test_a_geometry_that_cannot_reach_the_stance_is_refused_with_the_reason(tmp_
     assert "calf servo at 71.5 deg, outside MOTOR_LIMIT [-73, 57]" in stance_problem(twisted)
     assert stance_problem(DEFAULT_CALIBRATION.kinematics) is None
     assert stance_problem(TRUTH) is None
+
+
+def test_servo_section_defaults_to_the_xml_servo_and_round_trips(tmp_path):
+    # The nominal servo is the one the packaged MJCF declares (its <default> class).
+    xml = REPO_XML.read_text()
+    assert 'kp="5.59" kv="0.036"' in xml and 'damping="0.0419"' in xml
+    assert 'armature="0.00056" frictionloss="0.0172"' in xml
+    nominal = ServoParams()
+    assert (nominal.kp, nominal.kv, nominal.damping) == (5.59, 0.036, 0.0419)
+    assert (nominal.armature, nominal.frictionloss) == (0.00056, 0.0172)
+    path = write(tmp_path, {"schema_version": 1, "servos": {"thigh": {"kp": 3.5, "delay_s": 0.07}}})
+    merged = merge_servos(path, Servos(calf=ServoParams(deadband_rad=0.01), fit={"logs": ["x"]}))
+    doc = json.loads(path.read_text())
+    assert set(doc["servos"]) == {"shoulder", "thigh", "calf", "fit"}
+    assert doc["servos"]["calf"]["deadband_rad"] == 0.01 and doc["servos"]["thigh"]["kp"] == 5.59
+    assert load_calibration(path).servos == merged.servos
+
+
+@pytest.mark.parametrize(
+    "servos, named",
+    [
+        ({"calf": {"kp": -1.0}}, "servos.calf.kp"),
+        ({"thigh": {"kv": -0.01}}, "servos.thigh.kv"),
+        ({"thigh": {"gain": 1.0}}, "servos.thigh.gain"),
+        ({"knee": {"kp": 1.0}}, "servos.knee"),
+        ({"calf": {"delay_s": 40.0}}, "servos.calf.delay_s"),
+        ({"calf": {"kp": "5"}}, "servos.calf.kp"),
+    ],
+)
+def test_bad_servo_sections_are_refused_by_key_and_the_file_is_kept(tmp_path, servos, named):
+    path = write(tmp_path, {"schema_version": 1, "servos": servos})
+    before = path.read_text()
+    with pytest.raises(ConfigError) as err:
+        load_calibration(path)
+    assert named in str(err.value) and "\n" not in err.value.cause
+    with pytest.raises(ConfigError):
+        merge_servos(path, Servos())
+    assert path.read_text() == before  # nothing half-written
