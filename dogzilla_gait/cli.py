@@ -30,7 +30,7 @@ COMMANDS: Dict[str, Tuple[str, str]] = {
     "export": ("dogzilla_gait.envs.export", "export a run's deployable gait file"),
     "deploy": ("dogzilla_gait.deploy.commands", "replay a gait on the robot"),
     "emulate": ("dogzilla_gait.deploy.commands", "run a virtual DOGZILLA on a pty"),
-    "calibrate": ("dogzilla_gait.deploy.calibrate", "log a lifted robot's foot/servo pairs"),
+    "calibrate": ("dogzilla_gait.deploy.calibrate", "log a session for the robot's calibration"),
     "fit": ("dogzilla_gait.identify.commands", "fit a calibration file to calibrate logs"),
 }
 
@@ -40,6 +40,7 @@ BENCHES: Dict[str, Tuple[str, str]] = {
     "env": ("dogzilla_gait.envs.commands", "env physics steps/s against raw mj_step"),
     "optimizers": ("dogzilla_gait.train.commands", "PPO, CMA-ES, random, baseline"),
     "kinematics": ("dogzilla_gait.identify.commands", "kinematic calibration: hidden truths found"),
+    "servos": ("dogzilla_gait.identify.commands", "servo calibration: hidden truths found"),
 }
 
 

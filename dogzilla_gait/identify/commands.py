@@ -35,9 +35,9 @@ def configure_fit(parser: argparse.ArgumentParser) -> None:
         help="one parameter set for all joints, or one per joint kind (default shared)",
     )  # fmt: skip
     servo.add_argument(
-        "--generations", type=int, default=40, help="CMA-ES generations (default 40)"
+        "--generations", type=int, default=80, help="CMA-ES generations (default 80)"
     )
-    servo.add_argument("--population", type=int, default=10, help="CMA-ES population (default 10)")
+    servo.add_argument("--population", type=int, default=12, help="CMA-ES population (default 12)")
     servo.add_argument(
         "--bootstrap", type=int, default=3,
         help="bootstrap refits over resampled segments, for the spread (default 3)",
@@ -215,3 +215,82 @@ def _session_pairs(truth: Any, plan: Any, sim: bool) -> Any:
             run_kinematics(dog, plan, buffer, header)
         log.write_text(buffer.getvalue())
         return load_kinematic_logs([folder])
+
+
+# ---------------------------------------------------------------------------------------
+# bench servos: recovery of hidden servo truths
+# ---------------------------------------------------------------------------------------
+def configure_bench_servos(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``bench servos``."""
+    parser.add_argument(
+        "--wire",
+        action="store_true",
+        help="run calibrate --stand's full session through a pty emulator of each truth"
+        " (MuJoCo, lifted, real time)",
+    )
+    parser.add_argument("--generations", type=int, default=80, help="CMA-ES generations")
+    parser.add_argument("--population", type=int, default=12, help="CMA-ES population")
+    parser.add_argument(
+        "--short", action="store_true", help="the tests' short session instead of the default plan"
+    )
+
+
+def run_bench_servos(args: argparse.Namespace) -> int:
+    """Fit every bench truth and print truth, recovered value, error and RMSE."""
+    import tempfile
+    from pathlib import Path
+
+    from dogzilla_gait.deploy.emulator import stand_servo_deg
+    from dogzilla_gait.deploy.servo_session import plan_servos
+    from dogzilla_gait.identify import servos as S
+
+    plan = plan_servos("stand", stand_servo_deg(), **(S.SHORT_PLAN if args.short else {}))
+    how = "pty emulator (MuJoCo, lifted, real time)" if args.wire else "simulated logs, no wire"
+    print(
+        f"--stand session of {plan.duration_s:.1f} s ({len(plan.segments)} segments), {how}; "
+        f"CMA-ES {args.generations} x {args.population}, shared parameters"
+    )
+    print("| truth | kp truth / fit / err | kv truth / fit / err | delay truth / fit / err "
+          "| deadband truth / fit | RMSE nominal -> fit (rad) |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
+    for name, truth in S.BENCH_TRUTHS:
+        with tempfile.TemporaryDirectory() as folder:
+            if args.wire:
+                _servo_session(truth, plan, Path(folder))
+            else:
+                S.simulate_session(truth, plan, Path(folder) / "servos.jsonl", seed=1)
+            logs = S.load_servo_logs([folder])
+            fit = S.fit_servos(logs, generations=args.generations, population=args.population,
+                               bootstrap=0)  # fmt: skip
+        t, f = truth.thigh, fit.servos.thigh
+        print(
+            f"| {name} | {t.kp:.3f} / {f.kp:.3f} / {100 * (f.kp / t.kp - 1):+.1f} % "
+            f"| {t.kv:.4f} / {f.kv:.4f} / {100 * (f.kv / t.kv - 1):+.1f} % "
+            f"| {1000 * t.delay_s:.1f} / {1000 * f.delay_s:.1f} / "
+            f"{1000 * (f.delay_s - t.delay_s):+.1f} ms "
+            f"| {t.deadband_rad:.4f} / {f.deadband_rad:.4f} "
+            f"| {fit.rmse_before_rad:.4f} -> {fit.rmse_after_rad:.4f} "
+            f"({fit.rmse_before_rad / max(fit.rmse_after_rad, 1e-12):.1f}x) |",
+            flush=True,
+        )
+    return 0
+
+
+def _servo_session(truth: Any, plan: Any, folder: Any) -> None:
+    """Run calibrate --stand's session on a pty emulator whose servos are ``truth``."""
+    from dogzilla_gait.deploy.driver import Dogzilla
+    from dogzilla_gait.deploy.emulator import PtyEmulator, VirtualDogzilla, make_body
+    from dogzilla_gait.deploy.servo_session import (
+        LOG_KIND,
+        LOG_NAME,
+        LOG_SCHEMA_VERSION,
+        run_servos,
+    )
+    from dogzilla_gait.policies.calibration import Calibration
+
+    body = make_body("sim", Calibration(servos=truth), lifted=True)
+    header = {"type": "header", "schema_version": LOG_SCHEMA_VERSION, "kind": LOG_KIND,
+              "mode": plan.mode, "plan": plan.describe()}  # fmt: skip
+    with open(folder / LOG_NAME, "w", encoding="utf-8") as log:
+        with PtyEmulator(VirtualDogzilla(body)) as emu, Dogzilla(emu.path) as dog:
+            run_servos(dog, plan, log, header)

@@ -67,10 +67,29 @@ RELATIVE = ("kp", "kv", "frictionloss", "armature")  # box relative to the nomin
 SHARINGS = ("shared", "per-kind")
 MIN_MOVE_BYTES = 4  # a joint kind whose read-backs span fewer bytes than this never moved
 HELD_OUT_EVERY = 3  # segments 2, 5, 8, ... are held out of the fit
-DEFAULT_GENERATIONS = 40
-DEFAULT_POPULATION = 10
+DEFAULT_GENERATIONS = 80
+DEFAULT_POPULATION = 12
 DEFAULT_BOOTSTRAP = 3
 DEFAULT_SIGMA = 0.3
+# The tests' short --stand session (about 11 s): an unsaturated and a saturated step each
+# way, a 2 Hz sine and a 2 s chirp; plan_servos keywords.
+SHORT_PLAN: Dict[str, Any] = {
+    "amplitudes_rad": (0.1, 0.4),
+    "frequencies_hz": (2.0,),
+    "chirp_s": 2.0,
+}
+
+
+def _truth(kp: float, kv: float, delay_s: float, deadband_rad: float) -> Servos:
+    p = ServoParams(kp=kp, kv=kv, delay_s=delay_s, deadband_rad=deadband_rad)
+    return Servos(p, p, p)
+
+
+# Hidden robots of ``dogzilla-gait bench servos``: weaker and laggier, stiffer and quicker.
+BENCH_TRUTHS: Tuple[Tuple[str, Servos], ...] = (
+    ("kp x0.7, kv x1.3, delay +25 ms, deadband 0.01", _truth(3.913, 0.0468, 0.065, 0.01)),
+    ("kp x1.3, kv x0.8, delay -15 ms, deadband 0.004", _truth(7.267, 0.0288, 0.025, 0.004)),
+)
 
 
 # ---------------------------------------------------------------------------------------

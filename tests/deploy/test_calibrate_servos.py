@@ -1,0 +1,106 @@
+"""``calibrate --stand`` through the wire into a robot whose servos are hidden, and ``fit``.
+
+The emulated robot's servos differ from the nominal model (``emulate --sim --lifted
+--calibration TRUTH.json``); only the serial link tells the client about them.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from test_deploy_cli import run_cli, start_emulator, stop_process
+
+from dogzilla_gait.deploy import protocol as P
+from dogzilla_gait.deploy.emulator import STAND_SERVO_DEG
+from dogzilla_gait.deploy.servo_session import MODE_CAP_RAD, plan_servos
+from dogzilla_gait.errors import ParameterError
+from dogzilla_gait.identify.servos import SHORT_PLAN
+from dogzilla_gait.policies.calibration import load_calibration
+from dogzilla_gait.policies.kinematics import MOTOR_LIMIT_DEG
+
+# kp x0.7, kv x1.3, delay +25 ms (nominal 40 ms), deadband 0.01 rad.
+HIDDEN = {"kp": 3.913, "kv": 0.0468, "delay_s": 0.065, "deadband_rad": 0.01}
+TRUTH = {"schema_version": 1, "servos": {k: dict(HIDDEN) for k in ("shoulder", "thigh", "calf")}}
+SHORT = ["--amplitudes", "0.1", "0.4", "--frequencies", "2", "--chirp", "2"]
+assert SHORT_PLAN == {"amplitudes_rad": (0.1, 0.4), "frequencies_hz": (2.0,), "chirp_s": 2.0}
+
+
+@pytest.mark.parametrize("mode", ["stand", "floor"])
+def test_plan_stays_inside_motor_limit_and_the_mode_cap_both_ways(mode):
+    plan = plan_servos(mode, STAND_SERVO_DEG)
+    lo, hi = MOTOR_LIMIT_DEG[:, 0], MOTOR_LIMIT_DEG[:, 1]
+    assert np.all(plan.servo_deg >= lo + 2.0 - 1e-9) and np.all(plan.servo_deg <= hi - 2.0 + 1e-9)
+    swing = plan.servo_deg - STAND_SERVO_DEG
+    cap_deg = np.degrees(MODE_CAP_RAD[mode])
+    assert np.abs(swing).max() <= cap_deg + 1e-9
+    # Every joint of every leg goes both ways by most of the cap, and every segment
+    # starts and ends at the stand pose.
+    assert np.all(swing.max(axis=0) > 0.9 * cap_deg) and np.all(swing.min(axis=0) < -0.9 * cap_deg)
+    for seg in plan.segments:
+        np.testing.assert_allclose(swing[seg.start], 0.0, atol=1e-9)
+        np.testing.assert_allclose(swing[seg.stop - 1], 0.0, atol=1e-9)
+
+
+def test_plan_refuses_amplitudes_above_the_mode_cap():
+    with pytest.raises(ParameterError, match="cap"):
+        plan_servos("floor", STAND_SERVO_DEG, amplitudes_rad=(0.2,))
+
+
+def test_dry_run_prints_the_plan_and_its_duration_without_a_port():
+    result = run_cli("calibrate", "--stand", "--dry-run", *SHORT)
+    assert result.returncode == 0, result.stderr
+    # Two amplitudes up and down (4 steps of 0.3 + 0.5 + 0.5 + 0.3 s), a 1 s sine and a
+    # 2 s chirp, each framed by 0.3 s holds: 6.4 + 1.6 + 2.6 s.
+    assert "10.6 s" in result.stdout and "nothing sent, port not opened" in result.stdout
+    assert sum(line.startswith("segment ") for line in result.stdout.splitlines()) == 6
+
+
+def test_a_plan_outside_the_cap_sends_no_motion_frame(tmp_path, emulator):
+    out = tmp_path / "log"
+    result = run_cli("calibrate", "--floor", "--yes", "--port", emulator.path, "--out", str(out),
+                     "--amplitudes", "0.3")  # fmt: skip
+    assert result.returncode != 0
+    assert len(result.stderr.strip().splitlines()) == 2  # cause and fix
+    assert not out.exists()
+    assert emulator.writes(P.MOTOR_ANGLE) == [] and emulator.received == []
+
+
+def test_stand_session_through_the_wire_then_fit_recovers_the_hidden_servos(tmp_path):
+    truth = tmp_path / "TRUTH.json"
+    truth.write_text(json.dumps(TRUTH))
+    proc, port = start_emulator("--sim", "--lifted", "--calibration", str(truth))
+    log = tmp_path / "session"
+    try:
+        result = run_cli("calibrate", "--stand", "--yes", "--port", port, "--out", str(log), *SHORT)
+    finally:
+        stop_process(proc)
+    assert result.returncode == 0, result.stderr
+    records = [json.loads(line) for line in (log / "servos.jsonl").read_text().splitlines()]
+    head = records[0]
+    assert head["kind"] == "servos" and head["mode"] == "stand" and head["motor_speed"] == 255
+    assert head["firmware"] == "EMU-0.1" and head["battery_pct"] == 80
+    reads = [r for r in records if r["type"] == "read"]
+    cmds = [r for r in records if r["type"] == "cmd"]
+    assert len(reads) > 3 * len(cmds)  # read back between writes, as fast as the link allows
+    assert all(r["request_t_s"] < r["reply_t_s"] for r in reads)
+
+    out = tmp_path / "calibration.json"
+    report = tmp_path / "report"
+    result = run_cli("fit", str(log), "--out", str(out), "--report", str(report),
+                     "--bootstrap", "1", timeout=900)  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    servos = load_calibration(out).servos
+    for kind in (servos.shoulder, servos.thigh, servos.calf):
+        assert kind.kp == pytest.approx(HIDDEN["kp"], rel=0.15)
+        assert kind.kv == pytest.approx(HIDDEN["kv"], rel=0.15)
+        assert abs(kind.delay_s - HIDDEN["delay_s"]) <= 0.008
+    fit = servos.fit
+    assert fit["rmse_before_rad"] >= 3.0 * fit["rmse_after_rad"]
+    assert fit["logs"] == [str(log / "servos.jsonl")] and fit["mode"] == "stand"
+    assert set(fit["spread"]) == {"shoulder", "thigh", "calf"}
+    for name in ("shoulder", "thigh", "calf"):
+        png = report / f"servo_{name}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert json.loads((report / "fit.json").read_text())["rmse_after_rad"] == fit["rmse_after_rad"]

@@ -1,0 +1,119 @@
+"""Recovering hidden servo dynamics from simulated servo logs (no wire), and bad logs.
+
+The logs carry the read-back byte rounding and Gaussian timestamp jitter; the truth is
+never shown to the fit.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from dogzilla_gait.deploy.emulator import STAND_SERVO_DEG
+from dogzilla_gait.deploy.servo_session import plan_servos
+from dogzilla_gait.errors import ArtifactError
+from dogzilla_gait.identify import servos as S
+from dogzilla_gait.policies.calibration import ServoParams, Servos
+
+REPO = Path(__file__).resolve().parents[2]
+PLAN = plan_servos("stand", STAND_SERVO_DEG, **S.SHORT_PLAN)
+
+
+def cli(*args):
+    return subprocess.run([sys.executable, "-m", "dogzilla_gait", *args], capture_output=True,
+                          text=True, cwd=str(REPO), timeout=600)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def good_log(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("good")
+    S.simulate_session(S.BENCH_TRUTHS[0][1], PLAN, folder / "servos.jsonl", seed=2)
+    return folder
+
+
+@pytest.mark.parametrize("name, truth", S.BENCH_TRUTHS, ids=["weak-laggy", "stiff-quick"])
+def test_fit_recovers_hidden_servos_from_jittered_byte_quantised_logs(tmp_path, name, truth):
+    S.simulate_session(truth, PLAN, tmp_path / "servos.jsonl", jitter_s=0.0005, seed=1)
+    fit = S.fit_servos(S.load_servo_logs([tmp_path]), bootstrap=0)
+    for kind in fit.servos.kinds():
+        assert kind.kp == pytest.approx(truth.thigh.kp, rel=0.15)
+        assert kind.kv == pytest.approx(truth.thigh.kv, rel=0.15)
+        assert abs(kind.delay_s - truth.thigh.delay_s) <= 0.008
+    assert fit.rmse_before_rad >= 3.0 * fit.rmse_after_rad
+
+
+def test_the_bytes_are_those_the_firmware_would_report(good_log):
+    logs = S.load_servo_logs([good_log])
+    # Every read-back is the centre of a byte's bin: re-quantising changes nothing.
+    for w in logs.windows:
+        assert abs(S.quantise_rad(w.read_q, S.DEFAULT_KINEMATICS) - w.read_q).max() < 1e-12
+    assert len(logs.windows) == len(PLAN.segments)
+
+
+def rewrite(src: Path, dst: Path, edit) -> Path:
+    lines = (src / "servos.jsonl").read_text().splitlines()
+    dst.mkdir()
+    (dst / "servos.jsonl").write_text("".join(line + "\n" for line in edit(lines)))
+    return dst
+
+
+def _schema(lines):
+    head = json.loads(lines[0])
+    head["schema_version"] = 99
+    return [json.dumps(head)] + lines[1:]
+
+
+def _frozen(lines):
+    first = next(json.loads(x)["bytes"] for x in lines if '"read"' in x)
+    out = []
+    for line in lines:
+        record = json.loads(line)
+        if record.get("type") == "read":
+            record["bytes"] = first  # the servos never moved
+        out.append(json.dumps(record))
+    return out
+
+
+@pytest.mark.parametrize(
+    "edit, says",
+    [
+        (_schema, "schema version 1"),
+        (lambda lines: lines[: len(lines) // 2], "truncated"),
+        (lambda lines: lines[:-3] + [lines[-2][:20]], "not JSON"),
+        (_frozen, "never moved"),
+    ],
+    ids=["wrong-schema", "truncated", "cut-mid-line", "frozen-read-backs"],
+)
+def test_bad_logs_are_refused_in_one_line_and_nothing_is_written(tmp_path, good_log, edit, says):
+    bad = rewrite(good_log, tmp_path / "bad", edit)
+    with pytest.raises(ArtifactError, match=says):
+        S.load_servo_logs([bad])
+    out = tmp_path / "calibration.json"
+    out.write_text('{"schema_version": 1}\n')
+    result = cli("fit", str(bad), "--out", str(out), "--report", str(tmp_path / "report"))
+    assert result.returncode != 0 and says in result.stderr
+    assert (
+        result.stderr.startswith("dogzilla-gait: error:") and len(result.stderr.splitlines()) == 2
+    )
+    assert out.read_text() == '{"schema_version": 1}\n' and not (tmp_path / "report").exists()
+
+
+def test_fit_refuses_to_merge_into_a_calibration_with_a_negative_gain(tmp_path, good_log):
+    out = tmp_path / "calibration.json"
+    text = json.dumps({"schema_version": 1, "servos": {"calf": {"kv": -0.1}}})
+    out.write_text(text)
+    result = cli("fit", str(good_log), "--out", str(out), "--generations", "1")
+    assert result.returncode != 0 and "servos.calf.kv" in result.stderr
+    assert out.read_text() == text
+
+
+def test_unit_box_round_trips_the_parameters():
+    p = ServoParams(kp=4.0, kv=0.05, frictionloss=0.01, armature=0.001, delay_s=0.07,
+                    deadband_rad=0.01, max_speed_radps=12.0)  # fmt: skip
+    back = S.from_unit(S.to_unit(Servos(p, p, p), "shared"), "shared")
+    for key in S.FITTED:
+        assert getattr(back.calf, key) == pytest.approx(getattr(p, key), rel=1e-9)
