@@ -6,9 +6,10 @@ robot side (Python 3.8, numpy + pyserial, the deploy driver):
 
 1. :func:`plan_servos` lays the excitation around the stand pose in servo angles (deg),
    one row every ``command_period_s``: segments of steps (each amplitude up and back,
-   both directions), sines at several frequencies and a chirp, each segment starting
-   and ending with a hold at the stand pose. Diagonal legs move in opposite directions,
-   so every segment drives every selected joint both ways. Amplitudes are capped per mode
+   both directions), sines at several frequencies and a chirp (at the middle
+   amplitude), each segment starting and ending with a hold at the stand pose. Diagonal
+   legs move in opposite directions, so every segment drives every selected joint both
+   ways. Amplitudes are capped per mode
    (:data:`MODE_CAP_RAD`: lifted legs swing freely, loaded legs carry the robot) and by
    the room MOTOR_LIMIT leaves around the stand pose; every row is checked against
    MOTOR_LIMIT (with :data:`LIMIT_MARGIN_DEG` to spare) before the port is opened;
@@ -159,7 +160,9 @@ def _patterns(
     for a in amplitudes_rad:
         for direction in (1.0, -1.0):  # up and back, then down and back
             out.append(("step", a, 0.0, framed(np.concatenate([direction * a * side, 0 * side]))))
-    big = max(amplitudes_rad)
+    # Sines and the chirp at the middle amplitude: large enough to move every joint well
+    # past its deadband, small enough that the servo does not spend it all torque-limited.
+    big = sorted(amplitudes_rad)[len(amplitudes_rad) // 2]
     for f in frequencies_hz:
         t = np.arange(int(round(max(SINE_CYCLES / f, SINE_MIN_S) / period_s))) * period_s
         out.append(("sine", big, f, framed(big * np.sin(2 * np.pi * f * t))))

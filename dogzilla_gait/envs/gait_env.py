@@ -6,7 +6,7 @@ import copy
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, Optional, Tuple
+from typing import Any, Dict, List, Mapping, Optional, Tuple, Union
 
 import gymnasium as gym
 import mujoco
@@ -175,7 +175,7 @@ class DogzillaGaitEnv(gym.Env):
         render_width: int = 480,
         render_height: int = 360,
         render_quality: str = "full",
-        calibration: Any = None,
+        calibration: Union[str, Path, Calibration, None] = None,
     ) -> None:
         """Create the environment.
 

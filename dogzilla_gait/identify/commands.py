@@ -35,12 +35,16 @@ def configure_fit(parser: argparse.ArgumentParser) -> None:
         help="one parameter set for all joints, or one per joint kind (default shared)",
     )  # fmt: skip
     servo.add_argument(
-        "--generations", type=int, default=80, help="CMA-ES generations (default 80)"
+        "--generations", type=int, default=50, help="CMA-ES generations per restart (default 50)"
     )
-    servo.add_argument("--population", type=int, default=12, help="CMA-ES population (default 12)")
+    servo.add_argument("--population", type=int, default=10, help="CMA-ES population (default 10)")
     servo.add_argument(
         "--bootstrap", type=int, default=3,
         help="bootstrap refits over resampled segments, for the spread (default 3)",
+    )  # fmt: skip
+    servo.add_argument(
+        "--restarts", type=int, default=3,
+        help="CMA-ES runs: from the nominal servo, then from random points (default 3)",
     )  # fmt: skip
     servo.add_argument("--seed", type=int, default=0, help="CMA-ES seed")
 
@@ -103,12 +107,19 @@ def _fit_servos(args: argparse.Namespace) -> int:
     logs = S.load_servo_logs(args.logs, kin)
     print(
         f"{len(logs.windows)} segments of {len(logs.sources)} --{logs.mode} session(s); "
-        f"CMA-ES, {args.generations} generations of {args.population}, {args.sharing} "
-        "parameters",
+        f"CMA-ES, {args.restarts} runs of up to {args.generations} generations of "
+        f"{args.population}, {args.sharing} parameters",
         flush=True,
     )
     fit = S.fit_servos(
-        logs, kin, args.sharing, args.generations, args.population, args.bootstrap, args.seed
+        logs,
+        kin,
+        args.sharing,
+        args.generations,
+        args.population,
+        args.bootstrap,
+        args.seed,
+        args.restarts,
     )
     for line in S.fit_table(fit):
         print(line)
@@ -228,8 +239,8 @@ def configure_bench_servos(parser: argparse.ArgumentParser) -> None:
         help="run calibrate --stand's full session through a pty emulator of each truth"
         " (MuJoCo, lifted, real time)",
     )
-    parser.add_argument("--generations", type=int, default=80, help="CMA-ES generations")
-    parser.add_argument("--population", type=int, default=12, help="CMA-ES population")
+    parser.add_argument("--generations", type=int, default=50, help="CMA-ES generations")
+    parser.add_argument("--population", type=int, default=10, help="CMA-ES population")
     parser.add_argument(
         "--short", action="store_true", help="the tests' short session instead of the default plan"
     )
@@ -248,7 +259,7 @@ def run_bench_servos(args: argparse.Namespace) -> int:
     how = "pty emulator (MuJoCo, lifted, real time)" if args.wire else "simulated logs, no wire"
     print(
         f"--stand session of {plan.duration_s:.1f} s ({len(plan.segments)} segments), {how}; "
-        f"CMA-ES {args.generations} x {args.population}, shared parameters"
+        f"CMA-ES 3 runs of up to {args.generations} x {args.population}, shared parameters"
     )
     print("| truth | kp truth / fit / err | kv truth / fit / err | delay truth / fit / err "
           "| deadband truth / fit | RMSE nominal -> fit (rad) |")  # fmt: skip

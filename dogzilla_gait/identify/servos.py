@@ -11,10 +11,13 @@ request and reply) and rounded to the read-back's byte like the firmware rounds 
 
 CMA-ES (the ``cmaes`` package) searches the parameters in a box normalised to [0, 1]
 (gains, friction, armature and speed limit on a log scale around the nominal servo; delay
-and deadband linear), either one set shared by every joint or one per joint kind. All
-candidates of a generation are rolled out at once (``mujoco.rollout`` over one model
-copy each, one thread). ``damping`` stays nominal: a position servo's ``kv`` and the
-joint's damping act on the same joint velocity and cannot be told apart.
+and deadband linear), either one set shared by every joint or one per joint kind: one run
+from the nominal servo and ``restarts - 1`` from random points (the cost has more than one
+valley), each stopped when it stalls. All candidates of a generation are rolled out at
+once (``mujoco.rollout`` over one model copy each, one thread). ``damping`` stays nominal:
+a position servo's ``kv`` and the joint's damping act on the same joint velocity and
+cannot be told apart. Armature carries a weak prior at the nominal value
+(:func:`armature_prior`): the response fixes kp, kv and inertia only up to a common scale.
 
 Every third segment is held out of the fit: ``rmse_before_rad`` (the nominal servo) and
 ``rmse_after_rad`` (the fit) are measured on those. The spread of each parameter is the
@@ -67,17 +70,17 @@ RELATIVE = ("kp", "kv", "frictionloss", "armature")  # box relative to the nomin
 SHARINGS = ("shared", "per-kind")
 MIN_MOVE_BYTES = 4  # a joint kind whose read-backs span fewer bytes than this never moved
 HELD_OUT_EVERY = 3  # segments 2, 5, 8, ... are held out of the fit
-DEFAULT_GENERATIONS = 80
-DEFAULT_POPULATION = 12
+DEFAULT_GENERATIONS = 50  # per restart
+DEFAULT_POPULATION = 10
+DEFAULT_RESTARTS = 3
+STALL_GENERATIONS = 10  # stop a run whose best improved less than STALL_TOL in this many
+STALL_TOL = 0.002
+ARMATURE_PRIOR_WEIGHT = 0.05
 DEFAULT_BOOTSTRAP = 3
 DEFAULT_SIGMA = 0.3
-# The tests' short --stand session (about 11 s): an unsaturated and a saturated step each
-# way, a 2 Hz sine and a 2 s chirp; plan_servos keywords.
-SHORT_PLAN: Dict[str, Any] = {
-    "amplitudes_rad": (0.1, 0.4),
-    "frequencies_hz": (2.0,),
-    "chirp_s": 2.0,
-}
+# The tests' short --stand session (16.4 s): steps of 0.1, 0.2 and 0.4 rad each way, 1 and
+# 4 Hz sines and a 2 s chirp at 0.2 rad; plan_servos keywords.
+SHORT_PLAN: Dict[str, Any] = {"frequencies_hz": (1.0, 4.0), "chirp_s": 2.0}
 
 
 def _truth(kp: float, kv: float, delay_s: float, deadband_rad: float) -> Servos:
@@ -458,6 +461,19 @@ def rmse(errors: np.ndarray, weights: Optional[np.ndarray] = None) -> np.ndarray
     return np.sqrt((errors[..., 0] @ w) / (errors[..., 1] @ w))
 
 
+def armature_prior(servos: Servos) -> float:
+    """Factor on the cost for armature away from the nominal servo's (a log-normal prior).
+
+    A servo's response sets kp, kv and the joint's inertia only up to a common scale (the
+    linear dynamics depend on kp/I and kv/I); only gravity, friction and the torque
+    limit, all weak on a stand, fix the scale. The rotor's inertia (armature) dominates
+    the leg's, so without a prior the fit slides along that scale. The prior costs
+    ARMATURE_PRIOR_WEIGHT per squared e-fold: a factor 2 costs 2.4 % of the RMSE.
+    """
+    log_ratio = np.log(servos.per_joint("armature") / NOMINAL_SERVO.armature)
+    return float(1.0 + ARMATURE_PRIOR_WEIGHT * np.mean(log_ratio**2))
+
+
 def _cma(
     replay: Replay,
     windows: Sequence[Window],
@@ -469,7 +485,10 @@ def _cma(
     population: int,
     seed: int,
 ) -> Tuple[np.ndarray, float, int]:
-    """CMA-ES in the unit box; returns the best point, its cost and the evaluations."""
+    """CMA-ES in the unit box; returns the best point, its cost and the evaluations.
+
+    Stops early when the best cost has not improved by STALL_TOL in STALL_GENERATIONS.
+    """
     from cmaes import CMA
 
     bounds = np.tile([0.0, 1.0], (len(mean), 1))
@@ -481,17 +500,51 @@ def _cma(
         population_size=population,
     )
     best, best_cost, evaluations = mean.copy(), np.inf, 0
+    history: List[float] = []
     for _ in range(generations):
         points = [optimizer.ask() for _ in range(optimizer.population_size)]
-        errors = window_errors(replay, [from_unit(x, sharing) for x in points], windows)
-        costs = rmse(errors, weights)
+        candidates = [from_unit(x, sharing) for x in points]
+        errors = window_errors(replay, candidates, windows)
+        costs = rmse(errors, weights) * np.array([armature_prior(c) for c in candidates])
         evaluations += len(points)
         optimizer.tell([(x, float(c)) for x, c in zip(points, costs)])
         i = int(np.argmin(costs))
         if costs[i] < best_cost:
             best, best_cost = points[i].copy(), float(costs[i])
-        if optimizer.should_stop():
+        history.append(best_cost)
+        stalled = (
+            len(history) > STALL_GENERATIONS
+            and history[-1] > (1 - STALL_TOL) * history[-1 - STALL_GENERATIONS]
+        )
+        if optimizer.should_stop() or stalled:
             break
+    return best, best_cost, evaluations
+
+
+def _restarts(
+    replay: Replay,
+    windows: Sequence[Window],
+    sharing: str,
+    start: np.ndarray,
+    generations: int,
+    population: int,
+    restarts: int,
+    seed: int,
+) -> Tuple[np.ndarray, float, int]:
+    """CMA-ES from the nominal servo and from ``restarts - 1`` random points of the box's
+    middle; the best of all. The cost has a second valley (stiffer, more damped, faster
+    servos) that one run from the nominal servo can settle in."""
+    rng = np.random.default_rng(seed)
+    ones = np.ones(len(windows))
+    best, best_cost, evaluations = start, np.inf, 0
+    for r in range(restarts):
+        mean = start if r == 0 else rng.uniform(0.2, 0.8, len(start))
+        point, cost, n = _cma(
+            replay, windows, ones, sharing, mean, DEFAULT_SIGMA, generations, population, seed + r
+        )
+        evaluations += n
+        if cost < best_cost:
+            best, best_cost = point, cost
     return best, best_cost, evaluations
 
 
@@ -504,13 +557,14 @@ class ServoFit:
     rmse_before_rad: float
     rmse_after_rad: float
     rmse_train_rad: float
-    spread: Dict[str, Dict[str, float]]
+    spread: Dict[str, Dict[str, Optional[float]]]
     held_out: List[int]
     fitted: List[int]
     evaluations: int
     generations: int
     population: int
     seed: int
+    restarts: int = DEFAULT_RESTARTS
     extra: Dict[str, Any] = field(default_factory=dict)
 
 
@@ -530,6 +584,7 @@ def fit_servos(
     population: int = DEFAULT_POPULATION,
     bootstrap: int = DEFAULT_BOOTSTRAP,
     seed: int = 0,
+    restarts: int = DEFAULT_RESTARTS,
 ) -> ServoFit:
     """CMA-ES over the servo parameters; held-out RMSE before and after; bootstrap spread.
 
@@ -538,10 +593,11 @@ def fit_servos(
     """
     if sharing not in SHARINGS:
         raise ParameterError(f"unknown sharing {sharing!r}", f"use one of {', '.join(SHARINGS)}")
-    if generations < 1 or population < 4 or bootstrap < 0:
+    if generations < 1 or population < 4 or bootstrap < 0 or restarts < 1:
         raise ParameterError(
-            f"generations {generations}, population {population}, bootstrap {bootstrap}",
-            "give generations >= 1, population >= 4, bootstrap >= 0",
+            f"generations {generations}, population {population}, bootstrap {bootstrap}, "
+            f"restarts {restarts}",
+            "give generations >= 1, population >= 4, bootstrap >= 0, restarts >= 1",
         )
     fitted, held = split(logs.windows)
     train = [logs.windows[i] for i in fitted]
@@ -550,9 +606,8 @@ def fit_servos(
     # The search starts at the nominal servo, its deadband just off the box's edge.
     off_edge = ServoParams(deadband_rad=0.0025)
     start = to_unit(Servos(off_edge, off_edge, off_edge), sharing)
-    ones = np.ones(len(train))
-    best, cost, evaluations = _cma(
-        replay, train, ones, sharing, start, DEFAULT_SIGMA, generations, population, seed
+    best, cost, evaluations = _restarts(
+        replay, train, sharing, start, generations, population, restarts, seed
     )
     servos = from_unit(best, sharing)
     before_after = window_errors(replay, [Servos(), servos], test)
@@ -567,15 +622,18 @@ def fit_servos(
             sharing,
             best,
             DEFAULT_SIGMA / 4,
-            max(3, generations // 4),
+            max(3, generations // 5),
             population,
             seed + 1 + b,
         )
         evaluations += n
         draws.append(from_unit(point, sharing))
-    spread = {
+    # Sample standard deviation over the refits (none from fewer than two).
+    spread: Dict[str, Dict[str, Optional[float]]] = {
         name: {
-            key: float(np.std([getattr(getattr(d, name), key) for d in draws])) if draws else 0.0
+            key: float(np.std([getattr(getattr(d, name), key) for d in draws], ddof=1))
+            if len(draws) >= 2
+            else None
             for key in FITTED
         }
         for name in JOINT_NAMES
@@ -594,6 +652,7 @@ def fit_servos(
         generations,
         population,
         seed,
+        restarts,
     )
 
 
@@ -616,6 +675,7 @@ def with_report(fit: ServoFit, logs: ServoLogs) -> Servos:
         "spread": fit.spread,
         "evaluations": fit.evaluations,
         "generations": fit.generations,
+        "restarts": fit.restarts,
         "population": fit.population,
         "seed": fit.seed,
     }
@@ -636,10 +696,11 @@ def fit_table(fit: ServoFit) -> List[str]:
     }
     lines = ["| parameter | nominal | " + " | ".join(JOINT_NAMES) + " |", "|---|---|---|---|---|"]
     for key in FITTED:
-        cells = [
-            f"{getattr(getattr(fit.servos, n), key):.4g} ± {fit.spread[n][key]:.2g}"
-            for n in JOINT_NAMES
-        ]
+        cells = []
+        for n in JOINT_NAMES:
+            sd = fit.spread[n][key]
+            value = f"{getattr(getattr(fit.servos, n), key):.4g}"
+            cells.append(value if sd is None else f"{value} ± {sd:.2g}")
         lines.append(
             f"| {key} ({units[key]}) | {_nominal_value(key):.4g} | " + " | ".join(cells) + " |"
         )

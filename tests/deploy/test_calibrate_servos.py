@@ -23,8 +23,8 @@ from dogzilla_gait.policies.kinematics import MOTOR_LIMIT_DEG
 # kp x0.7, kv x1.3, delay +25 ms (nominal 40 ms), deadband 0.01 rad.
 HIDDEN = {"kp": 3.913, "kv": 0.0468, "delay_s": 0.065, "deadband_rad": 0.01}
 TRUTH = {"schema_version": 1, "servos": {k: dict(HIDDEN) for k in ("shoulder", "thigh", "calf")}}
-SHORT = ["--amplitudes", "0.1", "0.4", "--frequencies", "2", "--chirp", "2"]
-assert SHORT_PLAN == {"amplitudes_rad": (0.1, 0.4), "frequencies_hz": (2.0,), "chirp_s": 2.0}
+SHORT = ["--frequencies", "1", "4", "--chirp", "2"]
+assert SHORT_PLAN == {"frequencies_hz": (1.0, 4.0), "chirp_s": 2.0}
 
 
 @pytest.mark.parametrize("mode", ["stand", "floor"])
@@ -51,10 +51,11 @@ def test_plan_refuses_amplitudes_above_the_mode_cap():
 def test_dry_run_prints_the_plan_and_its_duration_without_a_port():
     result = run_cli("calibrate", "--stand", "--dry-run", *SHORT)
     assert result.returncode == 0, result.stderr
-    # Two amplitudes up and down (4 steps of 0.3 + 0.5 + 0.5 + 0.3 s), a 1 s sine and a
-    # 2 s chirp, each framed by 0.3 s holds: 6.4 + 1.6 + 2.6 s.
-    assert "10.6 s" in result.stdout and "nothing sent, port not opened" in result.stdout
-    assert sum(line.startswith("segment ") for line in result.stdout.splitlines()) == 6
+    # Three amplitudes up and down (6 steps of 0.3 + 0.5 + 0.5 + 0.3 s), sines of 2 s
+    # (two cycles at 1 Hz) and 1 s (at least a second at 4 Hz), a 2 s chirp, each framed
+    # by 0.3 s holds: 9.6 + 2.6 + 1.6 + 2.6 s.
+    assert "16.4 s" in result.stdout and "nothing sent, port not opened" in result.stdout
+    assert sum(line.startswith("segment ") for line in result.stdout.splitlines()) == 9
 
 
 def test_a_plan_outside_the_cap_sends_no_motion_frame(tmp_path, emulator):
@@ -89,7 +90,7 @@ def test_stand_session_through_the_wire_then_fit_recovers_the_hidden_servos(tmp_
     out = tmp_path / "calibration.json"
     report = tmp_path / "report"
     result = run_cli("fit", str(log), "--out", str(out), "--report", str(report),
-                     "--bootstrap", "1", timeout=900)  # fmt: skip
+                     "--bootstrap", "2", timeout=900)  # fmt: skip
     assert result.returncode == 0, result.stderr
     servos = load_calibration(out).servos
     for kind in (servos.shoulder, servos.thigh, servos.calf):
