@@ -75,7 +75,7 @@ DEFAULT_POPULATION = 10
 DEFAULT_RESTARTS = 3
 STALL_GENERATIONS = 10  # stop a run whose best improved less than STALL_TOL in this many
 STALL_TOL = 0.002
-ARMATURE_PRIOR_WEIGHT = 0.05
+ARMATURE_PRIOR_WEIGHT = 0.5
 DEFAULT_BOOTSTRAP = 3
 DEFAULT_SIGMA = 0.3
 # The tests' short --stand session (16.4 s): steps of 0.1, 0.2 and 0.4 rad each way, 1 and
@@ -468,7 +468,7 @@ def armature_prior(servos: Servos) -> float:
     linear dynamics depend on kp/I and kv/I); only gravity, friction and the torque
     limit, all weak on a stand, fix the scale. The rotor's inertia (armature) dominates
     the leg's, so without a prior the fit slides along that scale. The prior costs
-    ARMATURE_PRIOR_WEIGHT per squared e-fold: a factor 2 costs 2.4 % of the RMSE.
+    ARMATURE_PRIOR_WEIGHT per squared e-fold: a factor 2 costs 24 %, a factor 1.2 costs 1.7 %.
     """
     log_ratio = np.log(servos.per_joint("armature") / NOMINAL_SERVO.armature)
     return float(1.0 + ARMATURE_PRIOR_WEIGHT * np.mean(log_ratio**2))
