@@ -57,7 +57,11 @@ COMMANDS: Dict[str, Tuple[str, str, Optional[str]]] = {
     ),
     "deploy": ("dogzilla_gait.deploy.commands", "replay a gait on the robot", None),
     "emulate": ("dogzilla_gait.deploy.commands", "run a virtual DOGZILLA on a pty", None),
-    "calibrate": ("dogzilla_gait.deploy.calibrate", "log a lifted robot's foot/servo pairs", None),
+    "calibrate": (
+        "dogzilla_gait.deploy.calibrate",
+        "log a session for the robot's calibration",
+        None,
+    ),
     "fit": ("dogzilla_gait.identify.commands", "fit a calibration file to calibrate logs", "sim"),
 }
 
@@ -79,6 +83,11 @@ BENCHES: Dict[str, Tuple[str, str, Optional[str]]] = {
     "top-speed": (
         "dogzilla_gait.evaluation.top_speed",
         "highest target a gait table honestly tracks",
+        "sim",
+    ),
+    "servos": (
+        "dogzilla_gait.identify.commands",
+        "servo calibration: hidden truths found",
         "sim",
     ),
 }

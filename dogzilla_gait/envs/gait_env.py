@@ -5,7 +5,8 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
-from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Tuple
+from pathlib import Path
+from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Tuple, Union
 
 import gymnasium as gym
 import mujoco
@@ -13,10 +14,12 @@ import numpy as np
 from gymnasium import spaces
 from mujoco import rollout
 
+from dogzilla_gait.envs import model as model_lib
 from dogzilla_gait.envs import physics, realism, sim
 from dogzilla_gait.envs.model import SimOptions
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies.actor import action_to_values
+from dogzilla_gait.policies.calibration import Calibration, load_calibration
 from dogzilla_gait.policies.gait import (
     PARAM_RANGES,
     GaitParams,
@@ -243,6 +246,7 @@ class DogzillaGaitEnv(gym.Env):
         render_width: int = 480,
         render_height: int = 360,
         render_quality: str = "full",
+        calibration: Union[str, Path, Calibration, None] = None,
     ) -> None:
         """Create the environment.
 
@@ -300,6 +304,11 @@ class DogzillaGaitEnv(gym.Env):
             render_height: frame height, pixels.
             render_quality: ``"full"`` (shadows and floor reflections) or ``"fast"``
                 (neither: about 4x faster on Mesa's software renderer).
+            calibration: a robot's calibration (a file path or a ``Calibration``): the
+                model is built for its geometry and servos; its servo delay (the largest
+                of the joint kinds) adds to ``latency_s``, its speed limit replaces a
+                ``servo_speed_limit_radps`` of None, and its deadband shapes the targets.
+                Domain randomisation draws around the calibrated model.
         """
         self.render_mode = render_mode
         if render_mode not in (None, "rgb_array"):
@@ -381,7 +390,18 @@ class DogzillaGaitEnv(gym.Env):
             )
         self.render_quality = render_quality
 
-        self.sim = sim.Simulation()
+        if isinstance(calibration, (str, Path)):
+            calibration = load_calibration(calibration)
+        self.calibration: Optional[Calibration] = calibration
+        servos = calibration.servos if calibration is not None else None
+        self._deadband_rad: Optional[np.ndarray] = None
+        if servos is not None:
+            self.latency_s += float(servos.per_joint("delay_s").max())
+            if self.servo_speed_limit_radps is None:
+                self.servo_speed_limit_radps = model_lib.servo_arrays(servos, "max_speed_radps")
+            if np.any(servos.per_joint("deadband_rad") > 0):
+                self._deadband_rad = model_lib.servo_arrays(servos, "deadband_rad")
+        self.sim = sim.Simulation(calibration)
         if physics_timestep_s is None and randomize_options is not None:
             physics_timestep_s = randomize_options.physics_timestep_s
         self.physics = physics.PhysicsSettings(physics_timestep_s, impratio, foot_radius_mm)
@@ -625,9 +645,11 @@ class DogzillaGaitEnv(gym.Env):
         q, _ = joint_angles_all(leg_frame_to_body(feet_mm), return_mask=True)
         q = np.clip(q, JOINT_LIMITS_RAD[:, 0], JOINT_LIMITS_RAD[:, 1])
         ctrl = q.reshape(n, -1)
+        start = self._pending_ctrl[-1] if len(self._pending_ctrl) else self.data.ctrl
         if self.servo_speed_limit_radps is not None:
-            start = self._pending_ctrl[-1] if len(self._pending_ctrl) else self.data.ctrl
             ctrl = sim.rate_limit(ctrl, self.dt, self.servo_speed_limit_radps, start)
+        if self._deadband_rad is not None:
+            ctrl = model_lib.deadband_ctrl(ctrl, self._deadband_rad, start)
         return ctrl, contacts
 
     def _run(self, ctrl: np.ndarray) -> Dict[str, Any]:

@@ -110,7 +110,8 @@ def plot_pareto(doc: Dict[str, Any], path: Union[str, Path]) -> Path:
     from matplotlib import colormaps
     from matplotlib.colors import Normalize
 
-    from dogzilla_gait.evaluation.plots import _figure, _save
+    from dogzilla_gait.figures_io import new_figure as _figure
+    from dogzilla_gait.figures_io import save_figure as _save
     from dogzilla_gait.train.pareto import reference_name
 
     completed = doc["completed"]

@@ -12,13 +12,13 @@ from typing import List, Sequence, Tuple, Union
 
 import numpy as np
 
-from dogzilla_gait.atomic import atomic_path
 from dogzilla_gait.evaluation.trace import EpisodeTrace
+from dogzilla_gait.figures_io import new_figure as _figure
+from dogzilla_gait.figures_io import save_figure as _save
 from dogzilla_gait.policies.gait import PARAM_RANGES
 from dogzilla_gait.policies.kinematics import LEG_NAMES
 
 PathLike = Union[str, Path]
-DPI = 100
 MEASURED = "#1f77b4"
 PLANNED = "#d62728"
 SUPPORT_SHADE = "#bbbbbb"
@@ -27,23 +27,6 @@ CONDITION_COLORS = {"nominal": "#1f77b4", "randomised": "#ff7f0e"}
 # how many follow: enough to see the steady gait, few enough to read the curves.
 FOOT_PLOT_SKIP_CYCLES = 1
 FOOT_PLOT_CYCLES = 3
-
-
-def _figure(width_in: float, height_in: float):
-    from matplotlib.figure import Figure
-
-    return Figure(figsize=(width_in, height_in), dpi=DPI, layout="constrained")
-
-
-def _save(fig, path: PathLike) -> Path:
-    """Save through a temporary file and a rename, so no half-written PNG remains."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-    p = Path(path)
-    FigureCanvasAgg(fig)
-    with atomic_path(p) as tmp:
-        fig.savefig(tmp, format="png", dpi=DPI)
-    return p
 
 
 def runs(flags: np.ndarray) -> List[Tuple[int, int]]:

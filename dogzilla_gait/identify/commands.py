@@ -1,8 +1,11 @@
 """``dogzilla-gait fit``: a calibration file from the logs of ``dogzilla-gait calibrate``.
 
-The logs say what they hold (their header's ``kind``); kinematic logs give the file's
-``kinematics`` section (:mod:`dogzilla_gait.identify.kinematics`). The section is merged
-into ``--out`` atomically: other sections of an existing file are kept.
+The log folders say what they hold: kinematic logs (``calibrate --kinematics``) give the
+file's ``kinematics`` section (:mod:`dogzilla_gait.identify.kinematics`), servo logs
+(``calibrate --stand`` or ``--floor``) its ``servos`` section
+(:mod:`dogzilla_gait.identify.servos`, replayed on the geometry of ``--out``'s kinematics
+section if it has one). The section is merged into ``--out`` atomically: other sections
+of an existing file are kept.
 """
 
 from __future__ import annotations
@@ -23,10 +26,49 @@ def configure_fit(parser: argparse.ArgumentParser) -> None:
         help="refuse a fit whose residual RMS exceeds this many read-back byte steps"
         " (default 1.0; the byte rounding alone gives 0.29)",
     )
+    servo = parser.add_argument_group("servo logs (calibrate --stand, --floor)")
+    servo.add_argument(
+        "--report", metavar="DIR", help="write measured vs simulated traces (PNG) and fit.json"
+    )
+    servo.add_argument(
+        "--sharing", choices=("shared", "per-kind"), default="shared",
+        help="one parameter set for all joints, or one per joint kind (default shared)",
+    )  # fmt: skip
+    servo.add_argument(
+        "--generations", type=int, default=50, help="CMA-ES generations per restart (default 50)"
+    )
+    servo.add_argument("--population", type=int, default=10, help="CMA-ES population (default 10)")
+    servo.add_argument(
+        "--bootstrap", type=int, default=3,
+        help="bootstrap refits over resampled segments, for the spread (default 3)",
+    )  # fmt: skip
+    servo.add_argument(
+        "--restarts", type=int, default=3,
+        help="CMA-ES runs: from the nominal servo, then from random points (default 3)",
+    )  # fmt: skip
+    servo.add_argument("--seed", type=int, default=0, help="CMA-ES seed")
+
+
+def _holds(folder: str, name: str) -> bool:
+    from pathlib import Path
+
+    p = Path(folder)
+    return (p / name).exists() or (p / (name + ".part")).exists() or p.name == name
 
 
 def run_fit(args: argparse.Namespace) -> int:
     """Fit, print the table, merge the section into ``--out``."""
+    from dogzilla_gait.deploy.servo_session import LOG_NAME as SERVO_LOG
+    from dogzilla_gait.errors import ConfigError
+
+    servo = [_holds(folder, SERVO_LOG) for folder in args.logs]
+    if any(servo):
+        if not all(servo):
+            raise ConfigError(
+                "the folders mix servo logs and other logs",
+                "fit servo sessions (calibrate --stand/--floor) and kinematic ones separately",
+            )
+        return _fit_servos(args)
     from dogzilla_gait.identify.kinematics import (
         DEFAULT_MAX_RMS_STEPS,
         fit_kinematics,
@@ -44,6 +86,50 @@ def run_fit(args: argparse.Namespace) -> int:
         print(line)
     merge_kinematics(args.out, kin)
     print(f"wrote the kinematics section of {args.out}; deploy with --calibration {args.out}")
+    return 0
+
+
+def _fit_servos(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from dogzilla_gait.errors import ArtifactError
+    from dogzilla_gait.identify import servos as S
+    from dogzilla_gait.policies.calibration import (
+        DEFAULT_KINEMATICS,
+        load_calibration,
+        merge_servos,
+    )
+
+    out = Path(args.out)
+    kin = load_calibration(out).kinematics if out.exists() else DEFAULT_KINEMATICS
+    if args.report and Path(args.report).exists():
+        raise ArtifactError(f"{args.report} exists already", "choose another --report folder")
+    logs = S.load_servo_logs(args.logs, kin)
+    print(
+        f"{len(logs.windows)} segments of {len(logs.sources)} --{logs.mode} session(s); "
+        f"CMA-ES, {args.restarts} runs of up to {args.generations} generations of "
+        f"{args.population}, {args.sharing} parameters",
+        flush=True,
+    )
+    fit = S.fit_servos(
+        logs,
+        kin,
+        args.sharing,
+        args.generations,
+        args.population,
+        args.bootstrap,
+        args.seed,
+        args.restarts,
+    )
+    for line in S.fit_table(fit):
+        print(line)
+    if args.report:
+        from dogzilla_gait.identify.servo_report import write_report
+
+        written = write_report(args.report, fit, logs, S.Replay(logs.mode, kin, 2))
+        print(f"report: {', '.join(str(p) for p in written)}")
+    merge_servos(out, S.with_report(fit, logs))
+    print(f"wrote the servos section of {out}; train or emulate with --calibration {out}")
     return 0
 
 
@@ -147,3 +233,82 @@ def _session_pairs(truth: Any, plan: Any, sim: bool) -> Any:
             run_kinematics(dog, plan, buffer, header)
         log.write_text(buffer.getvalue())
         return load_kinematic_logs([folder])
+
+
+# ---------------------------------------------------------------------------------------
+# bench servos: recovery of hidden servo truths
+# ---------------------------------------------------------------------------------------
+def configure_bench_servos(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``bench servos``."""
+    parser.add_argument(
+        "--wire",
+        action="store_true",
+        help="run calibrate --stand's full session through a pty emulator of each truth"
+        " (MuJoCo, lifted, real time)",
+    )
+    parser.add_argument("--generations", type=int, default=50, help="CMA-ES generations")
+    parser.add_argument("--population", type=int, default=10, help="CMA-ES population")
+    parser.add_argument(
+        "--short", action="store_true", help="the tests' short session instead of the default plan"
+    )
+
+
+def run_bench_servos(args: argparse.Namespace) -> int:
+    """Fit every bench truth and print truth, recovered value, error and RMSE."""
+    import tempfile
+    from pathlib import Path
+
+    from dogzilla_gait.deploy.emulator import stand_servo_deg
+    from dogzilla_gait.deploy.servo_session import plan_servos
+    from dogzilla_gait.identify import servos as S
+
+    plan = plan_servos("stand", stand_servo_deg(), **(S.SHORT_PLAN if args.short else {}))
+    how = "pty emulator (MuJoCo, lifted, real time)" if args.wire else "simulated logs, no wire"
+    print(
+        f"--stand session of {plan.duration_s:.1f} s ({len(plan.segments)} segments), {how}; "
+        f"CMA-ES 3 runs of up to {args.generations} x {args.population}, shared parameters"
+    )
+    print("| truth | kp truth / fit / err | kv truth / fit / err | delay truth / fit / err "
+          "| deadband truth / fit | RMSE nominal -> fit (rad) |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
+    for name, truth in S.BENCH_TRUTHS:
+        with tempfile.TemporaryDirectory() as folder:
+            if args.wire:
+                _servo_session(truth, plan, Path(folder))
+            else:
+                S.simulate_session(truth, plan, Path(folder) / "servos.jsonl", seed=1)
+            logs = S.load_servo_logs([folder])
+            fit = S.fit_servos(logs, generations=args.generations, population=args.population,
+                               bootstrap=0)  # fmt: skip
+        t, f = truth.thigh, fit.servos.thigh
+        print(
+            f"| {name} | {t.kp:.3f} / {f.kp:.3f} / {100 * (f.kp / t.kp - 1):+.1f} % "
+            f"| {t.kv:.4f} / {f.kv:.4f} / {100 * (f.kv / t.kv - 1):+.1f} % "
+            f"| {1000 * t.delay_s:.1f} / {1000 * f.delay_s:.1f} / "
+            f"{1000 * (f.delay_s - t.delay_s):+.1f} ms "
+            f"| {t.deadband_rad:.4f} / {f.deadband_rad:.4f} "
+            f"| {fit.rmse_before_rad:.4f} -> {fit.rmse_after_rad:.4f} "
+            f"({fit.rmse_before_rad / max(fit.rmse_after_rad, 1e-12):.1f}x) |",
+            flush=True,
+        )
+    return 0
+
+
+def _servo_session(truth: Any, plan: Any, folder: Any) -> None:
+    """Run calibrate --stand's session on a pty emulator whose servos are ``truth``."""
+    from dogzilla_gait.deploy.driver import Dogzilla
+    from dogzilla_gait.deploy.emulator import PtyEmulator, VirtualDogzilla, make_body
+    from dogzilla_gait.deploy.servo_session import (
+        LOG_KIND,
+        LOG_NAME,
+        LOG_SCHEMA_VERSION,
+        run_servos,
+    )
+    from dogzilla_gait.policies.calibration import Calibration
+
+    body = make_body("sim", Calibration(servos=truth), lifted=True)
+    header = {"type": "header", "schema_version": LOG_SCHEMA_VERSION, "kind": LOG_KIND,
+              "mode": plan.mode, "plan": plan.describe()}  # fmt: skip
+    with open(folder / LOG_NAME, "w", encoding="utf-8") as log:
+        with PtyEmulator(VirtualDogzilla(body)) as emu, Dogzilla(emu.path) as dog:
+            run_servos(dog, plan, log, header)
