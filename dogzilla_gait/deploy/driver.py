@@ -65,11 +65,11 @@ from dogzilla_gait.policies.calibration import Calibration
 from dogzilla_gait.policies.kinematics import get_leg
 
 DEFAULT_PORT = "/dev/ttyAMA0"
-DEFAULT_BAUDRATE = 115200
+DEFAULT_BAUDRATE = P.BAUDRATE
 DEFAULT_TIMEOUT_S = 0.5  # the vendor library's read timeout
 DEFAULT_RETRIES = 3
 DEFAULT_BAD_REPLY_RETRIES = 20
-MIN_INTERVAL_S = 0.001  # "at least 1 ms between commands" (XGO protocol page)
+MIN_INTERVAL_S = P.MIN_COMMAND_GAP_S
 POLL_S = 0.001  # serial read granularity inside a read's own deadline
 # Longest reply this driver asks for is 24 bytes (raw IMU); allow for replies that carry
 # more than asked (one project saw 15 for 12) but reject absurd LENs at once.
@@ -432,7 +432,7 @@ class Dogzilla:
                     raise _BadReply("corrupted reply")
                 # A frame is pending: a reply longer than asked for, or a corrupted LEN.
                 # Wait only as long as the longest acceptable reply takes to arrive.
-                extra = (MAX_REPLY_LEN - expected) * 10.0 / self.baudrate
+                extra = (MAX_REPLY_LEN - expected) * P.BITS_PER_BYTE / self.baudrate
                 give_up = min(end, time.monotonic() + REPLY_GRACE_S + extra)
 
     # --- typed reads ----------------------------------------------------------------

@@ -56,6 +56,10 @@ FRAME_OVERHEAD = 8  # header 2 + LEN + MODE + ADDR + CHK + tail 2
 MAX_FRAME_LEN = 0xFF  # LEN is one byte
 MAX_DATA = MAX_FRAME_LEN - FRAME_OVERHEAD
 
+BAUDRATE = 115200  # the S1's UART
+BITS_PER_BYTE = 10  # 8N1: start bit, 8 data bits, stop bit
+MIN_COMMAND_GAP_S = 0.001  # "at least 1 ms between commands" (XGO protocol page)
+
 MODE_WRITE = 0x01  # DOGZILLALib's write mode (the project's default)
 MODE_WRITE_PDF = 0x00  # the vendor protocol PDF's and the XGO library's write mode
 MODE_READ = 0x02
