@@ -2,11 +2,13 @@
 
 :func:`run_replay` sends sample k of a :class:`~dogzilla_gait.deploy.plan.ReplayPlan` at
 the absolute deadline ``t0 + k * period`` on the monotonic clock (never ``sleep(period)``,
-so errors do not accumulate), and between samples keeps a heartbeat: it reads the battery
-every third of a period. When the robot has sent nothing for one period, has sent only
-garbage for half a second, or the port fails, the replay stops at once, and its last
-frames are stop and stand (when the link still takes writes). The report gives the timing
-jitter (p50/p99/max period error).
+so errors do not accumulate), and keeps a heartbeat: one battery read per period, right
+after the sample's frames, so each tick is the sample then the read and the line is idle
+until the next deadline (the cost of a tick: :mod:`dogzilla_gait.deploy.link_budget`).
+When the robot has left a period's read unanswered and sent nothing for one period, has
+sent only garbage for half a second, or the port fails, the replay stops at once, and
+its last frames are stop and stand (when the link still takes writes). The report
+gives the timing jitter (p50/p99/max period error).
 
 Time as a watchdog sees it: the loop never waits longer than a period between two looks
 at the clock, so a larger gap means this process did not run (SIGSTOP, Ctrl-Z, CPU
@@ -24,17 +26,23 @@ from typing import Callable, List, Optional, Tuple
 
 import numpy as np
 
-from dogzilla_gait.deploy import protocol as P
 from dogzilla_gait.deploy.driver import Dogzilla
 from dogzilla_gait.deploy.frames import continuity_violations, feet_of_servo_deg, sent_targets
+from dogzilla_gait.deploy.link_budget import (
+    HEARTBEAT_LEN,
+    HEARTBEAT_REGISTER,
+    HEARTBEATS_PER_TICK,
+    require_fits,
+    tick_budget,
+)
 from dogzilla_gait.deploy.plan import ReplayPlan, require_safe
 from dogzilla_gait.errors import LinkError, SafetyError
 from dogzilla_gait.policies.calibration import Calibration
 from dogzilla_gait.policies.kinematics import servo_to_joint
 
-HEARTBEAT_FRACTION = 1.0 / 3.0  # heartbeat every third of a period
 SEND_MARGIN_S = 0.002  # a heartbeat ends this long before the next deadline
-CONFIRM_S = 0.005  # the last read before declaring a silent robot
+CONFIRM_S = 0.005  # the last read before declaring a silent robot (between samples)
+MIN_BEAT_S = 0.001  # a heartbeat read needs at least this long before its end
 GARBLED_TIMEOUT_S = 0.5  # longest time without a valid reply (the vendor's read timeout)
 STALL_PERIODS = 2.0  # a gap between two looks at the clock this long: we stalled
 PAUSE_PERIODS = 8.0  # ... and this long (at least PAUSE_MIN_S): we were paused, stop
@@ -162,13 +170,19 @@ class _Watchdog:
 class _LinkWatch:
     """Link supervision of one replay: the heartbeat reads and the verdicts on silence.
 
+    The robot speaks only when asked, so the link is heard from once per period, by the
+    read after each sample (:meth:`beat_after_sample`), which may take the rest of the
+    period. The robot is *silent* when no byte at all has come back for ``timeout_s`` (one
+    period) and the period's read got nothing (or, between samples, a confirmation read of
+    ``confirm_s`` got nothing); corrupted replies are bytes, so a noisy link is not silent,
+    but one that has given no valid reply for ``garbled_timeout_s`` is lost too.
+
     Args:
         driver: the open driver.
         report: the report whose heartbeat counters this updates.
-        timeout_s: silence budget before the confirmation read, s.
-        confirm_s: length of the confirmation read, s.
+        timeout_s: silence budget, s.
+        confirm_s: length of a confirmation read between samples, s.
         garbled_timeout_s: longest time without a valid reply, s.
-        interval_s: time between heartbeats, s.
         clock: monotonic clock, s.
     """
 
@@ -179,7 +193,6 @@ class _LinkWatch:
         timeout_s: float,
         confirm_s: float,
         garbled_timeout_s: float,
-        interval_s: float,
         clock: Callable[[], float],
     ) -> None:
         self.driver = driver
@@ -187,7 +200,6 @@ class _LinkWatch:
         self.timeout_s = timeout_s
         self.confirm_s = confirm_s
         self.garbled_timeout_s = garbled_timeout_s
-        self.interval_s = interval_s
         self.clock = clock
         self.last_ok = clock()
         self.resumed_t = self.last_ok  # budgets count from here after a stall of ours
@@ -202,18 +214,21 @@ class _LinkWatch:
         return max(self.last_ok, self.driver.last_rx_t, self.resumed_t)
 
     @property
-    def next_beat_t(self) -> float:
-        """When the next heartbeat is due."""
-        return self.last_ok + self.interval_s
+    def silent_t(self) -> float:
+        """When the silence budget runs out (a confirmation read is due then), s."""
+        return self.alive_t + self.timeout_s
 
-    def check(self, now: float) -> bool:
-        """Raise _LinkLost if the robot is gone; True if a read was made (time passed)."""
+    def _require_alive(self, now: float) -> None:
         valid = max(self.last_ok, self.resumed_t)
         if now - valid > self.garbled_timeout_s:
             raise _LinkLost(
                 f"no valid reply from the robot for {1000 * (now - valid):.0f} ms, "
                 "only corrupted ones (garbled link)"
             )
+
+    def check(self, now: float) -> bool:
+        """Raise _LinkLost if the robot is gone; True if a read was made (time passed)."""
+        self._require_alive(now)
         alive = self.alive_t
         if now - alive <= self.timeout_s:
             return False
@@ -224,10 +239,31 @@ class _LinkWatch:
             return True  # bytes came back: noisy, not silent
         raise _LinkLost(f"no reply from the robot for {1000 * (self.clock() - alive):.0f} ms")
 
+    def beat_after_sample(self, next_deadline: float, dog: _Watchdog) -> None:
+        """The period's heartbeat, right after the sample's frames.
+
+        The read may take until the next deadline (less :data:`SEND_MARGIN_S`): a reply
+        late by most of a period (a loaded machine) still counts. When it got nothing and
+        nothing at all came for ``timeout_s`` (this process's own stalls aside, which
+        ``dog`` sees first), the robot is silent (_LinkLost).
+        """
+        until = next_deadline - SEND_MARGIN_S
+        if until - dog.now() < MIN_BEAT_S:
+            return  # no room for a read: the next look at the clock decides
+        rx_before = self.driver.last_rx_t
+        answered = self.beat(until)
+        now = dog.now()
+        self._require_alive(now)
+        if answered or self.driver.last_rx_t > rx_before:
+            return  # an answer, or bytes at all (noisy, not silent)
+        alive = self.alive_t
+        if now - alive > self.timeout_s:
+            raise _LinkLost(f"no reply from the robot for {1000 * (now - alive):.0f} ms")
+
     def beat(self, until: float) -> bool:
         """One heartbeat read, ending by ``until``; True if the robot answered."""
         self.report.heartbeats += 1
-        if self.driver.poll(P.BATTERY, 1, until) is not None:
+        if self.driver.poll(HEARTBEAT_REGISTER, HEARTBEAT_LEN, until) is not None:
             self.last_ok = self.report.last_reply_t = self.clock()
             return True
         self.report.heartbeat_failures += 1
@@ -240,21 +276,19 @@ def _wait_for(
     dog: _Watchdog,
     sleep: Callable[[float], None],
 ) -> None:
-    """Until ``deadline``: supervise the link and beat when due, otherwise sleep."""
+    """Until ``deadline``: supervise the link (a read only when it fell silent), sleep.
+
+    A deadline that has come is kept first: the read after the sample is the next look at
+    the link, so waking up late never adds a confirmation read before the send.
+    """
     while True:
         now = dog.now()
-        if watch is not None and watch.check(now):
-            continue
         if now >= deadline:
             return
-        if watch is None:
-            sleep(max(0.0, deadline - now))
+        if watch is not None and watch.check(now):
             continue
-        due = watch.next_beat_t
-        if now >= due and deadline - now > SEND_MARGIN_S + 0.001:
-            watch.beat(min(deadline - SEND_MARGIN_S, watch.alive_t + watch.timeout_s))
-            continue
-        sleep(max(0.0, (min(deadline, due) if due > now else deadline) - now))
+        wake = deadline if watch is None else min(deadline, watch.silent_t + 1e-4)
+        sleep(max(0.0, wake - now))
 
 
 def run_replay(
@@ -271,20 +305,21 @@ def run_replay(
 ) -> ReplayReport:
     """Stream the plan on an absolute schedule; stop and stand on every way out.
 
-    Link supervision (with ``heartbeat``): the battery is read every third of a period.
-    The robot counts as *silent* when no byte at all has come back for ``link_timeout_s``
-    and a last short confirmation read gets nothing either (so a stall of this process
-    is not mistaken for a silent robot); corrupted replies are bytes, so a noisy link is
-    not silent, but one that has given no valid reply for ``garbled_timeout_s`` is lost
-    too. With the defaults a silent robot is noticed within one period of its last byte.
+    Link supervision (with ``heartbeat``): one battery read per period, right after the
+    sample, with the rest of the period for its reply. The robot counts as *silent* when
+    that read got nothing and no byte at all has come back for ``link_timeout_s`` (a stall
+    of this process is not blamed on the robot); corrupted replies are bytes, so a noisy
+    link is not silent, but one that has given no valid reply for ``garbled_timeout_s`` is
+    lost too. With the defaults a silent robot is noticed at the end of the first period
+    whose read it leaves unanswered: within one period of that read, at most two periods
+    after its last byte.
 
     Args:
         driver: an open driver.
         plan: a plan that passed :func:`require_safe` (checked again here).
-        link_timeout_s: silence budget before the confirmation read (default one period
-            less the confirmation window).
+        link_timeout_s: silence budget (default one period).
         garbled_timeout_s: longest time without a valid reply, s.
-        heartbeat: supervise the link (reads between samples).
+        heartbeat: supervise the link (a read after each sample).
         lead_s: time from the call to the first deadline.
         clock: monotonic clock (s).
         sleep: sleep function (s).
@@ -296,22 +331,24 @@ def run_replay(
         SIGINT, SIGQUIT, SIGTERM) propagates after stop and stand were sent.
 
     Raises:
-        SafetyError: the plan, or the bytes it would send, break a limit or take a step the
-            servos cannot follow (from the servo angles last read back, when known), before
-            any byte.
+        SafetyError: the plan, or the bytes it would send, break a limit, take a step the
+            servos cannot follow (from the servo angles last read back, when known), or
+            need more of the line per tick than one period, before any byte.
     """
     require_safe(plan)
     frames = plan.frames(driver.write_mode, driver.per_byte)  # encoded before the clock starts
     _require_followable(frames, plan.period_s, driver.last_servo_read_deg, plan.calibration)
+    if frames:
+        beats = HEARTBEATS_PER_TICK if heartbeat else 0
+        require_fits(tick_budget(frames[0], plan.period_s, beats, driver.baudrate))
     period = plan.period_s
     confirm_s = min(CONFIRM_S, period / 4.0)
-    timeout = period - confirm_s if link_timeout_s is None else float(link_timeout_s)
+    timeout = period if link_timeout_s is None else float(link_timeout_s)
     report = ReplayReport(planned=plan.n_samples, period_s=period)
     t0 = clock() + lead_s
     watch = None
     if heartbeat:
-        interval = period * HEARTBEAT_FRACTION
-        watch = _LinkWatch(driver, report, timeout, confirm_s, garbled_timeout_s, interval, clock)
+        watch = _LinkWatch(driver, report, timeout, confirm_s, garbled_timeout_s, clock)
     dog = _Watchdog(clock, period, watch.resume if watch is not None else lambda now: None)
     retries0 = driver.stats.retries
     try:
@@ -323,6 +360,8 @@ def run_replay(
             report.sent = k + 1
             if on_sample is not None:
                 on_sample(k)
+            if watch is not None and k + 1 < plan.n_samples:
+                watch.beat_after_sample(deadline + period, dog)
         report.completed = True
     except _Paused as exc:
         report.reason, report.paused = str(exc), True
