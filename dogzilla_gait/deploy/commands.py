@@ -116,6 +116,7 @@ def _check_model_hash(gait_hash: Optional[str], allow: bool) -> None:
 
 def run_deploy(args: argparse.Namespace) -> int:
     """Check everything, then replay the gait (or print its frames with --dry-run)."""
+    from dogzilla_gait.deploy.link_budget import require_fits, tick_budget
     from dogzilla_gait.deploy.plan import (
         DEFAULT_STANCE_MM,
         dry_run_frames,
@@ -164,11 +165,14 @@ def run_deploy(args: argparse.Namespace) -> int:
         f"{plan.n_samples} samples every {period * 1000:.1f} ms "
         f"({plan.duration_s:.2f} s with ramps); all within the limits"
     )
+    budget = tick_budget(plan.frames(args.write_mode, args.per_byte)[0], period)
+    print(budget.summary())
+    require_fits(budget)  # a tick that overruns its period cannot keep the schedule
     if args.dry_run:
         frames = dry_run_frames(plan, args.write_mode, args.per_byte)
         for t, frame in frames:
             print(f"{t:8.3f} s  {frame.hex(' ')}  {P.describe_frame(P.parse_frames(frame)[0])}")
-        print(f"dry run: {len(frames)} frames (plus heartbeat reads), port not opened")
+        print(f"dry run: {len(frames)} frames (and a heartbeat read per period), port not opened")
         if not args.assume_stance:
             print(
                 "on the robot the ramps start from the feet read back after the stand"

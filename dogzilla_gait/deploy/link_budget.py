@@ -150,7 +150,7 @@ def require_fits(budget: LinkBudget) -> None:
         return
     fix = f"use a sample period of at least {budget.tick_s * 1000:.1f} ms (--period)"
     if budget.motion_frames > 1:
-        fix = "send each sample as one block frame (drop --per-byte), or " + fix[4:]
+        fix = f"send each sample as one block frame (drop --per-byte), or {fix}"
     raise SafetyError(
         f"one tick needs {budget.tick_s * 1000:.2f} ms of the line but the sample period is "
         f"{budget.period_s * 1000:.1f} ms ({budget.bytes_out} bytes out, {budget.bytes_in} in "

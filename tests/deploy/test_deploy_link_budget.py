@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dogzilla_gait import cli
 from dogzilla_gait.deploy import protocol as P
 from dogzilla_gait.deploy.frames import leg_position_frames, motor_angle_frames
 from dogzilla_gait.deploy.link_budget import require_fits, tick_budget
@@ -73,3 +74,24 @@ def test_a_slower_line_is_refused_even_for_block_frames():
         require_fits(budget)
     assert "--period" in info.value.fix and "per-byte" not in info.value.fix
     assert P.BAUDRATE == 115200  # the default the other tests price
+
+
+def test_dry_run_prints_the_tick_budget(gait_file, capsys):
+    assert cli.main(["deploy", str(gait_file()), "--dry-run", "--duration", "0.5"]) == 0
+    out = capsys.readouterr().out
+    # the thesis period, by hand: 38 bytes and two 1 ms gaps = 5.30 ms of 34 ms = 15.6 %;
+    # the heartbeat 18 bytes and a gap = 2.56 ms = 7.5 %; one read per 34 ms = 29.4/s
+    assert "29 bytes out (1 motion frame 20 B + 1 heartbeat read 9 B), 9 bytes in" in out
+    assert "5.30 ms on the wire" in out and "15.6 % of the period" in out
+    assert "heartbeat 7.5 %, 29.4 reads/s" in out
+
+
+def test_a_tick_longer_than_its_period_is_refused_before_any_frame(gait_file, capsys):
+    path = gait_file(period_s=8.0)  # slow enough for the servos at 20 ms
+    args = ["deploy", str(path), "--dry-run", "--duration", "0.5", "--period", "0.02"]
+    assert cli.main(args) == 0
+    capsys.readouterr()
+    assert cli.main(args + ["--per-byte"]) == 2
+    out, err = capsys.readouterr()
+    assert "one tick needs 23.94 ms of the line" in err and "drop --per-byte" in err
+    assert " s  55 00" not in out and "Traceback" not in err
