@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import REPO
 from test_deploy_cli import run_cli, start_emulator, stop_process
 
 pytest.importorskip("mujoco")
@@ -218,3 +219,64 @@ def test_sim_log_needs_sim_and_a_new_file(tmp_path):
     assert result.returncode != 0 and "exists already" in result.stderr
     assert existing.read_text() == "{}"
     assert "PTY" not in result.stdout
+
+
+FAST_GAIT = REPO / "configs" / "gaits" / "fast.json"
+FAST_ROW_MPS = 0.1  # the fast table's row that the servos can follow at 20 ms
+FAST_CYCLES = 4  # the first is left out, as evaluate's warm-up cycle
+
+
+def test_a_fast_row_replays_at_20_ms_at_the_speed_evaluate_reports(capsys):
+    from dogzilla_gait.deploy.plan import PHASE_GAIT
+    from dogzilla_gait.envs.evaluate import evaluate_params
+    from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
+    from dogzilla_gait.policies.gait_file import load_gait_file
+
+    gait = load_gait_file(FAST_GAIT)
+    params = gait.params_for_speed(FAST_ROW_MPS)
+    period = gait.sample_period_s
+    assert period == pytest.approx(0.020)
+    plan = plan_replay(params, period, cycles=FAST_CYCLES, ramp_s=0.5)
+    gait_k = np.flatnonzero(plan.phase == PHASE_GAIT)
+    # from the start of cycle 2 to the end of the last one, on the body's own clock
+    first_k = int(gait_k[0] + round(params.period_s / period))
+    last_k = int(gait_k[-1])
+    body = SimBody()
+    marks = {}
+
+    def mark(k):
+        if k in (first_k, last_k):
+            marks[k] = (body.elapsed_s, body.distance_x_m)
+
+    emu = PtyEmulator(VirtualDogzilla(body))
+    emu.start()
+    try:
+        with Dogzilla(emu.path, handle_signals=False) as dog:
+            dog.stand()
+            time.sleep(0.3)
+            report = run_replay(dog, plan, link_timeout_s=LINK_TIMEOUT_S, on_sample=mark)
+    finally:
+        emu.stop()
+    assert report.completed, report.reason
+    (t1, x1), (t2, x2) = marks[first_k], marks[last_k]
+    wire_mps = (x2 - x1) / (t2 - t1)
+    env = DogzillaGaitEnv()
+    try:
+        evaluated = evaluate_params(env, params, FAST_ROW_MPS, cycles=FAST_CYCLES)
+    finally:
+        env.close()
+    p50, p99, worst = report.jitter_ms()
+    summary = body.summary()
+    with capsys.disabled():
+        print(
+            f"\n[fast row {FAST_ROW_MPS} m/s at {period * 1000:.0f} ms] period error p50 "
+            f"{p50:.3f} / p99 {p99:.3f} / max {worst:.3f} ms; heartbeats {report.heartbeats} "
+            f"for {report.sent} samples; through the wire {wire_mps:.4f} m/s over "
+            f"{t2 - t1:.2f} s of simulated time (whole replay {summary['mean_speed_mps']:.4f}"
+            f" m/s with the ramps), evaluate {evaluated['mean_speed_mps']:.4f} m/s; "
+            f"skipped {summary['skipped_commanded_s']:.3f} s of commanded time"
+        )
+    assert summary["falls"] == 0 and summary["instabilities"] == 0
+    assert report.heartbeats <= report.sent  # one read per period, no more
+    assert wire_mps == pytest.approx(evaluated["mean_speed_mps"], rel=0.10)
+    assert p50 < 1000 * period / 2  # loose: a loaded 2-core machine
