@@ -166,7 +166,7 @@ def run_deploy(args: argparse.Namespace) -> int:
         f"({plan.duration_s:.2f} s with ramps); all within the limits"
     )
     budget = tick_budget(plan.frames(args.write_mode, args.per_byte)[0], period)
-    print(budget.summary())
+    _say(budget.summary())  # a reader gone after the first line must not stop the replay
     require_fits(budget)  # a tick that overruns its period cannot keep the schedule
     if args.dry_run:
         frames = dry_run_frames(plan, args.write_mode, args.per_byte)
