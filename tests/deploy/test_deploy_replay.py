@@ -322,3 +322,31 @@ def test_the_row_speed_picks_is_checked_for_steps_the_servos_can_follow(gait_fil
     assert cli.main(args + ["--speed", "0.2"]) == 2
     out, err = capsys.readouterr()
     assert "the servo follows at most 20.4 deg" in err and " s  55 00" not in out
+
+
+def test_the_heartbeat_is_one_read_per_period_after_the_sample(emulator, capsys):
+    plan = small_plan(duration_s=2.0)
+    with Dogzilla(emulator.path, handle_signals=False) as dog:
+        report = run_replay(dog, plan)
+    time.sleep(0.05)
+    assert report.completed, report.reason
+    # counted on the emulator's side of the wire: what the robot was asked between the
+    # first and the last sample
+    frames = [r for r in emulator.received if r.frame.address in (P.LEG_POS, P.BATTERY)]
+    kinds = [r.frame.address for r in frames]
+    first, last = kinds.index(P.LEG_POS), len(kinds) - 1 - kinds[::-1].index(P.LEG_POS)
+    during = frames[first : last + 1]
+    reads = [r for r in during if r.frame.mode == P.MODE_READ]
+    span_s = during[-1].t - during[0].t
+    with capsys.disabled():
+        print(
+            f"\n[heartbeat] {len(reads)} battery reads for {plan.n_samples} samples in "
+            f"{span_s:.2f} s: {len(reads) / span_s:.1f} reads/s "
+            f"({report.heartbeat_retries} retries)"
+        )
+    # one read per period (none after the last sample); more only for a retry or, on a
+    # loaded machine, a confirmation read after a reply came too late
+    assert len(reads) <= plan.n_samples - 1 + report.heartbeat_retries + 2
+    # the read follows its sample: nearly every gap between two samples holds exactly one
+    between = np.diff([i for i, r in enumerate(during) if r.frame.address == P.LEG_POS]) - 1
+    assert np.mean(between == 1) >= 0.9
