@@ -7,14 +7,17 @@ MuJoCo is imported by the modules that need it.
 from __future__ import annotations
 
 ENV_ID = "DogzillaGait-v1"
+RESIDUAL_ENV_ID = "DogzillaResidual-v0"
 
 
 def register_envs() -> None:
-    """Register ``DogzillaGait-v1`` with Gymnasium (idempotent)."""
+    """Register ``DogzillaGait-v1`` and ``DogzillaResidual-v0`` with Gymnasium (idempotent)."""
     import gymnasium
 
-    if ENV_ID not in gymnasium.registry:
-        gymnasium.register(
-            id=ENV_ID,
-            entry_point="dogzilla_gait.envs.gait_env:DogzillaGaitEnv",
-        )
+    entry_points = {
+        ENV_ID: "dogzilla_gait.envs.gait_env:DogzillaGaitEnv",
+        RESIDUAL_ENV_ID: "dogzilla_gait.envs.residual_env:DogzillaResidualEnv",
+    }
+    for env_id, entry_point in entry_points.items():
+        if env_id not in gymnasium.registry:
+            gymnasium.register(id=env_id, entry_point=entry_point)

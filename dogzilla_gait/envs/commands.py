@@ -1,50 +1,56 @@
-"""``dogzilla-gait bench env``: the env's physics steps per second against raw ``mj_step``."""
+"""``dogzilla-gait bench env``: each env's physics steps per second against raw ``mj_step``."""
 
 from __future__ import annotations
 
 import argparse
 import time
+from typing import Any, Callable, Dict, List
 
 
 def configure_bench_env(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``dogzilla-gait bench env``."""
-    parser.add_argument("--cycles", type=int, default=20, help="env cycles to time")
+    parser.add_argument("--cycles", type=int, default=20, help="DogzillaGait-v1 cycles to time")
+    parser.add_argument(
+        "--ticks", type=int, default=1000, help="DogzillaResidual-v0 control ticks to time"
+    )
     parser.add_argument("--repeats", type=int, default=3, help="alternating timing rounds")
+    parser.add_argument(
+        "--env",
+        choices=("gait", "residual", "all"),
+        default="all",
+        help="which env to time (default both)",
+    )
     parser.add_argument("--json", help="write raw_steps_per_s, env_steps_per_s, ratio here")
 
 
-def run_bench_env(args: argparse.Namespace) -> int:
-    """Raw ``mj_step`` throughput against the env's physics steps per second, one process.
+def _time_env(env: Any, steps: int, action: Any, repeats: int) -> Dict[str, Any]:
+    """Median physics steps/s of ``env.step(action)`` x ``steps`` and of a bare loop.
 
-    Both sides do the same physics: the env walks ``--cycles`` cycles from ``home``, and
-    the raw loop replays exactly the joint targets the env sent, from the same state, with
-    nothing but ``data.ctrl[:] = row; mj_step`` per step. Rounds alternate so machine
-    noise hits both alike; the medians are compared.
+    Both sides do the same physics: the env walks from ``home``, and the raw loop replays
+    exactly the joint targets the env applied, step by step, from the same state, with
+    nothing but ``data.ctrl[:] = row; mj_step``. Rounds alternate so machine noise hits
+    both alike.
     """
     import mujoco
     import numpy as np
 
-    from dogzilla_gait.atomic import write_json_atomic
-    from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
-
-    env = DogzillaGaitEnv(max_cycles=10**9)
-    model = env.model
-    data = mujoco.MjData(model)
-    action = np.zeros(env.action_space.shape, dtype=np.float32)
-    raw_rates, env_rates = [], []
-    steps = 0
-    for _ in range(max(1, args.repeats)):
+    raw_rates: List[float] = []
+    env_rates: List[float] = []
+    physics_steps = 0
+    for _ in range(max(1, repeats)):
         env.reset(seed=0)
+        model = env.model
+        data = mujoco.MjData(model)
         start_state = env.sim.get_state(model, env.data)
         start_ctrl = env.data.ctrl.copy()
         sent = []
-        steps = 0
+        physics_steps = 0
         start = time.perf_counter()
-        for _ in range(args.cycles):
+        for _ in range(steps):
             env.step(action)
-            steps += len(env.last_rollout["ctrl"])
+            physics_steps += len(env.last_rollout["ctrl"])
             sent.append(env.last_rollout["ctrl"])
-        env_rates.append(steps / (time.perf_counter() - start))
+        env_rates.append(physics_steps / (time.perf_counter() - start))
         ctrl = np.concatenate(sent)
         env.sim.set_state(model, data, start_state, start_ctrl)
         start = time.perf_counter()
@@ -54,18 +60,54 @@ def run_bench_env(args: argparse.Namespace) -> int:
         raw_rates.append(len(ctrl) / (time.perf_counter() - start))
     raw = float(np.median(raw_rates))
     env_rate = float(np.median(env_rates))
-    result = {
+    return {
         "raw_steps_per_s": raw,
         "env_steps_per_s": env_rate,
         "ratio": env_rate / raw,
-        "physics_steps": steps,
-        "cycles": args.cycles,
-        "repeats": args.repeats,
+        "physics_steps": physics_steps,
+        "env_steps": steps,
+        "repeats": repeats,
     }
-    print(f"raw mj_step loop  {raw:12.0f} steps/s")
-    print(f"env step()        {env_rate:12.0f} physics steps/s")
-    print(f"ratio env/raw     {result['ratio']:12.3f}   (same model, state and targets)")
+
+
+def run_bench_env(args: argparse.Namespace) -> int:
+    """Raw ``mj_step`` throughput against each env's physics steps per second, one process."""
+    import numpy as np
+
+    from dogzilla_gait.atomic import write_json_atomic
+    from dogzilla_gait.envs import ENV_ID, RESIDUAL_ENV_ID
+
+    def gait() -> Any:
+        from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
+
+        return DogzillaGaitEnv(max_cycles=10**9)
+
+    def residual() -> Any:
+        from dogzilla_gait.envs.residual_env import DogzillaResidualEnv
+
+        return DogzillaResidualEnv(max_duration_s=1e9)
+
+    plan: List[tuple] = []
+    if args.env in ("gait", "all"):
+        plan.append((ENV_ID, gait, args.cycles))
+    if args.env in ("residual", "all"):
+        plan.append((RESIDUAL_ENV_ID, residual, args.ticks))
+    results: Dict[str, Any] = {}
+    for env_id, make, steps in plan:
+        build: Callable[[], Any] = make
+        env = build()
+        try:
+            action = np.zeros(env.action_space.shape, dtype=np.float32)
+            result = _time_env(env, steps, action, args.repeats)
+        finally:
+            env.close()
+        results[env_id] = result
+        print(f"{env_id}")
+        print(f"  raw mj_step loop  {result['raw_steps_per_s']:12.0f} steps/s")
+        print(f"  env step()        {result['env_steps_per_s']:12.0f} physics steps/s")
+        print(f"  ratio env/raw     {result['ratio']:12.3f}   (same model, state and targets)")
     if args.json:
-        write_json_atomic(args.json, result, overwrite=True)
-    env.close()
+        # One env: its numbers at the top level, as before; both: one entry per env id.
+        doc = next(iter(results.values())) if len(results) == 1 else results
+        write_json_atomic(args.json, doc, overwrite=True)
     return 0

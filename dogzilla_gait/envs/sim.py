@@ -9,7 +9,7 @@ over a whole rollout: stability margin, tilt, slip, energy.
 from __future__ import annotations
 
 import math
-from typing import Any, Dict, Optional, Tuple
+from typing import Any, Callable, Dict, Optional, Tuple
 
 import mujoco
 import numpy as np
@@ -30,6 +30,10 @@ _FATAL_WARNINGS = (
     mujoco.mjtWarning.mjWARN_CNSTRFULL,
     mujoco.mjtWarning.mjWARN_INERTIA,
 )
+_FATAL_INDEX = np.array([int(w) for w in _FATAL_WARNINGS])
+
+
+BASE_ZAXIS_SENSOR = "env_base_zaxis"  # the base's up axis, world frame (tilt)
 
 
 def _add_measurement_sensors(spec: mujoco.MjSpec) -> None:
@@ -40,7 +44,7 @@ def _add_measurement_sensors(spec: mujoco.MjSpec) -> None:
         name="env_com", type=sensor.mjSENS_SUBTREECOM, objtype=obj.mjOBJ_BODY, objname=C.ROOT_BODY
     )
     spec.add_sensor(
-        name="env_base_zaxis",
+        name=BASE_ZAXIS_SENSOR,
         type=sensor.mjSENS_FRAMEZAXIS,
         objtype=obj.mjOBJ_XBODY,  # the body frame (mjOBJ_BODY would be its inertia frame)
         objname=C.ROOT_BODY,
@@ -75,9 +79,12 @@ def _add_measurement_sensors(spec: mujoco.MjSpec) -> None:
 class Simulation:
     """The scene with measurement sensors, and vectorised measurements over rollouts."""
 
-    def __init__(self) -> None:
+    def __init__(self, extend_spec: Optional[Callable[[mujoco.MjSpec], None]] = None) -> None:
+        """Compile the scene; ``extend_spec`` may add to it first (e.g. a payload body)."""
         spec = model_lib.load_spec()
         _add_measurement_sensors(spec)
+        if extend_spec is not None:
+            extend_spec(spec)
         self.model = spec.compile()
         self.base_body_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, C.ROOT_BODY)
         self.home_key_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, C.HOME_KEYFRAME)
@@ -107,7 +114,7 @@ class Simulation:
         return {
             "com": sl("env_com"),
             "quat": sl(C.IMU_QUAT_SENSOR),
-            "zaxis": sl("env_base_zaxis"),
+            "zaxis": sl(BASE_ZAXIS_SENSOR),
             "gyro": sl(C.GYRO_SENSOR),
             "feet": cat([f"env_{s}_pos" for s in C.FOOT_SITES]),
             "feet_linvel": cat([f"env_{s}_linvel" for s in C.FOOT_SITES]),
@@ -145,7 +152,7 @@ class Simulation:
     @staticmethod
     def warning_counts(data: mujoco.MjData) -> np.ndarray:
         """Counters of the fatal MuJoCo warnings."""
-        return np.array([data.warning[int(w)].number for w in _FATAL_WARNINGS])
+        return data.warning.number[_FATAL_INDEX]  # one array read (a closed loop asks per tick)
 
     def instability(
         self, data: mujoco.MjData, counts_before: np.ndarray, states: np.ndarray

@@ -73,7 +73,8 @@ def action_to_values(action: np.ndarray, low: np.ndarray, high: np.ndarray) -> n
     The action convention of DogzillaGait-v1 (and of every exported policy's
     ``"map": "linear"``): -1 is ``low``, +1 is ``high``. Vectorised over leading axes.
     """
-    a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
+    # np.minimum/np.maximum is np.clip without its overhead (a closed loop calls this per tick)
+    a = np.minimum(np.maximum(np.asarray(action, dtype=float), -1.0), 1.0)
     return low + (a + 1.0) * 0.5 * (high - low)
 
 

@@ -29,6 +29,7 @@ either way).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Optional, Protocol, Tuple, Union
 
 import numpy as np
@@ -223,14 +224,23 @@ def within_leg_limit(p_leg_mm: np.ndarray, tol_mm: float = 1e-9) -> np.ndarray:
 # ---------------------------------------------------------------------------------------
 # Forward and inverse kinematics
 # ---------------------------------------------------------------------------------------
+@lru_cache(maxsize=16)
+def _all_leg_arrays(geometry: LegGeometry) -> Tuple[np.ndarray, np.ndarray]:
+    """Hip positions (4, 3) and side signs (4,) of all legs, read-only (computed once:
+    a closed loop asks for them every control tick)."""
+    hips = np.stack([leg.hip_position(geometry) for leg in LEGS])
+    sides = np.array([float(leg.side) for leg in LEGS])
+    hips.setflags(write=False)
+    sides.setflags(write=False)
+    return hips, sides
+
+
 def _leg_arrays(legs: Union[LegLike, None], geometry: LegGeometry) -> Tuple[np.ndarray, ...]:
     """Hip positions (n, 3) and side signs (n,) for one leg or all legs (``None``)."""
-    chosen = LEGS if legs is None else (get_leg(legs),)
-    hips = np.stack([leg.hip_position(geometry) for leg in chosen])
-    sides = np.array([float(leg.side) for leg in chosen])
-    if legs is not None:
-        return hips[0], sides[0]
-    return hips, sides
+    if legs is None:
+        return _all_leg_arrays(geometry)
+    leg = get_leg(legs)
+    return leg.hip_position(geometry), np.array(float(leg.side))
 
 
 def _fk(q: np.ndarray, hip: np.ndarray, side: np.ndarray, g: LegGeometry) -> np.ndarray:
@@ -387,9 +397,16 @@ def leg_frame_to_body(
     return d + _leg_frame_origins(leg, geometry)
 
 
+@lru_cache(maxsize=16)
+def _all_leg_frame_origins(geometry: LegGeometry) -> np.ndarray:
+    origins = np.stack([candidate.leg_frame_origin(geometry) for candidate in LEGS])
+    origins.setflags(write=False)  # shared by every caller
+    return origins
+
+
 def _leg_frame_origins(leg: Union[LegLike, None], geometry: LegGeometry) -> np.ndarray:
     if leg is None:
-        return np.stack([candidate.leg_frame_origin(geometry) for candidate in LEGS])
+        return _all_leg_frame_origins(geometry)
     return get_leg(leg).leg_frame_origin(geometry)
 
 

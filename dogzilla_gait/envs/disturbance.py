@@ -1,0 +1,347 @@
+"""Disturbed worlds: slopes, pushes, payloads, floors, battery sag and latency.
+
+On top of the model randomisation of :func:`dogzilla_gait.envs.model.randomize`
+(foot friction, masses, servo gains), :class:`DisturbanceRanges` describes what a world
+may do to the robot; :func:`draw_world` draws one :class:`World` from a generator (one
+draw per episode, in a fixed order, so a seed gives one world), and :func:`apply_world`
+writes it into a model. :data:`HELD_OUT_WORLDS` is the named set of fixed worlds every
+method is scored on.
+
+How each disturbance is made:
+
+- slope: the floor stays the plane z = 0 and gravity is tilted instead (equivalent for an
+  unbounded plane): a floor rising ``tan(pitch)`` per metre forward and ``tan(roll)`` per
+  metre to the left pulls along ``-(tan pitch, tan roll, 1) / |.|``. Positive pitch is
+  uphill for a robot walking +x.
+- push: an impulse J (N·s, horizontal, random direction) at a random control tick,
+  applied as the velocity change J / M of the base's free joint (every body of the tree
+  moves with the base, so the robot's momentum changes by exactly J).
+- payload: a point mass on a jointless body welded to the base (``env_payload``, zero
+  mass in the nominal model) at an offset from the base frame: a lidar or camera mount.
+- floor friction: the floor geom gets the higher contact priority, so its sliding
+  friction, not the larger of floor and foot, is the contact's.
+- battery sag: every actuator's force range shrinks by the drawn fraction.
+- latency: the command latency drawn from its own range (replaces today's range).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from typing import Any, Dict, Mapping, Tuple
+
+import mujoco
+import numpy as np
+
+from dogzilla_gait.envs import constants as C
+from dogzilla_gait.errors import ConfigError
+
+Range = Tuple[float, float]
+PAYLOAD_BODY = "env_payload"  # added by add_payload_body, not part of the robot's XML
+PAYLOAD_RADIUS_M = 0.02  # its inertia: a solid sphere of this radius
+MAX_SLOPE_DEG = 20.0
+MAX_BATTERY_SAG = 0.5
+
+
+@dataclass(frozen=True)
+class DisturbanceRanges:
+    """What a disturbed world may do; each pair is a uniform range (low, high).
+
+    A pair with low = high fixes the value; ``(0, 0)`` turns a disturbance off.
+
+    Attributes:
+        slope_pitch_deg: floor gradient forward, degrees (> 0 uphill), within ±20.
+        slope_roll_deg: floor gradient to the left, degrees, within ±20.
+        push_impulse_ns: size of each push, N·s (0.1 N·s moves the 0.875 kg robot
+            at 0.11 m/s).
+        push_interval_s: time between pushes, s (the first after one interval).
+        payload_kg: extra mass on the base, kg.
+        payload_offset_x_mm: its offset from the base frame, forward, mm.
+        payload_offset_y_mm: to the left, mm.
+        payload_offset_z_mm: up, mm.
+        floor_friction: sliding friction of the floor, which rules the foot contacts.
+        battery_sag: fraction the actuators' force limit drops, in [0, 0.5).
+        latency_s: command latency, s.
+    """
+
+    slope_pitch_deg: Range = (-6.0, 6.0)
+    slope_roll_deg: Range = (-6.0, 6.0)
+    push_impulse_ns: Range = (0.0, 0.1)
+    push_interval_s: Range = (1.5, 3.0)
+    payload_kg: Range = (0.0, 0.150)
+    payload_offset_x_mm: Range = (-30.0, 30.0)
+    payload_offset_y_mm: Range = (-20.0, 20.0)
+    payload_offset_z_mm: Range = (20.0, 50.0)
+    floor_friction: Range = (0.4, 1.2)
+    battery_sag: Range = (0.0, 0.15)
+    latency_s: Range = (0.040, 0.100)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            try:
+                low, high = (float(v) for v in value)
+            except (TypeError, ValueError):
+                raise ConfigError(
+                    f"DisturbanceRanges.{f.name} must be a pair (low, high), got {value!r}",
+                    f"write {f.name}: [low, high]",
+                ) from None
+            if not (math.isfinite(low) and math.isfinite(high) and low <= high):
+                raise ConfigError(
+                    f"DisturbanceRanges.{f.name} = ({low}, {high}) is not a range low <= high",
+                    f"give {f.name} as [low, high] with low <= high",
+                )
+            object.__setattr__(self, f.name, (low, high))  # YAML lists become tuples
+        limits = {
+            "slope_pitch_deg": (-MAX_SLOPE_DEG, MAX_SLOPE_DEG),
+            "slope_roll_deg": (-MAX_SLOPE_DEG, MAX_SLOPE_DEG),
+            "push_impulse_ns": (0.0, 1.0),
+            "push_interval_s": (0.1, math.inf),
+            "payload_kg": (0.0, 1.0),
+            "floor_friction": (0.05, 3.0),
+            "battery_sag": (0.0, MAX_BATTERY_SAG - 1e-9),
+            "latency_s": (0.0, 0.5),
+        }
+        for name, (lo, hi) in limits.items():
+            low, high = getattr(self, name)
+            if low < lo or high > hi:
+                raise ConfigError(
+                    f"DisturbanceRanges.{name} = ({low:g}, {high:g}) leaves [{lo:g}, {hi:g}]",
+                    f"keep {name} inside [{lo:g}, {hi:g}]",
+                )
+
+    @classmethod
+    def none(cls) -> DisturbanceRanges:
+        """No disturbance: flat, unpushed, unloaded, nominal floor, full battery, 40 ms."""
+        return cls(
+            slope_pitch_deg=(0.0, 0.0),
+            slope_roll_deg=(0.0, 0.0),
+            push_impulse_ns=(0.0, 0.0),
+            payload_kg=(0.0, 0.0),
+            payload_offset_x_mm=(0.0, 0.0),
+            payload_offset_y_mm=(0.0, 0.0),
+            payload_offset_z_mm=(0.0, 0.0),
+            floor_friction=(1.0, 1.0),
+            battery_sag=(0.0, 0.0),
+            latency_s=(0.040, 0.040),
+        )
+
+    def replace(self, **changes: Any) -> DisturbanceRanges:
+        """A copy with some ranges changed (validated again)."""
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        values.update(changes)
+        return DisturbanceRanges(**values)
+
+
+def ranges_from(value: Any) -> DisturbanceRanges:
+    """``value`` as DisturbanceRanges: itself, or a mapping of its fields (from a config)."""
+    if isinstance(value, DisturbanceRanges):
+        return value
+    if isinstance(value, Mapping):
+        known = {f.name for f in fields(DisturbanceRanges)}
+        unknown = sorted(set(value) - known)
+        if unknown:
+            raise ConfigError(
+                f"disturbances: unknown key {unknown[0]!r}", f"allowed: {', '.join(sorted(known))}"
+            )
+        return DisturbanceRanges(**value)
+    raise ConfigError(
+        f"disturbances = {value!r} is not a mapping of ranges", "e.g. {slope_pitch_deg: [-6, 6]}"
+    )
+
+
+@dataclass(frozen=True)
+class World:
+    """One drawn world (what :func:`apply_world` writes and the env applies).
+
+    Attributes:
+        slope_pitch_deg: floor gradient forward, degrees.
+        slope_roll_deg: floor gradient to the left, degrees.
+        pushes: ``((tick, jx_ns, jy_ns), ...)``: at the start of control tick ``tick``
+            the base receives the horizontal impulse (jx, jy), N·s.
+        payload_kg: mass added on the base, kg.
+        payload_offset_m: its position in the base frame, m.
+        floor_friction: sliding friction of the floor.
+        battery_sag: fraction of the actuators' force limit lost.
+        latency_s: command latency, s.
+    """
+
+    slope_pitch_deg: float = 0.0
+    slope_roll_deg: float = 0.0
+    pushes: Tuple[Tuple[int, float, float], ...] = ()
+    payload_kg: float = 0.0
+    payload_offset_m: Tuple[float, float, float] = (0.0, 0.0, 0.0)
+    floor_friction: float = 1.0
+    battery_sag: float = 0.0
+    latency_s: float = 0.040
+
+    def to_dict(self) -> Dict[str, Any]:
+        """Plain values, for ``info`` and logs."""
+        return {
+            "slope_pitch_deg": self.slope_pitch_deg,
+            "slope_roll_deg": self.slope_roll_deg,
+            "pushes": [list(p) for p in self.pushes],
+            "payload_kg": self.payload_kg,
+            "payload_offset_m": list(self.payload_offset_m),
+            "floor_friction": self.floor_friction,
+            "battery_sag": self.battery_sag,
+            "latency_s": self.latency_s,
+        }
+
+
+def draw_world(
+    ranges: DisturbanceRanges, rng: np.random.Generator, tick_s: float, duration_s: float
+) -> World:
+    """Draw one world (fixed order of draws: one generator state, one world).
+
+    Args:
+        ranges: the ranges.
+        rng: the generator.
+        tick_s: the control period (pushes fall on ticks), s.
+        duration_s: how long the episode may last (pushes are drawn up to it), s.
+    """
+
+    def u(r: Range) -> float:
+        return float(rng.uniform(r[0], r[1]))
+
+    pitch, roll = u(ranges.slope_pitch_deg), u(ranges.slope_roll_deg)
+    payload = u(ranges.payload_kg)
+    offset = (
+        u(ranges.payload_offset_x_mm) / 1000.0,
+        u(ranges.payload_offset_y_mm) / 1000.0,
+        u(ranges.payload_offset_z_mm) / 1000.0,
+    )
+    friction = u(ranges.floor_friction)
+    sag = u(ranges.battery_sag)
+    latency = u(ranges.latency_s)
+    pushes = []
+    t = u(ranges.push_interval_s)
+    while t < duration_s:
+        size = u(ranges.push_impulse_ns)
+        heading = float(rng.uniform(0.0, 2.0 * math.pi))
+        if size > 0.0:
+            tick = int(round(t / tick_s))
+            pushes.append((tick, size * math.cos(heading), size * math.sin(heading)))
+        t += u(ranges.push_interval_s)
+    return World(pitch, roll, tuple(pushes), payload, offset, friction, sag, latency)
+
+
+def gravity_vector(slope_pitch_deg: float, slope_roll_deg: float, g_mps2: float) -> np.ndarray:
+    """Gravity in the floor's frame for a floor of the given gradients (see the module)."""
+    tx, ty = math.tan(math.radians(slope_pitch_deg)), math.tan(math.radians(slope_roll_deg))
+    direction = np.array([tx, ty, 1.0]) / math.sqrt(tx * tx + ty * ty + 1.0)
+    return -g_mps2 * direction
+
+
+def add_payload_body(spec: mujoco.MjSpec) -> None:
+    """A jointless, massless body on the base that :func:`apply_world` gives the payload.
+
+    Massless and without geoms, it changes nothing until a payload is written into it.
+    """
+    body = spec.body(C.ROOT_BODY).add_body(name=PAYLOAD_BODY, pos=[0.0, 0.0, 0.0])
+    body.mass = 0.0
+    body.inertia = [0.0, 0.0, 0.0]
+    body.explicitinertial = True
+
+
+@dataclass(frozen=True)
+class WorldIds:
+    """The ids :func:`apply_world` writes to (looked up once per model)."""
+
+    payload_body: int
+    floor_geom: int
+    foot_geoms: np.ndarray
+    gravity_norm: float = field(default=9.81)
+
+    @classmethod
+    def lookup(cls, model: mujoco.MjModel) -> WorldIds:
+        ids = C.lookup_ids(model)
+        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, PAYLOAD_BODY)
+        if body < 0 or ids.floor_geom < 0:
+            raise ValueError("the model needs the env_payload body and a floor")
+        return cls(body, ids.floor_geom, ids.foot_geoms, float(np.linalg.norm(model.opt.gravity)))
+
+
+def apply_world(
+    model: mujoco.MjModel, nominal: mujoco.MjModel, world: World, ids: WorldIds
+) -> None:
+    """Write a world's slope, payload, floor friction and battery sag into ``model``.
+
+    ``nominal`` supplies the force range and gravity magnitude the world is applied to
+    (so applying twice does not compound). Pushes and latency are applied by the env
+    while it runs. Derived constants are refreshed with ``mj_setConst``.
+    """
+    model.opt.gravity[:] = gravity_vector(
+        world.slope_pitch_deg, world.slope_roll_deg, ids.gravity_norm
+    )
+    r = PAYLOAD_RADIUS_M
+    model.body_mass[ids.payload_body] = world.payload_kg
+    model.body_ipos[ids.payload_body] = world.payload_offset_m
+    model.body_inertia[ids.payload_body] = 0.4 * world.payload_kg * r * r
+    # The floor's friction rules its contacts: higher priority than the feet.
+    model.geom_priority[ids.floor_geom] = int(np.max(model.geom_priority[ids.foot_geoms])) + 1
+    model.geom_friction[ids.floor_geom, 0] = world.floor_friction
+    model.actuator_forcerange[:] = nominal.actuator_forcerange * (1.0 - world.battery_sag)
+    mujoco.mj_setConst(model, mujoco.MjData(model))
+
+
+@dataclass(frozen=True)
+class HeldOutWorld:
+    """A named, fixed disturbed world: its seed draws the values from its ranges.
+
+    Attributes:
+        name: what it is called in tables.
+        seed: seed of the world's own generator (and of the episode).
+        ranges: the disturbance ranges it is drawn from.
+        randomize: also draw today's model randomisation (friction, masses, servo gains).
+    """
+
+    name: str
+    seed: int
+    ranges: DisturbanceRanges
+    randomize: bool = False
+
+
+_NONE = DisturbanceRanges.none()
+
+# Every method is scored on these: one world per disturbance at its worst, and mixed
+# worlds drawn from the full ranges with today's randomisation (seeds far from training).
+HELD_OUT_WORLDS: Tuple[HeldOutWorld, ...] = (
+    HeldOutWorld("flat", 900_000, _NONE),
+    HeldOutWorld("uphill-6deg", 900_001, _NONE.replace(slope_pitch_deg=(6.0, 6.0))),
+    HeldOutWorld("downhill-6deg", 900_002, _NONE.replace(slope_pitch_deg=(-6.0, -6.0))),
+    HeldOutWorld("side-slope-6deg", 900_003, _NONE.replace(slope_roll_deg=(6.0, 6.0))),
+    HeldOutWorld(
+        "payload-150g",
+        900_004,
+        _NONE.replace(
+            payload_kg=(0.150, 0.150),
+            payload_offset_x_mm=(30.0, 30.0),
+            payload_offset_z_mm=(50.0, 50.0),
+        ),
+    ),
+    HeldOutWorld("slippery-0.4", 900_005, _NONE.replace(floor_friction=(0.4, 0.4))),
+    HeldOutWorld("battery-sag-15pct", 900_006, _NONE.replace(battery_sag=(0.15, 0.15))),
+    HeldOutWorld("latency-100ms", 900_007, _NONE.replace(latency_s=(0.100, 0.100))),
+    HeldOutWorld(
+        "pushes-0.1Ns",
+        900_008,
+        _NONE.replace(push_impulse_ns=(0.1, 0.1), push_interval_s=(1.5, 1.5)),
+    ),
+    *(HeldOutWorld(f"mixed-{i}", 900_100 + i, DisturbanceRanges(), True) for i in range(1, 5)),
+)
+
+
+def held_out_world(name: str) -> HeldOutWorld:
+    """The held-out world called ``name``.
+
+    Raises:
+        ConfigError: there is none of that name.
+    """
+    for world in HELD_OUT_WORLDS:
+        if world.name == name:
+            return world
+    raise ConfigError(
+        f"no held-out world named {name!r}",
+        f"choose one of {', '.join(w.name for w in HELD_OUT_WORLDS)}",
+    )

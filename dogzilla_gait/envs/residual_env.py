@@ -1,0 +1,628 @@
+"""``DogzillaResidual-v0``: a tuned gait as trajectory generator, residuals every control tick."""
+
+from __future__ import annotations
+
+import copy
+import math
+from pathlib import Path
+from typing import Any, Dict, Mapping, Optional, Tuple, Union
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from dogzilla_gait.envs import RESIDUAL_ENV_ID, physics, sim
+from dogzilla_gait.envs import constants as C
+from dogzilla_gait.envs import disturbance as D
+from dogzilla_gait.envs.gait_env import ObsField, check_target_speed
+from dogzilla_gait.envs.model import SimOptions
+from dogzilla_gait.errors import ConfigError
+from dogzilla_gait.policies import residual as R
+from dogzilla_gait.policies import residual_obs as O
+from dogzilla_gait.policies.gait import check_samples_per_cycle
+from dogzilla_gait.policies.gait_file import GaitFile, load_gait_file
+from dogzilla_gait.policies.gait_theory import static_stability_margin
+from dogzilla_gait.policies.kinematics import JOINT_LIMITS_RAD, joint_angles_all, leg_frame_to_body
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+REWARD_TERMS: Tuple[str, ...] = (
+    "velocity",
+    "stability",
+    "tilt",
+    "action_rate",
+    "fall",
+    "termination",
+)
+
+
+def resolve_gait_path(path: Union[str, Path]) -> Path:
+    """A gait file path as given, or else relative to the checkout (``configs/gaits/...``)."""
+    p = Path(path)
+    if p.is_absolute() or p.exists():
+        return p
+    return REPO_ROOT / p
+
+
+def gravity_roll_pitch(quat: np.ndarray, up: np.ndarray) -> Tuple[float, float]:
+    """Roll and pitch (rad) of a (w, x, y, z) body quaternion relative to ``up``.
+
+    What an IMU reports: its attitude against gravity (``up`` = -gravity / |g|, in the
+    simulation's frame), not against the floor. On flat ground (up = z) these are the
+    ZYX Euler roll and pitch of ``quat``.
+    """
+    m = np.empty(9)
+    mujoco.mju_quat2Mat(m, np.asarray(quat, dtype=float))
+    u = m.reshape(3, 3).T @ up  # the up direction in the body frame
+    roll = math.atan2(u[1], u[2])
+    pitch = math.atan2(-u[0], math.hypot(u[1], u[2]))
+    return roll, pitch
+
+
+class DogzillaResidualEnv(gym.Env):
+    """Residual control of the DOGZILLA S1 (MuJoCo) on a tuned gait, one step per control tick.
+
+    A gait file's row at the commanded speed (``gait_file``; the row nearest V_ref) is the
+    trajectory generator (TG): its step-function foot targets (thesis eqs. 29-31) at the
+    current phase. Every control tick (``control_period_s``, the rate deploy streams at)
+    the policy adds bounded residuals to the four foot targets and may change how fast
+    the phase advances; the feet are clipped into LEG_LIMIT, turned into joint targets by
+    closed-form IK (what the robot's firmware does) and held for the tick. The
+    observation holds only what the driver reads through the wire at that rate, as late
+    as the wire delivers it (:mod:`dogzilla_gait.policies.residual_obs` builds it, here
+    and on the robot).
+
+    ## Action Space
+    ``Box(-1, 1, (k,))`` mapped linearly (:mod:`dogzilla_gait.policies.residual`): for
+    each leg (FL, FR, RL, RR) and each axis with a non-zero bound in ``residual_mm``
+    (default x ±10, y ±5, z ±10 mm, vendor leg frame, z down) a residual
+    ``<leg>_d<axis>_mm``, then ``phase_rate`` in ±``phase_rate_range`` (default ±0.25):
+    the phase advances ``tick / T · (1 + phase_rate)`` per tick. Default k = 13.
+
+    ## Observation Space
+    ``Box(-10, 10, (7 + k [+ 12],))``, scaled (table in
+    :mod:`dogzilla_gait.policies.residual_obs`): IMU roll and pitch against gravity
+    (rad / 0.5; float32 degrees as the registers give them, ``obs_latency_ticks`` ticks
+    late), their rates from differences of consecutive readings (rad/s / 2), V_ref
+    (m/s / 0.2), sin and cos of 2π·phase, the previous action, and with
+    ``servo_readback`` the twelve joint angles (rad, as late as the IMU). Nothing
+    privileged: no true speed, no margin, no contacts.
+
+    ## Rewards
+    Per tick, with δv = V_ref - v̄ (v̄: exponential moving average of the forward speed
+    with time constant ``speed_window_s``, m/s; δv clipped to ±``speed_error_clip_mps``),
+    θ the tilt of the body's up axis from the floor normal (rad, every physics step,
+    averaged as θ²) and Δa the change of action since the last tick::
+
+        reward = -(w_v·δv² + w_t·mean θ² + w_a·mean Δa²) - [cycle end] n·w_s·δs²
+
+    The stability term is the card's (thesis eq. 34) per TG cycle: at the tick that
+    completes a cycle (the phase passes a whole number; and at truncation for the part
+    cycle), δs = S_ref - S_average, S the static stability margin (thesis §2.2) of every
+    physics step of that cycle, from the centre of mass and the feet in contact, both
+    projected along gravity, clipped into [``margin_floor_m``, ``margin_ceiling_m``]; it
+    is charged once for the cycle's n ticks, so it weighs like a per-tick term. (One
+    margin computation per cycle, not per tick, keeps the env fast.)
+
+    The clips bound one tick's cost by W = w_v·clip² + w_t·(fall tilt)² + 4·w_a +
+    n_max·w_s·max(S_ref - floor, ceiling - S_ref)², n_max the most ticks one cycle can
+    take (``worst_tick_cost``). Falling never pays, as in DogzillaGait-v1: a tick that
+    ends the episode (a fall or an unstable simulation) costs W for itself,
+    ``fall_penalty`` once and W for every tick up to the episode's end that it cuts off,
+    so any episode that falls returns less (by at least ``fall_penalty``) than any that
+    stays up from the same state. The weighted terms are in ``info`` as
+    ``reward_velocity``, ``reward_stability``, ``reward_tilt``, ``reward_action_rate``,
+    ``reward_fall`` and ``reward_termination``; the reward is their sum.
+
+    ## Starting State
+    The ``home`` keyframe held for ``settle_s``, the TG at phase 0. With ``randomize`` the
+    model's friction, masses, servo gains and latency are drawn per episode; with
+    ``disturb`` a world (:mod:`dogzilla_gait.envs.disturbance`: slope, pushes, payload,
+    floor friction, battery sag, 40-100 ms latency) is drawn too. ``reset(options=
+    {"world": NAME})`` puts the robot into one of the named held-out worlds
+    (``HELD_OUT_WORLDS``), drawn from that world's own seed; ``{"target_speed_mps": V}``
+    fixes V_ref; ``{"initial_roll_deg": A}`` rolls the base by A degrees before settling
+    (a robot put down on its side).
+
+    ## Episode End
+    Terminates when the robot falls (tilt from the floor normal above ``fall_tilt_deg``,
+    or base below ``min_base_height_m``) or the simulation goes unstable (NaN, a MuJoCo
+    warning; ``info["termination_reason"]`` says which), charged as in Rewards.
+    Truncates after ``max_duration_s`` (``max_ticks`` ticks).
+
+    ## Arguments
+    See :meth:`__init__`; units in the names. Configs and ``gymnasium.make(
+    "DogzillaResidual-v0", **kwargs)`` take the same keys.
+    """
+
+    metadata = {"render_modes": [], "render_fps": 50}
+    env_id = RESIDUAL_ENV_ID
+    acts_every = "control_tick"
+
+    def __init__(
+        self,
+        gait_file: str = "configs/gaits/fast.json",
+        target_speed_mps: float = 0.10,
+        target_speed_range_mps: Optional[Tuple[float, float]] = None,
+        residual_mm: Tuple[float, float, float] = (10.0, 5.0, 10.0),
+        phase_rate_range: float = 0.25,
+        control_period_s: float = 0.02,
+        obs_latency_ticks: int = 1,
+        servo_readback: bool = False,
+        max_duration_s: float = 8.0,
+        settle_s: float = 0.3,
+        stability_ref_m: float = 0.01,
+        velocity_weight: float = 20.0,
+        stability_weight: float = 50.0,
+        tilt_weight: float = 1.0,
+        action_rate_weight: float = 0.01,
+        fall_penalty: float = 10.0,
+        speed_window_s: float = 0.6,
+        speed_error_clip_mps: float = 0.5,
+        margin_floor_m: float = -0.05,
+        margin_ceiling_m: float = 0.10,
+        fall_tilt_deg: float = 40.0,
+        min_base_height_m: float = 0.05,
+        latency_s: float = 0.040,
+        randomize: bool = False,
+        randomize_options: Optional[SimOptions] = None,
+        disturb: bool = False,
+        disturbances: Optional[D.DisturbanceRanges] = None,
+        physics_timestep_s: Optional[float] = None,
+    ) -> None:
+        """Create the environment.
+
+        Args:
+            gait_file: the TG's gait file (a path, or one relative to the checkout such as
+                ``configs/gaits/fast.json``); its row nearest V_ref is used.
+            target_speed_mps: V_ref, m/s.
+            target_speed_range_mps: if given, V_ref is drawn uniformly from it every reset.
+            residual_mm: bound of the foot residual on x, y, z, mm (0 drops the axis).
+            phase_rate_range: bound of the phase-rate change (0: no such action).
+            control_period_s: the control tick, s (deploy's sample period).
+            obs_latency_ticks: ticks between a reading and the driver having it.
+            servo_readback: observe the twelve servo angles too (rad, as late as the IMU).
+            max_duration_s: episode length, s.
+            settle_s: standing time after reset, s.
+            stability_ref_m: S_ref, m.
+            velocity_weight: w_v, per tick, 1/(m/s)².
+            stability_weight: w_s, per tick, 1/m².
+            tilt_weight: w_t, per tick, 1/rad².
+            action_rate_weight: w_a, per tick (per squared action change, mean over k).
+            fall_penalty: charged once on a fall or blow-up (> 0), on top of the cut-off ticks.
+            speed_window_s: time constant of the speed and margin averages, s.
+            speed_error_clip_mps: |δv| is clipped to this, m/s.
+            margin_floor_m: margins below this are clipped, m.
+            margin_ceiling_m: margins above this are clipped, m.
+            fall_tilt_deg: tilt from the floor normal that counts as a fall, degrees.
+            min_base_height_m: base height below which the robot has fallen, m.
+            latency_s: command latency without randomisation or disturbance, s.
+            randomize: draw friction, masses, servo gains and latency every episode.
+            randomize_options: the ranges for ``randomize`` (a SimOptions or its fields).
+            disturb: draw a disturbed world every episode.
+            disturbances: the ranges for ``disturb`` (DisturbanceRanges or its fields;
+                default: slopes ±6°, pushes up to 0.1 N·s, payload 0-150 g, floor friction
+                0.4-1.2, battery sag 0-15 %, latency 40-100 ms).
+            physics_timestep_s: physics timestep, s (None: the model's 2 ms).
+        """
+        self.gait_path = resolve_gait_path(gait_file)
+        self.gait: GaitFile = load_gait_file(self.gait_path)
+        self.target_speed_mps = check_target_speed(target_speed_mps, "target_speed_mps")
+        if target_speed_range_mps is not None:
+            lo, hi = (
+                check_target_speed(v, "target_speed_range_mps") for v in target_speed_range_mps
+            )
+            if lo > hi:
+                raise ConfigError(
+                    f"target_speed_range_mps {tuple(target_speed_range_mps)} is reversed",
+                    "give (low, high)",
+                )
+            target_speed_range_mps = (lo, hi)
+        self.target_speed_range_mps = target_speed_range_mps
+        residual_mm = tuple(float(v) for v in residual_mm)
+        if len(residual_mm) != 3 or not all(0.0 <= v <= 20.0 for v in residual_mm):
+            raise ConfigError(
+                f"residual_mm = {residual_mm} must be three bounds in [0, 20] mm",
+                "e.g. residual_mm: [10, 5, 10]",
+            )
+        if not 0.0 <= phase_rate_range < 1.0:
+            raise ConfigError(
+                f"phase_rate_range = {phase_rate_range} is outside [0, 1)",
+                "e.g. 0.25 (the phase may run 25 % faster or slower)",
+            )
+        self.actions = R.ResidualAction(residual_mm, phase_rate_range)
+        if self.actions.size == 0:
+            raise ConfigError("the action is empty", "give a residual bound or a phase_rate_range")
+        self.residual_mm = residual_mm
+        self.phase_rate_range = float(phase_rate_range)
+        self.control_period_s = float(control_period_s)
+        for _speed, row in self.gait.per_speed or ((None, self.gait.params),):
+            check_samples_per_cycle(row, self.control_period_s, f"{self.gait_path} TG")
+        if isinstance(obs_latency_ticks, bool) or obs_latency_ticks < 0:
+            raise ConfigError(f"obs_latency_ticks = {obs_latency_ticks} is negative", "use 0-5")
+        self.obs_latency_ticks = int(obs_latency_ticks)
+        self.servo_readback = bool(servo_readback)
+        self.max_duration_s = float(max_duration_s)
+        self.settle_s = float(settle_s)
+        self.stability_ref_m = float(stability_ref_m)
+        self.velocity_weight = float(velocity_weight)
+        self.stability_weight = float(stability_weight)
+        self.tilt_weight = float(tilt_weight)
+        self.action_rate_weight = float(action_rate_weight)
+        self.fall_penalty = float(fall_penalty)
+        self.speed_window_s = float(speed_window_s)
+        self.speed_error_clip_mps = float(speed_error_clip_mps)
+        self.margin_floor_m = float(margin_floor_m)
+        self.margin_ceiling_m = float(margin_ceiling_m)
+        self.fall_tilt_deg = float(fall_tilt_deg)
+        self.min_base_height_m = float(min_base_height_m)
+        if not self.margin_floor_m < self.stability_ref_m < self.margin_ceiling_m:
+            raise ConfigError(
+                "stability_ref_m must lie between margin_floor_m and margin_ceiling_m",
+                "give margin_floor_m < stability_ref_m < margin_ceiling_m",
+            )
+        weights = (velocity_weight, stability_weight, tilt_weight, action_rate_weight)
+        if min(weights) < 0.0 or not self.fall_penalty > 0.0 or not self.speed_window_s > 0.0:
+            raise ConfigError(
+                "reward weights must be >= 0, fall_penalty and speed_window_s > 0",
+                "use e.g. the defaults of DogzillaResidualEnv",
+            )
+        self.latency_s = float(latency_s)
+        self.randomize = bool(randomize)
+        if isinstance(randomize_options, Mapping):
+            randomize_options = SimOptions(**randomize_options)
+        self.randomize_options = randomize_options
+        self.disturb = bool(disturb)
+        self.disturbances = (
+            D.DisturbanceRanges() if disturbances is None else D.ranges_from(disturbances)
+        )
+
+        self.sim = sim.Simulation(extend_spec=D.add_payload_body)
+        self.physics = physics.PhysicsSettings(physics_timestep_s, None, None)
+        physics.apply(self.sim.model, self.physics)
+        self.nominal_model = self.sim.model
+        self.model = self.nominal_model
+        self.data = mujoco.MjData(self.model)
+        self.dt = float(self.model.opt.timestep)
+        self.substeps = int(round(self.control_period_s / self.dt))
+        if self.substeps < 1 or abs(self.substeps * self.dt - self.control_period_s) > 1e-9:
+            raise ConfigError(
+                f"control_period_s = {control_period_s} is not a whole number of "
+                f"{self.dt:g} s physics steps",
+                f"use a multiple of {self.dt:g} s, e.g. 0.02",
+            )
+        self.max_ticks = max(1, int(round(self.max_duration_s / self.control_period_s)))
+        self.world_ids = D.WorldIds.lookup(self.model)
+        self._ids = C.lookup_ids(self.model)
+        self._joint_pos_adr = self._ids.joint_pos_adr
+
+        k = self.actions.size
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(k,), dtype=np.float32)
+        n_obs = len(O.observation_layout(self.actions.names, self.servo_readback))
+        self.observation_space = spaces.Box(
+            -O.OBS_BOUND, O.OBS_BOUND, shape=(n_obs,), dtype=np.float32
+        )
+        self._up_z_col = self._ids.sensors[sim.BASE_ZAXIS_SENSOR].start + 2
+        self._alpha = min(1.0, self.control_period_s / self.speed_window_s)
+        self.last_rollout: Optional[Dict[str, np.ndarray]] = None
+        self.world: D.World = D.World(latency_s=self.latency_s)
+        self.episode_randomization: Dict[str, Any] = {}
+        self.target_speed = self.target_speed_mps
+        self._start_episode_state()
+
+    # ------------------------------------------------------------------ layouts
+    @property
+    def observation_fields(self) -> Tuple[ObsField, ...]:
+        """The observation layout, entry by entry (nothing privileged)."""
+        layout = O.observation_layout(self.actions.names, self.servo_readback)
+        return tuple(ObsField(name, unit, scale, False) for name, unit, scale in layout)
+
+    @property
+    def action_fields(self) -> Tuple[str, ...]:
+        """Names of the action components."""
+        return self.actions.names
+
+    def policy_layout(self) -> Dict[str, Any]:
+        """What an exported policy of this env must carry (env id, layouts, period, TG)."""
+        return {
+            "env_id": self.env_id,
+            "control_period_s": self.control_period_s,
+            "acts_every": self.acts_every,
+            "observation": {
+                "fields": [f._asdict() for f in self.observation_fields],
+                "latency_ticks": self.obs_latency_ticks,
+            },
+            "action": {
+                "map": "linear",
+                "fields": [{"name": n, "low": lo, "high": hi} for n, lo, hi in self.actions.layout],
+            },
+            "trajectory_generator": self.gait.to_dict(),
+        }
+
+    @property
+    def max_cycle_ticks(self) -> int:
+        """The most ticks one TG cycle can take (its period at the slowest phase rate)."""
+        slowest = 1.0 - self.phase_rate_range
+        periods = [row.period_s for _, row in self.gait.per_speed] or [self.gait.params.period_s]
+        return int(math.ceil(max(periods) / (self.control_period_s * slowest))) + 1
+
+    @property
+    def worst_tick_cost(self) -> float:
+        """W: the most one tick can cost without falling (see Rewards)."""
+        return float(sum(self._worst_terms().values()))
+
+    def _worst_terms(self) -> Dict[str, float]:
+        margin = max(
+            self.stability_ref_m - self.margin_floor_m, self.margin_ceiling_m - self.stability_ref_m
+        )
+        return {
+            "velocity": self.velocity_weight * self.speed_error_clip_mps**2,
+            "stability": self.stability_weight * margin**2 * self.max_cycle_ticks,
+            "tilt": self.tilt_weight * math.radians(self.fall_tilt_deg) ** 2,
+            "action_rate": self.action_rate_weight * 4.0,
+        }
+
+    # ------------------------------------------------------------------ episodes
+    def _start_episode_state(self) -> None:
+        self._tick = 0
+        self.phase = 0.0
+        self.params = self.gait.params_for_speed(self.target_speed)
+        self._table = R.trajectory_table(self.params)
+        self._prev_action = np.zeros(self.actions.size, dtype=np.float32)
+        self._speed_avg = 0.0
+        self._latency_steps = int(round(self.world.latency_s / self.dt))
+        # Command targets in flight: the newest last; a tick reads two of them (latency).
+        self._in_flight = [self.sim.home_ctrl.copy()] * (self._latency_steps // self.substeps + 2)
+        self._pushes = {tick: (jx, jy) for tick, jx, jy in self.world.pushes}
+        gravity = np.array(self.model.opt.gravity)
+        self._up = -gravity / np.linalg.norm(gravity)
+        self._gravity_shift = gravity[:2] / gravity[2]  # xy per metre of height, along gravity
+        self._total_mass = float(self.model.body_subtreemass[self.sim.base_body_id])
+        self._cycle_rows = np.empty((self.max_cycle_ticks * self.substeps, self.model.nsensordata))
+        self._cycle_fill = 0
+        self._cycle_ticks = 0
+        self._warnings = self.sim.warning_counts(self.data)
+
+    def _draw(self, options: Dict[str, Any]) -> None:
+        """This episode's model: nominal, randomised and/or disturbed."""
+        rng = self.np_random
+        randomize, disturb, ranges = self.randomize, self.disturb, self.disturbances
+        if options.get("world") is not None:
+            held = D.held_out_world(str(options["world"]))
+            rng = np.random.default_rng(held.seed)
+            randomize, disturb, ranges = held.randomize, True, held.ranges
+        self.episode_randomization = {}
+        self.world = D.World(latency_s=self.latency_s)
+        if not (randomize or disturb):
+            self.model = self.nominal_model
+        else:
+            self.model = copy.deepcopy(self.nominal_model)
+            if randomize:
+                self.episode_randomization = sim.randomize_model(
+                    self.model, self.nominal_model, rng, self.randomize_options
+                )
+                self.world = D.World(latency_s=self.episode_randomization["latency_s"])
+            if disturb:
+                self.world = D.draw_world(ranges, rng, self.control_period_s, self.max_duration_s)
+                D.apply_world(self.model, self.nominal_model, self.world, self.world_ids)
+        self.data = mujoco.MjData(self.model)
+
+    def reset(
+        self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None
+    ) -> Tuple[np.ndarray, Dict[str, Any]]:
+        """Stand the robot at ``home`` (in this episode's world); the first observation."""
+        super().reset(seed=seed)
+        options = dict(options or {})
+        if "target_speed_mps" in options:
+            self.target_speed = check_target_speed(options["target_speed_mps"], "target_speed_mps")
+        elif self.target_speed_range_mps is not None:
+            self.target_speed = float(self.np_random.uniform(*self.target_speed_range_mps))
+        else:
+            self.target_speed = self.target_speed_mps
+        self._draw(options)
+        self._start_episode_state()
+        self.sim.reset_home(self.model, self.data)
+        if options.get("initial_roll_deg"):
+            half = math.radians(float(options["initial_roll_deg"])) / 2.0
+            self.data.qpos[3:7] = [math.cos(half), math.sin(half), 0.0, 0.0]
+            self.data.qpos[2] += 0.05  # clear of the floor
+            mujoco.mj_forward(self.model, self.data)
+        settle = max(1, int(round(self.settle_s / self.dt)))
+        rows = np.empty((settle, self.model.nsensordata))
+        for i in range(settle):
+            mujoco.mj_step(self.model, self.data)
+            rows[i] = self.data.sensordata
+        self.last_rollout = {"ctrl": np.repeat(self.sim.home_ctrl[None], settle, axis=0)}
+        reading = self._reading()
+        self._imu_delay = O.WireDelay(self.obs_latency_ticks, reading[:2])
+        self._servo_delay = O.WireDelay(self.obs_latency_ticks, reading[2:])
+        self._seen = reading  # what the driver has now (delayed), and before it
+        self._seen_before = reading
+        info = {
+            "target_speed_mps": self.target_speed,
+            "tg_params": self.params.to_dict(),
+            "world": self.world.to_dict(),
+            "randomization": self.episode_randomization,
+        }
+        return self._observation(), info
+
+    # ------------------------------------------------------------------ one tick
+    def tick_targets(self, action: np.ndarray) -> Tuple[np.ndarray, np.ndarray, float]:
+        """Feet (4, 3) mm, joint targets (12,) rad and phase-rate change of one action."""
+        residual, rate = self.actions.split(action)
+        feet = R.residual_feet(R.table_feet(self._table, self.phase), residual)
+        q, _ = joint_angles_all(leg_frame_to_body(feet), return_mask=True)
+        q = np.minimum(np.maximum(q, JOINT_LIMITS_RAD[:, 0]), JOINT_LIMITS_RAD[:, 1])
+        return feet, q.reshape(-1), rate
+
+    def step(self, action: np.ndarray):
+        """One control tick: residual targets sent, ``control_period_s`` of physics."""
+        a = np.asarray(action, dtype=np.float32).reshape(-1)
+        a = np.minimum(np.maximum(a, -1.0), 1.0)
+        feet, q, rate = self.tick_targets(a)
+        self._in_flight = self._in_flight[1:] + [q]
+        push = self._pushes.get(self._tick)
+        if push is not None:  # an impulse J moves the whole tree by J / M
+            self.data.qvel[0] += push[0] / self._total_mass
+            self.data.qvel[1] += push[1] / self._total_mass
+        speed, tilt_sq, tilt_max = self._run_tick()
+        self._tick += 1
+        old_phase = self.phase
+        self.phase = R.advance_phase(self.phase, self.control_period_s, self.params.period_s, rate)
+        change = a - self._prev_action
+        action_change = float(change @ change) / len(change)
+        self._prev_action = a
+        info: Dict[str, Any] = {"tick": self._tick, "phase": self.phase, "feet_mm": feet}
+        if push is not None:
+            info["push_ns"] = push
+        unstable = self._instability()
+        fell = bool(unstable) or (
+            tilt_max > self.fall_tilt_deg or self.data.qpos[2] < self.min_base_height_m
+        )
+        if fell:
+            info["termination_reason"] = unstable or "fall"
+            terms = self.reward_terms(ended=True)
+        else:
+            self._speed_avg += self._alpha * (speed - self._speed_avg)
+            cycle_done = math.floor(self.phase) > math.floor(old_phase)
+            truncated = self._tick >= self.max_ticks
+            margin = self._close_cycle() if (cycle_done or truncated) else None
+            terms = self.reward_terms(self._speed_avg, tilt_sq, action_change, margin)
+            info.update(
+                {
+                    "speed_mps": speed,
+                    "speed_avg_mps": self._speed_avg,
+                    "tilt_max_deg": tilt_max,
+                    "base_height_m": float(self.data.qpos[2]),
+                }
+            )
+            if margin is not None:
+                info["cycle_margin_mean_clipped_m"] = margin[0]
+                info["cycle_ticks"] = margin[1]
+        info.update({f"reward_{k}": v for k, v in terms.items()})
+        info["fell"] = fell
+        if unstable:  # the state is not to be trusted: the driver saw its last good reading
+            obs = np.nan_to_num(self._observation())
+            return obs, float(sum(terms.values())), True, False, info
+        reading = self._reading()
+        self._seen_before = self._seen
+        self._seen = np.concatenate(
+            [self._imu_delay.push(reading[:2]), self._servo_delay.push(reading[2:])]
+        )
+        done = self._tick >= self.max_ticks
+        return self._observation(), float(sum(terms.values())), fell, done and not fell, info
+
+    def _run_tick(self) -> Tuple[float, float, float]:
+        """``substeps`` physics steps (the command in force follows the latency).
+
+        Returns the tick's forward speed (m/s), mean squared tilt (rad², clipped at the
+        fall tilt) and largest tilt (degrees); the sensor rows go to the cycle's buffer.
+        """
+        m, d = self.model, self.data
+        n = self.substeps
+        start = self._cycle_fill
+        if start + n > len(self._cycle_rows):  # a cycle longer than planned: keep its tail
+            self._cycle_rows[: start - n] = self._cycle_rows[n:start]
+            start -= n
+        rows = self._cycle_rows[start : start + n]
+        # With latency L = q·n + r steps, this tick's first r steps still get the target of
+        # tick t - q - 1, the rest that of tick t - q (newest last in _in_flight).
+        q_ticks, r = divmod(self._latency_steps, n)
+        older = self._in_flight[-q_ticks - 2]
+        newer = self._in_flight[-q_ticks - 1]
+        x0, y0 = d.qpos[0], d.qpos[1]
+        w, x, y, z = d.qpos[3:7]
+        yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        d.ctrl[:] = older
+        for i in range(n):
+            if i == r:
+                d.ctrl[:] = newer
+            mujoco.mj_step(m, d)
+            rows[i] = d.sensordata
+        self._cycle_fill = start + n
+        self._cycle_ticks += 1
+        ctrl = np.empty((n, len(newer)))
+        ctrl[:r] = older
+        ctrl[r:] = newer
+        self.last_rollout = {"ctrl": ctrl, "sensordata": rows}
+        forward = (d.qpos[0] - x0) * math.cos(yaw) + (d.qpos[1] - y0) * math.sin(yaw)
+        tilt = np.arccos(np.minimum(np.maximum(rows[:, self._up_z_col], -1.0), 1.0))
+        fall_tilt = math.radians(self.fall_tilt_deg)
+        clipped = np.minimum(tilt, fall_tilt)
+        tilt_sq = float(clipped @ clipped) / n
+        return float(forward) / self.control_period_s, tilt_sq, math.degrees(float(tilt.max()))
+
+    def _instability(self) -> Optional[str]:
+        before = self._warnings
+        self._warnings = self.sim.warning_counts(self.data)
+        state = np.concatenate([self.data.qpos, self.data.qvel])[None]
+        return self.sim.instability(self.data, before, state)
+
+    def _close_cycle(self) -> Tuple[float, int]:
+        """The clipped static margin averaged over the cycle's physics steps (m), and its
+        number of ticks; the buffer starts the next cycle."""
+        s = self.sim.unpack(self._cycle_rows[: self._cycle_fill])
+        shift = self._gravity_shift  # project along gravity: on a slope the COM moves downhill
+        com = s["com"][:, :2] - s["com"][:, 2:3] * shift
+        feet = s["feet"][..., :2] - s["feet"][..., 2:3] * shift
+        margins = static_stability_margin(com, feet, s["contacts"])
+        mean = float(np.mean(np.clip(margins, self.margin_floor_m, self.margin_ceiling_m)))
+        ticks = self._cycle_ticks
+        self._cycle_fill = 0
+        self._cycle_ticks = 0
+        return mean, ticks
+
+    def reward_terms(
+        self,
+        speed_avg_mps: float = 0.0,
+        tilt_sq_rad2: float = 0.0,
+        action_change: float = 0.0,
+        cycle_margin: Optional[Tuple[float, int]] = None,
+        ended: bool = False,
+    ) -> Dict[str, float]:
+        """The weighted reward terms of one tick (see Rewards); reward = their sum.
+
+        ``cycle_margin`` = (the cycle's mean clipped margin m, its ticks) at a cycle's end;
+        ``ended`` (a fall or blow-up) charges the worst tick, the penalty and the cut-off.
+        """
+        if ended:
+            terms = {k: -v for k, v in self._worst_terms().items()}
+            terms["fall"] = -self.fall_penalty
+            terms["termination"] = -self.worst_tick_cost * max(0, self.max_ticks - self._tick)
+            return terms
+        clip = self.speed_error_clip_mps
+        dv = min(max(self.target_speed - speed_avg_mps, -clip), clip)
+        stability = 0.0
+        if cycle_margin is not None:
+            ds = self.stability_ref_m - cycle_margin[0]
+            stability = -self.stability_weight * ds * ds * cycle_margin[1]
+        return {
+            "velocity": -self.velocity_weight * dv * dv,
+            "stability": stability,
+            "tilt": -self.tilt_weight * tilt_sq_rad2,
+            "action_rate": -self.action_rate_weight * action_change,
+            "fall": 0.0,
+            "termination": 0.0,
+        }
+
+    # ------------------------------------------------------------------ what the wire reads
+    def _reading(self) -> np.ndarray:
+        """This instant's readings as the registers give them: roll, pitch (float32 deg)
+        against gravity, then the twelve servo angles (rad)."""
+        quat = self._ids.sensor(self.data, C.IMU_QUAT_SENSOR)
+        roll, pitch = gravity_roll_pitch(quat, self._up)
+        imu = np.array([math.degrees(roll), math.degrees(pitch)], dtype=np.float32)
+        servos = self.data.sensordata[self._joint_pos_adr]
+        return np.concatenate([imu.astype(np.float64), servos])
+
+    def _observation(self) -> np.ndarray:
+        seen = self._seen
+        return O.residual_observation(
+            seen[:2],
+            self._seen_before[:2],
+            self.control_period_s,
+            self.target_speed,
+            self.phase,
+            self._prev_action,
+            seen[2:] if self.servo_readback else None,
+        )
