@@ -462,9 +462,8 @@ class DogzillaResidualEnv(gym.Env):
         feet, q, rate = self.tick_targets(a)
         self._in_flight = self._in_flight[1:] + [q]
         push = self._pushes.get(self._tick)
-        if push is not None:  # an impulse J moves the whole tree by J / M
-            self.data.qvel[0] += push[0] / self._total_mass
-            self.data.qvel[1] += push[1] / self._total_mass
+        if push is not None:
+            self.apply_push(*push)
         speed, tilt_sq, tilt_max = self._run_tick()
         self._tick += 1
         old_phase = self.phase
@@ -476,7 +475,7 @@ class DogzillaResidualEnv(gym.Env):
         if push is not None:
             info["push_ns"] = push
         unstable = self._instability()
-        fell = bool(unstable) or (
+        fell = bool(unstable) or bool(
             tilt_max > self.fall_tilt_deg or self.data.qpos[2] < self.min_base_height_m
         )
         if fell:
@@ -511,6 +510,12 @@ class DogzillaResidualEnv(gym.Env):
         )
         done = self._tick >= self.max_ticks
         return self._observation(), float(sum(terms.values())), fell, done and not fell, info
+
+    def apply_push(self, jx_ns: float, jy_ns: float) -> None:
+        """A horizontal impulse (N·s) on the robot, now: the free joint's velocity changes
+        by J / M, so every body of the tree moves with the base and the momentum by J."""
+        self.data.qvel[0] += jx_ns / self._total_mass
+        self.data.qvel[1] += jy_ns / self._total_mass
 
     def _run_tick(self) -> Tuple[float, float, float]:
         """``substeps`` physics steps (the command in force follows the latency).
