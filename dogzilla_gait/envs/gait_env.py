@@ -13,7 +13,7 @@ import numpy as np
 from gymnasium import spaces
 from mujoco import rollout
 
-from dogzilla_gait.envs import physics, realism, sim
+from dogzilla_gait.envs import ENV_ID, physics, realism, sim
 from dogzilla_gait.envs.model import SimOptions
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies.actor import action_to_values
@@ -199,6 +199,8 @@ class DogzillaGaitEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+    env_id = ENV_ID
+    acts_every = "gait_cycle"
 
     def __init__(
         self,
@@ -412,6 +414,23 @@ class DogzillaGaitEnv(gym.Env):
         """The observation layout, entry by entry (the previous action last, scale 1)."""
         prev = tuple(ObsField(f"prev_action_{f}", "1", 1.0, False) for f in self.action_fields)
         return OBS_FIELDS + prev
+
+    def policy_layout(self) -> Dict[str, Any]:
+        """What an exported policy of this env must carry (env id, layouts, period, gait)."""
+        return {
+            "env_id": self.env_id,
+            "control_period_s": float(self.control_period_s),
+            "acts_every": self.acts_every,
+            "observation": {"fields": [f._asdict() for f in self.observation_fields]},
+            "action": {
+                "map": "linear",
+                "fields": [
+                    {"name": f, "low": ACTION_RANGES[f][0], "high": ACTION_RANGES[f][1]}
+                    for f in self.action_fields
+                ],
+            },
+            "base_params": self.base_params.to_dict(),
+        }
 
     # ------------------------------------------------------------------------------------
     # Action <-> parameters

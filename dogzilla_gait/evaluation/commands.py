@@ -174,11 +174,26 @@ def run_speeds(run: Any) -> List[float]:
     return [float(kwargs.get("target_speed_mps", 0.10))]
 
 
+def require_cycle_policy(run: Any, what: str) -> None:
+    """Refuse a run whose policy acts every control tick where one per gait cycle is needed.
+
+    Raises:
+        ConfigError: the run trained DogzillaResidual-v0 (or another per-tick env).
+    """
+    if getattr(run.config, "env_id", "DogzillaGait-v1") != "DogzillaGait-v1":
+        raise ConfigError(
+            f"{what} needs a policy that chooses a gait every cycle; {run.run_dir} trained "
+            f"{run.config.env_id}, whose policy acts every control tick",
+            f"export its policy instead: dogzilla-gait export {run.run_dir} --policy policy.npz",
+        )
+
+
 def _policy_subject(run_dir: Path, speeds: Optional[List[float]]):
     """A trained run's policy as something to evaluate, and its default target speeds."""
     from dogzilla_gait.evaluation.report import Subject
 
     run = load_trained_run(run_dir)
+    require_cycle_policy(run, "evaluate RUN_DIR")
     probe = run.make_env()
     base = probe.base_params  # where a cycle starts; the policy replaces it every cycle
     probe.close()

@@ -85,6 +85,10 @@ def run_export(args: argparse.Namespace) -> int:
     run = load_trained_run(
         run_dir, which=args.model, fix="pass a directory made by `dogzilla-gait train`"
     )
+    if args.out is not None:  # before anything is written
+        from dogzilla_gait.evaluation.commands import require_cycle_policy
+
+        require_cycle_policy(run, "export --out")
     if args.policy is not None:  # seconds, before the gait export's evaluations
         export_policy(run, args.policy, force=args.force)
     if args.out is None:

@@ -122,7 +122,10 @@ def run_train(args: argparse.Namespace) -> int:
         f"best held-out reward {progress.get('best_score')}",
         flush=True,
     )
-    print(f"gait table: {run_dir / 'best_gait.json'}", flush=True)
+    if (run_dir / "best_gait.json").exists():
+        print(f"gait table: {run_dir / 'best_gait.json'}", flush=True)
+    else:  # a residual run: its policy acts every tick on its trajectory generator
+        print(f"policy file: dogzilla-gait export {run_dir} --policy policy.npz", flush=True)
     if record["status"] == "interrupted":
         print(f"resume with: dogzilla-gait train --resume {run_dir}", file=sys.stderr, flush=True)
         return EXIT_INTERRUPTED

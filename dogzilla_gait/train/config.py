@@ -15,25 +15,54 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Dict, Literal, Optional, Sequence, Tuple, Union
 
-from dogzilla_gait.config import load_config, schema_fields
+from dogzilla_gait.config import apply_overrides, load_config, load_yaml, schema_fields
+from dogzilla_gait.envs import ENV_ID, RESIDUAL_ENV_ID
 from dogzilla_gait.envs.gait_env import ACTION_RANGES, DogzillaGaitEnv, check_target_speed
+from dogzilla_gait.envs.residual_env import DogzillaResidualEnv
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies.gait import PARAM_RANGES
 
+# The envs a train config can name in ``env.id`` (DogzillaGait-v1 when it names none).
+ENV_CLASSES: Dict[str, type] = {ENV_ID: DogzillaGaitEnv, RESIDUAL_ENV_ID: DogzillaResidualEnv}
 
-def _env_config_class() -> type:
-    """A frozen dataclass whose fields are exactly the env's keyword arguments."""
-    fields = [
-        (name, hint, field(default=default))
-        for name, (hint, default) in schema_fields(DogzillaGaitEnv.__init__).items()
+
+def env_class(env_id: str) -> type:
+    """The env class of an id in :data:`ENV_CLASSES`.
+
+    Raises:
+        ConfigError: an unknown id.
+    """
+    try:
+        return ENV_CLASSES[env_id]
+    except KeyError:
+        raise ConfigError(
+            f"env.id {env_id!r} is not an env of this project",
+            f"choose one of {', '.join(ENV_CLASSES)}",
+        ) from None
+
+
+def _env_config_class(name: str, env_id: str) -> type:
+    """A frozen dataclass: ``id`` plus exactly the env's keyword arguments."""
+    cls_env = ENV_CLASSES[env_id]
+    fields = [("id", Literal[env_id], field(default=env_id))]  # type: ignore[valid-type]
+    fields += [
+        (key, hint, field(default=default))
+        for key, (hint, default) in schema_fields(cls_env.__init__).items()
     ]
-    cls = dataclasses.make_dataclass("EnvConfig", fields, frozen=True)
+    cls = dataclasses.make_dataclass(name, fields, frozen=True)
     cls.__module__ = __name__
-    cls.__doc__ = "Keyword arguments of DogzillaGaitEnv (see its docstring for units)."
+    cls.__doc__ = f"``id`` and the keyword arguments of {cls_env.__name__} (units: its docstring)."
     return cls
 
 
-EnvConfig = _env_config_class()
+EnvConfig = _env_config_class("EnvConfig", ENV_ID)
+ResidualEnvConfig = _env_config_class("ResidualEnvConfig", RESIDUAL_ENV_ID)
+
+
+def _env_kwargs(env: Any) -> Dict[str, Any]:
+    kwargs = dataclasses.asdict(env)
+    kwargs.pop("id")
+    return kwargs
 
 
 def parse_schedule(value: Union[float, str], key: str) -> Tuple[str, float]:
@@ -210,9 +239,27 @@ class TrainConfig:
         if self.torch_threads < 1:
             raise ValueError("torch_threads must be at least 1")
 
+    @property
+    def env_id(self) -> str:
+        """The Gymnasium id of the env this config trains in (``env.id``)."""
+        return self.env.id
+
     def env_kwargs(self) -> Dict[str, Any]:
-        """The env's keyword arguments (a fresh dict)."""
-        return dataclasses.asdict(self.env)
+        """The env's keyword arguments (a fresh dict, without ``id``)."""
+        return _env_kwargs(self.env)
+
+    def make_env(self, **overrides: Any) -> Any:
+        """A new env of ``env.id`` with the config's arguments (``overrides`` replace some)."""
+        kwargs = self.env_kwargs()
+        kwargs.update(overrides)
+        return env_class(self.env_id)(**kwargs)
+
+
+@dataclass(frozen=True)
+class ResidualTrainConfig(TrainConfig):
+    """A train config whose ``env`` is DogzillaResidual-v0 (``env.id: DogzillaResidual-v0``)."""
+
+    env: ResidualEnvConfig = ResidualEnvConfig()  # type: ignore[valid-type]
 
 
 @dataclass(frozen=True)
@@ -294,25 +341,42 @@ class SearchConfig:
     eval: EvalConfig = EvalConfig()
 
     def env_kwargs(self) -> Dict[str, Any]:
-        """The env's keyword arguments (a fresh dict)."""
-        return dataclasses.asdict(self.env)
+        """The env's keyword arguments (a fresh dict, without ``id``)."""
+        return _env_kwargs(self.env)
 
 
 def _check_env(config: Any, where: str) -> None:
     """The env itself accepts the config's env arguments (it checks more than their types)."""
     try:
-        DogzillaGaitEnv(**config.env_kwargs()).close()
+        env_class(config.env.id)(**config.env_kwargs()).close()
     except ConfigError as exc:
         raise ConfigError(f"{where}: env: {exc.cause}", exc.fix) from None
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{where}: env: {exc}", "fix the env section") from None
 
 
+TRAIN_SCHEMAS: Dict[str, type] = {ENV_ID: TrainConfig, RESIDUAL_ENV_ID: ResidualTrainConfig}
+
+
 def load(schema: type, path: Optional[Union[str, Path]], overrides: Sequence[str] = ()) -> Any:
     """A YAML file plus ``--set`` overrides as a validated ``schema``, the env checked too.
 
+    For :class:`TrainConfig`, ``env.id`` picks the env (and so the keys its section takes):
+    a residual config loads as :class:`ResidualTrainConfig`.
+
     Raises:
         ConfigError: unknown or ill-typed key (named, with the file and the allowed keys),
-            or env arguments the env itself refuses.
+            an unknown ``env.id``, or env arguments the env itself refuses.
     """
+    if schema is TrainConfig:
+        data = apply_overrides(load_yaml(path) if path is not None else {}, overrides)
+        section = data.get("env") if isinstance(data.get("env"), dict) else {}
+        env_id = section.get("id", ENV_ID)
+        if env_id not in TRAIN_SCHEMAS:
+            where = str(path) if path is not None else "--set"
+            raise ConfigError(
+                f"{where}: env.id {env_id!r} is not an env this project trains",
+                f"choose one of {', '.join(TRAIN_SCHEMAS)}",
+            )
+        schema = TRAIN_SCHEMAS[env_id]
     return load_config(schema, path, overrides, check=_check_env)

@@ -215,11 +215,9 @@ class TrainedRun:
     which: str
     record: Dict[str, Any] = field(default_factory=dict)
 
-    def make_env(self, **overrides: Any) -> DogzillaGaitEnv:
-        """A new env like the training env; ``overrides`` replace keyword arguments."""
-        kwargs = dict(self.env_kwargs)
-        kwargs.update(overrides)
-        return DogzillaGaitEnv(**kwargs)
+    def make_env(self, **overrides: Any) -> Any:
+        """A new env like the training env (its ``env.id``); ``overrides`` replace arguments."""
+        return self.config.make_env(**overrides)
 
     def normalize(self, obs: np.ndarray) -> np.ndarray:
         """The observation as the policy saw it in training."""
@@ -273,7 +271,7 @@ def load_run(
     model = load_model(model_path)
     normalizer = load_normalizer(stats_path) if config.ppo.normalize_config else None
     env_kwargs = config.env_kwargs()
-    probe = DogzillaGaitEnv(**env_kwargs)
+    probe = config.make_env()
     try:
         if model.observation_space.shape != probe.observation_space.shape or (
             model.action_space.shape != probe.action_space.shape

@@ -144,39 +144,25 @@ def run_metadata(run: TrainedRun) -> Dict[str, Any]:
     import stable_baselines3
     import torch
 
-    from dogzilla_gait.envs import ENV_ID
-    from dogzilla_gait.envs.gait_env import ACTION_RANGES
     from dogzilla_gait.policies.gait_file import model_hash
 
     env = run.make_env()
     try:
-        obs_fields = [f._asdict() for f in env.observation_fields]
-        action_fields = [
-            {"name": f, "low": ACTION_RANGES[f][0], "high": ACTION_RANGES[f][1]}
-            for f in env.action_fields
-        ]
-        base = env.base_params.to_dict()
-        period = float(env.control_period_s)
+        layout = env.policy_layout()  # env id, period, when it acts, obs and action layouts
     finally:
         env.close()
-    return {
-        "env_id": ENV_ID,
-        # The model the policy was trained on (run.json), not the one installed now.
-        "model_hash": run.record.get("model_hash") or model_hash(),
-        "control_period_s": period,
-        "acts_every": "gait_cycle",
-        "observation": {"fields": obs_fields},
-        "action": {"map": "linear", "fields": action_fields},
-        "base_params": base,
-        "source": {
-            "run_dir": str(run.run_dir),
-            "model": run.which,
-            "timesteps": int(getattr(run.model, "num_timesteps", 0)),
-            "exported": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-            "stable_baselines3": stable_baselines3.__version__,
-            "torch": torch.__version__,
-        },
+    meta: Dict[str, Any] = dict(layout)
+    # The model the policy was trained on (run.json), not the one installed now.
+    meta["model_hash"] = run.record.get("model_hash") or model_hash()
+    meta["source"] = {
+        "run_dir": str(run.run_dir),
+        "model": run.which,
+        "timesteps": int(getattr(run.model, "num_timesteps", 0)),
+        "exported": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "stable_baselines3": stable_baselines3.__version__,
+        "torch": torch.__version__,
     }
+    return meta
 
 
 def actor_from_run(run: TrainedRun) -> ActorPolicy:

@@ -20,6 +20,7 @@ Run directory (names in :mod:`dogzilla_gait.train.policy`)::
     metrics.csv             one row per evaluation
     learning_curve.png      evaluation reward and tracking error over timesteps
     best_gait.json          the best model's steady-state gait per target speed
+                            (DogzillaGait-v1 runs; a residual policy is no fixed gait)
     tb/                     TensorBoard logs
 """
 
@@ -34,6 +35,7 @@ from typing import Any, Dict, List, Optional
 import numpy as np
 
 from dogzilla_gait.atomic import atomic_path, undone_on_error
+from dogzilla_gait.envs import ENV_ID
 from dogzilla_gait.envs import metrics as M
 from dogzilla_gait.envs.evaluate import evaluate_params
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
@@ -52,6 +54,7 @@ from dogzilla_gait.train.learning_curve import (
     read_metrics,
     write_metrics,
 )
+from dogzilla_gait.train.residual_eval import evaluate_residual_policy
 from dogzilla_gait.train.stop import StopFlag
 from dogzilla_gait.train.vec_env import eval_env, make_vec_env, pin_threads
 
@@ -134,7 +137,7 @@ class Trainer:
         self.t0 = time.perf_counter()
         self.model: Any = None
         self.vecnorm: Any = None
-        self.eval_env: Optional[DogzillaGaitEnv] = None
+        self.eval_env: Any = None
         self.bar: Any = None
         self.last_result: Optional[Dict[str, Any]] = None
         self.budget_spent = False
@@ -195,7 +198,10 @@ class Trainer:
         steps = int(self.model.num_timesteps)
         if self.eval_env is None:
             self.eval_env = eval_env(self.config)
-        result = evaluate_policy(self.model, self.normalizer(), self.eval_env, self.config)
+        evaluate = evaluate_policy
+        if self.config.env_id != ENV_ID:  # a residual policy acts every tick
+            evaluate = evaluate_residual_policy
+        result = evaluate(self.model, self.normalizer(), self.eval_env, self.config)
         self.last_result = result
         self.last_eval = steps
         self.rows.append(metrics_row(steps, self.sim_s, self.wall_s, result))
@@ -350,7 +356,7 @@ class Trainer:
         """Save the resumable state, the curve and (from the best model) best_gait.json."""
         self.checkpoint()
         plot_learning_curve(self.run_dir / P.CURVE_FILE, self.header, self.rows)
-        if export:
+        if export and self.config.env_id == ENV_ID:  # a residual policy is no fixed gait
             self.export_gait()
         self.write_record(status)
 

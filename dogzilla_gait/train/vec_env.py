@@ -14,8 +14,8 @@ from typing import Any, Dict
 
 import gymnasium as gym
 
-from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
-from dogzilla_gait.train.config import TrainConfig
+from dogzilla_gait.envs import ENV_ID
+from dogzilla_gait.train.config import TrainConfig, env_class
 
 
 class SimClock(gym.Wrapper):
@@ -52,6 +52,7 @@ class EnvFactory:
 
     env_kwargs: Dict[str, Any]
     ignore_sigint: bool = False
+    env_id: str = ENV_ID
 
     def __call__(self) -> gym.Env:
         from stable_baselines3.common.monitor import Monitor
@@ -60,7 +61,7 @@ class EnvFactory:
             # Ctrl-C reaches the whole process group; the main process alone decides to
             # stop, save and close the workers.
             signal.signal(signal.SIGINT, signal.SIG_IGN)
-        return Monitor(SimClock(DogzillaGaitEnv(**self.env_kwargs)))
+        return Monitor(SimClock(env_class(self.env_id)(**self.env_kwargs)))
 
 
 def pin_threads(n: int) -> None:
@@ -82,15 +83,16 @@ def make_vec_env(config: TrainConfig) -> Any:
 
     ppo = config.ppo
     kwargs = config.env_kwargs()
+    env_id = config.env_id
     if ppo.vec_env == "subproc":
-        fns = [EnvFactory(kwargs, ignore_sigint=True) for _ in range(ppo.n_envs)]
+        fns = [EnvFactory(kwargs, True, env_id) for _ in range(ppo.n_envs)]
         return SubprocVecEnv(fns, start_method="forkserver")
-    return DummyVecEnv([EnvFactory(kwargs) for _ in range(ppo.n_envs)])
+    return DummyVecEnv([EnvFactory(kwargs, False, env_id) for _ in range(ppo.n_envs)])
 
 
-def eval_env(config: TrainConfig) -> DogzillaGaitEnv:
-    """The held-out evaluation env: the training env at one fixed speed per episode."""
-    kwargs = config.env_kwargs()
-    kwargs["target_speed_range_mps"] = None
-    kwargs["max_cycles"] = config.eval.cycles
-    return DogzillaGaitEnv(**kwargs)
+def eval_env(config: TrainConfig) -> Any:
+    """The held-out evaluation env: the training env at one fixed speed per episode
+    (``eval.cycles`` gait cycles long; a residual env keeps its own episode length)."""
+    if config.env_id != ENV_ID:
+        return config.make_env(target_speed_range_mps=None)
+    return config.make_env(target_speed_range_mps=None, max_cycles=config.eval.cycles)
