@@ -91,18 +91,20 @@ class DogzillaResidualEnv(gym.Env):
     ## Rewards
     Per tick, with δv = V_ref - v̄ (v̄: exponential moving average of the forward speed
     with time constant ``speed_window_s``, m/s; δv clipped to ±``speed_error_clip_mps``),
-    θ the tilt of the body's up axis from the floor normal (rad, every physics step,
-    averaged as θ²) and Δa the change of action since the last tick::
+    θ the tilt of the body's up axis from the floor normal (rad, at the tick's end) and
+    Δa the change of action since the last tick::
 
-        reward = -(w_v·δv² + w_t·mean θ² + w_a·mean Δa²) - [cycle end] n·w_s·δs²
+        reward = -(w_v·δv² + w_t·θ² + w_a·mean Δa²) - [cycle end] n·w_s·δs²
 
     The stability term is the card's (thesis eq. 34) per TG cycle: at the tick that
     completes a cycle (the phase passes a whole number; and at truncation for the part
-    cycle), δs = S_ref - S_average, S the static stability margin (thesis §2.2) of every
-    physics step of that cycle, from the centre of mass and the feet in contact, both
-    projected along gravity, clipped into [``margin_floor_m``, ``margin_ceiling_m``]; it
-    is charged once for the cycle's n ticks, so it weighs like a per-tick term. (One
-    margin computation per cycle, not per tick, keeps the env fast.)
+    cycle), δs = S_ref - S_average, S the static stability margin (thesis §2.2) sampled
+    at every tick of that cycle (50 Hz), from the centre of mass and the feet in contact,
+    both projected along gravity, clipped into [``margin_floor_m``, ``margin_ceiling_m``];
+    it is charged once for the cycle's n ticks, so it weighs like a per-tick term. (One
+    margin computation per cycle, the physics steps of a tick in one ``mj_step`` call:
+    the env stays fast. Sensors are read as the tick's last physics step computed them,
+    2 ms before its end.)
 
     The clips bound one tick's cost by W = w_v·clip² + w_t·(fall tilt)² + 4·w_a +
     n_max·w_s·max(S_ref - floor, ceiling - S_ref)², n_max the most ticks one cycle can
@@ -378,7 +380,7 @@ class DogzillaResidualEnv(gym.Env):
         self._up = -gravity / np.linalg.norm(gravity)
         self._gravity_shift = gravity[:2] / gravity[2]  # xy per metre of height, along gravity
         self._total_mass = float(self.model.body_subtreemass[self.sim.base_body_id])
-        self._cycle_rows = np.empty((self.max_cycle_ticks * self.substeps, self.model.nsensordata))
+        self._cycle_rows = np.empty((self.max_cycle_ticks, self.model.nsensordata))
         self._cycle_fill = 0
         self._cycle_ticks = 0
         self._warnings = self.sim.warning_counts(self.data)
@@ -434,8 +436,7 @@ class DogzillaResidualEnv(gym.Env):
             rows[i] = self.data.sensordata
         self.last_rollout = {"ctrl": np.repeat(self.sim.home_ctrl[None], settle, axis=0)}
         reading = self._reading()
-        self._imu_delay = O.WireDelay(self.obs_latency_ticks, reading[:2])
-        self._servo_delay = O.WireDelay(self.obs_latency_ticks, reading[2:])
+        self._delay = O.WireDelay(self.obs_latency_ticks, reading)
         self._seen = reading  # what the driver has now (delayed), and before it
         self._seen_before = reading
         info = {
@@ -505,9 +506,7 @@ class DogzillaResidualEnv(gym.Env):
             return obs, float(sum(terms.values())), True, False, info
         reading = self._reading()
         self._seen_before = self._seen
-        self._seen = np.concatenate(
-            [self._imu_delay.push(reading[:2]), self._servo_delay.push(reading[2:])]
-        )
+        self._seen = self._delay.push(reading)
         done = self._tick >= self.max_ticks
         return self._observation(), float(sum(terms.values())), fell, done and not fell, info
 
@@ -520,16 +519,14 @@ class DogzillaResidualEnv(gym.Env):
     def _run_tick(self) -> Tuple[float, float, float]:
         """``substeps`` physics steps (the command in force follows the latency).
 
-        Returns the tick's forward speed (m/s), mean squared tilt (rad², clipped at the
-        fall tilt) and largest tilt (degrees); the sensor rows go to the cycle's buffer.
+        Returns the tick's forward speed (m/s), squared tilt at its end (rad², clipped at
+        the fall tilt) and that tilt (degrees); the end-of-tick sensor row goes to the
+        cycle's buffer. The margin and the tilt are sampled once per tick (50 Hz), as the
+        last physics step computed its sensors (one step, 2 ms, before the tick's end):
+        the steps in between run in one ``mj_step`` call.
         """
         m, d = self.model, self.data
         n = self.substeps
-        start = self._cycle_fill
-        if start + n > len(self._cycle_rows):  # a cycle longer than planned: keep its tail
-            self._cycle_rows[: start - n] = self._cycle_rows[n:start]
-            start -= n
-        rows = self._cycle_rows[start : start + n]
         # With latency L = q·n + r steps, this tick's first r steps still get the target of
         # tick t - q - 1, the rest that of tick t - q (newest last in _in_flight).
         q_ticks, r = divmod(self._latency_steps, n)
@@ -538,30 +535,40 @@ class DogzillaResidualEnv(gym.Env):
         x0, y0 = d.qpos[0], d.qpos[1]
         w, x, y, z = d.qpos[3:7]
         yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-        d.ctrl[:] = older
-        for i in range(n):
-            if i == r:
-                d.ctrl[:] = newer
-            mujoco.mj_step(m, d)
-            rows[i] = d.sensordata
-        self._cycle_fill = start + n
+        if r:
+            d.ctrl[:] = older
+            mujoco.mj_step(m, d, r)
+        d.ctrl[:] = newer
+        mujoco.mj_step(m, d, n - r)
+        fill = self._cycle_fill
+        if fill == len(self._cycle_rows):  # a cycle longer than planned: keep its tail
+            self._cycle_rows[:-1] = self._cycle_rows[1:]
+            fill -= 1
+        row = self._cycle_rows[fill]
+        row[:] = d.sensordata
+        self._cycle_fill = fill + 1
         self._cycle_ticks += 1
         ctrl = np.empty((n, len(newer)))
         ctrl[:r] = older
         ctrl[r:] = newer
-        self.last_rollout = {"ctrl": ctrl, "sensordata": rows}
+        self.last_rollout = {"ctrl": ctrl}
         forward = (d.qpos[0] - x0) * math.cos(yaw) + (d.qpos[1] - y0) * math.sin(yaw)
-        tilt = np.arccos(np.minimum(np.maximum(rows[:, self._up_z_col], -1.0), 1.0))
-        fall_tilt = math.radians(self.fall_tilt_deg)
-        clipped = np.minimum(tilt, fall_tilt)
-        tilt_sq = float(clipped @ clipped) / n
-        return float(forward) / self.control_period_s, tilt_sq, math.degrees(float(tilt.max()))
+        tilt = math.acos(min(max(float(row[self._up_z_col]), -1.0), 1.0))
+        clipped = min(tilt, math.radians(self.fall_tilt_deg))
+        return float(forward) / self.control_period_s, clipped * clipped, math.degrees(tilt)
 
     def _instability(self) -> Optional[str]:
         before = self._warnings
         self._warnings = self.sim.warning_counts(self.data)
-        state = np.concatenate([self.data.qpos, self.data.qvel])[None]
-        return self.sim.instability(self.data, before, state)
+        d = self.data
+        if (
+            (self._warnings == before).all()
+            and np.isfinite(d.qpos).all()
+            and np.isfinite(d.qvel).all()
+        ):
+            return None
+        state = np.concatenate([d.qpos, d.qvel])[None]
+        return self.sim.instability(d, before, state)
 
     def _close_cycle(self) -> Tuple[float, int]:
         """The clipped static margin averaged over the cycle's physics steps (m), and its
