@@ -9,7 +9,7 @@ over a whole rollout: stability margin, tilt, slip, energy.
 from __future__ import annotations
 
 import math
-from typing import Any, Dict, Optional, Tuple
+from typing import Any, Callable, Dict, Optional, Tuple
 
 import mujoco
 import numpy as np
@@ -31,6 +31,10 @@ _FATAL_WARNINGS = (
     mujoco.mjtWarning.mjWARN_CNSTRFULL,
     mujoco.mjtWarning.mjWARN_INERTIA,
 )
+_FATAL_INDEX = np.array([int(w) for w in _FATAL_WARNINGS])
+
+
+BASE_ZAXIS_SENSOR = "env_base_zaxis"  # the base's up axis, world frame (tilt)
 
 
 def _add_measurement_sensors(spec: mujoco.MjSpec) -> None:
@@ -41,7 +45,7 @@ def _add_measurement_sensors(spec: mujoco.MjSpec) -> None:
         name="env_com", type=sensor.mjSENS_SUBTREECOM, objtype=obj.mjOBJ_BODY, objname=C.ROOT_BODY
     )
     spec.add_sensor(
-        name="env_base_zaxis",
+        name=BASE_ZAXIS_SENSOR,
         type=sensor.mjSENS_FRAMEZAXIS,
         objtype=obj.mjOBJ_XBODY,  # the body frame (mjOBJ_BODY would be its inertia frame)
         objname=C.ROOT_BODY,
@@ -79,12 +83,20 @@ class Simulation:
     Args:
         calibration: the robot's geometry and servos the model is built for (default the
             nominal model; see :func:`~dogzilla_gait.envs.model.load_model`).
+        extend_spec: called with the spec before it is compiled, to add to it (e.g. a
+            payload body).
     """
 
-    def __init__(self, calibration: Optional[Calibration] = None) -> None:
+    def __init__(
+        self,
+        calibration: Optional[Calibration] = None,
+        extend_spec: Optional[Callable[[mujoco.MjSpec], None]] = None,
+    ) -> None:
         spec = model_lib.load_spec()
         model_lib.prepare_spec(spec, calibration)
         _add_measurement_sensors(spec)
+        if extend_spec is not None:
+            extend_spec(spec)
         self.model = spec.compile()
         if calibration is not None and calibration.servos is not None:
             model_lib.set_servos(self.model, calibration.servos)
@@ -116,7 +128,7 @@ class Simulation:
         return {
             "com": sl("env_com"),
             "quat": sl(C.IMU_QUAT_SENSOR),
-            "zaxis": sl("env_base_zaxis"),
+            "zaxis": sl(BASE_ZAXIS_SENSOR),
             "gyro": sl(C.GYRO_SENSOR),
             "feet": cat([f"env_{s}_pos" for s in C.FOOT_SITES]),
             "feet_linvel": cat([f"env_{s}_linvel" for s in C.FOOT_SITES]),
@@ -154,7 +166,7 @@ class Simulation:
     @staticmethod
     def warning_counts(data: mujoco.MjData) -> np.ndarray:
         """Counters of the fatal MuJoCo warnings."""
-        return np.array([data.warning[int(w)].number for w in _FATAL_WARNINGS])
+        return data.warning.number[_FATAL_INDEX]  # one array read (a closed loop asks per tick)
 
     def instability(
         self, data: mujoco.MjData, counts_before: np.ndarray, states: np.ndarray
