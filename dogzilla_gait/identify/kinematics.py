@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import datetime
 import itertools
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, List, Sequence, Tuple, Union
@@ -32,6 +31,7 @@ from scipy.optimize import least_squares
 from dogzilla_gait.deploy import protocol as P
 from dogzilla_gait.deploy.calibrate import LOG_KIND, LOG_NAME, LOG_SCHEMA_VERSION
 from dogzilla_gait.errors import ArtifactError
+from dogzilla_gait.identify.logs import log_records
 from dogzilla_gait.policies.calibration import (
     DEFAULT_KINEMATICS,
     Kinematics,
@@ -184,17 +184,9 @@ def load_kinematic_logs(paths: Sequence[PathLike]) -> KinematicPairs:
     for path in paths:
         log = log_path(path)
         sources.append(str(log))
-        lines = log.read_text(encoding="utf-8").splitlines()
         ended = False
-        for number, line in enumerate(lines, start=1):
-            where = f"{log}:{number}"
-            try:
-                record = json.loads(line)
-            except ValueError:
-                raise ArtifactError(
-                    f"{where} is not JSON", "give the log as calibrate wrote it"
-                ) from None
-            kind = record.get("type") if isinstance(record, dict) else None
+        for number, where, record in log_records(log):
+            kind = record.get("type")
             if number == 1:
                 if kind != "header" or record.get("schema_version") != LOG_SCHEMA_VERSION:
                     raise ArtifactError(

@@ -43,6 +43,7 @@ from dogzilla_gait.envs import constants as consts
 from dogzilla_gait.envs import model as model_lib
 from dogzilla_gait.errors import ArtifactError, ParameterError
 from dogzilla_gait.identify.kinematics import log_path, servo_bytes_from_deg
+from dogzilla_gait.identify.logs import log_records
 from dogzilla_gait.policies.calibration import (
     DEFAULT_KINEMATICS,
     NOMINAL_SERVO,
@@ -158,18 +159,8 @@ def quantise_rad(q_rad: np.ndarray, kin: Kinematics) -> np.ndarray:
 
 def _records(log: Path) -> List[Dict[str, Any]]:
     """The records of a servo log, checked: header first, schema, kind, an end record."""
-    lines = log.read_text(encoding="utf-8").splitlines()
     records = []
-    for number, line in enumerate(lines, start=1):
-        where = f"{log}:{number}"
-        try:
-            record = json.loads(line)
-        except ValueError:
-            raise ArtifactError(
-                f"{where} is not JSON (a truncated log?)", "record the session again"
-            ) from None
-        if not isinstance(record, dict):
-            raise ArtifactError(f"{where} is not a record", "give the log as calibrate wrote it")
+    for number, where, record in log_records(log):
         if number == 1:
             if record.get("type") != "header" or record.get("schema_version") != LOG_SCHEMA_VERSION:
                 raise ArtifactError(
