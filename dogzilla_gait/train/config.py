@@ -426,8 +426,8 @@ class ParetoConfig:
     pareto: ParetoSettings = ParetoSettings()
 
     def env_kwargs(self) -> Dict[str, Any]:
-        """The env's keyword arguments (a fresh dict)."""
-        return dataclasses.asdict(self.env)
+        """The env's keyword arguments (a fresh dict, without ``id``)."""
+        return _env_kwargs(self.env)
 
 
 def _check_env(config: Any, where: str) -> None:
