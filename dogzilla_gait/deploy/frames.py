@@ -10,7 +10,7 @@ from the limit constants, never typed in. The serial class on top is
 from __future__ import annotations
 
 import math
-from typing import List, Optional, Sequence, Tuple, Union
+from typing import Callable, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -96,32 +96,33 @@ def motor_limit_violations(servo_deg: np.ndarray, max_items: int = 5) -> List[st
     return _limit_violations(servo_deg, MOTOR_LIMIT_DEG, JOINT_NAMES, "deg", max_items)
 
 
+def _checked_block(
+    values: np.ndarray,
+    what: str,
+    violations: Callable[[np.ndarray], List[str]],
+    limit: str,
+    fix: str,
+) -> np.ndarray:
+    """``values`` as a ``(4, 3)`` array, or SafetyError naming what breaks ``limit``."""
+    block = np.asarray(values, dtype=float)
+    if block.shape != (P.N_LEGS, 3):
+        raise SafetyError(f"{what}s must have shape (4, 3), got {block.shape}", "")
+    bad = violations(block)
+    if bad:
+        raise SafetyError(f"{what} outside {limit}, nothing sent: " + "; ".join(bad), fix)
+    return block
+
+
 def check_leg_positions(feet_mm: np.ndarray) -> np.ndarray:
     """Return ``feet_mm`` as a ``(4, 3)`` array or raise SafetyError (nothing sent)."""
-    feet = np.asarray(feet_mm, dtype=float)
-    if feet.shape != (P.N_LEGS, 3):
-        raise SafetyError(f"foot positions must have shape (4, 3), got {feet.shape}", "")
-    bad = leg_limit_violations(feet)
-    if bad:
-        raise SafetyError(
-            "foot position outside LEG_LIMIT, nothing sent: " + "; ".join(bad),
-            f"keep feet within {leg_limit_text()} (leg frame)",
-        )
-    return feet
+    fix = f"keep feet within {leg_limit_text()} (leg frame)"
+    return _checked_block(feet_mm, "foot position", leg_limit_violations, "LEG_LIMIT", fix)
 
 
 def check_motor_angles(servo_deg: np.ndarray) -> np.ndarray:
     """Return ``servo_deg`` as a ``(4, 3)`` array or raise SafetyError (nothing sent)."""
-    angles = np.asarray(servo_deg, dtype=float)
-    if angles.shape != (P.N_LEGS, 3):
-        raise SafetyError(f"servo angles must have shape (4, 3), got {angles.shape}", "")
-    bad = motor_limit_violations(angles)
-    if bad:
-        raise SafetyError(
-            "servo angle outside MOTOR_LIMIT, nothing sent: " + "; ".join(bad),
-            f"keep {motor_limit_text()}",
-        )
-    return angles
+    fix = f"keep {motor_limit_text()}"
+    return _checked_block(servo_deg, "servo angle", motor_limit_violations, "MOTOR_LIMIT", fix)
 
 
 def check_motor_angle(motor_id: int, angle_deg: float) -> int:
