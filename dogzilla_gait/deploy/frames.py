@@ -29,6 +29,12 @@ from dogzilla_gait.policies.kinematics import (
     leg_frame_to_body,
     servo_to_joint,
 )
+from dogzilla_gait.policies.servo_speed import (
+    SERVO_SPEED_RAD_S,
+    SERVO_TIME_PER_60_DEG_S,
+    joint_step_limit_rad,
+    joint_steps,
+)
 
 LIMIT_TOL = 1e-6
 JOINT_NAMES = ("shoulder", "thigh", "calf")
@@ -264,11 +270,6 @@ def stand_settled(
 # ---------------------------------------------------------------------------------------
 # Continuity: a stream of targets the servos can follow
 # ---------------------------------------------------------------------------------------
-# Servo speed: 0.1 s per 60 deg (Yahboom "About servo", shared/reference/dogzilla-s1.md).
-SERVO_TIME_PER_60_DEG_S = 0.1
-SERVO_SPEED_RAD_S = math.radians(60.0) / SERVO_TIME_PER_60_DEG_S  # 10.47 rad/s
-
-
 def joints_of_feet_mm(feet_mm: np.ndarray, calibration: Optional[Calibration] = None) -> np.ndarray:
     """Joint angles (rad, ``(..., 4, 3)``) of foot targets (leg frame, mm) for
     ``calibration``'s geometry; NaN where a target is out of reach (closed-form IK,
@@ -301,12 +302,6 @@ def sent_targets(
     return joints_of_feet_mm(feet, calibration), feet
 
 
-def servo_joint_steps(joints_rad: np.ndarray) -> np.ndarray:
-    """|q[k+1] - q[k]| of a joint trajectory ``(N, 4, 3)`` (rad): ``(N - 1, 4, 3)``."""
-    q = np.asarray(joints_rad, dtype=float)
-    return np.abs(np.diff(q, axis=0))
-
-
 def continuity_violations(
     joints_rad: np.ndarray,
     feet_mm: np.ndarray,
@@ -317,16 +312,16 @@ def continuity_violations(
 ) -> List[str]:
     """Describe every step between consecutive targets that the servos cannot follow.
 
-    Derivation. A position servo turns towards its target at most at its speed, 0.1 s per
-    60 deg, so ``omega = (pi / 3) / 0.1 s = 10.47 rad/s``. Between two targets sent
-    ``dt`` apart a joint covers at most ``omega * dt`` (at the thesis' 34 ms period,
-    0.356 rad = 20.4 deg). Each foot is placed by its three joints; the foot reaches the
-    next target within one interval if and only if every joint does, i.e. if
-    ``|q_i[k+1] - q_i[k]| <= omega * dt`` for the joint angles of both targets (from the
-    closed-form inverse kinematics of thesis eq. 12; no linearisation, so no Jacobian is needed:
-    the foot's move ``dp ~ J(q) dq`` is bounded exactly where every ``dq_i`` is). The
-    check is therefore made on joint angles, and the message also gives the foot's move
-    in mm. It ignores acceleration (the servo is taken at full speed at once), so it is
+    Derivation. A joint covers at most ``omega * dt`` between two targets sent ``dt``
+    apart (:mod:`dogzilla_gait.policies.servo_speed`, the limit the search obeys too:
+    20.4 deg at the thesis' 34 ms, 12.0 deg at 20 ms). Each foot is placed by its three
+    joints; the foot reaches the next target within one interval if and only if every
+    joint does, i.e. if ``|q_i[k+1] - q_i[k]| <= omega * dt`` for the joint angles of
+    both targets (from the closed-form inverse kinematics of thesis eq. 12; no
+    linearisation, so no Jacobian is needed: the foot's move ``dp ~ J(q) dq`` is bounded
+    exactly where every ``dq_i`` is). The check is therefore made on joint angles, and
+    the message also gives the foot's move in mm. It ignores acceleration (the servo is
+    taken at full speed at once), so it is
     necessary, not sufficient: a stream it refuses cannot be followed.
 
     Args:
@@ -341,8 +336,8 @@ def continuity_violations(
     if q.shape[0] < 2:
         return []
     dt = np.broadcast_to(np.asarray(interval_s, dtype=float), (q.shape[0] - 1,))
-    allowed = speed_rad_s * dt[:, None, None]
-    step = servo_joint_steps(q)
+    allowed = joint_step_limit_rad(dt, speed_rad_s)[:, None, None]
+    step = joint_steps(q)
     bad = ~np.isfinite(step) | (step > allowed + 1e-9)
     moves = np.linalg.norm(np.diff(np.asarray(feet_mm, dtype=float), axis=0), axis=-1)
     out: List[str] = []

@@ -26,6 +26,7 @@ from dogzilla_gait.envs import realism
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
 from dogzilla_gait.errors import ConfigError, ParameterError
 from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams, check_samples_per_cycle
+from dogzilla_gait.policies.servo_speed import joint_step_excess
 from dogzilla_gait.train import policy as P
 from dogzilla_gait.train.artifacts import write_run_json, write_text_atomic, write_yaml_atomic
 from dogzilla_gait.train.config import SearchConfig
@@ -107,6 +108,29 @@ def realism_gate(
         return value
     trial.set_user_attr("realism_violations", list(failed))
     return min(value, -env.worst_cycle_cost - env.fall_penalty)
+
+
+# A gait out of reach at some phase has an infinite excess; its score stays finite.
+MAX_SERVO_SPEED_EXCESS = 10.0
+
+
+def servo_speed_gate(trial: Any, env: DogzillaGaitEnv, params: GaitParams) -> Optional[float]:
+    """The score of a gait deploy would refuse, without simulating it; None if deploy sends it.
+
+    A gait whose joint step between two samples at the env's control period (deploy's
+    sample period) exceeds what the servos follow
+    (:func:`~dogzilla_gait.policies.servo_speed.joint_step_excess`) is rejected, not
+    traded against speed: the robot cannot be sent it at all. It scores below a gait that
+    falls in its first scored cycle (W for every scored cycle and the fall penalty) by its
+    excess, so a sampler that models the scores (CMA-ES, TPE) is led back towards steps
+    the servos can follow instead of meeting a flat wall.
+    """
+    excess = joint_step_excess(params, env.control_period_s)
+    if excess <= 0.0:
+        return None
+    trial.set_user_attr("servo_speed_excess", excess)
+    trial.set_user_attr("sim_s", 0.0)
+    return -env.worst_cycle_cost - env.fall_penalty - min(excess, MAX_SERVO_SPEED_EXCESS)
 
 
 def study_name(prefix: str, speed: float) -> str:
@@ -289,6 +313,9 @@ class _StudyRun:
             check_samples_per_cycle(params, self.env.control_period_s, "trial")
         except ParameterError as exc:
             raise optuna.TrialPruned(exc.cause) from None
+        refused = servo_speed_gate(trial, self.env, params)
+        if refused is not None:
+            return refused
         seed = s.episode_seed + (trial.number if s.vary_episode_seed else 0)
         infos: List[Dict[str, Any]] = []
         value, sim_s, fell = score_params(
@@ -344,6 +371,13 @@ class _StudyRun:
                 f"study {name} has no completed trial", "raise --trials or widen the ranges"
             )
         top = self.study.best_trial
+        if "servo_speed_excess" in top.user_attrs:
+            raise ConfigError(
+                f"study {name}: every completed trial turns a joint faster than the servos "
+                f"follow at {self.env.control_period_s:g} s per sample",
+                "raise --trials, allow longer periods (search.ranges.period_s) or a lower "
+                "step height",
+            )
         return {
             "target_speed_mps": self.speed,
             "study": name,
@@ -381,6 +415,7 @@ def write_best(
                 "warmup_cycles": s.warmup_cycles,
                 "episode_seed": s.episode_seed,
                 "realism": s.realism,
+                "servo_speed": "reject",
             },
             "space": {k: list(v) for k, v in opened.space.items()},
         },
