@@ -391,6 +391,8 @@ class Dogzilla:
             raise LinkError(f"{self.port}: the port is closed", "open a new Dogzilla")
         request = P.encode_read(address, n)
         try:
+            if ser.in_waiting:  # a late reply to an earlier request: the robot is there
+                self.last_rx_t = time.monotonic()
             ser.reset_input_buffer()
         except _link_errors() as exc:
             raise self._link_error("flush", exc) from None

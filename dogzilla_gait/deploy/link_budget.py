@@ -2,7 +2,9 @@
 
 A tick is one sample period. In it the replay writes the motion frames of one sample (one
 LEG_POS or MOTOR_ANGLE block frame, or twelve one-byte frames with ``per_byte``) and makes
-one heartbeat read (:data:`HEARTBEAT_REGISTER`: request out, reply in). At 115200 baud
+two heartbeat reads (:data:`HEARTBEAT_REGISTER`: request out, reply in), one right after
+the sample and one half a period later, so a robot that falls silent is noticed within
+one period of its last reply (:mod:`dogzilla_gait.deploy.replay`). At 115200 baud
 8N1 a byte takes 10 bit times (start, 8 data, stop), and the vendor asks for at least
 1 ms between two commands, so a tick of ``n`` commands of ``b_out`` bytes out and ``b_in``
 bytes in holds the line for
@@ -24,7 +26,11 @@ from dogzilla_gait.errors import SafetyError
 
 HEARTBEAT_REGISTER = P.BATTERY  # one byte, harmless to read, answered by every firmware
 HEARTBEAT_LEN = 1
-HEARTBEATS_PER_TICK = 1  # the replay's rule: one read per period, after the sample
+# The replay's rule: a read after the sample and one at the half period. With one read
+# per period a silence that begins just after a reply is only seen at the end of the
+# next period's read, up to two periods later; with a read every half period, each
+# ending before the next begins, it is seen within one period.
+HEARTBEATS_PER_TICK = 2
 
 
 @dataclass(frozen=True)
@@ -106,7 +112,8 @@ class LinkBudget:
             f"link per {self.period_s * 1000:.1f} ms tick at {self.baudrate} baud: "
             f"{self.bytes_out} bytes out ({self.motion_frames} motion frame"
             f"{'s' if self.motion_frames != 1 else ''} {self.motion_bytes} B + "
-            f"{self.heartbeat_reads} heartbeat read {self.heartbeat_out} B), "
+            f"{self.heartbeat_reads} heartbeat read"
+            f"{'s' if self.heartbeat_reads != 1 else ''} {self.heartbeat_out} B), "
             f"{self.bytes_in} bytes in; {self.tick_s * 1000:.2f} ms on the wire with the "
             f"{self.gap_s * 1000:g} ms gaps = {100 * self.load:.1f} % of the period "
             f"(heartbeat {100 * self.heartbeat_load:.1f} %, "

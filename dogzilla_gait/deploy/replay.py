@@ -2,10 +2,10 @@
 
 :func:`run_replay` sends sample k of a :class:`~dogzilla_gait.deploy.plan.ReplayPlan` at
 the absolute deadline ``t0 + k * period`` on the monotonic clock (never ``sleep(period)``,
-so errors do not accumulate), and keeps a heartbeat: one battery read per period, right
-after the sample's frames, so each tick is the sample then the read and the line is idle
-until the next deadline (the cost of a tick: :mod:`dogzilla_gait.deploy.link_budget`).
-When the robot has left a period's read unanswered and sent nothing for one period, has
+so errors do not accumulate), and keeps a heartbeat: a battery read right after the
+sample's frames and another at the half period, each waiting at most 0.4 of a period (the
+cost of a tick: :mod:`dogzilla_gait.deploy.link_budget`). When the robot has left a
+read unanswered and sent nothing for half a period, has
 sent only garbage for half a second, or the port fails, the replay stops at once, and
 its last frames are stop and stand (when the link still takes writes). The report
 gives the timing jitter (p50/p99/max period error).
@@ -41,6 +41,10 @@ from dogzilla_gait.policies.calibration import Calibration
 from dogzilla_gait.policies.kinematics import servo_to_joint
 
 SEND_MARGIN_S = 0.002  # a heartbeat ends this long before the next deadline
+# A heartbeat read waits for its reply at most this fraction of the period after its
+# half period begins: a silence is then found by 0.9 of a period at the latest, and the
+# last tenth is left for this process's own lateness (see _LinkWatch.beat_until).
+BEAT_WINDOW_PERIODS = 0.4
 CONFIRM_S = 0.005  # the last read before declaring a silent robot (between samples)
 MIN_BEAT_S = 0.001  # a heartbeat read needs at least this long before its end
 GARBLED_TIMEOUT_S = 0.5  # longest time without a valid reply (the vendor's read timeout)
@@ -170,12 +174,13 @@ class _Watchdog:
 class _LinkWatch:
     """Link supervision of one replay: the heartbeat reads and the verdicts on silence.
 
-    The robot speaks only when asked, so the link is heard from once per period, by the
-    read after each sample (:meth:`beat_after_sample`), which may take the rest of the
-    period. The robot is *silent* when no byte at all has come back for ``timeout_s`` (one
-    period) and the period's read got nothing (or, between samples, a confirmation read of
-    ``confirm_s`` got nothing); corrupted replies are bytes, so a noisy link is not silent,
-    but one that has given no valid reply for ``garbled_timeout_s`` is lost too.
+    The robot speaks only when asked, so the link is heard from twice per period, by a
+    read after each sample and one at the half period (:meth:`beat_until`), each of which
+    may wait 0.4 of a period for its reply. The robot is *silent* when no byte at all has
+    come back for ``timeout_s`` (half a period) and a read got nothing (or, between
+    samples, a confirmation read of ``confirm_s`` got nothing); corrupted replies are
+    bytes, so a noisy link is not silent, but one that has given no valid reply for
+    ``garbled_timeout_s`` is lost too.
 
     Args:
         driver: the open driver.
@@ -239,15 +244,26 @@ class _LinkWatch:
             return True  # bytes came back: noisy, not silent
         raise _LinkLost(f"no reply from the robot for {1000 * (self.clock() - alive):.0f} ms")
 
-    def beat_after_sample(self, next_deadline: float, dog: _Watchdog) -> None:
-        """The period's heartbeat, right after the sample's frames.
+    def beat_until(self, start: float, period: float, dog: _Watchdog) -> None:
+        """One scheduled heartbeat read of the half period that begins at ``start``.
 
-        The read may take until the next deadline (less :data:`SEND_MARGIN_S`): a reply
-        late by most of a period (a loaded machine) still counts. When it got nothing and
+        The read waits for its reply until ``start + 0.4 P`` (:data:`BEAT_WINDOW_PERIODS`;
+        at most until the next half period less :data:`SEND_MARGIN_S`): a reply late by
+        most of that (a loaded machine) still counts. When the read got nothing and
         nothing at all came for ``timeout_s`` (this process's own stalls aside, which
         ``dog`` sees first), the robot is silent (_LinkLost).
+
+        Why a silence is found within one period P: the reads end at ``t_k + 0.4 P`` and
+        ``t_k + 0.9 P``, half a period apart, and the robot's last byte came during some
+        read R, after R's half period began. The read after R ends half a period after
+        R's end, when the silence has lasted more than ``P/2`` (the default budget: it is
+        found there) and at most ``P/2 + 0.4 P = 0.9 P``. That holds when the sample's
+        frames leave room for the read after them (not for ``--per-byte`` frames at
+        short periods). A reply later than its window still counts once the next read
+        begins (the driver notes bytes waiting before it flushes them); it came after its
+        window closed, less than ``0.1 P`` before that read began, so the bound holds.
         """
-        until = next_deadline - SEND_MARGIN_S
+        until = min(start + BEAT_WINDOW_PERIODS * period, start + period / 2.0 - SEND_MARGIN_S)
         if until - dog.now() < MIN_BEAT_S:
             return  # no room for a read: the next look at the clock decides
         rx_before = self.driver.last_rx_t
@@ -263,7 +279,10 @@ class _LinkWatch:
     def beat(self, until: float) -> bool:
         """One heartbeat read, ending by ``until``; True if the robot answered."""
         self.report.heartbeats += 1
-        if self.driver.poll(HEARTBEAT_REGISTER, HEARTBEAT_LEN, until) is not None:
+        # one request for the whole window: a retry would flush a reply that is only late
+        # (a corrupted reply is still retried at once)
+        window_s = max(until - self.clock(), 0.0)
+        if self.driver.poll(HEARTBEAT_REGISTER, HEARTBEAT_LEN, until, window_s) is not None:
             self.last_ok = self.report.last_reply_t = self.clock()
             return True
         self.report.heartbeat_failures += 1
@@ -305,21 +324,21 @@ def run_replay(
 ) -> ReplayReport:
     """Stream the plan on an absolute schedule; stop and stand on every way out.
 
-    Link supervision (with ``heartbeat``): one battery read per period, right after the
-    sample, with the rest of the period for its reply. The robot counts as *silent* when
-    that read got nothing and no byte at all has come back for ``link_timeout_s`` (a stall
-    of this process is not blamed on the robot); corrupted replies are bytes, so a noisy
-    link is not silent, but one that has given no valid reply for ``garbled_timeout_s`` is
-    lost too. With the defaults a silent robot is noticed at the end of the first period
-    whose read it leaves unanswered: within one period of that read, at most two periods
-    after its last byte.
+    Link supervision (with ``heartbeat``): two battery reads per period, one right after
+    the sample and one at the half period, each waiting at most 0.4 of a period for its
+    reply. The robot counts as *silent* when a read got nothing and no byte at all has
+    come back for ``link_timeout_s`` (a stall of this process is not blamed on the robot);
+    corrupted replies are bytes, so a noisy link is not silent, but one that has given no
+    valid reply for ``garbled_timeout_s`` is lost too. With the defaults a silent robot is
+    noticed at the end of the first read it leaves unanswered after half a period of
+    silence: at most 0.9 of a period after its last byte (:meth:`_LinkWatch.beat_until`).
 
     Args:
         driver: an open driver.
         plan: a plan that passed :func:`require_safe` (checked again here).
-        link_timeout_s: silence budget (default one period).
+        link_timeout_s: silence budget (default half a period).
         garbled_timeout_s: longest time without a valid reply, s.
-        heartbeat: supervise the link (a read after each sample).
+        heartbeat: supervise the link (two reads per sample period).
         lead_s: time from the call to the first deadline.
         clock: monotonic clock (s).
         sleep: sleep function (s).
@@ -343,7 +362,7 @@ def run_replay(
         require_fits(tick_budget(frames[0], plan.period_s, beats, driver.baudrate))
     period = plan.period_s
     confirm_s = min(CONFIRM_S, period / 4.0)
-    timeout = period if link_timeout_s is None else float(link_timeout_s)
+    timeout = period / 2.0 if link_timeout_s is None else float(link_timeout_s)
     report = ReplayReport(planned=plan.n_samples, period_s=period)
     t0 = clock() + lead_s
     watch = None
@@ -361,7 +380,10 @@ def run_replay(
             if on_sample is not None:
                 on_sample(k)
             if watch is not None and k + 1 < plan.n_samples:
-                watch.beat_after_sample(deadline + period, dog)
+                half = deadline + period / 2.0
+                watch.beat_until(deadline, period, dog)
+                _wait_for(half, watch, dog, sleep)
+                watch.beat_until(half, period, dog)
         report.completed = True
     except _Paused as exc:
         report.reason, report.paused = str(exc), True

@@ -23,19 +23,21 @@ BYTE_S = 10 * BIT_S  # 8N1: start + 8 data + stop
 @pytest.mark.parametrize("period_s", [0.034, 0.020])
 def test_block_tick_at_the_thesis_and_a_fast_period(period_s):
     budget = tick_budget(leg_position_frames(STANCE), period_s)
-    assert (budget.bytes_out, budget.bytes_in) == (BLOCK_FRAME + ONE_BYTE_FRAME, ONE_BYTE_FRAME)
-    # 38 bytes = 3.299 ms, plus 1 ms after each of the two commands: 5.299 ms
-    tick_s = 38 * BYTE_S + 2 * 0.001
+    # the block and two heartbeat reads (one after the sample, one at the half period)
+    out, back = BLOCK_FRAME + 2 * ONE_BYTE_FRAME, 2 * ONE_BYTE_FRAME
+    assert (budget.bytes_out, budget.bytes_in) == (out, back)
+    # 56 bytes = 4.861 ms, plus 1 ms after each of the three commands: 7.861 ms
+    tick_s = 56 * BYTE_S + 3 * 0.001
     assert budget.tick_s == pytest.approx(tick_s, rel=1e-12)
-    assert budget.tick_s * 1000 == pytest.approx(5.2986, abs=1e-4)
-    assert budget.load == pytest.approx(tick_s / period_s)  # 15.6 % at 34 ms, 26.5 % at 20 ms
-    # the heartbeat: 18 bytes (1.5625 ms) and one gap, one read per period
-    assert budget.heartbeat_s == pytest.approx(18 * BYTE_S + 0.001)
-    assert budget.heartbeat_reads_per_s == pytest.approx(1 / period_s)
+    assert budget.tick_s * 1000 == pytest.approx(7.8611, abs=1e-4)
+    assert budget.load == pytest.approx(tick_s / period_s)  # 23.1 % at 34 ms, 39.3 % at 20 ms
+    # the heartbeat: twice 18 bytes (1.5625 ms) and a gap, two reads per period
+    assert budget.heartbeat_s == pytest.approx(2 * (18 * BYTE_S + 0.001))
+    assert budget.heartbeat_reads_per_s == pytest.approx(2 / period_s)
     assert budget.fits
     require_fits(budget)  # does not raise
     line = budget.summary()
-    assert f"{budget.bytes_out} bytes out" in line and "9 bytes in" in line
+    assert f"{budget.bytes_out} bytes out" in line and "18 bytes in" in line
     assert f"{100 * tick_s / period_s:.1f} % of the period" in line
 
 
@@ -47,17 +49,17 @@ def test_motor_angles_cost_the_same_as_feet():
 def test_per_byte_frames_do_not_fit_20_ms_and_are_refused_with_a_fix():
     frames = leg_position_frames(STANCE, per_byte=True)
     at_34 = tick_budget(frames, 0.034)
-    # 12 one-byte writes (108 B) and the read (9 B out, 9 B in): 126 bytes = 10.94 ms,
-    # 13 commands 1 ms apart: 23.94 ms; fits 34 ms (70 %), not 20 ms
-    assert (at_34.bytes_out, at_34.bytes_in) == (12 * ONE_BYTE_FRAME + 9, 9)
-    assert at_34.tick_s == pytest.approx(126 * BYTE_S + 13 * 0.001)
+    # 12 one-byte writes (108 B) and two reads (18 B out, 18 B in): 144 bytes = 12.5 ms,
+    # 14 commands 1 ms apart: 26.5 ms; fits 34 ms (78 %), not 20 ms
+    assert (at_34.bytes_out, at_34.bytes_in) == (12 * ONE_BYTE_FRAME + 18, 18)
+    assert at_34.tick_s == pytest.approx(144 * BYTE_S + 14 * 0.001)
     require_fits(at_34)
     at_20 = tick_budget(frames, 0.020)
     assert not at_20.fits and at_20.load == pytest.approx(at_34.tick_s / 0.020)
     with pytest.raises(SafetyError) as info:
         require_fits(at_20)
-    assert "23.94 ms of the line" in info.value.cause and "20.0 ms" in info.value.cause
-    assert "drop --per-byte" in info.value.fix and "23.9 ms" in info.value.fix
+    assert "26.50 ms of the line" in info.value.cause and "20.0 ms" in info.value.cause
+    assert "drop --per-byte" in info.value.fix and "26.5 ms" in info.value.fix
 
 
 def test_without_heartbeat_only_the_motion_counts():
@@ -68,8 +70,8 @@ def test_without_heartbeat_only_the_motion_counts():
 
 def test_a_slower_line_is_refused_even_for_block_frames():
     budget = tick_budget(leg_position_frames(STANCE), 0.02, baudrate=9600)
-    # 38 bytes at 9600 baud: 39.6 ms
-    assert budget.tick_s == pytest.approx(38 * 10 / 9600 + 0.002)
+    # 56 bytes at 9600 baud: 58.3 ms
+    assert budget.tick_s == pytest.approx(56 * 10 / 9600 + 0.003)
     with pytest.raises(SafetyError) as info:
         require_fits(budget)
     assert "--period" in info.value.fix and "per-byte" not in info.value.fix
@@ -79,11 +81,11 @@ def test_a_slower_line_is_refused_even_for_block_frames():
 def test_dry_run_prints_the_tick_budget(gait_file, capsys):
     assert cli.main(["deploy", str(gait_file()), "--dry-run", "--duration", "0.5"]) == 0
     out = capsys.readouterr().out
-    # the thesis period, by hand: 38 bytes and two 1 ms gaps = 5.30 ms of 34 ms = 15.6 %;
-    # the heartbeat 18 bytes and a gap = 2.56 ms = 7.5 %; one read per 34 ms = 29.4/s
-    assert "29 bytes out (1 motion frame 20 B + 1 heartbeat read 9 B), 9 bytes in" in out
-    assert "5.30 ms on the wire" in out and "15.6 % of the period" in out
-    assert "heartbeat 7.5 %, 29.4 reads/s" in out
+    # the thesis period, by hand: 56 bytes and three 1 ms gaps = 7.86 ms of 34 ms = 23.1 %;
+    # the heartbeat twice 18 bytes and a gap = 5.125 ms = 15.1 %; two reads per 34 ms = 58.8/s
+    assert "38 bytes out (1 motion frame 20 B + 2 heartbeat reads 18 B), 18 bytes in" in out
+    assert "7.86 ms on the wire" in out and "23.1 % of the period" in out
+    assert "heartbeat 15.1 %, 58.8 reads/s" in out
 
 
 def test_a_tick_longer_than_its_period_is_refused_before_any_frame(gait_file, capsys):
@@ -93,5 +95,5 @@ def test_a_tick_longer_than_its_period_is_refused_before_any_frame(gait_file, ca
     capsys.readouterr()
     assert cli.main(args + ["--per-byte"]) == 2
     out, err = capsys.readouterr()
-    assert "one tick needs 23.94 ms of the line" in err and "drop --per-byte" in err
+    assert "one tick needs 26.50 ms of the line" in err and "drop --per-byte" in err
     assert " s  55 00" not in out and "Traceback" not in err

@@ -22,6 +22,9 @@ from dogzilla_gait.errors import SafetyError
 from dogzilla_gait.policies.gait import GaitParams
 
 PERIOD = 0.034
+# Tests that are not about a silent robot tolerate a loaded machine's late replies: the
+# default budget (half a period) would call a reply 20 ms late at 34 ms a lost robot.
+WALK_LINK_TIMEOUT_S = 0.2
 STOP_AND_STAND = [P.VX, P.VY, P.MARK_TIME, P.VYAW, P.STAND]
 # Resolution of the LEG_POS bytes (mm): x and y decode to bin centres, z likewise.
 HALF_STEP = np.array([35 / 128, 18 / 128, 40 / 255]) / 2
@@ -78,7 +81,7 @@ def report_numbers(capsys, title, report, received_t):
 def test_replay_delivers_the_planned_trajectory_at_the_period(emulator, capsys):
     plan = small_plan(duration_s=2.0)
     with Dogzilla(emulator.path) as dog:
-        report = run_replay(dog, plan)
+        report = run_replay(dog, plan, link_timeout_s=WALK_LINK_TIMEOUT_S)
     time.sleep(0.05)
     assert report.completed and report.sent == plan.n_samples and report.stop_sent
     frames = emulator.writes(P.LEG_POS)
@@ -98,7 +101,7 @@ def test_replay_delivers_the_planned_trajectory_at_the_period(emulator, capsys):
 def test_per_byte_replay_and_speed_selection(emulator):
     plan = small_plan(duration_s=0.3, ramp_s=0.0)
     with Dogzilla(emulator.path, per_byte=True, handle_signals=False) as dog:
-        report = run_replay(dog, plan)
+        report = run_replay(dog, plan, link_timeout_s=WALK_LINK_TIMEOUT_S)
     time.sleep(0.05)
     assert report.completed, report.reason
     last_bytes = [r for r in emulator.writes() if r.frame.address == 0x4B]
@@ -110,7 +113,7 @@ def test_replay_finishes_with_five_percent_corrupted_replies(make_emulator, caps
     emu = make_emulator(corrupt=0.05, seed=5)
     plan = small_plan(duration_s=1.5)
     with Dogzilla(emu.path) as dog:
-        report = run_replay(dog, plan)
+        report = run_replay(dog, plan, link_timeout_s=WALK_LINK_TIMEOUT_S)
     time.sleep(0.05)
     assert report.completed, report.reason
     assert report.heartbeat_retries > 0 and emu.fault_counts[1] > 0
@@ -120,7 +123,10 @@ def test_replay_finishes_with_five_percent_corrupted_replies(make_emulator, caps
 
 
 def test_silent_robot_stops_the_replay_within_one_period(emulator, capsys):
-    plan = small_plan()
+    # a long period, so that the machine's own scheduling is small against it (the
+    # silence at several phases: test_deploy_link_loss.py)
+    period = 0.1
+    plan = plan_replay(GaitParams(period_s=1.0), period, duration_s=3.0, ramp_s=0.2)
     onset = []
 
     def go_silent(k):
@@ -138,9 +144,9 @@ def test_silent_robot_stops_the_replay_within_one_period(emulator, capsys):
     with capsys.disabled():
         print(
             f"\n[silent robot] stop {1000 * latency:.1f} ms after the silence began "
-            f"(period {1000 * PERIOD:.0f} ms); {len(after)} sample(s) sent meanwhile"
+            f"(period {1000 * period:.0f} ms); {len(after)} sample(s) sent meanwhile"
         )
-    assert latency <= PERIOD + 0.005
+    assert latency <= period
     assert len(after) <= 1
     assert report.stop_sent
     assert [r.frame.address for r in emulator.writes()[-5:]] == STOP_AND_STAND
@@ -157,7 +163,7 @@ def test_vanishing_port_stops_the_replay_within_one_period(emulator):
             onset.append(time.monotonic())
 
     with Dogzilla(emulator.path) as dog:
-        report = run_replay(dog, plan, on_sample=unplug)
+        report = run_replay(dog, plan, link_timeout_s=WALK_LINK_TIMEOUT_S, on_sample=unplug)
     assert not report.completed
     assert emulator.path in report.reason and "failed" in report.reason
     assert report.stop_t - onset[0] <= PERIOD + 0.005
@@ -173,7 +179,7 @@ def test_sigint_during_replay_stops_and_stands(emulator):
 
     with pytest.raises(KeyboardInterrupt):
         with Dogzilla(emulator.path) as dog:
-            run_replay(dog, plan, on_sample=interrupt)
+            run_replay(dog, plan, link_timeout_s=WALK_LINK_TIMEOUT_S, on_sample=interrupt)
     time.sleep(0.05)
     assert [r.frame.address for r in emulator.writes()[-5:]] == STOP_AND_STAND
     assert len(emulator.writes(P.LEG_POS)) < plan.n_samples
@@ -203,7 +209,8 @@ def test_deploy_command_checks_battery_and_model_hash(make_emulator, gait_file, 
 def test_deploy_command_replays_on_the_emulator(emulator, gait_file, capsys):
     path = gait_file(period_s=1.5)
     code = cli.main(["deploy", str(path), "--port", emulator.path, "--settle", "0",
-                     "--ramp", "0.1", "--duration", "0.5"])  # fmt: skip
+                     "--ramp", "0.1", "--duration", "0.5",
+                     "--link-timeout", str(WALK_LINK_TIMEOUT_S)])  # fmt: skip
     out = capsys.readouterr().out
     assert code == 0
     assert "robot on" in out and "battery 80 %" in out
@@ -299,7 +306,9 @@ def test_garbled_link_stops_the_replay(emulator):
             emulator.faults.corrupt = 1.0  # every reply byte from now on
 
     with Dogzilla(emulator.path) as dog:
-        report = run_replay(dog, plan, garbled_timeout_s=0.2, on_sample=garble)
+        report = run_replay(
+            dog, plan, link_timeout_s=WALK_LINK_TIMEOUT_S, garbled_timeout_s=0.2, on_sample=garble
+        )
     time.sleep(0.05)
     assert not report.completed and "only corrupted ones" in report.reason
     assert 5 < report.sent <= 6 + round(0.25 / PERIOD)
@@ -324,10 +333,10 @@ def test_the_row_speed_picks_is_checked_for_steps_the_servos_can_follow(gait_fil
     assert "the servo follows at most 20.4 deg" in err and " s  55 00" not in out
 
 
-def test_the_heartbeat_is_one_read_per_period_after_the_sample(emulator, capsys):
+def test_the_heartbeat_is_two_reads_per_period_after_the_sample_and_half_way(emulator, capsys):
     plan = small_plan(duration_s=2.0)
     with Dogzilla(emulator.path, handle_signals=False) as dog:
-        report = run_replay(dog, plan)
+        report = run_replay(dog, plan, link_timeout_s=WALK_LINK_TIMEOUT_S)
     time.sleep(0.05)
     assert report.completed, report.reason
     # counted on the emulator's side of the wire: what the robot was asked between the
@@ -344,9 +353,13 @@ def test_the_heartbeat_is_one_read_per_period_after_the_sample(emulator, capsys)
             f"{span_s:.2f} s: {len(reads) / span_s:.1f} reads/s "
             f"({report.heartbeat_retries} retries)"
         )
-    # one read per period (none after the last sample); more only for a retry or, on a
+    # two reads per period (none after the last sample); more only for a retry or, on a
     # loaded machine, a confirmation read after a reply came too late
-    assert len(reads) <= plan.n_samples - 1 + report.heartbeat_retries + 2
-    # the read follows its sample: nearly every gap between two samples holds exactly one
-    between = np.diff([i for i, r in enumerate(during) if r.frame.address == P.LEG_POS]) - 1
-    assert np.mean(between == 1) >= 0.9
+    assert len(reads) <= 2 * (plan.n_samples - 1) + report.heartbeat_retries + 2
+    # nearly every gap between two samples holds exactly two reads: one right after the
+    # sample, one at the half period
+    legs = [i for i, r in enumerate(during) if r.frame.address == P.LEG_POS]
+    between = np.diff(legs) - 1
+    assert np.mean(between == 2) >= 0.9
+    second = [during[i + 2].t - during[i].t for i, n in zip(legs, between) if n == 2]
+    assert np.median(second) == pytest.approx(PERIOD / 2, abs=0.003)
