@@ -74,7 +74,7 @@ def configure_deploy(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--link-timeout",
         type=float,
-        help="stop when the robot is silent this long, s (default half a period)",
+        help="stop when the robot is silent this long, s (default 0.9 period - 5 ms)",
     )
     parser.add_argument("--timeout", type=float, default=0.5, help="read timeout, s")
     parser.add_argument(

@@ -3,9 +3,9 @@
 :func:`run_replay` sends sample k of a :class:`~dogzilla_gait.deploy.plan.ReplayPlan` at
 the absolute deadline ``t0 + k * period`` on the monotonic clock (never ``sleep(period)``,
 so errors do not accumulate), and keeps a heartbeat: a battery read right after the
-sample's frames and another at the half period, each waiting at most 0.4 of a period (the
-cost of a tick: :mod:`dogzilla_gait.deploy.link_budget`). When the robot has left a
-read unanswered and sent nothing for half a period, has
+sample's frames and another at the half period (the cost of a tick:
+:mod:`dogzilla_gait.deploy.link_budget`). When the robot has sent nothing for 0.9 of a
+period (a short confirmation read included), has
 sent only garbage for half a second, or the port fails, the replay stops at once, and
 its last frames are stop and stand (when the link still takes writes). The report
 gives the timing jitter (p50/p99/max period error).
@@ -41,10 +41,9 @@ from dogzilla_gait.policies.calibration import Calibration
 from dogzilla_gait.policies.kinematics import servo_to_joint
 
 SEND_MARGIN_S = 0.002  # a heartbeat ends this long before the next deadline
-# A heartbeat read waits for its reply at most this fraction of the period after its
-# half period begins: a silence is then found by 0.9 of a period at the latest, and the
+# A silent robot is stopped for by this fraction of a period after its last byte; the
 # last tenth is left for this process's own lateness (see _LinkWatch.beat_until).
-BEAT_WINDOW_PERIODS = 0.4
+LINK_LOSS_PERIODS = 0.9
 CONFIRM_S = 0.005  # the last read before declaring a silent robot (between samples)
 MIN_BEAT_S = 0.001  # a heartbeat read needs at least this long before its end
 GARBLED_TIMEOUT_S = 0.5  # longest time without a valid reply (the vendor's read timeout)
@@ -175,10 +174,10 @@ class _LinkWatch:
     """Link supervision of one replay: the heartbeat reads and the verdicts on silence.
 
     The robot speaks only when asked, so the link is heard from twice per period, by a
-    read after each sample and one at the half period (:meth:`beat_until`), each of which
-    may wait 0.4 of a period for its reply. The robot is *silent* when no byte at all has
-    come back for ``timeout_s`` (half a period) and a read got nothing (or, between
-    samples, a confirmation read of ``confirm_s`` got nothing); corrupted replies are
+    read after each sample and one at the half period (:meth:`beat_until`). The robot is
+    *silent* when no byte at all has come back for ``timeout_s`` (0.9 of a period less
+    ``confirm_s``) and a read got nothing (or, between samples, a confirmation read of
+    ``confirm_s`` got nothing); corrupted replies are
     bytes, so a noisy link is not silent, but one that has given no valid reply for
     ``garbled_timeout_s`` is lost too.
 
@@ -247,23 +246,22 @@ class _LinkWatch:
     def beat_until(self, start: float, period: float, dog: _Watchdog) -> None:
         """One scheduled heartbeat read of the half period that begins at ``start``.
 
-        The read waits for its reply until ``start + 0.4 P`` (:data:`BEAT_WINDOW_PERIODS`;
-        at most until the next half period less :data:`SEND_MARGIN_S`): a reply late by
-        most of that (a loaded machine) still counts. When the read got nothing and
-        nothing at all came for ``timeout_s`` (this process's own stalls aside, which
-        ``dog`` sees first), the robot is silent (_LinkLost).
+        The read waits for its reply until the next half period (less
+        :data:`SEND_MARGIN_S`), or until the silence budget runs out if that is sooner.
+        When it got nothing and nothing at all came for ``timeout_s`` (this process's own
+        stalls aside, which ``dog`` sees first), the robot is silent (_LinkLost).
 
-        Why a silence is found within one period P: the reads end at ``t_k + 0.4 P`` and
-        ``t_k + 0.9 P``, half a period apart, and the robot's last byte came during some
-        read R, after R's half period began. The read after R ends half a period after
-        R's end, when the silence has lasted more than ``P/2`` (the default budget: it is
-        found there) and at most ``P/2 + 0.4 P = 0.9 P``. That holds when the sample's
-        frames leave room for the read after them (not for ``--per-byte`` frames at
-        short periods). A reply later than its window still counts once the next read
-        begins (the driver notes bytes waiting before it flushes them); it came after its
-        window closed, less than ``0.1 P`` before that read began, so the bound holds.
+        Why a silence is found within one period P: a read ends at the latest when the
+        budget ``timeout_s = 0.9 P - c`` runs out (c = ``confirm_s``), and between reads
+        the wait wakes then and makes a confirmation read of c; so the stop begins by
+        ``0.9 P`` after the last byte, a tenth of the period left for this process's own
+        lateness. While the robot answers, bytes come every half period plus the change
+        of its reply latency, and bytes that arrive after their read's end are counted
+        when the next read begins (the driver notes the waiting bytes before it flushes
+        them): a robot is only called silent if its replies come more than ``0.4 P - c``
+        later than usual.
         """
-        until = min(start + BEAT_WINDOW_PERIODS * period, start + period / 2.0 - SEND_MARGIN_S)
+        until = min(start + period / 2.0 - SEND_MARGIN_S, self.silent_t)
         if until - dog.now() < MIN_BEAT_S:
             return  # no room for a read: the next look at the clock decides
         rx_before = self.driver.last_rx_t
@@ -273,7 +271,7 @@ class _LinkWatch:
         if answered or self.driver.last_rx_t > rx_before:
             return  # an answer, or bytes at all (noisy, not silent)
         alive = self.alive_t
-        if now - alive > self.timeout_s:
+        if now - alive > self.timeout_s - MIN_BEAT_S:  # the read ended with the budget
             raise _LinkLost(f"no reply from the robot for {1000 * (now - alive):.0f} ms")
 
     def beat(self, until: float) -> bool:
@@ -325,18 +323,18 @@ def run_replay(
     """Stream the plan on an absolute schedule; stop and stand on every way out.
 
     Link supervision (with ``heartbeat``): two battery reads per period, one right after
-    the sample and one at the half period, each waiting at most 0.4 of a period for its
-    reply. The robot counts as *silent* when a read got nothing and no byte at all has
-    come back for ``link_timeout_s`` (a stall of this process is not blamed on the robot);
-    corrupted replies are bytes, so a noisy link is not silent, but one that has given no
-    valid reply for ``garbled_timeout_s`` is lost too. With the defaults a silent robot is
-    noticed at the end of the first read it leaves unanswered after half a period of
-    silence: at most 0.9 of a period after its last byte (:meth:`_LinkWatch.beat_until`).
+    the sample and one at the half period. The robot counts as *silent* when a read got
+    nothing and no byte at all has come back for ``link_timeout_s`` (a stall of this
+    process is not blamed on the robot); corrupted replies are bytes, so a noisy link is
+    not silent, but one that has given no valid reply for ``garbled_timeout_s`` is lost
+    too. With the defaults a silent robot is stopped for at most 0.9 of a period after its
+    last byte (:meth:`_LinkWatch.beat_until`).
 
     Args:
         driver: an open driver.
         plan: a plan that passed :func:`require_safe` (checked again here).
-        link_timeout_s: silence budget (default half a period).
+        link_timeout_s: silence budget (default 0.9 of a period less a 5 ms confirmation
+            read; the stop comes up to that read later).
         garbled_timeout_s: longest time without a valid reply, s.
         heartbeat: supervise the link (two reads per sample period).
         lead_s: time from the call to the first deadline.
@@ -362,12 +360,15 @@ def run_replay(
         require_fits(tick_budget(frames[0], plan.period_s, beats, driver.baudrate))
     period = plan.period_s
     confirm_s = min(CONFIRM_S, period / 4.0)
-    timeout = period / 2.0 if link_timeout_s is None else float(link_timeout_s)
+    timeout = LINK_LOSS_PERIODS * period - confirm_s
+    if link_timeout_s is not None:
+        timeout = float(link_timeout_s)
     report = ReplayReport(planned=plan.n_samples, period_s=period)
     t0 = clock() + lead_s
     watch = None
     if heartbeat:
         watch = _LinkWatch(driver, report, timeout, confirm_s, garbled_timeout_s, clock)
+        watch.resume(t0)  # the robot is asked from the first sample on: silence counts from it
     dog = _Watchdog(clock, period, watch.resume if watch is not None else lambda now: None)
     retries0 = driver.stats.retries
     try:
