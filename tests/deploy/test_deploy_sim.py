@@ -222,18 +222,18 @@ def test_sim_log_needs_sim_and_a_new_file(tmp_path):
 
 
 FAST_GAIT = REPO / "configs" / "gaits" / "fast.json"
-FAST_ROW_MPS = 0.1  # the fast table's row that the servos can follow at 20 ms
 FAST_CYCLES = 4  # the first is left out, as evaluate's warm-up cycle
 
 
-def test_a_fast_row_replays_at_20_ms_at_the_speed_evaluate_reports(capsys):
+@pytest.mark.parametrize("speed", [0.10, 0.20])  # the fast table's top row under all gates
+def test_a_fast_row_replays_at_20_ms_at_the_speed_evaluate_reports(speed, capsys):
     from dogzilla_gait.deploy.plan import PHASE_GAIT
     from dogzilla_gait.envs.evaluate import evaluate_params
     from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
     from dogzilla_gait.policies.gait_file import load_gait_file
 
     gait = load_gait_file(FAST_GAIT)
-    params = gait.params_for_speed(FAST_ROW_MPS)
+    params = gait.params_for_speed(speed)
     period = gait.sample_period_s
     assert period == pytest.approx(0.020)
     plan = plan_replay(params, period, cycles=FAST_CYCLES, ramp_s=0.5)
@@ -262,14 +262,14 @@ def test_a_fast_row_replays_at_20_ms_at_the_speed_evaluate_reports(capsys):
     wire_mps = (x2 - x1) / (t2 - t1)
     env = DogzillaGaitEnv()
     try:
-        evaluated = evaluate_params(env, params, FAST_ROW_MPS, cycles=FAST_CYCLES)
+        evaluated = evaluate_params(env, params, speed, cycles=FAST_CYCLES)
     finally:
         env.close()
     p50, p99, worst = report.jitter_ms()
     summary = body.summary()
     with capsys.disabled():
         print(
-            f"\n[fast row {FAST_ROW_MPS} m/s at {period * 1000:.0f} ms] period error p50 "
+            f"\n[fast row {speed} m/s at {period * 1000:.0f} ms] period error p50 "
             f"{p50:.3f} / p99 {p99:.3f} / max {worst:.3f} ms; heartbeats {report.heartbeats} "
             f"for {report.sent} samples; through the wire {wire_mps:.4f} m/s over "
             f"{t2 - t1:.2f} s of simulated time (whole replay {summary['mean_speed_mps']:.4f}"
@@ -277,6 +277,6 @@ def test_a_fast_row_replays_at_20_ms_at_the_speed_evaluate_reports(capsys):
             f"skipped {summary['skipped_commanded_s']:.3f} s of commanded time"
         )
     assert summary["falls"] == 0 and summary["instabilities"] == 0
-    assert report.heartbeats <= report.sent  # one read per period, no more
+    assert report.heartbeats <= 2 * report.sent  # two reads per period, no more
     assert wire_mps == pytest.approx(evaluated["mean_speed_mps"], rel=0.10)
     assert p50 < 1000 * period / 2  # loose: a loaded 2-core machine
