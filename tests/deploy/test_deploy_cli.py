@@ -153,7 +153,7 @@ def test_deploy_path_runs_without_mujoco_gymnasium_torch(blocked_env):
                            duration_s=0.3, ramp_s=0.1)
         with PtyEmulator() as emu:
             with Dogzilla(emu.path) as dog:
-                report = run_replay(dog, plan)
+                report = run_replay(dog, plan, link_timeout_s=0.2)  # a loaded PC's replies
         assert report.completed, report.reason
         for name in ("mujoco", "gymnasium", "torch"):
             assert name not in sys.modules, name
