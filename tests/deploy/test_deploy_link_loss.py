@@ -4,7 +4,7 @@ sample period of its last reply, measured on the emulator's side of the wire.
 The silence begins where the emulator says (its ``--silent-after`` / ``--silent-file``
 faults); the detection time is from the emulator's last answered request (it replies at
 once, so no byte can reach deploy after that) to the moment deploy begins to send stop.
-The sample period is long (0.1 s) so that this machine's own scheduling, a few ms under
+The sample period is long (0.2 s) so that this machine's own scheduling, a few ms under
 load, is small against the period, not against a fixed margin.
 """
 
@@ -25,7 +25,7 @@ from dogzilla_gait.deploy.plan import plan_replay
 from dogzilla_gait.deploy.replay import run_replay
 from dogzilla_gait.policies.gait import GaitParams
 
-PERIOD_S = 0.1
+PERIOD_S = 0.2
 STOP_ADDRESSES = (P.VX, P.VY, P.MARK_TIME, P.VYAW, P.STAND)
 
 
@@ -50,7 +50,8 @@ def test_a_silent_robot_is_stopped_for_within_one_period(make_emulator, phase, c
             f"\n[link loss, phase {phase}] stop {1000 * detection_s:.1f} ms after the last "
             f"reply = {detection_s / PERIOD_S:.2f} periods of {1000 * PERIOD_S:.0f} ms"
         )
-    assert PERIOD_S / 2 < detection_s <= PERIOD_S  # the budget is half a period
+    # not before the budget (0.9 P less a 5 ms confirmation read), and within one period
+    assert 0.8 * PERIOD_S < detection_s <= PERIOD_S
     assert report.stop_sent
 
 
@@ -84,4 +85,4 @@ def test_deploy_stops_within_one_period_when_the_silent_file_appears(tmp_path):
     stops = [f for f in frames if f["silent"] and f["address"] in STOP_ADDRESSES]
     assert [f["address"] for f in stops[:5]] == list(STOP_ADDRESSES)
     detection_s = stops[0]["t"] - max(answered)  # until the first stop frame arrived
-    assert PERIOD_S / 2 < detection_s <= PERIOD_S, detection_s
+    assert 0.8 * PERIOD_S < detection_s <= PERIOD_S, detection_s
