@@ -42,8 +42,11 @@ def test_search_writes_a_gait_table_from_sqlite(search_run):
         assert row.beta == pytest.approx(float(best["beta"]), abs=1e-3)
     record = json.loads((out / "run.json").read_text())
     assert record["status"] == "finished" and record["storage"].startswith("sqlite:///")
-    # 4 trials x (0.3 s settling + 2 cycles of 0.6 s) per study
-    assert record["progress"]["sim_s"] == pytest.approx(2 * 4 * 1.5, abs=0.05)
+    # every simulated trial: 0.3 s settling + 2 cycles of 0.6 s; a trial the servo-speed
+    # gate rejected (a joint step at 20 ms the servos cannot follow) is not simulated
+    simulated = [t for t in trials if t["state"] == "COMPLETE" and float(t["sim_s"]) > 0]
+    assert 0 < len(simulated) <= 8
+    assert record["progress"]["sim_s"] == pytest.approx(len(simulated) * 1.5, abs=0.05)
 
 
 def test_search_and_study_show_print_no_warning_a_user_cannot_act_on(search_run):
