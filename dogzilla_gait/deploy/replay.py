@@ -5,10 +5,10 @@ the absolute deadline ``t0 + k * period`` on the monotonic clock (never ``sleep(
 so errors do not accumulate), and keeps a heartbeat: a battery read right after the
 sample's frames and another at the half period (the cost of a tick:
 :mod:`dogzilla_gait.deploy.link_budget`). When the robot has sent nothing for 0.9 of a
-period (a short confirmation read included), has
-sent only garbage for half a second, or the port fails, the replay stops at once, and
-its last frames are stop and stand (when the link still takes writes). The report
-gives the timing jitter (p50/p99/max period error).
+period (a short confirmation read included), has sent only garbage for half a second,
+or the port fails, the replay stops at once, and its last frames are stop and stand
+(when the link still takes writes). The report gives the timing jitter (p50/p99/max
+period error).
 
 Time as a watchdog sees it: the loop never waits longer than a period between two looks
 at the clock, so a larger gap means this process did not run (SIGSTOP, Ctrl-Z, CPU
@@ -177,9 +177,8 @@ class _LinkWatch:
     read after each sample and one at the half period (:meth:`beat_until`). The robot is
     *silent* when no byte at all has come back for ``timeout_s`` (0.9 of a period less
     ``confirm_s``) and a read got nothing (or, between samples, a confirmation read of
-    ``confirm_s`` got nothing); corrupted replies are
-    bytes, so a noisy link is not silent, but one that has given no valid reply for
-    ``garbled_timeout_s`` is lost too.
+    ``confirm_s`` got nothing); corrupted replies are bytes, so a noisy link is not
+    silent, but one that has given no valid reply for ``garbled_timeout_s`` is lost too.
 
     Args:
         driver: the open driver.
