@@ -63,6 +63,11 @@ COMMANDS: Dict[str, Tuple[str, str, Optional[str]]] = {
         None,
     ),
     "fit": ("dogzilla_gait.identify.commands", "fit a calibration file to calibrate logs", "sim"),
+    "compare": (
+        "dogzilla_gait.identify.compare_command",
+        "a deploy --log run against the same commands replayed in the model",
+        "sim",
+    ),
 }
 
 # bench target -> (module, help, extra); the module defines configure_bench_<t>, run_bench_<t>.

@@ -89,6 +89,12 @@ def configure_deploy(parser: argparse.ArgumentParser) -> None:
         help="this robot's leg geometry and servo zero (from dogzilla-gait fit); default"
         " the assumed ones",
     )
+    parser.add_argument(
+        "--log",
+        metavar="RUN.jsonl",
+        help="record every tick (what was sent, the IMU and servo angles read back) for"
+        " dogzilla-gait compare; a new file",
+    )
 
 
 def _check_model_hash(gait_hash: Optional[str], allow: bool) -> None:
@@ -168,6 +174,12 @@ def run_deploy(args: argparse.Namespace) -> int:
     budget = tick_budget(plan.frames(args.write_mode, args.per_byte)[0], period)
     _say(budget.summary())  # a reader gone after the first line must not stop the replay
     require_fits(budget)  # a tick that overruns its period cannot keep the schedule
+    if getattr(args, "log", None):
+        from dogzilla_gait.deploy.run_log import check_log_path, log_budget
+
+        args.log_budget = log_budget(budget)  # refuses reads that do not fit the period
+        _say(args.log_budget.summary())
+        check_log_path(args.log)  # before the port is opened
     if args.dry_run:
         frames = dry_run_frames(plan, args.write_mode, args.per_byte)
         for t, frame in frames:
@@ -277,6 +289,7 @@ def _replay_session(
             "charge the robot (or lower --min-battery)",
         )
     _say(f"robot on {args.port}: battery {battery} %")
+    stand_t = time.monotonic()
     dog.stand()
     time.sleep(max(0.0, args.settle))
     if args.assume_stance:
@@ -286,6 +299,19 @@ def _replay_session(
         off = np.linalg.norm(stance - np.asarray(DEFAULT_STANCE_MM), axis=-1).max()
         plan = make_plan(stance)
         _say(f"standing: feet within {off:.1f} mm of the default stance")
+    if getattr(args, "log", None):
+        from dogzilla_gait.deploy.run_log import logged_replay, run_header
+
+        header = run_header(dog, args, plan, battery=battery, stand_t=stand_t)
+        return logged_replay(
+            dog,
+            plan,
+            args.log,
+            header,
+            args.log_budget,
+            run_replay,
+            link_timeout_s=args.link_timeout,
+        )
     return run_replay(dog, plan, link_timeout_s=args.link_timeout)
 
 

@@ -302,6 +302,7 @@ def run_replay(
     clock: Callable[[], float] = time.monotonic,
     sleep: Callable[[float], None] = time.sleep,
     on_sample: Optional[Callable[[int], None]] = None,
+    on_tick: Optional[Callable[[int, float, float, float], None]] = None,
 ) -> ReplayReport:
     """Stream the plan on an absolute schedule; stop and stand on every way out.
 
@@ -324,6 +325,8 @@ def run_replay(
         clock: monotonic clock (s).
         sleep: sleep function (s).
         on_sample: called with k after sample k was sent.
+        on_tick: called after sample k's heartbeat with (k, its send time, its deadline,
+            the next deadline), to use the rest of the tick (``deploy --log``'s reads).
 
     Returns:
         The report; ``completed`` is False when the link was lost (``reason`` says why).
@@ -362,6 +365,8 @@ def run_replay(
                 on_sample(k)
             if watch is not None and k + 1 < plan.n_samples:
                 watch.beat_after_sample(deadline + period, dog)
+            if on_tick is not None:
+                on_tick(k, report.send_times[-1], deadline, deadline + period)
         report.completed = True
     except _Paused as exc:
         report.reason, report.paused = str(exc), True

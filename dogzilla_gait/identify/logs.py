@@ -7,8 +7,13 @@ from pathlib import Path
 from typing import Any, Dict, Iterator, Tuple
 
 
-def log_records(log: Path) -> Iterator[Tuple[int, str, Dict[str, Any]]]:
-    """``(line number, "file:line", record)`` of every line of a calibration log, in order.
+def log_records(
+    log: Path, again: str = "record the session again"
+) -> Iterator[Tuple[int, str, Dict[str, Any]]]:
+    """``(line number, "file:line", record)`` of every line of a JSON-lines log, in order.
+
+    Used for the logs of ``calibrate`` and of ``deploy --log``; ``again`` is the fix for a
+    log that cannot be read.
 
     Raises:
         ArtifactError: a line that is not JSON (a truncated log) or not a JSON object.
@@ -20,9 +25,7 @@ def log_records(log: Path) -> Iterator[Tuple[int, str, Dict[str, Any]]]:
         try:
             record = json.loads(line)
         except ValueError:
-            raise ArtifactError(
-                f"{where} is not JSON (a truncated log?)", "record the session again"
-            ) from None
+            raise ArtifactError(f"{where} is not JSON (a truncated log?)", again) from None
         if not isinstance(record, dict):
-            raise ArtifactError(f"{where} is not a record", "give the log as calibrate wrote it")
+            raise ArtifactError(f"{where} is not a record", again)
         yield number, where, record

@@ -1,0 +1,386 @@
+"""``deploy --log RUN.jsonl``: what a replay sent and what the robot reported, per tick.
+
+The log is JSON lines (:data:`LOG_SCHEMA_VERSION`, kind :data:`LOG_KIND`), one complete
+line written and flushed at a time, so a replay stopped anywhere (Ctrl-C, link loss, a
+killed process) leaves every line before it readable:
+
+- ``header``: gait file and its SHA-256, speed, period, command, calibration, firmware,
+  battery, the start pose (servo angles and IMU read after the stand command), the stand
+  command's time, the link budget of a tick and which reads each tick makes;
+- ``tick`` (one per sample sent): ``k``, the monotonic send time ``t_s`` and deadline,
+  the frames (hex) and their values (``feet_mm`` or ``servo_deg``, (4, 3), LEGS order),
+  ``imu`` (roll, pitch, yaw in deg and the request/reply times) and ``servo`` (the 12
+  angles read back, deg) when they were read in time, else null;
+- ``end``: how it ended (``completed``, or ``reason``: link loss, a signal, an error),
+  the stop and stand frames sent on the way out (time, hex) and read counters.
+  A log without ``end`` was cut off (the process was killed): its ticks are still valid.
+
+The reads are made after the tick's heartbeat, each one only while it can end
+:data:`~dogzilla_gait.deploy.replay.SEND_MARGIN_S` before the next deadline, so they never
+delay a sample: a read that got no reply in time is logged as null and counted. What they
+cost the line (the IMU's three float registers every tick, the servo block every tick when
+the whole tick still fits :data:`MAX_LOGGED_LOAD` of the period) is added to the link budget
+printed before the replay (:func:`log_budget`); a log whose IMU reads do not fit is refused.
+"""
+
+from __future__ import annotations
+
+import datetime
+import hashlib
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any, Callable, Dict, List, Optional, Sequence
+
+import numpy as np
+
+from dogzilla_gait.deploy import protocol as P
+from dogzilla_gait.deploy.link_budget import LinkBudget
+from dogzilla_gait.deploy.replay import SEND_MARGIN_S
+from dogzilla_gait.deploy.session import SessionEnded, signal_text
+from dogzilla_gait.errors import ArtifactError, SafetyError
+
+LOG_SCHEMA_VERSION = 1
+LOG_KIND = "dogzilla-gait/run"
+IMU_REGISTERS = (P.IMU_ROLL, P.IMU_PITCH, P.IMU_YAW)
+# The servo read is added to every tick only while the whole tick stays below this share
+# of the period: the robot's own reaction time is not in the budget and needs room.
+MAX_LOGGED_LOAD = 0.9
+
+
+def read_cost_s(n_bytes: int, budget: LinkBudget) -> float:
+    """Line time of one read of ``n_bytes``: request out, reply in, the command gap, s."""
+    request = len(P.encode_read(P.MOTOR_ANGLE, n_bytes))
+    reply = len(P.encode_reply(P.MOTOR_ANGLE, bytes(n_bytes)))
+    return (request + reply) * P.BITS_PER_BYTE / budget.baudrate + budget.gap_s
+
+
+@dataclass(frozen=True)
+class LogBudget:
+    """A tick's line time with the log's reads added to the replay's own.
+
+    Attributes:
+        base: the replay's tick (sample and heartbeat).
+        imu_s: the three IMU float reads, s.
+        servo_s: the 12-byte servo read, s.
+        servo_reads: whether each tick reads the servos too.
+    """
+
+    base: LinkBudget
+    imu_s: float
+    servo_s: float
+    servo_reads: bool
+
+    @property
+    def tick_s(self) -> float:
+        """Line time of a logged tick, s."""
+        return self.base.tick_s + self.imu_s + (self.servo_s if self.servo_reads else 0.0)
+
+    @property
+    def load(self) -> float:
+        """Fraction of the period the line is busy."""
+        return self.tick_s / self.base.period_s
+
+    def summary(self) -> str:
+        """One line for the user."""
+        servo = (
+            f" + 1 servo read {1000 * self.servo_s:.2f} ms"
+            if self.servo_reads
+            else f"; servo angles not read (they would take the tick to "
+            f"{1000 * (self.tick_s + self.servo_s):.2f} ms, over {100 * MAX_LOGGED_LOAD:.0f} %)"
+        )
+        return (
+            f"with --log: + {len(IMU_REGISTERS)} IMU reads {1000 * self.imu_s:.2f} ms{servo}"
+            f" per tick = {1000 * self.tick_s:.2f} ms, {100 * self.load:.1f} % of the period"
+        )
+
+    def to_dict(self) -> Dict[str, Any]:
+        """The header's record of it."""
+        return {
+            "period_s": self.base.period_s,
+            "tick_s": self.tick_s,
+            "replay_tick_s": self.base.tick_s,
+            "imu_reads_s": self.imu_s,
+            "servo_read_s": self.servo_s,
+            "servo_reads": self.servo_reads,
+            "baudrate": self.base.baudrate,
+        }
+
+
+def log_budget(base: LinkBudget) -> LogBudget:
+    """The logged tick of a replay tick ``base``; SafetyError if its IMU reads do not fit.
+
+    The servo read is added when the tick with it stays within :data:`MAX_LOGGED_LOAD` of
+    the period; the IMU reads (every tick) must fit in the period with the replay's tick.
+    """
+    imu = len(IMU_REGISTERS) * read_cost_s(P.FLOAT_LEN, base)
+    servo = read_cost_s(P.N_MOTORS, base)
+    fits_servo = base.tick_s + imu + servo <= MAX_LOGGED_LOAD * base.period_s
+    budget = LogBudget(base, imu, servo, fits_servo)
+    if budget.tick_s > base.period_s:
+        raise SafetyError(
+            f"--log needs {1000 * budget.tick_s:.2f} ms of the line per tick (the replay "
+            f"{1000 * base.tick_s:.2f} ms + IMU reads {1000 * imu:.2f} ms) but the sample "
+            f"period is {1000 * base.period_s:.1f} ms: nothing was sent",
+            f"use --period {budget.tick_s / MAX_LOGGED_LOAD:.3f} or more (or drop --per-byte),"
+            " or replay without --log",
+        )
+    return budget
+
+
+def sha256_of(path: str) -> str:
+    """SHA-256 (hex) of a file's bytes."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def check_log_path(path: str) -> None:
+    """Refuse a --log that exists or whose folder does not (before the port is opened)."""
+    log = Path(path)
+    if log.exists():
+        raise ArtifactError(f"{path} exists already", "choose another --log path")
+    if not log.parent.is_dir():
+        raise ArtifactError(
+            f"the folder of --log {path} does not exist", "create it, or log into an existing one"
+        )
+
+
+def run_header(driver: Any, args: Any, plan: Any, battery: int, stand_t: float) -> Dict[str, Any]:
+    """What the log's header says about the run: reads the firmware and the start pose.
+
+    Args:
+        driver: the open driver, the robot standing.
+        args: deploy's arguments (gait, speed, calibration, command, write mode).
+        plan: the plan about to be replayed.
+        battery: the battery read before the stand command, %.
+        stand_t: monotonic time the stand command was sent, s.
+    """
+    servo = driver.read_motor_angles()
+    imu = driver.read_imu()
+    return {
+        "gait_file": str(args.gait),
+        "gait_sha256": sha256_of(args.gait),
+        "speed_mps": args.speed,
+        "period_s": plan.period_s,
+        "ramp_s": args.ramp,
+        "command": plan.command,
+        "write_mode": args.write_mode,
+        "per_byte": bool(args.per_byte),
+        "calibration": str(args.calibration) if args.calibration else None,
+        "calibration_sha256": sha256_of(args.calibration) if args.calibration else None,
+        "firmware": driver.read_firmware(),
+        "battery_pct": battery,
+        "stand_t_s": stand_t,
+        "start": {
+            "t_s": time.monotonic(),
+            "servo_deg": np.round(servo, 4).tolist(),
+            "rpy_deg": [round(v, 5) for v in imu],
+        },
+        "units": {"t": "s, monotonic", "feet": "mm, leg frame", "servo": "deg, LEGS order"},
+    }
+
+
+def sample_values(frames: Sequence[bytes]) -> Dict[str, Any]:
+    """The values one sample's frames carry: ``{"feet_mm" | "servo_deg": (4, 3) list}``.
+
+    The frames are one block frame or one frame per byte (``--per-byte``), of LEG_POS or
+    MOTOR_ANGLE; the 12 bytes are put back together as the robot's memory holds them.
+    """
+    block = bytearray(P.N_MOTORS)
+    base = P.parse_frames(frames[0])[0].address & 0xF0  # LEG_POS 0x40 or MOTOR_ANGLE 0x50
+    for raw in frames:
+        frame = P.parse_frames(raw)[0]
+        start = frame.address - base
+        block[start : start + len(frame.data)] = frame.data
+    if base == P.MOTOR_ANGLE:
+        return {"servo_deg": np.round(P.decode_motor_angles(bytes(block)), 4).tolist()}
+    return {"feet_mm": np.round(P.decode_leg_positions(bytes(block)), 4).tolist()}
+
+
+class RunLog:
+    """The JSON-lines file of one logged replay (opened exclusively: never overwritten).
+
+    Args:
+        path: the log file; refused if it exists.
+        driver: the open driver whose reads the log makes (its ``poll`` and ``sent``).
+        frames: every sample's frames, as the replay sends them.
+        servo_reads: read the 12 servo angles each tick too.
+        clock: monotonic clock, s.
+    """
+
+    def __init__(
+        self,
+        path: str,
+        driver: Any,
+        frames: List[List[bytes]],
+        servo_reads: bool,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        try:
+            self._file: IO[str] = open(path, "x", encoding="utf-8")
+        except FileExistsError:
+            raise ArtifactError(f"{path} exists already", "choose another --log path") from None
+        except OSError as exc:
+            raise ArtifactError(
+                f"cannot create --log {path}: {exc.strerror}",
+                "give a file in an existing, writable folder",
+            ) from None
+        self.path = path
+        self.driver = driver
+        self.frames = frames
+        self.values = [sample_values(f) for f in frames]  # decoded before the clock starts
+        self.servo_reads = servo_reads
+        self.clock = clock
+        self.ticks = 0
+        self.imu_reads = 0
+        self.servo_reads_ok = 0
+        self.missed_reads = 0
+        self.last_t = -1.0
+
+    def write(self, record: Dict[str, Any]) -> None:
+        """One complete line, flushed (a stop after it leaves it readable)."""
+        self._file.write(json.dumps(record) + "\n")
+        self._file.flush()
+
+    def header(self, doc: Dict[str, Any]) -> None:
+        """The first line."""
+        created = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+        self.write(
+            dict(
+                {"type": "header", "schema_version": LOG_SCHEMA_VERSION, "kind": LOG_KIND},
+                created=created,
+                **doc,
+            )
+        )
+
+    def _poll(self, address: int, n: int, until: float) -> Optional[Dict[str, Any]]:
+        """One read that ends by ``until`` (None: no room left, or no reply in time)."""
+        if until - self.clock() < 2 * P.MIN_COMMAND_GAP_S:
+            self.missed_reads += 1
+            return None
+        t_request = self.clock()
+        data = self.driver.poll(address, n, until)
+        if data is None:
+            self.missed_reads += 1
+            return None
+        return {"t_s": [t_request, self.clock()], "data": bytes(data[:n])}
+
+    def _read_imu(self, until: float) -> Optional[Dict[str, Any]]:
+        times: List[float] = []
+        values: List[float] = []
+        for address in IMU_REGISTERS:
+            got = self._poll(address, P.FLOAT_LEN, until)
+            if got is None:
+                return None
+            times += got["t_s"]
+            values.append(round(P.decode_float(got["data"]), 5))
+        self.imu_reads += 1
+        return {"t_s": [times[0], times[-1]], "rpy_deg": values}
+
+    def _read_servo(self, until: float) -> Optional[Dict[str, Any]]:
+        got = self._poll(P.MOTOR_ANGLE, P.N_MOTORS, until)
+        if got is None:
+            return None
+        self.servo_reads_ok += 1
+        deg = P.decode_motor_angles(got["data"])
+        return {"t_s": got["t_s"], "deg": np.round(deg, 4).tolist()}
+
+    def tick(self, k: int, send_t: float, deadline: float, next_deadline: float) -> None:
+        """Sample ``k`` was sent at ``send_t``: read what the robot reports, log the tick.
+
+        Called by the replay after the tick's heartbeat, with the next sample's deadline.
+        """
+        until = next_deadline - SEND_MARGIN_S
+        imu = self._read_imu(until)
+        servo = self._read_servo(until) if self.servo_reads else None
+        record = {"type": "tick", "k": k, "t_s": send_t, "deadline_s": deadline}
+        record.update(self.values[k])
+        record.update(frames=[f.hex() for f in self.frames[k]], imu=imu, servo=servo)
+        self.write(record)
+        self.ticks += 1
+        self.last_t = send_t
+
+    def end(self, doc: Dict[str, Any]) -> None:
+        """The last line: how the replay ended, and the stop frames sent on the way out."""
+        after = [
+            [sent.t, P.encode_frame(sent.frame.mode, sent.frame.address, sent.frame.data).hex()]
+            for sent in list(self.driver.sent)
+            if sent.t > self.last_t and sent.frame.mode in P.WRITE_MODES
+        ]
+        self.write(
+            dict(
+                {"type": "end"},
+                **doc,
+                ticks=self.ticks,
+                imu_reads=self.imu_reads,
+                servo_reads=self.servo_reads_ok,
+                missed_reads=self.missed_reads,
+                stop_frames=after,
+            )
+        )
+
+    def close(self) -> None:
+        """Close the file."""
+        self._file.close()
+
+
+def logged_replay(
+    driver: Any,
+    plan: Any,
+    path: str,
+    header: Dict[str, Any],
+    budget: LogBudget,
+    replay: Callable[..., Any],
+    **replay_kwargs: Any,
+) -> Any:
+    """Run ``replay(driver, plan, on_tick=..., **replay_kwargs)`` into the log at ``path``.
+
+    The header is written before the first sample, a tick after each sample's reads, and
+    the footer on every way out: the replay's report (completed, or why it stopped), a
+    signal (:class:`~dogzilla_gait.deploy.session.SessionEnded`, re-raised) or an error
+    (re-raised). Deploy's own safety is the replay's: stop and stand are sent by it.
+    """
+    frames = plan.frames(driver.write_mode, driver.per_byte)
+    log = RunLog(path, driver, frames, budget.servo_reads)
+    try:
+        log.header(dict(header, link_budget=budget.to_dict(), planned=plan.n_samples))
+        report = None
+        try:
+            report = replay(driver, plan, on_tick=log.tick, **replay_kwargs)
+        except BaseException as exc:
+            stop = driver.last_stop
+            log.end(
+                {
+                    "completed": False,
+                    "reason": _exit_reason(exc),
+                    "stop_sent": bool(stop is not None and stop.sent),
+                    "stop_confirmed": bool(stop is not None and stop.confirmed),
+                    "stop_message": stop.message if stop is not None else "",
+                }
+            )
+            raise
+        p50, p99, worst = report.jitter_ms()
+        log.end(
+            {
+                "completed": report.completed,
+                "reason": report.reason,
+                "sent": report.sent,
+                "stop_t_s": report.stop_t,
+                "stop_sent": report.stop_sent,
+                "stop_confirmed": report.stop_confirmed,
+                "stop_message": report.stop_message,
+                "period_error_ms": {"p50": p50, "p99": p99, "max": worst},
+                "heartbeats": report.heartbeats,
+            }
+        )
+        return report
+    finally:
+        log.close()
+
+
+def _exit_reason(exc: BaseException) -> str:
+    """How a replay that raised ended, for the footer."""
+    if isinstance(exc, SessionEnded):
+        return f"stopped by {signal_text(exc.signum)}"
+    cause = getattr(exc, "cause", None)
+    return f"error: {cause if cause else type(exc).__name__}"
