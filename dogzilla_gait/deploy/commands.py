@@ -97,26 +97,38 @@ def configure_deploy(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _check_model_hash(gait_hash: Optional[str], allow: bool) -> None:
+def _check_model_hash(
+    gait_hash: Optional[str], allow: bool, calibration: Any = None, tuned_for: Any = None
+) -> None:
+    """The gait's model hash against this robot's model (``--calibration``'s, else the
+    nominal one); ``tuned_for`` is the calibration file the gait names, if any."""
     from dogzilla_gait.policies.gait_file import model_hash
 
     if gait_hash is None:
         _warn("the gait file has no model hash (not tuned on a model): not checked")
         return
+    tuned = f" (calibration {tuned_for})" if tuned_for else ""
+    mine = " for --calibration" if calibration is not None else ""
     try:
-        current: Optional[str] = model_hash()
+        current: Optional[str] = (
+            model_hash() if calibration is None else model_hash(calibration=calibration)
+        )
     except ArtifactError as exc:
         current = None
         problem = f"cannot compute this install's model hash ({exc.cause})"
     else:
-        problem = f"the gait was tuned on model {gait_hash}, this install has {current}"
+        problem = (
+            f"the gait was tuned on model {gait_hash}{tuned}, this install has {current}{mine}"
+        )
     if current == gait_hash:
         return
     if allow:
         _warn(problem + "; replaying anyway (--allow-model-mismatch)")
         return
     raise ArtifactError(
-        problem, "re-export the gait for this model, or pass --allow-model-mismatch"
+        problem,
+        "pass the --calibration the gait was tuned on, re-export the gait for this model, or"
+        " pass --allow-model-mismatch",
     )
 
 
@@ -164,7 +176,9 @@ def run_deploy(args: argparse.Namespace) -> int:
         return plan
 
     plan = make_plan()  # checked before any port is opened
-    _check_model_hash(gait.model_hash, args.allow_model_mismatch)
+    _check_model_hash(
+        gait.model_hash, args.allow_model_mismatch, calibration, gait.metadata.get("calibration")
+    )
     print(
         f"gait {args.gait}: {params.gait} {params.shape}, T = {params.period_s:g} s, "
         f"beta = {params.beta:g}, {params.kinematic_speed_mps:.3f} m/s; "

@@ -19,7 +19,7 @@ from dogzilla_gait.envs import model as model_lib
 from dogzilla_gait.envs.model import SimOptions
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies.actor import action_to_values
-from dogzilla_gait.policies.calibration import Calibration, load_calibration
+from dogzilla_gait.policies.calibration import NOMINAL_SERVO, Calibration, load_calibration
 from dogzilla_gait.policies.gait import (
     PARAM_RANGES,
     GaitParams,
@@ -310,7 +310,9 @@ class DogzillaGaitEnv(gym.Env):
                 model is built for its geometry and servos; its servo delay (the largest
                 of the joint kinds) adds to ``latency_s``, its speed limit replaces a
                 ``servo_speed_limit_radps`` of None, and its deadband shapes the targets.
-                Domain randomisation draws around the calibrated model.
+                Domain randomisation draws around the calibrated model: kp and kv
+                scale its gains, and the latency range moves by its delay minus the
+                nominal servo's 40 ms.
         """
         self.render_mode = render_mode
         if render_mode not in (None, "rgb_array"):
@@ -397,8 +399,12 @@ class DogzillaGaitEnv(gym.Env):
         self.calibration: Optional[Calibration] = calibration
         servos = calibration.servos if calibration is not None else None
         self._deadband_rad: Optional[np.ndarray] = None
+        # Randomised latency is drawn around this robot's delay, not the nominal servo's.
+        self._latency_shift_s = 0.0
         if servos is not None:
-            self.latency_s += float(servos.per_joint("delay_s").max())
+            delay_s = float(servos.per_joint("delay_s").max())
+            self.latency_s += delay_s
+            self._latency_shift_s = delay_s - NOMINAL_SERVO.delay_s
             if self.servo_speed_limit_radps is None:
                 self.servo_speed_limit_radps = model_lib.servo_arrays(servos, "max_speed_radps")
             if np.any(servos.per_joint("deadband_rad") > 0):
@@ -502,7 +508,10 @@ class DogzillaGaitEnv(gym.Env):
             self.episode_randomization = sim.randomize_model(
                 self.model, self.nominal_model, self.np_random, self.randomize_options
             )
-            self._latency_steps = int(round(self.episode_randomization["latency_s"] / self.dt))
+            drawn = self.episode_randomization
+            drawn["latency_s"] = max(0.0, drawn["latency_s"] + self._latency_shift_s)
+            drawn["latency_steps"] = int(round(drawn["latency_s"] / self.dt))
+            self._latency_steps = drawn["latency_steps"]
             self.data = mujoco.MjData(self.model)
             self.close()  # the renderer holds the previous model (and a GL context)
         self.sim.reset_home(self.model, self.data)

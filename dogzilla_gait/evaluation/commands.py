@@ -76,6 +76,32 @@ def configure_evaluate(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--force", action="store_true", help="replace existing --json/--video/--report outputs"
     )
+    from dogzilla_gait.train.commands import add_calibration_argument
+
+    add_calibration_argument(parser, "evaluate on")
+
+
+def _with_calibration(subject: Any, path: str) -> Any:
+    """The subject with every env it makes on the model of this calibration file; its
+    report names that model (``evaluated_model_hash``) and the file."""
+    import dataclasses
+
+    from dogzilla_gait.policies.calibration import load_calibration
+    from dogzilla_gait.policies.gait_file import model_hash
+
+    calibration = load_calibration(path)
+    current = model_hash(calibration=calibration)
+    if subject.model_hash and subject.model_hash != current:
+        print(
+            f"warning: {subject.name} was tuned on model {subject.model_hash}, the model of "
+            f"{path} is {current}",
+            file=sys.stderr,
+        )
+    make = subject.make_env
+    source = dict(subject.source, calibration=str(path), evaluated_model_hash=current)
+    return dataclasses.replace(
+        subject, make_env=lambda **kw: make(**kw, calibration=calibration), source=source
+    )
 
 
 def _with_timestep(subject: Any, timestep_s: float) -> Any:
@@ -99,15 +125,16 @@ def _video_size(text: str) -> Tuple[int, int]:
     return width, height
 
 
-def _gait_subject(path: str, speeds: Optional[List[float]]):
-    """A gait file as something to evaluate, and its default target speeds."""
+def _gait_subject(path: str, speeds: Optional[List[float]], calibrated: bool = False):
+    """A gait file as something to evaluate, and its default target speeds (the model
+    hash is checked by :func:`_with_calibration` when it is ``calibrated``)."""
     from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
     from dogzilla_gait.evaluation.report import Subject
     from dogzilla_gait.policies.gait_file import load_gait_file, model_hash
 
     gait = load_gait_file(path)
     current = model_hash()
-    if gait.model_hash and gait.model_hash != current:
+    if gait.model_hash and gait.model_hash != current and not calibrated:
         print(
             f"warning: {path} was tuned on model {gait.model_hash}, this is {current}",
             file=sys.stderr,
@@ -251,7 +278,9 @@ def run_evaluate(args: argparse.Namespace) -> int:
     if args.run_dir:
         subject, speeds = _policy_subject(Path(args.run_dir), args.target_speed)
     else:
-        subject, speeds = _gait_subject(args.gait, args.target_speed)
+        subject, speeds = _gait_subject(args.gait, args.target_speed, bool(args.calibration))
+    if args.calibration:
+        subject = _with_calibration(subject, args.calibration)
     if args.physics_timestep is not None:
         subject = _with_timestep(subject, args.physics_timestep)
     render = bool(args.video or report_dir)

@@ -64,8 +64,13 @@ def model_hash(path: Union[str, Path] = MODEL_XML, calibration: Any = None) -> s
     :class:`~dogzilla_gait.policies.calibration.Calibration`) enters through what it
     changes in the model: its kinematics and servo numbers (not the fit's provenance), as
     canonical JSON. Without one, or with the defaults throughout, the hash is the file's
-    alone, so gait files tuned on the nominal model keep their hash.
+    alone, so gait files tuned on the nominal model keep their hash. A path (the env's
+    ``calibration`` keyword, a config's ``env.calibration``) is loaded first.
     """
+    if isinstance(calibration, (str, Path)):
+        from dogzilla_gait.policies.calibration import load_calibration
+
+        calibration = load_calibration(calibration)
     try:
         data = Path(path).read_bytes()
     except OSError as exc:

@@ -145,6 +145,15 @@ def run_record(command: str, seed: int, **extra: Any) -> Dict[str, Any]:
     return doc
 
 
+def calibration_record(config: Any) -> Dict[str, Any]:
+    """``model_hash`` and ``calibration`` of a run record: the model its ``env.calibration``
+    (a calibration file, or none) builds, so a gait tuned on it names that robot."""
+    from dogzilla_gait.policies.gait_file import model_hash
+
+    calibration = config.env_kwargs().get("calibration")
+    return {"model_hash": model_hash(calibration=calibration), "calibration": calibration}
+
+
 def _model_hash() -> str:
     """Hash of the robot model this run trains on (what its gaits are tuned on)."""
     from dogzilla_gait.policies.gait_file import model_hash
@@ -183,7 +192,9 @@ def start_run(config: TrainConfig, run_dir: Path, command: str) -> Dict[str, Any
 
     new_run_dir(run_dir)
     write_yaml_atomic(run_dir / policy.CONFIG_FILE, to_plain(config))
-    record = run_record(command, config.seed, status="starting", progress={})
+    record = run_record(
+        command, config.seed, status="starting", progress={}, **calibration_record(config)
+    )
     write_run_json(run_dir, record)
     return record
 

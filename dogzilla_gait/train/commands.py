@@ -13,7 +13,7 @@ import shlex
 import signal
 import sys
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Iterator, List
 
 from dogzilla_gait.atomic import undone_on_error
 from dogzilla_gait.errors import ConfigError
@@ -59,6 +59,36 @@ def add_set_argument(parser: argparse.ArgumentParser, example: str) -> None:
     )
 
 
+def add_calibration_argument(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--calibration F``: the model of this robot (the env's ``calibration``)."""
+    parser.add_argument(
+        "--calibration",
+        metavar="F.json",
+        help=f"{what} the model of this robot (a file from dogzilla-gait fit; sets"
+        " env.calibration): the model hash names it, randomised worlds centre on it",
+    )
+
+
+def calibration_overrides(args: argparse.Namespace, resuming: bool) -> List[str]:
+    """``--calibration F`` as the config override ``env.calibration=F`` (the file checked).
+
+    Raises:
+        ConfigError: with a resumed run (it keeps the model it started on), or a file that
+            is not a calibration.
+    """
+    if not args.calibration:
+        return []
+    if resuming:
+        raise ConfigError(
+            "--calibration with --resume: a resumed run keeps the model it started on",
+            "drop --calibration, or start a new run with it",
+        )
+    from dogzilla_gait.policies.calibration import load_calibration
+
+    load_calibration(args.calibration)  # a bad file: one line, before any folder is made
+    return [f"env.calibration={Path(args.calibration).resolve()}"]
+
+
 # --------------------------------------------------------------------------------------
 # train
 # --------------------------------------------------------------------------------------
@@ -69,6 +99,7 @@ def configure_train(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", help="run directory to create (default runs/<config>-<time>)")
     parser.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its model.zip")
     parser.add_argument("--seed", type=int, help="seed (overrides the config's)")
+    add_calibration_argument(parser, "train on")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -80,7 +111,7 @@ def run_train(args: argparse.Namespace) -> int:
     from dogzilla_gait.train.policy import CONFIG_FILE
     from dogzilla_gait.train.stop import StopFlag
 
-    overrides = list(args.overrides)
+    overrides = list(args.overrides) + calibration_overrides(args, bool(args.resume))
     if args.resume:
         if args.config or args.out or args.seed is not None:
             raise ConfigError(
@@ -149,6 +180,7 @@ def configure_search(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--trials", type=int, help="completed trials per study (default: the config's)"
     )
+    add_calibration_argument(parser, "search on")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -160,6 +192,7 @@ def run_search(args: argparse.Namespace) -> int:
     from dogzilla_gait.train.policy import CONFIG_FILE, RUN_FILE
     from dogzilla_gait.train.stop import StopFlag
 
+    args.overrides = list(args.overrides) + calibration_overrides(args, bool(args.resume))
     if args.resume:
         if not args.out:
             raise ConfigError(

@@ -42,6 +42,7 @@ def export_gait_doc(
         env.close()
     return P.gait_document(
         table,
+        calibration=config.env_kwargs().get("calibration"),
         sample_period_s=config.env.control_period_s,
         source=source,
         metadata={

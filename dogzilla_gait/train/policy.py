@@ -157,15 +157,20 @@ def gait_document(
     eval_episodes: int,
     eval_seed: int,
     eval_cycles: int,
+    calibration: Optional[str] = None,
 ) -> Dict[str, Any]:
     """A ``best_gait.json`` document: the gait table, each row with its evaluator metrics.
 
     The metrics are those of ``evaluate --gait`` on this very file (same function, same
-    seeds), so the file says what it achieves.
+    seeds) on the model it was tuned on, so the file says what it achieves. With a
+    ``calibration`` (the env's ``calibration`` file) that model is this robot's: the file's
+    ``model_hash`` names it and ``metadata.calibration`` says which file it was.
     """
+    if calibration is not None:
+        metadata = dict(metadata, calibration=str(calibration))
     gait = GaitFile(
         params=table[0][1],
-        model_hash=model_hash(),
+        model_hash=model_hash(calibration=calibration),
         sample_period_s=sample_period_s,
         target_speed_mps=table[0][0] if len(table) == 1 else None,
         per_speed=tuple(table),
@@ -173,7 +178,12 @@ def gait_document(
         metadata=dict(metadata),
     )
     report = evaluate_gait_file(
-        gait, list(eval_speeds), episodes=eval_episodes, seed=eval_seed, cycles=eval_cycles
+        gait,
+        list(eval_speeds),
+        episodes=eval_episodes,
+        seed=eval_seed,
+        cycles=eval_cycles,
+        env_kwargs={"calibration": calibration} if calibration is not None else None,
     )
     rows = report.get("per_speed", [report])
     doc = gait.to_dict()

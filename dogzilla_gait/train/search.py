@@ -372,6 +372,7 @@ def write_best(
     )
     doc = P.gait_document(
         [(b["target_speed_mps"], b["params"]) for b in best],
+        calibration=config.env_kwargs().get("calibration"),
         sample_period_s=opened.env.control_period_s,
         source=f"{s.sampler} search {out_dir} (studies {study_prefix}-v*)",
         metadata={
@@ -407,7 +408,7 @@ def check_study(
         "space": {k: list(v) for k, v in space.items()},
         "base_params": env.base_params.to_dict(),
         "sample_period_s": env.control_period_s,
-        "model_hash": model_hash(),  # written last: marks the tags complete
+        "model_hash": model_hash(calibration=env.calibration),  # last: the tags are complete
     }
     tag_study(study, tags, checked=("target_speed_mps", "space"))
 
@@ -449,7 +450,13 @@ def start_search_dir(
     study_prefix: str,
 ) -> Dict[str, Any]:
     """Create (or reopen with ``resume``) a search directory; return its run record."""
-    from dogzilla_gait.train.artifacts import git_revision, new_run_dir, read_json, run_record
+    from dogzilla_gait.train.artifacts import (
+        calibration_record,
+        git_revision,
+        new_run_dir,
+        read_json,
+        run_record,
+    )
 
     if resume:
         record = read_json(out_dir / P.RUN_FILE, "run record")
@@ -463,6 +470,7 @@ def start_search_dir(
         status="starting",
         storage=safe_url(storage_url),
         study_prefix=study_prefix,
+        **calibration_record(config),
     )
     write_run_json(out_dir, record)
     return record
