@@ -31,7 +31,7 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any, Callable, Dict, List, Optional, Sequence
+from typing import IO, Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -235,7 +235,8 @@ class RunLog:
         self.imu_reads = 0
         self.servo_reads_ok = 0
         self.missed_reads = 0
-        self.last_t = -1.0
+        self.last_frame_t = -1.0  # when the last sample's last frame was written
+        self._unread: Optional[Tuple[int, float]] = None  # (k, send time) not logged yet
 
     def write(self, record: Dict[str, Any]) -> None:
         """One complete line, flushed (a stop after it leaves it readable)."""
@@ -285,27 +286,44 @@ class RunLog:
         deg = P.decode_motor_angles(got["data"])
         return {"t_s": got["t_s"], "deg": np.round(deg, 4).tolist()}
 
-    def tick(self, k: int, send_t: float, deadline: float, next_deadline: float) -> None:
+    def sample(self, k: int) -> None:
+        """Sample ``k``'s frames were written (the replay's ``on_sample``): if the replay
+        stops before its tick, the footer still logs it, without reads."""
+        self._unread = (k, self.driver.sent[-len(self.frames[k])].t)
+        self.last_frame_t = self.driver.sent[-1].t
+
+    def tick(
+        self, k: int, send_t: float, deadline: Optional[float], next_deadline: Optional[float]
+    ) -> None:
         """Sample ``k`` was sent at ``send_t``: read what the robot reports, log the tick.
 
-        Called by the replay after the tick's heartbeat, with the next sample's deadline.
+        Called by the replay after the tick's heartbeat, with the next sample's deadline
+        (None: no reads, the replay has stopped).
         """
-        until = next_deadline - SEND_MARGIN_S
-        imu = self._read_imu(until)
-        servo = self._read_servo(until) if self.servo_reads else None
+        imu = servo = None
+        if next_deadline is not None:
+            until = next_deadline - SEND_MARGIN_S
+            imu = self._read_imu(until)
+            servo = self._read_servo(until) if self.servo_reads else None
         record = {"type": "tick", "k": k, "t_s": send_t, "deadline_s": deadline}
         record.update(self.values[k])
         record.update(frames=[f.hex() for f in self.frames[k]], imu=imu, servo=servo)
         self.write(record)
         self.ticks += 1
-        self.last_t = send_t
+        self._unread = None
 
     def end(self, doc: Dict[str, Any]) -> None:
-        """The last line: how the replay ended, and the stop frames sent on the way out."""
+        """The last line: how the replay ended, and the stop frames sent on the way out.
+
+        A sample sent whose tick the replay did not reach (it stopped in the heartbeat) is
+        logged first, without reads.
+        """
+        if self._unread is not None:
+            self.tick(self._unread[0], self._unread[1], None, None)
         after = [
             [sent.t, P.encode_frame(sent.frame.mode, sent.frame.address, sent.frame.data).hex()]
             for sent in list(self.driver.sent)
-            if sent.t > self.last_t and sent.frame.mode in P.WRITE_MODES
+            if sent.t > self.last_frame_t and sent.frame.mode in P.WRITE_MODES
         ]
         self.write(
             dict(
@@ -346,7 +364,7 @@ def logged_replay(
         log.header(dict(header, link_budget=budget.to_dict(), planned=plan.n_samples))
         report = None
         try:
-            report = replay(driver, plan, on_tick=log.tick, **replay_kwargs)
+            report = replay(driver, plan, on_sample=log.sample, on_tick=log.tick, **replay_kwargs)
         except BaseException as exc:
             stop = driver.last_stop
             log.end(

@@ -207,10 +207,7 @@ def test_a_log_cut_by_ctrl_c_ends_with_a_footer_that_says_so_and_compares(wire_r
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(REPO),
             env=_env(wire_run["lock"]),
         )  # fmt: skip
-        for _ in range(600):  # until 20 ticks are logged (not a time limit: a loop bound)
-            if log.exists() and log.read_text().count('"type": "tick"') >= 20:
-                break
-            time.sleep(0.05)
+        _when_logged(log, 20)
         deploy.send_signal(signal.SIGINT)
         _, err = deploy.communicate(timeout=30)
     finally:
@@ -239,3 +236,35 @@ def test_a_log_that_cannot_fit_the_period_is_refused_before_the_port(tmp_path):
     assert fits.returncode == 0, fits.stderr
     assert "servo angles not read" in fits.stdout
     assert not log.exists()
+
+
+def _when_logged(log, ticks):
+    """Wait until the log holds this many ticks (a loop bound, not a time limit)."""
+    for _ in range(600):
+        if log.exists() and log.read_text().count('"type": "tick"') >= ticks:
+            return
+        time.sleep(0.05)
+
+
+def test_a_log_cut_by_link_loss_says_so_in_its_footer(wire_run, tmp_path):
+    log = tmp_path / "lost.jsonl"
+    silent = tmp_path / "silent"
+    proc, port = start_emulator("--silent-file", str(silent), env=_env(wire_run["lock"]))
+    try:
+        deploy = subprocess.Popen(
+            [sys.executable, "-m", "dogzilla_gait", *_deploy_args(wire_run["gait"], port, log)],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(REPO),
+            env=_env(wire_run["lock"]),
+        )  # fmt: skip
+        _when_logged(log, 10)
+        silent.write_text("")  # the robot stops answering
+        _, err = deploy.communicate(timeout=30)
+    finally:
+        stop_process(proc)
+    assert deploy.returncode != 0 and "replay stopped early" in err
+    records = _records(log)
+    ticks = [r for r in records if r["type"] == "tick"]
+    assert 10 <= len(ticks) < N_SAMPLES
+    end = records[-1]
+    assert end["type"] == "end" and end["completed"] is False
+    assert "no reply" in end["reason"] and end["sent"] == len(ticks)
