@@ -35,6 +35,9 @@ from dogzilla_gait.policies.kinematics import JOINT_NAMES
 PREROLL_S = 1.0  # the model stands still this long before the logged stand command
 AFTER_S = 0.5  # simulated after the last stop frame: where the robot came to rest
 AGAIN = "record the run again with dogzilla-gait deploy ... --log RUN.jsonl"
+HEADER_KEYS = ("stand_t_s", "start")  # what the replay in the model starts from
+START_KEYS = ("t_s", "servo_deg")
+TICK_KEYS = ("k", "t_s", "frames", "imu")
 
 
 @dataclass
@@ -103,6 +106,15 @@ def read_run_log(path: Path) -> RunLog:
             f"dogzilla-gait reads version {LOG_SCHEMA_VERSION}",
             "compare it with the dogzilla-gait version that recorded it, or " + AGAIN,
         )
+    start = header.get("start") if isinstance(header.get("start"), dict) else {}
+    missing = [k for k in HEADER_KEYS if k not in header]
+    missing += [f"start.{k}" for k in START_KEYS if k not in start]
+    if missing:
+        raise ArtifactError(f"{where}: the header has no {', '.join(missing)}", AGAIN)
+    for _, at, record in records[1:]:
+        if record.get("type") == "tick" and not all(k in record for k in TICK_KEYS):
+            lacking = ", ".join(k for k in TICK_KEYS if k not in record)
+            raise ArtifactError(f"{at}: a tick without {lacking}", AGAIN)
     ticks = [r for _, _, r in records if r.get("type") == "tick"]
     ends = [r for _, _, r in records if r.get("type") == "end"]
     if not ticks:

@@ -171,6 +171,14 @@ BAD_LOGS = {
     ),
     "truncated": (lambda ls: "".join(ls[:-1]) + ls[-1][: len(ls[-1]) // 2], "cut off mid-record"),
     "no ticks": (lambda ls: ls[0] + ls[-1], "has no ticks"),
+    "no stand": (
+        lambda ls: (
+            json.dumps({k: v for k, v in json.loads(ls[0]).items() if k != "stand_t_s"})
+            + "\n"
+            + "".join(ls[1:])
+        ),
+        "the header has no stand_t_s",
+    ),
 }
 
 
