@@ -28,6 +28,7 @@ from __future__ import annotations
 import datetime
 import hashlib
 import json
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -356,7 +357,9 @@ def logged_replay(
     The header is written before the first sample, a tick after each sample's reads, and
     the footer on every way out: the replay's report (completed, or why it stopped), a
     signal (:class:`~dogzilla_gait.deploy.session.SessionEnded`, re-raised) or an error
-    (re-raised). Deploy's own safety is the replay's: stop and stand are sent by it.
+    (re-raised). A replay that sent no sample (refused, or stopped before its first
+    deadline) leaves no log: it failed before its work. Deploy's own safety is the
+    replay's: stop and stand are sent by it.
     """
     frames = plan.frames(driver.write_mode, driver.per_byte)
     log = RunLog(path, driver, frames, budget.servo_reads)
@@ -394,6 +397,8 @@ def logged_replay(
         return report
     finally:
         log.close()
+        if log.ticks == 0:
+            os.unlink(path)
 
 
 def _exit_reason(exc: BaseException) -> str:

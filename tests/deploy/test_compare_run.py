@@ -276,3 +276,24 @@ def test_a_log_cut_by_link_loss_says_so_in_its_footer(wire_run, tmp_path):
     end = records[-1]
     assert end["type"] == "end" and end["completed"] is False
     assert "no reply" in end["reason"] and end["sent"] == len(ticks)
+
+
+def test_a_replay_refused_before_its_first_sample_leaves_no_log(emulator, tmp_path):
+    from dogzilla_gait.deploy.driver import Dogzilla
+    from dogzilla_gait.deploy.link_budget import tick_budget
+    from dogzilla_gait.deploy.plan import plan_replay
+    from dogzilla_gait.deploy.run_log import log_budget, logged_replay
+    from dogzilla_gait.errors import SafetyError
+    from dogzilla_gait.policies.gait import GaitParams
+
+    plan = plan_replay(GaitParams(**WALKING), PERIOD_S, cycles=1)
+    budget = log_budget(tick_budget(plan.frames()[0], PERIOD_S))
+    log = tmp_path / "refused.jsonl"
+
+    def refuse(driver, plan, **kwargs):
+        raise SafetyError("the frames jump", "ramp")
+
+    with Dogzilla(emulator.path, handle_signals=False) as dog:
+        with pytest.raises(SafetyError):
+            logged_replay(dog, plan, str(log), {"gait_file": "x"}, budget, refuse)
+    assert not log.exists()
