@@ -189,7 +189,8 @@ def run_deploy(args: argparse.Namespace) -> int:
     _say(budget.summary())  # a reader gone after the first line must not stop the replay
     require_fits(budget)  # a tick that overruns its period cannot keep the schedule
     if getattr(args, "log", None):
-        from dogzilla_gait.deploy.run_log import check_log_path, log_budget
+        from dogzilla_gait.deploy.log_budget import log_budget
+        from dogzilla_gait.deploy.run_log import check_log_path
 
         args.log_budget = log_budget(budget)  # refuses reads that do not fit the period
         _say(args.log_budget.summary())

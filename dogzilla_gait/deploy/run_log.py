@@ -18,9 +18,9 @@ killed process) leaves every line before it readable:
 The reads are made after the tick's heartbeat, each one only while it can end
 :data:`~dogzilla_gait.deploy.replay.SEND_MARGIN_S` before the next deadline, so they never
 delay a sample: a read that got no reply in time is logged as null and counted. What they
-cost the line (the IMU's three float registers every tick, the servo block every tick when
-the whole tick still fits :data:`MAX_LOGGED_LOAD` of the period) is added to the link budget
-printed before the replay (:func:`log_budget`); a log whose IMU reads do not fit is refused.
+cost the line is added to the link budget printed before the replay
+(:func:`~dogzilla_gait.deploy.log_budget.log_budget`); a log whose reads do not fit is
+refused.
 """
 
 from __future__ import annotations
@@ -30,104 +30,19 @@ import hashlib
 import json
 import os
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
 from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.deploy.link_budget import LinkBudget
+from dogzilla_gait.deploy.log_budget import IMU_REGISTERS, LogBudget
 from dogzilla_gait.deploy.replay import SEND_MARGIN_S
 from dogzilla_gait.deploy.session import SessionEnded, signal_text
-from dogzilla_gait.errors import ArtifactError, SafetyError
+from dogzilla_gait.errors import ArtifactError
 
 LOG_SCHEMA_VERSION = 1
 LOG_KIND = "dogzilla-gait/run"
-IMU_REGISTERS = (P.IMU_ROLL, P.IMU_PITCH, P.IMU_YAW)
-# The servo read is added to every tick only while the whole tick stays below this share
-# of the period: the robot's own reaction time is not in the budget and needs room.
-MAX_LOGGED_LOAD = 0.9
-
-
-def read_cost_s(n_bytes: int, budget: LinkBudget) -> float:
-    """Line time of one read of ``n_bytes``: request out, reply in, the command gap, s."""
-    request = len(P.encode_read(P.MOTOR_ANGLE, n_bytes))
-    reply = len(P.encode_reply(P.MOTOR_ANGLE, bytes(n_bytes)))
-    return (request + reply) * P.BITS_PER_BYTE / budget.baudrate + budget.gap_s
-
-
-@dataclass(frozen=True)
-class LogBudget:
-    """A tick's line time with the log's reads added to the replay's own.
-
-    Attributes:
-        base: the replay's tick (sample and heartbeat).
-        imu_s: the three IMU float reads, s.
-        servo_s: the 12-byte servo read, s.
-        servo_reads: whether each tick reads the servos too.
-    """
-
-    base: LinkBudget
-    imu_s: float
-    servo_s: float
-    servo_reads: bool
-
-    @property
-    def tick_s(self) -> float:
-        """Line time of a logged tick, s."""
-        return self.base.tick_s + self.imu_s + (self.servo_s if self.servo_reads else 0.0)
-
-    @property
-    def load(self) -> float:
-        """Fraction of the period the line is busy."""
-        return self.tick_s / self.base.period_s
-
-    def summary(self) -> str:
-        """One line for the user."""
-        servo = (
-            f" + 1 servo read {1000 * self.servo_s:.2f} ms"
-            if self.servo_reads
-            else f"; servo angles not read (they would take the tick to "
-            f"{1000 * (self.tick_s + self.servo_s):.2f} ms, over {100 * MAX_LOGGED_LOAD:.0f} %)"
-        )
-        return (
-            f"with --log: + {len(IMU_REGISTERS)} IMU reads {1000 * self.imu_s:.2f} ms{servo}"
-            f" per tick = {1000 * self.tick_s:.2f} ms, {100 * self.load:.1f} % of the period"
-        )
-
-    def to_dict(self) -> Dict[str, Any]:
-        """The header's record of it."""
-        return {
-            "period_s": self.base.period_s,
-            "tick_s": self.tick_s,
-            "replay_tick_s": self.base.tick_s,
-            "imu_reads_s": self.imu_s,
-            "servo_read_s": self.servo_s,
-            "servo_reads": self.servo_reads,
-            "baudrate": self.base.baudrate,
-        }
-
-
-def log_budget(base: LinkBudget) -> LogBudget:
-    """The logged tick of a replay tick ``base``; SafetyError if its IMU reads do not fit.
-
-    The servo read is added when the tick with it stays within :data:`MAX_LOGGED_LOAD` of
-    the period; the IMU reads (every tick) must fit in the period with the replay's tick.
-    """
-    imu = len(IMU_REGISTERS) * read_cost_s(P.FLOAT_LEN, base)
-    servo = read_cost_s(P.N_MOTORS, base)
-    fits_servo = base.tick_s + imu + servo <= MAX_LOGGED_LOAD * base.period_s
-    budget = LogBudget(base, imu, servo, fits_servo)
-    if budget.tick_s > base.period_s:
-        raise SafetyError(
-            f"--log needs {1000 * budget.tick_s:.2f} ms of the line per tick (the replay "
-            f"{1000 * base.tick_s:.2f} ms + IMU reads {1000 * imu:.2f} ms) but the sample "
-            f"period is {1000 * base.period_s:.1f} ms: nothing was sent",
-            f"use --period {budget.tick_s / MAX_LOGGED_LOAD:.3f} or more (or drop --per-byte),"
-            " or replay without --log",
-        )
-    return budget
 
 
 def sha256_of(path: str) -> str:
