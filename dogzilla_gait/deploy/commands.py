@@ -89,28 +89,46 @@ def configure_deploy(parser: argparse.ArgumentParser) -> None:
         help="this robot's leg geometry and servo zero (from dogzilla-gait fit); default"
         " the assumed ones",
     )
+    parser.add_argument(
+        "--log",
+        metavar="RUN.jsonl",
+        help="record every tick (what was sent, the IMU and servo angles read back) for"
+        " dogzilla-gait compare; a new file",
+    )
 
 
-def _check_model_hash(gait_hash: Optional[str], allow: bool) -> None:
+def _check_model_hash(
+    gait_hash: Optional[str], allow: bool, calibration: Any = None, tuned_for: Any = None
+) -> None:
+    """The gait's model hash against this robot's model (``--calibration``'s, else the
+    nominal one); ``tuned_for`` is the calibration file the gait names, if any."""
     from dogzilla_gait.policies.gait_file import model_hash
 
     if gait_hash is None:
         _warn("the gait file has no model hash (not tuned on a model): not checked")
         return
+    tuned = f" (calibration {tuned_for})" if tuned_for else ""
+    mine = " for --calibration" if calibration is not None else ""
     try:
-        current: Optional[str] = model_hash()
+        current: Optional[str] = (
+            model_hash() if calibration is None else model_hash(calibration=calibration)
+        )
     except ArtifactError as exc:
         current = None
         problem = f"cannot compute this install's model hash ({exc.cause})"
     else:
-        problem = f"the gait was tuned on model {gait_hash}, this install has {current}"
+        problem = (
+            f"the gait was tuned on model {gait_hash}{tuned}, this install has {current}{mine}"
+        )
     if current == gait_hash:
         return
     if allow:
         _warn(problem + "; replaying anyway (--allow-model-mismatch)")
         return
     raise ArtifactError(
-        problem, "re-export the gait for this model, or pass --allow-model-mismatch"
+        problem,
+        "pass the --calibration the gait was tuned on, re-export the gait for this model, or"
+        " pass --allow-model-mismatch",
     )
 
 
@@ -158,7 +176,9 @@ def run_deploy(args: argparse.Namespace) -> int:
         return plan
 
     plan = make_plan()  # checked before any port is opened
-    _check_model_hash(gait.model_hash, args.allow_model_mismatch)
+    _check_model_hash(
+        gait.model_hash, args.allow_model_mismatch, calibration, gait.metadata.get("calibration")
+    )
     print(
         f"gait {args.gait}: {params.gait} {params.shape}, T = {params.period_s:g} s, "
         f"beta = {params.beta:g}, {params.kinematic_speed_mps:.3f} m/s; "
@@ -168,6 +188,13 @@ def run_deploy(args: argparse.Namespace) -> int:
     budget = tick_budget(plan.frames(args.write_mode, args.per_byte)[0], period)
     _say(budget.summary())  # a reader gone after the first line must not stop the replay
     require_fits(budget)  # a tick that overruns its period cannot keep the schedule
+    if getattr(args, "log", None):
+        from dogzilla_gait.deploy.log_budget import log_budget
+        from dogzilla_gait.deploy.run_log import check_log_path
+
+        args.log_budget = log_budget(budget)  # refuses reads that do not fit the period
+        _say(args.log_budget.summary())
+        check_log_path(args.log)  # before the port is opened
     if args.dry_run:
         frames = dry_run_frames(plan, args.write_mode, args.per_byte)
         for t, frame in frames:
@@ -277,6 +304,7 @@ def _replay_session(
             "charge the robot (or lower --min-battery)",
         )
     _say(f"robot on {args.port}: battery {battery} %")
+    stand_t = time.monotonic()
     dog.stand()
     time.sleep(max(0.0, args.settle))
     if args.assume_stance:
@@ -286,6 +314,19 @@ def _replay_session(
         off = np.linalg.norm(stance - np.asarray(DEFAULT_STANCE_MM), axis=-1).max()
         plan = make_plan(stance)
         _say(f"standing: feet within {off:.1f} mm of the default stance")
+    if getattr(args, "log", None):
+        from dogzilla_gait.deploy.run_log import logged_replay, run_header
+
+        header = run_header(dog, args, plan, battery=battery, stand_t=stand_t)
+        return logged_replay(
+            dog,
+            plan,
+            args.log,
+            header,
+            args.log_budget,
+            run_replay,
+            link_timeout_s=args.link_timeout,
+        )
     return run_replay(dog, plan, link_timeout_s=args.link_timeout)
 
 

@@ -318,6 +318,7 @@ def run_replay(
     clock: Callable[[], float] = time.monotonic,
     sleep: Callable[[float], None] = time.sleep,
     on_sample: Optional[Callable[[int], None]] = None,
+    on_tick: Optional[Callable[[int, float, float, float], None]] = None,
 ) -> ReplayReport:
     """Stream the plan on an absolute schedule; stop and stand on every way out.
 
@@ -340,6 +341,8 @@ def run_replay(
         clock: monotonic clock (s).
         sleep: sleep function (s).
         on_sample: called with k after sample k was sent.
+        on_tick: called after sample k's heartbeat with (k, its send time, its deadline,
+            the next deadline), to use the rest of the tick (``deploy --log``'s reads).
 
     Returns:
         The report; ``completed`` is False when the link was lost (``reason`` says why).
@@ -380,8 +383,11 @@ def run_replay(
             if on_sample is not None:
                 on_sample(k)
             if watch is not None and k + 1 < plan.n_samples:
-                half = deadline + period / 2.0
                 watch.beat_until(deadline, period, dog)
+            if on_tick is not None:  # the run log's reads, after the heartbeat's
+                on_tick(k, report.send_times[-1], deadline, deadline + period)
+            if watch is not None and k + 1 < plan.n_samples:
+                half = deadline + period / 2.0
                 _wait_for(half, watch, dog, sleep)
                 watch.beat_until(half, period, dog)
         report.completed = True
