@@ -32,8 +32,9 @@ MAX_RMSE_DEG = 1.0  # the requirement: with the truth, roll and pitch agree to 1
 # a float register is 9 bytes out (8 of frame + the count) and 12 in (8 + 4 data).
 IMU_READS_MS = 3 * ((9 + 12) * 10 / 115200 * 1000 + 1.0)  # 8.47 ms
 SERVO_READ_MS = (9 + 20) * 10 / 115200 * 1000 + 1.0  # 12 data bytes: 3.52 ms
-# the replay's own tick (README: 29 bytes out, 9 in, two commands): 5.30 ms
-TICK_MS = (29 + 9) * 10 / 115200 * 1000 + 2 * 1.0
+# the replay's own tick: the block (20 bytes) and two heartbeat reads (9 out, 9 in each),
+# three commands: 7.86 ms
+TICK_MS = (20 + 2 * 9 + 2 * 9) * 10 / 115200 * 1000 + 3 * 1.0
 
 pytestmark = pytest.mark.slow
 
