@@ -237,11 +237,12 @@ def test_a_log_that_cannot_fit_the_period_is_refused_before_the_port(tmp_path):
     thesis = REPO / "configs" / "gaits" / "thesis.json"
     log = tmp_path / "run.jsonl"
     common = [str(thesis), "--dry-run", "--duration", "1", "--per-byte", "--log", str(log)]
-    # one frame a byte: the replay's tick alone is 23.94 ms (README); + 8.47 ms of IMU
+    # one frame a byte with two heartbeat reads: the replay's tick alone is 26.50 ms;
+    # + 8.47 ms of IMU = 34.97 ms
     refused = run_cli("deploy", *common, "--period", "0.030")
-    assert refused.returncode != 0 and "--log needs 32.41 ms" in refused.stderr
-    # at 34 ms the IMU fits, the servo read would take the tick over 90 %: not read
-    fits = run_cli("deploy", *common, "--period", "0.034")
+    assert refused.returncode != 0 and "--log needs 34.97 ms" in refused.stderr
+    # at 36 ms the IMU fits, the servo read would take the tick over 90 %: not read
+    fits = run_cli("deploy", *common, "--period", "0.036")
     assert fits.returncode == 0, fits.stderr
     assert "servo angles not read" in fits.stdout
     assert not log.exists()
