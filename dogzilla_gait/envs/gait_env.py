@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Tuple, Union
 
@@ -12,7 +13,6 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 from gymnasium import spaces
-from mujoco import rollout
 
 from dogzilla_gait.envs import ENV_ID, physics, realism, sim
 from dogzilla_gait.envs import model as model_lib
@@ -24,6 +24,7 @@ from dogzilla_gait.policies.gait import (
     PARAM_RANGES,
     GaitParams,
     check_samples_per_cycle,
+    held_sample_times,
     leg_frame_targets,
     min_period_s,
 )
@@ -63,6 +64,30 @@ def check_target_speed(value: Any, what: str = "target speed") -> float:
             "give a forward speed such as 0.1 (the gait walks forward only)",
         )
     return speed
+
+
+@lru_cache(maxsize=64)
+def cycle_joint_targets(
+    params: GaitParams, n_steps: int, step_s: float, control_period_s: float
+) -> Tuple[np.ndarray, np.ndarray]:
+    """Joint targets of one cycle at every physics step, and the planned support.
+
+    The gait (thesis eqs. 29-31) is sampled every ``control_period_s`` and held (zero-order
+    hold); each distinct sample goes through the closed-form IK once, clipped into the
+    joint limits. Pure, so cached: a policy that settles on one action, and every replayed
+    gait file, computes its cycle once. The arrays are read-only (shared by every caller).
+
+    Returns:
+        ``(ctrl, contacts)``: ``(n_steps, 12)`` rad and ``(n_steps, 4)`` planned support.
+    """
+    times, index = held_sample_times(n_steps, step_s, control_period_s)
+    feet_mm, contacts = leg_frame_targets(params, times)
+    q, _ = joint_angles_all(leg_frame_to_body(feet_mm), return_mask=True)
+    q = np.clip(q, JOINT_LIMITS_RAD[:, 0], JOINT_LIMITS_RAD[:, 1]).reshape(len(times), -1)
+    ctrl, support = q[index], contacts[index]
+    ctrl.setflags(write=False)
+    support.setflags(write=False)
+    return ctrl, support
 
 
 RENDER_QUALITIES = ("full", "fast")
@@ -658,12 +683,7 @@ class DogzillaGaitEnv(gym.Env):
         """Joint targets of one cycle at every physics step (zero-order hold), (n, 12)."""
         check_samples_per_cycle(params, self.control_period_s, "env")
         n = max(1, int(round(params.period_s / self.dt)))
-        t = np.arange(n) * self.dt
-        held = np.floor(t / self.control_period_s + 1e-9) * self.control_period_s
-        feet_mm, contacts = leg_frame_targets(params, held)
-        q, _ = joint_angles_all(leg_frame_to_body(feet_mm), return_mask=True)
-        q = np.clip(q, JOINT_LIMITS_RAD[:, 0], JOINT_LIMITS_RAD[:, 1])
-        ctrl = q.reshape(n, -1)
+        ctrl, contacts = cycle_joint_targets(params, n, self.dt, self.control_period_s)
         start = self._pending_ctrl[-1] if len(self._pending_ctrl) else self.data.ctrl
         if self.servo_speed_limit_radps is not None:
             ctrl = sim.rate_limit(ctrl, self.dt, self.servo_speed_limit_radps, start)
@@ -679,14 +699,7 @@ class DogzillaGaitEnv(gym.Env):
             ctrl, self._pending_ctrl = queue[:n], queue[n:]
         state0 = self.sim.get_state(self.model, self.data)
         warnings_before = self.sim.warning_counts(self.data)
-        states, sensors = rollout.rollout(
-            self.model,
-            self.data,
-            initial_state=state0[None],
-            control=ctrl[None],
-            initial_warmstart=self.data.qacc_warmstart[None].copy(),
-        )
-        states, sensors = states[0], sensors[0]
+        states, sensors = self.sim.rollout(self.model, self.data, state0, ctrl)
         self.sim.set_state(self.model, self.data, states[-1], ctrl[-1])
         unstable = self.sim.instability(self.data, warnings_before, states)
         self.last_rollout = {"state": states, "sensordata": sensors, "ctrl": ctrl}
@@ -710,8 +723,8 @@ class DogzillaGaitEnv(gym.Env):
         # the reported mean and minimum are the true ones over the steps with support.
         clipped = np.clip(raw_margins, self.margin_floor_m, self.margin_ceiling_m)
         finite = raw_margins[np.isfinite(raw_margins)]
-        up_z = np.clip(s["up_z"], -1.0, 1.0)
-        tilt = np.degrees(np.arccos(up_z))
+        # arccos falls as up_z rises: the largest tilt is at the smallest up_z.
+        tilt_max_deg = math.degrees(math.acos(min(max(float(np.min(s["up_z"])), -1.0), 1.0)))
         roll, pitch = self.sim.roll_pitch(s["quat"][-1])
         slip_mm = float(np.mean(self.sim.foot_slip_m(s, self.dt))) * 1000
         power = np.abs(s["actuator_force"] * s["joint_vel"]).sum(axis=-1)
@@ -723,7 +736,7 @@ class DogzillaGaitEnv(gym.Env):
             margin_mean_clipped_m=float(np.mean(clipped)),
             margin_min_m=float(np.min(finite)) if finite.size else self.margin_floor_m,
             airborne_fraction=1.0 - finite.size / raw_margins.size,
-            tilt_max_deg=float(np.max(tilt)),
+            tilt_max_deg=tilt_max_deg,
             roll_rad=roll,
             pitch_rad=pitch,
             gyro_rms_radps=tuple(float(v) for v in np.sqrt(np.mean(s["gyro"] ** 2, axis=0))),

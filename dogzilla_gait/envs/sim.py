@@ -13,6 +13,7 @@ from typing import Any, Callable, Dict, Optional, Tuple
 
 import mujoco
 import numpy as np
+from mujoco import rollout
 
 from dogzilla_gait.envs import constants as C
 from dogzilla_gait.envs import model as model_lib
@@ -57,11 +58,12 @@ def _add_measurement_sensors(spec: mujoco.MjSpec) -> None:
             objtype=obj.mjOBJ_SITE,
             objname=site_name,
         )
-    for site_name in C.FOOT_SITES:
-        # World-frame velocities of the foot sphere's centre: with the radius they give the
-        # velocity of the material point touching the ground (contact_slip_m).
-        for kind, sensor_type in (("linvel", sensor.mjSENS_FRAMELINVEL),
-                                  ("angvel", sensor.mjSENS_FRAMEANGVEL)):  # fmt: skip
+    # World-frame velocities of the foot sphere's centre: with the radius they give the
+    # velocity of the material point touching the ground (contact_slip_m). Kind by kind,
+    # so each kind is one block of sensordata (a view, not a copy, in unpack).
+    for kind, sensor_type in (("linvel", sensor.mjSENS_FRAMELINVEL),
+                              ("angvel", sensor.mjSENS_FRAMEANGVEL)):  # fmt: skip
+        for site_name in C.FOOT_SITES:
             spec.add_sensor(
                 name=f"env_{site_name}_{kind}",
                 type=sensor_type,
@@ -111,6 +113,7 @@ class Simulation:
             mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in C.FOOT_GEOMS
         ]
         self.foot_radius_m = self.model.geom_size[foot_geoms, 0].copy()  # spheres
+        self._rollout = rollout.Rollout(nthread=0)  # steps on the calling thread
 
     def _sensor_slices(self) -> Dict[str, Any]:
         m = self.model
@@ -122,8 +125,12 @@ class Simulation:
             adr, dim = int(m.sensor_adr[i]), int(m.sensor_dim[i])
             return slice(adr, adr + dim)
 
-        def cat(names) -> np.ndarray:
-            return np.concatenate([np.arange(sl(n).start, sl(n).stop) for n in names])
+        def cat(names) -> Any:
+            """The sensors' columns: a slice when they are one block (a view, no copy)."""
+            index = np.concatenate([np.arange(sl(n).start, sl(n).stop) for n in names])
+            if np.array_equal(index, np.arange(index[0], index[0] + len(index))):
+                return slice(int(index[0]), int(index[0]) + len(index))
+            return index
 
         return {
             "com": sl("env_com"),
@@ -162,6 +169,36 @@ class Simulation:
         if ctrl is not None:
             data.ctrl[:] = ctrl
         mujoco.mj_forward(model, data)
+
+    def rollout(
+        self, model: mujoco.MjModel, data: mujoco.MjData, state0: np.ndarray, ctrl: np.ndarray
+    ) -> Tuple[np.ndarray, np.ndarray]:
+        """Step ``ctrl`` (one row per physics step) from ``state0`` in MuJoCo's C loop.
+
+        ``data`` is the scratch MuJoCo steps in (its ``qacc_warmstart`` starts the solver,
+        so the rollout continues exactly as ``mj_step`` would from ``data``).
+
+        Returns:
+            ``(states, sensordata)`` after every step, ``(n, nstate)`` and ``(n, nsensor)``.
+        """
+        n = len(ctrl)
+        states = np.empty((1, n, self.state_size))
+        sensors = np.empty((1, n, model.nsensordata))
+        # The checked wrapper re-validates shapes and builds a thread pool per call, which
+        # costs several per cent of a cycle: the arrays here are made to the exact layout.
+        self._rollout.rollout(
+            [model],
+            [data],
+            state0[None],
+            np.ascontiguousarray(ctrl, dtype=float)[None],
+            control_spec=mujoco.mjtState.mjSTATE_CTRL.value,
+            skip_checks=True,
+            nstep=n,
+            initial_warmstart=data.qacc_warmstart[None].copy(),
+            state=states,
+            sensordata=sensors,
+        )
+        return states[0], sensors[0]
 
     @staticmethod
     def warning_counts(data: mujoco.MjData) -> np.ndarray:
@@ -284,14 +321,20 @@ def contact_slip_m(
     depth = np.asarray(radius_m, dtype=float)
     if centre_height_m is not None:
         depth = 0.5 * (depth + np.minimum(np.asarray(centre_height_m, dtype=float), depth))
-    # As matrix products (one call each, cheaper than np.cross): ω × n = ω @ [n]x, and the
-    # tangential part of a vector u is u @ (I - n nᵀ); ω × n is tangential already.
-    n_cross = np.array([[0.0, -n[2], n[1]], [n[2], 0.0, -n[0]], [-n[1], n[0], 0.0]])
-    tangent = np.eye(3) - np.outer(n, n)
-    sliding = centre_vel_mps @ tangent - np.broadcast_to(depth, loaded.shape)[..., None] * (
-        ang_vel_radps @ n_cross
-    )
-    speed = np.sqrt(np.einsum("...i,...i->...", sliding, sliding))
+    v, w = centre_vel_mps, ang_vel_radps
+    if np.array_equal(n, (0.0, 0.0, 1.0)):
+        # The flat floor (every env step): ω × z = (ω_y, -ω_x, 0), and the tangential part
+        # is the x-y part; the same numbers as the products below, in fewer array passes.
+        slide_x = v[..., 0] - depth * w[..., 1]
+        slide_y = v[..., 1] + depth * w[..., 0]
+        speed = np.sqrt(slide_x * slide_x + slide_y * slide_y)
+    else:
+        # As matrix products (one call each, cheaper than np.cross): ω × n = ω @ [n]x, and
+        # the tangential part of a vector u is u @ (I - n nᵀ); ω × n is tangential already.
+        n_cross = np.array([[0.0, -n[2], n[1]], [n[2], 0.0, -n[0]], [-n[1], n[0], 0.0]])
+        tangent = np.eye(3) - np.outer(n, n)
+        sliding = v @ tangent - np.broadcast_to(depth, loaded.shape)[..., None] * (w @ n_cross)
+        speed = np.sqrt(np.einsum("...i,...i->...", sliding, sliding))
     return np.sum(speed, axis=0, where=loaded) * dt_s
 
 

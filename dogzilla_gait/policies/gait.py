@@ -16,7 +16,7 @@ because its z axis points down.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 from typing import Any, Dict, Mapping, Tuple
 
 import numpy as np
@@ -215,13 +215,15 @@ class GaitParams:
 
     def replace(self, **changes: Any) -> GaitParams:
         """A copy with some fields changed (validated again)."""
-        values = asdict(self)
+        values = self.to_dict()
         values.update(changes)
         return GaitParams(**values)
 
     def to_dict(self) -> Dict[str, Any]:
         """The fields as a plain dict, keyed as in gait files."""
-        return asdict(self)
+        # Every field is a number or a string: a flat copy is what asdict's deep one gives,
+        # at a tenth of the cost (the env calls this every cycle).
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> GaitParams:
@@ -354,6 +356,24 @@ def leg_frame_targets(params: GaitParams, t_s: np.ndarray) -> Tuple[np.ndarray, 
     feet[..., 1] = params.ys_mm + (params.yg_mm - params.ys_mm) * progress
     feet[..., 2] = params.zn_mm - np.where(transfer, params.zm_mm * lift, 0.0)
     return feet, ~transfer
+
+
+def held_sample_times(n_steps: int, step_s: float, hold_s: float) -> Tuple[np.ndarray, np.ndarray]:
+    """The times a zero-order hold samples at over ``n_steps`` steps, each once.
+
+    Step ``k`` (at ``k·step_s``) holds the target sampled at the last multiple of
+    ``hold_s`` before it. A hold spans several steps, so the distinct sample times are
+    fewer than the steps: evaluate a target at ``times`` and index it with ``index``.
+
+    Returns:
+        ``(times, index)``: the distinct held times ``(m,)``, s, and for every step the
+        position of its held time in ``times``, ``(n_steps,)``.
+    """
+    t = np.arange(n_steps) * step_s
+    held = np.floor(t / hold_s + 1e-9) * hold_s
+    # held never decreases: a new sample starts wherever it changes.
+    new_sample = np.concatenate([[True], held[1:] != held[:-1]])
+    return held[new_sample], np.cumsum(new_sample) - 1
 
 
 def sample_times(params: GaitParams, sample_period_s: float) -> np.ndarray:

@@ -220,8 +220,9 @@ def _pattern_tables(n: int):
     which of the other feet are down (the ones that must lie on one side of the edge).
 
     Returns:
-        ``(i, j, others, pair_down, others_down)``: the pair indices ``(P,)``, the other
-        feet of each pair ``(P, n - 2)``, and bool tables ``(2**n, P)``, ``(2**n, P, n - 2)``.
+        ``(i, j, others, pair_down, others_down, count)``: the pair indices ``(P,)``, the
+        other feet of each pair ``(P, n - 2)``, bool tables ``(2**n, P)`` and
+        ``(2**n, P, n - 2)``, and the number of feet down in each pattern ``(2**n,)``.
     """
     pairs = list(combinations(range(n), 2))
     i = np.array([a for a, _ in pairs], dtype=int)
@@ -230,7 +231,23 @@ def _pattern_tables(n: int):
         [[k for k in range(n) if k not in pair] for pair in pairs], dtype=int
     ).reshape(len(pairs), max(n - 2, 0))
     down = ((np.arange(2**n)[:, None] >> np.arange(n)) & 1).astype(bool)
-    return i, j, others, down[:, i] & down[:, j], down[:, others]
+    return i, j, others, down[:, i] & down[:, j], down[:, others], down.sum(axis=1)
+
+
+def _contact_patterns(c: np.ndarray) -> np.ndarray:
+    """Each row's contact pattern, bit ``k`` set when foot ``k`` is down, ``(m,)``."""
+    n = c.shape[-1]
+    if 0 < n <= 8:  # one byte per row: a single C pass
+        return np.packbits(c, axis=-1, bitorder="little")[:, 0]
+    return c.astype(np.int64) @ (1 << np.arange(n, dtype=np.int64))
+
+
+def _as_complex(xy: np.ndarray, shape: Tuple[int, ...]) -> np.ndarray:
+    """Points ``(..., 2)`` as complex numbers x + iy of ``shape``."""
+    z = np.empty(shape, dtype=complex)
+    z.real = xy[..., 0].reshape(shape)
+    z.imag = xy[..., 1].reshape(shape)
+    return z
 
 
 def static_stability_margin(com_xy, feet_xy, contacts=None):
@@ -258,13 +275,14 @@ def static_stability_margin(com_xy, feet_xy, contacts=None):
     com, feet, c = _prepare(com_xy, feet_xy, contacts)
     shape = com.shape[:-1]
     n = feet.shape[-2]
+    m = int(np.prod(shape, dtype=np.int64))
     # Points as complex numbers x + iy, so one product conj(e)·w gives both the dot
     # (real part) and the cross product (imaginary part) of e and w: fewer array passes.
-    z = feet[..., 0].reshape(-1, n) + 1j * feet[..., 1].reshape(-1, n)  # (m, n)
-    p = (com[..., 0] + 1j * com[..., 1]).reshape(-1, 1)  # (m, 1): broadcast against pairs
-    c = c.reshape(-1, n)
-    i, j, others, pair_down, others_down = _pattern_tables(n)
-    pattern = c.astype(np.int64) @ (1 << np.arange(n, dtype=np.int64))
+    z = _as_complex(feet, (m, n))
+    p = _as_complex(com, (m, 1))  # broadcast against pairs
+    c = c.reshape(m, n)
+    i, j, others, pair_down, others_down, down_count = _pattern_tables(n)
+    pattern = _contact_patterns(c)
     # Every pair at once, (m, P): edge start a and direction e, the COM relative to a.
     a = z[:, i]
     e = z[:, j] - a
@@ -282,16 +300,22 @@ def static_stability_margin(com_xy, feet_xy, contacts=None):
     is_edge = valid & (left | right)
     has_area = np.any(valid & ~(left & right), axis=-1)  # some contact off the line
     w = e_conj * q  # real: dot(e, q); imaginary: cross(e, q), > 0 with the COM on the left
-    outside = np.any(is_edge & np.where(left, w.imag < 0.0, w.imag > 0.0), axis=-1)
+    cross = w.imag
+    outside = np.any(is_edge & np.where(left, cross < 0.0, cross > 0.0), axis=-1)
     s = np.clip(w.real / np.maximum(length * length, 1e-300), 0.0, 1.0)
-    best = np.min(np.where(is_edge, np.abs(q - s * e), np.inf), axis=-1, initial=np.inf)
+    distance = np.abs(q - s * e)
+    distance[~is_edge] = np.inf
+    best = np.minimum.reduce(distance, axis=-1, initial=np.inf)
     margin = np.where(has_area & ~outside, best, -best)
-    count = c.sum(axis=-1)
+    count = down_count[pattern]
     # One contact, or several on one spot (no edge of non-zero length): minus the distance
-    # to that point (their mean).
-    single = np.abs(p[:, 0] - np.sum(z * c, axis=-1) / np.maximum(count, 1))
-    margin = np.where((count == 1) | np.isinf(best), -single, margin)
-    return np.where(count == 0, -np.inf, margin).reshape(shape)
+    # to that point (their mean). Rare while walking, so only those rows.
+    rows = np.flatnonzero((count == 1) | np.isinf(best))
+    if rows.size:
+        centre = np.sum(z[rows] * c[rows], axis=-1) / np.maximum(count[rows], 1)
+        margin[rows] = -np.abs(p[rows, 0] - centre)
+    margin[count == 0] = -np.inf
+    return margin.reshape(shape)
 
 
 def longitudinal_stability_margin(com_xy, feet_xy, contacts=None, direction=(1.0, 0.0)):
