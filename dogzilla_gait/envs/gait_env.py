@@ -3,11 +3,8 @@
 from __future__ import annotations
 
 import copy
-import math
-from dataclasses import dataclass
-from functools import lru_cache
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Tuple, Union
+from typing import Any, Dict, List, Mapping, Optional, Tuple, Union
 
 import gymnasium as gym
 import mujoco
@@ -16,136 +13,41 @@ from gymnasium import spaces
 
 from dogzilla_gait.envs import ENV_ID, physics, realism, sim
 from dogzilla_gait.envs import model as model_lib
+from dogzilla_gait.envs.gait_render import RENDER_QUALITIES, TrackingRender
+from dogzilla_gait.envs.gait_reward import REWARD_TERMS, CycleReward
+from dogzilla_gait.envs.gait_rollout import CycleMetrics, cycle_joint_targets, cycle_metrics
+from dogzilla_gait.envs.gait_spaces import (
+    ACTION_RANGES,
+    DEFAULT_ACTION_FIELDS,
+    OBS_BOUND,
+    OBS_FIELDS,
+    ActionMap,
+    ObsField,
+    check_target_speed,
+)
 from dogzilla_gait.envs.model import SimOptions
 from dogzilla_gait.errors import ConfigError
-from dogzilla_gait.policies.actor import action_to_values
 from dogzilla_gait.policies.calibration import Calibration, load_calibration
 from dogzilla_gait.policies.gait import (
-    PARAM_RANGES,
     GaitParams,
     check_samples_per_cycle,
-    held_sample_times,
-    leg_frame_targets,
-    min_period_s,
-)
-from dogzilla_gait.policies.gait_file import TARGET_SPEED_RANGE_MPS
-from dogzilla_gait.policies.kinematics import JOINT_LIMITS_RAD, joint_angles_all, leg_frame_to_body
-
-# Physical range each action component maps onto ([-1, 1] -> [low, high]). Narrower than
-# PARAM_RANGES where the wide range only holds useless gaits (feet placed behind where they
-# lift, a one-millimetre step).
-ACTION_RANGES: Dict[str, Tuple[float, float]] = {
-    "xs_mm": (-35.0, 5.0),
-    "xg_mm": (-5.0, 35.0),
-    "ys_mm": (-18.0, 18.0),
-    "yg_mm": (-18.0, 18.0),
-    "zn_mm": (90.0, 110.0),
-    "zm_mm": (5.0, 30.0),
-    "beta": (0.5, 0.9),
-    "period_s": (PARAM_RANGES["period_s"][0], 1.2),  # raised to 8 control periods
-}
-DEFAULT_ACTION_FIELDS: Tuple[str, ...] = ("xs_mm", "xg_mm", "zm_mm", "beta")
-REWARD_TERMS: Tuple[str, ...] = ("velocity", "stability", "realism", "fall", "termination")
-
-# V_ref accepted anywhere (env, evaluator, configs, gait files): TARGET_SPEED_RANGE_MPS,
-# m/s, defined once beside the gait-file schema.
-
-
-def check_target_speed(value: Any, what: str = "target speed") -> float:
-    """``value`` as a float V_ref in m/s; ConfigError when it is outside the accepted range."""
-    lo, hi = TARGET_SPEED_RANGE_MPS
-    try:
-        speed = float(value)
-    except (TypeError, ValueError):
-        speed = math.nan
-    if not (math.isfinite(speed) and lo <= speed <= hi):
-        raise ConfigError(
-            f"{what} = {value!r} m/s is outside [{lo}, {hi}] m/s",
-            "give a forward speed such as 0.1 (the gait walks forward only)",
-        )
-    return speed
-
-
-@lru_cache(maxsize=64)
-def cycle_joint_targets(
-    params: GaitParams, n_steps: int, step_s: float, control_period_s: float
-) -> Tuple[np.ndarray, np.ndarray]:
-    """Joint targets of one cycle at every physics step, and the planned support.
-
-    The gait (thesis eqs. 29-31) is sampled every ``control_period_s`` and held (zero-order
-    hold); each distinct sample goes through the closed-form IK once, clipped into the
-    joint limits. Pure, so cached: a policy that settles on one action, and every replayed
-    gait file, computes its cycle once. The arrays are read-only (shared by every caller).
-
-    Returns:
-        ``(ctrl, contacts)``: ``(n_steps, 12)`` rad and ``(n_steps, 4)`` planned support.
-    """
-    times, index = held_sample_times(n_steps, step_s, control_period_s)
-    feet_mm, contacts = leg_frame_targets(params, times)
-    q, _ = joint_angles_all(leg_frame_to_body(feet_mm), return_mask=True)
-    q = np.clip(q, JOINT_LIMITS_RAD[:, 0], JOINT_LIMITS_RAD[:, 1]).reshape(len(times), -1)
-    ctrl, support = q[index], contacts[index]
-    ctrl.setflags(write=False)
-    support.setflags(write=False)
-    return ctrl, support
-
-
-RENDER_QUALITIES = ("full", "fast")
-
-# Observation scales: every entry is divided by its scale so a typical value is O(1).
-SPEED_SCALE_MPS = 0.2
-MARGIN_SCALE_M = 0.05
-ANGLE_SCALE_RAD = 0.5
-RATE_SCALE_RADPS = 2.0
-OBS_BOUND = 10.0
-
-
-class ObsField(NamedTuple):
-    """One observation entry: its reading, unit, the scale it is divided by, and whether
-    only the simulator knows it (``privileged``: the robot cannot measure it)."""
-
-    name: str
-    unit: str
-    scale: float
-    privileged: bool
-
-
-# Entries 0-7 of the observation (the table in DogzillaGaitEnv's docstring); _observation
-# builds exactly these, and an exported policy carries them so deploy can build the same.
-OBS_FIELDS: Tuple[ObsField, ...] = (
-    ObsField("target_speed_mps", "m/s", SPEED_SCALE_MPS, False),
-    ObsField("speed_mps", "m/s", SPEED_SCALE_MPS, True),
-    ObsField("margin_mean_clipped_m", "m", MARGIN_SCALE_M, True),
-    ObsField("roll_rad", "rad", ANGLE_SCALE_RAD, False),
-    ObsField("pitch_rad", "rad", ANGLE_SCALE_RAD, False),
-    ObsField("gyro_x_rms_radps", "rad/s", RATE_SCALE_RADPS, False),
-    ObsField("gyro_y_rms_radps", "rad/s", RATE_SCALE_RADPS, False),
-    ObsField("gyro_z_rms_radps", "rad/s", RATE_SCALE_RADPS, False),
 )
 
-
-@dataclass(frozen=True)
-class CycleMetrics:
-    """What one gait cycle achieved (all SI units)."""
-
-    speed_mps: float
-    lateral_speed_mps: float
-    margin_mean_m: float
-    margin_mean_clipped_m: float
-    margin_min_m: float
-    airborne_fraction: float
-    tilt_max_deg: float
-    roll_rad: float
-    pitch_rad: float
-    gyro_rms_radps: Tuple[float, float, float]
-    base_height_min_m: float
-    contact_slip_mm: float
-    energy_j: float
-    distance_m: float
-    duration_s: float
+# The names importers take from here (the env's parts live in gait_spaces, gait_reward,
+# gait_rollout and gait_render).
+__all__ = [
+    "ACTION_RANGES",
+    "DEFAULT_ACTION_FIELDS",
+    "OBS_FIELDS",
+    "REWARD_TERMS",
+    "CycleMetrics",
+    "DogzillaGaitEnv",
+    "ObsField",
+    "check_target_speed",
+]
 
 
-class DogzillaGaitEnv(gym.Env):
+class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
     """Gait-parameter environment of the DOGZILLA S1 (MuJoCo), one step per gait cycle.
 
     The policy chooses the parameters of the thesis' step-function gait (eqs. 29-31) once per
@@ -340,13 +242,8 @@ class DogzillaGaitEnv(gym.Env):
         self.render_mode = render_mode
         if render_mode not in (None, "rgb_array"):
             raise ConfigError(f"render_mode {render_mode!r} is not supported", "use 'rgb_array'")
-        unknown = [name for name in action_fields if name not in ACTION_RANGES]
-        if unknown or not action_fields or len(set(action_fields)) != len(action_fields):
-            raise ConfigError(
-                f"action_fields {tuple(action_fields)} is invalid",
-                f"choose distinct fields among {', '.join(ACTION_RANGES)}",
-            )
-        self.action_fields = tuple(action_fields)
+        self._actions = ActionMap(action_fields, control_period_s)
+        self.action_fields = self._actions.fields
         self.target_speed_mps = check_target_speed(target_speed_mps, "target_speed_mps")
         if target_speed_range_mps is not None:
             what = "target_speed_range_mps"
@@ -439,11 +336,6 @@ class DogzillaGaitEnv(gym.Env):
         self.dt = float(self.model.opt.timestep)
 
         k = len(self.action_fields)
-        self._action_low = np.array([ACTION_RANGES[f][0] for f in self.action_fields])
-        self._action_high = np.array([ACTION_RANGES[f][1] for f in self.action_fields])
-        if "period_s" in self.action_fields:  # every cycle gets 8 control periods or more
-            i = self.action_fields.index("period_s")
-            self._action_low[i] = max(self._action_low[i], min_period_s(self.control_period_s))
         self.action_space = spaces.Box(-1.0, 1.0, shape=(k,), dtype=np.float32)
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(8 + k,), dtype=np.float32)
 
@@ -457,8 +349,7 @@ class DogzillaGaitEnv(gym.Env):
     @property
     def observation_fields(self) -> Tuple[ObsField, ...]:
         """The observation layout, entry by entry (the previous action last, scale 1)."""
-        prev = tuple(ObsField(f"prev_action_{f}", "1", 1.0, False) for f in self.action_fields)
-        return OBS_FIELDS + prev
+        return self._actions.observation_fields()
 
     def policy_layout(self) -> Dict[str, Any]:
         """What an exported policy of this env must carry (env id, layouts, period, gait)."""
@@ -482,20 +373,11 @@ class DogzillaGaitEnv(gym.Env):
     # ------------------------------------------------------------------------------------
     def action_to_params(self, action: np.ndarray) -> GaitParams:
         """Map an action in [-1, 1]^k to gait parameters (clipped into the box first)."""
-        a = np.asarray(action, dtype=float).reshape(-1)
-        values = action_to_values(a, self._action_low, self._action_high)
-        changes = {name: float(v) for name, v in zip(self.action_fields, values)}
-        if "zm_mm" in changes or "zn_mm" in changes:
-            zn = changes.get("zn_mm", self.base_params.zn_mm)
-            lowest = zn - PARAM_RANGES["zn_mm"][0]
-            changes["zm_mm"] = min(changes.get("zm_mm", self.base_params.zm_mm), lowest)
-        return self.base_params.replace(**changes)
+        return self._actions.to_params(action, self.base_params)
 
     def params_to_action(self, params: GaitParams) -> np.ndarray:
         """Inverse of :meth:`action_to_params` (values outside the box are clipped)."""
-        values = np.array([getattr(params, f) for f in self.action_fields], dtype=float)
-        a = 2.0 * (values - self._action_low) / (self._action_high - self._action_low) - 1.0
-        return np.clip(a, -1.0, 1.0).astype(np.float32)
+        return self._actions.to_action(params)
 
     # ------------------------------------------------------------------------------------
     # Gymnasium API
@@ -602,80 +484,6 @@ class DogzillaGaitEnv(gym.Env):
         truncated = self._cycle >= self.max_cycles and not fell
         return self._observation(), reward, bool(fell), bool(truncated), info
 
-    @property
-    def worst_velocity_cost(self) -> float:
-        """The largest velocity term one cycle can cost, w_v·speed_error_clip_mps²."""
-        return self.velocity_weight * self.speed_error_clip_mps**2
-
-    @property
-    def worst_stability_cost(self) -> float:
-        """The largest stability term one cycle can cost (margin clipped into its range)."""
-        worst = max(
-            self.stability_ref_m - self.margin_floor_m, self.margin_ceiling_m - self.stability_ref_m
-        )
-        return self.stability_weight * worst**2
-
-    @property
-    def worst_realism_cost(self) -> float:
-        """The largest realism term one cycle can cost, w_r·realism_cost_clip."""
-        return self.realism_weight * self.realism_cost_clip
-
-    @property
-    def worst_cycle_cost(self) -> float:
-        """W: the most one cycle can cost without falling (see Rewards)."""
-        return self.worst_velocity_cost + self.worst_stability_cost + self.worst_realism_cost
-
-    def reward_terms(
-        self,
-        metrics: Optional[CycleMetrics],
-        ended: bool,
-        params: Optional[GaitParams] = None,
-    ) -> Dict[str, float]:
-        """The weighted reward terms of one cycle (thesis eqs. 32-34); reward = their sum.
-
-        ``ended`` (a fall, or ``metrics`` None after an unstable simulation) charges the
-        cycle at its worst, the fall penalty, and the cycles it cuts off (see Rewards).
-        ``params`` (the cycle's gait) gives the kinematic speed the realism term needs.
-        """
-        if ended or metrics is None:
-            cut_off = max(0, self.max_cycles - self._cycle)
-            return {
-                "velocity": -self.worst_velocity_cost,
-                "stability": -self.worst_stability_cost,
-                "realism": -self.worst_realism_cost,
-                "fall": -self.fall_penalty,
-                "termination": -self.worst_cycle_cost * cut_off,
-            }
-        realism_cost = 0.0
-        if self.realism_weight > 0.0:
-            realism_cost = self._cost_realism(metrics, params or self.base_params)
-        return {
-            "velocity": -self.velocity_weight * self._cost_velocity(metrics),
-            "stability": -self.stability_weight * self._cost_stability(metrics),
-            "realism": -self.realism_weight * realism_cost,
-            "fall": 0.0,
-            "termination": 0.0,
-        }
-
-    def _cost_velocity(self, metrics: CycleMetrics) -> float:
-        """δv² with δv = V_ref - V_average (thesis eq. 33) clipped to the bound, (m/s)²."""
-        clip = self.speed_error_clip_mps
-        return float(np.clip(self.target_speed - metrics.speed_mps, -clip, clip)) ** 2
-
-    def _cost_stability(self, metrics: CycleMetrics) -> float:
-        """δs² with δs = S_ref - S_average, S clipped per step (thesis eq. 34), m²."""
-        return (self.stability_ref_m - metrics.margin_mean_clipped_m) ** 2
-
-    def _cost_realism(self, metrics: CycleMetrics, params: GaitParams) -> float:
-        """The realism gate's cost of one cycle (dimensionless, 0 when realistic), clipped
-        to ``realism_cost_clip`` so that it cannot outgrow the worst cycle cost W."""
-        measured = {
-            realism.SPEED_KEY: metrics.speed_mps,
-            realism.KINEMATIC_KEY: params.kinematic_speed_mps,
-            realism.SLIP_KEY: metrics.contact_slip_mm,
-        }
-        return min(realism.cost(measured, self.realism_limits), self.realism_cost_clip)
-
     # ------------------------------------------------------------------------------------
     # Simulation of one cycle
     # ------------------------------------------------------------------------------------
@@ -709,42 +517,8 @@ class DogzillaGaitEnv(gym.Env):
         return {"unstable": unstable, "metrics": metrics}
 
     def _metrics(self, state0: np.ndarray, states: np.ndarray, sensors: np.ndarray) -> CycleMetrics:
-        s = self.sim.unpack(sensors)
-        duration = len(states) * self.dt
-        pos0 = self.sim.base_position(state0[None])[0]
-        pos = self.sim.base_position(states)
-        yaw0 = self.sim.yaw(state0[None])[0]
-        heading = np.array([math.cos(yaw0), math.sin(yaw0)])
-        disp = pos[-1, :2] - pos0[:2]
-        forward = float(disp @ heading)
-        lateral = float(disp @ np.array([-heading[1], heading[0]]))
-        raw_margins = self.sim.stability_margins(s)
-        # The clipped margin shapes the reward (finite: no contact gives -inf, and bounded);
-        # the reported mean and minimum are the true ones over the steps with support.
-        clipped = np.clip(raw_margins, self.margin_floor_m, self.margin_ceiling_m)
-        finite = raw_margins[np.isfinite(raw_margins)]
-        # arccos falls as up_z rises: the largest tilt is at the smallest up_z.
-        tilt_max_deg = math.degrees(math.acos(min(max(float(np.min(s["up_z"])), -1.0), 1.0)))
-        roll, pitch = self.sim.roll_pitch(s["quat"][-1])
-        slip_mm = float(np.mean(self.sim.foot_slip_m(s, self.dt))) * 1000
-        power = np.abs(s["actuator_force"] * s["joint_vel"]).sum(axis=-1)
-        return CycleMetrics(
-            speed_mps=forward / duration,
-            lateral_speed_mps=lateral / duration,
-            # no step with support (airborne all cycle): the floor, the worst the reward sees
-            margin_mean_m=float(np.mean(finite)) if finite.size else self.margin_floor_m,
-            margin_mean_clipped_m=float(np.mean(clipped)),
-            margin_min_m=float(np.min(finite)) if finite.size else self.margin_floor_m,
-            airborne_fraction=1.0 - finite.size / raw_margins.size,
-            tilt_max_deg=tilt_max_deg,
-            roll_rad=roll,
-            pitch_rad=pitch,
-            gyro_rms_radps=tuple(float(v) for v in np.sqrt(np.mean(s["gyro"] ** 2, axis=0))),
-            base_height_min_m=float(np.min(pos[:, 2])),
-            contact_slip_mm=slip_mm,
-            energy_j=float(np.sum(power) * self.dt),
-            distance_m=forward,
-            duration_s=duration,
+        return cycle_metrics(
+            self.sim, state0, states, sensors, self.dt, self.margin_floor_m, self.margin_ceiling_m
         )
 
     def _observation(self) -> np.ndarray:
@@ -770,39 +544,3 @@ class DogzillaGaitEnv(gym.Env):
         )
         obs = np.nan_to_num(obs, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND)
         return np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
-
-    # ------------------------------------------------------------------------------------
-    # Rendering
-    # ------------------------------------------------------------------------------------
-    def _ensure_renderer(self) -> mujoco.Renderer:
-        if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.model, self.render_height, self.render_width)
-            if self.render_quality == "fast":
-                flags = self._renderer.scene.flags
-                flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
-                flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-            self._camera = self.sim.tracking_camera(self.model)
-        return self._renderer
-
-    def render(self) -> Optional[np.ndarray]:
-        """An RGB frame of the current state (camera following the robot), or None."""
-        if self.render_mode != "rgb_array":
-            return None
-        renderer = self._ensure_renderer()
-        renderer.update_scene(self.data, camera=self._camera)
-        return renderer.render().copy()
-
-    def _record_frames(self, states: np.ndarray) -> None:
-        renderer = self._ensure_renderer()
-        scratch = mujoco.MjData(self.model)
-        stride = max(1, int(round(1.0 / (self.record_fps * self.dt))))
-        for state in states[::stride]:
-            self.sim.set_state(self.model, scratch, state, None)
-            renderer.update_scene(scratch, camera=self._camera)
-            self.frames.append(renderer.render().copy())
-
-    def close(self) -> None:
-        """Free the renderer."""
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None

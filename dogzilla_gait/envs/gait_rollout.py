@@ -1,0 +1,123 @@
+"""One gait cycle of ``DogzillaGait-v1`` as MuJoCo runs it: joint targets in, metrics out.
+
+The joint targets of a cycle are a pure function of the gait (cached); the physics runs
+in MuJoCo's C rollout (:meth:`~dogzilla_gait.envs.sim.Simulation.rollout`); the metrics
+are computed from the recorded states and sensors, vectorised over the physics steps.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Tuple
+
+import numpy as np
+
+from dogzilla_gait.envs.sim import Simulation
+from dogzilla_gait.policies.gait import GaitParams, held_sample_times, leg_frame_targets
+from dogzilla_gait.policies.kinematics import JOINT_LIMITS_RAD, joint_angles_all, leg_frame_to_body
+
+
+@dataclass(frozen=True)
+class CycleMetrics:
+    """What one gait cycle achieved (all SI units)."""
+
+    speed_mps: float
+    lateral_speed_mps: float
+    margin_mean_m: float
+    margin_mean_clipped_m: float
+    margin_min_m: float
+    airborne_fraction: float
+    tilt_max_deg: float
+    roll_rad: float
+    pitch_rad: float
+    gyro_rms_radps: Tuple[float, float, float]
+    base_height_min_m: float
+    contact_slip_mm: float
+    energy_j: float
+    distance_m: float
+    duration_s: float
+
+
+@lru_cache(maxsize=64)
+def cycle_joint_targets(
+    params: GaitParams, n_steps: int, step_s: float, control_period_s: float
+) -> Tuple[np.ndarray, np.ndarray]:
+    """Joint targets of one cycle at every physics step, and the planned support.
+
+    The gait (thesis eqs. 29-31) is sampled every ``control_period_s`` and held (zero-order
+    hold); each distinct sample goes through the closed-form IK once, clipped into the
+    joint limits. Pure, so cached: a policy that settles on one action, and every replayed
+    gait file, computes its cycle once. The arrays are read-only (shared by every caller).
+
+    Returns:
+        ``(ctrl, contacts)``: ``(n_steps, 12)`` rad and ``(n_steps, 4)`` planned support.
+    """
+    times, index = held_sample_times(n_steps, step_s, control_period_s)
+    feet_mm, contacts = leg_frame_targets(params, times)
+    q, _ = joint_angles_all(leg_frame_to_body(feet_mm), return_mask=True)
+    q = np.clip(q, JOINT_LIMITS_RAD[:, 0], JOINT_LIMITS_RAD[:, 1]).reshape(len(times), -1)
+    ctrl, support = q[index], contacts[index]
+    ctrl.setflags(write=False)
+    support.setflags(write=False)
+    return ctrl, support
+
+
+def cycle_metrics(
+    simulation: Simulation,
+    state0: np.ndarray,
+    states: np.ndarray,
+    sensors: np.ndarray,
+    dt: float,
+    margin_floor_m: float,
+    margin_ceiling_m: float,
+) -> CycleMetrics:
+    """What one cycle achieved, from its rollout (vectorised over the physics steps).
+
+    Args:
+        simulation: the scene the rollout ran in (its sensor layout).
+        state0: the state the cycle started from, ``(nstate,)``.
+        states: the state after every physics step, ``(n, nstate)``.
+        sensors: the sensordata of every step, ``(n, nsensordata)``.
+        dt: the physics timestep, s.
+        margin_floor_m: margins below this are clipped for the reward's mean, m.
+        margin_ceiling_m: margins above this likewise, m.
+    """
+    s = simulation.unpack(sensors)
+    duration = len(states) * dt
+    pos0 = simulation.base_position(state0[None])[0]
+    pos = simulation.base_position(states)
+    yaw0 = simulation.yaw(state0[None])[0]
+    heading = np.array([math.cos(yaw0), math.sin(yaw0)])
+    disp = pos[-1, :2] - pos0[:2]
+    forward = float(disp @ heading)
+    lateral = float(disp @ np.array([-heading[1], heading[0]]))
+    raw_margins = simulation.stability_margins(s)
+    # The clipped margin shapes the reward (finite: no contact gives -inf, and bounded);
+    # the reported mean and minimum are the true ones over the steps with support.
+    clipped = np.clip(raw_margins, margin_floor_m, margin_ceiling_m)
+    finite = raw_margins[np.isfinite(raw_margins)]
+    # arccos falls as up_z rises: the largest tilt is at the smallest up_z.
+    tilt_max_deg = math.degrees(math.acos(min(max(float(np.min(s["up_z"])), -1.0), 1.0)))
+    roll, pitch = simulation.roll_pitch(s["quat"][-1])
+    slip_mm = float(np.mean(simulation.foot_slip_m(s, dt))) * 1000
+    power = np.abs(s["actuator_force"] * s["joint_vel"]).sum(axis=-1)
+    return CycleMetrics(
+        speed_mps=forward / duration,
+        lateral_speed_mps=lateral / duration,
+        # no step with support (airborne all cycle): the floor, the worst the reward sees
+        margin_mean_m=float(np.mean(finite)) if finite.size else margin_floor_m,
+        margin_mean_clipped_m=float(np.mean(clipped)),
+        margin_min_m=float(np.min(finite)) if finite.size else margin_floor_m,
+        airborne_fraction=1.0 - finite.size / raw_margins.size,
+        tilt_max_deg=tilt_max_deg,
+        roll_rad=roll,
+        pitch_rad=pitch,
+        gyro_rms_radps=tuple(float(v) for v in np.sqrt(np.mean(s["gyro"] ** 2, axis=0))),
+        base_height_min_m=float(np.min(pos[:, 2])),
+        contact_slip_mm=slip_mm,
+        energy_j=float(np.sum(power) * dt),
+        distance_m=forward,
+        duration_s=duration,
+    )
