@@ -1,7 +1,7 @@
 """Where an env step's time goes: MuJoCo's rollout, the metrics, the margin, the slip, ctrl.
 
 Run from the repository root: ``nice python -m tests.envs.bench_metrics [--cycles 30]``.
-Prints two splits of ``env.step`` with the default action: cProfile's cumulative times
+Prints two splits of ``env.step`` with the default action: cProfile's cumulative CPU times
 (which charge Python's per-call overhead to the many small numpy calls of the metrics,
 so they overstate them against the one C call of the rollout) and CPU time
 (``time.process_time``, medians of alternating rounds, less disturbed by other jobs).
@@ -33,7 +33,8 @@ def profile_split(cycles: int) -> None:
     """cProfile over ``cycles`` steps: cumulative time of each part, % of the step."""
     env = _env()
     action = np.zeros(env.action_space.shape, dtype=np.float32)
-    profiler = cProfile.Profile()
+    # CPU time, not wall time: on a shared machine other jobs would stretch both sides.
+    profiler = cProfile.Profile(time.process_time)
     profiler.enable()
     for _ in range(cycles):
         env.step(action)
