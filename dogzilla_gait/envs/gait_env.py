@@ -24,6 +24,7 @@ from dogzilla_gait.envs.gait_spaces import (
     ActionMap,
     ObsField,
     check_target_speed,
+    check_target_speed_range,
 )
 from dogzilla_gait.envs.model import SimOptions
 from dogzilla_gait.errors import ConfigError
@@ -245,16 +246,7 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
         self._actions = ActionMap(action_fields, control_period_s)
         self.action_fields = self._actions.fields
         self.target_speed_mps = check_target_speed(target_speed_mps, "target_speed_mps")
-        if target_speed_range_mps is not None:
-            what = "target_speed_range_mps"
-            lo, hi = (check_target_speed(v, what) for v in target_speed_range_mps)
-            if lo > hi:
-                raise ConfigError(
-                    f"target_speed_range_mps {tuple(target_speed_range_mps)} is reversed",
-                    "give (low, high)",
-                )
-            target_speed_range_mps = (lo, hi)
-        self.target_speed_range_mps = target_speed_range_mps
+        self.target_speed_range_mps = check_target_speed_range(target_speed_range_mps)
         self.stability_ref_m = float(stability_ref_m)
         self.velocity_weight = float(velocity_weight)
         self.stability_weight = float(stability_weight)
@@ -262,12 +254,6 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
         self.realism_weight = float(realism_weight)
         self.realism_limits = realism.RealismLimits(realism_speed_factor, realism_slip_mm)
         self.realism_cost_clip = float(realism_cost_clip)
-        if not (self.realism_weight >= 0.0 and self.realism_cost_clip > 0.0):
-            raise ConfigError(
-                f"realism_weight {realism_weight} must be >= 0 and realism_cost_clip "
-                f"{realism_cost_clip} > 0",
-                "use e.g. realism_weight 5 and realism_cost_clip 3",
-            )
         self.base_params = GaitParams(
             xs_mm=xs_mm,
             xg_mm=xg_mm,
@@ -289,17 +275,7 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
         self.margin_floor_m = float(margin_floor_m)
         self.margin_ceiling_m = float(margin_ceiling_m)
         self.speed_error_clip_mps = float(speed_error_clip_mps)
-        if not (self.margin_floor_m < self.stability_ref_m < self.margin_ceiling_m):
-            raise ConfigError(
-                f"stability_ref_m {stability_ref_m} is not between margin_floor_m "
-                f"{margin_floor_m} and margin_ceiling_m {margin_ceiling_m}",
-                "give margin_floor_m < stability_ref_m < margin_ceiling_m",
-            )
-        if not self.speed_error_clip_mps > 0.0:
-            raise ConfigError(
-                f"speed_error_clip_mps = {speed_error_clip_mps} is not positive",
-                "give a clip such as 0.5 m/s",
-            )
+        self.check_reward_settings()
         self.latency_s = float(latency_s)
         self.servo_speed_limit_radps = servo_speed_limit_radps
         self.randomize = bool(randomize)

@@ -14,6 +14,7 @@ import numpy as np
 
 from dogzilla_gait.envs import realism
 from dogzilla_gait.envs.gait_rollout import CycleMetrics
+from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies.gait import GaitParams
 
 REWARD_TERMS: Tuple[str, ...] = ("velocity", "stability", "realism", "fall", "termination")
@@ -37,6 +38,31 @@ class CycleReward:
     target_speed: float
     base_params: GaitParams
     _cycle: int
+
+    def check_reward_settings(self) -> None:
+        """Refuse weights and clips that would break the rule (W must bound a cycle).
+
+        Raises:
+            ConfigError: a negative realism weight, a clip that is not positive, or
+                S_ref outside the margin's clip range.
+        """
+        if not (self.realism_weight >= 0.0 and self.realism_cost_clip > 0.0):
+            raise ConfigError(
+                f"realism_weight {self.realism_weight} must be >= 0 and realism_cost_clip "
+                f"{self.realism_cost_clip} > 0",
+                "use e.g. realism_weight 5 and realism_cost_clip 3",
+            )
+        if not (self.margin_floor_m < self.stability_ref_m < self.margin_ceiling_m):
+            raise ConfigError(
+                f"stability_ref_m {self.stability_ref_m} is not between margin_floor_m "
+                f"{self.margin_floor_m} and margin_ceiling_m {self.margin_ceiling_m}",
+                "give margin_floor_m < stability_ref_m < margin_ceiling_m",
+            )
+        if not self.speed_error_clip_mps > 0.0:
+            raise ConfigError(
+                f"speed_error_clip_mps = {self.speed_error_clip_mps} is not positive",
+                "give a clip such as 0.5 m/s",
+            )
 
     @property
     def worst_velocity_cost(self) -> float:

@@ -8,7 +8,7 @@ exported policy, so deploy can build the same vector) and the previous action.
 from __future__ import annotations
 
 import math
-from typing import Any, Dict, NamedTuple, Sequence, Tuple
+from typing import Any, Dict, NamedTuple, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -49,6 +49,19 @@ def check_target_speed(value: Any, what: str = "target speed") -> float:
             "give a forward speed such as 0.1 (the gait walks forward only)",
         )
     return speed
+
+
+def check_target_speed_range(
+    value: Optional[Sequence[float]],
+) -> Optional[Tuple[float, float]]:
+    """A (low, high) V_ref range in m/s, each end checked (None stays None: no range)."""
+    if value is None:
+        return None
+    what = "target_speed_range_mps"
+    lo, hi = (check_target_speed(v, what) for v in value)
+    if lo > hi:
+        raise ConfigError(f"{what} {tuple(value)} is reversed", "give (low, high)")
+    return lo, hi
 
 
 # Observation scales: every entry is divided by its scale so a typical value is O(1).
