@@ -7,6 +7,7 @@ the robot's Raspberry Pi without MuJoCo, gymnasium or torch.
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import os
 import signal
@@ -89,6 +90,12 @@ def configure_deploy(parser: argparse.ArgumentParser) -> None:
         help="this robot's leg geometry and servo zero (from dogzilla-gait fit); default"
         " the assumed ones",
     )
+    parser.add_argument(
+        "--policy",
+        metavar="POLICY.npz",
+        help="close the loop: a residual policy (export --policy) corrects the gait's feet"
+        " every tick from the IMU read through the wire",
+    )
 
 
 def _check_model_hash(gait_hash: Optional[str], allow: bool) -> None:
@@ -142,6 +149,10 @@ def run_deploy(args: argparse.Namespace) -> int:
         else:
             print(note)
     period = gait.sample_period_s if args.period is None else args.period
+    if args.policy:
+        from dogzilla_gait.deploy.closed_loop import deploy_policy
+
+        return deploy_policy(args, gait, params, calibration)
 
     def make_plan(stance_mm: Any = DEFAULT_STANCE_MM) -> Any:
         plan = plan_replay(
@@ -204,7 +215,10 @@ def _say(text: str, stream: Optional[IO[str]] = None) -> None:
 
 
 def _deploy_on_robot(
-    args: argparse.Namespace, make_plan: Callable[..., Any], calibration: Any = None
+    args: argparse.Namespace,
+    make_plan: Callable[..., Any],
+    calibration: Any = None,
+    run: Optional[Callable[..., Any]] = None,
 ) -> int:
     from dogzilla_gait.deploy.driver import Dogzilla
     from dogzilla_gait.deploy.portlock import describe, is_device_path, other_users
@@ -230,7 +244,7 @@ def _deploy_on_robot(
     report = None
     try:
         with dog:
-            report = _replay_session(dog, args, make_plan, calibration)
+            report = _replay_session(dog, args, make_plan, calibration, run)
     except SessionEnded:
         pass  # reported below, as when a signal came while stop and stand were sent
     finally:
@@ -262,9 +276,14 @@ def _exit_stop_line(dog: Any) -> str:
 
 
 def _replay_session(
-    dog: Any, args: argparse.Namespace, make_plan: Callable[..., Any], calibration: Any = None
+    dog: Any,
+    args: argparse.Namespace,
+    make_plan: Callable[..., Any],
+    calibration: Any = None,
+    run: Optional[Callable[..., Any]] = None,
 ) -> Any:
-    """Battery, stand, the stance read back, the replay: everything on an open port."""
+    """Battery, stand, the stance read back, the replay (or ``run``, the closed loop, with
+    the same arguments): everything on an open port."""
     import numpy as np
 
     from dogzilla_gait.deploy.plan import DEFAULT_STANCE_MM, measured_stance
@@ -286,7 +305,7 @@ def _replay_session(
         off = np.linalg.norm(stance - np.asarray(DEFAULT_STANCE_MM), axis=-1).max()
         plan = make_plan(stance)
         _say(f"standing: feet within {off:.1f} mm of the default stance")
-    return run_replay(dog, plan, link_timeout_s=args.link_timeout)
+    return (run or run_replay)(dog, plan, link_timeout_s=args.link_timeout)
 
 
 # ---------------------------------------------------------------------------------------
@@ -315,6 +334,22 @@ def configure_emulate(parser: argparse.ArgumentParser) -> None:
         "--lifted",
         action="store_true",
         help="the robot on a stand, legs free (with --sim the base is held in the air)",
+    )
+    parser.add_argument(
+        "--slope-deg",
+        type=float,
+        default=0.0,
+        help="with --sim: pitch the floor by D deg (> 0: walking forward is uphill)",
+    )
+    parser.add_argument(
+        "--payload-g", type=float, default=0.0, help="with --sim: a payload of G grams on the base"
+    )
+    parser.add_argument(
+        "--payload-offset-mm",
+        type=float,
+        nargs=3,
+        metavar=("X", "Y", "Z"),
+        help="where the payload sits in the base frame, mm (default 30 0 50: a camera mount)",
     )
     parser.add_argument("--battery", type=int, default=80, help="battery charge to report, %%")
     parser.add_argument("--drop", type=float, default=0.0, help="fraction of bytes dropped")
@@ -351,6 +386,16 @@ def run_emulate(args: argparse.Namespace, sim_body: Optional[Callable[[], Any]] 
     from dogzilla_gait.policies.calibration import load_calibration
 
     calibration = load_calibration(args.calibration) if args.calibration else None
+    world = {"slope_deg": args.slope_deg, "payload_kg": args.payload_g / 1000.0}
+    if args.payload_offset_mm is not None:
+        world["payload_offset_mm"] = tuple(args.payload_offset_mm)
+    if args.slope_deg or args.payload_g or args.payload_offset_mm is not None:
+        if not args.sim:
+            raise ConfigError(
+                "--slope-deg, --payload-g and --payload-offset-mm need --sim", "add --sim"
+            )
+        if sim_body is not None:  # the simulated body of this world
+            sim_body = functools.partial(sim_body, **world)
     body = make_body(
         "sim" if args.sim else "kinematic", calibration, args.lifted, sim_body=sim_body
     )

@@ -33,7 +33,14 @@ deadband_ctrl` on each stretch of physics steps, their state carried between str
 Without one, a command is the ctrl at once (the nominal emulator).
 
 Reads report the simulated joint angles as servo angles (joint_to_servo) and the base's
-roll, pitch, yaw in degrees, like the robot's registers.
+roll, pitch, yaw in degrees, like the robot's registers; roll and pitch against gravity,
+as a real IMU measures them (:func:`~dogzilla_gait.envs.residual_env.gravity_roll_pitch`,
+the env's reading): on a slope a robot standing still reads the slope.
+
+Disturbed worlds (``emulate --sim --slope-deg D --payload-g G``): the floor pitched by
+``slope_deg`` (> 0: the robot walking +x walks uphill) and a payload on the base at an
+offset, made as the residual env makes them (:func:`~dogzilla_gait.envs.disturbance.
+apply_world` on the env's model with its payload body), so the env can score the same world.
 
 Measurements for the user (:meth:`SimBody.summary`): base position, distance along world
 x, mean forward speed over the commanded window, max tilt, falls, simulation
@@ -54,7 +61,11 @@ import mujoco
 import numpy as np
 
 from dogzilla_gait.envs import constants as consts
+from dogzilla_gait.envs import disturbance as D
 from dogzilla_gait.envs import model as model_lib
+from dogzilla_gait.envs import sim as sim_lib
+from dogzilla_gait.envs.residual_env import gravity_roll_pitch
+from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies.calibration import Calibration
 from dogzilla_gait.policies.kinematics import (
     DEFAULT_GEOMETRY,
@@ -71,6 +82,42 @@ DEFAULT_MAX_STEP_WALL_S = 0.010  # compute per call: well below a 34 ms sample p
 DEFAULT_FALL_TILT_DEG = 40.0
 DEFAULT_MIN_BASE_HEIGHT_M = 0.05
 MAX_REASONS = 5  # instability reasons kept for the summary
+# Where a payload sits without an offset given: the held-out world "payload-150g"'s camera
+# mount, 30 mm forward of and 50 mm above the base frame.
+DEFAULT_PAYLOAD_OFFSET_MM = (30.0, 0.0, 50.0)
+MAX_PAYLOAD_KG = 1.0  # the disturbance ranges' limit: more than the robot's own mass
+
+
+def emulated_world(
+    slope_deg: float = 0.0,
+    payload_kg: float = 0.0,
+    payload_offset_mm: Tuple[float, float, float] = DEFAULT_PAYLOAD_OFFSET_MM,
+) -> D.World:
+    """The disturbed world of ``emulate --sim --slope-deg D --payload-g G`` (checked).
+
+    Raises:
+        ConfigError: a slope beyond the disturbances' ±20 deg, a payload outside 0-1 kg.
+    """
+    values = (slope_deg, payload_kg) + tuple(payload_offset_mm)
+    if not all(math.isfinite(v) for v in values):
+        raise ConfigError(f"slope and payload must be finite, got {values}", "give numbers")
+    if abs(slope_deg) > D.MAX_SLOPE_DEG:
+        raise ConfigError(
+            f"a slope of {slope_deg:g} deg is steeper than {D.MAX_SLOPE_DEG:g} deg",
+            f"give --slope-deg within ±{D.MAX_SLOPE_DEG:g}",
+        )
+    if not 0.0 <= payload_kg <= MAX_PAYLOAD_KG:
+        raise ConfigError(
+            f"a payload of {1000 * payload_kg:g} g is outside 0-{1000 * MAX_PAYLOAD_KG:g} g",
+            f"give --payload-g between 0 and {1000 * MAX_PAYLOAD_KG:g}",
+        )
+    offset_m = tuple(float(v) / 1000.0 for v in payload_offset_mm)
+    return D.World(
+        slope_pitch_deg=float(slope_deg),
+        payload_kg=float(payload_kg),
+        payload_offset_m=(offset_m[0], offset_m[1], offset_m[2]),
+        latency_s=0.0,  # the emulator applies a command when its frame arrives
+    )
 
 
 def quat_to_rpy(quat: np.ndarray) -> Tuple[float, float, float]:
@@ -108,6 +155,10 @@ class SimBody:
             for the same calibration (:func:`~dogzilla_gait.envs.model.load_model`).
         lifted: without a ``model``, build one whose base is held in the air (the robot
             on a stand, legs free).
+        slope_deg: floor gradient along x, deg (> 0 uphill for a robot walking +x).
+        payload_kg: mass on the base, kg, at ``payload_offset_mm`` (base frame: x
+            forward, y left, z up).
+        payload_offset_mm: where the payload sits, mm.
 
     Attributes:
         model, data: the MuJoCo model and its state (hold :attr:`lock` to read ``data``).
@@ -123,6 +174,9 @@ class SimBody:
         min_base_height_m: float = DEFAULT_MIN_BASE_HEIGHT_M,
         calibration: Optional[Calibration] = None,
         lifted: bool = False,
+        slope_deg: float = 0.0,
+        payload_kg: float = 0.0,
+        payload_offset_mm: Tuple[float, float, float] = DEFAULT_PAYLOAD_OFFSET_MM,
     ) -> None:
         if not (max_catchup_s > 0 and max_step_wall_s > 0):
             raise ValueError(
@@ -131,9 +185,21 @@ class SimBody:
             )
         self.calibration = calibration
         self._geometry = calibration.geometry if calibration is not None else DEFAULT_GEOMETRY
-        if model is None:
+        self.world = emulated_world(slope_deg, payload_kg, payload_offset_mm)
+        disturbed = bool(slope_deg or payload_kg)
+        if disturbed and (lifted or model is not None):
+            raise ConfigError(
+                "a slope or payload needs the robot on the floor of the env's model",
+                "drop --lifted (and pass no model) with --slope-deg or --payload-g",
+            )
+        if disturbed:  # the residual env's model: its payload body, the world applied alike
+            model = sim_lib.Simulation(calibration, extend_spec=D.add_payload_body).model
+            D.apply_world(model, model, self.world, D.WorldIds.lookup(model))
+        elif model is None:
             model = model_lib.load_model(calibration=calibration, lifted=lifted)
         self.model = model
+        gravity = np.array(self.model.opt.gravity)
+        self._up = -gravity / np.linalg.norm(gravity)
         self.data = mujoco.MjData(self.model)
         self.ids = consts.lookup_ids(self.model)
         self.max_catchup_s = float(max_catchup_s)
@@ -219,11 +285,13 @@ class SimBody:
             return joint_to_servo(self.joint_angles_rad(), self.calibration)
 
     def imu_deg(self, t_s: float) -> Tuple[float, float, float]:
-        """Roll, pitch, yaw of the base (deg)."""
+        """Roll and pitch of the base against gravity, and its yaw (deg)."""
         with self.lock:
             self._advance(t_s)
-            rpy = quat_to_rpy(self._quat())
-            return (math.degrees(rpy[0]), math.degrees(rpy[1]), math.degrees(rpy[2]))
+            quat = self._quat()
+            roll, pitch = gravity_roll_pitch(quat, self._up)
+            yaw = quat_to_rpy(quat)[2]
+            return (math.degrees(roll), math.degrees(pitch), math.degrees(yaw))
 
     # --- measurements ---------------------------------------------------------------------
     def advance(self, t_s: float) -> None:
@@ -280,6 +348,11 @@ class SimBody:
                 "skipped_commanded_s": self._skipped_commanded_s,
                 "unreachable_targets": self._unreachable,
                 "commands": dict(self._counts),
+                "world": {
+                    "slope_pitch_deg": self.world.slope_pitch_deg,
+                    "payload_kg": self.world.payload_kg,
+                    "payload_offset_m": list(self.world.payload_offset_m),
+                },
             }
 
     # --- internals ------------------------------------------------------------------------
