@@ -385,7 +385,8 @@ class ClosedLoopStep:
             NotFiniteError: the observation or the action is NaN or inf (nothing to send).
         """
         obs = self.observation()
-        action = np.asarray(self.policy.act(obs), dtype=np.float32)  # what the env keeps
+        with np.errstate(all="ignore"):  # an overflow is a NotFiniteError, not a warning
+            action = np.asarray(self.policy.act(obs), dtype=np.float32)  # as the env keeps it
         residual, rate = self.layout.actions.split(action)
         phase = self.phase
         feet = R.residual_feet(R.table_feet(self.table, phase), residual)
