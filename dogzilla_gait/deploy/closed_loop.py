@@ -68,9 +68,11 @@ from dogzilla_gait.policies.kinematics import LEGS, servo_to_joint
 
 ACTS_EVERY_TICK = "control_tick"
 # Ticks in a row that may act on an old reading (a reply lost or late) before the loop
-# stops: at least this many, and as many as the link's silence budget holds.
+# stops: at least this many, and as many as the link watch's budgets hold (silence, and
+# the longest time without a valid reply).
 MIN_STALE_TICKS = 3
-STARTING_READ_PERIODS = 5  # the first reading, before the schedule starts, may take this long
+READ_WINDOW = 0.6  # of a tick, from its send: the time its reads may take
+STARTING_READS = 5  # attempts at the first reading, before the schedule starts
 _REEXPORT = "export a DogzillaResidual-v0 run: dogzilla-gait export RUN_DIR --policy FILE.npz"
 
 
@@ -538,16 +540,24 @@ class _SensingWatch(_LinkWatch):
     on the last complete reading; any valid reply is a sign of life.
     """
 
-    def __init__(self, reads: Sequence[SensorRead], *args: Any) -> None:
+    def __init__(self, reads: Sequence[SensorRead], read_window_s: float, *args: Any) -> None:
         super().__init__(*args)
         self.reads = tuple(reads)
+        self.read_window_s = read_window_s
         self.fresh: Optional[List[bytes]] = None
 
     def beat(self, until: float) -> bool:
+        # The reads keep to the first part of the tick: the policy's step and the next
+        # send get the rest, so a slow reply costs a stale reading, never a late send.
+        until = min(until, self.clock() + self.read_window_s)
         self.report.heartbeats += 1
         replies: List[bytes] = []
         for read in self.reads:
-            data = self.driver.poll(read.address, read.n, until)
+            # One request per register and tick, its reply awaited to the end of the
+            # window (the budget's count): a late reply still counts, a re-sent request
+            # would throw it away.
+            window = max(until - self.clock(), 1e-4)
+            data = self.driver.poll(read.address, read.n, until, attempt_s=window)
             if data is None:
                 break
             replies.append(data)
@@ -608,9 +618,11 @@ def run_closed_loop(
     )
     report = ClosedLoopReport(planned=plan.n_samples, period_s=period)
     timeout = period if link_timeout_s is None else float(link_timeout_s)
-    stale_limit = max(MIN_STALE_TICKS, int(math.ceil(timeout / period - 1e-9)))
+    stale_limit = max(MIN_STALE_TICKS, int(math.ceil(max(timeout, garbled_timeout_s) / period)))
     confirm_s = min(CONFIRM_S, period / 4.0)
-    watch = _SensingWatch(reads, driver, report, timeout, confirm_s, garbled_timeout_s, clock)
+    watch = _SensingWatch(
+        reads, READ_WINDOW * period, driver, report, timeout, confirm_s, garbled_timeout_s, clock
+    )
     dog = _Watchdog(clock, period, watch.resume)
     # Where the servos are: the stance read back after the stand (when it was read).
     start = driver.last_servo_read_deg
@@ -625,7 +637,10 @@ def run_closed_loop(
     retries0 = driver.stats.retries
     try:
         # The reading the loop starts from (the env's reading after settling).
-        if not watch.beat(clock() + STARTING_READ_PERIODS * period) or watch.fresh is None:
+        for _ in range(STARTING_READS):
+            if watch.beat(clock() + period) and watch.fresh is not None:
+                break
+        else:
             raise _LinkLost(f"no reply to the policy's reads ({_names(reads)}) before the start")
         step = ClosedLoopStep(
             plan.policy,

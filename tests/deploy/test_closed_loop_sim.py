@@ -1,0 +1,266 @@
+"""The closed loop through the pty on a simulated robot on a slope with a payload.
+
+The emulator's body (``emulate --sim --slope-deg D --payload-g G``) is the residual env's
+model in the same world, and its IMU reads against gravity; these tests check that
+(a) the observation deploy builds from what the wire reads equals the env's for the same
+state, (b) a closed-loop run through the wire walks at the speed the env's evaluation of
+that world gives, within 10 %, and (c) on that world the closed loop tilts less and keeps
+its speed where the open-loop gait (the same table replayed) tilts more and slows down.
+
+The policy is ``tests/deploy/data/residual-uphill.npz``:
+``dogzilla-gait train --config configs/residual-uphill.yaml`` exported with
+``dogzilla-gait export RUN_DIR --policy``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+from conftest import REPO
+from test_deploy_cli import run_cli, start_emulator, stop_process
+
+pytest.importorskip("mujoco")
+
+import mujoco  # noqa: E402
+
+from dogzilla_gait.deploy import closed_loop as CL  # noqa: E402
+from dogzilla_gait.deploy import protocol as P  # noqa: E402
+from dogzilla_gait.deploy.driver import Dogzilla  # noqa: E402
+from dogzilla_gait.deploy.emulator import PtyEmulator, VirtualDogzilla  # noqa: E402
+from dogzilla_gait.deploy.plan import measured_stance, plan_replay  # noqa: E402
+from dogzilla_gait.deploy.replay import run_replay  # noqa: E402
+from dogzilla_gait.envs import disturbance as D  # noqa: E402
+from dogzilla_gait.envs.emulated_body import SimBody  # noqa: E402
+from dogzilla_gait.envs.residual_env import DogzillaResidualEnv  # noqa: E402
+from dogzilla_gait.policies.actor import load_policy  # noqa: E402
+from dogzilla_gait.policies.gait_file import load_gait_file  # noqa: E402
+
+POLICY = REPO / "tests" / "deploy" / "data" / "residual-uphill.npz"
+FAST_GAIT = REPO / "configs" / "gaits" / "fast.json"
+SPEED = 0.1
+SLOPE_DEG = 6.0
+PAYLOAD_KG = 0.150
+CYCLES = 6  # of the table's 0.646 s: 194 policy ticks, the first cycle left out
+LINK_TIMEOUT_S = 0.5  # a loaded machine's stalls (and late replies) are not the robot's silence
+JOINT_STEP_RAD = math.radians(0.62)  # the coarsest servo byte step (thigh)
+
+
+def _world_ranges(slope_deg, payload_kg):
+    """The emulator's world as the env's disturbance ranges (low = high)."""
+    x, y, z = (
+        1000 * v for v in SimBody(slope_deg=slope_deg, payload_kg=payload_kg).world.payload_offset_m
+    )
+    return D.DisturbanceRanges.none().replace(
+        slope_pitch_deg=(slope_deg, slope_deg),
+        payload_kg=(payload_kg, payload_kg),
+        payload_offset_x_mm=(x, x),
+        payload_offset_y_mm=(y, y),
+        payload_offset_z_mm=(z, z),
+        latency_s=(0.0, 0.0),  # the emulator applies a frame when it arrives
+    )
+
+
+def test_standing_on_a_slope_the_imu_reads_the_slope():
+    pitches = {}
+    for slope in (SLOPE_DEG, -SLOPE_DEG):
+        body = SimBody(slope_deg=slope, payload_kg=PAYLOAD_KG)
+        emu = PtyEmulator(VirtualDogzilla(body))
+        emu.start()
+        try:
+            with Dogzilla(emu.path, handle_signals=False) as dog:
+                dog.stand()
+                time.sleep(1.0)
+                roll, pitch, _ = dog.read_imu()
+        finally:
+            emu.stop()
+        assert abs(roll) < 0.5
+        pitches[slope] = pitch
+    # the body stands parallel to the floor: its pitch against gravity is the slope's
+    # (the payload 30 mm forward leans it a little), and the other way on the way down
+    assert abs(abs(pitches[SLOPE_DEG]) - SLOPE_DEG) < 1.0
+    assert abs(pitches[SLOPE_DEG] + pitches[-SLOPE_DEG]) < 1.0
+
+
+def test_the_observation_from_the_wire_is_the_envs_for_the_same_state():
+    env = DogzillaResidualEnv(
+        target_speed_mps=SPEED,
+        servo_readback=True,
+        disturb=True,
+        disturbances=_world_ranges(SLOPE_DEG, PAYLOAD_KG),
+    )
+    env.reset(seed=3)
+    rng = np.random.default_rng(3)
+    for _ in range(40):  # walking, with some residuals: a state that is not the stance
+        env.step(rng.uniform(-0.5, 0.5, env.action_space.shape))
+    mujoco.mj_forward(env.model, env.data)  # the sensors of this very state
+    reading = env._reading()
+    env._seen = env._seen_before = reading
+    expected = env._observation()
+
+    # the same state in the emulator's body (after the robot's reset); it must not step
+    # while it is read
+    body = SimBody(max_catchup_s=1e-9, slope_deg=SLOPE_DEG, payload_kg=PAYLOAD_KG)
+    robot = VirtualDogzilla(body)
+    with body.lock:
+        body.data.qpos[:] = env.data.qpos
+        body.data.qvel[:] = env.data.qvel
+        mujoco.mj_forward(body.model, body.data)
+    policy = load_policy(POLICY)
+    layout = CL.loop_layout(policy)
+    layout = CL.LoopLayout(layout.actions, True, 1, layout.period_s)  # with the servo reads
+    emu = PtyEmulator(robot)
+    emu.start()
+    try:
+        with Dogzilla(emu.path, handle_signals=False) as dog:
+            replies = [dog.read(r.address, r.n) for r in layout.reads]
+    finally:
+        emu.stop()
+    wire = CL.decode_reading(replies)
+    step = CL.ClosedLoopStep(policy, layout, env.params, SPEED, wire)
+    step.phase, step.prev_action = env.phase, env._prev_action.copy()
+    built = step.observation()
+    # IMU float32 degrees through the wire, speed, phase, last action: identical
+    np.testing.assert_array_equal(built[:20], expected[:20])
+    # the servo angles through one byte each: within half the coarsest step
+    np.testing.assert_allclose(built[20:], expected[20:], atol=JOINT_STEP_RAD / 2 + 1e-6)
+    assert abs(float(P.decode_float(replies[1])) - reading[1]) == 0.0
+
+
+def _wire_run(policy, slope, payload_kg, closed):
+    """Stand, then the closed loop (or the table replayed open loop) through the pty.
+
+    Returns the speed along x over the policy's ticks after the first table cycle (on the
+    body's clock), and the body's summary."""
+    gait = load_gait_file(FAST_GAIT)
+    params = gait.params_for_speed(SPEED)
+    period = gait.sample_period_s
+    body = SimBody(slope_deg=slope, payload_kg=payload_kg)
+    marks = {}
+    emu = PtyEmulator(VirtualDogzilla(body))
+    emu.start()
+    try:
+        with Dogzilla(emu.path, handle_signals=False) as dog:
+            dog.stand()
+            time.sleep(0.5)
+            stance = measured_stance(dog.read_motor_angles())
+            if closed:
+                layout = CL.loop_layout(policy)
+                plan = CL.plan_closed_loop(
+                    policy, layout, params, SPEED, cycles=CYCLES, stance_mm=stance
+                )
+                n_ramp, n_gait = plan.n_ramp, plan.n_ticks
+            else:
+                plan = plan_replay(params, period, cycles=CYCLES, stance_mm=stance)
+                n_ramp = int(round(1.0 / period))
+                n_gait = plan.n_samples - 2 * n_ramp
+            first = n_ramp + int(round(params.period_s / period))
+            last = n_ramp + n_gait - 1
+
+            def mark(k, *_):
+                if k in (first, last):
+                    marks[k] = (body.elapsed_s, body.distance_x_m)
+
+            if closed:
+                report = CL.run_closed_loop(dog, plan, link_timeout_s=LINK_TIMEOUT_S, on_tick=mark)
+            else:
+                report = run_replay(dog, plan, link_timeout_s=LINK_TIMEOUT_S, on_sample=mark)
+    finally:
+        emu.stop()
+    assert report.completed, report.reason
+    (t1, x1), (t2, x2) = marks[first], marks[last]
+    return (x2 - x1) / (t2 - t1), body.summary(), last - first, report
+
+
+def _env_speed(policy, slope, payload_kg, ticks_skipped, ticks):
+    """The env's evaluation of the same world: the policy every tick, the tick speeds
+    averaged over the same ticks as the wire run's."""
+    env = DogzillaResidualEnv(
+        target_speed_mps=SPEED,
+        disturb=True,
+        disturbances=_world_ranges(slope, payload_kg),
+        max_duration_s=(ticks_skipped + ticks + 1) * 0.02,
+    )
+    obs, _ = env.reset(seed=0)
+    speeds, tilts = [], []
+    while True:
+        obs, _, terminated, truncated, info = env.step(policy.act(obs))
+        speeds.append(info.get("speed_mps", 0.0))
+        tilts.append(info.get("tilt_max_deg", 90.0))
+        if terminated or truncated:
+            break
+    assert not terminated
+    return float(np.mean(speeds[ticks_skipped : ticks_skipped + ticks])), max(tilts)
+
+
+def test_closed_loop_on_a_slope_with_a_payload_agrees_with_the_env_and_beats_open_loop(capsys):
+    policy = load_policy(POLICY)
+    closed_mps, closed, ticks, report = _wire_run(policy, SLOPE_DEG, PAYLOAD_KG, True)
+    open_mps, opened, _, _ = _wire_run(policy, SLOPE_DEG, PAYLOAD_KG, False)
+    params = load_gait_file(FAST_GAIT).params_for_speed(SPEED)
+    skipped = int(round(params.period_s / 0.02))
+    env_mps, env_tilt = _env_speed(policy, SLOPE_DEG, PAYLOAD_KG, skipped, ticks)
+    residual = np.abs(np.asarray(report.residuals_mm))
+    with capsys.disabled():
+        print(
+            f"\n[{SLOPE_DEG:g} deg uphill, {1000 * PAYLOAD_KG:g} g] through the wire: closed "
+            f"loop {closed_mps:.4f} m/s, max tilt {closed['max_tilt_deg']:.2f} deg, "
+            f"{closed['falls']} falls; open loop {open_mps:.4f} m/s, max tilt "
+            f"{opened['max_tilt_deg']:.2f} deg, {opened['falls']} falls; env {env_mps:.4f} "
+            f"m/s, max tilt {env_tilt:.2f} deg; |residual| mean {residual.mean():.2f} mm; "
+            f"{report.stale_ticks} stale ticks; skipped "
+            f"{closed['skipped_commanded_s']:.3f} / {opened['skipped_commanded_s']:.3f} s"
+        )
+    assert closed["falls"] == 0 and closed["instabilities"] == 0
+    # (b) the wire and the env agree on the closed loop's speed in this world
+    assert closed_mps == pytest.approx(env_mps, rel=0.10)
+    # (c) closed loop: closer to the commanded speed, and less tilt, than the open loop
+    assert abs(closed_mps - SPEED) < abs(open_mps - SPEED)
+    assert closed["max_tilt_deg"] < opened["max_tilt_deg"]
+
+
+def test_emulate_with_a_slope_and_deploy_with_a_policy_from_the_command_line(tmp_path):
+    log = tmp_path / "sim.json"
+    proc, path = start_emulator(
+        "--sim", "--slope-deg", str(SLOPE_DEG), "--payload-g", "150", "--sim-log", str(log)
+    )
+    try:
+        result = run_cli(
+            "deploy",
+            str(FAST_GAIT),
+            "--policy",
+            str(POLICY),
+            "--speed",
+            str(SPEED),
+            "--port",
+            path,
+            "--cycles",
+            "2",
+            "--ramp",
+            "0.5",
+            "--settle",
+            "0.5",
+            "--link-timeout",
+            str(LINK_TIMEOUT_S),
+        )
+    finally:
+        code, out, err = stop_process(proc)
+    assert result.returncode == 0, result.stderr
+    assert "policy ticks" in result.stdout and "stop and stand sent" in result.stdout
+    assert code == 0, err
+    import json
+
+    summary = json.loads(log.read_text())
+    assert summary["world"]["slope_pitch_deg"] == SLOPE_DEG
+    assert summary["world"]["payload_kg"] == pytest.approx(0.150)
+    assert summary["falls"] == 0 and summary["distance_x_m"] > 0.05
+
+
+def test_the_world_flags_need_sim_and_sane_values():
+    result = run_cli("emulate", "--pty", "--slope-deg", "6")
+    assert result.returncode != 0 and "need --sim" in result.stderr
+    result = run_cli("emulate", "--pty", "--sim", "--slope-deg", "30")
+    assert result.returncode != 0 and "steeper than 20 deg" in result.stderr
+    assert "Traceback" not in result.stderr and "PTY" not in result.stdout
