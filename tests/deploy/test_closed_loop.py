@@ -264,3 +264,64 @@ def test_a_nan_action_stops_the_loop_with_stop_and_stand(tmp_path):
     after = [(w["address"], w["data"]) for w in writes[leg_pos[-1] + 1 :]]
     # vendor stop: VX, VY 128, mark time 0, VYAW 128; then stand: 0x5D = 1
     assert after[:5] == [(0x30, "80"), (0x31, "80"), (0x3C, "00"), (0x32, "80"), (0x5D, "01")]
+
+
+STOP_AND_STAND = [P.VX, P.VY, P.MARK_TIME, P.VYAW, P.STAND]
+
+
+def _write_addresses(record):
+    frames = [json.loads(line) for line in record.read_text().splitlines()]
+    return [f["address"] for f in frames if f["mode"] in P.WRITE_MODES]
+
+
+def _deploy_process(policy, port, *extra):
+    import subprocess
+    import sys
+
+    args = [sys.executable, "-m", "dogzilla_gait", "deploy", str(FAST_GAIT), "--policy",
+            str(policy), "--speed", str(SPEED), "--port", port, "--settle", "0.2", "--ramp",
+            "0.2", "--link-timeout", "0.3", *extra]  # fmt: skip
+    return subprocess.Popen(args, cwd=str(REPO), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+
+
+def test_ctrl_c_in_the_closed_loop_stops_and_stands(tmp_path):
+    import signal
+    import time
+
+    policy = write_policy(tmp_path / "p.npz", residual_metadata())
+    record = tmp_path / "record.jsonl"
+    proc, path = start_emulator("--record", str(record))
+    try:
+        deploy = _deploy_process(policy, path, "--duration", "20")
+        end = time.monotonic() + 30
+        while time.monotonic() < end:  # the policy's ticks are under way
+            text = record.read_text() if record.exists() else ""
+            if text.count(f'"address": {P.LEG_POS},') >= 20:
+                break
+            time.sleep(0.05)
+        deploy.send_signal(signal.SIGINT)
+        out, err = deploy.communicate(timeout=30)
+    finally:
+        stop_process(proc)
+    assert deploy.returncode == 128 + signal.SIGINT, out + err
+    assert "stopped by SIGINT" in err and "Traceback" not in err
+    writes = _write_addresses(record)
+    assert writes[-5:] == STOP_AND_STAND
+    assert 20 <= writes.count(P.LEG_POS) < 20 / 0.02
+
+
+def test_a_robot_gone_silent_ends_the_closed_loop_with_stop_and_stand(tmp_path):
+    policy = write_policy(tmp_path / "p.npz", residual_metadata())
+    record = tmp_path / "record.jsonl"
+    proc, path = start_emulator("--record", str(record), "--silent-after", "2.0")
+    try:
+        deploy = _deploy_process(policy, path, "--duration", "20")
+        out, err = deploy.communicate(timeout=60)
+    finally:
+        stop_process(proc)
+    assert deploy.returncode != 0
+    assert "no reply from the robot" in err and "Traceback" not in err
+    writes = _write_addresses(record)
+    assert writes[-5:] == STOP_AND_STAND  # written, although the robot no longer answers
+    assert writes.count(P.LEG_POS) < 3.0 / 0.02
