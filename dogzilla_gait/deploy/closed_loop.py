@@ -49,13 +49,15 @@ from dogzilla_gait.deploy.link_budget import LinkBudget
 from dogzilla_gait.deploy.plan import PHASE_RAMP_IN, _smoothstep, plan_replay, require_safe
 from dogzilla_gait.deploy.replay import (
     CONFIRM_S,
+    ENDS_EARLY,
     GARBLED_TIMEOUT_S,
     ReplayReport,
     _LinkLost,
     _LinkWatch,
-    _Paused,
     _wait_for,
     _Watchdog,
+    ended_early,
+    stop_at_the_end,
 )
 from dogzilla_gait.errors import ArtifactError, LinkError, ParameterError, SafetyError
 from dogzilla_gait.policies import residual as R
@@ -686,18 +688,10 @@ def run_closed_loop(
     except _Halt as exc:
         halt = exc.error
         report.reason = exc.error.cause
-    except _Paused as exc:
-        report.reason, report.paused = str(exc), True
-    except _LinkLost as exc:
-        report.reason = str(exc)
-    except LinkError as exc:
-        report.reason = exc.cause
+    except ENDS_EARLY as exc:
+        ended_early(report, exc)
     finally:
-        report.heartbeat_retries = driver.stats.retries - retries0
-        report.stop_t = clock()
-        outcome = driver.safe_stop()
-        report.stop_sent, report.stop_confirmed = outcome.sent, outcome.confirmed
-        report.stop_message = outcome.message
+        stop_at_the_end(driver, report, clock, retries0)
     if halt is not None:
         raise SafetyError(
             f"the closed loop stopped after {report.sent} of {report.planned} samples: "

@@ -363,19 +363,32 @@ def run_replay(
             if watch is not None and k + 1 < plan.n_samples:
                 watch.beat_after_sample(deadline + period, dog)
         report.completed = True
-    except _Paused as exc:
-        report.reason, report.paused = str(exc), True
-    except _LinkLost as exc:
-        report.reason = str(exc)
-    except LinkError as exc:
-        report.reason = exc.cause
+    except ENDS_EARLY as exc:
+        ended_early(report, exc)
     finally:
-        report.heartbeat_retries = driver.stats.retries - retries0
-        report.stop_t = clock()
-        outcome = driver.safe_stop()
-        report.stop_sent, report.stop_confirmed = outcome.sent, outcome.confirmed
-        report.stop_message = outcome.message
+        stop_at_the_end(driver, report, clock, retries0)
     return report
+
+
+# What ends a real-time loop on the robot early without being an error of the caller's.
+ENDS_EARLY = (_Paused, _LinkLost, LinkError)
+
+
+def ended_early(report: ReplayReport, exc: BaseException) -> None:
+    """Say in ``report`` why the loop ended early (one of :data:`ENDS_EARLY`)."""
+    report.reason = exc.cause if isinstance(exc, LinkError) else str(exc)
+    report.paused = isinstance(exc, _Paused)
+
+
+def stop_at_the_end(
+    driver: Dogzilla, report: ReplayReport, clock: Callable[[], float], retries0: int
+) -> None:
+    """Every way out of a loop on the robot: stop and stand, and what came of them."""
+    report.heartbeat_retries = driver.stats.retries - retries0
+    report.stop_t = clock()
+    outcome = driver.safe_stop()
+    report.stop_sent, report.stop_confirmed = outcome.sent, outcome.confirmed
+    report.stop_message = outcome.message
 
 
 def _require_followable(
