@@ -39,6 +39,7 @@ from typing import Any, Callable, List, Optional, Sequence, Tuple
 import numpy as np
 
 from dogzilla_gait.deploy import protocol as P
+from dogzilla_gait.deploy.driver import Dogzilla
 from dogzilla_gait.deploy.frames import (
     continuity_violations,
     feet_of_servo_deg,
@@ -580,7 +581,7 @@ class _Halt(Exception):
 
 
 def run_closed_loop(
-    driver: Any,
+    driver: Dogzilla,
     plan: ClosedLoopPlan,
     *,
     link_timeout_s: Optional[float] = None,

@@ -325,3 +325,58 @@ def test_a_robot_gone_silent_ends_the_closed_loop_with_stop_and_stand(tmp_path):
     writes = _write_addresses(record)
     assert writes[-5:] == STOP_AND_STAND  # written, although the robot no longer answers
     assert writes.count(P.LEG_POS) < 3.0 / 0.02
+
+
+def test_the_loop_sends_the_table_plus_the_residuals_on_a_fixed_schedule(tmp_path, emulator):
+    from test_deploy_replay import HALF_STEP, decode_by_hand
+
+    from dogzilla_gait.deploy.driver import Dogzilla
+    from dogzilla_gait.policies.kinematics import LEG_LIMIT_MM
+
+    meta = residual_metadata()
+    n_obs = len(meta["observation"]["fields"])
+    # a constant action: every residual at 0.3 of its bound (dx = +3 mm, dy = +1.5 mm,
+    # dz = +3 mm), phase rate 0.3 * 0.25 = +0.075
+    bias = np.full(13, 0.3, np.float32)
+    policy = load_policy(write_policy(tmp_path / "p.npz", meta, bias=bias))
+    layout = CL.loop_layout(policy)
+    params = load_gait_file(FAST_GAIT).params_for_speed(SPEED)
+    plan = CL.plan_closed_loop(policy, layout, params, SPEED, cycles=1, ramp_s=0.2)
+    assert n_obs == 20 and plan.n_ramp == 10
+    with Dogzilla(emulator.path, handle_signals=False) as dog:
+        report = CL.run_closed_loop(dog, plan, link_timeout_s=0.3)
+    assert report.completed, report.reason
+    sent = [decode_by_hand(r.frame.data) for r in emulator.writes(P.LEG_POS)]
+    assert len(sent) == plan.n_samples
+    # the deadlines: t0 + k * period, whatever the sends' jitter
+    np.testing.assert_allclose(np.diff(report.deadlines), 0.02, atol=1e-9)
+    # policy tick i is at phase i * 0.02 / T * 1.15; its feet the table's plus the residual
+    residual = np.array([3.0, 1.5, 3.0])
+    for i in range(plan.n_ticks):
+        phase = i * 0.02 / params.period_s * 1.075
+        t = np.array([(phase % 1.0) * params.period_s])
+        tg = leg_frame_targets(params, t)[0][0]
+        want = np.clip(tg + residual, LEG_LIMIT_MM[:, 0], LEG_LIMIT_MM[:, 1])
+        got = sent[plan.n_ramp + i]
+        assert np.all(np.abs(got - want) <= HALF_STEP + 0.06), f"tick {i}"  # + the table
+    # the ramp-out ends at the stance the ramp-in started from
+    np.testing.assert_allclose(sent[-1], sent[0], atol=1e-9)
+    assert [r.frame.address for r in emulator.writes()[-5:]] == STOP_AND_STAND
+
+
+def test_a_residual_step_the_servos_cannot_follow_is_not_sent(tmp_path, emulator):
+    from dogzilla_gait.deploy.driver import Dogzilla
+    from dogzilla_gait.errors import SafetyError
+
+    # residuals of 0.9 of their bounds from the first tick: the FL foot 10.8 mm off the
+    # ramp's last target in one 20 ms tick, a calf turn of about 14 deg (servo: 12 deg)
+    bias = np.full(13, 0.9, np.float32)
+    policy = load_policy(write_policy(tmp_path / "p.npz", residual_metadata(), bias=bias))
+    layout = CL.loop_layout(policy)
+    params = load_gait_file(FAST_GAIT).params_for_speed(SPEED)
+    plan = CL.plan_closed_loop(policy, layout, params, SPEED, cycles=1, ramp_s=0.2)
+    with Dogzilla(emulator.path, handle_signals=False) as dog:
+        with pytest.raises(SafetyError, match="jumps further than the servos can follow"):
+            CL.run_closed_loop(dog, plan, link_timeout_s=0.3)
+    assert len(emulator.writes(P.LEG_POS)) == plan.n_ramp  # the ramp-in, nothing after
+    assert [r.frame.address for r in emulator.writes()[-5:]] == STOP_AND_STAND
