@@ -219,6 +219,7 @@ class SimBody:
         self._skipped_s = 0.0
         self._skipped_commanded_s = 0.0
         self._max_tilt_deg = 0.0
+        self._tilt_integral = 0.0  # deg·s, summed over the physics steps
         self._falls = 0
         self._fallen = False
         self._instabilities = 0
@@ -315,6 +316,14 @@ class SimBody:
         """Displacement of the base along world x since the start, summed over resets (m)."""
         with self.lock:
             return self._distance_before_m + (self._good_x - self._home_x)
+
+    @property
+    def tilt_integral_deg_s(self) -> float:
+        """Tilt of the body's up axis from the floor normal integrated over the simulated
+        time since the start (deg·s): its difference over a window, divided by the
+        window's length, is the window's mean tilt."""
+        with self.lock:
+            return self._tilt_integral
 
     @property
     def elapsed_s(self) -> float:
@@ -436,6 +445,7 @@ class SimBody:
         if n <= 0:
             return
         max_tilt, falls, fallen = self._max_tilt_deg, self._falls, self._fallen
+        tilt_sum = 0.0
         z_adr = self._root_qpos + 2
         qpos = self.data.qpos
         give_up = time.perf_counter() + self.max_step_wall_s
@@ -455,6 +465,7 @@ class SimBody:
             tilt = tilt_deg(qpos[z_adr + 1 : z_adr + 5])
             height = float(qpos[z_adr])
             max_tilt = max(max_tilt, tilt)
+            tilt_sum += tilt
             if not fallen and (tilt > self.fall_tilt_deg or height < self.min_base_height_m):
                 fallen, falls = True, falls + 1
             elif fallen and tilt < self.fall_tilt_deg / 2 and height > self.min_base_height_m:
@@ -468,4 +479,5 @@ class SimBody:
             self._t0 = t_s  # resume from home now
             return
         self._max_tilt_deg, self._falls, self._fallen = max_tilt, falls, fallen
+        self._tilt_integral += tilt_sum * self.dt
         self._good_x = float(qpos[self._root_qpos])

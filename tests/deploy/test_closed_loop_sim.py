@@ -133,7 +133,8 @@ def _wire_run(policy, slope, payload_kg, closed):
     """Stand, then the closed loop (or the table replayed open loop) through the pty.
 
     Returns the speed along x over the policy's ticks after the first table cycle (on the
-    body's clock), and the body's summary."""
+    body's clock), the body's summary with the mean tilt over those ticks, their number
+    and the report."""
     gait = load_gait_file(FAST_GAIT)
     params = gait.params_for_speed(SPEED)
     period = gait.sample_period_s
@@ -161,7 +162,7 @@ def _wire_run(policy, slope, payload_kg, closed):
 
             def mark(k, *_):
                 if k in (first, last):
-                    marks[k] = (body.elapsed_s, body.distance_x_m)
+                    marks[k] = (body.elapsed_s, body.distance_x_m, body.tilt_integral_deg_s)
 
             if closed:
                 report = CL.run_closed_loop(dog, plan, link_timeout_s=LINK_TIMEOUT_S, on_tick=mark)
@@ -170,8 +171,10 @@ def _wire_run(policy, slope, payload_kg, closed):
     finally:
         emu.stop()
     assert report.completed, report.reason
-    (t1, x1), (t2, x2) = marks[first], marks[last]
-    return (x2 - x1) / (t2 - t1), body.summary(), last - first, report
+    (t1, x1, a1), (t2, x2, a2) = marks[first], marks[last]
+    summary = body.summary()
+    summary["window_mean_tilt_deg"] = (a2 - a1) / (t2 - t1)
+    return (x2 - x1) / (t2 - t1), summary, last - first, report
 
 
 def _env_speed(policy, slope, payload_kg, ticks_skipped, ticks):
@@ -206,19 +209,21 @@ def test_closed_loop_on_a_slope_with_a_payload_agrees_with_the_env_and_beats_ope
     with capsys.disabled():
         print(
             f"\n[{SLOPE_DEG:g} deg uphill, {1000 * PAYLOAD_KG:g} g] through the wire: closed "
-            f"loop {closed_mps:.4f} m/s, max tilt {closed['max_tilt_deg']:.2f} deg, "
-            f"{closed['falls']} falls; open loop {open_mps:.4f} m/s, max tilt "
+            f"loop {closed_mps:.4f} m/s, tilt mean {closed['window_mean_tilt_deg']:.2f} / max "
+            f"{closed['max_tilt_deg']:.2f} deg, {closed['falls']} falls; open loop "
+            f"{open_mps:.4f} m/s, tilt mean {opened['window_mean_tilt_deg']:.2f} / max "
             f"{opened['max_tilt_deg']:.2f} deg, {opened['falls']} falls; env {env_mps:.4f} "
             f"m/s, max tilt {env_tilt:.2f} deg; |residual| mean {residual.mean():.2f} mm; "
-            f"{report.stale_ticks} stale ticks; skipped "
-            f"{closed['skipped_commanded_s']:.3f} / {opened['skipped_commanded_s']:.3f} s"
+            f"{report.stale_ticks} of {len(report.residuals_mm)} ticks on a stale reading; "
+            f"skipped {closed['skipped_commanded_s']:.3f} / {opened['skipped_commanded_s']:.3f} s"
         )
     assert closed["falls"] == 0 and closed["instabilities"] == 0
     # (b) the wire and the env agree on the closed loop's speed in this world
     assert closed_mps == pytest.approx(env_mps, rel=0.10)
-    # (c) closed loop: closer to the commanded speed, and less tilt, than the open loop
+    # (c) closed loop: closer to the commanded speed, and less tilt over the same ticks,
+    # than the same table open loop
     assert abs(closed_mps - SPEED) < abs(open_mps - SPEED)
-    assert closed["max_tilt_deg"] < opened["max_tilt_deg"]
+    assert closed["window_mean_tilt_deg"] < opened["window_mean_tilt_deg"]
 
 
 def test_emulate_with_a_slope_and_deploy_with_a_policy_from_the_command_line(tmp_path):
