@@ -380,3 +380,26 @@ def test_a_residual_step_the_servos_cannot_follow_is_not_sent(tmp_path, emulator
             CL.run_closed_loop(dog, plan, link_timeout_s=0.3)
     assert len(emulator.writes(P.LEG_POS)) == plan.n_ramp  # the ramp-in, nothing after
     assert [r.frame.address for r in emulator.writes()[-5:]] == STOP_AND_STAND
+
+
+def test_lost_replies_make_stale_ticks_and_no_replies_end_the_loop(tmp_path, make_emulator):
+    from dogzilla_gait.deploy.driver import Dogzilla
+
+    policy = load_policy(write_policy(tmp_path / "p.npz", residual_metadata()))
+    layout = CL.loop_layout(policy)
+    params = load_gait_file(FAST_GAIT).params_for_speed(SPEED)
+    plan = CL.plan_closed_loop(policy, layout, params, SPEED, cycles=1, ramp_s=0.2)
+    # 2 % of the reply bytes lost (a 12-byte reply cut one time in five): a tick whose
+    # reply is cut acts on the reading before, and the loop goes on
+    noisy = make_emulator(drop=0.02, seed=1)
+    with Dogzilla(noisy.path, handle_signals=False) as dog:
+        report = CL.run_closed_loop(dog, plan, link_timeout_s=0.3)
+    assert report.completed, report.reason
+    assert report.stale_ticks > 0 and report.heartbeat_failures > 0
+    # every reply lost: the first reading never comes, nothing moves, stop and stand sent
+    deaf = make_emulator(drop=1.0)
+    with Dogzilla(deaf.path, handle_signals=False) as dog:
+        report = CL.run_closed_loop(dog, plan, link_timeout_s=0.3)
+    assert not report.completed and "before the start" in report.reason
+    assert deaf.writes(P.LEG_POS) == [] and report.stop_sent
+    assert [r.frame.address for r in deaf.writes()[-5:]] == STOP_AND_STAND
