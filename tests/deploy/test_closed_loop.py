@@ -403,3 +403,22 @@ def test_lost_replies_make_stale_ticks_and_no_replies_end_the_loop(tmp_path, mak
     assert not report.completed and "before the start" in report.reason
     assert deaf.writes(P.LEG_POS) == [] and report.stop_sent
     assert [r.frame.address for r in deaf.writes()[-5:]] == STOP_AND_STAND
+
+
+def test_a_policy_on_the_servo_angles_reads_them_every_tick(tmp_path, emulator):
+    from dogzilla_gait.deploy.driver import Dogzilla
+
+    policy = load_policy(write_policy(tmp_path / "p.npz", residual_metadata(servo=True)))
+    layout = CL.loop_layout(policy)
+    assert layout.servo_readback and [r.name for r in layout.reads][-1] == "MOTOR_ANGLE"
+    params = load_gait_file(FAST_GAIT).params_for_speed(SPEED)
+    plan = CL.plan_closed_loop(policy, layout, params, SPEED, cycles=1, ramp_s=0.2)
+    with Dogzilla(emulator.path, handle_signals=False) as dog:
+        report = CL.run_closed_loop(dog, plan, link_timeout_s=0.3)
+    assert report.completed, report.reason
+    reads = [r.frame.address for r in emulator.received if r.frame.mode == P.MODE_READ]
+    # the first reading, then one per tick but the last; a tick's reads stop at the first
+    # unanswered one (a failed beat)
+    assert reads.count(P.IMU_ROLL) >= plan.n_samples
+    for address in (P.IMU_PITCH, P.MOTOR_ANGLE):
+        assert reads.count(address) >= plan.n_samples - report.heartbeat_failures
