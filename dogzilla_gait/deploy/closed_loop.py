@@ -7,9 +7,11 @@
    sent (one LEG_POS frame), after the same checks as a replay: LEG_LIMIT and the servo
    step from the targets sent before (the first from the pose read back);
 2. the registers the policy observes are read (IMU roll and pitch, and the twelve servo
-   angles when its layout holds them), each reply awaited before the next deadline; these
-   reads are the link's heartbeat too (:class:`_SensingWatch`), so silence and a garbled
-   link end the loop as they end a replay;
+   angles when its layout holds them), one request each, its reply awaited within the
+   first :data:`READ_WINDOW` of the tick (a reply that misses it leaves the tick on the
+   reading before: a stale tick); these reads are the link's heartbeat too
+   (:class:`_SensingWatch`), so silence and a garbled link end the loop as they end a
+   replay;
 3. :class:`ClosedLoopStep`, the pure part, turns those readings into the observation with
    :func:`~dogzilla_gait.policies.residual_obs.residual_observation` (the function the env
    builds its observation with), runs the numpy actor, and adds the residuals to the gait
