@@ -77,7 +77,7 @@ ACTS_EVERY_TICK = "control_tick"
 # the longest time without a valid reply).
 MIN_STALE_TICKS = 3
 READ_WINDOW = 0.6  # of a tick, from its send: the time its reads may take
-STARTING_READS = 5  # attempts at the first reading, before the schedule starts
+STARTING_READS = 3  # attempts at the first reading, before the schedule starts
 _REEXPORT = "export a DogzillaResidual-v0 run: dogzilla-gait export RUN_DIR --policy FILE.npz"
 
 
@@ -628,7 +628,6 @@ def run_closed_loop(
     watch = _SensingWatch(
         reads, READ_WINDOW * period, driver, report, timeout, confirm_s, garbled_timeout_s, clock
     )
-    dog = _Watchdog(clock, period, watch.resume)
     # Where the servos are: the stance read back after the stand (when it was read).
     start = driver.last_servo_read_deg
     previous: Optional[Tuple[np.ndarray, np.ndarray]] = None
@@ -641,12 +640,16 @@ def run_closed_loop(
     halt: Optional[SafetyError] = None
     retries0 = driver.stats.retries
     try:
-        # The reading the loop starts from (the env's reading after settling).
+        # The reading the loop starts from (the env's reading after settling): before the
+        # schedule, so each attempt may wait as long as a read of the vendor library.
+        watch.read_window_s = garbled_timeout_s
         for _ in range(STARTING_READS):
-            if watch.beat(clock() + period) and watch.fresh is not None:
+            if watch.beat(clock() + garbled_timeout_s) and watch.fresh is not None:
                 break
         else:
             raise _LinkLost(f"no reply to the policy's reads ({_names(reads)}) before the start")
+        watch.read_window_s = READ_WINDOW * period
+        dog = _Watchdog(clock, period, watch.resume)  # this process's time from here
         step = ClosedLoopStep(
             plan.policy,
             plan.layout,

@@ -417,8 +417,10 @@ def test_a_policy_on_the_servo_angles_reads_them_every_tick(tmp_path, emulator):
         report = CL.run_closed_loop(dog, plan, link_timeout_s=0.3)
     assert report.completed, report.reason
     reads = [r.frame.address for r in emulator.received if r.frame.mode == P.MODE_READ]
-    # the first reading, then one per tick but the last; a tick's reads stop at the first
-    # unanswered one (a failed beat)
-    assert reads.count(P.IMU_ROLL) >= plan.n_samples
-    for address in (P.IMU_PITCH, P.MOTOR_ANGLE):
-        assert reads.count(address) >= plan.n_samples - report.heartbeat_failures
+    reads = reads[: reads.index(P.VX)]  # the loop's, not the stop confirmation's
+    # a tick reads roll, pitch, servo angles in that order; every answered tick all three
+    answered = report.heartbeats - report.heartbeat_failures
+    assert answered > 0 and reads.count(P.MOTOR_ANGLE) >= answered
+    for i, address in enumerate(reads):
+        if address == P.MOTOR_ANGLE:
+            assert reads[i - 2 : i] == [P.IMU_ROLL, P.IMU_PITCH]
