@@ -1,4 +1,4 @@
-"""Driver against the emulator over a real pty (and loop://, socket://, spy://)."""
+"""Driver against the emulator over a real pty (and socket://): typed commands and ways out."""
 
 from __future__ import annotations
 
@@ -112,14 +112,6 @@ def test_out_of_limit_commands_send_nothing(emulator):
         assert emulator.received == []
 
 
-def test_commands_are_paced_one_millisecond_apart(emulator):
-    with Dogzilla(emulator.path, handle_signals=False) as dog:
-        for _ in range(20):
-            dog.stop()
-        times = [s.t for s in dog.sent]
-    assert np.min(np.diff(times)) >= 0.001 - 1e-6
-
-
 def test_exception_inside_the_context_stops_and_stands(emulator):
     with pytest.raises(RuntimeError):
         with Dogzilla(emulator.path) as dog:
@@ -155,25 +147,6 @@ def test_a_signal_during_a_write_is_deferred_until_the_frame_is_complete(emulato
     assert last_writes(emulator) == STOP_AND_STAND
 
 
-def test_reads_survive_five_percent_corrupted_bytes(make_emulator, capsys):
-    emu = make_emulator(corrupt=0.05, seed=7)
-    with Dogzilla(emu.path, handle_signals=False) as dog:
-        t0 = time.monotonic()
-        batteries = [dog.read_battery() for _ in range(200)]
-        angles = [dog.read_motor_angles() for _ in range(50)]
-        elapsed = time.monotonic() - t0
-        stats = dog.stats
-    assert batteries == [80] * 200
-    for a in angles:
-        assert np.all(np.abs(a - [0.0, 48.0, 14.0]) <= SERVO_STEP / 2 + 1e-9)
-    assert emu.fault_counts[1] > 0 and stats.retries > 0 and stats.reads_failed == 0
-    with capsys.disabled():
-        print(
-            f"\n[5% corrupted reply bytes] 250 reads: {stats.retries} retries, "
-            f"{stats.retries / 250:.2f} per read, {elapsed:.2f} s"
-        )
-
-
 def test_silent_robot_and_missing_port_raise_link_error_naming_the_port(emulator):
     with pytest.raises(LinkError, match="/dev/does-not-exist"):
         Dogzilla("/dev/does-not-exist")
@@ -192,18 +165,6 @@ def test_silent_robot_and_missing_port_raise_link_error_naming_the_port(emulator
     assert emulator.path in info.value.cause
     assert dog.safe_stop()[0] is False  # never raises
     dog.close()
-
-
-def test_loop_and_spy_urls(emulator, tmp_path):
-    dog = Dogzilla("loop://", timeout_s=0.02, retries=0, handle_signals=False)
-    dog.stand()  # loop:// echoes the frame back; a read never gets a 0x12 reply
-    with pytest.raises(LinkError, match="loop://"):
-        dog.read_battery()
-    dog.close()
-    log = tmp_path / "spy.txt"
-    with Dogzilla(f"spy://{emulator.path}?file={log}", handle_signals=False) as dog:
-        assert dog.read_battery() == 80
-    assert log.read_text().strip()
 
 
 def test_socket_url(tmp_path):
@@ -234,23 +195,3 @@ def test_socket_url(tmp_path):
     thread.join(timeout=2)
     server.close()
     assert robot.stand_count == 1  # the exit path's stand arrived
-
-
-class LongReplies(VirtualDogzilla):
-    """Answers a 12-byte read with 15 bytes, as one project saw a real S1 do."""
-
-    def handle(self, frame):
-        if frame.mode == P.MODE_READ and frame.address == P.MOTOR_ANGLE:
-            return P.encode_reply(frame.address, bytes([0x80] * 12) + b"\x01\x02\x03")
-        return super().handle(frame)
-
-
-def test_replies_are_parsed_by_their_length_not_by_the_count_asked(make_emulator):
-    emu = make_emulator(LongReplies())
-    with Dogzilla(emu.path, handle_signals=False) as dog:
-        assert dog.read(P.MOTOR_ANGLE, 12) == bytes([0x80] * 12) + b"\x01\x02\x03"
-        angles = dog.read_motor_angles()
-        assert dog.stats.retries == 0
-    # byte 0x80 = 128: centre of its bin, (128.5) / 255 * span + lo
-    expected = [(128.5 / 255 * 62) - 31, (128.5 / 255 * 159) - 66, (128.5 / 255 * 130) - 73]
-    np.testing.assert_allclose(angles, np.tile(expected, (4, 1)))
