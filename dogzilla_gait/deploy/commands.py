@@ -15,6 +15,7 @@ import threading
 import time
 from typing import IO, Any, Callable, Dict, Optional, cast
 
+from dogzilla_gait.arguments import add
 from dogzilla_gait.deploy import protocol as P
 from dogzilla_gait.errors import ArtifactError, ConfigError, LinkError, ParameterError, SafetyError
 
@@ -34,7 +35,7 @@ def _warn(message: str) -> None:
 def configure_deploy(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``deploy``."""
     parser.add_argument("gait", metavar="GAIT.json", help="gait file to replay")
-    parser.add_argument("--port", help="serial port or pyserial URL (robot: /dev/ttyAMA0)")
+    add(parser, "--port")
     parser.add_argument("--speed", type=float, help="target speed, m/s (picks from per_speed)")
     length = parser.add_mutually_exclusive_group()
     length.add_argument("--cycles", type=float, help="gait cycles to play (default 1)")
@@ -42,9 +43,7 @@ def configure_deploy(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--period", type=float, help="sample period, s (default: the gait file's, thesis 0.034)"
     )
-    parser.add_argument(
-        "--dry-run", action="store_true", help="print the frames, do not open the port"
-    )
+    add(parser, "--dry-run", "print the frames, do not open the port")
     parser.add_argument("--ramp", type=float, default=1.0, help="ramp in/out duration, s")
     parser.add_argument("--settle", type=float, default=1.0, help="wait after the stand command, s")
     parser.add_argument(
@@ -63,9 +62,7 @@ def configure_deploy(parser: argparse.ArgumentParser) -> None:
         default=P.MODE_WRITE,
         help="write MODE byte: 1 (DOGZILLALib, default) or 0 (vendor PDF / XGO library)",
     )
-    parser.add_argument(
-        "--min-battery", type=int, default=DEFAULT_MIN_BATTERY, help="refuse below this, %%"
-    )
+    add(parser, "--min-battery", default=DEFAULT_MIN_BATTERY)
     parser.add_argument(
         "--allow-model-mismatch",
         action="store_true",
@@ -76,7 +73,7 @@ def configure_deploy(parser: argparse.ArgumentParser) -> None:
         type=float,
         help="stop when the robot is silent this long, s (default one period)",
     )
-    parser.add_argument("--timeout", type=float, default=0.5, help="read timeout, s")
+    add(parser, "--timeout")
     parser.add_argument(
         "--assume-stance",
         action="store_true",
@@ -297,9 +294,7 @@ def configure_emulate(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--pty", action="store_true", help="serve on a pseudo-terminal (the only transport)"
     )
-    parser.add_argument(
-        "--sim", action="store_true", help="drive the MuJoCo model (needs dogzilla_gait.envs)"
-    )
+    add(parser, "--sim", "drive the MuJoCo model (needs dogzilla_gait.envs)")
     parser.add_argument(
         "--sim-log",
         metavar="FILE.json",
@@ -325,7 +320,7 @@ def configure_emulate(parser: argparse.ArgumentParser) -> None:
         default="replies",
         help="which direction the faults hit",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the fault generator")
+    add(parser, "--seed", "seed of the fault generator")
     parser.add_argument("--delay", type=float, default=0.0, help="delay every reply, s")
     parser.add_argument("--silent-after", type=float, help="stop answering after S seconds")
     parser.add_argument("--silent-file", help="stop answering while this file exists")
