@@ -32,6 +32,8 @@ SHARED: Dict[str, Dict[str, Any]] = {
     "--randomize": {"action": "store_true"},
     "--wire": {"action": "store_true"},
     "--sim": {"action": "store_true"},
+    # a training run's saved policies (export, bench policy)
+    "--model": {"choices": ("auto", "best", "last"), "default": "auto"},
     # outputs
     "--json": {},
     "--force": {"action": "store_true", "help": "replace an existing --json file"},

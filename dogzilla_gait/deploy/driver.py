@@ -101,8 +101,7 @@ class Dogzilla(SerialLink):
             ``serial_factory``).
 
     Raises:
-        LinkError: the port cannot be opened (the message names the port and the cause),
-            or another program holds it (the message names it).
+        LinkError: as :class:`SerialLink` raises it (the port cannot be opened or is held).
     """
 
     def __init__(

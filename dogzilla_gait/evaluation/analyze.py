@@ -18,6 +18,7 @@ from typing import Any, Callable, Dict, Optional
 
 import numpy as np
 
+from dogzilla_gait.arguments import add, check_json_output
 from dogzilla_gait.atomic import write_json_atomic
 from dogzilla_gait.errors import ArtifactError, ParameterError
 from dogzilla_gait.policies.gait_file import load_gait_file
@@ -74,10 +75,8 @@ def configure_analyze(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--samples", type=int, default=20000, help="joint-angle samples of the workspace figure"
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the workspace samples")
-    parser.add_argument(
-        "--force", action="store_true", help="write into a non-empty --out, replacing files"
-    )
+    add(parser, "--seed", "seed of the workspace samples")
+    add(parser, "--force", "write into a non-empty --out, replacing files")
 
 
 def _prepare_out_dir(path: str, force: bool) -> Path:
@@ -129,9 +128,9 @@ def configure_bench_ik(parser: argparse.ArgumentParser) -> None:
         help="foot targets inside LEG_LIMIT, spread over the four legs (rounded up to a "
         "multiple of 4)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the targets")
-    parser.add_argument("--json", help="also write the numbers to this JSON file")
-    parser.add_argument("--force", action="store_true", help="overwrite an existing --json file")
+    add(parser, "--seed", "seed of the targets")
+    add(parser, "--json", "also write the numbers to this JSON file")
+    add(parser, "--force", "overwrite an existing --json file")
     parser.add_argument(
         "--min-ratio",
         type=float,
@@ -153,8 +152,7 @@ def run_bench_ik(args: argparse.Namespace) -> int:
     _positive("--targets", args.targets)
     from dogzilla_gait.evaluation import ik_numeric
 
-    if args.json and Path(args.json).exists() and not args.force:
-        raise ArtifactError(f"{args.json} exists already", "choose another path or pass --force")
+    check_json_output(args)
     per_leg = math.ceil(args.targets / len(LEGS))
     n = per_leg * len(LEGS)
     rng = np.random.default_rng(args.seed)

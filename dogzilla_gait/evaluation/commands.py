@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any, List, Optional, Tuple
 
+from dogzilla_gait.arguments import add
 from dogzilla_gait.errors import ArtifactError, ConfigError, DogzillaError
 
 
@@ -20,25 +21,19 @@ def configure_evaluate(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--gait", help="a gait file (JSON) to evaluate, e.g. configs/gaits/thesis.json"
     )
-    parser.add_argument("--episodes", type=int, default=1, help="episodes per target speed")
-    parser.add_argument("--seed", type=int, default=0, help="first episode seed")
-    parser.add_argument(
+    add(parser, "--episodes", "episodes per target speed")
+    add(parser, "--seed", "first episode seed")
+    add(
+        parser,
         "--target-speed",
-        type=float,
-        action="append",
-        help="target speed (m/s); repeat for several (default: the gait's or run's, else 0.10)",
+        "target speed (m/s); repeat for several (default: the gait's or run's, else 0.10)",
     )
-    parser.add_argument("--cycles", type=int, default=10, help="gait cycles per episode")
-    parser.add_argument(
-        "--physics-timestep",
-        type=float,
-        metavar="S",
-        help="physics timestep, s (default: the model's 0.002)",
-    )
-    parser.add_argument(
+    add(parser, "--cycles", "gait cycles per episode", default=10)
+    add(parser, "--physics-timestep", "physics timestep, s (default: the model's 0.002)")
+    add(
+        parser,
         "--randomize",
-        action="store_true",
-        help="also evaluate in randomised worlds (foot friction, masses, servo gains, "
+        "also evaluate in randomised worlds (foot friction, masses, servo gains, "
         "40-100 ms latency; one world per episode) and report what the gait keeps",
     )
     parser.add_argument(
@@ -46,7 +41,7 @@ def configure_evaluate(parser: argparse.ArgumentParser) -> None:
         metavar="PARETO.json",
         help="add the front of a `pareto` run (its pareto.json) to the report",
     )
-    parser.add_argument("--json", help="write the metrics to this JSON file")
+    add(parser, "--json", "write the metrics to this JSON file")
     parser.add_argument("--video", help="write a video of the first episodes to this .mp4")
     parser.add_argument(
         "--report",
@@ -73,9 +68,7 @@ def configure_evaluate(parser: argparse.ArgumentParser) -> None:
         help="full: shadows and floor reflections; fast: neither, about 4x faster to render"
         " without a GPU (default full)",
     )
-    parser.add_argument(
-        "--force", action="store_true", help="replace existing --json/--video/--report outputs"
-    )
+    add(parser, "--force", "replace existing --json/--video/--report outputs")
 
 
 def _with_timestep(subject: Any, timestep_s: float) -> Any:

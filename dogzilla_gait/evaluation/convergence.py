@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
+from dogzilla_gait.arguments import add, add_json_output, check_json_output
 from dogzilla_gait.envs import realism
 
 TOLERANCE = 0.05
@@ -164,38 +165,25 @@ def report_lines(verdict: Mapping[str, Any]) -> List[str]:
 def configure_convergence(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``dogzilla-gait convergence``."""
     parser.add_argument("gait", help="a gait file (JSON); every row of its table is checked")
-    parser.add_argument(
-        "--target-speed",
-        type=float,
-        action="append",
-        help="check only the row for this speed (m/s); repeat for several",
-    )
-    parser.add_argument(
-        "--physics-timestep",
-        type=float,
-        metavar="S",
-        help="baseline physics timestep, s (default: the model's 0.002)",
-    )
-    parser.add_argument("--cycles", type=int, default=8, help="gait cycles per run (default 8)")
-    parser.add_argument("--episodes", type=int, default=1, help="episodes per run")
-    parser.add_argument("--seed", type=int, default=0, help="first episode seed")
-    parser.add_argument("--json", help="write the verdicts to this JSON file")
-    parser.add_argument("--force", action="store_true", help="replace an existing --json file")
+    add(parser, "--target-speed", "check only the row for this speed (m/s); repeat for several")
+    add(parser, "--physics-timestep", "baseline physics timestep, s (default: the model's 0.002)")
+    add(parser, "--cycles", "gait cycles per run (default 8)", default=8)
+    add(parser, "--episodes", "episodes per run")
+    add(parser, "--seed", "first episode seed")
+    add_json_output(parser, "the verdicts")
 
 
 def run_convergence(args: argparse.Namespace) -> int:
     """Check every row of a gait file; exit 1 when one is not trustworthy."""
-    from pathlib import Path
 
     from dogzilla_gait.atomic import write_json_atomic
     from dogzilla_gait.envs.physics import check_timestep
-    from dogzilla_gait.errors import ArtifactError, ConfigError
+    from dogzilla_gait.errors import ConfigError
     from dogzilla_gait.policies.gait_file import load_gait_file
 
     if args.cycles < 2 or args.episodes < 1:
         raise ConfigError("--cycles must be >= 2 and --episodes >= 1", "use e.g. --cycles 8")
-    if args.json and Path(args.json).exists() and not args.force:
-        raise ArtifactError(f"{args.json} exists already", "choose another path or pass --force")
+    check_json_output(args)
     dt = check_timestep(args.physics_timestep, "--physics-timestep")
     gait = load_gait_file(args.gait)
     speeds = args.target_speed or gait.speeds or [0.10]

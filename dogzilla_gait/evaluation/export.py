@@ -15,6 +15,7 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
+from dogzilla_gait.arguments import add
 from dogzilla_gait.envs import metrics as M
 from dogzilla_gait.errors import ArtifactError, ConfigError
 from dogzilla_gait.evaluation.progress import Spinner
@@ -28,20 +29,14 @@ def configure_export(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--policy", help="the policy file to write (.npz: the actor and its normalisation)"
     )
-    parser.add_argument(
+    add(
+        parser,
         "--target-speed",
-        type=float,
-        action="append",
-        help="target speed (m/s) of a table row; repeat for several "
+        "target speed (m/s) of a table row; repeat for several "
         "(default: the run's evaluation speeds)",
     )
-    parser.add_argument(
-        "--model",
-        choices=("auto", "best", "last"),
-        default="auto",
-        help="which saved policy: best_model.zip, model.zip, or best if there is one",
-    )
-    parser.add_argument("--force", action="store_true", help="overwrite an existing --out")
+    add(parser, "--model", "which saved policy: best_model.zip, model.zip, or best if there is one")
+    add(parser, "--force", "overwrite an existing --out")
 
 
 def _metric(key: str) -> Any:

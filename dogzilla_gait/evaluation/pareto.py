@@ -13,6 +13,7 @@ import argparse
 from pathlib import Path
 from typing import Any, Dict, List, Union
 
+from dogzilla_gait.arguments import add
 from dogzilla_gait.envs import metrics as M
 
 DEFAULT_BASELINE = "configs/gaits/thesis.json"
@@ -42,7 +43,7 @@ def configure_pareto(parser: argparse.ArgumentParser) -> None:
         help="more gait files placed on the front, every row of a table "
         "(e.g. configs/gaits/fast.json, a run's best_gait.json)",
     )
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add(parser, "--no-progress")
 
 
 def run_pareto(args: argparse.Namespace) -> int:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 from typing import Any, Dict, List, Mapping, Optional, Sequence
 
+from dogzilla_gait.arguments import add, add_json_output, check_json_output
 from dogzilla_gait.envs import metrics as M
 
 TRACKING_TOLERANCE = 0.10
@@ -47,30 +48,27 @@ def top_speed(rows: Sequence[Mapping[str, Any]]) -> Optional[float]:
 def configure_bench_top_speed(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``dogzilla-gait bench top-speed``."""
     parser.add_argument("gait", help="a gait table (JSON), e.g. runs/fast/best_gait.json")
-    parser.add_argument("--episodes", type=int, default=3, help="randomised worlds per speed")
-    parser.add_argument("--cycles", type=int, default=10, help="gait cycles per episode")
-    parser.add_argument("--seed", type=int, default=HELD_OUT_SEED, help="first episode seed")
-    parser.add_argument("--json", help="write every row and the top speed to this JSON file")
-    parser.add_argument("--force", action="store_true", help="replace an existing --json file")
+    add(parser, "--episodes", "randomised worlds per speed", default=3)
+    add(parser, "--cycles", "gait cycles per episode", default=10)
+    add(parser, "--seed", "first episode seed", default=HELD_OUT_SEED)
+    add_json_output(parser, "every row and the top speed")
 
 
 def run_bench_top_speed(args: argparse.Namespace) -> int:
     """Evaluate every row of a gait table under the gates; print the top speed."""
-    from pathlib import Path
 
     from dogzilla_gait.atomic import write_json_atomic
     from dogzilla_gait.envs import realism
     from dogzilla_gait.envs.evaluate import evaluate_params
     from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
-    from dogzilla_gait.errors import ArtifactError, ConfigError
+    from dogzilla_gait.errors import ConfigError
     from dogzilla_gait.evaluation import convergence
     from dogzilla_gait.evaluation.report import RANDOMIZE_OPTIONS
     from dogzilla_gait.policies.gait_file import load_gait_file
 
     if args.cycles < 2 or args.episodes < 1:
         raise ConfigError("--cycles must be >= 2 and --episodes >= 1", "use e.g. --cycles 10")
-    if args.json and Path(args.json).exists() and not args.force:
-        raise ArtifactError(f"{args.json} exists already", "choose another path or pass --force")
+    check_json_output(args)
     gait = load_gait_file(args.gait)
     speeds = gait.speeds or [0.10]
     limits = realism.RealismLimits()

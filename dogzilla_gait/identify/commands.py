@@ -13,6 +13,8 @@ from __future__ import annotations
 import argparse
 from typing import Any, List, Tuple
 
+from dogzilla_gait.arguments import add
+
 
 def configure_fit(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``fit``."""
@@ -46,7 +48,7 @@ def configure_fit(parser: argparse.ArgumentParser) -> None:
         "--restarts", type=int, default=3,
         help="CMA-ES runs: from the nominal servo, then from random points (default 3)",
     )  # fmt: skip
-    servo.add_argument("--seed", type=int, default=0, help="CMA-ES seed")
+    add(servo, "--seed", "CMA-ES seed")
 
 
 def _holds(folder: str, name: str) -> bool:
@@ -138,14 +140,12 @@ def _fit_servos(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------------------
 def configure_bench_kinematics(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``bench kinematics``."""
-    parser.add_argument(
+    add(
+        parser,
         "--wire",
-        action="store_true",
-        help="run calibrate's session through a pty emulator of each truth (real time)",
+        "run calibrate's session through a pty emulator of each truth (real time)",
     )
-    parser.add_argument(
-        "--sim", action="store_true", help="with --wire: the emulator's body is MuJoCo, lifted"
-    )
+    add(parser, "--sim", "with --wire: the emulator's body is MuJoCo, lifted")
     parser.add_argument(
         "--grid", type=int, nargs=3, default=[4, 3, 4], metavar=("NX", "NY", "NZ"),
         help="calibration grid (default 4 3 4, calibrate's default)",
@@ -240,10 +240,10 @@ def _session_pairs(truth: Any, plan: Any, sim: bool) -> Any:
 # ---------------------------------------------------------------------------------------
 def configure_bench_servos(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``bench servos``."""
-    parser.add_argument(
+    add(
+        parser,
         "--wire",
-        action="store_true",
-        help="run calibrate --stand's full session through a pty emulator of each truth"
+        "run calibrate --stand's full session through a pty emulator of each truth"
         " (MuJoCo, lifted, real time)",
     )
     parser.add_argument("--generations", type=int, default=50, help="CMA-ES generations")

@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any, Iterator
 
+from dogzilla_gait.arguments import add
 from dogzilla_gait.atomic import undone_on_error
 from dogzilla_gait.errors import ConfigError
 
@@ -69,7 +70,7 @@ def configure_train(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", help="run directory to create (default runs/<config>-<time>)")
     parser.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its model.zip")
     parser.add_argument("--seed", type=int, help="seed (overrides the config's)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add(parser, "--no-progress")
 
 
 def run_train(args: argparse.Namespace) -> int:
@@ -149,7 +150,7 @@ def configure_search(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--trials", type=int, help="completed trials per study (default: the config's)"
     )
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add(parser, "--no-progress")
 
 
 def run_search(args: argparse.Namespace) -> int:
@@ -228,7 +229,7 @@ def configure_bench_optimizers(parser: argparse.ArgumentParser) -> None:
         metavar="SIM_SECONDS",
         help="simulated seconds each method may consume (default 6000)",
     )
-    parser.add_argument("--json", help="write the table (and every metric) to this JSON file")
+    add(parser, "--json", "write the table (and every metric) to this JSON file")
     parser.add_argument("--out", help="directory for the methods' runs (default runs/bench-<time>)")
     parser.add_argument(
         "--ppo-config", default="configs/ppo.yaml", help="PPO config (default configs/ppo.yaml)"
@@ -244,15 +245,15 @@ def configure_bench_optimizers(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--methods", default="baseline,ppo,cmaes,random", help="comma-separated subset"
     )
-    parser.add_argument("--episodes", type=int, default=2, help="held-out episodes per speed")
-    parser.add_argument(
+    add(parser, "--episodes", "held-out episodes per speed", default=2)
+    add(
+        parser,
         "--randomize",
-        action="store_true",
-        help="train, search and evaluate every method in randomised worlds (friction, "
+        "train, search and evaluate every method in randomised worlds (friction, "
         "masses, servo gains, latency drawn per episode; search trials on varying seeds)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of every method")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add(parser, "--seed", "seed of every method")
+    add(parser, "--no-progress", "no progress bars")
 
 
 def run_bench_optimizers(args: argparse.Namespace) -> int:

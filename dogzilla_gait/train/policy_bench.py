@@ -17,6 +17,8 @@ from typing import Any, Callable, Dict, List
 
 import numpy as np
 
+from dogzilla_gait.arguments import add
+
 # The per-tick budget of the closed loop on the robot, s.
 TICK_BUDGET_S = 1e-3
 
@@ -26,14 +28,9 @@ def configure_bench_policy(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("target", help="a training run directory, or a policy file (.npz)")
     parser.add_argument("--calls", type=int, default=10_000, help="calls per side (default 10000)")
     parser.add_argument("--rounds", type=int, default=5, help="alternating rounds (default 5)")
-    parser.add_argument(
-        "--model",
-        choices=("auto", "best", "last"),
-        default="auto",
-        help="which saved policy of a run directory (a policy file names its own)",
-    )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the observations")
-    parser.add_argument("--json", help="also write the numbers to this JSON file")
+    add(parser, "--model", "which saved policy of a run directory (a policy file names its own)")
+    add(parser, "--seed", "seed of the observations")
+    add(parser, "--json", "also write the numbers to this JSON file")
 
 
 def _time_calls(call: Callable[[np.ndarray], Any], observations: np.ndarray) -> List[float]:

@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+from dogzilla_gait.arguments import add
 from dogzilla_gait.atomic import undone_on_error
 from dogzilla_gait.errors import ConfigError
 
@@ -70,9 +71,9 @@ def configure_study(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("action", choices=["show"], help="what to do with the study")
     parser.add_argument("--storage", required=True, help="Optuna RDB URL")
     parser.add_argument("--study", required=True, help="study name (a search's NAME-v* too)")
-    parser.add_argument("--json", help="write the summaries as JSON")
+    add(parser, "--json", "write the summaries as JSON")
     parser.add_argument("--gait-out", help="write the best gaits as a gait file (search)")
-    parser.add_argument("--force", action="store_true", help="overwrite --json/--gait-out")
+    add(parser, "--force", "overwrite --json/--gait-out")
 
 
 def run_study(args: argparse.Namespace) -> int:
