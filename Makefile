@@ -22,7 +22,7 @@ lint: setup
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
 	$(PY) -m mypy dogzilla_gait/policies dogzilla_gait/deploy
-	$(VENV)/bin/vermin -t=3.8- --violations --no-tips --eval-annotations dogzilla_gait/policies dogzilla_gait/deploy dogzilla_gait/atomic.py dogzilla_gait/errors.py dogzilla_gait/arguments.py
+	$(VENV)/bin/vermin -t=3.8- --violations --no-tips --eval-annotations dogzilla_gait/policies dogzilla_gait/deploy dogzilla_gait/atomic.py dogzilla_gait/errors.py dogzilla_gait/arguments.py dogzilla_gait/reading.py
 	# The layers (pyproject.toml [tool.importlinter]): which part may import which.
 	$(VENV)/bin/lint-imports
 

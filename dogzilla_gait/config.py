@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 from dogzilla_gait.errors import ConfigError, DogzillaError
+from dogzilla_gait.reading import read_text
 
 _MISSING = object()
 
@@ -177,12 +178,7 @@ def load_yaml(path: Union[str, Path]) -> Dict[str, Any]:
     import yaml
 
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(
-            f"cannot read config {p}: {exc.strerror or exc}", "check the path (see configs/)"
-        ) from None
+    text = read_text(p, "config", ConfigError, "check the path (see configs/)")
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:

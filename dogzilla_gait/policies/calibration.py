@@ -68,6 +68,7 @@ from dogzilla_gait.policies.kinematics import (
     joint_to_servo,
     leg_frame_to_body,
 )
+from dogzilla_gait.reading import read_json_object
 
 SCHEMA_VERSION = 1
 SERVO_KEYS = (
@@ -475,22 +476,13 @@ def read_calibration_doc(path: PathLike) -> Dict[str, Any]:
     Raises:
         ConfigError: the file is missing or not JSON.
     """
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(
-            f"cannot read calibration {p}: {exc.strerror}", "give an existing file"
-        ) from None
-    try:
-        doc = json.loads(text)
-    except ValueError as exc:
-        raise ConfigError(
-            f"{p} is not JSON ({exc})", "give a file written by dogzilla-gait fit"
-        ) from None
-    if not isinstance(doc, dict):
-        raise ConfigError(f"{p}: the document is not an object", "give a calibration file")
-    return doc
+    return read_json_object(
+        Path(path),
+        "calibration",
+        ConfigError,
+        "give an existing file",
+        "give a calibration file written by dogzilla-gait fit",
+    )
 
 
 def load_calibration(path: PathLike) -> Calibration:

@@ -34,6 +34,7 @@ from typing import Any, Dict, List, Optional, Tuple, Union
 from dogzilla_gait.atomic import write_json_atomic
 from dogzilla_gait.errors import ArtifactError, ParameterError
 from dogzilla_gait.policies.gait import GaitParams, check_samples_per_cycle
+from dogzilla_gait.reading import parse_json, read_text
 
 SCHEMA_VERSION = 1
 KIND = "dogzilla-gait/gait"
@@ -270,17 +271,13 @@ def load_gait_file(path: Union[str, Path]) -> GaitFile:
         ParameterError: a parameter is out of range (the field is named).
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ArtifactError(
-            f"cannot read gait file {p}: {exc.strerror or exc}",
-            "check the path (configs/gaits/thesis.json is the shipped example)",
-        ) from None
-    try:
-        doc = json.loads(text)
-    except ValueError as exc:
-        raise ArtifactError(f"{p} is not valid JSON: {exc}", "fix or re-export the file") from None
+    text = read_text(
+        p,
+        "gait file",
+        ArtifactError,
+        "check the path (configs/gaits/thesis.json is the shipped example)",
+    )
+    doc = parse_json(text, p, ArtifactError, "fix or re-export the file")
     return gait_file_from_dict(doc, where=str(p))
 
 

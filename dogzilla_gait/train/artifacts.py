@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any, Dict, Optional, Sequence, Union
 from dogzilla_gait.atomic import write_json_atomic, write_text_atomic
 from dogzilla_gait.config import to_plain
 from dogzilla_gait.errors import ArtifactError
+from dogzilla_gait.reading import read_json_object
 
 if TYPE_CHECKING:
     from dogzilla_gait.train.config import TrainConfig
@@ -159,22 +160,9 @@ def write_run_json(run_dir: Union[str, Path], doc: Dict[str, Any]) -> Path:
 
 def read_json(path: Union[str, Path], what: str) -> Dict[str, Any]:
     """Read a JSON object; missing or corrupt raises ArtifactError naming ``what``."""
-    import json
-
-    p = Path(path)
-    try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ArtifactError(
-            f"cannot read {what} {p}: {exc.strerror or exc}", "check the run directory"
-        ) from None
-    except ValueError as exc:
-        raise ArtifactError(
-            f"{p} is not valid JSON: {exc}", "the run directory is damaged"
-        ) from None
-    if not isinstance(doc, dict):
-        raise ArtifactError(f"{p} is not a JSON object", "the run directory is damaged")
-    return doc
+    return read_json_object(
+        Path(path), what, ArtifactError, "check the run directory", "the run directory is damaged"
+    )
 
 
 def start_run(config: TrainConfig, run_dir: Path, command: str) -> Dict[str, Any]:
