@@ -291,6 +291,8 @@ def _replay_session(
 # ---------------------------------------------------------------------------------------
 def configure_emulate(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``emulate``."""
+    from dogzilla_gait.deploy.emulator import FAULT_DIRECTIONS
+
     parser.add_argument(
         "--pty", action="store_true", help="serve on a pseudo-terminal (the only transport)"
     )
@@ -316,7 +318,7 @@ def configure_emulate(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--corrupt", type=float, default=0.0, help="fraction of bytes corrupted")
     parser.add_argument(
         "--fault-on",
-        choices=("replies", "requests", "both"),
+        choices=FAULT_DIRECTIONS,
         default="replies",
         help="which direction the faults hit",
     )

@@ -288,6 +288,10 @@ class VirtualDogzilla:
         return P.decode_leg_positions(bytes(self.memory[P.LEG_POS : P.LEG_POS + P.N_MOTORS]))
 
 
+# Which bytes the faults hit: those the emulator sends, those it receives, or both.
+FAULT_DIRECTIONS = ("replies", "requests", "both")
+
+
 @dataclass
 class Faults:
     """Fault injection of a :class:`PtyEmulator`.
@@ -318,8 +322,8 @@ class Faults:
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ConfigError(f"fault {name} = {value} is not a fraction", "use 0-1")
-        if self.apply_to not in ("replies", "requests", "both"):
-            raise ConfigError(f"fault apply_to = {self.apply_to!r}", "replies/requests/both")
+        if self.apply_to not in FAULT_DIRECTIONS:
+            raise ConfigError(f"fault apply_to = {self.apply_to!r}", "/".join(FAULT_DIRECTIONS))
         for name in ("delay_s", "silent_after_s", "close_after_s"):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value >= 0):

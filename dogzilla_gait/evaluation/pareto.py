@@ -131,27 +131,23 @@ def plot_pareto(doc: Dict[str, Any], path: Union[str, Path]) -> Path:
 
     others = [row for row in completed if row["trial"] not in front_ids]
     on_front = [row for row in completed if row["trial"] in front_ids]
-    ax.scatter(
-        column(others, M.MEAN_SPEED),
-        column(others, M.COST_OF_TRANSPORT),
-        c=column(others, M.MARGIN_MIN, 1000.0),
-        cmap=cmap,
-        norm=norm,
-        s=12,
-        alpha=0.5,
-        linewidths=0,
-        label=f"scored trials, dominated ({len(others)})",
+
+    def scatter(rows: List[Dict[str, Any]], **style: Any) -> Any:
+        """Speed against cost of transport, coloured by the minimum margin (mm)."""
+        return ax.scatter(
+            column(rows, M.MEAN_SPEED),
+            column(rows, M.COST_OF_TRANSPORT),
+            c=column(rows, M.MARGIN_MIN, 1000.0),
+            cmap=cmap,
+            norm=norm,
+            **style,
+        )
+
+    scatter(
+        others, s=12, alpha=0.5, linewidths=0, label=f"scored trials, dominated ({len(others)})"
     )
-    points = ax.scatter(
-        column(on_front, M.MEAN_SPEED),
-        column(on_front, M.COST_OF_TRANSPORT),
-        c=column(on_front, M.MARGIN_MIN, 1000.0),
-        cmap=cmap,
-        norm=norm,
-        s=46,
-        edgecolors="black",
-        linewidths=1.0,
-        label=f"Pareto front ({len(on_front)})",
+    points = scatter(
+        on_front, s=46, edgecolors="black", linewidths=1.0, label=f"Pareto front ({len(on_front)})"
     )
     files = list(dict.fromkeys(ref["file"] for ref in doc["references"]))
     for i, file in enumerate(files):

@@ -206,14 +206,8 @@ def _session_pairs(truth: Any, plan: Any, sim: bool) -> Any:
     import tempfile
     from pathlib import Path
 
-    from dogzilla_gait.deploy.calibrate import (
-        LOG_KIND,
-        LOG_NAME,
-        LOG_SCHEMA_VERSION,
-        run_kinematics,
-    )
-    from dogzilla_gait.deploy.driver import Dogzilla
-    from dogzilla_gait.deploy.emulator import PtyEmulator, VirtualDogzilla, make_body
+    from dogzilla_gait.deploy import calibrate as session
+    from dogzilla_gait.deploy.emulator import make_body
     from dogzilla_gait.identify.kinematics import load_kinematic_logs
     from dogzilla_gait.policies.calibration import Calibration
 
@@ -225,13 +219,12 @@ def _session_pairs(truth: Any, plan: Any, sim: bool) -> Any:
     body = make_body(
         "sim" if sim else "kinematic", Calibration(truth), lifted=True, sim_body=sim_body
     )
-    header = {"type": "header", "schema_version": LOG_SCHEMA_VERSION, "kind": LOG_KIND}
+    header = {"type": "header", "schema_version": session.LOG_SCHEMA_VERSION,
+              "kind": session.LOG_KIND}  # fmt: skip
     with tempfile.TemporaryDirectory() as folder:
-        log = Path(folder) / LOG_NAME
         buffer = io.StringIO()
-        with PtyEmulator(VirtualDogzilla(body)) as emu, Dogzilla(emu.path) as dog:
-            run_kinematics(dog, plan, buffer, header)
-        log.write_text(buffer.getvalue())
+        _on_emulator(body, session.run_kinematics, plan, buffer, header)
+        (Path(folder) / session.LOG_NAME).write_text(buffer.getvalue())
         return load_kinematic_logs([folder])
 
 
@@ -296,19 +289,21 @@ def run_bench_servos(args: argparse.Namespace) -> int:
 
 def _servo_session(truth: Any, plan: Any, folder: Any) -> None:
     """Run calibrate --stand's session on a pty emulator whose servos are ``truth``."""
-    from dogzilla_gait.deploy.driver import Dogzilla
-    from dogzilla_gait.deploy.emulator import PtyEmulator, VirtualDogzilla, make_body
-    from dogzilla_gait.deploy.servo_session import (
-        LOG_KIND,
-        LOG_NAME,
-        LOG_SCHEMA_VERSION,
-        run_servos,
-    )
+    from dogzilla_gait.deploy import servo_session as session
+    from dogzilla_gait.deploy.emulator import make_body
     from dogzilla_gait.policies.calibration import Calibration
 
     body = make_body("sim", Calibration(servos=truth), lifted=True)
-    header = {"type": "header", "schema_version": LOG_SCHEMA_VERSION, "kind": LOG_KIND,
-              "mode": plan.mode, "plan": plan.describe()}  # fmt: skip
-    with open(folder / LOG_NAME, "w", encoding="utf-8") as log:
-        with PtyEmulator(VirtualDogzilla(body)) as emu, Dogzilla(emu.path) as dog:
-            run_servos(dog, plan, log, header)
+    header = {"type": "header", "schema_version": session.LOG_SCHEMA_VERSION,
+              "kind": session.LOG_KIND, "mode": plan.mode, "plan": plan.describe()}  # fmt: skip
+    with open(folder / session.LOG_NAME, "w", encoding="utf-8") as log:
+        _on_emulator(body, session.run_servos, plan, log, header)
+
+
+def _on_emulator(body: Any, run: Any, plan: Any, log: Any, header: Any) -> None:
+    """Run one of calibrate's sessions (``run``) through a pty emulator of ``body``."""
+    from dogzilla_gait.deploy.driver import Dogzilla
+    from dogzilla_gait.deploy.emulator import PtyEmulator, VirtualDogzilla
+
+    with PtyEmulator(VirtualDogzilla(body)) as emu, Dogzilla(emu.path) as dog:
+        run(dog, plan, log, header)

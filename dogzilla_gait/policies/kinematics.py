@@ -332,12 +332,7 @@ def joint_angles(
     Raises:
         UnreachableError: a target is out of reach (only without ``return_mask``).
     """
-    hip, side = _leg_arrays(leg, geometry)
-    q, reachable = _ik(p, hip, side, geometry, knee)
-    if return_mask:
-        return q, reachable
-    _raise_unreachable(p, reachable)
-    return q
+    return _solve(p, leg, knee, geometry, return_mask)
 
 
 def joint_angles_all(
@@ -350,7 +345,14 @@ def joint_angles_all(
 
     Same conventions and errors as :func:`joint_angles`.
     """
-    hips, sides = _leg_arrays(None, geometry)
+    return _solve(p, None, knee, geometry, return_mask)
+
+
+def _solve(
+    p: np.ndarray, leg: Optional[LegLike], knee: str, geometry: LegGeometry, return_mask: bool
+):
+    """:func:`_ik` of one leg (``leg``) or all four (None); raise or mask what is unreachable."""
+    hips, sides = _leg_arrays(leg, geometry)
     q, reachable = _ik(p, hips, sides, geometry, knee)
     if return_mask:
         return q, reachable
