@@ -85,6 +85,8 @@ class Dogzilla(SerialLink):
 
     Args:
         port: device path or pyserial URL (``loop://``, ``socket://host:port``, ``spy://...``).
+        calibration: this robot's geometry and servo zero, for reading its feet back
+            from the servo angles when a stop is confirmed (None: the assumed ones).
         per_byte: send LEG_POS/MOTOR_ANGLE blocks one byte per frame as the vendor library
             does, instead of one 12-byte frame.
         handle_signals: as a context manager, turn SIGHUP, SIGINT, SIGQUIT and SIGTERM into
@@ -93,8 +95,6 @@ class Dogzilla(SerialLink):
         restore_signals: restore the previous signal handlers on exit. A program that ends
             after the robot was stopped passes False: a late Ctrl-C is then only recorded
             (:attr:`ended_by` keeps the first) and never interrupts the way out.
-        calibration: this robot's geometry and servo zero, for reading its feet back
-            from the servo angles when a stop is confirmed (None: the assumed ones).
         **link_options: the transport's keyword arguments, as :class:`SerialLink` takes
             them (``baudrate``, ``timeout_s``, ``retries``, ``bad_reply_retries``,
             ``write_mode``, ``min_interval_s``, ``lock_dir``, ``log_size``,
@@ -108,10 +108,10 @@ class Dogzilla(SerialLink):
         self,
         port: str = DEFAULT_PORT,
         *,
+        calibration: Optional[Calibration] = None,
         per_byte: bool = False,
         handle_signals: bool = True,
         restore_signals: bool = True,
-        calibration: Optional[Calibration] = None,
         **link_options: Any,
     ) -> None:
         self.per_byte = per_byte

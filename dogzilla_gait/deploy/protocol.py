@@ -1,4 +1,4 @@
-"""The DOGZILLA S1 serial protocol: frames, the memory table and the value <-> byte maps.
+"""The DOGZILLA S1 serial protocol: frames and their incremental parser.
 
 Pure functions and one incremental parser; no I/O. Facts from the vendor's protocol document
 and its Python library (DOGZILLALib 2.0.7), collected in ``shared/reference/dogzilla-s1.md``.
@@ -19,33 +19,89 @@ Frame layout (every direction)::
 A write of several bytes covers consecutive addresses from ``ADDR``. The four 4-byte IMU
 registers (0x62-0x64) are the exception: each address is one float32 read on its own.
 
-Byte maps (vendor ``conver2u8`` / ``conver2float``), reproduced exactly, including the
-truncation of ``int()`` and the order of the floating-point operations:
-
-- range ``[lo, hi]``: ``v >= hi -> 255``, ``v <= lo -> min_byte``, else
-  ``int(255 / (hi - lo) * (v - lo))``; the vendor's way back is ``b / 255 * (hi - lo) + lo``,
-  the lower edge of the byte's bin. In exact arithmetic that is an inverse, in floating
-  point it is not: for about a third of the bytes ``conver2u8(conver2float(b)) == b - 1``
-  (e.g. the calf's byte 2), so a value read back and written again creeps down;
-- symmetric limit ``L``: ``v >= L -> 255``, ``v <= -L -> min_byte``, else
-  ``int(128 + 128 * v / L)``. The vendor's way back, ``(b - 128) / 255 * L``, is not an
-  inverse at all: it is half the scale.
-
-Both kinds keep the vendor's way back as ``to_value_vendor`` and offer ``to_value``, the
-inverse this project uses: the centre of the byte's bin (``hi`` for 255 on a range), so
-that ``to_byte(to_value(b)) == b`` for every byte and ``|to_value(to_byte(v)) - v|`` is at
-most half a step inside the limits.
+The memory table lives in :mod:`~dogzilla_gait.deploy.registers`, the value <-> byte maps
+in :mod:`~dogzilla_gait.deploy.bytemaps`; their names are importable from here as well.
 """
 
 from __future__ import annotations
 
-import struct
 from dataclasses import dataclass
-from typing import Dict, List, NamedTuple, Optional, Sequence, Tuple, Union
+from typing import List, NamedTuple, Optional, Sequence, Union
 
 import numpy as np
 
-from dogzilla_gait.policies.kinematics import LEG_LIMIT_MM, LEGS, MOTOR_LIMIT_DEG
+# The memory table and the byte maps stay importable from here, where callers find them.
+from dogzilla_gait.deploy.bytemaps import (  # noqa: F401
+    ATTITUDE_SCALES,
+    LEG_SCALES,
+    MARK_TIME_SCALE,
+    MOTOR_SCALES,
+    PERIOD_SCALE,
+    TRANSLATION_SCALES,
+    VX_SCALE,
+    VY_SCALE,
+    VYAW_SCALE,
+    RangeScale,
+    Scale,
+    SymmetricScale,
+    decode_firmware,
+    decode_float,
+    decode_leg_positions,
+    decode_motor_angles,
+    encode_float,
+    encode_leg_positions,
+    encode_motor_angles,
+    leg_slot,
+    motor_address,
+)
+from dogzilla_gait.deploy.registers import (  # noqa: F401
+    ACTION,
+    ACTION_RESET,
+    BATTERY,
+    BODY_PITCH,
+    BODY_ROLL,
+    BODY_X,
+    BODY_Y,
+    BODY_YAW,
+    BODY_Z,
+    CALIBRATION,
+    FIRMWARE_LEN,
+    FIRMWARE_VERSION,
+    FLOAT_LEN,
+    GAIT_TYPE,
+    IMU_BALANCE,
+    IMU_PITCH,
+    IMU_RAW,
+    IMU_RAW_LEN,
+    IMU_ROLL,
+    IMU_YAW,
+    LEG_POS,
+    LOAD_ALL,
+    MARK_TIME,
+    MOTOR_ANGLE,
+    MOTOR_LOAD,
+    MOTOR_SPEED,
+    MOVE_MODE,
+    N_LEGS,
+    N_MOTORS,
+    PERFORM,
+    PERIODIC_ROT,
+    PERIODIC_TRAN,
+    REGISTER_BY_ADDRESS,
+    REGISTERS,
+    SERVO_ZERO,
+    SPEED_ZERO,
+    STAND,
+    STATUS,
+    UNLOAD_ALL,
+    UPGRADE,
+    VX,
+    VY,
+    VYAW,
+    Register,
+    register_name,
+)
+from dogzilla_gait.policies.kinematics import LEGS
 
 # ---------------------------------------------------------------------------------------
 # Frame constants
@@ -65,365 +121,6 @@ MODE_WRITE_PDF = 0x00  # the vendor protocol PDF's and the XGO library's write m
 MODE_READ = 0x02
 MODE_REPLY = 0x12
 WRITE_MODES = (MODE_WRITE, MODE_WRITE_PDF)
-
-# ---------------------------------------------------------------------------------------
-# Memory table (address: meaning)
-# ---------------------------------------------------------------------------------------
-STATUS = 0x00  # read, 1 byte
-BATTERY = 0x01  # read, 1 byte, percent
-PERFORM = 0x03  # 0/1: loop the built-in action
-CALIBRATION = 0x04  # 0/1: software calibration (dangerous)
-UPGRADE = 0x05
-FIRMWARE_VERSION = 0x07  # read, 10 bytes, ASCII (DOGZILLALib decodes bytes 2..9)
-GAIT_TYPE = 0x09  # trot 0, walk 1, high walk 2
-MOTOR_LOAD = 0x20  # 0x01 unload all, 0x10+leg unload a leg, 0x20+leg load a leg, 0x00 load all
-SERVO_ZERO = 0x21  # reset servo zero (debug)
-VX = 0x30  # body speeds, 128 = 0
-VY = 0x31
-VYAW = 0x32
-BODY_X = 0x33  # body translation x, y, height
-BODY_Y = 0x34
-BODY_Z = 0x35
-BODY_ROLL = 0x36  # body attitude
-BODY_PITCH = 0x37
-BODY_YAW = 0x38
-PERIODIC_ROT = 0x39  # 3 bytes: roll, pitch, yaw periods
-MARK_TIME = 0x3C  # 0 off, else mark-time foot lift
-MOVE_MODE = 0x3D  # pace: normal 0, slow 1, high 2
-ACTION = 0x3E  # 1-19 built-in moves, 255 reset
-LEG_POS = 0x40  # 12 bytes: vendor legs 1..4, x y z each
-MOTOR_ANGLE = 0x50  # 12 bytes: motors 11, 12, 13, 21, ... 43
-MOTOR_SPEED = 0x5C  # 1-255
-STAND = 0x5D  # 1: return to the standing pose
-IMU_BALANCE = 0x61  # IMU self-stabilisation on/off
-IMU_ROLL = 0x62  # read, float32 little-endian, degrees
-IMU_PITCH = 0x63
-IMU_YAW = 0x64
-IMU_RAW = 0x65  # read, 24 bytes (library 3.1.9 only)
-PERIODIC_TRAN = 0x80  # 3 bytes: x, y, z periods
-
-ACTION_RESET = 255
-UNLOAD_ALL = 0x01
-LOAD_ALL = 0x00
-SPEED_ZERO = 128
-FIRMWARE_LEN = 10
-FLOAT_LEN = 4
-IMU_RAW_LEN = 24
-N_LEGS = 4
-N_MOTORS = 12
-
-
-@dataclass(frozen=True)
-class Register:
-    """One entry of the memory table.
-
-    Attributes:
-        name: the name used in this module.
-        address: first address.
-        size: bytes at that address (a read of the register asks for this many).
-        access: ``"r"``, ``"w"`` or ``"rw"``.
-        doc: what it means.
-    """
-
-    name: str
-    address: int
-    size: int
-    access: str
-    doc: str
-
-
-REGISTERS: Tuple[Register, ...] = (
-    Register("STATUS", STATUS, 1, "r", "status"),
-    Register("BATTERY", BATTERY, 1, "r", "battery charge, %"),
-    Register("PERFORM", PERFORM, 1, "w", "loop the built-in action 0/1"),
-    Register("CALIBRATION", CALIBRATION, 1, "w", "software calibration 0/1"),
-    Register("UPGRADE", UPGRADE, 1, "w", "firmware upgrade"),
-    Register("FIRMWARE_VERSION", FIRMWARE_VERSION, FIRMWARE_LEN, "r", "firmware version"),
-    Register("GAIT_TYPE", GAIT_TYPE, 1, "w", "trot 0, walk 1, high walk 2"),
-    Register("MOTOR_LOAD", MOTOR_LOAD, 1, "w", "unload/load motors"),
-    Register("SERVO_ZERO", SERVO_ZERO, 1, "w", "reset servo zero (debug)"),
-    Register("VX", VX, 1, "w", "forward speed, 128 = 0"),
-    Register("VY", VY, 1, "w", "sideways speed, 128 = 0"),
-    Register("VYAW", VYAW, 1, "w", "turn rate, 128 = 0"),
-    Register("BODY_X", BODY_X, 1, "w", "body translation x"),
-    Register("BODY_Y", BODY_Y, 1, "w", "body translation y"),
-    Register("BODY_Z", BODY_Z, 1, "w", "body height"),
-    Register("BODY_ROLL", BODY_ROLL, 1, "w", "body roll"),
-    Register("BODY_PITCH", BODY_PITCH, 1, "w", "body pitch"),
-    Register("BODY_YAW", BODY_YAW, 1, "w", "body yaw"),
-    Register("PERIODIC_ROT", PERIODIC_ROT, 3, "w", "periodic rotation roll, pitch, yaw"),
-    Register("MARK_TIME", MARK_TIME, 1, "w", "mark time, 0 off"),
-    Register("MOVE_MODE", MOVE_MODE, 1, "w", "pace normal 0, slow 1, high 2"),
-    Register("ACTION", ACTION, 1, "w", "built-in action 1-19, 255 reset"),
-    Register("LEG_POS", LEG_POS, 12, "w", "foot positions, legs 1-4, x y z"),
-    Register("MOTOR_ANGLE", MOTOR_ANGLE, 12, "rw", "servo angles, motors 11..43"),
-    Register("MOTOR_SPEED", MOTOR_SPEED, 1, "w", "servo speed 1-255"),
-    Register("STAND", STAND, 1, "w", "1 returns to the standing pose"),
-    Register("IMU_BALANCE", IMU_BALANCE, 1, "w", "IMU self-stabilisation 0/1"),
-    Register("IMU_ROLL", IMU_ROLL, FLOAT_LEN, "r", "roll, float32 LE, deg"),
-    Register("IMU_PITCH", IMU_PITCH, FLOAT_LEN, "r", "pitch, float32 LE, deg"),
-    Register("IMU_YAW", IMU_YAW, FLOAT_LEN, "r", "yaw, float32 LE, deg"),
-    Register("IMU_RAW", IMU_RAW, IMU_RAW_LEN, "r", "raw IMU (library 3.1.9)"),
-    Register("PERIODIC_TRAN", PERIODIC_TRAN, 3, "w", "periodic translation x, y, z"),
-)
-REGISTER_BY_ADDRESS: Dict[int, Register] = {reg.address: reg for reg in REGISTERS}
-
-
-def register_name(address: int) -> str:
-    """Name of the register at (or covering) ``address``, e.g. ``"LEG_POS+3"``."""
-    reg = REGISTER_BY_ADDRESS.get(address)
-    if reg is not None:
-        return reg.name
-    for reg in REGISTERS:
-        if reg.address < address < reg.address + reg.size and reg.size in (3, 12):
-            return f"{reg.name}+{address - reg.address}"
-    return f"0x{address:02X}"
-
-
-# ---------------------------------------------------------------------------------------
-# Value <-> byte maps
-# ---------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class RangeScale:
-    """Vendor ``conver2u8(v, [lo, hi])``: a value in ``[lo, hi]`` onto one byte.
-
-    Attributes:
-        lo: value mapped to ``min_byte`` (and everything below it).
-        hi: value mapped to 255 (and everything above it).
-        min_byte: 0, or 1 for the vendor's ``mode=1`` (mark time, periods: 0 means off).
-    """
-
-    lo: float
-    hi: float
-    min_byte: int = 0
-
-    @property
-    def step(self) -> float:
-        """Value per byte step (the resolution)."""
-        return (self.hi - self.lo) / 255.0
-
-    def to_byte(self, value: float) -> int:
-        """Vendor conversion, exactly (truncating ``int()``)."""
-        if value >= self.hi:
-            return 0xFF
-        if value <= self.lo:
-            return self.min_byte
-        return int(255 / (self.hi - self.lo) * (value - self.lo))
-
-    def to_value(self, byte: int) -> float:
-        """The project's inverse: the centre of the byte's bin, ``hi`` for 255.
-
-        ``to_byte(to_value(b)) == b`` for every byte ``b`` >= ``min_byte``.
-        """
-        if byte >= 0xFF:
-            return self.hi
-        return (byte + 0.5) / 255.0 * (self.hi - self.lo) + self.lo
-
-    def to_value_vendor(self, byte: int) -> float:
-        """Vendor ``conver2float(b, [lo, hi]) = b / 255 * (hi - lo) + lo`` (lower bin edge)."""
-        return byte / 255.0 * (self.hi - self.lo) + self.lo
-
-    def to_bytes(self, values: np.ndarray) -> np.ndarray:
-        """:meth:`to_byte` over an array (same operations, so the same truncation)."""
-        v = np.asarray(values, dtype=float)
-        raw = np.trunc(255 / (self.hi - self.lo) * (v - self.lo))
-        out = np.where(v >= self.hi, 255.0, np.where(v <= self.lo, float(self.min_byte), raw))
-        return out.astype(np.uint8)
-
-    def to_values(self, data: np.ndarray) -> np.ndarray:
-        """:meth:`to_value` over an array."""
-        b = np.asarray(data, dtype=float)
-        centre = (b + 0.5) / 255.0 * (self.hi - self.lo) + self.lo
-        return np.where(b >= 255, self.hi, centre)
-
-
-@dataclass(frozen=True)
-class SymmetricScale:
-    """Vendor ``conver2u8(v, L)`` for a symmetric limit ``[-L, L]`` (128 is zero).
-
-    Attributes:
-        limit: L, the value mapped to 255.
-        min_byte: 0, or 1 for the vendor's ``mode=1``.
-    """
-
-    limit: float
-    min_byte: int = 0
-
-    @property
-    def step(self) -> float:
-        """Value per byte step (the resolution), L / 128."""
-        return self.limit / 128.0
-
-    def to_byte(self, value: float) -> int:
-        """Vendor conversion, exactly (truncating ``int()``)."""
-        if value >= self.limit:
-            return 0xFF
-        if value <= -self.limit:
-            return self.min_byte
-        return int(128 + 128 * value / self.limit)
-
-    def to_value(self, byte: int) -> float:
-        """The project's inverse: the centre of the byte's bin, ``(b - 127.5) * L / 128``.
-
-        For every ``v`` in ``(-L, L)``, ``|to_value(to_byte(v)) - v| <= step / 2`` and
-        ``to_byte(to_value(b)) == b`` for every byte ``b``.
-        """
-        return (byte - 127.5) * self.limit / 128.0
-
-    def to_value_vendor(self, byte: int) -> float:
-        """Vendor ``conver2float(b, L) = (b - 128) / 255 * L``: not an inverse (half scale)."""
-        return (byte - 128.0) / 255.0 * self.limit
-
-    def to_bytes(self, values: np.ndarray) -> np.ndarray:
-        """:meth:`to_byte` over an array (same operations, so the same truncation)."""
-        v = np.asarray(values, dtype=float)
-        raw = np.trunc(128 + 128 * v / self.limit)
-        out = np.where(
-            v >= self.limit, 255.0, np.where(v <= -self.limit, float(self.min_byte), raw)
-        )
-        return out.astype(np.uint8)
-
-    def to_values(self, data: np.ndarray) -> np.ndarray:
-        """:meth:`to_value` over an array."""
-        return (np.asarray(data, dtype=float) - 127.5) * self.limit / 128.0
-
-
-Scale = Union[RangeScale, SymmetricScale]
-
-
-def _leg_scales() -> Tuple[Scale, Scale, Scale]:
-    x_lo, x_hi = LEG_LIMIT_MM[0]
-    y_lo, y_hi = LEG_LIMIT_MM[1]
-    assert x_lo == -x_hi and y_lo == -y_hi, "the vendor's x and y leg limits are symmetric"
-    return (
-        SymmetricScale(float(x_hi)),
-        SymmetricScale(float(y_hi)),
-        RangeScale(float(LEG_LIMIT_MM[2, 0]), float(LEG_LIMIT_MM[2, 1])),
-    )
-
-
-# Vendor LEG_LIMIT [35, 18, [75, 115]] (mm, leg frame x, y, z).
-LEG_SCALES: Tuple[Scale, Scale, Scale] = _leg_scales()
-# Vendor MOTOR_LIMIT (deg, servo frame) in joint order (shoulder, thigh, calf) like
-# kinematics.MOTOR_LIMIT_DEG; on the wire each leg is (calf, thigh, shoulder).
-MOTOR_SCALES: Tuple[RangeScale, RangeScale, RangeScale] = tuple(  # type: ignore[assignment]
-    RangeScale(float(lo), float(hi)) for lo, hi in MOTOR_LIMIT_DEG
-)
-# Body commands (vendor PARAM of DOGZILLALib 2.0.7; speeds in the vendor's units).
-VX_SCALE = SymmetricScale(25.0)
-VY_SCALE = SymmetricScale(18.0)
-VYAW_SCALE = SymmetricScale(100.0)
-TRANSLATION_SCALES: Tuple[Scale, Scale, Scale] = (
-    SymmetricScale(35.0),
-    SymmetricScale(18.0),
-    RangeScale(75.0, 115.0),
-)
-ATTITUDE_SCALES: Tuple[SymmetricScale, SymmetricScale, SymmetricScale] = (
-    SymmetricScale(20.0),
-    SymmetricScale(15.0),
-    SymmetricScale(11.0),
-)
-MARK_TIME_SCALE = RangeScale(10.0, 35.0, min_byte=1)  # 0 written separately means off
-PERIOD_SCALE = RangeScale(1.5, 8.0, min_byte=1)  # periodic rotation/translation, s
-
-
-def encode_float(value: float) -> bytes:
-    """An IMU register's 4 bytes: float32, little-endian (vendor ``Byte2Float``)."""
-    return struct.pack("<f", value)
-
-
-def decode_float(data: bytes) -> float:
-    """Inverse of :func:`encode_float` (reads the first 4 bytes)."""
-    return float(struct.unpack("<f", bytes(data[:FLOAT_LEN]))[0])
-
-
-def decode_firmware(data: bytes) -> str:
-    """Firmware string as DOGZILLALib reads it: bytes 2..9, ASCII, NULs stripped.
-
-    The meaning of the first two bytes is not documented; :meth:`Dogzilla.read` gives
-    all ten.
-    """
-    return bytes(data[2:FIRMWARE_LEN]).decode("ascii", errors="replace").strip("\0 ")
-
-
-# ---------------------------------------------------------------------------------------
-# Wire order of legs and motors
-# ---------------------------------------------------------------------------------------
-def leg_slot(vendor_id: int) -> int:
-    """Index of a vendor leg (1 LF, 2 RF, 3 RR, 4 LR) in the 12-byte LEG_POS/MOTOR blocks."""
-    if vendor_id not in (1, 2, 3, 4):
-        raise ValueError(f"vendor leg id must be 1-4, got {vendor_id!r}")
-    return 3 * (vendor_id - 1)
-
-
-def motor_address(motor_id: int) -> int:
-    """Address of a vendor motor id (11..43): second digit 1 calf, 2 thigh, 3 shoulder."""
-    leg, joint = divmod(int(motor_id), 10)
-    if leg not in (1, 2, 3, 4) or joint not in (1, 2, 3):
-        raise ValueError(f"motor id must be one of 11-13, 21-23, 31-33, 41-43, got {motor_id}")
-    return MOTOR_ANGLE + leg_slot(leg) + joint - 1
-
-
-def encode_leg_positions(feet_mm: np.ndarray) -> bytes:
-    """Foot positions (mm, leg frame, ``(4, 3)`` in LEGS order) as the 12 LEG_POS bytes.
-
-    No limit check here: values beyond LEG_LIMIT saturate as in the vendor library. The
-    driver refuses them before they get here.
-    """
-    feet = np.asarray(feet_mm, dtype=float).reshape(N_LEGS, 3)
-    out = np.zeros(N_MOTORS, dtype=np.uint8)
-    for leg in LEGS:
-        slot = leg_slot(leg.vendor_id)
-        for axis in range(3):
-            out[slot + axis] = LEG_SCALES[axis].to_byte(float(feet[leg.index, axis]))
-    return out.tobytes()
-
-
-def decode_leg_positions(data: bytes) -> np.ndarray:
-    """12 LEG_POS bytes (wire order) to foot positions (mm, ``(4, 3)``, LEGS order).
-
-    Each coordinate is the centre of its byte's bin: within half a step of what was
-    encoded (x 0.14 mm, y 0.07 mm, z 0.08 mm).
-    """
-    raw = np.frombuffer(bytes(data[:N_MOTORS]), dtype=np.uint8)
-    feet = np.zeros((N_LEGS, 3))
-    for leg in LEGS:
-        slot = leg_slot(leg.vendor_id)
-        for axis in range(3):
-            feet[leg.index, axis] = LEG_SCALES[axis].to_value(int(raw[slot + axis]))
-    return feet
-
-
-def encode_motor_angles(servo_deg: np.ndarray) -> bytes:
-    """Servo angles (deg, ``(4, 3)``, LEGS order, joint order shoulder, thigh, calf) as
-    the 12 MOTOR_ANGLE bytes (wire order: motors 11, 12, 13, 21, ...; calf first)."""
-    angles = np.asarray(servo_deg, dtype=float).reshape(N_LEGS, 3)
-    out = np.zeros(N_MOTORS, dtype=np.uint8)
-    for leg in LEGS:
-        slot = leg_slot(leg.vendor_id)
-        for joint in range(3):  # shoulder, thigh, calf
-            out[slot + 2 - joint] = MOTOR_SCALES[joint].to_byte(float(angles[leg.index, joint]))
-    return out.tobytes()
-
-
-def decode_motor_angles(data: bytes, vendor: bool = False) -> np.ndarray:
-    """12 MOTOR_ANGLE bytes to servo angles (deg, ``(4, 3)``, LEGS order, joint order).
-
-    Args:
-        data: the bytes in wire order.
-        vendor: decode as DOGZILLALib's ``read_motor`` does (lower bin edge) instead of
-            the bin centre.
-    """
-    raw = np.frombuffer(bytes(data[:N_MOTORS]), dtype=np.uint8)
-    angles = np.zeros((N_LEGS, 3))
-    for leg in LEGS:
-        slot = leg_slot(leg.vendor_id)
-        for joint in range(3):
-            scale = MOTOR_SCALES[joint]
-            byte = int(raw[slot + 2 - joint])
-            value = scale.to_value_vendor(byte) if vendor else scale.to_value(byte)
-            angles[leg.index, joint] = value
-    return angles
 
 
 # ---------------------------------------------------------------------------------------

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import datetime
 import itertools
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Dict, List, Sequence, Tuple, Union
 
@@ -235,6 +235,10 @@ def load_kinematic_logs(paths: Sequence[PathLike]) -> KinematicPairs:
 # ---------------------------------------------------------------------------------------
 # The fit
 # ---------------------------------------------------------------------------------------
+# The report's name of a KinematicFit field, where it differs from the field's.
+REPORT_NAMES = {"n_poses": "poses", "n_residuals": "residuals"}
+
+
 @dataclass
 class KinematicFit:
     """The result of :func:`fit_kinematics`.
@@ -265,15 +269,9 @@ class KinematicFit:
     def report(self) -> Dict[str, Any]:
         """Plain values for the calibration file's ``kinematics.fit``."""
         return {
-            "spread": self.spread,
-            "rms_deg": self.rms_deg,
-            "rms_steps": self.rms_steps,
-            "rms_per_leg_deg": self.rms_per_leg_deg,
-            "byte_match": self.byte_match,
-            "sign_cost_ratio": self.sign_cost_ratio,
-            "poses": self.n_poses,
-            "residuals": self.n_residuals,
-            "excluded": self.excluded,
+            REPORT_NAMES.get(f.name, f.name): getattr(self, f.name)
+            for f in fields(self)
+            if f.name != "kinematics"
         }
 
 

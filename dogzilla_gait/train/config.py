@@ -292,45 +292,33 @@ def search_space(
 
 
 @dataclass(frozen=True)
-class SearchSettings:
-    """Direct search over gait parameters with Optuna.
+class StudySettings:
+    """What every Optuna study over gait parameters reads (``search`` and ``pareto``).
 
     Attributes:
-        sampler: ``cmaes`` (default), ``tpe`` or ``random``.
-        n_trials: completed trials per study (one study per target speed); with several
-            workers on one storage, they stop together when the study has this many.
-        cycles: cycles per trial; the objective is the mean reward of the cycles after
-            ``warmup_cycles``; a fall costs as in the env's reward (its cycle and every
-            scored cycle it cut off at the worst cycle cost, plus ``fall_penalty``).
+        n_trials: completed trials of a study; with several workers on one storage, they
+            stop together when the study has this many.
+        cycles: cycles of a trial's rollout; its statistics leave out the first
+            ``warmup_cycles``.
         warmup_cycles: first cycles of a trial left out of the objective.
         episode_seed: seed of the episode every trial is scored on.
-        vary_episode_seed: score trial ``n`` on seed ``episode_seed + n`` instead, so in a
-            randomised env (``env.randomize``) every trial meets another world and the
-            search cannot tune to one draw.
         ranges: named ranges ``{field: [low, high]}`` to search (physical units); empty
             means the env's action box (its ``action_fields`` and their ranges).
-        study: study-name prefix; each study is ``<study>-v<speed>``.
+        study: study name (``search``: its prefix, each study is ``<study>-v<speed>``).
         heartbeat_interval_s: Optuna heartbeat, so a killed worker's trial is failed.
         grace_period_s: seconds without heartbeat before a trial is failed (None: 2x).
         max_retry: how often a trial failed by a dead worker is re-queued.
-        realism: ``reject`` scores a gait that fails the realism gate (speed above
-            ``env.realism_speed_factor`` x kinematic, foot slip above
-            ``env.realism_slip_mm``, a MuJoCo warning) like a fall; ``off`` (default)
-            leaves the objective alone. To penalise instead, set ``env.realism_weight``.
     """
 
-    sampler: Literal["cmaes", "tpe", "random"] = "cmaes"
     n_trials: int = 60
     cycles: int = 4
     warmup_cycles: int = 1
     episode_seed: int = 0
-    vary_episode_seed: bool = False
     ranges: Optional[Dict[str, Tuple[float, float]]] = None
     study: str = "search"
     heartbeat_interval_s: int = 60
     grace_period_s: Optional[int] = None
     max_retry: int = 3
-    realism: Literal["off", "reject"] = "off"
 
     def __post_init__(self) -> None:
         if self.n_trials < 1:
@@ -345,89 +333,87 @@ class SearchSettings:
 
 
 @dataclass(frozen=True)
-class SearchConfig:
-    """Everything ``search`` reads; ``seed`` seeds the samplers (speed i: seed + i)."""
+class SearchSettings(StudySettings):
+    """Direct search over gait parameters with Optuna (one study per target speed).
 
-    seed: int = 0
-    env: EnvConfig = EnvConfig()  # type: ignore[valid-type]
-    search: SearchSettings = SearchSettings()
-    eval: EvalConfig = EvalConfig()
+    Attributes (beside :class:`StudySettings`'):
+        sampler: ``cmaes`` (default), ``tpe`` or ``random``.
+        vary_episode_seed: score trial ``n`` on seed ``episode_seed + n`` instead, so in a
+            randomised env (``env.randomize``) every trial meets another world and the
+            search cannot tune to one draw.
+        realism: ``reject`` scores a gait that fails the realism gate (speed above
+            ``env.realism_speed_factor`` x kinematic, foot slip above
+            ``env.realism_slip_mm``, a MuJoCo warning) like a fall; ``off`` (default)
+            leaves the objective alone. To penalise instead, set ``env.realism_weight``.
 
-    def env_kwargs(self) -> Dict[str, Any]:
-        """The env's keyword arguments (a fresh dict, without ``id``)."""
-        return _env_kwargs(self.env)
+    The objective is the mean reward of the cycles after ``warmup_cycles``; a fall costs
+    as in the env's reward (its cycle and every scored cycle it cut off at the worst cycle
+    cost, plus ``fall_penalty``).
+    """
+
+    sampler: Literal["cmaes", "tpe", "random"] = "cmaes"
+    vary_episode_seed: bool = False
+    realism: Literal["off", "reject"] = "off"
 
 
 @dataclass(frozen=True)
-class ParetoSettings:
+class ParetoSettings(StudySettings):
     """A multi-objective Optuna study: speed, cost of transport, minimum stability margin.
 
-    Attributes:
+    Attributes (beside :class:`StudySettings`', whose ``n_trials`` counts the gaits that
+    stayed up and passed the realism gate, and whose minimum margin covers every cycle):
         sampler: ``nsga2`` (Optuna's NSGAIISampler, default) or ``tpe`` (its TPESampler,
             multi-objective).
         population_size: individuals per NSGA-II generation.
-        n_trials: completed trials of the study (gaits that stayed up and passed the
-            realism gate); shared by all workers on one storage.
-        cycles: cycles of a trial's rollout; the evaluator's statistics leave out the
-            first ``warmup_cycles`` (its minimum margin covers every cycle).
-        warmup_cycles: first cycles left out of the speed and cost statistics.
-        episode_seed: seed of the episode every trial (and every reference gait) runs.
         target_speed_mps: V_ref of the rollouts; it changes only the reported speed error.
-        ranges: named ranges ``{field: [low, high]}`` (physical units); empty means the
-            env's action box.
         phase_orders: phase orders searched as a categorical parameter (e.g. ``[walk,
             trot]``); empty means the env's ``phase_order`` only.
-        study: study name.
-        heartbeat_interval_s: Optuna heartbeat, so a killed worker's trial is failed.
-        grace_period_s: seconds without heartbeat before a trial is failed (None: 2x).
-        max_retry: how often a trial failed by a dead worker is re-queued.
     """
 
+    n_trials: int = 200
+    study: str = "pareto"
     sampler: Literal["nsga2", "tpe"] = "nsga2"
     population_size: int = 24
-    n_trials: int = 200
-    cycles: int = 4
-    warmup_cycles: int = 1
-    episode_seed: int = 0
     target_speed_mps: float = 0.15
-    ranges: Optional[Dict[str, Tuple[float, float]]] = None
     phase_orders: Tuple[str, ...] = ()
-    study: str = "pareto"
-    heartbeat_interval_s: int = 60
-    grace_period_s: Optional[int] = None
-    max_retry: int = 3
 
     def __post_init__(self) -> None:
-        if self.n_trials < 1:
-            raise ValueError("n_trials must be at least 1")
+        super().__post_init__()
         if self.population_size < 2:
             raise ValueError("population_size must be at least 2")
-        if not 0 <= self.warmup_cycles < self.cycles:
-            raise ValueError("warmup_cycles must be in [0, cycles)")
         check_target_speed(self.target_speed_mps, "target_speed_mps")
-        check_ranges(self.ranges)
         unknown = [p for p in self.phase_orders if p not in PHASE_ORDERS]
         if unknown or len(set(self.phase_orders)) != len(self.phase_orders):
             raise ValueError(
                 f"phase_orders {list(self.phase_orders)} must be distinct names of {PHASE_ORDERS}"
             )
 
-    def space(self, action_fields: Sequence[str]) -> Dict[str, Tuple[float, float]]:
-        """The search box ``{field: (low, high)}`` in physical units."""
-        return search_space(self.ranges, action_fields)
-
 
 @dataclass(frozen=True)
-class ParetoConfig:
-    """Everything ``pareto`` reads; ``seed`` seeds the sampler."""
+class _EnvSection:
+    """A config with a ``seed`` and an ``env`` section (the env's keyword arguments)."""
 
     seed: int = 0
     env: EnvConfig = EnvConfig()  # type: ignore[valid-type]
-    pareto: ParetoSettings = ParetoSettings()
 
     def env_kwargs(self) -> Dict[str, Any]:
         """The env's keyword arguments (a fresh dict, without ``id``)."""
         return _env_kwargs(self.env)
+
+
+@dataclass(frozen=True)
+class SearchConfig(_EnvSection):
+    """Everything ``search`` reads; ``seed`` seeds the samplers (speed i: seed + i)."""
+
+    search: SearchSettings = SearchSettings()
+    eval: EvalConfig = EvalConfig()
+
+
+@dataclass(frozen=True)
+class ParetoConfig(_EnvSection):
+    """Everything ``pareto`` reads; ``seed`` seeds the sampler."""
+
+    pareto: ParetoSettings = ParetoSettings()
 
 
 def _check_env(config: Any, where: str) -> None:

@@ -93,64 +93,78 @@ def _missing_driver(module: str) -> Tuple[str, str]:
     return cause, fix
 
 
+# libpq's refusals (psycopg 2 and 3): the phrases that name one (in its lower-cased message),
+# and its cause and fix; the first row whose phrase is in the message wins. The texts are
+# formatted with the URL's host, where (host:port), user and database, and the message.
+SERVER_FAILURES: Tuple[Tuple[Tuple[str, ...], str, str], ...] = (
+    (
+        ("connection refused",),
+        "nothing accepts connections at {where}",
+        "start PostgreSQL on {host} and let it listen on that port (listen_addresses,"
+        " port in postgresql.conf), or correct the host and port in the URL",
+    ),
+    (
+        ("password authentication failed", "no password supplied"),
+        "the server at {where} refused the password of user {user}",
+        "give {user}'s password in the URL (postgresql://{user}:PASSWORD@{host}/"
+        "{database}) or in ~/.pgpass",
+    ),
+    (
+        ('role "{user}" does not exist',),
+        "the server at {where} has no user {user}",
+        "create the user on the server (createuser {user}), or name an existing one",
+    ),
+    (
+        ("authentication failed", "no pg_hba.conf entry"),
+        "the server at {where} does not let user {user} in from this machine",
+        "allow it in the server's pg_hba.conf for database {database} and this host",
+    ),
+    (
+        ('database "{database}" does not exist',),
+        "the server at {where} has no database {database}",
+        "create it once on that server: createdb {database}",
+    ),
+    (
+        ("resolve host", "translate host name"),
+        "the host name {host} is not known here",
+        "correct the host in the URL (a name this machine resolves, or an IP address)",
+    ),
+    (
+        ("permission denied",),  # logged in, but Optuna may not make or use its tables
+        "user {user} may not use database {database} at {where} ({message})",
+        "on the server, make a database {user} owns (createdb -O {user} NAME) and name"
+        " it in the URL, or grant {user} the rights on the tables of {database}",
+    ),
+    (
+        ("too many clients", "too many connections"),
+        "the server at {where} has no free connection",
+        "stop idle clients or raise max_connections in postgresql.conf",
+    ),
+    (
+        ("timeout", "timed out"),
+        "no answer from {where}",
+        "check that the server is up and that no firewall drops the port",
+    ),
+)
+
+
 def _server_failure(url: str, message: str) -> Tuple[str, str]:
-    """Cause and fix of a server-side refusal, from libpq's message (psycopg 2 and 3)."""
+    """Cause and fix of a server-side refusal, from libpq's message (:data:`SERVER_FAILURES`)."""
     from sqlalchemy.engine import make_url
 
     parsed = make_url(url)
     host = parsed.host or "localhost"
-    where = f"{host}:{parsed.port or 5432}"
-    user = parsed.username or "(your login name)"
-    database = parsed.database or "(the user's name)"
+    names = {
+        "host": host,
+        "where": f"{host}:{parsed.port or 5432}",
+        "user": parsed.username or "(your login name)",
+        "database": parsed.database or "(the user's name)",
+        "message": message,
+    }
     text = message.lower()
-    if "connection refused" in text:
-        return (
-            f"nothing accepts connections at {where}",
-            f"start PostgreSQL on {host} and let it listen on that port (listen_addresses,"
-            " port in postgresql.conf), or correct the host and port in the URL",
-        )
-    if "password authentication failed" in text or "no password supplied" in text:
-        return (
-            f"the server at {where} refused the password of user {user}",
-            f"give {user}'s password in the URL (postgresql://{user}:PASSWORD@{host}/"
-            f"{database}) or in ~/.pgpass",
-        )
-    if f'role "{user}" does not exist' in text:
-        return (
-            f"the server at {where} has no user {user}",
-            f"create the user on the server (createuser {user}), or name an existing one",
-        )
-    if "authentication failed" in text or "no pg_hba.conf entry" in text:
-        return (
-            f"the server at {where} does not let user {user} in from this machine",
-            f"allow it in the server's pg_hba.conf for database {database} and this host",
-        )
-    if f'database "{database}" does not exist' in text:
-        return (
-            f"the server at {where} has no database {database}",
-            f"create it once on that server: createdb {database}",
-        )
-    if "resolve host" in text or "translate host name" in text:
-        return (
-            f"the host name {host} is not known here",
-            "correct the host in the URL (a name this machine resolves, or an IP address)",
-        )
-    if "permission denied" in text:  # logged in, but Optuna may not make or use its tables
-        return (
-            f"user {user} may not use database {database} at {where} ({message})",
-            f"on the server, make a database {user} owns (createdb -O {user} NAME) and name"
-            f" it in the URL, or grant {user} the rights on the tables of {database}",
-        )
-    if "too many clients" in text or "too many connections" in text:
-        return (
-            f"the server at {where} has no free connection",
-            "stop idle clients or raise max_connections in postgresql.conf",
-        )
-    if "timeout" in text or "timed out" in text:
-        return (
-            f"no answer from {where}",
-            "check that the server is up and that no firewall drops the port",
-        )
+    for phrases, cause, fix in SERVER_FAILURES:
+        if any(phrase.format(**names) in text for phrase in phrases):
+            return cause.format(**names), fix.format(**names)
     return message, "check that the database server is running and reachable from this machine"
 
 
