@@ -16,6 +16,9 @@ from typing import Any, Dict, Optional
 
 from dogzilla_gait.errors import ArtifactError
 
+# The thesis' gait, the baseline every comparison places beside its results.
+BASELINE_GAIT = "configs/gaits/thesis.json"
+
 # How each shared flag parses; the help text comes from the command that adds it.
 SHARED: Dict[str, Dict[str, Any]] = {
     # a robot session (deploy, calibrate)
@@ -32,6 +35,7 @@ SHARED: Dict[str, Dict[str, Any]] = {
     "--randomize": {"action": "store_true"},
     "--wire": {"action": "store_true"},
     "--sim": {"action": "store_true"},
+    "--baseline": {"default": BASELINE_GAIT, "help": "baseline gait file"},
     # a training run's saved policies (export, bench policy)
     "--model": {"choices": ("auto", "best", "last"), "default": "auto"},
     # outputs

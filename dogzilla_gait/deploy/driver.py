@@ -9,12 +9,8 @@ Safety (the robot can be hurt):
 - every foot position and servo angle is checked against LEG_LIMIT / MOTOR_LIMIT before a
   byte is sent (the pure checks and frame builders of :mod:`dogzilla_gait.deploy.frames`);
   a violation raises :class:`~dogzilla_gait.errors.SafetyError` and sends nothing;
-- every read has a timeout and bounded retries, and all traffic is serialised by a lock
-  (interleaved reads corrupt each other on the robot); commands are at least
-  ``min_interval_s`` (1 ms, the vendor's advice) apart;
-- a device path is used by one program at a time: a UUCP lock file and an exclusive
-  (``flock``) open (:mod:`dogzilla_gait.deploy.portlock`); a second driver on the port is
-  refused before it sends a byte, with the holder named;
+- reads are bounded, traffic is serialised and paced, and a port has one user at a time:
+  the guarantees of :class:`~dogzilla_gait.deploy.link.SerialLink`;
 - used as a context manager, the driver sends *stop* then *stand* on every way out
   (normal exit, exception, and the signals that end a session: SIGHUP when the terminal
   or ssh session closes, SIGINT, SIGQUIT, SIGTERM), then reads back what it can to
@@ -114,12 +110,11 @@ class Dogzilla(SerialLink):
         restore_signals: bool = True,
         **link_options: Any,
     ) -> None:
-        self.per_byte = per_byte
-        self.handle_signals = handle_signals
-        self.restore_signals = restore_signals
         # This robot's geometry and servo zero: how its servo read-backs become feet when
         # the stop is confirmed (None: the assumed ones).
         self.calibration = calibration
+        self.per_byte = per_byte
+        self.handle_signals, self.restore_signals = handle_signals, restore_signals
         self.ended_by: Optional[int] = None  # the first session-ending signal received
         self._deferred_signal: Optional[int] = None
         self._quiet = False

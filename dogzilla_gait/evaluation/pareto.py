@@ -13,10 +13,9 @@ import argparse
 from pathlib import Path
 from typing import Any, Dict, List, Union
 
-from dogzilla_gait.arguments import add
+from dogzilla_gait.arguments import BASELINE_GAIT, add
 from dogzilla_gait.envs import metrics as M
 
-DEFAULT_BASELINE = "configs/gaits/thesis.json"
 REFERENCE_MARKERS = ("*", "D", "P", "X", "s", "^", "v", "h")
 
 
@@ -30,11 +29,7 @@ def configure_pareto(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--storage", help="Optuna RDB URL (default: sqlite:///OUT/pareto.db)")
     parser.add_argument("--study", help="study name (default: the config's pareto.study)")
     parser.add_argument("--trials", type=int, help="completed trials (default: the config's)")
-    parser.add_argument(
-        "--baseline",
-        default=DEFAULT_BASELINE,
-        help=f"the baseline gait placed on the front (default {DEFAULT_BASELINE})",
-    )
+    add(parser, "--baseline", f"the baseline gait placed on the front (default {BASELINE_GAIT})")
     parser.add_argument(
         "--reference",
         nargs="+",

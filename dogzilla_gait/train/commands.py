@@ -239,9 +239,7 @@ def configure_bench_optimizers(parser: argparse.ArgumentParser) -> None:
         default="configs/search.yaml",
         help="search config (default configs/search.yaml)",
     )
-    parser.add_argument(
-        "--baseline", default="configs/gaits/thesis.json", help="baseline gait file"
-    )
+    add(parser, "--baseline")
     parser.add_argument(
         "--methods", default="baseline,ppo,cmaes,random", help="comma-separated subset"
     )
