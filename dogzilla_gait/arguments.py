@@ -14,7 +14,7 @@ import argparse
 from pathlib import Path
 from typing import Any, Dict, Optional
 
-from dogzilla_gait.errors import ArtifactError
+from dogzilla_gait.errors import ArtifactError, ParameterError
 
 # The thesis' gait, the baseline every comparison places beside its results.
 BASELINE_GAIT = "configs/gaits/thesis.json"
@@ -77,3 +77,13 @@ def check_json_output(args: argparse.Namespace) -> None:
     """
     if args.json and Path(args.json).exists() and not args.force:
         raise ArtifactError(f"{args.json} exists already", "choose another path or pass --force")
+
+
+def require_positive(flag: str, value: int) -> None:
+    """Refuse a count flag below 1.
+
+    Raises:
+        ParameterError: ``value`` is below 1.
+    """
+    if value < 1:
+        raise ParameterError(f"{flag} = {value} must be at least 1", f"give a positive {flag}")

@@ -28,68 +28,37 @@ from typing import Any, Callable, Dict, List, Optional, Tuple
 
 from dogzilla_gait.errors import ConfigError, DogzillaError
 
-# name -> (module, help, extra it needs). The module defines configure_<name> and run_<name>.
+# name -> (module, help, extra it needs); a module name with a leading dot is one of this
+# package's. The module defines configure_<name> and run_<name>.
+# fmt: off
 COMMANDS: Dict[str, Tuple[str, str, Optional[str]]] = {
-    "analyze": ("dogzilla_gait.evaluation.analyze", "reproduce the thesis' design figures", "sim"),
-    "evaluate": (
-        "dogzilla_gait.evaluation.commands",
-        "evaluate a gait file or a trained run",
-        "sim",
-    ),
-    "train": ("dogzilla_gait.train.commands", "train a PPO agent", "train"),
-    "search": ("dogzilla_gait.train.commands", "direct parameter search (Optuna)", "train"),
-    "pareto": (
-        "dogzilla_gait.evaluation.pareto",
-        "Pareto front of speed, cost of transport and minimum margin (Optuna)",
-        "train",
-    ),
-    "tune": ("dogzilla_gait.train.scale_commands", "tune PPO hyperparameters (Optuna)", "train"),
-    "study": ("dogzilla_gait.train.scale_commands", "inspect a shared Optuna study", "train"),
-    "export": (
-        "dogzilla_gait.evaluation.export",
-        "export a run's gait file and/or policy file",
-        "train",
-    ),
-    "convergence": (
-        "dogzilla_gait.evaluation.convergence",
-        "re-evaluate a gait at finer timesteps and varied contacts (is it trustworthy?)",
-        "sim",
-    ),
-    "deploy": ("dogzilla_gait.deploy.commands", "replay a gait on the robot", None),
-    "emulate": ("dogzilla_gait.deploy.commands", "run a virtual DOGZILLA on a pty", None),
-    "calibrate": (
-        "dogzilla_gait.deploy.calibrate",
-        "log a session for the robot's calibration",
-        None,
-    ),
-    "fit": ("dogzilla_gait.identify.commands", "fit a calibration file to calibrate logs", "sim"),
+    "analyze": (".evaluation.analyze", "reproduce the thesis' design figures", "sim"),
+    "evaluate": (".evaluation.commands", "evaluate a gait file or a trained run", "sim"),
+    "train": (".train.commands", "train a PPO agent", "train"),
+    "search": (".train.commands", "direct parameter search (Optuna)", "train"),
+    "pareto": (".evaluation.pareto", "Pareto front of speed, cost of transport and minimum"
+               " margin (Optuna)", "train"),
+    "tune": (".train.scale_commands", "tune PPO hyperparameters (Optuna)", "train"),
+    "study": (".train.scale_commands", "inspect a shared Optuna study", "train"),
+    "export": (".evaluation.export", "export a run's gait file and/or policy file", "train"),
+    "convergence": (".evaluation.convergence", "re-evaluate a gait at finer timesteps and"
+                    " varied contacts (is it trustworthy?)", "sim"),
+    "deploy": (".deploy.commands", "replay a gait on the robot", None),
+    "emulate": (".deploy.commands", "run a virtual DOGZILLA on a pty", None),
+    "calibrate": (".deploy.calibrate", "log a session for the robot's calibration", None),
+    "fit": (".identify.commands", "fit a calibration file to calibrate logs", "sim"),
 }
+# fmt: on
 
 # bench target -> (module, help, extra); the module defines configure_bench_<t>, run_bench_<t>.
 BENCHES: Dict[str, Tuple[str, str, Optional[str]]] = {
-    "ik": ("dogzilla_gait.evaluation.analyze", "vectorised IK against least squares", "sim"),
-    "env": ("dogzilla_gait.envs.commands", "env physics steps/s against raw mj_step", "sim"),
-    "optimizers": ("dogzilla_gait.train.commands", "PPO, CMA-ES, random, baseline", "train"),
-    "kinematics": (
-        "dogzilla_gait.identify.commands",
-        "kinematic calibration: hidden truths found",
-        "sim",
-    ),
-    "policy": (
-        "dogzilla_gait.train.policy_bench",
-        "numpy actor per tick against torch predict",
-        "train",
-    ),
-    "top-speed": (
-        "dogzilla_gait.evaluation.top_speed",
-        "highest target a gait table honestly tracks",
-        "sim",
-    ),
-    "servos": (
-        "dogzilla_gait.identify.commands",
-        "servo calibration: hidden truths found",
-        "sim",
-    ),
+    "ik": (".evaluation.ik_bench", "vectorised IK against least squares", "sim"),
+    "env": (".envs.commands", "env physics steps/s against raw mj_step", "sim"),
+    "optimizers": (".train.commands", "PPO, CMA-ES, random, baseline", "train"),
+    "kinematics": (".identify.commands", "kinematic calibration: hidden truths found", "sim"),
+    "policy": (".train.policy_bench", "numpy actor per tick against torch predict", "train"),
+    "top-speed": (".evaluation.top_speed", "highest target a gait table honestly tracks", "sim"),
+    "servos": (".identify.commands", "servo calibration: hidden truths found", "sim"),
 }
 
 # The importable modules each extra of pyproject.toml brings (``train`` includes ``sim``),
@@ -131,7 +100,7 @@ HANDED_IN: Dict[str, Dict[str, Any]] = {"emulate": {"sim_body": _sim_body}}
 
 def _lookup(module_name: str, attr: str) -> Callable:
     """A declared command's function; a missing module or name raises (never skipped)."""
-    return getattr(importlib.import_module(module_name), attr)
+    return getattr(importlib.import_module(module_name, package=__package__), attr)
 
 
 def _add_command(
