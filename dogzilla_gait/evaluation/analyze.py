@@ -76,7 +76,7 @@ def run_analyze(args: argparse.Namespace) -> int:
 
     gait = load_gait_file(args.gait)
     out = _prepare_out_dir(args.out, args.force)
-    numbers = figures.write_all(out, gait.params, gait.sample_period_s, args.samples, args.seed)
+    numbers = figures.write_all(out, gait, args.samples, args.seed)
     summary: Dict[str, Any] = {
         "schema_version": 1,
         "kind": "dogzilla-gait/analyze",

@@ -231,14 +231,12 @@ def configure_bench_optimizers(parser: argparse.ArgumentParser) -> None:
     )
     add(parser, "--json", "write the table (and every metric) to this JSON file")
     parser.add_argument("--out", help="directory for the methods' runs (default runs/bench-<time>)")
-    parser.add_argument(
-        "--ppo-config", default="configs/ppo.yaml", help="PPO config (default configs/ppo.yaml)"
-    )
-    parser.add_argument(
-        "--search-config",
-        default="configs/search.yaml",
-        help="search config (default configs/search.yaml)",
-    )
+    for method, label in (("ppo", "PPO"), ("search", "search")):  # the configs they start from
+        parser.add_argument(
+            f"--{method}-config",
+            default=f"configs/{method}.yaml",
+            help=f"{label} config (default %(default)s)",
+        )
     add(parser, "--baseline")
     parser.add_argument(
         "--methods", default="baseline,ppo,cmaes,random", help="comma-separated subset"

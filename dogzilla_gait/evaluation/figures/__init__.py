@@ -45,7 +45,7 @@ from dogzilla_gait.evaluation.figures.design import (  # noqa: F401
 from dogzilla_gait.evaluation.figures.workspace import (  # noqa: F401
     workspace_figure,
 )
-from dogzilla_gait.policies.gait import GaitParams
+from dogzilla_gait.policies.gait_file import GaitFile
 
 FIGURES: Dict[str, str] = {
     "workspace": "fig10_workspace.png",
@@ -61,25 +61,22 @@ FIGURES: Dict[str, str] = {
 
 
 def write_all(
-    out_dir: PathLike,
-    params: GaitParams,
-    sample_period_s: float,
-    n_workspace: int = 20000,
-    seed: int = 0,
+    out_dir: PathLike, gait: GaitFile, n_workspace: int = 20000, seed: int = 0
 ) -> Dict[str, Any]:
     """Write every figure into ``out_dir`` (which must exist) and return their numbers.
 
     Args:
         out_dir: directory of the PNGs.
-        params: the gait of figs. 20-21 and of the margins; its step height and stroke
-            also set h and Rx of figs. 14-15.
-        sample_period_s: trajectory sample period (the thesis' 0.034 s).
+        gait: its parameters draw figs. 20-21 and the margins (their step height and
+            stroke also set h and Rx of figs. 14-15), at its sample period (the thesis'
+            0.034 s).
         n_workspace: joint-angle samples of fig. 10.
         seed: random seed of fig. 10.
 
     Returns:
         ``{"figures": {name: file name}, name: numbers, ...}``.
     """
+    params, sample_period_s = gait.params, gait.sample_period_s
     out = Path(out_dir)
     h_m = params.zm_mm / 1000.0
     stroke_m = params.stroke_mm / 1000.0
