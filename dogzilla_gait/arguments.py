@@ -14,7 +14,7 @@ import argparse
 from pathlib import Path
 from typing import Any, Dict, Optional
 
-from dogzilla_gait.errors import ArtifactError, ParameterError
+from dogzilla_gait.errors import ArtifactError, ConfigError, ParameterError
 
 # The thesis' gait, the baseline every comparison places beside its results.
 BASELINE_GAIT = "configs/gaits/thesis.json"
@@ -87,3 +87,16 @@ def require_positive(flag: str, value: int) -> None:
     """
     if value < 1:
         raise ParameterError(f"{flag} = {value} must be at least 1", f"give a positive {flag}")
+
+
+def check_episode_args(args: argparse.Namespace, example_cycles: int) -> None:
+    """Refuse ``--cycles`` below 2 (a speed needs a cycle after the first) or ``--episodes``
+    below 1; the fix suggests ``example_cycles`` (the command's default).
+
+    Raises:
+        ConfigError: either is too small.
+    """
+    if args.cycles < 2 or args.episodes < 1:
+        raise ConfigError(
+            "--cycles must be >= 2 and --episodes >= 1", f"use e.g. --cycles {example_cycles}"
+        )

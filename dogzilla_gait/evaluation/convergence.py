@@ -16,7 +16,12 @@ from __future__ import annotations
 import argparse
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
-from dogzilla_gait.arguments import add, add_json_output, check_json_output
+from dogzilla_gait.arguments import (
+    add,
+    add_json_output,
+    check_episode_args,
+    check_json_output,
+)
 from dogzilla_gait.envs import realism
 
 TOLERANCE = 0.05
@@ -178,11 +183,9 @@ def run_convergence(args: argparse.Namespace) -> int:
 
     from dogzilla_gait.atomic import write_json_atomic
     from dogzilla_gait.envs.physics import check_timestep
-    from dogzilla_gait.errors import ConfigError
     from dogzilla_gait.policies.gait_file import load_gait_file
 
-    if args.cycles < 2 or args.episodes < 1:
-        raise ConfigError("--cycles must be >= 2 and --episodes >= 1", "use e.g. --cycles 8")
+    check_episode_args(args, example_cycles=8)
     check_json_output(args)
     dt = check_timestep(args.physics_timestep, "--physics-timestep")
     gait = load_gait_file(args.gait)

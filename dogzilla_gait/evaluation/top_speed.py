@@ -13,7 +13,12 @@ from __future__ import annotations
 import argparse
 from typing import Any, Dict, List, Mapping, Optional, Sequence
 
-from dogzilla_gait.arguments import add, add_json_output, check_json_output
+from dogzilla_gait.arguments import (
+    add,
+    add_json_output,
+    check_episode_args,
+    check_json_output,
+)
 from dogzilla_gait.envs import metrics as M
 
 TRACKING_TOLERANCE = 0.10
@@ -61,13 +66,11 @@ def run_bench_top_speed(args: argparse.Namespace) -> int:
     from dogzilla_gait.envs import realism
     from dogzilla_gait.envs.evaluate import evaluate_params
     from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
-    from dogzilla_gait.errors import ConfigError
     from dogzilla_gait.evaluation import convergence
     from dogzilla_gait.evaluation.report import RANDOMIZE_OPTIONS
     from dogzilla_gait.policies.gait_file import load_gait_file
 
-    if args.cycles < 2 or args.episodes < 1:
-        raise ConfigError("--cycles must be >= 2 and --episodes >= 1", "use e.g. --cycles 10")
+    check_episode_args(args, example_cycles=10)
     check_json_output(args)
     gait = load_gait_file(args.gait)
     speeds = gait.speeds or [0.10]
