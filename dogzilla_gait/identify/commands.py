@@ -207,23 +207,14 @@ def _session_pairs(truth: Any, plan: Any, sim: bool) -> Any:
     from pathlib import Path
 
     from dogzilla_gait.deploy import calibrate as session
-    from dogzilla_gait.deploy.emulator import make_body
     from dogzilla_gait.identify.kinematics import load_kinematic_logs
     from dogzilla_gait.policies.calibration import Calibration
 
-    sim_body = None
-    if sim:
-        from dogzilla_gait.envs.emulated_body import SimBody
-
-        sim_body = SimBody
-    body = make_body(
-        "sim" if sim else "kinematic", Calibration(truth), lifted=True, sim_body=sim_body
-    )
     header = {"type": "header", "schema_version": session.LOG_SCHEMA_VERSION,
               "kind": session.LOG_KIND}  # fmt: skip
     with tempfile.TemporaryDirectory() as folder:
         buffer = io.StringIO()
-        _on_emulator(body, session.run_kinematics, plan, buffer, header)
+        _on_emulator(Calibration(truth), sim, session.run_kinematics, plan, buffer, header)
         (Path(folder) / session.LOG_NAME).write_text(buffer.getvalue())
         return load_kinematic_logs([folder])
 
@@ -290,20 +281,22 @@ def run_bench_servos(args: argparse.Namespace) -> int:
 def _servo_session(truth: Any, plan: Any, folder: Any) -> None:
     """Run calibrate --stand's session on a pty emulator whose servos are ``truth``."""
     from dogzilla_gait.deploy import servo_session as session
-    from dogzilla_gait.deploy.emulator import make_body
     from dogzilla_gait.policies.calibration import Calibration
 
-    body = make_body("sim", Calibration(servos=truth), lifted=True)
     header = {"type": "header", "schema_version": session.LOG_SCHEMA_VERSION,
               "kind": session.LOG_KIND, "mode": plan.mode, "plan": plan.describe()}  # fmt: skip
     with open(folder / session.LOG_NAME, "w", encoding="utf-8") as log:
-        _on_emulator(body, session.run_servos, plan, log, header)
+        _on_emulator(Calibration(servos=truth), True, session.run_servos, plan, log, header)
 
 
-def _on_emulator(body: Any, run: Any, plan: Any, log: Any, header: Any) -> None:
-    """Run one of calibrate's sessions (``run``) through a pty emulator of ``body``."""
+def _on_emulator(truth: Any, sim: bool, run: Any, plan: Any, log: Any, header: Any) -> None:
+    """Run one of calibrate's sessions (``run``) through a pty emulator of a lifted robot
+    whose calibration is ``truth``: its MuJoCo body (handed in, as ``emulate --sim`` does)
+    or, without ``sim``, its firmware kinematics alone."""
     from dogzilla_gait.deploy.driver import Dogzilla
-    from dogzilla_gait.deploy.emulator import PtyEmulator, VirtualDogzilla
+    from dogzilla_gait.deploy.emulator import PtyEmulator, VirtualDogzilla, make_body
+    from dogzilla_gait.envs.emulated_body import SimBody
 
+    body = make_body("sim" if sim else "kinematic", truth, lifted=True, sim_body=SimBody)
     with PtyEmulator(VirtualDogzilla(body)) as emu, Dogzilla(emu.path) as dog:
         run(dog, plan, log, header)
