@@ -13,9 +13,9 @@ import argparse
 from pathlib import Path
 from typing import Any, Dict, List, Union
 
+from dogzilla_gait.arguments import BASELINE_GAIT, add
 from dogzilla_gait.envs import metrics as M
 
-DEFAULT_BASELINE = "configs/gaits/thesis.json"
 REFERENCE_MARKERS = ("*", "D", "P", "X", "s", "^", "v", "h")
 
 
@@ -29,11 +29,7 @@ def configure_pareto(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--storage", help="Optuna RDB URL (default: sqlite:///OUT/pareto.db)")
     parser.add_argument("--study", help="study name (default: the config's pareto.study)")
     parser.add_argument("--trials", type=int, help="completed trials (default: the config's)")
-    parser.add_argument(
-        "--baseline",
-        default=DEFAULT_BASELINE,
-        help=f"the baseline gait placed on the front (default {DEFAULT_BASELINE})",
-    )
+    add(parser, "--baseline", f"the baseline gait placed on the front (default {BASELINE_GAIT})")
     parser.add_argument(
         "--reference",
         nargs="+",
@@ -42,7 +38,7 @@ def configure_pareto(parser: argparse.ArgumentParser) -> None:
         help="more gait files placed on the front, every row of a table "
         "(e.g. configs/gaits/fast.json, a run's best_gait.json)",
     )
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add(parser, "--no-progress")
 
 
 def run_pareto(args: argparse.Namespace) -> int:
@@ -130,27 +126,23 @@ def plot_pareto(doc: Dict[str, Any], path: Union[str, Path]) -> Path:
 
     others = [row for row in completed if row["trial"] not in front_ids]
     on_front = [row for row in completed if row["trial"] in front_ids]
-    ax.scatter(
-        column(others, M.MEAN_SPEED),
-        column(others, M.COST_OF_TRANSPORT),
-        c=column(others, M.MARGIN_MIN, 1000.0),
-        cmap=cmap,
-        norm=norm,
-        s=12,
-        alpha=0.5,
-        linewidths=0,
-        label=f"scored trials, dominated ({len(others)})",
+
+    def scatter(rows: List[Dict[str, Any]], **style: Any) -> Any:
+        """Speed against cost of transport, coloured by the minimum margin (mm)."""
+        return ax.scatter(
+            column(rows, M.MEAN_SPEED),
+            column(rows, M.COST_OF_TRANSPORT),
+            c=column(rows, M.MARGIN_MIN, 1000.0),
+            cmap=cmap,
+            norm=norm,
+            **style,
+        )
+
+    scatter(
+        others, s=12, alpha=0.5, linewidths=0, label=f"scored trials, dominated ({len(others)})"
     )
-    points = ax.scatter(
-        column(on_front, M.MEAN_SPEED),
-        column(on_front, M.COST_OF_TRANSPORT),
-        c=column(on_front, M.MARGIN_MIN, 1000.0),
-        cmap=cmap,
-        norm=norm,
-        s=46,
-        edgecolors="black",
-        linewidths=1.0,
-        label=f"Pareto front ({len(on_front)})",
+    points = scatter(
+        on_front, s=46, edgecolors="black", linewidths=1.0, label=f"Pareto front ({len(on_front)})"
     )
     files = list(dict.fromkeys(ref["file"] for ref in doc["references"]))
     for i, file in enumerate(files):

@@ -13,6 +13,8 @@ from __future__ import annotations
 import argparse
 from typing import Any, List, Tuple
 
+from dogzilla_gait.arguments import add
+
 
 def configure_fit(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``fit``."""
@@ -46,7 +48,7 @@ def configure_fit(parser: argparse.ArgumentParser) -> None:
         "--restarts", type=int, default=3,
         help="CMA-ES runs: from the nominal servo, then from random points (default 3)",
     )  # fmt: skip
-    servo.add_argument("--seed", type=int, default=0, help="CMA-ES seed")
+    add(servo, "--seed", "CMA-ES seed")
 
 
 def _holds(folder: str, name: str) -> bool:
@@ -138,14 +140,12 @@ def _fit_servos(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------------------
 def configure_bench_kinematics(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``bench kinematics``."""
-    parser.add_argument(
+    add(
+        parser,
         "--wire",
-        action="store_true",
-        help="run calibrate's session through a pty emulator of each truth (real time)",
+        "run calibrate's session through a pty emulator of each truth (real time)",
     )
-    parser.add_argument(
-        "--sim", action="store_true", help="with --wire: the emulator's body is MuJoCo, lifted"
-    )
+    add(parser, "--sim", "with --wire: the emulator's body is MuJoCo, lifted")
     parser.add_argument(
         "--grid", type=int, nargs=3, default=[4, 3, 4], metavar=("NX", "NY", "NZ"),
         help="calibration grid (default 4 3 4, calibrate's default)",
@@ -206,32 +206,16 @@ def _session_pairs(truth: Any, plan: Any, sim: bool) -> Any:
     import tempfile
     from pathlib import Path
 
-    from dogzilla_gait.deploy.calibrate import (
-        LOG_KIND,
-        LOG_NAME,
-        LOG_SCHEMA_VERSION,
-        run_kinematics,
-    )
-    from dogzilla_gait.deploy.driver import Dogzilla
-    from dogzilla_gait.deploy.emulator import PtyEmulator, VirtualDogzilla, make_body
+    from dogzilla_gait.deploy import calibrate as session
     from dogzilla_gait.identify.kinematics import load_kinematic_logs
     from dogzilla_gait.policies.calibration import Calibration
 
-    sim_body = None
-    if sim:
-        from dogzilla_gait.envs.emulated_body import SimBody
-
-        sim_body = SimBody
-    body = make_body(
-        "sim" if sim else "kinematic", Calibration(truth), lifted=True, sim_body=sim_body
-    )
-    header = {"type": "header", "schema_version": LOG_SCHEMA_VERSION, "kind": LOG_KIND}
+    header = {"type": "header", "schema_version": session.LOG_SCHEMA_VERSION,
+              "kind": session.LOG_KIND}  # fmt: skip
     with tempfile.TemporaryDirectory() as folder:
-        log = Path(folder) / LOG_NAME
         buffer = io.StringIO()
-        with PtyEmulator(VirtualDogzilla(body)) as emu, Dogzilla(emu.path) as dog:
-            run_kinematics(dog, plan, buffer, header)
-        log.write_text(buffer.getvalue())
+        _on_emulator(Calibration(truth), sim, session.run_kinematics, plan, buffer, header)
+        (Path(folder) / session.LOG_NAME).write_text(buffer.getvalue())
         return load_kinematic_logs([folder])
 
 
@@ -240,10 +224,10 @@ def _session_pairs(truth: Any, plan: Any, sim: bool) -> Any:
 # ---------------------------------------------------------------------------------------
 def configure_bench_servos(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``bench servos``."""
-    parser.add_argument(
+    add(
+        parser,
         "--wire",
-        action="store_true",
-        help="run calibrate --stand's full session through a pty emulator of each truth"
+        "run calibrate --stand's full session through a pty emulator of each truth"
         " (MuJoCo, lifted, real time)",
     )
     parser.add_argument("--generations", type=int, default=50, help="CMA-ES generations")
@@ -296,19 +280,23 @@ def run_bench_servos(args: argparse.Namespace) -> int:
 
 def _servo_session(truth: Any, plan: Any, folder: Any) -> None:
     """Run calibrate --stand's session on a pty emulator whose servos are ``truth``."""
-    from dogzilla_gait.deploy.driver import Dogzilla
-    from dogzilla_gait.deploy.emulator import PtyEmulator, VirtualDogzilla, make_body
-    from dogzilla_gait.deploy.servo_session import (
-        LOG_KIND,
-        LOG_NAME,
-        LOG_SCHEMA_VERSION,
-        run_servos,
-    )
+    from dogzilla_gait.deploy import servo_session as session
     from dogzilla_gait.policies.calibration import Calibration
 
-    body = make_body("sim", Calibration(servos=truth), lifted=True)
-    header = {"type": "header", "schema_version": LOG_SCHEMA_VERSION, "kind": LOG_KIND,
-              "mode": plan.mode, "plan": plan.describe()}  # fmt: skip
-    with open(folder / LOG_NAME, "w", encoding="utf-8") as log:
-        with PtyEmulator(VirtualDogzilla(body)) as emu, Dogzilla(emu.path) as dog:
-            run_servos(dog, plan, log, header)
+    header = {"type": "header", "schema_version": session.LOG_SCHEMA_VERSION,
+              "kind": session.LOG_KIND, "mode": plan.mode, "plan": plan.describe()}  # fmt: skip
+    with open(folder / session.LOG_NAME, "w", encoding="utf-8") as log:
+        _on_emulator(Calibration(servos=truth), True, session.run_servos, plan, log, header)
+
+
+def _on_emulator(truth: Any, sim: bool, run: Any, plan: Any, log: Any, header: Any) -> None:
+    """Run one of calibrate's sessions (``run``) through a pty emulator of a lifted robot
+    whose calibration is ``truth``: its MuJoCo body (handed in, as ``emulate --sim`` does)
+    or, without ``sim``, its firmware kinematics alone."""
+    from dogzilla_gait.deploy.driver import Dogzilla
+    from dogzilla_gait.deploy.emulator import PtyEmulator, VirtualDogzilla, make_body
+    from dogzilla_gait.envs.emulated_body import SimBody
+
+    body = make_body("sim" if sim else "kinematic", truth, lifted=True, sim_body=SimBody)
+    with PtyEmulator(VirtualDogzilla(body)) as emu, Dogzilla(emu.path) as dog:
+        run(dog, plan, log, header)
