@@ -249,7 +249,10 @@ def test_a_nan_action_stops_the_loop_with_stop_and_stand(tmp_path):
     record = tmp_path / "record.jsonl"
     proc, path = start_emulator("--record", str(record))
     try:
-        result = _deploy(policy, "--port", path, "--ramp", "0.2", "--settle", "0.2")
+        # a generous silence budget: a late reply on a loaded machine is not what this tests
+        result = _deploy(
+            policy, "--port", path, "--ramp", "0.2", "--settle", "0.2", "--link-timeout", "0.3"
+        )
     finally:
         stop_process(proc)
     assert result.returncode != 0
@@ -335,9 +338,10 @@ def test_the_loop_sends_the_table_plus_the_residuals_on_a_fixed_schedule(tmp_pat
 
     meta = residual_metadata()
     n_obs = len(meta["observation"]["fields"])
-    # a constant action: every residual at 0.3 of its bound (dx = +3 mm, dy = +1.5 mm,
-    # dz = +3 mm), phase rate 0.3 * 0.25 = +0.075
-    bias = np.full(13, 0.3, np.float32)
+    # a constant action: every residual at 0.1 of its bound (dx = +1 mm, dy = +0.5 mm,
+    # dz = +1 mm), phase rate 0.1 * 0.25 = +0.025 (small enough that the first tick's jump
+    # from the ramp's end stays within what the servos follow on the fast table's swing)
+    bias = np.full(13, 0.1, np.float32)
     policy = load_policy(write_policy(tmp_path / "p.npz", meta, bias=bias))
     layout = CL.loop_layout(policy)
     params = load_gait_file(FAST_GAIT).params_for_speed(SPEED)
@@ -350,10 +354,10 @@ def test_the_loop_sends_the_table_plus_the_residuals_on_a_fixed_schedule(tmp_pat
     assert len(sent) == plan.n_samples
     # the deadlines: t0 + k * period, whatever the sends' jitter
     np.testing.assert_allclose(np.diff(report.deadlines), 0.02, atol=1e-9)
-    # policy tick i is at phase i * 0.02 / T * 1.15; its feet the table's plus the residual
-    residual = np.array([3.0, 1.5, 3.0])
+    # policy tick i is at phase i * 0.02 / T * 1.025; its feet the table's plus the residual
+    residual = np.array([1.0, 0.5, 1.0])
     for i in range(plan.n_ticks):
-        phase = i * 0.02 / params.period_s * 1.075
+        phase = i * 0.02 / params.period_s * 1.025
         t = np.array([(phase % 1.0) * params.period_s])
         tg = leg_frame_targets(params, t)[0][0]
         want = np.clip(tg + residual, LEG_LIMIT_MM[:, 0], LEG_LIMIT_MM[:, 1])
