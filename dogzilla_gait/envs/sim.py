@@ -51,17 +51,12 @@ def _add_measurement_sensors(spec: mujoco.MjSpec) -> None:
         objtype=obj.mjOBJ_XBODY,  # the body frame (mjOBJ_BODY would be its inertia frame)
         objname=C.ROOT_BODY,
     )
-    for site_name in C.FOOT_SITES:
-        spec.add_sensor(
-            name=f"env_{site_name}_pos",
-            type=sensor.mjSENS_FRAMEPOS,
-            objtype=obj.mjOBJ_SITE,
-            objname=site_name,
-        )
-    # World-frame velocities of the foot sphere's centre: with the radius they give the
-    # velocity of the material point touching the ground (contact_slip_m). Kind by kind,
-    # so each kind is one block of sensordata (a view, not a copy, in unpack).
-    for kind, sensor_type in (("linvel", sensor.mjSENS_FRAMELINVEL),
+    # Foot-site positions, then the world-frame velocities of the foot sphere's centre:
+    # with the radius they give the velocity of the material point touching the ground
+    # (contact_slip_m). Kind by kind, so each kind is one block of sensordata (a view, not
+    # a copy, in unpack).
+    for kind, sensor_type in (("pos", sensor.mjSENS_FRAMEPOS),
+                              ("linvel", sensor.mjSENS_FRAMELINVEL),
                               ("angvel", sensor.mjSENS_FRAMEANGVEL)):  # fmt: skip
         for site_name in C.FOOT_SITES:
             spec.add_sensor(
