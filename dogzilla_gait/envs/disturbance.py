@@ -26,14 +26,16 @@ How each disturbance is made:
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field, fields
-from typing import Any, Dict, Mapping, Tuple
+from typing import Any, Dict, Mapping, Optional, Tuple, Union
 
 import mujoco
 import numpy as np
 
 from dogzilla_gait.envs import constants as C
+from dogzilla_gait.envs import model as model_lib
 from dogzilla_gait.errors import ConfigError
 
 Range = Tuple[float, float]
@@ -53,7 +55,7 @@ class DisturbanceRanges:
         slope_pitch_deg: floor gradient forward, degrees (> 0 uphill), within ±20.
         slope_roll_deg: floor gradient to the left, degrees, within ±20.
         push_impulse_ns: size of each push, N·s (0.1 N·s moves the 0.875 kg robot
-            at 0.11 m/s).
+            at 0.11 m/s; pushes of 0.6 N·s topple the tuned gait in some worlds).
         push_interval_s: time between pushes, s (the first after one interval).
         payload_kg: extra mass on the base, kg.
         payload_offset_x_mm: its offset from the base frame, forward, mm.
@@ -66,8 +68,8 @@ class DisturbanceRanges:
 
     slope_pitch_deg: Range = (-6.0, 6.0)
     slope_roll_deg: Range = (-6.0, 6.0)
-    push_impulse_ns: Range = (0.0, 0.1)
-    push_interval_s: Range = (1.5, 3.0)
+    push_impulse_ns: Range = (0.0, 0.6)
+    push_interval_s: Range = (1.0, 2.0)
     payload_kg: Range = (0.0, 0.150)
     payload_offset_x_mm: Range = (-30.0, 30.0)
     payload_offset_y_mm: Range = (-20.0, 20.0)
@@ -303,9 +305,21 @@ class HeldOutWorld:
 
 
 _NONE = DisturbanceRanges.none()
+# The worst of every bounded disturbance at once (pushes come on top where named).
+_WORST = {
+    "payload_kg": (0.150, 0.150),
+    "payload_offset_z_mm": (50.0, 50.0),
+    "floor_friction": (0.4, 0.4),
+    "battery_sag": (0.15, 0.15),
+    "latency_s": (0.100, 0.100),
+}
 
-# Every method is scored on these: one world per disturbance at its worst, and mixed
-# worlds drawn from the full ranges with today's randomisation (seeds far from training).
+# Every method is scored on these: flat nominal ground, one world per disturbance at its
+# worst, two worst-case combinations with pushes, and mixed worlds drawn from the full
+# ranges with today's randomisation (seeds far from training). Chosen by measurement:
+# the tuned gait (configs/gaits/fast.json, zero residual) falls in uphill-pushes and in
+# mixed-4 to mixed-6 and tilts 15-20 deg under 0.5 N·s pushes; the single slopes,
+# payload, floor, sag and latency alone cost it speed but never a fall.
 HELD_OUT_WORLDS: Tuple[HeldOutWorld, ...] = (
     HeldOutWorld("flat", 900_000, _NONE),
     HeldOutWorld("uphill-6deg", 900_001, _NONE.replace(slope_pitch_deg=(6.0, 6.0))),
@@ -324,12 +338,35 @@ HELD_OUT_WORLDS: Tuple[HeldOutWorld, ...] = (
     HeldOutWorld("battery-sag-15pct", 900_006, _NONE.replace(battery_sag=(0.15, 0.15))),
     HeldOutWorld("latency-100ms", 900_007, _NONE.replace(latency_s=(0.100, 0.100))),
     HeldOutWorld(
-        "pushes-0.1Ns",
+        "pushes-0.5Ns",
         900_008,
-        _NONE.replace(push_impulse_ns=(0.1, 0.1), push_interval_s=(1.5, 1.5)),
+        _NONE.replace(push_impulse_ns=(0.5, 0.5), push_interval_s=(1.0, 1.0)),
     ),
-    *(HeldOutWorld(f"mixed-{i}", 900_100 + i, DisturbanceRanges(), True) for i in range(1, 5)),
+    HeldOutWorld(
+        "side-slope-pushes",
+        900_009,
+        _NONE.replace(
+            slope_roll_deg=(6.0, 6.0),
+            push_impulse_ns=(0.5, 0.5),
+            push_interval_s=(1.0, 1.0),
+            payload_offset_y_mm=(20.0, 20.0),
+            **_WORST,
+        ),
+    ),
+    HeldOutWorld(
+        "uphill-pushes",
+        900_010,
+        _NONE.replace(
+            slope_pitch_deg=(6.0, 6.0),
+            push_impulse_ns=(0.4, 0.4),
+            push_interval_s=(1.0, 1.0),
+            payload_offset_x_mm=(-30.0, -30.0),
+            **_WORST,
+        ),
+    ),
+    *(HeldOutWorld(f"mixed-{i}", 900_200 + i, DisturbanceRanges(), True) for i in range(1, 7)),
 )
+FLAT_WORLD = "flat"
 
 
 def held_out_world(name: str) -> HeldOutWorld:
@@ -345,3 +382,77 @@ def held_out_world(name: str) -> HeldOutWorld:
         f"no held-out world named {name!r}",
         f"choose one of {', '.join(w.name for w in HELD_OUT_WORLDS)}",
     )
+
+
+def disturbances_from(value: Any) -> Union[None, str, DisturbanceRanges]:
+    """An env's ``disturbances`` argument checked: None (no disturbed world), the name of a
+    held-out world (that world every episode), or ranges (one world drawn per episode)."""
+    if value is None or isinstance(value, str):
+        return None if value is None else held_out_world(value).name
+    return ranges_from(value)
+
+
+def episode_model(
+    nominal: mujoco.MjModel,
+    rng: np.random.Generator,
+    disturbances: Union[None, str, DisturbanceRanges],
+    randomize: bool,
+    randomize_options: Any,
+    tick_s: float,
+    duration_s: float,
+    latency_s: float,
+) -> Tuple[mujoco.MjModel, World, Dict[str, Any]]:
+    """One episode's model, world and model randomisation (both envs draw through here).
+
+    Args:
+        nominal: the env's nominal model (never changed; a disturbed or randomised
+            episode gets a copy).
+        rng: the episode's generator (a held-out world uses its own seed instead).
+        disturbances: None, a held-out world's name, or the ranges a world is drawn from.
+        randomize: draw the model randomisation (friction, masses, servo gains, latency);
+            a held-out world decides this itself.
+        randomize_options: its ranges (None: the defaults).
+        tick_s: the control period (pushes fall on ticks), s.
+        duration_s: the longest the episode may last, s.
+        latency_s: the command latency of an undisturbed, unrandomised episode, s.
+
+    Returns:
+        ``(model, world, randomization)``; ``world.latency_s`` is the episode's latency.
+    """
+    ranges: Optional[DisturbanceRanges] = None
+    if isinstance(disturbances, str):
+        held = held_out_world(disturbances)
+        rng = np.random.default_rng(held.seed)
+        randomize, ranges = held.randomize, held.ranges
+    elif disturbances is not None:
+        ranges = disturbances
+    world = World(latency_s=latency_s)
+    if not (randomize or ranges is not None):
+        return nominal, world, {}
+    model = copy.deepcopy(nominal)
+    randomization: Dict[str, Any] = {}
+    if randomize:
+        randomization = model_lib.randomize(
+            model, rng, randomize_options or model_lib.SimOptions(randomize=True), nominal
+        )
+        world = World(latency_s=randomization["latency_s"])
+    if ranges is not None:
+        world = draw_world(ranges, rng, tick_s, duration_s)
+        apply_world(model, nominal, world, WorldIds.lookup(model))
+    return model, world, randomization
+
+
+def apply_push(model: mujoco.MjModel, data: mujoco.MjData, jx_ns: float, jy_ns: float) -> None:
+    """A horizontal impulse (N·s) on the robot, now: the free joint's velocity changes by
+    J / M, so every body of the tree moves with the base and the momentum by J."""
+    mass = float(
+        model.body_subtreemass[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, C.ROOT_BODY)]
+    )
+    data.qvel[0] += jx_ns / mass
+    data.qvel[1] += jy_ns / mass
+
+
+def pushes_in(world: World, first_tick: float, end_tick: float) -> Tuple[Tuple[float, float], ...]:
+    """The impulses (jx, jy), N·s, of the world's pushes on ticks ``first_tick`` <= t <
+    ``end_tick`` (an env that runs a whole cycle at once gives them at the cycle's start)."""
+    return tuple((jx, jy) for tick, jx, jy in world.pushes if first_tick <= tick < end_tick)

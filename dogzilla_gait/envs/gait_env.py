@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,6 +14,7 @@ from gymnasium import spaces
 from mujoco import rollout
 
 from dogzilla_gait.envs import ENV_ID, physics, realism, sim
+from dogzilla_gait.envs import disturbance as D
 from dogzilla_gait.envs import model as model_lib
 from dogzilla_gait.envs.model import SimOptions
 from dogzilla_gait.errors import ConfigError
@@ -249,6 +249,7 @@ class DogzillaGaitEnv(gym.Env):
         render_height: int = 360,
         render_quality: str = "full",
         calibration: Union[str, Path, Calibration, None] = None,
+        disturbances: Union[None, str, D.DisturbanceRanges] = None,
     ) -> None:
         """Create the environment.
 
@@ -311,6 +312,9 @@ class DogzillaGaitEnv(gym.Env):
                 of the joint kinds) adds to ``latency_s``, its speed limit replaces a
                 ``servo_speed_limit_radps`` of None, and its deadband shapes the targets.
                 Domain randomisation draws around the calibrated model.
+            disturbances: disturbed worlds (:mod:`~dogzilla_gait.envs.disturbance`): None
+                (none), a held-out world's name (that world every episode) or ranges (one
+                world drawn per episode); a push lands at the start of the cycle it falls in.
         """
         self.render_mode = render_mode
         if render_mode not in (None, "rgb_array"):
@@ -403,7 +407,9 @@ class DogzillaGaitEnv(gym.Env):
                 self.servo_speed_limit_radps = model_lib.servo_arrays(servos, "max_speed_radps")
             if np.any(servos.per_joint("deadband_rad") > 0):
                 self._deadband_rad = model_lib.servo_arrays(servos, "deadband_rad")
-        self.sim = sim.Simulation(calibration)
+        self.disturbances = D.disturbances_from(disturbances)
+        extend = D.add_payload_body if self.disturbances is not None else None
+        self.sim = sim.Simulation(calibration, extend_spec=extend)
         if physics_timestep_s is None and randomize_options is not None:
             physics_timestep_s = randomize_options.physics_timestep_s
         self.physics = physics.PhysicsSettings(physics_timestep_s, impratio, foot_radius_mm)
@@ -482,6 +488,7 @@ class DogzillaGaitEnv(gym.Env):
         self._pending_ctrl = np.zeros((0, self.model.nu))
         self._latency_steps = int(round(self.latency_s / self.dt))
         self.episode_randomization: Dict[str, Any] = {}
+        self.world = D.World(latency_s=self.latency_s)
 
     def reset(
         self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None
@@ -497,12 +504,13 @@ class DogzillaGaitEnv(gym.Env):
             self.target_speed = float(self.np_random.uniform(lo, hi))
         else:
             self.target_speed = self.target_speed_mps
-        if self.randomize:
-            self.model = copy.deepcopy(self.nominal_model)
-            self.episode_randomization = sim.randomize_model(
-                self.model, self.nominal_model, self.np_random, self.randomize_options
-            )
-            self._latency_steps = int(round(self.episode_randomization["latency_s"] / self.dt))
+        if self.randomize or self.disturbances is not None:
+            longest_s = self.max_cycles * ACTION_RANGES["period_s"][1]
+            self.model, self.world, self.episode_randomization = D.episode_model(
+                self.nominal_model, self.np_random, self.disturbances, self.randomize,
+                self.randomize_options, self.control_period_s, longest_s, self.latency_s,
+            )  # fmt: skip
+            self._latency_steps = int(round(self.world.latency_s / self.dt))
             self.data = mujoco.MjData(self.model)
             self.close()  # the renderer holds the previous model (and a GL context)
         self.sim.reset_home(self.model, self.data)
@@ -532,6 +540,9 @@ class DogzillaGaitEnv(gym.Env):
 
     def _step(self, params: GaitParams, prev_action: np.ndarray):
         self._prev_action = prev_action
+        tick = round((self.data.time - self.settle_s) / self.control_period_s)  # of the cycle
+        for push in D.pushes_in(self.world, tick, tick + params.period_s / self.control_period_s):
+            D.apply_push(self.model, self.data, *push)
         ctrl, planned_contacts = self._cycle_ctrl(params)
         result = self._run(ctrl)
         self._cycle += 1

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import math
 from pathlib import Path
 from typing import Any, Dict, Mapping, Optional, Tuple, Union
@@ -379,7 +378,6 @@ class DogzillaResidualEnv(gym.Env):
         gravity = np.array(self.model.opt.gravity)
         self._up = -gravity / np.linalg.norm(gravity)
         self._gravity_shift = gravity[:2] / gravity[2]  # xy per metre of height, along gravity
-        self._total_mass = float(self.model.body_subtreemass[self.sim.base_body_id])
         self._cycle_rows = np.empty((self.max_cycle_ticks, self.model.nsensordata))
         self._cycle_fill = 0
         self._cycle_ticks = 0
@@ -387,26 +385,17 @@ class DogzillaResidualEnv(gym.Env):
 
     def _draw(self, options: Dict[str, Any]) -> None:
         """This episode's model: nominal, randomised and/or disturbed."""
-        rng = self.np_random
-        randomize, disturb, ranges = self.randomize, self.disturb, self.disturbances
-        if options.get("world") is not None:
-            held = D.held_out_world(str(options["world"]))
-            rng = np.random.default_rng(held.seed)
-            randomize, disturb, ranges = held.randomize, True, held.ranges
-        self.episode_randomization = {}
-        self.world = D.World(latency_s=self.latency_s)
-        if not (randomize or disturb):
-            self.model = self.nominal_model
-        else:
-            self.model = copy.deepcopy(self.nominal_model)
-            if randomize:
-                self.episode_randomization = sim.randomize_model(
-                    self.model, self.nominal_model, rng, self.randomize_options
-                )
-                self.world = D.World(latency_s=self.episode_randomization["latency_s"])
-            if disturb:
-                self.world = D.draw_world(ranges, rng, self.control_period_s, self.max_duration_s)
-                D.apply_world(self.model, self.nominal_model, self.world, self.world_ids)
+        world = options.get("world")
+        self.model, self.world, self.episode_randomization = D.episode_model(
+            self.nominal_model,
+            self.np_random,
+            str(world) if world is not None else (self.disturbances if self.disturb else None),
+            self.randomize,
+            self.randomize_options,
+            self.control_period_s,
+            self.max_duration_s,
+            self.latency_s,
+        )
         self.data = mujoco.MjData(self.model)
 
     def reset(
@@ -511,10 +500,8 @@ class DogzillaResidualEnv(gym.Env):
         return self._observation(), float(sum(terms.values())), fell, done and not fell, info
 
     def apply_push(self, jx_ns: float, jy_ns: float) -> None:
-        """A horizontal impulse (N·s) on the robot, now: the free joint's velocity changes
-        by J / M, so every body of the tree moves with the base and the momentum by J."""
-        self.data.qvel[0] += jx_ns / self._total_mass
-        self.data.qvel[1] += jy_ns / self._total_mass
+        """A horizontal impulse (N·s) on the robot, now (:func:`disturbance.apply_push`)."""
+        D.apply_push(self.model, self.data, jx_ns, jy_ns)
 
     def _run_tick(self) -> Tuple[float, float, float]:
         """``substeps`` physics steps (the command in force follows the latency).

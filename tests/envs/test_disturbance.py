@@ -8,6 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from dogzilla_gait.envs import constants as C
 from dogzilla_gait.envs import disturbance as D
 from dogzilla_gait.envs.residual_env import DogzillaResidualEnv
 from dogzilla_gait.errors import ConfigError
@@ -174,3 +175,95 @@ def test_draws_stay_inside_the_ranges():
 def test_bad_ranges_are_refused(changes):
     with pytest.raises(ConfigError):
         D.DisturbanceRanges().replace(**changes)
+
+
+# ---- DogzillaGait-v1 in the same disturbed worlds -------------------------------------
+def test_the_gait_env_runs_in_the_residual_envs_held_out_world():
+    """``disturbances=NAME`` gives DogzillaGait-v1 the world the residual env draws by name:
+    the same values, and the same physics MuJoCo is handed (gravity, mass, floor, forces)."""
+    from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
+
+    g = DogzillaGaitEnv(disturbances="uphill-pushes")
+    g.reset(seed=5)
+    r = DogzillaResidualEnv()
+    _, info = r.reset(seed=9, options={"world": "uphill-pushes"})
+    mine, theirs = g.world.to_dict(), dict(info["world"])
+    pushes = theirs.pop("pushes")  # drawn up to each env's longest episode (v1's is longer)
+    assert mine.pop("pushes")[: len(pushes)] == pushes and mine == theirs
+    np.testing.assert_allclose(g.model.opt.gravity, r.model.opt.gravity)
+    assert mujoco.mj_getTotalmass(g.model) == pytest.approx(mujoco.mj_getTotalmass(r.model))
+    np.testing.assert_allclose(g.model.actuator_forcerange, r.model.actuator_forcerange)
+    floor_geom = D.WorldIds.lookup(g.model).floor_geom
+    floor = [c for c in g.data.contact[: g.data.ncon] if floor_geom in c.geom]
+    assert floor and all(c.friction[0] == pytest.approx(0.4) for c in floor)
+
+
+def test_the_gait_env_gives_each_push_at_the_start_of_its_cycle():
+    from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
+
+    ranges = NONE.replace(push_impulse_ns=(0.3, 0.3), push_interval_s=(0.9, 0.9))
+    e = DogzillaGaitEnv(disturbances=ranges, period_s=0.6)
+    e.reset(seed=0)
+    ticks = [p[0] for p in e.world.pushes]
+    assert ticks[:3] == [45, 90, 135]  # 0.9 s apart on 20 ms ticks
+    base = e.sim.base_body_id
+    seen = []
+    pushed = []
+    original = D.apply_push
+
+    def spy(model, data, jx, jy):
+        pushed.append((round(data.time - e.settle_s, 6), jx, jy))
+        mass = model.body_subtreemass[base]
+        v0 = data.qvel[:2].copy()
+        original(model, data, jx, jy)
+        seen.append(((data.qvel[:2] - v0) * mass).tolist())
+
+    D.apply_push = spy
+    try:
+        for _ in range(4):  # cycles start at 0, 0.6, 1.2, 1.8 s
+            e.step_params(e.base_params)
+    finally:
+        D.apply_push = original
+    # 0.9 s falls in the cycle from 0.6 s, 1.8 s starts the fourth cycle.
+    assert [t for t, *_ in pushed] == pytest.approx([0.6, 1.8])
+    for (_, jx, jy), dp in zip(pushed, seen):
+        assert math.hypot(jx, jy) == pytest.approx(0.3)
+        np.testing.assert_allclose(dp, [jx, jy], atol=1e-12)
+
+
+def test_the_tuned_gait_falls_in_some_held_out_world():
+    """The held-out set is harsh enough to tell a robust walker: the tuned gait alone (zero
+    residual) stays up on the flat and falls where pushes come on a loaded uphill."""
+
+    def falls(world):
+        e = DogzillaResidualEnv(max_duration_s=8.0)
+        e.reset(seed=0, options={"world": world, "target_speed_mps": 0.10})
+        for _ in range(e.max_ticks):
+            *_, terminated, truncated, _info = e.step(np.zeros(13))
+            if terminated or truncated:
+                return terminated
+        return False
+
+    assert not falls("flat")
+    assert falls("uphill-pushes")
+
+
+def test_randomised_foot_friction_is_the_contacts_friction():
+    """DogzillaGait-v1's foot-friction draw (0.6-1.2) reaches MuJoCo's contacts as drawn,
+    below the floor's 1.0 too: the feet have the higher priority, so max() does not apply."""
+    from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
+
+    e = DogzillaGaitEnv(randomize=True)
+    drawn = []
+    for seed in range(4):
+        e.reset(seed=seed)
+        ids = C.lookup_ids(e.model)
+        friction = e.episode_randomization["foot_friction"]
+        feet = list(ids.foot_geoms)
+        contacts = [c for c in e.data.contact[: e.data.ncon] if set(c.geom) & set(feet)]
+        assert len(contacts) == 4
+        for c in contacts:
+            leg = feet.index(c.geom[0] if c.geom[0] in feet else c.geom[1])
+            assert c.friction[0] == pytest.approx(friction[leg])
+        drawn.extend(friction)
+    assert min(drawn) < 0.9  # a draw the max() of floor (1.0) and foot would have hidden
