@@ -70,6 +70,11 @@ BENCHES: Dict[str, Tuple[str, str, Optional[str]]] = {
     "ik": ("dogzilla_gait.evaluation.analyze", "vectorised IK against least squares", "sim"),
     "env": ("dogzilla_gait.envs.commands", "env physics steps/s against raw mj_step", "sim"),
     "optimizers": ("dogzilla_gait.train.commands", "PPO, CMA-ES, random, baseline", "train"),
+    "robustness": (
+        "dogzilla_gait.train.robustness",
+        "residual PPO, CMA-ES gait, per-cycle PPO in held-out disturbed worlds",
+        "train",
+    ),
     "kinematics": (
         "dogzilla_gait.identify.commands",
         "kinematic calibration: hidden truths found",

@@ -366,7 +366,6 @@ HELD_OUT_WORLDS: Tuple[HeldOutWorld, ...] = (
     ),
     *(HeldOutWorld(f"mixed-{i}", 900_200 + i, DisturbanceRanges(), True) for i in range(1, 7)),
 )
-FLAT_WORLD = "flat"
 
 
 def held_out_world(name: str) -> HeldOutWorld:

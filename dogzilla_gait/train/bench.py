@@ -219,21 +219,9 @@ def bench_ppo(
     args: argparse.Namespace, cfg: Any, run_dir: Path, command: str, stop: Any
 ) -> List[Dict[str, Any]]:
     """PPO to the budget, scored twice: the policy choosing per cycle, and its gait file."""
-    from dogzilla_gait.train import ppo
     from dogzilla_gait.train.policy import GAIT_FILE, load_run
 
-    t0 = time.perf_counter()
-    rec = ppo.train(
-        cfg,
-        run_dir,
-        command,
-        stop=stop,
-        budget_sim_s=args.budget,
-        progress=not args.no_progress,
-        evaluate_during=False,
-    )
-    wall = time.perf_counter() - t0
-    sim_s = float(rec["progress"]["sim_s"])
+    wall, sim_s = ppo_to_budget(cfg, run_dir, command, stop, args.budget, not args.no_progress)
     trained = load_run(run_dir, which="last")
     env = trained.make_env(target_speed_range_mps=None, max_cycles=CYCLES, randomize=args.randomize)
     chooser = trained.chooser(env)
@@ -258,6 +246,38 @@ def bench_search(
     args: argparse.Namespace, cfg: Any, run_dir: Path, command: str, stop: Any, label: str
 ) -> Optional[Dict[str, Any]]:
     """A direct search (``cfg``'s sampler) to the budget, its gait file scored (None: none)."""
+    result, wall = search_to_budget(cfg, run_dir, command, stop, args.budget, not args.no_progress)
+    if not result.best:
+        return None
+    results = _gait_results(result.gait_path, args.episodes, args.randomize)
+    return row(label, results, wall, result.sim_s)
+
+
+def ppo_to_budget(
+    cfg: Any, run_dir: Path, command: str, stop: Any, budget_sim_s: float, progress: bool
+) -> Tuple[float, float]:
+    """Train PPO (``cfg``, any env) until it has consumed ``budget_sim_s`` simulated
+    seconds, without periodic evaluation; returns (wall s, simulated s)."""
+    from dogzilla_gait.train import ppo
+
+    t0 = time.perf_counter()
+    rec = ppo.train(
+        cfg,
+        run_dir,
+        command,
+        stop=stop,
+        budget_sim_s=budget_sim_s,
+        progress=progress,
+        evaluate_during=False,
+    )
+    return time.perf_counter() - t0, float(rec["progress"]["sim_s"])
+
+
+def search_to_budget(
+    cfg: Any, run_dir: Path, command: str, stop: Any, budget_sim_s: float, progress: bool
+) -> Tuple[Any, float]:
+    """Run ``cfg``'s search (its sampler) to ``budget_sim_s`` simulated seconds in
+    ``run_dir``; returns (the search result with its gait file, wall s)."""
     from dogzilla_gait.train import search
 
     sampler = cfg.search.sampler
@@ -272,11 +292,7 @@ def bench_search(
         sampler,
         UNREACHABLE_TIMESTEPS,
         stop=stop,
-        budget_sim_s=args.budget,
-        progress=not args.no_progress,
+        budget_sim_s=budget_sim_s,
+        progress=progress,
     )
-    wall = time.perf_counter() - t0
-    if not result.best:
-        return None
-    results = _gait_results(result.gait_path, args.episodes, args.randomize)
-    return row(label, results, wall, result.sim_s)
+    return result, time.perf_counter() - t0
