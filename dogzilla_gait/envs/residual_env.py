@@ -614,6 +614,10 @@ class DogzillaResidualEnv(gym.Env):
         servos = self.data.sensordata[self._joint_pos_adr]
         return np.concatenate([imu.astype(np.float64), servos])
 
+    def imu_deg(self) -> np.ndarray:
+        """Roll and pitch against gravity (deg) as the IMU reads them now (not delayed)."""
+        return self._reading()[:2]
+
     def _observation(self) -> np.ndarray:
         seen = self._seen
         return O.residual_observation(

@@ -76,6 +76,11 @@ def configure_evaluate(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--force", action="store_true", help="replace existing --json/--video/--report outputs"
     )
+    parser.add_argument(
+        "--world",
+        help="a residual run (DogzillaResidual-v0) is traced in this held-out world "
+        "(default uphill-pushes)",
+    )
 
 
 def _with_timestep(subject: Any, timestep_s: float) -> Any:
@@ -193,11 +198,10 @@ def require_cycle_policy(run: Any, what: str) -> None:
         )
 
 
-def _policy_subject(run_dir: Path, speeds: Optional[List[float]]):
+def _policy_subject(run: Any, run_dir: Path, speeds: Optional[List[float]]):
     """A trained run's policy as something to evaluate, and its default target speeds."""
     from dogzilla_gait.evaluation.report import Subject
 
-    run = load_trained_run(run_dir)
     require_cycle_policy(run, "evaluate RUN_DIR")
     probe = run.make_env()
     base = probe.base_params  # where a cycle starts; the policy replaces it every cycle
@@ -249,7 +253,15 @@ def run_evaluate(args: argparse.Namespace) -> int:
     outputs.check_outputs(args.json, args.video, report_dir, args.force)
     pareto = outputs.read_pareto(args.pareto, report_dir) if args.pareto else None
     if args.run_dir:
-        subject, speeds = _policy_subject(Path(args.run_dir), args.target_speed)
+        run = load_trained_run(Path(args.run_dir))
+        if run.config.env_id != "DogzillaGait-v1":  # a per-tick policy: a trace in a world
+            from dogzilla_gait.evaluation.residual_report import evaluate_residual_run
+
+            speeds = args.target_speed or run_speeds(run)
+            return evaluate_residual_run(
+                run, speeds, args.world, args.cycles, report_dir, args.force, args.json
+            )
+        subject, speeds = _policy_subject(run, Path(args.run_dir), args.target_speed)
     else:
         subject, speeds = _gait_subject(args.gait, args.target_speed)
     if args.physics_timestep is not None:

@@ -109,3 +109,38 @@ def test_unknown_env_id_and_keys_are_named(tmp_path):
     wrong = write_yaml(tmp_path / "b.yaml", {"env": {"id": "DogzillaResidual-v0", "max_cycles": 3}})
     with pytest.raises(ConfigError, match="max_cycles"):
         C.load(C.TrainConfig, wrong)
+
+
+def test_evaluate_a_residual_run_reports_the_world_and_the_residuals(residual_run, tmp_path):
+    """``evaluate RUN_DIR`` on a residual run traces its policy in a held-out world: the
+    report shows that world's values and pushes (as the world's own seed draws them) and
+    the residuals per leg over time, inside their bounds."""
+    import matplotlib.image
+
+    from dogzilla_gait.envs import disturbance as D
+    from dogzilla_gait.policies.gait_file import load_gait_file
+
+    run_dir, _ = residual_run
+    report = tmp_path / "report"
+    proc = cli(
+        "evaluate", str(run_dir), "--world", "pushes-0.5Ns", "--cycles", "4",
+        "--target-speed", "0.1", "--target-speed", "0.15", "--report", str(report),
+    )  # fmt: skip
+    assert "pushes-0.5Ns" in proc.stdout and (report / "report.html").is_file()
+    doc = json.loads((report / "report.json").read_text())
+    held = D.held_out_world("pushes-0.5Ns")
+    gait = load_gait_file(REPO / "configs/gaits/fast.json")
+    for episode, speed in zip(doc["episodes"], (0.10, 0.15)):
+        duration = 4 * gait.params_for_speed(speed).period_s
+        world = D.draw_world(held.ranges, np.random.default_rng(held.seed), 0.02, duration)
+        assert doc["world"]["floor_friction"] == world.floor_friction == 1.0
+        assert episode["target_speed_mps"] == speed
+        ticks = round(episode["duration_s"] / 0.02)
+        assert episode["pushes"] == sum(tick < ticks for tick, _, _ in world.pushes) >= 1
+        assert 0 < episode["residual_max_mm"] <= 10.0 + 1e-9  # residual_mm: [10, 5, 10]
+    html = (report / "report.html").read_text()
+    first_tick, jx, jy = world.pushes[0]
+    assert f"{jx:+.3f}" in html and f"{jy:+.3f}" in html and "pushes-0.5Ns" in html
+    for name in ("residuals_0.png", "disturbance_0.png", "residuals_1.png", "disturbance_1.png"):
+        image = matplotlib.image.imread(report / name)
+        assert image.shape[0] > 400 and image.shape[1] > 600 and name in html
