@@ -314,6 +314,13 @@ _WORST = {
     "latency_s": (0.100, 0.100),
 }
 
+
+def _worst_with_pushes(name: str, seed: int, impulse_ns: float, **changes: Range) -> HeldOutWorld:
+    """A held-out world at the worst of every bounded disturbance, pushed every second."""
+    pushes = {"push_impulse_ns": (impulse_ns, impulse_ns), "push_interval_s": (1.0, 1.0)}
+    return HeldOutWorld(name, seed, _NONE.replace(**_WORST, **pushes, **changes))
+
+
 # Every method is scored on these: flat nominal ground, one world per disturbance at its
 # worst, two worst-case combinations with pushes, and mixed worlds drawn from the full
 # ranges with today's randomisation (seeds far from training). Chosen by measurement:
@@ -342,27 +349,19 @@ HELD_OUT_WORLDS: Tuple[HeldOutWorld, ...] = (
         900_008,
         _NONE.replace(push_impulse_ns=(0.5, 0.5), push_interval_s=(1.0, 1.0)),
     ),
-    HeldOutWorld(
+    _worst_with_pushes(
         "side-slope-pushes",
         900_009,
-        _NONE.replace(
-            slope_roll_deg=(6.0, 6.0),
-            push_impulse_ns=(0.5, 0.5),
-            push_interval_s=(1.0, 1.0),
-            payload_offset_y_mm=(20.0, 20.0),
-            **_WORST,
-        ),
+        0.5,
+        slope_roll_deg=(6.0, 6.0),
+        payload_offset_y_mm=(20.0, 20.0),
     ),
-    HeldOutWorld(
+    _worst_with_pushes(
         "uphill-pushes",
         900_010,
-        _NONE.replace(
-            slope_pitch_deg=(6.0, 6.0),
-            push_impulse_ns=(0.4, 0.4),
-            push_interval_s=(1.0, 1.0),
-            payload_offset_x_mm=(-30.0, -30.0),
-            **_WORST,
-        ),
+        0.4,
+        slope_pitch_deg=(6.0, 6.0),
+        payload_offset_x_mm=(-30.0, -30.0),
     ),
     *(HeldOutWorld(f"mixed-{i}", 900_200 + i, DisturbanceRanges(), True) for i in range(1, 7)),
 )

@@ -188,6 +188,20 @@ def page_data(
     }
 
 
+def template_env() -> Any:
+    """The Jinja2 environment of every report page: the templates folder, autoescaping on,
+    an undefined name an error."""
+    import jinja2
+
+    return jinja2.Environment(
+        loader=jinja2.FileSystemLoader(str(TEMPLATE_DIR)),
+        autoescape=True,
+        undefined=jinja2.StrictUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+    )
+
+
 def render_html(
     evaluation: Evaluation,
     figures: Dict[str, List[str]],
@@ -195,13 +209,8 @@ def render_html(
     pareto: Optional[Dict[str, Any]] = None,
 ) -> str:
     """The static report page: relative links only, no server, no external URL."""
-    import jinja2
-
-    env = jinja2.Environment(
-        loader=jinja2.FileSystemLoader(str(TEMPLATE_DIR)),
-        autoescape=True,
-        undefined=jinja2.StrictUndefined,
-        trim_blocks=True,
-        lstrip_blocks=True,
+    return (
+        template_env()
+        .get_template(TEMPLATE_NAME)
+        .render(**page_data(evaluation, figures, title, pareto))
     )
-    return env.get_template(TEMPLATE_NAME).render(**page_data(evaluation, figures, title, pareto))

@@ -204,36 +204,36 @@ def evaluate_residual_run(
 
 def render_html(run: Any, first: ResidualTrace, sections: List[Dict[str, Any]]) -> str:
     """The static page (template ``templates/residual_report.html``, autoescaped)."""
-    import jinja2
-
-    from dogzilla_gait.evaluation.html import TEMPLATE_DIR
+    from dogzilla_gait.evaluation.html import template_env
     from dogzilla_gait.evaluation.residual_figures import world_summary
 
-    env = jinja2.Environment(
-        loader=jinja2.FileSystemLoader(str(TEMPLATE_DIR)),
-        autoescape=True,
-        undefined=jinja2.StrictUndefined,
-        trim_blocks=True,
-        lstrip_blocks=True,
-    )
     world, tick = first.world, first.tick_s
-    return env.get_template(TEMPLATE_NAME).render(
-        title=f"Residual policy of {run.run_dir}",
-        world_name=first.world_name,
-        world_line=world_summary(world),
-        pushes=[
-            {"tick": p[0], "t_s": f"{p[0] * tick:.2f}", "jx": f"{p[1]:+.3f}", "jy": f"{p[2]:+.3f}"}
-            for p in world["pushes"]
-            if p[0] * tick <= float(first.time_s[-1])
-        ],
-        sections=[
-            {
-                "speed": f"{s['row']['target_speed_mps']:.2f}",
-                "cells": [c.cell(s["row"]) for c in COLUMNS],
-                "residuals": s["residuals"],
-                "disturbance": s["disturbance"],
-            }
-            for s in sections
-        ],
-        headers=[c.title for c in COLUMNS],
+    return (
+        template_env()
+        .get_template(TEMPLATE_NAME)
+        .render(
+            title=f"Residual policy of {run.run_dir}",
+            world_name=first.world_name,
+            world_line=world_summary(world),
+            pushes=[
+                {
+                    "tick": p[0],
+                    "t_s": f"{p[0] * tick:.2f}",
+                    "jx": f"{p[1]:+.3f}",
+                    "jy": f"{p[2]:+.3f}",
+                }
+                for p in world["pushes"]
+                if p[0] * tick <= float(first.time_s[-1])
+            ],
+            sections=[
+                {
+                    "speed": f"{s['row']['target_speed_mps']:.2f}",
+                    "cells": [c.cell(s["row"]) for c in COLUMNS],
+                    "residuals": s["residuals"],
+                    "disturbance": s["disturbance"],
+                }
+                for s in sections
+            ],
+            headers=[c.title for c in COLUMNS],
+        )
     )

@@ -156,28 +156,45 @@ def run(args: argparse.Namespace, command: str) -> int:
         "table": format_table(rows, SPEEDS_MPS),
         "interrupted": stop.requested,
     }
+    return finish(doc, out, args.json, stop.requested)
+
+
+def finish(doc: Dict[str, Any], out: Path, json_path: Optional[str], interrupted: bool) -> int:
+    """Write a bench's document into its folder (and to --json); its exit code (130 if
+    interrupted)."""
     write_json_atomic(out / "bench.json", doc, overwrite=True)
-    if args.json:
-        write_json_atomic(args.json, doc)
-        print(f"wrote {args.json}")
-    return 130 if stop.requested else 0
+    if json_path:
+        write_json_atomic(json_path, doc)
+        print(f"wrote {json_path}")
+    return 130 if interrupted else 0
 
 
 def check_args(args: argparse.Namespace) -> List[str]:
     """The methods to run; refuses unknown ones, a non-positive budget, an existing --json."""
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    unknown = [m for m in methods if m not in METHODS]
-    if unknown or not methods:
-        raise ConfigError(
-            f"--methods {args.methods!r}: unknown {unknown}", f"choose among {', '.join(METHODS)}"
-        )
+    methods = methods_arg(args.methods, METHODS)
     if args.budget <= 0 or args.episodes < 1:
         raise ConfigError(
             "--budget and --episodes must be positive", "e.g. --budget 6000 --episodes 2"
         )
-    if args.json and Path(args.json).exists():
-        raise ConfigError(f"{args.json} exists already", "choose another --json path")
+    refuse_existing_json(args.json)
     return methods
+
+
+def methods_arg(text: str, allowed: Sequence[str]) -> List[str]:
+    """``--methods a,b``: the names in order; refuses an unknown one or none."""
+    methods = [m.strip() for m in text.split(",") if m.strip()]
+    unknown = [m for m in methods if m not in allowed]
+    if unknown or not methods:
+        raise ConfigError(
+            f"--methods {text!r}: unknown {unknown}", f"choose among {', '.join(allowed)}"
+        )
+    return methods
+
+
+def refuse_existing_json(path: Optional[str]) -> None:
+    """A bench never overwrites its --json file."""
+    if path and Path(path).exists():
+        raise ConfigError(f"{path} exists already", "choose another --json path")
 
 
 def _randomized(args: argparse.Namespace) -> List[str]:

@@ -31,7 +31,6 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from dogzilla_gait import tables
-from dogzilla_gait.atomic import write_json_atomic
 from dogzilla_gait.envs import metrics as M
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.tables import Column
@@ -256,12 +255,9 @@ def _path(path: str) -> Path:
 
 def check_args(args: argparse.Namespace) -> List[str]:
     """The methods to run; refuses unknown ones, too few seeds, a bad budget, an existing --json."""
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    unknown = [m for m in methods if m not in METHODS]
-    if unknown or not methods:
-        raise ConfigError(
-            f"--methods {args.methods!r}: unknown {unknown}", f"choose among {', '.join(METHODS)}"
-        )
+    from dogzilla_gait.train.bench import methods_arg, refuse_existing_json
+
+    methods = methods_arg(args.methods, METHODS)
     if args.seeds < 3:
         raise ConfigError(
             f"--seeds {args.seeds} gives no confidence interval worth the name",
@@ -271,31 +267,25 @@ def check_args(args: argparse.Namespace) -> List[str]:
         raise ConfigError(
             "--budget and --duration must be positive", "e.g. --budget 1200 --duration 8"
         )
-    if args.json and Path(args.json).exists():
-        raise ConfigError(f"{args.json} exists already", "choose another --json path")
+    refuse_existing_json(args.json)
     return methods
 
 
 def run(args: argparse.Namespace, command: str) -> int:
     """Train every method per seed to the budget, score all in the held-out worlds, print."""
-    from dogzilla_gait.train.artifacts import (
-        default_run_dir,
-        new_run_dir,
-        run_record,
-        write_run_json,
-    )
-    from dogzilla_gait.train.bench import ppo_to_budget, search_to_budget
+    from dogzilla_gait.train import artifacts as A
+    from dogzilla_gait.train.bench import finish, ppo_to_budget, search_to_budget
     from dogzilla_gait.train.commands import stop_on_sigint
     from dogzilla_gait.train.policy import load_run
     from dogzilla_gait.train.stop import StopFlag
 
     methods = check_args(args)
-    cfgs = load_inputs(args, methods)
-    out = new_run_dir(Path(args.out) if args.out else default_run_dir("robustness"))
-    record = run_record(
+    cfgs = load_inputs(args, methods)  # every config read before the output folder exists
+    out = A.new_run_dir(Path(args.out) if args.out else A.default_run_dir("robustness"))
+    record = A.run_record(
         command, 0, budget_sim_s=args.budget, seeds=args.seeds, methods=methods, short=args.short
     )
-    write_run_json(out, record)
+    A.write_run_json(out, record)
     progress = not args.no_progress
     episodes: Dict[str, Dict[int, List[Dict[str, Any]]]] = {m: {} for m in methods}
     costs: Dict[str, Dict[int, Tuple[float, float]]] = {m: {} for m in methods}
@@ -366,11 +356,7 @@ def run(args: argparse.Namespace, command: str) -> int:
         "table": table,
         "interrupted": stop.requested,
     }
-    write_json_atomic(out / "bench.json", doc, overwrite=True)
-    if args.json:
-        write_json_atomic(args.json, doc)
-        print(f"wrote {args.json}")
-    return 130 if stop.requested else 0
+    return finish(doc, out, args.json, stop.requested)
 
 
 def _residual_defaults() -> Any:
