@@ -57,6 +57,11 @@ BENCHES: Dict[str, Tuple[str, str, Optional[str]]] = {
     "ik": (".evaluation.ik_bench", "vectorised IK against least squares", "sim"),
     "env": (".envs.commands", "env physics steps/s against raw mj_step", "sim"),
     "optimizers": (".train.commands", "PPO, CMA-ES, random, baseline", "train"),
+    "robustness": (
+        ".train.robustness",
+        "residual PPO, CMA-ES gait, per-cycle PPO in held-out disturbed worlds",
+        "train",
+    ),
     "kinematics": (".identify.commands", "kinematic calibration: hidden truths found", "sim"),
     "policy": (".train.policy_bench", "numpy actor per tick against torch predict", "train"),
     "top-speed": (".evaluation.top_speed", "highest target a gait table honestly tracks", "sim"),

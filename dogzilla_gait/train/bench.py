@@ -156,28 +156,45 @@ def run(args: argparse.Namespace, command: str) -> int:
         "table": format_table(rows, SPEEDS_MPS),
         "interrupted": stop.requested,
     }
+    return finish(doc, out, args.json, stop.requested)
+
+
+def finish(doc: Dict[str, Any], out: Path, json_path: Optional[str], interrupted: bool) -> int:
+    """Write a bench's document into its folder (and to --json); its exit code (130 if
+    interrupted)."""
     write_json_atomic(out / "bench.json", doc, overwrite=True)
-    if args.json:
-        write_json_atomic(args.json, doc)
-        print(f"wrote {args.json}")
-    return 130 if stop.requested else 0
+    if json_path:
+        write_json_atomic(json_path, doc)
+        print(f"wrote {json_path}")
+    return 130 if interrupted else 0
 
 
 def check_args(args: argparse.Namespace) -> List[str]:
     """The methods to run; refuses unknown ones, a non-positive budget, an existing --json."""
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    unknown = [m for m in methods if m not in METHODS]
-    if unknown or not methods:
-        raise ConfigError(
-            f"--methods {args.methods!r}: unknown {unknown}", f"choose among {', '.join(METHODS)}"
-        )
+    methods = methods_arg(args.methods, METHODS)
     if args.budget <= 0 or args.episodes < 1:
         raise ConfigError(
             "--budget and --episodes must be positive", "e.g. --budget 6000 --episodes 2"
         )
-    if args.json and Path(args.json).exists():
-        raise ConfigError(f"{args.json} exists already", "choose another --json path")
+    refuse_existing_json(args.json)
     return methods
+
+
+def methods_arg(text: str, allowed: Sequence[str]) -> List[str]:
+    """``--methods a,b``: the names in order; refuses an unknown one or none."""
+    methods = [m.strip() for m in text.split(",") if m.strip()]
+    unknown = [m for m in methods if m not in allowed]
+    if unknown or not methods:
+        raise ConfigError(
+            f"--methods {text!r}: unknown {unknown}", f"choose among {', '.join(allowed)}"
+        )
+    return methods
+
+
+def refuse_existing_json(path: Optional[str]) -> None:
+    """A bench never overwrites its --json file."""
+    if path and Path(path).exists():
+        raise ConfigError(f"{path} exists already", "choose another --json path")
 
 
 def _randomized(args: argparse.Namespace) -> List[str]:
@@ -219,21 +236,9 @@ def bench_ppo(
     args: argparse.Namespace, cfg: Any, run_dir: Path, command: str, stop: Any
 ) -> List[Dict[str, Any]]:
     """PPO to the budget, scored twice: the policy choosing per cycle, and its gait file."""
-    from dogzilla_gait.train import ppo
     from dogzilla_gait.train.policy import GAIT_FILE, load_run
 
-    t0 = time.perf_counter()
-    rec = ppo.train(
-        cfg,
-        run_dir,
-        command,
-        stop=stop,
-        budget_sim_s=args.budget,
-        progress=not args.no_progress,
-        evaluate_during=False,
-    )
-    wall = time.perf_counter() - t0
-    sim_s = float(rec["progress"]["sim_s"])
+    wall, sim_s = ppo_to_budget(cfg, run_dir, command, stop, args.budget, not args.no_progress)
     trained = load_run(run_dir, which="last")
     env = trained.make_env(target_speed_range_mps=None, max_cycles=CYCLES, randomize=args.randomize)
     chooser = trained.chooser(env)
@@ -258,6 +263,38 @@ def bench_search(
     args: argparse.Namespace, cfg: Any, run_dir: Path, command: str, stop: Any, label: str
 ) -> Optional[Dict[str, Any]]:
     """A direct search (``cfg``'s sampler) to the budget, its gait file scored (None: none)."""
+    result, wall = search_to_budget(cfg, run_dir, command, stop, args.budget, not args.no_progress)
+    if not result.best:
+        return None
+    results = _gait_results(result.gait_path, args.episodes, args.randomize)
+    return row(label, results, wall, result.sim_s)
+
+
+def ppo_to_budget(
+    cfg: Any, run_dir: Path, command: str, stop: Any, budget_sim_s: float, progress: bool
+) -> Tuple[float, float]:
+    """Train PPO (``cfg``, any env) until it has consumed ``budget_sim_s`` simulated
+    seconds, without periodic evaluation; returns (wall s, simulated s)."""
+    from dogzilla_gait.train import ppo
+
+    t0 = time.perf_counter()
+    rec = ppo.train(
+        cfg,
+        run_dir,
+        command,
+        stop=stop,
+        budget_sim_s=budget_sim_s,
+        progress=progress,
+        evaluate_during=False,
+    )
+    return time.perf_counter() - t0, float(rec["progress"]["sim_s"])
+
+
+def search_to_budget(
+    cfg: Any, run_dir: Path, command: str, stop: Any, budget_sim_s: float, progress: bool
+) -> Tuple[Any, float]:
+    """Run ``cfg``'s search (its sampler) to ``budget_sim_s`` simulated seconds in
+    ``run_dir``; returns (the search result with its gait file, wall s)."""
     from dogzilla_gait.train import search
 
     sampler = cfg.search.sampler
@@ -272,11 +309,7 @@ def bench_search(
         sampler,
         UNREACHABLE_TIMESTEPS,
         stop=stop,
-        budget_sim_s=args.budget,
-        progress=not args.no_progress,
+        budget_sim_s=budget_sim_s,
+        progress=progress,
     )
-    wall = time.perf_counter() - t0
-    if not result.best:
-        return None
-    results = _gait_results(result.gait_path, args.episodes, args.randomize)
-    return row(label, results, wall, result.sim_s)
+    return result, time.perf_counter() - t0
