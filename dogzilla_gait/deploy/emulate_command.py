@@ -1,0 +1,189 @@
+"""``dogzilla-gait emulate``: a virtual DOGZILLA speaking the wire protocol on a pty.
+
+Only numpy, pyserial and :mod:`dogzilla_gait.policies` are imported here; ``--sim``'s
+MuJoCo body is built by the CLI and handed in (``sim_body``), so deploy never imports a
+simulator.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import math
+import os
+import signal
+import threading
+import time
+from typing import IO, Any, Callable, Dict, Optional, cast
+
+from dogzilla_gait.arguments import add
+from dogzilla_gait.errors import ArtifactError, ConfigError
+
+
+# ---------------------------------------------------------------------------------------
+# emulate
+# ---------------------------------------------------------------------------------------
+def configure_emulate(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``emulate``."""
+    from dogzilla_gait.deploy.emulator import FAULT_DIRECTIONS
+
+    parser.add_argument(
+        "--pty", action="store_true", help="serve on a pseudo-terminal (the only transport)"
+    )
+    add(parser, "--sim", "drive the MuJoCo model (needs dogzilla_gait.envs)")
+    parser.add_argument(
+        "--sim-log",
+        metavar="FILE.json",
+        help="with --sim: write the sim summary (distance, speed, tilt, falls) here at exit",
+    )
+    parser.add_argument(
+        "--calibration",
+        metavar="TRUTH.json",
+        help="make the emulated robot one of this geometry and servo zero (its firmware IK"
+        " and servo angles follow it; clients are not told)",
+    )
+    parser.add_argument(
+        "--lifted",
+        action="store_true",
+        help="the robot on a stand, legs free (with --sim the base is held in the air)",
+    )
+    parser.add_argument(
+        "--slope-deg",
+        type=float,
+        default=0.0,
+        help="with --sim: pitch the floor by D deg (> 0: walking forward is uphill)",
+    )
+    parser.add_argument(
+        "--payload-g", type=float, default=0.0, help="with --sim: a payload of G grams on the base"
+    )
+    parser.add_argument(
+        "--payload-offset-mm",
+        type=float,
+        nargs=3,
+        metavar=("X", "Y", "Z"),
+        help="where the payload sits in the base frame, mm (default 30 0 50: a camera mount)",
+    )
+    parser.add_argument("--battery", type=int, default=80, help="battery charge to report, %%")
+    parser.add_argument("--drop", type=float, default=0.0, help="fraction of bytes dropped")
+    parser.add_argument("--corrupt", type=float, default=0.0, help="fraction of bytes corrupted")
+    parser.add_argument(
+        "--fault-on",
+        choices=FAULT_DIRECTIONS,
+        default="replies",
+        help="which direction the faults hit",
+    )
+    add(parser, "--seed", "seed of the fault generator")
+    parser.add_argument("--delay", type=float, default=0.0, help="delay every reply, s")
+    parser.add_argument("--silent-after", type=float, help="stop answering after S seconds")
+    parser.add_argument("--silent-file", help="stop answering while this file exists")
+    parser.add_argument("--close-after", type=float, help="close the pty after S seconds")
+    parser.add_argument("--record", help="append one JSON line per received frame to this file")
+    parser.add_argument("--duration", type=float, help="exit after S seconds (default: never)")
+
+
+def run_emulate(args: argparse.Namespace, sim_body: Optional[Callable[[], Any]] = None) -> int:
+    """Serve a virtual robot until SIGINT/SIGTERM; SIGUSR1 toggles silence.
+
+    With ``--sim`` the body is the MuJoCo model, made by ``sim_body`` (handed in by the
+    command line: deploy imports no simulator); at exit its summary is printed as one line
+    and, with ``--sim-log``, written as JSON (atomically; an existing file is refused at
+    start, before the pty opens).
+    """
+    from dogzilla_gait.deploy.emulator import Faults, PtyEmulator, VirtualDogzilla, make_body
+
+    if args.sim_log and not args.sim:
+        raise ConfigError("--sim-log needs --sim", "add --sim, or drop --sim-log")
+    if args.sim_log and os.path.exists(args.sim_log):
+        raise ArtifactError(f"{args.sim_log} exists already", "choose another --sim-log path")
+    from dogzilla_gait.policies.calibration import load_calibration
+
+    calibration = load_calibration(args.calibration) if args.calibration else None
+    world = {"slope_deg": args.slope_deg, "payload_kg": args.payload_g / 1000.0}
+    if args.payload_offset_mm is not None:
+        world["payload_offset_mm"] = tuple(args.payload_offset_mm)
+    if args.slope_deg or args.payload_g or args.payload_offset_mm is not None:
+        if not args.sim:
+            raise ConfigError(
+                "--slope-deg, --payload-g and --payload-offset-mm need --sim", "add --sim"
+            )
+        if sim_body is not None:  # the simulated body of this world
+            sim_body = functools.partial(sim_body, **world)
+    body = make_body(
+        "sim" if args.sim else "kinematic", calibration, args.lifted, sim_body=sim_body
+    )
+    faults = Faults(
+        drop=args.drop,
+        corrupt=args.corrupt,
+        apply_to=args.fault_on,
+        seed=args.seed,
+        delay_s=args.delay,
+        silent_after_s=args.silent_after,
+        silent_file=args.silent_file,
+        close_after_s=args.close_after,
+    )
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise ConfigError(f"--duration {args.duration} is not a time", "give seconds > 0")
+    record: Optional[IO[str]] = None
+    if args.record:
+        try:
+            record = open(args.record, "a", encoding="utf-8")
+        except OSError as exc:
+            raise ArtifactError(
+                f"cannot open --record {args.record}: {exc.strerror}",
+                "give a file in an existing, writable folder",
+            ) from None
+    emu = PtyEmulator(VirtualDogzilla(body, battery=args.battery), faults, record_to=record)
+    done = threading.Event()
+
+    def _stop(signum: int, frame: Any) -> None:
+        done.set()
+
+    def _toggle(signum: int, frame: Any) -> None:
+        emu.silent = not emu.silent
+
+    old = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    old[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, _toggle)
+    try:
+        path = emu.start()
+        print(f"PTY {path}", flush=True)
+        end = None if args.duration is None else time.monotonic() + args.duration
+        while not done.is_set() and (end is None or time.monotonic() < end):
+            done.wait(0.1)
+    finally:
+        emu.stop()
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+        if record is not None:
+            record.close()
+    stats = emu.parser_stats
+    dropped, corrupted = emu.fault_counts
+    print(
+        f"received {stats.frames} frames ({stats.dropped} rejected), sent {emu.replies} replies;"
+        f" faults: {dropped} bytes dropped, {corrupted} corrupted",
+        flush=True,
+    )
+    if args.sim:
+        summary: Dict[str, Any] = cast(Any, body).summary()  # SimBody
+        print(sim_summary_line(summary), flush=True)
+        if args.sim_log:
+            from dogzilla_gait.atomic import write_json_atomic
+
+            write_json_atomic(args.sim_log, summary)
+    return 0
+
+
+def sim_summary_line(summary: Dict[str, Any]) -> str:
+    """One line from :meth:`dogzilla_gait.envs.emulated_body.SimBody.summary`."""
+    line = (
+        f"sim: walked {1000 * summary['distance_x_m']:.1f} mm along x "
+        f"({1000 * summary['commanded_distance_x_m']:.1f} mm in {summary['commanded_s']:.2f} s "
+        f"of commands, {summary['mean_speed_mps']:.3f} m/s), "
+        f"max tilt {summary['max_tilt_deg']:.1f} deg, {summary['falls']} falls, "
+        f"{summary['instabilities']} instabilities"
+    )
+    if summary["skipped_commanded_s"] > 0:
+        line += (
+            f"; {summary['skipped_commanded_s']:.3f} s not simulated (the physics fell "
+            "behind the clock)"
+        )
+    return line
