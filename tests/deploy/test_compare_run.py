@@ -207,15 +207,20 @@ def test_a_calibration_with_an_unknown_key_is_refused_before_any_output(wire_run
     assert not out.exists()
 
 
+def _start_deploy(wire_run, port, log):
+    """deploy --log into the emulator on ``port``, running in the background."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "dogzilla_gait", *_deploy_args(wire_run["gait"], port, log)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(REPO),
+        env=_env(wire_run["lock"]),
+    )  # fmt: skip
+
+
 def test_a_log_cut_by_ctrl_c_ends_with_a_footer_that_says_so_and_compares(wire_run, tmp_path):
     log = tmp_path / "cut.jsonl"
     proc, port = start_emulator("--sim", env=_env(wire_run["lock"]))
     try:
-        deploy = subprocess.Popen(
-            [sys.executable, "-m", "dogzilla_gait", *_deploy_args(wire_run["gait"], port, log)],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(REPO),
-            env=_env(wire_run["lock"]),
-        )  # fmt: skip
+        deploy = _start_deploy(wire_run, port, log)
         _when_logged(log, 20)
         deploy.send_signal(signal.SIGINT)
         _, err = deploy.communicate(timeout=30)
@@ -261,11 +266,7 @@ def test_a_log_cut_by_link_loss_says_so_in_its_footer(wire_run, tmp_path):
     silent = tmp_path / "silent"
     proc, port = start_emulator("--silent-file", str(silent), env=_env(wire_run["lock"]))
     try:
-        deploy = subprocess.Popen(
-            [sys.executable, "-m", "dogzilla_gait", *_deploy_args(wire_run["gait"], port, log)],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(REPO),
-            env=_env(wire_run["lock"]),
-        )  # fmt: skip
+        deploy = _start_deploy(wire_run, port, log)
         _when_logged(log, 10)
         silent.write_text("")  # the robot stops answering
         _, err = deploy.communicate(timeout=30)
