@@ -268,9 +268,10 @@ def run_bench_servos(args: argparse.Namespace) -> int:
         f"--stand session of {plan.duration_s:.1f} s ({len(plan.segments)} segments), {how}; "
         f"CMA-ES 3 runs of up to {args.generations} x {args.population}, shared parameters"
     )
-    print("| truth | kp truth / fit / err | kv truth / fit / err | delay truth / fit / err "
-          "| deadband truth / fit | RMSE nominal -> fit (rad) |")  # fmt: skip
-    print("|---|---|---|---|---|---|")
+    print("| truth | kp truth / fit / err | kv truth / fit / err | armature (g·m²) truth"
+          " / fit / err | delay truth / fit / err | deadband truth / fit"
+          " | RMSE nominal -> fit (rad) |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|")
     for name, truth in S.BENCH_TRUTHS:
         with tempfile.TemporaryDirectory() as folder:
             if args.wire:
@@ -284,6 +285,8 @@ def run_bench_servos(args: argparse.Namespace) -> int:
         print(
             f"| {name} | {t.kp:.3f} / {f.kp:.3f} / {100 * (f.kp / t.kp - 1):+.1f} % "
             f"| {t.kv:.4f} / {f.kv:.4f} / {100 * (f.kv / t.kv - 1):+.1f} % "
+            f"| {1e3 * t.armature:.2f} / {1e3 * f.armature:.2f} / "
+            f"{100 * (f.armature / t.armature - 1):+.0f} % "
             f"| {1000 * t.delay_s:.1f} / {1000 * f.delay_s:.1f} / "
             f"{1000 * (f.delay_s - t.delay_s):+.1f} ms "
             f"| {t.deadband_rad:.4f} / {f.deadband_rad:.4f} "

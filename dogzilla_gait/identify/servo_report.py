@@ -2,7 +2,8 @@
 
 One figure per joint kind: for every held-out segment (left to right), the front-left
 leg's read-backs as the robot reported them, the nominal model's and the fitted model's
-replay of the same commands (both rounded to the read-back's byte), and the commands.
+replay of the same commands (each session replayed in one piece, both rounded to the
+read-back's byte), and the commands.
 """
 
 from __future__ import annotations
@@ -17,13 +18,9 @@ from dogzilla_gait.atomic import atomic_path
 from dogzilla_gait.envs import constants as consts
 from dogzilla_gait.figures_io import new_figure as _figure
 from dogzilla_gait.figures_io import save_figure as _save
-from dogzilla_gait.identify.servos import (
-    Replay,
-    ServoFit,
-    ServoLogs,
-    quantise_rad,
-    servo_overrides,
-)
+from dogzilla_gait.identify.servo_logs import ServoLogs
+from dogzilla_gait.identify.servo_replay import Replay, replay_windows, servo_overrides
+from dogzilla_gait.identify.servos import ServoFit
 from dogzilla_gait.policies.calibration import Servos
 from dogzilla_gait.policies.kinematics import JOINT_NAMES
 
@@ -34,10 +31,12 @@ LEG = "FL"
 def write_report(folder: PathLike, fit: ServoFit, logs: ServoLogs, replay: Replay) -> List[Path]:
     """Write ``servo_<kind>.png`` for each joint kind and ``fit.json`` into ``folder``."""
     out = Path(folder)
-    held = [w for w in logs.windows if w.segment in fit.held_out]
     params = [servo_overrides(Servos()), servo_overrides(fit.servos)]
     replay.set_candidates(params)
-    sims = [quantise_rad(replay.simulate(params, w), replay.kinematics) for w in held]
+    every = replay_windows(replay, params, logs.windows)
+    pairs = [(w, s) for w, s in zip(logs.windows, every) if w.segment in fit.held_out]
+    held = [w for w, _ in pairs]
+    sims = [s for _, s in pairs]
     out.mkdir(parents=True, exist_ok=True)
     written = []
     leg = consts.LEG_NAMES.index(LEG)

@@ -25,6 +25,9 @@ HIDDEN = {"kp": 3.913, "kv": 0.0468, "delay_s": 0.065, "deadband_rad": 0.01}
 TRUTH = {"schema_version": 1, "servos": {k: dict(HIDDEN) for k in ("shoulder", "thigh", "calf")}}
 SHORT = ["--frequencies", "1", "4", "--chirp", "2"]
 assert SHORT_PLAN == {"frequencies_hz": (1.0, 4.0), "chirp_s": 2.0}
+FLOOR_KP_REL = 0.3
+FLOOR_DELAY_S = 0.015
+FLOOR_RMSE_CUT = 2.0
 
 
 @pytest.mark.parametrize("mode", ["stand", "floor"])
@@ -103,15 +106,31 @@ def test_stand_session_through_the_wire_then_fit_recovers_the_hidden_servos(tmp_
         png = report / f"servo_{name}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert json.loads((report / "fit.json").read_text())["rmse_after_rad"] == fit["rmse_after_rad"]
-    off = [
-        (name, key, getattr(kind, key) / HIDDEN[key] - 1.0)
-        for name, kind in (
-            ("shoulder", servos.shoulder),
-            ("thigh", servos.thigh),
-            ("calf", servos.calf),
-        )
-        for key in ("kp", "kv")
-        if abs(getattr(kind, key) / HIDDEN[key] - 1.0) > 0.15
-    ]
-    if off:  # the required 15 % is not reached yet: kp, kv and inertia share a scale
-        pytest.xfail(f"kp/kv not yet within 15 % of the hidden servo: {off}")
+    for kind in (servos.shoulder, servos.thigh, servos.calf):
+        assert kind.kp == pytest.approx(HIDDEN["kp"], rel=0.15)
+        assert kind.kv == pytest.approx(HIDDEN["kv"], rel=0.15)
+
+
+def test_floor_session_through_the_wire_then_fit_with_the_free_base(tmp_path):
+    # The robot stands on the floor (not lifted): small steps and sines, the legs loaded
+    # by the body, its base free in the replay. The bounds are looser than lifted:
+    # FLOOR_KP_REL on kp and kv, FLOOR_DELAY_S on the delay, a FLOOR_RMSE_CUT cut.
+    truth = tmp_path / "TRUTH.json"
+    truth.write_text(json.dumps(TRUTH))
+    proc, port = start_emulator("--sim", "--calibration", str(truth))
+    log = tmp_path / "session"
+    try:
+        result = run_cli("calibrate", "--floor", "--yes", "--port", port, "--out", str(log), *SHORT)
+    finally:
+        stop_process(proc)
+    assert result.returncode == 0, result.stderr
+    out = tmp_path / "calibration.json"
+    result = run_cli("fit", str(log), "--out", str(out), "--bootstrap", "0", timeout=900)
+    assert result.returncode == 0, result.stderr
+    servos = load_calibration(out).servos
+    assert servos.fit["mode"] == "floor"
+    assert servos.fit["rmse_before_rad"] >= FLOOR_RMSE_CUT * servos.fit["rmse_after_rad"]
+    for kind in (servos.shoulder, servos.thigh, servos.calf):
+        assert abs(kind.delay_s - HIDDEN["delay_s"]) <= FLOOR_DELAY_S
+        assert kind.kp == pytest.approx(HIDDEN["kp"], rel=FLOOR_KP_REL)
+        assert kind.kv == pytest.approx(HIDDEN["kv"], rel=FLOOR_KP_REL)

@@ -35,21 +35,19 @@ def good_log(tmp_path_factory):
     return folder
 
 
-@pytest.mark.parametrize("name, truth", S.BENCH_TRUTHS, ids=["weak-laggy", "stiff-quick"])
+@pytest.mark.parametrize(
+    "name, truth", S.BENCH_TRUTHS, ids=["weak-laggy", "stiff-quick", "heavy-rotor-sticky"]
+)
 def test_fit_recovers_hidden_servos_from_jittered_byte_quantised_logs(tmp_path, name, truth):
+    # No prior pulls the fit towards the nominal servo: the third truth's armature (x1.5)
+    # and friction (x1.74) are not the nominal ones either.
     S.simulate_session(truth, PLAN, tmp_path / "servos.jsonl", jitter_s=0.0005, seed=1)
     fit = S.fit_servos(S.load_servo_logs([tmp_path]), bootstrap=0)
+    assert fit.rmse_before_rad >= 3.0 * fit.rmse_after_rad
     for kind in fit.servos.kinds():
         assert abs(kind.delay_s - truth.thigh.delay_s) <= 0.008
-    assert fit.rmse_before_rad >= 3.0 * fit.rmse_after_rad
-    off = [
-        (key, getattr(kind, key) / getattr(truth.thigh, key) - 1.0)
-        for kind in fit.servos.kinds()
-        for key in ("kp", "kv")
-        if abs(getattr(kind, key) / getattr(truth.thigh, key) - 1.0) > 0.15
-    ]
-    if off:  # the required 15 % is not reached yet: kp, kv and inertia share a scale
-        pytest.xfail(f"kp/kv not yet within 15 % of the hidden servo: {off}")
+        assert kind.kp == pytest.approx(truth.thigh.kp, rel=0.15)
+        assert kind.kv == pytest.approx(truth.thigh.kv, rel=0.15)
 
 
 def test_the_bytes_are_those_the_firmware_would_report(good_log):
