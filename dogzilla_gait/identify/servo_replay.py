@@ -17,7 +17,6 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from dogzilla_gait.deploy import protocol as P
 from dogzilla_gait.envs import constants as consts
 from dogzilla_gait.envs import model as model_lib
 from dogzilla_gait.identify.servo_logs import Window, quantise_rad
@@ -142,19 +141,10 @@ def join_sessions(windows: Sequence[Window]) -> List[Tuple[Window, List[int]]]:
     return out
 
 
-def bin_half_widths_rad() -> np.ndarray:
-    """Half a read-back byte per actuator, joint rad ``(12,)`` (a servo degree is a joint
-    degree: the servo-to-joint map is an offset and a sign)."""
-    return np.tile(np.radians([s.step for s in P.MOTOR_SCALES]) / 2.0, consts.NUM_LEGS)
-
-
 def replay_windows(
-    replay: Replay,
-    params: Sequence[Dict[str, np.ndarray]],
-    windows: Sequence[Window],
-    rounded: bool = True,
+    replay: Replay, params: Sequence[Dict[str, np.ndarray]], windows: Sequence[Window]
 ) -> List[np.ndarray]:
-    """Simulated read-backs of each window, ``(B, r, 12)``, rounded to their byte (or not).
+    """Simulated read-backs of each window, ``(B, r, 12)``, rounded to their byte.
 
     ``windows`` are whole sessions (a log's segments in order, or a prefix of them):
     each session is replayed in one piece (:func:`join_sessions`) and split by segment.
@@ -162,9 +152,7 @@ def replay_windows(
     """
     out: List[np.ndarray] = [np.empty(0)] * len(windows)
     for whole, indices in join_sessions(windows):
-        sim = replay.simulate(params, whole)
-        if rounded:
-            sim = quantise_rad(sim, replay.kinematics)
+        sim = quantise_rad(replay.simulate(params, whole), replay.kinematics)
         stops = np.cumsum([len(windows[i].read_t) for i in indices])
         for i, part in zip(indices, np.split(sim, stops[:-1], axis=1)):
             out[i] = part
@@ -172,28 +160,15 @@ def replay_windows(
 
 
 def window_errors(
-    replay: Replay,
-    candidates: Sequence[Servos],
-    windows: Sequence[Window],
-    measure: str = "byte",
+    replay: Replay, candidates: Sequence[Servos], windows: Sequence[Window]
 ) -> np.ndarray:
     """Sum of squared errors (rad²) and read count: ``(B, len(windows), 2)``, the windows
-    replayed as :func:`replay_windows` does.
-
-    Args:
-        measure: ``"byte"``: the simulated angle rounded to its byte minus the read-back
-            (the RMSE the fit reports); ``"bin"``: how far the simulated angle lies
-            outside the read-back's byte bin, zero inside it (the search's cost: the
-            same byte rounding, but continuous in the parameters, where a rounded
-            angle jumps a whole byte when a parameter moves it across a bin edge).
-    """
+    replayed as :func:`replay_windows` does (rounded to the read-back's byte)."""
     params = [servo_overrides(c) for c in candidates]
     replay.set_candidates(params)
-    rounded = measure == "byte"
-    half = 0.0 if rounded else bin_half_widths_rad()
     out = np.zeros((len(candidates), len(windows), 2))
-    for i, (w, sim) in enumerate(zip(windows, replay_windows(replay, params, windows, rounded))):
-        err = np.maximum(np.abs(sim - w.read_q[None]) - half, 0.0)
+    for i, (w, sim) in enumerate(zip(windows, replay_windows(replay, params, windows))):
+        err = sim - w.read_q[None]
         out[:, i, 0] = np.sum(err**2, axis=(1, 2))
         out[:, i, 1] = err[0].size
     return out

@@ -8,20 +8,28 @@ robot would give. Their public names are importable from here too.
 
 CMA-ES (the ``cmaes`` package) searches the parameters in a box normalised to [0, 1]
 (gains, friction, armature and speed limit on a log scale around the nominal servo; delay
-and deadband linear), either one set shared by every joint or one per joint kind: one run
-from the nominal servo and ``restarts - 1`` from random points (the cost has more than one
-valley), each stopped when it stalls. All candidates of a generation are rolled out at
-once (``mujoco.rollout`` over one model copy each, one thread). ``damping`` stays nominal:
-a position servo's ``kv`` and the joint's damping act on the same joint velocity.
+and deadband linear), either one set shared by every joint or one per joint kind: short
+runs from the nominal servo and from ``restarts - 1`` random points (the cost has more
+than one valley), then the best of them refined. All candidates of a generation are
+rolled out at once (``mujoco.rollout`` over one model copy each, one thread). The
+cost, fitted and reported, rounds each simulated angle to its read-back's byte (a cost
+continuous in the parameters, the distance outside the byte's bin, found the second
+valley more often in the runs here). ``damping`` stays nominal: a position servo's
+``kv`` and the joint's damping act on the same joint velocity.
 
-What fixes the scale: a linear servo's response depends on kp/I and kv/I only, so kp,
-kv and the inertia would slide together. Three things the model knows absolutely break
-that: the links' inertia about each joint (from the MJCF, changing with the posture of
-the joints below it while the armature does not), the 0.44 N·m torque limit a large
-step runs into, and the joint damping a saturated servo's speed is set by. Each session
-is replayed in one piece (:func:`~dogzilla_gait.identify.servo_replay.join_sessions`)
-and read between simulator steps by interpolation, so the fit sees those effects rather
-than the half-byte errors of restarting every segment at a rounded read-back.
+The scale: a linear servo's response depends on kp/I and kv/I only, so kp, kv and the
+inertia would slide together. What the model knows absolutely can break that, weakly:
+the links' inertia about each joint (from the MJCF, changing with the posture of the
+joints below it while the armature does not), the 0.44 N·m torque limit a large step
+runs into, the joint damping a saturated servo's speed is set by, and gravity. The
+search moves along that valley on one axis (armature; kp, kv + damping and friction are
+searched relative to it) and each session is replayed in one piece
+(:func:`~dogzilla_gait.identify.servo_replay.join_sessions`) and read between simulator
+steps by interpolation, so the fit sees those effects rather than the half-byte errors
+of restarting every segment at a rounded read-back. No prior pulls any parameter
+towards the nominal servo. On the tests' 16.4 s session kp comes within 15 % but kv
+not reliably (README, "Your robot, not ours"): kv, friction and the speed limit still
+trade against each other.
 
 Every third segment is held out of the fit: ``rmse_before_rad`` (the nominal servo) and
 ``rmse_after_rad`` (the fit) are measured on those. The spread of each parameter is the
@@ -189,7 +197,7 @@ def _cma(
     for _ in range(generations):
         points = [optimizer.ask() for _ in range(optimizer.population_size)]
         candidates = [from_unit(x, sharing) for x in points]
-        errors = window_errors(replay, candidates, windows, measure="bin")
+        errors = window_errors(replay, candidates, windows)
         costs = rmse(errors, weights)
         evaluations += len(points)
         optimizer.tell([(x, float(c)) for x, c in zip(points, costs)])
@@ -217,9 +225,15 @@ def _restarts(
     restarts: int,
     seed: int,
 ) -> Tuple[np.ndarray, float, int]:
-    """CMA-ES from the nominal servo and from ``restarts - 1`` random points of the box's
-    middle; the best of all. The cost has a second valley (stiffer, more damped, faster
-    servos) that one run from the nominal servo can settle in."""
+    """Short CMA-ES runs (``generations // 2``) from the nominal servo and from
+    ``restarts - 1`` random points of the box's middle, then the best of them run on
+    for ``generations`` at a third of the step size.
+
+    The cost has a second valley, stiffer, more damped and faster servos: above about
+    10 rad/s a large step is held to the same speed by the torque limit and the joint
+    damping as by the servo's speed limit, so kv and the speed limit trade against
+    friction. Short runs find the valleys; only the best is refined.
+    """
     rng = np.random.default_rng(seed)
     best, best_cost, evaluations = start, np.inf, 0
     for r in range(restarts):
@@ -231,13 +245,27 @@ def _restarts(
             sharing,
             mean,
             DEFAULT_SIGMA,
-            generations,
+            max(3, generations // 2),
             population,
             seed + r,
         )
         evaluations += n
         if cost < best_cost:
             best, best_cost = point, cost
+    point, cost, n = _cma(
+        replay,
+        windows,
+        weights,
+        sharing,
+        best,
+        DEFAULT_SIGMA / 3,
+        generations,
+        population,
+        seed + restarts,
+    )
+    evaluations += n
+    if cost < best_cost:
+        best, best_cost = point, cost
     return best, best_cost, evaluations
 
 
