@@ -107,8 +107,9 @@ def _fit_servos(args: argparse.Namespace) -> int:
     logs = S.load_servo_logs(args.logs, kin)
     print(
         f"{len(logs.windows)} segments of {len(logs.sources)} --{logs.mode} session(s); "
-        f"CMA-ES, {args.restarts} runs of up to {args.generations} generations of "
-        f"{args.population}, {args.sharing} parameters",
+        f"CMA-ES, {args.restarts} runs of up to {max(3, args.generations // 2)} generations of "
+        f"{args.population}, the best refined for up to {args.generations}, "
+        f"{args.sharing} parameters",
         flush=True,
     )
     fit = S.fit_servos(
@@ -266,7 +267,8 @@ def run_bench_servos(args: argparse.Namespace) -> int:
     how = "pty emulator (MuJoCo, lifted, real time)" if args.wire else "simulated logs, no wire"
     print(
         f"--stand session of {plan.duration_s:.1f} s ({len(plan.segments)} segments), {how}; "
-        f"CMA-ES 3 runs of up to {args.generations} x {args.population}, shared parameters"
+        f"CMA-ES 3 runs of up to {max(3, args.generations // 2)} x {args.population}, the best"
+        f" refined for up to {args.generations}, shared parameters"
     )
     print("| truth | kp truth / fit / err | kv truth / fit / err | armature (g·m²) truth"
           " / fit / err | delay truth / fit / err | deadband truth / fit"
