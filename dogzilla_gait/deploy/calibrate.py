@@ -49,6 +49,7 @@ from dogzilla_gait.deploy.servo_session import (
     DEFAULT_CHIRP_S,
     DEFAULT_COMMAND_PERIOD_S,
     DEFAULT_FREQUENCIES_HZ,
+    check_ranges,
 )
 from dogzilla_gait.errors import ArtifactError, ConfigError, LinkError, ParameterError, SafetyError
 from dogzilla_gait.policies.calibration import STANCE_MM
@@ -193,11 +194,7 @@ def plan_kinematics(
         ("settle poll", settle_poll_s, 0.001, 1.0, "s"),
         ("settle timeout", settle_timeout_s, 0.01, 60.0, "s"),
     )
-    for name, value, lo, hi, unit in checks:
-        if not (np.isfinite(value) and lo <= value <= hi):
-            raise ParameterError(
-                f"{name} {value} {unit} is not in [{lo:g}, {hi:g}]", f"give a {name} in {unit}"
-            )
+    check_ranges(checks)
     if not 1 <= int(settle_reads) <= 100:
         raise ParameterError(f"settle reads {settle_reads} is not in [1, 100]", "e.g. 3")
     poses = grid_poses_mm(grid)

@@ -161,8 +161,9 @@ def leg_position_frames(
     feet_mm: np.ndarray, mode: int = P.MODE_WRITE, per_byte: bool = False
 ) -> List[bytes]:
     """Frames that set all four feet (mm, leg frame, LEGS order); limits checked first."""
-    block = P.encode_leg_positions(check_leg_positions(feet_mm))
-    return _block_frames(P.LEG_POS, block, mode, per_byte)
+    return _block_frames(
+        P.LEG_POS, P.encode_leg_positions(check_leg_positions(feet_mm)), mode, per_byte
+    )
 
 
 def single_leg_frames(
@@ -173,17 +174,16 @@ def single_leg_frames(
     feet[leg_index] = xyz_mm
     block = P.encode_leg_positions(check_leg_positions(feet))
     slot = P.leg_slot(LEGS[leg_index].vendor_id)
-    return [
-        P.encode_write(P.LEG_POS + slot + i, block[slot + i : slot + i + 1], mode) for i in range(3)
-    ]
+    return _block_frames(P.LEG_POS + slot, block[slot : slot + 3], mode, per_byte=True)
 
 
 def motor_angle_frames(
     servo_deg: np.ndarray, mode: int = P.MODE_WRITE, per_byte: bool = False
 ) -> List[bytes]:
     """Frames that set all twelve servos (deg, LEGS order, joint order); limits checked."""
-    block = P.encode_motor_angles(check_motor_angles(servo_deg))
-    return _block_frames(P.MOTOR_ANGLE, block, mode, per_byte)
+    return _block_frames(
+        P.MOTOR_ANGLE, P.encode_motor_angles(check_motor_angles(servo_deg)), mode, per_byte
+    )
 
 
 def body_speed_frames(

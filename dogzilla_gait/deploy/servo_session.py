@@ -174,6 +174,19 @@ def _patterns(
     return out
 
 
+def check_ranges(checks: Sequence[Tuple[str, float, float, float, str]]) -> None:
+    """Each ``(name, value, low, high, unit)`` of a session plan inside [low, high].
+
+    Raises:
+        ParameterError: the first value that is not (or is not a finite number).
+    """
+    for name, value, lo, hi, unit in checks:
+        if not (np.isfinite(value) and lo <= value <= hi):
+            raise ParameterError(
+                f"{name} {value} {unit} is not in [{lo:g}, {hi:g}]", f"give a {name} in {unit}"
+            )
+
+
 def plan_servos(
     mode: str,
     stand_deg: Any,
@@ -213,16 +226,14 @@ def plan_servos(
         raise ParameterError(
             f"frequencies {tuple(frequencies_hz)} not in [0.05, 10] Hz", "e.g. 1 2"
         )
-    for name, value, lo, hi in (
-        ("command period", command_period_s, 0.005, 0.2),
-        ("chirp", chirp_s, 0.0, 60.0),
-        ("hold", hold_s, 0.0, 5.0),
-        ("step hold", step_hold_s, 0.05, 5.0),
-    ):
-        if not (np.isfinite(value) and lo <= value <= hi):
-            raise ParameterError(
-                f"{name} {value} s is not in [{lo:g}, {hi:g}]", f"give a {name} in s"
-            )
+    check_ranges(
+        (
+            ("command period", command_period_s, 0.005, 0.2, "s"),
+            ("chirp", chirp_s, 0.0, 60.0, "s"),
+            ("hold", hold_s, 0.0, 5.0, "s"),
+            ("step hold", step_hold_s, 0.05, 5.0, "s"),
+        )
+    )
     stand = np.asarray(stand_deg, dtype=float).reshape(3)
     room_deg = np.minimum(stand - MOTOR_LIMIT_DEG[:, 0], MOTOR_LIMIT_DEG[:, 1] - stand)
     room_rad = np.minimum(np.radians(room_deg - LIMIT_MARGIN_DEG), cap)

@@ -80,20 +80,8 @@ class DisturbanceRanges:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            value = getattr(self, f.name)
-            try:
-                low, high = (float(v) for v in value)
-            except (TypeError, ValueError):
-                raise ConfigError(
-                    f"DisturbanceRanges.{f.name} must be a pair (low, high), got {value!r}",
-                    f"write {f.name}: [low, high]",
-                ) from None
-            if not (math.isfinite(low) and math.isfinite(high) and low <= high):
-                raise ConfigError(
-                    f"DisturbanceRanges.{f.name} = ({low}, {high}) is not a range low <= high",
-                    f"give {f.name} as [low, high] with low <= high",
-                )
-            object.__setattr__(self, f.name, (low, high))  # YAML lists become tuples
+            pair = model_lib.check_range_pair("DisturbanceRanges", f.name, getattr(self, f.name))
+            object.__setattr__(self, f.name, pair)  # YAML lists become tuples
         limits = {
             "slope_pitch_deg": (-MAX_SLOPE_DEG, MAX_SLOPE_DEG),
             "slope_roll_deg": (-MAX_SLOPE_DEG, MAX_SLOPE_DEG),

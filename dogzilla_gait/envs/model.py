@@ -279,6 +279,31 @@ def check_simulation(data: mujoco.MjData) -> Optional[str]:
 # ---------------------------------------------------------------------------------------
 # Sim-to-real options
 # ---------------------------------------------------------------------------------------
+def check_range_pair(
+    owner: str, name: str, value: Any, minimum: Optional[float] = None
+) -> Tuple[float, float]:
+    """``value`` as a uniform range ``(low, high)`` of floats, low <= high (and >= minimum).
+
+    Raises:
+        ConfigError: not a pair of numbers, or not such a range; names ``owner.name``.
+    """
+    try:
+        low, high = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ConfigError(
+            f"{owner}.{name} must be a pair (low, high), got {value!r}",
+            f"write {name}: [low, high]",
+        ) from None
+    bound = "low <= high" if minimum is None else f"{minimum:g} <= low <= high"
+    floor = -math.inf if minimum is None else minimum
+    if not (math.isfinite(low) and math.isfinite(high) and floor <= low <= high):
+        raise ConfigError(
+            f"{owner}.{name} = ({low}, {high}) is not a range {bound}",
+            f"give {name} as [low, high] with {bound}",
+        )
+    return low, high
+
+
 _RANGE_FIELDS = (
     "foot_friction_range",
     "mass_scale_range",
@@ -324,20 +349,8 @@ class SimOptions:
     def __post_init__(self) -> None:
         check_timestep(self.physics_timestep_s, "SimOptions.physics_timestep_s")
         for name in _RANGE_FIELDS:
-            value = getattr(self, name)
-            try:
-                low, high = (float(v) for v in value)
-            except (TypeError, ValueError):
-                raise ConfigError(
-                    f"SimOptions.{name} must be a pair (low, high), got {value!r}",
-                    f"write {name}: [low, high]",
-                ) from None
-            if not (0.0 <= low <= high) or not math.isfinite(high):
-                raise ConfigError(
-                    f"SimOptions.{name} = ({low}, {high}) is not a range 0 <= low <= high",
-                    f"give {name} as [low, high] with 0 <= low <= high",
-                )
-            object.__setattr__(self, name, (low, high))  # YAML lists become tuples
+            pair = check_range_pair("SimOptions", name, getattr(self, name), minimum=0.0)
+            object.__setattr__(self, name, pair)  # YAML lists become tuples
         if self.foot_friction_range[0] <= 0.0 or self.mass_scale_range[0] <= 0.0:
             raise ConfigError(
                 "SimOptions friction and mass ranges must be strictly positive",
