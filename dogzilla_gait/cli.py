@@ -45,7 +45,7 @@ COMMANDS: Dict[str, Tuple[str, str, Optional[str]]] = {
                     " varied contacts (is it trustworthy?)", "sim"),
     "deploy": (".deploy.commands", "replay a gait on the robot", None),
     "emulate": (".deploy.emulate_command", "run a virtual DOGZILLA on a pty", None),
-    "calibrate": (".deploy.calibrate", "log a session for the robot's calibration", None),
+    "calibrate": (".deploy.calibrate_command", "log a session for the robot's calibration", None),
     "fit": (".identify.commands", "fit a calibration file to calibrate logs", "sim"),
     "compare": (".identify.compare_command", "a deploy --log run against the same commands"
                 " replayed in the model", "sim"),
