@@ -34,6 +34,7 @@ from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
 from dogzilla_gait.errors import ConfigError, ParameterError
 from dogzilla_gait.policies.gait import GaitParams, check_samples_per_cycle
 from dogzilla_gait.policies.gait_file import GaitFile
+from dogzilla_gait.policies.servo_speed import joint_step_excess
 from dogzilla_gait.tables import Column, format_table
 from dogzilla_gait.train.config import ParetoConfig
 from dogzilla_gait.train.policy import GAIT_FILE
@@ -77,6 +78,18 @@ def exclusion(metrics: Dict[str, Any], limits: realism.RealismLimits) -> Optiona
     if metrics[M.MARGIN_MIN] is None:
         return "no foot on the ground"
     return None
+
+
+def servo_speed_exclusion(params: GaitParams, sample_period_s: float) -> Optional[str]:
+    """Why deploy would refuse the gait at this sample period (its joint step between two
+    samples exceeds what the servos follow), or None; decided before any rollout."""
+    excess = joint_step_excess(params, sample_period_s)
+    if excess <= 0.0:
+        return None
+    return (
+        f"servo speed: a joint would turn {100 * excess:.0f} % further per "
+        f"{1000 * sample_period_s:g} ms sample than the servos follow"
+    )
 
 
 def objective_values(metrics: Dict[str, Any]) -> Tuple[float, ...]:
@@ -240,6 +253,11 @@ def run_pareto(
             check_samples_per_cycle(params, env.control_period_s, "trial")
         except ParameterError as exc:
             raise optuna.TrialPruned(exc.cause) from None
+        refused = servo_speed_exclusion(params, env.control_period_s)
+        if refused is not None:  # deploy could not send it: not simulated, off the front
+            trial.set_user_attr("sim_s", 0.0)
+            trial.set_user_attr("excluded", refused)
+            raise GaitExcluded(refused)
         metrics = evaluate_gait(env, params, config)
         sim_s = _rollout_sim_s(metrics, params, env)
         spent["sim_s"] += sim_s

@@ -31,3 +31,14 @@ def test_a_gait_faster_than_the_servos_scores_below_a_fall_without_a_rollout():
         assert faster is not None and faster < fast and math.isfinite(faster)
     finally:
         env.close()
+
+
+def test_the_pareto_front_excludes_a_gait_faster_than_the_servos_before_simulating_it():
+    from dogzilla_gait.train.pareto import servo_speed_exclusion
+
+    reason = servo_speed_exclusion(GaitParams(period_s=0.32, **FLAT_SWING), 0.02)
+    assert reason is not None and reason.startswith("servo speed")
+    # about 20 / 12 - 1 = 67 % by hand (the flat trot above)
+    percent = int(reason.split("turn ")[1].split(" %")[0])
+    assert 30 < percent < 100
+    assert servo_speed_exclusion(GaitParams(period_s=1.28, **FLAT_SWING), 0.02) is None
