@@ -20,7 +20,7 @@ import time
 import numpy as np
 import pytest
 from conftest import REPO
-from test_deploy_cli import run_cli, start_emulator, stop_process
+from test_deploy_cli import deploy_into_emulator, run_cli
 
 pytest.importorskip("mujoco")
 
@@ -236,30 +236,11 @@ def test_closed_loop_on_a_slope_with_a_payload_agrees_with_the_env_and_beats_ope
 
 def test_emulate_with_a_slope_and_deploy_with_a_policy_from_the_command_line(tmp_path):
     log = tmp_path / "sim.json"
-    proc, path = start_emulator(
-        "--sim", "--slope-deg", str(SLOPE_DEG), "--payload-g", "150", "--sim-log", str(log)
-    )
-    try:
-        result = run_cli(
-            "deploy",
-            str(FAST_GAIT),
-            "--policy",
-            str(POLICY),
-            "--speed",
-            str(SPEED),
-            "--port",
-            path,
-            "--cycles",
-            "2",
-            "--ramp",
-            "0.5",
-            "--settle",
-            "0.5",
-            "--link-timeout",
-            str(LINK_TIMEOUT_S),
-        )
-    finally:
-        code, out, err = stop_process(proc)
+    world = ("--sim", "--slope-deg", str(SLOPE_DEG), "--payload-g", "150", "--sim-log", str(log))
+    result, code, out, err = deploy_into_emulator(
+        world, FAST_GAIT, "--policy", str(POLICY), "--speed", str(SPEED),
+        settle_s=0.5, link_timeout_s=LINK_TIMEOUT_S,
+    )  # fmt: skip
     assert result.returncode == 0, result.stderr
     assert "policy ticks" in result.stdout and "stop and stand sent" in result.stdout
     assert code == 0, err

@@ -63,6 +63,21 @@ def stop_process(proc, sig=signal.SIGINT):
     return proc.returncode, out, err
 
 
+def deploy_into_emulator(emulator_args, gait, *deploy_args, settle_s=0.3, link_timeout_s=0.2):
+    """``emulate --pty EMULATOR_ARGS`` and a deploy of ``gait`` into it (2 cycles, 0.5 s
+    ramps, a silence budget generous for a loaded machine); ``(deploy result, emulator
+    code, out, err)``."""
+    proc, path = start_emulator(*emulator_args)
+    try:
+        result = run_cli(
+            "deploy", str(gait), *deploy_args, "--port", path, "--cycles", "2", "--ramp", "0.5",
+            "--settle", str(settle_s), "--link-timeout", str(link_timeout_s),
+        )  # fmt: skip
+    finally:
+        code, out, err = stop_process(proc)
+    return result, code, out, err
+
+
 @pytest.fixture
 def blocked_env(tmp_path):
     """mujoco, gymnasium and torch unimportable, as on the robot."""

@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 from conftest import REPO
-from test_deploy_cli import run_cli, start_emulator, stop_process
+from test_deploy_cli import deploy_into_emulator, run_cli
 
 pytest.importorskip("mujoco")
 
@@ -183,24 +183,9 @@ def test_a_replay_through_the_pty_walks_forward(command):
 def test_emulate_sim_and_deploy_walk_forward_and_log_it(tmp_path, gait_file):
     gait = gait_file("walk.json", **WALKING)
     log = tmp_path / "sim.json"
-    proc, path = start_emulator("--sim", "--sim-log", str(log))
-    try:
-        result = run_cli(
-            "deploy",
-            str(gait),
-            "--port",
-            path,
-            "--cycles",
-            "2",
-            "--ramp",
-            "0.5",
-            "--settle",
-            "0.3",
-            "--link-timeout",
-            str(LINK_TIMEOUT_S),
-        )
-    finally:
-        code, out, err = stop_process(proc)
+    result, code, out, err = deploy_into_emulator(
+        ("--sim", "--sim-log", str(log)), gait, link_timeout_s=LINK_TIMEOUT_S
+    )
     assert result.returncode == 0, result.stderr
     assert code == 0, err
     assert "sim: walked" in out and "Traceback" not in err
