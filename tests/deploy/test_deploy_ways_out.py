@@ -154,20 +154,27 @@ def test_a_port_locked_by_another_program_without_a_lock_file_is_refused(emulato
     assert emulator.received == []
 
 
+def deploy_then(tmp_path, gait, act):
+    """The emulator (recording every frame) and a 20 s deploy of ``gait`` into it; once
+    the robot walks, ``act(deploy)``; ``(deploy, out, err, record)`` after deploy ends."""
+    record = tmp_path / "record.jsonl"
+    emulator, path = start_emulator("--record", str(record))
+    try:
+        deploy = start_deploy(gait, path, "--duration", "20")
+        wait_for_output(deploy.stdout, "standing:")
+        wait_for_samples(record)
+        act(deploy)
+        out, err = deploy.communicate(timeout=30)
+    finally:
+        stop_process(emulator)
+    return deploy, out, err, record
+
+
 @pytest.mark.parametrize(
     "sig", [signal.SIGHUP, signal.SIGQUIT, signal.SIGTERM, signal.SIGINT], ids=lambda s: s.name
 )
 def test_a_session_ending_signal_stops_and_stands(tmp_path, slow_gait, sig):
-    record = tmp_path / "record.jsonl"
-    emulator, path = start_emulator("--record", str(record))
-    try:
-        deploy = start_deploy(slow_gait, path, "--duration", "20")
-        wait_for_output(deploy.stdout, "standing:")
-        wait_for_samples(record)
-        deploy.send_signal(sig)
-        out, err = deploy.communicate(timeout=30)
-    finally:
-        stop_process(emulator)
+    deploy, out, err, record = deploy_then(tmp_path, slow_gait, lambda d: d.send_signal(sig))
     assert deploy.returncode == 128 + sig, out + err
     assert "Traceback" not in err
     assert f"stopped by {signal.Signals(sig).name}" in err.strip().splitlines()[-1], out + err
@@ -221,18 +228,13 @@ def test_a_terminal_hang_up_stops_and_stands(tmp_path, slow_gait):
 @pytest.mark.parametrize("second_after_s", [0.0, 0.01, 0.05, 0.2])
 def test_a_second_ctrl_c_during_the_shutdown_gives_no_traceback(tmp_path, slow_gait,
                                                                second_after_s):  # fmt: skip
-    record = tmp_path / "record.jsonl"
-    emulator, path = start_emulator("--record", str(record))
-    try:
-        deploy = start_deploy(slow_gait, path, "--duration", "20")
-        wait_for_output(deploy.stdout, "standing:")
-        wait_for_samples(record)
+
+    def twice(deploy):
         deploy.send_signal(signal.SIGINT)
         time.sleep(second_after_s)
         deploy.send_signal(signal.SIGINT)
-        out, err = deploy.communicate(timeout=30)
-    finally:
-        stop_process(emulator)
+
+    deploy, out, err, record = deploy_then(tmp_path, slow_gait, twice)
     assert deploy.returncode == 128 + signal.SIGINT, (
         out,
         err,
@@ -244,18 +246,13 @@ def test_a_second_ctrl_c_during_the_shutdown_gives_no_traceback(tmp_path, slow_g
 
 
 def test_a_paused_deploy_says_so_instead_of_blaming_the_link(tmp_path, slow_gait):
-    record = tmp_path / "record.jsonl"
-    emulator, path = start_emulator("--record", str(record))
-    try:
-        deploy = start_deploy(slow_gait, path, "--duration", "20")
-        wait_for_output(deploy.stdout, "standing:")
-        wait_for_samples(record)
+
+    def pause(deploy):
         deploy.send_signal(signal.SIGSTOP)
         time.sleep(2.0)
         deploy.send_signal(signal.SIGCONT)
-        out, err = deploy.communicate(timeout=30)
-    finally:
-        stop_process(emulator)
+
+    deploy, out, err, record = deploy_then(tmp_path, slow_gait, pause)
     assert deploy.returncode == 2, err
     paused = re.search(r"deploy was paused for ([0-9.]+) s \(SIGSTOP or CPU starvation\)", err)
     assert paused and float(paused[1]) >= 1.9, err

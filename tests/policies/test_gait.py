@@ -30,6 +30,7 @@ from dogzilla_gait.policies.kinematics import (
     within_joint_limits,
     within_leg_limit,
 )
+from tests.policies.strategies import gait_params
 
 FL, FR, RL, RR = range(4)  # LEGS order = thesis legs 1, 2, 3, 4
 
@@ -247,22 +248,6 @@ def test_discontinuous_gait_moves_the_body_only_on_four_feet(p):
 # ---------------------------------------------------------------------------------------
 # Valid parameters stay inside the workspace
 # ---------------------------------------------------------------------------------------
-@st.composite
-def gait_params(draw):
-    gait = draw(st.sampled_from(["continuous", "discontinuous"]))
-    zn = draw(st.floats(75, 115))
-    return GaitParams(
-        xs_mm=draw(st.floats(-35, 35)),
-        xg_mm=draw(st.floats(-35, 35)),
-        ys_mm=draw(st.floats(-18, 18)),
-        yg_mm=draw(st.floats(-18, 18)),
-        zn_mm=zn,
-        zm_mm=draw(st.floats(0, zn - 75)),
-        beta=draw(st.floats(0.76 if gait == "discontinuous" else 0.5, 0.95)),
-        period_s=draw(st.floats(0.4, 8.0)),
-        gait=gait,
-        shape=draw(st.sampled_from(["rectangle", "ellipse"])),
-    )
 
 
 @settings(max_examples=150, deadline=None)

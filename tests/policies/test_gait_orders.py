@@ -34,6 +34,7 @@ from dogzilla_gait.policies.kinematics import (
     leg_frame_to_body,
     within_joint_limits,
 )
+from tests.policies.strategies import gait_params
 
 FL, FR, RL, RR = range(4)
 # Body frame of the leg-frame origins (thesis table 9): L = 150 mm between front and rear
@@ -194,25 +195,9 @@ def test_gait_file_checks_every_row_against_its_sample_period():
 # ---------------------------------------------------------------------------------------
 # IK of every sample inside the joint limits, any valid parameters
 # ---------------------------------------------------------------------------------------
-@st.composite
-def any_params(draw):
-    gait = draw(st.sampled_from(["continuous", "discontinuous"]))
-    order = "walk" if gait == "discontinuous" else draw(st.sampled_from(["walk", "trot"]))
-    xs = draw(st.floats(-35, 35))
-    zn = draw(st.floats(75, 115))
-    return GaitParams(
-        xs_mm=xs,
-        xg_mm=draw(st.floats(-35, 35)),
-        ys_mm=draw(st.floats(-18, 18)),
-        yg_mm=draw(st.floats(-18, 18)),
-        zn_mm=zn,
-        zm_mm=draw(st.floats(0, zn - 75)),
-        beta=draw(st.floats(0.76 if gait == "discontinuous" else 0.5, 0.95)),
-        period_s=draw(st.floats(0.16, 8.0)),
-        gait=gait,
-        shape=draw(st.sampled_from(["rectangle", "ellipse"])),
-        phase_order=order,
-    )
+def any_params():
+    """Any valid gait, the trot and 8 x 20 ms periods included."""
+    return gait_params(min_period_s=0.16, phase_orders=("walk", "trot"))
 
 
 @settings(max_examples=150, deadline=None)
