@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
@@ -146,23 +147,30 @@ def test_the_emulator_lets_simulated_time_pass_while_no_frame_comes():
     assert abs(body.base_position_m()[2] - STAND_Z_M) < 0.003
 
 
-@pytest.mark.parametrize("command", ["feet", "motors"])
-def test_a_replay_through_the_pty_walks_forward(command):
-    body = SimBody()
-    plan = plan_replay(GaitParams(**WALKING), PERIOD, cycles=2, ramp_s=0.5, command=command)
-    t0 = time.monotonic()  # the body's clock starts with the robot
+@contextmanager
+def standing_robot(body):
+    """The driver on a pty emulator of ``body``, after the stand command and 0.3 s."""
     emu = PtyEmulator(VirtualDogzilla(body))
     emu.start()
     try:
         with Dogzilla(emu.path, handle_signals=False) as dog:
             dog.stand()
             time.sleep(0.3)
-            report = run_replay(dog, plan, link_timeout_s=LINK_TIMEOUT_S)
-            time.sleep(0.3)
-            angles = dog.read_motor_angles()
-            roll, pitch, _ = dog.read_imu()
+            yield dog
     finally:
         emu.stop()
+
+
+@pytest.mark.parametrize("command", ["feet", "motors"])
+def test_a_replay_through_the_pty_walks_forward(command):
+    body = SimBody()
+    plan = plan_replay(GaitParams(**WALKING), PERIOD, cycles=2, ramp_s=0.5, command=command)
+    t0 = time.monotonic()  # the body's clock starts with the robot
+    with standing_robot(body) as dog:
+        report = run_replay(dog, plan, link_timeout_s=LINK_TIMEOUT_S)
+        time.sleep(0.3)
+        angles = dog.read_motor_angles()
+        roll, pitch, _ = dog.read_imu()
     wall = time.monotonic() - t0
     assert report.completed, report.reason
     summary = body.summary()
@@ -233,15 +241,8 @@ def test_a_fast_row_replays_at_20_ms_at_the_speed_evaluate_reports(speed, capsys
         if k in (first_k, last_k):
             marks[k] = (body.elapsed_s, body.distance_x_m)
 
-    emu = PtyEmulator(VirtualDogzilla(body))
-    emu.start()
-    try:
-        with Dogzilla(emu.path, handle_signals=False) as dog:
-            dog.stand()
-            time.sleep(0.3)
-            report = run_replay(dog, plan, link_timeout_s=LINK_TIMEOUT_S, on_sample=mark)
-    finally:
-        emu.stop()
+    with standing_robot(body) as dog:
+        report = run_replay(dog, plan, link_timeout_s=LINK_TIMEOUT_S, on_sample=mark)
     assert report.completed, report.reason
     (t1, x1), (t2, x2) = marks[first_k], marks[last_k]
     wire_mps = (x2 - x1) / (t2 - t1)

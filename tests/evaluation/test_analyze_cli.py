@@ -10,18 +10,10 @@ from pathlib import Path
 
 import pytest
 
+from tests.test_cli import run
+
 REPO = Path(__file__).resolve().parents[2]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-
-
-def run(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "dogzilla_gait", *args],
-        cwd=str(REPO),
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-    )
 
 
 def assert_clean_failure(proc: subprocess.CompletedProcess, *needles: str) -> None:
