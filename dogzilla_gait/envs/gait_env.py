@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Tuple, Union
 
@@ -301,12 +302,16 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
         self.calibration: Optional[Calibration] = calibration
         servos = calibration.servos if calibration is not None else None
         self._deadband_rad: Optional[np.ndarray] = None
-        # Randomised latency is drawn around this robot's delay, not the nominal servo's.
-        self._latency_shift_s = 0.0
         if servos is not None:
             delay_s = float(servos.per_joint("delay_s").max())
             self.latency_s += delay_s
-            self._latency_shift_s = delay_s - NOMINAL_SERVO.delay_s
+            # randomised latency is drawn around this robot's delay, not the nominal servo's
+            shift_s = delay_s - NOMINAL_SERVO.delay_s
+            options = self.randomize_options or SimOptions(randomize=True)
+            low, high = options.latency_range_s
+            self.randomize_options = dataclasses.replace(
+                options, latency_range_s=(max(0.0, low + shift_s), max(0.0, high + shift_s))
+            )
             if self.servo_speed_limit_radps is None:
                 self.servo_speed_limit_radps = model_lib.servo_arrays(servos, "max_speed_radps")
             if np.any(servos.per_joint("deadband_rad") > 0):
@@ -399,15 +404,7 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
                 self.nominal_model, self.np_random, self.disturbances, self.randomize,
                 self.randomize_options, self.control_period_s, longest_s, self.latency_s,
             )  # fmt: skip
-            latency_s = self.world.latency_s
-            drawn = self.episode_randomization
-            if drawn.get("latency_s") == latency_s:
-                # randomised latency is drawn around this robot's delay, not the nominal
-                # servo's (a disturbed world's latency range is its own)
-                latency_s = max(0.0, latency_s + self._latency_shift_s)
-                drawn["latency_s"] = latency_s
-                drawn["latency_steps"] = int(round(latency_s / self.dt))
-            self._latency_steps = int(round(latency_s / self.dt))
+            self._latency_steps = int(round(self.world.latency_s / self.dt))
             self.data = mujoco.MjData(self.model)
             self.close()  # the renderer holds the previous model (and a GL context)
         self.sim.reset_home(self.model, self.data)
