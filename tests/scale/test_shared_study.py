@@ -44,9 +44,9 @@ def worker(url: str, out: Path, extra=()) -> subprocess.Popen:
         "--config", str(REPO / "configs" / "search.yaml"),
         "--storage", url, "--study", STUDY, "--trials", str(N_TRIALS), "--out", str(out),
         "--no-progress",
-        # one target speed; long enough trials (about a second) to be killed inside one
+        # one target speed; trials long enough (a few seconds) that the kill lands inside one
         "--set", "eval.target_speeds_mps=[0.1]", "--set", "eval.cycles=2",
-        "--set", "search.cycles=12", "--set", "search.warmup_cycles=1",
+        "--set", "search.cycles=30", "--set", "search.warmup_cycles=1",
         "--set", "env.period_s=1.2", "--set", "search.sampler=random",
         "--set", "search.heartbeat_interval_s=1", "--set", "search.grace_period_s=3",
         *extra,
