@@ -69,6 +69,7 @@ from dogzilla_gait.deploy.replay import (
     CONFIRM_S,
     ENDS_EARLY,
     GARBLED_TIMEOUT_S,
+    MIN_LINK_TIMEOUT_S,
     SEND_MARGIN_S,
     ReplayReport,
     _LinkLost,
@@ -193,7 +194,7 @@ def run_closed_loop(
         driver: an open :class:`~dogzilla_gait.deploy.driver.Dogzilla` (its last servo
             read, after the stand, is where the first servo step is checked from).
         plan: from :func:`plan_closed_loop`.
-        link_timeout_s: silence budget (default one period).
+        link_timeout_s: silence budget (default one period, at least 0.1 s).
         garbled_timeout_s: longest time without a valid reply, s.
         lead_s: time from the call to the first deadline, s.
         clock: monotonic clock, s.
@@ -216,7 +217,7 @@ def run_closed_loop(
         tick_link_budget(plan.first_frames(mode, per_byte), period, reads, driver.baudrate), reads
     )
     report = ClosedLoopReport(planned=plan.n_samples, period_s=period)
-    timeout = period if link_timeout_s is None else float(link_timeout_s)
+    timeout = max(period, MIN_LINK_TIMEOUT_S) if link_timeout_s is None else float(link_timeout_s)
     stale_limit = max(MIN_STALE_TICKS, int(math.ceil(max(timeout, garbled_timeout_s) / period)))
     confirm_s = min(CONFIRM_S, period / 4.0)
     watch = _SensingWatch(

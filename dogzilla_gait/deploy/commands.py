@@ -71,7 +71,7 @@ def configure_deploy(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--link-timeout",
         type=float,
-        help="stop when the robot is silent this long, s (default 0.9 period - 5 ms)",
+        help="stop when the robot is silent this long, s (default 0.9 period - 5 ms, at least 0.1)",
     )
     add(parser, "--timeout")
     parser.add_argument(

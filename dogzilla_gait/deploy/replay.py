@@ -44,6 +44,10 @@ SEND_MARGIN_S = 0.002  # a heartbeat ends this long before the next deadline
 # A silent robot is stopped for by this fraction of a period after its last byte; the
 # last tenth is left for this process's own lateness (see _LinkWatch.beat_until).
 LINK_LOSS_PERIODS = 0.9
+# ... but never sooner than this after it: a Pi (or a PC running the emulator) that is
+# busy elsewhere answers tens of ms late now and then, and a false stop mid-gait is a
+# hazard too. At 34 ms this tolerates replies 83 ms later than usual instead of 8 ms.
+MIN_LINK_TIMEOUT_S = 0.1
 CONFIRM_S = 0.005  # the last read before declaring a silent robot (between samples)
 MIN_BEAT_S = 0.001  # a heartbeat read needs at least this long before its end
 GARBLED_TIMEOUT_S = 0.5  # longest time without a valid reply (the vendor's read timeout)
@@ -250,15 +254,16 @@ class _LinkWatch:
         When it got nothing and nothing at all came for ``timeout_s`` (this process's own
         stalls aside, which ``dog`` sees first), the robot is silent (_LinkLost).
 
-        Why a silence is found within one period P: a read ends at the latest when the
-        budget ``timeout_s = 0.9 P - c`` runs out (c = ``confirm_s``), and between reads
-        the wait wakes then and makes a confirmation read of c; so the stop begins by
-        ``0.9 P`` after the last byte, a tenth of the period left for this process's own
-        lateness. While the robot answers, bytes come every half period plus the change
-        of its reply latency, and bytes that arrive after their read's end are counted
-        when the next read begins (the driver notes the waiting bytes before it flushes
-        them): a robot is only called silent if its replies come more than ``0.4 P - c``
-        later than usual.
+        Why a silence is found within one period P (at the default budget, for P of
+        at least 0.117 s; below that the budget's 0.1 s floor rules): a read ends at the
+        latest when the budget ``timeout_s = 0.9 P - c`` runs out (c = ``confirm_s``),
+        and between reads the wait wakes then and makes a confirmation read of c; so the
+        stop begins by ``0.9 P`` after the last byte, a tenth of the period left for this
+        process's own lateness. While the robot answers, bytes come every half period
+        plus the change of its reply latency, and bytes that arrive after their read's
+        end are counted when the next read begins (the driver notes the waiting bytes
+        before it flushes them): a robot is only called silent if its replies come more
+        than ``timeout_s - P / 2`` later than usual.
         """
         self.beat_by(start + period / 2.0 - SEND_MARGIN_S, dog)
 
@@ -315,6 +320,14 @@ def _wait_for(
         sleep(max(0.0, wake - now))
 
 
+def default_link_timeout(period_s: float) -> float:
+    """The silence budget when none is given, s: ``0.9 P - c`` (c the confirmation read),
+    at least :data:`MIN_LINK_TIMEOUT_S`; a silent robot is stopped for within
+    ``max(0.9 P, MIN_LINK_TIMEOUT_S + c)`` of its last byte."""
+    confirm_s = min(CONFIRM_S, period_s / 4.0)
+    return max(LINK_LOSS_PERIODS * period_s - confirm_s, MIN_LINK_TIMEOUT_S)
+
+
 def run_replay(
     driver: Dogzilla,
     plan: ReplayPlan,
@@ -335,14 +348,16 @@ def run_replay(
     nothing and no byte at all has come back for ``link_timeout_s`` (a stall of this
     process is not blamed on the robot); corrupted replies are bytes, so a noisy link is
     not silent, but one that has given no valid reply for ``garbled_timeout_s`` is lost
-    too. With the defaults a silent robot is stopped for at most 0.9 of a period after its
-    last byte (:meth:`_LinkWatch.beat_until`).
+    too. With the defaults a silent robot is stopped for at most 0.9 of a period (and
+    0.105 s at short periods: :func:`default_link_timeout`) after its last byte
+    (:meth:`_LinkWatch.beat_until`).
 
     Args:
         driver: an open driver.
         plan: a plan that passed :func:`require_safe` (checked again here).
-        link_timeout_s: silence budget (default 0.9 of a period less a 5 ms confirmation
-            read; the stop comes up to that read later).
+        link_timeout_s: silence budget (default :func:`default_link_timeout`: 0.9 of a
+            period less a 5 ms confirmation read, at least 0.1 s; the stop comes up to
+            that read later).
         garbled_timeout_s: longest time without a valid reply, s.
         heartbeat: supervise the link (two reads per sample period).
         lead_s: time from the call to the first deadline.
@@ -370,9 +385,7 @@ def run_replay(
         require_fits(tick_budget(frames[0], plan.period_s, beats, driver.baudrate))
     period = plan.period_s
     confirm_s = min(CONFIRM_S, period / 4.0)
-    timeout = LINK_LOSS_PERIODS * period - confirm_s
-    if link_timeout_s is not None:
-        timeout = float(link_timeout_s)
+    timeout = default_link_timeout(period) if link_timeout_s is None else float(link_timeout_s)
     report = ReplayReport(planned=plan.n_samples, period_s=period)
     t0 = clock() + lead_s
     watch = None

@@ -17,13 +17,13 @@ from dogzilla_gait.deploy import protocol as P
 from dogzilla_gait.deploy.driver import Dogzilla
 from dogzilla_gait.deploy.emulator import KinematicBody, VirtualDogzilla
 from dogzilla_gait.deploy.plan import ReplayPlan, measured_stance, plan_replay, require_safe
-from dogzilla_gait.deploy.replay import jitter_stats_ms, run_replay
+from dogzilla_gait.deploy.replay import default_link_timeout, jitter_stats_ms, run_replay
 from dogzilla_gait.errors import SafetyError
 from dogzilla_gait.policies.gait import GaitParams
 
 PERIOD = 0.034
-# Tests that are not about a silent robot tolerate a loaded machine's late replies: the
-# default budget (half a period) would call a reply 20 ms late at 34 ms a lost robot.
+# Tests that are not about a silent robot tolerate a loaded machine's late replies beyond
+# the default budget's 0.1 s floor.
 WALK_LINK_TIMEOUT_S = 0.2
 STOP_AND_STAND = [P.VX, P.VY, P.MARK_TIME, P.VYAW, P.STAND]
 # Resolution of the LEG_POS bytes (mm): x and y decode to bin centres, z likewise.
@@ -120,6 +120,32 @@ def test_replay_finishes_with_five_percent_corrupted_replies(make_emulator, caps
     assert len(emu.writes(P.LEG_POS)) == plan.n_samples
     report_numbers(capsys, "replay, 5% corrupted replies", report,
                    [r.t for r in emu.writes(P.LEG_POS)])  # fmt: skip
+
+
+def test_default_budget_rides_out_a_short_hiccup_at_a_short_period(emulator):
+    # A robot (or a loaded PC's emulator) that says nothing for 60 ms at a 34 ms period
+    # is late, not gone: the default budget has a 0.1 s floor (0.9 P - c alone is 25.6 ms,
+    # and a CI run once lost a replay to a 52 ms gap this way).
+    plan = small_plan(duration_s=1.0)
+    gap = []
+
+    def hiccup(k):
+        if k == 10:
+            emulator.silent = True
+            gap.append(time.monotonic())
+        elif gap and emulator.silent and time.monotonic() - gap[0] >= 0.06:
+            emulator.silent = False
+
+    with Dogzilla(emulator.path, handle_signals=False) as dog:
+        report = run_replay(dog, plan, on_sample=hiccup)
+    assert report.completed, report.reason
+    assert report.heartbeat_failures >= 1  # the hiccup was seen
+
+
+def test_default_budget_at_a_short_period_is_the_floor():
+    assert default_link_timeout(0.034) == pytest.approx(0.1)
+    assert default_link_timeout(0.02) == pytest.approx(0.1)
+    assert default_link_timeout(0.2) == pytest.approx(0.9 * 0.2 - 0.005)
 
 
 def test_silent_robot_stops_the_replay_within_one_period(emulator, capsys):
