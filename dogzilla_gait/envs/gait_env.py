@@ -419,7 +419,8 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
     def step(self, action: np.ndarray):
         """Run one gait cycle with the parameters the action chooses."""
         params = self.action_to_params(action)
-        prev = np.clip(np.asarray(action, dtype=np.float32).reshape(-1), -1, 1)
+        # np.minimum/np.maximum is np.clip without its Python overhead (once per cycle)
+        prev = np.minimum(np.maximum(np.asarray(action, dtype=np.float32).reshape(-1), -1), 1)
         return self._step(params, prev)
 
     def step_params(self, params: GaitParams):
@@ -532,13 +533,11 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
                 m.pitch_rad,
                 *m.gyro_rms_radps,
             ]
-        scales = [f.scale for f in OBS_FIELDS]
-        obs = np.concatenate(
-            [
-                [self.target_speed / scales[0]],
-                np.asarray(measured) / np.asarray(scales[1:]),
-                self._prev_action,
-            ]
+        values = [self.target_speed, *measured]
+        scaled = [v / f.scale for v, f in zip(values, OBS_FIELDS)] + self._prev_action.tolist()
+        # NaN reads as 0 and anything beyond the bound as the bound: a dozen numbers, so
+        # plain floats (numpy's per-call cost would be most of the price of every step)
+        return np.array(
+            [0.0 if v != v else min(max(v, -OBS_BOUND), OBS_BOUND) for v in scaled],
+            dtype=np.float32,
         )
-        obs = np.nan_to_num(obs, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND)
-        return np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 from typing import Dict, Optional, Tuple
 
-import numpy as np
-
 from dogzilla_gait.envs import realism
 from dogzilla_gait.envs.gait_rollout import CycleMetrics
 from dogzilla_gait.errors import ConfigError
@@ -122,7 +120,7 @@ class CycleReward:
     def _cost_velocity(self, metrics: CycleMetrics) -> float:
         """δv² with δv = V_ref - V_average (thesis eq. 33) clipped to the bound, (m/s)²."""
         clip = self.speed_error_clip_mps
-        return float(np.clip(self.target_speed - metrics.speed_mps, -clip, clip)) ** 2
+        return min(max(self.target_speed - metrics.speed_mps, -clip), clip) ** 2
 
     def _cost_stability(self, metrics: CycleMetrics) -> float:
         """δs² with δs = S_ref - S_average, S clipped per step (thesis eq. 34), m²."""

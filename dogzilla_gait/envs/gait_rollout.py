@@ -85,39 +85,44 @@ def cycle_metrics(
         margin_ceiling_m: margins above this likewise, m.
     """
     s = simulation.unpack(sensors)
-    duration = len(states) * dt
-    pos0 = simulation.base_position(state0[None])[0]
-    pos = simulation.base_position(states)
-    yaw0 = simulation.yaw(state0[None])[0]
-    heading = np.array([math.cos(yaw0), math.sin(yaw0)])
-    disp = pos[-1, :2] - pos0[:2]
-    forward = float(disp @ heading)
-    lateral = float(disp @ np.array([-heading[1], heading[0]]))
+    n = len(states)
+    duration = n * dt
+    # Scalars of the first and last state in plain floats (numpy's per-call cost would be
+    # most of their price); the per-step arrays below in as few whole-array passes as
+    # they take: the metrics run after every cycle, on arrays the rollout left cold.
+    x0, y0 = simulation.base_position(state0)[:2]
+    x1, y1 = simulation.base_position(states[-1])[:2]
+    yaw0 = float(simulation.yaw(state0))
+    cos_yaw, sin_yaw = math.cos(yaw0), math.sin(yaw0)
+    forward = float((x1 - x0) * cos_yaw + (y1 - y0) * sin_yaw)
+    lateral = float((y1 - y0) * cos_yaw - (x1 - x0) * sin_yaw)
     raw_margins = simulation.stability_margins(s)
     # The clipped margin shapes the reward (finite: no contact gives -inf, and bounded);
     # the reported mean and minimum are the true ones over the steps with support.
-    clipped = np.clip(raw_margins, margin_floor_m, margin_ceiling_m)
+    clipped = np.maximum(raw_margins, margin_floor_m)
+    np.minimum(clipped, margin_ceiling_m, out=clipped)
     finite = raw_margins[np.isfinite(raw_margins)]
     # arccos falls as up_z rises: the largest tilt is at the smallest up_z.
-    tilt_max_deg = math.degrees(math.acos(min(max(float(np.min(s["up_z"])), -1.0), 1.0)))
+    tilt_max_deg = math.degrees(math.acos(min(max(float(s["up_z"].min()), -1.0), 1.0)))
     roll, pitch = simulation.roll_pitch(s["quat"][-1])
-    slip_mm = float(np.mean(simulation.foot_slip_m(s, dt))) * 1000
-    power = np.abs(s["actuator_force"] * s["joint_vel"]).sum(axis=-1)
+    slip_mm = float(simulation.foot_slip_m(s, dt).sum()) / len(simulation.foot_radius_m) * 1000
+    power = np.multiply(s["actuator_force"], s["joint_vel"])
+    gyro_sq = s["gyro"] * s["gyro"]
     return CycleMetrics(
         speed_mps=forward / duration,
         lateral_speed_mps=lateral / duration,
         # no step with support (airborne all cycle): the floor, the worst the reward sees
-        margin_mean_m=float(np.mean(finite)) if finite.size else margin_floor_m,
-        margin_mean_clipped_m=float(np.mean(clipped)),
-        margin_min_m=float(np.min(finite)) if finite.size else margin_floor_m,
-        airborne_fraction=1.0 - finite.size / raw_margins.size,
+        margin_mean_m=float(finite.sum()) / finite.size if finite.size else margin_floor_m,
+        margin_mean_clipped_m=float(clipped.sum()) / n,
+        margin_min_m=float(finite.min()) if finite.size else margin_floor_m,
+        airborne_fraction=1.0 - finite.size / n,
         tilt_max_deg=tilt_max_deg,
         roll_rad=roll,
         pitch_rad=pitch,
-        gyro_rms_radps=tuple(float(v) for v in np.sqrt(np.mean(s["gyro"] ** 2, axis=0))),
-        base_height_min_m=float(np.min(pos[:, 2])),
+        gyro_rms_radps=tuple(math.sqrt(v / n) for v in gyro_sq.sum(axis=0).tolist()),
+        base_height_min_m=float(simulation.base_position(states)[:, 2].min()),
         contact_slip_mm=slip_mm,
-        energy_j=float(np.sum(power) * dt),
+        energy_j=float(np.abs(power, out=power).sum()) * dt,
         distance_m=forward,
         duration_s=duration,
     )

@@ -204,9 +204,13 @@ class Simulation:
         self, data: mujoco.MjData, counts_before: np.ndarray, states: np.ndarray
     ) -> Optional[str]:
         """Why a rollout cannot be trusted (NaN, MuJoCo warning), or None."""
-        if not np.all(np.isfinite(states)):
+        # One pass: a NaN or inf anywhere makes the sum non-finite (a finite sum proves
+        # every entry finite; only a sum that overflowed needs the entry-by-entry check).
+        if not math.isfinite(states.sum()) and not np.isfinite(states).all():
             return "nan_state"
         grown = self.warning_counts(data) - counts_before
+        if not grown.any():
+            return None
         for warning, count in zip(_FATAL_WARNINGS, grown):
             if count > 0:
                 return f"mujoco_warning:{warning.name}"
@@ -214,13 +218,13 @@ class Simulation:
 
     # --- measurements over a rollout (vectorised over steps) --------------------------
     def base_position(self, states: np.ndarray) -> np.ndarray:
-        """Base position (m, world), ``(n, 3)``, from state vectors."""
-        return states[:, self.qpos_offset : self.qpos_offset + 3]
+        """Base position (m, world), ``(..., 3)``, from state vectors ``(..., nstate)``."""
+        return states[..., self.qpos_offset : self.qpos_offset + 3]
 
     def yaw(self, states: np.ndarray) -> np.ndarray:
-        """Heading of the base (rad) from the free joint's quaternion."""
-        q = states[:, self.qpos_offset + 3 : self.qpos_offset + 7]
-        w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+        """Heading of the base (rad), ``(...)``, from the free joint's quaternion."""
+        q = states[..., self.qpos_offset + 3 : self.qpos_offset + 7]
+        w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
         return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
     @staticmethod
@@ -315,14 +319,20 @@ def contact_slip_m(
     loaded = np.asarray(loaded, dtype=bool)
     depth = np.asarray(radius_m, dtype=float)
     if centre_height_m is not None:
-        depth = 0.5 * (depth + np.minimum(np.asarray(centre_height_m, dtype=float), depth))
+        depth = np.minimum(centre_height_m, depth) + depth
+        depth *= 0.5
     v, w = centre_vel_mps, ang_vel_radps
-    if np.array_equal(n, (0.0, 0.0, 1.0)):
+    if n[0] == 0.0 and n[1] == 0.0 and n[2] == 1.0:
         # The flat floor (every env step): ω × z = (ω_y, -ω_x, 0), and the tangential part
         # is the x-y part; the same numbers as the products below, in fewer array passes.
-        slide_x = v[..., 0] - depth * w[..., 1]
-        slide_y = v[..., 1] + depth * w[..., 0]
-        speed = np.sqrt(slide_x * slide_x + slide_y * slide_y)
+        slide_x = depth * w[..., 1]
+        np.subtract(v[..., 0], slide_x, out=slide_x)
+        slide_y = depth * w[..., 0]
+        slide_y += v[..., 1]
+        slide_x *= slide_x
+        slide_y *= slide_y
+        slide_x += slide_y
+        speed = np.sqrt(slide_x, out=slide_x)
     else:
         # As matrix products (one call each, cheaper than np.cross): ω × n = ω @ [n]x, and
         # the tangential part of a vector u is u @ (I - n nᵀ); ω × n is tangential already.

@@ -7,6 +7,7 @@ factor.
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 from itertools import combinations
 from typing import Optional, Sequence, Tuple
@@ -198,12 +199,15 @@ def _hull_edges(feet: np.ndarray, contacts: np.ndarray):
 def _prepare(com_xy, feet_xy, contacts) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     com = np.asarray(com_xy, dtype=float)[..., :2]
     feet = np.asarray(feet_xy, dtype=float)[..., :2]
+    n = feet.shape[-2]
     if contacts is None:
         c = np.ones(feet.shape[:-1], dtype=bool)
     else:
         c = np.asarray(contacts, dtype=bool)
-    shape = np.broadcast_shapes(com.shape[:-1], feet.shape[:-2], c.shape[:-1])
-    n = feet.shape[-2]
+    shape = com.shape[:-1]
+    if shape == feet.shape[:-2] == c.shape[:-1]:  # a rollout's arrays: nothing to broadcast
+        return com, feet, c
+    shape = np.broadcast_shapes(shape, feet.shape[:-2], c.shape[:-1])
     return (
         np.broadcast_to(com, shape + (2,)),
         np.broadcast_to(feet, shape + (n, 2)),
@@ -212,42 +216,18 @@ def _prepare(com_xy, feet_xy, contacts) -> Tuple[np.ndarray, np.ndarray, np.ndar
 
 
 @lru_cache(maxsize=None)
-def _pattern_tables(n: int):
-    """Per contact pattern of ``n`` feet (2**n of them): which pairs and others count.
-
-    Pattern ``p`` has foot ``k`` on the ground when bit ``k`` of ``p`` is set. For every
-    pair ``(i, j)`` of feet the tables say whether both are down (a candidate edge) and
-    which of the other feet are down (the ones that must lie on one side of the edge).
+def _pair_tables(n: int) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pairs of ``n`` feet and each pair's other feet.
 
     Returns:
-        ``(i, j, others, pair_down, others_down, count)``: the pair indices ``(P,)``, the
-        other feet of each pair ``(P, n - 2)``, bool tables ``(2**n, P)`` and
-        ``(2**n, P, n - 2)``, and the number of feet down in each pattern ``(2**n,)``.
+        ``(i, j, others)``: the pair indices ``(P,)`` and the other feet ``(n - 2, P)``
+        (row r: each pair's r-th other foot).
     """
     pairs = list(combinations(range(n), 2))
+    others = [[k for k in range(n) if k not in pair] for pair in pairs]
     i = np.array([a for a, _ in pairs], dtype=int)
     j = np.array([b for _, b in pairs], dtype=int)
-    others = np.array(
-        [[k for k in range(n) if k not in pair] for pair in pairs], dtype=int
-    ).reshape(len(pairs), max(n - 2, 0))
-    down = ((np.arange(2**n)[:, None] >> np.arange(n)) & 1).astype(bool)
-    return i, j, others, down[:, i] & down[:, j], down[:, others], down.sum(axis=1)
-
-
-def _contact_patterns(c: np.ndarray) -> np.ndarray:
-    """Each row's contact pattern, bit ``k`` set when foot ``k`` is down, ``(m,)``."""
-    n = c.shape[-1]
-    if 0 < n <= 8:  # one byte per row: a single C pass
-        return np.packbits(c, axis=-1, bitorder="little")[:, 0]
-    return c.astype(np.int64) @ (1 << np.arange(n, dtype=np.int64))
-
-
-def _as_complex(xy: np.ndarray, shape: Tuple[int, ...]) -> np.ndarray:
-    """Points ``(..., 2)`` as complex numbers x + iy of ``shape``."""
-    z = np.empty(shape, dtype=complex)
-    z.real = xy[..., 0].reshape(shape)
-    z.imag = xy[..., 1].reshape(shape)
-    return z
+    return i, j, np.array(others, dtype=int).reshape(len(pairs), max(n - 2, 0)).T.copy()
 
 
 def static_stability_margin(com_xy, feet_xy, contacts=None):
@@ -259,10 +239,12 @@ def static_stability_margin(com_xy, feet_xy, contacts=None):
     several on one spot) a point, so the margin is then minus the distance to it; no
     contact gives ``-inf``.
 
-    Every sample's contact pattern (one of ``2**n``) looks up, in tables built once per
-    ``n``, which foot pairs are candidate hull edges and which other feet must lie on one
-    side of each; all samples and all pairs are then tested in one pass of array
-    operations (no Python loop over samples or pairs).
+    A pair of feet in contact is an edge of the hull when every other foot in contact lies
+    on one side of its line (closed form, no hull algorithm); the centre of mass is outside
+    when it lies on the far side of an edge. All samples and pairs are tested in one pass
+    of array operations, with the samples on the last axis: numpy reduces over the pairs
+    (the short first axis) in one vectorised sweep, where reducing a short last axis costs
+    ten times more.
 
     Args:
         com_xy: centre of mass, ``(..., 2)`` (a z column, if given, is ignored).
@@ -275,46 +257,54 @@ def static_stability_margin(com_xy, feet_xy, contacts=None):
     com, feet, c = _prepare(com_xy, feet_xy, contacts)
     shape = com.shape[:-1]
     n = feet.shape[-2]
-    m = int(np.prod(shape, dtype=np.int64))
-    # Points as complex numbers x + iy, so one product conj(e)·w gives both the dot
-    # (real part) and the cross product (imaginary part) of e and w: fewer array passes.
-    z = _as_complex(feet, (m, n))
-    p = _as_complex(com, (m, 1))  # broadcast against pairs
-    c = c.reshape(m, n)
-    i, j, others, pair_down, others_down, down_count = _pattern_tables(n)
-    pattern = _contact_patterns(c)
-    # Every pair at once, (m, P): edge start a and direction e, the COM relative to a.
-    a = z[:, i]
-    e = z[:, j] - a
-    q = p - a
-    length = np.abs(e)
-    valid = pair_down[pattern] & (length > 1e-12)
+    m = math.prod(shape)
+    i, j, others = _pair_tables(n)
+    # The feet relative to the centre of mass as complex numbers x + iy, (n, m): one
+    # product conj(u)·w gives both the dot (real part) and the cross product (imaginary
+    # part) of u and w, and with the COM at the origin an edge's distance needs no q.
+    feet = feet.reshape(m, n, 2)
+    com = com.reshape(m, 2)
+    z = np.empty((n, m), dtype=complex)
+    np.subtract(feet[..., 0].T, com[:, 0], out=z.real)
+    np.subtract(feet[..., 1].T, com[:, 1], out=z.imag)
+    down = c.reshape(m, n).T
+    a = z[i]  # every pair at once, (P, m): edge from a to b
+    b = z[j]
+    back = a - b  # minus the edge: dot(back, a) is dot(edge, COM - a)
+    back_conj = back.conj()
+    # cross(a, b) = cross(edge, COM - a): > 0 with the COM on the edge's left
+    cross = (a.conj() * b).imag
+    length2 = (back_conj * back).real
+    length = np.sqrt(length2)
+    # minus the other feet's sides, cross(back, foot - a), (n - 2, P, m): taken from a (not
+    # from the COM) so that their rounding scales with the edge, as the tolerance does
+    other = z[others]
+    other -= a
+    other *= back_conj
+    minus_side = other.imag * down[others]  # a foot in the air constrains nothing: 0
     tol = 1e-12 * length
-    e_conj = e.conj()
-    up = ~others_down[pattern]  # (m, P, n - 2): the pair's other feet in the air
-    left = right = np.ones(valid.shape, dtype=bool)
-    for k in range(others.shape[1]):  # the n - 2 other feet of each pair (not samples)
-        side = (e_conj * (z[:, others[:, k]] - a)).imag  # cross(e, foot - a)
-        left = left & ((side >= -tol) | up[..., k])  # all others left of (or on) the line
-        right = right & ((side <= tol) | up[..., k])
+    left = np.maximum.reduce(minus_side, axis=0, initial=0.0) <= tol  # all left or on
+    right = np.minimum.reduce(minus_side, axis=0, initial=0.0) >= -tol
+    valid = down[i] & down[j] & (length > 1e-12)
     is_edge = valid & (left | right)
-    has_area = np.any(valid & ~(left & right), axis=-1)  # some contact off the line
-    w = e_conj * q  # real: dot(e, q); imaginary: cross(e, q), > 0 with the COM on the left
-    cross = w.imag
-    outside = np.any(is_edge & np.where(left, cross < 0.0, cross > 0.0), axis=-1)
-    s = np.clip(w.real / np.maximum(length * length, 1e-300), 0.0, 1.0)
-    distance = np.abs(q - s * e)
-    distance[~is_edge] = np.inf
-    best = np.minimum.reduce(distance, axis=-1, initial=np.inf)
-    margin = np.where(has_area & ~outside, best, -best)
-    count = down_count[pattern]
-    # One contact, or several on one spot (no edge of non-zero length): minus the distance
-    # to that point (their mean). Rare while walking, so only those rows.
-    rows = np.flatnonzero((count == 1) | np.isinf(best))
+    has_area = np.logical_or.reduce(valid > (left & right), axis=0)  # a contact off a line
+    beyond = np.where(left, cross, -cross) < 0.0  # the COM on the edge's outer side
+    outside = np.logical_or.reduce(is_edge & beyond, axis=0)
+    # distance to the segment: the nearest point a + s·edge, s clipped into [0, 1]
+    s = (back_conj * a).real
+    s /= np.maximum(length2, 1e-300)
+    np.minimum(np.maximum(s, 0.0, out=s), 1.0, out=s)
+    distance = np.abs(a - s * back)
+    best = np.minimum.reduce(distance, axis=0, where=is_edge, initial=np.inf)
+    margin = np.where(has_area > outside, best, -best)
+    # One contact, or several on one spot (no edge of non-zero length), or none: minus
+    # the distance to that point (their mean), -inf without one. Rare, so only those rows.
+    rows = np.flatnonzero(np.isinf(best))
     if rows.size:
-        centre = np.sum(z[rows] * c[rows], axis=-1) / np.maximum(count[rows], 1)
-        margin[rows] = -np.abs(p[rows, 0] - centre)
-    margin[count == 0] = -np.inf
+        on = down[:, rows]
+        count = on.sum(axis=0)
+        centre = np.sum(z[:, rows] * on, axis=0) / np.maximum(count, 1)
+        margin[rows] = np.where(count == 0, -np.inf, -np.abs(centre))
     return margin.reshape(shape)
 
 
