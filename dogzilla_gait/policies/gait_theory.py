@@ -269,11 +269,12 @@ def static_stability_margin(com_xy, feet_xy, contacts=None):
     np.subtract(feet[..., 1].T, com[:, 1], out=z.imag)
     down = c.reshape(m, n).T
     a = z[i]  # every pair at once, (P, m): edge from a to b
-    b = z[j]
-    back = a - b  # minus the edge: dot(back, a) is dot(edge, COM - a)
+    back = a - z[j]  # minus the edge
     back_conj = back.conj()
-    # cross(a, b) = cross(edge, COM - a): > 0 with the COM on the edge's left
-    cross = (a.conj() * b).imag
+    # conj(back)·a: the real part is dot(edge, COM - a), which places the COM along the
+    # edge; the imaginary part cross(edge, COM - a), > 0 with the COM on the edge's left
+    w = back_conj * a
+    cross = w.imag
     length2 = (back_conj * back).real
     length = np.sqrt(length2)
     # minus the other feet's sides, cross(back, foot - a), (n - 2, P, m): taken from a (not
@@ -288,18 +289,19 @@ def static_stability_margin(com_xy, feet_xy, contacts=None):
     valid = down[i] & down[j] & (length > 1e-12)
     is_edge = valid & (left | right)
     has_area = np.logical_or.reduce(valid > (left & right), axis=0)  # a contact off a line
-    beyond = np.where(left, cross, -cross) < 0.0  # the COM on the edge's outer side
-    outside = np.logical_or.reduce(is_edge & beyond, axis=0)
+    # The COM beyond an edge: on its right with the others on its left, or the reverse
+    # (exactly on the line counts as beyond a right edge; the polygon then lies on the
+    # line's other side, so the COM is outside or on the boundary, at distance 0, anyway).
+    outside = np.logical_or.reduce(is_edge & ((cross < 0.0) == left), axis=0)
     # distance to the segment: the nearest point a + s·edge, s clipped into [0, 1]
-    s = (back_conj * a).real
-    s /= np.maximum(length2, 1e-300)
+    s = w.real / np.maximum(length2, 1e-300)
     np.minimum(np.maximum(s, 0.0, out=s), 1.0, out=s)
     distance = np.abs(a - s * back)
-    best = np.minimum.reduce(distance, axis=0, where=is_edge, initial=np.inf)
-    margin = np.where(has_area > outside, best, -best)
+    margin = np.minimum.reduce(distance, axis=0, where=is_edge, initial=np.inf)
+    rows = np.flatnonzero(np.isinf(margin))  # no edge: see below
+    np.negative(margin, out=margin, where=has_area <= outside)  # outside, or no area
     # One contact, or several on one spot (no edge of non-zero length), or none: minus
     # the distance to that point (their mean), -inf without one. Rare, so only those rows.
-    rows = np.flatnonzero(np.isinf(best))
     if rows.size:
         on = down[:, rows]
         count = on.sum(axis=0)
