@@ -4,7 +4,9 @@ Run from the repository root: ``nice python -m tests.envs.bench_metrics [--cycle
 Prints two splits of ``env.step`` with the default action: cProfile's cumulative CPU times
 (which charge Python's per-call overhead to the many small numpy calls of the metrics,
 so they overstate them against the one C call of the rollout) and CPU time
-(``time.process_time``, medians of alternating rounds, less disturbed by other jobs).
+(``time.process_time``, medians of alternating rounds, less disturbed by other jobs), with
+the metrics timed both inside ``env.step`` (right after MuJoCo's rollout, where each numpy
+call costs about twice what it costs when the same call is repeated) and alone.
 """
 
 from __future__ import annotations
@@ -80,8 +82,31 @@ def cpu_split(cycles: int, rounds: int = 7) -> None:
             times[name].append((time.process_time() - start) / n)
     step = float(np.median(times["step"]))
     print(f"CPU time: step {1000 * step:.2f} ms per cycle")
+    inside = _metrics_inside_step(env, action, cycles)
+    print(f"  {'metrics in step':18s} {100 * inside / step:5.1f} %   ({1000 * inside:.2f} ms)")
     for name in list(calls)[1:]:
-        print(f"  {name:18s} {100 * float(np.median(times[name])) / step:5.1f} %")
+        seconds = float(np.median(times[name]))
+        print(f"  {name:18s} {100 * seconds / step:5.1f} %   ({1000 * seconds:.2f} ms, alone)")
+
+
+def _metrics_inside_step(env: DogzillaGaitEnv, action: np.ndarray, cycles: int) -> float:
+    """Median CPU time of the metrics as ``env.step`` calls them, right after the rollout."""
+    spent: List[float] = []
+    metrics = env._metrics
+
+    def timed(*args: np.ndarray):
+        start = time.process_time()
+        result = metrics(*args)
+        spent.append(time.process_time() - start)
+        return result
+
+    env._metrics = timed  # type: ignore[method-assign]
+    try:
+        for _ in range(cycles):
+            env.step(action)
+    finally:
+        del env._metrics  # the class's method again
+    return float(np.median(spent))
 
 
 def main() -> None:
