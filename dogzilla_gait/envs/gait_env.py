@@ -340,6 +340,20 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
         self._reset_episode_state()
 
     @property
+    def data(self) -> mujoco.MjData:
+        """The simulation's ``MjData``: the current state, with everything MuJoCo derives
+        from it (positions, contacts, forces, sensors) computed."""
+        if self._forward_pending:  # a cycle ended: derive from its last state once
+            mujoco.mj_forward(self.model, self._data)
+            self._forward_pending = False
+        return self._data
+
+    @data.setter
+    def data(self, data: mujoco.MjData) -> None:
+        self._data = data
+        self._forward_pending = False
+
+    @property
     def observation_fields(self) -> Tuple[ObsField, ...]:
         """The observation layout, entry by entry (the previous action last, scale 1)."""
         return self._actions.observation_fields()
@@ -407,7 +421,7 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
             self._latency_steps = int(round(self.world.latency_s / self.dt))
             self.data = mujoco.MjData(self.model)
             self.close()  # the renderer holds the previous model (and a GL context)
-        self.sim.reset_home(self.model, self.data)
+        self.sim.reset_home(self.model, self._data)
         home = self.sim.home_ctrl
         self._pending_ctrl = np.repeat(home[None], self._latency_steps, axis=0)
         settle = np.repeat(home[None], max(1, int(round(self.settle_s / self.dt))), axis=0)
@@ -435,9 +449,9 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
 
     def _step(self, params: GaitParams, prev_action: np.ndarray):
         self._prev_action = prev_action
-        tick = round((self.data.time - self.settle_s) / self.control_period_s)  # of the cycle
+        tick = round((self._data.time - self.settle_s) / self.control_period_s)  # of the cycle
         for push in D.pushes_in(self.world, tick, tick + params.period_s / self.control_period_s):
-            D.apply_push(self.model, self.data, *push)
+            D.apply_push(self.model, self._data, *push)
         ctrl, planned_contacts = self._cycle_ctrl(params)
         result = self._run(ctrl)
         self._cycle += 1
@@ -491,7 +505,7 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
         check_samples_per_cycle(params, self.control_period_s, "env")
         n = max(1, int(round(params.period_s / self.dt)))
         ctrl, contacts = cycle_joint_targets(params, n, self.dt, self.control_period_s)
-        start = self._pending_ctrl[-1] if len(self._pending_ctrl) else self.data.ctrl
+        start = self._pending_ctrl[-1] if len(self._pending_ctrl) else self._data.ctrl
         if self.servo_speed_limit_radps is not None:
             ctrl = sim.rate_limit(ctrl, self.dt, self.servo_speed_limit_radps, start)
         if self._deadband_rad is not None:
@@ -504,11 +518,15 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
         if self._latency_steps:
             queue = np.concatenate([self._pending_ctrl, ctrl])
             ctrl, self._pending_ctrl = queue[:n], queue[n:]
-        state0 = self.sim.get_state(self.model, self.data)
-        warnings_before = self.sim.warning_counts(self.data)
-        states, sensors = self.sim.rollout(self.model, self.data, state0, ctrl)
-        self.sim.set_state(self.model, self.data, states[-1], ctrl[-1])
-        unstable = self.sim.instability(self.data, warnings_before, states)
+        data = self._data
+        state0 = self.sim.get_state(self.model, data)
+        warnings_before = self.sim.warning_counts(data)
+        states, sensors = self.sim.rollout(self.model, data, state0, ctrl)
+        # The rollout leaves ``data`` at the last state with the last ctrl; what MuJoCo
+        # derives from that state (positions, contacts, sensors) is computed when someone
+        # reads ``data``, not every cycle (see the property).
+        self._forward_pending = True
+        unstable = self.sim.instability(data, warnings_before, states)
         self.last_rollout = {"state": states, "sensordata": sensors, "ctrl": ctrl}
         if self.record_fps > 0:
             self._record_frames(states)
@@ -523,7 +541,7 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
     def _observation(self) -> np.ndarray:
         m = self._last_metrics
         if m is None:
-            roll, pitch = self.sim.roll_pitch(self.data.qpos[3:7])
+            roll, pitch = self.sim.roll_pitch(self._data.qpos[3:7])
             measured = [0.0, 0.0, roll, pitch, 0.0, 0.0, 0.0]
         else:
             measured = [
