@@ -84,6 +84,8 @@ def cycle_metrics(
         margin_floor_m: margins below this are clipped for the reward's mean, m.
         margin_ceiling_m: margins above this likewise, m.
     """
+    # ufunc reductions called directly: ndarray.sum and .min go through a Python wrapper
+    total, low = np.add.reduce, np.minimum.reduce
     s = simulation.unpack(sensors)
     n = len(states)
     duration = n * dt
@@ -103,26 +105,26 @@ def cycle_metrics(
     np.minimum(clipped, margin_ceiling_m, out=clipped)
     finite = raw_margins[np.isfinite(raw_margins)]
     # arccos falls as up_z rises: the largest tilt is at the smallest up_z.
-    tilt_max_deg = math.degrees(math.acos(min(max(float(s["up_z"].min()), -1.0), 1.0)))
+    tilt_max_deg = math.degrees(math.acos(min(max(float(low(s["up_z"])), -1.0), 1.0)))
     roll, pitch = simulation.roll_pitch(s["quat"][-1])
-    slip_mm = float(simulation.foot_slip_m(s, dt).sum()) / len(simulation.foot_radius_m) * 1000
+    slip_mm = float(total(simulation.foot_slip_m(s, dt))) / len(simulation.foot_radius_m) * 1000
     power = np.multiply(s["actuator_force"], s["joint_vel"])
     gyro_sq = s["gyro"] * s["gyro"]
     return CycleMetrics(
         speed_mps=forward / duration,
         lateral_speed_mps=lateral / duration,
         # no step with support (airborne all cycle): the floor, the worst the reward sees
-        margin_mean_m=float(finite.sum()) / finite.size if finite.size else margin_floor_m,
-        margin_mean_clipped_m=float(clipped.sum()) / n,
-        margin_min_m=float(finite.min()) if finite.size else margin_floor_m,
+        margin_mean_m=float(total(finite)) / finite.size if finite.size else margin_floor_m,
+        margin_mean_clipped_m=float(total(clipped)) / n,
+        margin_min_m=float(low(finite)) if finite.size else margin_floor_m,
         airborne_fraction=1.0 - finite.size / n,
         tilt_max_deg=tilt_max_deg,
         roll_rad=roll,
         pitch_rad=pitch,
-        gyro_rms_radps=tuple(math.sqrt(v / n) for v in gyro_sq.sum(axis=0).tolist()),
-        base_height_min_m=float(simulation.base_position(states)[:, 2].min()),
+        gyro_rms_radps=tuple(math.sqrt(v / n) for v in total(gyro_sq, axis=0).tolist()),
+        base_height_min_m=float(low(simulation.base_position(states)[:, 2])),
         contact_slip_mm=slip_mm,
-        energy_j=float(np.abs(power, out=power).sum()) * dt,
+        energy_j=float(total(np.abs(power, out=power), axis=None)) * dt,
         distance_m=forward,
         duration_s=duration,
     )

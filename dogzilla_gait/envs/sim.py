@@ -206,7 +206,7 @@ class Simulation:
         """Why a rollout cannot be trusted (NaN, MuJoCo warning), or None."""
         # One pass: a NaN or inf anywhere makes the sum non-finite (a finite sum proves
         # every entry finite; only a sum that overflowed needs the entry-by-entry check).
-        if not math.isfinite(states.sum()) and not np.isfinite(states).all():
+        if not math.isfinite(np.add.reduce(states, axis=None)) and not np.isfinite(states).all():
             return "nan_state"
         grown = self.warning_counts(data) - counts_before
         if not grown.any():
@@ -340,7 +340,7 @@ def contact_slip_m(
         tangent = np.eye(3) - np.outer(n, n)
         sliding = v @ tangent - np.broadcast_to(depth, loaded.shape)[..., None] * (w @ n_cross)
         speed = np.sqrt(np.einsum("...i,...i->...", sliding, sliding))
-    return np.sum(speed, axis=0, where=loaded) * dt_s
+    return np.add.reduce(speed, axis=0, where=loaded) * dt_s
 
 
 def randomize_model(

@@ -298,7 +298,7 @@ def static_stability_margin(com_xy, feet_xy, contacts=None):
     np.minimum(np.maximum(s, 0.0, out=s), 1.0, out=s)
     distance = np.abs(a - s * back)
     margin = np.minimum.reduce(distance, axis=0, where=is_edge, initial=np.inf)
-    rows = np.flatnonzero(np.isinf(margin))  # no edge: see below
+    rows = np.nonzero(np.isinf(margin))[0]  # no edge: see below
     np.negative(margin, out=margin, where=has_area <= outside)  # outside, or no area
     # One contact, or several on one spot (no edge of non-zero length), or none: minus
     # the distance to that point (their mean), -inf without one. Rare, so only those rows.
