@@ -2,9 +2,10 @@
 
 One multi-objective Optuna study (NSGA-II or multi-objective TPE, Optuna's own samplers)
 over the same search box as ``search`` (:meth:`ParetoSettings.space`, plus the phase
-order as a categorical parameter when the config lists several). A trial runs one fixed
-parameter set through the evaluator (:func:`~dogzilla_gait.envs.evaluate.evaluate_params`,
-the yardstick of every other comparison in the project) and returns three of its metrics:
+order and the swing shape as categorical parameters when the config lists several). A
+trial runs one fixed parameter set through the evaluator
+(:func:`~dogzilla_gait.envs.evaluate.evaluate_params`, the yardstick of every other
+comparison in the project) and returns three of its metrics:
 
 - ``mean_speed_mps``, maximised: the measured forward speed, m/s;
 - ``cost_of_transport``, minimised: energy / (m g distance);
@@ -125,6 +126,7 @@ class OpenPareto:
     env: DogzillaGaitEnv
     space: Dict[str, Tuple[float, float]]
     phase_orders: Tuple[str, ...]
+    shapes: Tuple[str, ...]
     storage: Any
     study: Any
 
@@ -161,7 +163,7 @@ def open_pareto(config: ParetoConfig, storage_url: str, study_name: str) -> Open
 
     Raises:
         ConfigError: the storage does not open, or the study was made with another box,
-            phase orders or objectives.
+            phase orders, swing shapes or objectives.
     """
     import optuna
 
@@ -171,6 +173,7 @@ def open_pareto(config: ParetoConfig, storage_url: str, study_name: str) -> Open
     try:
         space = p.space(env.action_fields)
         phase_orders = tuple(p.phase_orders) or (env.base_params.phase_order,)
+        shapes = tuple(p.shapes) or (env.base_params.shape,)
         storage = make_storage(storage_url, p.heartbeat_interval_s, p.grace_period_s, p.max_retry)
         study = optuna.create_study(
             study_name=study_name,
@@ -186,15 +189,17 @@ def open_pareto(config: ParetoConfig, storage_url: str, study_name: str) -> Open
             "objectives": [list(o) for o in OBJECTIVES],
             "space": {k: list(v) for k, v in space.items()},
             "phase_orders": list(phase_orders),
+            "shapes": list(shapes),
             "base_params": env.base_params.to_dict(),
             "sample_period_s": env.control_period_s,
             "model_hash": model_hash(),  # written last: marks the tags complete
         }
-        tag_study(study, tags, checked=("kind", "objectives", "space", "phase_orders"))
+        checked = ("kind", "objectives", "space", "phase_orders", "shapes")
+        tag_study(study, tags, checked=checked)
     except BaseException:
         env.close()
         raise
-    return OpenPareto(env, space, phase_orders, storage, study)
+    return OpenPareto(env, space, phase_orders, shapes, storage, study)
 
 
 @dataclass
@@ -210,7 +215,8 @@ class ParetoResult:
 
 
 def trial_gait(trial: Any, base: GaitParams) -> GaitParams:
-    """The gait a trial's parameters (the box, and the phase order if searched) describe."""
+    """The gait a trial's parameters (the box, and the phase order and shape if searched)
+    describe."""
     return trial_params(base, dict(trial.params))
 
 
@@ -231,7 +237,12 @@ def run_pareto(
 
     stop = stop or StopFlag()
     env, space, study = opened.env, opened.space, opened.study
-    searched_order = len(opened.phase_orders) > 1
+    # the categorical parameters with more than one choice (name -> choices)
+    categories = {
+        name: choices
+        for name, choices in (("phase_order", opened.phase_orders), ("shape", opened.shapes))
+        if len(choices) > 1
+    }
     bar = None
     if progress:
         from tqdm import tqdm
@@ -246,8 +257,8 @@ def run_pareto(
         values: Dict[str, Any] = {
             k: trial.suggest_float(k, lo, hi) for k, (lo, hi) in space.items()
         }
-        if searched_order:
-            values["phase_order"] = trial.suggest_categorical("phase_order", opened.phase_orders)
+        for name, choices in categories.items():
+            values[name] = trial.suggest_categorical(name, choices)
         try:
             params = trial_params(env.base_params, values)
             check_samples_per_cycle(params, env.control_period_s, "trial")
@@ -434,6 +445,7 @@ def pareto_document(
                 "trial": row["trial"],
                 **row["objectives"],
                 "phase_order": row["params"]["phase_order"],
+                "shape": row["params"]["shape"],
             }
             for row in result.completed
         ],
@@ -451,6 +463,7 @@ def _reference_place(row: Dict[str, Any]) -> str:
 TABLE_COLUMNS = (
     Column("gait", "gait", left=True),
     Column("order", lambda r: r["params"]["phase_order"], left=True),
+    Column("shape", lambda r: r["params"]["shape"], left=True),
     Column("speed m/s", lambda r: r["metrics"].get(M.MEAN_SPEED), "{:.3f}"),
     Column("CoT", lambda r: r["metrics"].get(M.COST_OF_TRANSPORT), "{:.2f}"),
     Column("min margin mm", lambda r: r["metrics"].get(M.MARGIN_MIN), "{:.1f}", scale=1000.0),

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from typing import Dict, Literal, Optional, Sequence, Tuple
 
 from dogzilla_gait.envs.gait_env import ACTION_RANGES, check_target_speed
-from dogzilla_gait.policies.gait import PARAM_RANGES, PHASE_ORDERS
+from dogzilla_gait.policies.gait import PARAM_RANGES, PHASE_ORDERS, SHAPES
 from dogzilla_gait.train.config_base import (
     EnvSection,
     EvalConfig,
@@ -120,6 +120,8 @@ class ParetoSettings(StudySettings):
         target_speed_mps: V_ref of the rollouts; it changes only the reported speed error.
         phase_orders: phase orders searched as a categorical parameter (e.g. ``[walk,
             trot]``); empty means the env's ``phase_order`` only.
+        shapes: swing shapes searched likewise (e.g. ``[rectangle, ellipse]``); empty
+            means the env's ``shape`` only.
     """
 
     n_trials: int = 200
@@ -128,17 +130,17 @@ class ParetoSettings(StudySettings):
     population_size: int = 24
     target_speed_mps: float = 0.15
     phase_orders: Tuple[str, ...] = ()
+    shapes: Tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.population_size < 2:
             raise ValueError("population_size must be at least 2")
         check_target_speed(self.target_speed_mps, "target_speed_mps")
-        unknown = [p for p in self.phase_orders if p not in PHASE_ORDERS]
-        if unknown or len(set(self.phase_orders)) != len(self.phase_orders):
-            raise ValueError(
-                f"phase_orders {list(self.phase_orders)} must be distinct names of {PHASE_ORDERS}"
-            )
+        for key, names in (("phase_orders", PHASE_ORDERS), ("shapes", SHAPES)):
+            chosen = getattr(self, key)
+            if any(c not in names for c in chosen) or len(set(chosen)) != len(chosen):
+                raise ValueError(f"{key} {list(chosen)} must be distinct names of {names}")
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,7 @@ TINY = {
         "cycles": 2,
         "warmup_cycles": 1,
         "phase_orders": ["walk", "trot"],
+        "shapes": ["rectangle", "ellipse"],
     },
 }
 # A trot with a 30 mm step and duty factor 0.56 on a 1.06 s cycle: the body tips over in
@@ -39,6 +40,7 @@ FALLING = {
     "beta": 0.56,
     "period_s": 1.06,
     "phase_order": "trot",
+    "shape": "rectangle",
 }
 STUDY = "pareto"
 # maximise speed, minimise cost of transport, maximise the minimum margin
@@ -122,6 +124,28 @@ def test_a_gait_that_falls_is_a_failed_trial_and_off_the_front(pareto_run):
         assert abs(m["mean_speed_mps"]) <= 1.1 * abs(m["kinematic_speed_mps"]) + 1e-12
 
 
+def test_the_searched_swing_shape_is_the_one_the_rollout_walked(pareto_run):
+    _, _, url, doc, _ = pareto_run
+    numbers, values, study = completed_values(url)
+    shapes = {study.trials[n].params["shape"] for n in numbers}
+    assert shapes == {"rectangle", "ellipse"}  # both searched (seed 1)
+    row = next(r for r in doc["completed"] if r["shape"] == "ellipse")
+    trial = study.trials[row["trial"]]
+    params = dict(trial.params)
+    base = DogzillaGaitEnv(**TINY["env"]).base_params
+    speeds = {}
+    for shape in ("ellipse", "rectangle"):
+        env = DogzillaGaitEnv(max_cycles=2, **TINY["env"])
+        try:
+            gait = base.replace(**dict(params, shape=shape))
+            speeds[shape] = evaluate_params(env, gait, 0.15, seed=0, cycles=2)["mean_speed_mps"]
+        finally:
+            env.close()
+    # the stored objective is the ellipse's rollout, not the rectangle's
+    assert row["mean_speed_mps"] == pytest.approx(speeds["ellipse"], rel=1e-9)
+    assert speeds["rectangle"] != pytest.approx(speeds["ellipse"], rel=1e-3)
+
+
 def test_reference_gaits_are_evaluated_alike_and_placed_on_the_front(pareto_run):
     _, _, _, doc, _ = pareto_run
     labels = [r["label"] for r in doc["references"]]
@@ -164,10 +188,11 @@ def test_pareto_writes_plot_table_and_trials(pareto_run):
 def test_a_bad_config_or_a_refused_study_leaves_no_folder(pareto_run, tmp_path):
     root, _, url, _, _ = pareto_run
     bad = tmp_path / "bad.yaml"
-    bad.write_text(yaml.safe_dump({"pareto": {"phase_orders": ["gallop"]}}))
-    proc = cli("pareto", "--config", str(bad), "--out", str(tmp_path / "a"), check=False)
-    assert proc.returncode != 0 and "gallop" in proc.stderr
-    assert not (tmp_path / "a").exists()
+    for key, name in (("phase_orders", "gallop"), ("shapes", "circle")):
+        bad.write_text(yaml.safe_dump({"pareto": {key: [name]}}))
+        proc = cli("pareto", "--config", str(bad), "--out", str(tmp_path / "a"), check=False)
+        assert proc.returncode != 0 and name in proc.stderr
+        assert not (tmp_path / "a").exists()
     # the study of the fixture was made with another search box: refused after the
     # folder's first files were written, which go again
     other = dict(TINY, env={"action_fields": ["xs_mm", "xg_mm"]})
