@@ -380,7 +380,6 @@ def deploy_policy(args: Any, gait: GaitFile, params: GaitParams, calibration: An
 
     policy = load_policy(args.policy)
     layout = loop_layout(policy)
-    check_trajectory_generator(policy, gait, args.gait)
     if args.command != "feet":
         raise ConfigError(
             "--policy corrects foot targets (LEG_POS); --command motors cannot carry them",
@@ -390,6 +389,7 @@ def deploy_policy(args: Any, gait: GaitFile, params: GaitParams, calibration: An
         raise ParameterError(
             "--policy needs the commanded speed it observes", "give --speed, e.g. --speed 0.1"
         )
+    check_trajectory_generator(policy, gait, args.gait, float(args.speed))
     if args.period is not None and abs(args.period - layout.period_s) > 1e-9:
         raise ParameterError(
             f"--period {args.period:g}: the policy acts every {layout.period_s:g} s, the "

@@ -25,7 +25,7 @@ from dogzilla_gait.policies import residual_obs as O
 from dogzilla_gait.policies.actor import ActorPolicy
 from dogzilla_gait.policies.calibration import Calibration
 from dogzilla_gait.policies.gait import GaitParams
-from dogzilla_gait.policies.gait_file import GaitFile
+from dogzilla_gait.policies.gait_file import GaitFile, gait_file_from_dict
 from dogzilla_gait.policies.kinematics import LEGS, servo_to_joint
 
 ACTS_EVERY_TICK = "control_tick"
@@ -153,25 +153,33 @@ def loop_layout(policy: ActorPolicy) -> LoopLayout:
     return LoopLayout(actions, servo_readback, latency, float(meta["control_period_s"]))
 
 
-def check_trajectory_generator(policy: ActorPolicy, gait: GaitFile, gait_path: str) -> None:
-    """Refuse a gait file whose rows are not the ones the policy was trained on.
+def check_trajectory_generator(
+    policy: ActorPolicy, gait: GaitFile, gait_path: str, speed_mps: float
+) -> None:
+    """Refuse a gait file whose row at the commanded speed is not the one the policy was
+    trained on.
 
     The residuals are corrections of one trajectory generator; on another they are noise.
-    A policy without a recorded trajectory generator makes no claim to check.
+    Deploy runs the row nearest ``speed_mps`` (:meth:`GaitFile.params_for_speed`), as the
+    residual env did at that V_ref, so that row and the sample period must be the training
+    table's; rows never sent (another speed's) may differ. A policy without a recorded
+    trajectory generator makes no claim to check.
 
     Raises:
-        ArtifactError: the rows differ.
+        ArtifactError: the row (or the sample period) differs, or the recorded table does
+            not parse.
     """
     trained = policy.metadata.get("trajectory_generator")
     if not isinstance(trained, dict):
         return
-    mine = gait.to_dict()
-    keys = ("per_speed",) + tuple(GaitParams().to_dict())
-    if all(trained.get(k) == mine.get(k) for k in keys):
+    theirs = gait_file_from_dict(trained, "the policy's trajectory_generator")
+    if theirs.sample_period_s == gait.sample_period_s and theirs.params_for_speed(
+        speed_mps
+    ) == gait.params_for_speed(speed_mps):
         return
     raise ArtifactError(
-        f"{gait_path} is not the gait table the policy was trained on (its metadata's "
-        "trajectory_generator differs)",
+        f"{gait_path} is not the gait table the policy was trained on (its row at "
+        f"{speed_mps:g} m/s differs from the metadata's trajectory_generator)",
         "deploy the policy with the gait file of its training config (env.gait_file)",
     )
 

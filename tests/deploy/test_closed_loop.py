@@ -228,6 +228,21 @@ def test_a_policy_on_another_gait_table_is_refused(tmp_path):
     assert "not the gait table the policy was trained on" in result.stderr
 
 
+@pytest.mark.parametrize("row_speed, refused", [(0.30, False), (SPEED, True)])
+def test_only_the_row_at_the_commanded_speed_must_be_the_trained_one(tmp_path, row_speed, refused):
+    # the policy was trained on a table whose row at row_speed had a 1 mm higher step
+    meta = residual_metadata()
+    rows = meta["trajectory_generator"]["per_speed"]
+    row = next(r for r in rows if r["target_speed_mps"] == row_speed)
+    row["zm_mm"] += 1.0
+    result = _deploy(write_policy(tmp_path / "p.npz", meta), "--dry-run")
+    if refused:  # deploy would send residuals learnt on another trajectory
+        assert result.returncode != 0
+        assert f"its row at {SPEED:g} m/s differs" in result.stderr
+    else:  # the 0.30 m/s row is never sent at 0.1 m/s
+        assert result.returncode == 0, result.stderr
+
+
 def _nan_policy(path):
     """A valid file whose action is NaN: no hidden layer, variance 0 and epsilon 1e-300
     scale every non-zero observation entry past float32 (inf), and the action adds
