@@ -6,9 +6,10 @@
 # a gait that falls, fails the realism gate (foot slip above 5 mm per stance, speed above
 # 1.1 x the kinematic speed, a MuJoCo warning) or makes no progress is a failed trial,
 # never on the front. The thesis gait (configs/gaits/thesis.json) and every --reference
-# gait file are evaluated the same way and placed on the front.
-# Measured: 8 min 27 s wall (80 s CPU) on 2 cores at load average 6-10; 400 scored gaits
-# and 341 excluded ones.
+# gait file are evaluated the same way and placed on the front. The phase order and the
+# swing shape (the thesis' rectangle, the fast table's half ellipse) are searched too.
+# Measured: 5 min 47 s wall on 2 cores at load average about 4; 400 scored gaits and 627
+# excluded ones.
 seed: 0
 
 env:
@@ -25,4 +26,5 @@ pareto:
   target_speed_mps: 0.15    # V_ref of the rollouts: changes only the reported speed error
   ranges: {}                # empty: the env's action box
   phase_orders: [walk, trot]
+  shapes: [rectangle, ellipse]   # the thesis' swing and the half ellipse of the fast table
   study: pareto
