@@ -14,6 +14,7 @@ actuator order of :mod:`dogzilla_gait.envs.constants`), and the randomisation:
 - :func:`rate_limit_ctrl`: a slew limit on the commanded angle;
 - :func:`deadband_ctrl`: a deadband, the command moving that far before the servo follows;
 - :func:`servo_ctrl`: the three of them with one calibration's servo parameters;
+- :func:`step_mean_ctrl`: commands sent at arbitrary times as a per-step trajectory;
 - :func:`randomize`: domain randomisation of foot friction, masses and servo gains.
 
 A calibration's ``servos`` section (:class:`~dogzilla_gait.policies.calibration.Servos`)
@@ -37,6 +38,7 @@ from dogzilla_gait.envs.servo_ctrl import deadband_ctrl as deadband_ctrl  # re-e
 from dogzilla_gait.envs.servo_ctrl import delay_ctrl as delay_ctrl
 from dogzilla_gait.envs.servo_ctrl import rate_limit_ctrl as rate_limit_ctrl
 from dogzilla_gait.envs.servo_ctrl import servo_ctrl as servo_ctrl
+from dogzilla_gait.envs.servo_ctrl import step_mean_ctrl as step_mean_ctrl
 from dogzilla_gait.errors import ArtifactError, ConfigError
 from dogzilla_gait.policies import kinematics as kin_lib
 from dogzilla_gait.policies.calibration import STANCE_MM, Calibration, Servos

@@ -4,7 +4,9 @@ What the real robot does to a command before its servo follows it, applied by th
 precomputed trajectory (one row per physics step, actuator order of
 :mod:`dogzilla_gait.envs.constants`): :func:`delay_ctrl` (serial link, STM32, servo bus),
 :func:`rate_limit_ctrl` (the servo's speed limit), :func:`deadband_ctrl` (its deadband) and
-:func:`servo_ctrl`, the three with one calibration's parameters. Numpy only, vectorised.
+:func:`servo_ctrl`, the three with one calibration's parameters. :func:`step_mean_ctrl`
+turns commands logged at arbitrary times into such a trajectory, each physics step's row
+the mean of the delayed commands over that step. Numpy only, vectorised.
 """
 
 from __future__ import annotations
@@ -44,6 +46,52 @@ def delay_ctrl(ctrl: np.ndarray, steps: Union[int, np.ndarray], initial: np.ndar
     source = np.arange(n_steps)[:, None] - lag[None, :]  # row each output reads
     delayed = ctrl[np.maximum(source, 0), np.arange(n_act)[None, :]]
     return np.where(source >= 0, delayed, initial[None, :])
+
+
+def step_mean_ctrl(
+    cmd_t: np.ndarray,
+    cmd_q: np.ndarray,
+    prior: np.ndarray,
+    step_t: np.ndarray,
+    dt: float,
+    delay_s: np.ndarray,
+) -> np.ndarray:
+    """The mean over each physics step of commands sent at arbitrary times, delayed.
+
+    The command in force at time ``τ`` is the latest sent at or before ``τ − delay_s``
+    (``prior`` before the first). Row ``k`` is its mean over ``[step_t[k], step_t[k] +
+    dt)``: a command that arrives inside a step acts for the part of the step after it,
+    so the trajectory moves continuously with the delay and with the commands' times,
+    instead of in whole steps (on a 2 ms grid a 1 ms change of a delay either moves every
+    command by a step or by nothing, depending on where the grid falls).
+
+    Args:
+        cmd_t: ``(m,)`` send times, s, non-decreasing.
+        cmd_q: ``(m, n)`` commands.
+        prior: ``(n,)`` the command in force before ``cmd_t[0]``.
+        step_t: ``(k,)`` start time of each physics step, s.
+        dt: physics timestep, s.
+        delay_s: ``(n,)`` latency per column, s.
+
+    Returns:
+        ``(k, n)`` ctrl, one row per step.
+    """
+    cmd_t = np.asarray(cmd_t, dtype=float)
+    excess = np.asarray(cmd_q, dtype=float) - np.asarray(prior, dtype=float)[None, :]
+    # Integral of (command - prior) from the first send time up to each later send time.
+    at_knots = np.concatenate(
+        [np.zeros((1, excess.shape[1])), np.cumsum(excess[:-1] * np.diff(cmd_t)[:, None], axis=0)]
+    )
+    columns = np.arange(excess.shape[1])[None, :]
+
+    def integral(x: np.ndarray) -> np.ndarray:
+        i = np.searchsorted(cmd_t, x, "right") - 1
+        j = np.maximum(i, 0)
+        inside = at_knots[j, columns] + excess[j, columns] * (x - cmd_t[j])
+        return np.where(i >= 0, inside, 0.0)
+
+    start = np.asarray(step_t, dtype=float)[:, None] - np.asarray(delay_s, dtype=float)[None, :]
+    return np.asarray(prior, dtype=float)[None, :] + (integral(start + dt) - integral(start)) / dt
 
 
 def rate_limit_ctrl(

@@ -6,6 +6,11 @@ the servo model of :mod:`dogzilla_gait.envs.model` (native kp, kv, damping,
 frictionloss, armature; delay, slew limit and deadband on the ctrl path, the pieces of
 :func:`~dogzilla_gait.envs.model.servo_ctrl`), and read where the robot measured: at
 each read's time and rounded to the read-back's byte like the firmware rounds them.
+A command acts from the moment it arrives (its send time plus the delay), not from the
+next 2 ms physics step: each step's ctrl is the mean of the delayed commands over it
+(:func:`~dogzilla_gait.envs.model.step_mean_ctrl`), so the replay does not depend on
+where the simulator's grid falls between the logged times, and a change of the delay
+moves it continuously.
 """
 
 from __future__ import annotations
@@ -80,13 +85,13 @@ class Replay:
         n_steps = int(np.ceil((w.read_t[-1] - w.t0) / self.dt)) + 1
         t = w.t0 + np.arange(n_steps) * self.dt
         n_act = consts.NUM_ACTUATORS
-        columns = np.arange(n_act)[None, :]
         raw = np.empty((n_steps, n_b * n_act))
         for b, p in enumerate(params):
-            # The command in force at each step: the latest that was sent delay_s before.
-            latest = np.searchsorted(w.cmd_t, t[:, None] - p["delay_s"][None, :], "right") - 1
-            held = w.cmd_q[np.maximum(latest, 0), columns]
-            raw[:, b * n_act : (b + 1) * n_act] = np.where(latest >= 0, held, w.prior_q)
+            # Each step's mean of the commands sent delay_s before it (a command lands
+            # inside a step, not on the simulator's grid).
+            raw[:, b * n_act : (b + 1) * n_act] = model_lib.step_mean_ctrl(
+                w.cmd_t, w.cmd_q, w.prior_q, t, self.dt, p["delay_s"]
+            )
         speed = np.concatenate([p["max_speed_radps"] for p in params])
         band = np.concatenate([p["deadband_rad"] for p in params])
         initial = np.tile(w.prior_q, n_b)
