@@ -251,13 +251,13 @@ def run_bench_servos(args: argparse.Namespace) -> int:
     how = "pty emulator (MuJoCo, lifted, real time)" if args.wire else "simulated logs, no wire"
     print(
         f"--stand session of {plan.duration_s:.1f} s ({len(plan.segments)} segments), {how}; "
-        f"CMA-ES 3 runs of up to {max(3, args.generations // 2)} x {args.population}, the best"
-        f" refined for up to {args.generations}, shared parameters"
+        f"CMA-ES {S.DEFAULT_RESTARTS} runs of up to {max(3, args.generations // 2)} x "
+        f"{args.population}, the best refined for up to {args.generations}, shared parameters"
     )
-    print("| truth | kp truth / fit / err | kv truth / fit / err | armature (g·m²) truth"
-          " / fit / err | delay truth / fit / err | deadband truth / fit"
-          " | RMSE nominal -> fit (rad) |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|")
+    print("| truth | kp truth / fit / err | kv truth / fit / err | kv + damping err"
+          " | armature (g·m²) truth / fit / err | delay truth / fit / err"
+          " | deadband truth / fit | RMSE nominal -> fit (rad) |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|")
     for name, truth in S.BENCH_TRUTHS:
         with tempfile.TemporaryDirectory() as folder:
             if args.wire:
@@ -268,9 +268,11 @@ def run_bench_servos(args: argparse.Namespace) -> int:
             fit = S.fit_servos(logs, generations=args.generations, population=args.population,
                                bootstrap=0)  # fmt: skip
         t, f = truth.thigh, fit.servos.thigh
+        err = S.gain_errors(f, t)
         print(
-            f"| {name} | {t.kp:.3f} / {f.kp:.3f} / {100 * (f.kp / t.kp - 1):+.1f} % "
-            f"| {t.kv:.4f} / {f.kv:.4f} / {100 * (f.kv / t.kv - 1):+.1f} % "
+            f"| {name} | {t.kp:.3f} / {f.kp:.3f} / {100 * err['kp']:+.1f} % "
+            f"| {t.kv:.4f} / {f.kv:.4f} / {100 * err['kv']:+.1f} % "
+            f"| {100 * err['kv+damping']:+.1f} % "
             f"| {1e3 * t.armature:.2f} / {1e3 * f.armature:.2f} / "
             f"{100 * (f.armature / t.armature - 1):+.0f} % "
             f"| {1000 * t.delay_s:.1f} / {1000 * f.delay_s:.1f} / "

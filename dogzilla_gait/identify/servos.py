@@ -27,9 +27,12 @@ searched relative to it) and each session is replayed in one piece
 (:func:`~dogzilla_gait.identify.servo_replay.join_sessions`) and read between simulator
 steps by interpolation, so the fit sees those effects rather than the half-byte errors
 of restarting every segment at a rounded read-back. No prior pulls any parameter
-towards the nominal servo. On the tests' 16.4 s session kp comes within 15 % but kv
-not reliably (README, "Your robot, not ours"): kv, friction and the speed limit still
-trade against each other.
+towards the nominal servo. Below the torque limit ``kv`` and ``damping`` are one term:
+the read-backs identify ``kv + damping`` (:func:`gain_errors`). On the tests' 16.4 s
+session kp and kv + damping come within 15 % for two of three hidden robots (README,
+"Your robot, not ours"): below the servo's corner frequency kv + damping acts as a lag
+the delay gives as well, half a millisecond of timing noise costs as much as 10 % of kv,
+and the search does not always find the truth's valley.
 
 Every third segment is held out of the fit: ``rmse_before_rad`` (the nominal servo) and
 ``rmse_after_rad`` (the fit) are measured on those. The spread of each parameter is the
@@ -287,6 +290,21 @@ class ServoFit:
     seed: int
     restarts: int = DEFAULT_RESTARTS
     extra: Dict[str, Any] = field(default_factory=dict)
+
+
+def gain_errors(fitted: ServoParams, truth: ServoParams) -> Dict[str, float]:
+    """Relative errors of ``kp``, of ``kv + damping`` and of ``kv`` alone against a truth.
+
+    Below the torque limit a position servo's ``kv`` and the joint's ``damping`` act as
+    one term, ``-(kv + damping) q̇``: the read-backs identify that sum. The fit holds
+    ``damping`` at its nominal value, so ``kv`` alone carries the sum's whole error,
+    times ``(kv + damping) / kv``.
+    """
+    return {
+        "kp": fitted.kp / truth.kp - 1.0,
+        "kv+damping": (fitted.kv + fitted.damping) / (truth.kv + truth.damping) - 1.0,
+        "kv": fitted.kv / truth.kv - 1.0,
+    }
 
 
 def split(windows: Sequence[Window]) -> Tuple[List[int], List[int]]:

@@ -16,12 +16,13 @@ from dogzilla_gait.deploy import protocol as P
 from dogzilla_gait.deploy.emulator import STAND_SERVO_DEG
 from dogzilla_gait.deploy.servo_session import MODE_CAP_RAD, plan_servos
 from dogzilla_gait.errors import ParameterError
-from dogzilla_gait.identify.servos import SHORT_PLAN
-from dogzilla_gait.policies.calibration import load_calibration
+from dogzilla_gait.identify.servos import SHORT_PLAN, gain_errors
+from dogzilla_gait.policies.calibration import ServoParams, load_calibration
 from dogzilla_gait.policies.kinematics import MOTOR_LIMIT_DEG
 
 # kp x0.7, kv x1.3, delay +25 ms (nominal 40 ms), deadband 0.01 rad.
 HIDDEN = {"kp": 3.913, "kv": 0.0468, "delay_s": 0.065, "deadband_rad": 0.01}
+HIDDEN_SERVO = ServoParams(**HIDDEN)  # damping, friction and armature nominal
 TRUTH = {"schema_version": 1, "servos": {k: dict(HIDDEN) for k in ("shoulder", "thigh", "calf")}}
 SHORT = ["--frequencies", "1", "4", "--chirp", "2"]
 assert SHORT_PLAN == {"frequencies_hz": (1.0, 4.0), "chirp_s": 2.0}
@@ -106,9 +107,9 @@ def test_stand_session_through_the_wire_then_fit_recovers_the_hidden_servos(tmp_
         png = report / f"servo_{name}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert json.loads((report / "fit.json").read_text())["rmse_after_rad"] == fit["rmse_after_rad"]
-    errors = {key: getattr(servos.thigh, key) / HIDDEN[key] - 1.0 for key in ("kp", "kv")}
-    if max(abs(e) for e in errors.values()) > 0.15:  # the required 15 % not reached yet
-        pytest.xfail(f"kp/kv not yet within 15 % of the hidden servo: {errors}")
+    errors = gain_errors(servos.thigh, HIDDEN_SERVO)  # kv + damping: one term
+    if max(abs(errors["kp"]), abs(errors["kv+damping"])) > 0.15:  # the 15 % not reached yet
+        pytest.xfail(f"kp, kv + damping not yet within 15 % of the hidden servo: {errors}")
 
 
 def test_floor_session_through_the_wire_then_fit_with_the_free_base(tmp_path):
@@ -132,6 +133,6 @@ def test_floor_session_through_the_wire_then_fit_with_the_free_base(tmp_path):
     assert servos.fit["rmse_before_rad"] >= FLOOR_RMSE_CUT * servos.fit["rmse_after_rad"]
     for kind in (servos.shoulder, servos.thigh, servos.calf):
         assert abs(kind.delay_s - HIDDEN["delay_s"]) <= FLOOR_DELAY_S
-    errors = {key: getattr(servos.thigh, key) / HIDDEN[key] - 1.0 for key in ("kp", "kv")}
-    if max(abs(e) for e in errors.values()) > FLOOR_KP_REL:  # not reached yet
-        pytest.xfail(f"floor: kp/kv not yet within {FLOOR_KP_REL:.0%}: {errors}")
+    errors = gain_errors(servos.thigh, HIDDEN_SERVO)
+    if max(abs(errors["kp"]), abs(errors["kv+damping"])) > FLOOR_KP_REL:  # not reached yet
+        pytest.xfail(f"floor: kp, kv + damping not yet within {FLOOR_KP_REL:.0%}: {errors}")

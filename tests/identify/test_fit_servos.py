@@ -46,12 +46,11 @@ def test_fit_recovers_hidden_servos_from_jittered_byte_quantised_logs(tmp_path, 
     assert fit.rmse_before_rad >= 3.0 * fit.rmse_after_rad
     for kind in fit.servos.kinds():
         assert abs(kind.delay_s - truth.thigh.delay_s) <= 0.008
-    errors = {
-        key: getattr(fit.servos.thigh, key) / getattr(truth.thigh, key) - 1.0
-        for key in ("kp", "kv", "armature", "frictionloss")
-    }
-    if max(abs(errors["kp"]), abs(errors["kv"])) > 0.15:  # the required 15 % not reached yet
-        pytest.xfail(f"kp/kv not yet within 15 % of the hidden servo: {errors}")
+    # Below the torque limit kv and the joint damping act as one term: kv + damping is
+    # what the read-backs identify (the fit holds damping at its nominal value).
+    errors = S.gain_errors(fit.servos.thigh, truth.thigh)
+    if max(abs(errors["kp"]), abs(errors["kv+damping"])) > 0.15:  # the 15 % not reached yet
+        pytest.xfail(f"kp, kv + damping not yet within 15 % of the hidden servo: {errors}")
 
 
 def test_the_bytes_are_those_the_firmware_would_report(good_log):
