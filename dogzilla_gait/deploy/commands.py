@@ -199,6 +199,7 @@ def run_deploy(args: argparse.Namespace) -> int:
     )
     budget = tick_budget(plan.frames(args.write_mode, args.per_byte)[0], period)
     _say(budget.summary())  # a reader gone after the first line must not stop the replay
+    _say(_link_loss_line(args.link_timeout, period))
     require_fits(budget)  # a tick that overruns its period cannot keep the schedule
     if getattr(args, "log", None):
         from dogzilla_gait.deploy.log_budget import log_budget
@@ -211,7 +212,9 @@ def run_deploy(args: argparse.Namespace) -> int:
         frames = dry_run_frames(plan, args.write_mode, args.per_byte)
         for t, frame in frames:
             print(f"{t:8.3f} s  {frame.hex(' ')}  {P.describe_frame(P.parse_frames(frame)[0])}")
-        print(f"dry run: {len(frames)} frames (and a heartbeat read per period), port not opened")
+        print(
+            f"dry run: {len(frames)} frames (and two heartbeat reads per period), port not opened"
+        )
         if not args.assume_stance:
             print(
                 "on the robot the ramps start from the feet read back after the stand"
@@ -240,6 +243,19 @@ def _say(text: str, stream: Optional[IO[str]] = None) -> None:
         except (OSError, ValueError):
             pass
         os.close(devnull)
+
+
+def _link_loss_line(link_timeout_s: Optional[float], period_s: float) -> str:
+    """What a silent robot costs: the silence budget in force and where it comes from."""
+    from dogzilla_gait.deploy.replay import default_link_timeout
+
+    said = "link loss: stop when the robot is silent for"
+    if link_timeout_s is not None:
+        return f"{said} {1000 * link_timeout_s:.0f} ms (--link-timeout)"
+    return (
+        f"{said} {1000 * default_link_timeout(period_s):.0f} ms (0.9 of a period less a"
+        " 5 ms read, at least 100 ms; --link-timeout S to change)"
+    )
 
 
 def _deploy_on_robot(

@@ -86,6 +86,17 @@ def test_dry_run_prints_the_tick_budget(gait_file, capsys):
     assert "38 bytes out (1 motion frame 20 B + 2 heartbeat reads 18 B), 18 bytes in" in out
     assert "7.86 ms on the wire" in out and "23.1 % of the period" in out
     assert "heartbeat 15.1 %, 58.8 reads/s" in out
+    # 0.9 x 34 ms - 5 ms = 25.6 ms is below the 100 ms floor
+    assert "link loss: stop when the robot is silent for 100 ms" in out
+
+
+def test_dry_run_prints_the_silence_budget_of_a_long_period_and_a_given_one(gait_file, capsys):
+    path = str(gait_file())
+    assert cli.main(["deploy", path, "--dry-run", "--duration", "1", "--period", "0.2"]) == 0
+    assert "silent for 175 ms" in capsys.readouterr().out  # 0.9 x 200 ms - 5 ms
+    args = ["deploy", path, "--dry-run", "--duration", "0.5", "--link-timeout", "0.3"]
+    assert cli.main(args) == 0
+    assert "silent for 300 ms (--link-timeout)" in capsys.readouterr().out
 
 
 def test_a_tick_longer_than_its_period_is_refused_before_any_frame(gait_file, capsys):
