@@ -44,9 +44,13 @@ def worker(url: str, out: Path, extra=()) -> subprocess.Popen:
         "--config", str(REPO / "configs" / "search.yaml"),
         "--storage", url, "--study", STUDY, "--trials", str(N_TRIALS), "--out", str(out),
         "--no-progress",
-        # one target speed; trials long enough (a few seconds) that the kill lands inside one
+        # one target speed; every trial about 2 s long (a corner of the box where no gait
+        # falls or is refused, which would end its trial in a few ms), so that the kill
+        # lands inside one
         "--set", "eval.target_speeds_mps=[0.1]", "--set", "eval.cycles=2",
-        "--set", "search.cycles=30", "--set", "search.warmup_cycles=1",
+        "--set", "search.cycles=100", "--set", "search.warmup_cycles=1",
+        "--set", "search.ranges={xs_mm: [-16, -12], xg_mm: [10, 14], zm_mm: [10, 13], "
+                 "beta: [0.78, 0.82]}",
         "--set", "env.period_s=1.2", "--set", "search.sampler=random",
         "--set", "search.heartbeat_interval_s=1", "--set", "search.grace_period_s=3",
         *extra,
@@ -102,15 +106,33 @@ def wait_for_running_trial_of(url: str, pid: int, timeout_s: float = 120.0):
     raise AssertionError(f"worker {pid} never ran a trial")
 
 
+def unfinished_trials_of(url: str, pid: int) -> list:
+    """The numbers of worker ``pid``'s trials that did not complete (after its kill: the
+    one it was running, whatever the storage says of it by now: RUNNING, or FAIL once
+    the survivor saw its heartbeat stop)."""
+    from optuna.trial import TrialState
+
+    return [
+        t.number
+        for t in load(url).get_trials(deepcopy=False)
+        if str(t.user_attrs.get("worker", "")).endswith(f":{pid}")
+        and t.state in (TrialState.RUNNING, TrialState.FAIL)
+    ]
+
+
 def test_two_workers_one_killed_mid_trial_no_trial_lost_or_doubled(pg_url, tmp_path):
     from optuna.trial import TrialState
 
     victim = worker(pg_url, tmp_path / "victim")
     survivor = worker(pg_url, tmp_path / "survivor")
     try:
-        killed_trial = wait_for_running_trial_of(pg_url, victim.pid)
+        wait_for_running_trial_of(pg_url, victim.pid)
         victim.send_signal(signal.SIGKILL)
         victim.wait(timeout=30)
+        # The trial the kill interrupted, read after it: the one seen running may have
+        # completed between that look and the kill (on a loaded machine it did), and the
+        # worker then died inside the next one.
+        interrupted = unfinished_trials_of(pg_url, victim.pid)
         out, err = survivor.communicate(timeout=300)
     finally:
         for p in (victim, survivor):
@@ -126,6 +148,8 @@ def test_two_workers_one_killed_mid_trial_no_trial_lost_or_doubled(pg_url, tmp_p
     assert len(complete) == N_TRIALS, [(t.number, t.state.name) for t in trials]
     assert not by_state[TrialState.RUNNING] and not by_state[TrialState.WAITING]
     # the killed trial was failed (its worker stopped beating) and re-run exactly once
+    assert len(interrupted) == 1, f"the kill landed between two trials: {interrupted}"
+    killed_trial = interrupted[0]
     killed = next(t for t in trials if t.number == killed_trial)
     assert killed.state == TrialState.FAIL
     retries = [t for t in trials if killed_trial in t.system_attrs.get("retry_history", [])]
