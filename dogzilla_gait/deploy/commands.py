@@ -247,14 +247,15 @@ def _say(text: str, stream: Optional[IO[str]] = None) -> None:
 
 def _link_loss_line(link_timeout_s: Optional[float], period_s: float) -> str:
     """What a silent robot costs: the silence budget in force and where it comes from."""
-    from dogzilla_gait.deploy.replay import default_link_timeout
+    from dogzilla_gait.deploy import replay as R
 
     said = "link loss: stop when the robot is silent for"
     if link_timeout_s is not None:
         return f"{said} {1000 * link_timeout_s:.0f} ms (--link-timeout)"
     return (
-        f"{said} {1000 * default_link_timeout(period_s):.0f} ms (0.9 of a period less a"
-        " 5 ms read, at least 100 ms; --link-timeout S to change)"
+        f"{said} {1000 * R.default_link_timeout(period_s):.0f} ms ({R.LINK_LOSS_PERIODS:g} of"
+        f" a period less a {1000 * R.CONFIRM_S:g} ms read, at least"
+        f" {1000 * R.MIN_LINK_TIMEOUT_S:g} ms; --link-timeout S to change)"
     )
 
 
