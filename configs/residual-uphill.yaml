@@ -1,5 +1,6 @@
 # Residual PPO for one disturbance: walking uphill (4-8 deg) with a payload (0-150 g at a
-# camera-mount offset), at 0.10 m/s, tilt weighed 20x the quickstart's. The policy the
+# camera-mount offset), at 0.25 m/s (the fast table's row that slows to about 0.15 m/s
+# 6 deg uphill with 150 g open loop), tilt weighed 5x the quickstart's. The policy the
 # closed-loop tests deploy through `emulate --pty --sim --slope-deg 6 --payload-g 150`.
 #   dogzilla-gait train --config configs/residual-uphill.yaml --out runs/residual-uphill
 #   dogzilla-gait export runs/residual-uphill --policy policy-uphill.npz
@@ -11,10 +12,10 @@ checkpoint_freq_timesteps: 30000
 env:
   id: DogzillaResidual-v0
   gait_file: configs/gaits/fast.json
-  target_speed_mps: 0.10                 # the fast table's row the servos follow at 20 ms
+  target_speed_mps: 0.25                 # the fast table's row the servos follow at 20 ms
   max_duration_s: 4.0
   obs_latency_ticks: 1                   # what deploy's reads give: one tick late
-  tilt_weight: 20.0
+  tilt_weight: 5.0
   randomize: false
   disturb: true
   disturbances:
@@ -47,6 +48,6 @@ ppo:
   policy_kwargs: {net_arch: [64, 64], activation_fn: tanh, log_std_init: -1.0}
 
 eval:
-  target_speeds_mps: [0.10]
+  target_speeds_mps: [0.25]
   seed: 100000
   episodes: 1

@@ -40,10 +40,10 @@ from dogzilla_gait.policies.gait_file import load_gait_file  # noqa: E402
 
 POLICY = REPO / "tests" / "deploy" / "data" / "residual-uphill.npz"
 FAST_GAIT = REPO / "configs" / "gaits" / "fast.json"
-SPEED = 0.1
+SPEED = 0.25
 SLOPE_DEG = 6.0
 PAYLOAD_KG = 0.150
-CYCLES = 6  # of the table's 0.646 s: 194 policy ticks, the first cycle left out
+CYCLES = 24  # of the 0.25 m/s row's 0.262 s: 314 policy ticks, the first cycle left out
 LINK_TIMEOUT_S = 0.5  # a loaded machine's stalls (and late replies) are not the robot's silence
 JOINT_STEP_RAD = math.radians(0.62)  # the coarsest servo byte step (thigh)
 
@@ -200,16 +200,21 @@ def _env_speed(policy, slope, payload_kg, ticks_skipped, ticks):
 
 def test_closed_loop_on_a_slope_with_a_payload_agrees_with_the_env_and_beats_open_loop(capsys):
     policy = load_policy(POLICY)
-    closed_mps, closed, ticks, report = _wire_run(policy, SLOPE_DEG, PAYLOAD_KG, True)
-    if report.stale_ticks:
-        # Some of the policy's reads went unanswered in time: this machine was too busy
-        # for a real-time run. Once more; a second such run is judged as it is. (The one
-        # failing run on record, a CI run with a PPO benchmark beside it, had 4 stale
-        # ticks and walked 0.067 m/s against the env's 0.083; runs under four busy loops
-        # with 5-17 stale ticks agreed, so late reads alone do not explain it: not found.)
+    # A run on a stale reading (a read unanswered in time) or with simulated time skipped
+    # is one this machine was too busy to run in real time: made again, up to three runs,
+    # the one closest to real time judged. (Seen: 24 stale ticks and 31 ms skipped with a
+    # PPO training beside it walked 0.168 m/s against the env's 0.205; runs with 0-7 stale
+    # ticks walked 0.194-0.211.)
+    runs = []
+    for _ in range(3):
+        run = _wire_run(policy, SLOPE_DEG, PAYLOAD_KG, True)
+        late = (run[3].stale_ticks, run[1]["skipped_commanded_s"])
+        runs.append((late, run))
+        if late == (0, 0.0):
+            break
         with capsys.disabled():
-            print(f"\n[closed loop] {report.stale_ticks} stale ticks: the wire run once more")
-        closed_mps, closed, ticks, report = _wire_run(policy, SLOPE_DEG, PAYLOAD_KG, True)
+            print(f"\n[closed loop] {late[0]} stale ticks, {late[1]:.3f} s skipped: once more")
+    closed_mps, closed, ticks, report = min(runs, key=lambda r: r[0])[1]
     open_mps, opened, _, _ = _wire_run(policy, SLOPE_DEG, PAYLOAD_KG, False)
     params = load_gait_file(FAST_GAIT).params_for_speed(SPEED)
     skipped = int(round(params.period_s / 0.02))
@@ -229,18 +234,11 @@ def test_closed_loop_on_a_slope_with_a_payload_agrees_with_the_env_and_beats_ope
     assert closed["falls"] == 0 and closed["instabilities"] == 0
     # (b) the wire and the env agree on the closed loop's speed in this world
     assert closed_mps == pytest.approx(env_mps, rel=0.10)
-    # (c) the requirement: closed loop closer to the commanded speed, and less tilt over the
-    # same ticks, than the same table open loop. Not reached on the searched-again fast
-    # table (its trot already holds this slope; the retrained policy's residuals stay
-    # near zero): stated with the measured numbers rather than dropped.
-    better_speed = abs(closed_mps - SPEED) < abs(open_mps - SPEED)
-    less_tilt = closed["window_mean_tilt_deg"] < opened["window_mean_tilt_deg"]
-    if not (better_speed and less_tilt):
-        pytest.xfail(
-            f"closed loop not yet better than open loop: {closed_mps:.4f} vs {open_mps:.4f} m/s,"
-            f" mean tilt {closed['window_mean_tilt_deg']:.2f} vs "
-            f"{opened['window_mean_tilt_deg']:.2f} deg"
-        )
+    # (c) the requirement: on this world the table open loop slows down (its 0.25 m/s row
+    # walks about 0.15 m/s 6 deg uphill with 150 g) and tilts more; the closed loop keeps
+    # more of its speed and tilts less over the same ticks
+    assert abs(closed_mps - SPEED) < abs(open_mps - SPEED)
+    assert closed["window_mean_tilt_deg"] < opened["window_mean_tilt_deg"]
 
 
 def test_emulate_with_a_slope_and_deploy_with_a_policy_from_the_command_line(tmp_path):
