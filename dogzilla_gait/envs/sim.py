@@ -203,7 +203,18 @@ class Simulation:
     def instability(
         self, data: mujoco.MjData, counts_before: np.ndarray, states: np.ndarray
     ) -> Optional[str]:
-        """Why a rollout cannot be trusted (NaN, MuJoCo warning), or None."""
+        """Why a rollout cannot be trusted (NaN, MuJoCo warning), or None.
+
+        ``states`` are the rows stepped since the warning counters were last cleared (the
+        C rollout clears them when it starts; ``mj_resetData`` does).
+        """
+        # Plain Python (a few dozen numbers), the common case first: no warning counted
+        # (any counter, so a non-fatal one only sends the check the long way) and a finite
+        # last row. A NaN or inf in an earlier row's positions or velocities is caught by
+        # the next mj_step's own check, which counts a fatal warning (an actuator state
+        # feeds the forces, so its NaN shows as a bad acceleration): nothing to search.
+        if not any(data.warning.number.tolist()) and math.isfinite(sum(states[-1].tolist())):
+            return None
         # One pass: a NaN or inf anywhere makes the sum non-finite (a finite sum proves
         # every entry finite; only a sum that overflowed needs the entry-by-entry check).
         if not math.isfinite(np.add.reduce(states, axis=None)) and not np.isfinite(states).all():

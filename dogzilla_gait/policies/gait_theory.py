@@ -220,13 +220,15 @@ def _pair_tables(n: int) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The pairs of ``n`` feet and each pair's other feet.
 
     Returns:
-        ``(i, j, others)``: the pair indices ``(P,)`` and the other feet ``(n - 2, P)``
+        ``(i, j, others)``: the pair indices ``(P + n,)``, the ``P`` pairs of distinct feet
+        followed by each foot paired with itself (an edge of length 0: the distance to it
+        is the distance to the foot), and the other feet of the ``P`` pairs ``(n - 2, P)``
         (row r: each pair's r-th other foot).
     """
     pairs = list(combinations(range(n), 2))
     others = [[k for k in range(n) if k not in pair] for pair in pairs]
-    i = np.array([a for a, _ in pairs], dtype=int)
-    j = np.array([b for _, b in pairs], dtype=int)
+    i = np.array([a for a, _ in pairs] + list(range(n)), dtype=int)
+    j = np.array([b for _, b in pairs] + list(range(n)), dtype=int)
     return i, j, np.array(others, dtype=int).reshape(len(pairs), max(n - 2, 0)).T.copy()
 
 
@@ -235,9 +237,9 @@ def static_stability_margin(com_xy, feet_xy, contacts=None):
 
     Signed distance from the horizontal projection of the centre of mass to the nearest edge
     of the support polygon (the convex hull of the feet in contact): positive inside,
-    negative outside. Two contacts (or several on one line) make a segment and one (or
-    several on one spot) a point, so the margin is then minus the distance to it; no
-    contact gives ``-inf``.
+    negative outside. Two contacts (or several on one line) make a segment and one a point,
+    so the margin is then minus the distance to it (several on one spot, within 1e-12 of
+    each other: to the nearest); no contact gives ``-inf``.
 
     A pair of feet in contact is an edge of the hull when every other foot in contact lies
     on one side of its line (closed form, no hull algorithm); the centre of mass is outside
@@ -259,6 +261,7 @@ def static_stability_margin(com_xy, feet_xy, contacts=None):
     n = feet.shape[-2]
     m = math.prod(shape)
     i, j, others = _pair_tables(n)
+    p = others.shape[1]  # pairs of distinct feet; rows p.. of i, j pair each foot with itself
     # The feet relative to the centre of mass as complex numbers x + iy, (n, m): one
     # product conj(u)·w gives both the dot (real part) and the cross product (imaginary
     # part) of u and w, and with the COM at the origin an edge's distance needs no q.
@@ -268,14 +271,20 @@ def static_stability_margin(com_xy, feet_xy, contacts=None):
     np.subtract(feet[..., 0].T, com[:, 0], out=z.real)
     np.subtract(feet[..., 1].T, com[:, 1], out=z.imag)
     down = c.reshape(m, n).T
-    a = z[i]  # every pair at once, (P, m): edge from a to b
+    a = z[i]  # every pair at once, (P + n, m): edge from a to b (b = a for a foot alone)
     back = a - z[j]  # minus the edge
     back_conj = back.conj()
     # conj(back)·a: the real part is dot(edge, COM - a), which places the COM along the
     # edge; the imaginary part cross(edge, COM - a), > 0 with the COM on the edge's left
     w = back_conj * a
-    cross = w.imag
     length2 = (back_conj * back).real
+    # distance to the segment: the nearest point a + s·edge, s clipped into [0, 1] (0 for
+    # a foot alone, whose distance is then |a|)
+    s = w.real / np.maximum(length2, 1e-300)
+    np.minimum(np.maximum(s, 0.0, out=s), 1.0, out=s)
+    distance = np.abs(a - s * back)
+    a, back_conj, w, length2 = a[:p], back_conj[:p], w[:p], length2[:p]
+    cross = w.imag
     length = np.sqrt(length2)
     # minus the other feet's sides, cross(back, foot - a), (n - 2, P, m): taken from a (not
     # from the COM) so that their rounding scales with the edge, as the tolerance does
@@ -286,27 +295,21 @@ def static_stability_margin(com_xy, feet_xy, contacts=None):
     tol = 1e-12 * length
     left = np.maximum.reduce(minus_side, axis=0, initial=0.0) <= tol  # all left or on
     right = np.minimum.reduce(minus_side, axis=0, initial=0.0) >= -tol
-    valid = down[i] & down[j] & (length > 1e-12)
+    valid = down[i[:p]] & down[j[:p]] & (length > 1e-12)
     is_edge = valid & (left | right)
     has_area = np.logical_or.reduce(valid > (left & right), axis=0)  # a contact off a line
     # The COM beyond an edge: on its right with the others on its left, or the reverse
     # (exactly on the line counts as beyond a right edge; the polygon then lies on the
     # line's other side, so the COM is outside or on the boundary, at distance 0, anyway).
     outside = np.logical_or.reduce(is_edge & ((cross < 0.0) == left), axis=0)
-    # distance to the segment: the nearest point a + s·edge, s clipped into [0, 1]
-    s = w.real / np.maximum(length2, 1e-300)
-    np.minimum(np.maximum(s, 0.0, out=s), 1.0, out=s)
-    distance = np.abs(a - s * back)
-    margin = np.minimum.reduce(distance, axis=0, where=is_edge, initial=np.inf)
-    rows = np.nonzero(np.isinf(margin))[0]  # no edge: see below
+    margin = np.minimum.reduce(distance[:p], axis=0, where=is_edge, initial=np.inf)
     np.negative(margin, out=margin, where=has_area <= outside)  # outside, or no area
-    # One contact, or several on one spot (no edge of non-zero length), or none: minus
-    # the distance to that point (their mean), -inf without one. Rare, so only those rows.
-    if rows.size:
-        on = down[:, rows]
-        count = on.sum(axis=0)
-        centre = np.sum(z[:, rows] * on, axis=0) / np.maximum(count, 1)
-        margin[rows] = np.where(count == 0, -np.inf, -np.abs(centre))
+    # No edge (one contact, or several on one spot, or none): margin is -inf there, and
+    # minus the distance to the nearest foot down is the answer (-inf without one).
+    # Where there is an edge it changes nothing: every foot down lies in the polygon, so
+    # none is nearer than the polygon is from outside, and inside the margin is >= 0.
+    nearest = np.minimum.reduce(distance[p:], axis=0, where=down, initial=np.inf)
+    np.maximum(margin, np.negative(nearest, out=nearest), out=margin)
     return margin.reshape(shape)
 
 
