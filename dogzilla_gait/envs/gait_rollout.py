@@ -92,12 +92,11 @@ def cycle_metrics(
     # Scalars of the first and last state in plain floats (numpy's per-call cost would be
     # most of their price); the per-step arrays below in as few whole-array passes as
     # they take: the metrics run after every cycle, on arrays the rollout left cold.
-    x0, y0 = simulation.base_position(state0)[:2]
-    x1, y1 = simulation.base_position(states[-1])[:2]
-    yaw0 = float(simulation.yaw(state0))
+    x0, y0, yaw0 = simulation.base_pose(state0)
+    x1, y1, _ = simulation.base_pose(states[-1])
     cos_yaw, sin_yaw = math.cos(yaw0), math.sin(yaw0)
-    forward = float((x1 - x0) * cos_yaw + (y1 - y0) * sin_yaw)
-    lateral = float((y1 - y0) * cos_yaw - (x1 - x0) * sin_yaw)
+    forward = (x1 - x0) * cos_yaw + (y1 - y0) * sin_yaw
+    lateral = (y1 - y0) * cos_yaw - (x1 - x0) * sin_yaw
     raw_margins = simulation.stability_margins(s)
     # The clipped margin shapes the reward (finite: no contact gives -inf, and bounded);
     # the reported mean and minimum are the true ones over the steps with support.

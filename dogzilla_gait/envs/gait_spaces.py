@@ -125,7 +125,7 @@ class ActionMap:
         """``base`` with the fields the action sets (clipped into the box first)."""
         a = np.asarray(action, dtype=float).reshape(-1)
         values = action_to_values(a, self.low, self.high)
-        changes = {name: float(v) for name, v in zip(self.fields, values)}
+        changes = dict(zip(self.fields, values.tolist()))  # plain floats
         if "zm_mm" in changes or "zn_mm" in changes:
             zn = changes.get("zn_mm", base.zn_mm)
             lowest = zn - PARAM_RANGES["zn_mm"][0]

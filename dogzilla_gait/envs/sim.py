@@ -238,10 +238,17 @@ class Simulation:
         w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
         return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
+    def base_pose(self, state: np.ndarray) -> Tuple[float, float, float]:
+        """Base x, y (m, world) and heading (rad) of one state vector, in plain floats (the
+        same numbers as :meth:`base_position` and :meth:`yaw`, without numpy's per-call
+        cost on a handful of scalars)."""
+        x, y, _, w, qx, qy, qz = state[self.qpos_offset : self.qpos_offset + 7].tolist()
+        return x, y, math.atan2(2 * (w * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+
     @staticmethod
-    def roll_pitch(quat: np.ndarray) -> Tuple[float, float]:
+    def roll_pitch(quat: Any) -> Tuple[float, float]:
         """Roll and pitch (rad) of a (w, x, y, z) quaternion, as the IMU reports them."""
-        w, x, y, z = (float(v) for v in quat)
+        w, x, y, z = quat.tolist() if isinstance(quat, np.ndarray) else (float(v) for v in quat)
         roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
         pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
         return roll, pitch

@@ -153,7 +153,8 @@ class GaitParams:
     @property
     def direction(self) -> float:
         """+1 when the feet are placed forward (walking forward), -1 backward, 0 in place."""
-        return float(np.sign(self.xg_mm - self.xs_mm))
+        placed = self.xg_mm - self.xs_mm
+        return float((placed > 0) - (placed < 0))  # np.sign in plain floats (every cycle)
 
     @property
     def stride_m(self) -> float:
@@ -222,13 +223,14 @@ class GaitParams:
     def to_dict(self) -> Dict[str, Any]:
         """The fields as a plain dict, keyed as in gait files."""
         # Every field is a number or a string: a flat copy is what asdict's deep one gives,
-        # at a tenth of the cost (the env calls this every cycle).
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        # at a tenth of the cost (the env calls this every cycle), and the names are
+        # looked up once (dataclasses.fields builds them anew on every call).
+        return {name: getattr(self, name) for name in _FIELD_NAMES}
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> GaitParams:
         """Build from a mapping keyed like :meth:`to_dict`; unknown keys are refused."""
-        known = {f.name for f in fields(cls)}
+        known = set(_FIELD_NAMES)
         unknown = sorted(set(data) - known)
         if unknown:
             allowed = ", ".join(sorted(known))
@@ -239,6 +241,9 @@ class GaitParams:
                 value = float(value)
             values[key] = value
         return cls(**values)
+
+
+_FIELD_NAMES: Tuple[str, ...] = tuple(f.name for f in fields(GaitParams))
 
 
 # ---------------------------------------------------------------------------------------
