@@ -86,7 +86,8 @@ def cycle_metrics(
     """
     # ufunc reductions called directly: ndarray.sum and .min go through a Python wrapper
     total, low = np.add.reduce, np.minimum.reduce
-    s = simulation.unpack(sensors)
+    # The sensor rows transposed once: every pass below runs along contiguous samples.
+    s = simulation.unpack_rows(sensors)
     n = len(states)
     duration = n * dt
     # Scalars of the first and last state in plain floats (numpy's per-call cost would be
@@ -97,7 +98,7 @@ def cycle_metrics(
     cos_yaw, sin_yaw = math.cos(yaw0), math.sin(yaw0)
     forward = (x1 - x0) * cos_yaw + (y1 - y0) * sin_yaw
     lateral = (y1 - y0) * cos_yaw - (x1 - x0) * sin_yaw
-    raw_margins = simulation.stability_margins(s)
+    raw_margins = simulation.stability_margins_rows(s)
     # The clipped margin shapes the reward (finite: no contact gives -inf, and bounded);
     # the reported mean and minimum are the true ones over the steps with support.
     clipped = np.maximum(raw_margins, margin_floor_m)
@@ -105,8 +106,10 @@ def cycle_metrics(
     finite = raw_margins[np.isfinite(raw_margins)]
     # arccos falls as up_z rises: the largest tilt is at the smallest up_z.
     tilt_max_deg = math.degrees(math.acos(min(max(float(low(s["up_z"])), -1.0), 1.0)))
-    roll, pitch = simulation.roll_pitch(s["quat"][-1])
-    slip_mm = float(total(simulation.foot_slip_m(s, dt))) / len(simulation.foot_radius_m) * 1000
+    roll, pitch = simulation.roll_pitch(s["quat"][:, -1])
+    slip_mm = (
+        float(total(simulation.foot_slip_rows_m(s, dt))) / len(simulation.foot_radius_m) * 1000
+    )
     power = np.multiply(s["actuator_force"], s["joint_vel"])
     gyro_sq = s["gyro"] * s["gyro"]
     return CycleMetrics(
@@ -120,7 +123,7 @@ def cycle_metrics(
         tilt_max_deg=tilt_max_deg,
         roll_rad=roll,
         pitch_rad=pitch,
-        gyro_rms_radps=tuple(math.sqrt(v / n) for v in total(gyro_sq, axis=0).tolist()),
+        gyro_rms_radps=tuple(math.sqrt(v / n) for v in total(gyro_sq, axis=1).tolist()),
         base_height_min_m=float(low(simulation.base_position(states)[:, 2])),
         contact_slip_mm=slip_mm,
         energy_j=float(total(np.abs(power, out=power), axis=None)) * dt,

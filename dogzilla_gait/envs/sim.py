@@ -18,7 +18,10 @@ from mujoco import rollout
 from dogzilla_gait.envs import constants as C
 from dogzilla_gait.envs import model as model_lib
 from dogzilla_gait.policies.calibration import Calibration
-from dogzilla_gait.policies.gait_theory import static_stability_margin
+from dogzilla_gait.policies.gait_theory import (
+    static_stability_margin,
+    static_stability_margin_rows,
+)
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 # Warnings that mean the physics can no longer be trusted (MuJoCo may silently reset the
@@ -270,6 +273,42 @@ class Simulation:
             "joint_vel": sensors[:, s["vel"]],
         }
 
+    def unpack_rows(self, sensors: np.ndarray) -> Dict[str, np.ndarray]:
+        """:meth:`unpack`'s arrays with the samples on the last axis: ``up_z`` ``(n,)``,
+        ``feet`` ``(k, 3, n)``, the others ``(columns, n)``.
+
+        One transposed copy of the rollout's ``(n, nsensordata)`` rows, after which every
+        array below is contiguous along the samples: the whole-cycle passes of the metrics
+        then run several times faster than on the rows' strided columns.
+        """
+        t = sensors.T.copy()
+        s = self._slices
+        n = len(sensors)
+        return {
+            "com": t[s["com"]],
+            "quat": t[s["quat"]],
+            "up_z": t[s["zaxis"]][2],
+            "gyro": t[s["gyro"]],
+            "feet": t[s["feet"]].reshape(-1, 3, n),
+            "feet_linvel": t[s["feet_linvel"]].reshape(-1, 3, n),
+            "feet_angvel": t[s["feet_angvel"]].reshape(-1, 3, n),
+            "contacts": t[s["contacts"]] > 0,
+            "actuator_force": t[s["force"]],
+            "joint_vel": t[s["vel"]],
+        }
+
+    @staticmethod
+    def stability_margins_rows(r: Dict[str, np.ndarray]) -> np.ndarray:
+        """:meth:`stability_margins` of :meth:`unpack_rows`' arrays, ``(n,)`` m."""
+        com, feet = r["com"], r["feet"]
+        return static_stability_margin_rows(com[0], com[1], feet[:, 0], feet[:, 1], r["contacts"])
+
+    def foot_slip_rows_m(self, r: Dict[str, np.ndarray], dt: float) -> np.ndarray:
+        """:meth:`foot_slip_m` of :meth:`unpack_rows`' arrays (the flat floor), ``(k,)`` m."""
+        v, w = r["feet_linvel"], r["feet_angvel"]
+        depth = _contact_depth_m(self.foot_radius_m[:, None], r["feet"][:, 2])
+        return _flat_floor_slip_m(v[:, 0], v[:, 1], w[:, 0], w[:, 1], depth, r["contacts"], dt)
+
     @staticmethod
     def stability_margins(s: Dict[str, np.ndarray]) -> np.ndarray:
         """Static stability margin (m) at every step from COM and the feet in contact."""
@@ -337,28 +376,48 @@ def contact_slip_m(
     loaded = np.asarray(loaded, dtype=bool)
     depth = np.asarray(radius_m, dtype=float)
     if centre_height_m is not None:
-        depth = np.minimum(centre_height_m, depth) + depth
-        depth *= 0.5
+        depth = _contact_depth_m(depth, centre_height_m)
     v, w = centre_vel_mps, ang_vel_radps
     if n[0] == 0.0 and n[1] == 0.0 and n[2] == 1.0:
-        # The flat floor (every env step): ω × z = (ω_y, -ω_x, 0), and the tangential part
-        # is the x-y part; the same numbers as the products below, in fewer array passes.
-        slide_x = depth * w[..., 1]
-        np.subtract(v[..., 0], slide_x, out=slide_x)
-        slide_y = depth * w[..., 0]
-        slide_y += v[..., 1]
-        slide_x *= slide_x
-        slide_y *= slide_y
-        slide_x += slide_y
-        speed = np.sqrt(slide_x, out=slide_x)
-    else:
-        # As matrix products (one call each, cheaper than np.cross): ω × n = ω @ [n]x, and
-        # the tangential part of a vector u is u @ (I - n nᵀ); ω × n is tangential already.
-        n_cross = np.array([[0.0, -n[2], n[1]], [n[2], 0.0, -n[0]], [-n[1], n[0], 0.0]])
-        tangent = np.eye(3) - np.outer(n, n)
-        sliding = v @ tangent - np.broadcast_to(depth, loaded.shape)[..., None] * (w @ n_cross)
-        speed = np.sqrt(np.einsum("...i,...i->...", sliding, sliding))
-    return np.add.reduce(speed, axis=0, where=loaded) * dt_s
+        # The flat floor (every env step): the same numbers as the products below, in
+        # fewer array passes; samples moved to the last axis, where the sum runs.
+        vx, vy, wx, wy = (np.moveaxis(u[..., c], 0, -1) for u in (v, w) for c in (0, 1))
+        depth = np.moveaxis(np.broadcast_to(depth, loaded.shape), 0, -1)
+        return _flat_floor_slip_m(vx, vy, wx, wy, depth, np.moveaxis(loaded, 0, -1), dt_s)
+    # As matrix products (one call each, cheaper than np.cross): ω × n = ω @ [n]x, and
+    # the tangential part of a vector u is u @ (I - n nᵀ); ω × n is tangential already.
+    n_cross = np.array([[0.0, -n[2], n[1]], [n[2], 0.0, -n[0]], [-n[1], n[0], 0.0]])
+    tangent = np.eye(3) - np.outer(n, n)
+    sliding = v @ tangent - np.broadcast_to(depth, loaded.shape)[..., None] * (w @ n_cross)
+    speed = np.sqrt(np.einsum("...i,...i->...", sliding, sliding))
+    return np.add.reduce(np.where(loaded, speed, 0.0), axis=0) * dt_s
+
+
+def _contact_depth_m(radius_m: Any, centre_height_m: np.ndarray) -> np.ndarray:
+    """How far below a sphere's centre its contact point lies, (r + min(h, r)) / 2 (m)."""
+    depth = np.minimum(centre_height_m, radius_m)
+    depth += radius_m
+    depth *= 0.5
+    return depth
+
+
+def _flat_floor_slip_m(vx, vy, wx, wy, depth, loaded, dt_s: float) -> np.ndarray:
+    """:func:`contact_slip_m` on the floor z = 0, samples on the last axis.
+
+    ω × z = (ω_y, -ω_x, 0) and the tangential part is the x-y part, so the contact point
+    slides at (v_x - d·ω_y, v_y + d·ω_x). Each argument is ``(..., n)``; the sum over the
+    loaded samples is ``(...)``.
+    """
+    slide_x = depth * wy
+    np.subtract(vx, slide_x, out=slide_x)
+    slide_y = depth * wx
+    slide_y += vy
+    slide_x *= slide_x
+    slide_y *= slide_y
+    slide_x += slide_y
+    speed = np.sqrt(slide_x, out=slide_x)
+    # np.where and a plain sum: a reduction with where= takes numpy's slow path
+    return np.add.reduce(np.where(loaded, speed, 0.0), axis=-1) * dt_s
 
 
 def randomize_model(

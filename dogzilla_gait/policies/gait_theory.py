@@ -215,20 +215,30 @@ def _prepare(com_xy, feet_xy, contacts) -> Tuple[np.ndarray, np.ndarray, np.ndar
     )
 
 
+def _complex_xy(xy) -> np.ndarray:
+    """Points ``(..., k >= 2)`` as x + iy, ``(...)`` complex (the first two columns).
+
+    A view when x and y are adjacent float64s (a sensor block's x, y, z), so no copy and
+    no array pass; otherwise built exactly, x + i·y.
+    """
+    xy = np.asarray(xy)[..., :2]
+    if xy.dtype == np.float64 and xy.strides[-1] == xy.itemsize:
+        return xy.view(np.complex128)[..., 0]
+    return xy[..., 0] + 1j * xy[..., 1]
+
+
 @lru_cache(maxsize=None)
 def _pair_tables(n: int) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The pairs of ``n`` feet and each pair's other feet.
 
     Returns:
-        ``(i, j, others)``: the pair indices ``(P + n,)``, the ``P`` pairs of distinct feet
-        followed by each foot paired with itself (an edge of length 0: the distance to it
-        is the distance to the foot), and the other feet of the ``P`` pairs ``(n - 2, P)``
+        ``(i, j, others)``: the pair indices ``(P,)`` and the other feet ``(n - 2, P)``
         (row r: each pair's r-th other foot).
     """
     pairs = list(combinations(range(n), 2))
     others = [[k for k in range(n) if k not in pair] for pair in pairs]
-    i = np.array([a for a, _ in pairs] + list(range(n)), dtype=int)
-    j = np.array([b for _, b in pairs] + list(range(n)), dtype=int)
+    i = np.array([a for a, _ in pairs], dtype=int)
+    j = np.array([b for _, b in pairs], dtype=int)
     return i, j, np.array(others, dtype=int).reshape(len(pairs), max(n - 2, 0)).T.copy()
 
 
@@ -260,31 +270,47 @@ def static_stability_margin(com_xy, feet_xy, contacts=None):
     shape = com.shape[:-1]
     n = feet.shape[-2]
     m = math.prod(shape)
-    i, j, others = _pair_tables(n)
-    p = others.shape[1]  # pairs of distinct feet; rows p.. of i, j pair each foot with itself
-    # The feet relative to the centre of mass as complex numbers x + iy, (n, m): one
-    # product conj(u)·w gives both the dot (real part) and the cross product (imaginary
-    # part) of u and w, and with the COM at the origin an edge's distance needs no q.
-    feet = feet.reshape(m, n, 2)
-    com = com.reshape(m, 2)
     z = np.empty((n, m), dtype=complex)
-    np.subtract(feet[..., 0].T, com[:, 0], out=z.real)
-    np.subtract(feet[..., 1].T, com[:, 1], out=z.imag)
-    down = c.reshape(m, n).T
-    a = z[i]  # every pair at once, (P + n, m): edge from a to b (b = a for a foot alone)
+    np.subtract(_complex_xy(feet.reshape(m, n, 2)).T, _complex_xy(com.reshape(m, 2)), out=z)
+    return _margin_from_com(z, c.reshape(m, n).T).reshape(shape)
+
+
+def static_stability_margin_rows(com_x, com_y, feet_x, feet_y, down) -> np.ndarray:
+    """:func:`static_stability_margin` of samples laid out on the last axis, metres.
+
+    The layout of a rollout's sensor rows transposed once (every array contiguous along
+    the samples, the fastest for the passes below).
+
+    Args:
+        com_x: centre of mass x, ``(m,)``; com_y its y.
+        feet_x: foot x, ``(n, m)``; feet_y their y.
+        down: bool ``(n, m)``, which feet are on the ground.
+
+    Returns:
+        Margin ``(m,)`` in the unit of the inputs.
+    """
+    z = np.empty(np.shape(feet_x), dtype=complex)
+    np.subtract(feet_x, com_x, out=z.real)
+    np.subtract(feet_y, com_y, out=z.imag)
+    return _margin_from_com(z, np.asarray(down, dtype=bool))
+
+
+def _margin_from_com(z: np.ndarray, down: np.ndarray) -> np.ndarray:
+    """The static margin ``(m,)`` of feet ``z`` relative to the COM, x + iy ``(n, m)``.
+
+    Feet relative to the centre of mass as complex numbers: one product conj(u)·w gives
+    both the dot (real part) and the cross product (imaginary part) of u and w, and with
+    the COM at the origin an edge's distance needs no q. ``down`` is ``(n, m)``.
+    """
+    i, j, others = _pair_tables(len(z))
+    a = z[i]  # every pair at once, (P, m): edge from a to b
     back = a - z[j]  # minus the edge
     back_conj = back.conj()
     # conj(back)·a: the real part is dot(edge, COM - a), which places the COM along the
     # edge; the imaginary part cross(edge, COM - a), > 0 with the COM on the edge's left
     w = back_conj * a
-    length2 = (back_conj * back).real
-    # distance to the segment: the nearest point a + s·edge, s clipped into [0, 1] (0 for
-    # a foot alone, whose distance is then |a|)
-    s = w.real / np.maximum(length2, 1e-300)
-    np.minimum(np.maximum(s, 0.0, out=s), 1.0, out=s)
-    distance = np.abs(a - s * back)
-    a, back_conj, w, length2 = a[:p], back_conj[:p], w[:p], length2[:p]
     cross = w.imag
+    length2 = (back_conj * back).real
     length = np.sqrt(length2)
     # minus the other feet's sides, cross(back, foot - a), (n - 2, P, m): taken from a (not
     # from the COM) so that their rounding scales with the edge, as the tolerance does
@@ -295,22 +321,28 @@ def static_stability_margin(com_xy, feet_xy, contacts=None):
     tol = 1e-12 * length
     left = np.maximum.reduce(minus_side, axis=0, initial=0.0) <= tol  # all left or on
     right = np.minimum.reduce(minus_side, axis=0, initial=0.0) >= -tol
-    valid = down[i[:p]] & down[j[:p]] & (length > 1e-12)
+    valid = down[i] & down[j] & (length > 1e-12)
     is_edge = valid & (left | right)
     has_area = np.logical_or.reduce(valid > (left & right), axis=0)  # a contact off a line
     # The COM beyond an edge: on its right with the others on its left, or the reverse
     # (exactly on the line counts as beyond a right edge; the polygon then lies on the
     # line's other side, so the COM is outside or on the boundary, at distance 0, anyway).
     outside = np.logical_or.reduce(is_edge & ((cross < 0.0) == left), axis=0)
-    margin = np.minimum.reduce(distance[:p], axis=0, where=is_edge, initial=np.inf)
+    # distance to the segment: the nearest point a + s·edge, s clipped into [0, 1]
+    s = w.real / np.maximum(length2, 1e-300)
+    np.minimum(np.maximum(s, 0.0, out=s), 1.0, out=s)
+    s = s * back
+    np.subtract(a, s, out=s)
+    # (np.where and a plain reduction: a reduction with where= takes numpy's slow path)
+    margin = np.minimum.reduce(np.where(is_edge, np.abs(s), np.inf), axis=0, initial=np.inf)
     np.negative(margin, out=margin, where=has_area <= outside)  # outside, or no area
     # No edge (one contact, or several on one spot, or none): margin is -inf there, and
     # minus the distance to the nearest foot down is the answer (-inf without one).
     # Where there is an edge it changes nothing: every foot down lies in the polygon, so
     # none is nearer than the polygon is from outside, and inside the margin is >= 0.
-    nearest = np.minimum.reduce(distance[p:], axis=0, where=down, initial=np.inf)
+    nearest = np.minimum.reduce(np.where(down, np.abs(z), np.inf), axis=0, initial=np.inf)
     np.maximum(margin, np.negative(nearest, out=nearest), out=margin)
-    return margin.reshape(shape)
+    return margin
 
 
 def longitudinal_stability_margin(com_xy, feet_xy, contacts=None, direction=(1.0, 0.0)):
