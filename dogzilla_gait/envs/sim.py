@@ -106,6 +106,7 @@ class Simulation:
         self.state_size = mujoco.mj_stateSize(self.model, STATE_SPEC)
         self.qpos_offset = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_TIME)
         self._slices = self._sensor_slices()
+        self._row_block, self._row_slices = self._transposed_block(self._slices)
         self.total_mass_kg = float(self.model.body_subtreemass[self.base_body_id])
         foot_geoms = [
             mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in C.FOOT_GEOMS
@@ -142,6 +143,19 @@ class Simulation:
             "force": cat([f"env_{a}_force" for a in C.ACTUATOR_NAMES]),
             "vel": cat(C.JOINT_VEL_SENSORS),
         }
+
+    @staticmethod
+    def _transposed_block(slices: Dict[str, Any]) -> Tuple[slice, Dict[str, Any]]:
+        """The span of sensor columns :meth:`unpack_rows` transposes (all it needs but the
+        IMU's quaternion and gyro, which lie apart), and each block's place in it."""
+        names = ("com", "zaxis", "feet", "feet_linvel", "feet_angvel", "contacts", "force", "vel")
+        columns = {k: np.arange(slices[k].start, slices[k].stop) if isinstance(slices[k], slice)
+                   else slices[k] for k in names}  # fmt: skip
+        lo = min(int(c.min()) for c in columns.values())
+        hi = max(int(c.max()) for c in columns.values()) + 1
+        shifted = {k: slice(slices[k].start - lo, slices[k].stop - lo)
+                   if isinstance(slices[k], slice) else slices[k] - lo for k in names}  # fmt: skip
+        return slice(lo, hi), shifted
 
     # --- state -------------------------------------------------------------------------
     def reset_home(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
@@ -277,18 +291,20 @@ class Simulation:
         """:meth:`unpack`'s arrays with the samples on the last axis: ``up_z`` ``(n,)``,
         ``feet`` ``(k, 3, n)``, the others ``(columns, n)``.
 
-        One transposed copy of the rollout's ``(n, nsensordata)`` rows, after which every
-        array below is contiguous along the samples: the whole-cycle passes of the metrics
-        then run several times faster than on the rows' strided columns.
+        One transposed copy of the rollout's ``(n, nsensordata)`` rows (the span of the
+        columns used), after which every array below is contiguous along the samples: the
+        whole-cycle passes of the metrics then run several times faster than on the rows'
+        strided columns. ``quat`` and ``gyro`` (3 and 4 columns apart from the rest) are
+        transposed views.
         """
-        t = sensors.T.copy()
-        s = self._slices
+        t = sensors[:, self._row_block].T.copy()
+        s = self._row_slices
         n = len(sensors)
         return {
             "com": t[s["com"]],
-            "quat": t[s["quat"]],
+            "quat": sensors[:, self._slices["quat"]].T,
             "up_z": t[s["zaxis"]][2],
-            "gyro": t[s["gyro"]],
+            "gyro": sensors[:, self._slices["gyro"]].T,
             "feet": t[s["feet"]].reshape(-1, 3, n),
             "feet_linvel": t[s["feet_linvel"]].reshape(-1, 3, n),
             "feet_angvel": t[s["feet_angvel"]].reshape(-1, 3, n),

@@ -50,8 +50,8 @@ def profile_split(cycles: int) -> None:
     parts = {
         "rollout (MuJoCo)": cumulative("<built-in method mujoco._rollout.rollout>"),
         "metrics": cumulative("_metrics"),
-        "  margin": cumulative("static_stability_margin"),
-        "  slip": cumulative("contact_slip_m"),
+        "  margin": cumulative("static_stability_margin_rows"),
+        "  slip": cumulative("foot_slip_rows_m"),
         "ctrl (gait, IK)": cumulative("_cycle_ctrl"),
     }
     print(f"cProfile, {cycles} cycles: step {1000 * step / cycles:.2f} ms per cycle")
@@ -66,12 +66,12 @@ def cpu_split(cycles: int, rounds: int = 7) -> None:
     rollout = env.last_rollout
     assert rollout is not None
     states, sensors = rollout["state"], rollout["sensordata"]
-    unpacked = env.sim.unpack(sensors)
+    rows = env.sim.unpack_rows(sensors)
     calls = {
         "step": (lambda: env.step(action), cycles),
         "metrics": (lambda: env._metrics(states[0], states, sensors), 10 * cycles),
-        "  margin": (lambda: Simulation.stability_margins(unpacked), 10 * cycles),
-        "  slip": (lambda: env.sim.foot_slip_m(unpacked, env.dt), 10 * cycles),
+        "  margin": (lambda: Simulation.stability_margins_rows(rows), 10 * cycles),
+        "  slip": (lambda: env.sim.foot_slip_rows_m(rows, env.dt), 10 * cycles),
     }
     times: Dict[str, List[float]] = {name: [] for name in calls}
     for _ in range(rounds):
