@@ -294,8 +294,8 @@ class Simulation:
         One transposed copy of the rollout's ``(n, nsensordata)`` rows (the span of the
         columns used), after which every array below is contiguous along the samples: the
         whole-cycle passes of the metrics then run several times faster than on the rows'
-        strided columns. ``quat`` and ``gyro`` (3 and 4 columns apart from the rest) are
-        transposed views.
+        strided columns. ``quat`` and ``gyro`` (4 and 3 columns apart from the rest) are a
+        transposed view and a transposed copy of their own.
         """
         t = sensors[:, self._row_block].T.copy()
         s = self._row_slices
@@ -304,7 +304,7 @@ class Simulation:
             "com": t[s["com"]],
             "quat": sensors[:, self._slices["quat"]].T,
             "up_z": t[s["zaxis"]][2],
-            "gyro": sensors[:, self._slices["gyro"]].T,
+            "gyro": sensors[:, self._slices["gyro"]].T.copy(),  # summed along the samples
             "feet": t[s["feet"]].reshape(-1, 3, n),
             "feet_linvel": t[s["feet_linvel"]].reshape(-1, 3, n),
             "feet_angvel": t[s["feet_angvel"]].reshape(-1, 3, n),

@@ -108,7 +108,10 @@ class GaitParams:
     def __post_init__(self) -> None:
         for name, (lo, hi, unit) in PARAM_RANGES.items():
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)):
+            # (a plain float, what every caller passes, skips the two isinstance checks)
+            if type(value) is not float and (
+                isinstance(value, bool) or not isinstance(value, (int, float, np.floating))
+            ):
                 raise ParameterError(
                     f"{name} must be a number, got {value!r}", f"give {name} in {unit or 'units'}"
                 )
