@@ -319,8 +319,12 @@ def _margin_from_com(z: np.ndarray, down: np.ndarray) -> np.ndarray:
     other *= back_conj
     minus_side = other.imag * down[others]  # a foot in the air constrains nothing: 0
     tol = 1e-12 * length
-    left = np.maximum.reduce(minus_side, axis=0, initial=0.0) <= tol  # all left or on
-    right = np.minimum.reduce(minus_side, axis=0, initial=0.0) >= -tol
+    if len(minus_side) == 2:  # four feet: two others, whose max and min are one call each
+        left = np.maximum(minus_side[0], minus_side[1]) <= tol  # all left or on (tol >= 0)
+        right = np.minimum(minus_side[0], minus_side[1]) >= -tol
+    else:
+        left = np.maximum.reduce(minus_side, axis=0, initial=0.0) <= tol
+        right = np.minimum.reduce(minus_side, axis=0, initial=0.0) >= -tol
     valid = down[i] & down[j] & (length > 1e-12)
     is_edge = valid & (left | right)
     has_area = np.logical_or.reduce(valid > (left & right), axis=0)  # a contact off a line
