@@ -6,7 +6,8 @@ Prints two splits of ``env.step`` with the default action: cProfile's cumulative
 so they overstate them against the one C call of the rollout) and CPU time
 (``time.process_time``, medians of alternating rounds, less disturbed by other jobs), with
 the metrics timed both inside ``env.step`` (right after MuJoCo's rollout, where each numpy
-call costs about twice what it costs when the same call is repeated) and alone.
+call costs about twice what it costs when the same call is repeated) and alone; and the
+CPU time of a step without its physics (the rollout replaced by its recorded output).
 """
 
 from __future__ import annotations
@@ -109,12 +110,35 @@ def _metrics_inside_step(env: DogzillaGaitEnv, action: np.ndarray, cycles: int) 
     return float(np.median(spent))
 
 
+def overhead_split(cycles: int, rounds: int = 5) -> None:
+    """CPU time of ``env.step`` with MuJoCo's rollout replaced by its recorded output.
+
+    Everything the env does around the physics (action to gait, targets, metrics, reward,
+    observation, info), warm: the same calls right after a real rollout cost about twice
+    as much (see :func:`_metrics_inside_step`).
+    """
+    env = _env()
+    action = np.zeros(env.action_space.shape, dtype=np.float32)
+    rollout = env.last_rollout
+    assert rollout is not None
+    recorded = (rollout["state"], rollout["sensordata"])
+    env.sim.rollout = lambda *args: recorded  # type: ignore[method-assign]
+    times = []
+    for _ in range(rounds):
+        start = time.process_time()
+        for _ in range(10 * cycles):
+            env.step(action)
+        times.append((time.process_time() - start) / (10 * cycles))
+    print(f"CPU time of a step without its physics: {1e6 * float(np.median(times)):.0f} us")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cycles", type=int, default=30)
     args = parser.parse_args()
     profile_split(args.cycles)
     cpu_split(args.cycles)
+    overhead_split(args.cycles)
 
 
 if __name__ == "__main__":
