@@ -149,13 +149,19 @@ class Simulation:
         """The span of sensor columns :meth:`unpack_rows` transposes (all it needs but the
         IMU's quaternion and gyro, which lie apart), and each block's place in it."""
         names = ("com", "zaxis", "feet", "feet_linvel", "feet_angvel", "contacts", "force", "vel")
-        columns = {k: np.arange(slices[k].start, slices[k].stop) if isinstance(slices[k], slice)
-                   else slices[k] for k in names}  # fmt: skip
-        lo = min(int(c.min()) for c in columns.values())
-        hi = max(int(c.max()) for c in columns.values()) + 1
-        shifted = {k: slice(slices[k].start - lo, slices[k].stop - lo)
-                   if isinstance(slices[k], slice) else slices[k] - lo for k in names}  # fmt: skip
-        return slice(lo, hi), shifted
+
+        def columns(block: Any) -> np.ndarray:
+            return np.arange(block.start, block.stop) if isinstance(block, slice) else block
+
+        lo = min(int(columns(slices[k]).min()) for k in names)
+        hi = max(int(columns(slices[k]).max()) for k in names) + 1
+
+        def shift(block: Any) -> Any:
+            return (
+                slice(block.start - lo, block.stop - lo) if isinstance(block, slice) else block - lo
+            )
+
+        return slice(lo, hi), {k: shift(slices[k]) for k in names}
 
     # --- state -------------------------------------------------------------------------
     def reset_home(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
