@@ -18,7 +18,10 @@ from mujoco import rollout
 from dogzilla_gait.envs import constants as C
 from dogzilla_gait.envs import model as model_lib
 from dogzilla_gait.policies.calibration import Calibration
-from dogzilla_gait.policies.gait_theory import static_stability_margin
+from dogzilla_gait.policies.gait_theory import (
+    static_stability_margin,
+    static_stability_margin_rows,
+)
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 # Warnings that mean the physics can no longer be trusted (MuJoCo may silently reset the
@@ -103,6 +106,7 @@ class Simulation:
         self.state_size = mujoco.mj_stateSize(self.model, STATE_SPEC)
         self.qpos_offset = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_TIME)
         self._slices = self._sensor_slices()
+        self._row_block, self._row_slices = self._transposed_block(self._slices)
         self.total_mass_kg = float(self.model.body_subtreemass[self.base_body_id])
         foot_geoms = [
             mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in C.FOOT_GEOMS
@@ -139,6 +143,25 @@ class Simulation:
             "force": cat([f"env_{a}_force" for a in C.ACTUATOR_NAMES]),
             "vel": cat(C.JOINT_VEL_SENSORS),
         }
+
+    @staticmethod
+    def _transposed_block(slices: Dict[str, Any]) -> Tuple[slice, Dict[str, Any]]:
+        """The span of sensor columns :meth:`unpack_rows` transposes (all it needs but the
+        IMU's quaternion and gyro, which lie apart), and each block's place in it."""
+        names = ("com", "zaxis", "feet", "feet_linvel", "feet_angvel", "contacts", "force", "vel")
+
+        def columns(block: Any) -> np.ndarray:
+            return np.arange(block.start, block.stop) if isinstance(block, slice) else block
+
+        lo = min(int(columns(slices[k]).min()) for k in names)
+        hi = max(int(columns(slices[k]).max()) for k in names) + 1
+
+        def shift(block: Any) -> Any:
+            return (
+                slice(block.start - lo, block.stop - lo) if isinstance(block, slice) else block - lo
+            )
+
+        return slice(lo, hi), {k: shift(slices[k]) for k in names}
 
     # --- state -------------------------------------------------------------------------
     def reset_home(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
@@ -203,7 +226,18 @@ class Simulation:
     def instability(
         self, data: mujoco.MjData, counts_before: np.ndarray, states: np.ndarray
     ) -> Optional[str]:
-        """Why a rollout cannot be trusted (NaN, MuJoCo warning), or None."""
+        """Why a rollout cannot be trusted (NaN, MuJoCo warning), or None.
+
+        ``states`` are the rows stepped since the warning counters were last cleared (the
+        C rollout clears them when it starts; ``mj_resetData`` does).
+        """
+        # Plain Python (a few dozen numbers), the common case first: no warning counted
+        # (any counter, so a non-fatal one only sends the check the long way) and a finite
+        # last row. A NaN or inf in an earlier row's positions or velocities is caught by
+        # the next mj_step's own check, which counts a fatal warning (an actuator state
+        # feeds the forces, so its NaN shows as a bad acceleration): nothing to search.
+        if not any(data.warning.number.tolist()) and math.isfinite(sum(states[-1].tolist())):
+            return None
         # One pass: a NaN or inf anywhere makes the sum non-finite (a finite sum proves
         # every entry finite; only a sum that overflowed needs the entry-by-entry check).
         if not math.isfinite(np.add.reduce(states, axis=None)) and not np.isfinite(states).all():
@@ -227,10 +261,17 @@ class Simulation:
         w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
         return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
+    def base_pose(self, state: np.ndarray) -> Tuple[float, float, float]:
+        """Base x, y (m, world) and heading (rad) of one state vector, in plain floats (the
+        same numbers as :meth:`base_position` and :meth:`yaw`, without numpy's per-call
+        cost on a handful of scalars)."""
+        x, y, _, w, qx, qy, qz = state[self.qpos_offset : self.qpos_offset + 7].tolist()
+        return x, y, math.atan2(2 * (w * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+
     @staticmethod
-    def roll_pitch(quat: np.ndarray) -> Tuple[float, float]:
+    def roll_pitch(quat: Any) -> Tuple[float, float]:
         """Roll and pitch (rad) of a (w, x, y, z) quaternion, as the IMU reports them."""
-        w, x, y, z = (float(v) for v in quat)
+        w, x, y, z = quat.tolist() if isinstance(quat, np.ndarray) else (float(v) for v in quat)
         roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
         pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
         return roll, pitch
@@ -251,6 +292,44 @@ class Simulation:
             "actuator_force": sensors[:, s["force"]],
             "joint_vel": sensors[:, s["vel"]],
         }
+
+    def unpack_rows(self, sensors: np.ndarray) -> Dict[str, np.ndarray]:
+        """:meth:`unpack`'s arrays with the samples on the last axis: ``up_z`` ``(n,)``,
+        ``feet`` ``(k, 3, n)``, the others ``(columns, n)``.
+
+        One transposed copy of the rollout's ``(n, nsensordata)`` rows (the span of the
+        columns used), after which every array below is contiguous along the samples: the
+        whole-cycle passes of the metrics then run several times faster than on the rows'
+        strided columns. ``quat`` and ``gyro`` (4 and 3 columns apart from the rest) are a
+        transposed view and a transposed copy of their own.
+        """
+        t = sensors[:, self._row_block].T.copy()
+        s = self._row_slices
+        n = len(sensors)
+        return {
+            "com": t[s["com"]],
+            "quat": sensors[:, self._slices["quat"]].T,
+            "up_z": t[s["zaxis"]][2],
+            "gyro": sensors[:, self._slices["gyro"]].T.copy(),  # summed along the samples
+            "feet": t[s["feet"]].reshape(-1, 3, n),
+            "feet_linvel": t[s["feet_linvel"]].reshape(-1, 3, n),
+            "feet_angvel": t[s["feet_angvel"]].reshape(-1, 3, n),
+            "contacts": t[s["contacts"]] > 0,
+            "actuator_force": t[s["force"]],
+            "joint_vel": t[s["vel"]],
+        }
+
+    @staticmethod
+    def stability_margins_rows(r: Dict[str, np.ndarray]) -> np.ndarray:
+        """:meth:`stability_margins` of :meth:`unpack_rows`' arrays, ``(n,)`` m."""
+        com, feet = r["com"], r["feet"]
+        return static_stability_margin_rows(com[0], com[1], feet[:, 0], feet[:, 1], r["contacts"])
+
+    def foot_slip_rows_m(self, r: Dict[str, np.ndarray], dt: float) -> np.ndarray:
+        """:meth:`foot_slip_m` of :meth:`unpack_rows`' arrays (the flat floor), ``(k,)`` m."""
+        v, w = r["feet_linvel"], r["feet_angvel"]
+        depth = _contact_depth_m(self.foot_radius_m[:, None], r["feet"][:, 2])
+        return _flat_floor_slip_m(v[:, 0], v[:, 1], w[:, 0], w[:, 1], depth, r["contacts"], dt)
 
     @staticmethod
     def stability_margins(s: Dict[str, np.ndarray]) -> np.ndarray:
@@ -319,28 +398,48 @@ def contact_slip_m(
     loaded = np.asarray(loaded, dtype=bool)
     depth = np.asarray(radius_m, dtype=float)
     if centre_height_m is not None:
-        depth = np.minimum(centre_height_m, depth) + depth
-        depth *= 0.5
+        depth = _contact_depth_m(depth, centre_height_m)
     v, w = centre_vel_mps, ang_vel_radps
     if n[0] == 0.0 and n[1] == 0.0 and n[2] == 1.0:
-        # The flat floor (every env step): ω × z = (ω_y, -ω_x, 0), and the tangential part
-        # is the x-y part; the same numbers as the products below, in fewer array passes.
-        slide_x = depth * w[..., 1]
-        np.subtract(v[..., 0], slide_x, out=slide_x)
-        slide_y = depth * w[..., 0]
-        slide_y += v[..., 1]
-        slide_x *= slide_x
-        slide_y *= slide_y
-        slide_x += slide_y
-        speed = np.sqrt(slide_x, out=slide_x)
-    else:
-        # As matrix products (one call each, cheaper than np.cross): ω × n = ω @ [n]x, and
-        # the tangential part of a vector u is u @ (I - n nᵀ); ω × n is tangential already.
-        n_cross = np.array([[0.0, -n[2], n[1]], [n[2], 0.0, -n[0]], [-n[1], n[0], 0.0]])
-        tangent = np.eye(3) - np.outer(n, n)
-        sliding = v @ tangent - np.broadcast_to(depth, loaded.shape)[..., None] * (w @ n_cross)
-        speed = np.sqrt(np.einsum("...i,...i->...", sliding, sliding))
-    return np.add.reduce(speed, axis=0, where=loaded) * dt_s
+        # The flat floor (every env step): the same numbers as the products below, in
+        # fewer array passes; samples moved to the last axis, where the sum runs.
+        vx, vy, wx, wy = (np.moveaxis(u[..., c], 0, -1) for u in (v, w) for c in (0, 1))
+        depth = np.moveaxis(np.broadcast_to(depth, loaded.shape), 0, -1)
+        return _flat_floor_slip_m(vx, vy, wx, wy, depth, np.moveaxis(loaded, 0, -1), dt_s)
+    # As matrix products (one call each, cheaper than np.cross): ω × n = ω @ [n]x, and
+    # the tangential part of a vector u is u @ (I - n nᵀ); ω × n is tangential already.
+    n_cross = np.array([[0.0, -n[2], n[1]], [n[2], 0.0, -n[0]], [-n[1], n[0], 0.0]])
+    tangent = np.eye(3) - np.outer(n, n)
+    sliding = v @ tangent - np.broadcast_to(depth, loaded.shape)[..., None] * (w @ n_cross)
+    speed = np.sqrt(np.einsum("...i,...i->...", sliding, sliding))
+    return np.add.reduce(np.where(loaded, speed, 0.0), axis=0) * dt_s
+
+
+def _contact_depth_m(radius_m: Any, centre_height_m: np.ndarray) -> np.ndarray:
+    """How far below a sphere's centre its contact point lies, (r + min(h, r)) / 2 (m)."""
+    depth = np.minimum(centre_height_m, radius_m)
+    depth += radius_m
+    depth *= 0.5
+    return depth
+
+
+def _flat_floor_slip_m(vx, vy, wx, wy, depth, loaded, dt_s: float) -> np.ndarray:
+    """:func:`contact_slip_m` on the floor z = 0, samples on the last axis.
+
+    ω × z = (ω_y, -ω_x, 0) and the tangential part is the x-y part, so the contact point
+    slides at (v_x - d·ω_y, v_y + d·ω_x). Each argument is ``(..., n)``; the sum over the
+    loaded samples is ``(...)``.
+    """
+    slide_x = depth * wy
+    np.subtract(vx, slide_x, out=slide_x)
+    slide_y = depth * wx
+    slide_y += vy
+    slide_x *= slide_x
+    slide_y *= slide_y
+    slide_x += slide_y
+    speed = np.sqrt(slide_x, out=slide_x)
+    # np.where and a plain sum: a reduction with where= takes numpy's slow path
+    return np.add.reduce(np.where(loaded, speed, 0.0), axis=-1) * dt_s
 
 
 def randomize_model(

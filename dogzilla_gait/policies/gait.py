@@ -108,7 +108,10 @@ class GaitParams:
     def __post_init__(self) -> None:
         for name, (lo, hi, unit) in PARAM_RANGES.items():
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)):
+            # (a plain float, what every caller passes, skips the two isinstance checks)
+            if type(value) is not float and (
+                isinstance(value, bool) or not isinstance(value, (int, float, np.floating))
+            ):
                 raise ParameterError(
                     f"{name} must be a number, got {value!r}", f"give {name} in {unit or 'units'}"
                 )
@@ -153,7 +156,8 @@ class GaitParams:
     @property
     def direction(self) -> float:
         """+1 when the feet are placed forward (walking forward), -1 backward, 0 in place."""
-        return float(np.sign(self.xg_mm - self.xs_mm))
+        placed = self.xg_mm - self.xs_mm
+        return float((placed > 0) - (placed < 0))  # np.sign in plain floats (every cycle)
 
     @property
     def stride_m(self) -> float:
@@ -222,13 +226,14 @@ class GaitParams:
     def to_dict(self) -> Dict[str, Any]:
         """The fields as a plain dict, keyed as in gait files."""
         # Every field is a number or a string: a flat copy is what asdict's deep one gives,
-        # at a tenth of the cost (the env calls this every cycle).
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        # at a tenth of the cost (the env calls this every cycle), and the names are
+        # looked up once (dataclasses.fields builds them anew on every call).
+        return {name: getattr(self, name) for name in _FIELD_NAMES}
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> GaitParams:
         """Build from a mapping keyed like :meth:`to_dict`; unknown keys are refused."""
-        known = {f.name for f in fields(cls)}
+        known = set(_FIELD_NAMES)
         unknown = sorted(set(data) - known)
         if unknown:
             allowed = ", ".join(sorted(known))
@@ -239,6 +244,9 @@ class GaitParams:
                 value = float(value)
             values[key] = value
         return cls(**values)
+
+
+_FIELD_NAMES: Tuple[str, ...] = tuple(f.name for f in fields(GaitParams))
 
 
 # ---------------------------------------------------------------------------------------

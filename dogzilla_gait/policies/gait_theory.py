@@ -215,6 +215,18 @@ def _prepare(com_xy, feet_xy, contacts) -> Tuple[np.ndarray, np.ndarray, np.ndar
     )
 
 
+def _complex_xy(xy) -> np.ndarray:
+    """Points ``(..., k >= 2)`` as x + iy, ``(...)`` complex (the first two columns).
+
+    A view when x and y are adjacent float64s (a sensor block's x, y, z), so no copy and
+    no array pass; otherwise built exactly, x + i·y.
+    """
+    xy = np.asarray(xy)[..., :2]
+    if xy.dtype == np.float64 and xy.strides[-1] == xy.itemsize:
+        return xy.view(np.complex128)[..., 0]
+    return xy[..., 0] + 1j * xy[..., 1]
+
+
 @lru_cache(maxsize=None)
 def _pair_tables(n: int) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The pairs of ``n`` feet and each pair's other feet.
@@ -235,9 +247,9 @@ def static_stability_margin(com_xy, feet_xy, contacts=None):
 
     Signed distance from the horizontal projection of the centre of mass to the nearest edge
     of the support polygon (the convex hull of the feet in contact): positive inside,
-    negative outside. Two contacts (or several on one line) make a segment and one (or
-    several on one spot) a point, so the margin is then minus the distance to it; no
-    contact gives ``-inf``.
+    negative outside. Two contacts (or several on one line) make a segment and one a point,
+    so the margin is then minus the distance to it (several on one spot, within 1e-12 of
+    each other: to the nearest); no contact gives ``-inf``.
 
     A pair of feet in contact is an edge of the hull when every other foot in contact lies
     on one side of its line (closed form, no hull algorithm); the centre of mass is outside
@@ -258,16 +270,39 @@ def static_stability_margin(com_xy, feet_xy, contacts=None):
     shape = com.shape[:-1]
     n = feet.shape[-2]
     m = math.prod(shape)
-    i, j, others = _pair_tables(n)
-    # The feet relative to the centre of mass as complex numbers x + iy, (n, m): one
-    # product conj(u)·w gives both the dot (real part) and the cross product (imaginary
-    # part) of u and w, and with the COM at the origin an edge's distance needs no q.
-    feet = feet.reshape(m, n, 2)
-    com = com.reshape(m, 2)
     z = np.empty((n, m), dtype=complex)
-    np.subtract(feet[..., 0].T, com[:, 0], out=z.real)
-    np.subtract(feet[..., 1].T, com[:, 1], out=z.imag)
-    down = c.reshape(m, n).T
+    np.subtract(_complex_xy(feet.reshape(m, n, 2)).T, _complex_xy(com.reshape(m, 2)), out=z)
+    return _margin_from_com(z, c.reshape(m, n).T).reshape(shape)
+
+
+def static_stability_margin_rows(com_x, com_y, feet_x, feet_y, down) -> np.ndarray:
+    """:func:`static_stability_margin` of samples laid out on the last axis, metres.
+
+    The layout of a rollout's sensor rows transposed once (every array contiguous along
+    the samples, the fastest for the passes below).
+
+    Args:
+        com_x: centre of mass x, ``(m,)``; com_y its y.
+        feet_x: foot x, ``(n, m)``; feet_y their y.
+        down: bool ``(n, m)``, which feet are on the ground.
+
+    Returns:
+        Margin ``(m,)`` in the unit of the inputs.
+    """
+    z = np.empty(np.shape(feet_x), dtype=complex)
+    np.subtract(feet_x, com_x, out=z.real)
+    np.subtract(feet_y, com_y, out=z.imag)
+    return _margin_from_com(z, np.asarray(down, dtype=bool))
+
+
+def _margin_from_com(z: np.ndarray, down: np.ndarray) -> np.ndarray:
+    """The static margin ``(m,)`` of feet ``z`` relative to the COM, x + iy ``(n, m)``.
+
+    Feet relative to the centre of mass as complex numbers: one product conj(u)·w gives
+    both the dot (real part) and the cross product (imaginary part) of u and w, and with
+    the COM at the origin an edge's distance needs no q. ``down`` is ``(n, m)``.
+    """
+    i, j, others = _pair_tables(len(z))
     a = z[i]  # every pair at once, (P, m): edge from a to b
     back = a - z[j]  # minus the edge
     back_conj = back.conj()
@@ -284,8 +319,12 @@ def static_stability_margin(com_xy, feet_xy, contacts=None):
     other *= back_conj
     minus_side = other.imag * down[others]  # a foot in the air constrains nothing: 0
     tol = 1e-12 * length
-    left = np.maximum.reduce(minus_side, axis=0, initial=0.0) <= tol  # all left or on
-    right = np.minimum.reduce(minus_side, axis=0, initial=0.0) >= -tol
+    if len(minus_side) == 2:  # four feet: two others, whose max and min are one call each
+        left = np.maximum(minus_side[0], minus_side[1]) <= tol  # all left or on (tol >= 0)
+        right = np.minimum(minus_side[0], minus_side[1]) >= -tol
+    else:
+        left = np.maximum.reduce(minus_side, axis=0, initial=0.0) <= tol
+        right = np.minimum.reduce(minus_side, axis=0, initial=0.0) >= -tol
     valid = down[i] & down[j] & (length > 1e-12)
     is_edge = valid & (left | right)
     has_area = np.logical_or.reduce(valid > (left & right), axis=0)  # a contact off a line
@@ -296,18 +335,18 @@ def static_stability_margin(com_xy, feet_xy, contacts=None):
     # distance to the segment: the nearest point a + s·edge, s clipped into [0, 1]
     s = w.real / np.maximum(length2, 1e-300)
     np.minimum(np.maximum(s, 0.0, out=s), 1.0, out=s)
-    distance = np.abs(a - s * back)
-    margin = np.minimum.reduce(distance, axis=0, where=is_edge, initial=np.inf)
-    rows = np.nonzero(np.isinf(margin))[0]  # no edge: see below
+    s = s * back
+    np.subtract(a, s, out=s)
+    # (np.where and a plain reduction: a reduction with where= takes numpy's slow path)
+    margin = np.minimum.reduce(np.where(is_edge, np.abs(s), np.inf), axis=0, initial=np.inf)
     np.negative(margin, out=margin, where=has_area <= outside)  # outside, or no area
-    # One contact, or several on one spot (no edge of non-zero length), or none: minus
-    # the distance to that point (their mean), -inf without one. Rare, so only those rows.
-    if rows.size:
-        on = down[:, rows]
-        count = on.sum(axis=0)
-        centre = np.sum(z[:, rows] * on, axis=0) / np.maximum(count, 1)
-        margin[rows] = np.where(count == 0, -np.inf, -np.abs(centre))
-    return margin.reshape(shape)
+    # No edge (one contact, or several on one spot, or none): margin is -inf there, and
+    # minus the distance to the nearest foot down is the answer (-inf without one).
+    # Where there is an edge it changes nothing: every foot down lies in the polygon, so
+    # none is nearer than the polygon is from outside, and inside the margin is >= 0.
+    nearest = np.minimum.reduce(np.where(down, np.abs(z), np.inf), axis=0, initial=np.inf)
+    np.maximum(margin, np.negative(nearest, out=nearest), out=margin)
+    return margin
 
 
 def longitudinal_stability_margin(com_xy, feet_xy, contacts=None, direction=(1.0, 0.0)):

@@ -6,7 +6,8 @@ Prints two splits of ``env.step`` with the default action: cProfile's cumulative
 so they overstate them against the one C call of the rollout) and CPU time
 (``time.process_time``, medians of alternating rounds, less disturbed by other jobs), with
 the metrics timed both inside ``env.step`` (right after MuJoCo's rollout, where each numpy
-call costs about twice what it costs when the same call is repeated) and alone.
+call costs about twice what it costs when the same call is repeated) and alone; and the
+CPU time of a step without its physics (the rollout replaced by its recorded output).
 """
 
 from __future__ import annotations
@@ -50,8 +51,8 @@ def profile_split(cycles: int) -> None:
     parts = {
         "rollout (MuJoCo)": cumulative("<built-in method mujoco._rollout.rollout>"),
         "metrics": cumulative("_metrics"),
-        "  margin": cumulative("static_stability_margin"),
-        "  slip": cumulative("contact_slip_m"),
+        "  margin": cumulative("static_stability_margin_rows"),
+        "  slip": cumulative("foot_slip_rows_m"),
         "ctrl (gait, IK)": cumulative("_cycle_ctrl"),
     }
     print(f"cProfile, {cycles} cycles: step {1000 * step / cycles:.2f} ms per cycle")
@@ -66,12 +67,12 @@ def cpu_split(cycles: int, rounds: int = 7) -> None:
     rollout = env.last_rollout
     assert rollout is not None
     states, sensors = rollout["state"], rollout["sensordata"]
-    unpacked = env.sim.unpack(sensors)
+    rows = env.sim.unpack_rows(sensors)
     calls = {
         "step": (lambda: env.step(action), cycles),
         "metrics": (lambda: env._metrics(states[0], states, sensors), 10 * cycles),
-        "  margin": (lambda: Simulation.stability_margins(unpacked), 10 * cycles),
-        "  slip": (lambda: env.sim.foot_slip_m(unpacked, env.dt), 10 * cycles),
+        "  margin": (lambda: Simulation.stability_margins_rows(rows), 10 * cycles),
+        "  slip": (lambda: env.sim.foot_slip_rows_m(rows, env.dt), 10 * cycles),
     }
     times: Dict[str, List[float]] = {name: [] for name in calls}
     for _ in range(rounds):
@@ -109,12 +110,35 @@ def _metrics_inside_step(env: DogzillaGaitEnv, action: np.ndarray, cycles: int) 
     return float(np.median(spent))
 
 
+def overhead_split(cycles: int, rounds: int = 5) -> None:
+    """CPU time of ``env.step`` with MuJoCo's rollout replaced by its recorded output.
+
+    Everything the env does around the physics (action to gait, targets, metrics, reward,
+    observation, info), warm: the same calls right after a real rollout cost about twice
+    as much (see :func:`_metrics_inside_step`).
+    """
+    env = _env()
+    action = np.zeros(env.action_space.shape, dtype=np.float32)
+    rollout = env.last_rollout
+    assert rollout is not None
+    recorded = (rollout["state"], rollout["sensordata"])
+    env.sim.rollout = lambda *args: recorded  # type: ignore[method-assign]
+    times = []
+    for _ in range(rounds):
+        start = time.process_time()
+        for _ in range(10 * cycles):
+            env.step(action)
+        times.append((time.process_time() - start) / (10 * cycles))
+    print(f"CPU time of a step without its physics: {1e6 * float(np.median(times)):.0f} us")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cycles", type=int, default=30)
     args = parser.parse_args()
     profile_split(args.cycles)
     cpu_split(args.cycles)
+    overhead_split(args.cycles)
 
 
 if __name__ == "__main__":
