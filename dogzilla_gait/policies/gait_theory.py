@@ -169,33 +169,6 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
 
-def _hull_edges(feet: np.ndarray, contacts: np.ndarray):
-    """Yield (a, b, is_edge, interior_sign, off_line) for every pair of contact points.
-
-    A pair is an edge of the support polygon when every other contact lies on one side of
-    the line through it; ``interior_sign`` is +1 where the others are on the left.
-    """
-    n = feet.shape[-2]
-    for i, j in combinations(range(n), 2):
-        a, b = feet[..., i, :], feet[..., j, :]
-        e = b - a
-        length = np.hypot(e[..., 0], e[..., 1])
-        valid = contacts[..., i] & contacts[..., j] & (length > 1e-12)
-        others = [k for k in range(n) if k not in (i, j)]
-        tol = 1e-12 * np.maximum(length, 1e-12)
-        if others:
-            side = np.stack([_cross(e, feet[..., k, :] - a) for k in others], axis=-1)
-            on = contacts[..., others]
-            left = np.all((side >= -tol[..., None]) | ~on, axis=-1)
-            right = np.all((side <= tol[..., None]) | ~on, axis=-1)
-            off_line = np.any((np.abs(side) > tol[..., None]) & on, axis=-1)
-        else:
-            left = np.ones(valid.shape, dtype=bool)
-            right = left
-            off_line = np.zeros(valid.shape, dtype=bool)
-        yield a, b, valid & (left | right), np.where(left, 1.0, -1.0), valid & off_line
-
-
 def _prepare(com_xy, feet_xy, contacts) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     com = np.asarray(com_xy, dtype=float)[..., :2]
     feet = np.asarray(feet_xy, dtype=float)[..., :2]
@@ -363,10 +336,15 @@ def longitudinal_stability_margin(com_xy, feet_xy, contacts=None, direction=(1.0
     shape = com.shape[:-1]
     front = np.full(shape, -np.inf)
     rear = np.full(shape, np.inf)
-    for a, b, is_edge, _, _ in _hull_edges(feet, c):
-        e = b - a
+    # Where the centre of mass is inside the polygon (the only case the LSM is returned),
+    # the line through it along u meets the polygon's boundary at its front and rear
+    # distance, and every segment between two feet in contact lies in the polygon: so
+    # the farthest crossings of ALL such segments are the hull edges' crossings, and no
+    # edge test is needed (the static margin makes that one).
+    for i, j in combinations(range(feet.shape[-2]), 2):
+        a, e = feet[..., i, :], feet[..., j, :] - feet[..., i, :]
         denom = _cross(np.broadcast_to(u, e.shape), e)
-        ok = is_edge & (np.abs(denom) > 1e-15)
+        ok = c[..., i] & c[..., j] & (np.abs(denom) > 1e-15)
         safe = np.where(ok, denom, 1.0)
         t = _cross(a - com, e) / safe
         s = _cross(a - com, np.broadcast_to(u, e.shape)) / safe
