@@ -50,9 +50,17 @@ def gravity_roll_pitch(quat: np.ndarray, up: np.ndarray) -> Tuple[float, float]:
     simulation's frame), not against the floor. On flat ground (up = z) these are the
     ZYX Euler roll and pitch of ``quat``.
     """
-    m = np.empty(9)
-    mujoco.mju_quat2Mat(m, np.asarray(quat, dtype=float))
-    u = m.reshape(3, 3).T @ up  # the up direction in the body frame
+    # u = R(quat)ᵀ·up, the up direction in the body frame, in plain floats (the env asks
+    # every tick): R's columns in mju_quat2Mat's own terms (w² + x² - y² - z², ...)
+    w, x, y, z = (float(v) for v in quat)
+    a, b, c = (float(v) for v in up)
+    ww, xx, yy, zz = w * w, x * x, y * y, z * z
+    wx, wy, wz, xy, xz, yz = w * x, w * y, w * z, x * y, x * z, y * z
+    u = (
+        (ww + xx - yy - zz) * a + 2 * (xy + wz) * b + 2 * (xz - wy) * c,
+        2 * (xy - wz) * a + (ww - xx + yy - zz) * b + 2 * (yz + wx) * c,
+        2 * (xz + wy) * a + 2 * (yz - wx) * b + (ww - xx - yy + zz) * c,
+    )
     roll = math.atan2(u[1], u[2])
     pitch = math.atan2(-u[0], math.hypot(u[1], u[2]))
     return roll, pitch
@@ -519,8 +527,7 @@ class DogzillaResidualEnv(gym.Env):
         q_ticks, r = divmod(self._latency_steps, n)
         older = self._in_flight[-q_ticks - 2]
         newer = self._in_flight[-q_ticks - 1]
-        x0, y0 = d.qpos[0], d.qpos[1]
-        w, x, y, z = d.qpos[3:7]
+        x0, y0, _, w, x, y, z = d.qpos[:7].tolist()
         yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
         if r:
             d.ctrl[:] = older
@@ -539,7 +546,8 @@ class DogzillaResidualEnv(gym.Env):
         ctrl[:r] = older
         ctrl[r:] = newer
         self.last_rollout = {"ctrl": ctrl}
-        forward = (d.qpos[0] - x0) * math.cos(yaw) + (d.qpos[1] - y0) * math.sin(yaw)
+        x1, y1 = d.qpos[:2].tolist()
+        forward = (x1 - x0) * math.cos(yaw) + (y1 - y0) * math.sin(yaw)
         tilt = math.acos(min(max(float(row[self._up_z_col]), -1.0), 1.0))
         clipped = min(tilt, math.radians(self.fall_tilt_deg))
         return float(forward) / self.control_period_s, clipped * clipped, math.degrees(tilt)
@@ -548,10 +556,10 @@ class DogzillaResidualEnv(gym.Env):
         before = self._warnings
         self._warnings = self.sim.warning_counts(self.data)
         d = self.data
-        if (
-            (self._warnings == before).all()
-            and np.isfinite(d.qpos).all()
-            and np.isfinite(d.qvel).all()
+        # plain Python first (a finite sum proves every entry finite; an overflowing one
+        # only sends the check the long way)
+        if self._warnings.tolist() == before.tolist() and math.isfinite(
+            sum(d.qpos.tolist()) + sum(d.qvel.tolist())
         ):
             return None
         state = np.concatenate([d.qpos, d.qvel])[None]
