@@ -26,8 +26,10 @@ Commands, with the same limit checks as the emulator's kinematic body:
 
 With a calibration that has a ``servos`` section the robot's servos are those: the model's
 native terms (kp, kv, damping, frictionloss, armature: :func:`~dogzilla_gait.envs.model.
-load_model`), and each command reaches the servos ``delay_s`` after it arrived, slewed
-no faster than ``max_speed_radps`` and through the ``deadband_rad``
+load_model`), and each command reaches the servos ``delay_s`` after the moment it
+arrived, not after the physics step it arrived in: each step's ctrl is the mean of the
+delayed commands over that step (:func:`~dogzilla_gait.envs.model.step_mean_ctrl`), then
+slewed no faster than ``max_speed_radps`` and passed through the ``deadband_rad``
 (:func:`~dogzilla_gait.envs.model.rate_limit_ctrl`, :func:`~dogzilla_gait.envs.model.
 deadband_ctrl` on each stretch of physics steps, their state carried between stretches).
 Without one, a command is the ctrl at once (the nominal emulator).
@@ -35,7 +37,11 @@ Without one, a command is the ctrl at once (the nominal emulator).
 Reads report the simulated joint angles as servo angles (joint_to_servo) and the base's
 roll, pitch, yaw in degrees, like the robot's registers; roll and pitch against gravity,
 as a real IMU measures them (:func:`~dogzilla_gait.envs.residual_env.gravity_roll_pitch`,
-the env's reading): on a slope a robot standing still reads the slope.
+the env's reading): on a slope a robot standing still reads the slope. A real servo
+samples its angle when asked: a motor-angle read reports the joints at the moment the
+request arrived, interpolated between the physics steps before and after it (the step
+after is computed and undone, so a read does not change the motion); an IMU read reports
+the last step's attitude.
 
 Disturbed worlds (``emulate --sim --slope-deg D --payload-g G``): the floor pitched by
 ``slope_deg`` (> 0: the robot walking +x walks uphill) and a payload on the base at an
@@ -82,6 +88,8 @@ DEFAULT_MAX_STEP_WALL_S = 0.010  # compute per call: well below a 34 ms sample p
 DEFAULT_FALL_TILT_DEG = 40.0
 DEFAULT_MIN_BASE_HEIGHT_M = 0.05
 MAX_REASONS = 5  # instability reasons kept for the summary
+# What a read's look one step ahead saves and restores: everything the next step depends on.
+STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 # Where a payload sits without an offset given: the held-out world "payload-150g"'s camera
 # mount, 30 mm forward of and 50 mm above the base frame.
 DEFAULT_PAYLOAD_OFFSET_MM = (30.0, 0.0, 50.0)
@@ -208,6 +216,7 @@ class SimBody:
         self.min_base_height_m = float(min_base_height_m)
         self.lock = threading.RLock()
         self.dt = float(self.model.opt.timestep)
+        self._state_size = mujoco.mj_stateSize(self.model, STATE_SPEC)
         self._home_ctrl = model_lib.home_ctrl(self.model)
         self._ctrl_low = self.model.actuator_ctrlrange[self.ids.actuators, 0].reshape(4, 3)
         self._ctrl_high = self.model.actuator_ctrlrange[self.ids.actuators, 1].reshape(4, 3)
@@ -252,7 +261,7 @@ class SimBody:
         """Command the ``home`` stance."""
         with self.lock:
             self._advance(t_s)
-            self._command(self._home_ctrl[self.ids.actuators])
+            self._command(self._home_ctrl[self.ids.actuators], t_s)
             self._counts["stand"] += 1
 
     def command_feet(self, feet_mm: np.ndarray, t_s: float) -> None:
@@ -267,7 +276,7 @@ class SimBody:
             keep = ~np.asarray(reachable)
             self._unreachable += int(keep.sum())
             servo[keep] = joint_to_servo(self._ctrl_q(), self.calibration)[keep]
-            self._apply_servo(servo)
+            self._apply_servo(servo, t_s)
             self._counts["feet"] += 1
             self._mark_command()
 
@@ -275,15 +284,15 @@ class SimBody:
         """Move the servos to these angles (deg, (4, 3), LEGS and joint order)."""
         with self.lock:
             self._advance(t_s)
-            self._apply_servo(np.asarray(servo_deg, dtype=float).reshape(4, 3))
+            self._apply_servo(np.asarray(servo_deg, dtype=float).reshape(4, 3), t_s)
             self._counts["motors"] += 1
             self._mark_command()
 
     def motor_angles_deg(self, t_s: float) -> np.ndarray:
-        """The simulated joint angles as servo angles (deg, (4, 3))."""
+        """The simulated joint angles at ``t_s`` as servo angles (deg, (4, 3))."""
         with self.lock:
             self._advance(t_s)
-            return joint_to_servo(self.joint_angles_rad(), self.calibration)
+            return joint_to_servo(self._joint_angles_at(t_s), self.calibration)
 
     def imu_deg(self, t_s: float) -> Tuple[float, float, float]:
         """Roll and pitch of the base against gravity, and its yaw (deg)."""
@@ -373,39 +382,76 @@ class SimBody:
         latest = self._queue[-1][1] if self._queue else self._last_command
         return latest.reshape(4, 3).copy()
 
-    def _apply_servo(self, servo_deg: np.ndarray) -> None:
+    def _apply_servo(self, servo_deg: np.ndarray, t_s: float) -> None:
         servo = np.clip(servo_deg, MOTOR_LIMIT_DEG[:, 0], MOTOR_LIMIT_DEG[:, 1])
         q = np.clip(servo_to_joint(servo, self.calibration), self._ctrl_low, self._ctrl_high)
-        self._command(q.reshape(-1))
+        self._command(q.reshape(-1), t_s)
 
-    def _command(self, q: np.ndarray) -> None:
-        """A new command (actuator order): the ctrl now, or in ``delay_s`` with servos."""
+    def _sim_time(self, t_s: float) -> float:
+        """Emulator time ``t_s`` on the simulation's clock, within the current step (s)."""
+        assert self._t0 is not None  # anchored by the _advance before every use
+        now = float(self.data.time)
+        return min(max(t_s - self._t0, now), now + self.dt)
+
+    def _command(self, q: np.ndarray, t_s: float) -> None:
+        """A new command (actuator order): the ctrl now, or ``delay_s`` after its arrival at
+        ``t_s`` with servos."""
         q = np.array(q, dtype=float)
         self._last_command = q
         if self._servos is None:
             self.data.ctrl[self.ids.actuators] = q
             return
-        self._queue.append((float(self.data.time), q))
+        self._queue.append((self._sim_time(t_s), q))
 
-    def _servo_rows(self, n: int) -> np.ndarray:
-        """The ctrl of the next ``n`` physics steps, through the servo model (12 columns)."""
+    def _servo_rows(self, n: int) -> Tuple[np.ndarray, np.ndarray]:
+        """The ctrl of the next ``n`` physics steps through the servo model (12 columns),
+        and the slew limiter's output before the deadband; the state is left unchanged
+        (:meth:`_servo_steps_done` moves it on)."""
         times = float(self.data.time) + np.arange(n) * self.dt
-        raw = np.tile(self._commanded, (n, 1))
         if self._queue:
             arrived = np.array([entry[0] for entry in self._queue])
             sent = np.array([entry[1] for entry in self._queue])
-            # Per actuator: the latest command that arrived delay_s before each step.
-            latest = np.searchsorted(arrived, times[:, None] - self._delay_s[None, :] + 1e-12) - 1
-            columns = np.arange(consts.NUM_ACTUATORS)[None, :]
-            raw = np.where(latest >= 0, sent[np.maximum(latest, 0), columns], raw)
-            self._commanded = raw[-1].copy()
-            passed = times[-1] - float(self._delay_s.max()) + 1e-12
-            while self._queue and self._queue[0][0] <= passed:
-                self._queue.popleft()
+            # A command acts from its arrival plus delay_s, inside a step: the fit's
+            # replay of the logged commands does the same (one function for both).
+            raw = model_lib.step_mean_ctrl(
+                arrived, sent, self._commanded, times, self.dt, self._delay_s
+            )
+        else:
+            raw = np.tile(self._commanded, (n, 1))
         limited = model_lib.rate_limit_ctrl(raw, self.dt, self._max_speed, self._slewed)
-        followed = model_lib.deadband_ctrl(limited, self._deadband, self._followed)
-        self._slewed, self._followed = limited[-1].copy(), followed[-1].copy()
-        return followed
+        return model_lib.deadband_ctrl(limited, self._deadband, self._followed), limited
+
+    def _servo_steps_done(self, rows: np.ndarray, limited: np.ndarray, done: int) -> None:
+        """Carry the servo model's state past the ``done`` steps of ``rows`` just taken."""
+        if done <= 0:
+            return
+        self._slewed, self._followed = limited[done - 1].copy(), rows[done - 1].copy()
+        # A command no later step's window reaches is the one in force before the queue.
+        passed = float(self.data.time) - float(self._delay_s.max()) + 1e-12
+        while self._queue and self._queue[0][0] <= passed:
+            self._commanded = self._queue.popleft()[1]
+
+    def _joint_angles_at(self, t_s: float) -> np.ndarray:
+        """Joint angles (rad, (4, 3)) at emulator time ``t_s`` inside the current step:
+        interpolated between this step's state and the next one's, the next step computed
+        from a copy of the state and undone (a read changes nothing of the motion)."""
+        q0 = self.data.qpos[self.ids.qpos_adr].copy()
+        frac = (self._sim_time(t_s) - float(self.data.time)) / self.dt
+        if frac <= 1e-9:
+            return q0.reshape(4, 3)
+        state = np.empty(self._state_size)
+        mujoco.mj_getState(self.model, self.data, state, STATE_SPEC)
+        if self._servos is not None:
+            self.data.ctrl[self.ids.actuators] = self._servo_rows(1)[0][0]
+        try:
+            mujoco.mj_step(self.model, self.data)
+            q1 = self.data.qpos[self.ids.qpos_adr].copy()
+        except mujoco.FatalError:  # the next real step reports it; read this step's state
+            q1 = q0
+        mujoco.mj_setState(self.model, self.data, state, STATE_SPEC)
+        if not np.all(np.isfinite(q1)):
+            q1 = q0
+        return (q0 + frac * (q1 - q0)).reshape(4, 3)
 
     def _mark_command(self) -> None:
         point = (self.elapsed_s, self.distance_x_m)
@@ -450,7 +496,8 @@ class SimBody:
         qpos = self.data.qpos
         give_up = time.perf_counter() + self.max_step_wall_s
         reason: Optional[str] = None
-        rows = self._servo_rows(n) if self._servos is not None else None
+        rows, limited = self._servo_rows(n) if self._servos is not None else (None, None)
+        done = 0
         for i in range(n):
             if time.perf_counter() > give_up:
                 self._skip((n - i) * self.dt)
@@ -462,6 +509,7 @@ class SimBody:
             except mujoco.FatalError as exc:
                 reason = f"MuJoCo error at t = {self.data.time:.3f} s: {exc}"
                 break
+            done += 1
             tilt = tilt_deg(qpos[z_adr + 1 : z_adr + 5])
             height = float(qpos[z_adr])
             max_tilt = max(max_tilt, tilt)
@@ -470,6 +518,8 @@ class SimBody:
                 fallen, falls = True, falls + 1
             elif fallen and tilt < self.fall_tilt_deg / 2 and height > self.min_base_height_m:
                 fallen = False
+        if rows is not None and limited is not None:
+            self._servo_steps_done(rows, limited, done)
         reason = reason or model_lib.check_simulation(self.data)
         if reason is not None or not math.isfinite(max_tilt):
             self._instabilities += 1
