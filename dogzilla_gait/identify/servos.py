@@ -9,8 +9,9 @@ robot would give. Their public names are importable from here too.
 CMA-ES (the ``cmaes`` package) searches the parameters in a box normalised to [0, 1]
 (gains, friction, armature and speed limit on a log scale around the nominal servo; delay
 and deadband linear), either one set shared by every joint or one per joint kind: short
-runs from the nominal servo and from ``restarts - 1`` random points (the cost has more
-than one valley), then the best of them refined. All candidates of a generation are
+runs from the nominal servo and from ``restarts - 1`` copies of it moved along the
+armature axis (the cost has more than one valley: :func:`valley_starts`), then the best
+of them refined. All candidates of a generation are
 rolled out at once (``mujoco.rollout`` over one model copy each, one thread). The
 cost, fitted and reported, rounds each simulated angle to its read-back's byte (a cost
 continuous in the parameters, the distance outside the byte's bin, found the second
@@ -29,10 +30,11 @@ steps by interpolation, so the fit sees those effects rather than the half-byte 
 of restarting every segment at a rounded read-back. No prior pulls any parameter
 towards the nominal servo. Below the torque limit ``kv`` and ``damping`` are one term:
 the read-backs identify ``kv + damping`` (:func:`gain_errors`). On the tests' 16.4 s
-session kp and kv + damping come within 15 % for two of three hidden robots (README,
-"Your robot, not ours"): below the servo's corner frequency kv + damping acts as a lag
-the delay gives as well, half a millisecond of timing noise costs as much as 10 % of kv,
-and the search does not always find the truth's valley.
+session kp and kv + damping come within 15 % for the three hidden robots of simulated
+logs, not yet reliably through the wire (README, "Your robot, not ours"): below the
+servo's corner frequency kv + damping acts as a lag the delay gives as well, half a
+millisecond of timing noise costs as much as 10 % of kv, and the search does not always
+find the truth's valley.
 
 Every third segment is held out of the fit: ``rmse_before_rad`` (the nominal servo) and
 ``rmse_after_rad`` (the fit) are measured on those. The spread of each parameter is the
@@ -217,6 +219,30 @@ def _cma(
     return best, best_cost, evaluations
 
 
+def valley_starts(start: np.ndarray, restarts: int) -> List[np.ndarray]:
+    """``start`` and ``restarts - 1`` copies of it whose armature coordinate is moved a
+    quarter of the box at a time, alternately up and down (0.75, 0.25, then the ends).
+
+    In the box's coordinates the armature axis is the valley along which kp, kv +
+    damping, friction and inertia slide together (:func:`_scaled`): the cost changes
+    little along it, CMA-ES moves along it slowly, and a run ends in the stretch of the
+    valley it started in (from the nominal servo: a quarter of the nominal armature, kv
+    at its floor, kp -45 %, through the wire). Starts spread along that axis, the other
+    parameters those of ``start``, reach the other stretches; random points of the box
+    put the delay and the deadband far from where every run from ``start`` finds them
+    and ended higher (the third simulated robot: 0.0066 and 0.0067 rad against 0.0047).
+    """
+    axis = FITTED.index("armature")
+    out = []
+    for r in range(restarts):
+        mean = np.array(start, dtype=float)
+        if r > 0:
+            side = 1.0 if r % 2 else -1.0
+            mean[axis :: len(FITTED)] += side * 0.25 * ((r + 1) // 2)
+        out.append(np.clip(mean, 0.0, 1.0))
+    return out
+
+
 def _restarts(
     replay: Replay,
     windows: Sequence[Window],
@@ -228,19 +254,17 @@ def _restarts(
     restarts: int,
     seed: int,
 ) -> Tuple[np.ndarray, float, int]:
-    """Short CMA-ES runs (``generations // 2``) from the nominal servo and from
-    ``restarts - 1`` random points of the box's middle, then the best of them run on
-    for ``generations`` at a third of the step size.
+    """Short CMA-ES runs (``generations // 2``) from ``start`` and from ``restarts - 1``
+    copies of it moved along the armature axis (:func:`valley_starts`), then the best of
+    them run on for ``generations`` at a third of the step size.
 
     The cost has a second valley, stiffer, more damped and faster servos: above about
     10 rad/s a large step is held to the same speed by the torque limit and the joint
     damping as by the servo's speed limit, so kv and the speed limit trade against
     friction. Short runs find the valleys; only the best is refined.
     """
-    rng = np.random.default_rng(seed)
     best, best_cost, evaluations = start, np.inf, 0
-    for r in range(restarts):
-        mean = start if r == 0 else rng.uniform(0.2, 0.8, len(start))
+    for r, mean in enumerate(valley_starts(start, restarts)):
         point, cost, n = _cma(
             replay,
             windows,
