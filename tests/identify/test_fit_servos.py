@@ -49,8 +49,7 @@ def test_fit_recovers_hidden_servos_from_jittered_byte_quantised_logs(tmp_path, 
     # Below the torque limit kv and the joint damping act as one term: kv + damping is
     # what the read-backs identify (the fit holds damping at its nominal value).
     errors = S.gain_errors(fit.servos.thigh, truth.thigh)
-    if max(abs(errors["kp"]), abs(errors["kv+damping"])) > 0.15:  # the 15 % not reached yet
-        pytest.xfail(f"kp, kv + damping not yet within 15 % of the hidden servo: {errors}")
+    assert max(abs(errors["kp"]), abs(errors["kv+damping"])) <= 0.15, errors
 
 
 def test_the_bytes_are_those_the_firmware_would_report(good_log):
