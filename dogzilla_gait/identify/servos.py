@@ -233,7 +233,7 @@ def valley_starts(start: np.ndarray, restarts: int) -> List[np.ndarray]:
     and ended higher (the third simulated robot: 0.0066 and 0.0067 rad against 0.0047).
     """
     axis = FITTED.index("armature")
-    out = []
+    out: List[np.ndarray] = []
     for r in range(restarts):
         mean = np.array(start, dtype=float)
         if r > 0:
