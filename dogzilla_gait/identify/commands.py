@@ -46,7 +46,7 @@ def configure_fit(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     servo.add_argument(
         "--restarts", type=int, default=3,
-        help="CMA-ES runs: from the nominal servo, then from random points (default 3)",
+        help="CMA-ES runs: from the nominal servo, then with its armature moved (default 3)",
     )  # fmt: skip
     add(servo, "--seed", "CMA-ES seed")
 
