@@ -304,6 +304,7 @@ class DogzillaResidualEnv(gym.Env):
         self.world_ids = D.WorldIds.lookup(self.model)
         self._ids = C.lookup_ids(self.model)
         self._joint_pos_adr = self._ids.joint_pos_adr
+        self._imu_quat = self._ids.sensors[C.IMU_QUAT_SENSOR]
 
         k = self.actions.size
         self.action_space = spaces.Box(-1.0, 1.0, shape=(k,), dtype=np.float32)
@@ -616,11 +617,13 @@ class DogzillaResidualEnv(gym.Env):
     def _reading(self) -> np.ndarray:
         """This instant's readings as the registers give them: roll, pitch (float32 deg)
         against gravity, then the twelve servo angles (rad)."""
-        quat = self._ids.sensor(self.data, C.IMU_QUAT_SENSOR)
-        roll, pitch = gravity_roll_pitch(quat, self._up)
-        imu = np.array([math.degrees(roll), math.degrees(pitch)], dtype=np.float32)
-        servos = self.data.sensordata[self._joint_pos_adr]
-        return np.concatenate([imu.astype(np.float64), servos])
+        sensors = self.data.sensordata
+        roll, pitch = gravity_roll_pitch(sensors[self._imu_quat], self._up)
+        reading = np.empty(2 + len(self._joint_pos_adr))
+        reading[0] = np.float32(math.degrees(roll))  # the register's float32, exactly
+        reading[1] = np.float32(math.degrees(pitch))
+        reading[2:] = sensors[self._joint_pos_adr]
+        return reading
 
     def imu_deg(self) -> np.ndarray:
         """Roll and pitch against gravity (deg) as the IMU reads them now (not delayed)."""

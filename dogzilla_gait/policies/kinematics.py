@@ -298,11 +298,14 @@ def _ik(
     r_sq = dx * dx + reach_down * reach_down
     cos3 = (r_sq - g.l2_m**2 - g.l3_m**2) / (2 * g.l2_m * g.l3_m)
     reachable = (yz_sq >= g.l1_m**2) & (np.abs(cos3) <= 1.0 + 1e-12)
-    t3 = np.arccos(np.clip(cos3, -1.0, 1.0))
+    # (np.minimum/np.maximum and a filled array: np.clip and np.stack without their
+    # overhead, the same numbers; a closed loop solves four legs every control tick)
+    t3 = np.arccos(np.minimum(np.maximum(cos3, -1.0), 1.0))
     if knee == "front":
         t3 = -t3
     t2 = np.arctan2(dx, reach_down) - np.arctan2(g.l3_m * np.sin(t3), g.l2_m + g.l3_m * np.cos(t3))
-    q = np.stack([t1, t2, t3], axis=-1)
+    q = np.empty(t1.shape + (3,))
+    q[..., 0], q[..., 1], q[..., 2] = t1, t2, t3
     return q, reachable
 
 
