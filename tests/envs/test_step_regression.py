@@ -33,6 +33,17 @@ from dogzilla_gait.policies.gait_file import load_gait_file
 
 PINNED = Path(__file__).parent / "data" / "step_regression.json"
 TOLERANCE = 1e-12  # relative and absolute: rounding, not a change of behaviour
+# The pins hold for one physics engine: another release rounds contacts differently and a
+# walking robot amplifies that (4.1.0: 1e-11 after a few cycles). pyproject pins it.
+PINNED_MUJOCO = "4.0.1"
+
+
+def test_the_pins_are_for_this_physics_engine():
+    assert mujoco.__version__ == PINNED_MUJOCO, (
+        f"the step pins were written with mujoco {PINNED_MUJOCO}, this is "
+        f"{mujoco.__version__}: install the project's pinned version (pip install -e "
+        f"'.[train,dev]'), or re-measure and write the pins again with this one"
+    )
 
 
 def _plain(value: Any) -> Any:
