@@ -131,10 +131,8 @@ def emulated_world(
 def quat_to_rpy(quat: np.ndarray) -> Tuple[float, float, float]:
     """Roll, pitch, yaw (rad, ZYX Euler angles) of a unit quaternion (w, x, y, z)."""
     w, x, y, z = (float(v) for v in quat)
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
+    roll, pitch = sim_lib.Simulation.roll_pitch((w, x, y, z))
+    return roll, pitch, sim_lib.heading_rad(w, x, y, z)
 
 
 def tilt_deg(quat: np.ndarray) -> float:

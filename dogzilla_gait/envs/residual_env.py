@@ -529,7 +529,7 @@ class DogzillaResidualEnv(gym.Env):
         older = self._in_flight[-q_ticks - 2]
         newer = self._in_flight[-q_ticks - 1]
         x0, y0, _, w, x, y, z = d.qpos[:7].tolist()
-        yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        yaw = sim.heading_rad(w, x, y, z)
         if r:
             d.ctrl[:] = older
             mujoco.mj_step(m, d, r)

@@ -266,7 +266,7 @@ class Simulation:
         same numbers as :meth:`base_position` and :meth:`yaw`, without numpy's per-call
         cost on a handful of scalars)."""
         x, y, _, w, qx, qy, qz = state[self.qpos_offset : self.qpos_offset + 7].tolist()
-        return x, y, math.atan2(2 * (w * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+        return x, y, heading_rad(w, qx, qy, qz)
 
     @staticmethod
     def roll_pitch(quat: Any) -> Tuple[float, float]:
@@ -326,7 +326,12 @@ class Simulation:
         return static_stability_margin_rows(com[0], com[1], feet[:, 0], feet[:, 1], r["contacts"])
 
     def foot_slip_rows_m(self, r: Dict[str, np.ndarray], dt: float) -> np.ndarray:
-        """:meth:`foot_slip_m` of :meth:`unpack_rows`' arrays (the flat floor), ``(k,)`` m."""
+        """Sliding distance of each foot's contact point over a rollout (m), ``(n_feet,)``,
+        from :meth:`unpack_rows`' arrays.
+
+        See :func:`contact_slip_m`; the floor is the plane z = 0, so its normal is world z
+        and a foot centre's height above it is its z.
+        """
         v, w = r["feet_linvel"], r["feet_angvel"]
         depth = _contact_depth_m(self.foot_radius_m[:, None], r["feet"][:, 2])
         return _flat_floor_slip_m(v[:, 0], v[:, 1], w[:, 0], w[:, 1], depth, r["contacts"], dt)
@@ -335,21 +340,6 @@ class Simulation:
     def stability_margins(s: Dict[str, np.ndarray]) -> np.ndarray:
         """Static stability margin (m) at every step from COM and the feet in contact."""
         return static_stability_margin(s["com"][:, :2], s["feet"][..., :2], s["contacts"])
-
-    def foot_slip_m(self, s: Dict[str, np.ndarray], dt: float) -> np.ndarray:
-        """Sliding distance of each foot's contact point over a rollout (m), ``(n_feet,)``.
-
-        See :func:`contact_slip_m`; the floor is the plane z = 0, so its normal is world z
-        and a foot centre's height above it is its z.
-        """
-        return contact_slip_m(
-            s["feet_linvel"],
-            s["feet_angvel"],
-            self.foot_radius_m,
-            s["contacts"],
-            dt,
-            centre_height_m=s["feet"][..., 2],
-        )
 
     def tracking_camera(self, model: mujoco.MjModel) -> mujoco.MjvCamera:
         """A camera that follows the base from the front-left."""
@@ -360,6 +350,11 @@ class Simulation:
         cam.azimuth = 135.0
         cam.elevation = -20.0
         return cam
+
+
+def heading_rad(w: float, x: float, y: float, z: float) -> float:
+    """Heading (rad, the ZYX Euler yaw) of a (w, x, y, z) quaternion, in plain floats."""
+    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
 def contact_slip_m(
