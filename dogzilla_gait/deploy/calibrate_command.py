@@ -300,8 +300,9 @@ def _run_servo_calibration(args: argparse.Namespace, mode: str) -> int:
     print(
         f"servo calibration --{mode}: {len(plan.segments)} segments of {', '.join(plan.joints)}"
         f" around the stand pose {plan.stand_deg.tolist()} deg, {plan.n_rows} motor-angle writes"
-        f" every {plan.command_period_s * 1000:g} ms, {plan.duration_s:.1f} s (+ about 1 s of"
-        f" ramps); amplitudes capped at {cap:g} rad and MOTOR_LIMIT - {S.LIMIT_MARGIN_DEG:g} deg"
+        f" every {plan.command_period_s * 1000:g} ms, {plan.duration_s:.1f} s (+ about 1.5 s of"
+        f" ramps and the settle hold); amplitudes capped at {cap:g} rad and MOTOR_LIMIT -"
+        f" {S.LIMIT_MARGIN_DEG:g} deg"
     )
     if args.dry_run:
         for index, seg in enumerate(plan.segments):

@@ -15,9 +15,10 @@ robot side (Python 3.8, numpy + pyserial, the deploy driver):
    MOTOR_LIMIT (with :data:`LIMIT_MARGIN_DEG` to spare) before the port is opened;
 2. the user confirms the mode (a prompt, or ``--yes``);
 3. :func:`run_servos`: stand, check the stand pose read back, ramp into the plan's stand
-   pose, then send the rows on an absolute schedule (MOTOR_ANGLE writes, 0x50-0x5B) and
-   read the twelve angles back between them as fast as the link allows; ramp back out at
-   the end. The driver sends stop and stand on every way out (error, Ctrl-C, SIGTERM).
+   pose and hold it :data:`SETTLE_S`, then send the rows on an absolute schedule
+   (MOTOR_ANGLE writes, 0x50-0x5B) and read the twelve angles back between them as fast
+   as the link allows; ramp back out at the end. The driver sends stop and stand on every
+   way out (error, Ctrl-C, SIGTERM).
 
 The log (JSON lines, :data:`LOG_SCHEMA_VERSION`, kind :data:`LOG_KIND`): a ``header``
 (mode, how it was confirmed, the plan and its segments, the motor-speed register 0x5C
@@ -58,6 +59,11 @@ SINE_CYCLES = 2.0  # per frequency, at least SINE_MIN_S
 SINE_MIN_S = 1.0
 LIMIT_MARGIN_DEG = 2.0  # no row closer than this to a MOTOR_LIMIT end
 RAMP_SPEED_DEG_S = 60.0  # ramp in and out, into the plan's stand pose and back
+# The plan's stand pose held after the ramp in, so the first segment starts at rest: a
+# servo 40-65 ms behind its commands is still moving when the ramp's last row is sent,
+# and a replay from rest at the first read-back missed that by 35 mrad (thigh, one wire
+# session), then held the joint 3 mrad off inside the deadband for the whole segment.
+SETTLE_S = 0.5
 MAX_STAND_ERROR_DEG = 8.0  # the firmware's stand read back this far from the plan: refuse
 MOTOR_SPEED = 255  # written to 0x5C before the session, so the log knows the value in force
 # Diagonal pairs opposite: FL and RR one way, FR and RL the other (LEGS order).
@@ -123,7 +129,8 @@ class ServoPlan:
 
     @property
     def duration_s(self) -> float:
-        """Duration of the excitation, s (ramps in and out add about a second)."""
+        """Duration of the excitation, s (the ramps in and out and the SETTLE_S hold add
+        about 1.5 s)."""
         return self.n_rows * self.command_period_s
 
     def describe(self) -> Dict[str, Any]:
@@ -382,7 +389,9 @@ def run_servos(
         )
     target = np.tile(plan.stand_deg, (len(LEG_NAMES), 1))
     ramp = ramp_deg(stood, target, plan.command_period_s)
-    _send_rows(dog, ramp, np.full(len(ramp), -1), plan.command_period_s, log, clock)
+    settle = np.repeat(target[None], max(1, int(round(SETTLE_S / plan.command_period_s))), axis=0)
+    _send_rows(dog, np.concatenate([ramp, settle]), np.full(len(ramp) + len(settle), -1),
+               plan.command_period_s, log, clock)  # fmt: skip
     reads = 0
     for index, segment in enumerate(plan.segments):
         sl = slice(segment.start, segment.stop)

@@ -15,7 +15,7 @@ from typing import Any, Dict, List, Tuple, Union
 import numpy as np
 
 from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.deploy.servo_session import LOG_KIND, LOG_SCHEMA_VERSION
+from dogzilla_gait.deploy.servo_session import LOG_KIND, LOG_SCHEMA_VERSION, SETTLE_S
 from dogzilla_gait.envs import constants as consts
 from dogzilla_gait.identify.servo_logs import Window, _joint_rad
 from dogzilla_gait.identify.servo_replay import Replay, servo_overrides
@@ -46,7 +46,6 @@ BENCH_TRUTHS: Tuple[Tuple[str, Servos], ...] = (
 )
 
 
-SIM_SETTLE_S = 0.5  # the stand pose held before the plan, so the truth starts at rest
 SIM_READ_PERIOD_S = 0.003  # a read-back about every 3 ms, like the pty link
 SIM_READ_S = 0.0012  # request to reply
 
@@ -69,7 +68,7 @@ def simulate_session(
     rng = np.random.default_rng(seed)
     period = plan.command_period_s
     stand = np.tile(plan.stand_deg, (consts.NUM_LEGS, 1))
-    n_settle = int(round(SIM_SETTLE_S / period))
+    n_settle = int(round(SETTLE_S / period))  # calibrate's hold before the plan
     rows = np.concatenate([np.repeat(stand[None], n_settle, axis=0), plan.servo_deg])
     segs = np.concatenate([np.full(n_settle, -1), plan.segment])
     wire = [P.encode_motor_angles(r) for r in rows]
