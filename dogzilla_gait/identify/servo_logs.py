@@ -25,6 +25,9 @@ from dogzilla_gait.policies.kinematics import JOINT_NAMES, joint_to_servo, servo
 
 PathLike = Union[str, Path]
 MIN_MOVE_BYTES = 4  # a joint kind whose read-backs span fewer bytes than this never moved
+# Width of a read-back byte's bin in joint rad, per actuator (joint = offset + sign x
+# servo angle, so a servo byte step is the same step of the joint).
+BIN_RAD = np.tile(np.radians([scale.step for scale in P.MOTOR_SCALES]), consts.NUM_LEGS)
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ from mujoco import rollout
 
 from dogzilla_gait.envs import constants as consts
 from dogzilla_gait.envs import model as model_lib
-from dogzilla_gait.identify.servo_logs import Window, quantise_rad
+from dogzilla_gait.identify.servo_logs import BIN_RAD, Window, quantise_rad
 from dogzilla_gait.policies.calibration import SERVO_KEYS, Calibration, Kinematics, Servos
 
 
@@ -177,6 +177,37 @@ def window_errors(
         out[:, i, 0] = np.sum(err**2, axis=(1, 2))
         out[:, i, 1] = err[0].size
     return out
+
+
+def outside_bin_residuals(
+    replay: Replay,
+    candidates: Sequence[Servos],
+    windows: Sequence[Window],
+    weights: np.ndarray,
+) -> np.ndarray:
+    """How far each simulated angle lies outside its read-back's byte bin (rad, signed;
+    0 inside), over the windows of positive weight, times the square root of the weight:
+    ``(B, n)``, one row per candidate.
+
+    A read-back says the angle was somewhere in its byte's bin: the residual of a
+    simulated angle is its distance from that bin. Unlike the rounded angle of
+    :func:`window_errors` it moves continuously with the parameters, so a local least
+    squares can follow it; the truth of a session that its model replays exactly scores
+    0 but for the reads' timing.
+    """
+    params = [servo_overrides(c) for c in candidates]
+    replay.set_candidates(params)
+    out: List[np.ndarray] = []
+    for whole, indices in join_sessions(windows):
+        sim = replay.simulate(params, whole)
+        stops = np.cumsum([len(windows[i].read_t) for i in indices])
+        for i, part in zip(indices, np.split(sim, stops[:-1], axis=1)):
+            if weights[i] <= 0:
+                continue
+            d = part - windows[i].read_q[None]
+            r = np.sign(d) * np.maximum(np.abs(d) - 0.5 * BIN_RAD, 0.0)
+            out.append(np.sqrt(weights[i]) * r.reshape(len(candidates), -1))
+    return np.concatenate(out, axis=1)
 
 
 def rmse(errors: np.ndarray, weights: Optional[np.ndarray] = None) -> np.ndarray:
