@@ -94,7 +94,11 @@ class Replay:
             )
         speed = np.concatenate([p["max_speed_radps"] for p in params])
         band = np.concatenate([p["deadband_rad"] for p in params])
-        initial = np.tile(w.prior_q, n_b)
+        # The target the servo holds at the start: where it was read, as far as the
+        # deadband lets it trail the command in force (a ramp into the stand pose leaves
+        # it up to a deadband short; the command itself would pull the joint there).
+        prior = np.tile(w.prior_q, n_b)
+        initial = np.clip(np.tile(w.start_q, n_b), prior - band, prior + band)
         ctrl = model_lib.rate_limit_ctrl(raw, self.dt, speed, initial)
         ctrl = model_lib.deadband_ctrl(ctrl, band, initial)
         state0 = self._initial_state(w)

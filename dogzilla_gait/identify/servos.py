@@ -11,7 +11,9 @@ CMA-ES (the ``cmaes`` package) searches the parameters in a box normalised to [0
 and deadband linear), either one set shared by every joint or one per joint kind: short
 runs from the nominal servo and from ``restarts - 1`` copies of it moved along the
 armature axis (the cost has more than one valley: :func:`valley_starts`), then the best
-of them refined. All candidates of a generation are
+of them refined; the end of every run is then polished by least squares on the distance
+outside the byte bins (:func:`polish`), and the best polished point replaces the CMA-ES
+result when its rounded cost is not higher. All candidates of a generation are
 rolled out at once (``mujoco.rollout`` over one model copy each, one thread). The
 cost, fitted and reported, rounds each simulated angle to its read-back's byte (a cost
 continuous in the parameters, the distance outside the byte's bin, found the second
@@ -31,7 +33,8 @@ of restarting every segment at a rounded read-back. No prior pulls any parameter
 towards the nominal servo. Below the torque limit ``kv`` and ``damping`` are one term:
 the read-backs identify ``kv + damping`` (:func:`gain_errors`). On the tests' 16.4 s
 session kp and kv + damping come within 15 % for the three hidden robots of simulated
-logs, not yet reliably through the wire (README, "Your robot, not ours"): below the
+logs, not yet reliably through the wire (three of five fresh sessions; README, "Your
+robot, not ours"): below the
 servo's corner frequency kv + damping acts as a lag the delay gives as well, half a
 millisecond of timing noise costs as much as 10 % of kv, and the search does not always
 find the truth's valley.
@@ -256,7 +259,7 @@ def _restarts(
     population: int,
     restarts: int,
     seed: int,
-) -> Tuple[np.ndarray, float, int]:
+) -> Tuple[np.ndarray, float, int, List[np.ndarray]]:
     """Short CMA-ES runs (``generations // 2``) from ``start`` and from ``restarts - 1``
     copies of it moved along the armature axis (:func:`valley_starts`), then the best of
     them run on for ``generations`` at a third of the step size.
@@ -267,6 +270,7 @@ def _restarts(
     friction. Short runs find the valleys; only the best is refined.
     """
     best, best_cost, evaluations = start, np.inf, 0
+    ends: List[np.ndarray] = []
     for r, mean in enumerate(valley_starts(start, restarts)):
         point, cost, n = _cma(
             replay,
@@ -280,6 +284,7 @@ def _restarts(
             seed + r,
         )
         evaluations += n
+        ends.append(point)
         if cost < best_cost:
             best, best_cost = point, cost
     point, cost, n = _cma(
@@ -294,9 +299,10 @@ def _restarts(
         seed + restarts,
     )
     evaluations += n
+    ends.append(point)
     if cost < best_cost:
         best, best_cost = point, cost
-    return best, best_cost, evaluations
+    return best, best_cost, evaluations, ends
 
 
 def polish(
@@ -306,17 +312,17 @@ def polish(
     sharing: str,
     start: np.ndarray,
     evaluations: int = POLISH_EVALUATIONS,
-) -> Tuple[np.ndarray, int]:
+) -> Tuple[np.ndarray, float, int]:
     """Least squares (SciPy's trust-region reflective, in the unit box) from ``start`` on
-    :func:`~dogzilla_gait.identify.servo_replay.outside_bin_residuals`; returns the point
-    and the rollouts it took.
+    :func:`~dogzilla_gait.identify.servo_replay.outside_bin_residuals`.
 
     CMA-ES on the rounded cost finds the valley but crawls along it: the rounded angles
     move in byte steps, so the cost is flat in patches, and kp, kv + damping and the
     inertia trade along one direction. The distance outside the byte bins is continuous,
     and a Jacobian by forward differences (one batch of ``dim + 1`` rollouts) follows the
-    valley's floor. Through the wire, from three CMA-ES results 30-54 % off in kp, this
-    came back within 14 %.
+    valley's floor. It has local minima of its own (a quicker speed limit with a longer
+    delay, on the steps), so :func:`fit_servos` polishes the end of every CMA-ES run.
+    Returns the point, the RMS of its residuals (rad) and the rollouts it took.
     """
     from scipy.optimize import least_squares
 
@@ -343,7 +349,8 @@ def polish(
         x_scale="jac",
         max_nfev=evaluations,
     )
-    return result.x, int(result.nfev + result.njev * (dim + 1))
+    rms = float(np.sqrt(2.0 * result.cost / max(1, result.fun.size)))
+    return result.x, rms, int(result.nfev + result.njev * (dim + 1))
 
 
 @dataclass
@@ -422,19 +429,32 @@ def fit_servos(
     # The search starts at the nominal servo, its deadband just off the box's edge.
     off_edge = ServoParams(deadband_rad=0.0025)
     start = to_unit(Servos(off_edge, off_edge, off_edge), sharing)
-    best, _, evaluations = _restarts(
+    best, _, evaluations, ends = _restarts(
         replay, windows, train_weights, sharing, start, generations, population, restarts, seed
     )
-    # The polish is a proposal: kept when the rounded cost, the one fitted, does not rise
-    # (a log the model replays exactly has its sharpest minimum there).
+    # Every run's end polished (the continuous cost has local minima along the valley
+    # too), the lowest of them a proposal: kept when the rounded cost, the one fitted,
+    # does not rise (a log the model replays exactly has its sharpest minimum there).
     dim = len(start)
     wide = replay if replay.batch > dim else Replay(logs.mode, kinematics, dim + 1)
-    proposal, n = polish(wide, windows, train_weights, sharing, best)
+    polished = []
+    for end in ends:
+        point, outside, n = polish(wide, windows, train_weights, sharing, end)
+        polished.append((outside, point))
+        evaluations += n
+    proposal = min(polished, key=lambda item: item[0])[1]
     costs = rmse(window_errors(replay, [from_unit(u, sharing) for u in (best, proposal)],
                                windows), train_weights)  # fmt: skip
-    evaluations += n + 2
-    if costs[1] <= costs[0]:
+    evaluations += 2
+    kept = bool(costs[1] <= costs[0])
+    if kept:
         best = proposal
+    polish_report = {
+        "kept": kept,
+        "rmse_fitted_cma_rad": float(costs[0]),
+        "rmse_fitted_polished_rad": float(costs[1]),
+        "rmse_outside_bins_rad": [float(o) for o, _ in polished],
+    }
     servos = from_unit(best, sharing)
     before_after = window_errors(replay, [Servos(), servos], logs.windows)
     rmse_train = float(rmse(before_after[1:, fitted])[0])
@@ -484,6 +504,7 @@ def fit_servos(
         population,
         seed,
         restarts,
+        {"polish": polish_report},
     )
 
 
@@ -508,6 +529,7 @@ def with_report(fit: ServoFit, logs: ServoLogs) -> Servos:
         "evaluations": fit.evaluations,
         "generations": fit.generations,
         "restarts": fit.restarts,
+        "polish": fit.extra.get("polish"),
         "population": fit.population,
         "seed": fit.seed,
     }

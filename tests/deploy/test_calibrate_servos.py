@@ -111,11 +111,12 @@ def test_stand_session_through_the_wire_then_fit_recovers_the_hidden_servos(tmp_
     )
     # Through the wire the search is not yet reliable: when it slides, the gains go first
     # and the delay with them (one CI run: delay 10.9 ms off). Both bounds are the
-    # requirement; a miss is reported with its numbers, not passed. Since the emulator
-    # samples a read when it arrives and acts on a command from its arrival, the truth
-    # fits these logs better than the fits that miss (0.0025-0.0029 rad on the fitted
-    # segments against 0.0035-0.0048): a search failure; with the restarts along the
-    # armature axis two of three runs came within 15 % (README, "Your robot, not ours").
+    # requirement; a miss is reported with its numbers, not passed. Since calibrate holds
+    # the stand pose before the first segment, the replay starts from the deadband's
+    # held target and every CMA-ES run's end is polished by least squares, fits of four
+    # fresh sessions came out kp -1 to +30 % (README, "Your robot, not ours"); the miss
+    # is a local minimum (a quicker speed limit with a longer delay), while least squares
+    # from near the truth finds a lower one at kp -2 %.
     if delay_err_s > 0.008:
         pytest.xfail(
             f"delay not yet within 8 ms through the wire: {1000 * delay_err_s:.1f} ms off; "
