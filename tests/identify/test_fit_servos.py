@@ -11,12 +11,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from dogzilla_gait.deploy.emulator import STAND_SERVO_DEG
 from dogzilla_gait.deploy.servo_session import plan_servos
 from dogzilla_gait.errors import ArtifactError
 from dogzilla_gait.identify import servos as S
+from dogzilla_gait.identify.servo_replay import replay_windows
 from dogzilla_gait.policies.calibration import ServoParams, Servos
 
 REPO = Path(__file__).resolve().parents[2]
@@ -123,3 +125,27 @@ def test_unit_box_round_trips_the_parameters():
     back = S.from_unit(S.to_unit(Servos(p, p, p), "shared"), "shared")
     for key in S.FITTED:
         assert getattr(back.calf, key) == pytest.approx(getattr(p, key), rel=1e-9)
+
+
+def test_outside_bin_residuals_measure_the_distance_from_each_read_backs_byte_bin(tmp_path):
+    # A jitter-free session of the first hidden robot: its own replay lies inside almost
+    # every read-back's bin (the replay starts at the rounded read-back, the robot at the
+    # stand pose), the nominal servo far outside; the residual is the distance from the
+    # bin's edge, checked by hand on the rounded angles: 0 where the simulated angle
+    # rounds to the read's byte.
+    truth = S.BENCH_TRUTHS[0][1]
+    log = S.simulate_session(truth, PLAN, tmp_path / "servos.jsonl", jitter_s=0.0)
+    logs = S.load_servo_logs([log.parent])
+    windows = logs.windows
+    weights = np.ones(len(windows))
+    replay = S.Replay(logs.mode, S.DEFAULT_KINEMATICS, 2)
+    r = S.outside_bin_residuals(replay, [truth, Servos()], windows, weights)
+    assert r.shape == (2, sum(w.read_q.size for w in windows))
+    rms = np.sqrt(np.mean(r**2, axis=1))
+    assert rms[0] < 1e-4 < 0.01 < rms[1]
+    params = [S.servo_overrides(c) for c in (truth, Servos())]
+    replay.set_candidates(params)
+    sim = np.concatenate([s.reshape(2, -1) for s in replay_windows(replay, params, windows)], 1)
+    reads = np.concatenate([w.read_q.reshape(-1) for w in windows])
+    assert np.all(r[np.isclose(sim, reads[None], atol=1e-9)] == 0.0)
+    assert np.all(np.abs(r[~np.isclose(sim, reads[None], atol=1e-9)]) > 0.0)
