@@ -151,9 +151,13 @@ def join_sessions(windows: Sequence[Window]) -> List[Tuple[Window, List[int]]]:
 
 
 def replay_windows(
-    replay: Replay, params: Sequence[Dict[str, np.ndarray]], windows: Sequence[Window]
+    replay: Replay,
+    params: Sequence[Dict[str, np.ndarray]],
+    windows: Sequence[Window],
+    rounded: bool = True,
 ) -> List[np.ndarray]:
-    """Simulated read-backs of each window, ``(B, r, 12)``, rounded to their byte.
+    """Simulated read-backs of each window, ``(B, r, 12)``, rounded to their byte (the
+    simulated angles themselves with ``rounded=False``).
 
     ``windows`` are whole sessions (a log's segments in order, or a prefix of them):
     each session is replayed in one piece (:func:`join_sessions`) and split by segment.
@@ -161,7 +165,9 @@ def replay_windows(
     """
     out: List[np.ndarray] = [np.empty(0)] * len(windows)
     for whole, indices in join_sessions(windows):
-        sim = quantise_rad(replay.simulate(params, whole), replay.kinematics)
+        sim = replay.simulate(params, whole)
+        if rounded:
+            sim = quantise_rad(sim, replay.kinematics)
         stops = np.cumsum([len(windows[i].read_t) for i in indices])
         for i, part in zip(indices, np.split(sim, stops[:-1], axis=1)):
             out[i] = part
@@ -202,15 +208,12 @@ def outside_bin_residuals(
     params = [servo_overrides(c) for c in candidates]
     replay.set_candidates(params)
     out: List[np.ndarray] = []
-    for whole, indices in join_sessions(windows):
-        sim = replay.simulate(params, whole)
-        stops = np.cumsum([len(windows[i].read_t) for i in indices])
-        for i, part in zip(indices, np.split(sim, stops[:-1], axis=1)):
-            if weights[i] <= 0:
-                continue
-            d = part - windows[i].read_q[None]
-            r = np.sign(d) * np.maximum(np.abs(d) - 0.5 * BIN_RAD, 0.0)
-            out.append(np.sqrt(weights[i]) * r.reshape(len(candidates), -1))
+    for i, part in enumerate(replay_windows(replay, params, windows, rounded=False)):
+        if weights[i] <= 0:
+            continue
+        d = part - windows[i].read_q[None]
+        r = np.sign(d) * np.maximum(np.abs(d) - 0.5 * BIN_RAD, 0.0)
+        out.append(np.sqrt(weights[i]) * r.reshape(len(candidates), -1))
     return np.concatenate(out, axis=1)
 
 
