@@ -48,6 +48,11 @@ def configure_fit(parser: argparse.ArgumentParser) -> None:
         "--restarts", type=int, default=3,
         help="CMA-ES runs: from the nominal servo, then with its armature moved (default 3)",
     )  # fmt: skip
+    servo.add_argument(
+        "--threads", type=int,
+        help="rollouts in parallel (default: every CPU this process may use; the fit is"
+        " the same)",
+    )  # fmt: skip
     add(servo, "--seed", "CMA-ES seed")
 
 
@@ -123,6 +128,7 @@ def _fit_servos(args: argparse.Namespace) -> int:
         args.bootstrap,
         args.seed,
         args.restarts,
+        args.threads,
     )
     for line in S.fit_table(fit):
         print(line)

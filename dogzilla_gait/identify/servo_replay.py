@@ -40,9 +40,11 @@ class Replay:
         mode: ``"stand"`` (base held in the air) or ``"floor"``.
         kinematics: the robot's geometry and servo zero (its model and its read-backs).
         batch: parameter sets rolled out at once.
+        threads: rollouts run in parallel (one ``MjData`` each); the results do not
+            depend on it, nor on a candidate's place in the batch (a test checks).
     """
 
-    def __init__(self, mode: str, kinematics: Kinematics, batch: int) -> None:
+    def __init__(self, mode: str, kinematics: Kinematics, batch: int, threads: int = 1) -> None:
         self.kinematics = kinematics
         self.model = model_lib.load_model(
             calibration=Calibration(kinematics), lifted=mode == "stand"
@@ -50,6 +52,8 @@ class Replay:
         self.ids = consts.lookup_ids(self.model)
         self.models = [copy.deepcopy(self.model) for _ in range(batch)]
         self.data = mujoco.MjData(self.model)
+        self.threads = max(1, min(int(threads), batch))
+        self.datas = [self.data] + [mujoco.MjData(self.model) for _ in range(self.threads - 1)]
         self.dt = float(self.model.opt.timestep)
         self.spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
         self.qpos_offset = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_TIME)
@@ -104,7 +108,7 @@ class Replay:
         state0 = self._initial_state(w)
         states, _ = rollout.rollout(
             self.models[:n_b],
-            self.data,
+            self.datas if self.threads > 1 else self.data,
             initial_state=np.tile(state0, (n_b, 1)),
             control=ctrl.reshape(n_steps, n_b, n_act).transpose(1, 0, 2),
         )

@@ -12,9 +12,12 @@ and deadband linear), either one set shared by every joint or one per joint kind
 runs from the nominal servo and from ``restarts - 1`` copies of it moved along the
 armature axis (the cost has more than one valley: :func:`valley_starts`), then the best
 of them refined; the end of every run is then polished by least squares on the distance
-outside the byte bins (:func:`polish`), and the best polished point replaces the CMA-ES
+outside the byte bins (:func:`polish`, a robust loss: a few reads the link delayed do
+not pull the gains), the best of them polished again from its delay moved 3 ms either
+way (the delay trades against kp and the speed limit, and the continuous cost has minima
+a few milliseconds apart along it), and the best polished point replaces the CMA-ES
 result when its rounded cost is not higher. All candidates of a generation are
-rolled out at once (``mujoco.rollout`` over one model copy each, one thread). The
+rolled out at once (``mujoco.rollout`` over one model copy each, on every CPU). The
 cost, fitted and reported, rounds each simulated angle to its read-back's byte (a cost
 continuous in the parameters, the distance outside the byte's bin, found the second
 valley more often in the runs here). ``damping`` stays nominal: a position servo's
@@ -33,11 +36,9 @@ of restarting every segment at a rounded read-back. No prior pulls any parameter
 towards the nominal servo. Below the torque limit ``kv`` and ``damping`` are one term:
 the read-backs identify ``kv + damping`` (:func:`gain_errors`). On the tests' 16.4 s
 session kp and kv + damping come within 15 % for the three hidden robots of simulated
-logs, not yet reliably through the wire (three of five fresh sessions; README, "Your
-robot, not ours"): below the
-servo's corner frequency kv + damping acts as a lag the delay gives as well, half a
-millisecond of timing noise costs as much as 10 % of kv, and the search does not always
-find the truth's valley.
+logs and for nine sessions through the wire (README, "Your robot, not ours"), though not
+by a wide margin: below the servo's corner frequency kv + damping acts as a lag the
+delay gives as well, and half a millisecond of timing noise costs as much as 10 % of kv.
 
 Every third segment is held out of the fit: ``rmse_before_rad`` (the nominal servo) and
 ``rmse_after_rad`` (the fit) are measured on those. The spread of each parameter is the
@@ -47,6 +48,7 @@ standard deviation over a bootstrap: fits restarted at the optimum on resampled 
 from __future__ import annotations
 
 import datetime
+import os
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
@@ -108,6 +110,13 @@ DEFAULT_BOOTSTRAP = 3
 DEFAULT_SIGMA = 0.3
 POLISH_EVALUATIONS = 40  # least-squares steps after CMA-ES (each a Jacobian's batch)
 POLISH_STEP = 2e-3  # forward-difference step of that Jacobian, in box units
+# The polish's loss: Cauchy, quadratic up to about POLISH_F_SCALE outside the bin and
+# flat beyond. A read the link delayed (a descheduled process: 10-45 mrad on a few
+# reads of a fast step) then does not pull the gains as it did by its square.
+POLISH_LOSS = "cauchy"
+POLISH_F_SCALE = 0.002  # rad: a read 0.2 ms off on a joint turning 10 rad/s
+DELAY_HOP_S = 0.003  # the best polished point polished again from its delay moved this far
+DELAY_HOP_ROUNDS = 2  # ... up to this many times while that lowers its cost
 
 
 def _groups(sharing: str) -> List[Tuple[str, ...]]:
@@ -321,8 +330,11 @@ def polish(
     inertia trade along one direction. The distance outside the byte bins is continuous,
     and a Jacobian by forward differences (one batch of ``dim + 1`` rollouts) follows the
     valley's floor. It has local minima of its own (a quicker speed limit with a longer
-    delay, on the steps), so :func:`fit_servos` polishes the end of every CMA-ES run.
-    Returns the point, the RMS of its residuals (rad) and the rollouts it took.
+    delay, on the steps), so :func:`fit_servos` polishes the end of every CMA-ES run and
+    then the best of them from a delay moved either way. The loss is robust
+    (POLISH_LOSS, POLISH_F_SCALE): a few reads the link delayed do not pull the gains.
+    Returns the point, its cost as an RMS (``sqrt(2 * cost / n)``, rad: the RMS of the
+    residuals where they are small against POLISH_F_SCALE) and the rollouts it took.
     """
     from scipy.optimize import least_squares
 
@@ -347,6 +359,8 @@ def polish(
         bounds=(0.0, 1.0),
         method="trf",
         x_scale="jac",
+        loss=POLISH_LOSS,
+        f_scale=POLISH_F_SCALE,
         max_nfev=evaluations,
     )
     rms = float(np.sqrt(2.0 * result.cost / max(1, result.fun.size)))
@@ -388,6 +402,14 @@ def gain_errors(fitted: ServoParams, truth: ServoParams) -> Dict[str, float]:
     }
 
 
+def usable_cpus() -> int:
+    """The CPUs this process may run on (all of them where the OS does not say)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
 def split(windows: Sequence[Window]) -> Tuple[List[int], List[int]]:
     """Indices of the fitted and the held-out windows (every HELD_OUT_EVERY-th held out)."""
     held = [i for i in range(len(windows)) if i % HELD_OUT_EVERY == HELD_OUT_EVERY - 1]
@@ -405,19 +427,25 @@ def fit_servos(
     bootstrap: int = DEFAULT_BOOTSTRAP,
     seed: int = 0,
     restarts: int = DEFAULT_RESTARTS,
+    threads: Optional[int] = None,
 ) -> ServoFit:
     """CMA-ES over the servo parameters; held-out RMSE before and after; bootstrap spread.
+
+    ``threads`` rollouts run in parallel (default: the CPUs this process may use); the
+    result does not depend on it.
 
     Raises:
         ParameterError: an unknown sharing, or a budget that is not positive.
     """
     if sharing not in SHARINGS:
         raise ParameterError(f"unknown sharing {sharing!r}", f"use one of {', '.join(SHARINGS)}")
-    if generations < 1 or population < 4 or bootstrap < 0 or restarts < 1:
+    if threads is None:
+        threads = usable_cpus()
+    if generations < 1 or population < 4 or bootstrap < 0 or restarts < 1 or threads < 1:
         raise ParameterError(
             f"generations {generations}, population {population}, bootstrap {bootstrap}, "
-            f"restarts {restarts}",
-            "give generations >= 1, population >= 4, bootstrap >= 0, restarts >= 1",
+            f"restarts {restarts}, threads {threads}",
+            "give generations >= 1, population >= 4, bootstrap >= 0, restarts >= 1, threads >= 1",
         )
     fitted, held = split(logs.windows)
     # Sessions are replayed in one piece up to the last fitted segment (held-out ones on
@@ -425,7 +453,7 @@ def fit_servos(
     windows = logs.windows[: max(fitted) + 1]
     train_weights = np.zeros(len(windows))
     train_weights[fitted] = 1.0
-    replay = Replay(logs.mode, kinematics, population)
+    replay = Replay(logs.mode, kinematics, population, threads)
     # The search starts at the nominal servo, its deadband just off the box's edge.
     off_edge = ServoParams(deadband_rad=0.0025)
     start = to_unit(Servos(off_edge, off_edge, off_edge), sharing)
@@ -436,13 +464,32 @@ def fit_servos(
     # too), the lowest of them a proposal: kept when the rounded cost, the one fitted,
     # does not rise (a log the model replays exactly has its sharpest minimum there).
     dim = len(start)
-    wide = replay if replay.batch > dim else Replay(logs.mode, kinematics, dim + 1)
+    wide = replay if replay.batch > dim else Replay(logs.mode, kinematics, dim + 1, threads)
     polished = []
     for end in ends:
         point, outside, n = polish(wide, windows, train_weights, sharing, end)
         polished.append((outside, point))
         evaluations += n
-    proposal = min(polished, key=lambda item: item[0])[1]
+    proposal_cost, proposal = min(polished, key=lambda item: item[0])
+    # The delay trades against kp and the speed limit (a stiffer, quicker servo that
+    # starts later reaches a step's end at the same time): the continuous cost has
+    # minima a few milliseconds apart along it, which a local step does not cross.
+    hops: List[float] = []
+    axis = FITTED.index("delay_s")
+    hop = DELAY_HOP_S / (BOX["delay_s"][1] - BOX["delay_s"][0])  # a linear axis
+    for _ in range(DELAY_HOP_ROUNDS):
+        tried = []
+        for sign in (-1.0, 1.0):
+            moved = proposal.copy()
+            moved[axis :: len(FITTED)] += sign * hop
+            point, outside, n = polish(wide, windows, train_weights, sharing, moved)
+            tried.append((outside, point))
+            evaluations += n
+        outside, point = min(tried, key=lambda item: item[0])
+        hops.append(outside)
+        if outside >= proposal_cost:
+            break
+        proposal_cost, proposal = outside, point
     costs = rmse(window_errors(replay, [from_unit(u, sharing) for u in (best, proposal)],
                                windows), train_weights)  # fmt: skip
     evaluations += 2
@@ -454,6 +501,7 @@ def fit_servos(
         "rmse_fitted_cma_rad": float(costs[0]),
         "rmse_fitted_polished_rad": float(costs[1]),
         "rmse_outside_bins_rad": [float(o) for o, _ in polished],
+        "delay_hops_rad": [float(o) for o in hops],
     }
     servos = from_unit(best, sharing)
     before_after = window_errors(replay, [Servos(), servos], logs.windows)

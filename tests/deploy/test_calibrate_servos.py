@@ -109,21 +109,11 @@ def test_stand_session_through_the_wire_then_fit_recovers_the_hidden_servos(tmp_
     delay_err_s = max(
         abs(k.delay_s - HIDDEN["delay_s"]) for k in (servos.shoulder, servos.thigh, servos.calf)
     )
-    # Through the wire the search is not yet reliable: when it slides, the gains go first
-    # and the delay with them (one CI run: delay 10.9 ms off). Both bounds are the
-    # requirement; a miss is reported with its numbers, not passed. Since calibrate holds
-    # the stand pose before the first segment, the replay starts from the deadband's
-    # held target and every CMA-ES run's end is polished by least squares, fits of four
-    # fresh sessions came out kp -1 to +30 % (README, "Your robot, not ours"); the miss
-    # is a local minimum (a quicker speed limit with a longer delay), while least squares
-    # from near the truth finds a lower one at kp -2 %.
-    if delay_err_s > 0.008:
-        pytest.xfail(
-            f"delay not yet within 8 ms through the wire: {1000 * delay_err_s:.1f} ms off; "
-            f"gains {errors}"
-        )
-    if max(abs(errors["kp"]), abs(errors["kv+damping"])) > 0.15:  # the 15 % not reached yet
-        pytest.xfail(f"kp, kv + damping not yet within 15 % of the hidden servo: {errors}")
+    # The requirement: delay within 8 ms, kp and kv + damping within 15 %. With the
+    # robust polish and its delay hops, nine sessions through the wire came within 15 %
+    # (worst -10.7 %) and 2.2 ms (README, "Your robot, not ours").
+    assert delay_err_s <= 0.008, (delay_err_s, errors)
+    assert max(abs(errors["kp"]), abs(errors["kv+damping"])) <= 0.15, errors
 
 
 def test_floor_session_through_the_wire_then_fit_with_the_free_base(tmp_path):

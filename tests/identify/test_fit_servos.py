@@ -149,3 +149,49 @@ def test_outside_bin_residuals_measure_the_distance_from_each_read_backs_byte_bi
     reads = np.concatenate([w.read_q.reshape(-1) for w in windows])
     assert np.all(r[np.isclose(sim, reads[None], atol=1e-9)] == 0.0)
     assert np.all(np.abs(r[~np.isclose(sim, reads[None], atol=1e-9)]) > 0.0)
+
+
+def test_polish_is_not_pulled_by_a_burst_of_late_reads(tmp_path, monkeypatch):
+    # Through the wire a descheduled process delays a few reads of a fast step: the
+    # truth's own replay then misses them by tens of mrad (45 on one wire log). Here ten
+    # reads of a step show the joints where they were 3 reads (8 ms) earlier. From the
+    # hidden truth, the Cauchy polish ends where it ends on the clean log; least squares
+    # on the squares is pulled tens of percent away by those ten reads of 8000.
+    truth = S.BENCH_TRUTHS[0][1]
+    S.simulate_session(truth, PLAN, tmp_path / "servos.jsonl", jitter_s=0.0005, seed=1)
+    logs = S.load_servo_logs([tmp_path])
+    fitted, _ = S.split(logs.windows)
+    windows = logs.windows[: max(fitted) + 1]
+    weights = np.zeros(len(windows))
+    weights[fitted] = 1.0
+    replay = S.Replay(logs.mode, S.DEFAULT_KINEMATICS, len(S.FITTED) + 1, threads=2)
+    start = S.to_unit(truth, "shared")
+
+    def kp_error(loss):
+        monkeypatch.setattr(S, "POLISH_LOSS", loss)
+        u, _, _ = S.polish(replay, windows, weights, "shared", start, evaluations=15)
+        return S.gain_errors(S.from_unit(u, "shared").thigh, truth.thigh)["kp"]
+
+    clean = kp_error("cauchy")
+    step = windows[4]
+    assert step.kind == "step" and weights[4] == 1.0
+    i = int(np.argmax(np.abs(np.diff(step.read_q, axis=0)).max(axis=1)))
+    late = step.read_q[i - 3 : i + 7].copy()
+    assert np.abs(late - step.read_q[i : i + 10]).max() > 0.05
+    step.read_q[i : i + 10] = late
+    assert abs(kp_error("cauchy") - clean) < 0.02
+    assert abs(kp_error("linear")) > abs(clean) + 0.2
+
+
+def test_replays_do_not_depend_on_the_threads_nor_on_the_order_of_the_batch(good_log):
+    logs = S.load_servo_logs([good_log])
+    windows = logs.windows[:2]
+    rng = np.random.default_rng(0)
+    params = [S.servo_overrides(S.from_unit(rng.uniform(0.2, 0.8, 7), "shared")) for _ in range(4)]
+    out = []
+    for threads, order in ((1, params), (2, params), (2, params[::-1])):
+        replay = S.Replay(logs.mode, S.DEFAULT_KINEMATICS, 4, threads=threads)
+        replay.set_candidates(order)
+        sim = np.concatenate(replay_windows(replay, order, windows, rounded=False), axis=1)
+        out.append(sim if order is params else sim[::-1])
+    assert np.array_equal(out[0], out[1]) and np.array_equal(out[0], out[2])
