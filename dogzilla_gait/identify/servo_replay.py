@@ -52,8 +52,8 @@ class Replay:
         self.ids = consts.lookup_ids(self.model)
         self.models = [copy.deepcopy(self.model) for _ in range(batch)]
         self.data = mujoco.MjData(self.model)
-        self.threads = max(1, min(int(threads), batch))
-        self.datas = [self.data] + [mujoco.MjData(self.model) for _ in range(self.threads - 1)]
+        extra = max(1, min(int(threads), batch)) - 1
+        self.datas = [self.data] + [mujoco.MjData(self.model) for _ in range(extra)]
         self.dt = float(self.model.opt.timestep)
         self.spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
         self.qpos_offset = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_TIME)
@@ -108,7 +108,7 @@ class Replay:
         state0 = self._initial_state(w)
         states, _ = rollout.rollout(
             self.models[:n_b],
-            self.datas if self.threads > 1 else self.data,
+            self.datas if len(self.datas) > 1 else self.data,
             initial_state=np.tile(state0, (n_b, 1)),
             control=ctrl.reshape(n_steps, n_b, n_act).transpose(1, 0, 2),
         )

@@ -465,11 +465,17 @@ def fit_servos(
     # does not rise (a log the model replays exactly has its sharpest minimum there).
     dim = len(start)
     wide = replay if replay.batch > dim else Replay(logs.mode, kinematics, dim + 1, threads)
-    polished = []
-    for end in ends:
-        point, outside, n = polish(wide, windows, train_weights, sharing, end)
-        polished.append((outside, point))
-        evaluations += n
+
+    def polished_from(starts: Sequence[np.ndarray]) -> List[Tuple[float, np.ndarray]]:
+        nonlocal evaluations
+        out = []
+        for u in starts:
+            point, outside, n = polish(wide, windows, train_weights, sharing, u)
+            out.append((outside, point))
+            evaluations += n
+        return out
+
+    polished = polished_from(ends)
     proposal_cost, proposal = min(polished, key=lambda item: item[0])
     # The delay trades against kp and the speed limit (a stiffer, quicker servo that
     # starts later reaches a step's end at the same time): the continuous cost has
@@ -478,14 +484,10 @@ def fit_servos(
     axis = FITTED.index("delay_s")
     hop = DELAY_HOP_S / (BOX["delay_s"][1] - BOX["delay_s"][0])  # a linear axis
     for _ in range(DELAY_HOP_ROUNDS):
-        tried = []
-        for sign in (-1.0, 1.0):
-            moved = proposal.copy()
-            moved[axis :: len(FITTED)] += sign * hop
-            point, outside, n = polish(wide, windows, train_weights, sharing, moved)
-            tried.append((outside, point))
-            evaluations += n
-        outside, point = min(tried, key=lambda item: item[0])
+        moved = [proposal.copy(), proposal.copy()]
+        moved[0][axis :: len(FITTED)] -= hop
+        moved[1][axis :: len(FITTED)] += hop
+        outside, point = min(polished_from(moved), key=lambda item: item[0])
         hops.append(outside)
         if outside >= proposal_cost:
             break
