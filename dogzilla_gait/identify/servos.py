@@ -13,15 +13,16 @@ runs from the nominal servo and from ``restarts - 1`` copies of it moved along t
 armature axis (the cost has more than one valley: :func:`valley_starts`), then the best
 of them refined; the end of every run is then polished by least squares on the distance
 outside the byte bins (:func:`polish`, a robust loss: a few reads the link delayed do
-not pull the gains), the best of them polished again from its delay moved 3 ms either
-way (the delay trades against kp and the speed limit, and the continuous cost has minima
-a few milliseconds apart along it), and the best polished point replaces the CMA-ES
-result when its rounded cost is not higher. All candidates of a generation are
-rolled out at once (``mujoco.rollout`` over one model copy each, on every CPU). The
-cost, fitted and reported, rounds each simulated angle to its read-back's byte (a cost
-continuous in the parameters, the distance outside the byte's bin, found the second
-valley more often in the runs here). ``damping`` stays nominal: a position servo's
-``kv`` and the joint's damping act on the same joint velocity.
+not pull the gains), the best of them polished again from copies of it moved along the
+delay (3 ms either way) and along kp (x1.58 either way; :func:`hops`: the continuous
+cost has minima further apart along those two than a local step crosses), and the best
+polished point replaces the CMA-ES result when its rounded cost is not higher. All
+candidates of a generation are rolled out at once (``mujoco.rollout`` over one model
+copy each, on every CPU). The cost, fitted and reported, rounds each simulated angle
+to its read-back's byte (a cost continuous in the parameters, the distance outside the
+byte's bin, found the second valley more often in the runs here). ``damping`` stays
+nominal: a position servo's ``kv`` and the joint's damping act on the same joint
+velocity.
 
 The scale: a linear servo's response depends on kp/I and kv/I only, so kp, kv and the
 inertia would slide together. What the model knows absolutely can break that, weakly:
@@ -36,9 +37,11 @@ of restarting every segment at a rounded read-back. No prior pulls any parameter
 towards the nominal servo. Below the torque limit ``kv`` and ``damping`` are one term:
 the read-backs identify ``kv + damping`` (:func:`gain_errors`). On the tests' 16.4 s
 session kp and kv + damping come within 15 % for the three hidden robots of simulated
-logs and for nine sessions through the wire (README, "Your robot, not ours"), though not
-by a wide margin: below the servo's corner frequency kv + damping acts as a lag the
-delay gives as well, and half a millisecond of timing noise costs as much as 10 % of kv.
+logs and for most sessions through the wire, not all (README, "Your robot, not ours":
+the cost's lowest minimum lies near the truth in a narrow basin the search does not
+always find), and not by a wide margin: below the servo's corner frequency kv + damping
+acts as a lag the delay gives as well, and half a millisecond of timing noise costs as
+much as 10 % of kv.
 
 Every third segment is held out of the fit: ``rmse_before_rad`` (the nominal servo) and
 ``rmse_after_rad`` (the fit) are measured on those. The spread of each parameter is the
@@ -115,8 +118,13 @@ POLISH_STEP = 2e-3  # forward-difference step of that Jacobian, in box units
 # reads of a fast step) then does not pull the gains as it did by its square.
 POLISH_LOSS = "cauchy"
 POLISH_F_SCALE = 0.002  # rad: a read 0.2 ms off on a joint turning 10 rad/s
-DELAY_HOP_S = 0.003  # the best polished point polished again from its delay moved this far
-DELAY_HOP_ROUNDS = 2  # ... up to this many times while that lowers its cost
+# The best polished point is polished again from copies of it moved along the two axes
+# the cost's minima lie apart on (:func:`hops`): the delay by DELAY_HOP_S either way and
+# kp (relative to the armature: the servo's natural frequency) by the factor KP_HOP
+# either way; up to HOP_ROUNDS times while that lowers its cost.
+DELAY_HOP_S = 0.003
+KP_HOP = 10**0.2  # x1.58: a fifth of the kp axis, which spans a decade
+HOP_ROUNDS = 2
 
 
 def _groups(sharing: str) -> List[Tuple[str, ...]]:
@@ -258,6 +266,30 @@ def valley_starts(start: np.ndarray, restarts: int) -> List[np.ndarray]:
     return out
 
 
+def hops(point: np.ndarray) -> List[np.ndarray]:
+    """Copies of ``point`` with the delay moved DELAY_HOP_S down and up, and kp (relative
+    to the armature) divided and multiplied by KP_HOP, in every group.
+
+    The polish's cost has minima apart along these two axes, further than a local step
+    crosses: a stiffer, quicker servo that starts later reaches a step's end
+    at the same time as a softer one that starts sooner (minima a few milliseconds
+    apart), and a servo of a higher natural frequency with more friction and a longer
+    delay follows the steps and chirps almost as well as the true one (the second
+    valley, kp +40 %, of a wire session whose every CMA-ES run ended there).
+    """
+    moves = (
+        (FITTED.index("delay_s"), DELAY_HOP_S / (BOX["delay_s"][1] - BOX["delay_s"][0])),
+        (FITTED.index("kp"), np.log(KP_HOP) / np.log(BOX["kp"][1] / BOX["kp"][0])),
+    )
+    out = []
+    for axis, step in moves:
+        for side in (-1.0, 1.0):
+            moved = np.array(point, dtype=float)
+            moved[axis :: len(FITTED)] += side * step
+            out.append(np.clip(moved, 0.0, 1.0))
+    return out
+
+
 def _restarts(
     replay: Replay,
     windows: Sequence[Window],
@@ -330,9 +362,10 @@ def polish(
     inertia trade along one direction. The distance outside the byte bins is continuous,
     and a Jacobian by forward differences (one batch of ``dim + 1`` rollouts) follows the
     valley's floor. It has local minima of its own (a quicker speed limit with a longer
-    delay, on the steps), so :func:`fit_servos` polishes the end of every CMA-ES run and
-    then the best of them from a delay moved either way. The loss is robust
-    (POLISH_LOSS, POLISH_F_SCALE): a few reads the link delayed do not pull the gains.
+    delay, on the steps; a stiffer servo with more friction), so :func:`fit_servos`
+    polishes the end of every CMA-ES run and then the best of them from its
+    :func:`hops`. The loss is robust (POLISH_LOSS, POLISH_F_SCALE): a few reads the link
+    delayed do not pull the gains.
     Returns the point, its cost as an RMS (``sqrt(2 * cost / n)``, rad: the RMS of the
     residuals where they are small against POLISH_F_SCALE) and the rollouts it took.
     """
@@ -477,18 +510,11 @@ def fit_servos(
 
     polished = polished_from(ends)
     proposal_cost, proposal = min(polished, key=lambda item: item[0])
-    # The delay trades against kp and the speed limit (a stiffer, quicker servo that
-    # starts later reaches a step's end at the same time): the continuous cost has
-    # minima a few milliseconds apart along it, which a local step does not cross.
-    hops: List[float] = []
-    axis = FITTED.index("delay_s")
-    hop = DELAY_HOP_S / (BOX["delay_s"][1] - BOX["delay_s"][0])  # a linear axis
-    for _ in range(DELAY_HOP_ROUNDS):
-        moved = [proposal.copy(), proposal.copy()]
-        moved[0][axis :: len(FITTED)] -= hop
-        moved[1][axis :: len(FITTED)] += hop
-        outside, point = min(polished_from(moved), key=lambda item: item[0])
-        hops.append(outside)
+    # Minima along the delay and along kp lie further apart than a local step crosses.
+    hopped: List[float] = []
+    for _ in range(HOP_ROUNDS):
+        outside, point = min(polished_from(hops(proposal)), key=lambda item: item[0])
+        hopped.append(outside)
         if outside >= proposal_cost:
             break
         proposal_cost, proposal = outside, point
@@ -503,7 +529,7 @@ def fit_servos(
         "rmse_fitted_cma_rad": float(costs[0]),
         "rmse_fitted_polished_rad": float(costs[1]),
         "rmse_outside_bins_rad": [float(o) for o, _ in polished],
-        "delay_hops_rad": [float(o) for o in hops],
+        "hops_rad": [float(o) for o in hopped],
     }
     servos = from_unit(best, sharing)
     before_after = window_errors(replay, [Servos(), servos], logs.windows)

@@ -127,6 +127,26 @@ def test_unit_box_round_trips_the_parameters():
         assert getattr(back.calf, key) == pytest.approx(getattr(p, key), rel=1e-9)
 
 
+@pytest.mark.parametrize("sharing", S.SHARINGS)
+def test_hops_move_the_delay_3_ms_and_kp_by_a_factor_1_58_either_way(sharing):
+    # Inside the box after either hop (kp 0.3-3 times the nominal's, times the armature's).
+    shoulder = ServoParams(kp=4.0, kv=0.05, delay_s=0.07, deadband_rad=0.01)
+    thigh = ServoParams(kp=3.5, kv=0.04, armature=0.0006, delay_s=0.05, deadband_rad=0.005)
+    kinds = Servos(shoulder, thigh, thigh)
+    start = S.to_unit(kinds, sharing)
+    moved = [S.from_unit(u, sharing) for u in S.hops(start)]
+    assert len(moved) == 4
+    names = ("shoulder",) if sharing == "shared" else ("shoulder", "thigh", "calf")
+    for name in names:
+        was = getattr(kinds, name)
+        got = [getattr(m, name) for m in moved]
+        assert [g.delay_s - was.delay_s for g in got] == pytest.approx([-0.003, 0.003, 0, 0])
+        assert [g.kp / was.kp for g in got] == pytest.approx([1, 1, 10**-0.2, 10**0.2])
+        for g in got:  # nothing else moves
+            for key in ("kv", "frictionloss", "armature", "deadband_rad", "max_speed_radps"):
+                assert getattr(g, key) == pytest.approx(getattr(was, key), rel=1e-9)
+
+
 def test_outside_bin_residuals_measure_the_distance_from_each_read_backs_byte_bin(tmp_path):
     # A jitter-free session of the first hidden robot: its own replay lies inside almost
     # every read-back's bin (the replay starts at the rounded read-back, the robot at the
