@@ -360,7 +360,7 @@ def polish(
     CMA-ES on the rounded cost finds the valley but crawls along it: the rounded angles
     move in byte steps, so the cost is flat in patches, and kp, kv + damping and the
     inertia trade along one direction. The distance outside the byte bins is continuous,
-    and a Jacobian by forward differences (one batch of ``dim + 1`` rollouts) follows the
+    and a Jacobian by forward differences (one batch of ``dim`` rollouts) follows the
     valley's floor. It has local minima of its own (a quicker speed limit with a longer
     delay, on the steps; a stiffer servo with more friction), so :func:`fit_servos`
     polishes the end of every CMA-ES run and then the best of them from its
@@ -375,18 +375,35 @@ def polish(
     if replay.batch < dim + 1:
         raise ValueError(f"a batch of {replay.batch} for a Jacobian of {dim} parameters")
     eye = np.eye(dim)
+    rollouts = 0
+    last: List[Tuple[np.ndarray, np.ndarray]] = []  # the point least squares last scored
 
     def residuals(points: Sequence[np.ndarray]) -> np.ndarray:
+        nonlocal rollouts
+        rollouts += len(points)
         candidates = [from_unit(u, sharing) for u in points]
         return outside_bin_residuals(replay, candidates, windows, weights)
 
+    def scored(u: np.ndarray) -> np.ndarray:
+        r = residuals([u])[0]
+        last[:] = [(u.copy(), r)]
+        return r
+
     def jacobian(u: np.ndarray) -> np.ndarray:
+        # Least squares asks for the Jacobian where it has just scored: that point's
+        # residuals are reused (the replay does not depend on the batch), so a batch of
+        # dim rollouts (the two cores' even share) instead of dim + 1.
         steps = np.where(u + POLISH_STEP <= 1.0, POLISH_STEP, -POLISH_STEP)
-        r = residuals([u] + [u + steps[i] * eye[i] for i in range(dim)])
-        return ((r[1:] - r[0]) / steps[:, None]).T
+        moved = [u + steps[i] * eye[i] for i in range(dim)]
+        if last and np.array_equal(last[0][0], u):
+            r0, r = last[0][1], residuals(moved)
+        else:
+            both = residuals([u] + moved)
+            r0, r = both[0], both[1:]
+        return ((r - r0) / steps[:, None]).T
 
     result = least_squares(
-        lambda u: residuals([u])[0],
+        scored,
         np.clip(start, 0.0, 1.0),
         jac=jacobian,
         bounds=(0.0, 1.0),
@@ -397,7 +414,7 @@ def polish(
         max_nfev=evaluations,
     )
     rms = float(np.sqrt(2.0 * result.cost / max(1, result.fun.size)))
-    return result.x, rms, int(result.nfev + result.njev * (dim + 1))
+    return result.x, rms, rollouts
 
 
 @dataclass
