@@ -136,21 +136,32 @@ def _nominal_value(key: str) -> float:
     return float(getattr(NOMINAL_SERVO, key))
 
 
-def _box_value(key: str, x: float) -> float:
-    """The value of unit coordinate ``x`` on ``key``'s axis of the box."""
+def _box_ends(key: str) -> Tuple[float, float, bool]:
+    """``key``'s axis of the box: low and high value, and whether it is a log scale."""
     lo, hi, log = BOX[key]
     if key in RELATIVE:
         lo, hi = lo * _nominal_value(key), hi * _nominal_value(key)
+    return lo, hi, log
+
+
+def _box_value(key: str, x: float) -> float:
+    """The value of unit coordinate ``x`` on ``key``'s axis of the box."""
+    lo, hi, log = _box_ends(key)
     return lo * (hi / lo) ** x if log else lo + x * (hi - lo)
 
 
 def _box_coordinate(key: str, value: float) -> float:
     """The unit coordinate of ``value`` on ``key``'s axis (clipped into the box)."""
-    lo, hi, log = BOX[key]
-    if key in RELATIVE:
-        lo, hi = lo * _nominal_value(key), hi * _nominal_value(key)
+    lo, hi, log = _box_ends(key)
     v = float(np.clip(value, lo, hi))
     return float(np.log(v / lo) / np.log(hi / lo) if log else (v - lo) / (hi - lo))
+
+
+def _unit_step(key: str, move: float) -> float:
+    """The unit distance along ``key``'s axis that moves its value by ``move``: a factor
+    on a log scale, an amount on a linear one."""
+    lo, hi, log = _box_ends(key)
+    return float(np.log(move) / np.log(hi / lo) if log else move / (hi - lo))
 
 
 def _scaled(values: Dict[str, float]) -> Dict[str, float]:
@@ -277,15 +288,11 @@ def hops(point: np.ndarray) -> List[np.ndarray]:
     delay follows the steps and chirps almost as well as the true one (the second
     valley, kp +40 %, of a wire session whose every CMA-ES run ended there).
     """
-    moves = (
-        (FITTED.index("delay_s"), DELAY_HOP_S / (BOX["delay_s"][1] - BOX["delay_s"][0])),
-        (FITTED.index("kp"), np.log(KP_HOP) / np.log(BOX["kp"][1] / BOX["kp"][0])),
-    )
     out = []
-    for axis, step in moves:
+    for key, move in (("delay_s", DELAY_HOP_S), ("kp", KP_HOP)):
         for side in (-1.0, 1.0):
             moved = np.array(point, dtype=float)
-            moved[axis :: len(FITTED)] += side * step
+            moved[FITTED.index(key) :: len(FITTED)] += side * _unit_step(key, move)
             out.append(np.clip(moved, 0.0, 1.0))
     return out
 
