@@ -39,7 +39,12 @@ def configure_fit(parser: argparse.ArgumentParser) -> None:
     servo.add_argument(
         "--generations", type=int, default=50, help="CMA-ES generations per restart (default 50)"
     )
-    servo.add_argument("--population", type=int, default=10, help="CMA-ES population (default 10)")
+    servo.add_argument(
+        "--population",
+        type=int,
+        default=10,
+        help="CMA-ES population of the first pass, the second at 1.6 times it (default 10)",
+    )
     servo.add_argument(
         "--bootstrap", type=int, default=3,
         help="bootstrap refits over resampled segments, for the spread (default 3)",
@@ -114,9 +119,7 @@ def _fit_servos(args: argparse.Namespace) -> int:
     logs = S.load_servo_logs(args.logs, kin)
     print(
         f"{len(logs.windows)} segments of {len(logs.sources)} --{logs.mode} session(s); "
-        f"CMA-ES, {args.restarts} runs of up to {max(3, args.generations // 2)} generations of "
-        f"{args.population}, the best refined for up to {args.generations}, "
-        f"{args.sharing} parameters",
+        + S.search_plan(args.population, args.restarts, args.generations, args.sharing),
         flush=True,
     )
     fit = S.fit_servos(
@@ -238,7 +241,12 @@ def configure_bench_servos(parser: argparse.ArgumentParser) -> None:
         " (MuJoCo, lifted, real time)",
     )
     parser.add_argument("--generations", type=int, default=50, help="CMA-ES generations")
-    parser.add_argument("--population", type=int, default=10, help="CMA-ES population")
+    parser.add_argument(
+        "--population",
+        type=int,
+        default=10,
+        help="CMA-ES population of the first pass, the second at 1.6 times it",
+    )
     parser.add_argument(
         "--short", action="store_true", help="the tests' short session instead of the default plan"
     )
@@ -257,8 +265,7 @@ def run_bench_servos(args: argparse.Namespace) -> int:
     how = "pty emulator (MuJoCo, lifted, real time)" if args.wire else "simulated logs, no wire"
     print(
         f"--stand session of {plan.duration_s:.1f} s ({len(plan.segments)} segments), {how}; "
-        f"CMA-ES {S.DEFAULT_RESTARTS} runs of up to {max(3, args.generations // 2)} x "
-        f"{args.population}, the best refined for up to {args.generations}, shared parameters"
+        + S.search_plan(args.population, S.DEFAULT_RESTARTS, args.generations, "shared")
     )
     print("| truth | kp truth / fit / err | kv truth / fit / err | kv + damping err"
           " | armature (g·m²) truth / fit / err | delay truth / fit / err"

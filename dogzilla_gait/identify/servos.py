@@ -11,12 +11,14 @@ CMA-ES (the ``cmaes`` package) searches the parameters in a box normalised to [0
 and deadband linear), either one set shared by every joint or one per joint kind: short
 runs from the nominal servo and from ``restarts - 1`` copies of it moved along the
 armature axis (the cost has more than one valley: :func:`valley_starts`), then the best
-of them refined; the end of every run is then polished by least squares on the distance
+of them refined, all of it at the population given and again at 1.6 times it (which
+valley a run ends in depends on both: :func:`_restarts`); the end of every run is then
+polished by least squares on the distance
 outside the byte bins (:func:`polish`, a robust loss: a few reads the link delayed do
 not pull the gains), the best of them polished again from copies of it moved along the
 delay (3 ms either way) and along kp (x1.58 either way; :func:`hops`: the continuous
-cost has minima further apart along those two than a local step crosses), and the best
-polished point replaces the CMA-ES result when its rounded cost is not higher. All
+cost has minima further apart along those two than a local step crosses); the lowest
+of the polished points is the fit. All
 candidates of a generation are rolled out at once (``mujoco.rollout`` over one model
 copy each, on every CPU). The cost, fitted and reported, rounds each simulated angle
 to its read-back's byte (a cost continuous in the parameters, the distance outside the
@@ -107,6 +109,10 @@ HELD_OUT_EVERY = 3  # segments 2, 5, 8, ... are held out of the fit
 DEFAULT_GENERATIONS = 50  # per restart
 DEFAULT_POPULATION = 10
 DEFAULT_RESTARTS = 3
+# The restarts run twice: at the population given, then at POPULATION_GROWTH times it
+# (the growing population of IPOP-CMA-ES, Auger and Hansen 2005). :func:`_restarts`
+# says why.
+POPULATION_GROWTH = 1.6
 STALL_GENERATIONS = 10  # stop a run whose best improved less than STALL_TOL in this many
 STALL_TOL = 0.002
 DEFAULT_BOOTSTRAP = 3
@@ -253,6 +259,26 @@ def _cma(
     return best, best_cost, evaluations
 
 
+def populations(population: int) -> Tuple[int, int]:
+    """The two passes' CMA-ES populations: ``population`` and POPULATION_GROWTH times it."""
+    return population, int(round(population * POPULATION_GROWTH))
+
+
+def short_generations(generations: int) -> int:
+    """The generations of each short run of :func:`_restarts`."""
+    return max(3, generations // 2)
+
+
+def search_plan(population: int, restarts: int, generations: int, sharing: str) -> str:
+    """The search :func:`fit_servos` runs, in words for the user."""
+    sizes = " and ".join(map(str, populations(population)))
+    return (
+        f"CMA-ES at populations {sizes}: at each, {restarts} runs of up to "
+        f"{short_generations(generations)} generations, the best refined for up to "
+        f"{generations}; {sharing} parameters"
+    )
+
+
 def valley_starts(start: np.ndarray, restarts: int) -> List[np.ndarray]:
     """``start`` and ``restarts - 1`` copies of it whose armature coordinate is moved a
     quarter of the box at a time, alternately up and down (0.75, 0.25, then the ends).
@@ -308,48 +334,58 @@ def _restarts(
     restarts: int,
     seed: int,
 ) -> Tuple[np.ndarray, float, int, List[np.ndarray]]:
-    """Short CMA-ES runs (``generations // 2``) from ``start`` and from ``restarts - 1``
-    copies of it moved along the armature axis (:func:`valley_starts`), then the best of
-    them run on for ``generations`` at a third of the step size.
+    """Two passes, at each of :func:`populations`: short CMA-ES runs
+    (``generations // 2``) from ``start`` and from ``restarts - 1`` copies of it moved
+    along the armature axis (:func:`valley_starts`), then the pass's best run on for
+    ``generations`` at a third of the step size. Returns the best point, its cost, the
+    evaluations and every run's end.
 
     The cost has a second valley, stiffer, more damped and faster servos: above about
     10 rad/s a large step is held to the same speed by the torque limit and the joint
     damping as by the servo's speed limit, so kv and the speed limit trade against
-    friction. Short runs find the valleys; only the best is refined.
+    friction. Short runs find the valleys; only the best is refined. Which valley a
+    run ends in depends on its population as well as on its start: on four wire
+    sessions every run at population 10 ended outside the truth's narrow basin
+    (polished: 0.00014-0.00040 rad outside the bins) where a run at 16 reached it
+    (0.00009-0.00011), and on a simulated stiff, quick servo every run at 16 ended in a
+    wrong valley (0.00024-0.00028) where two of the four at 10 did not (0.00006).
     """
     best, best_cost, evaluations = start, np.inf, 0
     ends: List[np.ndarray] = []
-    for r, mean in enumerate(valley_starts(start, restarts)):
+    for size in populations(population):
+        pass_best, pass_cost = start, np.inf
+        for r, mean in enumerate(valley_starts(start, restarts)):
+            point, cost, n = _cma(
+                replay,
+                windows,
+                weights,
+                sharing,
+                mean,
+                DEFAULT_SIGMA,
+                short_generations(generations),
+                size,
+                seed + r,
+            )
+            evaluations += n
+            ends.append(point)
+            if cost < pass_cost:
+                pass_best, pass_cost = point, cost
         point, cost, n = _cma(
             replay,
             windows,
             weights,
             sharing,
-            mean,
-            DEFAULT_SIGMA,
-            max(3, generations // 2),
-            population,
-            seed + r,
+            pass_best,
+            DEFAULT_SIGMA / 3,
+            generations,
+            size,
+            seed + restarts,
         )
         evaluations += n
         ends.append(point)
-        if cost < best_cost:
-            best, best_cost = point, cost
-    point, cost, n = _cma(
-        replay,
-        windows,
-        weights,
-        sharing,
-        best,
-        DEFAULT_SIGMA / 3,
-        generations,
-        population,
-        seed + restarts,
-    )
-    evaluations += n
-    ends.append(point)
-    if cost < best_cost:
-        best, best_cost = point, cost
+        for p, c in ((pass_best, pass_cost), (point, cost)):
+            if c < best_cost:
+                best, best_cost = p, c
     return best, best_cost, evaluations, ends
 
 
@@ -510,16 +546,18 @@ def fit_servos(
     windows = logs.windows[: max(fitted) + 1]
     train_weights = np.zeros(len(windows))
     train_weights[fitted] = 1.0
-    replay = Replay(logs.mode, kinematics, population, threads)
+    replay = Replay(logs.mode, kinematics, max(populations(population)), threads)
     # The search starts at the nominal servo, its deadband just off the box's edge.
     off_edge = ServoParams(deadband_rad=0.0025)
     start = to_unit(Servos(off_edge, off_edge, off_edge), sharing)
-    best, _, evaluations, ends = _restarts(
+    cma_best, _, evaluations, ends = _restarts(
         replay, windows, train_weights, sharing, start, generations, population, restarts, seed
     )
     # Every run's end polished (the continuous cost has local minima along the valley
-    # too), the lowest of them a proposal: kept when the rounded cost, the one fitted,
-    # does not rise (a log the model replays exactly has its sharpest minimum there).
+    # too), the lowest of them the fit. Not the lowest rounded cost: a simulated stiff,
+    # quick servo's CMA-ES runs at population 16 ended in a wrong valley (kp -6 %, kv +
+    # damping -27 %) at a rounded cost 8 % below the truth's basin's, while its distance
+    # outside the bins was 5x the basin's (0.00024 against 0.000049 rad).
     dim = len(start)
     wide = replay if replay.batch > dim else Replay(logs.mode, kinematics, dim + 1, threads)
 
@@ -533,23 +571,19 @@ def fit_servos(
         return out
 
     polished = polished_from(ends)
-    proposal_cost, proposal = min(polished, key=lambda item: item[0])
+    best_cost, best = min(polished, key=lambda item: item[0])
     # Minima along the delay and along kp lie further apart than a local step crosses.
     hopped: List[float] = []
     for _ in range(HOP_ROUNDS):
-        outside, point = min(polished_from(hops(proposal)), key=lambda item: item[0])
+        outside, point = min(polished_from(hops(best)), key=lambda item: item[0])
         hopped.append(outside)
-        if outside >= proposal_cost:
+        if outside >= best_cost:
             break
-        proposal_cost, proposal = outside, point
-    costs = rmse(window_errors(replay, [from_unit(u, sharing) for u in (best, proposal)],
+        best_cost, best = outside, point
+    costs = rmse(window_errors(replay, [from_unit(u, sharing) for u in (cma_best, best)],
                                windows), train_weights)  # fmt: skip
     evaluations += 2
-    kept = bool(costs[1] <= costs[0])
-    if kept:
-        best = proposal
     polish_report = {
-        "kept": kept,
         "rmse_fitted_cma_rad": float(costs[0]),
         "rmse_fitted_polished_rad": float(costs[1]),
         "rmse_outside_bins_rad": [float(o) for o, _ in polished],
@@ -617,7 +651,7 @@ def with_report(fit: ServoFit, logs: ServoLogs) -> Servos:
         "mode": logs.mode,
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "method": "CMA-ES (cmaes) replaying the logged commands in MuJoCo, then least squares"
-        " (scipy) on the distance outside the byte bins, kept when the rounded cost does not rise",
+        " (scipy) on the distance outside the byte bins, the lowest of the polished points",
         "parameters": fit.sharing,
         "fixed": {"damping": "nominal: a position servo's kv and the joint damping act alike"},
         "rmse_before_rad": fit.rmse_before_rad,

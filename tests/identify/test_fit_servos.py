@@ -147,6 +147,34 @@ def test_hops_move_the_delay_3_ms_and_kp_by_a_factor_1_58_either_way(sharing):
                 assert getattr(g, key) == pytest.approx(getattr(was, key), rel=1e-9)
 
 
+def test_the_restarts_run_at_population_10_then_16_and_every_end_is_kept(monkeypatch):
+    # Each pass: short runs from the valley starts, then its own best refined at a third of
+    # the step; the lowest of all the runs is the best. CMA-ES is stood in for by a record
+    # of its calls, each ending at a point whose cost the test chose.
+    calls = []
+    costs = iter([5.0, 4.0, 3.0, 2.5, 1.0, 2.0])  # pass 10: 5, 4, refined 3; pass 16: ...
+
+    def cma(replay, windows, weights, sharing, mean, sigma, generations, population, seed):
+        calls.append((population, sigma, generations, seed, np.array(mean)))
+        return np.full(len(mean), 0.1 * len(calls)), next(costs), population * generations
+
+    monkeypatch.setattr(S, "_cma", cma)
+    start = np.full(len(S.FITTED), 0.5)
+    best, cost, evaluations, ends = S._restarts(None, [], np.ones(1), "shared", start, 50, 10, 2, 7)
+    assert [c[0] for c in calls] == [10, 10, 10, 16, 16, 16]
+    assert [c[1] for c in calls] == pytest.approx([0.3, 0.3, 0.1] * 2)
+    assert [c[2] for c in calls] == [25, 25, 50] * 2
+    assert [c[3] for c in calls] == [7, 8, 9] * 2
+    armature = S.FITTED.index("armature")
+    for c, a in zip(calls, (0.5, 0.75, None, 0.5, 0.75, None)):
+        if a is not None:  # the valley starts, each pass the same
+            assert c[4][armature] == pytest.approx(a)
+    assert calls[2][4] == pytest.approx(0.2)  # pass 10 refines its best short run (cost 4)
+    assert calls[5][4] == pytest.approx(0.5)  # pass 16 refines its own (cost 1), not pass 10's
+    assert len(ends) == 6 and best == pytest.approx(0.5) and cost == 1.0
+    assert evaluations == 10 * (25 + 25 + 50) + 16 * (25 + 25 + 50)
+
+
 def test_outside_bin_residuals_measure_the_distance_from_each_read_backs_byte_bin(tmp_path):
     # A jitter-free session of the first hidden robot: its own replay lies inside almost
     # every read-back's bin (the replay starts at the rounded read-back, the robot at the
