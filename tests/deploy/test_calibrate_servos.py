@@ -109,15 +109,11 @@ def test_stand_session_through_the_wire_then_fit_recovers_the_hidden_servos(tmp_
     delay_err_s = max(
         abs(k.delay_s - HIDDEN["delay_s"]) for k in (servos.shoulder, servos.thigh, servos.calf)
     )
-    # The requirement: delay within 8 ms, kp and kv + damping within 15 %. With the
-    # robust polish and its delay hops eleven of twelve sessions through the wire came
-    # within it; one CI run missed (kp +39.6 %, kv + damping +17.2 %), +4.6 % with the kp
-    # hops, which put another session at +15.6 %: not yet reliable, so a miss is
-    # reported with its numbers, not passed.
-    if delay_err_s > 0.008:
-        pytest.xfail(f"delay not yet within 8 ms: {1000 * delay_err_s:.1f} ms off; {errors}")
-    if max(abs(errors["kp"]), abs(errors["kv+damping"])) > 0.15:  # the 15 % not reached yet
-        pytest.xfail(f"kp, kv + damping not yet within 15 % of the hidden servo: {errors}")
+    # The requirement: delay within 8 ms, kp and kv + damping within 15 %. With both
+    # CMA-ES populations, the lowest polished point and its hops: ten wire sessions (six
+    # refitted, four fresh) within 6.5 % of kp and 6.3 % of kv + damping, 1.4 ms.
+    assert delay_err_s <= 0.008, f"delay {1000 * delay_err_s:.1f} ms off; {errors}"
+    assert max(abs(errors["kp"]), abs(errors["kv+damping"])) <= 0.15, errors
 
 
 def test_floor_session_through_the_wire_then_fit_with_the_free_base(tmp_path):
