@@ -546,26 +546,26 @@ def fit_servos(
     windows = logs.windows[: max(fitted) + 1]
     train_weights = np.zeros(len(windows))
     train_weights[fitted] = 1.0
-    replay = Replay(logs.mode, kinematics, max(populations(population)), threads)
     # The search starts at the nominal servo, its deadband just off the box's edge.
     off_edge = ServoParams(deadband_rad=0.0025)
     start = to_unit(Servos(off_edge, off_edge, off_edge), sharing)
+    # One replay for the larger CMA-ES population and the polish's Jacobian batch.
+    batch = max(max(populations(population)), len(start) + 1)
+    replay = Replay(logs.mode, kinematics, batch, threads)
     cma_best, _, evaluations, ends = _restarts(
         replay, windows, train_weights, sharing, start, generations, population, restarts, seed
     )
+
     # Every run's end polished (the continuous cost has local minima along the valley
     # too), the lowest of them the fit. Not the lowest rounded cost: a simulated stiff,
     # quick servo's CMA-ES runs at population 16 ended in a wrong valley (kp -6 %, kv +
     # damping -27 %) at a rounded cost 8 % below the truth's basin's, while its distance
     # outside the bins was 5x the basin's (0.00024 against 0.000049 rad).
-    dim = len(start)
-    wide = replay if replay.batch > dim else Replay(logs.mode, kinematics, dim + 1, threads)
-
     def polished_from(starts: Sequence[np.ndarray]) -> List[Tuple[float, np.ndarray]]:
         nonlocal evaluations
         out = []
         for u in starts:
-            point, outside, n = polish(wide, windows, train_weights, sharing, u)
+            point, outside, n = polish(replay, windows, train_weights, sharing, u)
             out.append((outside, point))
             evaluations += n
         return out
