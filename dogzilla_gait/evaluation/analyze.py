@@ -8,34 +8,19 @@ is not installed.
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
 from pathlib import Path
-from typing import Any, Dict, Optional
+from typing import Any, Dict
 
 from dogzilla_gait.arguments import add, require_positive
 from dogzilla_gait.atomic import write_json_atomic
 from dogzilla_gait.errors import ArtifactError
 from dogzilla_gait.policies.gait_file import load_gait_file
+from dogzilla_gait.provenance import git_revision
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_GAIT = REPO_ROOT / "configs" / "gaits" / "thesis.json"
 SUMMARY_NAME = "summary.json"
-
-
-def _git_revision() -> Optional[str]:
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            cwd=str(REPO_ROOT),
-            capture_output=True,
-            text=True,
-            timeout=5,
-            check=True,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return out.stdout.strip() or None
 
 
 # ---------------------------------------------------------------------------------------
@@ -81,7 +66,7 @@ def run_analyze(args: argparse.Namespace) -> int:
         "schema_version": 1,
         "kind": "dogzilla-gait/analyze",
         "command": " ".join(["dogzilla-gait"] + sys.argv[1:]),
-        "git_revision": _git_revision(),
+        "git_revision": git_revision()["commit"],
         "gait_file": str(args.gait),
         "gait": gait.params.to_dict(),
         "sample_period_s": gait.sample_period_s,

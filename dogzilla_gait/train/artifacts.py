@@ -9,22 +9,20 @@ from __future__ import annotations
 
 import datetime as _dt
 import os
-import platform
-import subprocess
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Dict, Optional, Sequence, Union
+from typing import TYPE_CHECKING, Any, Dict, Sequence, Union
 
 from dogzilla_gait.atomic import write_json_atomic, write_text_atomic
 from dogzilla_gait.config import to_plain
 from dogzilla_gait.errors import ArtifactError
+from dogzilla_gait.provenance import git_revision, machine, now_iso, versions
 from dogzilla_gait.reading import read_json_object
 
 if TYPE_CHECKING:
     from dogzilla_gait.train.config import TrainConfig
 
 RUN_KIND = "dogzilla-gait/run"
-REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
 def write_yaml_atomic(path: Union[str, Path], data: Any) -> Path:
@@ -85,44 +83,6 @@ def default_run_dir(prefix: str) -> Path:
     return Path("runs") / f"{prefix}-{stamp}"
 
 
-def git_revision(root: Path = REPO_ROOT) -> Dict[str, Any]:
-    """The commit and whether the tree had uncommitted changes (None outside a checkout)."""
-
-    def git(*args: str) -> Optional[str]:
-        try:
-            out = subprocess.run(
-                ["git", *args], cwd=root, capture_output=True, text=True, timeout=10, check=True
-            )
-        except (OSError, subprocess.SubprocessError):
-            return None
-        return out.stdout.strip()
-
-    commit = git("rev-parse", "HEAD")
-    status = git("status", "--porcelain", "--untracked-files=no") if commit else None
-    return {"commit": commit, "dirty": bool(status) if status is not None else None}
-
-
-def versions() -> Dict[str, Optional[str]]:
-    """Versions of the libraries a run's numbers depend on."""
-    from importlib import metadata
-
-    out: Dict[str, Optional[str]] = {"python": platform.python_version()}
-    for name in (
-        "dogzilla-gait",
-        "numpy",
-        "mujoco",
-        "gymnasium",
-        "stable-baselines3",
-        "torch",
-        "optuna",
-    ):
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = None
-    return out
-
-
 def run_record(command: str, seed: int, **extra: Any) -> Dict[str, Any]:
     """The provenance document of a new run (written as ``run.json``)."""
     doc: Dict[str, Any] = {
@@ -133,12 +93,8 @@ def run_record(command: str, seed: int, **extra: Any) -> Dict[str, Any]:
         "cwd": os.getcwd(),
         "git": git_revision(),
         "seed": int(seed),
-        "started": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
-        "machine": {
-            "platform": platform.platform(),
-            "cpu_count": os.cpu_count(),
-            "hostname": platform.node(),
-        },
+        "started": now_iso(),
+        "machine": machine(),
         "versions": versions(),
         "model_hash": _model_hash(),
     }

@@ -485,9 +485,9 @@ def start_search_dir(
     study_prefix: str,
 ) -> Dict[str, Any]:
     """Create (or reopen with ``resume``) a search directory; return its run record."""
+    from dogzilla_gait.provenance import git_revision
     from dogzilla_gait.train.artifacts import (
         calibration_record,
-        git_revision,
         new_run_dir,
         read_json,
         run_record,
