@@ -11,9 +11,9 @@ of an existing file are kept.
 from __future__ import annotations
 
 import argparse
-from typing import Any, List, Tuple
+from typing import Any, Dict, List, Tuple
 
-from dogzilla_gait.arguments import add
+from dogzilla_gait.arguments import add, require_positive
 
 
 def configure_fit(parser: argparse.ArgumentParser) -> None:
@@ -59,6 +59,10 @@ def configure_fit(parser: argparse.ArgumentParser) -> None:
         " the same)",
     )  # fmt: skip
     add(servo, "--seed", "CMA-ES seed")
+    servo.add_argument(
+        "--no-polish", action="store_true",
+        help="keep CMA-ES's best point: no least-squares polish, no hops (a quick, rough fit)",
+    )  # fmt: skip
 
 
 def _holds(folder: str, name: str) -> bool:
@@ -132,6 +136,7 @@ def _fit_servos(args: argparse.Namespace) -> int:
         args.seed,
         args.restarts,
         args.threads,
+        polish_ends=not args.no_polish,
     )
     for line in S.fit_table(fit):
         print(line)
@@ -232,6 +237,15 @@ def _session_pairs(truth: Any, plan: Any, sim: bool) -> Any:
 # ---------------------------------------------------------------------------------------
 # bench servos: recovery of hidden servo truths
 # ---------------------------------------------------------------------------------------
+# What a recovered servo must meet, per session mode: delay error (s), kp and kv + damping
+# relative error, held-out RMSE cut. On the floor the body loads the legs and the steps
+# are smaller, so the bounds are looser.
+SERVO_TOLERANCES: Dict[str, Tuple[float, float, float]] = {
+    "stand": (0.008, 0.15, 3.0),
+    "floor": (0.015, 0.30, 2.0),
+}
+
+
 def configure_bench_servos(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``bench servos``."""
     add(
@@ -248,75 +262,161 @@ def configure_bench_servos(parser: argparse.ArgumentParser) -> None:
         help="CMA-ES population of the first pass, the second at 1.6 times it",
     )
     parser.add_argument(
+        "--restarts", type=int, default=3, help="CMA-ES runs per population (default 3)"
+    )
+    parser.add_argument(
+        "--seeds", type=int, default=1,
+        help="simulated sessions per truth, each with its own jitter (default 1; no --wire)",
+    )  # fmt: skip
+    parser.add_argument(
         "--short", action="store_true", help="the tests' short session instead of the default plan"
+    )
+    parser.add_argument(
+        "--no-polish", action="store_true",
+        help="keep CMA-ES's best point: no least-squares polish, no hops (a quick, rough fit)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--floor", action="store_true",
+        help="calibrate --floor's session (robot on the floor) instead of --stand's",
+    )  # fmt: skip
+    parser.add_argument(
+        "--json", metavar="F", help="write the rows, the pass rate and their provenance here"
+    )
+
+
+def servo_criterion(mode: str) -> str:
+    """The requirement a recovered servo meets in ``mode``, in words (SERVO_TOLERANCES)."""
+    delay_s, gain, cut = SERVO_TOLERANCES[mode]
+    return (
+        f"{mode}: delay within {1000 * delay_s:g} ms, kp and kv + damping within "
+        f"{100 * gain:g} %, held-out RMSE cut at least {cut:g}x"
+    )
+
+
+def servo_row(name: str, seed: int, truth: Any, fit: Any, mode: str) -> Dict[str, Any]:
+    """One bench case: the thigh's truth, fit and errors, and whether it meets the
+    requirement of ``mode`` (:func:`servo_criterion`) on every joint kind's delay."""
+    from dogzilla_gait.identify.servos import gain_errors
+
+    delay_tol_s, gain_tol, cut_min = SERVO_TOLERANCES[mode]
+    t, f = truth.thigh, fit.servos.thigh
+    err = gain_errors(f, t)
+    delay_err = max(abs(k.delay_s - t.delay_s) for k in fit.servos.kinds())
+    cut = fit.rmse_before_rad / max(fit.rmse_after_rad, 1e-12)
+    return {
+        "truth": name,
+        "seed": seed,
+        "kp": [t.kp, f.kp, err["kp"]],
+        "kv": [t.kv, f.kv, err["kv"]],
+        "kv_plus_damping_err": err["kv+damping"],
+        "armature": [t.armature, f.armature, f.armature / t.armature - 1.0],
+        "delay_s": [t.delay_s, f.delay_s, delay_err],
+        "deadband_rad": [t.deadband_rad, f.deadband_rad],
+        "rmse_before_rad": fit.rmse_before_rad,
+        "rmse_after_rad": fit.rmse_after_rad,
+        "passed": bool(
+            delay_err <= delay_tol_s
+            and max(abs(err["kp"]), abs(err["kv+damping"])) <= gain_tol
+            and cut >= cut_min
+        ),
+    }
+
+
+def _servo_line(row: Dict[str, Any]) -> str:
+    kp, kv, arm, delay = row["kp"], row["kv"], row["armature"], row["delay_s"]
+    before, after = row["rmse_before_rad"], row["rmse_after_rad"]
+    return (
+        f"| {row['truth']} | {row['seed']} | {kp[0]:.3f} / {kp[1]:.3f} / {100 * kp[2]:+.1f} % "
+        f"| {kv[0]:.4f} / {kv[1]:.4f} / {100 * kv[2]:+.1f} % "
+        f"| {100 * row['kv_plus_damping_err']:+.1f} % "
+        f"| {1e3 * arm[0]:.2f} / {1e3 * arm[1]:.2f} / {100 * arm[2]:+.0f} % "
+        f"| {1000 * delay[0]:.1f} / {1000 * delay[1]:.1f} / {1000 * delay[2]:.1f} ms "
+        f"| {row['deadband_rad'][0]:.4f} / {row['deadband_rad'][1]:.4f} "
+        f"| {before:.4f} -> {after:.4f} ({before / max(after, 1e-12):.1f}x) "
+        f"| {'yes' if row['passed'] else 'NO'} |"
     )
 
 
 def run_bench_servos(args: argparse.Namespace) -> int:
-    """Fit every bench truth and print truth, recovered value, error and RMSE."""
+    """Fit every bench truth (and seed), print truth, recovered value, error and RMSE, and
+    the pass rate against :func:`servo_criterion`; ``--json`` keeps them with provenance."""
     import tempfile
     from pathlib import Path
 
+    from dogzilla_gait.atomic import write_json_atomic
     from dogzilla_gait.deploy.emulator import stand_servo_deg
     from dogzilla_gait.deploy.servo_session import plan_servos
+    from dogzilla_gait.errors import ArtifactError
     from dogzilla_gait.identify import servos as S
+    from dogzilla_gait.provenance import bench_record
 
-    plan = plan_servos("stand", stand_servo_deg(), **(S.SHORT_PLAN if args.short else {}))
-    how = "pty emulator (MuJoCo, lifted, real time)" if args.wire else "simulated logs, no wire"
+    for flag in ("generations", "restarts", "seeds"):
+        require_positive(f"--{flag}", getattr(args, flag))
+    if args.json and Path(args.json).exists():
+        raise ArtifactError(f"{args.json} exists already", "choose another --json file")
+    mode = "floor" if args.floor else "stand"
+    plan = plan_servos(mode, stand_servo_deg(), **(S.SHORT_PLAN if args.short else {}))
+    how = f"pty emulator (MuJoCo, {'on the floor' if args.floor else 'lifted'}, real time)"
+    how = how if args.wire else "simulated logs, no wire"
+    seeds = [1] if args.wire else list(range(1, args.seeds + 1))
     print(
-        f"--stand session of {plan.duration_s:.1f} s ({len(plan.segments)} segments), {how}; "
-        + S.search_plan(args.population, S.DEFAULT_RESTARTS, args.generations, "shared")
+        f"--{mode} session of {plan.duration_s:.1f} s ({len(plan.segments)} segments), {how}; "
+        + S.search_plan(args.population, args.restarts, args.generations, "shared")
     )
-    print("| truth | kp truth / fit / err | kv truth / fit / err | kv + damping err"
+    print("| truth | seed | kp truth / fit / err | kv truth / fit / err | kv + damping err"
           " | armature (g·m²) truth / fit / err | delay truth / fit / err"
-          " | deadband truth / fit | RMSE nominal -> fit (rad) |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|")
+          " | deadband truth / fit | RMSE nominal -> fit (rad) | passed |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    rows = []
     for name, truth in S.BENCH_TRUTHS:
-        with tempfile.TemporaryDirectory() as folder:
-            if args.wire:
-                _servo_session(truth, plan, Path(folder))
-            else:
-                S.simulate_session(truth, plan, Path(folder) / "servos.jsonl", seed=1)
-            logs = S.load_servo_logs([folder])
-            fit = S.fit_servos(logs, generations=args.generations, population=args.population,
-                               bootstrap=0)  # fmt: skip
-        t, f = truth.thigh, fit.servos.thigh
-        err = S.gain_errors(f, t)
-        print(
-            f"| {name} | {t.kp:.3f} / {f.kp:.3f} / {100 * err['kp']:+.1f} % "
-            f"| {t.kv:.4f} / {f.kv:.4f} / {100 * err['kv']:+.1f} % "
-            f"| {100 * err['kv+damping']:+.1f} % "
-            f"| {1e3 * t.armature:.2f} / {1e3 * f.armature:.2f} / "
-            f"{100 * (f.armature / t.armature - 1):+.0f} % "
-            f"| {1000 * t.delay_s:.1f} / {1000 * f.delay_s:.1f} / "
-            f"{1000 * (f.delay_s - t.delay_s):+.1f} ms "
-            f"| {t.deadband_rad:.4f} / {f.deadband_rad:.4f} "
-            f"| {fit.rmse_before_rad:.4f} -> {fit.rmse_after_rad:.4f} "
-            f"({fit.rmse_before_rad / max(fit.rmse_after_rad, 1e-12):.1f}x) |",
-            flush=True,
-        )
+        for seed in seeds:
+            with tempfile.TemporaryDirectory() as folder:
+                if args.wire:
+                    _servo_session(truth, plan, Path(folder))
+                else:
+                    S.simulate_session(truth, plan, Path(folder) / "servos.jsonl", seed=seed)
+                fit = S.fit_servos(S.load_servo_logs([folder]), generations=args.generations,
+                                   population=args.population, bootstrap=0,
+                                   restarts=args.restarts,
+                                   polish_ends=not args.no_polish)  # fmt: skip
+            rows.append(servo_row(name, seed, truth, fit, mode))
+            print(_servo_line(rows[-1]), flush=True)
+    passed = sum(row["passed"] for row in rows)
+    print(f"passed: {passed} of {len(rows)} ({servo_criterion(mode)})")
+    if args.json:
+        record = bench_record("servos", rows, passed, len(rows), servo_criterion(mode))
+        record["settings"] = {"wire": bool(args.wire), "short": bool(args.short), "mode": mode,
+                              "generations": args.generations, "population": args.population,
+                              "restarts": args.restarts, "polish": not args.no_polish,
+                              "plan_s": plan.duration_s}  # fmt: skip
+        write_json_atomic(args.json, record)
+        print(f"wrote {args.json}")
     return 0
 
 
 def _servo_session(truth: Any, plan: Any, folder: Any) -> None:
-    """Run calibrate --stand's session on a pty emulator whose servos are ``truth``."""
+    """Run calibrate's servo session (``plan.mode``: stand lifted, floor standing) on a pty
+    emulator whose servos are ``truth``."""
     from dogzilla_gait.deploy import servo_session as session
     from dogzilla_gait.policies.calibration import Calibration
 
     header = {"type": "header", "schema_version": session.LOG_SCHEMA_VERSION,
               "kind": session.LOG_KIND, "mode": plan.mode, "plan": plan.describe()}  # fmt: skip
     with open(folder / session.LOG_NAME, "w", encoding="utf-8") as log:
-        _on_emulator(Calibration(servos=truth), True, session.run_servos, plan, log, header)
+        _on_emulator(Calibration(servos=truth), True, session.run_servos, plan, log, header,
+                     lifted=plan.mode == "stand")  # fmt: skip
 
 
-def _on_emulator(truth: Any, sim: bool, run: Any, plan: Any, log: Any, header: Any) -> None:
-    """Run one of calibrate's sessions (``run``) through a pty emulator of a lifted robot
-    whose calibration is ``truth``: its MuJoCo body (handed in, as ``emulate --sim`` does)
-    or, without ``sim``, its firmware kinematics alone."""
+def _on_emulator(
+    truth: Any, sim: bool, run: Any, plan: Any, log: Any, header: Any, lifted: bool = True
+) -> None:
+    """Run one of calibrate's sessions (``run``) through a pty emulator of a robot (lifted,
+    or standing on the floor) whose calibration is ``truth``: its MuJoCo body (handed in, as
+    ``emulate --sim`` does) or, without ``sim``, its firmware kinematics alone."""
     from dogzilla_gait.deploy.driver import Dogzilla
     from dogzilla_gait.deploy.emulator import PtyEmulator, VirtualDogzilla, make_body
     from dogzilla_gait.envs.emulated_body import SimBody
 
-    body = make_body("sim" if sim else "kinematic", truth, lifted=True, sim_body=SimBody)
+    body = make_body("sim" if sim else "kinematic", truth, lifted=lifted, sim_body=SimBody)
     with PtyEmulator(VirtualDogzilla(body)) as emu, Dogzilla(emu.path) as dog:
         run(dog, plan, log, header)

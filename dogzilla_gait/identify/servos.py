@@ -6,44 +6,36 @@ parameter sets and scores them where the robot measured (each read's time, round
 the read-back's byte), :mod:`~dogzilla_gait.identify.servo_sim` writes the logs a hidden
 robot would give. Their public names are importable from here too.
 
-CMA-ES (the ``cmaes`` package) searches the parameters in a box normalised to [0, 1]
-(gains, friction, armature and speed limit on a log scale around the nominal servo; delay
-and deadband linear), either one set shared by every joint or one per joint kind: short
-runs from the nominal servo and from ``restarts - 1`` copies of it moved along the
-armature axis (the cost has more than one valley: :func:`valley_starts`), then the best
-of them refined, all of it at the population given and again at 1.6 times it (which
-valley a run ends in depends on both: :func:`_restarts`); the end of every run is then
-polished by least squares on the distance
-outside the byte bins (:func:`polish`, a robust loss: a few reads the link delayed do
-not pull the gains), the best of them polished again from copies of it moved along the
-delay (3 ms either way) and along kp (x1.58 either way; :func:`hops`: the continuous
-cost has minima further apart along those two than a local step crosses); the lowest
-of the polished points is the fit. All
-candidates of a generation are rolled out at once (``mujoco.rollout`` over one model
-copy each, on every CPU). The cost, fitted and reported, rounds each simulated angle
-to its read-back's byte (a cost continuous in the parameters, the distance outside the
-byte's bin, found the second valley more often in the runs here). ``damping`` stays
-nominal: a position servo's ``kv`` and the joint's damping act on the same joint
-velocity.
+The cost is the RMS error of the simulated angles, each rounded to its read-back's byte,
+over the fitted segments. The parameters live in a box normalised to [0, 1] (gains,
+friction, armature and speed limit on a log scale around the nominal servo; delay and
+deadband linear), one set shared by every joint or one per joint kind. The search:
 
-The scale: a linear servo's response depends on kp/I and kv/I only, so kp, kv and the
-inertia would slide together. What the model knows absolutely can break that, weakly:
-the links' inertia about each joint (from the MJCF, changing with the posture of the
-joints below it while the armature does not), the 0.44 N·m torque limit a large step
-runs into, the joint damping a saturated servo's speed is set by, and gravity. The
-search moves along that valley on one axis (armature; kp, kv + damping and friction are
-searched relative to it) and each session is replayed in one piece
-(:func:`~dogzilla_gait.identify.servo_replay.join_sessions`) and read between simulator
-steps by interpolation, so the fit sees those effects rather than the half-byte errors
-of restarting every segment at a rounded read-back. No prior pulls any parameter
-towards the nominal servo. Below the torque limit ``kv`` and ``damping`` are one term:
-the read-backs identify ``kv + damping`` (:func:`gain_errors`). On the tests' 16.4 s
-session kp and kv + damping come within 15 % for the three hidden robots of simulated
-logs and for most sessions through the wire, not all (README, "Your robot, not ours":
-the cost's lowest minimum lies near the truth in a narrow basin the search does not
-always find), and not by a wide margin: below the servo's corner frequency kv + damping
-acts as a lag the delay gives as well, and half a millisecond of timing noise costs as
-much as 10 % of kv.
+1. CMA-ES (the ``cmaes`` package), short runs from the nominal servo and from copies of
+   it moved along the armature axis, the best run refined (:func:`_restarts`): the cost
+   has more than one valley, and a run ends in the one it starts near
+   (:func:`valley_starts`).
+2. The same again at 1.6 times the population (:func:`populations`): which valley a run
+   ends in depends on its population as well as on its start.
+3. The end of every run polished by least squares on the distance outside the byte bins
+   (:func:`polish`): the rounded cost is flat in patches, the distance is continuous,
+   and its robust loss keeps a few reads the link delayed from pulling the gains.
+4. The best polished point polished again from hops of 3 ms either way along the delay
+   and x1.58 either way along kp (:func:`hops`): the continuous cost has minima further
+   apart along those two axes than a local step crosses.
+
+The lowest of the polished points is the fit. All candidates of a generation are rolled
+out at once (``mujoco.rollout`` over one model copy each, on every CPU).
+
+kp, kv + damping and friction are searched relative to the armature (:func:`_scaled`):
+scaled together they leave a servo's response almost unchanged. Each session is replayed
+in one piece (:func:`~dogzilla_gait.identify.servo_replay.join_sessions`), so the fit sees
+the weak effects that break that scaling (the links' inertia, the 0.44 N·m torque limit,
+gravity) rather than half-byte errors at every segment's start. No prior pulls any
+parameter towards the nominal servo; ``damping`` stays nominal, since below the torque
+limit the read-backs identify only ``kv + damping`` (:func:`gain_errors`). The cost's
+lowest minimum lies in a narrow basin the search does not always find: ``bench servos``
+measures how often it does (``docs/results/servo-identification.md``).
 
 Every third segment is held out of the fit: ``rmse_before_rad`` (the nominal servo) and
 ``rmse_after_rad`` (the fit) are measured on those. The spread of each parameter is the
@@ -121,7 +113,7 @@ POLISH_EVALUATIONS = 40  # least-squares steps after CMA-ES (each a Jacobian's b
 POLISH_STEP = 2e-3  # forward-difference step of that Jacobian, in box units
 # The polish's loss: Cauchy, quadratic up to about POLISH_F_SCALE outside the bin and
 # flat beyond. A read the link delayed (a descheduled process: 10-45 mrad on a few
-# reads of a fast step) then does not pull the gains as it did by its square.
+# reads of a fast step) then does not pull the gains as it would by its square.
 POLISH_LOSS = "cauchy"
 POLISH_F_SCALE = 0.002  # rad: a read 0.2 ms off on a joint turning 10 rad/s
 # The best polished point is polished again from copies of it moved along the two axes
@@ -286,11 +278,9 @@ def valley_starts(start: np.ndarray, restarts: int) -> List[np.ndarray]:
     In the box's coordinates the armature axis is the valley along which kp, kv +
     damping, friction and inertia slide together (:func:`_scaled`): the cost changes
     little along it, CMA-ES moves along it slowly, and a run ends in the stretch of the
-    valley it started in (from the nominal servo: a quarter of the nominal armature, kv
-    at its floor, kp -45 %, through the wire). Starts spread along that axis, the other
-    parameters those of ``start``, reach the other stretches; random points of the box
-    put the delay and the deadband far from where every run from ``start`` finds them
-    and ended higher (the third simulated robot: 0.0066 and 0.0067 rad against 0.0047).
+    valley it started in. Starts spread along that axis, the other parameters those of
+    ``start``, reach the other stretches; random points of the box would instead put the
+    delay and the deadband far from where every run from ``start`` finds them.
     """
     axis = FITTED.index("armature")
     out: List[np.ndarray] = []
@@ -311,8 +301,7 @@ def hops(point: np.ndarray) -> List[np.ndarray]:
     crosses: a stiffer, quicker servo that starts later reaches a step's end
     at the same time as a softer one that starts sooner (minima a few milliseconds
     apart), and a servo of a higher natural frequency with more friction and a longer
-    delay follows the steps and chirps almost as well as the true one (the second
-    valley, kp +40 %, of a wire session whose every CMA-ES run ended there).
+    delay follows the steps and chirps almost as well as the true one.
     """
     out = []
     for key, move in (("delay_s", DELAY_HOP_S), ("kp", KP_HOP)):
@@ -344,11 +333,8 @@ def _restarts(
     10 rad/s a large step is held to the same speed by the torque limit and the joint
     damping as by the servo's speed limit, so kv and the speed limit trade against
     friction. Short runs find the valleys; only the best is refined. Which valley a
-    run ends in depends on its population as well as on its start: on four wire
-    sessions every run at population 10 ended outside the truth's narrow basin
-    (polished: 0.00014-0.00040 rad outside the bins) where a run at 16 reached it
-    (0.00009-0.00011), and on a simulated stiff, quick servo every run at 16 ended in a
-    wrong valley (0.00024-0.00028) where two of the four at 10 did not (0.00006).
+    run ends in depends on its population as well as on its start, and neither
+    population reaches the truth's narrow basin on every log, so both passes run.
     """
     best, best_cost, evaluations = start, np.inf, 0
     ends: List[np.ndarray] = []
@@ -511,6 +497,49 @@ def split(windows: Sequence[Window]) -> Tuple[List[int], List[int]]:
     return [i for i in range(len(windows)) if i not in held], held
 
 
+def _polish_and_hop(
+    replay: Replay,
+    windows: Sequence[Window],
+    train_weights: np.ndarray,
+    sharing: str,
+    ends: Sequence[np.ndarray],
+) -> Tuple[np.ndarray, int, Dict[str, Any]]:
+    """Polish every CMA-ES run's end (:func:`polish`) and hop from the best (:func:`hops`)
+    while a hop lands lower: the point, the rollouts spent, the polish report.
+
+    Every end is polished because the continuous cost has local minima along the valley
+    too; the lowest distance outside the bins wins, not the lowest rounded cost, since a
+    wrong valley can score below the truth's basin on the rounded cost while lying well
+    outside the bins. Minima along the delay and along kp lie further apart than a local
+    step crosses, hence the hops.
+    """
+    evaluations = 0
+
+    def polished_from(starts: Sequence[np.ndarray]) -> List[Tuple[float, np.ndarray]]:
+        nonlocal evaluations
+        out = []
+        for u in starts:
+            point, outside, n = polish(replay, windows, train_weights, sharing, u)
+            out.append((outside, point))
+            evaluations += n
+        return out
+
+    polished = polished_from(ends)
+    best_cost, best = min(polished, key=lambda item: item[0])
+    hopped: List[float] = []
+    for _ in range(HOP_ROUNDS):
+        outside, point = min(polished_from(hops(best)), key=lambda item: item[0])
+        hopped.append(outside)
+        if outside >= best_cost:
+            break
+        best_cost, best = outside, point
+    report = {
+        "rmse_outside_bins_rad": [float(o) for o, _ in polished],
+        "hops_rad": [float(o) for o in hopped],
+    }
+    return best, evaluations, report
+
+
 def fit_servos(
     logs: ServoLogs,
     kinematics: Kinematics = DEFAULT_KINEMATICS,
@@ -521,11 +550,13 @@ def fit_servos(
     seed: int = 0,
     restarts: int = DEFAULT_RESTARTS,
     threads: Optional[int] = None,
+    polish_ends: bool = True,
 ) -> ServoFit:
     """CMA-ES over the servo parameters; held-out RMSE before and after; bootstrap spread.
 
     ``threads`` rollouts run in parallel (default: the CPUs this process may use); the
-    result does not depend on it.
+    result does not depend on it. Without ``polish_ends`` the fit is CMA-ES's best point
+    (no least-squares polish, no hops): a quick first look, far less exact.
 
     Raises:
         ParameterError: an unknown sharing, or a budget that is not positive.
@@ -556,39 +587,17 @@ def fit_servos(
         replay, windows, train_weights, sharing, start, generations, population, restarts, seed
     )
 
-    # Every run's end polished (the continuous cost has local minima along the valley
-    # too), the lowest of them the fit. Not the lowest rounded cost: a simulated stiff,
-    # quick servo's CMA-ES runs at population 16 ended in a wrong valley (kp -6 %, kv +
-    # damping -27 %) at a rounded cost 8 % below the truth's basin's, while its distance
-    # outside the bins was 5x the basin's (0.00024 against 0.000049 rad).
-    def polished_from(starts: Sequence[np.ndarray]) -> List[Tuple[float, np.ndarray]]:
-        nonlocal evaluations
-        out = []
-        for u in starts:
-            point, outside, n = polish(replay, windows, train_weights, sharing, u)
-            out.append((outside, point))
-            evaluations += n
-        return out
-
-    polished = polished_from(ends)
-    best_cost, best = min(polished, key=lambda item: item[0])
-    # Minima along the delay and along kp lie further apart than a local step crosses.
-    hopped: List[float] = []
-    for _ in range(HOP_ROUNDS):
-        outside, point = min(polished_from(hops(best)), key=lambda item: item[0])
-        hopped.append(outside)
-        if outside >= best_cost:
-            break
-        best_cost, best = outside, point
+    if polish_ends:
+        best, n, polish_report = _polish_and_hop(replay, windows, train_weights, sharing, ends)
+        evaluations += n
+    else:
+        best, polish_report = cma_best, {}
     costs = rmse(window_errors(replay, [from_unit(u, sharing) for u in (cma_best, best)],
                                windows), train_weights)  # fmt: skip
     evaluations += 2
-    polish_report = {
-        "rmse_fitted_cma_rad": float(costs[0]),
-        "rmse_fitted_polished_rad": float(costs[1]),
-        "rmse_outside_bins_rad": [float(o) for o, _ in polished],
-        "hops_rad": [float(o) for o in hopped],
-    }
+    polish_report.update(
+        rmse_fitted_cma_rad=float(costs[0]), rmse_fitted_polished_rad=float(costs[1])
+    )
     servos = from_unit(best, sharing)
     before_after = window_errors(replay, [Servos(), servos], logs.windows)
     rmse_train = float(rmse(before_after[1:, fitted])[0])
