@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export MUJOCO_GL ?= egl
 export PYTHONHASHSEED ?= 0
 
-.PHONY: setup test lint demo analyze clean
+.PHONY: setup test test-all lint demo analyze clean
 
 $(VENV)/.installed: pyproject.toml
 	python3 -m venv $(VENV)
@@ -15,7 +15,12 @@ $(VENV)/.installed: pyproject.toml
 
 setup: $(VENV)/.installed
 
+# The default tier (what CI runs): everything but the tests marked slow.
 test: setup
+	$(PY) -m pytest -q -m "not slow"
+
+# Every test, the long fits and real-time walks included.
+test-all: setup
 	$(PY) -m pytest -q
 
 lint: setup

@@ -16,9 +16,9 @@ from dogzilla_gait.deploy import protocol as P
 from dogzilla_gait.deploy.emulator import STAND_SERVO_DEG
 from dogzilla_gait.deploy.servo_session import MODE_CAP_RAD, plan_servos
 from dogzilla_gait.errors import ParameterError
-from dogzilla_gait.identify.servos import SHORT_PLAN, gain_errors
-from dogzilla_gait.policies.calibration import ServoParams, load_calibration
-from dogzilla_gait.policies.kinematics import MOTOR_LIMIT_DEG
+from dogzilla_gait.identify.servos import SHORT_PLAN, gain_errors, load_servo_logs
+from dogzilla_gait.policies.calibration import DEFAULT_KINEMATICS, ServoParams, load_calibration
+from dogzilla_gait.policies.kinematics import MOTOR_LIMIT_DEG, servo_to_joint
 
 # kp x0.7, kv x1.3, delay +25 ms (nominal 40 ms), deadband 0.01 rad.
 HIDDEN = {"kp": 3.913, "kv": 0.0468, "delay_s": 0.065, "deadband_rad": 0.01}
@@ -72,16 +72,32 @@ def test_a_plan_outside_the_cap_sends_no_motion_frame(tmp_path, emulator):
     assert emulator.writes(P.MOTOR_ANGLE) == [] and emulator.received == []
 
 
-def test_stand_session_through_the_wire_then_fit_recovers_the_hidden_servos(tmp_path):
+def wire_session(tmp_path, mode):
+    """``calibrate --MODE`` (the short plan) through the wire into an emulator whose servos
+    are the hidden ones: lifted for stand, on the floor for floor. The log folder."""
     truth = tmp_path / "TRUTH.json"
     truth.write_text(json.dumps(TRUTH))
-    proc, port = start_emulator("--sim", "--lifted", "--calibration", str(truth))
+    where = ("--lifted",) if mode == "stand" else ()
+    proc, port = start_emulator("--sim", *where, "--calibration", str(truth))
     log = tmp_path / "session"
     try:
-        result = run_cli("calibrate", "--stand", "--yes", "--port", port, "--out", str(log), *SHORT)
+        result = run_cli("calibrate", f"--{mode}", "--yes", "--port", port, "--out", str(log),
+                         *SHORT, timeout=120)  # fmt: skip
     finally:
         stop_process(proc)
     assert result.returncode == 0, result.stderr
+    return log
+
+
+def fit_cli(log, out, *args, timeout=900):
+    result = run_cli("fit", str(log), "--out", str(out), *args, timeout=timeout)
+    assert result.returncode == 0, result.stderr
+    return load_calibration(out).servos
+
+
+@pytest.mark.realtime
+def test_stand_session_through_the_wire_logs_reads_and_a_tiny_fit_lowers_held_out_rmse(tmp_path):
+    log = wire_session(tmp_path, "stand")
     records = [json.loads(line) for line in (log / "servos.jsonl").read_text().splitlines()]
     head = records[0]
     assert head["kind"] == "servos" and head["mode"] == "stand" and head["motor_speed"] == 255
@@ -91,52 +107,69 @@ def test_stand_session_through_the_wire_then_fit_recovers_the_hidden_servos(tmp_
     assert len(reads) > 3 * len(cmds)  # read back between writes, as fast as the link allows
     assert all(r["request_t_s"] < r["reply_t_s"] for r in reads)
 
-    out = tmp_path / "calibration.json"
-    report = tmp_path / "report"
-    result = run_cli("fit", str(log), "--out", str(out), "--report", str(report),
-                     "--bootstrap", "2", "--restarts", "2", timeout=900)  # fmt: skip
-    assert result.returncode == 0, result.stderr
-    servos = load_calibration(out).servos
+    # A fit far too short to recover the servo still finds one nearer the hidden servo
+    # than the nominal model on the segments it never saw, and writes file and report.
+    out, report = tmp_path / "calibration.json", tmp_path / "report"
+    servos = fit_cli(log, out, "--report", str(report), "--generations", "2",
+                     "--restarts", "1", "--population", "4", "--bootstrap", "0",
+                     "--no-polish")  # fmt: skip
     fit = servos.fit
-    assert fit["rmse_before_rad"] >= 3.0 * fit["rmse_after_rad"]
+    assert fit["rmse_after_rad"] < fit["rmse_before_rad"]
     assert fit["logs"] == [str(log / "servos.jsonl")] and fit["mode"] == "stand"
-    assert set(fit["spread"]) == {"shoulder", "thigh", "calf"}
+    held, fitted = set(fit["held_out_segments"]), set(fit["fitted_segments"])
+    assert held and fitted and held.isdisjoint(fitted)
     for name in ("shoulder", "thigh", "calf"):
         png = report / f"servo_{name}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert json.loads((report / "fit.json").read_text())["rmse_after_rad"] == fit["rmse_after_rad"]
+
+
+@pytest.mark.realtime
+def test_floor_session_through_the_wire_is_read_back_by_the_log_reader(tmp_path):
+    log = wire_session(tmp_path, "floor")
+    logs = load_servo_logs([log])
+    plan = plan_servos("floor", STAND_SERVO_DEG, **SHORT_PLAN)
+    assert logs.mode == "floor" and logs.firmware == ("EMU-0.1",)
+    assert [w.segment for w in logs.windows] == list(range(len(plan.segments)))
+    # Every segment's read-backs lie inside its commands' span, as often as the link
+    # allows (a read takes 1.3 ms of the 115200-baud line, a command period 20 ms).
+    for w in logs.windows:
+        assert w.read_t[0] >= w.cmd_t[0] - 0.05 and len(w.read_t) > len(w.cmd_t)
+    # The commands the reader gives the fit are the plan's rows as the wire carried them
+    # (bytes), in joint radians through the default geometry, every row in order.
+    for w in logs.windows:
+        rows = plan.servo_deg[plan.segment == w.segment]
+        sent = np.array([P.decode_motor_angles(P.encode_motor_angles(r)) for r in rows])
+        joint = servo_to_joint(sent, DEFAULT_KINEMATICS).reshape(len(rows), -1)
+        np.testing.assert_allclose(w.cmd_q, joint, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_stand_session_through_the_wire_then_fit_recovers_the_hidden_servos(tmp_path):
+    log = wire_session(tmp_path, "stand")
+    servos = fit_cli(log, tmp_path / "calibration.json", "--bootstrap", "2", "--restarts", "2")
+    fit = servos.fit
+    assert fit["rmse_before_rad"] >= 3.0 * fit["rmse_after_rad"]
+    assert set(fit["spread"]) == {"shoulder", "thigh", "calf"}
     errors = gain_errors(servos.thigh, HIDDEN_SERVO)  # kv + damping: one term
     delay_err_s = max(
         abs(k.delay_s - HIDDEN["delay_s"]) for k in (servos.shoulder, servos.thigh, servos.calf)
     )
-    # The requirement: delay within 8 ms, kp and kv + damping within 15 %. With both
-    # CMA-ES populations, the lowest polished point and its hops: ten wire sessions (six
-    # refitted, four fresh) within 6.5 % of kp and 6.3 % of kv + damping, 1.4 ms.
+    # The requirement: delay within 8 ms, kp and kv + damping within 15 %.
     assert delay_err_s <= 0.008, f"delay {1000 * delay_err_s:.1f} ms off; {errors}"
     assert max(abs(errors["kp"]), abs(errors["kv+damping"])) <= 0.15, errors
 
 
+@pytest.mark.slow
 def test_floor_session_through_the_wire_then_fit_with_the_free_base(tmp_path):
     # The robot stands on the floor (not lifted): small steps and sines, the legs loaded
     # by the body, its base free in the replay. The bounds are looser than lifted:
     # FLOOR_KP_REL on kp and kv, FLOOR_DELAY_S on the delay, a FLOOR_RMSE_CUT cut.
-    truth = tmp_path / "TRUTH.json"
-    truth.write_text(json.dumps(TRUTH))
-    proc, port = start_emulator("--sim", "--calibration", str(truth))
-    log = tmp_path / "session"
-    try:
-        result = run_cli("calibrate", "--floor", "--yes", "--port", port, "--out", str(log), *SHORT)
-    finally:
-        stop_process(proc)
-    assert result.returncode == 0, result.stderr
-    out = tmp_path / "calibration.json"
-    result = run_cli("fit", str(log), "--out", str(out), "--bootstrap", "0", timeout=900)
-    assert result.returncode == 0, result.stderr
-    servos = load_calibration(out).servos
+    log = wire_session(tmp_path, "floor")
+    servos = fit_cli(log, tmp_path / "calibration.json", "--bootstrap", "0")
     assert servos.fit["mode"] == "floor"
     assert servos.fit["rmse_before_rad"] >= FLOOR_RMSE_CUT * servos.fit["rmse_after_rad"]
     for kind in (servos.shoulder, servos.thigh, servos.calf):
         assert abs(kind.delay_s - HIDDEN["delay_s"]) <= FLOOR_DELAY_S
     errors = gain_errors(servos.thigh, HIDDEN_SERVO)
-    if max(abs(errors["kp"]), abs(errors["kv+damping"])) > FLOOR_KP_REL:  # not reached yet
-        pytest.xfail(f"floor: kp, kv + damping not yet within {FLOOR_KP_REL:.0%}: {errors}")
+    assert max(abs(errors["kp"]), abs(errors["kv+damping"])) <= FLOOR_KP_REL, errors

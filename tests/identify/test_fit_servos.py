@@ -1,7 +1,9 @@
-"""Recovering hidden servo dynamics from simulated servo logs (no wire), and bad logs.
+"""Servo fits on simulated servo logs (no wire), and bad logs.
 
-The logs carry the read-back byte rounding and Gaussian timestamp jitter; the truth is
-never shown to the fit.
+The simulated logs carry the read-back byte rounding and Gaussian timestamp jitter, but
+they are made by the same replay the fit minimises: recovering their truth checks the
+fit's self-consistency (its search reaches the minimum of its own model), not that it
+identifies a robot built from other physics.
 """
 
 from __future__ import annotations
@@ -37,10 +39,11 @@ def good_log(tmp_path_factory):
     return folder
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "name, truth", S.BENCH_TRUTHS, ids=["weak-laggy", "stiff-quick", "heavy-rotor-sticky"]
 )
-def test_fit_recovers_hidden_servos_from_jittered_byte_quantised_logs(tmp_path, name, truth):
+def test_self_consistency_fit_recovers_servos_its_own_replay_made(tmp_path, name, truth):
     # No prior pulls the fit towards the nominal servo: the third truth's armature (x1.5)
     # and friction (x1.74) are not the nominal ones either.
     S.simulate_session(truth, PLAN, tmp_path / "servos.jsonl", jitter_s=0.0005, seed=1)
@@ -243,3 +246,32 @@ def test_replays_do_not_depend_on_the_threads_nor_on_the_order_of_the_batch(good
         sim = np.concatenate(replay_windows(replay, order, windows, rounded=False), axis=1)
         out.append(sim if order is params else sim[::-1])
     assert np.array_equal(out[0], out[1]) and np.array_equal(out[0], out[2])
+
+
+def test_bench_servos_writes_every_case_its_pass_rate_and_provenance(tmp_path):
+    # A fit far too short to pass: the pipeline and the record are what is checked here;
+    # `bench servos` at its defaults (slow tier, docs/results) judges the recovery.
+    out = tmp_path / "servos.json"
+    result = cli("bench", "servos", "--short", "--generations", "1", "--restarts", "1",
+                 "--population", "4", "--no-polish", "--json", str(out))  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    doc = json.loads(out.read_text())
+    assert doc["kind"] == "dogzilla-gait/bench" and doc["bench"] == "servos"
+    assert len(doc["git"]["commit"]) == 40 and doc["date"][:2] == "20"
+    assert doc["machine"]["cpu_count"] >= 1 and doc["versions"]["mujoco"]
+    assert [r["truth"] for r in doc["results"]] == [name for name, _ in S.BENCH_TRUTHS]
+    assert doc["total"] == 3 and doc["passed"] == sum(r["passed"] for r in doc["results"])
+    assert doc["pass_rate"] == doc["passed"] / 3
+    assert "within 15 %" in doc["criterion"] and doc["settings"]["polish"] is False
+    for row, (_, truth) in zip(doc["results"], S.BENCH_TRUTHS):
+        assert row["kp"][0] == truth.thigh.kp  # the truth the row was judged against
+        assert row["rmse_after_rad"] < row["rmse_before_rad"]
+    assert f"passed: {doc['passed']} of 3" in result.stdout
+
+
+def test_bench_servos_refuses_an_existing_json_before_it_fits(tmp_path):
+    out = tmp_path / "servos.json"
+    out.write_text("{}")
+    result = cli("bench", "servos", "--json", str(out))
+    assert result.returncode != 0 and "exists already" in result.stderr
+    assert out.read_text() == "{}" and "Traceback" not in result.stderr
