@@ -304,8 +304,17 @@ def test_bench_top_speed_command(tmp_path):
     assert out.returncode == 0, out.stderr
     doc = json.loads((tmp_path / "t.json").read_text())
     row = doc["rows"][0]
-    measured = row["metrics"]["mean_speed_mps"]
-    expected = top_speed.gates(0.06, row["metrics"], row["convergence"]["trustworthy"], 5.0)
+    metrics = row["metrics"]
+    measured = metrics["mean_speed_mps"]
+    # The spec's thresholds (README, bench top-speed): tracked within 10 %, tilt <= 10 deg,
+    # foot slip <= 5 mm per stance (none measured: no slip), no fall, convergence passed.
+    expected = {
+        "tracked": abs(measured - 0.06) <= 0.10 * 0.06,
+        "tilt": metrics["max_tilt_deg"] <= 10.0,
+        "slip": (metrics["contact_slip_mm"] or 0.0) <= 5.0,
+        "no_falls": metrics["falls"] == 0,
+        "converged": row["convergence"]["trustworthy"] is True,
+    }
     assert row["gates"] == expected
     assert doc["top_speed_mps"] == (0.06 if all(expected.values()) else None)
     assert f"{measured:.3f} m/s randomised" in out.stdout

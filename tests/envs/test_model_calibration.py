@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import mujoco
 import numpy as np
 import pytest
@@ -36,28 +38,39 @@ def _sites(model, data, q):
     return np.array([data.site(name).xpos for name in consts.FOOT_SITES])
 
 
-def test_default_calibration_leaves_the_model_as_the_xml_has_it():
-    plain = model_lib.load_model()
-    again = model_lib.load_model(calibration=DEFAULT_CALIBRATION)
-    for field in (
-        "body_pos",
-        "site_pos",
-        "geom_pos",
-        "jnt_range",
-        "actuator_ctrlrange",
-        "key_qpos",
-        "key_ctrl",
-    ):
-        np.testing.assert_array_equal(getattr(plain, field), getattr(again, field), err_msg=field)
+# The hand-written model, compiled by MuJoCo's own loader (no spec editing involved).
+SCENE_XML = Path(model_lib.__file__).parent / "assets" / "dogzilla" / "scene.xml"
+# Every compiled field apply_calibration writes: body and site positions, the capsules'
+# fromto (pos, quat, size) and the spheres' pos, joint ranges and the actuators' inherited
+# ones, the home keyframe.
+CALIBRATED_FIELDS = (
+    "body_pos",
+    "site_pos",
+    "geom_pos",
+    "geom_quat",
+    "geom_size",
+    "jnt_range",
+    "actuator_ctrlrange",
+    "key_qpos",
+    "key_ctrl",
+)
 
 
-def test_rebuilding_the_default_numbers_reproduces_the_hand_written_xml():
+def test_default_calibration_gives_the_model_the_xml_has():
+    xml = mujoco.MjModel.from_xml_path(str(SCENE_XML))
+    loaded = model_lib.load_model(calibration=DEFAULT_CALIBRATION)
+    for field in CALIBRATED_FIELDS:
+        np.testing.assert_array_equal(getattr(loaded, field), getattr(xml, field), err_msg=field)
+    # Rebuilt by apply_calibration from the default numbers, over a model first rebuilt for
+    # another robot (so every field it sets must be set back), it is the XML again: the
+    # hand-written numbers are the defaults' geometry, servo zero and stance.
     spec = model_lib.load_spec()
+    model_lib.apply_calibration(spec, TRUTH)
     model_lib.apply_calibration(spec, DEFAULT_CALIBRATION)
-    rebuilt, plain = spec.compile(), model_lib.load_model()
-    for field in ("body_pos", "site_pos", "geom_pos", "jnt_range", "key_qpos", "key_ctrl"):
+    rebuilt = spec.compile()
+    for field in CALIBRATED_FIELDS:
         np.testing.assert_allclose(
-            getattr(rebuilt, field), getattr(plain, field), atol=1e-9, err_msg=field
+            getattr(rebuilt, field), getattr(xml, field), rtol=0, atol=1e-9, err_msg=field
         )
 
 

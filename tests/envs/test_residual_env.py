@@ -145,8 +145,10 @@ def test_observation_is_the_builders_from_mujocos_own_imu_readings():
         return imu.astype(np.float64), servos
 
     readings = [reading()] * (latency + 1)  # before the first tick: the reset reading
+    # Entries 7..19 are the action sent last (after roll, pitch, their rates, the speed and
+    # the phase's sine and cosine): none yet at reset, then each tick's, undelayed.
+    np.testing.assert_array_equal(obs[7:20], np.zeros(13))
     rng = np.random.default_rng(1)
-    prev = np.zeros(13, dtype=np.float32)
     for _ in range(30):
         action = rng.uniform(-1, 1, 13).astype(np.float32)
         obs, *_ = e.step(action)
@@ -156,8 +158,7 @@ def test_observation_is_the_builders_from_mujocos_own_imu_readings():
             seen[0], before[0], 0.02, e.target_speed, e.phase, action, seen[1]
         )
         np.testing.assert_array_equal(obs, expected)
-        prev = action
-    assert prev is not None
+        np.testing.assert_array_equal(obs[7:20], action)
 
 
 def test_observation_delay_is_the_configured_number_of_ticks():

@@ -10,7 +10,9 @@ means. The numpy actor evaluates those same weights in float64, so its differenc
 float32 torch is torch's own rounding: measured 8e-9 on this tiny 16x16 run, 3e-7 on a
 quickstart 64x64 run (means up to ±1.5), under the 1e-6 of the requirement. Against the
 float64 cast of the torch policy (the same arithmetic up to float64 rounding) the
-difference is below 1e-12 at any size.
+difference is below 1e-12 at any size. On unnormalised observations (thousands) float32
+torch's own rounding exceeds 1e-6 (3.7e-6 measured), so there the bound is its worst case
+computed from the inputs (:func:`_float32_error_bound`).
 """
 
 from __future__ import annotations
@@ -95,6 +97,38 @@ def _random_observations(n_obs: int, seed: int) -> np.ndarray:
     inside = rng.uniform(-10.0, 10.0, size=(3000, n_obs))  # the env's observation box
     wild = rng.normal(0.0, 1e3, size=(500, n_obs))  # far out: VecNormalize's clip_obs acts
     return np.concatenate([inside, wild]).astype(np.float32)
+
+
+def _float32_error_bound(policy: ActorCriticPolicy, obs: np.ndarray) -> np.ndarray:
+    """Worst-case |float32 torch - exact| of a tanh policy's action mean, per entry.
+
+    A float32 dot product of n terms plus a bias errs by at most γ·(Σ|w·h| + |b|),
+    γ = (n+1)·u / (1 - (n+1)·u), u = 2**-24, whatever the summation order (Higham,
+    *Accuracy and Stability of Numerical Algorithms*, §3.1); an input error e carries
+    through |W| and through tanh at its steepest slope within ±e of the exact value, and
+    tanh itself is taken as rounded within 2 ulps. The observations are float32 already
+    (exact); clipping to the action box only shrinks a difference.
+    """
+    assert all(
+        isinstance(m, (torch.nn.Linear, torch.nn.Tanh)) for m in policy.mlp_extractor.policy_net
+    )
+    u = float(np.finfo(np.float32).eps) / 2
+    layers = [m for m in policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)]
+    layers.append(policy.action_net)
+    h = np.asarray(obs, dtype=np.float64)
+    err = np.zeros_like(h)
+    for index, layer in enumerate(layers):
+        w = layer.weight.detach().double().numpy()
+        b = layer.bias.detach().double().numpy()
+        n = w.shape[1] + 1
+        gamma = n * u / (1.0 - n * u)
+        pre = h @ w.T + b
+        err = err @ np.abs(w).T + gamma * ((np.abs(h) + err) @ np.abs(w).T + np.abs(b))
+        if index < len(layers) - 1:
+            h = np.tanh(pre)
+            slope = 1.0 - np.tanh(np.maximum(np.abs(pre) - err, 0.0)) ** 2
+            err = slope * err + 4.0 * u * np.abs(h)
+    return err
 
 
 def test_exported_file_is_plain_arrays_with_the_run_s_layout(exported, trained_run):
@@ -225,9 +259,11 @@ def test_a_run_without_normalisation_exports_no_statistics(tmp_path):
     path = save_policy(tmp_path / "plain.npz", actor)
     with np.load(path, allow_pickle=False) as npz:
         assert "obs_mean" not in npz.files and "obs_var" not in npz.files
-    obs = _random_observations(12, seed=4)
+    obs = _random_observations(12, seed=4)  # unnormalised: entries up to ~3900
     expected, _ = policy.predict(obs, deterministic=True)
-    assert np.max(np.abs(load_policy(path).act(obs) - expected)) <= TOLERANCE_VS_FLOAT32
+    # float32 torch's rounding grows with |W||x|: held to its worst-case bound, not 1e-6.
+    bound = _float32_error_bound(policy, obs) + TOLERANCE_VS_FLOAT64
+    assert np.all(np.abs(load_policy(path).act(obs) - expected) <= bound)
 
 
 def test_policies_numpy_cannot_compute_are_refused():
