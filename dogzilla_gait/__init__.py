@@ -23,8 +23,8 @@ Shared helpers at the top: :mod:`~dogzilla_gait.errors`, :mod:`~dogzilla_gait.at
 :mod:`~dogzilla_gait.arguments` (shared command-line flags), :mod:`~dogzilla_gait.tables`.
 
 Where a change goes: a new command in the ``commands`` module of its layer and one row of
-``cli.COMMANDS``; a new reward term as a ``_cost_<name>`` method of the env
-(``envs/gait_env.py``); a new wire register in ``deploy/registers.py``.
+``cli.COMMANDS``; a new reward term as a ``_cost_<name>`` method of the env's reward
+(``envs/gait_reward.py``); a new wire register in ``deploy/registers.py``.
 
 Importing the package registers the Gymnasium environments when gymnasium is installed;
 on the robot (no gymnasium) it does nothing more.

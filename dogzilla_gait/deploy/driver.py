@@ -46,7 +46,7 @@ from dogzilla_gait.deploy.frames import (
     stop_frames,
 )
 
-# The transport's names stay importable from here, where callers have always found them.
+# The transport's names, importable from here too: callers of the driver need one import.
 from dogzilla_gait.deploy.link import (  # noqa: F401
     DEFAULT_BAD_REPLY_RETRIES,
     DEFAULT_BAUDRATE,

@@ -61,8 +61,8 @@ LIMIT_MARGIN_DEG = 2.0  # no row closer than this to a MOTOR_LIMIT end
 RAMP_SPEED_DEG_S = 60.0  # ramp in and out, into the plan's stand pose and back
 # The plan's stand pose held after the ramp in, so the first segment starts at rest: a
 # servo 40-65 ms behind its commands is still moving when the ramp's last row is sent,
-# and a replay from rest at the first read-back missed that by 35 mrad (thigh, one wire
-# session), then held the joint 3 mrad off inside the deadband for the whole segment.
+# and a replay that starts the segment from rest at its first read-back would miss that
+# motion, then hold the joint off inside the deadband for the whole segment.
 SETTLE_S = 0.5
 MAX_STAND_ERROR_DEG = 8.0  # the firmware's stand read back this far from the plan: refuse
 MOTOR_SPEED = 255  # written to 0x5C before the session, so the log knows the value in force

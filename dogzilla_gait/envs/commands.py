@@ -122,7 +122,7 @@ def run_bench_env(args: argparse.Namespace) -> int:
         print(f"  ratio env/raw     {result['ratio']:12.3f}   (same physics; {spread})")
         print(f"  ratio in CPU time {result['cpu_ratio']:12.3f}   (this process only)")
     if args.json:
-        # One env: its numbers at the top level, as before; both: one entry per env id.
+        # One env: its numbers at the top level; both: one entry per env id.
         doc = next(iter(results.values())) if len(results) == 1 else results
         write_json_atomic(args.json, doc, overwrite=True)
     return 0

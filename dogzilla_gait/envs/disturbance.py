@@ -21,7 +21,7 @@ How each disturbance is made:
 - floor friction: the floor geom gets the higher contact priority, so its sliding
   friction, not the larger of floor and foot, is the contact's.
 - battery sag: every actuator's force range shrinks by the drawn fraction.
-- latency: the command latency drawn from its own range (replaces today's range).
+- latency: the command latency drawn from its own range (replaces the randomisation's).
 """
 
 from __future__ import annotations
@@ -283,7 +283,7 @@ class HeldOutWorld:
         name: what it is called in tables.
         seed: seed of the world's own generator (and of the episode).
         ranges: the disturbance ranges it is drawn from.
-        randomize: also draw today's model randomisation (friction, masses, servo gains).
+        randomize: also draw the model randomisation (friction, masses, servo gains).
     """
 
     name: str
@@ -311,10 +311,10 @@ def _worst_with_pushes(name: str, seed: int, impulse_ns: float, **changes: Range
 
 # Every method is scored on these: flat nominal ground, one world per disturbance at its
 # worst, two worst-case combinations with pushes, and mixed worlds drawn from the full
-# ranges with today's randomisation (seeds far from training). Chosen by measurement:
-# the tuned gait (configs/gaits/fast.json, zero residual) falls in uphill-pushes and in
-# mixed-4 to mixed-6 and tilts 15-20 deg under 0.5 N·s pushes; the single slopes,
-# payload, floor, sag and latency alone cost it speed but never a fall.
+# ranges with the model randomisation (seeds far from training). The set holds worlds
+# that only cost the tuned gait (configs/gaits/fast.json, zero residual) speed, the
+# single disturbances, and worlds that topple or nearly topple it: the pushed ones and
+# some of the mixed ones.
 HELD_OUT_WORLDS: Tuple[HeldOutWorld, ...] = (
     HeldOutWorld("flat", 900_000, _NONE),
     HeldOutWorld("uphill-6deg", 900_001, _NONE.replace(slope_pitch_deg=(6.0, 6.0))),

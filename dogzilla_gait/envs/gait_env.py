@@ -101,8 +101,7 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
     from that state to ``max_cycles``: falling never pays. The weighted terms are in
     ``info`` as ``reward_velocity``, ``reward_stability``, ``reward_realism``,
     ``reward_fall`` and ``reward_termination`` (the cut-off cycles); the reward is their
-    sum. (``-v0`` charged a fall ``fall_penalty`` once, so falling early was cheaper than
-    walking badly, and a blow-up dropped its cycle's velocity and stability terms.)
+    sum.
 
     ## Starting State
     The ``home`` keyframe (feet 105 mm below the thigh joints), held for ``settle_s``; with
@@ -128,6 +127,11 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
     ## Arguments
     See :meth:`__init__`; every tunable is a typed keyword with a default, so configs and
     ``gymnasium.make("DogzillaGait-v1", **kwargs)`` take the same keys.
+
+    ## Version History
+    - v1: a cycle that ends the episode is charged W, ``fall_penalty`` and W per cut-off
+      cycle, so falling never pays.
+    - v0: a fall cost ``fall_penalty`` once.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}

@@ -3,7 +3,7 @@
 The robot model fixes them (``dogzilla.xml``: 2 ms, implicitfast, elliptic cones,
 impratio 100, 6 mm foot spheres). They are numerical choices, not facts about the robot,
 so an answer that depends on them is an artefact: the convergence check
-(:mod:`dogzilla_gait.envs.convergence`) re-runs a gait with each of them changed, and
+(:mod:`dogzilla_gait.evaluation.convergence`) re-runs a gait with each of them changed, and
 this module is where a model gets changed.
 """
 

@@ -103,7 +103,7 @@ class DogzillaResidualEnv(gym.Env):
 
         reward = -(w_v·δv² + w_t·θ² + w_a·mean Δa²) - [cycle end] n·w_s·δs²
 
-    The stability term is the card's (thesis eq. 34) per TG cycle: at the tick that
+    The stability term is thesis eq. 34's, once per TG cycle: at the tick that
     completes a cycle (the phase passes a whole number; and at truncation for the part
     cycle), δs = S_ref - S_average, S the static stability margin (thesis §2.2) sampled
     at every tick of that cycle (50 Hz), from the centre of mass and the feet in contact,

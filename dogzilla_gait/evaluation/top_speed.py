@@ -4,7 +4,7 @@ A row of the table counts only if, in randomised worlds (foot friction, masses, 
 gains, 40-100 ms latency; one world per episode), its measured speed is within
 :data:`TRACKING_TOLERANCE` of the target, the body tilts at most :data:`MAX_TILT_DEG`, the
 feet slide at most the realism gate's slip limit per stance, nothing falls, and the
-convergence check (:mod:`dogzilla_gait.envs.convergence`, in the nominal world) calls its
+convergence check (:mod:`dogzilla_gait.evaluation.convergence`, in the nominal world) calls its
 speed trustworthy. The bench reports the highest such target.
 """
 

@@ -54,7 +54,7 @@ import numpy as np
 from dogzilla_gait.atomic import atomic_path
 from dogzilla_gait.errors import ArtifactError
 
-# The forward pass, importable from here as it always was.
+# The forward pass, importable from here too.
 from dogzilla_gait.policies.actor_net import (  # noqa: F401
     ACTIVATIONS,
     ACTS_EVERY,

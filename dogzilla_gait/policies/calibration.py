@@ -56,7 +56,7 @@ import numpy as np
 from dogzilla_gait.atomic import atomic_path
 from dogzilla_gait.errors import ConfigError
 
-# The data classes and constants, importable from here as they always were.
+# The data classes and constants, importable from here too.
 from dogzilla_gait.policies.calibration_data import (  # noqa: F401
     DEFAULT_CALIBRATION,
     DEFAULT_KINEMATICS,

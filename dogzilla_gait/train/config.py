@@ -20,7 +20,7 @@ from dogzilla_gait.config import apply_overrides, load_config, load_yaml
 from dogzilla_gait.envs import ENV_ID, RESIDUAL_ENV_ID
 from dogzilla_gait.errors import ConfigError
 
-# The shared sections and the study configs, importable from here as they always were.
+# The shared sections and the study configs, importable from here too.
 from dogzilla_gait.train.config_base import (  # noqa: F401
     ENV_CLASSES,
     EnvConfig,
