@@ -329,6 +329,7 @@ def test_ctrl_c_in_the_closed_loop_stops_and_stands(tmp_path):
     assert 20 <= writes.count(P.LEG_POS) < 20 / 0.02
 
 
+@pytest.mark.realtime
 def test_a_robot_gone_silent_ends_the_closed_loop_with_stop_and_stand(tmp_path):
     policy = write_policy(tmp_path / "p.npz", residual_metadata())
     record = tmp_path / "record.jsonl"
@@ -342,6 +343,8 @@ def test_a_robot_gone_silent_ends_the_closed_loop_with_stop_and_stand(tmp_path):
     assert "no reply from the robot" in err and "Traceback" not in err
     writes = _write_addresses(record)
     assert writes[-5:] == STOP_AND_STAND  # written, although the robot no longer answers
+    # stopped within 1 s of the silence, plus deploy's start-up (the 0.3 s budget, 0.7 s left
+    # for lateness); deploy must also reach its loop within the 2 s, before the silence
     assert writes.count(P.LEG_POS) < 3.0 / 0.02
 
 

@@ -198,6 +198,7 @@ def _env_speed(policy, slope, payload_kg, ticks_skipped, ticks):
     return float(np.mean(speeds[ticks_skipped : ticks_skipped + ticks])), max(tilts)
 
 
+@pytest.mark.realtime
 def test_closed_loop_on_a_slope_with_a_payload_agrees_with_the_env_and_beats_open_loop(capsys):
     policy = load_policy(POLICY)
     # A run on a stale reading (a read unanswered in time) or with simulated time skipped
@@ -232,7 +233,8 @@ def test_closed_loop_on_a_slope_with_a_payload_agrees_with_the_env_and_beats_ope
             f"skipped {closed['skipped_commanded_s']:.3f} / {opened['skipped_commanded_s']:.3f} s"
         )
     assert closed["falls"] == 0 and closed["instabilities"] == 0
-    # (b) the wire and the env agree on the closed loop's speed in this world
+    # (b) the wire and the env agree on the closed loop's speed in this world (stale ticks
+    # slow it: the run closest to real time of up to three is judged, see above)
     assert closed_mps == pytest.approx(env_mps, rel=0.10)
     # (c) the requirement: on this world the table open loop slows down (its 0.25 m/s row
     # walks about 0.15 m/s 6 deg uphill with 150 g) and tilts more; the closed loop keeps

@@ -82,6 +82,7 @@ def wire_run(tmp_path_factory):
     }  # fmt: skip
 
 
+@pytest.mark.realtime
 def test_the_log_records_every_tick_with_the_imu_and_the_servos(wire_run):
     records = _records(wire_run["log"])
     header, ticks, end = records[0], records[1:-1], records[-1]
@@ -102,6 +103,8 @@ def test_the_log_records_every_tick_with_the_imu_and_the_servos(wire_run):
     # that got no reply before the next deadline (a loaded machine) is null and counted
     imu = sum(t["imu"] is not None for t in ticks)
     servo = sum(t["servo"] is not None for t in ticks)
+    # most ticks have their reads: the 17.29 ms tick is half the 34 ms period, and under load
+    # only the reads that miss the next deadline are lost
     assert imu >= N_SAMPLES / 2 and servo >= N_SAMPLES / 2
     assert end["type"] == "end" and end["completed"] is True and end["stop_sent"] is True
     assert (end["imu_reads"], end["servo_reads"]) == (imu, servo)

@@ -121,7 +121,9 @@ def test_bad_gait_file_is_one_line_naming_the_field(gait_file):
     assert "Traceback" not in result.stderr
 
 
+@pytest.mark.realtime
 def test_replay_stops_when_the_emulator_goes_silent(tmp_path):
+    # deploy's start (python, imports, port, stand) must reach the replay within the 1.2 s
     record = tmp_path / "record.jsonl"
     proc, path = start_emulator("--silent-after", "1.2", "--record", str(record))
     try:
@@ -198,7 +200,9 @@ def test_deploy_sources_are_python_3_8():
         assert "from __future__ import annotations" in text, source.name
 
 
+@pytest.mark.realtime
 def test_sigusr1_toggles_silence():
+    # every reply within 50 ms (retries=0), and the signal handled within 0.2 s
     proc, path = start_emulator()
     try:
         with Dogzilla(path, timeout_s=0.05, retries=0, handle_signals=False) as dog:

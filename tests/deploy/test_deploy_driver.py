@@ -80,6 +80,7 @@ def test_writes_are_applied(emulator):
     assert robot.memory[P.ACTION] == 255 and robot.memory[P.VX] == 128
 
 
+@pytest.mark.realtime
 def test_per_byte_mode_sends_one_frame_per_byte(emulator):
     with Dogzilla(emulator.path, per_byte=True, handle_signals=False) as dog:
         dog.write_leg_positions(np.tile([0.0, 0.0, 105.0], (4, 1)))
@@ -90,7 +91,7 @@ def test_per_byte_mode_sends_one_frame_per_byte(emulator):
         (0x40 + i, 1) for i in range(12)
     ]
     # at least 1 ms between commands (measured where they leave: the receiving thread may
-    # read two frames at once)
+    # read two frames at once); a lower bound: load only lengthens the gaps
     assert np.min(np.diff(sent_t[:12])) >= 0.001 - 1e-6
 
 
@@ -147,6 +148,7 @@ def test_a_signal_during_a_write_is_deferred_until_the_frame_is_complete(emulato
     assert last_writes(emulator) == STOP_AND_STAND
 
 
+@pytest.mark.realtime
 def test_silent_robot_and_missing_port_raise_link_error_naming_the_port(emulator):
     with pytest.raises(LinkError, match="/dev/does-not-exist"):
         Dogzilla("/dev/does-not-exist")
@@ -156,9 +158,10 @@ def test_silent_robot_and_missing_port_raise_link_error_naming_the_port(emulator
     with pytest.raises(LinkError, match=emulator.path) as info:
         dog.read_battery()
     assert "no reply within 20 ms" in info.value.cause
+    # a silent robot costs the attempts' timeouts, no more: 5x the 40 ms of the 2 attempts
     assert time.monotonic() - t0 < 0.2  # bounded: 2 attempts of 20 ms
     emulator.silent = False
-    assert dog.read_battery() == 80
+    assert dog.read_battery() == 80  # the in-process emulator replies at once: 2 x 20 ms for it
     emulator.close_port()
     with pytest.raises(LinkError, match="failed") as info:
         dog.read_battery()

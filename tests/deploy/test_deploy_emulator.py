@@ -30,11 +30,14 @@ def raw(emulator):
     port.close()
 
 
+@pytest.mark.realtime
 def test_answers_the_vendor_library_byte_for_byte(emulator, raw):
     # motor angles all 0x80, written one byte per frame as DOGZILLALib does (mode 0x01)
     for i in range(12):
         raw.write(P.encode_write(0x50 + i, b"\x80"))
         time.sleep(0.002)
+    # each reply must be waiting after the vendor's 50 ms; the in-process emulator replies at
+    # once, so only its thread's wake-up under load counts against the 50 ms
     reply = vendor_exchange(raw, HEX("55 00 09 02 50 0C 98 00 AA"))
     assert reply == HEX("55 00 14 12 50" + " 80" * 12 + " 89 00 AA")  # the vendor's vector
     # battery: LEN 9, data 80 (0x50), CHK = 255 - (9 + 0x12 + 1 + 80) % 256 = 0x93
@@ -50,12 +53,15 @@ def test_answers_the_vendor_library_byte_for_byte(emulator, raw):
     assert len(frames[0].data) == 24
 
 
+@pytest.mark.realtime
 def test_pdf_write_mode_is_accepted_too(emulator, raw):
     raw.write(P.encode_write(P.VX, [200], mode=P.MODE_WRITE_PDF))
     time.sleep(0.05)
+    # applied within 50 ms, the vendor's wait: only the emulator thread's wake-up counts
     assert emulator.robot.memory[P.VX] == 200
 
 
+@pytest.mark.realtime
 def test_records_frames_with_timestamps(emulator, raw):
     t0 = time.monotonic()
     raw.write(P.encode_write(P.STAND, [1]))
@@ -65,14 +71,19 @@ def test_records_frames_with_timestamps(emulator, raw):
     got = emulator.received
     assert [r.frame.address for r in got] == [P.STAND, P.VX]
     assert t0 <= got[0].t < got[1].t
+    # the stamps are arrival times, 50 ms apart; the sleep's overshoot and the thread's wake-up
+    # under load (14 ms late was seen at load 9: deploy README, "Link loss") get 30 ms
     assert got[1].t - got[0].t == pytest.approx(0.05, abs=0.03)
 
 
+@pytest.mark.realtime
 def test_corruption_is_seeded_and_delay_applies(make_emulator):
     counts = []
     for _ in range(2):
         emu = make_emulator(corrupt=0.2, seed=11)
         port = serial.Serial(emu.path, 115200, timeout=0.2)
+        # every reply within the 10 ms wait, or the runs' replies differ: a thread wake-up
+        # 10 ms late under load fails it (the tightest window here)
         replies = [vendor_exchange(port, P.encode_read(P.BATTERY, 1), 0.01) for _ in range(20)]
         port.close()
         counts.append((emu.fault_counts, replies))
@@ -84,10 +95,14 @@ def test_corruption_is_seeded_and_delay_applies(make_emulator):
     port.write(P.encode_read(P.BATTERY, 1))
     reply = port.read(9)
     port.close()
+    # the reply waits out the 80 ms delay; a lower bound: load only makes it later
     assert len(reply) == 9 and time.monotonic() - t0 >= 0.075
 
 
+@pytest.mark.realtime
 def test_goes_silent_after_a_time_or_on_a_file(make_emulator, tmp_path):
+    # the first exchange (port open, 20 ms wait) within 0.1 s of the start, and every reply
+    # within a 20 ms wait: the emulator replies at once, only its thread's wake-up counts
     emu = make_emulator(silent_after_s=0.1)
     port = serial.Serial(emu.path, 115200, timeout=0.05)
     assert vendor_exchange(port, P.encode_read(P.BATTERY, 1), 0.02)
@@ -106,7 +121,9 @@ def test_goes_silent_after_a_time_or_on_a_file(make_emulator, tmp_path):
     port.close()
 
 
+@pytest.mark.realtime
 def test_close_after_makes_the_port_disappear(make_emulator):
+    # the port opens within 50 ms of the start (a few syscalls), and is gone 100 ms later
     emu = make_emulator(close_after_s=0.05)
     port = serial.Serial(emu.path, 115200, timeout=0.05)
     time.sleep(0.15)

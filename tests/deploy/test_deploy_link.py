@@ -16,12 +16,14 @@ from dogzilla_gait.errors import LinkError
 SERVO_STEP = np.array([62, 159, 130]) / 255
 
 
+@pytest.mark.realtime
 def test_commands_are_paced_one_millisecond_apart(emulator):
     link = SerialLink(emulator.path)
     for _ in range(20):
         link.write(P.STAND, b"\x01")
     times = [s.t for s in link.sent]
     link.close()
+    # the vendor's 1 ms after every command; a lower bound: load only lengthens the gaps
     assert np.min(np.diff(times)) >= 0.001 - 1e-6
 
 

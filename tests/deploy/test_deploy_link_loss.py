@@ -28,6 +28,8 @@ from dogzilla_gait.policies.gait import GaitParams
 PERIOD_S = 0.2
 STOP_ADDRESSES = (P.VX, P.VY, P.MARK_TIME, P.VYAW, P.STAND)
 
+pytestmark = pytest.mark.realtime
+
 
 def last_answered_read_t(received) -> float:
     """Emulator time of the last read request it answered (not silent)."""
@@ -51,6 +53,8 @@ def test_a_silent_robot_is_stopped_for_within_one_period(make_emulator, phase, c
             f"reply = {detection_s / PERIOD_S:.2f} periods of {1000 * PERIOD_S:.0f} ms"
         )
     # not before the budget (0.9 P less a 5 ms confirmation read), and within one period
+    # (a silent robot walks blind for at most a period); measured 176 ms (deploy README, "Link
+    # loss"): 24 ms left for our own lateness, which was 14 ms under load 9
     assert 0.8 * PERIOD_S < detection_s <= PERIOD_S
     assert report.stop_sent
 
@@ -85,4 +89,5 @@ def test_deploy_stops_within_one_period_when_the_silent_file_appears(tmp_path):
     stops = [f for f in frames if f["silent"] and f["address"] in STOP_ADDRESSES]
     assert [f["address"] for f in stops[:5]] == list(STOP_ADDRESSES)
     detection_s = stops[0]["t"] - max(answered)  # until the first stop frame arrived
+    # as above, through the CLI, plus the first stop frame's trip to the emulator process
     assert 0.8 * PERIOD_S < detection_s <= PERIOD_S, detection_s

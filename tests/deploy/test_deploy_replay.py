@@ -78,6 +78,7 @@ def report_numbers(capsys, title, report, received_t):
     return p99, e99
 
 
+@pytest.mark.realtime
 def test_replay_delivers_the_planned_trajectory_at_the_period(emulator, capsys):
     plan = small_plan(duration_s=2.0)
     with Dogzilla(emulator.path) as dog:
@@ -92,9 +93,15 @@ def test_replay_delivers_the_planned_trajectory_at_the_period(emulator, capsys):
     assert [r.frame.address for r in emulator.writes()[-5:]] == STOP_AND_STAND
     t = np.array([r.t for r in frames])
     # drift-free: the whole run lasts (N - 1) periods (absolute deadlines)
+    # (a relative sleep(period) would add each tick's ms of work to every period; under load
+    # only the first and last frames' arrival enters: one of them 4 ms late fails it)
     assert abs((t[-1] - t[0]) - (len(t) - 1) * PERIOD) < 0.004
     p99, e99 = report_numbers(capsys, "replay", report, t)
+    # the typical sample keeps the period; a median, so a loaded machine's stalls do not enter
     assert np.median(np.abs(np.diff(t) - PERIOD)) < 0.002
+    # a sample 10 ms late squeezes the next 34 ms step into 24 ms (1.4x the planned servo
+    # speed); of ~70 intervals p99 is about the second worst: load 8 gave 5.6-15.6 ms at 20 ms
+    # with the MuJoCo body (docs/results/wire-replay.md)
     assert p99 < 0.010 * 1000 and e99 < 0.010 * 1000  # loose: a loaded 2-core machine
 
 
@@ -122,6 +129,7 @@ def test_replay_finishes_with_five_percent_corrupted_replies(make_emulator, caps
                    [r.t for r in emu.writes(P.LEG_POS)])  # fmt: skip
 
 
+@pytest.mark.realtime
 def test_default_budget_rides_out_a_short_hiccup_at_a_short_period(emulator):
     # A robot (or a loaded PC's emulator) that says nothing for 60 ms at a 34 ms period
     # is late, not gone: the default budget has a 0.1 s floor (0.9 P - c alone is 25.6 ms,
@@ -138,6 +146,8 @@ def test_default_budget_rides_out_a_short_hiccup_at_a_short_period(emulator):
 
     with Dogzilla(emulator.path, handle_signals=False) as dog:
         report = run_replay(dog, plan, on_sample=hiccup)
+    # the 0.1 s floor rides out a gap of 2 periods; from the last reply (17 ms before the gap)
+    # to the reply after sample 12 is ~85 ms of the 100: ~15 ms of our own lateness fails it
     assert report.completed, report.reason
     assert report.heartbeat_failures >= 1  # the hiccup was seen
 
@@ -148,6 +158,7 @@ def test_default_budget_at_a_short_period_is_the_floor():
     assert default_link_timeout(0.2) == pytest.approx(0.9 * 0.2 - 0.005)
 
 
+@pytest.mark.realtime
 def test_silent_robot_stops_the_replay_within_one_period(emulator, capsys):
     # a long period, so that the machine's own scheduling is small against it (the
     # silence at several phases: test_deploy_link_loss.py)
@@ -172,6 +183,8 @@ def test_silent_robot_stops_the_replay_within_one_period(emulator, capsys):
             f"\n[silent robot] stop {1000 * latency:.1f} ms after the silence began "
             f"(period {1000 * period:.0f} ms); {len(after)} sample(s) sent meanwhile"
         )
+    # a robot gone silent walks blind for at most a period; the last reply came ~50 ms before
+    # the onset, so the stop is due ~55 ms after it: 45 ms left for our lateness under load
     assert latency <= period
     assert len(after) <= 1
     assert report.stop_sent
@@ -179,6 +192,7 @@ def test_silent_robot_stops_the_replay_within_one_period(emulator, capsys):
     assert report.sent < plan.n_samples
 
 
+@pytest.mark.realtime
 def test_vanishing_port_stops_the_replay_within_one_period(emulator):
     plan = small_plan()
     onset = []
@@ -192,6 +206,8 @@ def test_vanishing_port_stops_the_replay_within_one_period(emulator):
         report = run_replay(dog, plan, link_timeout_s=WALK_LINK_TIMEOUT_S, on_sample=unplug)
     assert not report.completed
     assert emulator.path in report.reason and "failed" in report.reason
+    # a vanished port ends the replay at the next write or read, not at a budget; that read
+    # follows the sample at once, so only our lateness (ms under load) counts against 39 ms
     assert report.stop_t - onset[0] <= PERIOD + 0.005
     assert not report.stop_sent and "could not send stop/stand" in report.stop_message
 
@@ -324,6 +340,7 @@ def test_absurd_replay_requests_are_refused_before_any_byte(gait_file, capsys, a
     assert " s  55 00" not in out  # nothing planned was printed or sent
 
 
+@pytest.mark.realtime
 def test_garbled_link_stops_the_replay(emulator):
     plan = small_plan()
 
@@ -337,6 +354,8 @@ def test_garbled_link_stops_the_replay(emulator):
         )
     time.sleep(0.05)
     assert not report.completed and "only corrupted ones" in report.reason
+    # stopped within the 0.2 s garbled budget plus 50 ms (in samples); a stall of ours over
+    # 2 periods restarts the budget (not the robot's fault), so only a > 68 ms stall breaks it
     assert 5 < report.sent <= 6 + round(0.25 / PERIOD)
     assert [r.frame.address for r in emulator.writes()[-5:]] == STOP_AND_STAND
 
@@ -359,6 +378,7 @@ def test_the_row_speed_picks_is_checked_for_steps_the_servos_can_follow(gait_fil
     assert "the servo follows at most 20.4 deg" in err and " s  55 00" not in out
 
 
+@pytest.mark.realtime
 def test_the_heartbeat_is_two_reads_per_period_after_the_sample_and_half_way(emulator, capsys):
     plan = small_plan(duration_s=2.0)
     with Dogzilla(emulator.path, handle_signals=False) as dog:
@@ -386,6 +406,9 @@ def test_the_heartbeat_is_two_reads_per_period_after_the_sample_and_half_way(emu
     # sample, one at the half period
     legs = [i for i, r in enumerate(during) if r.frame.address == P.LEG_POS]
     between = np.diff(legs) - 1
+    # a late reply (one more read) or a late wake (no room for one) changes a tick: under load
+    # up to a tenth of them may
     assert np.mean(between == 2) >= 0.9
     second = [during[i + 2].t - during[i].t for i, n in zip(legs, between) if n == 2]
+    # the read at the half period, not anywhere in it; a median, so late ticks do not enter
     assert np.median(second) == pytest.approx(PERIOD / 2, abs=0.003)

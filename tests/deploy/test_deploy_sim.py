@@ -133,6 +133,7 @@ def test_make_body_sim_is_the_mujoco_body():
     )
 
 
+@pytest.mark.realtime
 def test_the_emulator_lets_simulated_time_pass_while_no_frame_comes():
     body = SimBody()
     t0 = time.monotonic()  # the body's clock starts with the robot
@@ -142,7 +143,7 @@ def test_the_emulator_lets_simulated_time_pass_while_no_frame_comes():
     emu.stop()
     wall = time.monotonic() - t0
     # Without frames nothing else steps the physics; half the wall time allows for stalls of
-    # a loaded machine (skipped, not caught up).
+    # a loaded machine (skipped, not caught up). Never more than the wall: no time invented.
     assert 0.5 * wall < body.summary()["sim_time_s"] <= wall
     assert abs(body.base_position_m()[2] - STAND_Z_M) < 0.003
 
@@ -161,6 +162,7 @@ def standing_robot(body):
         emu.stop()
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("command", ["feet", "motors"])
 def test_a_replay_through_the_pty_walks_forward(command):
     body = SimBody()
@@ -218,6 +220,7 @@ FAST_GAIT = REPO / "configs" / "gaits" / "fast.json"
 FAST_CYCLES = 4  # the first is left out, as evaluate's warm-up cycle
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("speed", [0.10, 0.20])  # the fast table's top row under all gates
 def test_a_fast_row_replays_at_20_ms_at_the_speed_evaluate_reports(speed, capsys):
     from dogzilla_gait.deploy.plan import PHASE_GAIT
@@ -264,5 +267,8 @@ def test_a_fast_row_replays_at_20_ms_at_the_speed_evaluate_reports(speed, capsys
         )
     assert summary["falls"] == 0 and summary["instabilities"] == 0
     assert report.heartbeats <= 2 * report.sent  # two reads per period, no more
+    # on the body's simulated clock, so a pause of the physics is not counted as time walked;
+    # 1.1-2.1 % off at load 8 (docs/results/wire-replay.md)
     assert wire_mps == pytest.approx(evaluated["mean_speed_mps"], rel=0.10)
+    # the typical sample within half a period of its slot; p50 was 2.9 ms at load 8 (same doc)
     assert p50 < 1000 * period / 2  # loose: a loaded 2-core machine

@@ -245,6 +245,7 @@ def test_a_second_ctrl_c_during_the_shutdown_gives_no_traceback(tmp_path, slow_g
     assert write_addresses(recorded(record))[-5:] == STOP_AND_STAND
 
 
+@pytest.mark.realtime
 def test_a_paused_deploy_says_so_instead_of_blaming_the_link(tmp_path, slow_gait):
 
     def pause(deploy):
@@ -255,6 +256,7 @@ def test_a_paused_deploy_says_so_instead_of_blaming_the_link(tmp_path, slow_gait
     deploy, out, err, record = deploy_then(tmp_path, slow_gait, pause)
     assert deploy.returncode == 2, err
     paused = re.search(r"deploy was paused for ([0-9.]+) s \(SIGSTOP or CPU starvation\)", err)
+    # deploy reports the pause it measured; a lower bound: load only lengthens the pause
     assert paused and float(paused[1]) >= 1.9, err
     assert "garbled" not in err and "no reply" not in err and "Traceback" not in err
     assert write_addresses(recorded(record))[-5:] == STOP_AND_STAND
