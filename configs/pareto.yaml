@@ -8,8 +8,6 @@
 # never on the front. The thesis gait (configs/gaits/thesis.json) and every --reference
 # gait file are evaluated the same way and placed on the front. The phase order and the
 # swing shape (the thesis' rectangle, the fast table's half ellipse) are searched too.
-# Measured: 5 min 47 s wall on 2 cores at load average about 4; 400 scored gaits and 627
-# excluded ones.
 seed: 0
 
 env:

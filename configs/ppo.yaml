@@ -1,10 +1,10 @@
-# PPO on DogzillaGait-v1: the full run (about 20 minutes on 2 CPU cores).
+# PPO on DogzillaGait-v1: the full run.
 #   dogzilla-gait train --config configs/ppo.yaml --out runs/ppo
 #   dogzilla-gait train --resume runs/ppo            # after Ctrl-C, or to train longer:
 #   dogzilla-gait train --resume runs/ppo --set ppo.n_timesteps=200000
 # Keys of the ppo section follow rl-baselines3-zoo's hyperparameter files (strings are
 # never evaluated: a linear schedule is lin_<value>, an activation a name); env takes
-# every keyword argument of DogzillaGaitEnv (see its docstring for units).
+# every keyword argument of DogzillaGaitEnv. Every key: docs/configs.md.
 seed: 0
 torch_threads: 1            # pinned: float reductions (hence results) depend on it
 eval_freq_timesteps: 5000   # held-out evaluation every N timesteps (= gait cycles)
@@ -18,11 +18,8 @@ ppo:
   n_timesteps: 100000
   policy: MlpPolicy
   n_envs: 2
-  # subproc: one env step is a whole gait cycle (300 physics steps, ~11 ms), so the envs
-  # dominate and two worker processes use both cores. Measured on the 2-core dev machine
-  # (python -m dogzilla_gait.train.vecbench, PPO learn loop, 512-step rollouts, others
-  # mostly idle): dummy 79, subproc 104 steps/s with 2 envs; dummy 78, subproc 109 with
-  # 4. When other jobs already fill both cores the two are equal (~60-85 steps/s).
+  # subproc: one env step is a whole gait cycle of physics, so the envs, not the learner,
+  # take the time, and one worker process per env puts them on both cores.
   vec_env: subproc
   n_steps: 256
   batch_size: 64

@@ -1,9 +1,8 @@
-# Quickstart: a small PPO run that finishes in about 5 minutes on 2 CPU cores and
-# produces best_gait.json (one gait per target speed) that beats the thesis baseline.
+# Quickstart: a short PPO run that produces best_gait.json (one gait per target speed).
 #   dogzilla-gait train --config configs/quickstart.yaml --out runs/quickstart
 #   dogzilla-gait evaluate --gait runs/quickstart/best_gait.json --target-speed 0.1
 # Keys of the ppo section follow rl-baselines3-zoo's hyperparameter files; env takes
-# every keyword argument of DogzillaGaitEnv (see its docstring for units).
+# every keyword argument of DogzillaGaitEnv. Every key: docs/configs.md.
 seed: 0
 torch_threads: 1            # pinned: float reductions (hence results) depend on it
 eval_freq_timesteps: 4000   # held-out evaluation every N timesteps (= gait cycles)
@@ -17,7 +16,7 @@ ppo:
   n_timesteps: 20000
   policy: MlpPolicy
   n_envs: 2
-  vec_env: subproc          # 1.3x dummy on 2 cores, measured: see configs/ppo.yaml
+  vec_env: subproc          # the envs take the time: one worker process each (see ppo.yaml)
   n_steps: 256
   batch_size: 64
   gamma: 0.9                # one step is one whole gait cycle: a short horizon suffices

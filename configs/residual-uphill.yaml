@@ -1,7 +1,7 @@
 # Residual PPO for one disturbance: walking uphill (4-8 deg) with a payload (0-150 g at a
-# camera-mount offset), at 0.25 m/s (the fast table's row that slows to about 0.15 m/s
-# 6 deg uphill with 150 g open loop), tilt weighed 5x the quickstart's. The policy the
-# closed-loop tests deploy through `emulate --pty --sim --slope-deg 6 --payload-g 150`.
+# camera-mount offset) at 0.25 m/s, where the open-loop fast table slows down; tilt is
+# weighed 5x the default. The policy the closed-loop tests deploy through
+# `emulate --pty --sim --slope-deg 6 --payload-g 150`.
 #   dogzilla-gait train --config configs/residual-uphill.yaml --out runs/residual-uphill
 #   dogzilla-gait export runs/residual-uphill --policy policy-uphill.npz
 seed: 0

@@ -1,10 +1,10 @@
 # Residual quickstart: PPO learns foot residuals (and a phase rate) every 20 ms control
 # tick on top of a tuned gait, in disturbed worlds (slopes, pushes, payloads, floors,
-# battery sag, latency). Quickstart-sized: measured in the README.
+# battery sag, latency).
 #   dogzilla-gait train --config configs/residual.yaml --out runs/residual
 #   dogzilla-gait export runs/residual --policy policy.npz
-# env takes env.id and every keyword argument of DogzillaResidualEnv (its docstring has
-# the units); the ppo section follows rl-baselines3-zoo's hyperparameter files.
+# env takes env.id and every keyword argument of DogzillaResidualEnv; the ppo section
+# follows rl-baselines3-zoo's hyperparameter files. Every key: docs/configs.md.
 seed: 0
 torch_threads: 1
 eval_freq_timesteps: 20000    # held-out evaluation every N timesteps (= control ticks)

@@ -1,7 +1,6 @@
 # Residual PPO for the robustness bench: configs/residual.yaml with wider residuals (a
-# foot may step 20 mm forward or back to catch a push), a heavier tilt term and about
-# five times the training. Not quickstart-sized: 3000 simulated s of it took 8 min 20 s
-# wall on 2 shared cores (load average ~5); the full 300000 ticks were not timed.
+# foot may step 20 mm forward or back to catch a push), a heavier tilt term and five
+# times the training.
 #   dogzilla-gait train --config configs/residual_long.yaml --out runs/residual-long
 #   dogzilla-gait bench robustness --residual-config configs/residual_long.yaml
 seed: 0

@@ -3,6 +3,7 @@
 #   dogzilla-gait evaluate --gait runs/search/best_gait.json
 # A trial runs one fixed parameter set for `cycles` cycles via step_params; its value is
 # the env's reward (thesis eqs. 32-34), averaged over the cycles after the warm-up.
+# Every key: docs/configs.md.
 seed: 0                     # sampler seed; the study of speed i uses seed + i
 
 env:                        # keyword arguments of DogzillaGaitEnv

@@ -5,6 +5,7 @@
 # Each trial trains base_config for tune.n_timesteps with drawn hyperparameters and is
 # scored by the run's best held-out evaluation score (mean reward per cycle over the
 # eval speeds). The best set is written as a complete train config: OUT/best_ppo.yaml.
+# Every key: docs/configs.md.
 seed: 0
 base_config: configs/quickstart.yaml
 base_overrides:             # short runs: evaluate once at the end, on fewer cycles
@@ -15,7 +16,7 @@ base_overrides:             # short runs: evaluate once at the end, on fewer cyc
 tune:
   sampler: tpe              # tpe | random | cmaes (cmaes: continuous ranges only)
   n_trials: 20              # completed trials of the study (all workers together)
-  n_timesteps: 4000         # gait cycles per trial (about 1 min on 2 cores)
+  n_timesteps: 4000         # gait cycles per trial: short runs, so many trials fit
   study: tune
   heartbeat_interval_s: 60  # a dead worker's trial is failed after 2 x this...
   max_retry: 3              # ...and re-queued up to this many times
