@@ -49,9 +49,9 @@ def run_pareto(args: argparse.Namespace) -> int:
     from dogzilla_gait.train import config as C
     from dogzilla_gait.train import pareto as P
     from dogzilla_gait.train.artifacts import default_run_dir, write_run_json
-    from dogzilla_gait.train.commands import command_line, stop_on_sigint
+    from dogzilla_gait.train.commands import command_line
     from dogzilla_gait.train.search import start_search_dir
-    from dogzilla_gait.train.stop import StopFlag
+    from dogzilla_gait.train.stop import StopFlag, stop_on_sigint
 
     if not args.config:
         raise ConfigError("no config given", "pass --config configs/pareto.yaml")

@@ -11,8 +11,8 @@ evaluation here, so no method selects anything on the held-out episodes.
 
 from __future__ import annotations
 
-import argparse
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
@@ -32,6 +32,37 @@ CYCLES = 10
 METHODS = ("baseline", "ppo", "cmaes", "random")
 # PPO stops on the budget; this only has to be out of reach.
 UNREACHABLE_TIMESTEPS = 10**9
+
+
+@dataclass(frozen=True)
+class OptimizerBenchRequest:
+    """What ``bench optimizers`` is asked to do; :func:`check_request` refuses bad values.
+
+    Attributes:
+        budget_sim_s: simulated seconds each method may consume (``--budget``).
+        episodes: held-out episodes per speed.
+        json_path: where to write the document too (``--json``; never overwritten).
+        out: folder for the methods' runs (None: ``runs/bench-<time>``).
+        ppo_config: the PPO config the ``ppo`` method starts from.
+        search_config: the search config the ``cmaes`` and ``random`` methods start from.
+        baseline: the baseline gait file.
+        methods: the comma-separated methods to run, as given (``--methods``).
+        randomize: train, search and score every method in randomised worlds.
+        seed: the seed of every method.
+        progress: show progress bars.
+    """
+
+    budget_sim_s: float
+    episodes: int
+    json_path: Optional[str]
+    out: Optional[str]
+    ppo_config: str
+    search_config: str
+    baseline: str
+    methods: str
+    randomize: bool
+    seed: int
+    progress: bool
 
 
 def _config_path(path: str, what: str) -> Path:
@@ -93,7 +124,7 @@ def _gait_results(path: Path, episodes: int, randomize: bool) -> List[Dict[str, 
     return report.get("per_speed", [report])
 
 
-def run(args: argparse.Namespace, command: str) -> int:
+def run(request: OptimizerBenchRequest, command: str) -> int:
     """Run the benchmark; print the table; write --json."""
     from dogzilla_gait.train.artifacts import (
         default_run_dir,
@@ -101,62 +132,62 @@ def run(args: argparse.Namespace, command: str) -> int:
         run_record,
         write_run_json,
     )
-    from dogzilla_gait.train.commands import stop_on_sigint
-    from dogzilla_gait.train.stop import StopFlag
+    from dogzilla_gait.train.stop import StopFlag, stop_on_sigint
 
-    methods = check_args(args)
+    r = request
+    methods = check_request(r)
     # Every input is read before the output folder is made: a typo fails with no folder.
-    ppo_cfg, search_cfgs = load_inputs(args, methods)
-    out = new_run_dir(Path(args.out) if args.out else default_run_dir("bench"))
+    ppo_cfg, search_cfgs = load_inputs(r, methods)
+    out = new_run_dir(Path(r.out) if r.out else default_run_dir("bench"))
     record = run_record(
-        command, args.seed, budget_sim_s=args.budget, methods=methods, randomize=args.randomize
+        command, r.seed, budget_sim_s=r.budget_sim_s, methods=methods, randomize=r.randomize
     )
     write_run_json(out, record)
     rows: List[Dict[str, Any]] = []
     stop = StopFlag()
     print(
-        f"bench optimizers: budget {args.budget:.0f} simulated s per method; runs in {out}",
+        f"bench optimizers: budget {r.budget_sim_s:.0f} simulated s per method; runs in {out}",
         flush=True,
     )
     with stop_on_sigint(stop, "stopping the current method"):
         if "baseline" in methods:
-            results = _gait_results(Path(args.baseline), args.episodes, args.randomize)
+            results = _gait_results(Path(r.baseline), r.episodes, r.randomize)
             rows.append(row("thesis gait", results, 0.0, 0.0))
             print(format_table(rows[-1:], SPEEDS_MPS), flush=True)
         if ppo_cfg is not None and not stop.requested:
-            rows += bench_ppo(args, ppo_cfg, out / "ppo", command, stop)
+            rows += bench_ppo(r, ppo_cfg, out / "ppo", command, stop)
             print(format_table(rows[-2:], SPEEDS_MPS), flush=True)
         for sampler, label in (("cmaes", "CMA-ES"), ("random", "random search")):
             if sampler not in search_cfgs or stop.requested:
                 continue
-            found = bench_search(args, search_cfgs[sampler], out / sampler, command, stop, label)
+            found = bench_search(r, search_cfgs[sampler], out / sampler, command, stop, label)
             if found is None:
                 break
             rows.append(found)
             print(format_table(rows[-1:], SPEEDS_MPS), flush=True)
     print()
     print(
-        f"held-out: seeds {HELD_OUT_SEED}.., {args.episodes} episode(s) x {CYCLES} cycles "
-        f"per speed{', randomised worlds' if args.randomize else ''}; budget "
-        f"{args.budget:.0f} simulated s; rms tracking error in m/s"
+        f"held-out: seeds {HELD_OUT_SEED}.., {r.episodes} episode(s) x {CYCLES} cycles "
+        f"per speed{', randomised worlds' if r.randomize else ''}; budget "
+        f"{r.budget_sim_s:.0f} simulated s; rms tracking error in m/s"
     )
     print(format_table(rows, SPEEDS_MPS))
     doc = {
         "kind": "dogzilla-gait/bench-optimizers",
         "command": command,
-        "budget_sim_s": args.budget,
+        "budget_sim_s": r.budget_sim_s,
         "speeds_mps": list(SPEEDS_MPS),
         "held_out_seed": HELD_OUT_SEED,
-        "episodes": args.episodes,
+        "episodes": r.episodes,
         "cycles": CYCLES,
-        "randomize": args.randomize,
+        "randomize": r.randomize,
         "machine": record["machine"],
         "git": record["git"],
         "rows": rows,
         "table": format_table(rows, SPEEDS_MPS),
         "interrupted": stop.requested,
     }
-    return finish(doc, out, args.json, stop.requested)
+    return finish(doc, out, r.json_path, stop.requested)
 
 
 def finish(doc: Dict[str, Any], out: Path, json_path: Optional[str], interrupted: bool) -> int:
@@ -169,14 +200,14 @@ def finish(doc: Dict[str, Any], out: Path, json_path: Optional[str], interrupted
     return 130 if interrupted else 0
 
 
-def check_args(args: argparse.Namespace) -> List[str]:
+def check_request(request: OptimizerBenchRequest) -> List[str]:
     """The methods to run; refuses unknown ones, a non-positive budget, an existing --json."""
-    methods = methods_arg(args.methods, METHODS)
-    if args.budget <= 0 or args.episodes < 1:
+    methods = methods_arg(request.methods, METHODS)
+    if request.budget_sim_s <= 0 or request.episodes < 1:
         raise ConfigError(
             "--budget and --episodes must be positive", "e.g. --budget 6000 --episodes 2"
         )
-    refuse_existing_json(args.json)
+    refuse_existing_json(request.json_path)
     return methods
 
 
@@ -197,12 +228,12 @@ def refuse_existing_json(path: Optional[str]) -> None:
         raise ConfigError(f"{path} exists already", "choose another --json path")
 
 
-def _randomized(args: argparse.Namespace) -> List[str]:
+def _randomized(randomize: bool) -> List[str]:
     # --randomize: every method trains/searches and is scored in randomised worlds.
-    return ["env.randomize=true"] if args.randomize else []
+    return ["env.randomize=true"] if randomize else []
 
 
-def load_inputs(args: argparse.Namespace, methods: List[str]) -> Tuple[Any, Dict[str, Any]]:
+def load_inputs(request: OptimizerBenchRequest, methods: List[str]) -> Tuple[Any, Dict[str, Any]]:
     """The baseline gait checked, the PPO config and one search config per sampler, loaded.
 
     Raises:
@@ -210,21 +241,23 @@ def load_inputs(args: argparse.Namespace, methods: List[str]) -> Tuple[Any, Dict
     """
     from dogzilla_gait.train import config as C
 
+    r = request
     if "baseline" in methods:
-        load_gait_file(args.baseline)
+        load_gait_file(r.baseline)
     ppo_cfg = None
     if "ppo" in methods:
         ppo_cfg = C.load(
             C.TrainConfig,
-            _config_path(args.ppo_config, "PPO config"),
-            [f"seed={args.seed}", f"ppo.n_timesteps={UNREACHABLE_TIMESTEPS}"] + _randomized(args),
+            _config_path(r.ppo_config, "PPO config"),
+            [f"seed={r.seed}", f"ppo.n_timesteps={UNREACHABLE_TIMESTEPS}"]
+            + _randomized(r.randomize),
         )
-    varied = ["search.vary_episode_seed=true"] if args.randomize else []
+    varied = ["search.vary_episode_seed=true"] if r.randomize else []
     search_cfgs = {
         sampler: C.load(
             C.SearchConfig,
-            _config_path(args.search_config, "search config"),
-            [f"search.sampler={sampler}", f"seed={args.seed}"] + _randomized(args) + varied,
+            _config_path(r.search_config, "search config"),
+            [f"search.sampler={sampler}", f"seed={r.seed}"] + _randomized(r.randomize) + varied,
         )
         for sampler in ("cmaes", "random")
         if sampler in methods
@@ -233,21 +266,22 @@ def load_inputs(args: argparse.Namespace, methods: List[str]) -> Tuple[Any, Dict
 
 
 def bench_ppo(
-    args: argparse.Namespace, cfg: Any, run_dir: Path, command: str, stop: Any
+    request: OptimizerBenchRequest, cfg: Any, run_dir: Path, command: str, stop: Any
 ) -> List[Dict[str, Any]]:
     """PPO to the budget, scored twice: the policy choosing per cycle, and its gait file."""
     from dogzilla_gait.train.policy import GAIT_FILE, load_run
 
-    wall, sim_s = ppo_to_budget(cfg, run_dir, command, stop, args.budget, not args.no_progress)
+    r = request
+    wall, sim_s = ppo_to_budget(cfg, run_dir, command, stop, r.budget_sim_s, r.progress)
     trained = load_run(run_dir, which="last")
-    env = trained.make_env(target_speed_range_mps=None, max_cycles=CYCLES, randomize=args.randomize)
+    env = trained.make_env(target_speed_range_mps=None, max_cycles=CYCLES, randomize=r.randomize)
     chooser = trained.chooser(env)
     policy = [
         evaluate_params(
             env,
             env.base_params,
             v,
-            episodes=args.episodes,
+            episodes=r.episodes,
             seed=HELD_OUT_SEED,
             cycles=CYCLES,
             chooser=chooser,
@@ -255,18 +289,19 @@ def bench_ppo(
         for v in SPEEDS_MPS
     ]
     env.close()
-    gait = _gait_results(run_dir / GAIT_FILE, args.episodes, args.randomize)
+    gait = _gait_results(run_dir / GAIT_FILE, r.episodes, r.randomize)
     return [row("PPO policy", policy, wall, sim_s), row("PPO gait file", gait, wall, sim_s)]
 
 
 def bench_search(
-    args: argparse.Namespace, cfg: Any, run_dir: Path, command: str, stop: Any, label: str
+    request: OptimizerBenchRequest, cfg: Any, run_dir: Path, command: str, stop: Any, label: str
 ) -> Optional[Dict[str, Any]]:
     """A direct search (``cfg``'s sampler) to the budget, its gait file scored (None: none)."""
-    result, wall = search_to_budget(cfg, run_dir, command, stop, args.budget, not args.no_progress)
+    r = request
+    result, wall = search_to_budget(cfg, run_dir, command, stop, r.budget_sim_s, r.progress)
     if not result.best:
         return None
-    results = _gait_results(result.gait_path, args.episodes, args.randomize)
+    results = _gait_results(result.gait_path, r.episodes, r.randomize)
     return row(label, results, wall, result.sim_s)
 
 

@@ -10,14 +10,14 @@ from __future__ import annotations
 import argparse
 import contextlib
 import shlex
-import signal
 import sys
 from pathlib import Path
-from typing import Any, Iterator, List
+from typing import List, Optional
 
 from dogzilla_gait.arguments import add
 from dogzilla_gait.atomic import undone_on_error
 from dogzilla_gait.errors import ConfigError
+from dogzilla_gait.train.stop import stop_on_sigint
 
 EXIT_INTERRUPTED = 130
 
@@ -25,27 +25,6 @@ EXIT_INTERRUPTED = 130
 def command_line() -> str:
     """The command as typed (shell-quoted), for the run record."""
     return " ".join(shlex.quote(a) for a in ["dogzilla-gait", *sys.argv[1:]])
-
-
-@contextlib.contextmanager
-def stop_on_sigint(stop: Any, what: str) -> Iterator[None]:
-    """While inside, the first SIGINT sets ``stop``; the second raises KeyboardInterrupt."""
-
-    def handler(signum: int, frame: Any) -> None:
-        if stop.requested:
-            raise KeyboardInterrupt
-        stop.request("signal")
-        print(
-            f"\ninterrupt: {what} (Ctrl-C again to abort without saving)",
-            file=sys.stderr,
-            flush=True,
-        )
-
-    previous = signal.signal(signal.SIGINT, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
 
 
 def add_set_argument(parser: argparse.ArgumentParser, example: str) -> None:
@@ -70,14 +49,14 @@ def add_calibration_argument(parser: argparse.ArgumentParser, what: str) -> None
     )
 
 
-def calibration_overrides(args: argparse.Namespace, resuming: bool) -> List[str]:
+def calibration_overrides(calibration: Optional[str], resuming: bool) -> List[str]:
     """``--calibration F`` as the config override ``env.calibration=F`` (the file checked).
 
     Raises:
         ConfigError: with a resumed run (it keeps the model it started on), or a file that
             is not a calibration.
     """
-    if not args.calibration:
+    if not calibration:
         return []
     if resuming:
         raise ConfigError(
@@ -86,8 +65,8 @@ def calibration_overrides(args: argparse.Namespace, resuming: bool) -> List[str]
         )
     from dogzilla_gait.policies.calibration import load_calibration
 
-    load_calibration(args.calibration)  # a bad file: one line, before any folder is made
-    return [f"env.calibration={Path(args.calibration).resolve()}"]
+    load_calibration(calibration)  # a bad file: one line, before any folder is made
+    return [f"env.calibration={Path(calibration).resolve()}"]
 
 
 # --------------------------------------------------------------------------------------
@@ -112,7 +91,7 @@ def run_train(args: argparse.Namespace) -> int:
     from dogzilla_gait.train.policy import CONFIG_FILE
     from dogzilla_gait.train.stop import StopFlag
 
-    overrides = list(args.overrides) + calibration_overrides(args, bool(args.resume))
+    overrides = list(args.overrides) + calibration_overrides(args.calibration, bool(args.resume))
     if args.resume:
         if args.config or args.out or args.seed is not None:
             raise ConfigError(
@@ -193,14 +172,14 @@ def run_search(args: argparse.Namespace) -> int:
     from dogzilla_gait.train.policy import CONFIG_FILE, RUN_FILE
     from dogzilla_gait.train.stop import StopFlag
 
-    args.overrides = list(args.overrides) + calibration_overrides(args, bool(args.resume))
+    overrides = list(args.overrides) + calibration_overrides(args.calibration, bool(args.resume))
     if args.resume:
         if not args.out:
             raise ConfigError(
                 "--resume needs --out DIR", "pass the directory of the search to continue"
             )
         out = require_resumable(args.out, (CONFIG_FILE,), "pass a directory made by `search`")
-        config = C.load(C.SearchConfig, out / CONFIG_FILE, args.overrides)
+        config = C.load(C.SearchConfig, out / CONFIG_FILE, overrides)
         record = read_json(out / RUN_FILE, "run record")
         storage = args.storage or record.get("storage")
         if storage and "***" in storage:  # run.json keeps no passwords
@@ -211,7 +190,7 @@ def run_search(args: argparse.Namespace) -> int:
     else:
         if not args.config:
             raise ConfigError("no config given", "pass --config configs/search.yaml")
-        config = C.load(C.SearchConfig, args.config, args.overrides)
+        config = C.load(C.SearchConfig, args.config, overrides)
         out = Path(args.out) if args.out else default_run_dir(Path(args.config).stem)
         storage = args.storage
     if args.trials is not None and args.trials < 1:
@@ -289,4 +268,17 @@ def run_bench_optimizers(args: argparse.Namespace) -> int:
     """PPO, CMA-ES, random search and the baseline at one simulated-time budget."""
     from dogzilla_gait.train import bench
 
-    return bench.run(args, command_line())
+    request = bench.OptimizerBenchRequest(
+        budget_sim_s=args.budget,
+        episodes=args.episodes,
+        json_path=args.json,
+        out=args.out,
+        ppo_config=args.ppo_config,
+        search_config=args.search_config,
+        baseline=args.baseline,
+        methods=args.methods,
+        randomize=args.randomize,
+        seed=args.seed,
+        progress=not args.no_progress,
+    )
+    return bench.run(request, command_line())

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
@@ -52,6 +53,54 @@ FLAT_WORLD = "flat"  # flat nominal ground, reported apart
 SHORT_PPO = ["ppo.n_envs=1", "ppo.vec_env=dummy", "ppo.n_steps=64", "ppo.batch_size=32"]
 SHORT_PPO += ["ppo.n_epochs=1"]
 CI_LEVEL = 0.95
+
+
+@dataclass(frozen=True)
+class RobustnessBenchRequest:
+    """What ``bench robustness`` is asked to do; :func:`check_request` refuses bad values.
+
+    Attributes:
+        seeds: training seeds per method (at least 3, for a confidence interval).
+        budget_sim_s: simulated seconds each method may consume per seed (``--budget``).
+        json_path: where to write the document too (``--json``; never overwritten).
+        out: folder for the methods' runs (None: ``runs/robustness-<time>``).
+        methods: the comma-separated methods to run, as given (``--methods``).
+        speeds_mps: the target speeds scored, m/s.
+        duration_s: the length of each held-out episode, s.
+        residual_config: the residual PPO config (its env is also the TG scored).
+        ppo_config: the per-cycle PPO config.
+        search_config: the CMA-ES search config.
+        short: three worlds and a small PPO batch (a pipeline check, not a measurement).
+        progress: show progress bars.
+    """
+
+    seeds: int
+    budget_sim_s: float
+    json_path: Optional[str]
+    out: Optional[str]
+    methods: str
+    speeds_mps: Tuple[float, ...]
+    duration_s: float
+    residual_config: str
+    ppo_config: str
+    search_config: str
+    short: bool
+    progress: bool
+
+
+@dataclass(frozen=True)
+class HeldOut:
+    """What every method is scored on: one episode per world and speed.
+
+    Attributes:
+        worlds: names of held-out worlds (:func:`world_names`).
+        speeds_mps: target speeds, m/s.
+        duration_s: the length of each episode, simulated s.
+    """
+
+    worlds: Tuple[str, ...]
+    speeds_mps: Tuple[float, ...]
+    duration_s: float
 
 
 def mean_ci(values: Sequence[float]) -> Tuple[float, Optional[float]]:
@@ -150,19 +199,19 @@ def _episode(world: str, speed: float, result: Dict[str, Any]) -> Dict[str, Any]
 
 
 def score_per_tick(
-    act: Callable[[np.ndarray], np.ndarray], env_kwargs: Dict[str, Any], args: argparse.Namespace
+    act: Callable[[np.ndarray], np.ndarray], env_kwargs: Dict[str, Any], held_out: HeldOut
 ) -> List[Dict[str, Any]]:
     """``act`` (a residual policy, or zero for a fixed gait) in every held-out world."""
     from dogzilla_gait.envs.disturbance import held_out_world
     from dogzilla_gait.envs.residual_env import DogzillaResidualEnv
     from dogzilla_gait.train.residual_eval import evaluate_residual_episodes
 
-    kwargs = dict(env_kwargs, max_duration_s=args.duration, randomize=False, disturb=False)
+    kwargs = dict(env_kwargs, max_duration_s=held_out.duration_s, randomize=False, disturb=False)
     kwargs.pop("target_speed_range_mps", None)
     env = DogzillaResidualEnv(**kwargs)
     out = []
-    for world in world_names(args.short):
-        for v in args.speeds:
+    for world in held_out.worlds:
+        for v in held_out.speeds_mps:
             r = evaluate_residual_episodes(
                 act, env, v, 1, held_out_world(world).seed, {"world": world}
             )
@@ -171,11 +220,13 @@ def score_per_tick(
     return out
 
 
-def score_fixed_gait(gait_path: Path, env_kwargs: Dict[str, Any], args: argparse.Namespace):
+def score_fixed_gait(
+    gait_path: Path, env_kwargs: Dict[str, Any], held_out: HeldOut
+) -> List[Dict[str, Any]]:
     """A gait file in every held-out world: the TG of DogzillaResidual-v0, zero residual."""
     kwargs = dict(env_kwargs, gait_file=str(gait_path))
     probe_actions = _action_size(kwargs)
-    return score_per_tick(lambda obs: np.zeros(probe_actions, dtype=np.float32), kwargs, args)
+    return score_per_tick(lambda obs: np.zeros(probe_actions, dtype=np.float32), kwargs, held_out)
 
 
 def _action_size(env_kwargs: Dict[str, Any]) -> int:
@@ -187,7 +238,7 @@ def _action_size(env_kwargs: Dict[str, Any]) -> int:
     return size
 
 
-def score_per_cycle(run_dir: Path, args: argparse.Namespace) -> List[Dict[str, Any]]:
+def score_per_cycle(run_dir: Path, held_out: HeldOut) -> List[Dict[str, Any]]:
     """A per-cycle PPO run (DogzillaGait-v1) choosing its gait every cycle in every world."""
     from dogzilla_gait.envs.disturbance import held_out_world
     from dogzilla_gait.envs.evaluate import evaluate_params
@@ -195,12 +246,12 @@ def score_per_cycle(run_dir: Path, args: argparse.Namespace) -> List[Dict[str, A
 
     trained = load_run(run_dir, which="last")
     out = []
-    for world in world_names(args.short):
+    for world in held_out.worlds:
         env = trained.make_env(target_speed_range_mps=None, randomize=False, disturbances=world)
-        cycles = max(2, math.ceil(args.duration / env.base_params.period_s))
+        cycles = max(2, math.ceil(held_out.duration_s / env.base_params.period_s))
         env.max_cycles = cycles
         chooser = trained.chooser(env)
-        for v in args.speeds:
+        for v in held_out.speeds_mps:
             seed = held_out_world(world).seed
             r = evaluate_params(env, env.base_params, v, 1, seed, cycles, chooser=chooser)
             out.append(_episode(world, v, r))
@@ -209,36 +260,37 @@ def score_per_cycle(run_dir: Path, args: argparse.Namespace) -> List[Dict[str, A
 
 
 # ------------------------------------------------------------------------------ training
-def load_inputs(args: argparse.Namespace, methods: List[str]) -> Dict[str, Any]:
+def load_inputs(request: RobustnessBenchRequest, methods: List[str]) -> Dict[str, Any]:
     """Every config loaded and checked, per method and seed, before any folder exists."""
     from dogzilla_gait.train import config as C
     from dogzilla_gait.train.bench import UNREACHABLE_TIMESTEPS
 
-    short = SHORT_PPO if args.short else []
-    speeds = f"eval.target_speeds_mps=[{', '.join(str(v) for v in args.speeds)}]"
+    r = request
+    short = SHORT_PPO if r.short else []
+    speeds = f"eval.target_speeds_mps=[{', '.join(str(v) for v in r.speeds_mps)}]"
     budget = f"ppo.n_timesteps={UNREACHABLE_TIMESTEPS}"
     disturbed = ["env.randomize=true", "env.disturbances={}"]
     cfgs: Dict[str, Any] = {"residual": {}, "cmaes": {}, "ppo": {}}
-    for seed in range(args.seeds):
+    for seed in range(r.seeds):
         if "residual" in methods or "tg" in methods:
             cfgs["residual"][seed] = C.load(
-                C.TrainConfig, _path(args.residual_config), [f"seed={seed}", budget] + short
+                C.TrainConfig, _path(r.residual_config), [f"seed={seed}", budget] + short
             )
         if "cmaes" in methods:
             cfgs["cmaes"][seed] = C.load(
                 C.SearchConfig,
-                _path(args.search_config),
+                _path(r.search_config),
                 [f"seed={seed}", "search.sampler=cmaes", "search.vary_episode_seed=true"]
                 + [f"search.episode_seed={1000 * seed}", speeds]
                 + disturbed,
             )
         if "ppo" in methods:
             cfgs["ppo"][seed] = C.load(
-                C.TrainConfig, _path(args.ppo_config), [f"seed={seed}", budget] + disturbed + short
+                C.TrainConfig, _path(r.ppo_config), [f"seed={seed}", budget] + disturbed + short
             )
     if cfgs["residual"] and cfgs["residual"][0].env_id != "DogzillaResidual-v0":
         raise ConfigError(
-            f"{args.residual_config} trains {cfgs['residual'][0].env_id}, not the residual env",
+            f"{r.residual_config} trains {cfgs['residual'][0].env_id}, not the residual env",
             "pass a config with env.id: DogzillaResidual-v0, e.g. configs/residual.yaml",
         )
     return cfgs
@@ -253,76 +305,80 @@ def _path(path: str) -> Path:
     return p
 
 
-def check_args(args: argparse.Namespace) -> List[str]:
+def check_request(request: RobustnessBenchRequest) -> List[str]:
     """The methods to run; refuses unknown ones, too few seeds, a bad budget, an existing --json."""
     from dogzilla_gait.train.bench import methods_arg, refuse_existing_json
 
-    methods = methods_arg(args.methods, METHODS)
-    if args.seeds < 3:
+    methods = methods_arg(request.methods, METHODS)
+    if request.seeds < 3:
         raise ConfigError(
-            f"--seeds {args.seeds} gives no confidence interval worth the name",
+            f"--seeds {request.seeds} gives no confidence interval worth the name",
             "use --seeds 3 or more",
         )
-    if not args.budget > 0 or not args.duration > 0:
+    if not request.budget_sim_s > 0 or not request.duration_s > 0:
         raise ConfigError(
             "--budget and --duration must be positive", "e.g. --budget 1200 --duration 8"
         )
-    refuse_existing_json(args.json)
+    refuse_existing_json(request.json_path)
     return methods
 
 
-def run(args: argparse.Namespace, command: str) -> int:
+def run(request: RobustnessBenchRequest, command: str) -> int:
     """Train every method per seed to the budget, score all in the held-out worlds, print."""
     from dogzilla_gait.train import artifacts as A
     from dogzilla_gait.train.bench import finish, ppo_to_budget, search_to_budget
-    from dogzilla_gait.train.commands import stop_on_sigint
     from dogzilla_gait.train.policy import load_run
-    from dogzilla_gait.train.stop import StopFlag
+    from dogzilla_gait.train.stop import StopFlag, stop_on_sigint
 
-    methods = check_args(args)
-    cfgs = load_inputs(args, methods)  # every config read before the output folder exists
-    out = A.new_run_dir(Path(args.out) if args.out else A.default_run_dir("robustness"))
+    r = request
+    methods = check_request(r)
+    cfgs = load_inputs(r, methods)  # every config read before the output folder exists
+    out = A.new_run_dir(Path(r.out) if r.out else A.default_run_dir("robustness"))
     record = A.run_record(
-        command, 0, budget_sim_s=args.budget, seeds=args.seeds, methods=methods, short=args.short
+        command, 0, budget_sim_s=r.budget_sim_s, seeds=r.seeds, methods=methods, short=r.short
     )
     A.write_run_json(out, record)
-    progress = not args.no_progress
+    progress, budget = r.progress, r.budget_sim_s
+    held_out = HeldOut(tuple(world_names(r.short)), r.speeds_mps, r.duration_s)
     episodes: Dict[str, Dict[int, List[Dict[str, Any]]]] = {m: {} for m in methods}
     costs: Dict[str, Dict[int, Tuple[float, float]]] = {m: {} for m in methods}
     stop = StopFlag()
     print(
-        f"bench robustness: {args.seeds} seeds x {args.budget:.0f} simulated s per method; "
-        f"runs in {out}",
+        f"bench robustness: {r.seeds} seeds x {budget:.0f} simulated s per method; runs in {out}",
         flush=True,
     )
     with stop_on_sigint(stop, "stopping the current method"):
         if "tg" in methods:
             env_kwargs = cfgs["residual"][0].env_kwargs()
-            tg = score_fixed_gait(Path(env_kwargs["gait_file"]), env_kwargs, args)
+            tg = score_fixed_gait(Path(env_kwargs["gait_file"]), env_kwargs, held_out)
             episodes["tg"] = {0: tg}  # deterministic: no training seed
             costs["tg"][0] = (0.0, 0.0)
-        for seed in range(args.seeds):
+        for seed in range(r.seeds):
             if "residual" in methods and not stop.requested:
                 cfg = cfgs["residual"][seed]
                 run_dir = out / f"residual-{seed}"
-                wall, sim_s = ppo_to_budget(cfg, run_dir, command, stop, args.budget, progress)
+                wall, sim_s = ppo_to_budget(cfg, run_dir, command, stop, budget, progress)
                 trained = load_run(run_dir, which="last")
-                episodes["residual"][seed] = score_per_tick(trained.predict, cfg.env_kwargs(), args)
+                episodes["residual"][seed] = score_per_tick(
+                    trained.predict, cfg.env_kwargs(), held_out
+                )
                 costs["residual"][seed] = (wall, sim_s)
             if "cmaes" in methods and not stop.requested:
                 result, wall = search_to_budget(
-                    cfgs["cmaes"][seed], out / f"cmaes-{seed}", command, stop, args.budget, progress
+                    cfgs["cmaes"][seed], out / f"cmaes-{seed}", command, stop, budget, progress
                 )
                 if result.best:
                     tg_kwargs = (cfgs["residual"].get(seed) or _residual_defaults()).env_kwargs()
-                    episodes["cmaes"][seed] = score_fixed_gait(result.gait_path, tg_kwargs, args)
+                    episodes["cmaes"][seed] = score_fixed_gait(
+                        result.gait_path, tg_kwargs, held_out
+                    )
                     costs["cmaes"][seed] = (wall, result.sim_s)
             if "ppo" in methods and not stop.requested:
                 run_dir = out / f"ppo-{seed}"
                 costs["ppo"][seed] = ppo_to_budget(
-                    cfgs["ppo"][seed], run_dir, command, stop, args.budget, progress
+                    cfgs["ppo"][seed], run_dir, command, stop, budget, progress
                 )
-                episodes["ppo"][seed] = score_per_cycle(run_dir, args)
+                episodes["ppo"][seed] = score_per_cycle(run_dir, held_out)
             print(f"seed {seed} done", flush=True)
     rows: List[Dict[str, Any]] = []
     for method in methods:
@@ -336,19 +392,19 @@ def run(args: argparse.Namespace, command: str) -> int:
     table = format_table(rows)
     print()
     print(
-        f"held-out worlds: {', '.join(world_names(args.short))} ('flat' apart); speeds "
-        f"{', '.join(f'{v:.2f}' for v in args.speeds)} m/s, one {args.duration:g} s episode each; "
+        f"held-out worlds: {', '.join(held_out.worlds)} ('flat' apart); speeds "
+        f"{', '.join(f'{v:.2f}' for v in r.speeds_mps)} m/s, one {r.duration_s:g} s episode each; "
         f"mean ± 95 % CI over seeds (t, n-1)"
     )
     print(table)
     doc = {
         "kind": "dogzilla-gait/bench-robustness",
         "command": command,
-        "budget_sim_s": args.budget,
-        "seeds": args.seeds,
-        "speeds_mps": list(args.speeds),
-        "duration_s": args.duration,
-        "worlds": world_names(args.short),
+        "budget_sim_s": budget,
+        "seeds": r.seeds,
+        "speeds_mps": list(r.speeds_mps),
+        "duration_s": r.duration_s,
+        "worlds": list(held_out.worlds),
         "machine": record["machine"],
         "git": record["git"],
         "rows": rows,
@@ -356,7 +412,7 @@ def run(args: argparse.Namespace, command: str) -> int:
         "table": table,
         "interrupted": stop.requested,
     }
-    return finish(doc, out, args.json, stop.requested)
+    return finish(doc, out, r.json_path, stop.requested)
 
 
 def _residual_defaults() -> Any:
@@ -415,4 +471,18 @@ def run_bench_robustness(args: argparse.Namespace) -> int:
     """Residual PPO, CMA-ES gait, per-cycle PPO in held-out disturbed worlds."""
     from dogzilla_gait.train.commands import command_line
 
-    return run(args, command_line())
+    request = RobustnessBenchRequest(
+        seeds=args.seeds,
+        budget_sim_s=args.budget,
+        json_path=args.json,
+        out=args.out,
+        methods=args.methods,
+        speeds_mps=tuple(args.speeds),
+        duration_s=args.duration,
+        residual_config=args.residual_config,
+        ppo_config=args.ppo_config,
+        search_config=args.search_config,
+        short=args.short,
+        progress=not args.no_progress,
+    )
+    return run(request, command_line())

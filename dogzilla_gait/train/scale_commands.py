@@ -37,8 +37,8 @@ def configure_tune(parser: argparse.ArgumentParser) -> None:
 def run_tune(args: argparse.Namespace) -> int:
     """Tune PPO hyperparameters on short runs; write best_ppo.yaml."""
     from dogzilla_gait.train.artifacts import new_run_dir
-    from dogzilla_gait.train.commands import EXIT_INTERRUPTED, stop_on_sigint
-    from dogzilla_gait.train.stop import StopFlag
+    from dogzilla_gait.train.commands import EXIT_INTERRUPTED
+    from dogzilla_gait.train.stop import StopFlag, stop_on_sigint
     from dogzilla_gait.train.storage import safe_url
     from dogzilla_gait.train.tune import BEST_CONFIG_FILE, load_tune_config, open_tune_study
     from dogzilla_gait.train.tune import run_tune as tune

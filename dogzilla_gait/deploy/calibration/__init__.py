@@ -1,0 +1,9 @@
+"""``dogzilla-gait calibrate``: the sessions a calibration is fitted to, on the robot.
+
+:mod:`.kinematic_session` (``--kinematics``: foot commands and the servo angles the
+firmware chose), :mod:`.servo_session` (``--stand`` / ``--floor``: servo commands and
+their read-backs) and the command (:mod:`.commands`). Their logs' schemas are in
+:mod:`dogzilla_gait.deploy.log_schemas`.
+"""
+
+from __future__ import annotations
