@@ -26,7 +26,9 @@ test-all: setup
 lint: setup
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
-	$(PY) -m mypy dogzilla_gait/policies dogzilla_gait/deploy
+	# The robot side (policies/, every room of deploy/ and the helpers they import) is typed
+	# and kept to Python 3.8; tests/test_robot_side.py checks that these paths cover it.
+	$(PY) -m mypy dogzilla_gait/policies dogzilla_gait/deploy dogzilla_gait/emulator
 	$(VENV)/bin/vermin -t=3.8- --violations --no-tips --eval-annotations dogzilla_gait/policies dogzilla_gait/deploy dogzilla_gait/atomic.py dogzilla_gait/errors.py dogzilla_gait/arguments.py dogzilla_gait/reading.py
 	# The layers (pyproject.toml [tool.importlinter]): which part may import which.
 	$(VENV)/bin/lint-imports

@@ -15,16 +15,18 @@ contracts in ``pyproject.toml``, checked by ``make lint``):
 - :mod:`dogzilla_gait.policies`: pure numpy (the robot runs it): kinematics, the
   step-function gait, gait theory, gait files, calibration, the exported policy.
 
-:mod:`dogzilla_gait.deploy` (memory table, byte maps, frames, serial link, driver, replay,
-emulator) runs on the robot beside the layers and imports only :mod:`dogzilla_gait.policies`;
-the simulated body of its emulator is handed in by the command line, never imported.
+:mod:`dogzilla_gait.deploy` (its rooms: the wire, the replay, the closed loop, the
+calibration sessions) runs on the robot beside the layers and imports only
+:mod:`dogzilla_gait.policies`. :mod:`dogzilla_gait.emulator`, a virtual robot on a pty,
+stays on the PC and speaks deploy's wire; its simulated body is handed in by the command
+line, never imported.
 Shared helpers at the top: :mod:`~dogzilla_gait.errors`, :mod:`~dogzilla_gait.atomic`
 (writing), :mod:`~dogzilla_gait.reading`, :mod:`~dogzilla_gait.config`,
 :mod:`~dogzilla_gait.arguments` (shared command-line flags), :mod:`~dogzilla_gait.tables`.
 
 Where a change goes: a new command in the ``commands`` module of its layer and one row of
 ``cli.COMMANDS``; a new reward term as a ``_cost_<name>`` method of the env's reward
-(``envs/gait_reward.py``); a new wire register in ``deploy/registers.py``.
+(``envs/gait_reward.py``); a new wire register in ``deploy/wire/registers.py``.
 
 Importing the package registers the Gymnasium environments when gymnasium is installed;
 on the robot (no gymnasium) it does nothing more.

@@ -44,8 +44,9 @@ COMMANDS: Dict[str, Tuple[str, str, Optional[str]]] = {
     "convergence": (".evaluation.convergence", "re-evaluate a gait at finer timesteps and"
                     " varied contacts (is it trustworthy?)", "sim"),
     "deploy": (".deploy.commands", "replay a gait on the robot", None),
-    "emulate": (".deploy.emulate_command", "run a virtual DOGZILLA on a pty", None),
-    "calibrate": (".deploy.calibrate_command", "log a session for the robot's calibration", None),
+    "emulate": (".emulator.commands", "run a virtual DOGZILLA on a pty", None),
+    "calibrate": (".deploy.calibration.commands", "log a session for the robot's calibration",
+                  None),
     "fit": (".identify.commands", "fit a calibration file to calibrate logs", "sim"),
     "compare": (".identify.compare_command", "a deploy --log run against the same commands"
                 " replayed in the model", "sim"),

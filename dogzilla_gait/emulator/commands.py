@@ -1,8 +1,8 @@
 """``dogzilla-gait emulate``: a virtual DOGZILLA speaking the wire protocol on a pty.
 
-Only numpy, pyserial and :mod:`dogzilla_gait.policies` are imported here; ``--sim``'s
-MuJoCo body is built by the CLI and handed in (``sim_body``), so deploy never imports a
-simulator.
+Only numpy, :mod:`dogzilla_gait.policies` and deploy's wire are imported here; ``--sim``'s
+MuJoCo body is built by the CLI and handed in (``sim_body``), so the emulator never
+imports a simulator.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from dogzilla_gait.errors import ArtifactError, ConfigError
 # ---------------------------------------------------------------------------------------
 def configure_emulate(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``emulate``."""
-    from dogzilla_gait.deploy.emulator import FAULT_DIRECTIONS
+    from dogzilla_gait.emulator.pty_emulator import FAULT_DIRECTIONS
 
     parser.add_argument(
         "--pty", action="store_true", help="serve on a pseudo-terminal (the only transport)"
@@ -89,7 +89,8 @@ def run_emulate(args: argparse.Namespace, sim_body: Optional[Callable[[], Any]] 
     and, with ``--sim-log``, written as JSON (atomically; an existing file is refused at
     start, before the pty opens).
     """
-    from dogzilla_gait.deploy.emulator import Faults, PtyEmulator, VirtualDogzilla, make_body
+    from dogzilla_gait.emulator.pty_emulator import Faults, PtyEmulator
+    from dogzilla_gait.emulator.virtual_robot import VirtualDogzilla, make_body
 
     if args.sim_log and not args.sim:
         raise ConfigError("--sim-log needs --sim", "add --sim, or drop --sim-log")

@@ -1,6 +1,6 @@
 """The virtual DOGZILLA served on a pseudo-terminal, with fault injection.
 
-:class:`PtyEmulator` runs a :class:`~dogzilla_gait.deploy.virtual_robot.VirtualDogzilla`
+:class:`PtyEmulator` runs a :class:`~dogzilla_gait.emulator.virtual_robot.VirtualDogzilla`
 behind a pty on a background thread: dropped or corrupted bytes, reply delay, silence and
 a vanishing port (:class:`Faults`), and a timestamped record of every frame received.
 """
@@ -19,10 +19,10 @@ from typing import IO, Any, List, Optional, Tuple
 
 import numpy as np
 
-from dogzilla_gait.deploy import protocol as P
+from dogzilla_gait.deploy.wire import protocol
 
 # Vendor "reset" pose (dogzilla-s1.md), servo degrees, joint order (shoulder, thigh, calf).
-from dogzilla_gait.deploy.virtual_robot import IDLE_RESYNC_S, Received, VirtualDogzilla
+from dogzilla_gait.emulator.virtual_robot import IDLE_RESYNC_S, Received, VirtualDogzilla
 from dogzilla_gait.errors import ConfigError
 
 # Which bytes the faults hit: those the emulator sends, those it receives, or both.
@@ -113,7 +113,7 @@ class PtyEmulator:
         self.faults = faults if faults is not None else Faults()
         self._inject = _FaultInjector(self.faults)
         self._record_to = record_to
-        self._parser = P.FrameParser()
+        self._parser = protocol.FrameParser()
         self._lock = threading.Lock()
         self._received: List[Received] = []
         self._outbox: List[Tuple[float, bytes]] = []
@@ -186,11 +186,12 @@ class PtyEmulator:
         return [
             r
             for r in self.received
-            if r.frame.mode in P.WRITE_MODES and (address is None or r.frame.address == address)
+            if r.frame.mode in protocol.WRITE_MODES
+            and (address is None or r.frame.address == address)
         ]
 
     @property
-    def parser_stats(self) -> P.ParserStats:
+    def parser_stats(self) -> protocol.ParserStats:
         """What the emulator's parser accepted and dropped."""
         return self._parser.stats
 
@@ -252,7 +253,7 @@ class PtyEmulator:
         for frame in self._parser.feed(data):
             self._on_frame(frame, now)
 
-    def _on_frame(self, frame: P.Frame, now: float) -> None:
+    def _on_frame(self, frame: protocol.Frame, now: float) -> None:
         silent = self.is_silent(now)
         entry = Received(now, frame, silent)
         with self._lock:

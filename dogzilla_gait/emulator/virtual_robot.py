@@ -5,8 +5,9 @@
 (servo angles by the project's inverse kinematics, level IMU, no physics); ``--sim`` plugs
 in :class:`dogzilla_gait.envs.emulated_body.SimBody` (handed in, never imported), which
 steps the MuJoCo model with the received targets and reports its joint angles and
-attitude (see :func:`make_body`). :mod:`dogzilla_gait.deploy.pty_emulator` serves it on a
-pseudo-terminal; :mod:`dogzilla_gait.deploy.emulator` names both.
+attitude (see :func:`make_body`). :mod:`dogzilla_gait.emulator.pty_emulator` serves it on a
+pseudo-terminal. It stands where the firmware stands
+(:func:`dogzilla_gait.deploy.wire.firmware.stand_servo_deg`).
 """
 
 from __future__ import annotations
@@ -17,26 +18,18 @@ from typing import Callable, Optional, Protocol, Tuple
 
 import numpy as np
 
-from dogzilla_gait.deploy import protocol as P
+from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire.firmware import stand_servo_deg
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies.calibration import Calibration
 from dogzilla_gait.policies.kinematics import (
     DEFAULT_GEOMETRY,
     MOTOR_LIMIT_DEG,
-    body_to_leg_frame,
-    foot_position,
-    joint_angles,
     joint_angles_all,
     joint_to_servo,
     leg_frame_to_body,
-    servo_to_joint,
 )
 
-# Vendor "reset" pose (dogzilla-s1.md), servo degrees, joint order (shoulder, thigh, calf).
-STAND_SERVO_DEG = np.array([0.0, 48.0, 14.0])
-# Where that pose puts a foot on the assumed robot (leg frame, mm): about 9 mm behind and
-# 106 mm below the thigh joint.
-STAND_FEET_MM = body_to_leg_frame(foot_position(servo_to_joint(STAND_SERVO_DEG), "FL"), "FL")
 DEFAULT_FIRMWARE = b"\x00\x00" + b"EMU-0.1\x00"
 IDLE_RESYNC_S = 0.05  # a frame not completed within this is abandoned
 
@@ -70,20 +63,6 @@ class BodyBackend(Protocol):
         """Let time pass up to ``t_s``, the last command held (called between frames)."""
 
 
-def stand_servo_deg(calibration: Optional[Calibration] = None) -> np.ndarray:
-    """The servo angles (deg, joint order) of the firmware's standing pose.
-
-    The firmware stands its feet where the vendor reset pose puts them on the assumed
-    robot (:data:`STAND_FEET_MM`); a robot of another geometry or servo zero reaches that
-    foot position with other servo angles, which its firmware IK gives.
-    """
-    if calibration is None or calibration.kinematics.is_default():
-        return STAND_SERVO_DEG.copy()
-    g = calibration.geometry
-    q = joint_angles(leg_frame_to_body(STAND_FEET_MM, "FL", g), "FL", geometry=g)
-    return np.asarray(joint_to_servo(q, calibration))
-
-
 class KinematicBody:
     """The default body: servos reach their targets at once, the body stays level.
 
@@ -97,7 +76,7 @@ class KinematicBody:
     def __init__(self, calibration: Optional[Calibration] = None) -> None:
         self.calibration = calibration
         self._geometry = calibration.geometry if calibration is not None else DEFAULT_GEOMETRY
-        self._stand = np.tile(stand_servo_deg(calibration), (P.N_LEGS, 1))
+        self._stand = np.tile(stand_servo_deg(calibration), (protocol.N_LEGS, 1))
         self._servo = self._stand.copy()
 
     def reset(self) -> None:
@@ -166,7 +145,7 @@ class Received:
     emulator was silent (not answering) at the time."""
 
     t: float
-    frame: P.Frame
+    frame: protocol.Frame
     silent: bool = False
 
 
@@ -190,43 +169,43 @@ class VirtualDogzilla:
         self.body: BodyBackend = body if body is not None else KinematicBody()
         self.clock = clock
         self.memory = bytearray(256)
-        self.firmware = bytes(firmware[: P.FIRMWARE_LEN]).ljust(P.FIRMWARE_LEN, b"\0")
-        self.memory[P.BATTERY] = int(battery)
-        self.loaded = [True] * P.N_LEGS  # vendor legs 1..4
+        self.firmware = bytes(firmware[: protocol.FIRMWARE_LEN]).ljust(protocol.FIRMWARE_LEN, b"\0")
+        self.memory[protocol.BATTERY] = int(battery)
+        self.loaded = [True] * protocol.N_LEGS  # vendor legs 1..4
         self.stand_count = 0
         self.reset()
 
     @property
     def battery(self) -> int:
         """Battery charge, %."""
-        return self.memory[P.BATTERY]
+        return self.memory[protocol.BATTERY]
 
     @battery.setter
     def battery(self, value: int) -> None:
-        self.memory[P.BATTERY] = int(value)
+        self.memory[protocol.BATTERY] = int(value)
 
     def reset(self) -> None:
         """Power-on state: speeds zero, standing, motors loaded."""
-        for address in (P.VX, P.VY, P.VYAW):
-            self.memory[address] = P.SPEED_ZERO
-        self.memory[P.MARK_TIME] = 0
+        for address in (protocol.VX, protocol.VY, protocol.VYAW):
+            self.memory[address] = protocol.SPEED_ZERO
+        self.memory[protocol.MARK_TIME] = 0
         self.body.reset()
-        self.memory[P.MOTOR_ANGLE : P.MOTOR_ANGLE + P.N_MOTORS] = P.encode_motor_angles(
-            self.body.motor_angles_deg(self.clock())
+        self.memory[protocol.MOTOR_ANGLE : protocol.MOTOR_ANGLE + protocol.N_MOTORS] = (
+            protocol.encode_motor_angles(self.body.motor_angles_deg(self.clock()))
         )
 
     # --- reads ----------------------------------------------------------------------------
     def read(self, address: int, n: int) -> bytes:
         """The bytes a read of ``n`` from ``address`` returns (padded/truncated to n)."""
         t = self.clock()
-        if address == P.FIRMWARE_VERSION:
+        if address == protocol.FIRMWARE_VERSION:
             data = self.firmware
-        elif address in (P.IMU_ROLL, P.IMU_PITCH, P.IMU_YAW):
-            data = P.encode_float(self.body.imu_deg(t)[address - P.IMU_ROLL])
-        elif address == P.IMU_RAW:
-            data = bytes(P.IMU_RAW_LEN)
-        elif address == P.MOTOR_ANGLE:
-            data = P.encode_motor_angles(self.body.motor_angles_deg(t))
+        elif address in (protocol.IMU_ROLL, protocol.IMU_PITCH, protocol.IMU_YAW):
+            data = protocol.encode_float(self.body.imu_deg(t)[address - protocol.IMU_ROLL])
+        elif address == protocol.IMU_RAW:
+            data = bytes(protocol.IMU_RAW_LEN)
+        elif address == protocol.MOTOR_ANGLE:
+            data = protocol.encode_motor_angles(self.body.motor_angles_deg(t))
         else:
             data = bytes(self.memory[address : address + n])
         return bytes(data[:n]).ljust(n, b"\0")
@@ -238,31 +217,37 @@ class VirtualDogzilla:
         end = min(address + len(data), len(self.memory))
         self.memory[address:end] = data[: end - address]
         touched = range(address, end)
-        if any(P.LEG_POS <= a < P.LEG_POS + P.N_MOTORS for a in touched):
-            feet = P.decode_leg_positions(bytes(self.memory[P.LEG_POS : P.LEG_POS + P.N_MOTORS]))
+        if any(protocol.LEG_POS <= a < protocol.LEG_POS + protocol.N_MOTORS for a in touched):
+            feet = protocol.decode_leg_positions(
+                bytes(self.memory[protocol.LEG_POS : protocol.LEG_POS + protocol.N_MOTORS])
+            )
             self.body.command_feet(feet, t)
-        if any(P.MOTOR_ANGLE <= a < P.MOTOR_ANGLE + P.N_MOTORS for a in touched):
-            angles = P.decode_motor_angles(bytes(self.memory[P.MOTOR_ANGLE : P.MOTOR_ANGLE + 12]))
+        if any(
+            protocol.MOTOR_ANGLE <= a < protocol.MOTOR_ANGLE + protocol.N_MOTORS for a in touched
+        ):
+            angles = protocol.decode_motor_angles(
+                bytes(self.memory[protocol.MOTOR_ANGLE : protocol.MOTOR_ANGLE + 12])
+            )
             self.body.command_motors(angles, t)
-        if P.STAND in touched and self.memory[P.STAND] == 1:
+        if protocol.STAND in touched and self.memory[protocol.STAND] == 1:
             self.stand_count += 1
             self.body.stand(t)
-        if P.ACTION in touched and self.memory[P.ACTION] == P.ACTION_RESET:
+        if protocol.ACTION in touched and self.memory[protocol.ACTION] == protocol.ACTION_RESET:
             self.reset()
-        if P.MOTOR_LOAD in touched:
-            value = self.memory[P.MOTOR_LOAD]
-            if value in (P.UNLOAD_ALL, P.LOAD_ALL):
-                self.loaded = [value == P.LOAD_ALL] * P.N_LEGS
+        if protocol.MOTOR_LOAD in touched:
+            value = self.memory[protocol.MOTOR_LOAD]
+            if value in (protocol.UNLOAD_ALL, protocol.LOAD_ALL):
+                self.loaded = [value == protocol.LOAD_ALL] * protocol.N_LEGS
             elif 0x11 <= value <= 0x14 or 0x21 <= value <= 0x24:
                 self.loaded[(value & 0x0F) - 1] = value >= 0x20
 
-    def handle(self, frame: P.Frame) -> Optional[bytes]:
+    def handle(self, frame: protocol.Frame) -> Optional[bytes]:
         """Apply one received frame; return the reply frame (reads) or None."""
-        if frame.mode in P.WRITE_MODES and frame.data:
+        if frame.mode in protocol.WRITE_MODES and frame.data:
             self.write(frame.address, frame.data)
             return None
-        if frame.mode == P.MODE_READ and len(frame.data) == 1 and frame.data[0] > 0:
-            return P.encode_reply(frame.address, self.read(frame.address, frame.data[0]))
+        if frame.mode == protocol.MODE_READ and len(frame.data) == 1 and frame.data[0] > 0:
+            return protocol.encode_reply(frame.address, self.read(frame.address, frame.data[0]))
         return None
 
     def tick(self) -> None:
@@ -271,4 +256,6 @@ class VirtualDogzilla:
 
     def leg_positions_mm(self) -> np.ndarray:
         """The foot positions last written (mm, leg frame, LEGS order)."""
-        return P.decode_leg_positions(bytes(self.memory[P.LEG_POS : P.LEG_POS + P.N_MOTORS]))
+        return protocol.decode_leg_positions(
+            bytes(self.memory[protocol.LEG_POS : protocol.LEG_POS + protocol.N_MOTORS])
+        )

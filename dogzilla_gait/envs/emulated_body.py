@@ -1,6 +1,6 @@
 """The emulator's MuJoCo body: commands received on the wire move the simulated robot.
 
-:class:`SimBody` implements :class:`dogzilla_gait.deploy.emulator.BodyBackend` on the
+:class:`SimBody` implements :class:`dogzilla_gait.emulator.virtual_robot.BodyBackend` on the
 scene of :func:`dogzilla_gait.envs.model.load_model`, so ``dogzilla-gait emulate --pty
 --sim`` is a virtual robot whose replay can be measured through the real wire protocol.
 
@@ -143,7 +143,7 @@ def tilt_deg(quat: np.ndarray) -> float:
 
 
 class SimBody:
-    """A :class:`~dogzilla_gait.deploy.emulator.BodyBackend` that steps the MuJoCo model.
+    """A :class:`~dogzilla_gait.emulator.virtual_robot.BodyBackend` that steps the MuJoCo model.
 
     All public methods take an internal lock: the emulator's serving thread calls the
     backend methods while another thread may read :meth:`summary`.

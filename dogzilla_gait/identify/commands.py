@@ -11,7 +11,8 @@ of an existing file are kept.
 from __future__ import annotations
 
 import argparse
-from typing import Any, Dict, List, Tuple
+from dataclasses import dataclass
+from typing import Any, Dict, List, Optional, Tuple
 
 from dogzilla_gait.arguments import add, require_positive
 
@@ -65,6 +66,39 @@ def configure_fit(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
 
 
+@dataclass(frozen=True)
+class ServoFitRequest:
+    """A servo fit ``fit`` is asked for (servo logs given); the search's settings are
+    :func:`~dogzilla_gait.identify.servos.fit_servos`'s.
+
+    Attributes:
+        logs: folders of ``calibrate --stand`` or ``--floor`` sessions.
+        out: the calibration file its servos section is merged into (its kinematics, if
+            any, are the geometry the logs are replayed on).
+        report: a new folder for measured vs simulated traces and fit.json (None: none).
+        sharing: ``shared`` or ``per-kind`` parameters.
+        generations: CMA-ES generations per restart.
+        population: CMA-ES population of the first pass.
+        bootstrap: bootstrap refits, for the spread.
+        seed: the CMA-ES seed.
+        restarts: CMA-ES runs per population.
+        threads: rollouts in parallel (None: every CPU this process may use).
+        polish: polish CMA-ES's best point by least squares (and hops).
+    """
+
+    logs: Tuple[str, ...]
+    out: str
+    report: Optional[str]
+    sharing: str
+    generations: int
+    population: int
+    bootstrap: int
+    seed: int
+    restarts: int
+    threads: Optional[int]
+    polish: bool
+
+
 def _holds(folder: str, name: str) -> bool:
     from pathlib import Path
 
@@ -74,17 +108,31 @@ def _holds(folder: str, name: str) -> bool:
 
 def run_fit(args: argparse.Namespace) -> int:
     """Fit, print the table, merge the section into ``--out``."""
-    from dogzilla_gait.deploy.servo_session import LOG_NAME as SERVO_LOG
+    from dogzilla_gait.deploy.log_schemas import SERVO_LOG
     from dogzilla_gait.errors import ConfigError
 
-    servo = [_holds(folder, SERVO_LOG) for folder in args.logs]
+    servo = [_holds(folder, SERVO_LOG.file_name) for folder in args.logs]
     if any(servo):
         if not all(servo):
             raise ConfigError(
                 "the folders mix servo logs and other logs",
                 "fit servo sessions (calibrate --stand/--floor) and kinematic ones separately",
             )
-        return _fit_servos(args)
+        return _fit_servos(
+            ServoFitRequest(
+                logs=tuple(args.logs),
+                out=args.out,
+                report=args.report,
+                sharing=args.sharing,
+                generations=args.generations,
+                population=args.population,
+                bootstrap=args.bootstrap,
+                seed=args.seed,
+                restarts=args.restarts,
+                threads=args.threads,
+                polish=not args.no_polish,
+            )
+        )
     from dogzilla_gait.identify.kinematics import (
         DEFAULT_MAX_RMS_STEPS,
         fit_kinematics,
@@ -105,7 +153,9 @@ def run_fit(args: argparse.Namespace) -> int:
     return 0
 
 
-def _fit_servos(args: argparse.Namespace) -> int:
+def _fit_servos(request: ServoFitRequest) -> int:
+    """Fit the servos to ``request.logs``, print the table, merge the section into
+    ``request.out`` (and write the report)."""
     from pathlib import Path
 
     from dogzilla_gait.errors import ArtifactError
@@ -116,34 +166,35 @@ def _fit_servos(args: argparse.Namespace) -> int:
         merge_servos,
     )
 
-    out = Path(args.out)
+    r = request
+    out = Path(r.out)
     kin = load_calibration(out).kinematics if out.exists() else DEFAULT_KINEMATICS
-    if args.report and Path(args.report).exists():
-        raise ArtifactError(f"{args.report} exists already", "choose another --report folder")
-    logs = S.load_servo_logs(args.logs, kin)
+    if r.report and Path(r.report).exists():
+        raise ArtifactError(f"{r.report} exists already", "choose another --report folder")
+    logs = S.load_servo_logs(r.logs, kin)
     print(
         f"{len(logs.windows)} segments of {len(logs.sources)} --{logs.mode} session(s); "
-        + S.search_plan(args.population, args.restarts, args.generations, args.sharing),
+        + S.search_plan(r.population, r.restarts, r.generations, r.sharing),
         flush=True,
     )
     fit = S.fit_servos(
         logs,
         kin,
-        args.sharing,
-        args.generations,
-        args.population,
-        args.bootstrap,
-        args.seed,
-        args.restarts,
-        args.threads,
-        polish_ends=not args.no_polish,
+        r.sharing,
+        r.generations,
+        r.population,
+        r.bootstrap,
+        r.seed,
+        r.restarts,
+        r.threads,
+        polish_ends=r.polish,
     )
     for line in S.fit_table(fit):
         print(line)
-    if args.report:
+    if r.report:
         from dogzilla_gait.identify.servo_report import write_report
 
-        written = write_report(args.report, fit, logs, S.Replay(logs.mode, kin, 2))
+        written = write_report(r.report, fit, logs, S.Replay(logs.mode, kin, 2))
         print(f"report: {', '.join(str(p) for p in written)}")
     merge_servos(out, S.with_report(fit, logs))
     print(f"wrote the servos section of {out}; train or emulate with --calibration {out}")
@@ -171,7 +222,7 @@ def run_bench_kinematics(args: argparse.Namespace) -> int:
     """Fit every bench truth and print truth, recovered value and error per parameter."""
     import numpy as np
 
-    from dogzilla_gait.deploy.calibrate import plan_kinematics
+    from dogzilla_gait.deploy.calibration.kinematic_session import plan_kinematics
     from dogzilla_gait.errors import ConfigError
     from dogzilla_gait.identify.kinematics import (
         BENCH_TRUTHS,
@@ -221,16 +272,17 @@ def _session_pairs(truth: Any, plan: Any, sim: bool) -> Any:
     import tempfile
     from pathlib import Path
 
-    from dogzilla_gait.deploy import calibrate as session
+    from dogzilla_gait.deploy.calibration import kinematic_session as session
+    from dogzilla_gait.deploy.log_schemas import KINEMATICS_LOG
     from dogzilla_gait.identify.kinematics import load_kinematic_logs
     from dogzilla_gait.policies.calibration import Calibration
 
-    header = {"type": "header", "schema_version": session.LOG_SCHEMA_VERSION,
-              "kind": session.LOG_KIND}  # fmt: skip
+    header = {"type": "header", "schema_version": KINEMATICS_LOG.version,
+              "kind": KINEMATICS_LOG.kind}  # fmt: skip
     with tempfile.TemporaryDirectory() as folder:
         buffer = io.StringIO()
         _on_emulator(Calibration(truth), sim, session.run_kinematics, plan, buffer, header)
-        (Path(folder) / session.LOG_NAME).write_text(buffer.getvalue())
+        (Path(folder) / KINEMATICS_LOG.file_name).write_text(buffer.getvalue())
         return load_kinematic_logs([folder])
 
 
@@ -344,8 +396,8 @@ def run_bench_servos(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from dogzilla_gait.atomic import write_json_atomic
-    from dogzilla_gait.deploy.emulator import stand_servo_deg
-    from dogzilla_gait.deploy.servo_session import plan_servos
+    from dogzilla_gait.deploy.calibration.servo_session import plan_servos
+    from dogzilla_gait.deploy.wire.firmware import stand_servo_deg
     from dogzilla_gait.errors import ArtifactError
     from dogzilla_gait.identify import servos as S
     from dogzilla_gait.provenance import bench_record
@@ -397,12 +449,13 @@ def run_bench_servos(args: argparse.Namespace) -> int:
 def _servo_session(truth: Any, plan: Any, folder: Any) -> None:
     """Run calibrate's servo session (``plan.mode``: stand lifted, floor standing) on a pty
     emulator whose servos are ``truth``."""
-    from dogzilla_gait.deploy import servo_session as session
+    from dogzilla_gait.deploy.calibration import servo_session as session
+    from dogzilla_gait.deploy.log_schemas import SERVO_LOG
     from dogzilla_gait.policies.calibration import Calibration
 
-    header = {"type": "header", "schema_version": session.LOG_SCHEMA_VERSION,
-              "kind": session.LOG_KIND, "mode": plan.mode, "plan": plan.describe()}  # fmt: skip
-    with open(folder / session.LOG_NAME, "w", encoding="utf-8") as log:
+    header = {"type": "header", "schema_version": SERVO_LOG.version,
+              "kind": SERVO_LOG.kind, "mode": plan.mode, "plan": plan.describe()}  # fmt: skip
+    with open(folder / SERVO_LOG.file_name, "w", encoding="utf-8") as log:
         _on_emulator(Calibration(servos=truth), True, session.run_servos, plan, log, header,
                      lifted=plan.mode == "stand")  # fmt: skip
 
@@ -413,8 +466,9 @@ def _on_emulator(
     """Run one of calibrate's sessions (``run``) through a pty emulator of a robot (lifted,
     or standing on the floor) whose calibration is ``truth``: its MuJoCo body (handed in, as
     ``emulate --sim`` does) or, without ``sim``, its firmware kinematics alone."""
-    from dogzilla_gait.deploy.driver import Dogzilla
-    from dogzilla_gait.deploy.emulator import PtyEmulator, VirtualDogzilla, make_body
+    from dogzilla_gait.deploy.wire.driver import Dogzilla
+    from dogzilla_gait.emulator.pty_emulator import PtyEmulator
+    from dogzilla_gait.emulator.virtual_robot import VirtualDogzilla, make_body
     from dogzilla_gait.envs.emulated_body import SimBody
 
     body = make_body("sim" if sim else "kinematic", truth, lifted=lifted, sim_body=SimBody)

@@ -1,9 +1,9 @@
 """A logged replay on the robot against the same commands replayed in the MuJoCo model.
 
-:func:`read_run_log` reads a ``deploy --log`` file (:mod:`dogzilla_gait.deploy.run_log`)
+:func:`read_run_log` reads a ``deploy --log`` file (:mod:`dogzilla_gait.deploy.replay.run_log`)
 and refuses one it cannot trust. :func:`simulate_run` sends exactly the logged frames,
 at their logged monotonic send times, to the emulator's own robot
-(:class:`~dogzilla_gait.deploy.emulator.VirtualDogzilla`: the same firmware IK of foot
+(:class:`~dogzilla_gait.emulator.virtual_robot.VirtualDogzilla`: the same firmware IK of foot
 commands, servo clipping and stand) on the MuJoCo body of ``emulate --sim``
 (:class:`~dogzilla_gait.envs.emulated_body.SimBody`, built for the calibration given),
 on a clock that is the log's own: the stand command at its time after the model stood
@@ -23,9 +23,9 @@ from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
-from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.deploy.emulator import VirtualDogzilla
-from dogzilla_gait.deploy.run_log import LOG_KIND, LOG_SCHEMA_VERSION
+from dogzilla_gait.deploy.log_schemas import RUN_LOG
+from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.emulator.virtual_robot import VirtualDogzilla
 from dogzilla_gait.envs.emulated_body import SimBody
 from dogzilla_gait.errors import ArtifactError
 from dogzilla_gait.identify.logs import log_records
@@ -94,16 +94,16 @@ def read_run_log(path: Path) -> RunLog:
     if not records:
         raise ArtifactError(f"{path} is empty", AGAIN)
     _, where, header = records[0]
-    if header.get("type") != "header" or header.get("kind") != LOG_KIND:
+    if header.get("type") != "header" or header.get("kind") != RUN_LOG.kind:
         raise ArtifactError(
             f"{where} is not the header of a deploy --log run log (kind "
-            f"{header.get('kind')!r}, expected {LOG_KIND!r})",
+            f"{header.get('kind')!r}, expected {RUN_LOG.kind!r})",
             "give the file deploy --log wrote (calibrate logs go to dogzilla-gait fit)",
         )
-    if header.get("schema_version") != LOG_SCHEMA_VERSION:
+    if header.get("schema_version") != RUN_LOG.version:
         raise ArtifactError(
             f"{path} has run-log schema version {header.get('schema_version')!r}, this "
-            f"dogzilla-gait reads version {LOG_SCHEMA_VERSION}",
+            f"dogzilla-gait reads version {RUN_LOG.version}",
             "compare it with the dogzilla-gait version that recorded it, or " + AGAIN,
         )
     start = header.get("start") if isinstance(header.get("start"), dict) else {}
@@ -161,7 +161,7 @@ def _mid(times: List[float]) -> float:
 def simulate_run(run: RunLog, calibration: Optional[Calibration] = None) -> SimTrace:
     """Replay the logged frames at their times in the model (see the module docstring)."""
     head = run.header
-    mode = int(head.get("write_mode", P.MODE_WRITE))
+    mode = int(head.get("write_mode", protocol.MODE_WRITE))
     stand_t = float(head["stand_t_s"])
     now = [stand_t - PREROLL_S]
     # Physics that never gives up or skips: the log's clock, not the wall's, sets the pace.
@@ -173,12 +173,12 @@ def simulate_run(run: RunLog, calibration: Optional[Calibration] = None) -> SimT
 
     def send(t: float, frame: bytes) -> None:
         at(t)
-        for parsed in P.parse_frames(frame):
+        for parsed in protocol.parse_frames(frame):
             robot.handle(parsed)
 
-    send(stand_t, P.encode_write(P.STAND, b"\x01", mode))
+    send(stand_t, protocol.encode_write(protocol.STAND, b"\x01", mode))
     at(float(head["start"]["t_s"]))
-    start = robot.read(P.MOTOR_ANGLE, P.N_MOTORS)
+    start = robot.read(protocol.MOTOR_ANGLE, protocol.N_MOTORS)
     imu_t, rpy, servo_t, servo = [], [], [], []
     x_start = None
     for tick in run.ticks:
@@ -195,7 +195,9 @@ def simulate_run(run: RunLog, calibration: Optional[Calibration] = None) -> SimT
             t = _mid(tick["servo"]["t_s"])
             at(t)
             servo_t.append(t)
-            servo.append(P.decode_motor_angles(robot.read(P.MOTOR_ANGLE, P.N_MOTORS)))
+            servo.append(
+                protocol.decode_motor_angles(robot.read(protocol.MOTOR_ANGLE, protocol.N_MOTORS))
+            )
     for t, frame in run.stop_frames():
         send(t, frame)
     at(now[0] + AFTER_S)
@@ -205,7 +207,7 @@ def simulate_run(run: RunLog, calibration: Optional[Calibration] = None) -> SimT
         imu_rpy_deg=np.asarray(rpy, dtype=float).reshape(-1, 3),
         servo_t=np.asarray(servo_t),
         servo_deg=np.asarray(servo, dtype=float).reshape(-1, 4, 3),
-        start_servo_deg=P.decode_motor_angles(start),
+        start_servo_deg=protocol.decode_motor_angles(start),
         x_start_m=float(x_start if x_start is not None else 0.0),
         x_end_m=float(body.base_position_m()[0]),
         summary=body.summary(),

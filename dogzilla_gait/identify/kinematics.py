@@ -4,7 +4,7 @@ The firmware maps a foot command ``p`` (leg frame, mm, as the wire carries it) t
 angles by its inverse kinematics (thesis §4.2, closed form) and its servo zero:
 ``s = sign * (deg(q(p; L1, L2, L3)) - offset)`` per joint kind (thesis eq. 11 inverted).
 The robot reports ``s`` rounded down to a byte of the vendor MOTOR_LIMIT scale
-(:mod:`dogzilla_gait.deploy.protocol`); the decoder returns the centre of that byte's bin,
+(:mod:`dogzilla_gait.deploy.wire.protocol`); the decoder returns the centre of that byte's bin,
 so the read-back error is uniform within ±half a step (shoulder 0.12°, thigh 0.31°, calf
 0.25°), a standard deviation of step/√12.
 
@@ -28,8 +28,8 @@ from typing import Any, Dict, List, Sequence, Tuple, Union
 import numpy as np
 from scipy.optimize import least_squares
 
-from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.deploy.calibrate import LOG_KIND, LOG_NAME, LOG_SCHEMA_VERSION
+from dogzilla_gait.deploy.log_schemas import KINEMATICS_LOG
+from dogzilla_gait.deploy.wire import protocol
 from dogzilla_gait.errors import ArtifactError
 from dogzilla_gait.identify.logs import log_records
 from dogzilla_gait.policies.calibration import (
@@ -56,7 +56,7 @@ PARAM_NAMES = (
     "thigh_offset_deg",
     "calf_offset_deg",
 )
-SERVO_STEP_DEG = np.array([scale.step for scale in P.MOTOR_SCALES])  # joint order
+SERVO_STEP_DEG = np.array([scale.step for scale in protocol.MOTOR_SCALES])  # joint order
 QUANTISATION_SD_STEPS = 1.0 / np.sqrt(12.0)  # uniform error within one byte step
 MIN_MOVE_BYTES = 4  # a joint whose read-back spans fewer bytes than this did not move
 MIN_POSES = 8  # more than the 6 continuous parameters, with room for the residual
@@ -111,7 +111,7 @@ class KinematicPairs:
     def servo_deg(self) -> np.ndarray:
         """The read-backs in degrees (centre of each byte's bin)."""
         out = np.empty(self.servo_bytes.shape)
-        for j, scale in enumerate(P.MOTOR_SCALES):
+        for j, scale in enumerate(protocol.MOTOR_SCALES):
             out[..., j] = scale.to_values(self.servo_bytes[..., j])
         return out
 
@@ -119,7 +119,7 @@ class KinematicPairs:
 def servo_bytes_from_deg(servo_deg: np.ndarray) -> np.ndarray:
     """The bytes the firmware reports for servo angles (deg, ``(..., 3)`` joint order)."""
     out = np.empty(np.shape(servo_deg), dtype=np.int64)
-    for j, scale in enumerate(P.MOTOR_SCALES):
+    for j, scale in enumerate(protocol.MOTOR_SCALES):
         out[..., j] = scale.to_bytes(np.asarray(servo_deg, dtype=float)[..., j])
     return out
 
@@ -136,9 +136,11 @@ def predict_servo_deg(kin: Kinematics, feet_mm: np.ndarray) -> np.ndarray:
 def simulate_pairs(truth: Kinematics, feet_mm: np.ndarray) -> KinematicPairs:
     """What a lifted robot of calibration ``truth`` would log: the wire's foot bytes in,
     the firmware's IK, MOTOR_LIMIT clipping and the read-back bytes out (no link)."""
-    feet = np.stack([P.decode_leg_positions(P.encode_leg_positions(f)) for f in feet_mm])
-    servo = np.stack([P.encode_motor_angles(s) for s in predict_servo_deg(truth, feet)])
-    angles = np.stack([P.decode_motor_angles(bytes(b)) for b in servo])
+    feet = np.stack(
+        [protocol.decode_leg_positions(protocol.encode_leg_positions(f)) for f in feet_mm]
+    )
+    servo = np.stack([protocol.encode_motor_angles(s) for s in predict_servo_deg(truth, feet)])
+    angles = np.stack([protocol.decode_motor_angles(bytes(b)) for b in servo])
     level = np.zeros((len(feet), 3))
     return KinematicPairs(feet, servo_bytes_from_deg(angles), np.ones(len(feet), dtype=bool), level)
 
@@ -146,7 +148,9 @@ def simulate_pairs(truth: Kinematics, feet_mm: np.ndarray) -> KinematicPairs:
 # ---------------------------------------------------------------------------------------
 # Logs
 # ---------------------------------------------------------------------------------------
-def log_path(path: PathLike, log_name: str = LOG_NAME, how: str = "--kinematics") -> Path:
+def log_path(
+    path: PathLike, log_name: str = KINEMATICS_LOG.file_name, how: str = "--kinematics"
+) -> Path:
     """The log file of a folder calibrate wrote (or the file itself).
 
     Raises:
@@ -188,12 +192,13 @@ def load_kinematic_logs(paths: Sequence[PathLike]) -> KinematicPairs:
         for number, where, record in log_records(log):
             kind = record.get("type")
             if number == 1:
-                if kind != "header" or record.get("schema_version") != LOG_SCHEMA_VERSION:
+                version = KINEMATICS_LOG.version
+                if kind != "header" or record.get("schema_version") != version:
                     raise ArtifactError(
-                        f"{where}: not a calibration log of schema version {LOG_SCHEMA_VERSION}",
+                        f"{where}: not a calibration log of schema version {version}",
                         "record it again with this version of dogzilla-gait calibrate",
                     )
-                if record.get("kind") != LOG_KIND:
+                if record.get("kind") != KINEMATICS_LOG.kind:
                     raise ArtifactError(
                         f"{where}: a {record.get('kind')!r} log, not a kinematic one",
                         "give the folders of calibrate --kinematics",
@@ -207,11 +212,11 @@ def load_kinematic_logs(paths: Sequence[PathLike]) -> KinematicPairs:
                     raise ArtifactError(
                         f"{where}: a pose record without its pair", "record it again"
                     ) from None
-                if len(raw) != P.N_MOTORS:
+                if len(raw) != protocol.N_MOTORS:
                     raise ArtifactError(
                         f"{where}: {len(raw)} read-back bytes, not 12", "record it again"
                     )
-                angles = P.decode_motor_angles(raw)
+                angles = protocol.decode_motor_angles(raw)
                 feet.append(f)
                 servo.append(servo_bytes_from_deg(angles))
                 settled.append(bool(record.get("settled", False)))

@@ -14,8 +14,8 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.deploy.servo_session import LOG_KIND, LOG_NAME, LOG_SCHEMA_VERSION, MODES
+from dogzilla_gait.deploy.log_schemas import SERVO_LOG, SERVO_MODES
+from dogzilla_gait.deploy.wire import protocol
 from dogzilla_gait.envs import constants as consts
 from dogzilla_gait.errors import ArtifactError
 from dogzilla_gait.identify.kinematics import log_path, servo_bytes_from_deg
@@ -27,7 +27,7 @@ PathLike = Union[str, Path]
 MIN_MOVE_BYTES = 4  # a joint kind whose read-backs span fewer bytes than this never moved
 # Width of a read-back byte's bin in joint rad, per actuator (joint = offset + sign x
 # servo angle, so a servo byte step is the same step of the joint).
-BIN_RAD = np.tile(np.radians([scale.step for scale in P.MOTOR_SCALES]), consts.NUM_LEGS)
+BIN_RAD = np.tile(np.radians([scale.step for scale in protocol.MOTOR_SCALES]), consts.NUM_LEGS)
 
 
 @dataclass(frozen=True)
@@ -83,7 +83,7 @@ def quantise_rad(q_rad: np.ndarray, kin: Kinematics) -> np.ndarray:
     servo = joint_to_servo(q_rad.reshape(shape[:-1] + (consts.NUM_LEGS, 3)), kin)
     raw = servo_bytes_from_deg(servo)
     decoded = np.empty_like(servo)
-    for j, scale in enumerate(P.MOTOR_SCALES):
+    for j, scale in enumerate(protocol.MOTOR_SCALES):
         decoded[..., j] = scale.to_values(raw[..., j])
     return servo_to_joint(decoded, kin).reshape(shape)
 
@@ -93,12 +93,12 @@ def _records(log: Path) -> List[Dict[str, Any]]:
     records = []
     for number, where, record in log_records(log):
         if number == 1:
-            if record.get("type") != "header" or record.get("schema_version") != LOG_SCHEMA_VERSION:
+            if record.get("type") != "header" or record.get("schema_version") != SERVO_LOG.version:
                 raise ArtifactError(
-                    f"{where}: not a calibration log of schema version {LOG_SCHEMA_VERSION}",
+                    f"{where}: not a calibration log of schema version {SERVO_LOG.version}",
                     "record it again with this version of dogzilla-gait calibrate",
                 )
-            if record.get("kind") != LOG_KIND or record.get("mode") not in MODES:
+            if record.get("kind") != SERVO_LOG.kind or record.get("mode") not in SERVO_MODES:
                 raise ArtifactError(
                     f"{where}: a {record.get('kind')!r} log, not a servo one",
                     "give the folders of calibrate --stand or --floor",
@@ -143,7 +143,7 @@ def load_servo_logs(paths: Sequence[PathLike], kin: Kinematics = DEFAULT_KINEMAT
     windows: List[Window] = []
     sources, firmware, speeds, modes = [], [], [], set()
     for path in paths:
-        log = log_path(path, LOG_NAME, "--stand or --floor")
+        log = log_path(path, SERVO_LOG.file_name, "--stand or --floor")
         records = _records(log)
         head = records[0]
         modes.add(head["mode"])
@@ -160,7 +160,7 @@ def load_servo_logs(paths: Sequence[PathLike], kin: Kinematics = DEFAULT_KINEMAT
                 continue
             try:
                 seg = int(record["seg"])
-                deg = P.decode_motor_angles(bytes.fromhex(record["bytes"]))
+                deg = protocol.decode_motor_angles(bytes.fromhex(record["bytes"]))
                 t = (
                     float(record["t_s"])
                     if kind == "cmd"

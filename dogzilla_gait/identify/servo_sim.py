@@ -1,7 +1,7 @@
 """Simulated servo sessions (no wire): the logs a hidden robot would give.
 
 For the tests and ``dogzilla-gait bench servos``: a robot whose servos are ``truth``
-runs a plan of :func:`~dogzilla_gait.deploy.servo_session.plan_servos`; its log has the
+runs a plan of :func:`~dogzilla_gait.deploy.calibration.servo_session.plan_servos`; its log has the
 records ``calibrate`` writes, the read-backs rounded to their byte and every time
 shifted by jitter.
 """
@@ -14,8 +14,8 @@ from typing import Any, Dict, List, Tuple, Union
 
 import numpy as np
 
-from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.deploy.servo_session import LOG_KIND, LOG_SCHEMA_VERSION, SETTLE_S
+from dogzilla_gait.deploy.log_schemas import SERVO_LOG, SERVO_SETTLE_S
+from dogzilla_gait.deploy.wire import protocol
 from dogzilla_gait.envs import constants as consts
 from dogzilla_gait.identify.servo_logs import Window, _joint_rad
 from dogzilla_gait.identify.servo_replay import Replay, servo_overrides
@@ -63,26 +63,26 @@ def simulate_session(
     Commands on the plan's schedule, read-backs about every SIM_READ_PERIOD_S, every
     time shifted by Gaussian jitter of ``jitter_s``; the truth replayed by
     :class:`Replay` and rounded to the read-back bytes, in the records of
-    :mod:`~dogzilla_gait.deploy.servo_session`.
+    :mod:`~dogzilla_gait.deploy.calibration.servo_session`.
     """
     rng = np.random.default_rng(seed)
     period = plan.command_period_s
     stand = np.tile(plan.stand_deg, (consts.NUM_LEGS, 1))
-    n_settle = int(round(SETTLE_S / period))  # calibrate's hold before the plan
+    n_settle = int(round(SERVO_SETTLE_S / period))  # calibrate's hold before the plan
     rows = np.concatenate([np.repeat(stand[None], n_settle, axis=0), plan.servo_deg])
     segs = np.concatenate([np.full(n_settle, -1), plan.segment])
-    wire = [P.encode_motor_angles(r) for r in rows]
+    wire = [protocol.encode_motor_angles(r) for r in rows]
     cmd_t = np.arange(len(rows)) * period + rng.normal(0.0, jitter_s, len(rows))
     cmd_t = np.maximum.accumulate(cmd_t)
     read_t = np.arange(SIM_READ_PERIOD_S, cmd_t[-1] + period, SIM_READ_PERIOD_S)
     read_t = np.sort(read_t + rng.normal(0.0, jitter_s, len(read_t)))
-    stand_q = _joint_rad(P.decode_motor_angles(wire[0]), kinematics)
+    stand_q = _joint_rad(protocol.decode_motor_angles(wire[0]), kinematics)
     window = Window(
         "simulated",
         -1,
         "session",
         cmd_t,
-        np.stack([_joint_rad(P.decode_motor_angles(w), kinematics) for w in wire]),
+        np.stack([_joint_rad(protocol.decode_motor_angles(w), kinematics) for w in wire]),
         stand_q,
         read_t,
         np.zeros((len(read_t), consts.NUM_ACTUATORS)),
@@ -96,8 +96,8 @@ def simulate_session(
     records: List[Dict[str, Any]] = [
         {
             "type": "header",
-            "schema_version": LOG_SCHEMA_VERSION,
-            "kind": LOG_KIND,
+            "schema_version": SERVO_LOG.version,
+            "kind": SERVO_LOG.kind,
             "mode": plan.mode,
             "plan": plan.describe(),
             "firmware": "simulated",
@@ -112,7 +112,7 @@ def simulate_session(
                 {
                     "type": "read",
                     "seg": int(seg_of_read[k]),
-                    "bytes": P.encode_motor_angles(servo[k]).hex(),
+                    "bytes": protocol.encode_motor_angles(servo[k]).hex(),
                     "request_t_s": float(t - SIM_READ_S / 2),
                     "reply_t_s": float(t + SIM_READ_S / 2),
                 }

@@ -1,7 +1,7 @@
 """How far a servo can turn between two streamed targets, and how far a gait asks it to.
 
 One definition for deploy (which refuses a stream the servos cannot follow,
-:func:`dogzilla_gait.deploy.frames.continuity_violations`) and for the search (which
+:func:`dogzilla_gait.deploy.wire.frames.continuity_violations`) and for the search (which
 must only hand out gaits deploy will send).
 
 Derivation. A position servo turns towards its target at most at its speed, 0.1 s per

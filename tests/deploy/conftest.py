@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from dogzilla_gait.deploy.emulator import Faults, PtyEmulator, VirtualDogzilla
+from dogzilla_gait.emulator.pty_emulator import Faults, PtyEmulator
+from dogzilla_gait.emulator.virtual_robot import VirtualDogzilla
 
 REPO = Path(__file__).resolve().parents[2]
 THESIS_GAIT = REPO / "configs" / "gaits" / "thesis.json"

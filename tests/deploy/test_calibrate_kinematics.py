@@ -17,11 +17,12 @@ import pytest
 from conftest import REPO, THESIS_GAIT
 from test_deploy_cli import blocked_env, run_cli, start_emulator, stop_process  # noqa: F401
 
-from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.deploy.calibrate import plan_kinematics
-from dogzilla_gait.deploy.driver import Dogzilla
-from dogzilla_gait.deploy.emulator import KinematicBody, PtyEmulator, VirtualDogzilla, make_body
-from dogzilla_gait.deploy.frames import leg_limit_violations
+from dogzilla_gait.deploy.calibration.kinematic_session import plan_kinematics
+from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire.driver import Dogzilla
+from dogzilla_gait.deploy.wire.frames import leg_limit_violations
+from dogzilla_gait.emulator.pty_emulator import PtyEmulator
+from dogzilla_gait.emulator.virtual_robot import KinematicBody, VirtualDogzilla, make_body
 from dogzilla_gait.policies import kinematics as kin
 from dogzilla_gait.policies.calibration import load_calibration
 
@@ -94,8 +95,8 @@ def test_the_emulated_robot_applies_its_own_firmware_ik(truth_file):
 
 
 def test_stance_check_reads_the_feet_through_the_calibration(truth_file):
-    from dogzilla_gait.deploy.emulator import stand_servo_deg
-    from dogzilla_gait.deploy.plan import measured_stance
+    from dogzilla_gait.deploy.replay.plan import measured_stance
+    from dogzilla_gait.deploy.wire.firmware import stand_servo_deg
     from dogzilla_gait.errors import SafetyError
 
     truth = load_calibration(truth_file)
@@ -125,8 +126,14 @@ def test_ctrl_c_stops_and_stands_and_leaves_no_log(tmp_path):
         writes = [r.frame for r in emu.writes()]
     assert code == 130, err
     # The last frames: stop (speeds zero, mark time off), then stand.
-    assert [w.address for w in writes[-5:]] == [P.VX, P.VY, P.MARK_TIME, P.VYAW, P.STAND]
-    assert any(w.address == P.LEG_POS for w in writes)
+    assert [w.address for w in writes[-5:]] == [
+        protocol.VX,
+        protocol.VY,
+        protocol.MARK_TIME,
+        protocol.VYAW,
+        protocol.STAND,
+    ]
+    assert any(w.address == protocol.LEG_POS for w in writes)
     assert not (tmp_path / "run").exists()
 
 

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from test_deploy_cli import run_cli, start_emulator, stop_process
 
-from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.deploy.emulator import STAND_SERVO_DEG
-from dogzilla_gait.deploy.servo_session import MODE_CAP_RAD, plan_servos
+from dogzilla_gait.deploy.calibration.servo_session import MODE_CAP_RAD, plan_servos
+from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire.firmware import STAND_SERVO_DEG
 from dogzilla_gait.errors import ParameterError
 from dogzilla_gait.identify.servos import SHORT_PLAN, gain_errors, load_servo_logs
 from dogzilla_gait.policies.calibration import DEFAULT_KINEMATICS, ServoParams, load_calibration
@@ -69,7 +69,7 @@ def test_a_plan_outside_the_cap_sends_no_motion_frame(tmp_path, emulator):
     assert result.returncode != 0
     assert len(result.stderr.strip().splitlines()) == 2  # cause and fix
     assert not out.exists()
-    assert emulator.writes(P.MOTOR_ANGLE) == [] and emulator.received == []
+    assert emulator.writes(protocol.MOTOR_ANGLE) == [] and emulator.received == []
 
 
 def wire_session(tmp_path, mode):
@@ -139,7 +139,9 @@ def test_floor_session_through_the_wire_is_read_back_by_the_log_reader(tmp_path)
     # (bytes), in joint radians through the default geometry, every row in order.
     for w in logs.windows:
         rows = plan.servo_deg[plan.segment == w.segment]
-        sent = np.array([P.decode_motor_angles(P.encode_motor_angles(r)) for r in rows])
+        sent = np.array(
+            [protocol.decode_motor_angles(protocol.encode_motor_angles(r)) for r in rows]
+        )
         joint = servo_to_joint(sent, DEFAULT_KINEMATICS).reshape(len(rows), -1)
         np.testing.assert_allclose(w.cmd_q, joint, atol=1e-9)
 

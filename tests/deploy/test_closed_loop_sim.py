@@ -26,12 +26,13 @@ pytest.importorskip("mujoco")
 
 import mujoco  # noqa: E402
 
-from dogzilla_gait.deploy import closed_loop as CL  # noqa: E402
-from dogzilla_gait.deploy import protocol as P  # noqa: E402
-from dogzilla_gait.deploy.driver import Dogzilla  # noqa: E402
-from dogzilla_gait.deploy.emulator import PtyEmulator, VirtualDogzilla  # noqa: E402
-from dogzilla_gait.deploy.plan import measured_stance, plan_replay  # noqa: E402
-from dogzilla_gait.deploy.replay import run_replay  # noqa: E402
+from dogzilla_gait.deploy.closed_loop import loop as closed_loop  # noqa: E402
+from dogzilla_gait.deploy.replay.loop import run_replay  # noqa: E402
+from dogzilla_gait.deploy.replay.plan import measured_stance, plan_replay  # noqa: E402
+from dogzilla_gait.deploy.wire import protocol  # noqa: E402
+from dogzilla_gait.deploy.wire.driver import Dogzilla  # noqa: E402
+from dogzilla_gait.emulator.pty_emulator import PtyEmulator  # noqa: E402
+from dogzilla_gait.emulator.virtual_robot import VirtualDogzilla  # noqa: E402
 from dogzilla_gait.envs import disturbance as D  # noqa: E402
 from dogzilla_gait.envs.emulated_body import SimBody  # noqa: E402
 from dogzilla_gait.envs.residual_env import DogzillaResidualEnv  # noqa: E402
@@ -109,8 +110,10 @@ def test_the_observation_from_the_wire_is_the_envs_for_the_same_state():
         body.data.qvel[:] = env.data.qvel
         mujoco.mj_forward(body.model, body.data)
     policy = load_policy(POLICY)
-    layout = CL.loop_layout(policy)
-    layout = CL.LoopLayout(layout.actions, True, 1, layout.period_s)  # with the servo reads
+    layout = closed_loop.loop_layout(policy)
+    layout = closed_loop.LoopLayout(
+        layout.actions, True, 1, layout.period_s
+    )  # with the servo reads
     emu = PtyEmulator(robot)
     emu.start()
     try:
@@ -118,15 +121,15 @@ def test_the_observation_from_the_wire_is_the_envs_for_the_same_state():
             replies = [dog.read(r.address, r.n) for r in layout.reads]
     finally:
         emu.stop()
-    wire = CL.decode_reading(replies)
-    step = CL.ClosedLoopStep(policy, layout, env.params, SPEED, wire)
+    wire = closed_loop.decode_reading(replies)
+    step = closed_loop.ClosedLoopStep(policy, layout, env.params, SPEED, wire)
     step.phase, step.prev_action = env.phase, env._prev_action.copy()
     built = step.observation()
     # IMU float32 degrees through the wire, speed, phase, last action: identical
     np.testing.assert_array_equal(built[:20], expected[:20])
     # the servo angles through one byte each: within half the coarsest step
     np.testing.assert_allclose(built[20:], expected[20:], atol=JOINT_STEP_RAD / 2 + 1e-6)
-    assert abs(float(P.decode_float(replies[1])) - reading[1]) == 0.0
+    assert abs(float(protocol.decode_float(replies[1])) - reading[1]) == 0.0
 
 
 def _wire_run(policy, slope, payload_kg, closed):
@@ -148,8 +151,8 @@ def _wire_run(policy, slope, payload_kg, closed):
             time.sleep(0.5)
             stance = measured_stance(dog.read_motor_angles())
             if closed:
-                layout = CL.loop_layout(policy)
-                plan = CL.plan_closed_loop(
+                layout = closed_loop.loop_layout(policy)
+                plan = closed_loop.plan_closed_loop(
                     policy, layout, params, SPEED, cycles=CYCLES, stance_mm=stance
                 )
                 n_ramp, n_gait = plan.n_ramp, plan.n_ticks
@@ -165,7 +168,9 @@ def _wire_run(policy, slope, payload_kg, closed):
                     marks[k] = (body.elapsed_s, body.distance_x_m, body.tilt_integral_deg_s)
 
             if closed:
-                report = CL.run_closed_loop(dog, plan, link_timeout_s=LINK_TIMEOUT_S, on_tick=mark)
+                report = closed_loop.run_closed_loop(
+                    dog, plan, link_timeout_s=LINK_TIMEOUT_S, on_tick=mark
+                )
             else:
                 report = run_replay(dog, plan, link_timeout_s=LINK_TIMEOUT_S, on_sample=mark)
     finally:
@@ -198,6 +203,7 @@ def _env_speed(policy, slope, payload_kg, ticks_skipped, ticks):
     return float(np.mean(speeds[ticks_skipped : ticks_skipped + ticks])), max(tilts)
 
 
+@pytest.mark.slow  # a long real-time walk, open and closed loop, up to three times each
 @pytest.mark.realtime
 def test_closed_loop_on_a_slope_with_a_payload_agrees_with_the_env_and_beats_open_loop(capsys):
     policy = load_policy(POLICY)

@@ -285,11 +285,11 @@ def test_a_log_cut_by_link_loss_says_so_in_its_footer(wire_run, tmp_path):
 
 
 def test_a_replay_refused_before_its_first_sample_leaves_no_log(emulator, tmp_path):
-    from dogzilla_gait.deploy.driver import Dogzilla
-    from dogzilla_gait.deploy.link_budget import tick_budget
-    from dogzilla_gait.deploy.log_budget import log_budget
-    from dogzilla_gait.deploy.plan import plan_replay
-    from dogzilla_gait.deploy.run_log import logged_replay
+    from dogzilla_gait.deploy.replay.log_budget import log_budget
+    from dogzilla_gait.deploy.replay.plan import plan_replay
+    from dogzilla_gait.deploy.replay.run_log import logged_replay
+    from dogzilla_gait.deploy.wire.driver import Dogzilla
+    from dogzilla_gait.deploy.wire.link_budget import tick_budget
     from dogzilla_gait.errors import SafetyError
     from dogzilla_gait.policies.gait import GaitParams
 

@@ -15,8 +15,8 @@ from pathlib import Path
 import pytest
 from conftest import REPO, THESIS_GAIT
 
-from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.deploy.driver import Dogzilla
+from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire.driver import Dogzilla
 from dogzilla_gait.errors import LinkError
 from tests import blocking
 
@@ -137,10 +137,16 @@ def test_replay_stops_when_the_emulator_goes_silent(tmp_path):
     assert "replay stopped early: no reply from the robot" in result.stderr
     assert "Traceback" not in result.stderr
     frames = [json.loads(line) for line in record.read_text().splitlines()]
-    writes = [f for f in frames if f["mode"] in P.WRITE_MODES]
-    assert [w["address"] for w in writes[-5:]] == [P.VX, P.VY, P.MARK_TIME, P.VYAW, P.STAND]
+    writes = [f for f in frames if f["mode"] in protocol.WRITE_MODES]
+    assert [w["address"] for w in writes[-5:]] == [
+        protocol.VX,
+        protocol.VY,
+        protocol.MARK_TIME,
+        protocol.VYAW,
+        protocol.STAND,
+    ]
     assert writes[-1]["silent"]  # sent after the silence began, as the last frames
-    leg = [f for f in writes if f["address"] == P.LEG_POS]
+    leg = [f for f in writes if f["address"] == protocol.LEG_POS]
     assert 0 < len(leg) < 4 / 0.034
 
 
@@ -161,10 +167,10 @@ def test_deploy_path_runs_without_mujoco_gymnasium_torch(blocked_env):
         import sys
         from dogzilla_gait import cli
         assert cli.main(["deploy", {str(THESIS_GAIT)!r}, "--dry-run", "--duration", "0.1"]) == 0
-        from dogzilla_gait.deploy.emulator import PtyEmulator
-        from dogzilla_gait.deploy.driver import Dogzilla
-        from dogzilla_gait.deploy.plan import plan_replay
-        from dogzilla_gait.deploy.replay import run_replay
+        from dogzilla_gait.emulator.pty_emulator import PtyEmulator
+        from dogzilla_gait.deploy.wire.driver import Dogzilla
+        from dogzilla_gait.deploy.replay.plan import plan_replay
+        from dogzilla_gait.deploy.replay.loop import run_replay
         from dogzilla_gait.policies.gait_file import load_gait_file
         plan = plan_replay(load_gait_file({str(THESIS_GAIT)!r}).params, 0.034,
                            duration_s=0.3, ramp_s=0.1)

@@ -6,8 +6,8 @@ import pytest
 from conftest import REPO
 
 from dogzilla_gait import cli
-from dogzilla_gait.deploy.frames import continuity_violations, sent_targets
-from dogzilla_gait.deploy.plan import check_plan, plan_replay
+from dogzilla_gait.deploy.replay.plan import check_plan, plan_replay
+from dogzilla_gait.deploy.wire.frames import continuity_violations, sent_targets
 from dogzilla_gait.policies.gait_file import load_gait_file
 
 FAST_GAITS = REPO / "configs" / "gaits" / "fast.json"

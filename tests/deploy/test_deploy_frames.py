@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dogzilla_gait.deploy import frames
+from dogzilla_gait.deploy.wire import frames
 from dogzilla_gait.errors import SafetyError
 
 

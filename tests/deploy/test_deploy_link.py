@@ -7,9 +7,9 @@ import time
 import numpy as np
 import pytest
 
-from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.deploy.emulator import VirtualDogzilla
-from dogzilla_gait.deploy.link import SerialLink
+from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire.link import SerialLink
+from dogzilla_gait.emulator.virtual_robot import VirtualDogzilla
 from dogzilla_gait.errors import LinkError
 
 # one byte step of each servo, deg (shoulder, thigh, calf): 62/255, 159/255, 130/255
@@ -20,7 +20,7 @@ SERVO_STEP = np.array([62, 159, 130]) / 255
 def test_commands_are_paced_one_millisecond_apart(emulator):
     link = SerialLink(emulator.path)
     for _ in range(20):
-        link.write(P.STAND, b"\x01")
+        link.write(protocol.STAND, b"\x01")
     times = [s.t for s in link.sent]
     link.close()
     # the vendor's 1 ms after every command; a lower bound: load only lengthens the gaps
@@ -31,8 +31,8 @@ def test_reads_survive_five_percent_corrupted_bytes(make_emulator, capsys):
     emu = make_emulator(corrupt=0.05, seed=7)
     link = SerialLink(emu.path)
     t0 = time.monotonic()
-    batteries = [link.read(P.BATTERY, 1)[0] for _ in range(200)]
-    angles = [P.decode_motor_angles(link.read(P.MOTOR_ANGLE, 12)) for _ in range(50)]
+    batteries = [link.read(protocol.BATTERY, 1)[0] for _ in range(200)]
+    angles = [protocol.decode_motor_angles(link.read(protocol.MOTOR_ANGLE, 12)) for _ in range(50)]
     elapsed = time.monotonic() - t0
     stats = link.stats
     link.close()
@@ -49,13 +49,15 @@ def test_reads_survive_five_percent_corrupted_bytes(make_emulator, capsys):
 
 def test_loop_and_spy_urls(emulator, tmp_path):
     link = SerialLink("loop://", timeout_s=0.02, retries=0)
-    link.write(P.STAND, b"\x01")  # loop:// echoes the frame back; a read never gets a 0x12 reply
+    link.write(
+        protocol.STAND, b"\x01"
+    )  # loop:// echoes the frame back; a read never gets a 0x12 reply
     with pytest.raises(LinkError, match="loop://"):
-        link.read(P.BATTERY, 1)
+        link.read(protocol.BATTERY, 1)
     link.close()
     log = tmp_path / "spy.txt"
     link = SerialLink(f"spy://{emulator.path}?file={log}")
-    assert link.read(P.BATTERY, 1)[0] == 80
+    assert link.read(protocol.BATTERY, 1)[0] == 80
     link.close()
     assert log.read_text().strip()
 
@@ -64,16 +66,16 @@ class LongReplies(VirtualDogzilla):
     """Answers a 12-byte read with 15 bytes, as one project saw a real S1 do."""
 
     def handle(self, frame):
-        if frame.mode == P.MODE_READ and frame.address == P.MOTOR_ANGLE:
-            return P.encode_reply(frame.address, bytes([0x80] * 12) + b"\x01\x02\x03")
+        if frame.mode == protocol.MODE_READ and frame.address == protocol.MOTOR_ANGLE:
+            return protocol.encode_reply(frame.address, bytes([0x80] * 12) + b"\x01\x02\x03")
         return super().handle(frame)
 
 
 def test_replies_are_parsed_by_their_length_not_by_the_count_asked(make_emulator):
     emu = make_emulator(LongReplies())
     link = SerialLink(emu.path)
-    assert link.read(P.MOTOR_ANGLE, 12) == bytes([0x80] * 12) + b"\x01\x02\x03"
-    angles = P.decode_motor_angles(link.read(P.MOTOR_ANGLE, 12))
+    assert link.read(protocol.MOTOR_ANGLE, 12) == bytes([0x80] * 12) + b"\x01\x02\x03"
+    angles = protocol.decode_motor_angles(link.read(protocol.MOTOR_ANGLE, 12))
     assert link.stats.retries == 0
     link.close()
     # byte 0x80 = 128: centre of its bin, (128.5) / 255 * span + lo

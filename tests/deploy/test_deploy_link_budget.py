@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from dogzilla_gait import cli
-from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.deploy.frames import leg_position_frames, motor_angle_frames
-from dogzilla_gait.deploy.link_budget import require_fits, tick_budget
+from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire.frames import leg_position_frames, motor_angle_frames
+from dogzilla_gait.deploy.wire.link_budget import require_fits, tick_budget
 from dogzilla_gait.errors import SafetyError
 
 STANCE = np.tile([0.0, 0.0, 105.0], (4, 1))
@@ -75,7 +75,7 @@ def test_a_slower_line_is_refused_even_for_block_frames():
     with pytest.raises(SafetyError) as info:
         require_fits(budget)
     assert "--period" in info.value.fix and "per-byte" not in info.value.fix
-    assert P.BAUDRATE == 115200  # the default the other tests price
+    assert protocol.BAUDRATE == 115200  # the default the other tests price
 
 
 def test_dry_run_prints_the_tick_budget(gait_file, capsys):

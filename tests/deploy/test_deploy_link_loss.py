@@ -19,21 +19,21 @@ import pytest
 from conftest import REPO, THESIS_GAIT
 from test_deploy_cli import start_emulator, stop_process
 
-from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.deploy.driver import Dogzilla
-from dogzilla_gait.deploy.plan import plan_replay
-from dogzilla_gait.deploy.replay import run_replay
+from dogzilla_gait.deploy.replay.loop import run_replay
+from dogzilla_gait.deploy.replay.plan import plan_replay
+from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire.driver import Dogzilla
 from dogzilla_gait.policies.gait import GaitParams
 
 PERIOD_S = 0.2
-STOP_ADDRESSES = (P.VX, P.VY, P.MARK_TIME, P.VYAW, P.STAND)
+STOP_ADDRESSES = (protocol.VX, protocol.VY, protocol.MARK_TIME, protocol.VYAW, protocol.STAND)
 
 pytestmark = pytest.mark.realtime
 
 
 def last_answered_read_t(received) -> float:
     """Emulator time of the last read request it answered (not silent)."""
-    return max(r.t for r in received if r.frame.mode == P.MODE_READ and not r.silent)
+    return max(r.t for r in received if r.frame.mode == protocol.MODE_READ and not r.silent)
 
 
 @pytest.mark.parametrize("phase", [0.05, 0.3, 0.55, 0.8])
@@ -76,7 +76,7 @@ def test_deploy_stops_within_one_period_when_the_silent_file_appears(tmp_path):
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(REPO),
         )  # fmt: skip
         # the robot falls silent once the replay is under way (ten samples received)
-        while sum(f["address"] == P.LEG_POS for f in recorded(record)) < 10:
+        while sum(f["address"] == protocol.LEG_POS for f in recorded(record)) < 10:
             assert deploy.poll() is None, deploy.communicate()
             time.sleep(0.01)
         flag.touch()
@@ -85,7 +85,7 @@ def test_deploy_stops_within_one_period_when_the_silent_file_appears(tmp_path):
         stop_process(proc)
     assert deploy.returncode != 0 and "no reply from the robot" in err
     frames = recorded(record)
-    answered = [f["t"] for f in frames if f["mode"] == P.MODE_READ and not f["silent"]]
+    answered = [f["t"] for f in frames if f["mode"] == protocol.MODE_READ and not f["silent"]]
     stops = [f for f in frames if f["silent"] and f["address"] in STOP_ADDRESSES]
     assert [f["address"] for f in stops[:5]] == list(STOP_ADDRESSES)
     detection_s = stops[0]["t"] - max(answered)  # until the first stop frame arrived

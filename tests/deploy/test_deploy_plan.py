@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dogzilla_gait.deploy.plan import (
+from dogzilla_gait.deploy.replay.plan import (
     PHASE_GAIT,
     ReplayPlan,
     check_plan,

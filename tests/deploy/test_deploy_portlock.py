@@ -6,8 +6,8 @@ import os
 
 import pytest
 
-from dogzilla_gait.deploy.driver import Dogzilla
-from dogzilla_gait.deploy.portlock import PortLock, lock_file_name
+from dogzilla_gait.deploy.wire.driver import Dogzilla
+from dogzilla_gait.deploy.wire.portlock import PortLock, lock_file_name
 from dogzilla_gait.errors import LinkError
 
 

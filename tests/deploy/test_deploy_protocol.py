@@ -6,58 +6,62 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.deploy.protocol import Frame, FrameParser
+from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire.protocol import Frame, FrameParser
 
 HEX = bytes.fromhex
 
 
 # --- vendor vectors ------------------------------------------------------------------------
 def test_read_request_of_twelve_motor_angles_matches_the_vendor_document():
-    assert P.encode_read(0x50, 12) == HEX("55 00 09 02 50 0C 98 00 AA")
+    assert protocol.encode_read(0x50, 12) == HEX("55 00 09 02 50 0C 98 00 AA")
 
 
 def test_reply_with_all_angles_0x80_matches_the_vendor_document():
     reply = HEX("55 00 14 12 50" + " 80" * 12 + " 89 00 AA")
-    assert P.encode_reply(0x50, b"\x80" * 12) == reply
+    assert protocol.encode_reply(0x50, b"\x80" * 12) == reply
     assert FrameParser().feed(reply) == [Frame(0x12, 0x50, b"\x80" * 12)]
 
 
 def test_battery_read_request_matches_the_vendor_library():
     # DOGZILLALib __read(0x01, 1): 255 - (9 + 2 + 1 + 1) = 0xF2
-    assert P.encode_read(P.BATTERY, 1) == HEX("55 00 09 02 01 01 F2 00 AA")
+    assert protocol.encode_read(protocol.BATTERY, 1) == HEX("55 00 09 02 01 01 F2 00 AA")
 
 
 def test_write_frames_in_both_write_modes():
     # stand: LEN 9, CHK = 255 - (9 + 1 + 0x5D + 1) = 0x97; with mode 0x00 it is 0x98
-    assert P.encode_write(0x5D, [1]) == HEX("55 00 09 01 5D 01 97 00 AA")
-    assert P.encode_write(0x5D, [1], mode=P.MODE_WRITE_PDF) == HEX("55 00 09 00 5D 01 98 00 AA")
+    assert protocol.encode_write(0x5D, [1]) == HEX("55 00 09 01 5D 01 97 00 AA")
+    assert protocol.encode_write(0x5D, [1], mode=protocol.MODE_WRITE_PDF) == HEX(
+        "55 00 09 00 5D 01 98 00 AA"
+    )
     with pytest.raises(ValueError):
-        P.encode_write(0x5D, [1], mode=0x02)
+        protocol.encode_write(0x5D, [1], mode=0x02)
     with pytest.raises(ValueError):
-        P.encode_write(0x5D, [256])
+        protocol.encode_write(0x5D, [256])
 
 
-@pytest.mark.parametrize("reg", P.REGISTERS, ids=lambda r: r.name)
+@pytest.mark.parametrize("reg", protocol.REGISTERS, ids=lambda r: r.name)
 def test_round_trip_of_every_register(reg):
     data = bytes((i * 37 + reg.address) % 256 for i in range(reg.size))
-    write = P.encode_write(reg.address, data)
-    read = P.encode_read(reg.address, reg.size)
-    reply = P.encode_reply(reg.address, data)
+    write = protocol.encode_write(reg.address, data)
+    read = protocol.encode_read(reg.address, reg.size)
+    reply = protocol.encode_reply(reg.address, data)
     assert len(write) == reg.size + 8 and write[2] == reg.size + 8
     frames = FrameParser().feed(write + read + reply)
     assert frames == [
-        Frame(P.MODE_WRITE, reg.address, data),
-        Frame(P.MODE_READ, reg.address, bytes([reg.size])),
-        Frame(P.MODE_REPLY, reg.address, data),
+        Frame(protocol.MODE_WRITE, reg.address, data),
+        Frame(protocol.MODE_READ, reg.address, bytes([reg.size])),
+        Frame(protocol.MODE_REPLY, reg.address, data),
     ]
-    assert P.register_name(reg.address) == reg.name
+    assert protocol.register_name(reg.address) == reg.name
 
 
 # --- the parser -------------------------------------------------------------------------------
 frames_st = st.lists(
     st.tuples(
-        st.sampled_from([P.MODE_WRITE, P.MODE_WRITE_PDF, P.MODE_READ, P.MODE_REPLY]),
+        st.sampled_from(
+            [protocol.MODE_WRITE, protocol.MODE_WRITE_PDF, protocol.MODE_READ, protocol.MODE_REPLY]
+        ),
         st.integers(0, 255),
         st.binary(min_size=0, max_size=40),
     ),
@@ -82,7 +86,7 @@ def test_random_bytes_never_raise_and_yield_only_present_frames(noise, cuts):
     parser = FrameParser()
     frames = _feed_in_chunks(parser, noise, cuts) + parser.flush()
     for frame in frames:  # anything accepted must be an intact frame of the input
-        assert P.encode_frame(*frame) in noise
+        assert protocol.encode_frame(*frame) in noise
 
 
 @given(
@@ -94,7 +98,7 @@ def test_random_bytes_never_raise_and_yield_only_present_frames(noise, cuts):
 def test_every_intact_frame_after_noise_is_recovered(frames, noise, cuts):
     stream = b""
     for i, frame in enumerate(frames):
-        stream += noise[i] + P.encode_frame(*frame)
+        stream += noise[i] + protocol.encode_frame(*frame)
     stream += noise[-1]
     parser = FrameParser()
     got = _feed_in_chunks(parser, stream, cuts) + parser.flush()
@@ -124,35 +128,35 @@ def _mutate(frame: bytes, mutation) -> bytes:
 @given(bad=frames_st, good=frames_st, mutation=mutation_st, cuts=st.lists(st.integers(0, 9999)))
 @settings(max_examples=400)
 def test_a_mutated_frame_is_dropped_and_the_next_ones_recovered(bad, good, mutation, cuts):
-    corrupted = _mutate(P.encode_frame(*bad[0]), mutation)
-    stream = corrupted + b"".join(P.encode_frame(*f) for f in good)
+    corrupted = _mutate(protocol.encode_frame(*bad[0]), mutation)
+    stream = corrupted + b"".join(protocol.encode_frame(*f) for f in good)
     parser = FrameParser()
     got = _feed_in_chunks(parser, stream, cuts) + parser.flush()
     intact = [Frame(*f) for f in good]
     if len(got) == len(intact) + 1:
         # only when the mutation left a valid frame (a byte inserted before the header or
         # after the tail): it must then be really there, byte for byte
-        assert P.encode_frame(*got[0]) in corrupted
+        assert protocol.encode_frame(*got[0]) in corrupted
         got = got[1:]
     assert got == intact
     assert parser.stats.dropped + parser.stats.noise_bytes > 0
 
 
 def test_a_header_inside_data_is_not_taken_for_a_frame():
-    inner = P.encode_write(0x40, b"\x01")  # a whole valid frame inside the data
-    outer = P.encode_write(0x13, b"\x55\x00" + inner + b"\x55")
+    inner = protocol.encode_write(0x40, b"\x01")  # a whole valid frame inside the data
+    outer = protocol.encode_write(0x13, b"\x55\x00" + inner + b"\x55")
     parser = FrameParser()
-    assert parser.feed(outer) == [Frame(P.MODE_WRITE, 0x13, b"\x55\x00" + inner + b"\x55")]
+    assert parser.feed(outer) == [Frame(protocol.MODE_WRITE, 0x13, b"\x55\x00" + inner + b"\x55")]
     # after a truncated frame the parser rescans byte by byte: the outer frame still wins
     # over the header inside its data, because it starts first
-    truncated = P.encode_reply(0x50, b"\x80" * 12)[:9]
-    got = FrameParser().feed(truncated + outer + P.encode_read(1, 1))
-    assert Frame(P.MODE_WRITE, 0x13, b"\x55\x00" + inner + b"\x55") in got
-    assert got[-1] == Frame(P.MODE_READ, 1, b"\x01")
+    truncated = protocol.encode_reply(0x50, b"\x80" * 12)[:9]
+    got = FrameParser().feed(truncated + outer + protocol.encode_read(1, 1))
+    assert Frame(protocol.MODE_WRITE, 0x13, b"\x55\x00" + inner + b"\x55") in got
+    assert got[-1] == Frame(protocol.MODE_READ, 1, b"\x01")
 
 
 def test_drop_counters():
-    good = P.encode_read(1, 1)
+    good = protocol.encode_read(1, 1)
     bad_chk = good[:6] + bytes([good[6] ^ 1]) + good[7:]
     bad_tail = good[:-1] + b"\xab"
     parser = FrameParser()
@@ -167,8 +171,8 @@ def test_drop_counters():
 
 
 def test_resync_releases_a_frame_behind_a_corrupted_length():
-    good = P.encode_reply(1, b"\x50")
+    good = protocol.encode_reply(1, b"\x50")
     parser = FrameParser()
     assert parser.feed(b"\x55\x00\xff\x12\x01" + good) == []  # waits for 255 bytes
     assert parser.pending > 0
-    assert parser.resync() == [Frame(P.MODE_REPLY, 1, b"\x50")]
+    assert parser.resync() == [Frame(protocol.MODE_REPLY, 1, b"\x50")]

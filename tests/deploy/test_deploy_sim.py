@@ -14,10 +14,11 @@ from test_deploy_cli import deploy_into_emulator, run_cli
 
 pytest.importorskip("mujoco")
 
-from dogzilla_gait.deploy.driver import Dogzilla  # noqa: E402
-from dogzilla_gait.deploy.emulator import PtyEmulator, VirtualDogzilla, make_body  # noqa: E402
-from dogzilla_gait.deploy.plan import plan_replay  # noqa: E402
-from dogzilla_gait.deploy.replay import run_replay  # noqa: E402
+from dogzilla_gait.deploy.replay.loop import run_replay  # noqa: E402
+from dogzilla_gait.deploy.replay.plan import plan_replay  # noqa: E402
+from dogzilla_gait.deploy.wire.driver import Dogzilla  # noqa: E402
+from dogzilla_gait.emulator.pty_emulator import PtyEmulator  # noqa: E402
+from dogzilla_gait.emulator.virtual_robot import VirtualDogzilla, make_body  # noqa: E402
 from dogzilla_gait.envs.emulated_body import SimBody  # noqa: E402
 from dogzilla_gait.policies.gait import GaitParams  # noqa: E402
 
@@ -223,7 +224,7 @@ FAST_CYCLES = 4  # the first is left out, as evaluate's warm-up cycle
 @pytest.mark.realtime
 @pytest.mark.parametrize("speed", [0.10, 0.20])  # the fast table's top row under all gates
 def test_a_fast_row_replays_at_20_ms_at_the_speed_evaluate_reports(speed, capsys):
-    from dogzilla_gait.deploy.plan import PHASE_GAIT
+    from dogzilla_gait.deploy.replay.plan import PHASE_GAIT
     from dogzilla_gait.envs.evaluate import evaluate_params
     from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
     from dogzilla_gait.policies.gait_file import load_gait_file

@@ -11,8 +11,8 @@ import json
 import numpy as np
 import pytest
 
-from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.deploy.calibrate import plan_kinematics
+from dogzilla_gait.deploy.calibration.kinematic_session import plan_kinematics
+from dogzilla_gait.deploy.wire import protocol
 from dogzilla_gait.errors import ArtifactError
 from dogzilla_gait.identify.kinematics import (
     KinematicPairs,
@@ -117,7 +117,9 @@ def _write_log(path, header=None, poses=2, end=True):
                     "type": "pose",
                     "index": i,
                     "wire_mm": [[0.0, 0.0, 105.0]] * 4,
-                    "readback_bytes": P.encode_motor_angles(np.tile([0, 48, 14.0], (4, 1))).hex(),
+                    "readback_bytes": protocol.encode_motor_angles(
+                        np.tile([0, 48, 14.0], (4, 1))
+                    ).hex(),
                     "settled": True,
                 }
             )
@@ -165,14 +167,16 @@ def test_fitting_standing_pairs_from_the_simulated_robot_is_refused_and_lifted_o
         feet, servo, imu = [], [], []
         for ramp in plan.ramps_mm:
             for sample in ramp:
-                wire = P.decode_leg_positions(P.encode_leg_positions(sample))
+                wire = protocol.decode_leg_positions(protocol.encode_leg_positions(sample))
                 body.command_feet(wire, t)
                 t += plan.step_period_s
             for _ in range(25):  # hold 0.5 s
                 t += 0.02
                 body.advance(t)
             feet.append(wire)
-            servo.append(P.decode_motor_angles(P.encode_motor_angles(body.motor_angles_deg(t))))
+            servo.append(
+                protocol.decode_motor_angles(protocol.encode_motor_angles(body.motor_angles_deg(t)))
+            )
             imu.append(body.imu_deg(t))
         return _pairs(feet, np.array(servo), np.array(imu))
 

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dogzilla_gait.deploy.emulator import STAND_SERVO_DEG
-from dogzilla_gait.deploy.servo_session import plan_servos
+from dogzilla_gait.deploy.calibration.servo_session import plan_servos
+from dogzilla_gait.deploy.wire.firmware import STAND_SERVO_DEG
 from dogzilla_gait.errors import ArtifactError
 from dogzilla_gait.identify import servos as S
 from dogzilla_gait.identify.servo_replay import replay_windows

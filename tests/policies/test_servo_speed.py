@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from dogzilla_gait.deploy.plan import check_plan, plan_replay
+from dogzilla_gait.deploy.replay.plan import check_plan, plan_replay
 from dogzilla_gait.policies.gait import GaitParams
 from dogzilla_gait.policies.servo_speed import (
     joint_step_excess,

@@ -1,9 +1,9 @@
 """``dogzilla-gait calibrate``: the command for every mode (kinematics, stand, floor).
 
 Confirms the robot's situation (lifted, or standing), checks the output folder, opens
-the robot, runs the session (:mod:`dogzilla_gait.deploy.calibrate` for the kinematic grid,
-:mod:`dogzilla_gait.deploy.servo_session` for servo excitation) into its log, and stops
-and stands the robot on every way out.
+the robot, runs the session (:mod:`~dogzilla_gait.deploy.calibration.kinematic_session`
+for the kinematic grid, :mod:`~dogzilla_gait.deploy.calibration.servo_session` for servo
+excitation) into its log, and stops and stands the robot on every way out.
 """
 
 from __future__ import annotations
@@ -16,26 +16,24 @@ from typing import IO, Any, Callable, Dict
 
 import numpy as np
 
-from dogzilla_gait.deploy.calibrate import (
+from dogzilla_gait.deploy.calibration.kinematic_session import (
     DEFAULT_GRID,
     DEFAULT_MIN_BATTERY,
     DEFAULT_SETTLE_READS,
     DEFAULT_SETTLE_TIMEOUT_S,
     DEFAULT_STEP_MM,
     DEFAULT_STEP_PERIOD_S,
-    LOG_KIND,
-    LOG_NAME,
-    LOG_SCHEMA_VERSION,
     KinematicPlan,
     plan_kinematics,
     run_kinematics,
     utc_now,
 )
-from dogzilla_gait.deploy.servo_session import (
+from dogzilla_gait.deploy.calibration.servo_session import (
     DEFAULT_CHIRP_S,
     DEFAULT_COMMAND_PERIOD_S,
     DEFAULT_FREQUENCIES_HZ,
 )
+from dogzilla_gait.deploy.log_schemas import KINEMATICS_LOG, SERVO_LOG
 from dogzilla_gait.errors import ArtifactError, ConfigError, LinkError, SafetyError
 from dogzilla_gait.policies.kinematics import JOINT_NAMES, LEG_LIMIT_MM, LEG_NAMES, MOTOR_LIMIT_DEG
 
@@ -185,7 +183,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
             print(f"pose {index:3d}: {feet} mm, {len(plan.ramps_mm[index])} ramp steps")
         print("dry run: nothing sent, port not opened")
         return 0
-    out = _check_out(args, LOG_NAME)
+    out = _check_out(args, KINEMATICS_LOG.file_name)
     how = _confirm(args.yes, "lifted")
     return _calibrate_on_robot(args, plan, out, how)
 
@@ -206,8 +204,8 @@ def _check_out(args: argparse.Namespace, log_name: str) -> Path:
 def _calibrate_on_robot(args: argparse.Namespace, plan: KinematicPlan, out: Path, how: str) -> int:
     header = {
         "type": "header",
-        "schema_version": LOG_SCHEMA_VERSION,
-        "kind": LOG_KIND,
+        "schema_version": KINEMATICS_LOG.version,
+        "kind": KINEMATICS_LOG.kind,
         "created": utc_now(),
         "port": args.port,
         "lifted_confirmed_by": how,
@@ -232,9 +230,10 @@ def _calibrate_on_robot(args: argparse.Namespace, plan: KinematicPlan, out: Path
             ),
         )
 
-    end = _logged_session(args, out, LOG_NAME, session)
+    end = _logged_session(args, out, KINEMATICS_LOG.file_name, session)
+    log = out / KINEMATICS_LOG.file_name
     print(
-        f"logged {end['poses']} poses in {end['duration_s']:.1f} s to {out / LOG_NAME}; "
+        f"logged {end['poses']} poses in {end['duration_s']:.1f} s to {log}; "
         f"next: dogzilla-gait fit {out} --out calibration.json",
         flush=True,
     )
@@ -253,7 +252,7 @@ def _logged_session(
     that did not complete leaves nothing behind (and no folder it created). The driver
     sends stop and stand on every way out.
     """
-    from dogzilla_gait.deploy.driver import Dogzilla
+    from dogzilla_gait.deploy.wire.driver import Dogzilla
 
     created = not out.exists()
     part = out / (log_name + ".part")
@@ -282,12 +281,12 @@ def _logged_session(
 
 def _run_servo_calibration(args: argparse.Namespace, mode: str) -> int:
     """``--stand`` / ``--floor``: plan (checked), print it, confirm, log the session."""
-    from dogzilla_gait.deploy import servo_session as S
-    from dogzilla_gait.deploy.emulator import stand_servo_deg
+    from dogzilla_gait.deploy.calibration import servo_session
+    from dogzilla_gait.deploy.wire.firmware import stand_servo_deg
     from dogzilla_gait.policies.calibration import load_calibration
 
     calibration = load_calibration(args.calibration) if args.calibration else None
-    plan = S.plan_servos(
+    plan = servo_session.plan_servos(
         mode,
         stand_servo_deg(calibration),
         args.joints,
@@ -296,13 +295,13 @@ def _run_servo_calibration(args: argparse.Namespace, mode: str) -> int:
         args.chirp,
         args.command_period,
     )
-    cap = S.MODE_CAP_RAD[mode]
+    cap = servo_session.MODE_CAP_RAD[mode]
     print(
         f"servo calibration --{mode}: {len(plan.segments)} segments of {', '.join(plan.joints)}"
         f" around the stand pose {plan.stand_deg.tolist()} deg, {plan.n_rows} motor-angle writes"
         f" every {plan.command_period_s * 1000:g} ms, {plan.duration_s:.1f} s (+ about 1.5 s of"
         f" ramps and the settle hold); amplitudes capped at {cap:g} rad and MOTOR_LIMIT -"
-        f" {S.LIMIT_MARGIN_DEG:g} deg"
+        f" {servo_session.LIMIT_MARGIN_DEG:g} deg"
     )
     if args.dry_run:
         for index, seg in enumerate(plan.segments):
@@ -318,12 +317,12 @@ def _run_servo_calibration(args: argparse.Namespace, mode: str) -> int:
             )
         print("dry run: nothing sent, port not opened")
         return 0
-    out = _check_out(args, S.LOG_NAME)
+    out = _check_out(args, SERVO_LOG.file_name)
     how = _confirm(args.yes, "lifted" if mode == "stand" else "floor")
     header = {
         "type": "header",
-        "schema_version": S.LOG_SCHEMA_VERSION,
-        "kind": S.LOG_KIND,
+        "schema_version": SERVO_LOG.version,
+        "kind": SERVO_LOG.kind,
         "created": utc_now(),
         "port": args.port,
         "mode": mode,
@@ -337,7 +336,7 @@ def _run_servo_calibration(args: argparse.Namespace, mode: str) -> int:
     }
 
     def session(dog: Any, log: IO[str]) -> Dict[str, Any]:
-        return S.run_servos(
+        return servo_session.run_servos(
             dog,
             plan,
             log,
@@ -345,10 +344,10 @@ def _run_servo_calibration(args: argparse.Namespace, mode: str) -> int:
             on_segment=lambda i: print(f"segment {i + 1}/{len(plan.segments)} done", flush=True),
         )
 
-    end = _logged_session(args, out, S.LOG_NAME, session)
+    end = _logged_session(args, out, SERVO_LOG.file_name, session)
     print(
         f"logged {end['segments']} segments, {end['reads']} read-backs in "
-        f"{end['duration_s']:.1f} s to {out / S.LOG_NAME}; "
+        f"{end['duration_s']:.1f} s to {out / SERVO_LOG.file_name}; "
         f"next: dogzilla-gait fit {out} --out calibration.json",
         flush=True,
     )

@@ -1,7 +1,7 @@
 """``dogzilla-gait calibrate``: log a session the robot's calibration is fitted to.
 
 ``--kinematics`` (this module): pairs of foot commands and servo angles. ``--stand`` and
-``--floor`` (:mod:`~dogzilla_gait.deploy.servo_session`): servo commands and their
+``--floor`` (:mod:`~dogzilla_gait.deploy.calibration.servo_session`): servo commands and their
 read-backs, for the servo dynamics. Both share the confirmation, the log's ``.part``
 file and the driver's stop and stand on every way out.
 
@@ -22,12 +22,12 @@ The session, robot side (Python 3.8, numpy + pyserial, the deploy driver):
    to the stance at the end; the driver sends stop and stand on every way out (an error,
    Ctrl-C, SIGTERM).
 
-The log (JSON lines, :data:`LOG_SCHEMA_VERSION`): a ``header`` record (firmware, battery,
-the plan, the limits), one ``pose`` record per pose (the foot command as asked and as the
-wire carries it, the read-back in degrees and raw bytes, monotonic send and receive
-times, whether it settled, the IMU's roll, pitch, yaw), and an ``end`` record. It is
-written to a ``.part`` file and renamed when the session completes, so a log that exists
-is a whole one.
+The log (JSON lines, :data:`~dogzilla_gait.deploy.log_schemas.KINEMATICS_LOG`): a
+``header`` record (firmware, battery, the plan, the limits), one ``pose`` record per pose
+(the foot command as asked and as the wire carries it, the read-back in degrees and raw
+bytes, monotonic send and receive times, whether it settled, the IMU's roll, pitch,
+yaw), and an ``end`` record. It is written to a ``.part`` file and renamed when the
+session completes, so a log that exists is a whole one.
 """
 
 from __future__ import annotations
@@ -40,17 +40,14 @@ from typing import IO, Any, Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.deploy.servo_session import (
+from dogzilla_gait.deploy.calibration.servo_session import (
     check_ranges,
 )
+from dogzilla_gait.deploy.wire import protocol
 from dogzilla_gait.errors import ParameterError, SafetyError
 from dogzilla_gait.policies.calibration import STANCE_MM
 from dogzilla_gait.policies.kinematics import LEG_LIMIT_MM, LEG_NAMES
 
-LOG_SCHEMA_VERSION = 1
-LOG_KIND = "kinematics"
-LOG_NAME = "kinematics.jsonl"
 GRID_MARGIN_MM = 2.0  # keep the grid this far inside LEG_LIMIT (byte saturation at the edge)
 DEFAULT_GRID = (4, 3, 4)  # points along x, y, z
 DEFAULT_STEP_MM = 3.0
@@ -179,7 +176,7 @@ def plan_kinematics(
         SafetyError: a sample outside LEG_LIMIT (cannot happen with a valid grid; checked
             anyway, since nothing may be sent that was not checked).
     """
-    from dogzilla_gait.deploy.frames import leg_limit_violations
+    from dogzilla_gait.deploy.wire.frames import leg_limit_violations
 
     checks = (
         ("step", step_mm, 0.1, 20.0, "mm"),
@@ -243,7 +240,7 @@ def _settle(dog: Any, plan: KinematicPlan, clock: Callable[[], float]) -> Dict[s
     t_request = t_reply = start
     while True:
         t_request = clock()
-        data = bytes(dog.read(P.MOTOR_ANGLE, P.N_MOTORS)[: P.N_MOTORS])
+        data = bytes(dog.read(protocol.MOTOR_ANGLE, protocol.N_MOTORS)[: protocol.N_MOTORS])
         t_reply = clock()
         reads += 1
         same = same + 1 if data == last else 1
@@ -253,7 +250,7 @@ def _settle(dog: Any, plan: KinematicPlan, clock: Callable[[], float]) -> Dict[s
             break
         time.sleep(plan.settle_poll_s)
     return {
-        "readback_deg": np.round(P.decode_motor_angles(last), 6).tolist(),
+        "readback_deg": np.round(protocol.decode_motor_angles(last), 6).tolist(),
         "readback_bytes": last.hex(),
         "read_request_t_s": t_request,
         "read_reply_t_s": t_reply,
@@ -289,7 +286,9 @@ def run_kinematics(
             "type": "pose",
             "index": index,
             "command_mm": pose.tolist(),
-            "wire_mm": np.round(P.decode_leg_positions(P.encode_leg_positions(pose)), 6).tolist(),
+            "wire_mm": np.round(
+                protocol.decode_leg_positions(protocol.encode_leg_positions(pose)), 6
+            ).tolist(),
             "sent_t_s": sent,
         }
         record.update(_settle(dog, plan, clock))

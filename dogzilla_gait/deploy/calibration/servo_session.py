@@ -15,12 +15,12 @@ robot side (Python 3.8, numpy + pyserial, the deploy driver):
    MOTOR_LIMIT (with :data:`LIMIT_MARGIN_DEG` to spare) before the port is opened;
 2. the user confirms the mode (a prompt, or ``--yes``);
 3. :func:`run_servos`: stand, check the stand pose read back, ramp into the plan's stand
-   pose and hold it :data:`SETTLE_S`, then send the rows on an absolute schedule
-   (MOTOR_ANGLE writes, 0x50-0x5B) and read the twelve angles back between them as fast
-   as the link allows; ramp back out at the end. The driver sends stop and stand on every
-   way out (error, Ctrl-C, SIGTERM).
+   pose and hold it :data:`~dogzilla_gait.deploy.log_schemas.SERVO_SETTLE_S`, then send
+   the rows on an absolute schedule (MOTOR_ANGLE writes, 0x50-0x5B) and read the twelve
+   angles back between them as fast as the link allows; ramp back out at the end. The
+   driver sends stop and stand on every way out (error, Ctrl-C, SIGTERM).
 
-The log (JSON lines, :data:`LOG_SCHEMA_VERSION`, kind :data:`LOG_KIND`): a ``header``
+The log (JSON lines, :data:`~dogzilla_gait.deploy.log_schemas.SERVO_LOG`): a ``header``
 (mode, how it was confirmed, the plan and its segments, the motor-speed register 0x5C
 this session wrote, firmware, battery, limits), one ``cmd`` record per write (segment,
 servo angles as the wire carries them, raw bytes, monotonic send time), one ``read``
@@ -37,14 +37,11 @@ from typing import IO, Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from dogzilla_gait.deploy import protocol as P
+from dogzilla_gait.deploy.log_schemas import SERVO_MODES, SERVO_SETTLE_S
+from dogzilla_gait.deploy.wire import protocol
 from dogzilla_gait.errors import ParameterError, SafetyError
 from dogzilla_gait.policies.kinematics import JOINT_NAMES, LEG_NAMES, MOTOR_LIMIT_DEG
 
-LOG_SCHEMA_VERSION = 1
-LOG_KIND = "servos"
-LOG_NAME = "servos.jsonl"
-MODES = ("stand", "floor")
 # Largest excursion from the stand pose, rad: free legs may swing far; legs that carry
 # the robot move little, or it walks off or falls.
 MODE_CAP_RAD = {"stand": 0.4, "floor": 0.1}
@@ -59,11 +56,6 @@ SINE_CYCLES = 2.0  # per frequency, at least SINE_MIN_S
 SINE_MIN_S = 1.0
 LIMIT_MARGIN_DEG = 2.0  # no row closer than this to a MOTOR_LIMIT end
 RAMP_SPEED_DEG_S = 60.0  # ramp in and out, into the plan's stand pose and back
-# The plan's stand pose held after the ramp in, so the first segment starts at rest: a
-# servo 40-65 ms behind its commands is still moving when the ramp's last row is sent,
-# and a replay that starts the segment from rest at its first read-back would miss that
-# motion, then hold the joint off inside the deadband for the whole segment.
-SETTLE_S = 0.5
 MAX_STAND_ERROR_DEG = 8.0  # the firmware's stand read back this far from the plan: refuse
 MOTOR_SPEED = 255  # written to 0x5C before the session, so the log knows the value in force
 # Diagonal pairs opposite: FL and RR one way, FR and RL the other (LEGS order).
@@ -129,7 +121,7 @@ class ServoPlan:
 
     @property
     def duration_s(self) -> float:
-        """Duration of the excitation, s (the ramps in and out and the SETTLE_S hold add
+        """Duration of the excitation, s (the ramps in and out and the SERVO_SETTLE_S hold add
         about 1.5 s)."""
         return self.n_rows * self.command_period_s
 
@@ -212,9 +204,9 @@ def plan_servos(
             frequency or period.
         SafetyError: a row within LIMIT_MARGIN_DEG of MOTOR_LIMIT (nothing was sent).
     """
-    from dogzilla_gait.deploy.frames import motor_limit_violations
+    from dogzilla_gait.deploy.wire.frames import motor_limit_violations
 
-    if mode not in MODES:
+    if mode not in SERVO_MODES:
         raise ParameterError(f"unknown mode {mode!r}", "pass --stand (lifted) or --floor")
     unknown = [j for j in joints if j not in JOINT_NAMES]
     if unknown or not joints:
@@ -301,7 +293,7 @@ def ramp_deg(start: np.ndarray, end: np.ndarray, period_s: float) -> np.ndarray:
 # ---------------------------------------------------------------------------------------
 def _read_record(dog: Any, segment: int, clock: Callable[[], float]) -> Dict[str, Any]:
     t_request = clock()
-    data = bytes(dog.read(P.MOTOR_ANGLE, P.N_MOTORS)[: P.N_MOTORS])
+    data = bytes(dog.read(protocol.MOTOR_ANGLE, protocol.N_MOTORS)[: protocol.N_MOTORS])
     return {
         "type": "read",
         "seg": segment,
@@ -326,14 +318,14 @@ def _send_rows(
         pause_s = t0 + k * period_s - clock()
         if pause_s > 0:
             time.sleep(pause_s)
-        wire = P.encode_motor_angles(row)
+        wire = protocol.encode_motor_angles(row)
         sent = dog.write_motor_angles(row)
         log.write(
             json.dumps(
                 {
                     "type": "cmd",
                     "seg": seg,
-                    "servo_deg": np.round(P.decode_motor_angles(wire), 6).tolist(),
+                    "servo_deg": np.round(protocol.decode_motor_angles(wire), 6).tolist(),
                     "bytes": wire.hex(),
                     "t_s": sent,
                 }
@@ -389,7 +381,9 @@ def run_servos(
         )
     target = np.tile(plan.stand_deg, (len(LEG_NAMES), 1))
     ramp = ramp_deg(stood, target, plan.command_period_s)
-    settle = np.repeat(target[None], max(1, int(round(SETTLE_S / plan.command_period_s))), axis=0)
+    settle = np.repeat(
+        target[None], max(1, int(round(SERVO_SETTLE_S / plan.command_period_s))), axis=0
+    )
     _send_rows(dog, np.concatenate([ramp, settle]), np.full(len(ramp) + len(settle), -1),
                plan.command_period_s, log, clock)  # fmt: skip
     reads = 0

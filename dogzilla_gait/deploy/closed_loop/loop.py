@@ -24,9 +24,9 @@ latency gets the rest from a :class:`~dogzilla_gait.policies.residual_obs.WireDe
 one trained with none is refused (the wire cannot give it).
 
 Around the loop the replay's ramps: in from the feet read back after the stand command to
-the gait table at phase 0 (the samples of :func:`~dogzilla_gait.deploy.plan.plan_replay`),
+the gait table at phase 0 (the samples of :func:`~dogzilla_gait.deploy.replay.plan.plan_replay`),
 out from the last targets to the stance. Stop and stand on every way out is the driver's
-and the replay's machinery (:mod:`dogzilla_gait.deploy.replay`: watchdog, link watch,
+and the replay's machinery (:mod:`dogzilla_gait.deploy.replay.loop`: watchdog, link watch,
 ``safe_stop``); a policy output that is not finite, or a target that breaks a limit, stops
 the loop there (stop and stand sent) and raises SafetyError.
 """
@@ -40,7 +40,7 @@ from typing import Any, Callable, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from dogzilla_gait.deploy.closed_loop_plan import (  # the pure parts, re-exported
+from dogzilla_gait.deploy.closed_loop.plan import (  # the pure parts, re-exported
     MIN_STALE_TICKS,
     READ_WINDOW,
     STARTING_READS,
@@ -58,14 +58,7 @@ from dogzilla_gait.deploy.closed_loop_plan import (  # the pure parts, re-export
     require_observable,
     tick_link_budget,
 )
-from dogzilla_gait.deploy.driver import Dogzilla
-from dogzilla_gait.deploy.frames import (
-    continuity_violations,
-    feet_of_servo_deg,
-    leg_position_frames,
-    sent_targets,
-)
-from dogzilla_gait.deploy.replay import (
+from dogzilla_gait.deploy.replay.loop import (
     CONFIRM_S,
     ENDS_EARLY,
     GARBLED_TIMEOUT_S,
@@ -79,8 +72,18 @@ from dogzilla_gait.deploy.replay import (
     ended_early,
     stop_at_the_end,
 )
-from dogzilla_gait.errors import ArtifactError, LinkError, ParameterError, SafetyError
-from dogzilla_gait.policies import residual_obs as O
+from dogzilla_gait.deploy.replay.on_robot import check_model_hash as check_gait_model_hash
+from dogzilla_gait.deploy.replay.on_robot import deploy_on_robot, say, warn
+from dogzilla_gait.deploy.replay.request import DeployRequest
+from dogzilla_gait.deploy.wire.driver import Dogzilla
+from dogzilla_gait.deploy.wire.frames import (
+    continuity_violations,
+    feet_of_servo_deg,
+    leg_position_frames,
+    sent_targets,
+)
+from dogzilla_gait.errors import ArtifactError, ParameterError, SafetyError
+from dogzilla_gait.policies import residual_obs
 from dogzilla_gait.policies.gait import GaitParams
 from dogzilla_gait.policies.gait_file import GaitFile
 from dogzilla_gait.policies.kinematics import servo_to_joint
@@ -191,7 +194,7 @@ def run_closed_loop(
     """Run the plan on the robot: a drift-free schedule, reads, policy, checked sends.
 
     Args:
-        driver: an open :class:`~dogzilla_gait.deploy.driver.Dogzilla` (its last servo
+        driver: an open :class:`~dogzilla_gait.deploy.wire.driver.Dogzilla` (its last servo
             read, after the stand, is where the first servo step is checked from).
         plan: from :func:`plan_closed_loop`.
         link_timeout_s: silence budget (default one period, at least 0.1 s).
@@ -359,40 +362,53 @@ def _log(report: ClosedLoopReport, tick: TickResult, t: float) -> None:
     report.residuals_mm.append(tick.residual_mm.copy())
     report.phase_rates.append(tick.phase_rate)
     report.imu_deg.append(
-        np.degrees(np.asarray(tick.observation[:2], dtype=float) * O.ANGLE_SCALE_RAD)
+        np.degrees(np.asarray(tick.observation[:2], dtype=float) * residual_obs.ANGLE_SCALE_RAD)
     )
 
 
 # ---------------------------------------------------------------------------------------
 # the command: deploy GAIT.json --policy POLICY.npz
 # ---------------------------------------------------------------------------------------
-def deploy_policy(args: Any, gait: GaitFile, params: GaitParams, calibration: Any) -> int:
+def deploy_policy(
+    request: DeployRequest, gait: GaitFile, params: GaitParams, calibration: Any
+) -> int:
     """``deploy GAIT.json --policy POLICY.npz``: everything checked, then the closed loop.
 
     The policy file (schema, model hash, a layout the driver can read, the gait table it
     was trained on), the plan (the open-loop table inside the limits) and the link budget
-    of a tick are checked before the port is opened; ``--dry-run`` stops there.
+    of a tick are checked before the port is opened; ``request.dry_run`` stops there.
+
+    Args:
+        request: what ``deploy`` was asked (``request.policy`` the policy file).
+        gait: the gait file ``request.gait`` holds.
+        params: its parameters at ``request.speed_mps``.
+        calibration: this robot's calibration (None: the assumed one).
+
+    Returns:
+        The exit status (:func:`~dogzilla_gait.deploy.replay.on_robot.deploy_on_robot`).
     """
-    from dogzilla_gait.deploy import commands as C
     from dogzilla_gait.errors import ConfigError
     from dogzilla_gait.policies.actor import check_model_hash, load_policy
     from dogzilla_gait.policies.gait_file import model_hash
 
-    policy = load_policy(args.policy)
+    if request.policy is None:
+        raise ConfigError("no policy file given", "pass --policy POLICY.npz")
+    policy = load_policy(request.policy)
     layout = loop_layout(policy)
-    if args.command != "feet":
+    if request.command != "feet":
         raise ConfigError(
             "--policy corrects foot targets (LEG_POS); --command motors cannot carry them",
             "drop --command motors",
         )
-    if args.speed is None:
+    if request.speed_mps is None:
         raise ParameterError(
             "--policy needs the commanded speed it observes", "give --speed, e.g. --speed 0.1"
         )
-    check_trajectory_generator(policy, gait, args.gait, float(args.speed))
-    if args.period is not None and abs(args.period - layout.period_s) > 1e-9:
+    speed = float(request.speed_mps)
+    check_trajectory_generator(policy, gait, request.gait, speed)
+    if request.period_s is not None and abs(request.period_s - layout.period_s) > 1e-9:
         raise ParameterError(
-            f"--period {args.period:g}: the policy acts every {layout.period_s:g} s, the "
+            f"--period {request.period_s:g}: the policy acts every {layout.period_s:g} s, the "
             "control period it was trained at",
             "drop --period",
         )
@@ -400,44 +416,42 @@ def deploy_policy(args: Any, gait: GaitFile, params: GaitParams, calibration: An
     try:
         current = model_hash()
     except ArtifactError as exc:
-        C._warn(f"cannot compute this install's model hash ({exc.cause}): policy not checked")
+        warn(f"cannot compute this install's model hash ({exc.cause}): policy not checked")
     if current is not None:
-        check_model_hash(policy, current, args.allow_model_mismatch)
+        check_model_hash(policy, current, request.allow_model_mismatch)
         if policy.model_hash not in (None, current):
-            C._warn(f"the policy was trained on model {policy.model_hash}: running anyway")
+            warn(f"the policy was trained on model {policy.model_hash}: running anyway")
 
     def make_plan(stance_mm: Any = (0.0, 0.0, 105.0)) -> ClosedLoopPlan:
         return plan_closed_loop(
             policy,
             layout,
             params,
-            float(args.speed),
-            cycles=args.cycles,
-            duration_s=args.duration,
-            ramp_s=args.ramp,
+            speed,
+            cycles=request.cycles,
+            duration_s=request.duration_s,
+            ramp_s=request.ramp_s,
             stance_mm=stance_mm,
             calibration=calibration,
         )
 
     plan = make_plan()  # checked before any port is opened
-    C._check_model_hash(gait.model_hash, args.allow_model_mismatch)
+    check_gait_model_hash(gait.model_hash, request.allow_model_mismatch)
     names = policy.action_fields
     print(
-        f"policy {args.policy}: {policy.metadata['env_id']}, {len(policy.obs_fields)} "
+        f"policy {request.policy}: {policy.metadata['env_id']}, {len(policy.obs_fields)} "
         f"observations ({'IMU and servo angles' if layout.servo_readback else 'IMU'}, "
-        f"{layout.latency_ticks} tick late), {len(names)} actions; on {args.gait} at "
-        f"{args.speed:g} m/s (T = {params.period_s:g} s): {plan.n_ticks} policy ticks every "
+        f"{layout.latency_ticks} tick late), {len(names)} actions; on {request.gait} at "
+        f"{speed:g} m/s (T = {params.period_s:g} s): {plan.n_ticks} policy ticks every "
         f"{layout.period_s * 1000:.1f} ms between ramps of {plan.n_ramp} samples"
     )
     budget = tick_link_budget(
-        plan.first_frames(args.write_mode, args.per_byte), layout.period_s, layout.reads
+        plan.first_frames(request.write_mode, request.per_byte), layout.period_s, layout.reads
     )
     for line in budget_lines(budget, layout.reads):
-        C._say(line)
+        say(line)
     require_observable(budget, layout.reads)
-    if args.dry_run:
+    if request.dry_run:
         print("dry run: the policy's targets depend on what it reads; port not opened")
         return 0
-    if not args.port:
-        raise LinkError("no --port given", "pass --port /dev/ttyAMA0 (or --dry-run)")
-    return C._deploy_on_robot(args, make_plan, calibration, run=run_closed_loop)
+    return deploy_on_robot(request, make_plan, calibration, run=run_closed_loop)

@@ -1,6 +1,6 @@
 """The closed loop's pure parts: what a policy reads, its tick's link budget, the step, the plan.
 
-:mod:`dogzilla_gait.deploy.closed_loop` runs them on the robot (its docstring says how a
+:mod:`dogzilla_gait.deploy.closed_loop.loop` runs them on the robot (its docstring says how a
 tick goes); everything here is arithmetic on the policy file, the gait table and the
 replies' bytes, so a test reaches it without a port.
 """
@@ -13,15 +13,14 @@ from typing import Any, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.deploy.frames import (
+from dogzilla_gait.deploy.replay.plan import PHASE_RAMP_IN, _smoothstep, plan_replay, require_safe
+from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire.frames import (
     leg_position_frames,
 )
-from dogzilla_gait.deploy.link_budget import LinkBudget
-from dogzilla_gait.deploy.plan import PHASE_RAMP_IN, _smoothstep, plan_replay, require_safe
+from dogzilla_gait.deploy.wire.link_budget import LinkBudget
 from dogzilla_gait.errors import ArtifactError, ParameterError, SafetyError
-from dogzilla_gait.policies import residual as R
-from dogzilla_gait.policies import residual_obs as O
+from dogzilla_gait.policies import residual, residual_obs
 from dogzilla_gait.policies.actor import ActorPolicy
 from dogzilla_gait.policies.calibration import Calibration
 from dogzilla_gait.policies.gait import GaitParams
@@ -52,19 +51,19 @@ class SensorRead:
     @property
     def bytes_out(self) -> int:
         """The request's bytes."""
-        return len(P.encode_read(self.address, self.n))
+        return len(protocol.encode_read(self.address, self.n))
 
     @property
     def bytes_in(self) -> int:
         """The awaited reply's bytes."""
-        return len(P.encode_reply(self.address, bytes(self.n)))
+        return len(protocol.encode_reply(self.address, bytes(self.n)))
 
 
 IMU_READS: Tuple[SensorRead, ...] = (
-    SensorRead("IMU_ROLL", P.IMU_ROLL, P.FLOAT_LEN),
-    SensorRead("IMU_PITCH", P.IMU_PITCH, P.FLOAT_LEN),
+    SensorRead("IMU_ROLL", protocol.IMU_ROLL, protocol.FLOAT_LEN),
+    SensorRead("IMU_PITCH", protocol.IMU_PITCH, protocol.FLOAT_LEN),
 )
-SERVO_READ = SensorRead("MOTOR_ANGLE", P.MOTOR_ANGLE, P.N_MOTORS)
+SERVO_READ = SensorRead("MOTOR_ANGLE", protocol.MOTOR_ANGLE, protocol.N_MOTORS)
 
 
 @dataclass(frozen=True)
@@ -78,7 +77,7 @@ class LoopLayout:
         period_s: its control period, s.
     """
 
-    actions: R.ResidualAction
+    actions: residual.ResidualAction
     servo_readback: bool
     latency_ticks: int
     period_s: float
@@ -93,8 +92,8 @@ def _residual_bounds(fields: Sequence[dict]) -> Tuple[Tuple[float, float, float]
     """The residual bounds (x, y, z mm) and phase-rate bound an action layout declares."""
     by_name = {f["name"]: float(f["high"]) for f in fields}
     first = LEGS[0].name
-    bounds = tuple(by_name.get(f"{first}_d{axis}_mm", 0.0) for axis in R.AXES)
-    return (bounds[0], bounds[1], bounds[2]), by_name.get(R.PHASE_RATE_FIELD, 0.0)
+    bounds = tuple(by_name.get(f"{first}_d{axis}_mm", 0.0) for axis in residual.AXES)
+    return (bounds[0], bounds[1], bounds[2]), by_name.get(residual.PHASE_RATE_FIELD, 0.0)
 
 
 def loop_layout(policy: ActorPolicy) -> LoopLayout:
@@ -118,17 +117,17 @@ def loop_layout(policy: ActorPolicy) -> LoopLayout:
     fields = meta["action"]["fields"]
     residual_mm, rate = _residual_bounds(fields)
     declared = [(f["name"], float(f["low"]), float(f["high"])) for f in fields]
-    if not (0.0 <= rate < 1.0) or declared != R.action_layout(residual_mm, rate):
+    if not (0.0 <= rate < 1.0) or declared != residual.action_layout(residual_mm, rate):
         raise ArtifactError(
             f"the policy's action ({', '.join(f['name'] for f in fields)}) is not foot "
             "residuals the driver can add to the gait table",
             _REEXPORT,
         )
-    actions = R.ResidualAction(residual_mm, rate)
+    actions = residual.ResidualAction(residual_mm, rate)
     observed = [(f["name"], float(f["scale"])) for f in meta["observation"]["fields"]]
     readable = {}
     for servo in (False, True):
-        layout = O.observation_layout(actions.names, servo)
+        layout = residual_obs.observation_layout(actions.names, servo)
         readable[servo] = [(name, float(scale)) for name, _, scale in layout]
     servo_readback = observed == readable[True]
     if not servo_readback and observed != readable[False]:
@@ -188,13 +187,13 @@ def tick_link_budget(
     sample_frames: Sequence[bytes],
     period_s: float,
     reads: Sequence[SensorRead],
-    baudrate: int = P.BAUDRATE,
+    baudrate: int = protocol.BAUDRATE,
 ) -> LinkBudget:
     """The line's load of one closed-loop tick: the sample's frames, then each read awaited.
 
     The reads are the tick's heartbeat (one LinkBudget "heartbeat read" per register
     read), so the line time is the replay's formula of
-    :mod:`dogzilla_gait.deploy.link_budget`.
+    :mod:`dogzilla_gait.deploy.wire.link_budget`.
     """
     return LinkBudget(
         period_s=float(period_s),
@@ -263,10 +262,10 @@ class Reading:
 
 def decode_reading(replies: Sequence[bytes], calibration: Optional[Calibration] = None) -> Reading:
     """The :class:`Reading` of a tick's replies, in :attr:`LoopLayout.reads` order."""
-    imu = np.array([P.decode_float(replies[0]), P.decode_float(replies[1])])
+    imu = np.array([protocol.decode_float(replies[0]), protocol.decode_float(replies[1])])
     servo = None
     if len(replies) > 2:
-        angles = P.decode_motor_angles(replies[2])
+        angles = protocol.decode_motor_angles(replies[2])
         servo = servo_to_joint(angles, calibration).reshape(-1)
     return Reading(imu, servo)
 
@@ -315,13 +314,13 @@ class ClosedLoopStep:
         self.layout = layout
         self.params = params
         self.target_speed_mps = float(target_speed_mps)
-        self.table = R.trajectory_table(params)
+        self.table = residual.trajectory_table(params)
         self.phase = 0.0
         self.prev_action = np.zeros(layout.actions.size, dtype=np.float32)
         self.last_residual_mm = np.zeros((len(LEGS), 3))
         packed = self._pack(first)
         # The wire delays one tick itself; the rest of the trained latency is added here.
-        self._delay = O.WireDelay(layout.latency_ticks - 1, packed)
+        self._delay = residual_obs.WireDelay(layout.latency_ticks - 1, packed)
         self._seen = self._seen_before = packed
 
     def _pack(self, reading: Reading) -> np.ndarray:
@@ -340,7 +339,7 @@ class ClosedLoopStep:
     def observation(self) -> np.ndarray:
         """The observation the policy gets now (the env's function, the env's inputs)."""
         seen = self._seen
-        return O.residual_observation(
+        return residual_obs.residual_observation(
             seen[:2],
             self._seen_before[:2],
             self.layout.period_s,
@@ -359,19 +358,23 @@ class ClosedLoopStep:
         obs = self.observation()
         with np.errstate(all="ignore"):  # an overflow is a NotFiniteError, not a warning
             action = np.asarray(self.policy.act(obs), dtype=np.float32)  # as the env keeps it
-        residual, rate = self.layout.actions.split(action)
+        residual_mm, rate = self.layout.actions.split(action)
         phase = self.phase
-        feet = R.residual_feet(R.table_feet(self.table, phase), residual)
-        self.phase = R.advance_phase(phase, self.layout.period_s, self.params.period_s, rate)
+        feet = residual.residual_feet(residual.table_feet(self.table, phase), residual_mm)
+        self.phase = residual.advance_phase(phase, self.layout.period_s, self.params.period_s, rate)
         self.prev_action = np.minimum(np.maximum(action, -1.0), 1.0)
-        self.last_residual_mm = residual
-        return TickResult(feet, residual, rate, phase, obs, self.prev_action)
+        self.last_residual_mm = residual_mm
+        return TickResult(feet, residual_mm, rate, phase, obs, self.prev_action)
 
     def ramp_out(self, amplitude: float, stance_mm: np.ndarray) -> np.ndarray:
         """Feet of a ramp-out tick: the gait with the last residuals, scaled towards the
         stance by ``amplitude`` (1 the gait, 0 the stance); the phase runs at rate 0."""
-        gait = R.residual_feet(R.table_feet(self.table, self.phase), self.last_residual_mm)
-        self.phase = R.advance_phase(self.phase, self.layout.period_s, self.params.period_s, 0.0)
+        gait = residual.residual_feet(
+            residual.table_feet(self.table, self.phase), self.last_residual_mm
+        )
+        self.phase = residual.advance_phase(
+            self.phase, self.layout.period_s, self.params.period_s, 0.0
+        )
         # between two points inside LEG_LIMIT, so inside it too
         return stance_mm + amplitude * (gait - stance_mm)
 
@@ -420,7 +423,7 @@ class ClosedLoopPlan:
         """The ramp-out's gait amplitudes (the replay's smoothstep, reversed)."""
         return _smoothstep(np.arange(self.n_ramp) / max(1, self.n_ramp))[::-1]
 
-    def first_frames(self, mode: int = P.MODE_WRITE, per_byte: bool = False) -> List[bytes]:
+    def first_frames(self, mode: int = protocol.MODE_WRITE, per_byte: bool = False) -> List[bytes]:
         """The frames of one sample (the budget's motion part)."""
         return leg_position_frames(self.stance_mm, mode, per_byte)
 
@@ -439,9 +442,9 @@ def plan_closed_loop(
 ) -> ClosedLoopPlan:
     """The closed loop's plan; the open-loop replay of the same table checked first.
 
-    The ramps are the replay's (:func:`~dogzilla_gait.deploy.plan.plan_replay` at the
+    The ramps are the replay's (:func:`~dogzilla_gait.deploy.replay.plan.plan_replay` at the
     policy's period), and the open-loop gait between them must pass
-    :func:`~dogzilla_gait.deploy.plan.require_safe`: a table the servos cannot follow is
+    :func:`~dogzilla_gait.deploy.replay.plan.require_safe`: a table the servos cannot follow is
     refused before the policy adds anything.
 
     Raises:

@@ -1,7 +1,7 @@
 """What ``deploy --log``'s reads add to a replay tick on the serial line (pure, no I/O).
 
 Each logged tick reads, after the replay's own sample and heartbeat
-(:mod:`dogzilla_gait.deploy.link_budget`), the IMU's three float32 registers (roll, pitch,
+(:mod:`dogzilla_gait.deploy.wire.link_budget`), the IMU's three float32 registers (roll, pitch,
 yaw: every tick) and the 12-byte servo block (every tick while the whole tick stays within
 :data:`MAX_LOGGED_LOAD` of the period, else never). A read of ``n`` bytes costs its request
 (8 frame bytes + the count) and its reply (8 + ``n``) at 10 bits a byte, and the vendor's
@@ -13,11 +13,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Dict
 
-from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.deploy.link_budget import LinkBudget
+from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire.link_budget import LinkBudget
 from dogzilla_gait.errors import SafetyError
 
-IMU_REGISTERS = (P.IMU_ROLL, P.IMU_PITCH, P.IMU_YAW)
+IMU_REGISTERS = (protocol.IMU_ROLL, protocol.IMU_PITCH, protocol.IMU_YAW)
 # The servo read is added to every tick only while the whole tick stays below this share
 # of the period: the robot's own reaction time is not in the budget and needs room.
 MAX_LOGGED_LOAD = 0.9
@@ -25,9 +25,9 @@ MAX_LOGGED_LOAD = 0.9
 
 def read_cost_s(n_bytes: int, budget: LinkBudget) -> float:
     """Line time of one read of ``n_bytes``: request out, reply in, the command gap, s."""
-    request = len(P.encode_read(P.MOTOR_ANGLE, n_bytes))
-    reply = len(P.encode_reply(P.MOTOR_ANGLE, bytes(n_bytes)))
-    return (request + reply) * P.BITS_PER_BYTE / budget.baudrate + budget.gap_s
+    request = len(protocol.encode_read(protocol.MOTOR_ANGLE, n_bytes))
+    reply = len(protocol.encode_reply(protocol.MOTOR_ANGLE, bytes(n_bytes)))
+    return (request + reply) * protocol.BITS_PER_BYTE / budget.baudrate + budget.gap_s
 
 
 @dataclass(frozen=True)
@@ -88,8 +88,8 @@ def log_budget(base: LinkBudget) -> LogBudget:
     The servo read is added when the tick with it stays within :data:`MAX_LOGGED_LOAD` of
     the period; the IMU reads (every tick) must fit in the period with the replay's tick.
     """
-    imu = len(IMU_REGISTERS) * read_cost_s(P.FLOAT_LEN, base)
-    servo = read_cost_s(P.N_MOTORS, base)
+    imu = len(IMU_REGISTERS) * read_cost_s(protocol.FLOAT_LEN, base)
+    servo = read_cost_s(protocol.N_MOTORS, base)
     fits_servo = base.tick_s + imu + servo <= MAX_LOGGED_LOAD * base.period_s
     budget = LogBudget(base, imu, servo, fits_servo)
     if budget.tick_s > base.period_s:

@@ -1,10 +1,10 @@
 """Run a planned replay on the robot: a fixed schedule, link supervision, stop and stand.
 
-:func:`run_replay` sends sample k of a :class:`~dogzilla_gait.deploy.plan.ReplayPlan` at
+:func:`run_replay` sends sample k of a :class:`~dogzilla_gait.deploy.replay.plan.ReplayPlan` at
 the absolute deadline ``t0 + k * period`` on the monotonic clock (never ``sleep(period)``,
 so errors do not accumulate), and keeps a heartbeat: a battery read right after the
 sample's frames and another at the half period (the cost of a tick:
-:mod:`dogzilla_gait.deploy.link_budget`). When the robot has sent nothing for 0.9 of a
+:mod:`dogzilla_gait.deploy.wire.link_budget`). When the robot has sent nothing for 0.9 of a
 period (a short confirmation read included), has sent only garbage for half a second,
 or the port fails, the replay stops at once, and its last frames are stop and stand
 (when the link still takes writes). The report gives the timing jitter (p50/p99/max
@@ -26,16 +26,16 @@ from typing import Callable, List, Optional, Tuple
 
 import numpy as np
 
-from dogzilla_gait.deploy.driver import Dogzilla
-from dogzilla_gait.deploy.frames import continuity_violations, feet_of_servo_deg, sent_targets
-from dogzilla_gait.deploy.link_budget import (
+from dogzilla_gait.deploy.replay.plan import ReplayPlan, require_safe
+from dogzilla_gait.deploy.wire.driver import Dogzilla
+from dogzilla_gait.deploy.wire.frames import continuity_violations, feet_of_servo_deg, sent_targets
+from dogzilla_gait.deploy.wire.link_budget import (
     HEARTBEAT_LEN,
     HEARTBEAT_REGISTER,
     HEARTBEATS_PER_TICK,
     require_fits,
     tick_budget,
 )
-from dogzilla_gait.deploy.plan import ReplayPlan, require_safe
 from dogzilla_gait.errors import LinkError, SafetyError
 from dogzilla_gait.policies.calibration import Calibration
 from dogzilla_gait.policies.kinematics import servo_to_joint
@@ -369,7 +369,7 @@ def run_replay(
 
     Returns:
         The report; ``completed`` is False when the link was lost (``reason`` says why).
-        :class:`~dogzilla_gait.deploy.session.SessionEnded` (a KeyboardInterrupt: SIGHUP,
+        :class:`~dogzilla_gait.deploy.wire.session.SessionEnded` (a KeyboardInterrupt: SIGHUP,
         SIGINT, SIGQUIT, SIGTERM) propagates after stop and stand were sent.
 
     Raises:

@@ -11,7 +11,7 @@
    streamed, the joint limits and MOTOR_LIMIT); :func:`require_safe` turns violations into
    a SafetyError before any port is opened.
 3. :func:`dry_run_frames` lists what a replay sends; the real-time loop that sends it is
-   :func:`dogzilla_gait.deploy.replay.run_replay`.
+   :func:`dogzilla_gait.deploy.replay.loop.run_replay`.
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.deploy.frames import (
+from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire.frames import (
     DEFAULT_STANCE_MM,
     STANCE_TOLERANCE_MM,
     continuity_violations,
@@ -90,7 +90,7 @@ class ReplayPlan:
         """Time from the first to the last sample, s."""
         return (self.n_samples - 1) * self.period_s
 
-    def frames(self, mode: int = P.MODE_WRITE, per_byte: bool = False) -> List[List[bytes]]:
+    def frames(self, mode: int = protocol.MODE_WRITE, per_byte: bool = False) -> List[List[bytes]]:
         """The frames of every sample (limits checked: raises SafetyError)."""
         if self.command == "motors":
             assert self.servo_deg is not None
@@ -223,7 +223,7 @@ def check_plan(plan: ReplayPlan, max_items: int = 5) -> List[str]:
     LEG_LIMIT for every sample; for servo commands the reach, MOTOR_LIMIT and the joint
     limits; and continuity: no step between consecutive samples, ramps included, that the
     servos cannot follow in one period
-    (:func:`~dogzilla_gait.deploy.frames.continuity_violations`).
+    (:func:`~dogzilla_gait.deploy.wire.frames.continuity_violations`).
     """
     problems = leg_limit_violations(plan.feet_mm, max_items)
     if plan.command == "motors":
@@ -267,14 +267,14 @@ def require_safe(plan: ReplayPlan) -> None:
 
 
 def dry_run_frames(
-    plan: ReplayPlan, mode: int = P.MODE_WRITE, per_byte: bool = False
+    plan: ReplayPlan, mode: int = protocol.MODE_WRITE, per_byte: bool = False
 ) -> List[Tuple[float, bytes]]:
     """(time offset s, frame) of everything a replay sends, heartbeats left out.
 
     The battery check and the stand before the gait, the samples at their offsets, and
     stop and stand at the end.
     """
-    out: List[Tuple[float, bytes]] = [(0.0, P.encode_read(P.BATTERY, 1))]
+    out: List[Tuple[float, bytes]] = [(0.0, protocol.encode_read(protocol.BATTERY, 1))]
     out.extend((0.0, f) for f in stand_frames(mode))
     for k, sample in enumerate(plan.frames(mode, per_byte)):
         out.extend((k * plan.period_s, f) for f in sample)

@@ -1,6 +1,6 @@
 """``deploy --log RUN.jsonl``: what a replay sent and what the robot reported, per tick.
 
-The log is JSON lines (:data:`LOG_SCHEMA_VERSION`, kind :data:`LOG_KIND`), one complete
+The log is JSON lines (:data:`~dogzilla_gait.deploy.log_schemas.RUN_LOG`), one complete
 line written and flushed at a time, so a replay stopped anywhere (Ctrl-C, link loss, a
 killed process) leaves every line before it readable:
 
@@ -16,10 +16,10 @@ killed process) leaves every line before it readable:
   A log without ``end`` was cut off (the process was killed): its ticks are still valid.
 
 The reads are made after the tick's heartbeat, each one only while it can end
-:data:`~dogzilla_gait.deploy.replay.SEND_MARGIN_S` before the next deadline, so they never
+:data:`~dogzilla_gait.deploy.replay.loop.SEND_MARGIN_S` before the next deadline, so they never
 delay a sample: a read that got no reply in time is logged as null and counted. What they
 cost the line is added to the link budget printed before the replay
-(:func:`~dogzilla_gait.deploy.log_budget.log_budget`); a log whose reads do not fit is
+(:func:`~dogzilla_gait.deploy.replay.log_budget.log_budget`); a log whose reads do not fit is
 refused.
 """
 
@@ -35,14 +35,13 @@ from typing import IO, Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.deploy.log_budget import IMU_REGISTERS, LogBudget
-from dogzilla_gait.deploy.replay import SEND_MARGIN_S
-from dogzilla_gait.deploy.session import SessionEnded, signal_text
+from dogzilla_gait.deploy.log_schemas import RUN_LOG
+from dogzilla_gait.deploy.replay.log_budget import IMU_REGISTERS, LogBudget
+from dogzilla_gait.deploy.replay.loop import SEND_MARGIN_S
+from dogzilla_gait.deploy.replay.request import DeployRequest
+from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire.session import SessionEnded, signal_text
 from dogzilla_gait.errors import ArtifactError
-
-LOG_SCHEMA_VERSION = 1
-LOG_KIND = "dogzilla-gait/run"
 
 
 def sha256_of(path: str) -> str:
@@ -61,12 +60,14 @@ def check_log_path(path: str) -> None:
         )
 
 
-def run_header(driver: Any, args: Any, plan: Any, battery: int, stand_t: float) -> Dict[str, Any]:
+def run_header(
+    driver: Any, request: DeployRequest, plan: Any, battery: int, stand_t: float
+) -> Dict[str, Any]:
     """What the log's header says about the run: reads the firmware and the start pose.
 
     Args:
         driver: the open driver, the robot standing.
-        args: deploy's arguments (gait, speed, calibration, command, write mode).
+        request: what deploy was asked (gait, speed, calibration, ramp, write mode).
         plan: the plan about to be replayed.
         battery: the battery read before the stand command, %.
         stand_t: monotonic time the stand command was sent, s.
@@ -74,16 +75,16 @@ def run_header(driver: Any, args: Any, plan: Any, battery: int, stand_t: float) 
     servo = driver.read_motor_angles()
     imu = driver.read_imu()
     return {
-        "gait_file": str(args.gait),
-        "gait_sha256": sha256_of(args.gait),
-        "speed_mps": args.speed,
+        "gait_file": str(request.gait),
+        "gait_sha256": sha256_of(request.gait),
+        "speed_mps": request.speed_mps,
         "period_s": plan.period_s,
-        "ramp_s": args.ramp,
+        "ramp_s": request.ramp_s,
         "command": plan.command,
-        "write_mode": args.write_mode,
-        "per_byte": bool(args.per_byte),
-        "calibration": str(args.calibration) if args.calibration else None,
-        "calibration_sha256": sha256_of(args.calibration) if args.calibration else None,
+        "write_mode": request.write_mode,
+        "per_byte": bool(request.per_byte),
+        "calibration": str(request.calibration) if request.calibration else None,
+        "calibration_sha256": sha256_of(request.calibration) if request.calibration else None,
         "firmware": driver.read_firmware(),
         "battery_pct": battery,
         "stand_t_s": stand_t,
@@ -102,15 +103,15 @@ def sample_values(frames: Sequence[bytes]) -> Dict[str, Any]:
     The frames are one block frame or one frame per byte (``--per-byte``), of LEG_POS or
     MOTOR_ANGLE; the 12 bytes are put back together as the robot's memory holds them.
     """
-    block = bytearray(P.N_MOTORS)
-    base = P.parse_frames(frames[0])[0].address & 0xF0  # LEG_POS 0x40 or MOTOR_ANGLE 0x50
+    block = bytearray(protocol.N_MOTORS)
+    base = protocol.parse_frames(frames[0])[0].address & 0xF0  # LEG_POS 0x40 or MOTOR_ANGLE 0x50
     for raw in frames:
-        frame = P.parse_frames(raw)[0]
+        frame = protocol.parse_frames(raw)[0]
         start = frame.address - base
         block[start : start + len(frame.data)] = frame.data
-    if base == P.MOTOR_ANGLE:
-        return {"servo_deg": np.round(P.decode_motor_angles(bytes(block)), 4).tolist()}
-    return {"feet_mm": np.round(P.decode_leg_positions(bytes(block)), 4).tolist()}
+    if base == protocol.MOTOR_ANGLE:
+        return {"servo_deg": np.round(protocol.decode_motor_angles(bytes(block)), 4).tolist()}
+    return {"feet_mm": np.round(protocol.decode_leg_positions(bytes(block)), 4).tolist()}
 
 
 class RunLog:
@@ -164,7 +165,7 @@ class RunLog:
         created = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
         self.write(
             dict(
-                {"type": "header", "schema_version": LOG_SCHEMA_VERSION, "kind": LOG_KIND},
+                {"type": "header", "schema_version": RUN_LOG.version, "kind": RUN_LOG.kind},
                 created=created,
                 **doc,
             )
@@ -172,7 +173,7 @@ class RunLog:
 
     def _poll(self, address: int, n: int, until: float) -> Optional[Dict[str, Any]]:
         """One read that ends by ``until`` (None: no room left, or no reply in time)."""
-        if until - self.clock() < 2 * P.MIN_COMMAND_GAP_S:
+        if until - self.clock() < 2 * protocol.MIN_COMMAND_GAP_S:
             self.missed_reads += 1
             return None
         t_request = self.clock()
@@ -186,20 +187,20 @@ class RunLog:
         times: List[float] = []
         values: List[float] = []
         for address in IMU_REGISTERS:
-            got = self._poll(address, P.FLOAT_LEN, until)
+            got = self._poll(address, protocol.FLOAT_LEN, until)
             if got is None:
                 return None
             times += got["t_s"]
-            values.append(round(P.decode_float(got["data"]), 5))
+            values.append(round(protocol.decode_float(got["data"]), 5))
         self.imu_reads += 1
         return {"t_s": [times[0], times[-1]], "rpy_deg": values}
 
     def _read_servo(self, until: float) -> Optional[Dict[str, Any]]:
-        got = self._poll(P.MOTOR_ANGLE, P.N_MOTORS, until)
+        got = self._poll(protocol.MOTOR_ANGLE, protocol.N_MOTORS, until)
         if got is None:
             return None
         self.servo_reads_ok += 1
-        deg = P.decode_motor_angles(got["data"])
+        deg = protocol.decode_motor_angles(got["data"])
         return {"t_s": got["t_s"], "deg": np.round(deg, 4).tolist()}
 
     def sample(self, k: int) -> None:
@@ -237,9 +238,12 @@ class RunLog:
         if self._unread is not None:
             self.tick(self._unread[0], self._unread[1], None, None)
         after = [
-            [sent.t, P.encode_frame(sent.frame.mode, sent.frame.address, sent.frame.data).hex()]
+            [
+                sent.t,
+                protocol.encode_frame(sent.frame.mode, sent.frame.address, sent.frame.data).hex(),
+            ]
             for sent in list(self.driver.sent)
-            if sent.t > self.last_frame_t and sent.frame.mode in P.WRITE_MODES
+            if sent.t > self.last_frame_t and sent.frame.mode in protocol.WRITE_MODES
         ]
         self.write(
             dict(
@@ -271,7 +275,7 @@ def logged_replay(
 
     The header is written before the first sample, a tick after each sample's reads, and
     the footer on every way out: the replay's report (completed, or why it stopped), a
-    signal (:class:`~dogzilla_gait.deploy.session.SessionEnded`, re-raised) or an error
+    signal (:class:`~dogzilla_gait.deploy.wire.session.SessionEnded`, re-raised) or an error
     (re-raised). A replay that sent no sample (refused, or stopped before its first
     deadline) leaves no log: it failed before its work. Deploy's own safety is the
     replay's: stop and stand are sent by it.

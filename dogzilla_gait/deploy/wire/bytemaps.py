@@ -1,6 +1,6 @@
 """The DOGZILLA S1's value <-> byte maps and the wire order of legs and motors.
 
-Pure functions, no I/O; facts as in :mod:`~dogzilla_gait.deploy.protocol`.
+Pure functions, no I/O; facts as in :mod:`~dogzilla_gait.deploy.wire.protocol`.
 
 Byte maps (vendor ``conver2u8`` / ``conver2float``), reproduced exactly, including the
 truncation of ``int()`` and the order of the floating-point operations:
@@ -28,7 +28,7 @@ from typing import Tuple, Union
 
 import numpy as np
 
-from dogzilla_gait.deploy.registers import (
+from dogzilla_gait.deploy.wire.registers import (
     FIRMWARE_LEN,
     FLOAT_LEN,
     MOTOR_ANGLE,

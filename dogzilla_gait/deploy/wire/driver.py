@@ -1,16 +1,16 @@
-"""Serial driver of the DOGZILLA S1: typed commands over :mod:`dogzilla_gait.deploy.protocol`.
+"""Serial driver of the DOGZILLA S1: typed commands over :mod:`dogzilla_gait.deploy.wire.protocol`.
 
 :class:`Dogzilla` is a thin class over two seams: the pure limit checks and frame builders of
-:mod:`dogzilla_gait.deploy.frames` and the paced, locked, retried transport of
-:class:`~dogzilla_gait.deploy.link.SerialLink` (device path or pyserial URL).
+:mod:`dogzilla_gait.deploy.wire.frames` and the paced, locked, retried transport of
+:class:`~dogzilla_gait.deploy.wire.link.SerialLink` (device path or pyserial URL).
 
 Safety (the robot can be hurt):
 
 - every foot position and servo angle is checked against LEG_LIMIT / MOTOR_LIMIT before a
-  byte is sent (the pure checks and frame builders of :mod:`dogzilla_gait.deploy.frames`);
+  byte is sent (the pure checks and frame builders of :mod:`dogzilla_gait.deploy.wire.frames`);
   a violation raises :class:`~dogzilla_gait.errors.SafetyError` and sends nothing;
 - reads are bounded, traffic is serialised and paced, and a port has one user at a time:
-  the guarantees of :class:`~dogzilla_gait.deploy.link.SerialLink`;
+  the guarantees of :class:`~dogzilla_gait.deploy.wire.link.SerialLink`;
 - used as a context manager, the driver sends *stop* then *stand* on every way out
   (normal exit, exception, and the signals that end a session: SIGHUP when the terminal
   or ssh session closes, SIGINT, SIGQUIT, SIGTERM), then reads back what it can to
@@ -35,8 +35,8 @@ from typing import Any, Dict, List, NamedTuple, Optional, Tuple, Type
 
 import numpy as np
 
-from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.deploy.frames import (
+from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire.frames import (
     body_speed_frames,
     check_motor_angle,
     leg_position_frames,
@@ -47,7 +47,7 @@ from dogzilla_gait.deploy.frames import (
 )
 
 # The transport's names, importable from here too: callers of the driver need one import.
-from dogzilla_gait.deploy.link import (  # noqa: F401
+from dogzilla_gait.deploy.wire.link import (  # noqa: F401
     DEFAULT_BAD_REPLY_RETRIES,
     DEFAULT_BAUDRATE,
     DEFAULT_PORT,
@@ -61,8 +61,8 @@ from dogzilla_gait.deploy.link import (  # noqa: F401
     SentFrame,
     SerialLink,
 )
-from dogzilla_gait.deploy.session import SessionEnded, session_signals
-from dogzilla_gait.deploy.stopping import STOP_CONFIRM_S, StopConfirmation, StopOutcome
+from dogzilla_gait.deploy.wire.session import SessionEnded, session_signals
+from dogzilla_gait.deploy.wire.stopping import STOP_CONFIRM_S, StopConfirmation, StopOutcome
 from dogzilla_gait.errors import SafetyError
 from dogzilla_gait.policies.calibration import Calibration
 from dogzilla_gait.policies.kinematics import get_leg
@@ -139,29 +139,30 @@ class Dogzilla(SerialLink):
     # --- typed reads ----------------------------------------------------------------
     def read_status(self) -> int:
         """Status register (0x00)."""
-        return self.read(P.STATUS, 1)[0]
+        return self.read(protocol.STATUS, 1)[0]
 
     def read_battery(self) -> int:
         """Battery charge, %."""
-        return self.read(P.BATTERY, 1)[0]
+        return self.read(protocol.BATTERY, 1)[0]
 
     def read_firmware(self) -> str:
         """Firmware version string (as DOGZILLALib decodes it: bytes 2..9)."""
-        return P.decode_firmware(self.read(P.FIRMWARE_VERSION, P.FIRMWARE_LEN))
+        return protocol.decode_firmware(self.read(protocol.FIRMWARE_VERSION, protocol.FIRMWARE_LEN))
 
     def read_motor_angles(self) -> np.ndarray:
         """Servo angles, deg (servo frame), ``(4, 3)``: LEGS order, (shoulder, thigh, calf).
 
         Resolution one byte step: calf 0.51°, thigh 0.62°, shoulder 0.24°.
         """
-        angles = P.decode_motor_angles(self.read(P.MOTOR_ANGLE, P.N_MOTORS))
+        angles = protocol.decode_motor_angles(self.read(protocol.MOTOR_ANGLE, protocol.N_MOTORS))
         self.last_servo_read_deg = angles
         return angles
 
     def read_imu(self) -> Imu:
         """Roll, pitch, yaw (deg) from the IMU's three float32 registers."""
         values = [
-            P.decode_float(self.read(a, P.FLOAT_LEN)) for a in (P.IMU_ROLL, P.IMU_PITCH, P.IMU_YAW)
+            protocol.decode_float(self.read(a, protocol.FLOAT_LEN))
+            for a in (protocol.IMU_ROLL, protocol.IMU_PITCH, protocol.IMU_YAW)
         ]
         return Imu(*values)
 
@@ -199,7 +200,7 @@ class Dogzilla(SerialLink):
         Raises:
             SafetyError: the angle is outside MOTOR_LIMIT (nothing sent).
         """
-        address = P.motor_address(motor_id)
+        address = protocol.motor_address(motor_id)
         return self.write(address, bytes((check_motor_angle(motor_id, angle_deg),)))
 
     def set_body_speed(self, vx: float = 0.0, vy: float = 0.0, vyaw: float = 0.0) -> None:
@@ -217,23 +218,23 @@ class Dogzilla(SerialLink):
 
     def reset(self) -> None:
         """Vendor ``reset()``: action 255 (stops and returns every parameter to its start)."""
-        self.write(P.ACTION, bytes((P.ACTION_RESET,)))
+        self.write(protocol.ACTION, bytes((protocol.ACTION_RESET,)))
 
     def load_motors(self, leg: Any = None) -> None:
         """Power the servos: all (``leg=None``) or one leg (a Leg, name or index)."""
-        value = P.LOAD_ALL if leg is None else 0x20 + get_leg(leg).vendor_id
-        self.write(P.MOTOR_LOAD, bytes((value,)))
+        value = protocol.LOAD_ALL if leg is None else 0x20 + get_leg(leg).vendor_id
+        self.write(protocol.MOTOR_LOAD, bytes((value,)))
 
     def unload_motors(self, leg: Any = None) -> None:
         """Let the servos go limp: all (``leg=None``) or one leg. The robot falls!"""
-        value = P.UNLOAD_ALL if leg is None else 0x10 + get_leg(leg).vendor_id
-        self.write(P.MOTOR_LOAD, bytes((value,)))
+        value = protocol.UNLOAD_ALL if leg is None else 0x10 + get_leg(leg).vendor_id
+        self.write(protocol.MOTOR_LOAD, bytes((value,)))
 
     def set_motor_speed(self, speed: int) -> None:
         """Servo speed 1-255 (only for single-servo commands, per the vendor)."""
         if not 1 <= int(speed) <= 255:
             raise SafetyError(f"motor speed {speed} not in [1, 255], nothing sent", "use 1-255")
-        self.write(P.MOTOR_SPEED, bytes((int(speed),)))
+        self.write(protocol.MOTOR_SPEED, bytes((int(speed),)))
 
     # --- stopping -------------------------------------------------------------------------
     def safe_stop(self, confirm_s: float = STOP_CONFIRM_S) -> StopOutcome:
@@ -241,7 +242,7 @@ class Dogzilla(SerialLink):
 
         Then the speed registers and the servo angles are read back, and both are sent
         again while the robot has not confirmed, for at most ``confirm_s``
-        (:class:`~dogzilla_gait.deploy.stopping.StopConfirmation`).
+        (:class:`~dogzilla_gait.deploy.wire.stopping.StopConfirmation`).
 
         Args:
             confirm_s: time budget of the confirmation, s (0: send only).
@@ -256,9 +257,9 @@ class Dogzilla(SerialLink):
         finally:
             self._stopping = False
 
-    def last_commands(self, n: int = 5) -> List[P.Frame]:
+    def last_commands(self, n: int = 5) -> List[protocol.Frame]:
         """The last ``n`` write frames sent (read requests left out), oldest first."""
-        writes = [s.frame for s in self.sent if s.frame.mode in P.WRITE_MODES]
+        writes = [s.frame for s in self.sent if s.frame.mode in protocol.WRITE_MODES]
         return writes[-n:]
 
     # --- context manager --------------------------------------------------------------

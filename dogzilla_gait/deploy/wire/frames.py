@@ -4,7 +4,7 @@ Every foot position and servo angle is tested against LEG_LIMIT / MOTOR_LIMIT
 (:mod:`dogzilla_gait.policies.kinematics`) before a frame is built; a violation raises
 :class:`~dogzilla_gait.errors.SafetyError`, so nothing is sent. The messages are generated
 from the limit constants, never typed in. The serial class on top is
-:class:`dogzilla_gait.deploy.driver.Dogzilla`.
+:class:`dogzilla_gait.deploy.wire.driver.Dogzilla`.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import Callable, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from dogzilla_gait.deploy import protocol as P
+from dogzilla_gait.deploy.wire import protocol
 from dogzilla_gait.errors import SafetyError
 from dogzilla_gait.policies.calibration import Calibration
 from dogzilla_gait.policies.kinematics import (
@@ -111,7 +111,7 @@ def _checked_block(
 ) -> np.ndarray:
     """``values`` as a ``(4, 3)`` array, or SafetyError naming what breaks ``limit``."""
     block = np.asarray(values, dtype=float)
-    if block.shape != (P.N_LEGS, 3):
+    if block.shape != (protocol.N_LEGS, 3):
         raise SafetyError(f"{what}s must have shape (4, 3), got {block.shape}", "")
     bad = violations(block)
     if bad:
@@ -145,7 +145,7 @@ def check_motor_angle(motor_id: int, angle_deg: float) -> int:
             f"[{lo:g}, {hi:g}], nothing sent",
             f"keep {motor_limit_text()}",
         )
-    return P.MOTOR_SCALES[joint].to_byte(float(angle_deg))
+    return protocol.MOTOR_SCALES[joint].to_byte(float(angle_deg))
 
 
 # ---------------------------------------------------------------------------------------
@@ -153,48 +153,60 @@ def check_motor_angle(motor_id: int, angle_deg: float) -> int:
 # ---------------------------------------------------------------------------------------
 def _block_frames(address: int, block: bytes, mode: int, per_byte: bool) -> List[bytes]:
     if per_byte:  # the vendor library's way: one frame per byte
-        return [P.encode_write(address + i, block[i : i + 1], mode) for i in range(len(block))]
-    return [P.encode_write(address, block, mode)]
+        return [
+            protocol.encode_write(address + i, block[i : i + 1], mode) for i in range(len(block))
+        ]
+    return [protocol.encode_write(address, block, mode)]
 
 
 def leg_position_frames(
-    feet_mm: np.ndarray, mode: int = P.MODE_WRITE, per_byte: bool = False
+    feet_mm: np.ndarray, mode: int = protocol.MODE_WRITE, per_byte: bool = False
 ) -> List[bytes]:
     """Frames that set all four feet (mm, leg frame, LEGS order); limits checked first."""
     return _block_frames(
-        P.LEG_POS, P.encode_leg_positions(check_leg_positions(feet_mm)), mode, per_byte
+        protocol.LEG_POS,
+        protocol.encode_leg_positions(check_leg_positions(feet_mm)),
+        mode,
+        per_byte,
     )
 
 
 def single_leg_frames(
-    leg_index: int, xyz_mm: Sequence[float], mode: int = P.MODE_WRITE
+    leg_index: int, xyz_mm: Sequence[float], mode: int = protocol.MODE_WRITE
 ) -> List[bytes]:
     """One foot (LEGS index), vendor-style: three one-byte frames; limits checked first."""
-    feet = np.tile([0.0, 0.0, 100.0], (P.N_LEGS, 1))
+    feet = np.tile([0.0, 0.0, 100.0], (protocol.N_LEGS, 1))
     feet[leg_index] = xyz_mm
-    block = P.encode_leg_positions(check_leg_positions(feet))
-    slot = P.leg_slot(LEGS[leg_index].vendor_id)
-    return _block_frames(P.LEG_POS + slot, block[slot : slot + 3], mode, per_byte=True)
+    block = protocol.encode_leg_positions(check_leg_positions(feet))
+    slot = protocol.leg_slot(LEGS[leg_index].vendor_id)
+    return _block_frames(protocol.LEG_POS + slot, block[slot : slot + 3], mode, per_byte=True)
 
 
 def motor_angle_frames(
-    servo_deg: np.ndarray, mode: int = P.MODE_WRITE, per_byte: bool = False
+    servo_deg: np.ndarray, mode: int = protocol.MODE_WRITE, per_byte: bool = False
 ) -> List[bytes]:
     """Frames that set all twelve servos (deg, LEGS order, joint order); limits checked."""
     return _block_frames(
-        P.MOTOR_ANGLE, P.encode_motor_angles(check_motor_angles(servo_deg)), mode, per_byte
+        protocol.MOTOR_ANGLE,
+        protocol.encode_motor_angles(check_motor_angles(servo_deg)),
+        mode,
+        per_byte,
     )
 
 
 def body_speed_frames(
-    vx: float = 0.0, vy: float = 0.0, vyaw: float = 0.0, mode: int = P.MODE_WRITE
+    vx: float = 0.0, vy: float = 0.0, vyaw: float = 0.0, mode: int = protocol.MODE_WRITE
 ) -> List[bytes]:
     """The firmware's own gait at these speeds (vendor units); limits checked first.
 
     Raises:
         SafetyError: a speed outside its scale's limit (nothing sent).
     """
-    values = (("vx", vx, P.VX_SCALE), ("vy", vy, P.VY_SCALE), ("vyaw", vyaw, P.VYAW_SCALE))
+    values = (
+        ("vx", vx, protocol.VX_SCALE),
+        ("vy", vy, protocol.VY_SCALE),
+        ("vyaw", vyaw, protocol.VYAW_SCALE),
+    )
     for name, value, scale in values:
         if not (np.isfinite(value) and abs(value) <= scale.limit):
             raise SafetyError(
@@ -202,24 +214,24 @@ def body_speed_frames(
                 f"keep {name} within ±{scale.limit:g}",
             )
     return [
-        P.encode_write(address, [scale.to_byte(value)], mode)
-        for address, (_, value, scale) in zip((P.VX, P.VY, P.VYAW), values)
+        protocol.encode_write(address, [scale.to_byte(value)], mode)
+        for address, (_, value, scale) in zip((protocol.VX, protocol.VY, protocol.VYAW), values)
     ]
 
 
-def stop_frames(mode: int = P.MODE_WRITE) -> List[bytes]:
+def stop_frames(mode: int = protocol.MODE_WRITE) -> List[bytes]:
     """Vendor ``stop()``: VX = VY = 128, mark time 0, VYAW = 128, one byte per frame."""
     return [
-        P.encode_write(P.VX, [P.SPEED_ZERO], mode),
-        P.encode_write(P.VY, [P.SPEED_ZERO], mode),
-        P.encode_write(P.MARK_TIME, [0], mode),
-        P.encode_write(P.VYAW, [P.SPEED_ZERO], mode),
+        protocol.encode_write(protocol.VX, [protocol.SPEED_ZERO], mode),
+        protocol.encode_write(protocol.VY, [protocol.SPEED_ZERO], mode),
+        protocol.encode_write(protocol.MARK_TIME, [0], mode),
+        protocol.encode_write(protocol.VYAW, [protocol.SPEED_ZERO], mode),
     ]
 
 
-def stand_frames(mode: int = P.MODE_WRITE) -> List[bytes]:
+def stand_frames(mode: int = protocol.MODE_WRITE) -> List[bytes]:
     """Return to the standing pose (0x5D = 1)."""
-    return [P.encode_write(P.STAND, [1], mode)]
+    return [protocol.encode_write(protocol.STAND, [1], mode)]
 
 
 # ---------------------------------------------------------------------------------------
@@ -242,7 +254,7 @@ def speeds_stopped(speed_bytes: bytes, mark_time: int) -> bool:
     """Whether VX, VY, VYAW (0x30-0x32, read as one block) are 128 and mark time is off."""
     return (
         len(speed_bytes) >= 3
-        and all(b == P.SPEED_ZERO for b in speed_bytes[:3])
+        and all(b == protocol.SPEED_ZERO for b in speed_bytes[:3])
         and (mark_time == 0)
     )
 
@@ -288,17 +300,22 @@ def sent_targets(
     from the bytes of each sample's frames (a LEG_POS or MOTOR_ANGLE block, in one frame or
     one byte per frame, as the builders above make them), all samples at once."""
     if not frames:
-        return np.zeros((0, P.N_LEGS, 3)), np.zeros((0, P.N_LEGS, 3))
+        return np.zeros((0, protocol.N_LEGS, 3)), np.zeros((0, protocol.N_LEGS, 3))
     # DATA sits between the 5 header bytes (55 00 LEN MODE ADDR) and CHK 00 AA.
     raw = b"".join(frame[5:-3] for sample in frames for frame in sample)
-    blocks = np.frombuffer(raw, dtype=np.uint8).reshape(len(frames), P.N_MOTORS).astype(float)
-    slots = np.array([P.leg_slot(leg.vendor_id) for leg in LEGS])
-    if frames[0][0][4] == P.MOTOR_ANGLE:  # wire order per leg: calf, thigh, shoulder
+    blocks = (
+        np.frombuffer(raw, dtype=np.uint8).reshape(len(frames), protocol.N_MOTORS).astype(float)
+    )
+    slots = np.array([protocol.leg_slot(leg.vendor_id) for leg in LEGS])
+    if frames[0][0][4] == protocol.MOTOR_ANGLE:  # wire order per leg: calf, thigh, shoulder
         servo = np.stack(
-            [P.MOTOR_SCALES[j].to_values(blocks[:, slots + 2 - j]) for j in range(3)], axis=-1
+            [protocol.MOTOR_SCALES[j].to_values(blocks[:, slots + 2 - j]) for j in range(3)],
+            axis=-1,
         )
         return servo_to_joint(servo, calibration), feet_of_servo_deg(servo, calibration)
-    feet = np.stack([P.LEG_SCALES[a].to_values(blocks[:, slots + a]) for a in range(3)], axis=-1)
+    feet = np.stack(
+        [protocol.LEG_SCALES[a].to_values(blocks[:, slots + a]) for a in range(3)], axis=-1
+    )
     return joints_of_feet_mm(feet, calibration), feet
 
 

@@ -1,6 +1,6 @@
 """The serial link to the DOGZILLA S1: framed bytes over a port, paced, locked, retried.
 
-:class:`SerialLink` is the thin transport under :class:`~dogzilla_gait.deploy.driver.Dogzilla`
+:class:`SerialLink` is the thin transport under :class:`~dogzilla_gait.deploy.wire.driver.Dogzilla`
 (which adds the typed commands, their limit checks and the ways out). The port is opened
 with :func:`serial.serial_for_url`, so a device path (``/dev/ttyAMA0``), ``loop://``,
 ``socket://host:port`` and ``spy://PORT?file=log.txt`` all work.
@@ -9,7 +9,7 @@ with :func:`serial.serial_for_url`, so a device path (``/dev/ttyAMA0``), ``loop:
   (interleaved reads corrupt each other on the robot); commands are at least
   ``min_interval_s`` (1 ms, the vendor's advice) apart;
 - a device path is used by one program at a time: a UUCP lock file and an exclusive
-  (``flock``) open (:mod:`dogzilla_gait.deploy.portlock`); a second link on the port is
+  (``flock``) open (:mod:`dogzilla_gait.deploy.wire.portlock`); a second link on the port is
   refused before it sends a byte, with the holder named;
 - a reply is parsed by its LEN, not by the count asked for (one project saw a real S1
   answer 15 bytes for 12).
@@ -23,8 +23,8 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable, Deque, Dict, List, NamedTuple, Optional, Tuple, Type
 
-from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.deploy.portlock import (
+from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire.portlock import (
     PortLock,
     busy_error,
     describe,
@@ -34,15 +34,15 @@ from dogzilla_gait.deploy.portlock import (
 from dogzilla_gait.errors import LinkError
 
 DEFAULT_PORT = "/dev/ttyAMA0"
-DEFAULT_BAUDRATE = P.BAUDRATE
+DEFAULT_BAUDRATE = protocol.BAUDRATE
 DEFAULT_TIMEOUT_S = 0.5  # the vendor library's read timeout
 DEFAULT_RETRIES = 3
 DEFAULT_BAD_REPLY_RETRIES = 20
-MIN_INTERVAL_S = P.MIN_COMMAND_GAP_S
+MIN_INTERVAL_S = protocol.MIN_COMMAND_GAP_S
 POLL_S = 0.001  # serial read granularity inside a read's own deadline
 # Longest reply this driver asks for is 24 bytes (raw IMU); allow for replies that carry
 # more than asked (one project saw 15 for 12) but reject absurd LENs at once.
-MAX_REPLY_LEN = P.FRAME_OVERHEAD + 40
+MAX_REPLY_LEN = protocol.FRAME_OVERHEAD + 40
 REPLY_GRACE_S = 0.003  # wait this much beyond the bytes still due of a long reply
 
 
@@ -50,7 +50,7 @@ class SentFrame(NamedTuple):
     """A frame the driver wrote, with its monotonic send time (s)."""
 
     t: float
-    frame: P.Frame
+    frame: protocol.Frame
 
 
 @dataclass
@@ -114,13 +114,13 @@ class SerialLink:
         timeout_s: float = DEFAULT_TIMEOUT_S,
         retries: int = DEFAULT_RETRIES,
         bad_reply_retries: int = DEFAULT_BAD_REPLY_RETRIES,
-        write_mode: int = P.MODE_WRITE,
+        write_mode: int = protocol.MODE_WRITE,
         min_interval_s: float = MIN_INTERVAL_S,
         lock_dir: Optional[str] = None,
         log_size: int = 512,
         serial_factory: Optional[Callable[..., Any]] = None,
     ) -> None:
-        if write_mode not in P.WRITE_MODES:
+        if write_mode not in protocol.WRITE_MODES:
             raise ValueError(f"write_mode must be 0x01 or 0x00, got {write_mode!r}")
         if timeout_s <= 0 or retries < 0:
             raise ValueError("timeout_s must be > 0 and retries >= 0")
@@ -136,7 +136,7 @@ class SerialLink:
         self.stats = DriverStats()
         self.last_rx_t = -1.0  # monotonic time of the last byte received (any byte)
         self.sent: Deque[SentFrame] = collections.deque(maxlen=log_size)
-        self._parser = P.FrameParser(max_frame_len=MAX_REPLY_LEN)
+        self._parser = protocol.FrameParser(max_frame_len=MAX_REPLY_LEN)
         self._lock = threading.RLock()
         self._last_command_t = -1.0
         self._in_write = False  # a frame is being written: a signal handler must wait
@@ -217,7 +217,7 @@ class SerialLink:
         finally:
             self._in_write = False
         self.stats.bytes_sent += len(frame)
-        self.sent.append(SentFrame(t, P.parse_frames(frame)[0]))
+        self.sent.append(SentFrame(t, protocol.parse_frames(frame)[0]))
         self._frame_done()
         return t
 
@@ -228,7 +228,7 @@ class SerialLink:
         Returns:
             The monotonic time the frame was handed to the port.
         """
-        frame = P.encode_write(address, data, self.write_mode)
+        frame = protocol.encode_write(address, data, self.write_mode)
         with self._lock:
             self._commanded()
             t = self._send(frame)
@@ -238,7 +238,7 @@ class SerialLink:
     def write_frames(self, frames: List[bytes]) -> float:
         """Send pre-built write frames in order; returns the first frame's send time.
 
-        The frames come from the builders of :mod:`~dogzilla_gait.deploy.frames`, which
+        The frames come from the builders of :mod:`~dogzilla_gait.deploy.wire.frames`, which
         check the limits.
         """
         with self._lock:
@@ -292,7 +292,7 @@ class SerialLink:
                 self.stats.retries += 1
             self.stats.reads_failed += 1
         raise LinkError(
-            f"{self.port}: read of {P.register_name(address)} (0x{address:02X}, {n} bytes) "
+            f"{self.port}: read of {protocol.register_name(address)} (0x{address:02X}, {n} bytes) "
             f"failed after {timeouts + bad} attempts: {cause}",
             "check that the robot is on, the baud rate is 115200 and nothing else uses the port",
         )
@@ -324,7 +324,7 @@ class SerialLink:
         ser = self._ser
         if ser is None:
             raise LinkError(f"{self.port}: the port is closed", "open a new Dogzilla")
-        request = P.encode_read(address, n)
+        request = protocol.encode_read(address, n)
         try:
             if ser.in_waiting:  # a late reply to an earlier request: the robot is there
                 self.last_rx_t = time.monotonic()
@@ -335,7 +335,7 @@ class SerialLink:
         self._send(request)
         self.stats.read_requests += 1
         received = 0
-        expected = n + P.FRAME_OVERHEAD
+        expected = n + protocol.FRAME_OVERHEAD
         give_up = end
         while True:
             try:
@@ -355,9 +355,9 @@ class SerialLink:
                         raise _BadReply("corrupted reply")
                     return None
             for frame in frames:
-                if frame.mode != P.MODE_REPLY or frame.address != address:
+                if frame.mode != protocol.MODE_REPLY or frame.address != address:
                     # An echo (loop://) or a stale reply: not evidence of corruption.
-                    received -= len(frame.data) + P.FRAME_OVERHEAD
+                    received -= len(frame.data) + protocol.FRAME_OVERHEAD
                     continue
                 if len(frame.data) < n:
                     raise _BadReply(f"short reply: {len(frame.data)} of {n} bytes")
@@ -369,5 +369,5 @@ class SerialLink:
                     raise _BadReply("corrupted reply")
                 # A frame is pending: a reply longer than asked for, or a corrupted LEN.
                 # Wait only as long as the longest acceptable reply takes to arrive.
-                extra = (MAX_REPLY_LEN - expected) * P.BITS_PER_BYTE / self.baudrate
+                extra = (MAX_REPLY_LEN - expected) * protocol.BITS_PER_BYTE / self.baudrate
                 give_up = min(end, time.monotonic() + REPLY_GRACE_S + extra)

@@ -4,7 +4,7 @@ A tick is one sample period. In it the replay writes the motion frames of one sa
 LEG_POS or MOTOR_ANGLE block frame, or twelve one-byte frames with ``per_byte``) and makes
 two heartbeat reads (:data:`HEARTBEAT_REGISTER`: request out, reply in), one right after
 the sample and one half a period later, so a robot that falls silent is noticed within
-one period of its last reply (:mod:`dogzilla_gait.deploy.replay`). At 115200 baud
+one period of its last reply (:mod:`dogzilla_gait.deploy.replay.loop`). At 115200 baud
 8N1 a byte takes 10 bit times (start, 8 data, stop), and the vendor asks for at least
 1 ms between two commands, so a tick of ``n`` commands of ``b_out`` bytes out and ``b_in``
 bytes in holds the line for
@@ -21,10 +21,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Sequence
 
-from dogzilla_gait.deploy import protocol as P
+from dogzilla_gait.deploy.wire import protocol
 from dogzilla_gait.errors import SafetyError
 
-HEARTBEAT_REGISTER = P.BATTERY  # one byte, harmless to read, answered by every firmware
+HEARTBEAT_REGISTER = protocol.BATTERY  # one byte, harmless to read, answered by every firmware
 HEARTBEAT_LEN = 1
 # The replay's rule: a read after the sample and one at the half period. With one read
 # per period a silence that begins just after a reply is only seen at the end of the
@@ -54,8 +54,8 @@ class LinkBudget:
     heartbeat_reads: int
     heartbeat_out: int
     heartbeat_in: int
-    baudrate: int = P.BAUDRATE
-    gap_s: float = P.MIN_COMMAND_GAP_S
+    baudrate: int = protocol.BAUDRATE
+    gap_s: float = protocol.MIN_COMMAND_GAP_S
 
     @property
     def bytes_out(self) -> int:
@@ -73,7 +73,7 @@ class LinkBudget:
         return self.motion_frames + self.heartbeat_reads
 
     def _wire_s(self, n_bytes: int) -> float:
-        return n_bytes * P.BITS_PER_BYTE / self.baudrate
+        return n_bytes * protocol.BITS_PER_BYTE / self.baudrate
 
     @property
     def tick_s(self) -> float:
@@ -125,8 +125,8 @@ def tick_budget(
     sample_frames: Sequence[bytes],
     period_s: float,
     heartbeat_reads: int = HEARTBEATS_PER_TICK,
-    baudrate: int = P.BAUDRATE,
-    gap_s: float = P.MIN_COMMAND_GAP_S,
+    baudrate: int = protocol.BAUDRATE,
+    gap_s: float = protocol.MIN_COMMAND_GAP_S,
 ) -> LinkBudget:
     """The line's load of a tick that sends ``sample_frames`` and ``heartbeat_reads`` reads.
 
@@ -137,8 +137,8 @@ def tick_budget(
         baudrate: line speed, bit/s.
         gap_s: pause after each command, s (vendor: at least 1 ms).
     """
-    request = len(P.encode_read(HEARTBEAT_REGISTER, HEARTBEAT_LEN))
-    reply = len(P.encode_reply(HEARTBEAT_REGISTER, bytes(HEARTBEAT_LEN)))
+    request = len(protocol.encode_read(HEARTBEAT_REGISTER, HEARTBEAT_LEN))
+    reply = len(protocol.encode_reply(HEARTBEAT_REGISTER, bytes(HEARTBEAT_LEN)))
     return LinkBudget(
         period_s=float(period_s),
         motion_frames=len(sample_frames),

@@ -19,8 +19,8 @@ Frame layout (every direction)::
 A write of several bytes covers consecutive addresses from ``ADDR``. The four 4-byte IMU
 registers (0x62-0x64) are the exception: each address is one float32 read on its own.
 
-The memory table lives in :mod:`~dogzilla_gait.deploy.registers`, the value <-> byte maps
-in :mod:`~dogzilla_gait.deploy.bytemaps`; their names are importable from here as well.
+The memory table lives in :mod:`~dogzilla_gait.deploy.wire.registers`, the value <-> byte maps
+in :mod:`~dogzilla_gait.deploy.wire.bytemaps`; their names are importable from here as well.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from typing import List, NamedTuple, Optional, Sequence, Union
 import numpy as np
 
 # The memory table and the byte maps stay importable from here, where callers find them.
-from dogzilla_gait.deploy.bytemaps import (  # noqa: F401
+from dogzilla_gait.deploy.wire.bytemaps import (  # noqa: F401
     ATTITUDE_SCALES,
     LEG_SCALES,
     MARK_TIME_SCALE,
@@ -54,7 +54,7 @@ from dogzilla_gait.deploy.bytemaps import (  # noqa: F401
     leg_slot,
     motor_address,
 )
-from dogzilla_gait.deploy.registers import (  # noqa: F401
+from dogzilla_gait.deploy.wire.registers import (  # noqa: F401
     ACTION,
     ACTION_RESET,
     BATTERY,

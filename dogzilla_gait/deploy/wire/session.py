@@ -1,7 +1,7 @@
 """The signals that end a session on the robot's Pi, and the exception they become.
 
 An ssh session that drops sends SIGHUP, Ctrl-C SIGINT, Ctrl-\\ SIGQUIT, ``kill``
-SIGTERM: :class:`~dogzilla_gait.deploy.driver.Dogzilla` turns each into
+SIGTERM: :class:`~dogzilla_gait.deploy.wire.driver.Dogzilla` turns each into
 :class:`SessionEnded` so that its way out stops the robot. SIGKILL and power loss cannot be
 caught; the robot then holds the last pose it was sent.
 """

@@ -1,10 +1,10 @@
 """Stop and stand, confirmed: send them, read back what the robot can tell, send again.
 
-:meth:`dogzilla_gait.deploy.driver.Dogzilla.safe_stop` runs :class:`StopConfirmation` on
+:meth:`dogzilla_gait.deploy.wire.driver.Dogzilla.safe_stop` runs :class:`StopConfirmation` on
 every way out. After stop and stand are written, the speed registers VX, VY, VYAW (one
 3-byte read of 0x30) and mark time (0x3C) are read back and must be 128, 128, 128 and 0,
 and the 12 servo angles are read twice, :data:`SETTLE_READ_S` apart, until they agree near
-the stance (:func:`~dogzilla_gait.deploy.frames.stand_settled`). A speed that reads back
+the stance (:func:`~dogzilla_gait.deploy.wire.frames.stand_settled`). A speed that reads back
 non-zero means the stop was lost: both are sent again at once, and again every half of the
 budget while the robot has not confirmed. After the budget the outcome says what was and
 was not confirmed; it never claims more than was read back.
@@ -17,8 +17,8 @@ from typing import Any, NamedTuple, Optional
 
 import numpy as np
 
-from dogzilla_gait.deploy import protocol as P
-from dogzilla_gait.deploy.frames import speeds_stopped, stand_settled
+from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire.frames import speeds_stopped, stand_settled
 from dogzilla_gait.errors import LinkError
 
 STOP_CONFIRM_S = 1.0  # longest time spent confirming stop and stand on the way out
@@ -30,7 +30,7 @@ SPEED_READS_TRIED = 4
 
 
 class StopOutcome(NamedTuple):
-    """What :meth:`~dogzilla_gait.deploy.driver.Dogzilla.safe_stop` achieved.
+    """What :meth:`~dogzilla_gait.deploy.wire.driver.Dogzilla.safe_stop` achieved.
 
     Attributes:
         sent: stop and stand were written (at least once).
@@ -50,7 +50,7 @@ class StopConfirmation:
     """One confirmed stop of a driver.
 
     Args:
-        dog: an open :class:`~dogzilla_gait.deploy.driver.Dogzilla` (its ``stop``,
+        dog: an open :class:`~dogzilla_gait.deploy.wire.driver.Dogzilla` (its ``stop``,
             ``stand`` and ``poll`` are used).
         confirm_s: time budget, s.
     """
@@ -107,8 +107,8 @@ class StopConfirmation:
 
     def _check_speeds(self) -> bool:
         """Read VX..VYAW and mark time; False only if a speed read back non-zero."""
-        speeds = self._read(P.VX, 3)
-        mark = self._read(P.MARK_TIME, 1) if speeds is not None else None
+        speeds = self._read(protocol.VX, 3)
+        mark = self._read(protocol.MARK_TIME, 1) if speeds is not None else None
         if speeds is None or mark is None:
             self.speed_reads_unanswered += 1
             return True
@@ -117,9 +117,9 @@ class StopConfirmation:
 
     def _check_stance(self) -> None:
         """One servo read; standing once two successive reads agree near the stance."""
-        angles = self._read(P.MOTOR_ANGLE, P.N_MOTORS)
+        angles = self._read(protocol.MOTOR_ANGLE, protocol.N_MOTORS)
         if angles is not None:
-            after = P.decode_motor_angles(angles)
+            after = protocol.decode_motor_angles(angles)
             if self._before is not None:
                 self.standing, self.offset_mm = stand_settled(
                     self._before, after, calibration=getattr(self.dog, "calibration", None)
