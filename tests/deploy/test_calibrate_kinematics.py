@@ -138,7 +138,7 @@ def test_ctrl_c_stops_and_stands_and_leaves_no_log(tmp_path):
 
 
 @pytest.mark.slow
-def test_calibrate_and_fit_find_the_hidden_robot_and_deploy_then_accepts_it(tmp_path, truth_file):
+def test_self_consistency_calibrate_fit_and_deploy_accept_the_robot(tmp_path, truth_file):
     proc, port = start_emulator("--lifted", "--calibration", str(truth_file))
     try:
         log = tmp_path / "session"

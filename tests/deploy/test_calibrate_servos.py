@@ -1,7 +1,9 @@
 """``calibrate --stand`` through the wire into a robot whose servos are hidden, and ``fit``.
 
 The emulated robot's servos differ from the nominal model (``emulate --sim --lifted
---calibration TRUTH.json``); only the serial link tells the client about them.
+--calibration TRUTH.json``); only the serial link tells the client about them. The
+emulator's body steps the same servo model the fit replays, so a recovery here checks
+self-consistency through the wire (those tests are named so, in the slow tier).
 """
 
 from __future__ import annotations
@@ -147,7 +149,7 @@ def test_floor_session_through_the_wire_is_read_back_by_the_log_reader(tmp_path)
 
 
 @pytest.mark.slow
-def test_stand_session_through_the_wire_then_fit_recovers_the_hidden_servos(tmp_path):
+def test_self_consistency_stand_session_through_the_wire_then_fit_recovers_the_servos(tmp_path):
     log = wire_session(tmp_path, "stand")
     servos = fit_cli(log, tmp_path / "calibration.json", "--bootstrap", "2", "--restarts", "2")
     fit = servos.fit
@@ -163,7 +165,7 @@ def test_stand_session_through_the_wire_then_fit_recovers_the_hidden_servos(tmp_
 
 
 @pytest.mark.slow
-def test_floor_session_through_the_wire_then_fit_with_the_free_base(tmp_path):
+def test_self_consistency_floor_session_through_the_wire_then_fit_with_the_free_base(tmp_path):
     # The robot stands on the floor (not lifted): small steps and sines, the legs loaded
     # by the body, its base free in the replay. The bounds are looser than lifted:
     # FLOOR_KP_REL on kp and kv, FLOOR_DELAY_S on the delay, a FLOOR_RMSE_CUT cut.

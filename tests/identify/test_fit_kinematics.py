@@ -1,7 +1,11 @@
-"""Recovering a hidden leg geometry and servo zero from (foot command, read-back) pairs.
+"""Kinematic fits on (foot command, read-back) pairs, and bad logs.
 
-The truths are never shown to the fit; the pairs go through the vendor byte maps (foot
-command bytes in, servo angle bytes out) like the wire.
+The truths are never shown to the fit, and the pairs go through the vendor byte maps
+(foot command bytes in, servo angle bytes out) like the wire; but the robot's firmware
+IK that makes them is the project's own, the one the fit inverts. Recovering those
+truths checks the fit's self-consistency, not that it identifies a robot whose firmware
+differs. The recoveries from plain pairs are in the slow tier; the MuJoCo one stays, for
+its refusal of pairs read from a robot standing on its legs.
 """
 
 from __future__ import annotations
@@ -42,8 +46,9 @@ TRUTHS = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("hidden", TRUTHS, ids=lambda k: f"L{k.l1_mm:g}-{k.l2_mm:g}-{k.l3_mm:g}")
-def test_fit_recovers_a_hidden_truth_from_byte_quantised_pairs(hidden):
+def test_self_consistency_fit_recovers_a_truth_its_own_ik_made(hidden):
     plan = plan_kinematics()
     fit = fit_kinematics(simulate_pairs(hidden, plan.poses_mm))
     k = fit.kinematics
@@ -153,9 +158,10 @@ def test_an_unfinished_session_is_refused(tmp_path):
         load_kinematic_logs([tmp_path / "run"])
 
 
-def test_fitting_standing_pairs_from_the_simulated_robot_is_refused_and_lifted_ones_recover():
-    """The MuJoCo robot (servo dynamics, gravity), no wire: on a stand the fit recovers the
-    hidden truth; standing on the floor the same session is refused."""
+def test_self_consistency_standing_pairs_are_refused_and_lifted_ones_recover():
+    """The MuJoCo robot (servo dynamics, gravity) on the project's own IK, no wire: on a
+    stand the fit recovers the hidden truth; standing on the floor the same session is
+    refused."""
     from dogzilla_gait.envs.emulated_body import SimBody
 
     hidden = Calibration(TRUTHS[2])
