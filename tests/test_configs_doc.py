@@ -27,10 +27,9 @@ from dogzilla_gait.envs.gait_spaces import ACTION_RANGES
 from dogzilla_gait.envs.model import SimOptions
 from dogzilla_gait.envs.residual_env import DogzillaResidualEnv
 from dogzilla_gait.errors import DogzillaError
-from dogzilla_gait.policies import gait_file as G
+from dogzilla_gait.policies import gait_file
 from dogzilla_gait.policies.gait import GAITS, PARAM_RANGES, PHASE_ORDERS, SHAPES, GaitParams
-from dogzilla_gait.train import config as C
-from dogzilla_gait.train import tune as T
+from dogzilla_gait.train import config, tune
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "configs.md"
@@ -53,23 +52,23 @@ TOP_HEADINGS = {
 
 # Tables whose rows are a config dataclass's fields (the loader's schema).
 DATACLASS_TABLES: Dict[str, type] = {
-    TOP_HEADINGS["train"]: C.TrainConfig,
-    ENV_HEADINGS[ENV_ID]: C.EnvConfig,
-    ENV_HEADINGS[RESIDUAL_ENV_ID]: C.ResidualEnvConfig,
+    TOP_HEADINGS["train"]: config.TrainConfig,
+    ENV_HEADINGS[ENV_ID]: config.EnvConfig,
+    ENV_HEADINGS[RESIDUAL_ENV_ID]: config.ResidualEnvConfig,
     "env.randomize_options": SimOptions,
     "env.disturbances": DisturbanceRanges,
-    "ppo": C.PPOConfig,
-    "ppo.normalize": C.NormalizeConfig,
-    "ppo.policy_kwargs": C.PolicyKwargs,
-    "eval": C.EvalConfig,
-    "gait_export": C.GaitExportConfig,
-    TOP_HEADINGS["search"]: C.SearchConfig,
-    "search": C.SearchSettings,
-    TOP_HEADINGS["pareto"]: C.ParetoConfig,
-    "pareto": C.ParetoSettings,
-    TOP_HEADINGS["tune"]: T.TuneConfig,
-    "tune": T.TuneSettings,
-    PARAM_SPACE_HEADING: T.ParamSpace,
+    "ppo": config.PPOConfig,
+    "ppo.normalize": config.NormalizeConfig,
+    "ppo.policy_kwargs": config.PolicyKwargs,
+    "eval": config.EvalConfig,
+    "gait_export": config.GaitExportConfig,
+    TOP_HEADINGS["search"]: config.SearchConfig,
+    "search": config.SearchSettings,
+    TOP_HEADINGS["pareto"]: config.ParetoConfig,
+    "pareto": config.ParetoSettings,
+    TOP_HEADINGS["tune"]: tune.TuneConfig,
+    "tune": tune.TuneSettings,
+    PARAM_SPACE_HEADING: tune.ParamSpace,
 }
 # Tables of named entries inside a mapping (the names the code looks up).
 NAMED_TABLES = (RANGES_HEADING, SPACE_HEADING, GAIT_FILE_HEADING)
@@ -157,7 +156,7 @@ def required_gait_file_keys() -> set:
     required = set()
     for key in doc:
         try:
-            G.gait_file_from_dict({k: v for k, v in doc.items() if k != key})
+            gait_file.gait_file_from_dict({k: v for k, v in doc.items() if k != key})
         except DogzillaError:
             required.add(key)
     return required
@@ -173,15 +172,15 @@ def code_table(heading: str) -> Dict[str, Tuple[Any, Any]]:
     if heading == RANGES_HEADING:
         return {name: (Tuple[float, float], ACTION_RANGES[name]) for name in PARAM_RANGES}
     if heading == SPACE_HEADING:
-        space = T.TuneSettings().space
-        return {name: (T.ParamSpace, space.get(name, NO_DEFAULT)) for name in T.TUNABLE}
+        space = tune.TuneSettings().space
+        return {name: (tune.ParamSpace, space.get(name, NO_DEFAULT)) for name in tune.TUNABLE}
     if heading == GAIT_FILE_HEADING:
         gait_defaults = dataclasses.asdict(GaitParams())
-        file_defaults = {k: d for k, (_, d) in schema_fields(G.GaitFile).items()}
-        file_defaults["kind"] = G.KIND
+        file_defaults = {k: d for k, (_, d) in schema_fields(gait_file.GaitFile).items()}
+        file_defaults["kind"] = gait_file.KIND
         required = required_gait_file_keys()
         out: Dict[str, Tuple[Any, Any]] = {}
-        for key in sorted(G._TOP_KEYS | set(G.PARAM_KEYS)):
+        for key in sorted(gait_file._TOP_KEYS | set(gait_file.PARAM_KEYS)):
             default = gait_defaults.get(key, file_defaults.get(key, REQUIRED))
             out[key] = (None, REQUIRED if key in required else default)
         return out
@@ -225,12 +224,17 @@ def test_table_keys_are_the_loader_keys(doc, heading):
 
 def test_env_tables_are_the_env_signatures():
     """The ``env:`` schemas are ``id`` plus exactly each env's keyword arguments."""
-    for cls, schema in ((DogzillaGaitEnv, C.EnvConfig), (DogzillaResidualEnv, C.ResidualEnvConfig)):
+    for cls, schema in (
+        (DogzillaGaitEnv, config.EnvConfig),
+        (DogzillaResidualEnv, config.ResidualEnvConfig),
+    ):
         signature = env_signature(cls)
         fields = schema_fields(schema)
         assert set(fields) == {"id"} | set(signature)
         assert {k: fields[k][1] for k in signature} == signature
-    assert schema_fields(C.ResidualTrainConfig).keys() == schema_fields(C.TrainConfig).keys()
+    assert (
+        schema_fields(config.ResidualTrainConfig).keys() == schema_fields(config.TrainConfig).keys()
+    )
 
 
 # --------------------------------------------------------------------------- (c) defaults

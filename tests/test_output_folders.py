@@ -66,14 +66,16 @@ def test_train_that_fails_on_its_config_leaves_no_folder(tmp_path):
 
 
 def test_train_that_fails_building_its_model_leaves_no_folder(tmp_path, monkeypatch):
-    from dogzilla_gait.train import config as C
+    from dogzilla_gait.train import config as train_config
     from dogzilla_gait.train import ppo
 
     def build(self, resume):
         raise ConfigError("the model cannot be built here", "")
 
     monkeypatch.setattr(ppo.Trainer, "build", build)
-    config = C.load(C.TrainConfig, write_yaml(tmp_path / "tiny.yaml", TINY_TRAIN))
+    config = train_config.load(
+        train_config.TrainConfig, write_yaml(tmp_path / "tiny.yaml", TINY_TRAIN)
+    )
     out = tmp_path / "runs" / "tiny"
     with pytest.raises(ConfigError, match="cannot be built"):
         ppo.train(config, out, "dogzilla-gait train", progress=False)

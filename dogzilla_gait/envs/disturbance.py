@@ -34,7 +34,7 @@ from typing import Any, Dict, Mapping, Optional, Tuple, Union
 import mujoco
 import numpy as np
 
-from dogzilla_gait.envs import constants as C
+from dogzilla_gait.envs import constants
 from dogzilla_gait.envs import model as model_lib
 from dogzilla_gait.errors import ConfigError
 
@@ -228,7 +228,7 @@ def add_payload_body(spec: mujoco.MjSpec) -> None:
 
     Massless and without geoms, it changes nothing until a payload is written into it.
     """
-    body = spec.body(C.ROOT_BODY).add_body(name=PAYLOAD_BODY, pos=[0.0, 0.0, 0.0])
+    body = spec.body(constants.ROOT_BODY).add_body(name=PAYLOAD_BODY, pos=[0.0, 0.0, 0.0])
     body.mass = 0.0
     body.inertia = [0.0, 0.0, 0.0]
     body.explicitinertial = True
@@ -245,7 +245,7 @@ class WorldIds:
 
     @classmethod
     def lookup(cls, model: mujoco.MjModel) -> WorldIds:
-        ids = C.lookup_ids(model)
+        ids = constants.lookup_ids(model)
         body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, PAYLOAD_BODY)
         if body < 0 or ids.floor_geom < 0:
             raise ValueError("the model needs the env_payload body and a floor")
@@ -432,7 +432,9 @@ def apply_push(model: mujoco.MjModel, data: mujoco.MjData, jx_ns: float, jy_ns: 
     """A horizontal impulse (N·s) on the robot, now: the free joint's velocity changes by
     J / M, so every body of the tree moves with the base and the momentum by J."""
     mass = float(
-        model.body_subtreemass[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, C.ROOT_BODY)]
+        model.body_subtreemass[
+            mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, constants.ROOT_BODY)
+        ]
     )
     data.qvel[0] += jx_ns / mass
     data.qvel[1] += jy_ns / mass

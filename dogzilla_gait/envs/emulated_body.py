@@ -67,7 +67,7 @@ import mujoco
 import numpy as np
 
 from dogzilla_gait.envs import constants as consts
-from dogzilla_gait.envs import disturbance as D
+from dogzilla_gait.envs import disturbance
 from dogzilla_gait.envs import model as model_lib
 from dogzilla_gait.envs import sim as sim_lib
 from dogzilla_gait.envs.residual_env import gravity_roll_pitch
@@ -100,7 +100,7 @@ def emulated_world(
     slope_deg: float = 0.0,
     payload_kg: float = 0.0,
     payload_offset_mm: Tuple[float, float, float] = DEFAULT_PAYLOAD_OFFSET_MM,
-) -> D.World:
+) -> disturbance.World:
     """The disturbed world of ``emulate --sim --slope-deg D --payload-g G`` (checked).
 
     Raises:
@@ -109,10 +109,10 @@ def emulated_world(
     values = (slope_deg, payload_kg) + tuple(payload_offset_mm)
     if not all(math.isfinite(v) for v in values):
         raise ConfigError(f"slope and payload must be finite, got {values}", "give numbers")
-    if abs(slope_deg) > D.MAX_SLOPE_DEG:
+    if abs(slope_deg) > disturbance.MAX_SLOPE_DEG:
         raise ConfigError(
-            f"a slope of {slope_deg:g} deg is steeper than {D.MAX_SLOPE_DEG:g} deg",
-            f"give --slope-deg within ±{D.MAX_SLOPE_DEG:g}",
+            f"a slope of {slope_deg:g} deg is steeper than {disturbance.MAX_SLOPE_DEG:g} deg",
+            f"give --slope-deg within ±{disturbance.MAX_SLOPE_DEG:g}",
         )
     if not 0.0 <= payload_kg <= MAX_PAYLOAD_KG:
         raise ConfigError(
@@ -120,7 +120,7 @@ def emulated_world(
             f"give --payload-g between 0 and {1000 * MAX_PAYLOAD_KG:g}",
         )
     offset_m = tuple(float(v) / 1000.0 for v in payload_offset_mm)
-    return D.World(
+    return disturbance.World(
         slope_pitch_deg=float(slope_deg),
         payload_kg=float(payload_kg),
         payload_offset_m=(offset_m[0], offset_m[1], offset_m[2]),
@@ -199,8 +199,8 @@ class SimBody:
                 "drop --lifted (and pass no model) with --slope-deg or --payload-g",
             )
         if disturbed:  # the residual env's model: its payload body, the world applied alike
-            model = sim_lib.Simulation(calibration, extend_spec=D.add_payload_body).model
-            D.apply_world(model, model, self.world, D.WorldIds.lookup(model))
+            model = sim_lib.Simulation(calibration, extend_spec=disturbance.add_payload_body).model
+            disturbance.apply_world(model, model, self.world, disturbance.WorldIds.lookup(model))
         elif model is None:
             model = model_lib.load_model(calibration=calibration, lifted=lifted)
         self.model = model

@@ -11,7 +11,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from dogzilla_gait.envs import metrics as M
+from dogzilla_gait.envs import metrics
 from dogzilla_gait.policies.gait import GaitParams
 from dogzilla_gait.policies.gait_file import GaitFile
 
@@ -155,23 +155,23 @@ def summarize(
     if slip > SLIP_FLAG_MM:
         flags.append(f"feet slide {slip:.1f} mm per cycle at their contact points")
     return {
-        M.MEAN_SPEED: mean_speed,
-        M.TARGET_SPEED: float(target_speed_mps),
-        M.SPEED_ERROR_RMS: rms,
-        M.MARGIN_MEAN: _mean(margins),
-        M.MARGIN_MIN: float(margin_min) if math.isfinite(margin_min) else None,
-        M.MARGIN_MEAN_CLIPPED: _mean(margins_clipped),
-        M.AIRBORNE: _mean(airborne),
-        M.MAX_TILT: float(tilt),
-        M.FALLS: int(falls),
-        M.EPISODES: int(episodes),
-        M.COST_OF_TRANSPORT: cot,
-        M.KINEMATIC_SPEED: kin,
-        M.CONTACT_SLIP: slip,
-        M.MEAN_REWARD: float(np.mean(rewards)) if len(rewards) else None,
+        metrics.MEAN_SPEED: mean_speed,
+        metrics.TARGET_SPEED: float(target_speed_mps),
+        metrics.SPEED_ERROR_RMS: rms,
+        metrics.MARGIN_MEAN: _mean(margins),
+        metrics.MARGIN_MIN: float(margin_min) if math.isfinite(margin_min) else None,
+        metrics.MARGIN_MEAN_CLIPPED: _mean(margins_clipped),
+        metrics.AIRBORNE: _mean(airborne),
+        metrics.MAX_TILT: float(tilt),
+        metrics.FALLS: int(falls),
+        metrics.EPISODES: int(episodes),
+        metrics.COST_OF_TRANSPORT: cot,
+        metrics.KINEMATIC_SPEED: kin,
+        metrics.CONTACT_SLIP: slip,
+        metrics.MEAN_REWARD: float(np.mean(rewards)) if len(rewards) else None,
         "cycles": len(rewards),
         "termination_reasons": sorted(set(reasons)),
-        M.FLAGS: flags,
+        metrics.FLAGS: flags,
         "params": params.to_dict(),
     }
 

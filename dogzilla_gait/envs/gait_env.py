@@ -11,8 +11,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from dogzilla_gait.envs import ENV_ID, physics, realism, sim
-from dogzilla_gait.envs import disturbance as D
+from dogzilla_gait.envs import ENV_ID, disturbance, physics, realism, sim
 from dogzilla_gait.envs import model as model_lib
 from dogzilla_gait.envs.gait_render import RENDER_QUALITIES, TrackingRender
 from dogzilla_gait.envs.gait_reward import REWARD_TERMS, CycleReward
@@ -182,7 +181,7 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
         render_height: int = 360,
         render_quality: str = "full",
         calibration: Union[str, Path, Calibration, None] = None,
-        disturbances: Union[None, str, D.DisturbanceRanges] = None,
+        disturbances: Union[None, str, disturbance.DisturbanceRanges] = None,
     ) -> None:
         """Create the environment.
 
@@ -320,8 +319,8 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
                 self.servo_speed_limit_radps = model_lib.servo_arrays(servos, "max_speed_radps")
             if np.any(servos.per_joint("deadband_rad") > 0):
                 self._deadband_rad = model_lib.servo_arrays(servos, "deadband_rad")
-        self.disturbances = D.disturbances_from(disturbances)
-        extend = D.add_payload_body if self.disturbances is not None else None
+        self.disturbances = disturbance.disturbances_from(disturbances)
+        extend = disturbance.add_payload_body if self.disturbances is not None else None
         self.sim = sim.Simulation(calibration, extend_spec=extend)
         if physics_timestep_s is None and randomize_options is not None:
             physics_timestep_s = randomize_options.physics_timestep_s
@@ -400,7 +399,7 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
         self._pending_ctrl = np.zeros((0, self.model.nu))
         self._latency_steps = int(round(self.latency_s / self.dt))
         self.episode_randomization: Dict[str, Any] = {}
-        self.world = D.World(latency_s=self.latency_s)
+        self.world = disturbance.World(latency_s=self.latency_s)
 
     def reset(
         self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None
@@ -418,7 +417,7 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
             self.target_speed = self.target_speed_mps
         if self.randomize or self.disturbances is not None:
             longest_s = self.max_cycles * ACTION_RANGES["period_s"][1]
-            self.model, self.world, self.episode_randomization = D.episode_model(
+            self.model, self.world, self.episode_randomization = disturbance.episode_model(
                 self.nominal_model, self.np_random, self.disturbances, self.randomize,
                 self.randomize_options, self.control_period_s, longest_s, self.latency_s,
             )  # fmt: skip
@@ -454,8 +453,10 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
     def _step(self, params: GaitParams, prev_action: np.ndarray):
         self._prev_action = prev_action
         tick = round((self._data.time - self.settle_s) / self.control_period_s)  # of the cycle
-        for push in D.pushes_in(self.world, tick, tick + params.period_s / self.control_period_s):
-            D.apply_push(self.model, self._data, *push)
+        for push in disturbance.pushes_in(
+            self.world, tick, tick + params.period_s / self.control_period_s
+        ):
+            disturbance.apply_push(self.model, self._data, *push)
         ctrl, planned_contacts = self._cycle_ctrl(params)
         result = self._run(ctrl)
         self._cycle += 1

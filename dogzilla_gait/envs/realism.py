@@ -24,14 +24,14 @@ from typing import Any, Dict, Iterable, Mapping, Sequence, Tuple
 
 import numpy as np
 
-from dogzilla_gait.envs import metrics as M
+from dogzilla_gait.envs import metrics as metric_names
 from dogzilla_gait.errors import ConfigError
 
 GATES: Tuple[str, ...] = ("speed_excess", "foot_slip", "mujoco_warning")
 # The metric keys the gate reads (evaluator metrics and env info use the same names).
-SPEED_KEY = M.MEAN_SPEED
-KINEMATIC_KEY = M.KINEMATIC_SPEED
-SLIP_KEY = M.CONTACT_SLIP
+SPEED_KEY = metric_names.MEAN_SPEED
+KINEMATIC_KEY = metric_names.KINEMATIC_SPEED
+SLIP_KEY = metric_names.CONTACT_SLIP
 REASONS_KEY = "termination_reasons"
 # Termination reasons (env info) that mean the physics could not be trusted.
 UNTRUSTED_PREFIXES: Tuple[str, ...] = ("mujoco_warning", "nan_state")

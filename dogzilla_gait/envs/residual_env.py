@@ -11,14 +11,12 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from dogzilla_gait.envs import RESIDUAL_ENV_ID, physics, sim
-from dogzilla_gait.envs import constants as C
-from dogzilla_gait.envs import disturbance as D
+from dogzilla_gait.envs import RESIDUAL_ENV_ID, constants, disturbance, physics, sim
 from dogzilla_gait.envs.gait_env import ObsField, check_target_speed
 from dogzilla_gait.envs.model import SimOptions
 from dogzilla_gait.errors import ConfigError
-from dogzilla_gait.policies import residual as R
-from dogzilla_gait.policies import residual_obs as O
+from dogzilla_gait.policies import residual as residual_policy
+from dogzilla_gait.policies import residual_obs
 from dogzilla_gait.policies.gait import check_samples_per_cycle
 from dogzilla_gait.policies.gait_file import GaitFile, load_gait_file
 from dogzilla_gait.policies.gait_theory import static_stability_margin
@@ -176,7 +174,7 @@ class DogzillaResidualEnv(gym.Env):
         randomize: bool = False,
         randomize_options: Optional[SimOptions] = None,
         disturb: bool = False,
-        disturbances: Optional[D.DisturbanceRanges] = None,
+        disturbances: Optional[disturbance.DisturbanceRanges] = None,
         physics_timestep_s: Optional[float] = None,
     ) -> None:
         """Create the environment.
@@ -239,7 +237,7 @@ class DogzillaResidualEnv(gym.Env):
                 f"phase_rate_range = {phase_rate_range} is outside [0, 1)",
                 "e.g. 0.25 (the phase may run 25 % faster or slower)",
             )
-        self.actions = R.ResidualAction(residual_mm, phase_rate_range)
+        self.actions = residual_policy.ResidualAction(residual_mm, phase_rate_range)
         if self.actions.size == 0:
             raise ConfigError("the action is empty", "give a residual bound or a phase_rate_range")
         self.residual_mm = residual_mm
@@ -283,10 +281,12 @@ class DogzillaResidualEnv(gym.Env):
         self.randomize_options = randomize_options
         self.disturb = bool(disturb)
         self.disturbances = (
-            D.DisturbanceRanges() if disturbances is None else D.ranges_from(disturbances)
+            disturbance.DisturbanceRanges()
+            if disturbances is None
+            else disturbance.ranges_from(disturbances)
         )
 
-        self.sim = sim.Simulation(extend_spec=D.add_payload_body)
+        self.sim = sim.Simulation(extend_spec=disturbance.add_payload_body)
         self.physics = physics.PhysicsSettings(physics_timestep_s, None, None)
         physics.apply(self.sim.model, self.physics)
         self.nominal_model = self.sim.model
@@ -301,21 +301,21 @@ class DogzillaResidualEnv(gym.Env):
                 f"use a multiple of {self.dt:g} s, e.g. 0.02",
             )
         self.max_ticks = max(1, int(round(self.max_duration_s / self.control_period_s)))
-        self.world_ids = D.WorldIds.lookup(self.model)
-        self._ids = C.lookup_ids(self.model)
+        self.world_ids = disturbance.WorldIds.lookup(self.model)
+        self._ids = constants.lookup_ids(self.model)
         self._joint_pos_adr = self._ids.joint_pos_adr
-        self._imu_quat = self._ids.sensors[C.IMU_QUAT_SENSOR]
+        self._imu_quat = self._ids.sensors[constants.IMU_QUAT_SENSOR]
 
         k = self.actions.size
         self.action_space = spaces.Box(-1.0, 1.0, shape=(k,), dtype=np.float32)
-        n_obs = len(O.observation_layout(self.actions.names, self.servo_readback))
+        n_obs = len(residual_obs.observation_layout(self.actions.names, self.servo_readback))
         self.observation_space = spaces.Box(
-            -O.OBS_BOUND, O.OBS_BOUND, shape=(n_obs,), dtype=np.float32
+            -residual_obs.OBS_BOUND, residual_obs.OBS_BOUND, shape=(n_obs,), dtype=np.float32
         )
         self._up_z_col = self._ids.sensors[sim.BASE_ZAXIS_SENSOR].start + 2
         self._alpha = min(1.0, self.control_period_s / self.speed_window_s)
         self.last_rollout: Optional[Dict[str, np.ndarray]] = None
-        self.world: D.World = D.World(latency_s=self.latency_s)
+        self.world: disturbance.World = disturbance.World(latency_s=self.latency_s)
         self.episode_randomization: Dict[str, Any] = {}
         self.target_speed = self.target_speed_mps
         self._start_episode_state()
@@ -324,7 +324,7 @@ class DogzillaResidualEnv(gym.Env):
     @property
     def observation_fields(self) -> Tuple[ObsField, ...]:
         """The observation layout, entry by entry (nothing privileged)."""
-        layout = O.observation_layout(self.actions.names, self.servo_readback)
+        layout = residual_obs.observation_layout(self.actions.names, self.servo_readback)
         return tuple(ObsField(name, unit, scale, False) for name, unit, scale in layout)
 
     @property
@@ -377,7 +377,7 @@ class DogzillaResidualEnv(gym.Env):
         self._tick = 0
         self.phase = 0.0
         self.params = self.gait.params_for_speed(self.target_speed)
-        self._table = R.trajectory_table(self.params)
+        self._table = residual_policy.trajectory_table(self.params)
         self._prev_action = np.zeros(self.actions.size, dtype=np.float32)
         self._speed_avg = 0.0
         self._latency_steps = int(round(self.world.latency_s / self.dt))
@@ -395,7 +395,7 @@ class DogzillaResidualEnv(gym.Env):
     def _draw(self, options: Dict[str, Any]) -> None:
         """This episode's model: nominal, randomised and/or disturbed."""
         world = options.get("world")
-        self.model, self.world, self.episode_randomization = D.episode_model(
+        self.model, self.world, self.episode_randomization = disturbance.episode_model(
             self.nominal_model,
             self.np_random,
             str(world) if world is not None else (self.disturbances if self.disturb else None),
@@ -434,7 +434,7 @@ class DogzillaResidualEnv(gym.Env):
             rows[i] = self.data.sensordata
         self.last_rollout = {"ctrl": np.repeat(self.sim.home_ctrl[None], settle, axis=0)}
         reading = self._reading()
-        self._delay = O.WireDelay(self.obs_latency_ticks, reading)
+        self._delay = residual_obs.WireDelay(self.obs_latency_ticks, reading)
         self._seen = reading  # what the driver has now (delayed), and before it
         self._seen_before = reading
         info = {
@@ -449,7 +449,9 @@ class DogzillaResidualEnv(gym.Env):
     def tick_targets(self, action: np.ndarray) -> Tuple[np.ndarray, np.ndarray, float]:
         """Feet (4, 3) mm, joint targets (12,) rad and phase-rate change of one action."""
         residual, rate = self.actions.split(action)
-        feet = R.residual_feet(R.table_feet(self._table, self.phase), residual)
+        feet = residual_policy.residual_feet(
+            residual_policy.table_feet(self._table, self.phase), residual
+        )
         q, _ = joint_angles_all(leg_frame_to_body(feet), return_mask=True)
         q = np.minimum(np.maximum(q, JOINT_LIMITS_RAD[:, 0]), JOINT_LIMITS_RAD[:, 1])
         return feet, q.reshape(-1), rate
@@ -466,7 +468,9 @@ class DogzillaResidualEnv(gym.Env):
         speed, tilt_sq, tilt_max = self._run_tick()
         self._tick += 1
         old_phase = self.phase
-        self.phase = R.advance_phase(self.phase, self.control_period_s, self.params.period_s, rate)
+        self.phase = residual_policy.advance_phase(
+            self.phase, self.control_period_s, self.params.period_s, rate
+        )
         change = a - self._prev_action
         action_change = float(change @ change) / len(change)
         self._prev_action = a
@@ -510,7 +514,7 @@ class DogzillaResidualEnv(gym.Env):
 
     def apply_push(self, jx_ns: float, jy_ns: float) -> None:
         """A horizontal impulse (N·s) on the robot, now (:func:`disturbance.apply_push`)."""
-        D.apply_push(self.model, self.data, jx_ns, jy_ns)
+        disturbance.apply_push(self.model, self.data, jx_ns, jy_ns)
 
     def _run_tick(self) -> Tuple[float, float, float]:
         """``substeps`` physics steps (the command in force follows the latency).
@@ -631,7 +635,7 @@ class DogzillaResidualEnv(gym.Env):
 
     def _observation(self) -> np.ndarray:
         seen = self._seen
-        return O.residual_observation(
+        return residual_obs.residual_observation(
             seen[:2],
             self._seen_before[:2],
             self.control_period_s,

@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from dogzilla_gait.envs import constants as C
+from dogzilla_gait.envs import constants
 from dogzilla_gait.envs import model as model_lib
 from dogzilla_gait.policies.calibration import Calibration
 from dogzilla_gait.policies.gait_theory import (
@@ -46,13 +46,16 @@ def _add_measurement_sensors(spec: mujoco.MjSpec) -> None:
     obj = mujoco.mjtObj
     sensor = mujoco.mjtSensor
     spec.add_sensor(
-        name="env_com", type=sensor.mjSENS_SUBTREECOM, objtype=obj.mjOBJ_BODY, objname=C.ROOT_BODY
+        name="env_com",
+        type=sensor.mjSENS_SUBTREECOM,
+        objtype=obj.mjOBJ_BODY,
+        objname=constants.ROOT_BODY,
     )
     spec.add_sensor(
         name=BASE_ZAXIS_SENSOR,
         type=sensor.mjSENS_FRAMEZAXIS,
         objtype=obj.mjOBJ_XBODY,  # the body frame (mjOBJ_BODY would be its inertia frame)
-        objname=C.ROOT_BODY,
+        objname=constants.ROOT_BODY,
     )
     # Foot-site positions, then the world-frame velocities of the foot sphere's centre:
     # with the radius they give the velocity of the material point touching the ground
@@ -61,14 +64,14 @@ def _add_measurement_sensors(spec: mujoco.MjSpec) -> None:
     for kind, sensor_type in (("pos", sensor.mjSENS_FRAMEPOS),
                               ("linvel", sensor.mjSENS_FRAMELINVEL),
                               ("angvel", sensor.mjSENS_FRAMEANGVEL)):  # fmt: skip
-        for site_name in C.FOOT_SITES:
+        for site_name in constants.FOOT_SITES:
             spec.add_sensor(
                 name=f"env_{site_name}_{kind}",
                 type=sensor_type,
                 objtype=obj.mjOBJ_SITE,
                 objname=site_name,
             )
-    for actuator in C.ACTUATOR_NAMES:
+    for actuator in constants.ACTUATOR_NAMES:
         spec.add_sensor(
             name=f"env_{actuator}_force",
             type=sensor.mjSENS_ACTUATORFRC,
@@ -100,8 +103,12 @@ class Simulation:
         self.model = spec.compile()
         if calibration is not None and calibration.servos is not None:
             model_lib.set_servos(self.model, calibration.servos)
-        self.base_body_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, C.ROOT_BODY)
-        self.home_key_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, C.HOME_KEYFRAME)
+        self.base_body_id = mujoco.mj_name2id(
+            self.model, mujoco.mjtObj.mjOBJ_BODY, constants.ROOT_BODY
+        )
+        self.home_key_id = mujoco.mj_name2id(
+            self.model, mujoco.mjtObj.mjOBJ_KEY, constants.HOME_KEYFRAME
+        )
         self.home_ctrl = self.model.key_ctrl[self.home_key_id].copy()
         self.state_size = mujoco.mj_stateSize(self.model, STATE_SPEC)
         self.qpos_offset = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_TIME)
@@ -109,7 +116,7 @@ class Simulation:
         self._row_block, self._row_slices = self._transposed_block(self._slices)
         self.total_mass_kg = float(self.model.body_subtreemass[self.base_body_id])
         foot_geoms = [
-            mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in C.FOOT_GEOMS
+            mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in constants.FOOT_GEOMS
         ]
         self.foot_radius_m = self.model.geom_size[foot_geoms, 0].copy()  # spheres
         self._rollout = rollout.Rollout(nthread=0)  # steps on the calling thread
@@ -133,15 +140,15 @@ class Simulation:
 
         return {
             "com": sl("env_com"),
-            "quat": sl(C.IMU_QUAT_SENSOR),
+            "quat": sl(constants.IMU_QUAT_SENSOR),
             "zaxis": sl(BASE_ZAXIS_SENSOR),
-            "gyro": sl(C.GYRO_SENSOR),
-            "feet": cat([f"env_{s}_pos" for s in C.FOOT_SITES]),
-            "feet_linvel": cat([f"env_{s}_linvel" for s in C.FOOT_SITES]),
-            "feet_angvel": cat([f"env_{s}_angvel" for s in C.FOOT_SITES]),
-            "contacts": cat(C.FOOT_CONTACT_SENSORS),
-            "force": cat([f"env_{a}_force" for a in C.ACTUATOR_NAMES]),
-            "vel": cat(C.JOINT_VEL_SENSORS),
+            "gyro": sl(constants.GYRO_SENSOR),
+            "feet": cat([f"env_{s}_pos" for s in constants.FOOT_SITES]),
+            "feet_linvel": cat([f"env_{s}_linvel" for s in constants.FOOT_SITES]),
+            "feet_angvel": cat([f"env_{s}_angvel" for s in constants.FOOT_SITES]),
+            "contacts": cat(constants.FOOT_CONTACT_SENSORS),
+            "force": cat([f"env_{a}_force" for a in constants.ACTUATOR_NAMES]),
+            "vel": cat(constants.JOINT_VEL_SENSORS),
         }
 
     @staticmethod

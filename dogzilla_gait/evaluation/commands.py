@@ -252,7 +252,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     """Evaluate a gait file or a run's policy; print a table, write JSON, video, report."""
     import shutil
 
-    from dogzilla_gait.envs import metrics as M
+    from dogzilla_gait.envs import metrics
     from dogzilla_gait.evaluation import outputs
     from dogzilla_gait.evaluation import report as rep
     from dogzilla_gait.evaluation.tables import format_metrics, robustness_lines
@@ -311,7 +311,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
         print(format_metrics(evaluation.rows))
         for row in evaluation.rows:
             for flag in row["flags"]:
-                print(f"flag at {row[M.TARGET_SPEED]:.3f} m/s ({row['condition']}): {flag}")
+                print(f"flag at {row[metrics.TARGET_SPEED]:.3f} m/s ({row['condition']}): {flag}")
         for line in robustness_lines(evaluation.report):
             print(line)
         written = outputs.write_outputs(

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from dogzilla_gait.arguments import add
-from dogzilla_gait.envs import metrics as M
+from dogzilla_gait.envs import metrics
 from dogzilla_gait.errors import ArtifactError, ConfigError
 from dogzilla_gait.evaluation.progress import Spinner
 from dogzilla_gait.tables import Column, format_table
@@ -50,9 +50,9 @@ SUMMARY_COLUMNS = (
     Column("zm mm", "zm_mm", "{:.1f}"),
     Column("beta", "beta", "{:.2f}"),
     Column("T s", "period_s", "{:.2f}"),
-    Column("speed m/s", _metric(M.MEAN_SPEED), "{:.3f}"),
-    Column("margin mm", _metric(M.MARGIN_MEAN), "{:.1f}", 1000.0),
-    Column("falls", _metric(M.FALLS)),
+    Column("speed m/s", _metric(metrics.MEAN_SPEED), "{:.3f}"),
+    Column("margin mm", _metric(metrics.MARGIN_MEAN), "{:.1f}", 1000.0),
+    Column("falls", _metric(metrics.FALLS)),
 )
 
 

@@ -11,7 +11,7 @@ import datetime as _dt
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence
 
-from dogzilla_gait.envs import metrics as M
+from dogzilla_gait.envs import metrics
 from dogzilla_gait.evaluation.report import (
     GIF_NAME,
     JSON_NAME,
@@ -47,7 +47,7 @@ def robustness_rows(report: Dict[str, Any]) -> List[List[str]]:
         change = rob["margin_change_m"]
         rows.append(
             [
-                f"{r[M.TARGET_SPEED]:.3f}",
+                f"{r[metrics.TARGET_SPEED]:.3f}",
                 _percent(rob["speed_kept"]),
                 f"{rob['speed_change_mps']:+.3f}",
                 _percent(rob["margin_kept"]),
@@ -65,7 +65,7 @@ def params_rows(rows: Sequence[Dict[str, Any]], names: Sequence[str]) -> List[Di
         p = r.get("params") or {}
         cells = [f"{p[n]:.3g}" if isinstance(p.get(n), float) else p.get(n, MISSING) for n in names]
         table.append(
-            {"speed": f"{r[M.TARGET_SPEED]:.3f}", "condition": r["condition"], "cells": cells}
+            {"speed": f"{r[metrics.TARGET_SPEED]:.3f}", "condition": r["condition"], "cells": cells}
         )
     return table
 
@@ -90,7 +90,7 @@ def speed_sections(evaluation: Evaluation, figures: Dict[str, List[str]]) -> Lis
     """Per reported speed with figures: its traced episodes' notes and its four figures."""
     sections = []
     for r in evaluation.report.get("per_speed", [evaluation.report]):
-        speed = r[M.TARGET_SPEED]
+        speed = r[metrics.TARGET_SPEED]
         names = figures.get(f"{speed!r}")
         if not names:
             continue
@@ -114,12 +114,12 @@ def pareto_section(doc: Optional[Dict[str, Any]]) -> Optional[Dict[str, Any]]:
 
     def row(name: str, r: Dict[str, Any], place: str) -> List[str]:
         m = r["metrics"]
-        cot = m.get(M.COST_OF_TRANSPORT)
-        margin = m.get(M.MARGIN_MIN)
+        cot = m.get(metrics.COST_OF_TRANSPORT)
+        margin = m.get(metrics.MARGIN_MIN)
         return [
             name,
             r["params"]["phase_order"],
-            f"{m[M.MEAN_SPEED]:.3f}",
+            f"{m[metrics.MEAN_SPEED]:.3f}",
             MISSING if cot is None else f"{cot:.2f}",
             MISSING if margin is None else f"{margin * 1000:.1f}",
             place,
@@ -173,7 +173,7 @@ def page_data(
             "rows": [[(c.cell(r), c.left) for c in METRIC_COLUMNS] for r in evaluation.rows],
         },
         "flags": [
-            {"speed": f"{r[M.TARGET_SPEED]:.3f}", "condition": r["condition"], "text": f}
+            {"speed": f"{r[metrics.TARGET_SPEED]:.3f}", "condition": r["condition"], "text": f}
             for r in evaluation.rows
             for f in r.get("flags", [])
         ],

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any, Dict, List, Union
 
 from dogzilla_gait.arguments import BASELINE_GAIT, add
-from dogzilla_gait.envs import metrics as M
+from dogzilla_gait.envs import metrics
 
 REFERENCE_MARKERS = ("*", "D", "P", "X", "s", "^", "v", "h")
 
@@ -46,8 +46,8 @@ def run_pareto(args: argparse.Namespace) -> int:
     from dogzilla_gait.atomic import undone_on_error, write_json_atomic, write_text_atomic
     from dogzilla_gait.errors import ConfigError
     from dogzilla_gait.policies.gait_file import load_gait_file
-    from dogzilla_gait.train import config as C
-    from dogzilla_gait.train import pareto as P
+    from dogzilla_gait.train import config as train_config
+    from dogzilla_gait.train import pareto as pareto_study
     from dogzilla_gait.train.artifacts import default_run_dir, write_run_json
     from dogzilla_gait.train.commands import command_line
     from dogzilla_gait.train.search import start_search_dir
@@ -57,29 +57,35 @@ def run_pareto(args: argparse.Namespace) -> int:
         raise ConfigError("no config given", "pass --config configs/pareto.yaml")
     if args.trials is not None and args.trials < 1:
         raise ConfigError("--trials must be at least 1", "e.g. --trials 40")
-    config = C.load(C.ParetoConfig, args.config, args.overrides)
+    config = train_config.load(train_config.ParetoConfig, args.config, args.overrides)
     # Refuse an unreadable reference before anything is made.
     gaits = [(path, load_gait_file(path)) for path in [args.baseline, *args.reference]]
     out = Path(args.out) if args.out else default_run_dir(Path(args.config).stem)
-    storage = args.storage or f"sqlite:///{(out / P.DB_FILE).resolve()}"
+    storage = args.storage or f"sqlite:///{(out / pareto_study.DB_FILE).resolve()}"
     study_name = args.study or config.pareto.study
     n_trials = args.trials or config.pareto.n_trials
     stop = StopFlag()
     # Nothing half-made: the folder goes again if anything fails before its files are written.
     with undone_on_error(out):
         record = start_search_dir(config, out, False, command_line(), storage, study_name)
-        opened = P.open_pareto(config, storage, study_name)
+        opened = pareto_study.open_pareto(config, storage, study_name)
         sample_period_s = opened.env.control_period_s
-        print(f"pareto directory {out}; storage {P.safe_url(storage)}; study {study_name}")
+        print(
+            f"pareto directory {out}; storage {pareto_study.safe_url(storage)}; study {study_name}"
+        )
         with stop_on_sigint(stop, "stopping after this trial"):
-            result = P.run_pareto(config, opened, n_trials, stop, progress=not args.no_progress)
-        references = P.evaluate_references(config, gaits, result.front)
-        doc = P.pareto_document(config, result, references, study_name, storage, sample_period_s)
-        table = P.format_front(doc)
-        P.write_trials_csv(out / P.TRIALS_FILE, storage, study_name, config)
-        plot_pareto(doc, out / P.PLOT_FILE)
-        write_text_atomic(out / P.TABLE_FILE, table + "\n")
-        write_json_atomic(out / P.JSON_FILE, doc)
+            result = pareto_study.run_pareto(
+                config, opened, n_trials, stop, progress=not args.no_progress
+            )
+        references = pareto_study.evaluate_references(config, gaits, result.front)
+        doc = pareto_study.pareto_document(
+            config, result, references, study_name, storage, sample_period_s
+        )
+        table = pareto_study.format_front(doc)
+        pareto_study.write_trials_csv(out / pareto_study.TRIALS_FILE, storage, study_name, config)
+        plot_pareto(doc, out / pareto_study.PLOT_FILE)
+        write_text_atomic(out / pareto_study.TABLE_FILE, table + "\n")
+        write_json_atomic(out / pareto_study.JSON_FILE, doc)
         record["status"] = result.status
         record["progress"] = {"sim_s": round(result.sim_s, 3), "wall_s": round(result.wall_s, 2)}
         record["trials"] = doc["trials"]
@@ -90,7 +96,7 @@ def run_pareto(args: argparse.Namespace) -> int:
         f"excluded (fell, realism gate, no progress), {len(result.front)} on the front; "
         f"{result.sim_s:.0f} simulated s, {result.wall_s:.0f} s wall"
     )
-    print(f"front: {out / P.JSON_FILE}, {out / P.PLOT_FILE}")
+    print(f"front: {out / pareto_study.JSON_FILE}, {out / pareto_study.PLOT_FILE}")
     return 130 if result.status == "interrupted" else 0
 
 
@@ -113,8 +119,8 @@ def plot_pareto(doc: Dict[str, Any], path: Union[str, Path]) -> Path:
     completed = doc["completed"]
     front_ids = {row["trial"] for row in doc["front"]}
     placed = [r for r in doc["references"] if r["excluded"] is None]
-    margins_mm = [1000.0 * row[M.MARGIN_MIN] for row in completed]
-    margins_mm += [1000.0 * r["objectives"][M.MARGIN_MIN] for r in placed]
+    margins_mm = [1000.0 * row[metrics.MARGIN_MIN] for row in completed]
+    margins_mm += [1000.0 * r["objectives"][metrics.MARGIN_MIN] for r in placed]
     norm = Normalize(vmin=min(margins_mm), vmax=max(margins_mm))
     cmap = colormaps["viridis"]
     fig = _figure(9.0, 7.0)
@@ -130,9 +136,9 @@ def plot_pareto(doc: Dict[str, Any], path: Union[str, Path]) -> Path:
     def scatter(rows: List[Dict[str, Any]], **style: Any) -> Any:
         """Speed against cost of transport, coloured by the minimum margin (mm)."""
         return ax.scatter(
-            column(rows, M.MEAN_SPEED),
-            column(rows, M.COST_OF_TRANSPORT),
-            c=column(rows, M.MARGIN_MIN, 1000.0),
+            column(rows, metrics.MEAN_SPEED),
+            column(rows, metrics.COST_OF_TRANSPORT),
+            c=column(rows, metrics.MARGIN_MIN, 1000.0),
             cmap=cmap,
             norm=norm,
             **style,
@@ -151,12 +157,12 @@ def plot_pareto(doc: Dict[str, Any], path: Union[str, Path]) -> Path:
         good = [ref for ref in refs if ref["excluded"] is None]
         bad = [ref for ref in refs if ref["excluded"] is not None]
         # an excluded gait that got nowhere has no cost of transport: nowhere to draw it
-        drawn_bad = [ref for ref in bad if (ref["metrics"][M.COST_OF_TRANSPORT] or 0.0) > 0.0]
+        drawn_bad = [ref for ref in bad if (ref["metrics"][metrics.COST_OF_TRANSPORT] or 0.0) > 0.0]
         on_front = sum(not ref["dominated_by"] for ref in good)
         ax.scatter(
-            [ref["metrics"][M.MEAN_SPEED] for ref in good],
-            [ref["metrics"][M.COST_OF_TRANSPORT] for ref in good],
-            c=[1000.0 * ref["objectives"][M.MARGIN_MIN] for ref in good],
+            [ref["metrics"][metrics.MEAN_SPEED] for ref in good],
+            [ref["metrics"][metrics.COST_OF_TRANSPORT] for ref in good],
+            c=[1000.0 * ref["objectives"][metrics.MARGIN_MIN] for ref in good],
             cmap=cmap,
             norm=norm,
             marker=marker,
@@ -167,8 +173,8 @@ def plot_pareto(doc: Dict[str, Any], path: Union[str, Path]) -> Path:
             f"dominated, {len(bad)} excluded (hollow)",
         )
         ax.scatter(
-            [ref["metrics"][M.MEAN_SPEED] for ref in drawn_bad],
-            [ref["metrics"][M.COST_OF_TRANSPORT] for ref in drawn_bad],
+            [ref["metrics"][metrics.MEAN_SPEED] for ref in drawn_bad],
+            [ref["metrics"][metrics.COST_OF_TRANSPORT] for ref in drawn_bad],
             marker=marker,
             s=150,
             facecolors="none",
@@ -177,7 +183,7 @@ def plot_pareto(doc: Dict[str, Any], path: Union[str, Path]) -> Path:
         for ref in good + drawn_bad:
             ax.annotate(
                 ref["label"],
-                (ref["metrics"][M.MEAN_SPEED], ref["metrics"][M.COST_OF_TRANSPORT]),
+                (ref["metrics"][metrics.MEAN_SPEED], ref["metrics"][metrics.COST_OF_TRANSPORT]),
                 textcoords="offset points",
                 xytext=(7, 5),
                 fontsize=8,

@@ -16,7 +16,7 @@ from typing import Any, Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 
-from dogzilla_gait.envs import metrics as M
+from dogzilla_gait.envs import metrics as metric_names
 from dogzilla_gait.envs.evaluate import Chooser, evaluate_params
 from dogzilla_gait.envs.gait_env import check_target_speed
 from dogzilla_gait.envs.model import SimOptions
@@ -180,15 +180,15 @@ def robustness(nominal: Dict[str, Any], randomised: Dict[str, Any]) -> Dict[str,
         nominal value is not positive), the absolute changes ``speed_change_mps`` and
         ``margin_change_m``, and ``falls`` / ``episodes`` of the randomised worlds.
     """
-    v_n, v_r = nominal[M.MEAN_SPEED], randomised[M.MEAN_SPEED]
-    s_n, s_r = nominal[M.MARGIN_MEAN], randomised[M.MARGIN_MEAN]
+    v_n, v_r = nominal[metric_names.MEAN_SPEED], randomised[metric_names.MEAN_SPEED]
+    s_n, s_r = nominal[metric_names.MARGIN_MEAN], randomised[metric_names.MARGIN_MEAN]
     return {
         "speed_kept": _ratio(v_r, v_n),
         "margin_kept": _ratio(s_r, s_n),
         "speed_change_mps": float(v_r - v_n),
         "margin_change_m": None if s_n is None or s_r is None else float(s_r - s_n),
-        "falls": randomised[M.FALLS],
-        "episodes": randomised[M.EPISODES],
+        "falls": randomised[metric_names.FALLS],
+        "episodes": randomised[metric_names.EPISODES],
     }
 
 

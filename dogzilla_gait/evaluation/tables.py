@@ -7,22 +7,22 @@ from __future__ import annotations
 
 from typing import Any, Dict, Iterator, List, Sequence, Tuple
 
-from dogzilla_gait.envs import metrics as M
+from dogzilla_gait.envs import metrics
 from dogzilla_gait.tables import Column, format_table
 
 METRIC_COLUMNS: Tuple[Column, ...] = (
-    Column("target m/s", M.TARGET_SPEED, "{:.3f}"),
+    Column("target m/s", metrics.TARGET_SPEED, "{:.3f}"),
     Column("world", "condition", left=True),
-    Column("speed m/s", M.MEAN_SPEED, "{:.3f}"),
-    Column("kinem. m/s", M.KINEMATIC_SPEED, "{:.3f}"),
-    Column("rms err m/s", M.SPEED_ERROR_RMS, "{:.3f}"),
-    Column("margin mm", M.MARGIN_MEAN, "{:.1f}", 1000.0),
-    Column("min mm", M.MARGIN_MIN, "{:.1f}", 1000.0),
-    Column("tilt deg", M.MAX_TILT, "{:.1f}"),
-    Column("slip mm", M.CONTACT_SLIP, "{:.1f}"),
-    Column("CoT", M.COST_OF_TRANSPORT, "{:.2f}"),
-    Column("falls", M.FALLS),
-    Column("episodes", M.EPISODES),
+    Column("speed m/s", metrics.MEAN_SPEED, "{:.3f}"),
+    Column("kinem. m/s", metrics.KINEMATIC_SPEED, "{:.3f}"),
+    Column("rms err m/s", metrics.SPEED_ERROR_RMS, "{:.3f}"),
+    Column("margin mm", metrics.MARGIN_MEAN, "{:.1f}", 1000.0),
+    Column("min mm", metrics.MARGIN_MIN, "{:.1f}", 1000.0),
+    Column("tilt deg", metrics.MAX_TILT, "{:.1f}"),
+    Column("slip mm", metrics.CONTACT_SLIP, "{:.1f}"),
+    Column("CoT", metrics.COST_OF_TRANSPORT, "{:.2f}"),
+    Column("falls", metrics.FALLS),
+    Column("episodes", metrics.EPISODES),
 )
 
 
@@ -43,11 +43,11 @@ def robustness_lines(report: Dict[str, Any]) -> List[str]:
     lines = []
     for r, rob in randomised_rows(report):
         nominal = r["nominal"]
-        speed = f"{r[M.MEAN_SPEED]:.3f} vs {nominal[M.MEAN_SPEED]:.3f} m/s nominal" + (
+        speed = f"{r[metrics.MEAN_SPEED]:.3f} vs {nominal[metrics.MEAN_SPEED]:.3f} m/s nominal" + (
             "" if rob["speed_kept"] is None else f" ({rob['speed_kept'] * 100:.0f} % kept)"
         )
-        margin_n = nominal[M.MARGIN_MEAN]
-        margin_r = r[M.MARGIN_MEAN]
+        margin_n = nominal[metrics.MARGIN_MEAN]
+        margin_r = r[metrics.MARGIN_MEAN]
         if margin_n is None or margin_r is None:
             margin = "margin n/a"
         else:
@@ -57,7 +57,7 @@ def robustness_lines(report: Dict[str, Any]) -> List[str]:
             else:
                 margin += " (no ratio: the nominal margin is not positive)"
         lines.append(
-            f"randomised at {r[M.TARGET_SPEED]:.3f} m/s: speed {speed}, {margin}; "
+            f"randomised at {r[metrics.TARGET_SPEED]:.3f} m/s: speed {speed}, {margin}; "
             f"falls {rob['falls']}/{rob['episodes']}"
         )
     return lines

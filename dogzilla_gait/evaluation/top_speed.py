@@ -19,7 +19,7 @@ from dogzilla_gait.arguments import (
     check_episode_args,
     check_json_output,
 )
-from dogzilla_gait.envs import metrics as M
+from dogzilla_gait.envs import metrics as metric_names
 
 TRACKING_TOLERANCE = 0.10
 MAX_TILT_DEG = 10.0
@@ -38,7 +38,7 @@ def gates(
     return {
         "tracked": abs(speed - target_speed_mps) <= TRACKING_TOLERANCE * target_speed_mps,
         "tilt": float(metrics["max_tilt_deg"]) <= MAX_TILT_DEG,
-        "slip": float(metrics[M.CONTACT_SLIP] or 0.0) <= slip_limit_mm,
+        "slip": float(metrics[metric_names.CONTACT_SLIP] or 0.0) <= slip_limit_mm,
         "no_falls": int(metrics["falls"]) == 0,
         "converged": bool(trustworthy),
     }
@@ -107,7 +107,7 @@ def run_bench_top_speed(args: argparse.Namespace) -> int:
         print(
             f"{speed:.3f} m/s: {metrics['mean_speed_mps']:.3f} m/s randomised "
             f"(kinematic {metrics['kinematic_speed_mps']:.3f}), tilt "
-            f"{metrics['max_tilt_deg']:.1f} deg, slip {metrics[M.CONTACT_SLIP]:.1f} mm, "
+            f"{metrics['max_tilt_deg']:.1f} deg, slip {metrics[metric_names.CONTACT_SLIP]:.1f} mm, "
             f"falls {metrics['falls']}, worst convergence change {worst['change'] * 100:.1f} % "
             f"({worst['name']}): " + ("passes" if not failed else "fails " + ", ".join(failed))
         )

@@ -159,7 +159,7 @@ def _fit_servos(request: ServoFitRequest) -> int:
     from pathlib import Path
 
     from dogzilla_gait.errors import ArtifactError
-    from dogzilla_gait.identify import servos as S
+    from dogzilla_gait.identify import servos
     from dogzilla_gait.policies.calibration import (
         DEFAULT_KINEMATICS,
         load_calibration,
@@ -171,13 +171,13 @@ def _fit_servos(request: ServoFitRequest) -> int:
     kin = load_calibration(out).kinematics if out.exists() else DEFAULT_KINEMATICS
     if r.report and Path(r.report).exists():
         raise ArtifactError(f"{r.report} exists already", "choose another --report folder")
-    logs = S.load_servo_logs(r.logs, kin)
+    logs = servos.load_servo_logs(r.logs, kin)
     print(
         f"{len(logs.windows)} segments of {len(logs.sources)} --{logs.mode} session(s); "
-        + S.search_plan(r.population, r.restarts, r.generations, r.sharing),
+        + servos.search_plan(r.population, r.restarts, r.generations, r.sharing),
         flush=True,
     )
-    fit = S.fit_servos(
+    fit = servos.fit_servos(
         logs,
         kin,
         r.sharing,
@@ -189,14 +189,14 @@ def _fit_servos(request: ServoFitRequest) -> int:
         r.threads,
         polish_ends=r.polish,
     )
-    for line in S.fit_table(fit):
+    for line in servos.fit_table(fit):
         print(line)
     if r.report:
         from dogzilla_gait.identify.servo_report import write_report
 
-        written = write_report(r.report, fit, logs, S.Replay(logs.mode, kin, 2))
+        written = write_report(r.report, fit, logs, servos.Replay(logs.mode, kin, 2))
         print(f"report: {', '.join(str(p) for p in written)}")
-    merge_servos(out, S.with_report(fit, logs))
+    merge_servos(out, servos.with_report(fit, logs))
     print(f"wrote the servos section of {out}; train or emulate with --calibration {out}")
     return 0
 
@@ -399,7 +399,7 @@ def run_bench_servos(args: argparse.Namespace) -> int:
     from dogzilla_gait.deploy.calibration.servo_session import plan_servos
     from dogzilla_gait.deploy.wire.firmware import stand_servo_deg
     from dogzilla_gait.errors import ArtifactError
-    from dogzilla_gait.identify import servos as S
+    from dogzilla_gait.identify import servos
     from dogzilla_gait.provenance import bench_record
 
     for flag in ("generations", "restarts", "seeds"):
@@ -407,30 +407,31 @@ def run_bench_servos(args: argparse.Namespace) -> int:
     if args.json and Path(args.json).exists():
         raise ArtifactError(f"{args.json} exists already", "choose another --json file")
     mode = "floor" if args.floor else "stand"
-    plan = plan_servos(mode, stand_servo_deg(), **(S.SHORT_PLAN if args.short else {}))
+    plan = plan_servos(mode, stand_servo_deg(), **(servos.SHORT_PLAN if args.short else {}))
     how = f"pty emulator (MuJoCo, {'on the floor' if args.floor else 'lifted'}, real time)"
     how = how if args.wire else "simulated logs, no wire"
     seeds = [1] if args.wire else list(range(1, args.seeds + 1))
     print(
         f"--{mode} session of {plan.duration_s:.1f} s ({len(plan.segments)} segments), {how}; "
-        + S.search_plan(args.population, args.restarts, args.generations, "shared")
+        + servos.search_plan(args.population, args.restarts, args.generations, "shared")
     )
     print("| truth | seed | kp truth / fit / err | kv truth / fit / err | kv + damping err"
           " | armature (g·m²) truth / fit / err | delay truth / fit / err"
           " | deadband truth / fit | RMSE nominal -> fit (rad) | passed |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|---|---|")
     rows = []
-    for name, truth in S.BENCH_TRUTHS:
+    for name, truth in servos.BENCH_TRUTHS:
         for seed in seeds:
             with tempfile.TemporaryDirectory() as folder:
                 if args.wire:
                     _servo_session(truth, plan, Path(folder))
                 else:
-                    S.simulate_session(truth, plan, Path(folder) / "servos.jsonl", seed=seed)
-                fit = S.fit_servos(S.load_servo_logs([folder]), generations=args.generations,
-                                   population=args.population, bootstrap=0,
-                                   restarts=args.restarts,
-                                   polish_ends=not args.no_polish)  # fmt: skip
+                    servos.simulate_session(truth, plan, Path(folder) / "servos.jsonl", seed=seed)
+                fit = servos.fit_servos(servos.load_servo_logs([folder]),
+                                        generations=args.generations,
+                                        population=args.population, bootstrap=0,
+                                        restarts=args.restarts,
+                                        polish_ends=not args.no_polish)  # fmt: skip
             rows.append(servo_row(name, seed, truth, fit, mode))
             print(_servo_line(rows[-1]), flush=True)
     passed = sum(row["passed"] for row in rows)

@@ -20,7 +20,7 @@ import numpy as np
 
 from dogzilla_gait import tables
 from dogzilla_gait.atomic import write_json_atomic
-from dogzilla_gait.envs import metrics as M
+from dogzilla_gait.envs import metrics
 from dogzilla_gait.envs.evaluate import evaluate_gait_file, evaluate_params
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies.gait_file import load_gait_file
@@ -78,15 +78,17 @@ def row(
     method: str, results: Sequence[Dict[str, Any]], wall_s: float, sim_s: float
 ) -> Dict[str, Any]:
     """One table row from the evaluator's metrics at each speed."""
-    margins = [r[M.MARGIN_MEAN] for r in results if r[M.MARGIN_MEAN] is not None]
-    minima = [r[M.MARGIN_MIN] for r in results if r[M.MARGIN_MIN] is not None]
+    margins = [r[metrics.MARGIN_MEAN] for r in results if r[metrics.MARGIN_MEAN] is not None]
+    minima = [r[metrics.MARGIN_MIN] for r in results if r[metrics.MARGIN_MIN] is not None]
     return {
         "method": method,
-        "rms_err_mps": {f"{r[M.TARGET_SPEED]:.2f}": r[M.SPEED_ERROR_RMS] for r in results},
+        "rms_err_mps": {
+            f"{r[metrics.TARGET_SPEED]:.2f}": r[metrics.SPEED_ERROR_RMS] for r in results
+        },
         "margin_mean_mm": 1000 * float(np.mean(margins)) if margins else None,
         "margin_min_mm": 1000 * float(np.min(minima)) if minima else None,
-        "max_tilt_deg": max(r[M.MAX_TILT] for r in results),
-        "falls": int(sum(r[M.FALLS] for r in results)),
+        "max_tilt_deg": max(r[metrics.MAX_TILT] for r in results),
+        "falls": int(sum(r[metrics.FALLS] for r in results)),
         "wall_s": wall_s,
         "sim_s": sim_s,
         "per_speed": list(results),
@@ -239,23 +241,23 @@ def load_inputs(request: OptimizerBenchRequest, methods: List[str]) -> Tuple[Any
     Raises:
         DogzillaError: a file is missing or invalid (before any output folder exists).
     """
-    from dogzilla_gait.train import config as C
+    from dogzilla_gait.train import config
 
     r = request
     if "baseline" in methods:
         load_gait_file(r.baseline)
     ppo_cfg = None
     if "ppo" in methods:
-        ppo_cfg = C.load(
-            C.TrainConfig,
+        ppo_cfg = config.load(
+            config.TrainConfig,
             _config_path(r.ppo_config, "PPO config"),
             [f"seed={r.seed}", f"ppo.n_timesteps={UNREACHABLE_TIMESTEPS}"]
             + _randomized(r.randomize),
         )
     varied = ["search.vary_episode_seed=true"] if r.randomize else []
     search_cfgs = {
-        sampler: C.load(
-            C.SearchConfig,
+        sampler: config.load(
+            config.SearchConfig,
             _config_path(r.search_config, "search config"),
             [f"search.sampler={sampler}", f"seed={r.seed}"] + _randomized(r.randomize) + varied,
         )

@@ -85,7 +85,7 @@ def configure_train(parser: argparse.ArgumentParser) -> None:
 
 def run_train(args: argparse.Namespace) -> int:
     """Train PPO into a run directory (or resume one)."""
-    from dogzilla_gait.train import config as C
+    from dogzilla_gait.train import config as train_config
     from dogzilla_gait.train import ppo
     from dogzilla_gait.train.artifacts import require_resumable
     from dogzilla_gait.train.policy import CONFIG_FILE
@@ -99,7 +99,7 @@ def run_train(args: argparse.Namespace) -> int:
                 "drop --config/--out/--seed (use --set ppo.n_timesteps=N to train longer)",
             )
         run_dir = require_resumable(args.resume, (CONFIG_FILE,))
-        config = C.load(C.TrainConfig, run_dir / CONFIG_FILE, overrides)
+        config = train_config.load(train_config.TrainConfig, run_dir / CONFIG_FILE, overrides)
         if overrides:  # e.g. a longer n_timesteps: the resolved config follows
             from dogzilla_gait.config import to_plain
             from dogzilla_gait.train.artifacts import write_yaml_atomic
@@ -112,7 +112,7 @@ def run_train(args: argparse.Namespace) -> int:
             )
         if args.seed is not None:
             overrides.append(f"seed={args.seed}")
-        config = C.load(C.TrainConfig, args.config, overrides)
+        config = train_config.load(train_config.TrainConfig, args.config, overrides)
         from dogzilla_gait.train.artifacts import default_run_dir
 
         run_dir = Path(args.out) if args.out else default_run_dir(Path(args.config).stem)
@@ -166,8 +166,8 @@ def configure_search(parser: argparse.ArgumentParser) -> None:
 
 def run_search(args: argparse.Namespace) -> int:
     """Optuna search per target speed; writes best_gait.json."""
-    from dogzilla_gait.train import config as C
-    from dogzilla_gait.train import search as S
+    from dogzilla_gait.train import config as train_config
+    from dogzilla_gait.train import search
     from dogzilla_gait.train.artifacts import default_run_dir, read_json, require_resumable
     from dogzilla_gait.train.policy import CONFIG_FILE, RUN_FILE
     from dogzilla_gait.train.stop import StopFlag
@@ -179,7 +179,7 @@ def run_search(args: argparse.Namespace) -> int:
                 "--resume needs --out DIR", "pass the directory of the search to continue"
             )
         out = require_resumable(args.out, (CONFIG_FILE,), "pass a directory made by `search`")
-        config = C.load(C.SearchConfig, out / CONFIG_FILE, overrides)
+        config = train_config.load(train_config.SearchConfig, out / CONFIG_FILE, overrides)
         record = read_json(out / RUN_FILE, "run record")
         storage = args.storage or record.get("storage")
         if storage and "***" in storage:  # run.json keeps no passwords
@@ -190,25 +190,28 @@ def run_search(args: argparse.Namespace) -> int:
     else:
         if not args.config:
             raise ConfigError("no config given", "pass --config configs/search.yaml")
-        config = C.load(C.SearchConfig, args.config, overrides)
+        config = train_config.load(train_config.SearchConfig, args.config, overrides)
         out = Path(args.out) if args.out else default_run_dir(Path(args.config).stem)
         storage = args.storage
     if args.trials is not None and args.trials < 1:
         raise ConfigError("--trials must be at least 1", "e.g. --trials 40")
     if not storage:
-        storage = f"sqlite:///{(out / S.DB_FILE).resolve()}"
+        storage = f"sqlite:///{(out / search.DB_FILE).resolve()}"
     prefix = (
         args.study or (record.get("study_prefix") if args.resume else None) or config.search.study
     )
     n_trials = args.trials or config.search.n_trials
     # A new search whose storage or studies refuse it leaves no folder behind.
     with contextlib.nullcontext() if args.resume else undone_on_error(out):
-        record = S.start_search_dir(config, out, args.resume, command_line(), storage, prefix)
-        opened = S.open_search(config, storage, prefix)
-    print(f"search directory {out}; storage {S.safe_url(storage)}; studies {prefix}-v*", flush=True)
+        record = search.start_search_dir(config, out, args.resume, command_line(), storage, prefix)
+        opened = search.open_search(config, storage, prefix)
+    print(
+        f"search directory {out}; storage {search.safe_url(storage)}; studies {prefix}-v*",
+        flush=True,
+    )
     stop = StopFlag()
     with stop_on_sigint(stop, "stopping after this trial"):
-        result = S.run_search(
+        result = search.run_search(
             config, out, record, opened, prefix, n_trials, stop=stop, progress=not args.no_progress
         )
     for b in result.best:

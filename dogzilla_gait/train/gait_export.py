@@ -8,24 +8,24 @@ from __future__ import annotations
 
 from typing import Any, Dict, Optional
 
-from dogzilla_gait.envs import metrics as M
-from dogzilla_gait.train import policy as P
+from dogzilla_gait.envs import metrics as metric_names
+from dogzilla_gait.train import policy
 from dogzilla_gait.train.config import TrainConfig
 from dogzilla_gait.train.vec_env import eval_env
 
 
 def export_gait_doc(
-    model: Any, normalizer: Optional[P.ObsNormalizer], config: TrainConfig, source: str
+    model: Any, normalizer: Optional[policy.ObsNormalizer], config: TrainConfig, source: str
 ) -> Dict[str, Any]:
     """The gait-file document of a policy: its steady state at every eval target speed."""
     env = eval_env(config)
     try:
         ex = config.gait_export
-        chooser = P.policy_chooser(model, normalizer, env)
+        chooser = policy.policy_chooser(model, normalizer, env)
         table = []
         policy_metrics = {}
         for v in config.eval.target_speeds_mps:
-            params, metrics = P.steady_state_params(
+            params, metrics = policy.steady_state_params(
                 env,
                 chooser,
                 v,
@@ -35,12 +35,12 @@ def export_gait_doc(
             )
             table.append((float(v), params))
             policy_metrics[f"{v:.3f}"] = {
-                M.SPEED_ERROR_RMS: metrics[M.SPEED_ERROR_RMS],
-                M.FALLS: metrics[M.FALLS],
+                metric_names.SPEED_ERROR_RMS: metrics[metric_names.SPEED_ERROR_RMS],
+                metric_names.FALLS: metrics[metric_names.FALLS],
             }
     finally:
         env.close()
-    return P.gait_document(
+    return policy.gait_document(
         table,
         calibration=config.env_kwargs().get("calibration"),
         sample_period_s=config.env.control_period_s,

@@ -11,7 +11,7 @@ from typing import Any, Dict, List
 import numpy as np
 
 from dogzilla_gait.atomic import atomic_path, write_text_atomic
-from dogzilla_gait.envs import metrics as M
+from dogzilla_gait.envs import metrics
 
 
 def metrics_header(speeds: List[float]) -> List[str]:
@@ -25,18 +25,18 @@ def metrics_header(speeds: List[float]) -> List[str]:
 def metrics_row(timesteps: int, sim_s: float, wall_s: float, result: Dict[str, Any]) -> List[Any]:
     """One metrics.csv row (same order as :func:`metrics_header`)."""
     rows = result["per_speed"]
-    margins = [r[M.MARGIN_MEAN] for r in rows if r[M.MARGIN_MEAN] is not None]
+    margins = [r[metrics.MARGIN_MEAN] for r in rows if r[metrics.MARGIN_MEAN] is not None]
     out: List[Any] = [
         timesteps,
         round(sim_s, 3),
         round(wall_s, 2),
         f"{result['score']:.6f}",
-        sum(r[M.FALLS] for r in rows),
+        sum(r[metrics.FALLS] for r in rows),
         f"{1000 * np.mean(margins):.3f}" if margins else "",
-        f"{max(r[M.MAX_TILT] for r in rows):.3f}",
+        f"{max(r[metrics.MAX_TILT] for r in rows):.3f}",
     ]
     for r in rows:
-        out += [f"{r[M.MEAN_SPEED]:.5f}", f"{r[M.SPEED_ERROR_RMS]:.5f}"]
+        out += [f"{r[metrics.MEAN_SPEED]:.5f}", f"{r[metrics.SPEED_ERROR_RMS]:.5f}"]
     return out
 
 

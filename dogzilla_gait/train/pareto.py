@@ -28,7 +28,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from dogzilla_gait.envs import metrics as M
+from dogzilla_gait.envs import metrics as metric_names
 from dogzilla_gait.envs import realism
 from dogzilla_gait.envs.evaluate import evaluate_params
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
@@ -52,9 +52,9 @@ TRIALS_FILE = "trials.csv"
 KIND = "dogzilla-gait/pareto"
 # (metric, direction): the study's objectives, in the order of a trial's values.
 OBJECTIVES: Tuple[Tuple[str, str], ...] = (
-    (M.MEAN_SPEED, "maximize"),
-    (M.COST_OF_TRANSPORT, "minimize"),
-    (M.MARGIN_MIN, "maximize"),
+    (metric_names.MEAN_SPEED, "maximize"),
+    (metric_names.COST_OF_TRANSPORT, "minimize"),
+    (metric_names.MARGIN_MIN, "maximize"),
 )
 OBJECTIVE_NAMES: Tuple[str, ...] = tuple(name for name, _ in OBJECTIVES)
 DIRECTIONS: Tuple[str, ...] = tuple(direction for _, direction in OBJECTIVES)
@@ -70,13 +70,13 @@ def exclusion(metrics: Dict[str, Any], limits: realism.RealismLimits) -> Optiona
     A fall, a failed realism gate, or no forward progress (the cost of transport is only
     defined for a gait that gets somewhere).
     """
-    if metrics[M.FALLS]:
+    if metrics[metric_names.FALLS]:
         return "fell (" + ", ".join(metrics.get("termination_reasons") or ["fall"]) + ")"
     if realism.violations(metrics, limits):
         return "realism gate: " + realism.describe(metrics, limits)
-    if metrics[M.COST_OF_TRANSPORT] is None or metrics[M.MEAN_SPEED] <= 0.0:
+    if metrics[metric_names.COST_OF_TRANSPORT] is None or metrics[metric_names.MEAN_SPEED] <= 0.0:
         return "no forward progress"
-    if metrics[M.MARGIN_MIN] is None:
+    if metrics[metric_names.MARGIN_MIN] is None:
         return "no foot on the ground"
     return None
 
@@ -323,7 +323,7 @@ def run_pareto(
             "raise --trials or narrow pareto.ranges to gaits that walk",
         )
     front = [_trial_row(t, env.base_params) for t in study.best_trials]
-    front.sort(key=lambda row: row["objectives"][M.MEAN_SPEED])
+    front.sort(key=lambda row: row["objectives"][metric_names.MEAN_SPEED])
     status = "interrupted" if stop.requested else "finished"
     return ParetoResult(front, completed, excluded, spent["sim_s"], wall, status)
 
@@ -464,11 +464,13 @@ TABLE_COLUMNS = (
     Column("gait", "gait", left=True),
     Column("order", lambda r: r["params"]["phase_order"], left=True),
     Column("shape", lambda r: r["params"]["shape"], left=True),
-    Column("speed m/s", lambda r: r["metrics"].get(M.MEAN_SPEED), "{:.3f}"),
-    Column("CoT", lambda r: r["metrics"].get(M.COST_OF_TRANSPORT), "{:.2f}"),
-    Column("min margin mm", lambda r: r["metrics"].get(M.MARGIN_MIN), "{:.1f}", scale=1000.0),
-    Column("slip mm", lambda r: r["metrics"].get(M.CONTACT_SLIP), "{:.1f}"),
-    Column("tilt deg", lambda r: r["metrics"].get(M.MAX_TILT), "{:.1f}"),
+    Column("speed m/s", lambda r: r["metrics"].get(metric_names.MEAN_SPEED), "{:.3f}"),
+    Column("CoT", lambda r: r["metrics"].get(metric_names.COST_OF_TRANSPORT), "{:.2f}"),
+    Column(
+        "min margin mm", lambda r: r["metrics"].get(metric_names.MARGIN_MIN), "{:.1f}", scale=1000.0
+    ),
+    Column("slip mm", lambda r: r["metrics"].get(metric_names.CONTACT_SLIP), "{:.1f}"),
+    Column("tilt deg", lambda r: r["metrics"].get(metric_names.MAX_TILT), "{:.1f}"),
     Column("T s", lambda r: r["params"]["period_s"], "{:.2f}"),
     Column("beta", lambda r: r["params"]["beta"], "{:.2f}"),
     Column("xs mm", lambda r: r["params"]["xs_mm"], "{:.1f}"),

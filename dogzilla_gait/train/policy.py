@@ -18,7 +18,7 @@ from typing import Any, Dict, List, Literal, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from dogzilla_gait.envs import metrics as M
+from dogzilla_gait.envs import metrics as metric_names
 from dogzilla_gait.envs.evaluate import Chooser, evaluate_gait_file, evaluate_params
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
 from dogzilla_gait.errors import ArtifactError, ConfigError
@@ -187,9 +187,13 @@ def gait_document(
     )
     rows = report.get("per_speed", [report])
     doc = gait.to_dict()
-    keep = [k for k in M.METRIC_KEYS if k not in (M.TARGET_SPEED, M.KINEMATIC_SPEED)]
-    keep += [M.MEAN_REWARD, M.FLAGS]
-    by_speed = {round(r[M.TARGET_SPEED], 6): r for r in rows}
+    keep = [
+        k
+        for k in metric_names.METRIC_KEYS
+        if k not in (metric_names.TARGET_SPEED, metric_names.KINEMATIC_SPEED)
+    ]
+    keep += [metric_names.MEAN_REWARD, metric_names.FLAGS]
+    by_speed = {round(r[metric_names.TARGET_SPEED], 6): r for r in rows}
     for entry in doc["per_speed"]:
         found = by_speed.get(round(entry["target_speed_mps"], 6))
         if found is not None:

@@ -35,11 +35,10 @@ from typing import Any, Dict, List, Optional
 import numpy as np
 
 from dogzilla_gait.atomic import atomic_path, undone_on_error
-from dogzilla_gait.envs import ENV_ID
-from dogzilla_gait.envs import metrics as M
+from dogzilla_gait.envs import ENV_ID, metrics
 from dogzilla_gait.envs.evaluate import evaluate_params
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
-from dogzilla_gait.train import policy as P
+from dogzilla_gait.train import policy
 from dogzilla_gait.train.artifacts import (
     resume_record,
     start_run,
@@ -60,14 +59,17 @@ from dogzilla_gait.train.vec_env import eval_env, make_vec_env, pin_threads
 
 
 def evaluate_policy(
-    model: Any, normalizer: Optional[P.ObsNormalizer], env: DogzillaGaitEnv, config: TrainConfig
+    model: Any,
+    normalizer: Optional[policy.ObsNormalizer],
+    env: DogzillaGaitEnv,
+    config: TrainConfig,
 ) -> Dict[str, Any]:
     """Held-out evaluation of the deterministic policy at every eval target speed.
 
     Returns:
         ``{"score": mean reward per cycle over speeds, "per_speed": [metrics, ...]}``.
     """
-    chooser = P.policy_chooser(model, normalizer, env)
+    chooser = policy.policy_chooser(model, normalizer, env)
     ev = config.eval
     rows = [
         evaluate_params(
@@ -81,7 +83,7 @@ def evaluate_policy(
         )
         for v in ev.target_speeds_mps
     ]
-    score = float(np.mean([r[M.MEAN_REWARD] for r in rows]))
+    score = float(np.mean([r[metrics.MEAN_REWARD] for r in rows]))
     return {"score": score, "per_speed": rows}
 
 
@@ -128,7 +130,7 @@ class Trainer:
         self.show_progress = progress
         self.evaluate_during = evaluate_during
         self.header = metrics_header(list(config.eval.target_speeds_mps))
-        self.rows = read_metrics(run_dir / P.METRICS_FILE)
+        self.rows = read_metrics(run_dir / policy.METRICS_FILE)
         progress_doc = record.get("progress", {})
         self.sim_s = float(progress_doc.get("sim_s", 0.0))
         self.wall_before = float(progress_doc.get("wall_s", 0.0))
@@ -184,14 +186,16 @@ class Trainer:
             info["ep_rew"] = f"{np.mean([e['r'] for e in buf]):.2f}"
         if self.last_result is not None:
             info["eval"] = f"{self.last_result['score']:.3f}"
-            errs = [r[M.SPEED_ERROR_RMS] for r in self.last_result["per_speed"]]
+            errs = [r[metrics.SPEED_ERROR_RMS] for r in self.last_result["per_speed"]]
             info["rms_err"] = f"{np.mean(errs):.3f}"
         if self.best_score is not None:
             info["best"] = f"{self.best_score:.3f}"
         self.bar.set_postfix(info, refresh=False)
 
-    def normalizer(self) -> Optional[P.ObsNormalizer]:
-        return None if self.vecnorm is None else P.ObsNormalizer.from_vecnormalize(self.vecnorm)
+    def normalizer(self) -> Optional[policy.ObsNormalizer]:
+        return (
+            None if self.vecnorm is None else policy.ObsNormalizer.from_vecnormalize(self.vecnorm)
+        )
 
     def evaluate(self) -> Dict[str, Any]:
         """Held-out evaluation now; update metrics.csv, TensorBoard, the best model."""
@@ -205,13 +209,13 @@ class Trainer:
         self.last_result = result
         self.last_eval = steps
         self.rows.append(metrics_row(steps, self.sim_s, self.wall_s, result))
-        write_metrics(self.run_dir / P.METRICS_FILE, self.header, self.rows)
+        write_metrics(self.run_dir / policy.METRICS_FILE, self.header, self.rows)
         logger = self.model.logger
         logger.record("eval/score", result["score"])
         logger.record("eval/sim_s", self.sim_s)
         for r in result["per_speed"]:
-            tag = f"{r[M.TARGET_SPEED]:.3f}"
-            logger.record(f"eval/rms_err_mps_{tag}", r[M.SPEED_ERROR_RMS])
+            tag = f"{r[metrics.TARGET_SPEED]:.3f}"
+            logger.record(f"eval/rms_err_mps_{tag}", r[metrics.SPEED_ERROR_RMS])
             logger.record(f"eval/falls_{tag}", r["falls"])
         logger.dump(steps)
         if self.best_score is None or result["score"] > self.best_score:
@@ -219,18 +223,18 @@ class Trainer:
             save_model(
                 self.model,
                 self.vecnorm,
-                self.run_dir / P.BEST_MODEL_FILE,
-                self.run_dir / P.BEST_VECNORM_FILE,
+                self.run_dir / policy.BEST_MODEL_FILE,
+                self.run_dir / policy.BEST_VECNORM_FILE,
             )
             self.record.setdefault("progress", {})["best_timesteps"] = steps
-        plot_learning_curve(self.run_dir / P.CURVE_FILE, self.header, self.rows)
+        plot_learning_curve(self.run_dir / policy.CURVE_FILE, self.header, self.rows)
         self.write_record("running")
         return result
 
     def checkpoint(self) -> None:
         """checkpoints/step_<N>.zip and its statistics, plus model.zip: the resumable state."""
         steps = int(self.model.num_timesteps)
-        ckpt = self.run_dir / P.CHECKPOINT_DIR
+        ckpt = self.run_dir / policy.CHECKPOINT_DIR
         save_model(
             self.model,
             self.vecnorm,
@@ -238,7 +242,10 @@ class Trainer:
             ckpt / f"step_{steps}_vecnormalize.pkl",
         )
         save_model(
-            self.model, self.vecnorm, self.run_dir / P.MODEL_FILE, self.run_dir / P.VECNORM_FILE
+            self.model,
+            self.vecnorm,
+            self.run_dir / policy.MODEL_FILE,
+            self.run_dir / policy.VECNORM_FILE,
         )
         self.write_record("running")
 
@@ -269,7 +276,7 @@ class Trainer:
         try:
             if norm is not None:
                 if resume:
-                    venv = VecNormalize.load(str(self.run_dir / P.VECNORM_FILE), venv)
+                    venv = VecNormalize.load(str(self.run_dir / policy.VECNORM_FILE), venv)
                     venv.training = True
                 else:
                     venv = VecNormalize(
@@ -282,7 +289,7 @@ class Trainer:
                     )
                 self.vecnorm = venv
             if resume:
-                self.model = PPO.load(self.run_dir / P.MODEL_FILE, env=venv, device="cpu")
+                self.model = PPO.load(self.run_dir / policy.MODEL_FILE, env=venv, device="cpu")
                 self.model.set_random_seed(cfg.seed + int(self.model.num_timesteps))
             else:
                 self.model = PPO(
@@ -300,7 +307,7 @@ class Trainer:
                     max_grad_norm=ppo.max_grad_norm,
                     target_kl=ppo.target_kl,
                     policy_kwargs=ppo.policy_kwargs.to_sb3(),
-                    tensorboard_log=str(self.run_dir / P.TENSORBOARD_DIR),
+                    tensorboard_log=str(self.run_dir / policy.TENSORBOARD_DIR),
                     seed=cfg.seed,
                     device="cpu",
                     verbose=0,
@@ -355,7 +362,7 @@ class Trainer:
     def finish(self, status: str, export: bool = True) -> None:
         """Save the resumable state, the curve and (from the best model) best_gait.json."""
         self.checkpoint()
-        plot_learning_curve(self.run_dir / P.CURVE_FILE, self.header, self.rows)
+        plot_learning_curve(self.run_dir / policy.CURVE_FILE, self.header, self.rows)
         if export and self.config.env_id == ENV_ID:  # a residual policy is no fixed gait
             self.export_gait()
         self.write_record(status)
@@ -367,14 +374,14 @@ class Trainer:
 
     def export_gait(self, which: str = "auto") -> Optional[Path]:
         """best_gait.json: the steady-state gait of the best model at every eval speed."""
-        path = self.run_dir / P.GAIT_FILE
-        best = self.run_dir / P.BEST_MODEL_FILE
+        path = self.run_dir / policy.GAIT_FILE
+        best = self.run_dir / policy.BEST_MODEL_FILE
         if which == "auto":
             which = "best" if best.exists() else "last"
         if which == "best":
-            model = P.load_model(best)
+            model = policy.load_model(best)
             normalizer = (
-                P.load_normalizer(self.run_dir / P.BEST_VECNORM_FILE)
+                policy.load_normalizer(self.run_dir / policy.BEST_VECNORM_FILE)
                 if self.vecnorm is not None
                 else None
             )

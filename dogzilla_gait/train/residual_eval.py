@@ -13,7 +13,7 @@ from typing import Any, Dict, List, Optional
 
 import numpy as np
 
-from dogzilla_gait.envs import metrics as M
+from dogzilla_gait.envs import metrics
 
 
 def evaluate_residual_episodes(
@@ -54,14 +54,14 @@ def evaluate_residual_episodes(
                 break
     speeds = np.array(cycle_speeds) if cycle_speeds else np.zeros(1)
     return {
-        M.TARGET_SPEED: float(target_speed_mps),
-        M.MEAN_SPEED: float(np.mean(speeds)),
-        M.SPEED_ERROR_RMS: float(np.sqrt(np.mean((speeds - target_speed_mps) ** 2))),
-        M.MARGIN_MEAN: float(np.mean(margins)) if margins else None,
-        M.MAX_TILT: float(max(tilts)),
-        M.FALLS: falls,
-        M.EPISODES: episodes,
-        M.MEAN_REWARD: float(np.mean(rewards)),
+        metrics.TARGET_SPEED: float(target_speed_mps),
+        metrics.MEAN_SPEED: float(np.mean(speeds)),
+        metrics.SPEED_ERROR_RMS: float(np.sqrt(np.mean((speeds - target_speed_mps) ** 2))),
+        metrics.MARGIN_MEAN: float(np.mean(margins)) if margins else None,
+        metrics.MAX_TILT: float(max(tilts)),
+        metrics.FALLS: falls,
+        metrics.EPISODES: episodes,
+        metrics.MEAN_REWARD: float(np.mean(rewards)),
     }
 
 
@@ -83,4 +83,4 @@ def evaluate_residual_policy(
     rows = [
         evaluate_residual_episodes(act, env, v, ev.episodes, ev.seed) for v in ev.target_speeds_mps
     ]
-    return {"score": float(np.mean([r[M.MEAN_REWARD] for r in rows])), "per_speed": rows}
+    return {"score": float(np.mean([r[metrics.MEAN_REWARD] for r in rows])), "per_speed": rows}

@@ -32,7 +32,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from dogzilla_gait import tables
-from dogzilla_gait.envs import metrics as M
+from dogzilla_gait.envs import metrics
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.tables import Column
 
@@ -192,9 +192,9 @@ def _episode(world: str, speed: float, result: Dict[str, Any]) -> Dict[str, Any]
         "world": world,
         "group": "flat" if world == FLAT_WORLD else "disturbed",
         "speed_mps": speed,
-        "fell": bool(result[M.FALLS]),
-        "speed_err_mps": float(result[M.SPEED_ERROR_RMS]),
-        "max_tilt_deg": float(result[M.MAX_TILT]),
+        "fell": bool(result[metrics.FALLS]),
+        "speed_err_mps": float(result[metrics.SPEED_ERROR_RMS]),
+        "max_tilt_deg": float(result[metrics.MAX_TILT]),
     }
 
 
@@ -262,7 +262,7 @@ def score_per_cycle(run_dir: Path, held_out: HeldOut) -> List[Dict[str, Any]]:
 # ------------------------------------------------------------------------------ training
 def load_inputs(request: RobustnessBenchRequest, methods: List[str]) -> Dict[str, Any]:
     """Every config loaded and checked, per method and seed, before any folder exists."""
-    from dogzilla_gait.train import config as C
+    from dogzilla_gait.train import config
     from dogzilla_gait.train.bench import UNREACHABLE_TIMESTEPS
 
     r = request
@@ -273,20 +273,22 @@ def load_inputs(request: RobustnessBenchRequest, methods: List[str]) -> Dict[str
     cfgs: Dict[str, Any] = {"residual": {}, "cmaes": {}, "ppo": {}}
     for seed in range(r.seeds):
         if "residual" in methods or "tg" in methods:
-            cfgs["residual"][seed] = C.load(
-                C.TrainConfig, _path(r.residual_config), [f"seed={seed}", budget] + short
+            cfgs["residual"][seed] = config.load(
+                config.TrainConfig, _path(r.residual_config), [f"seed={seed}", budget] + short
             )
         if "cmaes" in methods:
-            cfgs["cmaes"][seed] = C.load(
-                C.SearchConfig,
+            cfgs["cmaes"][seed] = config.load(
+                config.SearchConfig,
                 _path(r.search_config),
                 [f"seed={seed}", "search.sampler=cmaes", "search.vary_episode_seed=true"]
                 + [f"search.episode_seed={1000 * seed}", speeds]
                 + disturbed,
             )
         if "ppo" in methods:
-            cfgs["ppo"][seed] = C.load(
-                C.TrainConfig, _path(r.ppo_config), [f"seed={seed}", budget] + disturbed + short
+            cfgs["ppo"][seed] = config.load(
+                config.TrainConfig,
+                _path(r.ppo_config),
+                [f"seed={seed}", budget] + disturbed + short,
             )
     if cfgs["residual"] and cfgs["residual"][0].env_id != "DogzillaResidual-v0":
         raise ConfigError(
@@ -325,7 +327,7 @@ def check_request(request: RobustnessBenchRequest) -> List[str]:
 
 def run(request: RobustnessBenchRequest, command: str) -> int:
     """Train every method per seed to the budget, score all in the held-out worlds, print."""
-    from dogzilla_gait.train import artifacts as A
+    from dogzilla_gait.train import artifacts
     from dogzilla_gait.train.bench import finish, ppo_to_budget, search_to_budget
     from dogzilla_gait.train.policy import load_run
     from dogzilla_gait.train.stop import StopFlag, stop_on_sigint
@@ -333,11 +335,11 @@ def run(request: RobustnessBenchRequest, command: str) -> int:
     r = request
     methods = check_request(r)
     cfgs = load_inputs(r, methods)  # every config read before the output folder exists
-    out = A.new_run_dir(Path(r.out) if r.out else A.default_run_dir("robustness"))
-    record = A.run_record(
+    out = artifacts.new_run_dir(Path(r.out) if r.out else artifacts.default_run_dir("robustness"))
+    record = artifacts.run_record(
         command, 0, budget_sim_s=r.budget_sim_s, seeds=r.seeds, methods=methods, short=r.short
     )
-    A.write_run_json(out, record)
+    artifacts.write_run_json(out, record)
     progress, budget = r.progress, r.budget_sim_s
     held_out = HeldOut(tuple(world_names(r.short)), r.speeds_mps, r.duration_s)
     episodes: Dict[str, Dict[int, List[Dict[str, Any]]]] = {m: {} for m in methods}
@@ -416,9 +418,9 @@ def run(request: RobustnessBenchRequest, command: str) -> int:
 
 
 def _residual_defaults() -> Any:
-    from dogzilla_gait.train import config as C
+    from dogzilla_gait.train import config
 
-    return C.load(C.TrainConfig, None, ["env.id=DogzillaResidual-v0"])
+    return config.load(config.TrainConfig, None, ["env.id=DogzillaResidual-v0"])
 
 
 # ------------------------------------------------------------------------------ CLI

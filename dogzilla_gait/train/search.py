@@ -27,7 +27,7 @@ from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
 from dogzilla_gait.errors import ConfigError, ParameterError
 from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams, check_samples_per_cycle
 from dogzilla_gait.policies.servo_speed import joint_step_excess
-from dogzilla_gait.train import policy as P
+from dogzilla_gait.train import policy
 from dogzilla_gait.train.artifacts import write_run_json, write_text_atomic, write_yaml_atomic
 from dogzilla_gait.train.config import SearchConfig
 from dogzilla_gait.train.stop import StopFlag
@@ -251,7 +251,7 @@ def run_search(
             bar.close()
         opened.close()
     wall = time.perf_counter() - t0
-    gait_path = out_dir / P.GAIT_FILE
+    gait_path = out_dir / policy.GAIT_FILE
     if best:
         write_best(config, out_dir, opened, study_prefix, best)
     record["status"] = status
@@ -404,7 +404,7 @@ def write_best(
         opened.storage,
         [study_name(study_prefix, b["target_speed_mps"]) for b in best],
     )
-    doc = P.gait_document(
+    doc = policy.gait_document(
         [(b["target_speed_mps"], b["params"]) for b in best],
         calibration=config.env_kwargs().get("calibration"),
         sample_period_s=opened.env.control_period_s,
@@ -425,7 +425,7 @@ def write_best(
         eval_seed=config.eval.seed,
         eval_cycles=config.eval.cycles,
     )
-    write_json_atomic(out_dir / P.GAIT_FILE, doc, overwrite=True)
+    write_json_atomic(out_dir / policy.GAIT_FILE, doc, overwrite=True)
 
 
 def check_study(
@@ -494,11 +494,11 @@ def start_search_dir(
     )
 
     if resume:
-        record = read_json(out_dir / P.RUN_FILE, "run record")
+        record = read_json(out_dir / policy.RUN_FILE, "run record")
         record.setdefault("resumed", []).append({"command": command, "git": git_revision()})
         return record
     new_run_dir(out_dir)
-    write_yaml_atomic(out_dir / P.CONFIG_FILE, to_plain(config))
+    write_yaml_atomic(out_dir / policy.CONFIG_FILE, to_plain(config))
     record = run_record(
         command,
         config.seed,

@@ -149,11 +149,11 @@ def hyperparameter_overrides(values: Dict[str, Any]) -> List[str]:
 
 def trial_config(config: TuneConfig, values: Dict[str, Any]) -> Any:
     """The train config of one trial: base + overrides + hyperparameters + budget."""
-    from dogzilla_gait.train import config as C
+    from dogzilla_gait.train import config as config_lib
 
     overrides = list(config.base_overrides) + hyperparameter_overrides(values)
     overrides += [f"ppo.n_timesteps={config.tune.n_timesteps}", f"seed={config.seed}"]
-    train_config = C.load(C.TrainConfig, config.base_config, overrides)
+    train_config = config_lib.load(config_lib.TrainConfig, config.base_config, overrides)
     ppo = train_config.ppo
     # A minibatch larger than one rollout is not PPO any more; shrink it to fit.
     rollout = ppo.n_steps * ppo.n_envs
@@ -278,11 +278,11 @@ def write_best_config(
     import yaml
 
     from dogzilla_gait.atomic import write_text_atomic
-    from dogzilla_gait.train import config as C
+    from dogzilla_gait.train import config as config_lib
 
     best_config = trial_config(config, best.params)
     # The ready config trains as long as the base config asks, not the short budget.
-    base = C.load(C.TrainConfig, config.base_config, list(config.base_overrides))
+    base = config_lib.load(config_lib.TrainConfig, config.base_config, list(config.base_overrides))
     best_config = dataclasses.replace(
         best_config, ppo=dataclasses.replace(best_config.ppo, n_timesteps=base.ppo.n_timesteps)
     )

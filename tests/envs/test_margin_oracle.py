@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull, QhullError
 
-from dogzilla_gait.envs import constants as C
+from dogzilla_gait.envs import constants
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
 from dogzilla_gait.policies.gait_file import load_gait_file
 
@@ -53,8 +53,8 @@ def test_unclipped_margin_matches_a_convex_hull_of_the_contacts():
     _, _, _, _, info = env.step_params(params)
     states = env.last_rollout["state"]
 
-    feet = {mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in C.FOOT_GEOMS}
-    base = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_BODY, C.ROOT_BODY)
+    feet = {mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in constants.FOOT_GEOMS}
+    base = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_BODY, constants.ROOT_BODY)
     data = mujoco.MjData(env.model)
     margins = []
     # The sensors of step k are computed from the state before it (state0, states[:-1]).

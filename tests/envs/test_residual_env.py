@@ -15,7 +15,7 @@ import dogzilla_gait  # noqa: F401  (registers the envs)
 from dogzilla_gait.envs.residual_env import REWARD_TERMS, DogzillaResidualEnv, gravity_roll_pitch
 from dogzilla_gait.envs.sim import Simulation
 from dogzilla_gait.errors import ConfigError
-from dogzilla_gait.policies import residual_obs as O
+from dogzilla_gait.policies import residual_obs
 from dogzilla_gait.policies.gait_file import load_gait_file
 from dogzilla_gait.policies.kinematics import LEG_LIMIT_MM
 
@@ -154,7 +154,7 @@ def test_observation_is_the_builders_from_mujocos_own_imu_readings():
         obs, *_ = e.step(action)
         readings.append(reading())
         seen, before = readings[-1 - latency], readings[-2 - latency]
-        expected = O.residual_observation(
+        expected = residual_obs.residual_observation(
             seen[0], before[0], 0.02, e.target_speed, e.phase, action, seen[1]
         )
         np.testing.assert_array_equal(obs, expected)

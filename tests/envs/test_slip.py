@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from dogzilla_gait.envs import constants as C
+from dogzilla_gait.envs import constants
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
 from dogzilla_gait.envs.sim import contact_slip_m
 
@@ -115,12 +115,14 @@ def test_env_foot_velocity_sensors_match_mujoco():
     s = env.sim.unpack(env.data.sensordata[None])
     vel = np.zeros(6)
     assert np.abs(s["feet_linvel"]).max() > 1e-3  # the feet are moving
-    for k, name in enumerate(C.FOOT_SITES):
+    for k, name in enumerate(constants.FOOT_SITES):
         site = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_SITE, name)
         mujoco.mj_objectVelocity(env.model, env.data, mujoco.mjtObj.mjOBJ_SITE, site, vel, 0)
         np.testing.assert_allclose(s["feet_linvel"][0, k], vel[3:], atol=1e-9)
         np.testing.assert_allclose(s["feet_angvel"][0, k], vel[:3], atol=1e-9)
-    geoms = [mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in C.FOOT_GEOMS]
+    geoms = [
+        mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in constants.FOOT_GEOMS
+    ]
     np.testing.assert_allclose(env.sim.foot_radius_m, RADIUS_M)
     assert len(geoms) == len(env.sim.foot_radius_m)
     env.close()

@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from dogzilla_gait.envs import constants as C
+from dogzilla_gait.envs import constants
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
 from dogzilla_gait.policies.gait import leg_frame_targets
 from dogzilla_gait.policies.kinematics import foot_positions, leg_frame_to_body
@@ -30,7 +30,7 @@ def _replay(model, state0, warmstart, ctrl):
     data = mujoco.MjData(model)
     mujoco.mj_setState(model, data, state0, mujoco.mjtState.mjSTATE_FULLPHYSICS)
     data.qacc_warmstart[:] = warmstart
-    base = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, C.ROOT_BODY)
+    base = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, constants.ROOT_BODY)
     dofs = model.jnt_dofadr[model.actuator_trnid[:, 0]]
     up_z, power, height, states = [], [], [], []
     state = np.empty(mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_FULLPHYSICS))

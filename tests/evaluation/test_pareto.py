@@ -16,7 +16,7 @@ import yaml
 from dogzilla_gait.envs.evaluate import evaluate_params
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
 from dogzilla_gait.policies.gait_file import load_gait_file
-from dogzilla_gait.train import pareto as P
+from dogzilla_gait.train import pareto
 from tests.train.conftest import REPO, cli
 
 TINY = {
@@ -81,7 +81,7 @@ def pareto_run(tmp_path_factory):
         "configs/gaits/fast.json",
         "--no-progress",
     )
-    doc = json.loads((out / P.JSON_FILE).read_text())
+    doc = json.loads((out / pareto.JSON_FILE).read_text())
     return root, out, url, doc, proc
 
 
@@ -99,7 +99,7 @@ def test_the_front_is_exactly_the_non_dominated_completed_trials(pareto_run):
     assert front == expected and front
     for row in doc["front"]:
         i = numbers.index(row["trial"])
-        assert [row["objectives"][m] for m in P.OBJECTIVE_NAMES] == pytest.approx(values[i])
+        assert [row["objectives"][m] for m in pareto.OBJECTIVE_NAMES] == pytest.approx(values[i])
         # the objectives are the evaluator's own metrics of that rollout
         assert row["objectives"]["mean_speed_mps"] == row["metrics"]["mean_speed_mps"]
         assert row["objectives"]["cost_of_transport"] == row["metrics"]["cost_of_transport"]
@@ -161,12 +161,12 @@ def test_reference_gaits_are_evaluated_alike_and_placed_on_the_front(pareto_run)
     placed = doc["references"][0]["metrics"]
     for key in ("mean_speed_mps", "cost_of_transport", "stability_margin_min_m"):
         assert placed[key] == pytest.approx(mine[key], rel=1e-9)
-    front = np.array([[r["objectives"][m] for m in P.OBJECTIVE_NAMES] for r in doc["front"]])
+    front = np.array([[r["objectives"][m] for m in pareto.OBJECTIVE_NAMES] for r in doc["front"]])
     for ref in doc["references"]:
         if ref["excluded"] is not None:
             assert ref["dominated_by"] is None
             continue
-        x = np.array([ref["objectives"][m] for m in P.OBJECTIVE_NAMES]) * SIGNS
+        x = np.array([ref["objectives"][m] for m in pareto.OBJECTIVE_NAMES]) * SIGNS
         beats = np.all(front * SIGNS <= x, axis=1) & np.any(front * SIGNS < x, axis=1)
         assert ref["dominated_by"] == [doc["front"][j]["trial"] for j in np.flatnonzero(beats)]
 
@@ -175,11 +175,11 @@ def test_pareto_writes_plot_table_and_trials(pareto_run):
     _, out, _, doc, proc = pareto_run
     from matplotlib.image import imread
 
-    image = imread(out / P.PLOT_FILE)
+    image = imread(out / pareto.PLOT_FILE)
     assert image.shape[0] > 400 and image.shape[1] > 600
-    table = (out / P.TABLE_FILE).read_text()
+    table = (out / pareto.TABLE_FILE).read_text()
     assert "on the front" in table and "thesis" in table and table in proc.stdout + "\n"
-    trials = (out / P.TRIALS_FILE).read_text().splitlines()
+    trials = (out / pareto.TRIALS_FILE).read_text().splitlines()
     assert trials[0].startswith("study,trial,state,mean_speed_mps,cost_of_transport,")
     assert doc["kind"] == "dogzilla-gait/pareto" and doc["status"] == "finished"
     assert "Warning" not in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
@@ -214,7 +214,7 @@ def test_dominated_by_on_hand_made_points():
             [0.3, 1.0, 0.0],  # better than both
         ]
     )
-    assert P.dominated_by(points, front).tolist() == [
+    assert pareto.dominated_by(points, front).tolist() == [
         [True, False],
         [False, False],
         [False, True],
@@ -239,7 +239,7 @@ def test_the_report_shows_the_front_of_a_pareto_json(pareto_run, tmp_path):
         "--report",
         str(report),
         "--pareto",
-        str(out / P.JSON_FILE),
+        str(out / pareto.JSON_FILE),
     )
     page = (report / "report.html").read_text()
     assert "<h2>Pareto front</h2>" in page and 'src="pareto.png"' in page

@@ -29,7 +29,7 @@ def test_quat_to_matrix_matches_mujoco():
 
 def test_measured_feet_equal_forward_kinematics_on_a_tilted_base():
     """Sensors + base pose give the FK of the joint angles, whatever the base pose."""
-    from dogzilla_gait.envs import constants as C
+    from dogzilla_gait.envs import constants
     from dogzilla_gait.envs.model import load_model
 
     model = load_model()
@@ -41,7 +41,7 @@ def test_measured_feet_equal_forward_kinematics_on_a_tilted_base():
     data.qpos[3:7] = quat / np.linalg.norm(quat)
     data.qpos[7:] = q
     mujoco.mj_forward(model, data)
-    sites = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, s) for s in C.FOOT_SITES]
+    sites = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, s) for s in constants.FOOT_SITES]
     measured = feet_in_leg_frame(
         data.site_xpos[sites][None], data.qpos[None, :3], data.qpos[None, 3:7]
     )[0]

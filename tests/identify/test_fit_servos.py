@@ -19,12 +19,12 @@ import pytest
 from dogzilla_gait.deploy.calibration.servo_session import plan_servos
 from dogzilla_gait.deploy.wire.firmware import STAND_SERVO_DEG
 from dogzilla_gait.errors import ArtifactError
-from dogzilla_gait.identify import servos as S
+from dogzilla_gait.identify import servos
 from dogzilla_gait.identify.servo_replay import replay_windows
 from dogzilla_gait.policies.calibration import ServoParams, Servos
 
 REPO = Path(__file__).resolve().parents[2]
-PLAN = plan_servos("stand", STAND_SERVO_DEG, **S.SHORT_PLAN)
+PLAN = plan_servos("stand", STAND_SERVO_DEG, **servos.SHORT_PLAN)
 
 
 def cli(*args):
@@ -35,33 +35,35 @@ def cli(*args):
 @pytest.fixture(scope="module")
 def good_log(tmp_path_factory):
     folder = tmp_path_factory.mktemp("good")
-    S.simulate_session(S.BENCH_TRUTHS[0][1], PLAN, folder / "servos.jsonl", seed=2)
+    servos.simulate_session(servos.BENCH_TRUTHS[0][1], PLAN, folder / "servos.jsonl", seed=2)
     return folder
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    "name, truth", S.BENCH_TRUTHS, ids=["weak-laggy", "stiff-quick", "heavy-rotor-sticky"]
+    "name, truth", servos.BENCH_TRUTHS, ids=["weak-laggy", "stiff-quick", "heavy-rotor-sticky"]
 )
 def test_self_consistency_fit_recovers_servos_its_own_replay_made(tmp_path, name, truth):
     # No prior pulls the fit towards the nominal servo: the third truth's armature (x1.5)
     # and friction (x1.74) are not the nominal ones either.
-    S.simulate_session(truth, PLAN, tmp_path / "servos.jsonl", jitter_s=0.0005, seed=1)
-    fit = S.fit_servos(S.load_servo_logs([tmp_path]), bootstrap=0)
+    servos.simulate_session(truth, PLAN, tmp_path / "servos.jsonl", jitter_s=0.0005, seed=1)
+    fit = servos.fit_servos(servos.load_servo_logs([tmp_path]), bootstrap=0)
     assert fit.rmse_before_rad >= 3.0 * fit.rmse_after_rad
     for kind in fit.servos.kinds():
         assert abs(kind.delay_s - truth.thigh.delay_s) <= 0.008
     # Below the torque limit kv and the joint damping act as one term: kv + damping is
     # what the read-backs identify (the fit holds damping at its nominal value).
-    errors = S.gain_errors(fit.servos.thigh, truth.thigh)
+    errors = servos.gain_errors(fit.servos.thigh, truth.thigh)
     assert max(abs(errors["kp"]), abs(errors["kv+damping"])) <= 0.15, errors
 
 
 def test_the_bytes_are_those_the_firmware_would_report(good_log):
-    logs = S.load_servo_logs([good_log])
+    logs = servos.load_servo_logs([good_log])
     # Every read-back is the centre of a byte's bin: re-quantising changes nothing.
     for w in logs.windows:
-        assert abs(S.quantise_rad(w.read_q, S.DEFAULT_KINEMATICS) - w.read_q).max() < 1e-12
+        assert (
+            abs(servos.quantise_rad(w.read_q, servos.DEFAULT_KINEMATICS) - w.read_q).max() < 1e-12
+        )
     assert len(logs.windows) == len(PLAN.segments)
 
 
@@ -102,7 +104,7 @@ def _frozen(lines):
 def test_bad_logs_are_refused_in_one_line_and_nothing_is_written(tmp_path, good_log, edit, says):
     bad = rewrite(good_log, tmp_path / "bad", edit)
     with pytest.raises(ArtifactError, match=says):
-        S.load_servo_logs([bad])
+        servos.load_servo_logs([bad])
     out = tmp_path / "calibration.json"
     out.write_text('{"schema_version": 1}\n')
     result = cli("fit", str(bad), "--out", str(out), "--report", str(tmp_path / "report"))
@@ -125,19 +127,19 @@ def test_fit_refuses_to_merge_into_a_calibration_with_a_negative_gain(tmp_path, 
 def test_unit_box_round_trips_the_parameters():
     p = ServoParams(kp=4.0, kv=0.05, frictionloss=0.01, armature=0.001, delay_s=0.07,
                     deadband_rad=0.01, max_speed_radps=12.0)  # fmt: skip
-    back = S.from_unit(S.to_unit(Servos(p, p, p), "shared"), "shared")
-    for key in S.FITTED:
+    back = servos.from_unit(servos.to_unit(Servos(p, p, p), "shared"), "shared")
+    for key in servos.FITTED:
         assert getattr(back.calf, key) == pytest.approx(getattr(p, key), rel=1e-9)
 
 
-@pytest.mark.parametrize("sharing", S.SHARINGS)
+@pytest.mark.parametrize("sharing", servos.SHARINGS)
 def test_hops_move_the_delay_3_ms_and_kp_by_a_factor_1_58_either_way(sharing):
     # Inside the box after either hop (kp 0.3-3 times the nominal's, times the armature's).
     shoulder = ServoParams(kp=4.0, kv=0.05, delay_s=0.07, deadband_rad=0.01)
     thigh = ServoParams(kp=3.5, kv=0.04, armature=0.0006, delay_s=0.05, deadband_rad=0.005)
     kinds = Servos(shoulder, thigh, thigh)
-    start = S.to_unit(kinds, sharing)
-    moved = [S.from_unit(u, sharing) for u in S.hops(start)]
+    start = servos.to_unit(kinds, sharing)
+    moved = [servos.from_unit(u, sharing) for u in servos.hops(start)]
     assert len(moved) == 4
     names = ("shoulder",) if sharing == "shared" else ("shoulder", "thigh", "calf")
     for name in names:
@@ -161,14 +163,16 @@ def test_the_restarts_run_at_population_10_then_16_and_every_end_is_kept(monkeyp
         calls.append((population, sigma, generations, seed, np.array(mean)))
         return np.full(len(mean), 0.1 * len(calls)), next(costs), population * generations
 
-    monkeypatch.setattr(S, "_cma", cma)
-    start = np.full(len(S.FITTED), 0.5)
-    best, cost, evaluations, ends = S._restarts(None, [], np.ones(1), "shared", start, 50, 10, 2, 7)
+    monkeypatch.setattr(servos, "_cma", cma)
+    start = np.full(len(servos.FITTED), 0.5)
+    best, cost, evaluations, ends = servos._restarts(
+        None, [], np.ones(1), "shared", start, 50, 10, 2, 7
+    )
     assert [c[0] for c in calls] == [10, 10, 10, 16, 16, 16]
     assert [c[1] for c in calls] == pytest.approx([0.3, 0.3, 0.1] * 2)
     assert [c[2] for c in calls] == [25, 25, 50] * 2
     assert [c[3] for c in calls] == [7, 8, 9] * 2
-    armature = S.FITTED.index("armature")
+    armature = servos.FITTED.index("armature")
     for c, a in zip(calls, (0.5, 0.75, None, 0.5, 0.75, None)):
         if a is not None:  # the valley starts, each pass the same
             assert c[4][armature] == pytest.approx(a)
@@ -184,17 +188,17 @@ def test_outside_bin_residuals_measure_the_distance_from_each_read_backs_byte_bi
     # stand pose), the nominal servo far outside; the residual is the distance from the
     # bin's edge, checked by hand on the rounded angles: 0 where the simulated angle
     # rounds to the read's byte.
-    truth = S.BENCH_TRUTHS[0][1]
-    log = S.simulate_session(truth, PLAN, tmp_path / "servos.jsonl", jitter_s=0.0)
-    logs = S.load_servo_logs([log.parent])
+    truth = servos.BENCH_TRUTHS[0][1]
+    log = servos.simulate_session(truth, PLAN, tmp_path / "servos.jsonl", jitter_s=0.0)
+    logs = servos.load_servo_logs([log.parent])
     windows = logs.windows
     weights = np.ones(len(windows))
-    replay = S.Replay(logs.mode, S.DEFAULT_KINEMATICS, 2)
-    r = S.outside_bin_residuals(replay, [truth, Servos()], windows, weights)
+    replay = servos.Replay(logs.mode, servos.DEFAULT_KINEMATICS, 2)
+    r = servos.outside_bin_residuals(replay, [truth, Servos()], windows, weights)
     assert r.shape == (2, sum(w.read_q.size for w in windows))
     rms = np.sqrt(np.mean(r**2, axis=1))
     assert rms[0] < 1e-4 < 0.01 < rms[1]
-    params = [S.servo_overrides(c) for c in (truth, Servos())]
+    params = [servos.servo_overrides(c) for c in (truth, Servos())]
     replay.set_candidates(params)
     sim = np.concatenate([s.reshape(2, -1) for s in replay_windows(replay, params, windows)], 1)
     reads = np.concatenate([w.read_q.reshape(-1) for w in windows])
@@ -208,20 +212,20 @@ def test_polish_is_not_pulled_by_a_burst_of_late_reads(tmp_path, monkeypatch):
     # reads of a step show the joints where they were 3 reads (8 ms) earlier. From the
     # hidden truth, the Cauchy polish ends where it ends on the clean log; least squares
     # on the squares is pulled tens of percent away by those ten reads of 8000.
-    truth = S.BENCH_TRUTHS[0][1]
-    S.simulate_session(truth, PLAN, tmp_path / "servos.jsonl", jitter_s=0.0005, seed=1)
-    logs = S.load_servo_logs([tmp_path])
-    fitted, _ = S.split(logs.windows)
+    truth = servos.BENCH_TRUTHS[0][1]
+    servos.simulate_session(truth, PLAN, tmp_path / "servos.jsonl", jitter_s=0.0005, seed=1)
+    logs = servos.load_servo_logs([tmp_path])
+    fitted, _ = servos.split(logs.windows)
     windows = logs.windows[: max(fitted) + 1]
     weights = np.zeros(len(windows))
     weights[fitted] = 1.0
-    replay = S.Replay(logs.mode, S.DEFAULT_KINEMATICS, len(S.FITTED) + 1, threads=2)
-    start = S.to_unit(truth, "shared")
+    replay = servos.Replay(logs.mode, servos.DEFAULT_KINEMATICS, len(servos.FITTED) + 1, threads=2)
+    start = servos.to_unit(truth, "shared")
 
     def kp_error(loss):
-        monkeypatch.setattr(S, "POLISH_LOSS", loss)
-        u, _, _ = S.polish(replay, windows, weights, "shared", start, evaluations=15)
-        return S.gain_errors(S.from_unit(u, "shared").thigh, truth.thigh)["kp"]
+        monkeypatch.setattr(servos, "POLISH_LOSS", loss)
+        u, _, _ = servos.polish(replay, windows, weights, "shared", start, evaluations=15)
+        return servos.gain_errors(servos.from_unit(u, "shared").thigh, truth.thigh)["kp"]
 
     clean = kp_error("cauchy")
     step = windows[4]
@@ -235,13 +239,16 @@ def test_polish_is_not_pulled_by_a_burst_of_late_reads(tmp_path, monkeypatch):
 
 
 def test_replays_do_not_depend_on_the_threads_nor_on_the_order_of_the_batch(good_log):
-    logs = S.load_servo_logs([good_log])
+    logs = servos.load_servo_logs([good_log])
     windows = logs.windows[:2]
     rng = np.random.default_rng(0)
-    params = [S.servo_overrides(S.from_unit(rng.uniform(0.2, 0.8, 7), "shared")) for _ in range(4)]
+    params = [
+        servos.servo_overrides(servos.from_unit(rng.uniform(0.2, 0.8, 7), "shared"))
+        for _ in range(4)
+    ]
     out = []
     for threads, order in ((1, params), (2, params), (2, params[::-1])):
-        replay = S.Replay(logs.mode, S.DEFAULT_KINEMATICS, 4, threads=threads)
+        replay = servos.Replay(logs.mode, servos.DEFAULT_KINEMATICS, 4, threads=threads)
         replay.set_candidates(order)
         sim = np.concatenate(replay_windows(replay, order, windows, rounded=False), axis=1)
         out.append(sim if order is params else sim[::-1])
@@ -259,11 +266,11 @@ def test_bench_servos_writes_every_case_its_pass_rate_and_provenance(tmp_path):
     assert doc["kind"] == "dogzilla-gait/bench" and doc["bench"] == "servos"
     assert len(doc["git"]["commit"]) == 40 and doc["date"][:2] == "20"
     assert doc["machine"]["cpu_count"] >= 1 and doc["versions"]["mujoco"]
-    assert [r["truth"] for r in doc["results"]] == [name for name, _ in S.BENCH_TRUTHS]
+    assert [r["truth"] for r in doc["results"]] == [name for name, _ in servos.BENCH_TRUTHS]
     assert doc["total"] == 3 and doc["passed"] == sum(r["passed"] for r in doc["results"])
     assert doc["pass_rate"] == doc["passed"] / 3
     assert "within 15 %" in doc["criterion"] and doc["settings"]["polish"] is False
-    for row, (_, truth) in zip(doc["results"], S.BENCH_TRUTHS):
+    for row, (_, truth) in zip(doc["results"], servos.BENCH_TRUTHS):
         assert row["kp"][0] == truth.thigh.kp  # the truth the row was judged against
         assert row["rmse_after_rad"] < row["rmse_before_rad"]
     assert f"passed: {doc['passed']} of 3" in result.stdout

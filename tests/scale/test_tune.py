@@ -43,9 +43,9 @@ def test_tune_writes_a_ready_train_config(tmp_path):
     assert doc["ppo"]["policy_kwargs"]["net_arch"] in ([16, 16], [32, 32])
     base = yaml.safe_load((REPO / "configs" / "quickstart.yaml").read_text())
     assert doc["ppo"]["n_timesteps"] == base["ppo"]["n_timesteps"]
-    from dogzilla_gait.train import config as C
+    from dogzilla_gait.train import config
 
-    loaded = C.load(C.TrainConfig, best)  # a config `train --config` accepts
+    loaded = config.load(config.TrainConfig, best)  # a config `train --config` accepts
     assert loaded.ppo.n_envs == 1
     assert len(list((out / "trials").iterdir())) == 2
     show = run("study", "show", "--storage", f"sqlite:///{out / 'tune.db'}", "--study", "tune")

@@ -12,7 +12,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 from dogzilla_gait.envs.residual_env import DogzillaResidualEnv
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies.actor import load_policy
-from dogzilla_gait.train import config as C
+from dogzilla_gait.train import config as train_config
 from dogzilla_gait.train.policy import load_run
 from tests.train.conftest import REPO, cli, write_yaml
 
@@ -60,7 +60,9 @@ def test_export_policy_equals_the_torch_policy_on_recorded_observations(residual
     cli("export", str(run_dir), "--policy", str(path))
     actor = load_policy(path)
     meta = actor.metadata
-    env = DogzillaResidualEnv(**C.load(C.TrainConfig, run_dir / "config.yaml").env_kwargs())
+    env = DogzillaResidualEnv(
+        **train_config.load(train_config.TrainConfig, run_dir / "config.yaml").env_kwargs()
+    )
     assert meta["env_id"] == env.env_id == "DogzillaResidual-v0"
     assert meta["acts_every"] == "control_tick" and meta["control_period_s"] == 0.02
     assert actor.obs_fields == [f.name for f in env.observation_fields]
@@ -95,20 +97,20 @@ def test_export_out_refuses_a_residual_run(residual_run, tmp_path):
 
 
 def test_configs_without_an_env_id_train_the_gait_env():
-    config = C.load(C.TrainConfig, REPO / "configs/quickstart.yaml")
+    config = train_config.load(train_config.TrainConfig, REPO / "configs/quickstart.yaml")
     assert config.env_id == "DogzillaGait-v1" and "id" not in config.env_kwargs()
-    residual = C.load(C.TrainConfig, REPO / "configs/residual.yaml")
-    assert isinstance(residual, C.ResidualTrainConfig)
+    residual = train_config.load(train_config.TrainConfig, REPO / "configs/residual.yaml")
+    assert isinstance(residual, train_config.ResidualTrainConfig)
     assert residual.env_id == "DogzillaResidual-v0"
 
 
 def test_unknown_env_id_and_keys_are_named(tmp_path):
     bad = write_yaml(tmp_path / "a.yaml", {"env": {"id": "Moon-v0"}})
     with pytest.raises(ConfigError, match="Moon-v0"):
-        C.load(C.TrainConfig, bad)
+        train_config.load(train_config.TrainConfig, bad)
     wrong = write_yaml(tmp_path / "b.yaml", {"env": {"id": "DogzillaResidual-v0", "max_cycles": 3}})
     with pytest.raises(ConfigError, match="max_cycles"):
-        C.load(C.TrainConfig, wrong)
+        train_config.load(train_config.TrainConfig, wrong)
 
 
 def test_evaluate_a_residual_run_reports_the_world_and_the_residuals(residual_run, tmp_path):
@@ -117,7 +119,7 @@ def test_evaluate_a_residual_run_reports_the_world_and_the_residuals(residual_ru
     the residuals per leg over time, inside their bounds."""
     import matplotlib.image
 
-    from dogzilla_gait.envs import disturbance as D
+    from dogzilla_gait.envs import disturbance
     from dogzilla_gait.policies.gait_file import load_gait_file
 
     run_dir, _ = residual_run
@@ -128,11 +130,13 @@ def test_evaluate_a_residual_run_reports_the_world_and_the_residuals(residual_ru
     )  # fmt: skip
     assert "pushes-0.5Ns" in proc.stdout and (report / "report.html").is_file()
     doc = json.loads((report / "report.json").read_text())
-    held = D.held_out_world("pushes-0.5Ns")
+    held = disturbance.held_out_world("pushes-0.5Ns")
     gait = load_gait_file(REPO / "configs/gaits/fast.json")
     for episode, speed in zip(doc["episodes"], (0.10, 0.15)):
         duration = 4 * gait.params_for_speed(speed).period_s
-        world = D.draw_world(held.ranges, np.random.default_rng(held.seed), 0.02, duration)
+        world = disturbance.draw_world(
+            held.ranges, np.random.default_rng(held.seed), 0.02, duration
+        )
         assert doc["world"]["floor_friction"] == world.floor_friction == 1.0
         assert episode["target_speed_mps"] == speed
         ticks = round(episode["duration_s"] / 0.02)

@@ -11,8 +11,7 @@ import pytest
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
 from dogzilla_gait.policies.gait import GaitParams
 from dogzilla_gait.policies.gait_file import load_gait_file, model_hash
-from dogzilla_gait.train import search as S
-from dogzilla_gait.train import studies
+from dogzilla_gait.train import search, studies
 from tests.train.conftest import TINY_SEARCH, cli, write_yaml
 
 
@@ -88,7 +87,7 @@ def test_objective_counts_a_fall_against_every_lost_cycle():
     # A 0.1 degree tilt limit makes the first cycle a fall.
     env = DogzillaGaitEnv(max_cycles=3, fall_tilt_deg=0.1)
     params = GaitParams(period_s=0.6)
-    value, sim_s, fell = S.score_params(env, params, 0.1, cycles=3, warmup_cycles=1, seed=0)
+    value, sim_s, fell = search.score_params(env, params, 0.1, cycles=3, warmup_cycles=1, seed=0)
     # both scored cycles cut off at the worst cycle cost (the env's docstring formula),
     # and the fall penalty once, over the two scored cycles
     worst = 400.0 * 0.5**2 + 1000.0 * 0.09**2
@@ -100,7 +99,7 @@ def test_objective_counts_a_fall_against_every_lost_cycle():
 def test_objective_is_the_mean_reward_after_warmup():
     env = DogzillaGaitEnv(max_cycles=3)
     params = GaitParams(xs_mm=-20, xg_mm=20, zm_mm=15, beta=0.75, period_s=0.6)
-    value, sim_s, fell = S.score_params(env, params, 0.1, cycles=3, warmup_cycles=1, seed=0)
+    value, sim_s, fell = search.score_params(env, params, 0.1, cycles=3, warmup_cycles=1, seed=0)
     env.reset(seed=0, options={"target_speed_mps": 0.1})
     rewards = [env.step_params(params)[1] for _ in range(3)]
     assert not fell and value == pytest.approx(sum(rewards[1:]) / 2)
@@ -110,7 +109,7 @@ def test_objective_is_the_mean_reward_after_warmup():
 
 def test_trial_params_caps_step_height_like_the_env():
     base = GaitParams(zn_mm=100.0)
-    p = S.trial_params(base, {"zm_mm": 30.0})
+    p = search.trial_params(base, {"zm_mm": 30.0})
     assert p.zm_mm == pytest.approx(25.0)  # the foot may rise to z = 75 mm, no higher
 
 

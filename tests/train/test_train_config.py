@@ -8,24 +8,24 @@ import pytest
 import torch.nn as nn
 
 from dogzilla_gait.errors import ConfigError
-from dogzilla_gait.train import config as C
+from dogzilla_gait.train import config
 from tests.train.conftest import REPO, cli, write_yaml
 
 
 def test_shipped_configs_load():
     for name in ("quickstart", "ppo"):
-        cfg = C.load(C.TrainConfig, REPO / "configs" / f"{name}.yaml")
+        cfg = config.load(config.TrainConfig, REPO / "configs" / f"{name}.yaml")
         assert cfg.env.target_speed_range_mps is not None  # one policy for every speed
         assert cfg.eval.target_speeds_mps == (0.05, 0.10, 0.15, 0.20)
-    search = C.load(C.SearchConfig, REPO / "configs" / "search.yaml")
+    search = config.load(config.SearchConfig, REPO / "configs" / "search.yaml")
     assert search.search.sampler == "cmaes"
-    fast = C.load(C.SearchConfig, REPO / "configs" / "fast.yaml")
+    fast = config.load(config.SearchConfig, REPO / "configs" / "fast.yaml")
     assert fast.env.phase_order == "trot" and "period_s" in fast.env.action_fields
     assert fast.eval.target_speeds_mps == (0.05, 0.10, 0.15, 0.20, 0.25, 0.30)
 
 
 def test_config_is_frozen():
-    cfg = C.TrainConfig()
+    cfg = config.TrainConfig()
     with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.ppo.n_steps = 3  # type: ignore[misc]
     with pytest.raises(dataclasses.FrozenInstanceError):
@@ -35,7 +35,7 @@ def test_config_is_frozen():
 def test_unknown_ppo_key_names_key_file_and_allowed(tmp_path):
     path = write_yaml(tmp_path / "bad.yaml", {"ppo": {"n_stepz": 64}})
     with pytest.raises(ConfigError) as err:
-        C.load(C.TrainConfig, path)
+        config.load(config.TrainConfig, path)
     assert "n_stepz" in err.value.cause and str(path) in err.value.cause
     assert "n_steps" in err.value.fix and "batch_size" in err.value.fix
 
@@ -43,7 +43,7 @@ def test_unknown_ppo_key_names_key_file_and_allowed(tmp_path):
 def test_unknown_env_key_lists_the_env_arguments(tmp_path):
     path = write_yaml(tmp_path / "bad.yaml", {"env": {"target_speed": 0.1}})
     with pytest.raises(ConfigError) as err:
-        C.load(C.TrainConfig, path)
+        config.load(config.TrainConfig, path)
     assert "env.target_speed" in err.value.cause or "'target_speed'" in err.value.cause
     assert "target_speed_mps" in err.value.fix and "velocity_weight" in err.value.fix
 
@@ -51,55 +51,59 @@ def test_unknown_env_key_lists_the_env_arguments(tmp_path):
 def test_ill_typed_value_names_key(tmp_path):
     path = write_yaml(tmp_path / "bad.yaml", {"ppo": {"n_steps": "many"}})
     with pytest.raises(ConfigError, match=r"ppo\.n_steps = 'many' is not an integer"):
-        C.load(C.TrainConfig, path)
+        config.load(config.TrainConfig, path)
     with pytest.raises(ConfigError, match="activation_fn"):
-        C.load(C.TrainConfig, None, ["ppo.policy_kwargs.activation_fn=swish"])
+        config.load(config.TrainConfig, None, ["ppo.policy_kwargs.activation_fn=swish"])
 
 
 def test_unknown_key_inside_normalize_mapping_is_named():
     with pytest.raises(ConfigError, match="norm_obz"):
-        C.load(C.TrainConfig, None, ["ppo.normalize={norm_obz: true}"])
+        config.load(config.TrainConfig, None, ["ppo.normalize={norm_obz: true}"])
 
 
 def test_env_values_checked_by_the_env():
     with pytest.raises(ConfigError, match="action_fields"):
-        C.load(C.TrainConfig, None, ["env.action_fields=[xs_mm, knee]"])
+        config.load(config.TrainConfig, None, ["env.action_fields=[xs_mm, knee]"])
 
 
 def test_batch_size_must_fit_the_rollout():
     with pytest.raises(ConfigError, match="batch_size"):
-        C.load(C.TrainConfig, None, ["ppo.n_steps=16", "ppo.n_envs=2", "ppo.batch_size=64"])
+        config.load(
+            config.TrainConfig, None, ["ppo.n_steps=16", "ppo.n_envs=2", "ppo.batch_size=64"]
+        )
 
 
 def test_schedules_zoo_notation():
-    assert C.schedule(3e-4) == pytest.approx(3e-4)
-    lin = C.schedule("lin_3e-4")
+    assert config.schedule(3e-4) == pytest.approx(3e-4)
+    lin = config.schedule("lin_3e-4")
     assert lin(1.0) == pytest.approx(3e-4) and lin(0.5) == pytest.approx(1.5e-4)
     with pytest.raises(ConfigError, match="learning_rate"):
-        C.load(C.TrainConfig, None, ["ppo.learning_rate=exp_3"])
+        config.load(config.TrainConfig, None, ["ppo.learning_rate=exp_3"])
 
 
 def test_policy_kwargs_to_sb3():
-    kwargs = C.PolicyKwargs(net_arch={"pi": (32,), "vf": (64, 64)}, activation_fn="relu").to_sb3()
+    kwargs = config.PolicyKwargs(
+        net_arch={"pi": (32,), "vf": (64, 64)}, activation_fn="relu"
+    ).to_sb3()
     assert kwargs["net_arch"] == {"pi": [32], "vf": [64, 64]}
     assert kwargs["activation_fn"] is nn.ReLU
     with pytest.raises(ConfigError, match="net_arch"):
-        C.load(C.TrainConfig, None, ["ppo.policy_kwargs.net_arch=[64, -1]"])
+        config.load(config.TrainConfig, None, ["ppo.policy_kwargs.net_arch=[64, -1]"])
 
 
 def test_normalize_true_means_defaults():
-    assert C.PPOConfig(normalize=True).normalize_config == C.NormalizeConfig()
-    assert C.PPOConfig(normalize=False).normalize_config is None
+    assert config.PPOConfig(normalize=True).normalize_config == config.NormalizeConfig()
+    assert config.PPOConfig(normalize=False).normalize_config is None
 
 
 def test_search_ranges_checked():
     with pytest.raises(ConfigError, match="knee"):
-        C.load(C.SearchConfig, None, ["search.ranges={knee: [0, 1]}"])
+        config.load(config.SearchConfig, None, ["search.ranges={knee: [0, 1]}"])
     with pytest.raises(ConfigError, match="beta"):
-        C.load(C.SearchConfig, None, ["search.ranges={beta: [0.2, 0.9]}"])  # below 0.5
-    cfg = C.load(C.SearchConfig, None, ["search.ranges={period_s: [0.5, 1.0]}"])
+        config.load(config.SearchConfig, None, ["search.ranges={beta: [0.2, 0.9]}"])  # below 0.5
+    cfg = config.load(config.SearchConfig, None, ["search.ranges={period_s: [0.5, 1.0]}"])
     assert cfg.search.space(("xs_mm",)) == {"period_s": (0.5, 1.0)}
-    assert C.SearchConfig().search.space(("xs_mm", "beta")) == {
+    assert config.SearchConfig().search.space(("xs_mm", "beta")) == {
         "xs_mm": (-35.0, 5.0),
         "beta": (0.5, 0.9),
     }
