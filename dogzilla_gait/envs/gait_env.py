@@ -4,17 +4,17 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, Optional, Tuple, Union
+from typing import Any, Dict, List, Optional, Tuple, Union
 
-import gymnasium as gym
 import mujoco
 import numpy as np
 from gymnasium import spaces
 
 from dogzilla_gait.envs import ENV_ID, disturbance, physics, realism, sim
 from dogzilla_gait.envs import model as model_lib
+from dogzilla_gait.envs.base import CoreSettings, EnvCore
 from dogzilla_gait.envs.gait_render import RENDER_QUALITIES, TrackingRender
-from dogzilla_gait.envs.gait_reward import REWARD_TERMS, CycleReward
+from dogzilla_gait.envs.gait_reward import CycleReward
 from dogzilla_gait.envs.gait_rollout import CycleMetrics, cycle_joint_targets, cycle_metrics
 from dogzilla_gait.envs.gait_spaces import (
     ACTION_RANGES,
@@ -23,32 +23,23 @@ from dogzilla_gait.envs.gait_spaces import (
     OBS_FIELDS,
     ActionMap,
     ObsField,
-    check_target_speed,
-    check_target_speed_range,
 )
 from dogzilla_gait.envs.model import SimOptions
 from dogzilla_gait.errors import ConfigError
-from dogzilla_gait.policies.calibration import NOMINAL_SERVO, Calibration, load_calibration
+from dogzilla_gait.policies.calibration_data import Calibration
 from dogzilla_gait.policies.gait import (
     GaitParams,
     check_samples_per_cycle,
 )
 
-# The names importers take from here (the env's parts live in gait_spaces, gait_reward,
-# gait_rollout and gait_render).
-__all__ = [
-    "ACTION_RANGES",
-    "DEFAULT_ACTION_FIELDS",
-    "OBS_FIELDS",
-    "REWARD_TERMS",
-    "CycleMetrics",
-    "DogzillaGaitEnv",
-    "ObsField",
-    "check_target_speed",
-]
+__all__ = ["DogzillaGaitEnv"]
 
 
-class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
+# The keywords that make the base gait (the parameters the action does not set).
+BASE_PARAM_KEYWORDS = tuple(f.name for f in dataclasses.fields(GaitParams))
+
+
+class DogzillaGaitEnv(CycleReward, TrackingRender, EnvCore):
     """Gait-parameter environment of the DOGZILLA S1 (MuJoCo), one step per gait cycle.
 
     The policy chooses the parameters of the thesis' step-function gait (eqs. 29-31) once per
@@ -124,8 +115,73 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
     contact (rolling and pivoting do not count; see ``sim.contact_slip_m``).
 
     ## Arguments
-    See :meth:`__init__`; every tunable is a typed keyword with a default, so configs and
+    Every tunable is a typed keyword with a default, so configs and
     ``gymnasium.make("DogzillaGait-v1", **kwargs)`` take the same keys.
+
+    Args:
+        target_speed_mps: V_ref, forward speed to track, m/s.
+        target_speed_range_mps: if given, V_ref is drawn uniformly from it every reset.
+        stability_ref_m: S_ref, the reference static stability margin, m.
+        velocity_weight: w_v, 1/(m/s)²: a 0.05 m/s error costs 1 by default.
+        stability_weight: w_s, 1/m²: a 30 mm margin error costs 0.9 by default.
+        fall_penalty: subtracted once when the robot falls or the simulation goes
+            unstable, on top of the cut-off cycles (see Rewards); > 0 makes falling
+            strictly worse than the worst standing episode.
+        realism_weight: w_r, weight of the realism term (0: off).
+        realism_speed_factor: the gate's limit on measured / kinematic speed.
+        realism_slip_mm: the gate's limit on contact slip per stance, mm.
+        realism_cost_clip: the realism cost of one cycle is clipped to this (bounds W).
+        action_fields: gait parameters the action sets, in order (see Action Space).
+        xs_mm: Xs when not in the action, mm (leg frame).
+        xg_mm: Xg when not in the action, mm.
+        ys_mm: Ys when not in the action, mm.
+        yg_mm: Yg when not in the action, mm.
+        zn_mm: stance height Zn when not in the action, mm below the thigh joint.
+        zm_mm: step height Zm when not in the action, mm (> 0 lifts).
+        beta: duty factor when not in the action.
+        period_s: cycle period T when not in the action, s.
+        gait: ``"continuous"`` or ``"discontinuous"``.
+        shape: transfer path, ``"rectangle"`` (thesis eqs. 29-31) or ``"ellipse"``.
+        phase_order: ``"walk"`` (thesis eqs. 24-27) or ``"trot"`` (diagonal pairs).
+        control_period_s: how often a new joint target is sent (zero-order hold), s.
+        max_cycles: episode length in cycles.
+        settle_s: standing time after reset before the first cycle, s.
+        fall_tilt_deg: tilt of the body's up axis that counts as a fall, degrees.
+        min_base_height_m: base height below which the robot has fallen, m.
+        margin_floor_m: stability margins below this are clipped before averaging for
+            the reward and the observation, m.
+        margin_ceiling_m: margins above this are clipped likewise, m (bounds the
+            stability cost; the S1's feet cannot make a margin this large).
+        speed_error_clip_mps: |δv| is clipped to this in the reward, m/s (bounds the
+            velocity cost; V_ref is at most 0.5 m/s).
+        latency_s: command latency (targets reach the servos this late), s.
+        servo_speed_limit_radps: limit on how fast targets may change, rad/s (None: no
+            limit beyond the servo model's own).
+        randomize: draw friction, masses, servo gains and latency anew every episode.
+        randomize_options: the ranges ``randomize`` draws from (its ``*_range*``
+            fields; the others are ignored here), or a mapping of its fields.
+            Default: ``SimOptions()``'s ranges, whose latency is 20-80 ms; pass
+            ``latency_range_s=(0.040, 0.100)`` for the 40-100 ms quoted for XGO-class
+            robots.
+        physics_timestep_s: physics timestep, s (None: the model's 2 ms, or
+            ``randomize_options.physics_timestep_s`` if that is set).
+        impratio: MuJoCo's frictional/normal impedance ratio (None: the model's 100).
+        foot_radius_mm: radius of the foot collision spheres, mm (None: the model's 6).
+        render_mode: ``"rgb_array"`` or None.
+        render_width: frame width, pixels.
+        render_height: frame height, pixels.
+        render_quality: ``"full"`` (shadows and floor reflections) or ``"fast"``
+            (neither: about 4x faster on Mesa's software renderer).
+        calibration: a robot's calibration (a file path or a ``Calibration``): the
+            model is built for its geometry and servos; its servo delay (the largest
+            of the joint kinds) adds to ``latency_s``, its speed limit replaces a
+            ``servo_speed_limit_radps`` of None, and its deadband shapes the targets.
+            Domain randomisation draws around the calibrated model: kp and kv
+            scale its gains, and the latency range moves by its delay minus the
+            nominal servo's 40 ms.
+        disturbances: disturbed worlds (:mod:`~dogzilla_gait.envs.disturbance`): None
+            (none), a held-out world's name (that world every episode) or ranges (one
+            world drawn per episode); a push lands at the start of the cycle it falls in.
 
     ## Version History
     - v1: a cycle that ends the episode is charged W, ``fall_penalty`` and W per cut-off
@@ -183,164 +239,50 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
         calibration: Union[str, Path, Calibration, None] = None,
         disturbances: Union[None, str, disturbance.DisturbanceRanges] = None,
     ) -> None:
-        """Create the environment.
-
-        Args:
-            target_speed_mps: V_ref, forward speed to track, m/s.
-            target_speed_range_mps: if given, V_ref is drawn uniformly from it every reset.
-            stability_ref_m: S_ref, the reference static stability margin, m.
-            velocity_weight: w_v, 1/(m/s)²: a 0.05 m/s error costs 1 by default.
-            stability_weight: w_s, 1/m²: a 30 mm margin error costs 0.9 by default.
-            fall_penalty: subtracted once when the robot falls or the simulation goes
-                unstable, on top of the cut-off cycles (see Rewards); > 0 makes falling
-                strictly worse than the worst standing episode.
-            realism_weight: w_r, weight of the realism term (0: off).
-            realism_speed_factor: the gate's limit on measured / kinematic speed.
-            realism_slip_mm: the gate's limit on contact slip per stance, mm.
-            realism_cost_clip: the realism cost of one cycle is clipped to this (bounds W).
-            action_fields: gait parameters the action sets, in order (see Action Space).
-            xs_mm: Xs when not in the action, mm (leg frame).
-            xg_mm: Xg when not in the action, mm.
-            ys_mm: Ys when not in the action, mm.
-            yg_mm: Yg when not in the action, mm.
-            zn_mm: stance height Zn when not in the action, mm below the thigh joint.
-            zm_mm: step height Zm when not in the action, mm (> 0 lifts).
-            beta: duty factor when not in the action.
-            period_s: cycle period T when not in the action, s.
-            gait: ``"continuous"`` or ``"discontinuous"``.
-            shape: transfer path, ``"rectangle"`` (thesis eqs. 29-31) or ``"ellipse"``.
-            phase_order: ``"walk"`` (thesis eqs. 24-27) or ``"trot"`` (diagonal pairs).
-            control_period_s: how often a new joint target is sent (zero-order hold), s.
-            max_cycles: episode length in cycles.
-            settle_s: standing time after reset before the first cycle, s.
-            fall_tilt_deg: tilt of the body's up axis that counts as a fall, degrees.
-            min_base_height_m: base height below which the robot has fallen, m.
-            margin_floor_m: stability margins below this are clipped before averaging for
-                the reward and the observation, m.
-            margin_ceiling_m: margins above this are clipped likewise, m (bounds the
-                stability cost; the S1's feet cannot make a margin this large).
-            speed_error_clip_mps: |δv| is clipped to this in the reward, m/s (bounds the
-                velocity cost; V_ref is at most 0.5 m/s).
-            latency_s: command latency (targets reach the servos this late), s.
-            servo_speed_limit_radps: limit on how fast targets may change, rad/s (None: no
-                limit beyond the servo model's own).
-            randomize: draw friction, masses, servo gains and latency anew every episode.
-            randomize_options: the ranges ``randomize`` draws from (its ``*_range*``
-                fields; the others are ignored here), or a mapping of its fields.
-                Default: ``SimOptions()``'s ranges, whose latency is 20-80 ms; pass
-                ``latency_range_s=(0.040, 0.100)`` for the 40-100 ms quoted for XGO-class
-                robots.
-            physics_timestep_s: physics timestep, s (None: the model's 2 ms, or
-                ``randomize_options.physics_timestep_s`` if that is set).
-            impratio: MuJoCo's frictional/normal impedance ratio (None: the model's 100).
-            foot_radius_mm: radius of the foot collision spheres, mm (None: the model's 6).
-            render_mode: ``"rgb_array"`` or None.
-            render_width: frame width, pixels.
-            render_height: frame height, pixels.
-            render_quality: ``"full"`` (shadows and floor reflections) or ``"fast"``
-                (neither: about 4x faster on Mesa's software renderer).
-            calibration: a robot's calibration (a file path or a ``Calibration``): the
-                model is built for its geometry and servos; its servo delay (the largest
-                of the joint kinds) adds to ``latency_s``, its speed limit replaces a
-                ``servo_speed_limit_radps`` of None, and its deadband shapes the targets.
-                Domain randomisation draws around the calibrated model: kp and kv
-                scale its gains, and the latency range moves by its delay minus the
-                nominal servo's 40 ms.
-            disturbances: disturbed worlds (:mod:`~dogzilla_gait.envs.disturbance`): None
-                (none), a held-out world's name (that world every episode) or ranges (one
-                world drawn per episode); a push lands at the start of the cycle it falls in.
-        """
-        self.render_mode = render_mode
-        if render_mode not in (None, "rgb_array"):
-            raise ConfigError(f"render_mode {render_mode!r} is not supported", "use 'rgb_array'")
+        """Create the environment (the keywords: the class docstring's Arguments)."""
+        keywords = dict(locals())
+        core = CoreSettings.pick(keywords)
+        self._init_core(core)
+        self._init_render(render_mode, render_width, render_height, render_quality)
         self._actions = ActionMap(action_fields, control_period_s)
         self.action_fields = self._actions.fields
-        self.target_speed_mps = check_target_speed(target_speed_mps, "target_speed_mps")
-        self.target_speed_range_mps = check_target_speed_range(target_speed_range_mps)
-        self.stability_ref_m = float(stability_ref_m)
         self.velocity_weight = float(velocity_weight)
         self.stability_weight = float(stability_weight)
-        self.fall_penalty = float(fall_penalty)
         self.realism_weight = float(realism_weight)
         self.realism_limits = realism.RealismLimits(realism_speed_factor, realism_slip_mm)
         self.realism_cost_clip = float(realism_cost_clip)
-        self.base_params = GaitParams(
-            xs_mm=xs_mm,
-            xg_mm=xg_mm,
-            ys_mm=ys_mm,
-            yg_mm=yg_mm,
-            zn_mm=zn_mm,
-            zm_mm=zm_mm,
-            beta=beta,
-            period_s=period_s,
-            gait=gait,
-            shape=shape,
-            phase_order=phase_order,
-        )
-        self.control_period_s = float(control_period_s)
-        self.max_cycles = int(max_cycles)
-        self.settle_s = float(settle_s)
-        self.fall_tilt_deg = float(fall_tilt_deg)
-        self.min_base_height_m = float(min_base_height_m)
-        self.margin_floor_m = float(margin_floor_m)
-        self.margin_ceiling_m = float(margin_ceiling_m)
-        self.speed_error_clip_mps = float(speed_error_clip_mps)
         self.check_reward_settings()
-        self.latency_s = float(latency_s)
-        self.servo_speed_limit_radps = servo_speed_limit_radps
-        self.randomize = bool(randomize)
-        if isinstance(randomize_options, Mapping):  # from a config (dataclasses.asdict)
-            randomize_options = SimOptions(**randomize_options)
-        self.randomize_options = randomize_options
-        self.render_width = int(render_width)
-        self.render_height = int(render_height)
-        if render_quality not in RENDER_QUALITIES:
-            raise ConfigError(
-                f"render_quality {render_quality!r} is unknown", f"use one of {RENDER_QUALITIES}"
-            )
-        self.render_quality = render_quality
-
-        if isinstance(calibration, (str, Path)):
-            calibration = load_calibration(calibration)
-        self.calibration: Optional[Calibration] = calibration
-        servos = calibration.servos if calibration is not None else None
-        self._deadband_rad: Optional[np.ndarray] = None
-        if servos is not None:
-            delay_s = float(servos.per_joint("delay_s").max())
-            self.latency_s += delay_s
-            # randomised latency is drawn around this robot's delay, not the nominal servo's
-            shift_s = delay_s - NOMINAL_SERVO.delay_s
-            options = self.randomize_options or SimOptions(randomize=True)
-            low, high = options.latency_range_s
-            self.randomize_options = dataclasses.replace(
-                options, latency_range_s=(max(0.0, low + shift_s), max(0.0, high + shift_s))
-            )
-            if self.servo_speed_limit_radps is None:
-                self.servo_speed_limit_radps = model_lib.servo_arrays(servos, "max_speed_radps")
-            if np.any(servos.per_joint("deadband_rad") > 0):
-                self._deadband_rad = model_lib.servo_arrays(servos, "deadband_rad")
+        self.base_params = GaitParams(**{name: keywords[name] for name in BASE_PARAM_KEYWORDS})
+        self.max_cycles = int(max_cycles)
+        self._calibrate(calibration, servo_speed_limit_radps)
         self.disturbances = disturbance.disturbances_from(disturbances)
-        extend = disturbance.add_payload_body if self.disturbances is not None else None
-        self.sim = sim.Simulation(calibration, extend_spec=extend)
-        if physics_timestep_s is None and randomize_options is not None:
-            physics_timestep_s = randomize_options.physics_timestep_s
-        self.physics = physics.PhysicsSettings(physics_timestep_s, impratio, foot_radius_mm)
-        physics.apply(self.sim.model, self.physics)
-        self.nominal_model = self.sim.model
-        self.model = self.nominal_model
-        self.data = mujoco.MjData(self.model)
-        self.dt = float(self.model.opt.timestep)
+        if physics_timestep_s is None and core.randomize_options is not None:
+            physics_timestep_s = core.randomize_options.physics_timestep_s
+        settings = physics.PhysicsSettings(physics_timestep_s, impratio, foot_radius_mm)
+        self._build_model(settings, self.calibration, payload=self.disturbances is not None)
 
         k = len(self.action_fields)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(k,), dtype=np.float32)
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(8 + k,), dtype=np.float32)
+        self.last_rollout: Optional[Dict[str, np.ndarray]] = None
+        self._reset_episode_state()
 
+    def _init_render(self, mode: Optional[str], width: int, height: int, quality: str) -> None:
+        """The render keywords checked; no renderer until the first frame."""
+        if mode not in (None, "rgb_array"):
+            raise ConfigError(f"render_mode {mode!r} is not supported", "use 'rgb_array'")
+        if quality not in RENDER_QUALITIES:
+            raise ConfigError(
+                f"render_quality {quality!r} is unknown", f"use one of {RENDER_QUALITIES}"
+            )
+        self.render_mode = mode
+        self.render_width = int(width)
+        self.render_height = int(height)
+        self.render_quality = quality
         self._renderer: Optional[mujoco.Renderer] = None
         self._camera: Optional[mujoco.MjvCamera] = None
         self.record_fps: float = 0.0  # > 0: step() also renders frames at this rate
         self.frames: List[np.ndarray] = []
-        self.last_rollout: Optional[Dict[str, np.ndarray]] = None
-        self._reset_episode_state()
 
     @property
     def data(self) -> mujoco.MjData:
@@ -408,21 +350,10 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
         super().reset(seed=seed)
         options = options or {}
         self._reset_episode_state()
-        if "target_speed_mps" in options:
-            self.target_speed = check_target_speed(options["target_speed_mps"], "target_speed_mps")
-        elif self.target_speed_range_mps is not None:
-            lo, hi = self.target_speed_range_mps
-            self.target_speed = float(self.np_random.uniform(lo, hi))
-        else:
-            self.target_speed = self.target_speed_mps
+        self._draw_target_speed(options)
         if self.randomize or self.disturbances is not None:
-            longest_s = self.max_cycles * ACTION_RANGES["period_s"][1]
-            self.model, self.world, self.episode_randomization = disturbance.episode_model(
-                self.nominal_model, self.np_random, self.disturbances, self.randomize,
-                self.randomize_options, self.control_period_s, longest_s, self.latency_s,
-            )  # fmt: skip
+            self._draw_model(self.disturbances, self.max_cycles * ACTION_RANGES["period_s"][1])
             self._latency_steps = int(round(self.world.latency_s / self.dt))
-            self.data = mujoco.MjData(self.model)
             self.close()  # the renderer holds the previous model (and a GL context)
         self.sim.reset_home(self.model, self._data)
         home = self.sim.home_ctrl
@@ -469,18 +400,13 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, gym.Env):
         if result["unstable"]:
             # The metrics of a blown-up branch cannot be trusted: charged like a fall.
             info["termination_reason"] = result["unstable"]
-            terms = self.reward_terms(None, ended=True)
-            info.update({f"reward_{k}": v for k, v in terms.items()})
+            reward = self._reward_into(info, self.reward_terms(None, ended=True))
             info["fell"] = True
-            return self._observation(), float(sum(terms.values())), True, False, info
+            return self._observation(), reward, True, False, info
         metrics = result["metrics"]
         self._last_metrics = metrics
-        fell = metrics.tilt_max_deg > self.fall_tilt_deg or (
-            metrics.base_height_min_m < self.min_base_height_m
-        )
-        terms = self.reward_terms(metrics, ended=fell, params=params)
-        reward = float(sum(terms.values()))
-        info.update({f"reward_{k}": v for k, v in terms.items()})
+        fell = self._fell(metrics.tilt_max_deg, metrics.base_height_min_m)
+        reward = self._reward_into(info, self.reward_terms(metrics, ended=fell, params=params))
         info.update(
             {
                 "speed_mps": metrics.speed_mps,

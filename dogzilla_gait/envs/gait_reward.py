@@ -11,6 +11,7 @@ from __future__ import annotations
 from typing import Dict, Optional, Tuple
 
 from dogzilla_gait.envs import realism
+from dogzilla_gait.envs.base import ended_terms
 from dogzilla_gait.envs.gait_rollout import CycleMetrics
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies.gait import GaitParams
@@ -32,34 +33,25 @@ class CycleReward:
     speed_error_clip_mps: float
     realism_cost_clip: float
     realism_limits: realism.RealismLimits
+    worst_margin_error_m: float
     max_cycles: int
     target_speed: float
     base_params: GaitParams
     _cycle: int
 
     def check_reward_settings(self) -> None:
-        """Refuse weights and clips that would break the rule (W must bound a cycle).
+        """Refuse realism settings that would break the rule (W must bound a cycle); the
+        margin and speed clips are checked with the settings both envs share
+        (:class:`~dogzilla_gait.envs.base.CoreSettings`).
 
         Raises:
-            ConfigError: a negative realism weight, a clip that is not positive, or
-                S_ref outside the margin's clip range.
+            ConfigError: a negative realism weight or a realism clip that is not positive.
         """
         if not (self.realism_weight >= 0.0 and self.realism_cost_clip > 0.0):
             raise ConfigError(
                 f"realism_weight {self.realism_weight} must be >= 0 and realism_cost_clip "
                 f"{self.realism_cost_clip} > 0",
                 "use e.g. realism_weight 5 and realism_cost_clip 3",
-            )
-        if not (self.margin_floor_m < self.stability_ref_m < self.margin_ceiling_m):
-            raise ConfigError(
-                f"stability_ref_m {self.stability_ref_m} is not between margin_floor_m "
-                f"{self.margin_floor_m} and margin_ceiling_m {self.margin_ceiling_m}",
-                "give margin_floor_m < stability_ref_m < margin_ceiling_m",
-            )
-        if not self.speed_error_clip_mps > 0.0:
-            raise ConfigError(
-                f"speed_error_clip_mps = {self.speed_error_clip_mps} is not positive",
-                "give a clip such as 0.5 m/s",
             )
 
     @property
@@ -70,10 +62,7 @@ class CycleReward:
     @property
     def worst_stability_cost(self) -> float:
         """The largest stability term one cycle can cost (margin clipped into its range)."""
-        worst = max(
-            self.stability_ref_m - self.margin_floor_m, self.margin_ceiling_m - self.stability_ref_m
-        )
-        return self.stability_weight * worst**2
+        return self.stability_weight * self.worst_margin_error_m**2
 
     @property
     def worst_realism_cost(self) -> float:
@@ -98,14 +87,12 @@ class CycleReward:
         ``params`` (the cycle's gait) gives the kinematic speed the realism term needs.
         """
         if ended or metrics is None:
-            cut_off = max(0, self.max_cycles - self._cycle)
-            return {
-                "velocity": -self.worst_velocity_cost,
-                "stability": -self.worst_stability_cost,
-                "realism": -self.worst_realism_cost,
-                "fall": -self.fall_penalty,
-                "termination": -self.worst_cycle_cost * cut_off,
+            worst = {
+                "velocity": self.worst_velocity_cost,
+                "stability": self.worst_stability_cost,
+                "realism": self.worst_realism_cost,
             }
+            return ended_terms(worst, self.fall_penalty, self.max_cycles - self._cycle)
         realism_cost = 0.0
         if self.realism_weight > 0.0:
             realism_cost = self._cost_realism(metrics, params or self.base_params)

@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Dict, Mapping, Optional, Tuple, Union
+from typing import Any, Dict, Optional, Tuple, Union
 
-import gymnasium as gym
 import mujoco
 import numpy as np
 from gymnasium import spaces
 
 from dogzilla_gait.envs import RESIDUAL_ENV_ID, constants, disturbance, physics, sim
-from dogzilla_gait.envs.gait_env import ObsField, check_target_speed
+from dogzilla_gait.envs.base import CoreSettings, EnvCore, ended_terms
+from dogzilla_gait.envs.gait_spaces import ObsField
 from dogzilla_gait.envs.model import SimOptions
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies import residual as residual_policy
@@ -34,11 +34,20 @@ REWARD_TERMS: Tuple[str, ...] = (
 
 
 def resolve_gait_path(path: Union[str, Path]) -> Path:
-    """A gait file path as given, or else relative to the checkout (``configs/gaits/...``)."""
+    """A gait file path as given (absolute or from the current directory), or else
+    relative to the checkout (``configs/gaits/...``, where the configs name it).
+
+    Raises:
+        ConfigError: the file is in neither place (an installed package has no checkout).
+    """
     p = Path(path)
-    if p.is_absolute() or p.exists():
-        return p
-    return REPO_ROOT / p
+    for candidate in (p,) if p.is_absolute() else (p, REPO_ROOT / p):
+        if candidate.exists():
+            return candidate
+    raise ConfigError(
+        f"gait file {str(path)!r} is not found from the current directory or the checkout",
+        "pass gait_file= an existing gait JSON, e.g. a table made by search",
+    )
 
 
 def gravity_roll_pitch(quat: np.ndarray, up: np.ndarray) -> Tuple[float, float]:
@@ -64,7 +73,7 @@ def gravity_roll_pitch(quat: np.ndarray, up: np.ndarray) -> Tuple[float, float]:
     return roll, pitch
 
 
-class DogzillaResidualEnv(gym.Env):
+class DogzillaResidualEnv(EnvCore):
     """Residual control of the DOGZILLA S1 (MuJoCo) on a tuned gait, one step per control tick.
 
     A gait file's row at the commanded speed (``gait_file``; the row nearest V_ref) is the
@@ -138,8 +147,42 @@ class DogzillaResidualEnv(gym.Env):
     Truncates after ``max_duration_s`` (``max_ticks`` ticks).
 
     ## Arguments
-    See :meth:`__init__`; units in the names. Configs and ``gymnasium.make(
-    "DogzillaResidual-v0", **kwargs)`` take the same keys.
+    Units in the names. Configs and ``gymnasium.make("DogzillaResidual-v0", **kwargs)``
+    take the same keys.
+
+    Args:
+        gait_file: the TG's gait file (a path from the current directory, or else one
+            relative to the checkout such as ``configs/gaits/fast.json``; ConfigError when
+            neither exists); its row nearest V_ref is used.
+        target_speed_mps: V_ref, m/s.
+        target_speed_range_mps: if given, V_ref is drawn uniformly from it every reset.
+        residual_mm: bound of the foot residual on x, y, z, mm (0 drops the axis).
+        phase_rate_range: bound of the phase-rate change (0: no such action).
+        control_period_s: the control tick, s (deploy's sample period).
+        obs_latency_ticks: ticks between a reading and the driver having it.
+        servo_readback: observe the twelve servo angles too (rad, as late as the IMU).
+        max_duration_s: episode length, s.
+        settle_s: standing time after reset, s.
+        stability_ref_m: S_ref, m.
+        velocity_weight: w_v, per tick, 1/(m/s)².
+        stability_weight: w_s, per tick, 1/m².
+        tilt_weight: w_t, per tick, 1/rad².
+        action_rate_weight: w_a, per tick (per squared action change, mean over k).
+        fall_penalty: charged once on a fall or blow-up (> 0), on top of the cut-off ticks.
+        speed_window_s: time constant of the speed and margin averages, s.
+        speed_error_clip_mps: |δv| is clipped to this, m/s.
+        margin_floor_m: margins below this are clipped, m.
+        margin_ceiling_m: margins above this are clipped, m.
+        fall_tilt_deg: tilt from the floor normal that counts as a fall, degrees.
+        min_base_height_m: base height below which the robot has fallen, m.
+        latency_s: command latency without randomisation or disturbance, s.
+        randomize: draw friction, masses, servo gains and latency every episode.
+        randomize_options: the ranges for ``randomize`` (a SimOptions or its fields).
+        disturb: draw a disturbed world every episode.
+        disturbances: the ranges for ``disturb`` (DisturbanceRanges or its fields;
+            default: slopes ±6°, pushes up to 0.1 N·s, payload 0-150 g, floor friction
+            0.4-1.2, battery sag 0-15 %, latency 40-100 ms).
+        physics_timestep_s: physics timestep, s (None: the model's 2 ms).
     """
 
     metadata = {"render_modes": [], "render_fps": 50}
@@ -177,72 +220,11 @@ class DogzillaResidualEnv(gym.Env):
         disturbances: Optional[disturbance.DisturbanceRanges] = None,
         physics_timestep_s: Optional[float] = None,
     ) -> None:
-        """Create the environment.
-
-        Args:
-            gait_file: the TG's gait file (a path, or one relative to the checkout such as
-                ``configs/gaits/fast.json``); its row nearest V_ref is used.
-            target_speed_mps: V_ref, m/s.
-            target_speed_range_mps: if given, V_ref is drawn uniformly from it every reset.
-            residual_mm: bound of the foot residual on x, y, z, mm (0 drops the axis).
-            phase_rate_range: bound of the phase-rate change (0: no such action).
-            control_period_s: the control tick, s (deploy's sample period).
-            obs_latency_ticks: ticks between a reading and the driver having it.
-            servo_readback: observe the twelve servo angles too (rad, as late as the IMU).
-            max_duration_s: episode length, s.
-            settle_s: standing time after reset, s.
-            stability_ref_m: S_ref, m.
-            velocity_weight: w_v, per tick, 1/(m/s)².
-            stability_weight: w_s, per tick, 1/m².
-            tilt_weight: w_t, per tick, 1/rad².
-            action_rate_weight: w_a, per tick (per squared action change, mean over k).
-            fall_penalty: charged once on a fall or blow-up (> 0), on top of the cut-off ticks.
-            speed_window_s: time constant of the speed and margin averages, s.
-            speed_error_clip_mps: |δv| is clipped to this, m/s.
-            margin_floor_m: margins below this are clipped, m.
-            margin_ceiling_m: margins above this are clipped, m.
-            fall_tilt_deg: tilt from the floor normal that counts as a fall, degrees.
-            min_base_height_m: base height below which the robot has fallen, m.
-            latency_s: command latency without randomisation or disturbance, s.
-            randomize: draw friction, masses, servo gains and latency every episode.
-            randomize_options: the ranges for ``randomize`` (a SimOptions or its fields).
-            disturb: draw a disturbed world every episode.
-            disturbances: the ranges for ``disturb`` (DisturbanceRanges or its fields;
-                default: slopes ±6°, pushes up to 0.1 N·s, payload 0-150 g, floor friction
-                0.4-1.2, battery sag 0-15 %, latency 40-100 ms).
-            physics_timestep_s: physics timestep, s (None: the model's 2 ms).
-        """
+        """Create the environment (the keywords: the class docstring's Arguments)."""
+        self._init_core(CoreSettings.pick(locals()))
         self.gait_path = resolve_gait_path(gait_file)
         self.gait: GaitFile = load_gait_file(self.gait_path)
-        self.target_speed_mps = check_target_speed(target_speed_mps, "target_speed_mps")
-        if target_speed_range_mps is not None:
-            lo, hi = (
-                check_target_speed(v, "target_speed_range_mps") for v in target_speed_range_mps
-            )
-            if lo > hi:
-                raise ConfigError(
-                    f"target_speed_range_mps {tuple(target_speed_range_mps)} is reversed",
-                    "give (low, high)",
-                )
-            target_speed_range_mps = (lo, hi)
-        self.target_speed_range_mps = target_speed_range_mps
-        residual_mm = tuple(float(v) for v in residual_mm)
-        if len(residual_mm) != 3 or not all(0.0 <= v <= 20.0 for v in residual_mm):
-            raise ConfigError(
-                f"residual_mm = {residual_mm} must be three bounds in [0, 20] mm",
-                "e.g. residual_mm: [10, 5, 10]",
-            )
-        if not 0.0 <= phase_rate_range < 1.0:
-            raise ConfigError(
-                f"phase_rate_range = {phase_rate_range} is outside [0, 1)",
-                "e.g. 0.25 (the phase may run 25 % faster or slower)",
-            )
-        self.actions = residual_policy.ResidualAction(residual_mm, phase_rate_range)
-        if self.actions.size == 0:
-            raise ConfigError("the action is empty", "give a residual bound or a phase_rate_range")
-        self.residual_mm = residual_mm
-        self.phase_rate_range = float(phase_rate_range)
-        self.control_period_s = float(control_period_s)
+        self._init_actions(residual_mm, phase_rate_range)
         for _speed, row in self.gait.per_speed or ((None, self.gait.params),):
             check_samples_per_cycle(row, self.control_period_s, f"{self.gait_path} TG")
         if isinstance(obs_latency_ticks, bool) or obs_latency_ticks < 0:
@@ -250,53 +232,60 @@ class DogzillaResidualEnv(gym.Env):
         self.obs_latency_ticks = int(obs_latency_ticks)
         self.servo_readback = bool(servo_readback)
         self.max_duration_s = float(max_duration_s)
-        self.settle_s = float(settle_s)
-        self.stability_ref_m = float(stability_ref_m)
         self.velocity_weight = float(velocity_weight)
         self.stability_weight = float(stability_weight)
         self.tilt_weight = float(tilt_weight)
         self.action_rate_weight = float(action_rate_weight)
-        self.fall_penalty = float(fall_penalty)
         self.speed_window_s = float(speed_window_s)
-        self.speed_error_clip_mps = float(speed_error_clip_mps)
-        self.margin_floor_m = float(margin_floor_m)
-        self.margin_ceiling_m = float(margin_ceiling_m)
-        self.fall_tilt_deg = float(fall_tilt_deg)
-        self.min_base_height_m = float(min_base_height_m)
-        if not self.margin_floor_m < self.stability_ref_m < self.margin_ceiling_m:
-            raise ConfigError(
-                "stability_ref_m must lie between margin_floor_m and margin_ceiling_m",
-                "give margin_floor_m < stability_ref_m < margin_ceiling_m",
-            )
         weights = (velocity_weight, stability_weight, tilt_weight, action_rate_weight)
         if min(weights) < 0.0 or not self.fall_penalty > 0.0 or not self.speed_window_s > 0.0:
             raise ConfigError(
                 "reward weights must be >= 0, fall_penalty and speed_window_s > 0",
                 "use e.g. the defaults of DogzillaResidualEnv",
             )
-        self.latency_s = float(latency_s)
-        self.randomize = bool(randomize)
-        if isinstance(randomize_options, Mapping):
-            randomize_options = SimOptions(**randomize_options)
-        self.randomize_options = randomize_options
         self.disturb = bool(disturb)
         self.disturbances = (
             disturbance.DisturbanceRanges()
             if disturbances is None
             else disturbance.ranges_from(disturbances)
         )
+        self._build_model(physics.PhysicsSettings(physics_timestep_s, None, None))
+        self._init_ticks()
+        n_obs = len(residual_obs.observation_layout(self.actions.names, self.servo_readback))
+        self.observation_space = spaces.Box(
+            -residual_obs.OBS_BOUND, residual_obs.OBS_BOUND, shape=(n_obs,), dtype=np.float32
+        )
+        self._alpha = min(1.0, self.control_period_s / self.speed_window_s)
+        self.last_rollout: Optional[Dict[str, np.ndarray]] = None
+        self._start_episode_state()
 
-        self.sim = sim.Simulation(extend_spec=disturbance.add_payload_body)
-        self.physics = physics.PhysicsSettings(physics_timestep_s, None, None)
-        physics.apply(self.sim.model, self.physics)
-        self.nominal_model = self.sim.model
-        self.model = self.nominal_model
-        self.data = mujoco.MjData(self.model)
-        self.dt = float(self.model.opt.timestep)
+    def _init_actions(self, residual_mm: Tuple[float, float, float], phase_rate: float) -> None:
+        """The action's bounds checked; its map and space."""
+        residual_mm = tuple(float(v) for v in residual_mm)
+        if len(residual_mm) != 3 or not all(0.0 <= v <= 20.0 for v in residual_mm):
+            raise ConfigError(
+                f"residual_mm = {residual_mm} must be three bounds in [0, 20] mm",
+                "e.g. residual_mm: [10, 5, 10]",
+            )
+        if not 0.0 <= phase_rate < 1.0:
+            raise ConfigError(
+                f"phase_rate_range = {phase_rate} is outside [0, 1)",
+                "e.g. 0.25 (the phase may run 25 % faster or slower)",
+            )
+        self.actions = residual_policy.ResidualAction(residual_mm, phase_rate)
+        if self.actions.size == 0:
+            raise ConfigError("the action is empty", "give a residual bound or a phase_rate_range")
+        self.residual_mm = residual_mm
+        self.phase_rate_range = float(phase_rate)
+        k = self.actions.size
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(k,), dtype=np.float32)
+
+    def _init_ticks(self) -> None:
+        """Physics steps per tick and ticks per episode; the ids the ticks read."""
         self.substeps = int(round(self.control_period_s / self.dt))
         if self.substeps < 1 or abs(self.substeps * self.dt - self.control_period_s) > 1e-9:
             raise ConfigError(
-                f"control_period_s = {control_period_s} is not a whole number of "
+                f"control_period_s = {self.control_period_s} is not a whole number of "
                 f"{self.dt:g} s physics steps",
                 f"use a multiple of {self.dt:g} s, e.g. 0.02",
             )
@@ -305,20 +294,7 @@ class DogzillaResidualEnv(gym.Env):
         self._ids = constants.lookup_ids(self.model)
         self._joint_pos_adr = self._ids.joint_pos_adr
         self._imu_quat = self._ids.sensors[constants.IMU_QUAT_SENSOR]
-
-        k = self.actions.size
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(k,), dtype=np.float32)
-        n_obs = len(residual_obs.observation_layout(self.actions.names, self.servo_readback))
-        self.observation_space = spaces.Box(
-            -residual_obs.OBS_BOUND, residual_obs.OBS_BOUND, shape=(n_obs,), dtype=np.float32
-        )
         self._up_z_col = self._ids.sensors[sim.BASE_ZAXIS_SENSOR].start + 2
-        self._alpha = min(1.0, self.control_period_s / self.speed_window_s)
-        self.last_rollout: Optional[Dict[str, np.ndarray]] = None
-        self.world: disturbance.World = disturbance.World(latency_s=self.latency_s)
-        self.episode_randomization: Dict[str, Any] = {}
-        self.target_speed = self.target_speed_mps
-        self._start_episode_state()
 
     # ------------------------------------------------------------------ layouts
     @property
@@ -362,12 +338,11 @@ class DogzillaResidualEnv(gym.Env):
         return float(sum(self._worst_terms().values()))
 
     def _worst_terms(self) -> Dict[str, float]:
-        margin = max(
-            self.stability_ref_m - self.margin_floor_m, self.margin_ceiling_m - self.stability_ref_m
-        )
         return {
             "velocity": self.velocity_weight * self.speed_error_clip_mps**2,
-            "stability": self.stability_weight * margin**2 * self.max_cycle_ticks,
+            "stability": (
+                self.stability_weight * self.worst_margin_error_m**2 * self.max_cycle_ticks
+            ),
             "tilt": self.tilt_weight * math.radians(self.fall_tilt_deg) ** 2,
             "action_rate": self.action_rate_weight * 4.0,
         }
@@ -392,34 +367,16 @@ class DogzillaResidualEnv(gym.Env):
         self._cycle_ticks = 0
         self._warnings = self.sim.warning_counts(self.data)
 
-    def _draw(self, options: Dict[str, Any]) -> None:
-        """This episode's model: nominal, randomised and/or disturbed."""
-        world = options.get("world")
-        self.model, self.world, self.episode_randomization = disturbance.episode_model(
-            self.nominal_model,
-            self.np_random,
-            str(world) if world is not None else (self.disturbances if self.disturb else None),
-            self.randomize,
-            self.randomize_options,
-            self.control_period_s,
-            self.max_duration_s,
-            self.latency_s,
-        )
-        self.data = mujoco.MjData(self.model)
-
     def reset(
         self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None
     ) -> Tuple[np.ndarray, Dict[str, Any]]:
         """Stand the robot at ``home`` (in this episode's world); the first observation."""
         super().reset(seed=seed)
         options = dict(options or {})
-        if "target_speed_mps" in options:
-            self.target_speed = check_target_speed(options["target_speed_mps"], "target_speed_mps")
-        elif self.target_speed_range_mps is not None:
-            self.target_speed = float(self.np_random.uniform(*self.target_speed_range_mps))
-        else:
-            self.target_speed = self.target_speed_mps
-        self._draw(options)
+        self._draw_target_speed(options)
+        world = options.get("world")  # a held-out world by name, else this env's draw
+        drawn = self.disturbances if self.disturb else None
+        self._draw_model(str(world) if world is not None else drawn, self.max_duration_s)
         self._start_episode_state()
         self.sim.reset_home(self.model, self.data)
         if options.get("initial_roll_deg"):
@@ -478,9 +435,7 @@ class DogzillaResidualEnv(gym.Env):
         if push is not None:
             info["push_ns"] = push
         unstable = self._instability()
-        fell = bool(unstable) or bool(
-            tilt_max > self.fall_tilt_deg or self.data.qpos[2] < self.min_base_height_m
-        )
+        fell = bool(unstable) or self._fell(tilt_max, self.data.qpos[2])
         if fell:
             info["termination_reason"] = unstable or "fall"
             terms = self.reward_terms(ended=True)
@@ -501,16 +456,15 @@ class DogzillaResidualEnv(gym.Env):
             if margin is not None:
                 info["cycle_margin_mean_clipped_m"] = margin[0]
                 info["cycle_ticks"] = margin[1]
-        info.update({f"reward_{k}": v for k, v in terms.items()})
+        reward = self._reward_into(info, terms)
         info["fell"] = fell
         if unstable:  # the state is not to be trusted: the driver saw its last good reading
-            obs = np.nan_to_num(self._observation())
-            return obs, float(sum(terms.values())), True, False, info
+            return np.nan_to_num(self._observation()), reward, True, False, info
         reading = self._reading()
         self._seen_before = self._seen
         self._seen = self._delay.push(reading)
         done = self._tick >= self.max_ticks
-        return self._observation(), float(sum(terms.values())), fell, done and not fell, info
+        return self._observation(), reward, fell, done and not fell, info
 
     def apply_push(self, jx_ns: float, jy_ns: float) -> None:
         """A horizontal impulse (N·s) on the robot, now (:func:`disturbance.apply_push`)."""
@@ -598,10 +552,7 @@ class DogzillaResidualEnv(gym.Env):
         ``ended`` (a fall or blow-up) charges the worst tick, the penalty and the cut-off.
         """
         if ended:
-            terms = {k: -v for k, v in self._worst_terms().items()}
-            terms["fall"] = -self.fall_penalty
-            terms["termination"] = -self.worst_tick_cost * max(0, self.max_ticks - self._tick)
-            return terms
+            return ended_terms(self._worst_terms(), self.fall_penalty, self.max_ticks - self._tick)
         clip = self.speed_error_clip_mps
         dv = min(max(self.target_speed - speed_avg_mps, -clip), clip)
         stability = 0.0

@@ -1,0 +1,244 @@
+"""The core both DogzillaGait-v1 and DogzillaResidual-v0 stand on.
+
+What the envs share lives here, once: the settings of the same names (checked by one
+rule), building the model (calibration, physics settings, the payload body disturbed
+worlds need), each episode's target speed, randomised and disturbed model, the fall test
+and the charge of an episode that ends early (falling never pays), and the reward terms
+in ``info``. A task file adds its reward and its observation over it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from typing import Any, Dict, Mapping, Optional, Tuple, Union
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from dogzilla_gait.envs import disturbance, physics, sim
+from dogzilla_gait.envs import model as model_lib
+from dogzilla_gait.envs.gait_spaces import check_target_speed, check_target_speed_range
+from dogzilla_gait.envs.model import SimOptions
+from dogzilla_gait.errors import ConfigError
+from dogzilla_gait.policies.calibration import load_calibration
+from dogzilla_gait.policies.calibration_data import NOMINAL_SERVO, Calibration
+
+# The settings of CoreSettings that are plain numbers (taken as floats).
+_FLOATS = (
+    "stability_ref_m",
+    "fall_penalty",
+    "control_period_s",
+    "settle_s",
+    "fall_tilt_deg",
+    "min_base_height_m",
+    "margin_floor_m",
+    "margin_ceiling_m",
+    "speed_error_clip_mps",
+    "latency_s",
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class CoreSettings:
+    """The settings both envs take, under the keyword names of their ``__init__``.
+
+    Attributes:
+        target_speed_mps: V_ref, m/s.
+        target_speed_range_mps: if given, V_ref is drawn uniformly from it every reset.
+        stability_ref_m: S_ref, the reference static stability margin, m.
+        fall_penalty: charged once when an episode ends early, on top of the cut-off.
+        control_period_s: the control tick, s.
+        settle_s: standing time after reset, s.
+        fall_tilt_deg: tilt of the body's up axis that counts as a fall, degrees.
+        min_base_height_m: base height below which the robot has fallen, m.
+        margin_floor_m: stability margins below this are clipped, m.
+        margin_ceiling_m: margins above this are clipped, m.
+        speed_error_clip_mps: |δv| is clipped to this in the reward, m/s.
+        latency_s: command latency of an unrandomised, undisturbed episode, s.
+        randomize: draw friction, masses, servo gains and latency every episode.
+        randomize_options: the ranges ``randomize`` draws from (a SimOptions, a mapping
+            of its fields, or None for the defaults).
+
+    Raises:
+        ConfigError: a V_ref outside the accepted range, S_ref outside the margin's clip
+            range, a speed clip that is not positive or a negative latency.
+    """
+
+    target_speed_mps: float
+    target_speed_range_mps: Optional[Tuple[float, float]]
+    stability_ref_m: float
+    fall_penalty: float
+    control_period_s: float
+    settle_s: float
+    fall_tilt_deg: float
+    min_base_height_m: float
+    margin_floor_m: float
+    margin_ceiling_m: float
+    speed_error_clip_mps: float
+    latency_s: float
+    randomize: bool
+    randomize_options: Optional[SimOptions]
+
+    def __post_init__(self) -> None:
+        for name in _FLOATS:
+            object.__setattr__(self, name, float(getattr(self, name)))
+        speed = check_target_speed(self.target_speed_mps, "target_speed_mps")
+        object.__setattr__(self, "target_speed_mps", speed)
+        speeds = check_target_speed_range(self.target_speed_range_mps)
+        object.__setattr__(self, "target_speed_range_mps", speeds)
+        object.__setattr__(self, "randomize", bool(self.randomize))
+        if isinstance(self.randomize_options, Mapping):  # from a config (dataclasses.asdict)
+            object.__setattr__(self, "randomize_options", SimOptions(**self.randomize_options))
+        if not (self.margin_floor_m < self.stability_ref_m < self.margin_ceiling_m):
+            raise ConfigError(
+                f"stability_ref_m {self.stability_ref_m} is not between margin_floor_m "
+                f"{self.margin_floor_m} and margin_ceiling_m {self.margin_ceiling_m}",
+                "give margin_floor_m < stability_ref_m < margin_ceiling_m",
+            )
+        if not self.speed_error_clip_mps > 0.0:
+            raise ConfigError(
+                f"speed_error_clip_mps = {self.speed_error_clip_mps} is not positive",
+                "give a clip such as 0.5 m/s",
+            )
+        if not (math.isfinite(self.latency_s) and self.latency_s >= 0.0):
+            raise ConfigError(f"latency_s = {self.latency_s} is not >= 0 s", "give e.g. 0.04")
+
+    @classmethod
+    def pick(cls, keywords: Mapping[str, Any]) -> CoreSettings:
+        """The settings among an env's keywords (its ``__init__``'s ``locals()``)."""
+        return cls(**{f.name: keywords[f.name] for f in dataclasses.fields(cls)})
+
+
+def ended_terms(worst: Mapping[str, float], fall_penalty: float, cut_off: int) -> Dict[str, float]:
+    """The reward terms of a step that ends the episode (a fall or a blow-up).
+
+    The step costs the worst of every term (``worst``: the weighted worst cost of each,
+    W their sum), ``fall_penalty`` once and W for each of the ``cut_off`` steps it cuts
+    off, so an episode that ends early returns less than any that stays up.
+    """
+    terms = {name: -cost for name, cost in worst.items()}
+    terms["fall"] = -fall_penalty
+    terms["termination"] = -float(sum(worst.values())) * max(0, cut_off)
+    return terms
+
+
+class EnvCore(gym.Env):
+    """The shared core of the DOGZILLA envs: model, episodes, termination (see module).
+
+    :meth:`_init_core` takes the fields of :class:`CoreSettings` as attributes of the
+    same names (each env documents them among its keywords).
+    """
+
+    latency_s: float  # (the one a calibration adds its servo delay to)
+    randomize_options: Optional[SimOptions]
+
+    def _init_core(self, settings: CoreSettings) -> None:
+        """Take the shared settings as attributes of the same names."""
+        for f in dataclasses.fields(settings):
+            setattr(self, f.name, getattr(settings, f.name))
+        self.target_speed = self.target_speed_mps
+        self.episode_randomization: Dict[str, Any] = {}
+        self.world = disturbance.World(latency_s=self.latency_s)
+
+    @property
+    def worst_margin_error_m(self) -> float:
+        """The largest |S_ref - S| a margin clipped into [floor, ceiling] leaves, m."""
+        return max(
+            self.stability_ref_m - self.margin_floor_m, self.margin_ceiling_m - self.stability_ref_m
+        )
+
+    def _calibrate(
+        self,
+        calibration: Union[str, Path, Calibration, None],
+        servo_speed_limit_radps: Union[None, float, np.ndarray] = None,
+    ) -> None:
+        """Adopt a robot's calibration (a file path or a ``Calibration``; None: nominal).
+
+        Its servo delay (the largest of the joint kinds) adds to ``latency_s`` and moves
+        the randomised latency range by its difference to the nominal servo's; its speed
+        limit replaces a ``servo_speed_limit_radps`` of None (the limit on how fast
+        targets may change, rad/s); its deadband shapes the targets (``_deadband_rad``).
+        """
+        self.servo_speed_limit_radps = servo_speed_limit_radps
+        if isinstance(calibration, (str, Path)):
+            calibration = load_calibration(calibration)
+        self.calibration: Optional[Calibration] = calibration
+        servos = calibration.servos if calibration is not None else None
+        self._deadband_rad: Optional[np.ndarray] = None
+        if servos is None:
+            return
+        delay_s = float(servos.per_joint("delay_s").max())
+        self.latency_s += delay_s
+        # randomised latency is drawn around this robot's delay, not the nominal servo's
+        shift_s = delay_s - NOMINAL_SERVO.delay_s
+        options = self.randomize_options or SimOptions(randomize=True)
+        low, high = options.latency_range_s
+        self.randomize_options = dataclasses.replace(
+            options, latency_range_s=(max(0.0, low + shift_s), max(0.0, high + shift_s))
+        )
+        if self.servo_speed_limit_radps is None:
+            self.servo_speed_limit_radps = model_lib.servo_arrays(servos, "max_speed_radps")
+        if np.any(servos.per_joint("deadband_rad") > 0):
+            self._deadband_rad = model_lib.servo_arrays(servos, "deadband_rad")
+
+    def _build_model(
+        self,
+        settings: physics.PhysicsSettings,
+        calibration: Optional[Calibration] = None,
+        payload: bool = True,
+    ) -> None:
+        """The nominal model (for ``calibration``, if any) with ``settings`` applied.
+
+        ``payload`` adds the massless payload body a disturbed world loads (it is part of
+        the model, so it changes the simulation only when a world gives it mass).
+        """
+        extend = disturbance.add_payload_body if payload else None
+        self.sim = sim.Simulation(calibration, extend_spec=extend)
+        self.physics = settings
+        physics.apply(self.sim.model, self.physics)
+        self.nominal_model = self.sim.model
+        self.model = self.nominal_model
+        self.data = mujoco.MjData(self.model)
+        self.dt = float(self.model.opt.timestep)
+
+    def _draw_target_speed(self, options: Mapping[str, Any]) -> None:
+        """This episode's V_ref: ``options["target_speed_mps"]``, drawn from the range, or
+        the keyword's."""
+        if "target_speed_mps" in options:
+            self.target_speed = check_target_speed(options["target_speed_mps"], "target_speed_mps")
+        elif self.target_speed_range_mps is not None:
+            lo, hi = self.target_speed_range_mps
+            self.target_speed = float(self.np_random.uniform(lo, hi))
+        else:
+            self.target_speed = self.target_speed_mps
+
+    def _draw_model(
+        self, disturbances: Union[None, str, disturbance.DisturbanceRanges], duration_s: float
+    ) -> None:
+        """This episode's model, world and randomisation, and fresh data for the model
+        (:func:`disturbance.episode_model`: nominal, randomised and/or disturbed)."""
+        self.model, self.world, self.episode_randomization = disturbance.episode_model(
+            self.nominal_model,
+            self.np_random,
+            disturbances,
+            self.randomize,
+            self.randomize_options,
+            self.control_period_s,
+            duration_s,
+            self.latency_s,
+        )
+        self.data = mujoco.MjData(self.model)
+
+    def _fell(self, tilt_deg: float, base_height_m: float) -> bool:
+        """Whether the robot has fallen: tilted past ``fall_tilt_deg`` or its base below
+        ``min_base_height_m``."""
+        return bool(tilt_deg > self.fall_tilt_deg or base_height_m < self.min_base_height_m)
+
+    @staticmethod
+    def _reward_into(info: Dict[str, Any], terms: Mapping[str, float]) -> float:
+        """Put the weighted terms into ``info`` (``reward_<term>``); the reward, their sum."""
+        info.update({f"reward_{k}": v for k, v in terms.items()})
+        return float(sum(terms.values()))
