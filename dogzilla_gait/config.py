@@ -54,81 +54,126 @@ def coerce(value: Any, hint: Any, key: str, where: str) -> Any:
     Raises:
         ConfigError: the value does not fit; the message names the key and the file.
     """
-    origin = typing.get_origin(hint)
-    args = typing.get_args(hint)
-
-    def bad(expected: str) -> ConfigError:
-        return ConfigError(
-            f"{where}: {key} = {value!r} is not {expected}", f"give {key} as {expected}"
-        )
-
     if hint is Any:
         return value
+    origin = typing.get_origin(hint)
     if origin is Union:
-        if value is None and type(None) in args:
-            return None
-        errors = []
-        for option in args:
-            if option is type(None):
-                continue
-            try:
-                return coerce(value, option, key, where)
-            except ConfigError as exc:
-                errors.append((option, exc))
-        # A mapping given for the one dataclass option: its own error names the bad key.
-        sections = [exc for option, exc in errors if dataclasses.is_dataclass(option)]
-        if isinstance(value, dict) and len(sections) == 1:
-            raise sections[0]
-        raise bad(" or ".join(_type_name(a) for a in args))
+        return _coerce_union(value, hint, key, where)
     if origin is typing.Literal:
-        if value not in args:
-            raise ConfigError(
-                f"{where}: {key} = {value!r} is not allowed",
-                f"choose one of {', '.join(repr(a) for a in args)}",
-            )
-        return value
+        return _coerce_literal(value, hint, key, where)
     if origin in (tuple, Tuple, list, List, Sequence):
-        if not isinstance(value, (list, tuple)):
-            raise bad(f"a list ({_type_name(hint)})")
-        if origin in (tuple, Tuple) and args and args[-1] is not Ellipsis:
-            if len(args) != len(value):
-                raise bad(f"a list of {len(args)} items")
-            return tuple(
-                coerce(v, a, f"{key}[{i}]", where) for i, (v, a) in enumerate(zip(value, args))
-            )
-        item = args[0] if args else Any
-        items = [coerce(v, item, f"{key}[{i}]", where) for i, v in enumerate(value)]
-        return tuple(items) if origin in (tuple, Tuple) else items
+        return _coerce_sequence(value, hint, key, where)
     if origin in (dict, Dict, Mapping):
-        if not isinstance(value, dict):
-            raise bad("a mapping")
-        if len(args) == 2 and dataclasses.is_dataclass(args[1]):  # e.g. {name: ParamSpace}
-            return {k: coerce(v, args[1], f"{key}.{k}", where) for k, v in value.items()}
-        return dict(value)
+        return _coerce_mapping(value, hint, key, where)
     if dataclasses.is_dataclass(hint):
-        if isinstance(value, hint):
-            return value
-        if not isinstance(value, dict):
-            raise bad(f"a mapping of {hint.__name__} keys")
-        return build(hint, value, where, prefix=f"{key}.")
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise bad("a number")
-        return float(value)
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise bad("an integer")
+        return _coerce_dataclass(value, hint, key, where)
+    return _coerce_scalar(value, hint, key, where)
+
+
+def _bad(value: Any, key: str, where: str, expected: str) -> ConfigError:
+    """The error for a value that is not what its key expects."""
+    return ConfigError(f"{where}: {key} = {value!r} is not {expected}", f"give {key} as {expected}")
+
+
+def _coerce_union(value: Any, hint: Any, key: str, where: str) -> Any:
+    """A Union (or Optional): None when allowed, else the first option the value fits."""
+    args = typing.get_args(hint)
+    if value is None and type(None) in args:
+        return None
+    errors = []
+    for option in args:
+        if option is type(None):
+            continue
+        try:
+            return coerce(value, option, key, where)
+        except ConfigError as exc:
+            errors.append((option, exc))
+    # A mapping given for the one dataclass option: its own error names the bad key.
+    sections = [exc for option, exc in errors if dataclasses.is_dataclass(option)]
+    if isinstance(value, dict) and len(sections) == 1:
+        raise sections[0]
+    raise _bad(value, key, where, " or ".join(_type_name(a) for a in args))
+
+
+def _coerce_literal(value: Any, hint: Any, key: str, where: str) -> Any:
+    """A Literal: the value when it is one of the allowed ones."""
+    args = typing.get_args(hint)
+    if value not in args:
+        raise ConfigError(
+            f"{where}: {key} = {value!r} is not allowed",
+            f"choose one of {', '.join(repr(a) for a in args)}",
+        )
+    return value
+
+
+def _coerce_sequence(value: Any, hint: Any, key: str, where: str) -> Any:
+    """A tuple, list or Sequence: a YAML list, each item coerced (tuples become tuples)."""
+    if not isinstance(value, (list, tuple)):
+        raise _bad(value, key, where, f"a list ({_type_name(hint)})")
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin in (tuple, Tuple) and args and args[-1] is not Ellipsis:
+        return _coerce_fixed_tuple(value, args, key, where)
+    item = args[0] if args else Any
+    items = [coerce(v, item, f"{key}[{i}]", where) for i, v in enumerate(value)]
+    return tuple(items) if origin in (tuple, Tuple) else items
+
+
+def _coerce_fixed_tuple(value: Any, args: Tuple[Any, ...], key: str, where: str) -> Any:
+    """A fixed-length tuple: as many items as types, each coerced to its own."""
+    if len(args) != len(value):
+        raise _bad(value, key, where, f"a list of {len(args)} items")
+    return tuple(coerce(v, a, f"{key}[{i}]", where) for i, (v, a) in enumerate(zip(value, args)))
+
+
+def _coerce_mapping(value: Any, hint: Any, key: str, where: str) -> Any:
+    """A dict or Mapping: a YAML mapping (its values coerced when they are dataclasses)."""
+    if not isinstance(value, dict):
+        raise _bad(value, key, where, "a mapping")
+    args = typing.get_args(hint)
+    if len(args) == 2 and dataclasses.is_dataclass(args[1]):  # e.g. {name: ParamSpace}
+        return {k: coerce(v, args[1], f"{key}.{k}", where) for k, v in value.items()}
+    return dict(value)
+
+
+def _coerce_dataclass(value: Any, hint: Any, key: str, where: str) -> Any:
+    """A dataclass: an instance of it, or a mapping built into one (its keys checked)."""
+    if isinstance(value, hint):
         return value
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise bad("true or false")
-        return value
-    if hint is str:
-        if not isinstance(value, str):
-            raise bad("a string")
-        return value
+    if not isinstance(value, dict):
+        raise _bad(value, key, where, f"a mapping of {hint.__name__} keys")
+    return build(hint, value, where, prefix=f"{key}.")
+
+
+def _is_number(value: Any) -> bool:
+    """An int or a float, not a bool."""
+    return not isinstance(value, bool) and isinstance(value, (int, float))
+
+
+def _is_integer(value: Any) -> bool:
+    """An int, not a bool."""
+    return not isinstance(value, bool) and isinstance(value, int)
+
+
+# The scalar types a config value may have: what the error calls them, and their check.
+_SCALARS: Dict[type, Tuple[str, Callable[[Any], bool]]] = {
+    float: ("a number", _is_number),
+    int: ("an integer", _is_integer),
+    bool: ("true or false", lambda value: isinstance(value, bool)),
+    str: ("a string", lambda value: isinstance(value, str)),
+}
+
+
+def _coerce_scalar(value: Any, hint: Any, key: str, where: str) -> Any:
+    """A number, integer, flag or string (ints become floats where a float is asked)."""
+    scalar = _SCALARS.get(hint) if isinstance(hint, type) else None
+    if scalar is not None:
+        expected, fits = scalar
+        if not fits(value):
+            raise _bad(value, key, where, expected)
+        return float(value) if hint is float else value
     if isinstance(hint, type) and not isinstance(value, hint):
-        raise bad(_type_name(hint))
+        raise _bad(value, key, where, _type_name(hint))
     return value
 
 

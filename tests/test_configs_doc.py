@@ -29,7 +29,7 @@ from dogzilla_gait.envs.residual_env import DogzillaResidualEnv
 from dogzilla_gait.errors import DogzillaError
 from dogzilla_gait.policies import gait_file
 from dogzilla_gait.policies.gait import GAITS, PARAM_RANGES, PHASE_ORDERS, SHAPES, GaitParams
-from dogzilla_gait.train import config, tune
+from dogzilla_gait.train import config, config_base, study_config, tune
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "configs.md"
@@ -53,19 +53,19 @@ TOP_HEADINGS = {
 # Tables whose rows are a config dataclass's fields (the loader's schema).
 DATACLASS_TABLES: Dict[str, type] = {
     TOP_HEADINGS["train"]: config.TrainConfig,
-    ENV_HEADINGS[ENV_ID]: config.EnvConfig,
-    ENV_HEADINGS[RESIDUAL_ENV_ID]: config.ResidualEnvConfig,
+    ENV_HEADINGS[ENV_ID]: config_base.EnvConfig,
+    ENV_HEADINGS[RESIDUAL_ENV_ID]: config_base.ResidualEnvConfig,
     "env.randomize_options": SimOptions,
     "env.disturbances": DisturbanceRanges,
     "ppo": config.PPOConfig,
     "ppo.normalize": config.NormalizeConfig,
     "ppo.policy_kwargs": config.PolicyKwargs,
-    "eval": config.EvalConfig,
+    "eval": config_base.EvalConfig,
     "gait_export": config.GaitExportConfig,
-    TOP_HEADINGS["search"]: config.SearchConfig,
-    "search": config.SearchSettings,
-    TOP_HEADINGS["pareto"]: config.ParetoConfig,
-    "pareto": config.ParetoSettings,
+    TOP_HEADINGS["search"]: study_config.SearchConfig,
+    "search": study_config.SearchSettings,
+    TOP_HEADINGS["pareto"]: study_config.ParetoConfig,
+    "pareto": study_config.ParetoSettings,
     TOP_HEADINGS["tune"]: tune.TuneConfig,
     "tune": tune.TuneSettings,
     PARAM_SPACE_HEADING: tune.ParamSpace,
@@ -225,8 +225,8 @@ def test_table_keys_are_the_loader_keys(doc, heading):
 def test_env_tables_are_the_env_signatures():
     """The ``env:`` schemas are ``id`` plus exactly each env's keyword arguments."""
     for cls, schema in (
-        (DogzillaGaitEnv, config.EnvConfig),
-        (DogzillaResidualEnv, config.ResidualEnvConfig),
+        (DogzillaGaitEnv, config_base.EnvConfig),
+        (DogzillaResidualEnv, config_base.ResidualEnvConfig),
     ):
         signature = env_signature(cls)
         fields = schema_fields(schema)

@@ -143,32 +143,14 @@ def deploy_gait(request: DeployRequest) -> int:
         DogzillaError: a request, gait, policy or link that is refused (before any byte
             when it can be known then).
     """
-    from dogzilla_gait.deploy.replay.plan import (
-        DEFAULT_STANCE_MM,
-        dry_run_frames,
-        plan_replay,
-        require_safe,
-    )
-    from dogzilla_gait.deploy.wire.link_budget import require_fits, tick_budget
+    from dogzilla_gait.deploy.replay.plan import plan_replay, require_safe
+    from dogzilla_gait.deploy.wire.frames import DEFAULT_STANCE_MM
     from dogzilla_gait.policies.calibration import load_calibration
     from dogzilla_gait.policies.gait_file import load_gait_file
 
     calibration = load_calibration(request.calibration) if request.calibration else None
     gait = load_gait_file(request.gait)
-    speed = request.speed_mps
-    if speed is not None and not (math.isfinite(speed) and speed >= 0):
-        raise ParameterError(f"--speed {speed} is not a forward speed", "e.g. --speed 0.1")
-    if speed is not None and not gait.per_speed:
-        warn(f"{request.gait} has no per-speed table; --speed {speed} ignored")
-    params = gait.params_for_speed(speed)
-    if speed is not None and gait.per_speed:
-        tuned = gait.nearest_row(speed)[0]
-        note = f"--speed {speed:g} m/s: the gait tuned for {tuned:.3f} m/s"
-        if abs(tuned - speed) > SPEED_MATCH_MPS:
-            table = ", ".join(f"{v:.3f}" for v, _ in gait.per_speed)
-            warn(f"{note} is the nearest in the table ({table} m/s)")
-        else:
-            print(note)
+    params = _params_at_speed(request, gait)
     period = gait.sample_period_s if request.period_s is None else request.period_s
     if request.policy:
         if request.log:
@@ -207,6 +189,36 @@ def deploy_gait(request: DeployRequest) -> int:
         f"{plan.n_samples} samples every {period * 1000:.1f} ms "
         f"({plan.duration_s:.2f} s with ramps); all within the limits"
     )
+    log_budget = _check_replay_budget(request, plan, period)
+    if request.dry_run:
+        _print_dry_run(request, plan)
+        return 0
+    return deploy_on_robot(request, make_plan, calibration, log_budget=log_budget)
+
+
+def _params_at_speed(request: DeployRequest, gait: Any) -> Any:
+    """The gait's parameters at ``--speed`` (checked; a note on the table row it picks)."""
+    speed = request.speed_mps
+    if speed is not None and not (math.isfinite(speed) and speed >= 0):
+        raise ParameterError(f"--speed {speed} is not a forward speed", "e.g. --speed 0.1")
+    if speed is not None and not gait.per_speed:
+        warn(f"{request.gait} has no per-speed table; --speed {speed} ignored")
+    params = gait.params_for_speed(speed)
+    if speed is not None and gait.per_speed:
+        tuned = gait.nearest_row(speed)[0]
+        note = f"--speed {speed:g} m/s: the gait tuned for {tuned:.3f} m/s"
+        if abs(tuned - speed) > SPEED_MATCH_MPS:
+            table = ", ".join(f"{v:.3f}" for v, _ in gait.per_speed)
+            warn(f"{note} is the nearest in the table ({table} m/s)")
+        else:
+            print(note)
+    return params
+
+
+def _check_replay_budget(request: DeployRequest, plan: Any, period: float) -> Optional[Any]:
+    """Say and check the tick's link budget (and the log's reads): the log budget or None."""
+    from dogzilla_gait.deploy.wire.link_budget import require_fits, tick_budget
+
     budget = tick_budget(plan.frames(request.write_mode, request.per_byte)[0], period)
     say(budget.summary())  # a reader gone after the first line must not stop the replay
     say(_link_loss_line(request.link_timeout_s, period))
@@ -219,21 +231,23 @@ def deploy_gait(request: DeployRequest) -> int:
         log_budget = budget_of_log(budget)  # refuses reads that do not fit the period
         say(log_budget.summary())
         check_log_path(request.log)  # before the port is opened
-    if request.dry_run:
-        frames = dry_run_frames(plan, request.write_mode, request.per_byte)
-        for t, frame in frames:
-            described = protocol.describe_frame(protocol.parse_frames(frame)[0])
-            print(f"{t:8.3f} s  {frame.hex(' ')}  {described}")
+    return log_budget
+
+
+def _print_dry_run(request: DeployRequest, plan: Any) -> None:
+    """Print the frames a replay would send, with their times (the port stays closed)."""
+    from dogzilla_gait.deploy.replay.plan import dry_run_frames
+
+    frames = dry_run_frames(plan, request.write_mode, request.per_byte)
+    for t, frame in frames:
+        described = protocol.describe_frame(protocol.parse_frames(frame)[0])
+        print(f"{t:8.3f} s  {frame.hex(' ')}  {described}")
+    print(f"dry run: {len(frames)} frames (and two heartbeat reads per period), port not opened")
+    if not request.assume_stance:
         print(
-            f"dry run: {len(frames)} frames (and two heartbeat reads per period), port not opened"
+            "on the robot the ramps start from the feet read back after the stand"
+            " command, not from the (0, 0, 105) mm shown here (--assume-stance)"
         )
-        if not request.assume_stance:
-            print(
-                "on the robot the ramps start from the feet read back after the stand"
-                " command, not from the (0, 0, 105) mm shown here (--assume-stance)"
-            )
-        return 0
-    return deploy_on_robot(request, make_plan, calibration, log_budget=log_budget)
 
 
 def _link_loss_line(link_timeout_s: Optional[float], period_s: float) -> str:

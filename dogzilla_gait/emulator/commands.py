@@ -89,13 +89,31 @@ def run_emulate(args: argparse.Namespace, sim_body: Optional[Callable[[], Any]] 
     and, with ``--sim-log``, written as JSON (atomically; an existing file is refused at
     start, before the pty opens).
     """
-    from dogzilla_gait.emulator.pty_emulator import Faults, PtyEmulator
-    from dogzilla_gait.emulator.virtual_robot import VirtualDogzilla, make_body
+    from dogzilla_gait.emulator.pty_emulator import PtyEmulator
+    from dogzilla_gait.emulator.virtual_robot import VirtualDogzilla
 
     if args.sim_log and not args.sim:
         raise ConfigError("--sim-log needs --sim", "add --sim, or drop --sim-log")
     if args.sim_log and os.path.exists(args.sim_log):
         raise ArtifactError(f"{args.sim_log} exists already", "choose another --sim-log path")
+    body = _emulated_body(args, sim_body)
+    faults = _faults_of(args)
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise ConfigError(f"--duration {args.duration} is not a time", "give seconds > 0")
+    record = _open_record(args.record)
+    emu = PtyEmulator(VirtualDogzilla(body, battery=args.battery), faults, record_to=record)
+    try:
+        _serve_until_stopped(emu, args.duration)
+    finally:
+        if record is not None:
+            record.close()
+    _print_summary(args, emu, body)
+    return 0
+
+
+def _emulated_body(args: argparse.Namespace, sim_body: Optional[Callable[[], Any]]) -> Any:
+    """The virtual robot's body: kinematic, or the simulated one in the world asked for."""
+    from dogzilla_gait.emulator.virtual_robot import make_body
     from dogzilla_gait.policies.calibration import load_calibration
 
     calibration = load_calibration(args.calibration) if args.calibration else None
@@ -109,10 +127,16 @@ def run_emulate(args: argparse.Namespace, sim_body: Optional[Callable[[], Any]] 
             )
         if sim_body is not None:  # the simulated body of this world
             sim_body = functools.partial(sim_body, **world)
-    body = make_body(
+    return make_body(
         "sim" if args.sim else "kinematic", calibration, args.lifted, sim_body=sim_body
     )
-    faults = Faults(
+
+
+def _faults_of(args: argparse.Namespace) -> Any:
+    """The link faults the arguments ask for."""
+    from dogzilla_gait.emulator.pty_emulator import Faults
+
+    return Faults(
         drop=args.drop,
         corrupt=args.corrupt,
         apply_to=args.fault_on,
@@ -122,18 +146,23 @@ def run_emulate(args: argparse.Namespace, sim_body: Optional[Callable[[], Any]] 
         silent_file=args.silent_file,
         close_after_s=args.close_after,
     )
-    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        raise ConfigError(f"--duration {args.duration} is not a time", "give seconds > 0")
-    record: Optional[IO[str]] = None
-    if args.record:
-        try:
-            record = open(args.record, "a", encoding="utf-8")
-        except OSError as exc:
-            raise ArtifactError(
-                f"cannot open --record {args.record}: {exc.strerror}",
-                "give a file in an existing, writable folder",
-            ) from None
-    emu = PtyEmulator(VirtualDogzilla(body, battery=args.battery), faults, record_to=record)
+
+
+def _open_record(path: Optional[str]) -> Optional[IO[str]]:
+    """The ``--record`` file opened for appending (None without one)."""
+    if not path:
+        return None
+    try:
+        return open(path, "a", encoding="utf-8")
+    except OSError as exc:
+        raise ArtifactError(
+            f"cannot open --record {path}: {exc.strerror}",
+            "give a file in an existing, writable folder",
+        ) from None
+
+
+def _serve_until_stopped(emu: Any, duration: Optional[float]) -> None:
+    """Serve the pty until SIGINT/SIGTERM or the duration ends; SIGUSR1 toggles silence."""
     done = threading.Event()
 
     def _stop(signum: int, frame: Any) -> None:
@@ -147,15 +176,17 @@ def run_emulate(args: argparse.Namespace, sim_body: Optional[Callable[[], Any]] 
     try:
         path = emu.start()
         print(f"PTY {path}", flush=True)
-        end = None if args.duration is None else time.monotonic() + args.duration
+        end = None if duration is None else time.monotonic() + duration
         while not done.is_set() and (end is None or time.monotonic() < end):
             done.wait(0.1)
     finally:
         emu.stop()
         for sig, handler in old.items():
             signal.signal(sig, handler)
-        if record is not None:
-            record.close()
+
+
+def _print_summary(args: argparse.Namespace, emu: Any, body: Any) -> None:
+    """Print what the link carried and (with ``--sim``) what the body did; ``--sim-log``."""
     stats = emu.parser_stats
     dropped, corrupted = emu.fault_counts
     print(
@@ -170,7 +201,6 @@ def run_emulate(args: argparse.Namespace, sim_body: Optional[Callable[[], Any]] 
             from dogzilla_gait.atomic import write_json_atomic
 
             write_json_atomic(args.sim_log, summary)
-    return 0
 
 
 def sim_summary_line(summary: Dict[str, Any]) -> str:

@@ -18,10 +18,10 @@ from typing import Callable, Optional, Protocol, Tuple
 
 import numpy as np
 
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import bytemaps, protocol, registers
 from dogzilla_gait.deploy.wire.firmware import stand_servo_deg
 from dogzilla_gait.errors import ConfigError
-from dogzilla_gait.policies.calibration import Calibration
+from dogzilla_gait.policies.calibration_data import Calibration
 from dogzilla_gait.policies.kinematics import (
     DEFAULT_GEOMETRY,
     MOTOR_LIMIT_DEG,
@@ -76,7 +76,7 @@ class KinematicBody:
     def __init__(self, calibration: Optional[Calibration] = None) -> None:
         self.calibration = calibration
         self._geometry = calibration.geometry if calibration is not None else DEFAULT_GEOMETRY
-        self._stand = np.tile(stand_servo_deg(calibration), (protocol.N_LEGS, 1))
+        self._stand = np.tile(stand_servo_deg(calibration), (registers.N_LEGS, 1))
         self._servo = self._stand.copy()
 
     def reset(self) -> None:
@@ -169,43 +169,45 @@ class VirtualDogzilla:
         self.body: BodyBackend = body if body is not None else KinematicBody()
         self.clock = clock
         self.memory = bytearray(256)
-        self.firmware = bytes(firmware[: protocol.FIRMWARE_LEN]).ljust(protocol.FIRMWARE_LEN, b"\0")
-        self.memory[protocol.BATTERY] = int(battery)
-        self.loaded = [True] * protocol.N_LEGS  # vendor legs 1..4
+        self.firmware = bytes(firmware[: registers.FIRMWARE_LEN]).ljust(
+            registers.FIRMWARE_LEN, b"\0"
+        )
+        self.memory[registers.BATTERY] = int(battery)
+        self.loaded = [True] * registers.N_LEGS  # vendor legs 1..4
         self.stand_count = 0
         self.reset()
 
     @property
     def battery(self) -> int:
         """Battery charge, %."""
-        return self.memory[protocol.BATTERY]
+        return self.memory[registers.BATTERY]
 
     @battery.setter
     def battery(self, value: int) -> None:
-        self.memory[protocol.BATTERY] = int(value)
+        self.memory[registers.BATTERY] = int(value)
 
     def reset(self) -> None:
         """Power-on state: speeds zero, standing, motors loaded."""
-        for address in (protocol.VX, protocol.VY, protocol.VYAW):
-            self.memory[address] = protocol.SPEED_ZERO
-        self.memory[protocol.MARK_TIME] = 0
+        for address in (registers.VX, registers.VY, registers.VYAW):
+            self.memory[address] = registers.SPEED_ZERO
+        self.memory[registers.MARK_TIME] = 0
         self.body.reset()
-        self.memory[protocol.MOTOR_ANGLE : protocol.MOTOR_ANGLE + protocol.N_MOTORS] = (
-            protocol.encode_motor_angles(self.body.motor_angles_deg(self.clock()))
+        self.memory[registers.MOTOR_ANGLE : registers.MOTOR_ANGLE + registers.N_MOTORS] = (
+            bytemaps.encode_motor_angles(self.body.motor_angles_deg(self.clock()))
         )
 
     # --- reads ----------------------------------------------------------------------------
     def read(self, address: int, n: int) -> bytes:
         """The bytes a read of ``n`` from ``address`` returns (padded/truncated to n)."""
         t = self.clock()
-        if address == protocol.FIRMWARE_VERSION:
+        if address == registers.FIRMWARE_VERSION:
             data = self.firmware
-        elif address in (protocol.IMU_ROLL, protocol.IMU_PITCH, protocol.IMU_YAW):
-            data = protocol.encode_float(self.body.imu_deg(t)[address - protocol.IMU_ROLL])
-        elif address == protocol.IMU_RAW:
-            data = bytes(protocol.IMU_RAW_LEN)
-        elif address == protocol.MOTOR_ANGLE:
-            data = protocol.encode_motor_angles(self.body.motor_angles_deg(t))
+        elif address in (registers.IMU_ROLL, registers.IMU_PITCH, registers.IMU_YAW):
+            data = bytemaps.encode_float(self.body.imu_deg(t)[address - registers.IMU_ROLL])
+        elif address == registers.IMU_RAW:
+            data = bytes(registers.IMU_RAW_LEN)
+        elif address == registers.MOTOR_ANGLE:
+            data = bytemaps.encode_motor_angles(self.body.motor_angles_deg(t))
         else:
             data = bytes(self.memory[address : address + n])
         return bytes(data[:n]).ljust(n, b"\0")
@@ -217,27 +219,27 @@ class VirtualDogzilla:
         end = min(address + len(data), len(self.memory))
         self.memory[address:end] = data[: end - address]
         touched = range(address, end)
-        if any(protocol.LEG_POS <= a < protocol.LEG_POS + protocol.N_MOTORS for a in touched):
-            feet = protocol.decode_leg_positions(
-                bytes(self.memory[protocol.LEG_POS : protocol.LEG_POS + protocol.N_MOTORS])
+        if any(registers.LEG_POS <= a < registers.LEG_POS + registers.N_MOTORS for a in touched):
+            feet = bytemaps.decode_leg_positions(
+                bytes(self.memory[registers.LEG_POS : registers.LEG_POS + registers.N_MOTORS])
             )
             self.body.command_feet(feet, t)
         if any(
-            protocol.MOTOR_ANGLE <= a < protocol.MOTOR_ANGLE + protocol.N_MOTORS for a in touched
+            registers.MOTOR_ANGLE <= a < registers.MOTOR_ANGLE + registers.N_MOTORS for a in touched
         ):
-            angles = protocol.decode_motor_angles(
-                bytes(self.memory[protocol.MOTOR_ANGLE : protocol.MOTOR_ANGLE + 12])
+            angles = bytemaps.decode_motor_angles(
+                bytes(self.memory[registers.MOTOR_ANGLE : registers.MOTOR_ANGLE + 12])
             )
             self.body.command_motors(angles, t)
-        if protocol.STAND in touched and self.memory[protocol.STAND] == 1:
+        if registers.STAND in touched and self.memory[registers.STAND] == 1:
             self.stand_count += 1
             self.body.stand(t)
-        if protocol.ACTION in touched and self.memory[protocol.ACTION] == protocol.ACTION_RESET:
+        if registers.ACTION in touched and self.memory[registers.ACTION] == registers.ACTION_RESET:
             self.reset()
-        if protocol.MOTOR_LOAD in touched:
-            value = self.memory[protocol.MOTOR_LOAD]
-            if value in (protocol.UNLOAD_ALL, protocol.LOAD_ALL):
-                self.loaded = [value == protocol.LOAD_ALL] * protocol.N_LEGS
+        if registers.MOTOR_LOAD in touched:
+            value = self.memory[registers.MOTOR_LOAD]
+            if value in (registers.UNLOAD_ALL, registers.LOAD_ALL):
+                self.loaded = [value == registers.LOAD_ALL] * registers.N_LEGS
             elif 0x11 <= value <= 0x14 or 0x21 <= value <= 0x24:
                 self.loaded[(value & 0x0F) - 1] = value >= 0x20
 
@@ -256,6 +258,6 @@ class VirtualDogzilla:
 
     def leg_positions_mm(self) -> np.ndarray:
         """The foot positions last written (mm, leg frame, LEGS order)."""
-        return protocol.decode_leg_positions(
-            bytes(self.memory[protocol.LEG_POS : protocol.LEG_POS + protocol.N_MOTORS])
+        return bytemaps.decode_leg_positions(
+            bytes(self.memory[registers.LEG_POS : registers.LEG_POS + registers.N_MOTORS])
         )

@@ -28,10 +28,11 @@ With a calibration that has a ``servos`` section the robot's servos are those: t
 native terms (kp, kv, damping, frictionloss, armature: :func:`~dogzilla_gait.envs.model.
 load_model`), and each command reaches the servos ``delay_s`` after the moment it
 arrived, not after the physics step it arrived in: each step's ctrl is the mean of the
-delayed commands over that step (:func:`~dogzilla_gait.envs.model.step_mean_ctrl`), then
-slewed no faster than ``max_speed_radps`` and passed through the ``deadband_rad``
-(:func:`~dogzilla_gait.envs.model.rate_limit_ctrl`, :func:`~dogzilla_gait.envs.model.
-deadband_ctrl` on each stretch of physics steps, their state carried between stretches).
+delayed commands over that step (:func:`~dogzilla_gait.envs.servo_ctrl.step_mean_ctrl`),
+then slewed no faster than ``max_speed_radps`` and passed through the ``deadband_rad``
+(:func:`~dogzilla_gait.envs.servo_ctrl.rate_limit_ctrl`,
+:func:`~dogzilla_gait.envs.servo_ctrl.deadband_ctrl` on each stretch of physics steps, their
+state carried between stretches).
 Without one, a command is the ctrl at once (the nominal emulator).
 
 Reads report the simulated joint angles as servo angles (joint_to_servo) and the base's
@@ -67,12 +68,12 @@ import mujoco
 import numpy as np
 
 from dogzilla_gait.envs import constants as consts
-from dogzilla_gait.envs import disturbance
+from dogzilla_gait.envs import disturbance, servo_ctrl
 from dogzilla_gait.envs import model as model_lib
 from dogzilla_gait.envs import sim as sim_lib
 from dogzilla_gait.envs.residual_env import gravity_roll_pitch
 from dogzilla_gait.errors import ConfigError
-from dogzilla_gait.policies.calibration import Calibration
+from dogzilla_gait.policies.calibration_data import Calibration
 from dogzilla_gait.policies.kinematics import (
     DEFAULT_GEOMETRY,
     MOTOR_LIMIT_DEG,
@@ -411,13 +412,13 @@ class SimBody:
             sent = np.array([entry[1] for entry in self._queue])
             # A command acts from its arrival plus delay_s, inside a step: the fit's
             # replay of the logged commands does the same (one function for both).
-            raw = model_lib.step_mean_ctrl(
+            raw = servo_ctrl.step_mean_ctrl(
                 arrived, sent, self._commanded, times, self.dt, self._delay_s
             )
         else:
             raw = np.tile(self._commanded, (n, 1))
-        limited = model_lib.rate_limit_ctrl(raw, self.dt, self._max_speed, self._slewed)
-        return model_lib.deadband_ctrl(limited, self._deadband, self._followed), limited
+        limited = servo_ctrl.rate_limit_ctrl(raw, self.dt, self._max_speed, self._slewed)
+        return servo_ctrl.deadband_ctrl(limited, self._deadband, self._followed), limited
 
     def _servo_steps_done(self, rows: np.ndarray, limited: np.ndarray, done: int) -> None:
         """Carry the servo model's state past the ``done`` steps of ``rows`` just taken."""

@@ -7,6 +7,7 @@ chosen parameters, so every comparison in this project is made with one yardstic
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, List, Optional, Sequence
 
 import numpy as np
@@ -56,64 +57,101 @@ def evaluate_params(
         details); speeds m/s, margins m.
     """
     n_cycles = int(cycles or env.max_cycles)
-    speeds: List[float] = []
-    margins: List[float] = []
-    margins_clipped: List[float] = []
-    airborne: List[float] = []
-    margin_min = math.inf
-    tilt = 0.0
-    slips: List[float] = []
-    energy = 0.0
-    distance = 0.0
-    falls = 0
-    rewards: List[float] = []
-    reasons: List[str] = []
-    kinematic: List[float] = []
+    tally = _Tally()
     for episode in range(int(episodes)):
-        obs, _ = env.reset(seed=seed + episode, options={"target_speed_mps": target_speed_mps})
-        current = params
-        for cycle in range(n_cycles):
-            if chooser is not None:
-                current = chooser(obs, current)
-            obs, reward, terminated, truncated, info = env.step_params(current)
-            if progress is not None:
-                progress(1)
-            rewards.append(float(reward))
-            kinematic.append(float(info["kinematic_speed_mps"]))
-            if "speed_mps" in info:
-                tilt = max(tilt, float(info["tilt_max_deg"]))
-                margin_min = min(margin_min, float(info["margin_min_m"]))
-                energy += float(info["energy_j"])
-                distance += float(info["distance_m"])
-                if cycle >= warmup_cycles:
-                    speeds.append(float(info["speed_mps"]))
-                    margins.append(float(info["margin_mean_m"]))
-                    margins_clipped.append(float(info["margin_mean_clipped_m"]))
-                    airborne.append(float(info["airborne_fraction"]))
-                    slips.append(float(info["contact_slip_mm"]))
-            if terminated:
-                falls += 1
-                reasons.append(str(info.get("termination_reason", "fall")))
-                break
+        _run_episode(
+            env,
+            params,
+            target_speed_mps,
+            seed + episode,
+            n_cycles,
+            warmup_cycles,
+            chooser,
+            progress,
+            tally,
+        )
     return summarize(
         target_speed_mps=target_speed_mps,
-        speeds=speeds,
-        margins=margins,
-        margins_clipped=margins_clipped,
-        airborne=airborne,
-        margin_min=margin_min,
-        tilt=tilt,
-        slips=slips,
-        energy=energy,
-        distance=distance,
+        speeds=tally.speeds,
+        margins=tally.margins,
+        margins_clipped=tally.margins_clipped,
+        airborne=tally.airborne,
+        margin_min=tally.margin_min,
+        tilt=tally.tilt,
+        slips=tally.slips,
+        energy=tally.energy,
+        distance=tally.distance,
         mass_kg=env.sim.total_mass_kg,
-        falls=falls,
+        falls=tally.falls,
         episodes=int(episodes),
-        kinematic=kinematic,
-        rewards=rewards,
-        reasons=reasons,
+        kinematic=tally.kinematic,
+        rewards=tally.rewards,
+        reasons=tally.reasons,
         params=params,
     )
+
+
+@dataclass
+class _Tally:
+    """What the cycles of every episode add up to: the inputs of :func:`summarize`."""
+
+    speeds: List[float] = field(default_factory=list)
+    margins: List[float] = field(default_factory=list)
+    margins_clipped: List[float] = field(default_factory=list)
+    airborne: List[float] = field(default_factory=list)
+    margin_min: float = math.inf
+    tilt: float = 0.0
+    slips: List[float] = field(default_factory=list)
+    energy: float = 0.0
+    distance: float = 0.0
+    falls: int = 0
+    rewards: List[float] = field(default_factory=list)
+    reasons: List[str] = field(default_factory=list)
+    kinematic: List[float] = field(default_factory=list)
+
+    def add_cycle(self, reward: float, info: Dict[str, Any], scored: bool) -> None:
+        """Add one cycle's step (its speed and margins only when ``scored``, past warm-up)."""
+        self.rewards.append(float(reward))
+        self.kinematic.append(float(info["kinematic_speed_mps"]))
+        if "speed_mps" not in info:
+            return
+        self.tilt = max(self.tilt, float(info["tilt_max_deg"]))
+        self.margin_min = min(self.margin_min, float(info["margin_min_m"]))
+        self.energy += float(info["energy_j"])
+        self.distance += float(info["distance_m"])
+        if scored:
+            self.speeds.append(float(info["speed_mps"]))
+            self.margins.append(float(info["margin_mean_m"]))
+            self.margins_clipped.append(float(info["margin_mean_clipped_m"]))
+            self.airborne.append(float(info["airborne_fraction"]))
+            self.slips.append(float(info["contact_slip_mm"]))
+
+
+def _run_episode(
+    env: Any,
+    params: GaitParams,
+    target_speed_mps: float,
+    seed: int,
+    n_cycles: int,
+    warmup_cycles: int,
+    chooser: Optional[Chooser],
+    progress: Optional[Callable[[int], None]],
+    tally: _Tally,
+) -> None:
+    """One episode from a reset with ``seed``, cycle by cycle into ``tally`` until a fall."""
+    obs, _ = env.reset(seed=seed, options={"target_speed_mps": target_speed_mps})
+    current = params
+    for cycle in range(n_cycles):
+        if chooser is not None:
+            current = chooser(obs, current)
+        obs, reward, terminated, truncated, info = env.step_params(current)
+        if progress is not None:
+            progress(1)
+        tally.add_cycle(reward, info, cycle >= warmup_cycles)
+        if terminated:
+            tally.falls += 1
+            tally.reasons.append(str(info.get("termination_reason", "fall")))
+            break
 
 
 def summarize(

@@ -13,7 +13,7 @@ from typing import Any, Dict, NamedTuple, Optional, Sequence, Tuple
 import numpy as np
 
 from dogzilla_gait.errors import ConfigError
-from dogzilla_gait.policies.actor import action_to_values
+from dogzilla_gait.policies.actor_net import action_to_values
 from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams, min_period_s
 from dogzilla_gait.policies.gait_file import TARGET_SPEED_RANGE_MPS
 

@@ -6,18 +6,20 @@ total of 0.875 kg, and twelve position servos with a 0.44 N·m torque limit whos
 limit (≈10.5 rad/s) comes from back-EMF damping.
 
 What the real robot adds on top of the physics: pure array functions (in
-:mod:`dogzilla_gait.envs.servo_ctrl`, importable from here) that the env applies to a
+:mod:`dogzilla_gait.envs.servo_ctrl`) that the env applies to a
 precomputed ctrl trajectory of shape ``(n_steps, 12)`` (one row per physics step,
 actuator order of :mod:`dogzilla_gait.envs.constants`), and the randomisation:
 
-- :func:`delay_ctrl`: command latency (serial link, STM32, servo bus);
-- :func:`rate_limit_ctrl`: a slew limit on the commanded angle;
-- :func:`deadband_ctrl`: a deadband, the command moving that far before the servo follows;
-- :func:`servo_ctrl`: the three of them with one calibration's servo parameters;
-- :func:`step_mean_ctrl`: commands sent at arbitrary times as a per-step trajectory;
+- :func:`~.servo_ctrl.delay_ctrl`: command latency (serial link, STM32, servo bus);
+- :func:`~.servo_ctrl.rate_limit_ctrl`: a slew limit on the commanded angle;
+- :func:`~.servo_ctrl.deadband_ctrl`: a deadband, the command moving that far before the
+  servo follows;
+- :func:`~.servo_ctrl.servo_ctrl`: the three of them with one calibration's servo parameters;
+- :func:`~.servo_ctrl.step_mean_ctrl`: commands sent at arbitrary times as a per-step
+  trajectory;
 - :func:`randomize`: domain randomisation of foot friction, masses and servo gains.
 
-A calibration's ``servos`` section (:class:`~dogzilla_gait.policies.calibration.Servos`)
+A calibration's ``servos`` section (:class:`~dogzilla_gait.policies.calibration_data.Servos`)
 sets the native terms in the model (:func:`set_servos`: kp, kv, damping, frictionloss,
 armature) and gives the ctrl path its delay, speed limit and deadband.
 """
@@ -34,14 +36,13 @@ import numpy as np
 
 from dogzilla_gait.envs import constants as consts
 from dogzilla_gait.envs.physics import check_timestep
-from dogzilla_gait.envs.servo_ctrl import deadband_ctrl as deadband_ctrl  # re-exported
-from dogzilla_gait.envs.servo_ctrl import delay_ctrl as delay_ctrl
-from dogzilla_gait.envs.servo_ctrl import rate_limit_ctrl as rate_limit_ctrl
-from dogzilla_gait.envs.servo_ctrl import servo_ctrl as servo_ctrl
-from dogzilla_gait.envs.servo_ctrl import step_mean_ctrl as step_mean_ctrl
+
+# gait_env.py still looks deadband_ctrl up here (model_lib.deadband_ctrl); it goes once
+# that call names servo_ctrl.
+from dogzilla_gait.envs.servo_ctrl import deadband_ctrl as deadband_ctrl
 from dogzilla_gait.errors import ArtifactError, ConfigError
 from dogzilla_gait.policies import kinematics as kin_lib
-from dogzilla_gait.policies.calibration import STANCE_MM, Calibration, Servos
+from dogzilla_gait.policies.calibration_data import STANCE_MM, Calibration, Servos
 from dogzilla_gait.policies.gait_file import MODEL_XML
 
 ASSET_DIR = MODEL_XML.parent  # the robot model's folder, named once (gait_file.MODEL_XML)

@@ -15,9 +15,9 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from dogzilla_gait.envs import constants
+from dogzilla_gait.envs import constants, servo_ctrl
 from dogzilla_gait.envs import model as model_lib
-from dogzilla_gait.policies.calibration import Calibration
+from dogzilla_gait.policies.calibration_data import Calibration
 from dogzilla_gait.policies.gait_theory import (
     static_stability_margin,
     static_stability_margin_rows,
@@ -457,4 +457,4 @@ def randomize_model(
 
 def rate_limit(ctrl: np.ndarray, dt: float, max_speed: float, start: np.ndarray) -> np.ndarray:
     """Limit how fast targets change (rad/s) starting from ``start``."""
-    return model_lib.rate_limit_ctrl(ctrl, dt, max_speed, start)
+    return servo_ctrl.rate_limit_ctrl(ctrl, dt, max_speed, start)

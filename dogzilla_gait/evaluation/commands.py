@@ -252,24 +252,12 @@ def run_evaluate(args: argparse.Namespace) -> int:
     """Evaluate a gait file or a run's policy; print a table, write JSON, video, report."""
     import shutil
 
-    from dogzilla_gait.envs import metrics
     from dogzilla_gait.evaluation import outputs
     from dogzilla_gait.evaluation import report as rep
-    from dogzilla_gait.evaluation.tables import format_metrics, robustness_lines
 
-    if args.run_dir and args.gait:
-        raise ConfigError(
-            "give either a run directory or --gait, not both",
-            f"to evaluate the run's exported gait: --gait {args.run_dir}/best_gait.json",
-        )
-    if not args.run_dir and not args.gait:
-        raise ConfigError("nothing to evaluate", "pass --gait FILE.json or a run directory")
+    _check_one_subject(args)
     width, height = _video_size(args.video_size)
-    report_dir: Optional[Path] = Path(args.report) if args.report else None
-    if args.run_dir and report_dir is None and not args.no_report:
-        report_dir = Path(args.run_dir) / "report"
-    if args.no_report:
-        report_dir = None
+    report_dir = _report_dir(args)
     outputs.check_outputs(args.json, args.video, report_dir, args.force)
     pareto = outputs.read_pareto(args.pareto, report_dir) if args.pareto else None
     if args.run_dir:
@@ -304,16 +292,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     work_dir = outputs.make_work_dir(report_dir, args.video) if render else None
     try:
         evaluation = rep.evaluate(subject, settings, work_dir=work_dir)
-        worlds = " (nominal and randomised worlds)" if args.randomize else ""
-        print(
-            f"{subject.name}: {args.episodes} episode(s) x {args.cycles} cycles per speed{worlds}"
-        )
-        print(format_metrics(evaluation.rows))
-        for row in evaluation.rows:
-            for flag in row["flags"]:
-                print(f"flag at {row[metrics.TARGET_SPEED]:.3f} m/s ({row['condition']}): {flag}")
-        for line in robustness_lines(evaluation.report):
-            print(line)
+        _print_evaluation(subject.name, args, evaluation)
         written = outputs.write_outputs(
             evaluation,
             work_dir,
@@ -330,3 +309,39 @@ def run_evaluate(args: argparse.Namespace) -> int:
     for path in written:
         print(f"wrote {path}")
     return 0
+
+
+def _check_one_subject(args: argparse.Namespace) -> None:
+    """Refuse both a run directory and --gait, or neither."""
+    if args.run_dir and args.gait:
+        raise ConfigError(
+            "give either a run directory or --gait, not both",
+            f"to evaluate the run's exported gait: --gait {args.run_dir}/best_gait.json",
+        )
+    if not args.run_dir and not args.gait:
+        raise ConfigError("nothing to evaluate", "pass --gait FILE.json or a run directory")
+
+
+def _report_dir(args: argparse.Namespace) -> Optional[Path]:
+    """Where the HTML report goes: --report, else a run's report/ folder; None with --no-report."""
+    report_dir: Optional[Path] = Path(args.report) if args.report else None
+    if args.run_dir and report_dir is None and not args.no_report:
+        report_dir = Path(args.run_dir) / "report"
+    if args.no_report:
+        report_dir = None
+    return report_dir
+
+
+def _print_evaluation(name: str, args: argparse.Namespace, evaluation: Any) -> None:
+    """Print the evaluation: its metrics table, every flag and the robustness lines."""
+    from dogzilla_gait.envs import metrics
+    from dogzilla_gait.evaluation.tables import format_metrics, robustness_lines
+
+    worlds = " (nominal and randomised worlds)" if args.randomize else ""
+    print(f"{name}: {args.episodes} episode(s) x {args.cycles} cycles per speed{worlds}")
+    print(format_metrics(evaluation.rows))
+    for row in evaluation.rows:
+        for flag in row["flags"]:
+            print(f"flag at {row[metrics.TARGET_SPEED]:.3f} m/s ({row['condition']}): {flag}")
+    for line in robustness_lines(evaluation.report):
+        print(line)

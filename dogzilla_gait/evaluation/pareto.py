@@ -48,16 +48,18 @@ def run_pareto(args: argparse.Namespace) -> int:
     from dogzilla_gait.policies.gait_file import load_gait_file
     from dogzilla_gait.train import config as train_config
     from dogzilla_gait.train import pareto as pareto_study
+    from dogzilla_gait.train import study_config
     from dogzilla_gait.train.artifacts import default_run_dir, write_run_json
     from dogzilla_gait.train.commands import command_line
     from dogzilla_gait.train.search import start_search_dir
     from dogzilla_gait.train.stop import StopFlag, stop_on_sigint
+    from dogzilla_gait.train.storage import safe_url
 
     if not args.config:
         raise ConfigError("no config given", "pass --config configs/pareto.yaml")
     if args.trials is not None and args.trials < 1:
         raise ConfigError("--trials must be at least 1", "e.g. --trials 40")
-    config = train_config.load(train_config.ParetoConfig, args.config, args.overrides)
+    config = train_config.load(study_config.ParetoConfig, args.config, args.overrides)
     # Refuse an unreadable reference before anything is made.
     gaits = [(path, load_gait_file(path)) for path in [args.baseline, *args.reference]]
     out = Path(args.out) if args.out else default_run_dir(Path(args.config).stem)
@@ -70,9 +72,7 @@ def run_pareto(args: argparse.Namespace) -> int:
         record = start_search_dir(config, out, False, command_line(), storage, study_name)
         opened = pareto_study.open_pareto(config, storage, study_name)
         sample_period_s = opened.env.control_period_s
-        print(
-            f"pareto directory {out}; storage {pareto_study.safe_url(storage)}; study {study_name}"
-        )
+        print(f"pareto directory {out}; storage {safe_url(storage)}; study {study_name}")
         with stop_on_sigint(stop, "stopping after this trial"):
             result = pareto_study.run_pareto(
                 config, opened, n_trials, stop, progress=not args.no_progress
@@ -110,22 +110,41 @@ def plot_pareto(doc: Dict[str, Any], path: Union[str, Path]) -> Path:
     more energy per metre than fast ones.
     """
     from matplotlib import colormaps
-    from matplotlib.colors import Normalize
 
     from dogzilla_gait.figures_io import new_figure as _figure
     from dogzilla_gait.figures_io import save_figure as _save
     from dogzilla_gait.train.pareto import reference_name
 
-    completed = doc["completed"]
-    front_ids = {row["trial"] for row in doc["front"]}
-    placed = [r for r in doc["references"] if r["excluded"] is None]
-    margins_mm = [1000.0 * row[metrics.MARGIN_MIN] for row in completed]
-    margins_mm += [1000.0 * r["objectives"][metrics.MARGIN_MIN] for r in placed]
-    norm = Normalize(vmin=min(margins_mm), vmax=max(margins_mm))
     cmap = colormaps["viridis"]
+    norm = _margin_norm(doc)
     fig = _figure(9.0, 7.0)
     ax = fig.subplots()
     ax.set_yscale("log")
+    points = _plot_trials(ax, doc, cmap, norm)
+    files = list(dict.fromkeys(ref["file"] for ref in doc["references"]))
+    for i, file in enumerate(files):
+        marker = REFERENCE_MARKERS[i % len(REFERENCE_MARKERS)]
+        refs = [ref for ref in doc["references"] if ref["file"] == file]
+        _plot_references(ax, reference_name(file), refs, marker, cmap, norm)
+    fig.colorbar(points, ax=ax, label="minimum stability margin, mm")
+    _label_axes(ax, doc)
+    return _save(fig, path)
+
+
+def _margin_norm(doc: Dict[str, Any]) -> Any:
+    """The colour scale: the minimum margins (mm) of the trials and the placed references."""
+    from matplotlib.colors import Normalize
+
+    placed = [r for r in doc["references"] if r["excluded"] is None]
+    margins_mm = [1000.0 * row[metrics.MARGIN_MIN] for row in doc["completed"]]
+    margins_mm += [1000.0 * r["objectives"][metrics.MARGIN_MIN] for r in placed]
+    return Normalize(vmin=min(margins_mm), vmax=max(margins_mm))
+
+
+def _plot_trials(ax: Any, doc: Dict[str, Any], cmap: Any, norm: Any) -> Any:
+    """The completed trials as dots, the front's ringed in black; the front's points."""
+    completed = doc["completed"]
+    front_ids = {row["trial"] for row in doc["front"]}
 
     def column(rows: List[Dict[str, Any]], key: str, scale: float = 1.0) -> List[float]:
         return [scale * row[key] for row in rows]
@@ -147,48 +166,53 @@ def plot_pareto(doc: Dict[str, Any], path: Union[str, Path]) -> Path:
     scatter(
         others, s=12, alpha=0.5, linewidths=0, label=f"scored trials, dominated ({len(others)})"
     )
-    points = scatter(
+    return scatter(
         on_front, s=46, edgecolors="black", linewidths=1.0, label=f"Pareto front ({len(on_front)})"
     )
-    files = list(dict.fromkeys(ref["file"] for ref in doc["references"]))
-    for i, file in enumerate(files):
-        marker = REFERENCE_MARKERS[i % len(REFERENCE_MARKERS)]
-        refs = [ref for ref in doc["references"] if ref["file"] == file]
-        good = [ref for ref in refs if ref["excluded"] is None]
-        bad = [ref for ref in refs if ref["excluded"] is not None]
-        # an excluded gait that got nowhere has no cost of transport: nowhere to draw it
-        drawn_bad = [ref for ref in bad if (ref["metrics"][metrics.COST_OF_TRANSPORT] or 0.0) > 0.0]
-        on_front = sum(not ref["dominated_by"] for ref in good)
-        ax.scatter(
-            [ref["metrics"][metrics.MEAN_SPEED] for ref in good],
-            [ref["metrics"][metrics.COST_OF_TRANSPORT] for ref in good],
-            c=[1000.0 * ref["objectives"][metrics.MARGIN_MIN] for ref in good],
-            cmap=cmap,
-            norm=norm,
-            marker=marker,
-            s=150,
-            edgecolors="red",
-            linewidths=1.2,
-            label=f"{reference_name(file)}: {on_front} on the front, {len(good) - on_front} "
-            f"dominated, {len(bad)} excluded (hollow)",
+
+
+def _plot_references(
+    ax: Any, name: str, refs: List[Dict[str, Any]], marker: str, cmap: Any, norm: Any
+) -> None:
+    """One reference gait file's rows: coloured and named, hollow grey when excluded."""
+    good = [ref for ref in refs if ref["excluded"] is None]
+    bad = [ref for ref in refs if ref["excluded"] is not None]
+    # an excluded gait that got nowhere has no cost of transport: nowhere to draw it
+    drawn_bad = [ref for ref in bad if (ref["metrics"][metrics.COST_OF_TRANSPORT] or 0.0) > 0.0]
+    on_front = sum(not ref["dominated_by"] for ref in good)
+    ax.scatter(
+        [ref["metrics"][metrics.MEAN_SPEED] for ref in good],
+        [ref["metrics"][metrics.COST_OF_TRANSPORT] for ref in good],
+        c=[1000.0 * ref["objectives"][metrics.MARGIN_MIN] for ref in good],
+        cmap=cmap,
+        norm=norm,
+        marker=marker,
+        s=150,
+        edgecolors="red",
+        linewidths=1.2,
+        label=f"{name}: {on_front} on the front, {len(good) - on_front} "
+        f"dominated, {len(bad)} excluded (hollow)",
+    )
+    ax.scatter(
+        [ref["metrics"][metrics.MEAN_SPEED] for ref in drawn_bad],
+        [ref["metrics"][metrics.COST_OF_TRANSPORT] for ref in drawn_bad],
+        marker=marker,
+        s=150,
+        facecolors="none",
+        edgecolors="grey",
+    )
+    for ref in good + drawn_bad:
+        ax.annotate(
+            ref["label"],
+            (ref["metrics"][metrics.MEAN_SPEED], ref["metrics"][metrics.COST_OF_TRANSPORT]),
+            textcoords="offset points",
+            xytext=(7, 5),
+            fontsize=8,
         )
-        ax.scatter(
-            [ref["metrics"][metrics.MEAN_SPEED] for ref in drawn_bad],
-            [ref["metrics"][metrics.COST_OF_TRANSPORT] for ref in drawn_bad],
-            marker=marker,
-            s=150,
-            facecolors="none",
-            edgecolors="grey",
-        )
-        for ref in good + drawn_bad:
-            ax.annotate(
-                ref["label"],
-                (ref["metrics"][metrics.MEAN_SPEED], ref["metrics"][metrics.COST_OF_TRANSPORT]),
-                textcoords="offset points",
-                xytext=(7, 5),
-                fontsize=8,
-            )
-    fig.colorbar(points, ax=ax, label="minimum stability margin, mm")
+
+
+def _label_axes(ax: Any, doc: Dict[str, Any]) -> None:
+    """Axis labels, the title with the study's counts, grid and legend."""
     ax.set_xlabel("measured speed, m/s")
     ax.set_ylabel("cost of transport (log)")
     rollout = doc["rollout"]
@@ -199,4 +223,3 @@ def plot_pareto(doc: Dict[str, Any], path: Union[str, Path]) -> Path:
     )
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2)
-    return _save(fig, path)

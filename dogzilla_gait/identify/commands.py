@@ -159,19 +159,16 @@ def _fit_servos(request: ServoFitRequest) -> int:
     from pathlib import Path
 
     from dogzilla_gait.errors import ArtifactError
-    from dogzilla_gait.identify import servos
-    from dogzilla_gait.policies.calibration import (
-        DEFAULT_KINEMATICS,
-        load_calibration,
-        merge_servos,
-    )
+    from dogzilla_gait.identify import servo_logs, servo_replay, servos
+    from dogzilla_gait.policies.calibration import load_calibration, merge_servos
+    from dogzilla_gait.policies.calibration_data import DEFAULT_KINEMATICS
 
     r = request
     out = Path(r.out)
     kin = load_calibration(out).kinematics if out.exists() else DEFAULT_KINEMATICS
     if r.report and Path(r.report).exists():
         raise ArtifactError(f"{r.report} exists already", "choose another --report folder")
-    logs = servos.load_servo_logs(r.logs, kin)
+    logs = servo_logs.load_servo_logs(r.logs, kin)
     print(
         f"{len(logs.windows)} segments of {len(logs.sources)} --{logs.mode} session(s); "
         + servos.search_plan(r.population, r.restarts, r.generations, r.sharing),
@@ -194,7 +191,7 @@ def _fit_servos(request: ServoFitRequest) -> int:
     if r.report:
         from dogzilla_gait.identify.servo_report import write_report
 
-        written = write_report(r.report, fit, logs, servos.Replay(logs.mode, kin, 2))
+        written = write_report(r.report, fit, logs, servo_replay.Replay(logs.mode, kin, 2))
         print(f"report: {', '.join(str(p) for p in written)}")
     merge_servos(out, servos.with_report(fit, logs))
     print(f"wrote the servos section of {out}; train or emulate with --calibration {out}")
@@ -275,7 +272,7 @@ def _session_pairs(truth: Any, plan: Any, sim: bool) -> Any:
     from dogzilla_gait.deploy.calibration import kinematic_session as session
     from dogzilla_gait.deploy.log_schemas import KINEMATICS_LOG
     from dogzilla_gait.identify.kinematics import load_kinematic_logs
-    from dogzilla_gait.policies.calibration import Calibration
+    from dogzilla_gait.policies.calibration_data import Calibration
 
     header = {"type": "header", "schema_version": KINEMATICS_LOG.version,
               "kind": KINEMATICS_LOG.kind}  # fmt: skip
@@ -399,7 +396,7 @@ def run_bench_servos(args: argparse.Namespace) -> int:
     from dogzilla_gait.deploy.calibration.servo_session import plan_servos
     from dogzilla_gait.deploy.wire.firmware import stand_servo_deg
     from dogzilla_gait.errors import ArtifactError
-    from dogzilla_gait.identify import servos
+    from dogzilla_gait.identify import servo_logs, servo_sim, servos
     from dogzilla_gait.provenance import bench_record
 
     for flag in ("generations", "restarts", "seeds"):
@@ -407,7 +404,7 @@ def run_bench_servos(args: argparse.Namespace) -> int:
     if args.json and Path(args.json).exists():
         raise ArtifactError(f"{args.json} exists already", "choose another --json file")
     mode = "floor" if args.floor else "stand"
-    plan = plan_servos(mode, stand_servo_deg(), **(servos.SHORT_PLAN if args.short else {}))
+    plan = plan_servos(mode, stand_servo_deg(), **(servo_sim.SHORT_PLAN if args.short else {}))
     how = f"pty emulator (MuJoCo, {'on the floor' if args.floor else 'lifted'}, real time)"
     how = how if args.wire else "simulated logs, no wire"
     seeds = [1] if args.wire else list(range(1, args.seeds + 1))
@@ -420,14 +417,16 @@ def run_bench_servos(args: argparse.Namespace) -> int:
           " | deadband truth / fit | RMSE nominal -> fit (rad) | passed |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|---|---|")
     rows = []
-    for name, truth in servos.BENCH_TRUTHS:
+    for name, truth in servo_sim.BENCH_TRUTHS:
         for seed in seeds:
             with tempfile.TemporaryDirectory() as folder:
                 if args.wire:
                     _servo_session(truth, plan, Path(folder))
                 else:
-                    servos.simulate_session(truth, plan, Path(folder) / "servos.jsonl", seed=seed)
-                fit = servos.fit_servos(servos.load_servo_logs([folder]),
+                    servo_sim.simulate_session(
+                        truth, plan, Path(folder) / "servos.jsonl", seed=seed
+                    )
+                fit = servos.fit_servos(servo_logs.load_servo_logs([folder]),
                                         generations=args.generations,
                                         population=args.population, bootstrap=0,
                                         restarts=args.restarts,
@@ -452,7 +451,7 @@ def _servo_session(truth: Any, plan: Any, folder: Any) -> None:
     emulator whose servos are ``truth``."""
     from dogzilla_gait.deploy.calibration import servo_session as session
     from dogzilla_gait.deploy.log_schemas import SERVO_LOG
-    from dogzilla_gait.policies.calibration import Calibration
+    from dogzilla_gait.policies.calibration_data import Calibration
 
     header = {"type": "header", "schema_version": SERVO_LOG.version,
               "kind": SERVO_LOG.kind, "mode": plan.mode, "plan": plan.describe()}  # fmt: skip

@@ -24,12 +24,12 @@ from typing import Any, Dict, List, Optional, Tuple
 import numpy as np
 
 from dogzilla_gait.deploy.log_schemas import RUN_LOG
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import bytemaps, protocol, registers
 from dogzilla_gait.emulator.virtual_robot import VirtualDogzilla
 from dogzilla_gait.envs.emulated_body import SimBody
 from dogzilla_gait.errors import ArtifactError
 from dogzilla_gait.identify.logs import log_records
-from dogzilla_gait.policies.calibration import Calibration
+from dogzilla_gait.policies.calibration_data import Calibration
 from dogzilla_gait.policies.kinematics import JOINT_NAMES
 
 PREROLL_S = 1.0  # the model stands still this long before the logged stand command
@@ -176,9 +176,9 @@ def simulate_run(run: RunLog, calibration: Optional[Calibration] = None) -> SimT
         for parsed in protocol.parse_frames(frame):
             robot.handle(parsed)
 
-    send(stand_t, protocol.encode_write(protocol.STAND, b"\x01", mode))
+    send(stand_t, protocol.encode_write(registers.STAND, b"\x01", mode))
     at(float(head["start"]["t_s"]))
-    start = robot.read(protocol.MOTOR_ANGLE, protocol.N_MOTORS)
+    start = robot.read(registers.MOTOR_ANGLE, registers.N_MOTORS)
     imu_t, rpy, servo_t, servo = [], [], [], []
     x_start = None
     for tick in run.ticks:
@@ -196,7 +196,7 @@ def simulate_run(run: RunLog, calibration: Optional[Calibration] = None) -> SimT
             at(t)
             servo_t.append(t)
             servo.append(
-                protocol.decode_motor_angles(robot.read(protocol.MOTOR_ANGLE, protocol.N_MOTORS))
+                bytemaps.decode_motor_angles(robot.read(registers.MOTOR_ANGLE, registers.N_MOTORS))
             )
     for t, frame in run.stop_frames():
         send(t, frame)
@@ -207,7 +207,7 @@ def simulate_run(run: RunLog, calibration: Optional[Calibration] = None) -> SimT
         imu_rpy_deg=np.asarray(rpy, dtype=float).reshape(-1, 3),
         servo_t=np.asarray(servo_t),
         servo_deg=np.asarray(servo, dtype=float).reshape(-1, 4, 3),
-        start_servo_deg=protocol.decode_motor_angles(start),
+        start_servo_deg=bytemaps.decode_motor_angles(start),
         x_start_m=float(x_start if x_start is not None else 0.0),
         x_end_m=float(body.base_position_m()[0]),
         summary=body.summary(),

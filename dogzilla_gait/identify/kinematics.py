@@ -29,15 +29,11 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from dogzilla_gait.deploy.log_schemas import KINEMATICS_LOG
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import bytemaps, registers
 from dogzilla_gait.errors import ArtifactError
 from dogzilla_gait.identify.logs import log_records
-from dogzilla_gait.policies.calibration import (
-    DEFAULT_KINEMATICS,
-    Kinematics,
-    ServoZero,
-    stance_problem,
-)
+from dogzilla_gait.policies.calibration import stance_problem
+from dogzilla_gait.policies.calibration_data import DEFAULT_KINEMATICS, Kinematics, ServoZero
 from dogzilla_gait.policies.kinematics import (
     JOINT_NAMES,
     LEG_NAMES,
@@ -56,7 +52,7 @@ PARAM_NAMES = (
     "thigh_offset_deg",
     "calf_offset_deg",
 )
-SERVO_STEP_DEG = np.array([scale.step for scale in protocol.MOTOR_SCALES])  # joint order
+SERVO_STEP_DEG = np.array([scale.step for scale in bytemaps.MOTOR_SCALES])  # joint order
 QUANTISATION_SD_STEPS = 1.0 / np.sqrt(12.0)  # uniform error within one byte step
 MIN_MOVE_BYTES = 4  # a joint whose read-back spans fewer bytes than this did not move
 MIN_POSES = 8  # more than the 6 continuous parameters, with room for the residual
@@ -111,7 +107,7 @@ class KinematicPairs:
     def servo_deg(self) -> np.ndarray:
         """The read-backs in degrees (centre of each byte's bin)."""
         out = np.empty(self.servo_bytes.shape)
-        for j, scale in enumerate(protocol.MOTOR_SCALES):
+        for j, scale in enumerate(bytemaps.MOTOR_SCALES):
             out[..., j] = scale.to_values(self.servo_bytes[..., j])
         return out
 
@@ -119,7 +115,7 @@ class KinematicPairs:
 def servo_bytes_from_deg(servo_deg: np.ndarray) -> np.ndarray:
     """The bytes the firmware reports for servo angles (deg, ``(..., 3)`` joint order)."""
     out = np.empty(np.shape(servo_deg), dtype=np.int64)
-    for j, scale in enumerate(protocol.MOTOR_SCALES):
+    for j, scale in enumerate(bytemaps.MOTOR_SCALES):
         out[..., j] = scale.to_bytes(np.asarray(servo_deg, dtype=float)[..., j])
     return out
 
@@ -137,10 +133,10 @@ def simulate_pairs(truth: Kinematics, feet_mm: np.ndarray) -> KinematicPairs:
     """What a lifted robot of calibration ``truth`` would log: the wire's foot bytes in,
     the firmware's IK, MOTOR_LIMIT clipping and the read-back bytes out (no link)."""
     feet = np.stack(
-        [protocol.decode_leg_positions(protocol.encode_leg_positions(f)) for f in feet_mm]
+        [bytemaps.decode_leg_positions(bytemaps.encode_leg_positions(f)) for f in feet_mm]
     )
-    servo = np.stack([protocol.encode_motor_angles(s) for s in predict_servo_deg(truth, feet)])
-    angles = np.stack([protocol.decode_motor_angles(bytes(b)) for b in servo])
+    servo = np.stack([bytemaps.encode_motor_angles(s) for s in predict_servo_deg(truth, feet)])
+    angles = np.stack([bytemaps.decode_motor_angles(bytes(b)) for b in servo])
     level = np.zeros((len(feet), 3))
     return KinematicPairs(feet, servo_bytes_from_deg(angles), np.ones(len(feet), dtype=bool), level)
 
@@ -212,11 +208,11 @@ def load_kinematic_logs(paths: Sequence[PathLike]) -> KinematicPairs:
                     raise ArtifactError(
                         f"{where}: a pose record without its pair", "record it again"
                     ) from None
-                if len(raw) != protocol.N_MOTORS:
+                if len(raw) != registers.N_MOTORS:
                     raise ArtifactError(
                         f"{where}: {len(raw)} read-back bytes, not 12", "record it again"
                     )
-                angles = protocol.decode_motor_angles(raw)
+                angles = bytemaps.decode_motor_angles(raw)
                 feet.append(f)
                 servo.append(servo_bytes_from_deg(angles))
                 settled.append(bool(record.get("settled", False)))
@@ -353,6 +349,31 @@ def fit_kinematics(
             f"only {int(use.sum())} read-backs usable ({excluded})",
             "keep the grid inside the servos' range and let poses settle (--settle-timeout)",
         )
+    results = _fits_per_sign(pairs, use)
+    best_cost, signs, res = results[0]
+    r = res.fun
+    rms_steps = float(np.sqrt(np.mean(r**2)))
+    ratio = results[1][0] / best_cost if best_cost > 0 else float("inf")
+    _check_fit(rms_steps, max_rms_steps, ratio)
+    spread = _parameter_spread(res)
+    kin = _kinematics(res.x, signs)
+    rms_deg, per_leg, match = _fit_errors(kin, pairs, use)
+    return KinematicFit(
+        kinematics=kin,
+        spread={name: float(s) for name, s in zip(PARAM_NAMES, spread)},
+        rms_deg=rms_deg,
+        rms_steps=rms_steps,
+        rms_per_leg_deg=per_leg,
+        byte_match=match,
+        sign_cost_ratio=float(ratio),
+        n_poses=int(len(pairs.feet_mm)),
+        n_residuals=int(r.size),
+        excluded=excluded,
+    )
+
+
+def _fits_per_sign(pairs: KinematicPairs, use: np.ndarray) -> List[Tuple[float, Any, Any]]:
+    """A least-squares fit for each of the eight servo sign combinations, best first."""
     feet = pairs.feet_mm
     measured = pairs.servo_deg
     step = np.broadcast_to(SERVO_STEP_DEG, measured.shape)
@@ -388,11 +409,11 @@ def fit_kinematics(
         )
         results.append((float(res.cost), signs, res))
     results.sort(key=lambda item: item[0])
-    best_cost, signs, res = results[0]
-    r = res.fun
-    m, n = r.size, res.x.size
-    rms_steps = float(np.sqrt(np.mean(r**2)))
-    ratio = results[1][0] / best_cost if best_cost > 0 else float("inf")
+    return results
+
+
+def _check_fit(rms_steps: float, max_rms_steps: float, ratio: float) -> None:
+    """Refuse a best fit that misses the read-backs, or signs the fits cannot tell apart."""
     if rms_steps > max_rms_steps:
         raise ArtifactError(
             f"the read-backs do not follow the foot commands through any leg geometry: residual "
@@ -406,15 +427,27 @@ def fit_kinematics(
             f"the servo signs cannot be told apart (next-best fit only {ratio:.1f}x worse)",
             "calibrate with a larger --grid so that every joint moves further",
         )
+
+
+def _parameter_spread(res: Any) -> np.ndarray:
+    """Each fitted parameter's standard error from the Jacobian (inf when it is singular)."""
+    r = res.fun
+    m, n = r.size, res.x.size
     sigma2 = float(r @ r) / max(m - n, 1)
     jac = res.jac
     try:
         cov = np.linalg.inv(jac.T @ jac) * sigma2
-        spread = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        return np.sqrt(np.maximum(np.diag(cov), 0.0))
     except np.linalg.LinAlgError:
-        spread = np.full(n, np.inf)
-    kin = _kinematics(res.x, signs)
-    resid_deg = predict_servo_deg(kin, feet) - measured
+        return np.full(n, np.inf)
+
+
+def _fit_errors(
+    kin: Kinematics, pairs: KinematicPairs, use: np.ndarray
+) -> Tuple[Dict[str, float], Dict[str, float], float]:
+    """The fit's RMS error per joint kind and per leg, degrees, and its byte match."""
+    feet = pairs.feet_mm
+    resid_deg = predict_servo_deg(kin, feet) - pairs.servo_deg
     rms_deg = {
         name: float(np.sqrt(np.mean(resid_deg[..., j][use[..., j]] ** 2)))
         for j, name in enumerate(JOINT_NAMES)
@@ -425,18 +458,7 @@ def fit_kinematics(
     }
     predicted_bytes = servo_bytes_from_deg(predict_servo_deg(kin, feet))
     match = float(np.mean((predicted_bytes == pairs.servo_bytes)[use]))
-    return KinematicFit(
-        kinematics=kin,
-        spread={name: float(s) for name, s in zip(PARAM_NAMES, spread)},
-        rms_deg=rms_deg,
-        rms_steps=rms_steps,
-        rms_per_leg_deg=per_leg,
-        byte_match=match,
-        sign_cost_ratio=float(ratio),
-        n_poses=int(len(feet)),
-        n_residuals=int(m),
-        excluded=excluded,
-    )
+    return rms_deg, per_leg, match
 
 
 def with_report(fit: KinematicFit, sources: Sequence[str], firmware: Sequence[str]) -> Kinematics:

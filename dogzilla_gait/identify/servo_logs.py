@@ -15,19 +15,19 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 import numpy as np
 
 from dogzilla_gait.deploy.log_schemas import SERVO_LOG, SERVO_MODES
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import bytemaps
 from dogzilla_gait.envs import constants as consts
 from dogzilla_gait.errors import ArtifactError
 from dogzilla_gait.identify.kinematics import log_path, servo_bytes_from_deg
 from dogzilla_gait.identify.logs import log_records
-from dogzilla_gait.policies.calibration import DEFAULT_KINEMATICS, Kinematics
+from dogzilla_gait.policies.calibration_data import DEFAULT_KINEMATICS, Kinematics
 from dogzilla_gait.policies.kinematics import JOINT_NAMES, joint_to_servo, servo_to_joint
 
 PathLike = Union[str, Path]
 MIN_MOVE_BYTES = 4  # a joint kind whose read-backs span fewer bytes than this never moved
 # Width of a read-back byte's bin in joint rad, per actuator (joint = offset + sign x
 # servo angle, so a servo byte step is the same step of the joint).
-BIN_RAD = np.tile(np.radians([scale.step for scale in protocol.MOTOR_SCALES]), consts.NUM_LEGS)
+BIN_RAD = np.tile(np.radians([scale.step for scale in bytemaps.MOTOR_SCALES]), consts.NUM_LEGS)
 
 
 @dataclass(frozen=True)
@@ -83,7 +83,7 @@ def quantise_rad(q_rad: np.ndarray, kin: Kinematics) -> np.ndarray:
     servo = joint_to_servo(q_rad.reshape(shape[:-1] + (consts.NUM_LEGS, 3)), kin)
     raw = servo_bytes_from_deg(servo)
     decoded = np.empty_like(servo)
-    for j, scale in enumerate(protocol.MOTOR_SCALES):
+    for j, scale in enumerate(bytemaps.MOTOR_SCALES):
         decoded[..., j] = scale.to_values(raw[..., j])
     return servo_to_joint(decoded, kin).reshape(shape)
 
@@ -160,7 +160,7 @@ def load_servo_logs(paths: Sequence[PathLike], kin: Kinematics = DEFAULT_KINEMAT
                 continue
             try:
                 seg = int(record["seg"])
-                deg = protocol.decode_motor_angles(bytes.fromhex(record["bytes"]))
+                deg = bytemaps.decode_motor_angles(bytes.fromhex(record["bytes"]))
                 t = (
                     float(record["t_s"])
                     if kind == "cmd"

@@ -4,11 +4,11 @@ The model (base held in the air for ``--stand``: ``load_model(lifted=True)``; on
 floor for ``--floor``) is sent the logged commands at their logged send times through
 the servo model of :mod:`dogzilla_gait.envs.model` (native kp, kv, damping,
 frictionloss, armature; delay, slew limit and deadband on the ctrl path, the pieces of
-:func:`~dogzilla_gait.envs.model.servo_ctrl`), and read where the robot measured: at
+:func:`~dogzilla_gait.envs.servo_ctrl.servo_ctrl`), and read where the robot measured: at
 each read's time and rounded to the read-back's byte like the firmware rounds them.
 A command acts from the moment it arrives (its send time plus the delay), not from the
 next 2 ms physics step: each step's ctrl is the mean of the delayed commands over it
-(:func:`~dogzilla_gait.envs.model.step_mean_ctrl`), so the replay does not depend on
+(:func:`~dogzilla_gait.envs.servo_ctrl.step_mean_ctrl`), so the replay does not depend on
 where the simulator's grid falls between the logged times, and a change of the delay
 moves it continuously.
 """
@@ -24,8 +24,9 @@ from mujoco import rollout
 
 from dogzilla_gait.envs import constants as consts
 from dogzilla_gait.envs import model as model_lib
+from dogzilla_gait.envs import servo_ctrl
 from dogzilla_gait.identify.servo_logs import BIN_RAD, Window, quantise_rad
-from dogzilla_gait.policies.calibration import SERVO_KEYS, Calibration, Kinematics, Servos
+from dogzilla_gait.policies.calibration_data import SERVO_KEYS, Calibration, Kinematics, Servos
 
 
 def servo_overrides(servos: Servos) -> Dict[str, np.ndarray]:
@@ -93,7 +94,7 @@ class Replay:
         for b, p in enumerate(params):
             # Each step's mean of the commands sent delay_s before it (a command lands
             # inside a step, not on the simulator's grid).
-            raw[:, b * n_act : (b + 1) * n_act] = model_lib.step_mean_ctrl(
+            raw[:, b * n_act : (b + 1) * n_act] = servo_ctrl.step_mean_ctrl(
                 w.cmd_t, w.cmd_q, w.prior_q, t, self.dt, p["delay_s"]
             )
         speed = np.concatenate([p["max_speed_radps"] for p in params])
@@ -103,8 +104,8 @@ class Replay:
         # it up to a deadband short; the command itself would pull the joint there).
         prior = np.tile(w.prior_q, n_b)
         initial = np.clip(np.tile(w.start_q, n_b), prior - band, prior + band)
-        ctrl = model_lib.rate_limit_ctrl(raw, self.dt, speed, initial)
-        ctrl = model_lib.deadband_ctrl(ctrl, band, initial)
+        ctrl = servo_ctrl.rate_limit_ctrl(raw, self.dt, speed, initial)
+        ctrl = servo_ctrl.deadband_ctrl(ctrl, band, initial)
         state0 = self._initial_state(w)
         states, _ = rollout.rollout(
             self.models[:n_b],

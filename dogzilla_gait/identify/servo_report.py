@@ -21,7 +21,7 @@ from dogzilla_gait.figures_io import save_figure as _save
 from dogzilla_gait.identify.servo_logs import ServoLogs
 from dogzilla_gait.identify.servo_replay import Replay, replay_windows, servo_overrides
 from dogzilla_gait.identify.servos import ServoFit
-from dogzilla_gait.policies.calibration import Servos
+from dogzilla_gait.policies.calibration_data import Servos
 from dogzilla_gait.policies.kinematics import JOINT_NAMES
 
 PathLike = Union[str, Path]

@@ -15,11 +15,16 @@ from typing import Any, Dict, List, Tuple, Union
 import numpy as np
 
 from dogzilla_gait.deploy.log_schemas import SERVO_LOG, SERVO_SETTLE_S
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import bytemaps
 from dogzilla_gait.envs import constants as consts
 from dogzilla_gait.identify.servo_logs import Window, _joint_rad
 from dogzilla_gait.identify.servo_replay import Replay, servo_overrides
-from dogzilla_gait.policies.calibration import DEFAULT_KINEMATICS, Kinematics, ServoParams, Servos
+from dogzilla_gait.policies.calibration_data import (
+    DEFAULT_KINEMATICS,
+    Kinematics,
+    ServoParams,
+    Servos,
+)
 from dogzilla_gait.policies.kinematics import joint_to_servo
 
 PathLike = Union[str, Path]
@@ -71,18 +76,18 @@ def simulate_session(
     n_settle = int(round(SERVO_SETTLE_S / period))  # calibrate's hold before the plan
     rows = np.concatenate([np.repeat(stand[None], n_settle, axis=0), plan.servo_deg])
     segs = np.concatenate([np.full(n_settle, -1), plan.segment])
-    wire = [protocol.encode_motor_angles(r) for r in rows]
+    wire = [bytemaps.encode_motor_angles(r) for r in rows]
     cmd_t = np.arange(len(rows)) * period + rng.normal(0.0, jitter_s, len(rows))
     cmd_t = np.maximum.accumulate(cmd_t)
     read_t = np.arange(SIM_READ_PERIOD_S, cmd_t[-1] + period, SIM_READ_PERIOD_S)
     read_t = np.sort(read_t + rng.normal(0.0, jitter_s, len(read_t)))
-    stand_q = _joint_rad(protocol.decode_motor_angles(wire[0]), kinematics)
+    stand_q = _joint_rad(bytemaps.decode_motor_angles(wire[0]), kinematics)
     window = Window(
         "simulated",
         -1,
         "session",
         cmd_t,
-        np.stack([_joint_rad(protocol.decode_motor_angles(w), kinematics) for w in wire]),
+        np.stack([_joint_rad(bytemaps.decode_motor_angles(w), kinematics) for w in wire]),
         stand_q,
         read_t,
         np.zeros((len(read_t), consts.NUM_ACTUATORS)),
@@ -112,7 +117,7 @@ def simulate_session(
                 {
                     "type": "read",
                     "seg": int(seg_of_read[k]),
-                    "bytes": protocol.encode_motor_angles(servo[k]).hex(),
+                    "bytes": bytemaps.encode_motor_angles(servo[k]).hex(),
                     "request_t_s": float(t - SIM_READ_S / 2),
                     "reply_t_s": float(t + SIM_READ_S / 2),
                 }

@@ -4,7 +4,7 @@ The pieces: :mod:`~dogzilla_gait.identify.servo_logs` reads the logs into segmen
 :mod:`~dogzilla_gait.identify.servo_replay` replays them in MuJoCo for a batch of
 parameter sets and scores them where the robot measured (each read's time, rounded to
 the read-back's byte), :mod:`~dogzilla_gait.identify.servo_sim` writes the logs a hidden
-robot would give. Their public names are importable from here too.
+robot would give.
 
 The cost is the RMS error of the simulated angles, each rounded to its read-back's byte,
 over the fitted segments. The parameters live in a box normalised to [0, 1] (gains,
@@ -52,28 +52,9 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from dogzilla_gait.errors import ParameterError
-from dogzilla_gait.identify.servo_logs import (  # noqa: F401  (public names of this module)
-    MIN_MOVE_BYTES,
-    ServoLogs,
-    Window,
-    check_moved,
-    load_servo_logs,
-    quantise_rad,
-)
-from dogzilla_gait.identify.servo_replay import (  # noqa: F401
-    Replay,
-    join_sessions,
-    outside_bin_residuals,
-    rmse,
-    servo_overrides,
-    window_errors,
-)
-from dogzilla_gait.identify.servo_sim import (  # noqa: F401
-    BENCH_TRUTHS,
-    SHORT_PLAN,
-    simulate_session,
-)
-from dogzilla_gait.policies.calibration import (
+from dogzilla_gait.identify.servo_logs import ServoLogs, Window
+from dogzilla_gait.identify.servo_replay import Replay, outside_bin_residuals, rmse, window_errors
+from dogzilla_gait.policies.calibration_data import (
     DEFAULT_KINEMATICS,
     NOMINAL_SERVO,
     Kinematics,
@@ -561,16 +542,7 @@ def fit_servos(
     Raises:
         ParameterError: an unknown sharing, or a budget that is not positive.
     """
-    if sharing not in SHARINGS:
-        raise ParameterError(f"unknown sharing {sharing!r}", f"use one of {', '.join(SHARINGS)}")
-    if threads is None:
-        threads = usable_cpus()
-    if generations < 1 or population < 4 or bootstrap < 0 or restarts < 1 or threads < 1:
-        raise ParameterError(
-            f"generations {generations}, population {population}, bootstrap {bootstrap}, "
-            f"restarts {restarts}, threads {threads}",
-            "give generations >= 1, population >= 4, bootstrap >= 0, restarts >= 1, threads >= 1",
-        )
+    threads = _check_budget(sharing, generations, population, bootstrap, restarts, threads)
     fitted, held = split(logs.windows)
     # Sessions are replayed in one piece up to the last fitted segment (held-out ones on
     # the way are simulated, not scored).
@@ -583,10 +555,83 @@ def fit_servos(
     # One replay for the larger CMA-ES population and the polish's Jacobian batch.
     batch = max(max(populations(population)), len(start) + 1)
     replay = Replay(logs.mode, kinematics, batch, threads)
+    best, evaluations, polish_report = _search(
+        replay,
+        windows,
+        train_weights,
+        sharing,
+        start,
+        generations,
+        population,
+        restarts,
+        seed,
+        polish_ends,
+    )
+    servos = from_unit(best, sharing)
+    before_after = window_errors(replay, [Servos(), servos], logs.windows)
+    rmse_train = float(rmse(before_after[1:, fitted])[0])
+    before_after = before_after[:, held]
+    spread, n = _bootstrap_spread(
+        replay, windows, fitted, sharing, best, generations, population, seed, bootstrap
+    )
+    evaluations += n
+    rmse_before, rmse_after = rmse(before_after)
+    return ServoFit(
+        servos,
+        sharing,
+        float(rmse_before),
+        float(rmse_after),
+        rmse_train,
+        spread,
+        [logs.windows[i].segment for i in held],
+        [logs.windows[i].segment for i in fitted],
+        evaluations,
+        generations,
+        population,
+        seed,
+        restarts,
+        {"polish": polish_report},
+    )
+
+
+def _check_budget(
+    sharing: str,
+    generations: int,
+    population: int,
+    bootstrap: int,
+    restarts: int,
+    threads: Optional[int],
+) -> int:
+    """Refuse an unknown sharing or a budget that is not positive; the threads to use."""
+    if sharing not in SHARINGS:
+        raise ParameterError(f"unknown sharing {sharing!r}", f"use one of {', '.join(SHARINGS)}")
+    if threads is None:
+        threads = usable_cpus()
+    if generations < 1 or population < 4 or bootstrap < 0 or restarts < 1 or threads < 1:
+        raise ParameterError(
+            f"generations {generations}, population {population}, bootstrap {bootstrap}, "
+            f"restarts {restarts}, threads {threads}",
+            "give generations >= 1, population >= 4, bootstrap >= 0, restarts >= 1, threads >= 1",
+        )
+    return threads
+
+
+def _search(
+    replay: Replay,
+    windows: Sequence[Window],
+    train_weights: np.ndarray,
+    sharing: str,
+    start: np.ndarray,
+    generations: int,
+    population: int,
+    restarts: int,
+    seed: int,
+    polish_ends: bool,
+) -> Tuple[np.ndarray, int, Dict[str, Any]]:
+    """CMA-ES restarts, then polish and hops: best point, evaluations, the polish report."""
     cma_best, _, evaluations, ends = _restarts(
         replay, windows, train_weights, sharing, start, generations, population, restarts, seed
     )
-
     if polish_ends:
         best, n, polish_report = _polish_and_hop(replay, windows, train_weights, sharing, ends)
         evaluations += n
@@ -598,12 +643,24 @@ def fit_servos(
     polish_report.update(
         rmse_fitted_cma_rad=float(costs[0]), rmse_fitted_polished_rad=float(costs[1])
     )
-    servos = from_unit(best, sharing)
-    before_after = window_errors(replay, [Servos(), servos], logs.windows)
-    rmse_train = float(rmse(before_after[1:, fitted])[0])
-    before_after = before_after[:, held]
+    return best, evaluations, polish_report
+
+
+def _bootstrap_spread(
+    replay: Replay,
+    windows: Sequence[Window],
+    fitted: List[int],
+    sharing: str,
+    best: np.ndarray,
+    generations: int,
+    population: int,
+    seed: int,
+    bootstrap: int,
+) -> Tuple[Dict[str, Dict[str, Optional[float]]], int]:
+    """Short CMA-ES refits on resampled fitted windows: each parameter's spread, evaluations."""
     rng = np.random.default_rng(seed)
     draws: List[Servos] = []
+    evaluations = 0
     for b in range(bootstrap):
         counts = np.zeros(len(windows))
         counts[fitted] = np.bincount(
@@ -632,23 +689,7 @@ def fit_servos(
         }
         for name in JOINT_NAMES
     }
-    rmse_before, rmse_after = rmse(before_after)
-    return ServoFit(
-        servos,
-        sharing,
-        float(rmse_before),
-        float(rmse_after),
-        rmse_train,
-        spread,
-        [logs.windows[i].segment for i in held],
-        [logs.windows[i].segment for i in fitted],
-        evaluations,
-        generations,
-        population,
-        seed,
-        restarts,
-        {"polish": polish_report},
-    )
+    return spread, evaluations
 
 
 def with_report(fit: ServoFit, logs: ServoLogs) -> Servos:

@@ -36,9 +36,7 @@ File schema (version 1), one array per entry::
 Observation entry i is the physical reading divided by ``fields[i].scale`` (the env's own
 scaling, before VecNormalize); ``privileged`` marks a simulator-only value the robot cannot
 read. An action component a in [-1, 1] means ``low + (a + 1) / 2 · (high - low)`` of its
-field (:func:`action_to_values`).
-
-Every name of both modules stays importable from here.
+field (:func:`~dogzilla_gait.policies.actor_net.action_to_values`).
 """
 
 from __future__ import annotations
@@ -53,18 +51,13 @@ import numpy as np
 
 from dogzilla_gait.atomic import atomic_path
 from dogzilla_gait.errors import ArtifactError
-
-# The forward pass, importable from here too.
-from dogzilla_gait.policies.actor_net import (  # noqa: F401
+from dogzilla_gait.policies.actor_net import (
     ACTIVATIONS,
     ACTS_EVERY,
     KIND,
-    LEAKY_RELU_SLOPE,
     METADATA_KEY,
     SCHEMA_VERSION,
     ActorPolicy,
-    NotFiniteError,
-    action_to_values,
 )
 
 _REEXPORT = "re-export it: dogzilla-gait export RUN_DIR --policy FILE.npz"

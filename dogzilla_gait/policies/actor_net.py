@@ -2,7 +2,7 @@
 
 :class:`ActorPolicy` holds the exported arrays (hidden layers, action layer, observation
 statistics) and maps an observation to an action; its file, schema and checks are
-:mod:`~dogzilla_gait.policies.actor` (which re-exports these names).
+:mod:`~dogzilla_gait.policies.actor`.
 """
 
 from __future__ import annotations

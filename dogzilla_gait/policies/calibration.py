@@ -6,8 +6,7 @@ the kinematics, the MuJoCo model built for it, the emulator's firmware IK, deplo
 and limit checks. A calibration measured on a robot (``dogzilla-gait calibrate
 --kinematics`` then ``dogzilla-gait fit``) changes all of them together.
 
-The data classes live in :mod:`~dogzilla_gait.policies.calibration_data`; every name of
-both stays importable from here.
+The data classes live in :mod:`~dogzilla_gait.policies.calibration_data`.
 
 The file (JSON, schema version 1) has one section per kind of calibration::
 
@@ -55,26 +54,19 @@ import numpy as np
 
 from dogzilla_gait.atomic import atomic_path
 from dogzilla_gait.errors import ConfigError
-
-# The data classes and constants, importable from here too.
-from dogzilla_gait.policies.calibration_data import (  # noqa: F401
-    DEFAULT_CALIBRATION,
-    DEFAULT_KINEMATICS,
+from dogzilla_gait.policies.calibration_data import (
     MAX_LENGTH_MM,
-    NOMINAL_SERVO,
     SCHEMA_VERSION,
     SECTIONS,
     SERVO_KEYS,
     SERVO_MAX,
     STANCE_MM,
-    UNCALIBRATED_HINT,
     Calibration,
     Kinematics,
     PathLike,
     ServoParams,
     Servos,
     ServoZero,
-    kinematics_of,
 )
 from dogzilla_gait.policies.kinematics import (
     JOINT_NAMES,

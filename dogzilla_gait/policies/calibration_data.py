@@ -2,7 +2,7 @@
 
 :class:`Calibration` holds the leg geometry and servo zero (:class:`Kinematics`) and the
 servo dynamics (:class:`Servos`) of one robot; the file that stores it, its checks and its
-merges are :mod:`~dogzilla_gait.policies.calibration` (which re-exports these names).
+merges are :mod:`~dogzilla_gait.policies.calibration`.
 """
 
 from __future__ import annotations

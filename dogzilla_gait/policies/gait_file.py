@@ -62,7 +62,7 @@ def model_hash(path: Union[str, Path] = MODEL_XML, calibration: Any = None) -> s
     """Short SHA-256 of the robot model file and the calibration it is built for.
 
     No MuJoCo needed, so it works on the robot. The calibration (a
-    :class:`~dogzilla_gait.policies.calibration.Calibration`) enters through what it
+    :class:`~dogzilla_gait.policies.calibration_data.Calibration`) enters through what it
     changes in the model: its kinematics and servo numbers (not the fit's provenance), as
     canonical JSON. Without one, or with the defaults throughout, the hash is the file's
     alone, so gait files tuned on the nominal model keep their hash. A path (the env's

@@ -153,7 +153,7 @@ SERVO_OFFSET_DEG = np.array([0.0, 0.0, 90.0])
 class ServoMapping(Protocol):
     """What a servo <-> joint conversion needs from a calibration (joint order arrays).
 
-    :class:`dogzilla_gait.policies.calibration.Calibration` and its ``Kinematics`` are
+    :class:`dogzilla_gait.policies.calibration_data.Calibration` and its ``Kinematics`` are
     ones; None stands for the assumed mapping above.
     """
 

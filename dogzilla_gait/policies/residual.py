@@ -9,7 +9,7 @@ Action layout (``action_layout``): for every leg (LEGS order) and every axis wit
 non-zero bound, ``<leg>_d<axis>_mm`` in [-bound, +bound] mm; then, if the phase-rate
 bound r > 0, ``phase_rate`` in [-r, r]: the phase advances by ``tick / T · (1 + rate)``.
 An action component a in [-1, 1] means ``low + (a + 1) / 2 · (high - low)``, the linear
-map of every exported policy (:func:`dogzilla_gait.policies.actor.action_to_values`).
+map of every exported policy (:func:`dogzilla_gait.policies.actor_net.action_to_values`).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from typing import List, Tuple
 
 import numpy as np
 
-from dogzilla_gait.policies.actor import action_to_values
+from dogzilla_gait.policies.actor_net import action_to_values
 from dogzilla_gait.policies.gait import GaitParams, leg_frame_targets
 from dogzilla_gait.policies.kinematics import LEG_LIMIT_MM, LEGS
 

@@ -241,7 +241,7 @@ def load_inputs(request: OptimizerBenchRequest, methods: List[str]) -> Tuple[Any
     Raises:
         DogzillaError: a file is missing or invalid (before any output folder exists).
     """
-    from dogzilla_gait.train import config
+    from dogzilla_gait.train import config, study_config
 
     r = request
     if "baseline" in methods:
@@ -257,7 +257,7 @@ def load_inputs(request: OptimizerBenchRequest, methods: List[str]) -> Tuple[Any
     varied = ["search.vary_episode_seed=true"] if r.randomize else []
     search_cfgs = {
         sampler: config.load(
-            config.SearchConfig,
+            study_config.SearchConfig,
             _config_path(r.search_config, "search config"),
             [f"search.sampler={sampler}", f"seed={r.seed}"] + _randomized(r.randomize) + varied,
         )

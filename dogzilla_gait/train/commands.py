@@ -167,10 +167,11 @@ def configure_search(parser: argparse.ArgumentParser) -> None:
 def run_search(args: argparse.Namespace) -> int:
     """Optuna search per target speed; writes best_gait.json."""
     from dogzilla_gait.train import config as train_config
-    from dogzilla_gait.train import search
+    from dogzilla_gait.train import search, study_config
     from dogzilla_gait.train.artifacts import default_run_dir, read_json, require_resumable
     from dogzilla_gait.train.policy import CONFIG_FILE, RUN_FILE
     from dogzilla_gait.train.stop import StopFlag
+    from dogzilla_gait.train.storage import safe_url
 
     overrides = list(args.overrides) + calibration_overrides(args.calibration, bool(args.resume))
     if args.resume:
@@ -179,7 +180,7 @@ def run_search(args: argparse.Namespace) -> int:
                 "--resume needs --out DIR", "pass the directory of the search to continue"
             )
         out = require_resumable(args.out, (CONFIG_FILE,), "pass a directory made by `search`")
-        config = train_config.load(train_config.SearchConfig, out / CONFIG_FILE, overrides)
+        config = train_config.load(study_config.SearchConfig, out / CONFIG_FILE, overrides)
         record = read_json(out / RUN_FILE, "run record")
         storage = args.storage or record.get("storage")
         if storage and "***" in storage:  # run.json keeps no passwords
@@ -190,7 +191,7 @@ def run_search(args: argparse.Namespace) -> int:
     else:
         if not args.config:
             raise ConfigError("no config given", "pass --config configs/search.yaml")
-        config = train_config.load(train_config.SearchConfig, args.config, overrides)
+        config = train_config.load(study_config.SearchConfig, args.config, overrides)
         out = Path(args.out) if args.out else default_run_dir(Path(args.config).stem)
         storage = args.storage
     if args.trials is not None and args.trials < 1:
@@ -206,7 +207,7 @@ def run_search(args: argparse.Namespace) -> int:
         record = search.start_search_dir(config, out, args.resume, command_line(), storage, prefix)
         opened = search.open_search(config, storage, prefix)
     print(
-        f"search directory {out}; storage {search.safe_url(storage)}; studies {prefix}-v*",
+        f"search directory {out}; storage {safe_url(storage)}; studies {prefix}-v*",
         flush=True,
     )
     stop = StopFlag()

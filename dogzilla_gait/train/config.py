@@ -7,7 +7,7 @@ hyperparameter files. Strings are never ``eval``-ed: a linear schedule is writte
 ``lin_3e-4``, an activation function by name.
 
 The shared ``env:`` and ``eval:`` sections live in :mod:`.config_base`, the ``search`` and
-``pareto`` schemas in :mod:`.study_config`; every name stays importable from here.
+``pareto`` schemas in :mod:`.study_config`.
 """
 
 from __future__ import annotations
@@ -19,24 +19,12 @@ from typing import Any, Callable, Dict, Literal, Optional, Sequence, Tuple, Unio
 from dogzilla_gait.config import apply_overrides, load_config, load_yaml
 from dogzilla_gait.envs import ENV_ID, RESIDUAL_ENV_ID
 from dogzilla_gait.errors import ConfigError
-
-# The shared sections and the study configs, importable from here too.
-from dogzilla_gait.train.config_base import (  # noqa: F401
-    ENV_CLASSES,
+from dogzilla_gait.train.config_base import (
     EnvConfig,
     EvalConfig,
     ResidualEnvConfig,
     _env_kwargs,
     env_class,
-)
-from dogzilla_gait.train.study_config import (  # noqa: F401
-    ParetoConfig,
-    ParetoSettings,
-    SearchConfig,
-    SearchSettings,
-    StudySettings,
-    check_ranges,
-    search_space,
 )
 
 

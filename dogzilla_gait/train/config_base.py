@@ -13,7 +13,8 @@ from typing import Any, Dict, Literal, Tuple
 
 from dogzilla_gait.config import schema_fields
 from dogzilla_gait.envs import ENV_ID, RESIDUAL_ENV_ID
-from dogzilla_gait.envs.gait_env import DogzillaGaitEnv, check_target_speed
+from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
+from dogzilla_gait.envs.gait_spaces import check_target_speed
 from dogzilla_gait.envs.residual_env import DogzillaResidualEnv
 from dogzilla_gait.errors import ConfigError
 

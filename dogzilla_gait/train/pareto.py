@@ -37,12 +37,12 @@ from dogzilla_gait.policies.gait import GaitParams, check_samples_per_cycle
 from dogzilla_gait.policies.gait_file import GaitFile
 from dogzilla_gait.policies.servo_speed import joint_step_excess
 from dogzilla_gait.tables import Column, format_table
-from dogzilla_gait.train.config import ParetoConfig
 from dogzilla_gait.train.policy import GAIT_FILE
 from dogzilla_gait.train.search import trial_params, write_trials
 from dogzilla_gait.train.stop import StopFlag
 from dogzilla_gait.train.storage import make_storage, safe_url
 from dogzilla_gait.train.studies import WORKER, claim_slot, make_sampler, tag_study
+from dogzilla_gait.train.study_config import ParetoConfig
 
 DB_FILE = "pareto.db"
 JSON_FILE = "pareto.json"
@@ -236,13 +236,8 @@ def run_pareto(
     from optuna.trial import TrialState
 
     stop = stop or StopFlag()
-    env, space, study = opened.env, opened.space, opened.study
-    # the categorical parameters with more than one choice (name -> choices)
-    categories = {
-        name: choices
-        for name, choices in (("phase_order", opened.phase_orders), ("shape", opened.shapes))
-        if len(choices) > 1
-    }
+    env, study = opened.env, opened.study
+    categories = _categories(opened)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -252,33 +247,7 @@ def run_pareto(
     t0 = time.perf_counter()
 
     def objective(trial: optuna.Trial) -> Tuple[float, ...]:
-        claim_slot(trial, n_trials)
-        trial.set_user_attr("worker", WORKER)
-        values: Dict[str, Any] = {
-            k: trial.suggest_float(k, lo, hi) for k, (lo, hi) in space.items()
-        }
-        for name, choices in categories.items():
-            values[name] = trial.suggest_categorical(name, choices)
-        try:
-            params = trial_params(env.base_params, values)
-            check_samples_per_cycle(params, env.control_period_s, "trial")
-        except ParameterError as exc:
-            raise optuna.TrialPruned(exc.cause) from None
-        refused = servo_speed_exclusion(params, env.control_period_s)
-        if refused is not None:  # deploy could not send it: not simulated, off the front
-            trial.set_user_attr("sim_s", 0.0)
-            trial.set_user_attr("excluded", refused)
-            raise GaitExcluded(refused)
-        metrics = evaluate_gait(env, params, config)
-        sim_s = _rollout_sim_s(metrics, params, env)
-        spent["sim_s"] += sim_s
-        trial.set_user_attr("sim_s", sim_s)
-        trial.set_user_attr("metrics", _plain_metrics(metrics))
-        reason = exclusion(metrics, env.realism_limits)
-        if reason is not None:
-            trial.set_user_attr("excluded", reason)
-            raise GaitExcluded(reason)
-        return objective_values(metrics)
+        return _score_trial(trial, config, opened, categories, n_trials, spent)
 
     def after(study: optuna.Study, trial: Any) -> None:
         if bar is not None and trial.state == TrialState.COMPLETE:
@@ -289,28 +258,96 @@ def run_pareto(
     done = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
     if bar is not None:
         bar.update(min(done, n_trials))
+    try:
+        if done < n_trials and not stop.requested:
+            _optimize_quietly(study, objective, n_trials, after)
+    finally:
+        if bar is not None:
+            bar.close()
+        opened.close()
+    wall = time.perf_counter() - t0
+    status = "interrupted" if stop.requested else "finished"
+    return _pareto_result(study, env.base_params, spent["sim_s"], wall, status)
+
+
+def _categories(opened: OpenPareto) -> Dict[str, Sequence[Any]]:
+    """The categorical parameters with more than one choice (name -> choices)."""
+    return {
+        name: choices
+        for name, choices in (("phase_order", opened.phase_orders), ("shape", opened.shapes))
+        if len(choices) > 1
+    }
+
+
+def _score_trial(
+    trial: Any,
+    config: ParetoConfig,
+    opened: OpenPareto,
+    categories: Dict[str, Sequence[Any]],
+    n_trials: int,
+    spent: Dict[str, float],
+) -> Tuple[float, ...]:
+    """One trial: its gait sampled, checked, simulated and scored (or pruned or excluded)."""
+    import optuna
+
+    env, space = opened.env, opened.space
+    claim_slot(trial, n_trials)
+    trial.set_user_attr("worker", WORKER)
+    values: Dict[str, Any] = {k: trial.suggest_float(k, lo, hi) for k, (lo, hi) in space.items()}
+    for name, choices in categories.items():
+        values[name] = trial.suggest_categorical(name, choices)
+    try:
+        params = trial_params(env.base_params, values)
+        check_samples_per_cycle(params, env.control_period_s, "trial")
+    except ParameterError as exc:
+        raise optuna.TrialPruned(exc.cause) from None
+    refused = servo_speed_exclusion(params, env.control_period_s)
+    if refused is not None:  # deploy could not send it: not simulated, off the front
+        trial.set_user_attr("sim_s", 0.0)
+        trial.set_user_attr("excluded", refused)
+        raise GaitExcluded(refused)
+    metrics = evaluate_gait(env, params, config)
+    sim_s = _rollout_sim_s(metrics, params, env)
+    spent["sim_s"] += sim_s
+    trial.set_user_attr("sim_s", sim_s)
+    trial.set_user_attr("metrics", _plain_metrics(metrics))
+    reason = exclusion(metrics, env.realism_limits)
+    if reason is not None:
+        trial.set_user_attr("excluded", reason)
+        raise GaitExcluded(reason)
+    return objective_values(metrics)
+
+
+def _optimize_quietly(study: Any, objective: Any, n_trials: int, after: Any) -> None:
+    """Optimise to ``n_trials`` completed trials, Optuna's per-failure warnings off."""
+    import optuna
+    from optuna.trial import TrialState
+
     # Optuna logs every failed trial as a warning with a traceback; an excluded gait is
     # an expected outcome whose reason pareto.json keeps, so its log is kept quiet.
     verbosity = optuna.logging.get_verbosity()
     optuna.logging.set_verbosity(optuna.logging.ERROR)
     try:
-        if done < n_trials and not stop.requested:
-            study.optimize(
-                objective,
-                catch=(GaitExcluded,),
-                callbacks=[
-                    optuna.study.MaxTrialsCallback(n_trials, states=(TrialState.COMPLETE,)),
-                    after,
-                ],
-            )
+        study.optimize(
+            objective,
+            catch=(GaitExcluded,),
+            callbacks=[
+                optuna.study.MaxTrialsCallback(n_trials, states=(TrialState.COMPLETE,)),
+                after,
+            ],
+        )
     finally:
         optuna.logging.set_verbosity(verbosity)
-        if bar is not None:
-            bar.close()
-        opened.close()
-    wall = time.perf_counter() - t0
+
+
+def _pareto_result(
+    study: Any, base: GaitParams, sim_s: float, wall_s: float, status: str
+) -> ParetoResult:
+    """The study's front, completed and excluded trials; ConfigError when none completed."""
+    from optuna.trial import TrialState
+
     trials = study.get_trials(deepcopy=False)
-    completed = [_trial_row(t, env.base_params) for t in trials if t.state == TrialState.COMPLETE]
+    completed = [_trial_row(t, base) for t in trials if t.state == TrialState.COMPLETE]
     excluded = [
         {"trial": t.number, "reason": t.user_attrs["excluded"]}
         for t in trials
@@ -322,10 +359,9 @@ def run_pareto(
             f"({len(excluded)} excluded)",
             "raise --trials or narrow pareto.ranges to gaits that walk",
         )
-    front = [_trial_row(t, env.base_params) for t in study.best_trials]
+    front = [_trial_row(t, base) for t in study.best_trials]
     front.sort(key=lambda row: row["objectives"][metric_names.MEAN_SPEED])
-    status = "interrupted" if stop.requested else "finished"
-    return ParetoResult(front, completed, excluded, spent["sim_s"], wall, status)
+    return ParetoResult(front, completed, excluded, sim_s, wall_s, status)
 
 
 def _rollout_sim_s(metrics: Dict[str, Any], params: GaitParams, env: DogzillaGaitEnv) -> float:

@@ -1,7 +1,7 @@
 """``dogzilla-gait bench policy RUN_DIR|POLICY.npz``: the numpy actor's time per tick.
 
 On the robot the exported policy is asked once per decision, one observation at a time, by
-:meth:`~dogzilla_gait.policies.actor.ActorPolicy.act`. This bench times exactly that call
+:meth:`~dogzilla_gait.policies.actor_net.ActorPolicy.act`. This bench times exactly that call
 against what the PC side does for the same observation (VecNormalize scaling, then SB3's
 ``model.predict(deterministic=True)`` on torch), call by call, and checks on the same
 observations that both give the same action.
@@ -46,9 +46,9 @@ def run_bench_policy(args: argparse.Namespace) -> int:
     """Time the numpy actor and the torch policy per call on the same observations."""
     import torch
 
+    from dogzilla_gait.atomic import write_json_atomic
     from dogzilla_gait.errors import ArtifactError, ConfigError
     from dogzilla_gait.policies.actor import load_policy
-    from dogzilla_gait.policies.gait_file import write_json_atomic
     from dogzilla_gait.train.policy import load_run
     from dogzilla_gait.train.policy_export import actor_from_run
 

@@ -6,7 +6,7 @@ activation, repeated), the action net (``Linear``: the Gaussian's mean), and cli
 action box (no ``squash_output`` without gSDE). :func:`actor_from_model` copies exactly
 those layers, refusing any policy that computes something else (gSDE, squashing, a custom
 features extractor, mixed activations), and the run's VecNormalize statistics, into the
-:class:`~dogzilla_gait.policies.actor.ActorPolicy` that the robot evaluates with numpy.
+:class:`~dogzilla_gait.policies.actor_net.ActorPolicy` that the robot evaluates with numpy.
 """
 
 from __future__ import annotations
@@ -18,13 +18,8 @@ from typing import Any, Dict, List, Optional, Tuple, Union
 import numpy as np
 
 from dogzilla_gait.errors import ArtifactError, ConfigError
-from dogzilla_gait.policies.actor import (
-    KIND,
-    LEAKY_RELU_SLOPE,
-    SCHEMA_VERSION,
-    ActorPolicy,
-    save_policy,
-)
+from dogzilla_gait.policies.actor import save_policy
+from dogzilla_gait.policies.actor_net import KIND, LEAKY_RELU_SLOPE, SCHEMA_VERSION, ActorPolicy
 from dogzilla_gait.train.policy import ObsNormalizer, TrainedRun
 
 _UNSUPPORTED = "export supports PPO MlpPolicy runs of this project (no gSDE, no custom layers)"

@@ -262,7 +262,7 @@ def score_per_cycle(run_dir: Path, held_out: HeldOut) -> List[Dict[str, Any]]:
 # ------------------------------------------------------------------------------ training
 def load_inputs(request: RobustnessBenchRequest, methods: List[str]) -> Dict[str, Any]:
     """Every config loaded and checked, per method and seed, before any folder exists."""
-    from dogzilla_gait.train import config
+    from dogzilla_gait.train import config, study_config
     from dogzilla_gait.train.bench import UNREACHABLE_TIMESTEPS
 
     r = request
@@ -278,7 +278,7 @@ def load_inputs(request: RobustnessBenchRequest, methods: List[str]) -> Dict[str
             )
         if "cmaes" in methods:
             cfgs["cmaes"][seed] = config.load(
-                config.SearchConfig,
+                study_config.SearchConfig,
                 _path(r.search_config),
                 [f"seed={seed}", "search.sampler=cmaes", "search.vary_episode_seed=true"]
                 + [f"search.episode_seed={1000 * seed}", speeds]
@@ -328,8 +328,7 @@ def check_request(request: RobustnessBenchRequest) -> List[str]:
 def run(request: RobustnessBenchRequest, command: str) -> int:
     """Train every method per seed to the budget, score all in the held-out worlds, print."""
     from dogzilla_gait.train import artifacts
-    from dogzilla_gait.train.bench import finish, ppo_to_budget, search_to_budget
-    from dogzilla_gait.train.policy import load_run
+    from dogzilla_gait.train.bench import finish
     from dogzilla_gait.train.stop import StopFlag, stop_on_sigint
 
     r = request
@@ -340,7 +339,7 @@ def run(request: RobustnessBenchRequest, command: str) -> int:
         command, 0, budget_sim_s=r.budget_sim_s, seeds=r.seeds, methods=methods, short=r.short
     )
     artifacts.write_run_json(out, record)
-    progress, budget = r.progress, r.budget_sim_s
+    budget = r.budget_sim_s
     held_out = HeldOut(tuple(world_names(r.short)), r.speeds_mps, r.duration_s)
     episodes: Dict[str, Dict[int, List[Dict[str, Any]]]] = {m: {} for m in methods}
     costs: Dict[str, Dict[int, Tuple[float, float]]] = {m: {} for m in methods}
@@ -356,41 +355,9 @@ def run(request: RobustnessBenchRequest, command: str) -> int:
             episodes["tg"] = {0: tg}  # deterministic: no training seed
             costs["tg"][0] = (0.0, 0.0)
         for seed in range(r.seeds):
-            if "residual" in methods and not stop.requested:
-                cfg = cfgs["residual"][seed]
-                run_dir = out / f"residual-{seed}"
-                wall, sim_s = ppo_to_budget(cfg, run_dir, command, stop, budget, progress)
-                trained = load_run(run_dir, which="last")
-                episodes["residual"][seed] = score_per_tick(
-                    trained.predict, cfg.env_kwargs(), held_out
-                )
-                costs["residual"][seed] = (wall, sim_s)
-            if "cmaes" in methods and not stop.requested:
-                result, wall = search_to_budget(
-                    cfgs["cmaes"][seed], out / f"cmaes-{seed}", command, stop, budget, progress
-                )
-                if result.best:
-                    tg_kwargs = (cfgs["residual"].get(seed) or _residual_defaults()).env_kwargs()
-                    episodes["cmaes"][seed] = score_fixed_gait(
-                        result.gait_path, tg_kwargs, held_out
-                    )
-                    costs["cmaes"][seed] = (wall, result.sim_s)
-            if "ppo" in methods and not stop.requested:
-                run_dir = out / f"ppo-{seed}"
-                costs["ppo"][seed] = ppo_to_budget(
-                    cfgs["ppo"][seed], run_dir, command, stop, budget, progress
-                )
-                episodes["ppo"][seed] = score_per_cycle(run_dir, held_out)
+            _bench_seed(seed, methods, cfgs, out, command, stop, r, held_out, episodes, costs)
             print(f"seed {seed} done", flush=True)
-    rows: List[Dict[str, Any]] = []
-    for method in methods:
-        if not episodes[method]:
-            continue
-        for row in summarize(method, episodes[method]):
-            spent = list(costs[method].values())
-            row["wall_s"] = float(np.mean([c[0] for c in spent]))
-            row["sim_s"] = float(np.mean([c[1] for c in spent]))
-            rows.append(row)
+    rows = _method_rows(methods, episodes, costs)
     table = format_table(rows)
     print()
     print(
@@ -415,6 +382,64 @@ def run(request: RobustnessBenchRequest, command: str) -> int:
         "interrupted": stop.requested,
     }
     return finish(doc, out, r.json_path, stop.requested)
+
+
+def _bench_seed(
+    seed: int,
+    methods: List[str],
+    cfgs: Dict[str, Any],
+    out: Path,
+    command: str,
+    stop: Any,
+    request: RobustnessBenchRequest,
+    held_out: HeldOut,
+    episodes: Dict[str, Dict[int, List[Dict[str, Any]]]],
+    costs: Dict[str, Dict[int, Tuple[float, float]]],
+) -> None:
+    """Train each trained method of one seed to the budget and score it in the held-out worlds."""
+    from dogzilla_gait.train.bench import ppo_to_budget, search_to_budget
+    from dogzilla_gait.train.policy import load_run
+
+    progress, budget = request.progress, request.budget_sim_s
+    if "residual" in methods and not stop.requested:
+        cfg = cfgs["residual"][seed]
+        run_dir = out / f"residual-{seed}"
+        wall, sim_s = ppo_to_budget(cfg, run_dir, command, stop, budget, progress)
+        trained = load_run(run_dir, which="last")
+        episodes["residual"][seed] = score_per_tick(trained.predict, cfg.env_kwargs(), held_out)
+        costs["residual"][seed] = (wall, sim_s)
+    if "cmaes" in methods and not stop.requested:
+        result, wall = search_to_budget(
+            cfgs["cmaes"][seed], out / f"cmaes-{seed}", command, stop, budget, progress
+        )
+        if result.best:
+            tg_kwargs = (cfgs["residual"].get(seed) or _residual_defaults()).env_kwargs()
+            episodes["cmaes"][seed] = score_fixed_gait(result.gait_path, tg_kwargs, held_out)
+            costs["cmaes"][seed] = (wall, result.sim_s)
+    if "ppo" in methods and not stop.requested:
+        run_dir = out / f"ppo-{seed}"
+        costs["ppo"][seed] = ppo_to_budget(
+            cfgs["ppo"][seed], run_dir, command, stop, budget, progress
+        )
+        episodes["ppo"][seed] = score_per_cycle(run_dir, held_out)
+
+
+def _method_rows(
+    methods: List[str],
+    episodes: Dict[str, Dict[int, List[Dict[str, Any]]]],
+    costs: Dict[str, Dict[int, Tuple[float, float]]],
+) -> List[Dict[str, Any]]:
+    """The table's rows: each scored method's summary with its mean wall and simulated time."""
+    rows: List[Dict[str, Any]] = []
+    for method in methods:
+        if not episodes[method]:
+            continue
+        for row in summarize(method, episodes[method]):
+            spent = list(costs[method].values())
+            row["wall_s"] = float(np.mean([c[0] for c in spent]))
+            row["sim_s"] = float(np.mean([c[1] for c in spent]))
+            rows.append(row)
+    return rows
 
 
 def _residual_defaults() -> Any:

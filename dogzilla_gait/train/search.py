@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
+from dogzilla_gait.atomic import write_text_atomic
 from dogzilla_gait.config import to_plain
 from dogzilla_gait.envs import realism
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
@@ -28,11 +29,11 @@ from dogzilla_gait.errors import ConfigError, ParameterError
 from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams, check_samples_per_cycle
 from dogzilla_gait.policies.servo_speed import joint_step_excess
 from dogzilla_gait.train import policy
-from dogzilla_gait.train.artifacts import write_run_json, write_text_atomic, write_yaml_atomic
-from dogzilla_gait.train.config import SearchConfig
+from dogzilla_gait.train.artifacts import write_run_json, write_yaml_atomic
 from dogzilla_gait.train.stop import StopFlag
 from dogzilla_gait.train.storage import make_storage, safe_url
 from dogzilla_gait.train.studies import WORKER, claim_slot, make_sampler, tag_study
+from dogzilla_gait.train.study_config import SearchConfig
 
 DB_FILE = "search.db"
 TRIALS_FILE = "trials.csv"

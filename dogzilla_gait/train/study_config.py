@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass
 from typing import Dict, Literal, Optional, Sequence, Tuple
 
-from dogzilla_gait.envs.gait_env import ACTION_RANGES, check_target_speed
+from dogzilla_gait.envs.gait_spaces import ACTION_RANGES, check_target_speed
 from dogzilla_gait.policies.gait import PARAM_RANGES, PHASE_ORDERS, SHAPES
 from dogzilla_gait.train.config_base import (
     EnvSection,

@@ -15,7 +15,8 @@ from typing import Any, Dict
 import gymnasium as gym
 
 from dogzilla_gait.envs import ENV_ID
-from dogzilla_gait.train.config import TrainConfig, env_class
+from dogzilla_gait.train.config import TrainConfig
+from dogzilla_gait.train.config_base import env_class
 
 
 class SimClock(gym.Wrapper):

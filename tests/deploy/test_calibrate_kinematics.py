@@ -18,7 +18,7 @@ from conftest import REPO, THESIS_GAIT
 from test_deploy_cli import blocked_env, run_cli, start_emulator, stop_process  # noqa: F401
 
 from dogzilla_gait.deploy.calibration.kinematic_session import plan_kinematics
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import registers
 from dogzilla_gait.deploy.wire.driver import Dogzilla
 from dogzilla_gait.deploy.wire.frames import leg_limit_violations
 from dogzilla_gait.emulator.pty_emulator import PtyEmulator
@@ -127,13 +127,13 @@ def test_ctrl_c_stops_and_stands_and_leaves_no_log(tmp_path):
     assert code == 130, err
     # The last frames: stop (speeds zero, mark time off), then stand.
     assert [w.address for w in writes[-5:]] == [
-        protocol.VX,
-        protocol.VY,
-        protocol.MARK_TIME,
-        protocol.VYAW,
-        protocol.STAND,
+        registers.VX,
+        registers.VY,
+        registers.MARK_TIME,
+        registers.VYAW,
+        registers.STAND,
     ]
-    assert any(w.address == protocol.LEG_POS for w in writes)
+    assert any(w.address == registers.LEG_POS for w in writes)
     assert not (tmp_path / "run").exists()
 
 

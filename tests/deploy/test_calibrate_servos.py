@@ -15,11 +15,14 @@ import pytest
 from test_deploy_cli import run_cli, start_emulator, stop_process
 
 from dogzilla_gait.deploy.calibration.servo_session import MODE_CAP_RAD, plan_servos
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import bytemaps, registers
 from dogzilla_gait.deploy.wire.firmware import STAND_SERVO_DEG
 from dogzilla_gait.errors import ParameterError
-from dogzilla_gait.identify.servos import SHORT_PLAN, gain_errors, load_servo_logs
-from dogzilla_gait.policies.calibration import DEFAULT_KINEMATICS, ServoParams, load_calibration
+from dogzilla_gait.identify.servo_logs import load_servo_logs
+from dogzilla_gait.identify.servo_sim import SHORT_PLAN
+from dogzilla_gait.identify.servos import gain_errors
+from dogzilla_gait.policies.calibration import load_calibration
+from dogzilla_gait.policies.calibration_data import DEFAULT_KINEMATICS, ServoParams
 from dogzilla_gait.policies.kinematics import MOTOR_LIMIT_DEG, servo_to_joint
 
 # kp x0.7, kv x1.3, delay +25 ms (nominal 40 ms), deadband 0.01 rad.
@@ -71,7 +74,7 @@ def test_a_plan_outside_the_cap_sends_no_motion_frame(tmp_path, emulator):
     assert result.returncode != 0
     assert len(result.stderr.strip().splitlines()) == 2  # cause and fix
     assert not out.exists()
-    assert emulator.writes(protocol.MOTOR_ANGLE) == [] and emulator.received == []
+    assert emulator.writes(registers.MOTOR_ANGLE) == [] and emulator.received == []
 
 
 def wire_session(tmp_path, mode):
@@ -142,7 +145,7 @@ def test_floor_session_through_the_wire_is_read_back_by_the_log_reader(tmp_path)
     for w in logs.windows:
         rows = plan.servo_deg[plan.segment == w.segment]
         sent = np.array(
-            [protocol.decode_motor_angles(protocol.encode_motor_angles(r)) for r in rows]
+            [bytemaps.decode_motor_angles(bytemaps.encode_motor_angles(r)) for r in rows]
         )
         joint = servo_to_joint(sent, DEFAULT_KINEMATICS).reshape(len(rows), -1)
         np.testing.assert_allclose(w.cmd_q, joint, atol=1e-9)

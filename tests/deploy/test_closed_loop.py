@@ -17,7 +17,8 @@ from conftest import REPO
 from test_deploy_cli import blocked_env, run_cli, start_emulator, stop_process  # noqa: F401
 
 from dogzilla_gait.deploy.closed_loop import loop as closed_loop
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.closed_loop import plan as closed_loop_plan
+from dogzilla_gait.deploy.wire import protocol, registers
 from dogzilla_gait.errors import ArtifactError
 from dogzilla_gait.policies.actor import load_policy
 from dogzilla_gait.policies.gait import leg_frame_targets
@@ -74,7 +75,7 @@ def write_policy(path, meta, weight=None, bias=None, mean=None, var=None):
 
 
 def _first_reading():
-    return closed_loop.Reading(np.array([3.0, -6.0]))
+    return closed_loop_plan.Reading(np.array([3.0, -6.0]))
 
 
 def test_the_step_builds_the_observation_of_the_table_and_adds_the_residuals(tmp_path):
@@ -84,10 +85,10 @@ def test_the_step_builds_the_observation_of_the_table_and_adds_the_residuals(tmp
     weight = np.zeros((13, n_obs), np.float32)
     weight[0, 0] = 0.5
     policy = load_policy(write_policy(tmp_path / "p.npz", meta, weight=weight))
-    layout = closed_loop.loop_layout(policy)
+    layout = closed_loop_plan.loop_layout(policy)
     params = load_gait_file(FAST_GAIT).params_for_speed(SPEED)
-    step = closed_loop.ClosedLoopStep(policy, layout, params, SPEED, _first_reading())
-    step.observe(closed_loop.Reading(np.array([4.0, -5.0])))
+    step = closed_loop_plan.ClosedLoopStep(policy, layout, params, SPEED, _first_reading())
+    step.observe(closed_loop_plan.Reading(np.array([4.0, -5.0])))
     obs = step.observation()
     roll, pitch = math.radians(4.0), math.radians(-5.0)
     hand = [
@@ -116,12 +117,12 @@ def test_the_step_builds_the_observation_of_the_table_and_adds_the_residuals(tmp
 
 def test_a_policy_trained_two_ticks_late_sees_a_reading_one_tick_later(tmp_path):
     policy = load_policy(write_policy(tmp_path / "p.npz", residual_metadata(latency=2)))
-    layout = closed_loop.loop_layout(policy)
+    layout = closed_loop_plan.loop_layout(policy)
     params = load_gait_file(FAST_GAIT).params_for_speed(SPEED)
-    step = closed_loop.ClosedLoopStep(policy, layout, params, SPEED, _first_reading())
-    step.observe(closed_loop.Reading(np.array([4.0, -5.0])))
+    step = closed_loop_plan.ClosedLoopStep(policy, layout, params, SPEED, _first_reading())
+    step.observe(closed_loop_plan.Reading(np.array([4.0, -5.0])))
     assert step.observation()[0] == pytest.approx(math.radians(3.0) / 0.5)
-    step.observe(closed_loop.Reading(np.array([7.0, -5.0])))
+    step.observe(closed_loop_plan.Reading(np.array([7.0, -5.0])))
     assert step.observation()[0] == pytest.approx(math.radians(4.0) / 0.5)
 
 
@@ -145,7 +146,7 @@ def test_a_layout_the_driver_cannot_run_is_refused(tmp_path, change, words):
     change(meta)
     policy = load_policy(write_policy(tmp_path / "p.npz", meta))
     with pytest.raises(ArtifactError, match=words):
-        closed_loop.loop_layout(policy)
+        closed_loop_plan.loop_layout(policy)
 
 
 def _deploy(policy, *extra, gait=FAST_GAIT, env=None):
@@ -276,7 +277,7 @@ def test_a_nan_action_stops_the_loop_with_stop_and_stand(tmp_path):
     assert "Traceback" not in result.stderr and "Warning" not in result.stderr
     writes = [json.loads(line) for line in record.read_text().splitlines()]
     writes = [w for w in writes if w["mode"] in protocol.WRITE_MODES]
-    leg_pos = [i for i, w in enumerate(writes) if w["address"] == protocol.LEG_POS]
+    leg_pos = [i for i, w in enumerate(writes) if w["address"] == registers.LEG_POS]
     # the ramp-in, 0.2 s of 20 ms samples, and nothing of the policy
     assert len(leg_pos) == 10
     after = [(w["address"], w["data"]) for w in writes[leg_pos[-1] + 1 :]]
@@ -284,7 +285,7 @@ def test_a_nan_action_stops_the_loop_with_stop_and_stand(tmp_path):
     assert after[:5] == [(0x30, "80"), (0x31, "80"), (0x3C, "00"), (0x32, "80"), (0x5D, "01")]
 
 
-STOP_AND_STAND = [protocol.VX, protocol.VY, protocol.MARK_TIME, protocol.VYAW, protocol.STAND]
+STOP_AND_STAND = [registers.VX, registers.VY, registers.MARK_TIME, registers.VYAW, registers.STAND]
 
 
 def _write_addresses(record):
@@ -315,7 +316,7 @@ def test_ctrl_c_in_the_closed_loop_stops_and_stands(tmp_path):
         end = time.monotonic() + 30
         while time.monotonic() < end:  # the policy's ticks are under way
             text = record.read_text() if record.exists() else ""
-            if text.count(f'"address": {protocol.LEG_POS},') >= 20:
+            if text.count(f'"address": {registers.LEG_POS},') >= 20:
                 break
             time.sleep(0.05)
         deploy.send_signal(signal.SIGINT)
@@ -326,7 +327,7 @@ def test_ctrl_c_in_the_closed_loop_stops_and_stands(tmp_path):
     assert "stopped by SIGINT" in err and "Traceback" not in err
     writes = _write_addresses(record)
     assert writes[-5:] == STOP_AND_STAND
-    assert 20 <= writes.count(protocol.LEG_POS) < 20 / 0.02
+    assert 20 <= writes.count(registers.LEG_POS) < 20 / 0.02
 
 
 @pytest.mark.realtime
@@ -345,7 +346,7 @@ def test_a_robot_gone_silent_ends_the_closed_loop_with_stop_and_stand(tmp_path):
     assert writes[-5:] == STOP_AND_STAND  # written, although the robot no longer answers
     # stopped within 1 s of the silence, plus deploy's start-up (the 0.3 s budget, 0.7 s left
     # for lateness); deploy must also reach its loop within the 2 s, before the silence
-    assert writes.count(protocol.LEG_POS) < 3.0 / 0.02
+    assert writes.count(registers.LEG_POS) < 3.0 / 0.02
 
 
 def test_the_loop_sends_the_table_plus_the_residuals_on_a_fixed_schedule(tmp_path, emulator):
@@ -361,14 +362,14 @@ def test_the_loop_sends_the_table_plus_the_residuals_on_a_fixed_schedule(tmp_pat
     # from the ramp's end stays within what the servos follow on the fast table's swing)
     bias = np.full(13, 0.1, np.float32)
     policy = load_policy(write_policy(tmp_path / "p.npz", meta, bias=bias))
-    layout = closed_loop.loop_layout(policy)
+    layout = closed_loop_plan.loop_layout(policy)
     params = load_gait_file(FAST_GAIT).params_for_speed(SPEED)
-    plan = closed_loop.plan_closed_loop(policy, layout, params, SPEED, cycles=1, ramp_s=0.2)
+    plan = closed_loop_plan.plan_closed_loop(policy, layout, params, SPEED, cycles=1, ramp_s=0.2)
     assert n_obs == 20 and plan.n_ramp == 10
     with Dogzilla(emulator.path, handle_signals=False) as dog:
         report = closed_loop.run_closed_loop(dog, plan, link_timeout_s=0.3)
     assert report.completed, report.reason
-    sent = [decode_by_hand(r.frame.data) for r in emulator.writes(protocol.LEG_POS)]
+    sent = [decode_by_hand(r.frame.data) for r in emulator.writes(registers.LEG_POS)]
     assert len(sent) == plan.n_samples
     # the deadlines: t0 + k * period, whatever the sends' jitter
     np.testing.assert_allclose(np.diff(report.deadlines), 0.02, atol=1e-9)
@@ -394,13 +395,13 @@ def test_a_residual_step_the_servos_cannot_follow_is_not_sent(tmp_path, emulator
     # ramp's last target in one 20 ms tick, a calf turn of about 14 deg (servo: 12 deg)
     bias = np.full(13, 0.9, np.float32)
     policy = load_policy(write_policy(tmp_path / "p.npz", residual_metadata(), bias=bias))
-    layout = closed_loop.loop_layout(policy)
+    layout = closed_loop_plan.loop_layout(policy)
     params = load_gait_file(FAST_GAIT).params_for_speed(SPEED)
-    plan = closed_loop.plan_closed_loop(policy, layout, params, SPEED, cycles=1, ramp_s=0.2)
+    plan = closed_loop_plan.plan_closed_loop(policy, layout, params, SPEED, cycles=1, ramp_s=0.2)
     with Dogzilla(emulator.path, handle_signals=False) as dog:
         with pytest.raises(SafetyError, match="jumps further than the servos can follow"):
             closed_loop.run_closed_loop(dog, plan, link_timeout_s=0.3)
-    assert len(emulator.writes(protocol.LEG_POS)) == plan.n_ramp  # the ramp-in, nothing after
+    assert len(emulator.writes(registers.LEG_POS)) == plan.n_ramp  # the ramp-in, nothing after
     assert [r.frame.address for r in emulator.writes()[-5:]] == STOP_AND_STAND
 
 
@@ -408,9 +409,9 @@ def test_lost_replies_make_stale_ticks_and_no_replies_end_the_loop(tmp_path, mak
     from dogzilla_gait.deploy.wire.driver import Dogzilla
 
     policy = load_policy(write_policy(tmp_path / "p.npz", residual_metadata()))
-    layout = closed_loop.loop_layout(policy)
+    layout = closed_loop_plan.loop_layout(policy)
     params = load_gait_file(FAST_GAIT).params_for_speed(SPEED)
-    plan = closed_loop.plan_closed_loop(policy, layout, params, SPEED, cycles=1, ramp_s=0.2)
+    plan = closed_loop_plan.plan_closed_loop(policy, layout, params, SPEED, cycles=1, ramp_s=0.2)
     # 2 % of the reply bytes lost (a 12-byte reply cut one time in five): a tick whose
     # reply is cut acts on the reading before, and the loop goes on
     noisy = make_emulator(drop=0.02, seed=1)
@@ -423,7 +424,7 @@ def test_lost_replies_make_stale_ticks_and_no_replies_end_the_loop(tmp_path, mak
     with Dogzilla(deaf.path, handle_signals=False) as dog:
         report = closed_loop.run_closed_loop(dog, plan, link_timeout_s=0.3)
     assert not report.completed and "before the start" in report.reason
-    assert deaf.writes(protocol.LEG_POS) == [] and report.stop_sent
+    assert deaf.writes(registers.LEG_POS) == [] and report.stop_sent
     assert [r.frame.address for r in deaf.writes()[-5:]] == STOP_AND_STAND
 
 
@@ -431,18 +432,18 @@ def test_a_policy_on_the_servo_angles_reads_them_every_tick(tmp_path, emulator):
     from dogzilla_gait.deploy.wire.driver import Dogzilla
 
     policy = load_policy(write_policy(tmp_path / "p.npz", residual_metadata(servo=True)))
-    layout = closed_loop.loop_layout(policy)
+    layout = closed_loop_plan.loop_layout(policy)
     assert layout.servo_readback and [r.name for r in layout.reads][-1] == "MOTOR_ANGLE"
     params = load_gait_file(FAST_GAIT).params_for_speed(SPEED)
-    plan = closed_loop.plan_closed_loop(policy, layout, params, SPEED, cycles=1, ramp_s=0.2)
+    plan = closed_loop_plan.plan_closed_loop(policy, layout, params, SPEED, cycles=1, ramp_s=0.2)
     with Dogzilla(emulator.path, handle_signals=False) as dog:
         report = closed_loop.run_closed_loop(dog, plan, link_timeout_s=0.3)
     assert report.completed, report.reason
     reads = [r.frame.address for r in emulator.received if r.frame.mode == protocol.MODE_READ]
-    reads = reads[: reads.index(protocol.VX)]  # the loop's, not the stop confirmation's
+    reads = reads[: reads.index(registers.VX)]  # the loop's, not the stop confirmation's
     # a tick reads roll, pitch, servo angles in that order; every answered tick all three
     answered = report.heartbeats - report.heartbeat_failures
-    assert answered > 0 and reads.count(protocol.MOTOR_ANGLE) >= answered
+    assert answered > 0 and reads.count(registers.MOTOR_ANGLE) >= answered
     for i, address in enumerate(reads):
-        if address == protocol.MOTOR_ANGLE:
-            assert reads[i - 2 : i] == [protocol.IMU_ROLL, protocol.IMU_PITCH]
+        if address == registers.MOTOR_ANGLE:
+            assert reads[i - 2 : i] == [registers.IMU_ROLL, registers.IMU_PITCH]

@@ -27,9 +27,12 @@ pytest.importorskip("mujoco")
 import mujoco  # noqa: E402
 
 from dogzilla_gait.deploy.closed_loop import loop as closed_loop  # noqa: E402
+from dogzilla_gait.deploy.closed_loop import plan as closed_loop_plan
 from dogzilla_gait.deploy.replay.loop import run_replay  # noqa: E402
 from dogzilla_gait.deploy.replay.plan import measured_stance, plan_replay  # noqa: E402
-from dogzilla_gait.deploy.wire import protocol  # noqa: E402
+from dogzilla_gait.deploy.wire import (
+    bytemaps,  # noqa: E402
+)
 from dogzilla_gait.deploy.wire.driver import Dogzilla  # noqa: E402
 from dogzilla_gait.emulator.pty_emulator import PtyEmulator  # noqa: E402
 from dogzilla_gait.emulator.virtual_robot import VirtualDogzilla  # noqa: E402
@@ -110,8 +113,8 @@ def test_the_observation_from_the_wire_is_the_envs_for_the_same_state():
         body.data.qvel[:] = env.data.qvel
         mujoco.mj_forward(body.model, body.data)
     policy = load_policy(POLICY)
-    layout = closed_loop.loop_layout(policy)
-    layout = closed_loop.LoopLayout(
+    layout = closed_loop_plan.loop_layout(policy)
+    layout = closed_loop_plan.LoopLayout(
         layout.actions, True, 1, layout.period_s
     )  # with the servo reads
     emu = PtyEmulator(robot)
@@ -121,15 +124,15 @@ def test_the_observation_from_the_wire_is_the_envs_for_the_same_state():
             replies = [dog.read(r.address, r.n) for r in layout.reads]
     finally:
         emu.stop()
-    wire = closed_loop.decode_reading(replies)
-    step = closed_loop.ClosedLoopStep(policy, layout, env.params, SPEED, wire)
+    wire = closed_loop_plan.decode_reading(replies)
+    step = closed_loop_plan.ClosedLoopStep(policy, layout, env.params, SPEED, wire)
     step.phase, step.prev_action = env.phase, env._prev_action.copy()
     built = step.observation()
     # IMU float32 degrees through the wire, speed, phase, last action: identical
     np.testing.assert_array_equal(built[:20], expected[:20])
     # the servo angles through one byte each: within half the coarsest step
     np.testing.assert_allclose(built[20:], expected[20:], atol=JOINT_STEP_RAD / 2 + 1e-6)
-    assert abs(float(protocol.decode_float(replies[1])) - reading[1]) == 0.0
+    assert abs(float(bytemaps.decode_float(replies[1])) - reading[1]) == 0.0
 
 
 def _wire_run(policy, slope, payload_kg, closed):
@@ -151,8 +154,8 @@ def _wire_run(policy, slope, payload_kg, closed):
             time.sleep(0.5)
             stance = measured_stance(dog.read_motor_angles())
             if closed:
-                layout = closed_loop.loop_layout(policy)
-                plan = closed_loop.plan_closed_loop(
+                layout = closed_loop_plan.loop_layout(policy)
+                plan = closed_loop_plan.plan_closed_loop(
                     policy, layout, params, SPEED, cycles=CYCLES, stance_mm=stance
                 )
                 n_ramp, n_gait = plan.n_ramp, plan.n_ticks

@@ -36,6 +36,7 @@ SERVO_READ_MS = (9 + 20) * 10 / 115200 * 1000 + 1.0  # 12 data bytes: 3.52 ms
 # three commands: 7.86 ms
 TICK_MS = (20 + 2 * 9 + 2 * 9) * 10 / 115200 * 1000 + 3 * 1.0
 
+
 def _env(lock_dir):
     return dict(os.environ, DOGZILLA_LOCK_DIR=str(lock_dir))
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from conftest import REPO, THESIS_GAIT
 
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import protocol, registers
 from dogzilla_gait.deploy.wire.driver import Dogzilla
 from dogzilla_gait.errors import LinkError
 from tests import blocking
@@ -139,14 +139,14 @@ def test_replay_stops_when_the_emulator_goes_silent(tmp_path):
     frames = [json.loads(line) for line in record.read_text().splitlines()]
     writes = [f for f in frames if f["mode"] in protocol.WRITE_MODES]
     assert [w["address"] for w in writes[-5:]] == [
-        protocol.VX,
-        protocol.VY,
-        protocol.MARK_TIME,
-        protocol.VYAW,
-        protocol.STAND,
+        registers.VX,
+        registers.VY,
+        registers.MARK_TIME,
+        registers.VYAW,
+        registers.STAND,
     ]
     assert writes[-1]["silent"]  # sent after the silence began, as the last frames
-    leg = [f for f in writes if f["address"] == protocol.LEG_POS]
+    leg = [f for f in writes if f["address"] == registers.LEG_POS]
     assert 0 < len(leg) < 4 / 0.034
 
 

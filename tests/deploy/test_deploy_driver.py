@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 from conftest import settle
 
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import protocol, registers
 from dogzilla_gait.deploy.wire.driver import Dogzilla
 from dogzilla_gait.emulator.virtual_robot import KinematicBody, VirtualDogzilla
 from dogzilla_gait.errors import LinkError, SafetyError
 
-STOP_AND_STAND = [(protocol.VX, b"\x80"), (protocol.VY, b"\x80"), (protocol.MARK_TIME, b"\x00"),
-                  (protocol.VYAW, b"\x80"), (protocol.STAND, b"\x01")]  # fmt: skip
+STOP_AND_STAND = [(registers.VX, b"\x80"), (registers.VY, b"\x80"), (registers.MARK_TIME, b"\x00"),
+                  (registers.VYAW, b"\x80"), (registers.STAND, b"\x01")]  # fmt: skip
 # one byte step of each servo, deg (shoulder, thigh, calf): 62/255, 159/255, 130/255
 SERVO_STEP = np.array([62, 159, 130]) / 255
 
@@ -68,8 +68,8 @@ def test_writes_are_applied(emulator):
         dog.set_motor_speed(200)
         dog.unload_motors("FR")
         settle(emulator, len(dog.sent))
-        assert robot.memory[protocol.VX] == 179 and robot.memory[protocol.VY] == 128
-        assert robot.memory[protocol.MOTOR_SPEED] == 200
+        assert robot.memory[registers.VX] == 179 and robot.memory[registers.VY] == 128
+        assert robot.memory[registers.MOTOR_SPEED] == 200
         assert robot.loaded == [True, False, True, True]  # FR is vendor leg 2
         dog.load_motors()
         dog.stand()
@@ -77,7 +77,7 @@ def test_writes_are_applied(emulator):
         settle(emulator, len(dog.sent))
     assert robot.loaded == [True] * 4
     assert robot.stand_count >= 1
-    assert robot.memory[protocol.ACTION] == 255 and robot.memory[protocol.VX] == 128
+    assert robot.memory[registers.ACTION] == 255 and robot.memory[registers.VX] == 128
 
 
 @pytest.mark.realtime
@@ -145,7 +145,7 @@ def test_a_signal_during_a_write_is_deferred_until_the_frame_is_complete(emulato
             dog.stand()  # the frame goes out whole, then the interrupt is raised
     settle(emulator, len(dog.sent))
     assert [r.frame for r in emulator.writes()][0] == protocol.Frame(
-        protocol.MODE_WRITE, protocol.STAND, b"\x01"
+        protocol.MODE_WRITE, registers.STAND, b"\x01"
     )
     assert last_writes(emulator) == STOP_AND_STAND
 

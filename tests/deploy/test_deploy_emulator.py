@@ -8,7 +8,7 @@ import time
 import pytest
 import serial
 
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import bytemaps, protocol, registers
 from dogzilla_gait.emulator.pty_emulator import Faults
 from dogzilla_gait.emulator.virtual_robot import KinematicBody, VirtualDogzilla, make_body
 from dogzilla_gait.errors import ConfigError
@@ -45,34 +45,36 @@ def test_answers_the_vendor_library_byte_for_byte(emulator, raw):
     assert vendor_exchange(raw, HEX("55 00 09 02 01 01 F2 00 AA")) == HEX(
         "55 00 09 12 01 50 93 00 AA"
     )
-    for address in (protocol.IMU_ROLL, protocol.IMU_PITCH, protocol.IMU_YAW):
+    for address in (registers.IMU_ROLL, registers.IMU_PITCH, registers.IMU_YAW):
         frames = protocol.parse_frames(vendor_exchange(raw, protocol.encode_read(address, 4)))
         assert frames == [protocol.Frame(protocol.MODE_REPLY, address, b"\0\0\0\0")]
     frames = protocol.parse_frames(
-        vendor_exchange(raw, protocol.encode_read(protocol.FIRMWARE_VERSION, 10))
+        vendor_exchange(raw, protocol.encode_read(registers.FIRMWARE_VERSION, 10))
     )
-    assert protocol.decode_firmware(frames[0].data) == "EMU-0.1"
-    frames = protocol.parse_frames(vendor_exchange(raw, protocol.encode_read(protocol.IMU_RAW, 24)))
+    assert bytemaps.decode_firmware(frames[0].data) == "EMU-0.1"
+    frames = protocol.parse_frames(
+        vendor_exchange(raw, protocol.encode_read(registers.IMU_RAW, 24))
+    )
     assert len(frames[0].data) == 24
 
 
 @pytest.mark.realtime
 def test_pdf_write_mode_is_accepted_too(emulator, raw):
-    raw.write(protocol.encode_write(protocol.VX, [200], mode=protocol.MODE_WRITE_PDF))
+    raw.write(protocol.encode_write(registers.VX, [200], mode=protocol.MODE_WRITE_PDF))
     time.sleep(0.05)
     # applied within 50 ms, the vendor's wait: only the emulator thread's wake-up counts
-    assert emulator.robot.memory[protocol.VX] == 200
+    assert emulator.robot.memory[registers.VX] == 200
 
 
 @pytest.mark.realtime
 def test_records_frames_with_timestamps(emulator, raw):
     t0 = time.monotonic()
-    raw.write(protocol.encode_write(protocol.STAND, [1]))
+    raw.write(protocol.encode_write(registers.STAND, [1]))
     time.sleep(0.05)
-    raw.write(protocol.encode_write(protocol.VX, [128]))
+    raw.write(protocol.encode_write(registers.VX, [128]))
     time.sleep(0.05)
     got = emulator.received
-    assert [r.frame.address for r in got] == [protocol.STAND, protocol.VX]
+    assert [r.frame.address for r in got] == [registers.STAND, registers.VX]
     assert t0 <= got[0].t < got[1].t
     # the stamps are arrival times, 50 ms apart; the sleep's overshoot and the thread's wake-up
     # under load (14 ms late was seen at load 9: deploy README, "Link loss") get 30 ms
@@ -88,7 +90,7 @@ def test_corruption_is_seeded_and_delay_applies(make_emulator):
         # every reply within the 10 ms wait, or the runs' replies differ: a thread wake-up
         # 10 ms late under load fails it (the tightest window here)
         replies = [
-            vendor_exchange(port, protocol.encode_read(protocol.BATTERY, 1), 0.01)
+            vendor_exchange(port, protocol.encode_read(registers.BATTERY, 1), 0.01)
             for _ in range(20)
         ]
         port.close()
@@ -98,7 +100,7 @@ def test_corruption_is_seeded_and_delay_applies(make_emulator):
     slow = make_emulator(delay_s=0.08)
     port = serial.Serial(slow.path, 115200, timeout=0.3)
     t0 = time.monotonic()
-    port.write(protocol.encode_read(protocol.BATTERY, 1))
+    port.write(protocol.encode_read(registers.BATTERY, 1))
     reply = port.read(9)
     port.close()
     # the reply waits out the 80 ms delay; a lower bound: load only makes it later
@@ -111,19 +113,19 @@ def test_goes_silent_after_a_time_or_on_a_file(make_emulator, tmp_path):
     # within a 20 ms wait: the emulator replies at once, only its thread's wake-up counts
     emu = make_emulator(silent_after_s=0.1)
     port = serial.Serial(emu.path, 115200, timeout=0.05)
-    assert vendor_exchange(port, protocol.encode_read(protocol.BATTERY, 1), 0.02)
+    assert vendor_exchange(port, protocol.encode_read(registers.BATTERY, 1), 0.02)
     time.sleep(0.1)
-    assert vendor_exchange(port, protocol.encode_read(protocol.BATTERY, 1), 0.02) == b""
+    assert vendor_exchange(port, protocol.encode_read(registers.BATTERY, 1), 0.02) == b""
     port.close()
     flag = tmp_path / "silent"
     emu = make_emulator(silent_file=str(flag))
     port = serial.Serial(emu.path, 115200, timeout=0.05)
-    assert vendor_exchange(port, protocol.encode_read(protocol.BATTERY, 1), 0.02)
+    assert vendor_exchange(port, protocol.encode_read(registers.BATTERY, 1), 0.02)
     flag.touch()
-    assert vendor_exchange(port, protocol.encode_read(protocol.BATTERY, 1), 0.02) == b""
+    assert vendor_exchange(port, protocol.encode_read(registers.BATTERY, 1), 0.02) == b""
     assert emu.received[-1].silent
     os.unlink(flag)
-    assert vendor_exchange(port, protocol.encode_read(protocol.BATTERY, 1), 0.02)
+    assert vendor_exchange(port, protocol.encode_read(registers.BATTERY, 1), 0.02)
     port.close()
 
 
@@ -134,7 +136,7 @@ def test_close_after_makes_the_port_disappear(make_emulator):
     port = serial.Serial(emu.path, 115200, timeout=0.05)
     time.sleep(0.15)
     with pytest.raises(serial.SerialException):
-        port.write(protocol.encode_read(protocol.BATTERY, 1))
+        port.write(protocol.encode_read(registers.BATTERY, 1))
         port.read(9)
     port.close()
     assert emu.closed

@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import bytemaps, protocol, registers
 from dogzilla_gait.deploy.wire.link import SerialLink
 from dogzilla_gait.emulator.virtual_robot import VirtualDogzilla
 from dogzilla_gait.errors import LinkError
@@ -20,7 +20,7 @@ SERVO_STEP = np.array([62, 159, 130]) / 255
 def test_commands_are_paced_one_millisecond_apart(emulator):
     link = SerialLink(emulator.path)
     for _ in range(20):
-        link.write(protocol.STAND, b"\x01")
+        link.write(registers.STAND, b"\x01")
     times = [s.t for s in link.sent]
     link.close()
     # the vendor's 1 ms after every command; a lower bound: load only lengthens the gaps
@@ -31,8 +31,8 @@ def test_reads_survive_five_percent_corrupted_bytes(make_emulator, capsys):
     emu = make_emulator(corrupt=0.05, seed=7)
     link = SerialLink(emu.path)
     t0 = time.monotonic()
-    batteries = [link.read(protocol.BATTERY, 1)[0] for _ in range(200)]
-    angles = [protocol.decode_motor_angles(link.read(protocol.MOTOR_ANGLE, 12)) for _ in range(50)]
+    batteries = [link.read(registers.BATTERY, 1)[0] for _ in range(200)]
+    angles = [bytemaps.decode_motor_angles(link.read(registers.MOTOR_ANGLE, 12)) for _ in range(50)]
     elapsed = time.monotonic() - t0
     stats = link.stats
     link.close()
@@ -50,14 +50,14 @@ def test_reads_survive_five_percent_corrupted_bytes(make_emulator, capsys):
 def test_loop_and_spy_urls(emulator, tmp_path):
     link = SerialLink("loop://", timeout_s=0.02, retries=0)
     link.write(
-        protocol.STAND, b"\x01"
+        registers.STAND, b"\x01"
     )  # loop:// echoes the frame back; a read never gets a 0x12 reply
     with pytest.raises(LinkError, match="loop://"):
-        link.read(protocol.BATTERY, 1)
+        link.read(registers.BATTERY, 1)
     link.close()
     log = tmp_path / "spy.txt"
     link = SerialLink(f"spy://{emulator.path}?file={log}")
-    assert link.read(protocol.BATTERY, 1)[0] == 80
+    assert link.read(registers.BATTERY, 1)[0] == 80
     link.close()
     assert log.read_text().strip()
 
@@ -66,7 +66,7 @@ class LongReplies(VirtualDogzilla):
     """Answers a 12-byte read with 15 bytes, as one project saw a real S1 do."""
 
     def handle(self, frame):
-        if frame.mode == protocol.MODE_READ and frame.address == protocol.MOTOR_ANGLE:
+        if frame.mode == protocol.MODE_READ and frame.address == registers.MOTOR_ANGLE:
             return protocol.encode_reply(frame.address, bytes([0x80] * 12) + b"\x01\x02\x03")
         return super().handle(frame)
 
@@ -74,8 +74,8 @@ class LongReplies(VirtualDogzilla):
 def test_replies_are_parsed_by_their_length_not_by_the_count_asked(make_emulator):
     emu = make_emulator(LongReplies())
     link = SerialLink(emu.path)
-    assert link.read(protocol.MOTOR_ANGLE, 12) == bytes([0x80] * 12) + b"\x01\x02\x03"
-    angles = protocol.decode_motor_angles(link.read(protocol.MOTOR_ANGLE, 12))
+    assert link.read(registers.MOTOR_ANGLE, 12) == bytes([0x80] * 12) + b"\x01\x02\x03"
+    angles = bytemaps.decode_motor_angles(link.read(registers.MOTOR_ANGLE, 12))
     assert link.stats.retries == 0
     link.close()
     # byte 0x80 = 128: centre of its bin, (128.5) / 255 * span + lo

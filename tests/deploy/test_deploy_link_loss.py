@@ -21,12 +21,12 @@ from test_deploy_cli import start_emulator, stop_process
 
 from dogzilla_gait.deploy.replay.loop import run_replay
 from dogzilla_gait.deploy.replay.plan import plan_replay
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import protocol, registers
 from dogzilla_gait.deploy.wire.driver import Dogzilla
 from dogzilla_gait.policies.gait import GaitParams
 
 PERIOD_S = 0.2
-STOP_ADDRESSES = (protocol.VX, protocol.VY, protocol.MARK_TIME, protocol.VYAW, protocol.STAND)
+STOP_ADDRESSES = (registers.VX, registers.VY, registers.MARK_TIME, registers.VYAW, registers.STAND)
 
 pytestmark = pytest.mark.realtime
 
@@ -76,7 +76,7 @@ def test_deploy_stops_within_one_period_when_the_silent_file_appears(tmp_path):
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(REPO),
         )  # fmt: skip
         # the robot falls silent once the replay is under way (ten samples received)
-        while sum(f["address"] == protocol.LEG_POS for f in recorded(record)) < 10:
+        while sum(f["address"] == registers.LEG_POS for f in recorded(record)) < 10:
             assert deploy.poll() is None, deploy.communicate()
             time.sleep(0.01)
         flag.touch()

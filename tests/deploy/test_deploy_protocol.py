@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import protocol, registers
 from dogzilla_gait.deploy.wire.protocol import Frame, FrameParser
 
 HEX = bytes.fromhex
@@ -25,7 +25,7 @@ def test_reply_with_all_angles_0x80_matches_the_vendor_document():
 
 def test_battery_read_request_matches_the_vendor_library():
     # DOGZILLALib __read(0x01, 1): 255 - (9 + 2 + 1 + 1) = 0xF2
-    assert protocol.encode_read(protocol.BATTERY, 1) == HEX("55 00 09 02 01 01 F2 00 AA")
+    assert protocol.encode_read(registers.BATTERY, 1) == HEX("55 00 09 02 01 01 F2 00 AA")
 
 
 def test_write_frames_in_both_write_modes():
@@ -40,7 +40,7 @@ def test_write_frames_in_both_write_modes():
         protocol.encode_write(0x5D, [256])
 
 
-@pytest.mark.parametrize("reg", protocol.REGISTERS, ids=lambda r: r.name)
+@pytest.mark.parametrize("reg", registers.REGISTERS, ids=lambda r: r.name)
 def test_round_trip_of_every_register(reg):
     data = bytes((i * 37 + reg.address) % 256 for i in range(reg.size))
     write = protocol.encode_write(reg.address, data)
@@ -53,7 +53,7 @@ def test_round_trip_of_every_register(reg):
         Frame(protocol.MODE_READ, reg.address, bytes([reg.size])),
         Frame(protocol.MODE_REPLY, reg.address, data),
     ]
-    assert protocol.register_name(reg.address) == reg.name
+    assert registers.register_name(reg.address) == reg.name
 
 
 # --- the parser -------------------------------------------------------------------------------

@@ -15,7 +15,7 @@ import pytest
 from dogzilla_gait import cli
 from dogzilla_gait.deploy.replay.loop import default_link_timeout, jitter_stats_ms, run_replay
 from dogzilla_gait.deploy.replay.plan import ReplayPlan, measured_stance, plan_replay, require_safe
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import protocol, registers
 from dogzilla_gait.deploy.wire.driver import Dogzilla
 from dogzilla_gait.emulator.virtual_robot import KinematicBody, VirtualDogzilla
 from dogzilla_gait.errors import SafetyError
@@ -25,7 +25,7 @@ PERIOD = 0.034
 # Tests that are not about a silent robot tolerate a loaded machine's late replies beyond
 # the default budget's 0.1 s floor.
 WALK_LINK_TIMEOUT_S = 0.2
-STOP_AND_STAND = [protocol.VX, protocol.VY, protocol.MARK_TIME, protocol.VYAW, protocol.STAND]
+STOP_AND_STAND = [registers.VX, registers.VY, registers.MARK_TIME, registers.VYAW, registers.STAND]
 # Resolution of the LEG_POS bytes (mm): x and y decode to bin centres, z likewise.
 HALF_STEP = np.array([35 / 128, 18 / 128, 40 / 255]) / 2
 
@@ -85,7 +85,7 @@ def test_replay_delivers_the_planned_trajectory_at_the_period(emulator, capsys):
         report = run_replay(dog, plan, link_timeout_s=WALK_LINK_TIMEOUT_S)
     time.sleep(0.05)
     assert report.completed and report.sent == plan.n_samples and report.stop_sent
-    frames = emulator.writes(protocol.LEG_POS)
+    frames = emulator.writes(registers.LEG_POS)
     assert len(frames) == plan.n_samples
     for k, received in enumerate(frames):
         error = np.abs(decode_by_hand(received.frame.data) - plan.feet_mm[k])
@@ -124,9 +124,9 @@ def test_replay_finishes_with_five_percent_corrupted_replies(make_emulator, caps
     time.sleep(0.05)
     assert report.completed, report.reason
     assert report.heartbeat_retries > 0 and emu.fault_counts[1] > 0
-    assert len(emu.writes(protocol.LEG_POS)) == plan.n_samples
+    assert len(emu.writes(registers.LEG_POS)) == plan.n_samples
     report_numbers(capsys, "replay, 5% corrupted replies", report,
-                   [r.t for r in emu.writes(protocol.LEG_POS)])  # fmt: skip
+                   [r.t for r in emu.writes(registers.LEG_POS)])  # fmt: skip
 
 
 @pytest.mark.realtime
@@ -224,7 +224,7 @@ def test_sigint_during_replay_stops_and_stands(emulator):
             run_replay(dog, plan, link_timeout_s=WALK_LINK_TIMEOUT_S, on_sample=interrupt)
     time.sleep(0.05)
     assert [r.frame.address for r in emulator.writes()[-5:]] == STOP_AND_STAND
-    assert len(emulator.writes(protocol.LEG_POS)) < plan.n_samples
+    assert len(emulator.writes(registers.LEG_POS)) < plan.n_samples
 
 
 def test_deploy_command_checks_battery_and_model_hash(make_emulator, gait_file, monkeypatch,
@@ -234,7 +234,7 @@ def test_deploy_command_checks_battery_and_model_hash(make_emulator, gait_file, 
     args = ["deploy", str(path), "--port", emu.path, "--settle", "0", "--ramp", "0"]
     assert cli.main(args + ["--duration", "0.1"]) == 2
     assert "battery at 10 %, below the 20 % minimum" in capsys.readouterr().err
-    assert emu.writes(protocol.LEG_POS) == []
+    assert emu.writes(registers.LEG_POS) == []
 
     monkeypatch.setattr("dogzilla_gait.policies.gait_file.model_hash", lambda: "abc123")
     tuned = gait_file("tuned.json", model_hash="fff000")
@@ -259,7 +259,7 @@ def test_deploy_command_replays_on_the_emulator(emulator, gait_file, capsys):
     assert "period error p50" in out and "stop and stand sent" in out
     assert "the robot confirmed: speeds 0" in out.strip().splitlines()[-1]
     time.sleep(0.05)
-    assert len(emulator.writes(protocol.LEG_POS)) == round(0.5 / PERIOD) + 2 * round(0.1 / PERIOD)
+    assert len(emulator.writes(registers.LEG_POS)) == round(0.5 / PERIOD) + 2 * round(0.1 / PERIOD)
 
 
 class _FoldedLegBody(KinematicBody):
@@ -279,16 +279,16 @@ def test_deploy_ramps_from_the_feet_read_back_after_stand(emulator, gait_file, c
     # the feet read back stand (-8.9, 0, 106.4) mm: 9.0 mm from (0, 0, 105)
     assert "standing: feet within 9.0 mm of the default stance" in capsys.readouterr().out
     time.sleep(0.05)
-    first = decode_by_hand(emulator.writes(protocol.LEG_POS)[0].frame.data)
+    first = decode_by_hand(emulator.writes(registers.LEG_POS)[0].frame.data)
     expected = measured_stance(np.tile([0.0, 48.0, 14.0], (4, 1)))
     # the reset pose read back through the motor-angle bytes (~0.6 deg steps), then
     # sent through the LEG_POS bytes
     np.testing.assert_allclose(first, expected, atol=1.0)
     assert np.abs(first[:, 0] - expected[:, 0]).max() < np.abs(first[:, 0]).min()
-    n = len(emulator.writes(protocol.LEG_POS))
+    n = len(emulator.writes(registers.LEG_POS))
     assert cli.main(args + ["--assume-stance"]) == 0
     time.sleep(0.05)
-    first = decode_by_hand(emulator.writes(protocol.LEG_POS)[n].frame.data)
+    first = decode_by_hand(emulator.writes(registers.LEG_POS)[n].frame.data)
     assert np.all(np.abs(first - [0.0, 0.0, 105.0]) <= HALF_STEP + 1e-9), first
 
 
@@ -298,7 +298,7 @@ def test_deploy_refuses_a_robot_that_is_not_standing(make_emulator, gait_file, c
     assert cli.main(args) == 2
     assert "RL foot" in capsys.readouterr().err
     time.sleep(0.05)
-    assert emu.writes(protocol.LEG_POS) == []
+    assert emu.writes(registers.LEG_POS) == []
     assert [r.frame.address for r in emu.writes()[-5:]] == STOP_AND_STAND
 
 
@@ -388,12 +388,12 @@ def test_the_heartbeat_is_two_reads_per_period_after_the_sample_and_half_way(emu
     # counted on the emulator's side of the wire: what the robot was asked between the
     # first and the last sample
     frames = [
-        r for r in emulator.received if r.frame.address in (protocol.LEG_POS, protocol.BATTERY)
+        r for r in emulator.received if r.frame.address in (registers.LEG_POS, registers.BATTERY)
     ]
     kinds = [r.frame.address for r in frames]
     first, last = (
-        kinds.index(protocol.LEG_POS),
-        len(kinds) - 1 - kinds[::-1].index(protocol.LEG_POS),
+        kinds.index(registers.LEG_POS),
+        len(kinds) - 1 - kinds[::-1].index(registers.LEG_POS),
     )
     during = frames[first : last + 1]
     reads = [r for r in during if r.frame.mode == protocol.MODE_READ]
@@ -409,7 +409,7 @@ def test_the_heartbeat_is_two_reads_per_period_after_the_sample_and_half_way(emu
     assert len(reads) <= 2 * (plan.n_samples - 1) + report.heartbeat_retries + 2
     # nearly every gap between two samples holds exactly two reads: one right after the
     # sample, one at the half period
-    legs = [i for i, r in enumerate(during) if r.frame.address == protocol.LEG_POS]
+    legs = [i for i, r in enumerate(during) if r.frame.address == registers.LEG_POS]
     between = np.diff(legs) - 1
     # a late reply (one more read) or a late wake (no room for one) changes a tick: under load
     # up to a tenth of them may

@@ -22,13 +22,13 @@ from test_deploy_cli import run_cli, start_emulator, stop_process
 
 from dogzilla_gait.deploy.replay.loop import run_replay
 from dogzilla_gait.deploy.replay.plan import plan_replay
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import protocol, registers
 from dogzilla_gait.deploy.wire.driver import Dogzilla
 from dogzilla_gait.emulator.virtual_robot import VirtualDogzilla
 from dogzilla_gait.errors import LinkError, SafetyError
 from dogzilla_gait.policies.gait import GaitParams
 
-STOP_AND_STAND = [protocol.VX, protocol.VY, protocol.MARK_TIME, protocol.VYAW, protocol.STAND]
+STOP_AND_STAND = [registers.VX, registers.VY, registers.MARK_TIME, registers.VYAW, registers.STAND]
 
 
 # These tests are about the ways out, not link supervision: tolerate a loaded machine's
@@ -71,7 +71,7 @@ def wait_for_samples(record, n=5, timeout_s=30.0):
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         text = record.read_text() if record.exists() else ""
-        if text.count(f'"address": {protocol.LEG_POS},') >= n:  # the last line may be half written
+        if text.count(f'"address": {registers.LEG_POS},') >= n:  # the last line may be half written
             return
         time.sleep(0.02)
     raise AssertionError(f"fewer than {n} samples arrived")
@@ -113,11 +113,11 @@ def test_a_second_deploy_is_refused_sends_nothing_and_the_first_finishes(tmp_pat
     # heartbeats and their retries), one stand before, stop and stand once after.
     beats = re.search(r"heartbeat reads (\d+) \((\d+) retries", out)
     reads = [
-        f for f in frames if f["mode"] == protocol.MODE_READ and f["address"] == protocol.BATTERY
+        f for f in frames if f["mode"] == protocol.MODE_READ and f["address"] == registers.BATTERY
     ]
     assert len(reads) == 1 + int(beats[1]) + int(beats[2])
-    assert [a for a in write_addresses(frames) if a != protocol.LEG_POS] == [
-        protocol.STAND
+    assert [a for a in write_addresses(frames) if a != registers.LEG_POS] == [
+        registers.STAND
     ] + STOP_AND_STAND
     assert "the robot confirmed" in out.strip().splitlines()[-1]
 
@@ -185,7 +185,7 @@ def test_a_session_ending_signal_stops_and_stands(tmp_path, slow_gait, sig):
     assert "the robot confirmed" in err
     writes = write_addresses(recorded(record))
     assert writes[-5:] == STOP_AND_STAND
-    assert 0 < writes.count(protocol.LEG_POS) < 20 / 0.034
+    assert 0 < writes.count(registers.LEG_POS) < 20 / 0.034
 
 
 def test_a_terminal_hang_up_stops_and_stands(tmp_path, slow_gait):
@@ -226,7 +226,7 @@ def test_a_terminal_hang_up_stops_and_stands(tmp_path, slow_gait):
     assert "stopped by SIGHUP (hang-up: the terminal or ssh session closed)" in err
     writes = write_addresses(recorded(record))
     assert writes[-5:] == STOP_AND_STAND
-    assert 0 < writes.count(protocol.LEG_POS) < 20 / 0.034
+    assert 0 < writes.count(registers.LEG_POS) < 20 / 0.034
 
 
 @pytest.mark.parametrize("second_after_s", [0.0, 0.01, 0.05, 0.2])
@@ -274,7 +274,7 @@ class _LosesTheFirstStop(VirtualDogzilla):
     def handle(self, frame):
         if (
             frame.mode in protocol.WRITE_MODES
-            and frame.address == protocol.VX
+            and frame.address == registers.VX
             and frame.data == b"\x80"
         ):
             if not self.lost:
@@ -290,8 +290,8 @@ def test_a_lost_stop_frame_is_read_back_and_sent_again(make_emulator):
         outcome = dog.safe_stop()
     assert outcome.confirmed and outcome.attempts == 2, outcome
     assert "2 times" in outcome.message and "the robot confirmed" in outcome.message
-    assert emu.robot.memory[protocol.VX] == 128
-    assert len(emu.writes(protocol.VX)) == 1 + 2  # the walk, the lost stop, the stop again
+    assert emu.robot.memory[registers.VX] == 128
+    assert len(emu.writes(registers.VX)) == 1 + 2  # the walk, the lost stop, the stop again
 
 
 @pytest.mark.parametrize("fault", [dict(drop=1.0), dict(corrupt=1.0)])
@@ -318,7 +318,7 @@ def test_stop_and_stand_confirmed_through_corrupted_replies(make_emulator):
         retries = dog.stats.retries - retries
     assert emu.fault_counts[1] > 0 and retries > 0  # the read-backs went through faults
     assert outcome.confirmed, outcome
-    assert emu.robot.memory[protocol.VX] == 128 and emu.robot.memory[protocol.MARK_TIME] == 0
+    assert emu.robot.memory[registers.VX] == 128 and emu.robot.memory[registers.MARK_TIME] == 0
 
 
 def test_the_first_sample_is_checked_against_the_pose_read_back(emulator):
@@ -350,5 +350,5 @@ def test_a_closed_output_pipe_does_not_stop_the_replay_half_way(tmp_path, slow_g
     assert deploy.returncode == 0, err
     assert "Traceback" not in err
     writes = write_addresses(recorded(record))
-    assert writes.count(protocol.LEG_POS) == round(1 / 0.034) + 2 * round(0.2 / 0.034)
+    assert writes.count(registers.LEG_POS) == round(1 / 0.034) + 2 * round(0.2 / 0.034)
     assert writes[-5:] == STOP_AND_STAND

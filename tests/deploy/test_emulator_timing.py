@@ -16,7 +16,7 @@ pytest.importorskip("mujoco")
 import mujoco  # noqa: E402
 
 from dogzilla_gait.envs.emulated_body import SimBody  # noqa: E402
-from dogzilla_gait.policies.calibration import Calibration, ServoParams, Servos  # noqa: E402
+from dogzilla_gait.policies.calibration_data import Calibration, ServoParams, Servos  # noqa: E402
 from dogzilla_gait.policies.kinematics import joint_to_servo  # noqa: E402
 
 # A servo whose ctrl is the step mean of the delayed commands alone: no deadband, a speed

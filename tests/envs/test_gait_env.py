@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 import dogzilla_gait  # noqa: F401  (registers the env)
-from dogzilla_gait.envs.gait_env import ACTION_RANGES, REWARD_TERMS, DogzillaGaitEnv
+from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
+from dogzilla_gait.envs.gait_reward import REWARD_TERMS
+from dogzilla_gait.envs.gait_spaces import ACTION_RANGES
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams
 from dogzilla_gait.policies.gait_file import load_gait_file

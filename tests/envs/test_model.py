@@ -16,6 +16,7 @@ import pytest
 
 from dogzilla_gait.envs import constants as consts
 from dogzilla_gait.envs import model as model_lib
+from dogzilla_gait.envs import servo_ctrl
 from dogzilla_gait.errors import ArtifactError, ConfigError
 from dogzilla_gait.policies import kinematics as kin
 
@@ -272,29 +273,29 @@ def test_delay_ctrl_shifts_rows_and_fills_with_initial() -> None:
     ctrl = np.array([[1.0, 10.0], [2.0, 20.0], [3.0, 30.0], [4.0, 40.0]])
     initial = np.array([0.0, -1.0])
     np.testing.assert_array_equal(
-        model_lib.delay_ctrl(ctrl, 2, initial), [[0, -1], [0, -1], [1, 10], [2, 20]]
+        servo_ctrl.delay_ctrl(ctrl, 2, initial), [[0, -1], [0, -1], [1, 10], [2, 20]]
     )
     np.testing.assert_array_equal(
-        model_lib.delay_ctrl(ctrl, np.array([0, 1]), initial), [[1, -1], [2, 10], [3, 20], [4, 30]]
+        servo_ctrl.delay_ctrl(ctrl, np.array([0, 1]), initial), [[1, -1], [2, 10], [3, 20], [4, 30]]
     )
-    np.testing.assert_array_equal(model_lib.delay_ctrl(ctrl, 0, initial), ctrl)
-    np.testing.assert_array_equal(model_lib.delay_ctrl(ctrl, 9, initial), np.tile(initial, (4, 1)))
+    np.testing.assert_array_equal(servo_ctrl.delay_ctrl(ctrl, 0, initial), ctrl)
+    np.testing.assert_array_equal(servo_ctrl.delay_ctrl(ctrl, 9, initial), np.tile(initial, (4, 1)))
     with pytest.raises(ValueError):
-        model_lib.delay_ctrl(ctrl, -1, initial)
+        servo_ctrl.delay_ctrl(ctrl, -1, initial)
 
 
 def test_rate_limit_ctrl_matches_hand_computed_ramps() -> None:
     # dt 0.1 s at 3 rad/s: at most 0.3 rad per row. Column 0 jumps twice; column 1 is slow.
     a = [0.0, 1.0, 1.0, 1.0, 0.5, 0.5, 0.5, -0.5, -0.5, -0.5]
     b = [0.0, 0.1, 0.2, 0.3, 0.3, 0.3, 0.2, 0.1, 0.0, 0.0]
-    out = model_lib.rate_limit_ctrl(np.column_stack([a, b]), 0.1, 3.0, np.zeros(2))
+    out = servo_ctrl.rate_limit_ctrl(np.column_stack([a, b]), 0.1, 3.0, np.zeros(2))
     np.testing.assert_allclose(out[:, 0], [0, 0.3, 0.6, 0.9, 0.6, 0.5, 0.5, 0.2, -0.1, -0.4])
     np.testing.assert_allclose(out[:, 1], b, atol=0)
     # A start away from the first command ramps from the start; per-actuator limits.
-    out = model_lib.rate_limit_ctrl(np.array([[0.0, 0.0]] * 3), 0.5, np.array([1.0, 4.0]), [1, 1])
+    out = servo_ctrl.rate_limit_ctrl(np.array([[0.0, 0.0]] * 3), 0.5, np.array([1.0, 4.0]), [1, 1])
     np.testing.assert_allclose(out, [[0.5, 0.0], [0.0, 0.0], [0.0, 0.0]])
     same = np.column_stack([a, b])
-    np.testing.assert_array_equal(model_lib.rate_limit_ctrl(same, 0.1, math.inf, [0, 0]), same)
+    np.testing.assert_array_equal(servo_ctrl.rate_limit_ctrl(same, 0.1, math.inf, [0, 0]), same)
 
 
 def test_rate_limit_ctrl_equals_a_plain_loop_on_random_commands() -> None:
@@ -309,7 +310,7 @@ def test_rate_limit_ctrl_equals_a_plain_loop_on_random_commands() -> None:
         for j in range(12):
             prev[j] += min(max(ctrl[t, j] - prev[j], -limit), limit)
         expected[t] = prev
-    out = model_lib.rate_limit_ctrl(ctrl, 0.002, limit / 0.002, initial)
+    out = servo_ctrl.rate_limit_ctrl(ctrl, 0.002, limit / 0.002, initial)
     np.testing.assert_allclose(out, expected, atol=1e-12)
     steps = np.abs(np.diff(out, axis=0, prepend=initial[None]))
     assert np.all(steps <= limit + 1e-12)

@@ -11,7 +11,7 @@ import pytest
 from dogzilla_gait.envs import constants as consts
 from dogzilla_gait.envs import model as model_lib
 from dogzilla_gait.policies import kinematics as kin
-from dogzilla_gait.policies.calibration import (
+from dogzilla_gait.policies.calibration_data import (
     DEFAULT_CALIBRATION,
     Calibration,
     Kinematics,

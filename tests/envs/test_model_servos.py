@@ -10,9 +10,10 @@ import pytest
 
 from dogzilla_gait.envs import constants as consts
 from dogzilla_gait.envs import model as model_lib
+from dogzilla_gait.envs import servo_ctrl
 from dogzilla_gait.envs.emulated_body import SimBody
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
-from dogzilla_gait.policies.calibration import Calibration, ServoParams, Servos
+from dogzilla_gait.policies.calibration_data import Calibration, ServoParams, Servos
 from dogzilla_gait.policies.gait_file import model_hash
 
 ODD = ServoParams(kp=3.9, kv=0.05, damping=0.03, frictionloss=0.02, armature=0.001,
@@ -36,7 +37,7 @@ def test_deadband_is_the_play_operator_column_by_column():
     x = np.cumsum(rng.normal(0, 0.004, (400, 3)), axis=0)
     x[100:150] = x[99]  # a stretch where nothing moves
     band = np.array([0.0, 0.005, 0.02])
-    out = model_lib.deadband_ctrl(x, band, np.zeros(3))
+    out = servo_ctrl.deadband_ctrl(x, band, np.zeros(3))
     for j in range(3):
         np.testing.assert_allclose(out[:, j], play_oracle(x[:, j], band[j], 0.0), atol=1e-12)
     assert np.abs(out - x).max() <= band.max() + 1e-12

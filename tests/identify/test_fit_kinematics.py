@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from dogzilla_gait.deploy.calibration.kinematic_session import plan_kinematics
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import bytemaps
 from dogzilla_gait.errors import ArtifactError
 from dogzilla_gait.identify.kinematics import (
     KinematicPairs,
@@ -25,7 +25,7 @@ from dogzilla_gait.identify.kinematics import (
     servo_bytes_from_deg,
     simulate_pairs,
 )
-from dogzilla_gait.policies.calibration import Calibration, Kinematics, ServoZero
+from dogzilla_gait.policies.calibration_data import Calibration, Kinematics, ServoZero
 
 TOL_MM, TOL_DEG = 1.0, 0.5
 
@@ -122,7 +122,7 @@ def _write_log(path, header=None, poses=2, end=True):
                     "type": "pose",
                     "index": i,
                     "wire_mm": [[0.0, 0.0, 105.0]] * 4,
-                    "readback_bytes": protocol.encode_motor_angles(
+                    "readback_bytes": bytemaps.encode_motor_angles(
                         np.tile([0, 48, 14.0], (4, 1))
                     ).hex(),
                     "settled": True,
@@ -173,7 +173,7 @@ def test_self_consistency_standing_pairs_are_refused_and_lifted_ones_recover():
         feet, servo, imu = [], [], []
         for ramp in plan.ramps_mm:
             for sample in ramp:
-                wire = protocol.decode_leg_positions(protocol.encode_leg_positions(sample))
+                wire = bytemaps.decode_leg_positions(bytemaps.encode_leg_positions(sample))
                 body.command_feet(wire, t)
                 t += plan.step_period_s
             for _ in range(25):  # hold 0.5 s
@@ -181,7 +181,7 @@ def test_self_consistency_standing_pairs_are_refused_and_lifted_ones_recover():
                 body.advance(t)
             feet.append(wire)
             servo.append(
-                protocol.decode_motor_angles(protocol.encode_motor_angles(body.motor_angles_deg(t)))
+                bytemaps.decode_motor_angles(bytemaps.encode_motor_angles(body.motor_angles_deg(t)))
             )
             imu.append(body.imu_deg(t))
         return _pairs(feet, np.array(servo), np.array(imu))

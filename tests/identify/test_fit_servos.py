@@ -19,12 +19,12 @@ import pytest
 from dogzilla_gait.deploy.calibration.servo_session import plan_servos
 from dogzilla_gait.deploy.wire.firmware import STAND_SERVO_DEG
 from dogzilla_gait.errors import ArtifactError
-from dogzilla_gait.identify import servos
+from dogzilla_gait.identify import servo_logs, servo_replay, servo_sim, servos
 from dogzilla_gait.identify.servo_replay import replay_windows
-from dogzilla_gait.policies.calibration import ServoParams, Servos
+from dogzilla_gait.policies.calibration_data import ServoParams, Servos
 
 REPO = Path(__file__).resolve().parents[2]
-PLAN = plan_servos("stand", STAND_SERVO_DEG, **servos.SHORT_PLAN)
+PLAN = plan_servos("stand", STAND_SERVO_DEG, **servo_sim.SHORT_PLAN)
 
 
 def cli(*args):
@@ -35,19 +35,19 @@ def cli(*args):
 @pytest.fixture(scope="module")
 def good_log(tmp_path_factory):
     folder = tmp_path_factory.mktemp("good")
-    servos.simulate_session(servos.BENCH_TRUTHS[0][1], PLAN, folder / "servos.jsonl", seed=2)
+    servo_sim.simulate_session(servo_sim.BENCH_TRUTHS[0][1], PLAN, folder / "servos.jsonl", seed=2)
     return folder
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    "name, truth", servos.BENCH_TRUTHS, ids=["weak-laggy", "stiff-quick", "heavy-rotor-sticky"]
+    "name, truth", servo_sim.BENCH_TRUTHS, ids=["weak-laggy", "stiff-quick", "heavy-rotor-sticky"]
 )
 def test_self_consistency_fit_recovers_servos_its_own_replay_made(tmp_path, name, truth):
     # No prior pulls the fit towards the nominal servo: the third truth's armature (x1.5)
     # and friction (x1.74) are not the nominal ones either.
-    servos.simulate_session(truth, PLAN, tmp_path / "servos.jsonl", jitter_s=0.0005, seed=1)
-    fit = servos.fit_servos(servos.load_servo_logs([tmp_path]), bootstrap=0)
+    servo_sim.simulate_session(truth, PLAN, tmp_path / "servos.jsonl", jitter_s=0.0005, seed=1)
+    fit = servos.fit_servos(servo_logs.load_servo_logs([tmp_path]), bootstrap=0)
     assert fit.rmse_before_rad >= 3.0 * fit.rmse_after_rad
     for kind in fit.servos.kinds():
         assert abs(kind.delay_s - truth.thigh.delay_s) <= 0.008
@@ -58,11 +58,12 @@ def test_self_consistency_fit_recovers_servos_its_own_replay_made(tmp_path, name
 
 
 def test_the_bytes_are_those_the_firmware_would_report(good_log):
-    logs = servos.load_servo_logs([good_log])
+    logs = servo_logs.load_servo_logs([good_log])
     # Every read-back is the centre of a byte's bin: re-quantising changes nothing.
     for w in logs.windows:
         assert (
-            abs(servos.quantise_rad(w.read_q, servos.DEFAULT_KINEMATICS) - w.read_q).max() < 1e-12
+            abs(servo_logs.quantise_rad(w.read_q, servos.DEFAULT_KINEMATICS) - w.read_q).max()
+            < 1e-12
         )
     assert len(logs.windows) == len(PLAN.segments)
 
@@ -104,7 +105,7 @@ def _frozen(lines):
 def test_bad_logs_are_refused_in_one_line_and_nothing_is_written(tmp_path, good_log, edit, says):
     bad = rewrite(good_log, tmp_path / "bad", edit)
     with pytest.raises(ArtifactError, match=says):
-        servos.load_servo_logs([bad])
+        servo_logs.load_servo_logs([bad])
     out = tmp_path / "calibration.json"
     out.write_text('{"schema_version": 1}\n')
     result = cli("fit", str(bad), "--out", str(out), "--report", str(tmp_path / "report"))
@@ -188,17 +189,17 @@ def test_outside_bin_residuals_measure_the_distance_from_each_read_backs_byte_bi
     # stand pose), the nominal servo far outside; the residual is the distance from the
     # bin's edge, checked by hand on the rounded angles: 0 where the simulated angle
     # rounds to the read's byte.
-    truth = servos.BENCH_TRUTHS[0][1]
-    log = servos.simulate_session(truth, PLAN, tmp_path / "servos.jsonl", jitter_s=0.0)
-    logs = servos.load_servo_logs([log.parent])
+    truth = servo_sim.BENCH_TRUTHS[0][1]
+    log = servo_sim.simulate_session(truth, PLAN, tmp_path / "servos.jsonl", jitter_s=0.0)
+    logs = servo_logs.load_servo_logs([log.parent])
     windows = logs.windows
     weights = np.ones(len(windows))
-    replay = servos.Replay(logs.mode, servos.DEFAULT_KINEMATICS, 2)
-    r = servos.outside_bin_residuals(replay, [truth, Servos()], windows, weights)
+    replay = servo_replay.Replay(logs.mode, servos.DEFAULT_KINEMATICS, 2)
+    r = servo_replay.outside_bin_residuals(replay, [truth, Servos()], windows, weights)
     assert r.shape == (2, sum(w.read_q.size for w in windows))
     rms = np.sqrt(np.mean(r**2, axis=1))
     assert rms[0] < 1e-4 < 0.01 < rms[1]
-    params = [servos.servo_overrides(c) for c in (truth, Servos())]
+    params = [servo_replay.servo_overrides(c) for c in (truth, Servos())]
     replay.set_candidates(params)
     sim = np.concatenate([s.reshape(2, -1) for s in replay_windows(replay, params, windows)], 1)
     reads = np.concatenate([w.read_q.reshape(-1) for w in windows])
@@ -212,14 +213,16 @@ def test_polish_is_not_pulled_by_a_burst_of_late_reads(tmp_path, monkeypatch):
     # reads of a step show the joints where they were 3 reads (8 ms) earlier. From the
     # hidden truth, the Cauchy polish ends where it ends on the clean log; least squares
     # on the squares is pulled tens of percent away by those ten reads of 8000.
-    truth = servos.BENCH_TRUTHS[0][1]
-    servos.simulate_session(truth, PLAN, tmp_path / "servos.jsonl", jitter_s=0.0005, seed=1)
-    logs = servos.load_servo_logs([tmp_path])
+    truth = servo_sim.BENCH_TRUTHS[0][1]
+    servo_sim.simulate_session(truth, PLAN, tmp_path / "servos.jsonl", jitter_s=0.0005, seed=1)
+    logs = servo_logs.load_servo_logs([tmp_path])
     fitted, _ = servos.split(logs.windows)
     windows = logs.windows[: max(fitted) + 1]
     weights = np.zeros(len(windows))
     weights[fitted] = 1.0
-    replay = servos.Replay(logs.mode, servos.DEFAULT_KINEMATICS, len(servos.FITTED) + 1, threads=2)
+    replay = servo_replay.Replay(
+        logs.mode, servos.DEFAULT_KINEMATICS, len(servos.FITTED) + 1, threads=2
+    )
     start = servos.to_unit(truth, "shared")
 
     def kp_error(loss):
@@ -239,16 +242,16 @@ def test_polish_is_not_pulled_by_a_burst_of_late_reads(tmp_path, monkeypatch):
 
 
 def test_replays_do_not_depend_on_the_threads_nor_on_the_order_of_the_batch(good_log):
-    logs = servos.load_servo_logs([good_log])
+    logs = servo_logs.load_servo_logs([good_log])
     windows = logs.windows[:2]
     rng = np.random.default_rng(0)
     params = [
-        servos.servo_overrides(servos.from_unit(rng.uniform(0.2, 0.8, 7), "shared"))
+        servo_replay.servo_overrides(servos.from_unit(rng.uniform(0.2, 0.8, 7), "shared"))
         for _ in range(4)
     ]
     out = []
     for threads, order in ((1, params), (2, params), (2, params[::-1])):
-        replay = servos.Replay(logs.mode, servos.DEFAULT_KINEMATICS, 4, threads=threads)
+        replay = servo_replay.Replay(logs.mode, servos.DEFAULT_KINEMATICS, 4, threads=threads)
         replay.set_candidates(order)
         sim = np.concatenate(replay_windows(replay, order, windows, rounded=False), axis=1)
         out.append(sim if order is params else sim[::-1])
@@ -266,11 +269,11 @@ def test_bench_servos_writes_every_case_its_pass_rate_and_provenance(tmp_path):
     assert doc["kind"] == "dogzilla-gait/bench" and doc["bench"] == "servos"
     assert len(doc["git"]["commit"]) == 40 and doc["date"][:2] == "20"
     assert doc["machine"]["cpu_count"] >= 1 and doc["versions"]["mujoco"]
-    assert [r["truth"] for r in doc["results"]] == [name for name, _ in servos.BENCH_TRUTHS]
+    assert [r["truth"] for r in doc["results"]] == [name for name, _ in servo_sim.BENCH_TRUTHS]
     assert doc["total"] == 3 and doc["passed"] == sum(r["passed"] for r in doc["results"])
     assert doc["pass_rate"] == doc["passed"] / 3
     assert "within 15 %" in doc["criterion"] and doc["settings"]["polish"] is False
-    for row, (_, truth) in zip(doc["results"], servos.BENCH_TRUTHS):
+    for row, (_, truth) in zip(doc["results"], servo_sim.BENCH_TRUTHS):
         assert row["kp"][0] == truth.thigh.kp  # the truth the row was judged against
         assert row["rmse_after_rad"] < row["rmse_before_rad"]
     assert f"passed: {doc['passed']} of 3" in result.stdout

@@ -20,14 +20,12 @@ import pytest
 from dogzilla_gait.errors import ArtifactError, DogzillaError, SafetyError
 from dogzilla_gait.policies import actor as actor_module
 from dogzilla_gait.policies.actor import (
-    ActorPolicy,
-    NotFiniteError,
-    action_to_values,
     check_model_hash,
     load_policy,
     policy_from_arrays,
     save_policy,
 )
+from dogzilla_gait.policies.actor_net import ActorPolicy, NotFiniteError, action_to_values
 
 ACTOR_PY = Path(actor_module.__file__)
 EPS = 1e-8

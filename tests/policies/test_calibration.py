@@ -12,17 +12,19 @@ import pytest
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies import kinematics as kin
 from dogzilla_gait.policies.calibration import (
+    load_calibration,
+    merge_kinematics,
+    merge_servos,
+    save_calibration,
+    stance_problem,
+)
+from dogzilla_gait.policies.calibration_data import (
     DEFAULT_CALIBRATION,
     Calibration,
     Kinematics,
     ServoParams,
     Servos,
     ServoZero,
-    load_calibration,
-    merge_kinematics,
-    merge_servos,
-    save_calibration,
-    stance_problem,
 )
 
 TRUTH = Kinematics(l3_mm=80.0, thigh=ServoZero(6.0, -1))

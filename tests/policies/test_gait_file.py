@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from dogzilla_gait.atomic import write_json_atomic
 from dogzilla_gait.errors import ArtifactError, DogzillaError, ParameterError
 from dogzilla_gait.policies.gait import GaitParams
 from dogzilla_gait.policies.gait_file import (
@@ -17,7 +18,6 @@ from dogzilla_gait.policies.gait_file import (
     load_gait_file,
     model_hash,
     save_gait_file,
-    write_json_atomic,
 )
 
 THESIS_JSON = Path(__file__).resolve().parents[2] / "configs" / "gaits" / "thesis.json"

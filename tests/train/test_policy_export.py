@@ -28,7 +28,7 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-from dogzilla_gait.envs.gait_env import ACTION_RANGES, OBS_FIELDS
+from dogzilla_gait.envs.gait_spaces import ACTION_RANGES, OBS_FIELDS
 from dogzilla_gait.errors import ArtifactError
 from dogzilla_gait.policies.actor import load_policy
 from dogzilla_gait.policies.gait_file import model_hash

@@ -8,7 +8,7 @@ import pytest
 import torch.nn as nn
 
 from dogzilla_gait.errors import ConfigError
-from dogzilla_gait.train import config
+from dogzilla_gait.train import config, study_config
 from tests.train.conftest import REPO, cli, write_yaml
 
 
@@ -17,9 +17,9 @@ def test_shipped_configs_load():
         cfg = config.load(config.TrainConfig, REPO / "configs" / f"{name}.yaml")
         assert cfg.env.target_speed_range_mps is not None  # one policy for every speed
         assert cfg.eval.target_speeds_mps == (0.05, 0.10, 0.15, 0.20)
-    search = config.load(config.SearchConfig, REPO / "configs" / "search.yaml")
+    search = config.load(study_config.SearchConfig, REPO / "configs" / "search.yaml")
     assert search.search.sampler == "cmaes"
-    fast = config.load(config.SearchConfig, REPO / "configs" / "fast.yaml")
+    fast = config.load(study_config.SearchConfig, REPO / "configs" / "fast.yaml")
     assert fast.env.phase_order == "trot" and "period_s" in fast.env.action_fields
     assert fast.eval.target_speeds_mps == (0.05, 0.10, 0.15, 0.20, 0.25, 0.30)
 
@@ -98,12 +98,12 @@ def test_normalize_true_means_defaults():
 
 def test_search_ranges_checked():
     with pytest.raises(ConfigError, match="knee"):
-        config.load(config.SearchConfig, None, ["search.ranges={knee: [0, 1]}"])
-    with pytest.raises(ConfigError, match="beta"):
-        config.load(config.SearchConfig, None, ["search.ranges={beta: [0.2, 0.9]}"])  # below 0.5
-    cfg = config.load(config.SearchConfig, None, ["search.ranges={period_s: [0.5, 1.0]}"])
+        config.load(study_config.SearchConfig, None, ["search.ranges={knee: [0, 1]}"])
+    with pytest.raises(ConfigError, match="beta"):  # below 0.5
+        config.load(study_config.SearchConfig, None, ["search.ranges={beta: [0.2, 0.9]}"])
+    cfg = config.load(study_config.SearchConfig, None, ["search.ranges={period_s: [0.5, 1.0]}"])
     assert cfg.search.space(("xs_mm",)) == {"period_s": (0.5, 1.0)}
-    assert config.SearchConfig().search.space(("xs_mm", "beta")) == {
+    assert study_config.SearchConfig().search.space(("xs_mm", "beta")) == {
         "xs_mm": (-35.0, 5.0),
         "beta": (0.5, 0.9),
     }

@@ -43,9 +43,9 @@ import numpy as np
 from dogzilla_gait.deploy.calibration.servo_session import (
     check_ranges,
 )
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import bytemaps, registers
 from dogzilla_gait.errors import ParameterError, SafetyError
-from dogzilla_gait.policies.calibration import STANCE_MM
+from dogzilla_gait.policies.calibration_data import STANCE_MM
 from dogzilla_gait.policies.kinematics import LEG_LIMIT_MM, LEG_NAMES
 
 GRID_MARGIN_MM = 2.0  # keep the grid this far inside LEG_LIMIT (byte saturation at the edge)
@@ -240,7 +240,7 @@ def _settle(dog: Any, plan: KinematicPlan, clock: Callable[[], float]) -> Dict[s
     t_request = t_reply = start
     while True:
         t_request = clock()
-        data = bytes(dog.read(protocol.MOTOR_ANGLE, protocol.N_MOTORS)[: protocol.N_MOTORS])
+        data = bytes(dog.read(registers.MOTOR_ANGLE, registers.N_MOTORS)[: registers.N_MOTORS])
         t_reply = clock()
         reads += 1
         same = same + 1 if data == last else 1
@@ -250,7 +250,7 @@ def _settle(dog: Any, plan: KinematicPlan, clock: Callable[[], float]) -> Dict[s
             break
         time.sleep(plan.settle_poll_s)
     return {
-        "readback_deg": np.round(protocol.decode_motor_angles(last), 6).tolist(),
+        "readback_deg": np.round(bytemaps.decode_motor_angles(last), 6).tolist(),
         "readback_bytes": last.hex(),
         "read_request_t_s": t_request,
         "read_reply_t_s": t_reply,
@@ -287,7 +287,7 @@ def run_kinematics(
             "index": index,
             "command_mm": pose.tolist(),
             "wire_mm": np.round(
-                protocol.decode_leg_positions(protocol.encode_leg_positions(pose)), 6
+                bytemaps.decode_leg_positions(bytemaps.encode_leg_positions(pose)), 6
             ).tolist(),
             "sent_t_s": sent,
         }

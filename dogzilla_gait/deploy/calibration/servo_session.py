@@ -38,7 +38,7 @@ from typing import IO, Any, Callable, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from dogzilla_gait.deploy.log_schemas import SERVO_MODES, SERVO_SETTLE_S
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import bytemaps, registers
 from dogzilla_gait.errors import ParameterError, SafetyError
 from dogzilla_gait.policies.kinematics import JOINT_NAMES, LEG_NAMES, MOTOR_LIMIT_DEG
 
@@ -204,8 +204,37 @@ def plan_servos(
             frequency or period.
         SafetyError: a row within LIMIT_MARGIN_DEG of MOTOR_LIMIT (nothing was sent).
     """
-    from dogzilla_gait.deploy.wire.frames import motor_limit_violations
+    amps = _check_servo_request(
+        mode, joints, amplitudes_rad, frequencies_hz, chirp_s, command_period_s, hold_s, step_hold_s
+    )
+    stand = np.asarray(stand_deg, dtype=float).reshape(3)
+    room_rad = _room_rad(stand, MODE_CAP_RAD[mode])
+    patterns = _patterns(amps, frequencies_hz, chirp_s, command_period_s, hold_s, step_hold_s)
+    servo, seg_ids, segments = _servo_rows(patterns, stand, room_rad, joints)
+    _check_servo_margin(servo)
+    return ServoPlan(
+        mode,
+        tuple(j for j in JOINT_NAMES if j in joints),
+        stand,
+        servo,
+        seg_ids,
+        segments,
+        float(command_period_s),
+        room_rad,
+    )
 
+
+def _check_servo_request(
+    mode: str,
+    joints: Sequence[str],
+    amplitudes_rad: Optional[Sequence[float]],
+    frequencies_hz: Sequence[float],
+    chirp_s: float,
+    command_period_s: float,
+    hold_s: float,
+    step_hold_s: float,
+) -> Tuple[float, ...]:
+    """Refuse an unknown mode or joint and amplitudes, frequencies or times out of range."""
     if mode not in SERVO_MODES:
         raise ParameterError(f"unknown mode {mode!r}", "pass --stand (lifted) or --floor")
     unknown = [j for j in joints if j not in JOINT_NAMES]
@@ -233,7 +262,11 @@ def plan_servos(
             ("step hold", step_hold_s, 0.05, 5.0, "s"),
         )
     )
-    stand = np.asarray(stand_deg, dtype=float).reshape(3)
+    return amps
+
+
+def _room_rad(stand: np.ndarray, cap: float) -> np.ndarray:
+    """Each joint kind's room from the stand pose to MOTOR_LIMIT less the margin, rad."""
     room_deg = np.minimum(stand - MOTOR_LIMIT_DEG[:, 0], MOTOR_LIMIT_DEG[:, 1] - stand)
     room_rad = np.minimum(np.radians(room_deg - LIMIT_MARGIN_DEG), cap)
     if np.any(room_rad <= 0):
@@ -241,12 +274,17 @@ def plan_servos(
             f"the stand pose {stand.tolist()} deg leaves no room inside MOTOR_LIMIT, nothing sent",
             "stand the robot (or give the calibration of its servo zero)",
         )
+    return room_rad
+
+
+def _servo_rows(
+    patterns: Any, stand: np.ndarray, room_rad: np.ndarray, joints: Sequence[str]
+) -> Tuple[np.ndarray, np.ndarray, Tuple[Segment, ...]]:
+    """The servo rows of every pattern, their segment ids and the segments."""
     mask = np.array([j in joints for j in JOINT_NAMES], dtype=float)
     rows, seg_ids, segments = [], [], []
     start = 0
-    for index, (kind, amp, freq, pattern) in enumerate(
-        _patterns(amps, frequencies_hz, chirp_s, command_period_s, hold_s, step_hold_s)
-    ):
+    for index, (kind, amp, freq, pattern) in enumerate(patterns):
         # Excursion per joint kind: the pattern, scaled down where the room is smaller.
         excursion_rad = pattern[:, None] * np.minimum(1.0, room_rad / max(amp, 1e-12))[None, :]
         excursion_rad = np.clip(excursion_rad, -room_rad, room_rad) * mask
@@ -255,7 +293,13 @@ def plan_servos(
         seg_ids.append(np.full(len(deg), index))
         segments.append(Segment(kind, float(amp), float(freq), start, start + len(deg)))
         start += len(deg)
-    servo = np.concatenate(rows)
+    return np.concatenate(rows), np.concatenate(seg_ids), tuple(segments)
+
+
+def _check_servo_margin(servo: np.ndarray) -> None:
+    """Refuse a plan that comes within LIMIT_MARGIN_DEG of MOTOR_LIMIT (nothing sent)."""
+    from dogzilla_gait.deploy.wire.frames import motor_limit_violations
+
     problems = motor_limit_violations(servo)
     low_deg, high_deg = MOTOR_LIMIT_DEG[:, 0], MOTOR_LIMIT_DEG[:, 1]
     close = (servo < low_deg + LIMIT_MARGIN_DEG - 1e-9) | (
@@ -268,16 +312,6 @@ def plan_servos(
             + (f": {'; '.join(problems)}" if problems else ""),
             "lower the amplitudes",
         )
-    return ServoPlan(
-        mode,
-        tuple(j for j in JOINT_NAMES if j in joints),
-        stand,
-        servo,
-        np.concatenate(seg_ids),
-        tuple(segments),
-        float(command_period_s),
-        room_rad,
-    )
 
 
 def ramp_deg(start: np.ndarray, end: np.ndarray, period_s: float) -> np.ndarray:
@@ -293,7 +327,7 @@ def ramp_deg(start: np.ndarray, end: np.ndarray, period_s: float) -> np.ndarray:
 # ---------------------------------------------------------------------------------------
 def _read_record(dog: Any, segment: int, clock: Callable[[], float]) -> Dict[str, Any]:
     t_request = clock()
-    data = bytes(dog.read(protocol.MOTOR_ANGLE, protocol.N_MOTORS)[: protocol.N_MOTORS])
+    data = bytes(dog.read(registers.MOTOR_ANGLE, registers.N_MOTORS)[: registers.N_MOTORS])
     return {
         "type": "read",
         "seg": segment,
@@ -318,14 +352,14 @@ def _send_rows(
         pause_s = t0 + k * period_s - clock()
         if pause_s > 0:
             time.sleep(pause_s)
-        wire = protocol.encode_motor_angles(row)
+        wire = bytemaps.encode_motor_angles(row)
         sent = dog.write_motor_angles(row)
         log.write(
             json.dumps(
                 {
                     "type": "cmd",
                     "seg": seg,
-                    "servo_deg": np.round(protocol.decode_motor_angles(wire), 6).tolist(),
+                    "servo_deg": np.round(bytemaps.decode_motor_angles(wire), 6).tolist(),
                     "bytes": wire.hex(),
                     "t_s": sent,
                 }

@@ -40,14 +40,13 @@ from typing import Any, Callable, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from dogzilla_gait.deploy.closed_loop.plan import (  # the pure parts, re-exported
+from dogzilla_gait.deploy.closed_loop.plan import (
     MIN_STALE_TICKS,
     READ_WINDOW,
     STARTING_READS,
     ClosedLoopPlan,
     ClosedLoopStep,
     LoopLayout,
-    Reading,
     SensorRead,
     TickResult,
     budget_lines,
@@ -88,18 +87,7 @@ from dogzilla_gait.policies.gait import GaitParams
 from dogzilla_gait.policies.gait_file import GaitFile
 from dogzilla_gait.policies.kinematics import servo_to_joint
 
-__all__ = [
-    "ClosedLoopPlan",
-    "ClosedLoopReport",
-    "ClosedLoopStep",
-    "LoopLayout",
-    "Reading",
-    "decode_reading",
-    "deploy_policy",
-    "loop_layout",
-    "plan_closed_loop",
-    "run_closed_loop",
-]
+__all__ = ["ClosedLoopReport", "deploy_policy", "run_closed_loop"]
 
 
 # ---------------------------------------------------------------------------------------
@@ -213,81 +201,38 @@ def run_closed_loop(
             stop and stand were sent, a policy output that is not finite, a target outside
             LEG_LIMIT or a servo step the servos cannot follow (the message says which).
     """
-    period = plan.period_s
-    reads = plan.layout.reads
-    mode, per_byte = driver.write_mode, driver.per_byte
-    require_observable(
-        tick_link_budget(plan.first_frames(mode, per_byte), period, reads, driver.baudrate), reads
+    _check_tick_budget(driver, plan)
+    report = ClosedLoopReport(planned=plan.n_samples, period_s=plan.period_s)
+    watch, stale_limit = _sensing_watch(
+        driver, plan, report, link_timeout_s, garbled_timeout_s, clock
     )
-    report = ClosedLoopReport(planned=plan.n_samples, period_s=period)
-    timeout = max(period, MIN_LINK_TIMEOUT_S) if link_timeout_s is None else float(link_timeout_s)
-    stale_limit = max(MIN_STALE_TICKS, int(math.ceil(max(timeout, garbled_timeout_s) / period)))
-    confirm_s = min(CONFIRM_S, period / 4.0)
-    watch = _SensingWatch(
-        reads, READ_WINDOW * period, driver, report, timeout, confirm_s, garbled_timeout_s, clock
-    )
-    # Where the servos are: the stance read back after the stand (when it was read).
-    start = driver.last_servo_read_deg
-    previous: Optional[Tuple[np.ndarray, np.ndarray]] = None
-    if start is not None:
-        previous = (
-            servo_to_joint(np.asarray(start, dtype=float), plan.calibration)[None],
-            feet_of_servo_deg(start, plan.calibration)[None],
-        )
-    outs = plan.ramp_out_amplitudes
+    previous = _start_pose(driver, plan)
     halt: Optional[SafetyError] = None
     retries0 = driver.stats.retries
     try:
-        # The reading the loop starts from (the env's reading after settling): before the
-        # schedule, so each attempt may wait as long as a read of the vendor library.
-        watch.read_window_s = garbled_timeout_s
-        for _ in range(STARTING_READS):
-            if watch.beat(clock() + garbled_timeout_s) and watch.fresh is not None:
-                break
-        else:
-            raise _LinkLost(f"no reply to the policy's reads ({_names(reads)}) before the start")
-        watch.read_window_s = READ_WINDOW * period
-        dog = _Watchdog(clock, period, watch.resume)  # this process's time from here
+        fresh = _first_reading(watch, plan, garbled_timeout_s, clock)
+        dog = _Watchdog(clock, plan.period_s, watch.resume)  # this process's time from here
         step = ClosedLoopStep(
             plan.policy,
             plan.layout,
             plan.params,
             plan.target_speed_mps,
-            decode_reading(watch.fresh, plan.calibration),
+            decode_reading(fresh, plan.calibration),
         )
-        stale = 0
-        t0 = clock() + lead_s
-        for k in range(plan.n_samples):
-            tick: Optional[TickResult] = None
-            if k < plan.n_ramp:
-                frames = leg_position_frames(plan.ramp_in_mm[k], mode, per_byte)
-            else:
-                frames, tick = _next_frames(k, plan, step, outs, mode, per_byte)
-            previous = _check_step(frames, previous, plan, k)
-            deadline = t0 + k * period
-            _wait_for(deadline, watch, dog, sleep)
-            report.send_times.append(driver.write_frames(frames))
-            report.deadlines.append(deadline)
-            report.sent = k + 1
-            if tick is not None:
-                _log(report, tick, report.send_times[-1])
-            if on_tick is not None:
-                on_tick(k, tick)
-            if k + 1 == plan.n_samples:
-                break
-            watch.fresh = None
-            watch.beat_by(deadline + period - SEND_MARGIN_S, dog)
-            if watch.fresh is not None:
-                step.observe(decode_reading(watch.fresh, plan.calibration))
-                stale = 0
-                continue
-            stale += 1
-            report.stale_ticks += int(plan.n_ramp <= k + 1 < plan.n_ramp + plan.n_ticks)
-            if stale > stale_limit:
-                raise _LinkLost(
-                    f"the robot left the policy's reads ({_names(reads)}) unanswered "
-                    f"for {stale} ticks"
-                )
+        _tick_loop(
+            driver,
+            plan,
+            watch,
+            dog,
+            step,
+            previous,
+            stale_limit,
+            lead_s,
+            clock,
+            sleep,
+            on_tick,
+            report,
+        )
         report.completed = True
     except _Halt as exc:
         halt = exc.error
@@ -297,12 +242,137 @@ def run_closed_loop(
     finally:
         stop_at_the_end(driver, report, clock, retries0)
     if halt is not None:
-        raise SafetyError(
-            f"the closed loop stopped after {report.sent} of {report.planned} samples: "
-            f"{halt.cause}; {report.stop_message}",
-            halt.fix,
-        )
+        raise _stopped(report, halt)
     return report
+
+
+def _stopped(report: ClosedLoopReport, halt: SafetyError) -> SafetyError:
+    """The error of a loop a safety stop ended: how far it got, why, and the stop's outcome."""
+    return SafetyError(
+        f"the closed loop stopped after {report.sent} of {report.planned} samples: "
+        f"{halt.cause}; {report.stop_message}",
+        halt.fix,
+    )
+
+
+def _check_tick_budget(driver: Dogzilla, plan: ClosedLoopPlan) -> None:
+    """Refuse a plan whose tick reads do not fit in the period (nothing sent)."""
+    reads = plan.layout.reads
+    mode, per_byte = driver.write_mode, driver.per_byte
+    require_observable(
+        tick_link_budget(plan.first_frames(mode, per_byte), plan.period_s, reads, driver.baudrate),
+        reads,
+    )
+
+
+def _sensing_watch(
+    driver: Dogzilla,
+    plan: ClosedLoopPlan,
+    report: ClosedLoopReport,
+    link_timeout_s: Optional[float],
+    garbled_timeout_s: float,
+    clock: Callable[[], float],
+) -> Tuple[_SensingWatch, int]:
+    """The link watch over the policy's reads, and how many stale ticks in a row end it."""
+    period = plan.period_s
+    timeout = max(period, MIN_LINK_TIMEOUT_S) if link_timeout_s is None else float(link_timeout_s)
+    stale_limit = max(MIN_STALE_TICKS, int(math.ceil(max(timeout, garbled_timeout_s) / period)))
+    confirm_s = min(CONFIRM_S, period / 4.0)
+    watch = _SensingWatch(
+        plan.layout.reads,
+        READ_WINDOW * period,
+        driver,
+        report,
+        timeout,
+        confirm_s,
+        garbled_timeout_s,
+        clock,
+    )
+    return watch, stale_limit
+
+
+def _start_pose(driver: Dogzilla, plan: ClosedLoopPlan) -> Optional[Tuple[np.ndarray, np.ndarray]]:
+    """Where the servos are: the stance read back after the stand (when it was read)."""
+    start = driver.last_servo_read_deg
+    if start is None:
+        return None
+    return (
+        servo_to_joint(np.asarray(start, dtype=float), plan.calibration)[None],
+        feet_of_servo_deg(start, plan.calibration)[None],
+    )
+
+
+def _first_reading(
+    watch: _SensingWatch,
+    plan: ClosedLoopPlan,
+    garbled_timeout_s: float,
+    clock: Callable[[], float],
+) -> List[bytes]:
+    """The reading the loop starts from (the env's reading after settling), or _LinkLost."""
+    # Before the schedule, so each attempt may wait as long as a read of the vendor library.
+    watch.read_window_s = garbled_timeout_s
+    for _ in range(STARTING_READS):
+        if watch.beat(clock() + garbled_timeout_s) and watch.fresh is not None:
+            break
+    else:
+        raise _LinkLost(
+            f"no reply to the policy's reads ({_names(plan.layout.reads)}) before the start"
+        )
+    watch.read_window_s = READ_WINDOW * plan.period_s
+    return watch.fresh
+
+
+def _tick_loop(
+    driver: Dogzilla,
+    plan: ClosedLoopPlan,
+    watch: _SensingWatch,
+    dog: _Watchdog,
+    step: ClosedLoopStep,
+    previous: Optional[Tuple[np.ndarray, np.ndarray]],
+    stale_limit: int,
+    lead_s: float,
+    clock: Callable[[], float],
+    sleep: Callable[[float], None],
+    on_tick: Optional[Callable[[int, Optional[TickResult]], None]],
+    report: ClosedLoopReport,
+) -> None:
+    """Every sample on its deadline: its frames checked and sent, then the next reading."""
+    period = plan.period_s
+    mode, per_byte = driver.write_mode, driver.per_byte
+    outs = plan.ramp_out_amplitudes
+    stale = 0
+    t0 = clock() + lead_s
+    for k in range(plan.n_samples):
+        tick: Optional[TickResult] = None
+        if k < plan.n_ramp:
+            frames = leg_position_frames(plan.ramp_in_mm[k], mode, per_byte)
+        else:
+            frames, tick = _next_frames(k, plan, step, outs, mode, per_byte)
+        previous = _check_step(frames, previous, plan, k)
+        deadline = t0 + k * period
+        _wait_for(deadline, watch, dog, sleep)
+        report.send_times.append(driver.write_frames(frames))
+        report.deadlines.append(deadline)
+        report.sent = k + 1
+        if tick is not None:
+            _log(report, tick, report.send_times[-1])
+        if on_tick is not None:
+            on_tick(k, tick)
+        if k + 1 == plan.n_samples:
+            break
+        watch.fresh = None
+        watch.beat_by(deadline + period - SEND_MARGIN_S, dog)
+        if watch.fresh is not None:
+            step.observe(decode_reading(watch.fresh, plan.calibration))
+            stale = 0
+            continue
+        stale += 1
+        report.stale_ticks += int(plan.n_ramp <= k + 1 < plan.n_ramp + plan.n_ticks)
+        if stale > stale_limit:
+            raise _LinkLost(
+                f"the robot left the policy's reads ({_names(plan.layout.reads)}) unanswered "
+                f"for {stale} ticks"
+            )
 
 
 def _names(reads: Sequence[SensorRead]) -> str:
@@ -388,13 +458,44 @@ def deploy_policy(
         The exit status (:func:`~dogzilla_gait.deploy.replay.on_robot.deploy_on_robot`).
     """
     from dogzilla_gait.errors import ConfigError
-    from dogzilla_gait.policies.actor import check_model_hash, load_policy
-    from dogzilla_gait.policies.gait_file import model_hash
+    from dogzilla_gait.policies.actor import load_policy
 
     if request.policy is None:
         raise ConfigError("no policy file given", "pass --policy POLICY.npz")
     policy = load_policy(request.policy)
     layout = loop_layout(policy)
+    speed = _check_policy_request(request, policy, layout, gait)
+    _check_policy_model(policy, request.allow_model_mismatch)
+
+    def make_plan(stance_mm: Any = (0.0, 0.0, 105.0)) -> ClosedLoopPlan:
+        return plan_closed_loop(
+            policy,
+            layout,
+            params,
+            speed,
+            cycles=request.cycles,
+            duration_s=request.duration_s,
+            ramp_s=request.ramp_s,
+            stance_mm=stance_mm,
+            calibration=calibration,
+        )
+
+    plan = make_plan()  # checked before any port is opened
+    check_gait_model_hash(gait.model_hash, request.allow_model_mismatch)
+    print(_policy_line(request, policy, layout, params, plan, speed))
+    _check_link_budget(request, plan, layout)
+    if request.dry_run:
+        print("dry run: the policy's targets depend on what it reads; port not opened")
+        return 0
+    return deploy_on_robot(request, make_plan, calibration, run=run_closed_loop)
+
+
+def _check_policy_request(
+    request: DeployRequest, policy: Any, layout: LoopLayout, gait: GaitFile
+) -> float:
+    """Refuse what the policy cannot run with (command, speed, table, period); the speed."""
+    from dogzilla_gait.errors import ConfigError
+
     if request.command != "feet":
         raise ConfigError(
             "--policy corrects foot targets (LEG_POS); --command motors cannot carry them",
@@ -412,46 +513,49 @@ def deploy_policy(
             "control period it was trained at",
             "drop --period",
         )
+    return speed
+
+
+def _check_policy_model(policy: Any, allow_model_mismatch: bool) -> None:
+    """Check the policy's model hash against this install's (a warning when unknown)."""
+    from dogzilla_gait.policies.actor import check_model_hash
+    from dogzilla_gait.policies.gait_file import model_hash
+
     current = None
     try:
         current = model_hash()
     except ArtifactError as exc:
         warn(f"cannot compute this install's model hash ({exc.cause}): policy not checked")
     if current is not None:
-        check_model_hash(policy, current, request.allow_model_mismatch)
+        check_model_hash(policy, current, allow_model_mismatch)
         if policy.model_hash not in (None, current):
             warn(f"the policy was trained on model {policy.model_hash}: running anyway")
 
-    def make_plan(stance_mm: Any = (0.0, 0.0, 105.0)) -> ClosedLoopPlan:
-        return plan_closed_loop(
-            policy,
-            layout,
-            params,
-            speed,
-            cycles=request.cycles,
-            duration_s=request.duration_s,
-            ramp_s=request.ramp_s,
-            stance_mm=stance_mm,
-            calibration=calibration,
-        )
 
-    plan = make_plan()  # checked before any port is opened
-    check_gait_model_hash(gait.model_hash, request.allow_model_mismatch)
+def _policy_line(
+    request: DeployRequest,
+    policy: Any,
+    layout: LoopLayout,
+    params: GaitParams,
+    plan: ClosedLoopPlan,
+    speed: float,
+) -> str:
+    """The line that says which policy runs on which gait, and how."""
     names = policy.action_fields
-    print(
+    return (
         f"policy {request.policy}: {policy.metadata['env_id']}, {len(policy.obs_fields)} "
         f"observations ({'IMU and servo angles' if layout.servo_readback else 'IMU'}, "
         f"{layout.latency_ticks} tick late), {len(names)} actions; on {request.gait} at "
         f"{speed:g} m/s (T = {params.period_s:g} s): {plan.n_ticks} policy ticks every "
         f"{layout.period_s * 1000:.1f} ms between ramps of {plan.n_ramp} samples"
     )
+
+
+def _check_link_budget(request: DeployRequest, plan: ClosedLoopPlan, layout: LoopLayout) -> None:
+    """Say the tick's link budget, and refuse one whose reads do not fit."""
     budget = tick_link_budget(
         plan.first_frames(request.write_mode, request.per_byte), layout.period_s, layout.reads
     )
     for line in budget_lines(budget, layout.reads):
         say(line)
     require_observable(budget, layout.reads)
-    if request.dry_run:
-        print("dry run: the policy's targets depend on what it reads; port not opened")
-        return 0
-    return deploy_on_robot(request, make_plan, calibration, run=run_closed_loop)

@@ -14,15 +14,15 @@ from typing import Any, List, Optional, Sequence, Tuple
 import numpy as np
 
 from dogzilla_gait.deploy.replay.plan import PHASE_RAMP_IN, _smoothstep, plan_replay, require_safe
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import bytemaps, protocol, registers
 from dogzilla_gait.deploy.wire.frames import (
     leg_position_frames,
 )
 from dogzilla_gait.deploy.wire.link_budget import LinkBudget
 from dogzilla_gait.errors import ArtifactError, ParameterError, SafetyError
 from dogzilla_gait.policies import residual, residual_obs
-from dogzilla_gait.policies.actor import ActorPolicy
-from dogzilla_gait.policies.calibration import Calibration
+from dogzilla_gait.policies.actor_net import ActorPolicy
+from dogzilla_gait.policies.calibration_data import Calibration
 from dogzilla_gait.policies.gait import GaitParams
 from dogzilla_gait.policies.gait_file import GaitFile, gait_file_from_dict
 from dogzilla_gait.policies.kinematics import LEGS, servo_to_joint
@@ -60,10 +60,10 @@ class SensorRead:
 
 
 IMU_READS: Tuple[SensorRead, ...] = (
-    SensorRead("IMU_ROLL", protocol.IMU_ROLL, protocol.FLOAT_LEN),
-    SensorRead("IMU_PITCH", protocol.IMU_PITCH, protocol.FLOAT_LEN),
+    SensorRead("IMU_ROLL", registers.IMU_ROLL, registers.FLOAT_LEN),
+    SensorRead("IMU_PITCH", registers.IMU_PITCH, registers.FLOAT_LEN),
 )
-SERVO_READ = SensorRead("MOTOR_ANGLE", protocol.MOTOR_ANGLE, protocol.N_MOTORS)
+SERVO_READ = SensorRead("MOTOR_ANGLE", registers.MOTOR_ANGLE, registers.N_MOTORS)
 
 
 @dataclass(frozen=True)
@@ -262,10 +262,10 @@ class Reading:
 
 def decode_reading(replies: Sequence[bytes], calibration: Optional[Calibration] = None) -> Reading:
     """The :class:`Reading` of a tick's replies, in :attr:`LoopLayout.reads` order."""
-    imu = np.array([protocol.decode_float(replies[0]), protocol.decode_float(replies[1])])
+    imu = np.array([bytemaps.decode_float(replies[0]), bytemaps.decode_float(replies[1])])
     servo = None
     if len(replies) > 2:
-        angles = protocol.decode_motor_angles(replies[2])
+        angles = bytemaps.decode_motor_angles(replies[2])
         servo = servo_to_joint(angles, calibration).reshape(-1)
     return Reading(imu, servo)
 

@@ -13,11 +13,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Dict
 
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import protocol, registers
 from dogzilla_gait.deploy.wire.link_budget import LinkBudget
 from dogzilla_gait.errors import SafetyError
 
-IMU_REGISTERS = (protocol.IMU_ROLL, protocol.IMU_PITCH, protocol.IMU_YAW)
+IMU_REGISTERS = (registers.IMU_ROLL, registers.IMU_PITCH, registers.IMU_YAW)
 # The servo read is added to every tick only while the whole tick stays below this share
 # of the period: the robot's own reaction time is not in the budget and needs room.
 MAX_LOGGED_LOAD = 0.9
@@ -25,8 +25,8 @@ MAX_LOGGED_LOAD = 0.9
 
 def read_cost_s(n_bytes: int, budget: LinkBudget) -> float:
     """Line time of one read of ``n_bytes``: request out, reply in, the command gap, s."""
-    request = len(protocol.encode_read(protocol.MOTOR_ANGLE, n_bytes))
-    reply = len(protocol.encode_reply(protocol.MOTOR_ANGLE, bytes(n_bytes)))
+    request = len(protocol.encode_read(registers.MOTOR_ANGLE, n_bytes))
+    reply = len(protocol.encode_reply(registers.MOTOR_ANGLE, bytes(n_bytes)))
     return (request + reply) * protocol.BITS_PER_BYTE / budget.baudrate + budget.gap_s
 
 
@@ -88,8 +88,8 @@ def log_budget(base: LinkBudget) -> LogBudget:
     The servo read is added when the tick with it stays within :data:`MAX_LOGGED_LOAD` of
     the period; the IMU reads (every tick) must fit in the period with the replay's tick.
     """
-    imu = len(IMU_REGISTERS) * read_cost_s(protocol.FLOAT_LEN, base)
-    servo = read_cost_s(protocol.N_MOTORS, base)
+    imu = len(IMU_REGISTERS) * read_cost_s(registers.FLOAT_LEN, base)
+    servo = read_cost_s(registers.N_MOTORS, base)
     fits_servo = base.tick_s + imu + servo <= MAX_LOGGED_LOAD * base.period_s
     budget = LogBudget(base, imu, servo, fits_servo)
     if budget.tick_s > base.period_s:

@@ -37,7 +37,7 @@ from dogzilla_gait.deploy.wire.link_budget import (
     tick_budget,
 )
 from dogzilla_gait.errors import LinkError, SafetyError
-from dogzilla_gait.policies.calibration import Calibration
+from dogzilla_gait.policies.calibration_data import Calibration
 from dogzilla_gait.policies.kinematics import servo_to_joint
 
 SEND_MARGIN_S = 0.002  # a heartbeat ends this long before the next deadline
@@ -377,12 +377,7 @@ def run_replay(
             servos cannot follow (from the servo angles last read back, when known), or
             need more of the line per tick than one period, before any byte.
     """
-    require_safe(plan)
-    frames = plan.frames(driver.write_mode, driver.per_byte)  # encoded before the clock starts
-    _require_followable(frames, plan.period_s, driver.last_servo_read_deg, plan.calibration)
-    if frames:
-        beats = HEARTBEATS_PER_TICK if heartbeat else 0
-        require_fits(tick_budget(frames[0], plan.period_s, beats, driver.baudrate))
+    frames = _checked_frames(driver, plan, heartbeat)
     period = plan.period_s
     confirm_s = min(CONFIRM_S, period / 4.0)
     timeout = default_link_timeout(period) if link_timeout_s is None else float(link_timeout_s)
@@ -395,28 +390,56 @@ def run_replay(
     dog = _Watchdog(clock, period, watch.resume if watch is not None else lambda now: None)
     retries0 = driver.stats.retries
     try:
-        for k in range(plan.n_samples):
-            deadline = t0 + k * period
-            _wait_for(deadline, watch, dog, sleep)
-            report.send_times.append(driver.write_frames(frames[k]))
-            report.deadlines.append(deadline)
-            report.sent = k + 1
-            if on_sample is not None:
-                on_sample(k)
-            if watch is not None and k + 1 < plan.n_samples:
-                watch.beat_until(deadline, period, dog)
-            if on_tick is not None:  # the run log's reads, after the heartbeat's
-                on_tick(k, report.send_times[-1], deadline, deadline + period)
-            if watch is not None and k + 1 < plan.n_samples:
-                half = deadline + period / 2.0
-                _wait_for(half, watch, dog, sleep)
-                watch.beat_until(half, period, dog)
+        _stream_samples(driver, plan, frames, t0, watch, dog, sleep, on_sample, on_tick, report)
         report.completed = True
     except ENDS_EARLY as exc:
         ended_early(report, exc)
     finally:
         stop_at_the_end(driver, report, clock, retries0)
     return report
+
+
+def _checked_frames(driver: Dogzilla, plan: ReplayPlan, heartbeat: bool) -> List[List[bytes]]:
+    """The plan's frames, encoded before the clock starts, once every limit is checked."""
+    require_safe(plan)
+    frames = plan.frames(driver.write_mode, driver.per_byte)
+    _require_followable(frames, plan.period_s, driver.last_servo_read_deg, plan.calibration)
+    if frames:
+        beats = HEARTBEATS_PER_TICK if heartbeat else 0
+        require_fits(tick_budget(frames[0], plan.period_s, beats, driver.baudrate))
+    return frames
+
+
+def _stream_samples(
+    driver: Dogzilla,
+    plan: ReplayPlan,
+    frames: List[List[bytes]],
+    t0: float,
+    watch: Optional[_LinkWatch],
+    dog: _Watchdog,
+    sleep: Callable[[float], None],
+    on_sample: Optional[Callable[[int], None]],
+    on_tick: Optional[Callable[[int, float, float, float], None]],
+    report: ReplayReport,
+) -> None:
+    """Every sample on its deadline, with a heartbeat after it and at the half period."""
+    period = plan.period_s
+    for k in range(plan.n_samples):
+        deadline = t0 + k * period
+        _wait_for(deadline, watch, dog, sleep)
+        report.send_times.append(driver.write_frames(frames[k]))
+        report.deadlines.append(deadline)
+        report.sent = k + 1
+        if on_sample is not None:
+            on_sample(k)
+        if watch is not None and k + 1 < plan.n_samples:
+            watch.beat_until(deadline, period, dog)
+        if on_tick is not None:  # the run log's reads, after the heartbeat's
+            on_tick(k, report.send_times[-1], deadline, deadline + period)
+        if watch is not None and k + 1 < plan.n_samples:
+            half = deadline + period / 2.0
+            _wait_for(half, watch, dog, sleep)
+            watch.beat_until(half, period, dog)
 
 
 # What ends a real-time loop on the robot early without being an error of the caller's.

@@ -172,7 +172,8 @@ def replay_session(
     import numpy as np
 
     from dogzilla_gait.deploy.replay.loop import run_replay
-    from dogzilla_gait.deploy.replay.plan import DEFAULT_STANCE_MM, measured_stance
+    from dogzilla_gait.deploy.replay.plan import measured_stance
+    from dogzilla_gait.deploy.wire.frames import DEFAULT_STANCE_MM
 
     battery = dog.read_battery()
     if battery < request.min_battery_pct:

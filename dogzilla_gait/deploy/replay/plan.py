@@ -21,7 +21,7 @@ from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import protocol, registers
 from dogzilla_gait.deploy.wire.frames import (
     DEFAULT_STANCE_MM,
     STANCE_TOLERANCE_MM,
@@ -37,7 +37,7 @@ from dogzilla_gait.deploy.wire.frames import (
     stop_frames,
 )
 from dogzilla_gait.errors import ParameterError, SafetyError
-from dogzilla_gait.policies.calibration import UNCALIBRATED_HINT, Calibration
+from dogzilla_gait.policies.calibration_data import UNCALIBRATED_HINT, Calibration
 from dogzilla_gait.policies.gait import GaitParams, leg_frame_targets
 from dogzilla_gait.policies.kinematics import (
     DEFAULT_GEOMETRY,
@@ -274,7 +274,7 @@ def dry_run_frames(
     The battery check and the stand before the gait, the samples at their offsets, and
     stop and stand at the end.
     """
-    out: List[Tuple[float, bytes]] = [(0.0, protocol.encode_read(protocol.BATTERY, 1))]
+    out: List[Tuple[float, bytes]] = [(0.0, protocol.encode_read(registers.BATTERY, 1))]
     out.extend((0.0, f) for f in stand_frames(mode))
     for k, sample in enumerate(plan.frames(mode, per_byte)):
         out.extend((k * plan.period_s, f) for f in sample)

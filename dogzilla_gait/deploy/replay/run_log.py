@@ -39,7 +39,7 @@ from dogzilla_gait.deploy.log_schemas import RUN_LOG
 from dogzilla_gait.deploy.replay.log_budget import IMU_REGISTERS, LogBudget
 from dogzilla_gait.deploy.replay.loop import SEND_MARGIN_S
 from dogzilla_gait.deploy.replay.request import DeployRequest
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import bytemaps, protocol, registers
 from dogzilla_gait.deploy.wire.session import SessionEnded, signal_text
 from dogzilla_gait.errors import ArtifactError
 
@@ -103,15 +103,15 @@ def sample_values(frames: Sequence[bytes]) -> Dict[str, Any]:
     The frames are one block frame or one frame per byte (``--per-byte``), of LEG_POS or
     MOTOR_ANGLE; the 12 bytes are put back together as the robot's memory holds them.
     """
-    block = bytearray(protocol.N_MOTORS)
+    block = bytearray(registers.N_MOTORS)
     base = protocol.parse_frames(frames[0])[0].address & 0xF0  # LEG_POS 0x40 or MOTOR_ANGLE 0x50
     for raw in frames:
         frame = protocol.parse_frames(raw)[0]
         start = frame.address - base
         block[start : start + len(frame.data)] = frame.data
-    if base == protocol.MOTOR_ANGLE:
-        return {"servo_deg": np.round(protocol.decode_motor_angles(bytes(block)), 4).tolist()}
-    return {"feet_mm": np.round(protocol.decode_leg_positions(bytes(block)), 4).tolist()}
+    if base == registers.MOTOR_ANGLE:
+        return {"servo_deg": np.round(bytemaps.decode_motor_angles(bytes(block)), 4).tolist()}
+    return {"feet_mm": np.round(bytemaps.decode_leg_positions(bytes(block)), 4).tolist()}
 
 
 class RunLog:
@@ -187,20 +187,20 @@ class RunLog:
         times: List[float] = []
         values: List[float] = []
         for address in IMU_REGISTERS:
-            got = self._poll(address, protocol.FLOAT_LEN, until)
+            got = self._poll(address, registers.FLOAT_LEN, until)
             if got is None:
                 return None
             times += got["t_s"]
-            values.append(round(protocol.decode_float(got["data"]), 5))
+            values.append(round(bytemaps.decode_float(got["data"]), 5))
         self.imu_reads += 1
         return {"t_s": [times[0], times[-1]], "rpy_deg": values}
 
     def _read_servo(self, until: float) -> Optional[Dict[str, Any]]:
-        got = self._poll(protocol.MOTOR_ANGLE, protocol.N_MOTORS, until)
+        got = self._poll(registers.MOTOR_ANGLE, registers.N_MOTORS, until)
         if got is None:
             return None
         self.servo_reads_ok += 1
-        deg = protocol.decode_motor_angles(got["data"])
+        deg = bytemaps.decode_motor_angles(got["data"])
         return {"t_s": got["t_s"], "deg": np.round(deg, 4).tolist()}
 
     def sample(self, k: int) -> None:

@@ -35,7 +35,7 @@ from typing import Any, Dict, List, NamedTuple, Optional, Tuple, Type
 
 import numpy as np
 
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import bytemaps, protocol, registers
 from dogzilla_gait.deploy.wire.frames import (
     body_speed_frames,
     check_motor_angle,
@@ -45,26 +45,11 @@ from dogzilla_gait.deploy.wire.frames import (
     stand_frames,
     stop_frames,
 )
-
-# The transport's names, importable from here too: callers of the driver need one import.
-from dogzilla_gait.deploy.wire.link import (  # noqa: F401
-    DEFAULT_BAD_REPLY_RETRIES,
-    DEFAULT_BAUDRATE,
-    DEFAULT_PORT,
-    DEFAULT_RETRIES,
-    DEFAULT_TIMEOUT_S,
-    MAX_REPLY_LEN,
-    MIN_INTERVAL_S,
-    POLL_S,
-    REPLY_GRACE_S,
-    DriverStats,
-    SentFrame,
-    SerialLink,
-)
+from dogzilla_gait.deploy.wire.link import DEFAULT_PORT, SerialLink
 from dogzilla_gait.deploy.wire.session import SessionEnded, session_signals
 from dogzilla_gait.deploy.wire.stopping import STOP_CONFIRM_S, StopConfirmation, StopOutcome
 from dogzilla_gait.errors import SafetyError
-from dogzilla_gait.policies.calibration import Calibration
+from dogzilla_gait.policies.calibration_data import Calibration
 from dogzilla_gait.policies.kinematics import get_leg
 
 
@@ -139,30 +124,32 @@ class Dogzilla(SerialLink):
     # --- typed reads ----------------------------------------------------------------
     def read_status(self) -> int:
         """Status register (0x00)."""
-        return self.read(protocol.STATUS, 1)[0]
+        return self.read(registers.STATUS, 1)[0]
 
     def read_battery(self) -> int:
         """Battery charge, %."""
-        return self.read(protocol.BATTERY, 1)[0]
+        return self.read(registers.BATTERY, 1)[0]
 
     def read_firmware(self) -> str:
         """Firmware version string (as DOGZILLALib decodes it: bytes 2..9)."""
-        return protocol.decode_firmware(self.read(protocol.FIRMWARE_VERSION, protocol.FIRMWARE_LEN))
+        return bytemaps.decode_firmware(
+            self.read(registers.FIRMWARE_VERSION, registers.FIRMWARE_LEN)
+        )
 
     def read_motor_angles(self) -> np.ndarray:
         """Servo angles, deg (servo frame), ``(4, 3)``: LEGS order, (shoulder, thigh, calf).
 
         Resolution one byte step: calf 0.51°, thigh 0.62°, shoulder 0.24°.
         """
-        angles = protocol.decode_motor_angles(self.read(protocol.MOTOR_ANGLE, protocol.N_MOTORS))
+        angles = bytemaps.decode_motor_angles(self.read(registers.MOTOR_ANGLE, registers.N_MOTORS))
         self.last_servo_read_deg = angles
         return angles
 
     def read_imu(self) -> Imu:
         """Roll, pitch, yaw (deg) from the IMU's three float32 registers."""
         values = [
-            protocol.decode_float(self.read(a, protocol.FLOAT_LEN))
-            for a in (protocol.IMU_ROLL, protocol.IMU_PITCH, protocol.IMU_YAW)
+            bytemaps.decode_float(self.read(a, registers.FLOAT_LEN))
+            for a in (registers.IMU_ROLL, registers.IMU_PITCH, registers.IMU_YAW)
         ]
         return Imu(*values)
 
@@ -200,7 +187,7 @@ class Dogzilla(SerialLink):
         Raises:
             SafetyError: the angle is outside MOTOR_LIMIT (nothing sent).
         """
-        address = protocol.motor_address(motor_id)
+        address = bytemaps.motor_address(motor_id)
         return self.write(address, bytes((check_motor_angle(motor_id, angle_deg),)))
 
     def set_body_speed(self, vx: float = 0.0, vy: float = 0.0, vyaw: float = 0.0) -> None:
@@ -218,23 +205,23 @@ class Dogzilla(SerialLink):
 
     def reset(self) -> None:
         """Vendor ``reset()``: action 255 (stops and returns every parameter to its start)."""
-        self.write(protocol.ACTION, bytes((protocol.ACTION_RESET,)))
+        self.write(registers.ACTION, bytes((registers.ACTION_RESET,)))
 
     def load_motors(self, leg: Any = None) -> None:
         """Power the servos: all (``leg=None``) or one leg (a Leg, name or index)."""
-        value = protocol.LOAD_ALL if leg is None else 0x20 + get_leg(leg).vendor_id
-        self.write(protocol.MOTOR_LOAD, bytes((value,)))
+        value = registers.LOAD_ALL if leg is None else 0x20 + get_leg(leg).vendor_id
+        self.write(registers.MOTOR_LOAD, bytes((value,)))
 
     def unload_motors(self, leg: Any = None) -> None:
         """Let the servos go limp: all (``leg=None``) or one leg. The robot falls!"""
-        value = protocol.UNLOAD_ALL if leg is None else 0x10 + get_leg(leg).vendor_id
-        self.write(protocol.MOTOR_LOAD, bytes((value,)))
+        value = registers.UNLOAD_ALL if leg is None else 0x10 + get_leg(leg).vendor_id
+        self.write(registers.MOTOR_LOAD, bytes((value,)))
 
     def set_motor_speed(self, speed: int) -> None:
         """Servo speed 1-255 (only for single-servo commands, per the vendor)."""
         if not 1 <= int(speed) <= 255:
             raise SafetyError(f"motor speed {speed} not in [1, 255], nothing sent", "use 1-255")
-        self.write(protocol.MOTOR_SPEED, bytes((int(speed),)))
+        self.write(registers.MOTOR_SPEED, bytes((int(speed),)))
 
     # --- stopping -------------------------------------------------------------------------
     def safe_stop(self, confirm_s: float = STOP_CONFIRM_S) -> StopOutcome:

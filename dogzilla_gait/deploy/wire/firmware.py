@@ -11,7 +11,7 @@ from typing import Optional
 
 import numpy as np
 
-from dogzilla_gait.policies.calibration import Calibration
+from dogzilla_gait.policies.calibration_data import Calibration
 from dogzilla_gait.policies.kinematics import (
     body_to_leg_frame,
     foot_position,

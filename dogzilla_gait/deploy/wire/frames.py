@@ -14,9 +14,9 @@ from typing import Callable, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import bytemaps, protocol, registers
 from dogzilla_gait.errors import SafetyError
-from dogzilla_gait.policies.calibration import Calibration
+from dogzilla_gait.policies.calibration_data import Calibration
 from dogzilla_gait.policies.kinematics import (
     DEFAULT_GEOMETRY,
     DEFAULT_STANCE_Z_MM,
@@ -111,7 +111,7 @@ def _checked_block(
 ) -> np.ndarray:
     """``values`` as a ``(4, 3)`` array, or SafetyError naming what breaks ``limit``."""
     block = np.asarray(values, dtype=float)
-    if block.shape != (protocol.N_LEGS, 3):
+    if block.shape != (registers.N_LEGS, 3):
         raise SafetyError(f"{what}s must have shape (4, 3), got {block.shape}", "")
     bad = violations(block)
     if bad:
@@ -145,7 +145,7 @@ def check_motor_angle(motor_id: int, angle_deg: float) -> int:
             f"[{lo:g}, {hi:g}], nothing sent",
             f"keep {motor_limit_text()}",
         )
-    return protocol.MOTOR_SCALES[joint].to_byte(float(angle_deg))
+    return bytemaps.MOTOR_SCALES[joint].to_byte(float(angle_deg))
 
 
 # ---------------------------------------------------------------------------------------
@@ -164,8 +164,8 @@ def leg_position_frames(
 ) -> List[bytes]:
     """Frames that set all four feet (mm, leg frame, LEGS order); limits checked first."""
     return _block_frames(
-        protocol.LEG_POS,
-        protocol.encode_leg_positions(check_leg_positions(feet_mm)),
+        registers.LEG_POS,
+        bytemaps.encode_leg_positions(check_leg_positions(feet_mm)),
         mode,
         per_byte,
     )
@@ -175,11 +175,11 @@ def single_leg_frames(
     leg_index: int, xyz_mm: Sequence[float], mode: int = protocol.MODE_WRITE
 ) -> List[bytes]:
     """One foot (LEGS index), vendor-style: three one-byte frames; limits checked first."""
-    feet = np.tile([0.0, 0.0, 100.0], (protocol.N_LEGS, 1))
+    feet = np.tile([0.0, 0.0, 100.0], (registers.N_LEGS, 1))
     feet[leg_index] = xyz_mm
-    block = protocol.encode_leg_positions(check_leg_positions(feet))
-    slot = protocol.leg_slot(LEGS[leg_index].vendor_id)
-    return _block_frames(protocol.LEG_POS + slot, block[slot : slot + 3], mode, per_byte=True)
+    block = bytemaps.encode_leg_positions(check_leg_positions(feet))
+    slot = bytemaps.leg_slot(LEGS[leg_index].vendor_id)
+    return _block_frames(registers.LEG_POS + slot, block[slot : slot + 3], mode, per_byte=True)
 
 
 def motor_angle_frames(
@@ -187,8 +187,8 @@ def motor_angle_frames(
 ) -> List[bytes]:
     """Frames that set all twelve servos (deg, LEGS order, joint order); limits checked."""
     return _block_frames(
-        protocol.MOTOR_ANGLE,
-        protocol.encode_motor_angles(check_motor_angles(servo_deg)),
+        registers.MOTOR_ANGLE,
+        bytemaps.encode_motor_angles(check_motor_angles(servo_deg)),
         mode,
         per_byte,
     )
@@ -203,9 +203,9 @@ def body_speed_frames(
         SafetyError: a speed outside its scale's limit (nothing sent).
     """
     values = (
-        ("vx", vx, protocol.VX_SCALE),
-        ("vy", vy, protocol.VY_SCALE),
-        ("vyaw", vyaw, protocol.VYAW_SCALE),
+        ("vx", vx, bytemaps.VX_SCALE),
+        ("vy", vy, bytemaps.VY_SCALE),
+        ("vyaw", vyaw, bytemaps.VYAW_SCALE),
     )
     for name, value, scale in values:
         if not (np.isfinite(value) and abs(value) <= scale.limit):
@@ -215,23 +215,23 @@ def body_speed_frames(
             )
     return [
         protocol.encode_write(address, [scale.to_byte(value)], mode)
-        for address, (_, value, scale) in zip((protocol.VX, protocol.VY, protocol.VYAW), values)
+        for address, (_, value, scale) in zip((registers.VX, registers.VY, registers.VYAW), values)
     ]
 
 
 def stop_frames(mode: int = protocol.MODE_WRITE) -> List[bytes]:
     """Vendor ``stop()``: VX = VY = 128, mark time 0, VYAW = 128, one byte per frame."""
     return [
-        protocol.encode_write(protocol.VX, [protocol.SPEED_ZERO], mode),
-        protocol.encode_write(protocol.VY, [protocol.SPEED_ZERO], mode),
-        protocol.encode_write(protocol.MARK_TIME, [0], mode),
-        protocol.encode_write(protocol.VYAW, [protocol.SPEED_ZERO], mode),
+        protocol.encode_write(registers.VX, [registers.SPEED_ZERO], mode),
+        protocol.encode_write(registers.VY, [registers.SPEED_ZERO], mode),
+        protocol.encode_write(registers.MARK_TIME, [0], mode),
+        protocol.encode_write(registers.VYAW, [registers.SPEED_ZERO], mode),
     ]
 
 
 def stand_frames(mode: int = protocol.MODE_WRITE) -> List[bytes]:
     """Return to the standing pose (0x5D = 1)."""
-    return [protocol.encode_write(protocol.STAND, [1], mode)]
+    return [protocol.encode_write(registers.STAND, [1], mode)]
 
 
 # ---------------------------------------------------------------------------------------
@@ -254,7 +254,7 @@ def speeds_stopped(speed_bytes: bytes, mark_time: int) -> bool:
     """Whether VX, VY, VYAW (0x30-0x32, read as one block) are 128 and mark time is off."""
     return (
         len(speed_bytes) >= 3
-        and all(b == protocol.SPEED_ZERO for b in speed_bytes[:3])
+        and all(b == registers.SPEED_ZERO for b in speed_bytes[:3])
         and (mark_time == 0)
     )
 
@@ -300,21 +300,21 @@ def sent_targets(
     from the bytes of each sample's frames (a LEG_POS or MOTOR_ANGLE block, in one frame or
     one byte per frame, as the builders above make them), all samples at once."""
     if not frames:
-        return np.zeros((0, protocol.N_LEGS, 3)), np.zeros((0, protocol.N_LEGS, 3))
+        return np.zeros((0, registers.N_LEGS, 3)), np.zeros((0, registers.N_LEGS, 3))
     # DATA sits between the 5 header bytes (55 00 LEN MODE ADDR) and CHK 00 AA.
     raw = b"".join(frame[5:-3] for sample in frames for frame in sample)
     blocks = (
-        np.frombuffer(raw, dtype=np.uint8).reshape(len(frames), protocol.N_MOTORS).astype(float)
+        np.frombuffer(raw, dtype=np.uint8).reshape(len(frames), registers.N_MOTORS).astype(float)
     )
-    slots = np.array([protocol.leg_slot(leg.vendor_id) for leg in LEGS])
-    if frames[0][0][4] == protocol.MOTOR_ANGLE:  # wire order per leg: calf, thigh, shoulder
+    slots = np.array([bytemaps.leg_slot(leg.vendor_id) for leg in LEGS])
+    if frames[0][0][4] == registers.MOTOR_ANGLE:  # wire order per leg: calf, thigh, shoulder
         servo = np.stack(
-            [protocol.MOTOR_SCALES[j].to_values(blocks[:, slots + 2 - j]) for j in range(3)],
+            [bytemaps.MOTOR_SCALES[j].to_values(blocks[:, slots + 2 - j]) for j in range(3)],
             axis=-1,
         )
         return servo_to_joint(servo, calibration), feet_of_servo_deg(servo, calibration)
     feet = np.stack(
-        [protocol.LEG_SCALES[a].to_values(blocks[:, slots + a]) for a in range(3)], axis=-1
+        [bytemaps.LEG_SCALES[a].to_values(blocks[:, slots + a]) for a in range(3)], axis=-1
     )
     return joints_of_feet_mm(feet, calibration), feet
 

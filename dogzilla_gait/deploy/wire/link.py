@@ -23,7 +23,7 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable, Deque, Dict, List, NamedTuple, Optional, Tuple, Type
 
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import protocol, registers
 from dogzilla_gait.deploy.wire.portlock import (
     PortLock,
     busy_error,
@@ -292,7 +292,7 @@ class SerialLink:
                 self.stats.retries += 1
             self.stats.reads_failed += 1
         raise LinkError(
-            f"{self.port}: read of {protocol.register_name(address)} (0x{address:02X}, {n} bytes) "
+            f"{self.port}: read of {registers.register_name(address)} (0x{address:02X}, {n} bytes) "
             f"failed after {timeouts + bad} attempts: {cause}",
             "check that the robot is on, the baud rate is 115200 and nothing else uses the port",
         )

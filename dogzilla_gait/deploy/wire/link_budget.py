@@ -21,10 +21,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Sequence
 
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import protocol, registers
 from dogzilla_gait.errors import SafetyError
 
-HEARTBEAT_REGISTER = protocol.BATTERY  # one byte, harmless to read, answered by every firmware
+HEARTBEAT_REGISTER = registers.BATTERY  # one byte, harmless to read, answered by every firmware
 HEARTBEAT_LEN = 1
 # The replay's rule: a read after the sample and one at the half period. With one read
 # per period a silence that begins just after a reply is only seen at the end of the

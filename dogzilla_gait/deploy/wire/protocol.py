@@ -20,7 +20,7 @@ A write of several bytes covers consecutive addresses from ``ADDR``. The four 4-
 registers (0x62-0x64) are the exception: each address is one float32 read on its own.
 
 The memory table lives in :mod:`~dogzilla_gait.deploy.wire.registers`, the value <-> byte maps
-in :mod:`~dogzilla_gait.deploy.wire.bytemaps`; their names are importable from here as well.
+in :mod:`~dogzilla_gait.deploy.wire.bytemaps`.
 """
 
 from __future__ import annotations
@@ -30,75 +30,14 @@ from typing import List, NamedTuple, Optional, Sequence, Union
 
 import numpy as np
 
-# The memory table and the byte maps stay importable from here, where callers find them.
-from dogzilla_gait.deploy.wire.bytemaps import (  # noqa: F401
-    ATTITUDE_SCALES,
-    LEG_SCALES,
-    MARK_TIME_SCALE,
-    MOTOR_SCALES,
-    PERIOD_SCALE,
-    TRANSLATION_SCALES,
-    VX_SCALE,
-    VY_SCALE,
-    VYAW_SCALE,
-    RangeScale,
-    Scale,
-    SymmetricScale,
-    decode_firmware,
-    decode_float,
+from dogzilla_gait.deploy.wire.bytemaps import (
     decode_leg_positions,
     decode_motor_angles,
-    encode_float,
-    encode_leg_positions,
-    encode_motor_angles,
-    leg_slot,
-    motor_address,
 )
-from dogzilla_gait.deploy.wire.registers import (  # noqa: F401
-    ACTION,
-    ACTION_RESET,
-    BATTERY,
-    BODY_PITCH,
-    BODY_ROLL,
-    BODY_X,
-    BODY_Y,
-    BODY_YAW,
-    BODY_Z,
-    CALIBRATION,
-    FIRMWARE_LEN,
-    FIRMWARE_VERSION,
-    FLOAT_LEN,
-    GAIT_TYPE,
-    IMU_BALANCE,
-    IMU_PITCH,
-    IMU_RAW,
-    IMU_RAW_LEN,
-    IMU_ROLL,
-    IMU_YAW,
+from dogzilla_gait.deploy.wire.registers import (
     LEG_POS,
-    LOAD_ALL,
-    MARK_TIME,
     MOTOR_ANGLE,
-    MOTOR_LOAD,
-    MOTOR_SPEED,
-    MOVE_MODE,
-    N_LEGS,
     N_MOTORS,
-    PERFORM,
-    PERIODIC_ROT,
-    PERIODIC_TRAN,
-    REGISTER_BY_ADDRESS,
-    REGISTERS,
-    SERVO_ZERO,
-    SPEED_ZERO,
-    STAND,
-    STATUS,
-    UNLOAD_ALL,
-    UPGRADE,
-    VX,
-    VY,
-    VYAW,
-    Register,
     register_name,
 )
 from dogzilla_gait.policies.kinematics import LEGS

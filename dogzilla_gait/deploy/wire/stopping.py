@@ -17,7 +17,7 @@ from typing import Any, NamedTuple, Optional
 
 import numpy as np
 
-from dogzilla_gait.deploy.wire import protocol
+from dogzilla_gait.deploy.wire import bytemaps, registers
 from dogzilla_gait.deploy.wire.frames import speeds_stopped, stand_settled
 from dogzilla_gait.errors import LinkError
 
@@ -107,8 +107,8 @@ class StopConfirmation:
 
     def _check_speeds(self) -> bool:
         """Read VX..VYAW and mark time; False only if a speed read back non-zero."""
-        speeds = self._read(protocol.VX, 3)
-        mark = self._read(protocol.MARK_TIME, 1) if speeds is not None else None
+        speeds = self._read(registers.VX, 3)
+        mark = self._read(registers.MARK_TIME, 1) if speeds is not None else None
         if speeds is None or mark is None:
             self.speed_reads_unanswered += 1
             return True
@@ -117,9 +117,9 @@ class StopConfirmation:
 
     def _check_stance(self) -> None:
         """One servo read; standing once two successive reads agree near the stance."""
-        angles = self._read(protocol.MOTOR_ANGLE, protocol.N_MOTORS)
+        angles = self._read(registers.MOTOR_ANGLE, registers.N_MOTORS)
         if angles is not None:
-            after = protocol.decode_motor_angles(angles)
+            after = bytemaps.decode_motor_angles(angles)
             if self._before is not None:
                 self.standing, self.offset_mm = stand_settled(
                     self._before, after, calibration=getattr(self.dog, "calibration", None)

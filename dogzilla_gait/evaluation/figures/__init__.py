@@ -16,35 +16,20 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Dict
 
-# Every figure and its constants stay importable from here.
 from dogzilla_gait.evaluation.figures._draw import PathLike
-from dogzilla_gait.evaluation.figures.cycle import (  # noqa: F401
-    GAIT_DIAGRAM_SAMPLES,
-    LEG_COLORS,
-    LEG_LABELS,
+from dogzilla_gait.evaluation.figures.cycle import (
     foot_trajectory_figure,
     gait_diagram_figure,
     stability_figure,
 )
-from dogzilla_gait.evaluation.figures.design import (  # noqa: F401
-    BETA_RANGE,
-    BETAS_FIG_15,
-    BETAS_FIG_18,
-    FOOT_SPEED_FIGS_16_18_MPS,
-    FOOT_SPEED_RANGE_MPS,
-    K_RANGE,
-    PERIOD_LEVELS_S,
-    PERIOD_LINES_S,
-    SPEED_LEVELS_MPS,
+from dogzilla_gait.evaluation.figures.design import (
     period_continuous_figure,
     period_discontinuous_figure,
     speed_comparison_figure,
     speed_continuous_figure,
     speed_discontinuous_figure,
 )
-from dogzilla_gait.evaluation.figures.workspace import (  # noqa: F401
-    workspace_figure,
-)
+from dogzilla_gait.evaluation.figures.workspace import workspace_figure
 from dogzilla_gait.policies.gait_file import GaitFile
 
 FIGURES: Dict[str, str] = {
