@@ -10,8 +10,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from dogzilla_gait.envs import ENV_ID, disturbance, physics, realism, sim
-from dogzilla_gait.envs import model as model_lib
+from dogzilla_gait.envs import ENV_ID, disturbance, physics, realism, servo_ctrl, sim
 from dogzilla_gait.envs.base import CoreSettings, EnvCore
 from dogzilla_gait.envs.gait_render import RENDER_QUALITIES, TrackingRender
 from dogzilla_gait.envs.gait_reward import CycleReward
@@ -440,7 +439,7 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, EnvCore):
         if self.servo_speed_limit_radps is not None:
             ctrl = sim.rate_limit(ctrl, self.dt, self.servo_speed_limit_radps, start)
         if self._deadband_rad is not None:
-            ctrl = model_lib.deadband_ctrl(ctrl, self._deadband_rad, start)
+            ctrl = servo_ctrl.deadband_ctrl(ctrl, self._deadband_rad, start)
         return ctrl, contacts
 
     def _run(self, ctrl: np.ndarray) -> Dict[str, Any]:

@@ -36,10 +36,6 @@ import numpy as np
 
 from dogzilla_gait.envs import constants as consts
 from dogzilla_gait.envs.physics import check_timestep
-
-# gait_env.py still looks deadband_ctrl up here (model_lib.deadband_ctrl); it goes once
-# that call names servo_ctrl.
-from dogzilla_gait.envs.servo_ctrl import deadband_ctrl as deadband_ctrl
 from dogzilla_gait.errors import ArtifactError, ConfigError
 from dogzilla_gait.policies import kinematics as kin_lib
 from dogzilla_gait.policies.calibration_data import STANCE_MM, Calibration, Servos
