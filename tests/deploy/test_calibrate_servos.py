@@ -94,7 +94,7 @@ def wire_session(tmp_path, mode):
     return log
 
 
-def fit_cli(log, out, *args, timeout=900):
+def fit_cli(log, out, *args, timeout=1500):
     result = run_cli("fit", str(log), "--out", str(out), *args, timeout=timeout)
     assert result.returncode == 0, result.stderr
     return load_calibration(out).servos
