@@ -15,13 +15,17 @@ $(VENV)/.installed: pyproject.toml
 
 setup: $(VENV)/.installed
 
-# The default tier (what CI runs): everything but the tests marked slow.
+# The default tier (what CI runs): everything but the tests marked slow, on two workers
+# (half the suite waits on real-time emulators); a file's tests stay on one worker, so
+# module fixtures and servers are made once.
+PYTEST_WORKERS ?= 2
 test: setup
-	$(PY) -m pytest -q -m "not slow"
+	$(PY) -m pytest -q -m "not slow" -n $(PYTEST_WORKERS) --dist loadfile
 
-# Every test, the long fits and real-time walks included.
-test-all: setup
-	$(PY) -m pytest -q
+# Every test: the default tier as above, then the slow tier (long fits that use every
+# core, real-time walks) one test at a time.
+test-all: test
+	$(PY) -m pytest -q -m slow
 
 lint: setup
 	$(PY) -m ruff check .
