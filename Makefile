@@ -15,12 +15,14 @@ $(VENV)/.installed: pyproject.toml
 
 setup: $(VENV)/.installed
 
-# The default tier (what CI runs): everything but the tests marked slow, on two workers
-# (half the suite waits on real-time emulators); a file's tests stay on one worker, so
-# module fixtures and servers are made once.
+# The default tier (what CI runs): everything but the tests marked slow. The tests that
+# bound wall-clock time (marked realtime) run alone, one at a time, after the rest have run
+# on two workers: a neighbour's fit on the other core would be measured as their jitter.
+# A file's tests stay on one worker, so module fixtures and servers are made once.
 PYTEST_WORKERS ?= 2
 test: setup
-	$(PY) -m pytest -q -m "not slow" -n $(PYTEST_WORKERS) --dist loadfile
+	$(PY) -m pytest -q -m "not slow and not realtime" -n $(PYTEST_WORKERS) --dist loadfile
+	$(PY) -m pytest -q -m "realtime and not slow"
 
 # Every test: the default tier as above, then the slow tier (long fits that use every
 # core, real-time walks) one test at a time.
