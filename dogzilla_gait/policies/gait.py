@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-from typing import Any, Dict, Mapping, Tuple
+from typing import Any, Dict, Mapping, NamedTuple, Optional, Tuple
 
 import numpy as np
 
@@ -249,6 +249,19 @@ class GaitParams:
 _FIELD_NAMES: Tuple[str, ...] = tuple(f.name for f in fields(GaitParams))
 
 
+class LegStrokes(NamedTuple):
+    """Per-leg stroke ends in the vendor leg frame, mm, each ``(4,)`` in LEGS order.
+
+    A steered gait's strokes (:func:`dogzilla_gait.policies.steer.leg_strokes`); the
+    straight gait's are the parameters' own, the same for every leg.
+    """
+
+    xs_mm: np.ndarray
+    xg_mm: np.ndarray
+    ys_mm: np.ndarray
+    yg_mm: np.ndarray
+
+
 # ---------------------------------------------------------------------------------------
 # Event timing
 # ---------------------------------------------------------------------------------------
@@ -331,7 +344,9 @@ def _transfer_profile(s: np.ndarray, shape: str) -> Tuple[np.ndarray, np.ndarray
     return horizontal, lift
 
 
-def leg_frame_targets(params: GaitParams, t_s: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+def leg_frame_targets(
+    params: GaitParams, t_s: np.ndarray, strokes: Optional[LegStrokes] = None
+) -> Tuple[np.ndarray, np.ndarray]:
     """Foot targets of all legs at the given times, vendor leg frame.
 
     In transfer a foot follows the step function (thesis eqs. 29-31) from (xs, ys) to
@@ -341,6 +356,7 @@ def leg_frame_targets(params: GaitParams, t_s: np.ndarray) -> Tuple[np.ndarray, 
     Args:
         params: the gait.
         t_s: sample times, s, any shape (periodic with ``params.period_s``).
+        strokes: each leg's own stroke ends (a steered gait); None: the parameters' own.
 
     Returns:
         ``(feet_mm, contacts)``: positions ``t_s.shape + (4, 3)`` in mm (LEGS order; x, y,
@@ -360,8 +376,12 @@ def leg_frame_targets(params: GaitParams, t_s: np.ndarray) -> Tuple[np.ndarray, 
     forward, lift = _transfer_profile(np.where(transfer, s_cycle / a, 0.0), params.shape)
     progress = np.where(transfer, forward, 1.0 - back)  # 0 at (xs, ys), 1 at (xg, yg)
     feet = np.empty(t.shape[:-1] + (4, 3))
-    feet[..., 0] = params.xs_mm + (params.xg_mm - params.xs_mm) * progress
-    feet[..., 1] = params.ys_mm + (params.yg_mm - params.ys_mm) * progress
+    if strokes is None:
+        feet[..., 0] = params.xs_mm + (params.xg_mm - params.xs_mm) * progress
+        feet[..., 1] = params.ys_mm + (params.yg_mm - params.ys_mm) * progress
+    else:
+        feet[..., 0] = strokes.xs_mm + (strokes.xg_mm - strokes.xs_mm) * progress
+        feet[..., 1] = strokes.ys_mm + (strokes.yg_mm - strokes.ys_mm) * progress
     feet[..., 2] = params.zn_mm - np.where(transfer, params.zm_mm * lift, 0.0)
     return feet, ~transfer
 
@@ -395,15 +415,19 @@ def sample_times(params: GaitParams, sample_period_s: float) -> np.ndarray:
 
 
 def foot_trajectory(
-    params: GaitParams, sample_period_s: float, geometry: LegGeometry = DEFAULT_GEOMETRY
+    params: GaitParams,
+    sample_period_s: float,
+    geometry: LegGeometry = DEFAULT_GEOMETRY,
+    strokes: Optional[LegStrokes] = None,
 ) -> Tuple[np.ndarray, np.ndarray]:
-    """Foot targets over one cycle in the body frame.
+    """Foot targets over one cycle in the body frame (each leg's own stroke if given).
 
     Returns:
         ``(feet, contacts)``: ``(N, 4, 3)`` metres (x forward, y left, z up) and ``(N, 4)``
         support flags, N = round(T / sample_period).
     """
-    feet_mm, contacts = leg_frame_targets(params, sample_times(params, sample_period_s))
+    t = sample_times(params, sample_period_s)
+    feet_mm, contacts = leg_frame_targets(params, t, strokes)
     return leg_frame_to_body(feet_mm, None, geometry), contacts
 
 
@@ -412,6 +436,7 @@ def joint_trajectory(
     sample_period_s: float,
     knee: str = "back",
     geometry: LegGeometry = DEFAULT_GEOMETRY,
+    strokes: Optional[LegStrokes] = None,
 ) -> Tuple[np.ndarray, np.ndarray]:
     """Joint angles over one cycle through the vectorised IK.
 
@@ -419,5 +444,5 @@ def joint_trajectory(
         ``(q, contacts)``: ``(N, 4, 3)`` rad (shoulder, thigh, calf per leg, LEGS order)
         and ``(N, 4)`` support flags.
     """
-    feet, contacts = foot_trajectory(params, sample_period_s, geometry)
+    feet, contacts = foot_trajectory(params, sample_period_s, geometry, strokes)
     return joint_angles_all(feet, knee=knee, geometry=geometry), contacts

@@ -199,6 +199,12 @@ def gait_file_from_dict(doc: Any, where: str = "gait file") -> GaitFile:
     if not isinstance(doc, dict):
         raise ArtifactError(f"{where}: expected a JSON object", "see configs/gaits/thesis.json")
     version = doc.get("schema_version")
+    if version == 2:  # policies.command_table.TABLE_SCHEMA_VERSION
+        raise ArtifactError(
+            f"{where}: is a steering table (schema_version 2); this reads a forward gait "
+            "(version 1)",
+            "steer with deploy GAIT --vx --vy --yaw-rate or drive, or pass a version-1 gait",
+        )
     if version != SCHEMA_VERSION:
         raise ArtifactError(
             f"{where}: schema_version {version!r} is not supported (expected {SCHEMA_VERSION})",

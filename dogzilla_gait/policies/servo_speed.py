@@ -14,11 +14,11 @@ thesis' 34 ms).
 from __future__ import annotations
 
 import math
-from typing import Union
+from typing import Optional, Union
 
 import numpy as np
 
-from dogzilla_gait.policies.gait import GaitParams, leg_frame_targets
+from dogzilla_gait.policies.gait import GaitParams, LegStrokes, leg_frame_targets
 from dogzilla_gait.policies.kinematics import (
     DEFAULT_GEOMETRY,
     LegGeometry,
@@ -48,7 +48,10 @@ def joint_steps(joints_rad: np.ndarray) -> np.ndarray:
 
 
 def max_cycle_joint_step_rad(
-    params: GaitParams, sample_period_s: float, geometry: LegGeometry = DEFAULT_GEOMETRY
+    params: GaitParams,
+    sample_period_s: float,
+    geometry: LegGeometry = DEFAULT_GEOMETRY,
+    strokes: Optional[LegStrokes] = None,
 ) -> float:
     """The largest turn of any joint between two targets ``sample_period_s`` apart, at any
     phase of the gait's cycle, rad.
@@ -60,7 +63,7 @@ def max_cycle_joint_step_rad(
     dt = float(sample_period_s)
     n = max(1, int(math.ceil(params.period_s / dt * PHASES_PER_SAMPLE)))
     t0 = np.arange(n) * (params.period_s / n)
-    feet_mm, _ = leg_frame_targets(params, np.stack([t0, t0 + dt]))
+    feet_mm, _ = leg_frame_targets(params, np.stack([t0, t0 + dt]), strokes)
     q, reachable = joint_angles_all(
         leg_frame_to_body(feet_mm, None, geometry), geometry=geometry, return_mask=True
     )
@@ -70,7 +73,10 @@ def max_cycle_joint_step_rad(
 
 
 def joint_step_excess(
-    params: GaitParams, sample_period_s: float, geometry: LegGeometry = DEFAULT_GEOMETRY
+    params: GaitParams,
+    sample_period_s: float,
+    geometry: LegGeometry = DEFAULT_GEOMETRY,
+    strokes: Optional[LegStrokes] = None,
 ) -> float:
     """How far the gait's largest joint step is above :func:`joint_step_limit_rad`, / limit.
 
@@ -78,4 +84,5 @@ def joint_step_excess(
     servos can follow (inf when a target is out of reach).
     """
     limit = float(joint_step_limit_rad(sample_period_s))
-    return max(max_cycle_joint_step_rad(params, sample_period_s, geometry) / limit - 1.0, 0.0)
+    step = max_cycle_joint_step_rad(params, sample_period_s, geometry, strokes)
+    return max(step / limit - 1.0, 0.0)
