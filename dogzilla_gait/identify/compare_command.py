@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
-from typing import Any, Dict, List
+from typing import Any, Dict, List, Optional
 
 from dogzilla_gait.errors import ArtifactError, ParameterError
 
@@ -58,6 +58,7 @@ def run_compare(args: argparse.Namespace) -> int:
     sim = simulate_run(run, calibration)
     result = compare_run(run, sim, args.distance_m)
     result["calibration"] = args.calibration
+    print(speed_line(result["speed"], args.calibration))
     print(f"{run.path}: {result['ticks']} ticks, {run.how_it_ended}; model: "
           f"{args.calibration or 'nominal'}")  # fmt: skip
     print(summary_table(result))
@@ -70,6 +71,22 @@ def run_compare(args: argparse.Namespace) -> int:
             write_json_atomic(out / "compare.json", result)
         print(f"wrote {out / 'compare.json'} and {out / 'compare.png'}")
     return 0
+
+
+def speed_line(speed: Dict[str, Any], calibration: Optional[str]) -> str:
+    """The first line ``compare`` prints: the speed predicted, the speed walked, their ratio.
+
+    The prediction is the model's walk of the logged commands; the walked speed needs the
+    tape measure (``--distance-m``), so without it the line says how to give it.
+    """
+    model = "nominal model" if calibration is None else f"model of {calibration}"
+    predicted = f"predicted {speed['model_speed_mps']:.3f} m/s ({model})"
+    if speed["robot_speed_mps"] is None:
+        return f"speed: {predicted}; walked: not measured (--distance-m M gives it)"
+    walked = speed["robot_speed_mps"]
+    ratio = speed["robot_over_model"]
+    ratio_text = "n/a (the model did not move)" if ratio is None else f"{ratio:.2f}"
+    return f"speed: {predicted}, walked {walked:.3f} m/s, walked/predicted {ratio_text}"
 
 
 def summary_table(result: Dict[str, Any]) -> str:

@@ -127,6 +127,9 @@ def test_compare_with_the_truth_matches_and_the_nominal_model_does_not(wire_run,
     )  # fmt: skip
     assert truth.returncode == 0, truth.stderr
     assert "roll (deg)" in truth.stdout and "speed (m/s)" in truth.stdout
+    # the first line: the speed predicted, the speed walked (the tape's) and their ratio
+    first = truth.stdout.splitlines()[0]
+    assert first.startswith("speed: predicted ")
     with_truth = json.loads((tmp_path / "truth" / "compare.json").read_text())
     assert (tmp_path / "truth" / "compare.png").stat().st_size > 10_000
     nominal = _compare(wire_run, tmp_path / "nominal", "--distance-m", str(walked_m))
@@ -142,6 +145,9 @@ def test_compare_with_the_truth_matches_and_the_nominal_model_does_not(wire_run,
     assert speed["model_distance_m"] == pytest.approx(walked_m, rel=0.15)
     assert speed["robot_over_model"] == pytest.approx(1.0, rel=0.15)
     assert speed["robot_speed_mps"] == pytest.approx(walked_m / speed["duration_s"])
+    assert f"walked {speed['robot_speed_mps']:.3f} m/s" in first
+    assert f"predicted {speed['model_speed_mps']:.3f} m/s" in first
+    assert f"walked/predicted {speed['robot_over_model']:.2f}" in first
     assert abs(without["speed"]["robot_over_model"] - 1.0) > abs(speed["robot_over_model"] - 1.0)
 
 
