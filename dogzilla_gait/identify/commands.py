@@ -11,6 +11,7 @@ of an existing file are kept.
 from __future__ import annotations
 
 import argparse
+import logging
 from dataclasses import dataclass
 from typing import Any, Dict, List, Optional, Tuple
 
@@ -153,6 +154,24 @@ def run_fit(args: argparse.Namespace) -> int:
     return 0
 
 
+def show_progress(logger: logging.Logger) -> None:
+    """Print ``logger``'s progress lines to stderr, each with the seconds since now."""
+    import time
+
+    start = time.monotonic()
+
+    class Elapsed(logging.Formatter):
+        def format(self, record: logging.LogRecord) -> str:
+            return f"[{time.monotonic() - start:6.0f} s] {record.getMessage()}"
+
+    if not any(getattr(h, "dogzilla_progress", False) for h in logger.handlers):
+        handler = logging.StreamHandler()
+        handler.setFormatter(Elapsed())
+        handler.dogzilla_progress = True  # type: ignore[attr-defined]
+        logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+
+
 def _fit_servos(request: ServoFitRequest) -> int:
     """Fit the servos to ``request.logs``, print the table, merge the section into
     ``request.out`` (and write the report)."""
@@ -174,6 +193,7 @@ def _fit_servos(request: ServoFitRequest) -> int:
         + servos.search_plan(r.population, r.restarts, r.generations, r.sharing),
         flush=True,
     )
+    show_progress(servos.LOG)
     fit = servos.fit_servos(
         logs,
         kin,

@@ -45,6 +45,7 @@ standard deviation over a bootstrap: fits restarted at the optimum on resampled 
 from __future__ import annotations
 
 import datetime
+import logging
 import os
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional, Sequence, Tuple
@@ -104,6 +105,10 @@ POLISH_F_SCALE = 0.002  # rad: a read 0.2 ms off on a joint turning 10 rad/s
 DELAY_HOP_S = 0.003
 KP_HOP = 10**0.2  # x1.58: a fifth of the kp axis, which spans a decade
 HOP_ROUNDS = 2
+# Progress (stage, generation, best cost) goes to this logger; `fit` prints it.
+LOG = logging.getLogger(__name__)
+# A CMA-ES run reports its best cost every this many generations (and when it ends).
+PROGRESS_EVERY = 10
 
 
 def _groups(sharing: str) -> List[Tuple[str, ...]]:
@@ -195,10 +200,12 @@ def _cma(
     generations: int,
     population: int,
     seed: int,
+    stage: str = "CMA-ES",
 ) -> Tuple[np.ndarray, float, int]:
     """CMA-ES in the unit box; returns the best point, its cost and the evaluations.
 
     Stops early when the best cost has not improved by STALL_TOL in STALL_GENERATIONS.
+    Logs its best cost under ``stage`` every PROGRESS_EVERY generations.
     """
     from cmaes import CMA
 
@@ -212,7 +219,7 @@ def _cma(
     )
     best, best_cost, evaluations = mean.copy(), np.inf, 0
     history: List[float] = []
-    for _ in range(generations):
+    for generation in range(1, generations + 1):
         points = [optimizer.ask() for _ in range(optimizer.population_size)]
         candidates = [from_unit(x, sharing) for x in points]
         errors = window_errors(replay, candidates, windows)
@@ -227,7 +234,10 @@ def _cma(
             len(history) > STALL_GENERATIONS
             and history[-1] > (1 - STALL_TOL) * history[-1 - STALL_GENERATIONS]
         )
-        if optimizer.should_stop() or stalled:
+        done = optimizer.should_stop() or stalled or generation == generations
+        if done or generation % PROGRESS_EVERY == 0:
+            LOG.info("%s: generation %d, best RMSE %.2f mrad", stage, generation, 1e3 * best_cost)
+        if done:
             break
     return best, best_cost, evaluations
 
@@ -332,6 +342,7 @@ def _restarts(
                 short_generations(generations),
                 size,
                 seed + r,
+                f"CMA-ES population {size}, run {r + 1}/{restarts}",
             )
             evaluations += n
             ends.append(point)
@@ -347,6 +358,7 @@ def _restarts(
             generations,
             size,
             seed + restarts,
+            f"CMA-ES population {size}, refining the best run",
         )
         evaluations += n
         ends.append(point)
@@ -499,10 +511,11 @@ def _polish_and_hop(
     def polished_from(starts: Sequence[np.ndarray]) -> List[Tuple[float, np.ndarray]]:
         nonlocal evaluations
         out = []
-        for u in starts:
+        for i, u in enumerate(starts):
             point, outside, n = polish(replay, windows, train_weights, sharing, u)
             out.append((outside, point))
             evaluations += n
+            LOG.info("polish %d/%d: %.2f mrad outside the bins", i + 1, len(starts), 1e3 * outside)
         return out
 
     polished = polished_from(ends)
@@ -676,6 +689,7 @@ def _bootstrap_spread(
             max(3, generations // 5),
             population,
             seed + 1 + b,
+            f"bootstrap {b + 1}/{bootstrap}",
         )
         evaluations += n
         draws.append(from_unit(point, sharing))

@@ -97,6 +97,10 @@ def wire_session(tmp_path, mode):
 def fit_cli(log, out, *args, timeout=1500):
     result = run_cli("fit", str(log), "--out", str(out), *args, timeout=timeout)
     assert result.returncode == 0, result.stderr
+    # While it runs the fit shows its stage, generation and best cost on stderr.
+    progress = [line for line in result.stderr.splitlines() if "generation" in line]
+    assert progress and all(" s] CMA-ES" in p or " s] bootstrap" in p for p in progress)
+    assert all("best RMSE" in p and "mrad" in p for p in progress)
     return load_calibration(out).servos
 
 
