@@ -15,6 +15,7 @@ from dogzilla_gait.envs.base import CoreSettings, EnvCore, ended_terms
 from dogzilla_gait.envs.gait_spaces import ObsField
 from dogzilla_gait.envs.model import SimOptions
 from dogzilla_gait.errors import ConfigError
+from dogzilla_gait.policies import gait_file as gait_file_lib
 from dogzilla_gait.policies import residual as residual_policy
 from dogzilla_gait.policies import residual_obs
 from dogzilla_gait.policies.gait import check_samples_per_cycle
@@ -22,7 +23,6 @@ from dogzilla_gait.policies.gait_file import GaitFile, load_gait_file
 from dogzilla_gait.policies.gait_theory import static_stability_margin
 from dogzilla_gait.policies.kinematics import JOINT_LIMITS_RAD, joint_angles_all, leg_frame_to_body
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
 REWARD_TERMS: Tuple[str, ...] = (
     "velocity",
     "stability",
@@ -34,18 +34,18 @@ REWARD_TERMS: Tuple[str, ...] = (
 
 
 def resolve_gait_path(path: Union[str, Path]) -> Path:
-    """A gait file path as given (absolute or from the current directory), or else
-    relative to the checkout (``configs/gaits/...``, where the configs name it).
+    """A gait file path as given (absolute or from the current directory), or the shipped
+    gait it names (``configs/gaits/NAME.json``, where the configs name it).
 
     Raises:
-        ConfigError: the file is in neither place (an installed package has no checkout).
+        ConfigError: the file is in neither place.
     """
-    p = Path(path)
-    for candidate in (p,) if p.is_absolute() else (p, REPO_ROOT / p):
-        if candidate.exists():
-            return candidate
+    found = gait_file_lib.resolve_gait_path(path)
+    if found.exists():
+        return found
     raise ConfigError(
-        f"gait file {str(path)!r} is not found from the current directory or the checkout",
+        f"gait file {str(path)!r} is not found from the current directory or among the "
+        "shipped gaits",
         "pass gait_file= an existing gait JSON, e.g. a table made by search",
     )
 

@@ -15,11 +15,10 @@ from typing import Any, Dict
 from dogzilla_gait.arguments import add, require_positive
 from dogzilla_gait.atomic import write_json_atomic
 from dogzilla_gait.errors import ArtifactError
-from dogzilla_gait.policies.gait_file import load_gait_file
+from dogzilla_gait.policies.gait_file import SHIPPED_GAITS, load_gait_file
 from dogzilla_gait.provenance import git_revision
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_GAIT = REPO_ROOT / "configs" / "gaits" / "thesis.json"
+DEFAULT_GAIT = SHIPPED_GAITS / "thesis.json"
 SUMMARY_NAME = "summary.json"
 
 

@@ -56,6 +56,25 @@ TARGET_SPEED_RANGE_MPS = (0.0, 0.5)
 # The robot model file (MuJoCo Menagerie layout: dogzilla.xml beside scene.xml). Named here,
 # in the lowest layer, because the robot hashes it without MuJoCo; envs.model reads it too.
 MODEL_XML = Path(__file__).resolve().parents[1] / "envs" / "assets" / "dogzilla" / "dogzilla.xml"
+# The gaits that ship with the package (the thesis baseline, the fast table); the checkout's
+# configs/gaits/ links to them, so configs and commands name them as configs/gaits/NAME.
+SHIPPED_GAITS = Path(__file__).resolve().parent / "gaits"
+SHIPPED_PREFIX = ("configs", "gaits")
+
+
+def resolve_gait_path(path: Union[str, Path]) -> Path:
+    """``path`` if it exists, else the shipped gait it names (``configs/gaits/NAME.json``).
+
+    An installed package has no checkout: a config's ``configs/gaits/fast.json`` is then
+    found in the package. A path that is neither comes back unchanged, so the reader's
+    own "cannot read" error names what was asked for.
+    """
+    p = Path(path)
+    if p.exists() or p.is_absolute():
+        return p
+    if p.parts[:-1] in (SHIPPED_PREFIX, ()) and (SHIPPED_GAITS / p.name).is_file():
+        return SHIPPED_GAITS / p.name
+    return p
 
 
 def model_hash(path: Union[str, Path] = MODEL_XML, calibration: Any = None) -> str:
@@ -281,7 +300,7 @@ def load_gait_file(path: Union[str, Path]) -> GaitFile:
         ArtifactError: the file is missing, not JSON, or not a gait file.
         ParameterError: a parameter is out of range (the field is named).
     """
-    p = Path(path)
+    p = resolve_gait_path(path)
     text = read_text(
         p,
         "gait file",

@@ -50,9 +50,10 @@ def test_an_early_end_costs_the_worst_step_the_penalty_and_each_cut_off_step():
     assert ended_terms({"velocity": 1.0}, 10.0, cut_off=-2)["termination"] == 0.0
 
 
-def test_the_gait_file_is_found_from_the_checkout_or_refused(tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    assert resolve_gait_path("configs/gaits/fast.json") == ROOT / "configs/gaits/fast.json"
+def test_the_gait_file_is_found_from_the_package_or_refused(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # no configs/ here: the shipped gait is the package's
+    shipped = ROOT / "dogzilla_gait/policies/gaits/fast.json"
+    assert resolve_gait_path("configs/gaits/fast.json") == shipped
     (tmp_path / "mine.json").write_text("{}")
     assert resolve_gait_path("mine.json") == Path("mine.json")
     with pytest.raises(ConfigError, match="gait_file="):
