@@ -67,6 +67,11 @@ BENCHES: Dict[str, Tuple[str, str, Optional[str]]] = {
     "policy": (".train.policy_bench", "numpy actor per tick against torch predict", "train"),
     "top-speed": (".evaluation.top_speed", "highest target a gait table honestly tracks", "sim"),
     "servos": (".identify.commands", "servo calibration: hidden truths found", "sim"),
+    "train-throughput": (
+        ".train.throughput",
+        "physics steps/s inside PPO against a bare mj_step loop, two workers each",
+        "train",
+    ),
 }
 
 # The importable modules each extra of pyproject.toml brings (``train`` includes ``sim``),

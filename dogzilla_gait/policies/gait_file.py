@@ -208,15 +208,8 @@ def _params(doc: Dict[str, Any], where: str) -> GaitParams:
         raise ParameterError(f"{where}: {cause}", fix) from None
 
 
-def gait_file_from_dict(doc: Any, where: str = "gait file") -> GaitFile:
-    """Validate a parsed JSON document and build a :class:`GaitFile`.
-
-    Raises:
-        ArtifactError: wrong schema, unknown key, missing or ill-typed field.
-        ParameterError: a parameter outside its range (the field is named).
-    """
-    if not isinstance(doc, dict):
-        raise ArtifactError(f"{where}: expected a JSON object", "see configs/gaits/thesis.json")
+def _check_kind(doc: Dict[str, Any], where: str) -> None:
+    """Refuse a document of another schema version or kind, saying what it is."""
     version = doc.get("schema_version")
     if version == 2:  # policies.command_table.TABLE_SCHEMA_VERSION
         raise ArtifactError(
@@ -236,6 +229,18 @@ def gait_file_from_dict(doc: Any, where: str = "gait file") -> GaitFile:
             f"{where}: kind {doc.get('kind')!r} is not a gait file (expected {KIND!r})",
             "pass a gait file, e.g. configs/gaits/thesis.json",
         )
+
+
+def gait_file_from_dict(doc: Any, where: str = "gait file") -> GaitFile:
+    """Validate a parsed JSON document and build a :class:`GaitFile`.
+
+    Raises:
+        ArtifactError: wrong schema, unknown key, missing or ill-typed field.
+        ParameterError: a parameter outside its range (the field is named).
+    """
+    if not isinstance(doc, dict):
+        raise ArtifactError(f"{where}: expected a JSON object", "see configs/gaits/thesis.json")
+    _check_kind(doc, where)
     unknown = sorted(set(doc) - _TOP_KEYS - set(PARAM_KEYS))
     if unknown:
         raise ArtifactError(
