@@ -67,6 +67,11 @@ BENCHES: Dict[str, Tuple[str, str, Optional[str]]] = {
     "policy": (".train.policy_bench", "numpy actor per tick against torch predict", "train"),
     "top-speed": (".evaluation.top_speed", "highest target a gait table honestly tracks", "sim"),
     "servos": (".identify.commands", "servo calibration: hidden truths found", "sim"),
+    "sim2real": (
+        ".bench_robot.sim2real",
+        "calibrate, fit, search and walk drawn bench robots through the wire",
+        "train",
+    ),
     "train-throughput": (
         ".train.throughput",
         "physics steps/s inside PPO against a bare mj_step loop, two workers each",
@@ -94,9 +99,14 @@ EXTRA_MODULES: Dict[str, Tuple[str, ...]] = {
 INCLUDED_EXTRAS: Dict[str, Tuple[str, ...]] = {"train": ("sim",)}
 
 
-def _sim_body(**kwargs: Any) -> Any:
-    """The emulator's MuJoCo body (``emulate --sim``); deploy itself imports no simulator."""
+def _sim_body(robot: Optional[str] = None, **kwargs: Any) -> Any:
+    """The emulator's MuJoCo body (``emulate --sim``; with ``--robot`` the bench robot of
+    :mod:`dogzilla_gait.bench_robot`); deploy itself imports no simulator."""
     try:
+        if robot is not None:
+            from dogzilla_gait.bench_robot.body import make_bench_body
+
+            return make_bench_body(robot, **kwargs)
         from dogzilla_gait.envs.emulated_body import SimBody
     except ImportError as exc:
         raise ConfigError(

@@ -14,7 +14,7 @@ import os
 import signal
 import threading
 import time
-from typing import IO, Any, Callable, Dict, Optional, cast
+from typing import IO, Any, Callable, Dict, Optional, Tuple, cast
 
 from dogzilla_gait.arguments import add
 from dogzilla_gait.errors import ArtifactError, ConfigError
@@ -34,7 +34,29 @@ def configure_emulate(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--sim-log",
         metavar="FILE.json",
-        help="with --sim: write the sim summary (distance, speed, tilt, falls) here at exit",
+        help="with --sim: write the sim summary (distance, speed, tilt, falls, the walked"
+        " path [t_s, x_m, y_m, yaw_deg] at 20 rows/s and final_yaw_deg) here at exit",
+    )
+    parser.add_argument(
+        "--foot-friction",
+        metavar="FL,FR,RL,RR",
+        help="with --sim: one sliding friction coefficient per foot (unequal feet pull the"
+        " robot off its heading)",
+    )
+    parser.add_argument(
+        "--imu-yaw-drift",
+        type=float,
+        default=0.0,
+        metavar="DEG_PER_S",
+        help="with --sim: the reported IMU yaw drifts by this many deg/s, as a real gyro's"
+        " (the sim log keeps the true yaw)",
+    )
+    parser.add_argument(
+        "--robot",
+        metavar="SPEC.json|random:SEED",
+        help="with --sim: the emulated body is a bench robot of its own physics (backlash,"
+        " friction, torque-speed line, hidden geometry; docs/bench-robot.md), from a JSON"
+        " spec or drawn from the documented ranges",
     )
     parser.add_argument(
         "--calibration",
@@ -111,25 +133,95 @@ def run_emulate(args: argparse.Namespace, sim_body: Optional[Callable[[], Any]] 
     return 0
 
 
-def _emulated_body(args: argparse.Namespace, sim_body: Optional[Callable[[], Any]]) -> Any:
+def _emulated_body(args: argparse.Namespace, sim_body: Optional[Callable[..., Any]]) -> Any:
     """The virtual robot's body: kinematic, or the simulated one in the world asked for."""
     from dogzilla_gait.emulator.virtual_robot import make_body
     from dogzilla_gait.policies.calibration import load_calibration
 
     calibration = load_calibration(args.calibration) if args.calibration else None
-    world = {"slope_deg": args.slope_deg, "payload_kg": args.payload_g / 1000.0}
-    if args.payload_offset_mm is not None:
-        world["payload_offset_mm"] = tuple(args.payload_offset_mm)
-    if args.slope_deg or args.payload_g or args.payload_offset_mm is not None:
-        if not args.sim:
-            raise ConfigError(
-                "--slope-deg, --payload-g and --payload-offset-mm need --sim", "add --sim"
-            )
-        if sim_body is not None:  # the simulated body of this world
-            sim_body = functools.partial(sim_body, **world)
+    world = _sim_world(args)
+    if world and not args.sim:
+        flags = ", ".join(flag for flag, key in SIM_ONLY_FLAGS if key in world)
+        raise ConfigError(f"{flags} need --sim", "add --sim")
+    if args.robot is not None:
+        _check_bench_options(args)
+    if sim_body is not None and world:  # the simulated body of this world
+        sim_body = functools.partial(sim_body, **world)
     return make_body(
         "sim" if args.sim else "kinematic", calibration, args.lifted, sim_body=sim_body
     )
+
+
+# The options of the simulated body only: (flag, the body keyword it sets).
+SIM_ONLY_FLAGS = (
+    ("--slope-deg", "slope_deg"),
+    ("--payload-g", "payload_kg"),
+    ("--payload-offset-mm", "payload_offset_mm"),
+    ("--foot-friction", "foot_friction"),
+    ("--imu-yaw-drift", "imu_yaw_drift_degps"),
+    ("--robot", "robot"),
+)
+
+
+def _sim_world(args: argparse.Namespace) -> Dict[str, Any]:
+    """The keyword arguments of the simulated body that the options ask for (empty: none)."""
+    world: Dict[str, Any] = {}
+    if args.slope_deg:
+        world["slope_deg"] = args.slope_deg
+    if args.payload_g:
+        world["payload_kg"] = args.payload_g / 1000.0
+    if args.payload_offset_mm is not None:
+        world["payload_offset_mm"] = tuple(args.payload_offset_mm)
+    if args.foot_friction is not None:
+        world["foot_friction"] = parse_foot_friction(args.foot_friction)
+    if args.imu_yaw_drift:
+        if not math.isfinite(args.imu_yaw_drift):
+            raise ConfigError(f"--imu-yaw-drift {args.imu_yaw_drift} is not a rate", "give deg/s")
+        world["imu_yaw_drift_degps"] = args.imu_yaw_drift
+    if args.robot is not None:
+        world["robot"] = args.robot
+    return world
+
+
+def parse_foot_friction(text: str) -> Tuple[float, ...]:
+    """``"FL,FR,RL,RR"`` to four numbers (their range is the body's to check).
+
+    Raises:
+        ConfigError: not four comma-separated numbers.
+    """
+    parts = [part.strip() for part in text.split(",")]
+    try:
+        values = tuple(float(part) for part in parts)
+    except ValueError:
+        values = ()
+    if len(values) != 4:
+        raise ConfigError(
+            f"--foot-friction {text!r} is not four numbers FL,FR,RL,RR",
+            "give e.g. --foot-friction 0.5,1.0,0.5,1.0",
+        )
+    return values
+
+
+def _check_bench_options(args: argparse.Namespace) -> None:
+    """Refuse what a bench robot defines for itself (its spec holds geometry, servo zero and
+    contact) or does not model."""
+    clashes = [
+        flag
+        for flag, given in (
+            ("--calibration", args.calibration),
+            ("--slope-deg", args.slope_deg),
+            ("--payload-g", args.payload_g),
+            ("--payload-offset-mm", args.payload_offset_mm is not None),
+            ("--foot-friction", args.foot_friction is not None),
+        )
+        if given
+    ]
+    if clashes:
+        raise ConfigError(
+            f"--robot defines its own geometry, servos and contact; {', '.join(clashes)}"
+            " cannot be combined with it",
+            "put those numbers in the robot spec (docs/bench-robot.md), or drop --robot",
+        )
 
 
 def _faults_of(args: argparse.Namespace) -> Any:

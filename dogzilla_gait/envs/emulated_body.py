@@ -51,9 +51,18 @@ apply_world` on the env's model with its payload body), so the env can score the
 
 Measurements for the user (:meth:`SimBody.summary`): base position, distance along world
 x, mean forward speed over the commanded window, max tilt, falls, simulation
-instabilities. An instability (MuJoCo warning, NaN, see
-:func:`~dogzilla_gait.envs.model.check_simulation`; or a MuJoCo fatal error) resets the
-robot to ``home`` and is counted; it never raises into the emulator's serving thread.
+instabilities, and the walked ``path`` (rows ``[t_s, x_m, y_m, yaw_deg]`` every
+``PATH_PERIOD_S`` of simulated time from the first foot or servo command, t_s counted from
+it; yaw unwrapped, so a full turn reads 360) with its ``final_yaw_deg``.
+
+Steering worlds: ``foot_friction`` sets each foot geom's sliding friction (LEGS order; the
+feet's contact priority makes theirs the one used), so unequal feet pull the robot off its
+heading; ``imu_yaw_drift_degps`` adds a yaw that grows linearly with the emulator's clock
+to the IMU's reading only, as a real gyro drifts (the path keeps the true yaw).
+
+An instability (MuJoCo warning, NaN, see :func:`~dogzilla_gait.envs.model.check_simulation`;
+or a MuJoCo fatal error) resets the robot to ``home`` and is counted; it never raises into
+the emulator's serving thread.
 """
 
 from __future__ import annotations
@@ -62,7 +71,7 @@ import collections
 import math
 import threading
 import time
-from typing import Any, Deque, Dict, List, Optional, Tuple
+from typing import Any, Deque, Dict, List, Optional, Sequence, Tuple
 
 import mujoco
 import numpy as np
@@ -95,6 +104,39 @@ STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 # mount, 30 mm forward of and 50 mm above the base frame.
 DEFAULT_PAYLOAD_OFFSET_MM = (30.0, 0.0, 50.0)
 MAX_PAYLOAD_KG = 1.0  # the disturbance ranges' limit: more than the robot's own mass
+PATH_PERIOD_S = 0.05  # the summary's path: 20 rows per simulated second
+MAX_FOOT_FRICTION = 5.0  # beyond any rubber on any floor; a typo rather than a world
+
+
+def check_foot_friction(values: Sequence[float]) -> Tuple[float, float, float, float]:
+    """Four sliding friction coefficients (FL, FR, RL, RR), each finite and in (0, 5].
+
+    Raises:
+        ConfigError: not four values, or one outside (0, 5].
+    """
+    if len(values) != 4:
+        raise ConfigError(
+            f"--foot-friction needs 4 values (FL,FR,RL,RR), got {len(values)}",
+            "give e.g. --foot-friction 0.5,1.0,0.5,1.0",
+        )
+    out = tuple(float(v) for v in values)
+    for leg, mu in zip(consts.LEG_NAMES, out):
+        if not (math.isfinite(mu) and 0.0 < mu <= MAX_FOOT_FRICTION):
+            raise ConfigError(
+                f"--foot-friction of {leg} is {mu:g}, outside (0, {MAX_FOOT_FRICTION:g}]",
+                "give each foot a friction coefficient such as 0.5 or 1.0",
+            )
+    return (out[0], out[1], out[2], out[3])
+
+
+def unwrap_deg(previous_deg: float, wrapped_deg: float) -> float:
+    """The angle equal to ``wrapped_deg`` modulo 360 nearest to ``previous_deg`` (deg)."""
+    return previous_deg + ((wrapped_deg - previous_deg + 180.0) % 360.0 - 180.0)
+
+
+def wrap_deg(angle_deg: float) -> float:
+    """An angle in [-180, 180) deg."""
+    return (angle_deg + 180.0) % 360.0 - 180.0
 
 
 def emulated_world(
@@ -166,6 +208,9 @@ class SimBody:
         payload_kg: mass on the base, kg, at ``payload_offset_mm`` (base frame: x
             forward, y left, z up).
         payload_offset_mm: where the payload sits, mm.
+        foot_friction: sliding friction of the FL, FR, RL, RR foot geoms (default: the
+            model's).
+        imu_yaw_drift_degps: drift of the IMU's reported yaw, deg/s of emulator time.
 
     Attributes:
         model, data: the MuJoCo model and its state (hold :attr:`lock` to read ``data``).
@@ -184,6 +229,8 @@ class SimBody:
         slope_deg: float = 0.0,
         payload_kg: float = 0.0,
         payload_offset_mm: Tuple[float, float, float] = DEFAULT_PAYLOAD_OFFSET_MM,
+        foot_friction: Optional[Sequence[float]] = None,
+        imu_yaw_drift_degps: float = 0.0,
     ) -> None:
         if not (max_catchup_s > 0 and max_step_wall_s > 0):
             raise ValueError(
@@ -209,6 +256,7 @@ class SimBody:
         self._up = -gravity / np.linalg.norm(gravity)
         self.data = mujoco.MjData(self.model)
         self.ids = consts.lookup_ids(self.model)
+        self._set_steering_world(foot_friction, imu_yaw_drift_degps)
         self.max_catchup_s = float(max_catchup_s)
         self.max_step_wall_s = float(max_step_wall_s)
         self.fall_tilt_deg = float(fall_tilt_deg)
@@ -248,6 +296,23 @@ class SimBody:
         # Commands on their way to the servos: (sim time they arrived, actuator ctrl (12,)).
         self._queue: Deque[Tuple[float, np.ndarray]] = collections.deque()
         self._reset_state()
+
+    def _set_steering_world(
+        self, foot_friction: Optional[Sequence[float]], imu_yaw_drift_degps: float
+    ) -> None:
+        """The feet's friction on the model, the IMU's yaw drift, and the path's state."""
+        self.foot_friction = None if foot_friction is None else check_foot_friction(foot_friction)
+        if self.foot_friction is not None:
+            self.model.geom_friction[self.ids.foot_geoms, 0] = self.foot_friction
+        if not math.isfinite(imu_yaw_drift_degps):
+            raise ConfigError(
+                f"--imu-yaw-drift {imu_yaw_drift_degps} is not a number", "give deg/s"
+            )
+        self.imu_yaw_drift_degps = float(imu_yaw_drift_degps)
+        self._clock0: Optional[float] = None  # emulator time of the first timed call
+        self._path: List[List[float]] = []  # [t_s, x_m, y_m, yaw_deg] from the first command
+        self._yaw_deg = 0.0  # the base's yaw, unwrapped along the path
+        self._next_path_s = 0.0  # elapsed time of the next path row
 
     # --- BodyBackend ----------------------------------------------------------------------
     def reset(self) -> None:
@@ -299,8 +364,11 @@ class SimBody:
             self._advance(t_s)
             quat = self._quat()
             roll, pitch = gravity_roll_pitch(quat, self._up)
-            yaw = quat_to_rpy(quat)[2]
-            return (math.degrees(roll), math.degrees(pitch), math.degrees(yaw))
+            yaw = math.degrees(quat_to_rpy(quat)[2])
+            if self.imu_yaw_drift_degps:
+                assert self._clock0 is not None  # set by the _advance above
+                yaw = wrap_deg(yaw + self.imu_yaw_drift_degps * (t_s - self._clock0))
+            return (math.degrees(roll), math.degrees(pitch), yaw)
 
     # --- measurements ---------------------------------------------------------------------
     def advance(self, t_s: float) -> None:
@@ -344,6 +412,7 @@ class SimBody:
 
         ``mean_speed_mps`` is the distance along x between the first and the last foot or
         servo command divided by the simulated time between them (0 before two commands).
+        ``path`` and ``final_yaw_deg``: see the module docstring.
         """
         with self.lock:
             first, last = self._first_cmd, self._last_cmd
@@ -369,7 +438,13 @@ class SimBody:
                     "slope_pitch_deg": self.world.slope_pitch_deg,
                     "payload_kg": self.world.payload_kg,
                     "payload_offset_m": list(self.world.payload_offset_m),
+                    "foot_friction": None
+                    if self.foot_friction is None
+                    else list(self.foot_friction),
+                    "imu_yaw_drift_degps": self.imu_yaw_drift_degps,
                 },
+                "path": [list(row) for row in self._path],
+                "final_yaw_deg": self._current_yaw_deg(),
             }
 
     # --- internals ------------------------------------------------------------------------
@@ -452,10 +527,29 @@ class SimBody:
             q1 = q0
         return (q0 + frac * (q1 - q0)).reshape(4, 3)
 
+    def _current_yaw_deg(self) -> float:
+        """The base's true yaw (deg), unwrapped from the last path row's."""
+        yaw = math.degrees(quat_to_rpy(self._quat())[2])
+        self._yaw_deg = unwrap_deg(self._yaw_deg, yaw)
+        return self._yaw_deg
+
+    def _record_path(self) -> None:
+        """Add a path row when one is due (from the first command, every PATH_PERIOD_S)."""
+        elapsed = self._time_before_s + float(self.data.time)
+        if self._first_cmd is None or elapsed + 1e-9 < self._next_path_s:
+            return
+        x, y = (float(v) for v in self.data.qpos[self._root_qpos : self._root_qpos + 2])
+        since = elapsed - self._first_cmd[0]
+        self._path.append([since, x, y, self._current_yaw_deg()])
+        self._next_path_s = self._first_cmd[0] + PATH_PERIOD_S * len(self._path)
+
     def _mark_command(self) -> None:
         point = (self.elapsed_s, self.distance_x_m)
         if self._first_cmd is None:
             self._first_cmd = point
+            self._yaw_deg = math.degrees(quat_to_rpy(self._quat())[2])
+            self._next_path_s = point[0]
+            self._record_path()
         self._last_cmd = point
 
     def _reset_state(self) -> None:
@@ -480,6 +574,8 @@ class SimBody:
         self._time_before_s += float(self.data.time)
 
     def _advance(self, t_s: float) -> None:
+        if self._clock0 is None:
+            self._clock0 = t_s
         if self._t0 is None:
             self._t0 = t_s - float(self.data.time)
         lag = (t_s - self._t0) - float(self.data.time)
@@ -509,6 +605,7 @@ class SimBody:
                 reason = f"MuJoCo error at t = {self.data.time:.3f} s: {exc}"
                 break
             done += 1
+            self._record_path()
             tilt = tilt_deg(qpos[z_adr + 1 : z_adr + 5])
             height = float(qpos[z_adr])
             max_tilt = max(max_tilt, tilt)

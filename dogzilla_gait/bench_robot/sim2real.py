@@ -1,0 +1,339 @@
+"""``dogzilla-gait bench sim2real``: calibrate, fit, search and walk drawn bench robots.
+
+For each robot drawn by ``random:SEED`` (:mod:`~dogzilla_gait.bench_robot.spec`) the
+bench does what a robot owner does, through the wire only, each step a ``dogzilla-gait``
+command against ``emulate --pty --sim --robot random:SEED``:
+
+1. ``calibrate --kinematics`` (lifted) and ``fit``: the leg geometry and servo zero;
+2. ``calibrate --stand`` (lifted) and ``fit``: the servo section, its held-out RMSE
+   against the nominal servo's;
+3. ``search --calibration``: a forward gait table on the fitted model;
+4. ``deploy --log`` of each row on the robot standing on the floor, the walked distance
+   from the emulator's own sim log (the tape measure), and ``compare`` of that log in
+   the fitted model and in the nominal one: the speed each predicts for the commands
+   sent, the joint error on that gait-like stream.
+
+Only this module knows the drawn robot's truth (to score the kinematics fit); every
+number the pipeline computes comes from the commands' outputs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import select
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Dict, Iterator, List, Sequence, Tuple
+
+import numpy as np
+
+from dogzilla_gait.errors import ArtifactError, ParameterError
+
+# Seeds 0-999 are for developing the fitter; the bench judges on others by default.
+JUDGE_SEED = 1000
+SPEEDS_MPS = (0.10, 0.20, 0.25)
+# The kinematic fit's residual bound on the bench robots, read-back byte steps (fit's own
+# default, 1.0, is for servos that end on their commands).
+KINEMATIC_MAX_RMS_STEPS = 3.0
+# The walks stream at the thesis' 34 ms, where the logged tick has room for the servo
+# read-back (at 20 ms only the IMU fits the 115200-baud line): the gait-like stream.
+WALK_PERIOD_S = 0.034
+
+
+@dataclass(frozen=True)
+class Plan:
+    """How long each session runs: the full bench, or the pipeline's smoke run."""
+
+    speeds_mps: Tuple[float, ...]
+    kinematics_grid: Tuple[int, int, int]
+    stand_args: Tuple[str, ...]
+    fit_args: Tuple[str, ...]
+    search_trials: int
+    walk_s: float
+
+    @classmethod
+    def full(cls) -> Plan:
+        return cls(SPEEDS_MPS, (4, 3, 4), (), (), 60, 8.0)
+
+    @classmethod
+    def short(cls) -> Plan:
+        return cls(
+            (0.10,),
+            (2, 2, 2),
+            ("--frequencies", "1", "4", "--chirp", "2"),
+            ("--generations", "2", "--restarts", "1", "--population", "4", "--bootstrap", "0",
+             "--no-polish", "--max-rms-steps", "100"),
+            4,
+            3.0,
+        )  # fmt: skip
+
+
+def configure_bench_sim2real(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``bench sim2real``."""
+    parser.add_argument("--robots", type=int, default=8, help="bench robots to draw (default 8)")
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=JUDGE_SEED,
+        help=f"first robot's seed (default {JUDGE_SEED}; seeds 0-999 are for development)",
+    )
+    parser.add_argument(
+        "--short", action="store_true", help="one short pass per robot: checks the pipeline"
+    )
+    parser.add_argument("--json", help="write every robot's numbers and the provenance here")
+    parser.add_argument("--work", help="keep the sessions, fits and logs in this new folder")
+
+
+# ---------------------------------------------------------------------------------------
+# Running the commands
+# ---------------------------------------------------------------------------------------
+def cli(*args: str, timeout: float = 3600) -> str:
+    """Run ``dogzilla-gait ARGS``; its stdout, or ArtifactError with its error line."""
+    result = subprocess.run(
+        [sys.executable, "-m", "dogzilla_gait", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    if result.returncode != 0:
+        last = (result.stderr.strip().splitlines() or ["(no output)"])[-2:]
+        raise ArtifactError(f"dogzilla-gait {args[0]} failed: {' '.join(last)}", "see above")
+    return result.stdout
+
+
+@contextmanager
+def emulator(robot: str, *args: str) -> Iterator[str]:
+    """``emulate --pty --sim --robot ROBOT ARGS`` for the block; yields its port.
+
+    Stopped with Ctrl-C at the end, so it writes its ``--sim-log``.
+    """
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dogzilla_gait", "emulate", "--pty", "--sim", "--robot", robot,
+         *args],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert proc.stdout is not None
+        ready, _, _ = select.select([proc.stdout], [], [], 60)
+        first = proc.stdout.readline().split() if ready else []
+        if len(first) < 2 or first[0] != "PTY":
+            proc.kill()
+            err = proc.stderr.read() if proc.stderr else ""
+            raise ArtifactError(f"the emulator did not start: {err.strip()[-200:]}", "see above")
+        yield first[1]
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.communicate(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.communicate()
+
+
+# ---------------------------------------------------------------------------------------
+# One robot
+# ---------------------------------------------------------------------------------------
+def kinematics_error(fitted: Dict[str, Any], truth: Any) -> Tuple[float, float]:
+    """Largest error of the fitted segment lengths (mm) and servo zeros (deg).
+
+    The calibration holds one zero per joint kind; the bench robot has one per servo, so
+    the error in degrees is the worst servo's: its own zero against its kind's fitted one
+    (both as moves from the nominal zero).
+    """
+    from dogzilla_gait.policies.calibration_data import DEFAULT_KINEMATICS
+    from dogzilla_gait.policies.kinematics import JOINT_NAMES
+
+    lengths = [truth.l1_m * 1e3, truth.l2_m * 1e3, truth.l3_m * 1e3]
+    got = [fitted["l1_mm"], fitted["l2_mm"], fitted["l3_mm"]]
+    mm = float(np.max(np.abs(np.subtract(got, lengths))))
+    moved = [
+        fitted[kind]["servo_offset_deg"] - getattr(DEFAULT_KINEMATICS, kind).servo_offset_deg
+        for kind in JOINT_NAMES
+    ]
+    true_zero = np.asarray(truth.zero_offset_deg, dtype=float).reshape(4, 3)
+    return mm, float(np.max(np.abs(true_zero - np.asarray(moved)[None, :])))
+
+
+def calibrate(robot: str, plan: Plan, work: Path) -> Path:
+    """The kinematic and stand sessions and their fits; the calibration file."""
+    out = work / "calibration.json"
+    grid = [str(n) for n in plan.kinematics_grid]
+    with emulator(robot, "--lifted") as port:
+        cli("calibrate", "--kinematics", "--yes", "--port", port, "--out", str(work / "kin"),
+            "--grid", *grid)  # fmt: skip
+    # A servo stops inside its deadband, and a lifted leg's weight holds it to one side of
+    # its gear gap: the read-backs miss the commands by more than the byte rounding, so
+    # the fit is let through and judged by its error against the truth instead.
+    cli(
+        "fit", str(work / "kin"), "--out", str(out), "--max-rms-steps", str(KINEMATIC_MAX_RMS_STEPS)
+    )
+    with emulator(robot, "--lifted") as port:
+        cli("calibrate", "--stand", "--yes", "--port", port, "--out", str(work / "stand"),
+            "--calibration", str(out), *plan.stand_args)  # fmt: skip
+    cli("fit", str(work / "stand"), "--out", str(out), *plan.fit_args)
+    return out
+
+
+def search_table(calibration: Path, plan: Plan, work: Path) -> Path:
+    """A forward gait table at the plan's speeds, searched on the fitted model."""
+    speeds = "[" + ", ".join(f"{v:g}" for v in plan.speeds_mps) + "]"
+    out = work / "search"
+    cli("search", "--config", "configs/search.yaml", "--calibration", str(calibration),
+        "--set", f"eval.target_speeds_mps={speeds}", "--trials", str(plan.search_trials),
+        "--out", str(out), "--no-progress")  # fmt: skip
+    return out / "best_gait.json"
+
+
+def walk(
+    robot: str, gait: Path, calibration: Path, speed: float, plan: Plan, work: Path
+) -> Dict[str, Any]:
+    """Deploy one row on the floor, measure the walk, compare it in both models."""
+    tag = f"{speed:.2f}"
+    sim_log, run_log = work / f"walk-{tag}.sim.json", work / f"walk-{tag}.jsonl"
+    with emulator(robot, "--sim-log", str(sim_log)) as port:
+        cli("deploy", str(gait), "--port", port, "--speed", f"{speed:g}", "--duration",
+            f"{plan.walk_s:g}", "--calibration", str(calibration), "--log", str(run_log),
+            "--period", str(WALK_PERIOD_S))  # fmt: skip
+    summary = json.loads(sim_log.read_text())
+    if summary.get("skipped_commanded_s", 0.0) > 0:
+        raise ArtifactError(
+            f"the walk at {speed:g} m/s skipped {summary['skipped_commanded_s']:.2f} s of "
+            "simulated time (the machine was too busy): it is not judged",
+            "run the bench again on a less loaded machine",
+        )
+    distance = float(summary["commanded_distance_x_m"])
+    predicted = {}
+    for name, extra in (("fitted", ("--calibration", str(calibration))), ("nominal", ())):
+        cmp_dir = work / f"compare-{tag}-{name}"
+        cli("compare", str(run_log), "--distance-m", f"{max(distance, 0.0):.6f}",
+            "--out", str(cmp_dir), *extra)  # fmt: skip
+        predicted[name] = json.loads((cmp_dir / "compare.json").read_text())
+    return {
+        "target_mps": speed,
+        "walked_mps": float(summary["mean_speed_mps"]),
+        "predicted_fitted_mps": predicted["fitted"]["speed"]["model_speed_mps"],
+        "predicted_nominal_mps": predicted["nominal"]["speed"]["model_speed_mps"],
+        "stream_error_fitted_mrad": _stream_mrad(predicted["fitted"]),
+        "stream_error_nominal_mrad": _stream_mrad(predicted["nominal"]),
+        "falls": summary.get("falls", 0),
+    }
+
+
+def _stream_mrad(compared: Dict[str, Any]) -> float:
+    """RMS of the servo read-backs against the model's joints over the walk, mrad."""
+    joints = compared["joints"].get("all")
+    if joints is None:
+        raise ArtifactError(
+            "the walk's log has no servo read-backs to compare",
+            f"stream at a period with room for them on the line (>= {WALK_PERIOD_S} s)",
+        )
+    return math.radians(joints["rmse_deg"]) * 1e3
+
+
+def bench_robot(seed: int, plan: Plan, work: Path) -> Dict[str, Any]:
+    """Every number of one drawn robot (the keys of the issue's JSON and more)."""
+    from dogzilla_gait.bench_robot.spec import draw_spec
+
+    robot = f"random:{seed}"
+    work.mkdir(parents=True)
+    start = time.monotonic()
+    calibration = calibrate(robot, plan, work)
+    doc = json.loads(calibration.read_text())
+    servo_fit = doc["servos"]["fit"]
+    mm, deg = kinematics_error(doc["kinematics"], draw_spec(seed))
+    gait = search_table(calibration, plan, work)
+    speeds = [walk(robot, gait, calibration, v, plan, work) for v in plan.speeds_mps]
+    return {
+        "seed": seed,
+        "rmse_nominal_rad": servo_fit["rmse_before_rad"],
+        "rmse_fitted_rad": servo_fit["rmse_after_rad"],
+        "stream_error_mrad": float(np.mean([s["stream_error_fitted_mrad"] for s in speeds])),
+        "stream_error_nominal_mrad": float(
+            np.mean([s["stream_error_nominal_mrad"] for s in speeds])
+        ),
+        "kinematics_error_mm": mm,
+        "kinematics_error_deg": deg,
+        "speeds": speeds,
+        "wall_s": time.monotonic() - start,
+    }
+
+
+# ---------------------------------------------------------------------------------------
+# The bench
+# ---------------------------------------------------------------------------------------
+def passes(robot: Dict[str, Any]) -> bool:
+    """The issue's goal for one robot: RMSE cut 3x (or to 1.5 byte steps), stream error at
+    most 20 mrad, the walked speed within 10 % of the fitted prediction at every speed."""
+    byte_step_rad = math.radians(1.0)  # the read-back's byte is a whole degree
+    cut = robot["rmse_fitted_rad"] <= max(robot["rmse_nominal_rad"] / 3.0, 1.5 * byte_step_rad)
+    stream = robot["stream_error_mrad"] <= 20.0
+    speeds = all(
+        abs(s["walked_mps"] - s["predicted_fitted_mps"]) <= 0.10 * abs(s["predicted_fitted_mps"])
+        for s in robot["speeds"]
+    )
+    return bool(cut and stream and speeds)
+
+
+def table_lines(robots: Sequence[Dict[str, Any]]) -> List[str]:
+    """The markdown table the results page carries, one row per robot and speed."""
+    lines = [
+        "| robot | RMSE nominal / fitted (mrad) | stream error fitted / nominal (mrad) | "
+        "kinematics (mm, deg) | target (m/s) | predicted nominal | predicted fitted | walked |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in robots:
+        rmse = f"{r['rmse_nominal_rad'] * 1e3:.1f} / {r['rmse_fitted_rad'] * 1e3:.1f}"
+        for s in r["speeds"]:
+            lines.append(
+                f"| {r['seed']} | {rmse} "
+                f"| {r['stream_error_mrad']:.1f} / {r['stream_error_nominal_mrad']:.1f} "
+                f"| {r['kinematics_error_mm']:.2f}, {r['kinematics_error_deg']:.2f} "
+                f"| {s['target_mps']:.2f} | {s['predicted_nominal_mps']:.3f} "
+                f"| {s['predicted_fitted_mps']:.3f} | {s['walked_mps']:.3f} |"
+            )
+    return lines
+
+
+def run_bench_sim2real(args: argparse.Namespace) -> int:
+    """Bench ``--robots`` drawn robots from ``--seed``; print the table, write ``--json``."""
+    from dogzilla_gait.atomic import write_json_atomic
+    from dogzilla_gait.provenance import bench_record
+
+    if args.robots < 1:
+        raise ParameterError(
+            f"--robots {args.robots} must be at least 1", "give --robots 1 or more"
+        )
+    if args.seed < 0:
+        raise ParameterError(f"--seed {args.seed} is negative", "give a seed >= 0")
+    if args.work and Path(args.work).exists():
+        raise ArtifactError(f"{args.work} exists already", "choose a new --work folder")
+    plan = Plan.short() if args.short else Plan.full()
+    with tempfile.TemporaryDirectory() as scratch:
+        root = Path(args.work) if args.work else Path(scratch)
+        robots = []
+        for seed in range(args.seed, args.seed + args.robots):
+            print(f"robot random:{seed} ...", flush=True)
+            robots.append(bench_robot(seed, plan, root / f"robot-{seed}"))
+            print("\n".join(table_lines(robots[-1:])[2:]), flush=True)
+    passed = sum(passes(r) for r in robots)
+    print("\n".join(table_lines(robots)))
+    print(f"{passed} of {len(robots)} robots meet the goal")
+    if args.json:
+        criterion = (
+            "held-out servo RMSE cut 3x (or to 1.5 read-back steps), gait-stream error <= 20 "
+            "mrad, walked speed within 10 % of the fitted prediction at every speed"
+        )
+        doc = bench_record("sim2real", {"short": args.short}, passed, len(robots), criterion)
+        doc["robots"] = robots
+        write_json_atomic(args.json, doc, overwrite=True)
+        print(f"wrote {args.json}")
+    return 0
