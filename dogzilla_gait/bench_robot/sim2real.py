@@ -270,11 +270,17 @@ def bench_robot(seed: int, plan: Plan, work: Path) -> Dict[str, Any]:
 # ---------------------------------------------------------------------------------------
 # The bench
 # ---------------------------------------------------------------------------------------
+def byte_step_rad() -> float:
+    """The read-back's resolution, RMS over the three joint kinds' byte steps, rad."""
+    from dogzilla_gait.deploy.wire.bytemaps import MOTOR_SCALES
+
+    return math.radians(math.sqrt(float(np.mean([scale.step**2 for scale in MOTOR_SCALES]))))
+
+
 def passes(robot: Dict[str, Any]) -> bool:
     """The issue's goal for one robot: RMSE cut 3x (or to 1.5 byte steps), stream error at
     most 20 mrad, the walked speed within 10 % of the fitted prediction at every speed."""
-    byte_step_rad = math.radians(1.0)  # the read-back's byte is a whole degree
-    cut = robot["rmse_fitted_rad"] <= max(robot["rmse_nominal_rad"] / 3.0, 1.5 * byte_step_rad)
+    cut = robot["rmse_fitted_rad"] <= max(robot["rmse_nominal_rad"] / 3.0, 1.5 * byte_step_rad())
     stream = robot["stream_error_mrad"] <= 20.0
     speeds = all(
         abs(s["walked_mps"] - s["predicted_fitted_mps"]) <= 0.10 * abs(s["predicted_fitted_mps"])
