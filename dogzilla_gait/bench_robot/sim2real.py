@@ -240,7 +240,7 @@ def _stream_mrad(compared: Dict[str, Any]) -> float:
 
 
 def bench_robot(seed: int, plan: Plan, work: Path) -> Dict[str, Any]:
-    """Every number of one drawn robot (the keys of the issue's JSON and more)."""
+    """Every number of one drawn robot: errors of the fits, predicted and walked speeds."""
     from dogzilla_gait.bench_robot.spec import draw_spec
 
     robot = f"random:{seed}"
@@ -278,7 +278,7 @@ def byte_step_rad() -> float:
 
 
 def passes(robot: Dict[str, Any]) -> bool:
-    """The issue's goal for one robot: RMSE cut 3x (or to 1.5 byte steps), stream error at
+    """The bench's goal for one robot: RMSE cut 3x (or to 1.5 byte steps), stream error at
     most 20 mrad, the walked speed within 10 % of the fitted prediction at every speed."""
     cut = robot["rmse_fitted_rad"] <= max(robot["rmse_nominal_rad"] / 3.0, 1.5 * byte_step_rad())
     stream = robot["stream_error_mrad"] <= 20.0
