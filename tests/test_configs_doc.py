@@ -19,7 +19,7 @@ import pytest
 import yaml
 
 from dogzilla_gait.config import _MISSING, coerce, schema_fields
-from dogzilla_gait.envs import ENV_ID, RESIDUAL_ENV_ID
+from dogzilla_gait.envs import ENV_ID, RESIDUAL_ENV_ID, STEER_ENV_ID
 from dogzilla_gait.envs.disturbance import DisturbanceRanges
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
 from dogzilla_gait.envs.gait_render import RENDER_QUALITIES
@@ -29,7 +29,7 @@ from dogzilla_gait.envs.residual_env import DogzillaResidualEnv
 from dogzilla_gait.errors import DogzillaError
 from dogzilla_gait.policies import gait_file
 from dogzilla_gait.policies.gait import GAITS, PARAM_RANGES, PHASE_ORDERS, SHAPES, GaitParams
-from dogzilla_gait.train import config, config_base, study_config, tune
+from dogzilla_gait.train import config, config_base, steer_search, study_config, tune
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "configs.md"
@@ -38,7 +38,11 @@ COLUMNS = ["key", "type", "unit", "range / allowed values", "default", "meaning"
 NO_DEFAULT = "—"  # a row the code gives no default (tune.space: not drawn by default)
 REQUIRED = "required"
 
-ENV_HEADINGS = {ENV_ID: "env (DogzillaGait-v1)", RESIDUAL_ENV_ID: "env (DogzillaResidual-v0)"}
+ENV_HEADINGS = {
+    ENV_ID: "env (DogzillaGait-v1)",
+    RESIDUAL_ENV_ID: "env (DogzillaResidual-v0)",
+    STEER_ENV_ID: "env (DogzillaSteer-v0)",
+}
 RANGES_HEADING = "search.ranges, pareto.ranges"
 SPACE_HEADING = "tune.space"
 PARAM_SPACE_HEADING = "tune.space.<name>"
@@ -48,6 +52,7 @@ TOP_HEADINGS = {
     "search": "Top level (search)",
     "pareto": "Top level (pareto)",
     "tune": "Top level (tune)",
+    "steer": "Top level (steer)",
 }
 
 # Tables whose rows are a config dataclass's fields (the loader's schema).
@@ -69,6 +74,10 @@ DATACLASS_TABLES: Dict[str, type] = {
     TOP_HEADINGS["tune"]: tune.TuneConfig,
     "tune": tune.TuneSettings,
     PARAM_SPACE_HEADING: tune.ParamSpace,
+    TOP_HEADINGS["steer"]: steer_search.SteerSearchConfig,
+    ENV_HEADINGS[STEER_ENV_ID]: steer_search.SteerEnvConfig,
+    "steer": steer_search.SteerSettings,
+    "steer.grid": steer_search.SteerGrid,
 }
 # Tables of named entries inside a mapping (the names the code looks up).
 NAMED_TABLES = (RANGES_HEADING, SPACE_HEADING, GAIT_FILE_HEADING)
@@ -79,6 +88,10 @@ CHOICES: Dict[Tuple[str, str], Tuple[str, ...]] = {
     (ENV_HEADINGS[ENV_ID], "shape"): SHAPES,
     (ENV_HEADINGS[ENV_ID], "phase_order"): PHASE_ORDERS,
     (ENV_HEADINGS[ENV_ID], "render_quality"): RENDER_QUALITIES,
+    (ENV_HEADINGS[STEER_ENV_ID], "gait"): GAITS,
+    (ENV_HEADINGS[STEER_ENV_ID], "shape"): SHAPES,
+    (ENV_HEADINGS[STEER_ENV_ID], "phase_order"): PHASE_ORDERS,
+    (ENV_HEADINGS[STEER_ENV_ID], "render_quality"): RENDER_QUALITIES,
     ("pareto", "phase_orders"): PHASE_ORDERS,
     ("pareto", "shapes"): SHAPES,
     (GAIT_FILE_HEADING, "gait"): GAITS,
@@ -290,7 +303,7 @@ def test_units_match_the_key_names(doc):
 # --------------------------------------------------------------------------- (b) YAMLs
 def kind_of(data: Dict[str, Any]) -> str:
     """Which command a config file is for, from its sections."""
-    for kind in ("tune", "search", "pareto"):
+    for kind in ("tune", "search", "pareto", "steer"):
         if kind in data:
             return kind
     return "train"
@@ -322,7 +335,7 @@ def yaml_keys(data: Dict[str, Any], path: Tuple[str, ...] = ()):
 def test_every_yaml_key_is_documented(doc, path):
     data = yaml.safe_load(path.read_text(encoding="utf-8"))
     kind = kind_of(data)
-    env_id = (data.get("env") or {}).get("id", ENV_ID)
+    env_id = (data.get("env") or {}).get("id", STEER_ENV_ID if kind == "steer" else ENV_ID)
     documented = 0
     for parent, key, _value in yaml_keys(data):
         heading = table_of(kind, env_id, parent)

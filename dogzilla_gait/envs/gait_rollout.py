@@ -10,12 +10,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Tuple
+from typing import Tuple, Union
 
 import numpy as np
 
 from dogzilla_gait.envs.sim import Simulation
-from dogzilla_gait.policies.gait import GaitParams, held_sample_times, leg_frame_targets
+from dogzilla_gait.policies.gait import GaitParams, LegStrokes, held_sample_times, leg_frame_targets
 from dogzilla_gait.policies.kinematics import JOINT_LIMITS_RAD, joint_angles_all, leg_frame_to_body
 
 
@@ -40,9 +40,36 @@ class CycleMetrics:
     duration_s: float
 
 
+@dataclass(frozen=True)
+class SteeredCycle:
+    """A gait and each leg's own stroke (a steered cycle, thesis eqs. 29-31 per leg).
+
+    Hashable (the strokes as tuples), so :func:`cycle_joint_targets` caches it as it
+    caches a straight gait; ``period_s`` is the gait's, so it runs where a gait runs.
+    """
+
+    params: GaitParams
+    strokes: Tuple[Tuple[float, ...], ...]  # LegStrokes fields, each (4,) mm
+
+    @classmethod
+    def of(cls, params: GaitParams, strokes: LegStrokes) -> SteeredCycle:
+        """From a gait and :class:`~dogzilla_gait.policies.gait.LegStrokes`."""
+        return cls(params, tuple(tuple(float(v) for v in end) for end in strokes))
+
+    @property
+    def period_s(self) -> float:
+        """The cycle period T, s."""
+        return self.params.period_s
+
+    @property
+    def leg_strokes(self) -> LegStrokes:
+        """The strokes as arrays."""
+        return LegStrokes(*(np.array(end) for end in self.strokes))
+
+
 @lru_cache(maxsize=64)
 def cycle_joint_targets(
-    params: GaitParams, n_steps: int, step_s: float, control_period_s: float
+    params: Union[GaitParams, SteeredCycle], n_steps: int, step_s: float, control_period_s: float
 ) -> Tuple[np.ndarray, np.ndarray]:
     """Joint targets of one cycle at every physics step, and the planned support.
 
@@ -50,12 +77,16 @@ def cycle_joint_targets(
     hold); each distinct sample goes through the closed-form IK once, clipped into the
     joint limits. Pure, so cached: a policy that settles on one action, and every replayed
     gait file, computes its cycle once. The arrays are read-only (shared by every caller).
+    A :class:`SteeredCycle` runs each leg along its own stroke.
 
     Returns:
         ``(ctrl, contacts)``: ``(n_steps, 12)`` rad and ``(n_steps, 4)`` planned support.
     """
     times, index = held_sample_times(n_steps, step_s, control_period_s)
-    feet_mm, contacts = leg_frame_targets(params, times)
+    if isinstance(params, SteeredCycle):
+        feet_mm, contacts = leg_frame_targets(params.params, times, params.leg_strokes)
+    else:
+        feet_mm, contacts = leg_frame_targets(params, times)
     q, _ = joint_angles_all(leg_frame_to_body(feet_mm), return_mask=True)
     q = np.clip(q, JOINT_LIMITS_RAD[:, 0], JOINT_LIMITS_RAD[:, 1]).reshape(len(times), -1)
     ctrl, support = q[index], contacts[index]

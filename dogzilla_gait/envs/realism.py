@@ -12,6 +12,11 @@ far a gait is past each of three limits, from the evaluator's metrics
   stands once per cycle, so the evaluator's per-cycle mean per foot is per stance).
 - ``mujoco_warning``: the rollout raised a MuJoCo warning or went non-finite.
 
+A steered gait (:mod:`dogzilla_gait.policies.steer`) is held to the same gates on its
+planar speed (the magnitude of (vx, vy) against the strokes' own twist) and to one more,
+``yaw_excess`` (:data:`TWIST_GATES`): a yaw rate above ``speed_factor`` x the kinematic
+yaw rate is a turn bought by sliding the feet, not by stepping them round.
+
 Excesses are dimensionless (0 inside the limit, 1 = twice the limit), so one weight can
 turn them into a reward term, and a search can reject any gait with a non-zero one.
 """
@@ -38,6 +43,12 @@ UNTRUSTED_PREFIXES: Tuple[str, ...] = ("mujoco_warning", "nan_state")
 # Below this the speed limit is measured against this speed instead of the kinematic
 # one, so a gait stepping in place is not "infinitely" too fast at 1 mm/s, m/s.
 MIN_SPEED_SCALE_MPS = 0.01
+# A steered gait's gates: the straight ones plus the yaw rate (module doc).
+TWIST_GATES: Tuple[str, ...] = ("speed_excess", "yaw_excess", "foot_slip", "mujoco_warning")
+YAW_KEY = "mean_yaw_rate_radps"  # measured yaw rate per cycle (body, about z)
+KINEMATIC_YAW_KEY = "kinematic_yaw_rate_radps"  # the yaw rate the strokes command
+# The yaw rate's counterpart of MIN_SPEED_SCALE_MPS (a gait that does not turn), rad/s.
+MIN_YAW_SCALE_RADPS = 0.05
 
 
 @dataclass(frozen=True)
@@ -62,14 +73,18 @@ class RealismLimits:
                 )
 
 
-def speed_excess(speed_mps, kinematic_speed_mps, speed_factor: float):
+def speed_excess(
+    speed_mps, kinematic_speed_mps, speed_factor: float, min_scale: float = MIN_SPEED_SCALE_MPS
+):
     """How far the measured speed is above ``speed_factor`` x the kinematic speed, / limit.
 
     Vectorised; 0 inside the limit. Speeds are compared in magnitude (a gait walks one way).
+    A limit below ``min_scale`` is measured against ``min_scale`` (the yaw gate passes
+    :data:`MIN_YAW_SCALE_RADPS` and yaw rates, rad/s).
     """
     limit = speed_factor * np.abs(np.asarray(kinematic_speed_mps, dtype=float))
     over = np.abs(np.asarray(speed_mps, dtype=float)) - limit
-    return np.maximum(over, 0.0) / np.maximum(limit, MIN_SPEED_SCALE_MPS)
+    return np.maximum(over, 0.0) / np.maximum(limit, min_scale)
 
 
 def slip_excess(slip_mm, limit_mm: float):
@@ -98,6 +113,35 @@ def excesses(
         "foot_slip": float(slip_excess(slip, limits.slip_mm)),
         "mujoco_warning": float(untrusted(metrics.get(REASONS_KEY) or ())),
     }
+
+
+def twist_excesses(
+    metrics: Mapping[str, Any], limits: RealismLimits = RealismLimits()
+) -> Dict[str, float]:
+    """Every gate's excess for a steered gait (:data:`TWIST_GATES`).
+
+    ``metrics`` holds the planar speeds under the straight keys (``SPEED_KEY``: |(vx, vy)|
+    walked, ``KINEMATIC_KEY``: |(vx, vy)| of the strokes' twist, m/s) and the yaw rates
+    under :data:`YAW_KEY` and :data:`KINEMATIC_YAW_KEY` (rad/s).
+    """
+    over = excesses(metrics, limits)
+    over["yaw_excess"] = float(
+        speed_excess(
+            metrics.get(YAW_KEY) or 0.0,
+            metrics.get(KINEMATIC_YAW_KEY) or 0.0,
+            limits.speed_factor,
+            MIN_YAW_SCALE_RADPS,
+        )
+    )
+    return {gate: over[gate] for gate in TWIST_GATES}
+
+
+def twist_violations(
+    metrics: Mapping[str, Any], limits: RealismLimits = RealismLimits()
+) -> Tuple[str, ...]:
+    """The gates a steered gait fails (in :data:`TWIST_GATES` order); empty if realistic."""
+    over = twist_excesses(metrics, limits)
+    return tuple(gate for gate in TWIST_GATES if over[gate] > 0.0)
 
 
 def violations(

@@ -165,7 +165,19 @@ def configure_search(parser: argparse.ArgumentParser) -> None:
 
 
 def run_search(args: argparse.Namespace) -> int:
-    """Optuna search per target speed; writes best_gait.json."""
+    """Optuna search per target speed; writes best_gait.json (a ``steer:`` config: the
+    steering table, :mod:`dogzilla_gait.train.steer_search`)."""
+    from dogzilla_gait.train import steer_search
+
+    if args.config and not args.resume and steer_search.is_steer_config(args.config):
+        if args.storage or args.study:
+            raise ConfigError(
+                "a steering search keeps its studies in memory", "drop --storage and --study"
+            )
+        overrides = list(args.overrides) + calibration_overrides(args.calibration, False)
+        return steer_search.run_steer_command(
+            args.config, overrides, args.out, args.trials, not args.no_progress, command_line()
+        )
     from dogzilla_gait.train import config as train_config
     from dogzilla_gait.train import search, study_config
     from dogzilla_gait.train.artifacts import default_run_dir, read_json, require_resumable
