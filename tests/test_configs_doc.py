@@ -20,11 +20,10 @@ import yaml
 
 from dogzilla_gait.config import _MISSING, coerce, schema_fields
 from dogzilla_gait.envs import ENV_ID, RESIDUAL_ENV_ID, STEER_ENV_ID
-from dogzilla_gait.envs.disturbance import DisturbanceRanges
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
 from dogzilla_gait.envs.gait_render import RENDER_QUALITIES
 from dogzilla_gait.envs.gait_spaces import ACTION_RANGES
-from dogzilla_gait.envs.model import SimOptions
+from dogzilla_gait.envs.randomization import DisturbanceRanges, SimOptions
 from dogzilla_gait.envs.residual_env import DogzillaResidualEnv
 from dogzilla_gait.errors import DogzillaError
 from dogzilla_gait.policies import gait_file

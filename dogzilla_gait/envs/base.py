@@ -18,10 +18,10 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from dogzilla_gait.envs import disturbance, physics, sim
 from dogzilla_gait.envs import model as model_lib
+from dogzilla_gait.envs import physics, randomization, sim
 from dogzilla_gait.envs.gait_spaces import check_target_speed, check_target_speed_range
-from dogzilla_gait.envs.model import SimOptions
+from dogzilla_gait.envs.randomization import SimOptions
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies.calibration import load_calibration
 from dogzilla_gait.policies.calibration_data import NOMINAL_SERVO, Calibration
@@ -141,7 +141,7 @@ class EnvCore(gym.Env):
             setattr(self, f.name, getattr(settings, f.name))
         self.target_speed = self.target_speed_mps
         self.episode_randomization: Dict[str, Any] = {}
-        self.world = disturbance.World(latency_s=self.latency_s)
+        self.world = randomization.World(latency_s=self.latency_s)
 
     @property
     def worst_margin_error_m(self) -> float:
@@ -195,7 +195,7 @@ class EnvCore(gym.Env):
         ``payload`` adds the massless payload body a disturbed world loads (it is part of
         the model, so it changes the simulation only when a world gives it mass).
         """
-        extend = disturbance.add_payload_body if payload else None
+        extend = randomization.add_payload_body if payload else None
         self.sim = sim.Simulation(calibration, extend_spec=extend)
         self.physics = settings
         physics.apply(self.sim.model, self.physics)
@@ -216,11 +216,11 @@ class EnvCore(gym.Env):
             self.target_speed = self.target_speed_mps
 
     def _draw_model(
-        self, disturbances: Union[None, str, disturbance.DisturbanceRanges], duration_s: float
+        self, disturbances: Union[None, str, randomization.DisturbanceRanges], duration_s: float
     ) -> None:
         """This episode's model, world and randomisation, and fresh data for the model
-        (:func:`disturbance.episode_model`: nominal, randomised and/or disturbed)."""
-        self.model, self.world, self.episode_randomization = disturbance.episode_model(
+        (:func:`randomization.episode_model`: nominal, randomised and/or disturbed)."""
+        self.model, self.world, self.episode_randomization = randomization.episode_model(
             self.nominal_model,
             self.np_random,
             disturbances,

@@ -46,7 +46,7 @@ the last step's attitude.
 
 Disturbed worlds (``emulate --sim --slope-deg D --payload-g G``): the floor pitched by
 ``slope_deg`` (> 0: the robot walking +x walks uphill) and a payload on the base at an
-offset, made as the residual env makes them (:func:`~dogzilla_gait.envs.disturbance.
+offset, made as the residual env makes them (:func:`~dogzilla_gait.envs.randomization.
 apply_world` on the env's model with its payload body), so the env can score the same world.
 
 Measurements for the user (:meth:`SimBody.summary`): base position, distance along world
@@ -77,8 +77,8 @@ import mujoco
 import numpy as np
 
 from dogzilla_gait.envs import constants as consts
-from dogzilla_gait.envs import disturbance, servo_ctrl
 from dogzilla_gait.envs import model as model_lib
+from dogzilla_gait.envs import randomization, servo_ctrl
 from dogzilla_gait.envs import sim as sim_lib
 from dogzilla_gait.envs.residual_env import gravity_roll_pitch
 from dogzilla_gait.errors import ConfigError
@@ -143,7 +143,7 @@ def emulated_world(
     slope_deg: float = 0.0,
     payload_kg: float = 0.0,
     payload_offset_mm: Tuple[float, float, float] = DEFAULT_PAYLOAD_OFFSET_MM,
-) -> disturbance.World:
+) -> randomization.World:
     """The disturbed world of ``emulate --sim --slope-deg D --payload-g G`` (checked).
 
     Raises:
@@ -152,10 +152,10 @@ def emulated_world(
     values = (slope_deg, payload_kg) + tuple(payload_offset_mm)
     if not all(math.isfinite(v) for v in values):
         raise ConfigError(f"slope and payload must be finite, got {values}", "give numbers")
-    if abs(slope_deg) > disturbance.MAX_SLOPE_DEG:
+    if abs(slope_deg) > randomization.MAX_SLOPE_DEG:
         raise ConfigError(
-            f"a slope of {slope_deg:g} deg is steeper than {disturbance.MAX_SLOPE_DEG:g} deg",
-            f"give --slope-deg within ±{disturbance.MAX_SLOPE_DEG:g}",
+            f"a slope of {slope_deg:g} deg is steeper than {randomization.MAX_SLOPE_DEG:g} deg",
+            f"give --slope-deg within ±{randomization.MAX_SLOPE_DEG:g}",
         )
     if not 0.0 <= payload_kg <= MAX_PAYLOAD_KG:
         raise ConfigError(
@@ -163,7 +163,7 @@ def emulated_world(
             f"give --payload-g between 0 and {1000 * MAX_PAYLOAD_KG:g}",
         )
     offset_m = tuple(float(v) / 1000.0 for v in payload_offset_mm)
-    return disturbance.World(
+    return randomization.World(
         slope_pitch_deg=float(slope_deg),
         payload_kg=float(payload_kg),
         payload_offset_m=(offset_m[0], offset_m[1], offset_m[2]),
@@ -247,8 +247,12 @@ class SimBody:
                 "drop --lifted (and pass no model) with --slope-deg or --payload-g",
             )
         if disturbed:  # the residual env's model: its payload body, the world applied alike
-            model = sim_lib.Simulation(calibration, extend_spec=disturbance.add_payload_body).model
-            disturbance.apply_world(model, model, self.world, disturbance.WorldIds.lookup(model))
+            model = sim_lib.Simulation(
+                calibration, extend_spec=randomization.add_payload_body
+            ).model
+            randomization.apply_world(
+                model, model, self.world, randomization.WorldIds.lookup(model)
+            )
         elif model is None:
             model = model_lib.load_model(calibration=calibration, lifted=lifted)
         self.model = model

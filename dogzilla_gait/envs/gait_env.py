@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from dogzilla_gait.envs import ENV_ID, disturbance, physics, realism, servo_ctrl, sim
+from dogzilla_gait.envs import ENV_ID, physics, randomization, realism, servo_ctrl, sim
 from dogzilla_gait.envs.base import CoreSettings, EnvCore
 from dogzilla_gait.envs.gait_render import RENDER_QUALITIES, TrackingRender
 from dogzilla_gait.envs.gait_reward import CycleReward
@@ -23,7 +23,7 @@ from dogzilla_gait.envs.gait_spaces import (
     ActionMap,
     ObsField,
 )
-from dogzilla_gait.envs.model import SimOptions
+from dogzilla_gait.envs.randomization import SimOptions
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies.calibration_data import Calibration
 from dogzilla_gait.policies.gait import (
@@ -178,7 +178,7 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, EnvCore):
             Domain randomisation draws around the calibrated model: kp and kv
             scale its gains, and the latency range moves by its delay minus the
             nominal servo's 40 ms.
-        disturbances: disturbed worlds (:mod:`~dogzilla_gait.envs.disturbance`): None
+        disturbances: disturbed worlds (:mod:`~dogzilla_gait.envs.randomization`): None
             (none), a held-out world's name (that world every episode) or ranges (one
             world drawn per episode); a push lands at the start of the cycle it falls in.
 
@@ -236,7 +236,7 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, EnvCore):
         render_height: int = 360,
         render_quality: str = "full",
         calibration: Union[str, Path, Calibration, None] = None,
-        disturbances: Union[None, str, disturbance.DisturbanceRanges] = None,
+        disturbances: Union[None, str, randomization.DisturbanceRanges] = None,
     ) -> None:
         """Create the environment (the keywords: the class docstring's Arguments)."""
         keywords = dict(locals())
@@ -254,7 +254,7 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, EnvCore):
         self.base_params = GaitParams(**{name: keywords[name] for name in BASE_PARAM_KEYWORDS})
         self.max_cycles = int(max_cycles)
         self._calibrate(calibration, servo_speed_limit_radps)
-        self.disturbances = disturbance.disturbances_from(disturbances)
+        self.disturbances = randomization.disturbances_from(disturbances)
         if physics_timestep_s is None and core.randomize_options is not None:
             physics_timestep_s = core.randomize_options.physics_timestep_s
         settings = physics.PhysicsSettings(physics_timestep_s, impratio, foot_radius_mm)
@@ -340,7 +340,7 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, EnvCore):
         self._pending_ctrl = np.zeros((0, self.model.nu))
         self._latency_steps = int(round(self.latency_s / self.dt))
         self.episode_randomization: Dict[str, Any] = {}
-        self.world = disturbance.World(latency_s=self.latency_s)
+        self.world = randomization.World(latency_s=self.latency_s)
 
     def reset(
         self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None
@@ -383,10 +383,10 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, EnvCore):
     def _step(self, params: GaitParams, prev_action: np.ndarray):
         self._prev_action = prev_action
         tick = round((self._data.time - self.settle_s) / self.control_period_s)  # of the cycle
-        for push in disturbance.pushes_in(
+        for push in randomization.pushes_in(
             self.world, tick, tick + params.period_s / self.control_period_s
         ):
-            disturbance.apply_push(self.model, self._data, *push)
+            randomization.apply_push(self.model, self._data, *push)
         ctrl, planned_contacts = self._cycle_ctrl(params)
         result = self._run(ctrl)
         self._cycle += 1

@@ -10,10 +10,10 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from dogzilla_gait.envs import RESIDUAL_ENV_ID, constants, disturbance, physics, sim
+from dogzilla_gait.envs import RESIDUAL_ENV_ID, constants, physics, randomization, sim
 from dogzilla_gait.envs.base import CoreSettings, EnvCore, ended_terms
 from dogzilla_gait.envs.gait_spaces import ObsField
-from dogzilla_gait.envs.model import SimOptions
+from dogzilla_gait.envs.randomization import SimOptions
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies import gait_file as gait_file_lib
 from dogzilla_gait.policies import residual as residual_policy
@@ -133,7 +133,7 @@ class DogzillaResidualEnv(EnvCore):
     ## Starting State
     The ``home`` keyframe held for ``settle_s``, the TG at phase 0. With ``randomize`` the
     model's friction, masses, servo gains and latency are drawn per episode; with
-    ``disturb`` a world (:mod:`dogzilla_gait.envs.disturbance`: slope, pushes, payload,
+    ``disturb`` a world (:mod:`dogzilla_gait.envs.randomization`: slope, pushes, payload,
     floor friction, battery sag, 40-100 ms latency) is drawn too. ``reset(options=
     {"world": NAME})`` puts the robot into one of the named held-out worlds
     (``HELD_OUT_WORLDS``), drawn from that world's own seed; ``{"target_speed_mps": V}``
@@ -217,7 +217,7 @@ class DogzillaResidualEnv(EnvCore):
         randomize: bool = False,
         randomize_options: Optional[SimOptions] = None,
         disturb: bool = False,
-        disturbances: Optional[disturbance.DisturbanceRanges] = None,
+        disturbances: Optional[randomization.DisturbanceRanges] = None,
         physics_timestep_s: Optional[float] = None,
     ) -> None:
         """Create the environment (the keywords: the class docstring's Arguments)."""
@@ -245,9 +245,9 @@ class DogzillaResidualEnv(EnvCore):
             )
         self.disturb = bool(disturb)
         self.disturbances = (
-            disturbance.DisturbanceRanges()
+            randomization.DisturbanceRanges()
             if disturbances is None
-            else disturbance.ranges_from(disturbances)
+            else randomization.ranges_from(disturbances)
         )
         self._build_model(physics.PhysicsSettings(physics_timestep_s, None, None))
         self._init_ticks()
@@ -290,7 +290,7 @@ class DogzillaResidualEnv(EnvCore):
                 f"use a multiple of {self.dt:g} s, e.g. 0.02",
             )
         self.max_ticks = max(1, int(round(self.max_duration_s / self.control_period_s)))
-        self.world_ids = disturbance.WorldIds.lookup(self.model)
+        self.world_ids = randomization.WorldIds.lookup(self.model)
         self._ids = constants.lookup_ids(self.model)
         self._joint_pos_adr = self._ids.joint_pos_adr
         self._imu_quat = self._ids.sensors[constants.IMU_QUAT_SENSOR]
@@ -467,8 +467,8 @@ class DogzillaResidualEnv(EnvCore):
         return self._observation(), reward, fell, done and not fell, info
 
     def apply_push(self, jx_ns: float, jy_ns: float) -> None:
-        """A horizontal impulse (N·s) on the robot, now (:func:`disturbance.apply_push`)."""
-        disturbance.apply_push(self.model, self.data, jx_ns, jy_ns)
+        """A horizontal impulse (N·s) on the robot, now (:func:`randomization.apply_push`)."""
+        randomization.apply_push(self.model, self.data, jx_ns, jy_ns)
 
     def _run_tick(self) -> Tuple[float, float, float]:
         """``substeps`` physics steps (the command in force follows the latency).

@@ -444,17 +444,6 @@ def _flat_floor_slip_m(vx, vy, wx, wy, depth, loaded, dt_s: float) -> np.ndarray
     return np.add.reduce(np.where(loaded, speed, 0.0), axis=-1) * dt_s
 
 
-def randomize_model(
-    model: mujoco.MjModel,
-    nominal: mujoco.MjModel,
-    rng: np.random.Generator,
-    options: Optional[model_lib.SimOptions] = None,
-) -> Dict[str, Any]:
-    """Draw friction, masses, servo gains and latency for one episode into ``model``."""
-    opts = options if options is not None else model_lib.SimOptions(randomize=True)
-    return model_lib.randomize(model, rng, opts, nominal=nominal)
-
-
 def rate_limit(ctrl: np.ndarray, dt: float, max_speed: float, start: np.ndarray) -> np.ndarray:
     """Limit how fast targets change (rad/s) starting from ``start``."""
     return servo_ctrl.rate_limit_ctrl(ctrl, dt, max_speed, start)

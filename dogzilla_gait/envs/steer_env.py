@@ -9,12 +9,12 @@ from typing import Any, Dict, Mapping, Optional, Tuple, Union
 import numpy as np
 from gymnasium import spaces
 
-from dogzilla_gait.envs import STEER_ENV_ID, disturbance, realism
+from dogzilla_gait.envs import STEER_ENV_ID, randomization, realism
 from dogzilla_gait.envs.base import ended_terms
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
 from dogzilla_gait.envs.gait_rollout import CycleMetrics, SteeredCycle
 from dogzilla_gait.envs.gait_spaces import OBS_BOUND, OBS_FIELDS, ObsField
-from dogzilla_gait.envs.model import SimOptions
+from dogzilla_gait.envs.randomization import SimOptions
 from dogzilla_gait.envs.steer_cycle import (
     DEFAULT_STEER_FIELDS,
     body_twist,
@@ -164,7 +164,7 @@ class DogzillaSteerEnv(DogzillaGaitEnv):
         servo_speed_limit_radps: Optional[float] = None,
         randomize: bool = False,
         randomize_options: Optional[SimOptions] = None,
-        disturbances: Union[None, str, disturbance.DisturbanceRanges] = None,
+        disturbances: Union[None, str, randomization.DisturbanceRanges] = None,
         physics_timestep_s: Optional[float] = None,
         impratio: Optional[float] = None,
         foot_radius_mm: Optional[float] = None,
@@ -288,10 +288,10 @@ class DogzillaSteerEnv(DogzillaGaitEnv):
             return self._invalid(info, reason)
         cycle = SteeredCycle.of(params, strokes)
         tick = round((self._data.time - self.settle_s) / self.control_period_s)
-        for push in disturbance.pushes_in(
+        for push in randomization.pushes_in(
             self.world, tick, tick + params.period_s / self.control_period_s
         ):
-            disturbance.apply_push(self.model, self._data, *push)
+            randomization.apply_push(self.model, self._data, *push)
         ctrl, _ = self._cycle_ctrl(cycle)
         result = self._run(ctrl)
         if result["unstable"]:

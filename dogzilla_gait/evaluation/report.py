@@ -19,7 +19,7 @@ import numpy as np
 from dogzilla_gait.envs import metrics as metric_names
 from dogzilla_gait.envs.evaluate import Chooser, evaluate_params
 from dogzilla_gait.envs.gait_spaces import check_target_speed
-from dogzilla_gait.envs.model import SimOptions
+from dogzilla_gait.envs.randomization import SimOptions
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.evaluation.progress import Progress
 from dogzilla_gait.evaluation.trace import EpisodeTrace, TraceRecorder

@@ -2,7 +2,7 @@
 
 A residual policy acts every control tick, so its report is a per-tick trace rather than
 the per-cycle report of a gait: for each target speed one deterministic episode in a named
-held-out disturbed world (:data:`~dogzilla_gait.envs.disturbance.HELD_OUT_WORLDS`), and
+held-out disturbed world (:data:`~dogzilla_gait.envs.randomization.HELD_OUT_WORLDS`), and
 the report shows the world (its values, the pushes in time, the slope against what the
 IMU reads) and the policy's residuals over time, per leg and axis, with its phase-rate
 change. Written to ``RUN_DIR/report/`` (``report.html``, PNGs, ``report.json``) through a
@@ -153,7 +153,7 @@ def evaluate_residual_run(
     """
     import shutil
 
-    from dogzilla_gait.envs.disturbance import held_out_world
+    from dogzilla_gait.envs.randomization import held_out_world
     from dogzilla_gait.evaluation import outputs
     from dogzilla_gait.evaluation.residual_figures import plot_disturbance, plot_residuals
 

@@ -9,7 +9,7 @@ Per training seed, at one simulated-time budget each (settling after resets incl
 - ``ppo``: the per-cycle PPO policy on DogzillaGait-v1, trained in those worlds;
 - ``tg`` (no training, one row): the residual policy's trajectory generator alone.
 
-Every result is then scored on :data:`~dogzilla_gait.envs.disturbance.HELD_OUT_WORLDS`
+Every result is then scored on :data:`~dogzilla_gait.envs.randomization.HELD_OUT_WORLDS`
 (``flat`` is reported apart, as flat nominal ground) at each bench speed, one episode of
 ``--duration`` simulated seconds each. The residual policy, the CMA-ES gait and the TG are
 scored in DogzillaResidual-v0 (a fixed gait is its TG with zero residual, pushes on their
@@ -182,7 +182,7 @@ def format_table(rows: Sequence[Dict[str, Any]]) -> str:
 # ------------------------------------------------------------------------------ scoring
 def world_names(short: bool) -> List[str]:
     """The held-out worlds scored (all of them, or --short's three)."""
-    from dogzilla_gait.envs.disturbance import HELD_OUT_WORLDS
+    from dogzilla_gait.envs.randomization import HELD_OUT_WORLDS
 
     return list(SHORT_WORLDS) if short else [w.name for w in HELD_OUT_WORLDS]
 
@@ -202,7 +202,7 @@ def score_per_tick(
     act: Callable[[np.ndarray], np.ndarray], env_kwargs: Dict[str, Any], held_out: HeldOut
 ) -> List[Dict[str, Any]]:
     """``act`` (a residual policy, or zero for a fixed gait) in every held-out world."""
-    from dogzilla_gait.envs.disturbance import held_out_world
+    from dogzilla_gait.envs.randomization import held_out_world
     from dogzilla_gait.envs.residual_env import DogzillaResidualEnv
     from dogzilla_gait.train.residual_eval import evaluate_residual_episodes
 
@@ -240,8 +240,8 @@ def _action_size(env_kwargs: Dict[str, Any]) -> int:
 
 def score_per_cycle(run_dir: Path, held_out: HeldOut) -> List[Dict[str, Any]]:
     """A per-cycle PPO run (DogzillaGait-v1) choosing its gait every cycle in every world."""
-    from dogzilla_gait.envs.disturbance import held_out_world
     from dogzilla_gait.envs.evaluate import evaluate_params
+    from dogzilla_gait.envs.randomization import held_out_world
     from dogzilla_gait.train.policy import load_run
 
     trained = load_run(run_dir, which="last")

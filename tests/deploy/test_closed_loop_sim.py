@@ -36,7 +36,7 @@ from dogzilla_gait.deploy.wire import (
 from dogzilla_gait.deploy.wire.driver import Dogzilla  # noqa: E402
 from dogzilla_gait.emulator.pty_emulator import PtyEmulator  # noqa: E402
 from dogzilla_gait.emulator.virtual_robot import VirtualDogzilla  # noqa: E402
-from dogzilla_gait.envs import disturbance  # noqa: E402
+from dogzilla_gait.envs import randomization  # noqa: E402
 from dogzilla_gait.envs.emulated_body import SimBody  # noqa: E402
 from dogzilla_gait.envs.residual_env import DogzillaResidualEnv  # noqa: E402
 from dogzilla_gait.policies.actor import load_policy  # noqa: E402
@@ -57,7 +57,7 @@ def _world_ranges(slope_deg, payload_kg):
     x, y, z = (
         1000 * v for v in SimBody(slope_deg=slope_deg, payload_kg=payload_kg).world.payload_offset_m
     )
-    return disturbance.DisturbanceRanges.none().replace(
+    return randomization.DisturbanceRanges.none().replace(
         slope_pitch_deg=(slope_deg, slope_deg),
         payload_kg=(payload_kg, payload_kg),
         payload_offset_x_mm=(x, x),

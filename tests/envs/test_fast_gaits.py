@@ -16,7 +16,7 @@ from dogzilla_gait.envs import realism
 from dogzilla_gait.envs.evaluate import evaluate_params
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
 from dogzilla_gait.envs.gait_reward import REWARD_TERMS
-from dogzilla_gait.envs.model import SimOptions
+from dogzilla_gait.envs.randomization import SimOptions
 from dogzilla_gait.errors import ConfigError, ParameterError
 from dogzilla_gait.evaluation import convergence, top_speed
 from dogzilla_gait.policies.gait import GaitParams

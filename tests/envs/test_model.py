@@ -16,7 +16,7 @@ import pytest
 
 from dogzilla_gait.envs import constants as consts
 from dogzilla_gait.envs import model as model_lib
-from dogzilla_gait.envs import servo_ctrl
+from dogzilla_gait.envs import randomization, servo_ctrl
 from dogzilla_gait.errors import ArtifactError, ConfigError
 from dogzilla_gait.policies import kinematics as kin
 
@@ -320,10 +320,10 @@ def test_rate_limit_ctrl_equals_a_plain_loop_on_random_commands() -> None:
 # Randomisation and options
 # ---------------------------------------------------------------------------------------
 def test_randomize_is_reproducible_and_stays_in_range(model: mujoco.MjModel, ids: consts.ModelIds):
-    options = model_lib.SimOptions(randomize=True, seed=7)
+    options = randomization.SimOptions(randomize=True, seed=7)
     first, second, other = copy.copy(model), copy.copy(model), copy.copy(model)
-    drawn = model_lib.randomize(first, options.make_rng(), options, nominal=model)
-    again = model_lib.randomize(second, options.make_rng(), options, nominal=model)
+    drawn = randomization.randomize_model(first, options.make_rng(), options, nominal=model)
+    again = randomization.randomize_model(second, options.make_rng(), options, nominal=model)
     for key in drawn:
         np.testing.assert_array_equal(drawn[key], again[key])
     for field in (
@@ -334,7 +334,9 @@ def test_randomize_is_reproducible_and_stays_in_range(model: mujoco.MjModel, ids
         "actuator_biasprm",
     ):
         np.testing.assert_array_equal(getattr(first, field), getattr(second, field))
-    different = model_lib.randomize(other, np.random.default_rng(8), options, nominal=model)
+    different = randomization.randomize_model(
+        other, np.random.default_rng(8), options, nominal=model
+    )
     assert not np.array_equal(drawn["kp"], different["kp"])
 
     lo, hi = options.foot_friction_range
@@ -348,14 +350,14 @@ def test_randomize_is_reproducible_and_stays_in_range(model: mujoco.MjModel, ids
     assert 0.020 <= drawn["latency_s"] <= 0.080
     assert drawn["latency_steps"] == round(drawn["latency_s"] / model.opt.timestep)
     # Re-randomising from the nominal model does not compound the factors.
-    model_lib.randomize(first, np.random.default_rng(9), options, nominal=model)
+    randomization.randomize_model(first, np.random.default_rng(9), options, nominal=model)
     assert np.all(np.abs(first.actuator_gainprm[:, 0] / kp_nominal - 1.0) <= 0.2 + 1e-12)
 
 
 def test_randomized_foot_friction_is_what_the_contacts_use(model: mujoco.MjModel):
-    options = model_lib.SimOptions(randomize=True, foot_friction_range=(0.5, 0.7), seed=1)
+    options = randomization.SimOptions(randomize=True, foot_friction_range=(0.5, 0.7), seed=1)
     randomized = copy.copy(model)
-    drawn = model_lib.randomize(randomized, options.make_rng(), options)
+    drawn = randomization.randomize_model(randomized, options.make_rng(), options)
     data = mujoco.MjData(randomized)
     model_lib.reset_to_home(randomized, data)
     for _ in range(20):
@@ -372,13 +374,13 @@ def test_randomized_foot_friction_is_what_the_contacts_use(model: mujoco.MjModel
 
 
 def test_sim_options_validate_and_convert() -> None:
-    options = model_lib.SimOptions(latency_range_s=[0.01, 0.05])  # as a YAML list
+    options = randomization.SimOptions(latency_range_s=[0.01, 0.05])  # as a YAML list
     assert options.latency_range_s == (0.01, 0.05)
-    assert model_lib.SimOptions().latency_steps(0.002) == 20
-    assert "seed" in model_lib.SimOptions.field_names()
+    assert randomization.SimOptions().latency_steps(0.002) == 20
+    assert "seed" in randomization.SimOptions.field_names()
     with pytest.raises(ConfigError, match="kp_scale_range"):
-        model_lib.SimOptions(kp_scale_range=(1.2, 0.8))
+        randomization.SimOptions(kp_scale_range=(1.2, 0.8))
     with pytest.raises(ConfigError):
-        model_lib.SimOptions(servo_speed_limit_rad_s=0.0)
+        randomization.SimOptions(servo_speed_limit_rad_s=0.0)
     with pytest.raises(ConfigError):
-        model_lib.SimOptions(foot_friction_range=(0.0, 1.0))
+        randomization.SimOptions(foot_friction_range=(0.0, 1.0))

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
-from dogzilla_gait.envs.model import SimOptions
+from dogzilla_gait.envs.randomization import SimOptions
 from dogzilla_gait.policies.gait_file import load_gait_file, model_hash
 from tests.train.conftest import REPO, TINY_SEARCH, TINY_TRAIN, cli, write_yaml
 

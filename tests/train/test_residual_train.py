@@ -119,7 +119,7 @@ def test_evaluate_a_residual_run_reports_the_world_and_the_residuals(residual_ru
     the residuals per leg over time, inside their bounds."""
     import matplotlib.image
 
-    from dogzilla_gait.envs import disturbance
+    from dogzilla_gait.envs import randomization
     from dogzilla_gait.policies.gait_file import load_gait_file
 
     run_dir, _ = residual_run
@@ -130,11 +130,11 @@ def test_evaluate_a_residual_run_reports_the_world_and_the_residuals(residual_ru
     )  # fmt: skip
     assert "pushes-0.5Ns" in proc.stdout and (report / "report.html").is_file()
     doc = json.loads((report / "report.json").read_text())
-    held = disturbance.held_out_world("pushes-0.5Ns")
+    held = randomization.held_out_world("pushes-0.5Ns")
     gait = load_gait_file(REPO / "configs/gaits/fast.json")
     for episode, speed in zip(doc["episodes"], (0.10, 0.15)):
         duration = 4 * gait.params_for_speed(speed).period_s
-        world = disturbance.draw_world(
+        world = randomization.draw_world(
             held.ranges, np.random.default_rng(held.seed), 0.02, duration
         )
         assert doc["world"]["floor_friction"] == world.floor_friction == 1.0

@@ -1,7 +1,7 @@
-"""Disturbed worlds: slopes, pushes, payloads, floors, battery sag and latency.
+"""Each episode's world: domain randomisation and disturbances, in one place.
 
-On top of the model randomisation of :func:`dogzilla_gait.envs.model.randomize`
-(foot friction, masses, servo gains), :class:`DisturbanceRanges` describes what a world
+:class:`SimOptions` and :func:`randomize_model` draw the model randomisation (foot friction,
+masses, servo gains, latency); :class:`DisturbanceRanges` describes what a world
 may do to the robot; :func:`draw_world` draws one :class:`World` from a generator (one
 draw per episode, in a fixed order, so a seed gives one world), and :func:`apply_world`
 writes it into a model. :data:`HELD_OUT_WORLDS` is the named set of fixed worlds every
@@ -35,7 +35,7 @@ import mujoco
 import numpy as np
 
 from dogzilla_gait.envs import constants
-from dogzilla_gait.envs import model as model_lib
+from dogzilla_gait.envs.physics import check_timestep
 from dogzilla_gait.errors import ConfigError
 
 Range = Tuple[float, float]
@@ -43,6 +43,170 @@ PAYLOAD_BODY = "env_payload"  # added by add_payload_body, not part of the robot
 PAYLOAD_RADIUS_M = 0.02  # its inertia: a solid sphere of this radius
 MAX_SLOPE_DEG = 20.0
 MAX_BATTERY_SAG = 0.5
+
+
+# ---------------------------------------------------------------------------------------
+# Domain randomisation: foot friction, masses, servo gains, latency
+# ---------------------------------------------------------------------------------------
+def check_range_pair(
+    owner: str, name: str, value: Any, minimum: Optional[float] = None
+) -> Tuple[float, float]:
+    """``value`` as a uniform range ``(low, high)`` of floats, low <= high (and >= minimum).
+
+    Raises:
+        ConfigError: not a pair of numbers, or not such a range; names ``owner.name``.
+    """
+    try:
+        low, high = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ConfigError(
+            f"{owner}.{name} must be a pair (low, high), got {value!r}",
+            f"write {name}: [low, high]",
+        ) from None
+    bound = "low <= high" if minimum is None else f"{minimum:g} <= low <= high"
+    floor = -math.inf if minimum is None else minimum
+    if not (math.isfinite(low) and math.isfinite(high) and floor <= low <= high):
+        raise ConfigError(
+            f"{owner}.{name} = ({low}, {high}) is not a range {bound}",
+            f"give {name} as [low, high] with {bound}",
+        )
+    return low, high
+
+
+_RANGE_FIELDS = (
+    "foot_friction_range",
+    "mass_scale_range",
+    "kp_scale_range",
+    "kv_scale_range",
+    "latency_range_s",
+)
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    """Sim-to-real options: command latency, servo speed limit, domain randomisation.
+
+    Without ``randomize`` the env uses the model's nominal values and ``latency_s``; with
+    it, :func:`randomize_model` draws a new world per episode from the ranges below (uniform).
+    Sources: ``/work/shared/reference/dogzilla-s1.md`` and the model README.
+
+    Attributes:
+        latency_s: nominal command latency (s). Bench fit on an XGO-Lite2 servo: 39.9 ms.
+        servo_speed_limit_rad_s: slew limit on the commanded angles (rad/s), applied by
+            :func:`rate_limit_ctrl`; ``math.inf`` disables it. Servo datasheet: 0.1 s/60°.
+        randomize: draw friction, masses, servo gains and latency per episode.
+        foot_friction_range: sliding friction coefficient of the rubber feet.
+        mass_scale_range: factor on every body's mass and inertia (one draw per body).
+        kp_scale_range: factor on each servo's position gain kp (one draw per servo).
+        kv_scale_range: factor on each servo's velocity gain kv (one draw per servo).
+        latency_range_s: command latency (s); 33-77 ms measured onset, 40-100 ms quoted.
+        seed: seed of :meth:`make_rng` (None draws one from the OS).
+        physics_timestep_s: physics timestep of the simulation, s (None: the model's).
+    """
+
+    latency_s: float = 0.040
+    servo_speed_limit_rad_s: float = 10.5
+    randomize: bool = False
+    foot_friction_range: Range = (0.6, 1.2)
+    mass_scale_range: Range = (0.9, 1.1)
+    kp_scale_range: Range = (0.8, 1.2)
+    kv_scale_range: Range = (0.8, 1.2)
+    latency_range_s: Range = (0.020, 0.080)
+    seed: Optional[int] = None
+    physics_timestep_s: Optional[float] = None
+
+    def __post_init__(self) -> None:
+        check_timestep(self.physics_timestep_s, "SimOptions.physics_timestep_s")
+        for name in _RANGE_FIELDS:
+            pair = check_range_pair("SimOptions", name, getattr(self, name), minimum=0.0)
+            object.__setattr__(self, name, pair)  # YAML lists become tuples
+        if self.foot_friction_range[0] <= 0.0 or self.mass_scale_range[0] <= 0.0:
+            raise ConfigError(
+                "SimOptions friction and mass ranges must be strictly positive",
+                "raise the low end of foot_friction_range / mass_scale_range above 0",
+            )
+        if not (self.latency_s >= 0.0 and math.isfinite(self.latency_s)):
+            raise ConfigError(f"SimOptions.latency_s = {self.latency_s} must be >= 0", "fix it")
+        if not self.servo_speed_limit_rad_s > 0.0:
+            raise ConfigError(
+                f"SimOptions.servo_speed_limit_rad_s = {self.servo_speed_limit_rad_s} must be > 0",
+                "give a positive speed, or .inf to disable the limit",
+            )
+
+    @classmethod
+    def field_names(cls) -> Tuple[str, ...]:
+        """Names of all options (for config loaders that reject unknown keys)."""
+        return tuple(f.name for f in fields(cls))
+
+    def latency_steps(self, timestep_s: float) -> int:
+        """Nominal latency in whole physics steps of ``timestep_s``."""
+        return int(round(self.latency_s / timestep_s))
+
+    def make_rng(self) -> np.random.Generator:
+        """A generator seeded with :attr:`seed`."""
+        return np.random.default_rng(self.seed)
+
+
+def randomize_model(
+    model: mujoco.MjModel,
+    rng: np.random.Generator,
+    options: SimOptions,
+    nominal: Optional[mujoco.MjModel] = None,
+) -> Dict[str, Any]:
+    """Draw a randomised world and write it into ``model`` in place.
+
+    Changes foot friction, every body's mass and inertia, and each servo's kp and kv
+    (MuJoCo position actuator: ``force = kp·(ctrl − q) − kv·q̇``, so ``gainprm[0] = kp``,
+    ``biasprm[1] = −kp``, ``biasprm[2] = −kv``), then refreshes the derived constants
+    with ``mj_setConst``. Draws happen in a fixed order, so the same generator state gives
+    the same world. Latency is drawn here too but applied by :func:`delay_ctrl`.
+
+    Args:
+        model: the model to change (a copy of the nominal one, e.g. ``copy.copy(nominal)``).
+        rng: the generator (e.g. ``options.make_rng()`` once per env).
+        options: the ranges.
+        nominal: where the nominal values are read from; by default ``model`` itself, in
+            which case calling this twice on the same model compounds the factors. Pass the
+            nominal model to re-randomise one working copy every episode.
+
+    Returns:
+        What was drawn (plain values, ready for ``info`` or a log):
+        ``foot_friction`` (4,) sliding friction per foot, LEGS order;
+        ``mass_scale`` (nbody,) factor on each body's mass and inertia (1 for the world);
+        ``kp`` (12,) position gain per servo, N·m/rad, actuator order;
+        ``kv`` (12,) velocity gain per servo, N·m·s/rad;
+        ``latency_s`` command latency, s; ``latency_steps`` the same in physics steps
+        (rounded), for :func:`delay_ctrl`.
+    """
+    ids = constants.lookup_ids(model)
+    base = nominal if nominal is not None else model
+    nominal_mass = base.body_mass.copy()
+    nominal_inertia = base.body_inertia.copy()
+    nominal_kp = base.actuator_gainprm[ids.actuators, 0].copy()
+    nominal_kv = -base.actuator_biasprm[ids.actuators, 2]
+
+    friction = rng.uniform(*options.foot_friction_range, size=constants.NUM_LEGS)
+    mass_scale = np.ones(model.nbody)
+    mass_scale[1:] = rng.uniform(*options.mass_scale_range, size=model.nbody - 1)
+    kp = nominal_kp * rng.uniform(*options.kp_scale_range, size=constants.NUM_ACTUATORS)
+    kv = nominal_kv * rng.uniform(*options.kv_scale_range, size=constants.NUM_ACTUATORS)
+    latency_s = float(rng.uniform(*options.latency_range_s))
+
+    model.geom_friction[ids.foot_geoms, 0] = friction
+    model.body_mass[:] = nominal_mass * mass_scale
+    model.body_inertia[:] = nominal_inertia * mass_scale[:, None]
+    model.actuator_gainprm[ids.actuators, 0] = kp
+    model.actuator_biasprm[ids.actuators, 1] = -kp
+    model.actuator_biasprm[ids.actuators, 2] = -kv
+    mujoco.mj_setConst(model, mujoco.MjData(model))
+    return {
+        "foot_friction": friction,
+        "mass_scale": mass_scale,
+        "kp": kp,
+        "kv": kv,
+        "latency_s": latency_s,
+        "latency_steps": int(round(latency_s / model.opt.timestep)),
+    }
 
 
 @dataclass(frozen=True)
@@ -80,7 +244,7 @@ class DisturbanceRanges:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            pair = model_lib.check_range_pair("DisturbanceRanges", f.name, getattr(self, f.name))
+            pair = check_range_pair("DisturbanceRanges", f.name, getattr(self, f.name))
             object.__setattr__(self, f.name, pair)  # YAML lists become tuples
         limits = {
             "slope_pitch_deg": (-MAX_SLOPE_DEG, MAX_SLOPE_DEG),
@@ -418,8 +582,8 @@ def episode_model(
     model = copy.deepcopy(nominal)
     randomization: Dict[str, Any] = {}
     if randomize:
-        randomization = model_lib.randomize(
-            model, rng, randomize_options or model_lib.SimOptions(randomize=True), nominal
+        randomization = randomize_model(
+            model, rng, randomize_options or SimOptions(randomize=True), nominal
         )
         world = World(latency_s=randomization["latency_s"])
     if ranges is not None:

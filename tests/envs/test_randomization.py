@@ -8,11 +8,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from dogzilla_gait.envs import constants, disturbance
+from dogzilla_gait.envs import constants, randomization
 from dogzilla_gait.envs.residual_env import DogzillaResidualEnv
 from dogzilla_gait.errors import ConfigError
 
-NONE = disturbance.DisturbanceRanges.none()
+NONE = randomization.DisturbanceRanges.none()
 
 
 def _env_in(ranges, **kwargs):
@@ -124,7 +124,7 @@ def test_a_push_changes_the_robots_momentum_by_its_impulse():
 
 def test_pushes_fall_on_ticks_at_the_drawn_interval():
     ranges = NONE.replace(push_impulse_ns=(0.1, 0.1), push_interval_s=(0.5, 0.5))
-    world = disturbance.draw_world(ranges, np.random.default_rng(0), 0.02, 2.2)
+    world = randomization.draw_world(ranges, np.random.default_rng(0), 0.02, 2.2)
     assert [p[0] for p in world.pushes] == [25, 50, 75, 100]
     assert all(math.hypot(p[1], p[2]) == pytest.approx(0.1) for p in world.pushes)
 
@@ -143,7 +143,7 @@ def test_latency_delays_the_commands_by_its_physics_steps():
 
 
 def test_held_out_worlds_are_fixed_by_name_whatever_the_episode_seed():
-    names = [w.name for w in disturbance.HELD_OUT_WORLDS]
+    names = [w.name for w in randomization.HELD_OUT_WORLDS]
     assert len(set(names)) == len(names) and "flat" in names
     e = DogzillaResidualEnv()
     _, first = e.reset(seed=1, options={"world": "mixed-1"})
@@ -155,10 +155,10 @@ def test_held_out_worlds_are_fixed_by_name_whatever_the_episode_seed():
 
 
 def test_draws_stay_inside_the_ranges():
-    ranges = disturbance.DisturbanceRanges()
+    ranges = randomization.DisturbanceRanges()
     rng = np.random.default_rng(3)
     for _ in range(50):
-        w = disturbance.draw_world(ranges, rng, 0.02, 8.0)
+        w = randomization.draw_world(ranges, rng, 0.02, 8.0)
         assert -6 <= w.slope_pitch_deg <= 6 and -6 <= w.slope_roll_deg <= 6
         assert 0 <= w.payload_kg <= 0.150 and 0.4 <= w.floor_friction <= 1.2
         assert 0 <= w.battery_sag <= 0.15 and 0.040 <= w.latency_s <= 0.100
@@ -175,7 +175,7 @@ def test_draws_stay_inside_the_ranges():
 )
 def test_bad_ranges_are_refused(changes):
     with pytest.raises(ConfigError):
-        disturbance.DisturbanceRanges().replace(**changes)
+        randomization.DisturbanceRanges().replace(**changes)
 
 
 # ---- DogzillaGait-v1 in the same disturbed worlds -------------------------------------
@@ -194,7 +194,7 @@ def test_the_gait_env_runs_in_the_residual_envs_held_out_world():
     np.testing.assert_allclose(g.model.opt.gravity, r.model.opt.gravity)
     assert mujoco.mj_getTotalmass(g.model) == pytest.approx(mujoco.mj_getTotalmass(r.model))
     np.testing.assert_allclose(g.model.actuator_forcerange, r.model.actuator_forcerange)
-    floor_geom = disturbance.WorldIds.lookup(g.model).floor_geom
+    floor_geom = randomization.WorldIds.lookup(g.model).floor_geom
     floor = [c for c in g.data.contact[: g.data.ncon] if floor_geom in c.geom]
     assert floor and all(c.friction[0] == pytest.approx(0.4) for c in floor)
 
@@ -210,7 +210,7 @@ def test_the_gait_env_gives_each_push_at_the_start_of_its_cycle():
     base = e.sim.base_body_id
     seen = []
     pushed = []
-    original = disturbance.apply_push
+    original = randomization.apply_push
 
     def spy(model, data, jx, jy):
         pushed.append((round(data.time - e.settle_s, 6), jx, jy))
@@ -219,12 +219,12 @@ def test_the_gait_env_gives_each_push_at_the_start_of_its_cycle():
         original(model, data, jx, jy)
         seen.append(((data.qvel[:2] - v0) * mass).tolist())
 
-    disturbance.apply_push = spy
+    randomization.apply_push = spy
     try:
         for _ in range(4):  # cycles start at 0, 0.6, 1.2, 1.8 s
             e.step_params(e.base_params)
     finally:
-        disturbance.apply_push = original
+        randomization.apply_push = original
     # 0.9 s falls in the cycle from 0.6 s, 1.8 s starts the fourth cycle.
     assert [t for t, *_ in pushed] == pytest.approx([0.6, 1.8])
     for (_, jx, jy), dp in zip(pushed, seen):
