@@ -185,6 +185,30 @@ def tilt_deg(quat: np.ndarray) -> float:
     return math.degrees(math.acos(max(-1.0, min(1.0, up_z))))
 
 
+def _body_model(
+    model: Optional[mujoco.MjModel],
+    calibration: Optional[Calibration],
+    lifted: bool,
+    world: randomization.World,
+    disturbed: bool,
+) -> mujoco.MjModel:
+    """The body's model: the given one, the residual env's with the world (a slope or a
+    payload), or the robot's own (lifted or on the floor)."""
+    if disturbed and (lifted or model is not None):
+        raise ConfigError(
+            "a slope or payload needs the robot on the floor of the env's model",
+            "drop --lifted (and pass no model) with --slope-deg or --payload-g",
+        )
+    if disturbed:  # the residual env's model: its payload body, the world applied alike
+        extend = randomization.add_payload_body
+        model = sim_lib.Simulation(calibration, extend_spec=extend).model
+        randomization.apply_world(model, model, world, randomization.WorldIds.lookup(model))
+        return model
+    if model is None:
+        return model_lib.load_model(calibration=calibration, lifted=lifted)
+    return model
+
+
 class SimBody:
     """A :class:`~dogzilla_gait.emulator.virtual_robot.BodyBackend` that steps the MuJoCo model.
 
@@ -240,21 +264,7 @@ class SimBody:
         self.calibration = calibration
         self._geometry = calibration.geometry if calibration is not None else DEFAULT_GEOMETRY
         self.world = emulated_world(slope_deg, payload_kg, payload_offset_mm)
-        disturbed = bool(slope_deg or payload_kg)
-        if disturbed and (lifted or model is not None):
-            raise ConfigError(
-                "a slope or payload needs the robot on the floor of the env's model",
-                "drop --lifted (and pass no model) with --slope-deg or --payload-g",
-            )
-        if disturbed:  # the residual env's model: its payload body, the world applied alike
-            model = sim_lib.Simulation(
-                calibration, extend_spec=randomization.add_payload_body
-            ).model
-            randomization.apply_world(
-                model, model, self.world, randomization.WorldIds.lookup(model)
-            )
-        elif model is None:
-            model = model_lib.load_model(calibration=calibration, lifted=lifted)
+        model = _body_model(model, calibration, lifted, self.world, bool(slope_deg or payload_kg))
         self.model = model
         gravity = np.array(self.model.opt.gravity)
         self._up = -gravity / np.linalg.norm(gravity)

@@ -344,10 +344,10 @@ def command_table_from_dict(doc: Any, where: str = "steering table") -> CommandT
         raise ArtifactError(f"{where}: rows must be a list", "fix the file")
     rows: Dict[Tuple[int, int, int], TableRow] = {}
     for n, entry in enumerate(rows_doc):
-        key, row = _row(entry, axes, f"{where}: rows[{n}]")
-        if key in rows:
+        node, row = _row(entry, axes, f"{where}: rows[{n}]")
+        if node in rows:
             raise ArtifactError(f"{where}: rows[{n}] repeats a node", "keep one row per node")
-        rows[key] = row
+        rows[node] = row
     expected = len(axes[0]) * len(axes[1]) * len(axes[2])
     if len(rows) != expected:
         raise ArtifactError(
