@@ -44,6 +44,8 @@ COMMANDS: Dict[str, Tuple[str, str, Optional[str]]] = {
     "convergence": (".evaluation.convergence", "re-evaluate a gait at finer timesteps and"
                     " varied contacts (is it trustworthy?)", "sim"),
     "deploy": (".deploy.commands", "replay a gait on the robot", None),
+    "drive": (".deploy.steering.drive", "steer the robot from the keyboard (a steering table)",
+              None),
     "emulate": (".emulator.commands", "run a virtual DOGZILLA on a pty", None),
     "calibrate": (".deploy.calibration.commands", "log a session for the robot's calibration",
                   None),

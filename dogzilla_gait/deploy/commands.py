@@ -30,7 +30,15 @@ def configure_deploy(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``deploy``."""
     parser.add_argument("gait", metavar="GAIT.json", help="gait file to replay")
     add(parser, "--port")
-    parser.add_argument("--speed", type=float, help="target speed, m/s (picks from per_speed)")
+    parser.add_argument(
+        "--vx",
+        "--speed",
+        dest="speed",
+        type=float,
+        help="forward speed, m/s (a version-1 file: picks from per_speed; a steering table:"
+        " the command's vx)",
+    )
+    _add_steering_arguments(parser)
     length = parser.add_mutually_exclusive_group()
     length.add_argument("--cycles", type=float, help="gait cycles to play (default 1)")
     length.add_argument("--duration", type=float, help="gait time to play, s")
@@ -53,28 +61,12 @@ def configure_deploy(parser: argparse.ArgumentParser) -> None:
         default=DeployRequest.command,
         help="stream foot positions (LEG_POS) or servo angles through the IK (MOTOR_ANGLE)",
     )
-    parser.add_argument(
-        "--per-byte", action="store_true", help="one byte per frame, like the vendor library"
-    )
-    parser.add_argument(
-        "--write-mode",
-        type=lambda s: int(s, 0),
-        choices=protocol.WRITE_MODES,
-        default=DeployRequest.write_mode,
-        help="write MODE byte: 1 (DOGZILLALib, default) or 0 (vendor PDF / XGO library)",
-    )
-    add(parser, "--min-battery", default=DeployRequest.min_battery_pct)
+    _add_wire_arguments(parser)
     parser.add_argument(
         "--allow-model-mismatch",
         action="store_true",
         help="replay even if the gait was tuned on another model (warns)",
     )
-    parser.add_argument(
-        "--link-timeout",
-        type=float,
-        help="stop when the robot is silent this long, s (default 0.9 period - 5 ms, at least 0.1)",
-    )
-    add(parser, "--timeout")
     parser.add_argument(
         "--assume-stance",
         action="store_true",
@@ -101,12 +93,57 @@ def configure_deploy(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_wire_arguments(parser: argparse.ArgumentParser) -> None:
+    """How frames go over the wire: bytes per frame, MODE byte, battery floor, timeouts."""
+    parser.add_argument(
+        "--per-byte", action="store_true", help="one byte per frame, like the vendor library"
+    )
+    parser.add_argument(
+        "--write-mode",
+        type=lambda s: int(s, 0),
+        choices=protocol.WRITE_MODES,
+        default=DeployRequest.write_mode,
+        help="write MODE byte: 1 (DOGZILLALib, default) or 0 (vendor PDF / XGO library)",
+    )
+    add(parser, "--min-battery", default=DeployRequest.min_battery_pct)
+    parser.add_argument(
+        "--link-timeout",
+        type=float,
+        help="stop when the robot is silent this long, s (default 0.9 period - 5 ms, at least 0.1)",
+    )
+    add(parser, "--timeout")
+
+
+def _add_steering_arguments(parser: argparse.ArgumentParser) -> None:
+    """The command of a steering table: sideways speed, yaw rate, a path, heading hold."""
+    parser.add_argument("--vy", type=float, help="sideways speed, m/s, > 0 left (steering table)")
+    parser.add_argument(
+        "--yaw-rate", type=float, help="turn rate, rad/s, > 0 left (steering table)"
+    )
+    parser.add_argument(
+        "--path",
+        metavar="PATH.json",
+        help='a JSON list of segments {"vx", "vy", "yaw_rate", "duration_s"}, played in turn',
+    )
+    parser.add_argument(
+        "--no-heading-hold",
+        dest="heading_hold",
+        action="store_false",
+        help="do not correct the yaw rate from the IMU yaw (steering tables hold the"
+        " commanded heading by default)",
+    )
+
+
 def request_of(args: argparse.Namespace) -> DeployRequest:
     """The request ``deploy``'s command line makes (the edge: plain values from here on)."""
     return DeployRequest(
         gait=args.gait,
         port=args.port,
         speed_mps=args.speed,
+        vy_mps=args.vy,
+        wz_radps=args.yaw_rate,
+        path=args.path,
+        heading_hold=args.heading_hold,
         cycles=args.cycles,
         duration_s=args.duration,
         period_s=args.period,
@@ -144,12 +181,15 @@ def deploy_gait(request: DeployRequest) -> int:
             when it can be known then).
     """
     from dogzilla_gait.deploy.replay.plan import plan_replay, require_safe
+    from dogzilla_gait.deploy.steering.deploy import asks_steering
     from dogzilla_gait.deploy.wire.frames import DEFAULT_STANCE_MM
     from dogzilla_gait.policies.calibration import load_calibration
-    from dogzilla_gait.policies.gait_file import load_gait_file
+    from dogzilla_gait.policies.command_table import CommandTable, load_steering
 
     calibration = load_calibration(request.calibration) if request.calibration else None
-    gait = load_gait_file(request.gait)
+    gait = load_steering(request.gait)
+    if isinstance(gait, CommandTable) or asks_steering(request):
+        return _deploy_steered(request, gait, calibration)
     params = _params_at_speed(request, gait)
     period = gait.sample_period_s if request.period_s is None else request.period_s
     if request.policy:
@@ -194,6 +234,59 @@ def deploy_gait(request: DeployRequest) -> int:
         _print_dry_run(request, plan)
         return 0
     return deploy_on_robot(request, make_plan, calibration, log_budget=log_budget)
+
+
+def _deploy_steered(request: DeployRequest, gait: Any, calibration: Any) -> int:
+    """A command schedule (``--vx/--vy/--yaw-rate``, ``--path``): checked, then played."""
+    from dogzilla_gait.deploy.steering.deploy import plan_steered
+
+    if request.policy:
+        raise ConfigError(
+            "--policy runs a forward gait's closed loop; it does not steer",
+            "drop --policy, or deploy a version-1 gait with --vx alone",
+        )
+    steered = plan_steered(request, gait, calibration)
+    plan = steered.nominal
+    check_model_hash(
+        gait.model_hash, request.allow_model_mismatch, calibration, gait.metadata.get("calibration")
+    )
+    print(
+        f"gait {request.gait}: {plan.n_samples} samples every {plan.period_s * 1000:.1f} ms "
+        f"({plan.duration_s:.2f} s with ramps); every gait and change within the limits"
+    )
+    for line in steered.lines:
+        print(line)
+    log_budget: Optional[Any] = None
+    if steered.heading_hold:
+        _check_steered_budget(request, plan)
+    else:
+        log_budget = _check_replay_budget(request, plan, plan.period_s)
+    if request.dry_run:
+        _print_dry_run(request, plan)
+        if steered.heading_hold:
+            print("the frames without heading corrections: on the robot the IMU yaw sets them")
+        return 0
+    return deploy_on_robot(
+        request, steered.make_plan, calibration, run=steered.run, log_budget=log_budget
+    )
+
+
+def _check_steered_budget(request: DeployRequest, plan: Any) -> None:
+    """Say and check the tick's budget with heading hold: the sample and two yaw reads."""
+    from dogzilla_gait.deploy.steering.loop import steered_tick_budget
+    from dogzilla_gait.deploy.wire.link_budget import require_fits
+
+    if request.log:
+        raise ConfigError(
+            "--log records an open-loop replay; heading hold corrects every cycle",
+            "add --no-heading-hold to log the run, or drop --log",
+        )
+    budget = steered_tick_budget(
+        plan.frames(request.write_mode, request.per_byte)[0], plan.period_s
+    )
+    say(budget.summary() + "; the heartbeat reads the IMU yaw")
+    say(_link_loss_line(request.link_timeout_s, plan.period_s))
+    require_fits(budget)
 
 
 def _params_at_speed(request: DeployRequest, gait: Any) -> Any:

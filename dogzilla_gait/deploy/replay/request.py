@@ -25,8 +25,13 @@ class DeployRequest:
     Attributes:
         gait: the gait file to replay.
         port: serial port or pyserial URL (None: only a dry run can go on).
-        speed_mps: target speed, m/s: picks a row of the gait's per-speed table (None: its
-            own parameters); the speed the policy observes.
+        speed_mps: forward speed (``--vx``, alias ``--speed``), m/s: picks a row of a
+            version-1 gait's per-speed table (None: its own parameters), the speed the
+            policy observes, or a steering table's vx.
+        vy_mps: sideways speed, m/s (> 0 to the left; a steering table only).
+        wz_radps: yaw rate, rad/s (> 0 turns left; a steering table only).
+        path: a JSON path file of command segments (instead of the commands above).
+        heading_hold: correct each cycle's yaw rate from the IMU yaw (steering tables).
         cycles: gait cycles to play (None with ``duration_s`` None: one).
         duration_s: gait time to play, s (instead of ``cycles``).
         period_s: sample period, s (None: the gait file's).
@@ -50,6 +55,10 @@ class DeployRequest:
     gait: str
     port: Optional[str] = None
     speed_mps: Optional[float] = None
+    vy_mps: Optional[float] = None
+    wz_radps: Optional[float] = None
+    path: Optional[str] = None
+    heading_hold: bool = True
     cycles: Optional[float] = None
     duration_s: Optional[float] = None
     period_s: Optional[float] = None

@@ -1,0 +1,330 @@
+"""``dogzilla-gait drive``: steer the robot from the keyboard with a steering table.
+
+The commands are the table's grid nodes: each key moves the *target* one node along an
+axis (:data:`~.keys.KEY_STEPS`), and at every cycle boundary the command moves one node
+toward the target (with the blend cycles that change needs), so every change the run can
+make is between neighbouring nodes. Before the port opens :func:`check_grid` checks every
+reachable node's gait and every change between neighbouring reachable nodes, both ways
+(the drive's commands are not known in advance). Space sets the target to the zero
+command (the robot marks time, standing); ``q`` ramps out, stops and stands; Ctrl-C stops
+and stands at once. One status line (command, target, battery, heading) is redrawn in
+place. Every way out of ``deploy`` holds (stop and stand on signals, link loss and
+exceptions, the port lock), and the terminal is restored on each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+from typing import Any, Dict, List, Optional, Tuple
+
+from dogzilla_gait.arguments import add
+from dogzilla_gait.deploy.replay.on_robot import check_model_hash, deploy_on_robot, say
+from dogzilla_gait.deploy.replay.plan import DEFAULT_RAMP_S
+from dogzilla_gait.deploy.replay.request import DeployRequest
+from dogzilla_gait.deploy.steering.cycles import Changes, CycleGait, describe
+from dogzilla_gait.deploy.steering.keys import ACTIONS, HELP, KEY_STEPS, key_mode, read_keys
+from dogzilla_gait.deploy.steering.loop import (
+    SteeredReport,
+    SteeredRun,
+    run_steered,
+    steered_tick_budget,
+)
+from dogzilla_gait.deploy.steering.stream import SteeredStream, require_ramps
+from dogzilla_gait.deploy.wire.frames import DEFAULT_STANCE_MM
+from dogzilla_gait.deploy.wire.link_budget import require_fits
+from dogzilla_gait.errors import ConfigError, ParameterError
+from dogzilla_gait.policies.command_table import CommandTable, load_steering
+from dogzilla_gait.policies.steer import Twist
+
+Node = Tuple[int, int, int]
+STATUS_TICKS = 5  # the status line is redrawn every this many ticks
+BATTERY_EVERY = 50  # one heartbeat read in this many is of the battery
+
+
+def check_grid(table: CommandTable, changes: Changes) -> Tuple[int, int]:
+    """Check every reachable node and every change between neighbouring reachable nodes;
+    (nodes, changes) checked.
+
+    Raises:
+        ParameterError: the table has no reachable zero command.
+        SafetyError: a node's gait or a change (even with blends) the servos cannot follow.
+    """
+    zero = zero_node(table)
+    if not table.rows[zero].reachable:
+        raise ParameterError(
+            f"the table's zero command is marked unreachable: {table.rows[zero].reason}",
+            "drive a table whose (0, 0, 0) node has a gait",
+        )
+    reachable = [node for node, row in sorted(table.rows.items()) if row.reachable]
+    for node in reachable:
+        changes.gait(table.rows[node].command)
+    n_changes = 0
+    for node in reachable:
+        for other in neighbours(table, node):
+            changes.chain(table.rows[node].command, table.rows[other].command)
+            n_changes += 1
+    return len(reachable), n_changes
+
+
+def zero_node(table: CommandTable) -> Node:
+    """The grid node of the zero command.
+
+    Raises:
+        ParameterError: an axis without 0.
+    """
+    index = []
+    for name, axis in zip(("vx", "vy", "wz"), table.axes):
+        hits = [i for i, v in enumerate(axis) if abs(v) < 1e-9]
+        if not hits:
+            raise ParameterError(
+                f"the table's {name} axis {list(axis)} has no 0",
+                "drive a table with 0 on every axis",
+            )
+        index.append(hits[0])
+    return (index[0], index[1], index[2])
+
+
+def neighbours(table: CommandTable, node: Node) -> List[Node]:
+    """The reachable nodes one index away from ``node`` along one axis."""
+    out = []
+    for axis in range(3):
+        for step in (-1, 1):
+            other = list(node)
+            other[axis] += step
+            key = (other[0], other[1], other[2])
+            if key in table.rows and table.rows[key].reachable:
+                out.append(key)
+    return out
+
+
+class DriveCommands:
+    """The keys' target and the command one node at a time toward it (``next_cycle``).
+
+    Args:
+        table: the steering table.
+        changes: its checked gaits and changes.
+    """
+
+    def __init__(self, table: CommandTable, changes: Changes) -> None:
+        self.table = table
+        self.changes = changes
+        self.node = self.target = zero_node(table)
+        self.queue: List[CycleGait] = []
+        self.quit = False
+        self.note = ""
+
+    def twist(self, node: Node) -> Twist:
+        """The command of a node."""
+        return self.table.rows[node].command
+
+    def first(self) -> CycleGait:
+        """The zero command's gait: the ramp in and the first cycle."""
+        return self.changes.gait(self.twist(self.node))
+
+    def press(self, key: str) -> Optional[str]:
+        """Apply one key; the action it asks ("quit", "interrupt") or None."""
+        action = ACTIONS.get(key)
+        if action == "stop":
+            self.target = zero_node(self.table)
+            return None
+        if action is not None:
+            return action
+        axis, step = KEY_STEPS[key]
+        other = list(self.target)
+        other[axis] += step
+        key_node = (other[0], other[1], other[2])
+        row = self.table.rows.get(key_node)
+        if row is None or not row.reachable:
+            self.note = "edge of the table"
+            return None
+        self.note = ""
+        self.target = key_node
+        return None
+
+    def __call__(self, ended: CycleGait) -> Optional[CycleGait]:
+        """The next cycle's gait: a blend under way, one node toward the target, or None
+        after ``q``."""
+        if self.queue:
+            return self.queue.pop(0)
+        if self.quit:
+            return None
+        step = self._step()
+        if step is None:
+            return self.changes.gait(self.twist(self.node))
+        chain = self.changes.chain(self.twist(self.node), self.twist(step))
+        self.node = step
+        self.queue = list(chain[1:])
+        return chain[0]
+
+    def _step(self) -> Optional[Node]:
+        """The neighbour of the current node nearest the target (None: there already)."""
+        if self.node == self.target:
+            return None
+        best = None
+        for other in neighbours(self.table, self.node):
+            gap = sum(abs(a - b) for a, b in zip(other, self.target))
+            if best is None or gap < best[0]:
+                best = (gap, other)
+        here = sum(abs(a - b) for a, b in zip(self.node, self.target))
+        return best[1] if best is not None and best[0] < here else None
+
+
+def status_line(commands: DriveCommands, report: SteeredReport) -> str:
+    """The status line: the command (and the target it moves to), battery, heading."""
+    now, target = commands.twist(commands.node), commands.twist(commands.target)
+    battery = "?" if report.battery_pct is None else f"{report.battery_pct}"
+    heading = f"{report.yaw_deg[-1]:+.1f}" if report.yaw_deg else "?"
+    aim = "" if commands.target == commands.node else f" -> {describe(target)}"
+    note = f"  [{commands.note}]" if commands.note else ""
+    return f"command {describe(now)}{aim}  battery {battery} %  heading {heading} deg{note}"
+
+
+def configure_drive(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``drive``."""
+    parser.epilog = HELP
+    parser.add_argument("gait", metavar="TABLE.json", help="steering table (gait file version 2)")
+    add(parser, "--port")
+    parser.add_argument("--period", type=float, help="sample period, s (default: the table's)")
+    parser.add_argument("--ramp", type=float, default=DEFAULT_RAMP_S, help="ramp in/out, s")
+    parser.add_argument(
+        "--settle", type=float, default=DeployRequest.settle_s, help="wait after the stand, s"
+    )
+    add(parser, "--min-battery", default=DeployRequest.min_battery_pct)
+    parser.add_argument(
+        "--allow-model-mismatch", action="store_true", help="drive a table of another model"
+    )
+    parser.add_argument(
+        "--link-timeout", type=float, help="stop when the robot is silent this long, s"
+    )
+    add(parser, "--timeout")
+    parser.add_argument(
+        "--calibration", metavar="F.json", help="this robot's leg geometry and servo zero"
+    )
+
+
+def run_drive(args: argparse.Namespace) -> int:
+    """Check the whole grid, then drive from the keyboard."""
+    request = DeployRequest(
+        gait=args.gait, port=args.port, period_s=args.period, ramp_s=args.ramp,
+        settle_s=args.settle, min_battery_pct=args.min_battery,
+        allow_model_mismatch=args.allow_model_mismatch, link_timeout_s=args.link_timeout,
+        timeout_s=args.timeout, calibration=args.calibration,
+    )  # fmt: skip
+    return drive(request, sys.stdin.fileno())
+
+
+def drive(request: DeployRequest, key_fd: int) -> int:
+    """Keyboard teleop of ``request.gait`` on ``request.port``, keys read from ``key_fd``.
+
+    Returns:
+        0 after ``q``, ``128 + N`` after a signal or Ctrl-C (stop and stand sent).
+
+    Raises:
+        DogzillaError: a table, grid or link that is refused (before any byte when it
+            can be known then).
+    """
+    from dogzilla_gait.policies.calibration import load_calibration
+
+    calibration = load_calibration(request.calibration) if request.calibration else None
+    table = load_steering(request.gait)
+    if not isinstance(table, CommandTable):
+        raise ConfigError(
+            f"{request.gait} is a forward gait (version 1); drive steers a steering table",
+            "drive a version-2 table (search --config configs/steer.yaml), or deploy --vx",
+        )
+    if not os.isatty(key_fd):
+        raise ConfigError(
+            "drive reads keys from a terminal; stdin is not one", "run it in a terminal"
+        )
+    period = table.sample_period_s if request.period_s is None else float(request.period_s)
+    changes = Changes(table.gait_for, period, calibration)
+    nodes, n_changes = check_grid(table, changes)
+    check_model_hash(
+        table.model_hash,
+        request.allow_model_mismatch,
+        calibration,
+        table.metadata.get("calibration"),
+    )
+    n_ramp = int(round(request.ramp_s / period))
+    state: Dict[str, Any] = {}
+    make_plan = _plan_maker(table, changes, period, n_ramp, key_fd, calibration, state)
+    first = make_plan()  # the ramps and the tick budget checked from the default stance
+    budget = steered_tick_budget(_first_frames(first), period)
+    print(
+        f"table {request.gait}: {nodes} reachable commands and {n_changes} changes between"
+        " neighbours checked; every gait and change within the limits"
+    )
+    say(budget.summary() + "; the heartbeat reads the IMU yaw (and the battery)")
+    require_fits(budget)
+    say(HELP)
+    with key_mode(key_fd):
+        return deploy_on_robot(request, make_plan, calibration, run=_run)
+
+
+def _first_frames(run: SteeredRun) -> List[bytes]:
+    """A sample's frames (every LEG_POS frame has the same length)."""
+    import numpy as np
+
+    from dogzilla_gait.deploy.wire.frames import leg_position_frames
+
+    return leg_position_frames(np.broadcast_to(run.stream.stance, (4, 3)))
+
+
+def _plan_maker(
+    table: CommandTable,
+    changes: Changes,
+    period: float,
+    n_ramp: int,
+    key_fd: int,
+    calibration: Any,
+    state: Dict[str, Any],
+) -> Any:
+    """The plan from a stance: a fresh key state, the stream, the status line per tick."""
+
+    def make_plan(stance_mm: Any = DEFAULT_STANCE_MM) -> SteeredRun:
+        commands = DriveCommands(table, changes)
+        _check_ramps(commands, period, n_ramp, stance_mm, calibration)
+        stream = SteeredStream(commands.first(), commands, period, n_ramp, stance_mm)
+
+        def on_tick(k: int, report: SteeredReport) -> None:
+            for key in read_keys(key_fd):
+                action = commands.press(key)
+                if action == "quit":
+                    commands.quit = True
+                elif action == "interrupt":
+                    os.kill(os.getpid(), signal.SIGINT)  # the driver's way out: stop, stand
+            if k % STATUS_TICKS == 0:
+                _redraw(status_line(commands, report))
+
+        state["commands"] = commands
+        return SteeredRun(
+            stream, lambda yaw: None, calibration, on_tick=on_tick,
+            battery_every=BATTERY_EVERY, notes=lambda report: say(""),
+        )  # fmt: skip
+
+    return make_plan
+
+
+def _redraw(line: str) -> None:
+    """The status line, redrawn in place; a terminal that has gone is not an error."""
+    try:
+        sys.stdout.write("\r" + line + "\x1b[K")
+        sys.stdout.flush()
+    except (OSError, ValueError):
+        pass
+
+
+def _check_ramps(
+    commands: DriveCommands, period: float, n_ramp: int, stance_mm: Any, calibration: Any
+) -> None:
+    """The ramp in to the zero command and out of every reachable node, from the stance."""
+    rows = sorted(commands.table.rows.items())
+    gaits = [commands.changes.gait(row.command) for _, row in rows if row.reachable]
+    require_ramps(gaits, period, n_ramp, stance_mm, calibration)
+
+
+def _run(dog: Any, plan: SteeredRun, link_timeout_s: Optional[float] = None) -> Any:
+    return run_steered(dog, plan, link_timeout_s=link_timeout_s)

@@ -1,0 +1,278 @@
+"""``deploy``'s cycles: the schedule as whole cycles, heading hold's corrections, and the
+check of every gait and change a run can ask for (pure).
+
+:func:`schedule_cycles` plays each segment as whole cycles of its gait (its command scaled
+so the cycles travel and turn what the segment asks; blend cycles between segments where
+a direct change is too steep). :class:`ScheduleCycles` is the stream's ``next_cycle``:
+each cycle's yaw rate corrected by heading hold from the IMU yaw read last.
+:func:`precheck` checks, before the port opens, every gait and every change such a run
+can ask for; :func:`nominal_plan` is the run without corrections as a replay plan.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Dict, List, Optional, Sequence, Tuple
+
+from dogzilla_gait.deploy.replay.plan import ReplayPlan
+from dogzilla_gait.deploy.steering.cycles import (
+    Changes,
+    CycleGait,
+    change_problems,
+    describe,
+    twist_key,
+)
+from dogzilla_gait.deploy.steering.heading import HeadingHold
+from dogzilla_gait.deploy.steering.schedule import Segment
+from dogzilla_gait.deploy.steering.stream import SteeredStream
+from dogzilla_gait.errors import ParameterError, SafetyError
+from dogzilla_gait.policies.calibration_data import Calibration
+from dogzilla_gait.policies.steer import Twist
+
+
+@dataclass(frozen=True)
+class CycleCommand:
+    """One cycle of the schedule: its command and the segment it belongs to (-1: a blend)."""
+
+    twist: Twist
+    segment: int
+
+
+REST = -2  # the segment index of the cycles of the zero command around a schedule
+
+
+def schedule_cycles(
+    segments: Sequence[Segment],
+    changes: Changes,
+    exact: bool = True,
+    rest: Optional[Twist] = None,
+) -> List[CycleCommand]:
+    """The schedule as whole cycles: each segment ``round(duration / period)`` cycles of its
+    gait (at least one), blend cycles between segments where a direct change is too steep.
+
+    With ``exact`` (a steering table) each segment's command is scaled so that its whole
+    cycles travel and turn what the segment asks (:func:`exact_command`): a path's turns
+    end on their intended headings. With ``rest`` (the zero command) the schedule begins
+    and ends with one cycle of it, so the ramps in and out mark time and add no motion.
+
+    Raises:
+        ParameterError, SafetyError: a segment that cannot be walked, or a change that
+            even blends cannot make (before the port opens).
+    """
+    out: List[CycleCommand] = [] if rest is None else [CycleCommand(rest, REST)]
+    for i, segment in enumerate(segments):
+        twist, n = exact_command(segment, changes) if exact else _rounded(segment, changes)
+        _append(out, CycleCommand(twist, i), n, changes)
+    if rest is not None:
+        _append(out, CycleCommand(rest, REST), 1, changes)
+    return out
+
+
+def _append(out: List[CycleCommand], cycle: CycleCommand, n: int, changes: Changes) -> None:
+    """``n`` cycles of ``cycle``, after the blends a change from the last one needs."""
+    if out:
+        for blend in changes.chain(out[-1].twist, cycle.twist)[:-1]:
+            out.append(CycleCommand(blend.twist, -1))
+    out.extend(cycle for _ in range(n))
+
+
+def _rounded(segment: Segment, changes: Changes) -> Tuple[Twist, int]:
+    period = changes.gait(segment.twist).period_s
+    return segment.twist, max(1, int(round(segment.duration_s / period)))
+
+
+def exact_command(segment: Segment, changes: Changes) -> Tuple[Twist, int]:
+    """The segment's command scaled by ``duration / (n T)`` and its whole cycles ``n``:
+    ``n`` cycles of period ``T`` at the scaled command travel and turn what ``duration``
+    at the command asks. ``n`` is the nearest whole number of cycles, or the one above
+    when the scaled command leaves what the table walks."""
+    twist, n = _rounded(segment, changes)
+    for cycles in (n, n + 1):
+        try:
+            return _scaled(segment, changes, cycles), cycles
+        except (ParameterError, SafetyError):
+            continue
+    return twist, n  # the command itself then (its own refusal comes from the caller)
+
+
+def _scaled(segment: Segment, changes: Changes, cycles: int) -> Twist:
+    """Scale until the period at the scaled command gives back the duration (periods are
+    interpolated between nodes, so the scale moves the period a little)."""
+    base = segment.twist.as_array()
+    twist = segment.twist
+    for _ in range(3):
+        period = changes.gait(twist).period_s
+        twist = Twist.from_sequence(base * (segment.duration_s / (cycles * period)))
+    changes.gait(twist)
+    return twist
+
+
+class ScheduleCycles:
+    """``deploy``'s choice of each cycle: the schedule's, its yaw rate corrected by heading hold.
+
+    Args:
+        cycles: from :func:`schedule_cycles`.
+        changes: the checked gaits.
+        wz_box: (low, high) yaw rates the table walks, rad/s.
+        hold: the heading PI (None: no heading hold).
+        ramp_in_s: the ramp in's length, s: its amplitude rises from 0 to 1 by a smoothstep
+            (mean 1/2), so it turns half the first command's yaw rate times its length,
+            which the reference heading counts.
+    """
+
+    def __init__(
+        self,
+        cycles: Sequence[CycleCommand],
+        changes: Changes,
+        wz_box: Tuple[float, float],
+        hold: Optional[HeadingHold] = None,
+        ramp_in_s: float = 0.0,
+    ) -> None:
+        self.cycles = list(cycles)
+        self.ramp_in_s = float(ramp_in_s)
+        self.changes = changes
+        self.wz_box = wz_box
+        self.hold = hold
+        self.n = 0  # the cycle being played
+        self.yaw_deg: Optional[float] = None
+        self.corrections: List[float] = [0.0]
+        self.errors_deg: List[float] = []
+        self._rooms: Dict[Tuple[float, float, float], Tuple[float, float]] = {}
+
+    def first(self) -> CycleGait:
+        """The gait of the ramp in and the first cycle."""
+        return self.changes.gait(self.cycles[0].twist)
+
+    def observe(self, yaw_deg: Optional[float]) -> None:
+        """The IMU yaw read last, deg (None: no reply); the first one starts the hold."""
+        if yaw_deg is None:
+            return
+        if self.hold is not None and self.hold.reference_deg is None:
+            self.hold.start(yaw_deg)
+            self.hold.advance(self.cycles[0].twist.wz_radps, 0.5 * self.ramp_in_s)
+        self.yaw_deg = yaw_deg
+
+    def room(self, twist: Twist) -> Tuple[float, float]:
+        """The corrections the table leaves around ``twist``'s yaw rate, rad/s: inside the
+        box, and out from 0 only as far as every correction level has a gait there."""
+        key = twist_key(twist)
+        found = self._rooms.get(key)
+        if found is not None:
+            return found
+        box = (self.wz_box[0] - twist.wz_radps, self.wz_box[1] - twist.wz_radps)
+        if self.hold is None:
+            return box
+        levels = self.hold.gains.levels(*box)
+        up = [v for v in levels if v >= 0]
+        down = [v for v in reversed(levels) if v <= 0]
+        room = (self._reach(twist, down), self._reach(twist, up))
+        self._rooms[key] = room
+        return room
+
+    def _reach(self, twist: Twist, levels: Sequence[float]) -> float:
+        """The last of ``levels`` (from 0 outward) before one without a gait."""
+        last = 0.0
+        for dw in levels:
+            try:
+                self.changes.gait(_plus_wz(twist, dw))
+            except (ParameterError, SafetyError):
+                break
+            last = dw
+        return last
+
+    def __call__(self, ended: CycleGait) -> Optional[CycleGait]:
+        """The next cycle's gait after ``ended`` (None: the schedule is done)."""
+        nominal = self.cycles[self.n].twist
+        self.n += 1
+        if self.hold is not None:
+            self.hold.advance(nominal.wz_radps, ended.period_s)
+        if self.n >= len(self.cycles):
+            return None
+        twist = self.cycles[self.n].twist
+        if self.hold is None:
+            return self.changes.gait(twist)
+        fresh, self.yaw_deg = self.yaw_deg, None
+        correction = self.hold.update(fresh, ended.period_s, self.room(twist))
+        self.corrections.append(correction)
+        self.errors_deg.append(self.hold.last_error_deg)
+        return self.changes.gait(Twist(twist.vx_mps, twist.vy_mps, twist.wz_radps + correction))
+
+
+def precheck(player: ScheduleCycles) -> int:
+    """Check every gait and every change the run can ask, before the port opens; how many
+    changes were checked.
+
+    Without heading hold: each cycle and each change of the schedule. With it: each
+    cycle's command with every correction the PI can ask there, and every change between
+    consecutive cycles from a correction to each one it can move to in one cycle.
+
+    Raises:
+        SafetyError, ParameterError: the first gait or change that fails.
+    """
+    hold = player.hold
+    checked = 0
+    seen = set()
+    for a, b in zip(player.cycles, player.cycles[1:]):
+        key = (a.twist, b.twist)
+        if key in seen:
+            continue
+        seen.add(key)
+        for x, y in _correction_pairs(player, a.twist, b.twist):
+            ga, gb = player.changes.gait(x), player.changes.gait(y)
+            problems = change_problems(ga, gb, player.changes.sample_period_s)
+            checked += 1
+            if problems:
+                with_hold = " with a heading correction" if hold is not None else ""
+                raise SafetyError(
+                    f"the change from {describe(x)} to {describe(y)}{with_hold} jumps further "
+                    f"than the servos can follow, nothing was sent: {problems[0]}",
+                    "deploy with --no-heading-hold, or a path with smaller changes",
+                )
+    return checked
+
+
+def _correction_pairs(player: ScheduleCycles, a: Twist, b: Twist) -> List[Tuple[Twist, Twist]]:
+    hold = player.hold
+    if hold is None:
+        return [(a, b)]
+    g = hold.gains
+    most = g.slew_steps * g.step_radps + 1e-9
+    levels_a = g.levels(*player.room(a))
+    levels_b = g.levels(*player.room(b))
+    pairs = []
+    for da in levels_a:
+        near = [db for db in levels_b if abs(db - da) <= most] or levels_b
+        for db in near:
+            pairs.append((_plus_wz(a, da), _plus_wz(b, db)))
+    return pairs
+
+
+def _plus_wz(twist: Twist, dw: float) -> Twist:
+    return Twist(twist.vx_mps, twist.vy_mps, twist.wz_radps + dw)
+
+
+def nominal_plan(
+    player: ScheduleCycles,
+    sample_period_s: float,
+    n_ramp: int,
+    stance_mm: Sequence[float],
+    calibration: Optional[Calibration] = None,
+) -> ReplayPlan:
+    """The run without heading corrections as a replay plan (dry run, ``--no-heading-hold``,
+    and the ramps' check against the stance)."""
+    plain = ScheduleCycles(player.cycles, player.changes, player.wz_box, None)
+    stream = SteeredStream(plain.first(), plain, sample_period_s, n_ramp, stance_mm)
+    feet, phase = stream.drain()
+    first = plain.first()
+    return ReplayPlan(
+        first.params, float(sample_period_s), feet, phase, "feet", None, None, calibration
+    )
+
+
+def last_gaits(player: ScheduleCycles) -> List[CycleGait]:
+    """Every gait the run's last cycle can have: its command with each correction there."""
+    last = player.cycles[-1].twist
+    if player.hold is None:
+        return [player.changes.gait(last)]
+    levels = player.hold.gains.levels(*player.room(last))
+    return [player.changes.gait(_plus_wz(last, dw)) for dw in levels]
