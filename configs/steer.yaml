@@ -16,7 +16,12 @@ env:                        # keyword arguments of DogzillaSteerEnv
   command_wz_range_radps: [-1.5, 1.5]
   phase_order: trot
   shape: ellipse
-  action_fields: [zm_mm, beta, period_s, gain_vx, gain_vy, gain_wz]
+  # One timing for the whole table: deploy changes rows at cycle boundaries, and rows of
+  # one period and duty factor meet there with feet close together (rows of their own
+  # timing jump further than the servos follow, so deploy would refuse the change).
+  period_s: 0.3
+  beta: 0.6
+  action_fields: [zm_mm, gain_vx, gain_vy, gain_wz]
   realism_weight: 2.0       # a turn or a stride bought by sliding costs (graded, not rejected)
 
 steer:
@@ -26,7 +31,7 @@ steer:
     wz_radps: [-1.5, -0.75, 0.0, 0.75, 1.5]
   n_trials: 200             # trials per searched node (40 of the 75 with the mirror)
   sigma0: 0.3               # CMA-ES step in the normalised [-1, 1] box
-  cycles: 4
+  cycles: 10                # 3 s: a yaw that builds up over seconds shows
   warmup_cycles: 1          # the step from standing into the gait is not scored
   episode_seed: 0
   workers: 2                # processes; a wave of nodes at a time

@@ -18,7 +18,7 @@ import numpy as np
 from dogzilla_gait.errors import ConfigError, ParameterError
 from dogzilla_gait.policies.command_table import GAIN_RANGE, ROW_FIELDS
 from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams, LegStrokes, min_period_s
-from dogzilla_gait.policies.servo_speed import joint_step_excess
+from dogzilla_gait.policies.servo_speed import joint_step_limit_rad, max_cycle_joint_step_rad
 from dogzilla_gait.policies.steer import Twist, leg_strokes
 
 # Physical range of each row field an action or a search draws ([-1, 1] -> [low, high]);
@@ -45,6 +45,10 @@ DEFAULT_STEER_FIELDS: Tuple[str, ...] = (
 # The largest command box the env and the search accept: vx, vy (m/s), wz (rad/s).
 COMMAND_LIMITS: Tuple[Tuple[float, float], ...] = ((-0.5, 0.5), (-0.3, 0.3), (-3.0, 3.0))
 COMMAND_NAMES: Tuple[str, str, str] = ("vx_mps", "vy_mps", "wz_radps")
+
+
+# A row may ask at most this share of the servo speed (row_strokes).
+SERVO_HEADROOM = 0.85
 
 
 def check_steer_fields(fields: Sequence[str]) -> Tuple[str, ...]:
@@ -113,21 +117,25 @@ def scaled_command(command: Twist, values: Mapping[str, float]) -> Twist:
 def row_strokes(
     params: GaitParams, command: Twist, values: Mapping[str, float], sample_period_s: float
 ) -> Tuple[Optional[LegStrokes], str]:
-    """Each leg's strokes for ``command`` under a row, or None and why deploy would refuse.
+    """Each leg's strokes for ``command`` under a row, or None and why it is refused.
 
     The strokes (thesis eq. 13 stroke time, eqs. 29-31 per leg) must stay inside LEG_LIMIT
-    and every joint step between two samples ``sample_period_s`` apart inside what the
-    servos follow (:func:`~dogzilla_gait.policies.servo_speed.joint_step_excess`).
+    and every joint step between two samples ``sample_period_s`` apart inside
+    SERVO_HEADROOM of what the servos follow
+    (:func:`~dogzilla_gait.policies.servo_speed.max_cycle_joint_step_rad`): a row at the
+    very limit would leave deploy no room to change to its neighbour or to correct the
+    heading at a cycle boundary.
     """
     try:
         strokes = leg_strokes(params, scaled_command(command, values))
     except ParameterError as exc:
         return None, exc.cause
-    excess = joint_step_excess(params, sample_period_s, strokes=strokes)
-    if excess > 0.0:
+    step = max_cycle_joint_step_rad(params, sample_period_s, strokes=strokes)
+    share = step / float(joint_step_limit_rad(sample_period_s))
+    if share > SERVO_HEADROOM:
         return None, (
-            f"a joint turns {1 + excess:.2f} x faster than the servos follow at "
-            f"{sample_period_s:g} s per sample"
+            f"a joint turns {share:.3f} x as far per {sample_period_s:g} s sample as the "
+            f"servos follow (at most {SERVO_HEADROOM:g} x leaves room for changes)"
         )
     return strokes, ""
 

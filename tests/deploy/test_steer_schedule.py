@@ -122,8 +122,9 @@ def test_the_gait_changes_only_at_cycle_boundaries(changes):
     # two cycles backward, then two forward; ramps of 10 samples (0.2 s)
     segments = [Segment(Twist(-0.1, 0, 0), 2 * PERIOD_S), Segment(Twist(0.1, 0, 0), 2 * PERIOD_S)]
     cycles = schedule_cycles(segments, changes)
-    # forward is one blend (the midpoint, vx 0) away: 2 + 1 + 2 cycles
-    assert [c.twist.vx_mps for c in cycles] == [-0.1, -0.1, 0.0, 0.1, 0.1]
+    # forward is one blend (the midpoint, vx 0) away: 2 + 1 + 2 cycles. Half the blend is
+    # each segment's, so each moves 2 T vx + T vx / 2 = 0.2 T: vx = 0.08 m/s
+    assert [c.twist.vx_mps for c in cycles] == pytest.approx([-0.08, -0.08, 0.0, 0.08, 0.08])
     player = ScheduleCycles(cycles, changes, (-1.0, 1.0))
     stream = SteeredStream(player.first(), player, SAMPLE_S, 10, (0.0, 0.0, 105.0))
     rates, phases = [], []
@@ -168,8 +169,11 @@ def test_the_precheck_covers_every_heading_correction(changes):
     cycles = schedule_cycles([Segment(Twist(0.1, 0, 0), 1.0)], changes)
     gains = HeadingGains(max_radps=0.3, step_radps=0.1, slew_steps=1)
     player = ScheduleCycles(cycles, changes, (-1.0, 1.0), HeadingHold(gains))
-    # corrections -0.3..0.3 in 0.1 steps (7), each to itself and its two neighbours: 7 * 3 - 2
-    assert precheck(player) == 19
+    # corrections -0.3..0.3 in 0.1 steps (7): from each, the nearest correction it can move
+    # to (itself first) is a safe change here, so one check each
+    assert precheck(player) == 7
+    assert player.candidates(Twist(0.1, 0, 0), 0.3) == pytest.approx([0.2, 0.3])
+    assert player.candidates(Twist(0.1, 0, 0), 0.0) == pytest.approx([-0.1, 0.0, 0.1])
     assert precheck(ScheduleCycles(cycles, changes, (-1.0, 1.0), None)) == 1
 
 

@@ -1,7 +1,9 @@
 """Steered deploys through the wire into the emulator's MuJoCo body (``emulate --pty --sim``).
 
-The table is the hand-made one of ``test_steer_schedule.py`` (gains 1): the bands are
-loose, the calibrated accuracy comes from the searched table.
+The default tier's walks use the hand-made table of ``test_steer_schedule.py`` (gains 1,
+loose bands); the acceptance walks use the table the search made, shipped as
+``configs/gaits/steer.json``. A walk whose emulator skipped simulated time (a busy
+machine) is not judged: it is walked again, and fails after WALK_TRIES.
 """
 
 from __future__ import annotations
@@ -18,11 +20,22 @@ from test_steer_schedule import write_table
 pytest.importorskip("mujoco")
 
 LINK_TIMEOUT_S = "0.2"  # a loaded machine's late replies are not what these tests are about
+WALK_TRIES = 3
+SEARCHED_TABLE = "configs/gaits/steer.json"
 
 
 def steered_walk(tmp_path, deploy_args, emulator_args=(), table=None):
     """``emulate --pty --sim --sim-log`` and one steered deploy into it (of the hand-made
-    table unless ``table`` is given); (deploy, sim log)."""
+    table unless ``table`` is given), walked again while the emulator skipped simulated
+    time; (deploy, sim log)."""
+    for attempt in range(WALK_TRIES):
+        result, summary = _walk_once(tmp_path / f"try-{attempt}", deploy_args, emulator_args, table)
+        if summary["skipped_commanded_s"] == 0:
+            return result, summary
+    pytest.fail(f"the emulator skipped simulated time in {WALK_TRIES} walks: not judged")
+
+
+def _walk_once(tmp_path, deploy_args, emulator_args, table):
     tmp_path.mkdir(parents=True, exist_ok=True)
     table = write_table(tmp_path / "table.json") if table is None else table
     log = tmp_path / "sim.json"
@@ -51,8 +64,6 @@ def test_turning_in_place_turns_the_way_and_about_as_far_as_commanded(tmp_path, 
     assert result.returncode == 0, result.stderr
     assert "heading hold on" in result.stdout
     assert "the robot confirmed" in result.stdout
-    if summary["skipped_commanded_s"] > 0:
-        pytest.skip(f"the emulator skipped {summary['skipped_commanded_s']:.2f} s: not judged")
     # 0.8 rad/s for 3 s is 137.5 deg: 8 cycles of 0.4 s at 0.75 rad/s (the ramps mark time)
     assert (
         f"8 cycles of 0.4 s = 3.20 s at (vx 0 m/s, vy 0 m/s, wz {0.75 * sign:g} rad/s)"
@@ -77,8 +88,6 @@ def test_heading_hold_holds_the_yaw_the_wire_reports_even_when_it_drifts(tmp_pat
         tmp_path, ("--yaw-rate", "0", "--duration", "6"), ("--imu-yaw-drift", "3")
     )
     assert result.returncode == 0, result.stderr
-    if summary["skipped_commanded_s"] > 0:
-        pytest.skip(f"the emulator skipped {summary['skipped_commanded_s']:.2f} s: not judged")
     line = next(x for x in result.stdout.splitlines() if x.startswith("yaw read"))
     first, last = (float(w) for w in line.split("from ")[1].split(" deg")[0].split(" to "))
     assert abs(last - first) < 5.0  # held (6 s of drift alone would be 18 deg)
@@ -98,28 +107,21 @@ def test_heading_hold_keeps_a_straight_walk_on_uneven_feet_straighter(tmp_path):
             ("--foot-friction", "0.5,1.0,0.5,1.0"),
         )
         assert result.returncode == 0, result.stderr
-        if summary["skipped_commanded_s"] > 0:
-            pytest.skip("the emulator skipped simulated time: not judged")
         drift[bool(flag)] = abs(walked_yaw_deg(summary))
     held, free = drift[False], drift[True]
     print(f"heading drift over 20 s at 0.1 m/s: held {held:.1f} deg, free {free:.1f} deg")
     assert drift[False] < drift[True]
 
 
-# --- the acceptance walks of issue 29, with the table the search made -----------------
-# DOGZILLA_STEER_TABLE names it (search --config configs/steer.yaml); without it they skip.
+# --- the acceptance walks, with the table the search made ------------------------------
 @pytest.fixture
 def searched_table():
-    path = os.environ.get("DOGZILLA_STEER_TABLE")
-    if not path:
-        pytest.skip("DOGZILLA_STEER_TABLE (the searched steering table) is not set")
-    return path
+    """The shipped steering table, or the one DOGZILLA_STEER_TABLE names."""
+    return os.environ.get("DOGZILLA_STEER_TABLE", SEARCHED_TABLE)
 
 
 def judged(result, summary):
     assert result.returncode == 0, result.stderr
-    if summary["skipped_commanded_s"] > 0:
-        pytest.fail(f"the emulator skipped {summary['skipped_commanded_s']:.2f} s: run again")
     assert summary["falls"] == 0
     return summary
 
@@ -133,6 +135,8 @@ def test_turning_in_place_is_within_15_percent(tmp_path, searched_table, wz):
         tmp_path, ("--yaw-rate", str(wz), "--duration", str(duration)), table=searched_table
     )
     judged(result, summary)
+    print(f"turn {wz} rad/s x {duration} s: walked {walked_yaw_deg(summary):.1f} deg of "
+          f"{math.degrees(wz * duration):.1f}")  # fmt: skip
     assert walked_yaw_deg(summary) == pytest.approx(math.degrees(wz * duration), rel=0.15)
 
 
@@ -143,6 +147,7 @@ def test_side_stepping_is_within_15_percent(tmp_path, searched_table):
         tmp_path, ("--vy", "0.1", "--duration", "6"), table=searched_table
     )
     judged(result, summary)
+    print(f"side-step 0.1 m/s x 6 s: walked y {summary['base_position_m'][1]:.3f} m of 0.6")
     assert summary["base_position_m"][1] == pytest.approx(0.1 * 6, rel=0.15)
 
 
@@ -155,8 +160,10 @@ def test_a_one_metre_square_ends_near_where_it_started(tmp_path, searched_table)
     result, summary = steered_walk(tmp_path, ("--path", str(path)), table=searched_table)
     judged(result, summary)
     x, y, _ = summary["base_position_m"]
+    yaw_miss = abs((walked_yaw_deg(summary) - 360 + 180) % 360 - 180)
+    print(f"1 m square: ends {math.hypot(x, y):.3f} m and {yaw_miss:.1f} deg from its start")
     assert math.hypot(x, y) < 0.15
-    assert abs((walked_yaw_deg(summary) - 360 + 180) % 360 - 180) < 15
+    assert yaw_miss < 15
 
 
 @pytest.mark.slow
@@ -171,4 +178,5 @@ def test_heading_hold_keeps_2_m_straight_within_5_degrees(tmp_path, searched_tab
             table=searched_table,
         )
         drift[bool(flag)] = abs(walked_yaw_deg(judged(result, summary)))
+    print(f"2 m straight, uneven feet: drift {drift[False]:.1f} deg held, {drift[True]:.1f} free")
     assert drift[False] <= 5.0 < drift[True]

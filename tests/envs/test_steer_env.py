@@ -43,7 +43,7 @@ def test_measured_twist_is_mujocos_own_base_pose_change(env):
     for _ in range(2):
         x0, y0, yaw0 = _pose(env.data)
         t0 = float(env.data.time)
-        _, reward, terminated, _, info = env.step_row({"period_s": 0.4, "beta": 0.6})
+        _, reward, terminated, _, info = env.step_row({"period_s": 0.4, "beta": 0.55})
         x1, y1, yaw1 = _pose(env.data)
         duration = float(env.data.time) - t0
         assert not terminated and duration == pytest.approx(info["duration_s"], abs=1e-12)

@@ -32,6 +32,10 @@ from dogzilla_gait.policies.steer import Twist
 
 BOUNDARY_OFFSETS = 8  # values of tau per sample period at which a change is checked
 MAX_BLENDS = 4  # blend cycles a change may insert before it is refused
+# A change is planned only if its joint steps stay within this share of the servo limit:
+# the stream meets a boundary at a phase between the checked offsets, and its own check
+# (at the limit itself) must never be the one that stops the run.
+CHANGE_MARGIN = 0.95
 TWIST_DIGITS = 6  # commands equal to this many decimals share one checked gait
 
 
@@ -103,13 +107,21 @@ def change_problems(a: CycleGait, b: CycleGait, sample_period_s: float) -> List[
     follow (at :data:`BOUNDARY_OFFSETS` offsets); empty when the change is safe."""
     step = np.abs(b.start_joints - a.end_joints)
     limit = float(joint_step_limit_rad(sample_period_s))
-    bad = ~np.isfinite(step) | (step > limit + 1e-9)
+    bad = ~np.isfinite(step) | (step > CHANGE_MARGIN * limit + 1e-9)
     if not bad.any():
         return []
     worst = int(np.argmax(np.where(np.isfinite(step), step, np.inf).reshape(len(step), -1).max(-1)))
     joints = np.stack([a.end_joints[worst], b.start_joints[worst]])
     feet = np.stack([a.end_feet_mm[worst], b.start_feet_mm[worst]])
-    return continuity_violations(joints, feet, sample_period_s)
+    over = continuity_violations(joints, feet, sample_period_s)
+    if over:
+        return over
+    largest = float(np.degrees(np.nanmax(step[worst])))
+    return [
+        f"a joint turns {largest:.1f} deg across the change, within "
+        f"{100 * (1 - CHANGE_MARGIN):.0f} % of the {np.degrees(limit):.1f} deg the servos follow"
+        f" per {1000 * sample_period_s:.0f} ms sample"
+    ]
 
 
 class Changes:

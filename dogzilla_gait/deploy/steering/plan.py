@@ -14,6 +14,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Dict, List, Optional, Sequence, Tuple
 
+import numpy as np
+
 from dogzilla_gait.deploy.replay.plan import ReplayPlan
 from dogzilla_gait.deploy.steering.cycles import (
     Changes,
@@ -32,10 +34,16 @@ from dogzilla_gait.policies.steer import Twist
 
 @dataclass(frozen=True)
 class CycleCommand:
-    """One cycle of the schedule: its command and the segment it belongs to (-1: a blend)."""
+    """One cycle of the schedule: its command and the segment it belongs to (-1: a blend).
+
+    A blend between the cycles of segments ``between`` is ``weight`` of the way from the
+    first's command to the second's.
+    """
 
     twist: Twist
     segment: int
+    between: Tuple[int, int] = (0, 0)
+    weight: float = 0.0
 
 
 REST = -2  # the segment index of the cycles of the zero command around a schedule
@@ -59,20 +67,64 @@ def schedule_cycles(
         ParameterError, SafetyError: a segment that cannot be walked, or a change that
             even blends cannot make (before the port opens).
     """
+    planned = [
+        exact_command(segment, changes) if exact else _rounded(segment, changes)
+        for segment in segments
+    ]
+    out = _cycles(planned, changes, rest)
+    if exact:
+        for _ in range(BLEND_PASSES):  # blends between segments move and turn too
+            planned = [
+                (_share_blends(out, i, segment, changes, twist), n)
+                for i, (segment, (twist, n)) in enumerate(zip(segments, planned))
+            ]
+            out = _cycles(planned, changes, rest)
+    return out
+
+
+# Passes of :func:`_share_blends`: each takes the blends of the last schedule into account.
+BLEND_PASSES = 3
+
+
+def _cycles(
+    planned: Sequence[Tuple[Twist, int]], changes: Changes, rest: Optional[Twist]
+) -> List[CycleCommand]:
+    """The cycles of each segment's (command, count), blends between, rest around."""
     out: List[CycleCommand] = [] if rest is None else [CycleCommand(rest, REST)]
-    for i, segment in enumerate(segments):
-        twist, n = exact_command(segment, changes) if exact else _rounded(segment, changes)
+    for i, (twist, n) in enumerate(planned):
         _append(out, CycleCommand(twist, i), n, changes)
     if rest is not None:
         _append(out, CycleCommand(rest, REST), 1, changes)
     return out
 
 
+def _share_blends(
+    cycles: Sequence[CycleCommand], i: int, segment: Segment, changes: Changes, twist: Twist
+) -> Twist:
+    """Segment ``i``'s command rescaled so that its cycles and its share of the blends
+    beside it (a blend ``w`` of the way from A to B: 1 - w of it is A's, w is B's) travel
+    and turn what the segment asks, axis by axis."""
+    walked = np.zeros(3)
+    for c in cycles:
+        period = changes.gait(c.twist).period_s
+        if c.segment == i:
+            walked += twist.as_array() * period
+        elif c.segment == -1 and i in c.between:
+            share = c.weight if c.between[1] == i else 1.0 - c.weight
+            walked += share * twist.as_array() * period
+    asked = segment.twist.as_array() * segment.duration_s
+    scale = np.divide(asked, walked, out=np.ones(3), where=np.abs(walked) > 1e-12)
+    return Twist.from_sequence(twist.as_array() * scale)
+
+
 def _append(out: List[CycleCommand], cycle: CycleCommand, n: int, changes: Changes) -> None:
     """``n`` cycles of ``cycle``, after the blends a change from the last one needs."""
     if out:
-        for blend in changes.chain(out[-1].twist, cycle.twist)[:-1]:
-            out.append(CycleCommand(blend.twist, -1))
+        blends = changes.chain(out[-1].twist, cycle.twist)[:-1]
+        pair = (out[-1].segment, cycle.segment)
+        for k, blend in enumerate(blends):
+            weight = (k + 1) / (len(blends) + 1)
+            out.append(CycleCommand(blend.twist, -1, pair, weight))
     out.extend(cycle for _ in range(n))
 
 
@@ -192,10 +244,37 @@ class ScheduleCycles:
         if self.hold is None:
             return self.changes.gait(twist)
         fresh, self.yaw_deg = self.yaw_deg, None
-        correction = self.hold.update(fresh, ended.period_s, self.room(twist))
+        wanted = self.hold.update(fresh, ended.period_s, self.room(twist))
+        correction, gait = self._safe_correction(ended, twist, wanted)
+        self.hold.correction_radps = correction
         self.corrections.append(correction)
         self.errors_deg.append(self.hold.last_error_deg)
-        return self.changes.gait(Twist(twist.vx_mps, twist.vy_mps, twist.wz_radps + correction))
+        return gait
+
+    def candidates(self, twist: Twist, previous: float) -> List[float]:
+        """The corrections the PI can move to at ``twist`` from ``previous`` in one cycle."""
+        assert self.hold is not None
+        g = self.hold.gains
+        most = g.slew_steps * g.step_radps + 1e-9
+        levels = g.levels(*self.room(twist))
+        return [v for v in levels if abs(v - previous) <= most] or levels
+
+    def _safe_correction(
+        self, ended: CycleGait, twist: Twist, wanted: float
+    ) -> Tuple[float, CycleGait]:
+        """The correction nearest ``wanted`` whose gait the stream can change to from
+        ``ended`` (a change of command and of correction together can jump further than
+        either alone); :func:`precheck` made sure there is one."""
+        previous = self.corrections[-1]
+        options = sorted(self.candidates(twist, previous), key=lambda v: (abs(v - wanted), abs(v)))
+        for value in options:
+            gait = self.changes.gait(_plus_wz(twist, value))
+            if not change_problems(ended, gait, self.changes.sample_period_s):
+                return value, gait
+        raise SafetyError(  # unreachable after precheck; stops the run if it is reached
+            f"no heading correction at {describe(twist)} follows on from the last cycle",
+            "deploy with --no-heading-hold",
+        )
 
 
 def precheck(player: ScheduleCycles) -> int:
@@ -203,13 +282,13 @@ def precheck(player: ScheduleCycles) -> int:
     changes were checked.
 
     Without heading hold: each cycle and each change of the schedule. With it: each
-    cycle's command with every correction the PI can ask there, and every change between
-    consecutive cycles from a correction to each one it can move to in one cycle.
+    cycle's command with every correction the PI can ask there, and from each of them at
+    least one correction of the next cycle the stream can change to (the run picks the
+    one nearest what the PI asks among those, :meth:`ScheduleCycles._safe_correction`).
 
     Raises:
         SafetyError, ParameterError: the first gait or change that fails.
     """
-    hold = player.hold
     checked = 0
     seen = set()
     for a, b in zip(player.cycles, player.cycles[1:]):
@@ -217,12 +296,18 @@ def precheck(player: ScheduleCycles) -> int:
         if key in seen:
             continue
         seen.add(key)
-        for x, y in _correction_pairs(player, a.twist, b.twist):
-            ga, gb = player.changes.gait(x), player.changes.gait(y)
-            problems = change_problems(ga, gb, player.changes.sample_period_s)
-            checked += 1
+        for x, options in _correction_options(player, a.twist, b.twist):
+            ga = player.changes.gait(x)
+            problems: List[str] = []
+            for y in options:
+                checked += 1
+                problems = change_problems(
+                    ga, player.changes.gait(y), player.changes.sample_period_s
+                )
+                if not problems:
+                    break
             if problems:
-                with_hold = " with a heading correction" if hold is not None else ""
+                with_hold = " with a heading correction" if player.hold is not None else ""
                 raise SafetyError(
                     f"the change from {describe(x)} to {describe(y)}{with_hold} jumps further "
                     f"than the servos can follow, nothing was sent: {problems[0]}",
@@ -231,20 +316,17 @@ def precheck(player: ScheduleCycles) -> int:
     return checked
 
 
-def _correction_pairs(player: ScheduleCycles, a: Twist, b: Twist) -> List[Tuple[Twist, Twist]]:
-    hold = player.hold
-    if hold is None:
-        return [(a, b)]
-    g = hold.gains
-    most = g.slew_steps * g.step_radps + 1e-9
-    levels_a = g.levels(*player.room(a))
-    levels_b = g.levels(*player.room(b))
-    pairs = []
-    for da in levels_a:
-        near = [db for db in levels_b if abs(db - da) <= most] or levels_b
-        for db in near:
-            pairs.append((_plus_wz(a, da), _plus_wz(b, db)))
-    return pairs
+def _correction_options(
+    player: ScheduleCycles, a: Twist, b: Twist
+) -> List[Tuple[Twist, List[Twist]]]:
+    """Each gait the run can have at ``a``, with the gaits it can move to at ``b``."""
+    if player.hold is None:
+        return [(a, [b])]
+    out = []
+    for da in player.hold.gains.levels(*player.room(a)):
+        near = player.candidates(b, da)
+        out.append((_plus_wz(a, da), [_plus_wz(b, db) for db in near]))
+    return out
 
 
 def _plus_wz(twist: Twist, dw: float) -> Twist:
