@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 from typing import Any, List, Optional, Tuple
@@ -76,6 +77,17 @@ def configure_evaluate(parser: argparse.ArgumentParser) -> None:
         "--world",
         help="a residual run (DogzillaResidual-v0) is traced in this held-out world "
         "(default uphill-pushes)",
+    )
+    steer = parser.add_argument_group("steering tables (--gait TABLE.json)")
+    steer.add_argument("--command", metavar="VX,VY,WZ", help="walk this command (m/s, m/s, rad/s)")
+    steer.add_argument(
+        "--path", metavar="PATH.json", help="walk these segments (deploy --path's file)"
+    )
+    steer.add_argument(
+        "--duration", type=float, default=6.0, help="how long --command is walked, s (default 6)"
+    )
+    steer.add_argument(
+        "--figure", metavar="PATH.png", help="draw the walked path over the commanded one here"
     )
 
 
@@ -255,6 +267,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
     from dogzilla_gait.evaluation import outputs
     from dogzilla_gait.evaluation import report as rep
 
+    if args.command or args.path:
+        return _evaluate_steering(args.gait, args)
     _check_one_subject(args)
     width, height = _video_size(args.video_size)
     report_dir = _report_dir(args)
@@ -345,3 +359,40 @@ def _print_evaluation(name: str, args: argparse.Namespace, evaluation: Any) -> N
             print(f"flag at {row[metrics.TARGET_SPEED]:.3f} m/s ({row['condition']}): {flag}")
     for line in robustness_lines(evaluation.report):
         print(line)
+
+
+def _evaluate_steering(gait: Optional[str], args: argparse.Namespace) -> int:
+    """``--command`` / ``--path`` on a steering table: print the end's errors, write
+    ``--json`` and ``--figure``."""
+    from dogzilla_gait.atomic import write_json_atomic
+    from dogzilla_gait.evaluation.outputs import check_outputs
+    from dogzilla_gait.evaluation.steering import run_steering_evaluation
+
+    if not gait or args.run_dir:
+        raise ConfigError(
+            "--command and --path walk a steering table", "give --gait TABLE.json (no run dir)"
+        )
+    if args.command and args.path:
+        raise ConfigError("--command and --path both given", "give one of them")
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        raise ConfigError(f"--duration {args.duration} is not a duration", "give seconds > 0")
+    check_outputs(args.json, None, None, args.force)
+    if args.figure and not args.figure.endswith(".png"):
+        raise ConfigError(f"--figure {args.figure} is not a .png", "name it e.g. path.png")
+    if args.figure and Path(args.figure).exists() and not args.force:
+        raise ArtifactError(f"{args.figure} exists already", "choose another name, or --force")
+    result, figure = run_steering_evaluation(
+        gait, args.command, args.path, args.duration, args.figure, args.calibration
+    )
+    print(
+        f"walked {len(result['walked']) - 1} cycles: the end is "
+        f"{result['end_position_error_m']:.3f} m and {result['end_heading_error_deg']:+.1f} deg "
+        f"from the commanded end; path error mean {result['path_error_mean_m']:.3f} m, max "
+        f"{result['path_error_max_m']:.3f} m; falls {result['falls']}"
+    )
+    if args.json:
+        write_json_atomic(args.json, result, overwrite=args.force)
+        print(f"wrote {args.json}")
+    if figure is not None:
+        print(f"wrote {figure}")
+    return 0
