@@ -144,7 +144,7 @@ class Changes:
         self.sample_period_s = float(sample_period_s)
         self.calibration = calibration
         self._gaits: Dict[Tuple[float, float, float], CycleGait] = {}
-        self._chains: Dict[Tuple[Tuple[float, ...], Tuple[float, ...]], List[CycleGait]] = {}
+        self._chains: Dict[Tuple[Tuple[float, ...], Tuple[float, ...], int], List[CycleGait]] = {}
 
     def gait(self, twist: Twist) -> CycleGait:
         """The checked gait of ``twist`` (built and checked once)."""
@@ -156,21 +156,22 @@ class Changes:
             self._gaits[key] = found
         return found
 
-    def chain(self, a: Twist, b: Twist) -> List[CycleGait]:
-        """The cycles that take the stream from ``a``'s gait to ``b``'s: blends, then b's.
+    def chain(self, a: Twist, b: Twist, min_blends: int = 0) -> List[CycleGait]:
+        """The cycles that take the stream from ``a``'s gait to ``b``'s: blends (the fewest
+        that make every step safe, at least ``min_blends``), then b's.
 
         Raises:
             SafetyError: even :data:`MAX_BLENDS` blend cycles leave a step the servos
                 cannot follow (or a blend command cannot be walked).
             ParameterError: ``a`` or ``b`` cannot be walked.
         """
-        key = (twist_key(a), twist_key(b))
+        key = (twist_key(a), twist_key(b), min_blends)
         found = self._chains.get(key)
         if found is not None:
             return found
         start, end = self.gait(a), self.gait(b)
         problems: List[str] = []
-        for n in range(MAX_BLENDS + 1):
+        for n in range(min(min_blends, MAX_BLENDS), MAX_BLENDS + 1):
             try:
                 cycles = self._blends(a, b, n) + [end]
             except (ParameterError, SafetyError) as exc:

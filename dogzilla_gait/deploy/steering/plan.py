@@ -72,29 +72,73 @@ def schedule_cycles(
         for segment in segments
     ]
     out = _cycles(planned, changes, rest)
-    if exact:
-        for _ in range(BLEND_PASSES):  # blends between segments move and turn too
-            planned = [
-                (_share_blends(out, i, segment, changes, twist), n)
-                for i, (segment, (twist, n)) in enumerate(zip(segments, planned))
-            ]
-            out = _cycles(planned, changes, rest)
+    if not exact:
+        return out
+    # Blends between segments move and turn too: each pass rescales every segment for the
+    # blends of the last schedule. A rescaled command could need fewer blends and the next
+    # pass more again, so a transition keeps at least the blends it had: the counts only
+    # grow (to MAX_BLENDS at most) and the passes settle.
+    for _ in range(BLEND_PASSES):
+        planned = [
+            (_share_blends(out, i, segment, changes, twist), n)
+            for i, (segment, (twist, n)) in enumerate(zip(segments, planned))
+        ]
+        out = _cycles(planned, changes, rest, _blend_counts(out))
     return out
 
 
+def _blend_counts(cycles: Sequence[CycleCommand]) -> List[int]:
+    """The number of blend cycles at each change of segment, in order."""
+    counts: List[int] = []
+    run = 0
+    for previous, cycle in zip(cycles, cycles[1:]):
+        if cycle.segment == -1:
+            run += 1
+        elif cycle.segment != previous.segment or run:
+            counts.append(run)
+            run = 0
+    return counts
+
+
 # Passes of :func:`_share_blends`: each takes the blends of the last schedule into account.
-BLEND_PASSES = 3
+BLEND_PASSES = 6
+
+
+def _walked(cycles: Sequence[CycleCommand], i: int, twist: Twist, changes: Changes) -> np.ndarray:
+    """What segment ``i`` travels and turns at ``twist``: its cycles and its blend shares."""
+    walked = np.zeros(3)
+    for c in cycles:
+        period = changes.gait(c.twist).period_s
+        if c.segment == i:
+            walked += twist.as_array() * period
+        elif c.segment == -1 and i in c.between:
+            share = c.weight if c.between[1] == i else 1.0 - c.weight
+            walked += share * twist.as_array() * period
+    return walked
 
 
 def _cycles(
-    planned: Sequence[Tuple[Twist, int]], changes: Changes, rest: Optional[Twist]
+    planned: Sequence[Tuple[Twist, int]],
+    changes: Changes,
+    rest: Optional[Twist],
+    min_blends: Sequence[int] = (),
 ) -> List[CycleCommand]:
-    """The cycles of each segment's (command, count), blends between, rest around."""
+    """The cycles of each segment's (command, count), blends between (at least
+    ``min_blends[k]`` at the k-th change), rest around."""
     out: List[CycleCommand] = [] if rest is None else [CycleCommand(rest, REST)]
+    wanted = list(min_blends)
+    changes_made = 0
+
+    def add(cycle: CycleCommand, n: int) -> None:
+        nonlocal changes_made
+        least = wanted[changes_made] if changes_made < len(wanted) else 0
+        changes_made += int(bool(out))
+        _append(out, cycle, n, changes, least)
+
     for i, (twist, n) in enumerate(planned):
-        _append(out, CycleCommand(twist, i), n, changes)
+        add(CycleCommand(twist, i), n)
     if rest is not None:
-        _append(out, CycleCommand(rest, REST), 1, changes)
+        add(CycleCommand(rest, REST), 1)
     return out
 
 
@@ -104,23 +148,18 @@ def _share_blends(
     """Segment ``i``'s command rescaled so that its cycles and its share of the blends
     beside it (a blend ``w`` of the way from A to B: 1 - w of it is A's, w is B's) travel
     and turn what the segment asks, axis by axis."""
-    walked = np.zeros(3)
-    for c in cycles:
-        period = changes.gait(c.twist).period_s
-        if c.segment == i:
-            walked += twist.as_array() * period
-        elif c.segment == -1 and i in c.between:
-            share = c.weight if c.between[1] == i else 1.0 - c.weight
-            walked += share * twist.as_array() * period
+    walked = _walked(cycles, i, twist, changes)
     asked = segment.twist.as_array() * segment.duration_s
     scale = np.divide(asked, walked, out=np.ones(3), where=np.abs(walked) > 1e-12)
     return Twist.from_sequence(twist.as_array() * scale)
 
 
-def _append(out: List[CycleCommand], cycle: CycleCommand, n: int, changes: Changes) -> None:
+def _append(
+    out: List[CycleCommand], cycle: CycleCommand, n: int, changes: Changes, min_blends: int = 0
+) -> None:
     """``n`` cycles of ``cycle``, after the blends a change from the last one needs."""
     if out:
-        blends = changes.chain(out[-1].twist, cycle.twist)[:-1]
+        blends = changes.chain(out[-1].twist, cycle.twist, min_blends)[:-1]
         pair = (out[-1].segment, cycle.segment)
         for k, blend in enumerate(blends):
             weight = (k + 1) / (len(blends) + 1)
