@@ -160,7 +160,9 @@ def test_the_restarts_run_at_population_10_then_16_and_every_end_is_kept(monkeyp
     calls = []
     costs = iter([5.0, 4.0, 3.0, 2.5, 1.0, 2.0])  # pass 10: 5, 4, refined 3; pass 16: ...
 
-    def cma(replay, windows, weights, sharing, mean, sigma, generations, population, seed):
+    def cma(replay, windows, weights, sharing, mean, sigma, generations, population, seed,
+            stage):  # fmt: skip
+        assert stage.startswith("CMA-ES population")  # what the progress lines name
         calls.append((population, sigma, generations, seed, np.array(mean)))
         return np.full(len(mean), 0.1 * len(calls)), next(costs), population * generations
 
