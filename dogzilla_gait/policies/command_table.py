@@ -143,7 +143,10 @@ class CommandTable:
 
     def row_values(self, twist: Twist) -> Dict[str, float]:
         """The numeric fields at ``twist``, interpolated between its cell's corners."""
-        corners = self._corners(twist)
+        return self._interpolated(self._corners(twist))
+
+    @staticmethod
+    def _interpolated(corners: List[Tuple[float, TableRow]]) -> Dict[str, float]:
         total = np.zeros(len(ROW_FIELDS))
         for weight, row in corners:
             assert row.values is not None  # _corners refuses unreachable corners
@@ -153,18 +156,25 @@ class CommandTable:
     def gait_for(self, twist: Twist) -> Tuple[GaitParams, LegStrokes]:
         """The gait and the per-leg strokes that walk ``twist``.
 
+        The strokes are made for the stroke twist: at a node its command times its gains,
+        between nodes the same (trilinear) interpolation of the nodes' stroke twists as of
+        their commands, which gives back ``twist`` itself. (A node's gain on
+        an axis it does not command moves nothing there, so interpolating the gains would
+        carry an arbitrary number into its neighbours; the stroke twists carry none.)
+
         Raises:
             ParameterError: the command is outside the table, in an unreachable cell, or
                 its strokes leave the leg limit.
         """
-        values = self.row_values(twist)
+        corners = self._corners(twist)
+        values = self._interpolated(corners)
         params = self._params(values)
-        scaled = Twist(
-            twist.vx_mps * values["gain_vx"],
-            twist.vy_mps * values["gain_vy"],
-            twist.wz_radps * values["gain_wz"],
-        )
-        return params, leg_strokes(params, scaled)
+        gains = [ROW_FIELDS.index(k) for k in ("gain_vx", "gain_vy", "gain_wz")]
+        stroke = np.zeros(3)
+        for weight, row in corners:
+            assert row.values is not None  # _corners refuses unreachable corners
+            stroke += weight * row.command.as_array() * np.asarray(row.values)[gains]
+        return params, leg_strokes(params, Twist.from_sequence(stroke.tolist()))
 
     def reachable_commands(self) -> List[Twist]:
         """The commands of every node that has a gait."""

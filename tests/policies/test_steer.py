@@ -101,3 +101,21 @@ def test_a_command_beyond_the_leg_limit_is_refused_naming_the_leg():
 def test_a_nan_command_is_refused():
     with pytest.raises(ParameterError, match="not finite"):
         Twist(math.nan, 0.0, 0.0)
+
+
+def test_between_nodes_the_stroke_twist_is_interpolated_not_the_gain():
+    from dogzilla_gait.policies.command_table import CommandTable, TableRow
+    from dogzilla_gait.policies.steer import implied_twist
+
+    axes = ((0.0, 0.1), (0.0,), (0.0, 1.0))
+    rows = {}
+    for i, vx in enumerate(axes[0]):
+        for k, wz in enumerate(axes[2]):
+            # a node that commands no turn carries an arbitrary gain_wz (3.0): it must not
+            # leak into its neighbours' turns
+            gain_wz = 3.0 if wz == 0 else 0.8
+            values = (0.0, 0.0, 105.0, 15.0, 0.6, 0.4, 1.2, 1.0, gain_wz)
+            rows[(i, 0, k)] = TableRow(Twist(vx, 0.0, wz), values)
+    params, strokes = CommandTable(axes, rows).gait_for(Twist(0.05, 0.0, 0.5))
+    # written out: vx 0.05 x 1.2 = 0.06 m/s; wz: half of the wz = 1 nodes' 1 x 0.8 = 0.4
+    assert implied_twist(params, strokes).as_array() == pytest.approx([0.06, 0.0, 0.4], abs=1e-12)
