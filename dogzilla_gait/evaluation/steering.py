@@ -115,7 +115,9 @@ def _summary(
     }
 
 
-def plot_path(result: Dict[str, Any], out: Path, title: str = "") -> Path:
+def plot_path(
+    result: Dict[str, Any], out: Path, title: str = "", walked_label: str = "walked (simulated)"
+) -> Path:
     """The walked path (base x, y) over the commanded one, with headings every few cycles."""
     import matplotlib
 
@@ -125,7 +127,7 @@ def plot_path(result: Dict[str, Any], out: Path, title: str = "") -> Path:
     walked, commanded = np.array(result["walked"]), np.array(result["commanded"])
     fig, ax = plt.subplots(figsize=(5.5, 5.0), dpi=120)
     ax.plot(commanded[:, 1], commanded[:, 2], "--", color="0.4", label="commanded")
-    ax.plot(walked[:, 1], walked[:, 2], "-", color="tab:blue", label="walked (simulated)")
+    ax.plot(walked[:, 1], walked[:, 2], "-", color="tab:blue", label=walked_label)
     step = max(1, len(walked) // 12)
     for row in walked[::step]:
         yaw = math.radians(row[3])
