@@ -55,7 +55,9 @@ def test_heading_hold_reads_the_yaw_twice_a_tick_and_ends_with_stop_and_stand(tm
     during = frames[legs[0] : legs[-1]]
     yaw_reads = [f for f in during if f["address"] == registers.IMU_YAW]
     battery = [f for f in during if f["address"] == registers.BATTERY and f["mode"] == 2]
-    assert len(yaw_reads) == 2 * (len(legs) - 1) and not battery
+    # two a tick; a read with no room before the next half period (this process late by a
+    # few ms) is left out by design (beat_by), so a stall may cost one or two of 198
+    assert 2 * (len(legs) - 1) - 2 <= len(yaw_reads) <= 2 * (len(legs) - 1) and not battery
     writes = [f for f in frames if f["mode"] in protocol.WRITE_MODES]
     assert [f["address"] for f in writes[-5:]] == STOP_AND_STAND
 
