@@ -34,14 +34,8 @@ ROW_RANGES: Dict[str, Tuple[float, float]] = {
     "gain_vy": GAIN_RANGE,
     "gain_wz": GAIN_RANGE,
 }
-DEFAULT_STEER_FIELDS: Tuple[str, ...] = (
-    "zm_mm",
-    "beta",
-    "period_s",
-    "gain_vx",
-    "gain_vy",
-    "gain_wz",
-)
+# The row fields an action sets by default: all but the stroke centre and stance height.
+DEFAULT_STEER_FIELDS: Tuple[str, ...] = ROW_FIELDS[ROW_FIELDS.index("zm_mm") :]
 # The largest command box the env and the search accept: vx, vy (m/s), wz (rad/s).
 COMMAND_LIMITS: Tuple[Tuple[float, float], ...] = ((-0.5, 0.5), (-0.3, 0.3), (-3.0, 3.0))
 COMMAND_NAMES: Tuple[str, str, str] = ("vx_mps", "vy_mps", "wz_radps")
