@@ -15,7 +15,9 @@ far a gait is past each of three limits, from the evaluator's metrics
 A steered gait (:mod:`dogzilla_gait.policies.steer`) is held to the same gates on its
 planar speed (the magnitude of (vx, vy) against the strokes' own twist) and to one more,
 ``yaw_excess`` (:data:`TWIST_GATES`): a yaw rate above ``speed_factor`` x the kinematic
-yaw rate is a turn bought by sliding the feet, not by stepping them round.
+yaw rate is a turn bought by sliding the feet, not by stepping them round. Its limit is at
+least :data:`YAW_DRIFT_ALLOWANCE_RADPS`: a gait whose feet do not turn it still drifts a
+little, which the tracking term charges and heading hold corrects; the gate is for turns.
 
 Excesses are dimensionless (0 inside the limit, 1 = twice the limit), so one weight can
 turn them into a reward term, and a search can reject any gait with a non-zero one.
@@ -47,8 +49,9 @@ MIN_SPEED_SCALE_MPS = 0.01
 TWIST_GATES: Tuple[str, ...] = ("speed_excess", "yaw_excess", "foot_slip", "mujoco_warning")
 YAW_KEY = "mean_yaw_rate_radps"  # measured yaw rate per cycle (body, about z)
 KINEMATIC_YAW_KEY = "kinematic_yaw_rate_radps"  # the yaw rate the strokes command
-# The yaw rate's counterpart of MIN_SPEED_SCALE_MPS (a gait that does not turn), rad/s.
-MIN_YAW_SCALE_RADPS = 0.05
+# The yaw gate's limit is never below this (module doc): about 6 deg/s, a drift heading
+# hold takes out within a cycle or two of the table's room, rad/s.
+YAW_DRIFT_ALLOWANCE_RADPS = 0.1
 
 
 @dataclass(frozen=True)
@@ -79,12 +82,21 @@ def speed_excess(
     """How far the measured speed is above ``speed_factor`` x the kinematic speed, / limit.
 
     Vectorised; 0 inside the limit. Speeds are compared in magnitude (a gait walks one way).
-    A limit below ``min_scale`` is measured against ``min_scale`` (the yaw gate passes
-    :data:`MIN_YAW_SCALE_RADPS` and yaw rates, rad/s).
+    A limit below ``min_scale`` is measured against ``min_scale``.
     """
     limit = speed_factor * np.abs(np.asarray(kinematic_speed_mps, dtype=float))
     over = np.abs(np.asarray(speed_mps, dtype=float)) - limit
     return np.maximum(over, 0.0) / np.maximum(limit, min_scale)
+
+
+def yaw_excess(yaw_rate_radps, kinematic_yaw_rate_radps, speed_factor: float):
+    """How far the yaw rate is above its limit, / limit (0 inside; vectorised): the limit is
+    ``speed_factor`` x the kinematic yaw rate, at least :data:`YAW_DRIFT_ALLOWANCE_RADPS`."""
+    limit = np.maximum(
+        speed_factor * np.abs(np.asarray(kinematic_yaw_rate_radps, dtype=float)),
+        YAW_DRIFT_ALLOWANCE_RADPS,
+    )
+    return np.maximum(np.abs(np.asarray(yaw_rate_radps, dtype=float)) - limit, 0.0) / limit
 
 
 def slip_excess(slip_mm, limit_mm: float):
@@ -126,11 +138,8 @@ def twist_excesses(
     """
     over = excesses(metrics, limits)
     over["yaw_excess"] = float(
-        speed_excess(
-            metrics.get(YAW_KEY) or 0.0,
-            metrics.get(KINEMATIC_YAW_KEY) or 0.0,
-            limits.speed_factor,
-            MIN_YAW_SCALE_RADPS,
+        yaw_excess(
+            metrics.get(YAW_KEY) or 0.0, metrics.get(KINEMATIC_YAW_KEY) or 0.0, limits.speed_factor
         )
     )
     return {gate: over[gate] for gate in TWIST_GATES}

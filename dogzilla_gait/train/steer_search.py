@@ -35,10 +35,8 @@ from dogzilla_gait.config import load_config, schema_fields, to_plain
 from dogzilla_gait.envs.steer_cycle import (
     COMMAND_LIMITS,
     COMMAND_NAMES,
-    DEFAULT_STEER_FIELDS,
     ROW_RANGES,
     check_command_box,
-    check_steer_fields,
     row_box,
     row_gait,
     row_strokes,
@@ -114,7 +112,6 @@ class SteerSettings:
 
     Attributes:
         grid: the commands (see :class:`SteerGrid`).
-        fields: the row fields searched (the others take the env's keywords).
         n_trials: trials per searched node (CMA-ES, Optuna's CmaEsSampler).
         sigma0: CMA-ES initial step in the normalised [-1, 1] box.
         cycles: cycles of a trial; ``warmup_cycles`` of them are not scored.
@@ -127,7 +124,6 @@ class SteerSettings:
     """
 
     grid: SteerGrid = SteerGrid()
-    fields: Tuple[str, ...] = DEFAULT_STEER_FIELDS
     n_trials: int = 48
     sigma0: float = 0.3
     cycles: int = 4
@@ -138,7 +134,6 @@ class SteerSettings:
     feasibility_steps: int = 9
 
     def __post_init__(self) -> None:
-        check_steer_fields(self.fields)
         if self.n_trials < 1 or self.workers < 1 or self.feasibility_steps < 2:
             raise ValueError("n_trials and workers must be >= 1, feasibility_steps >= 2")
         if not 0 <= self.warmup_cycles < self.cycles:
@@ -477,7 +472,7 @@ def build_table(config: SteerSearchConfig, solved: Dict[Node, Dict[str, Any]]) -
         sample_period_s=env.control_period_s,
         model_hash=model_hash(calibration=env.calibration),
         source="dogzilla-gait search (steering, CMA-ES per node)",
-        metadata={"steer": to_plain(config.steer)},
+        metadata={"steer": to_plain(config.steer), "searched_fields": list(env.action_fields)},
     )
 
 

@@ -158,10 +158,12 @@ def test_a_turn_bought_by_sliding_fails_the_turning_gate():
     over = realism.twist_excesses(slid)
     assert realism.twist_violations(slid) == ("yaw_excess",)
     assert over["yaw_excess"] == pytest.approx((0.9 - 0.55) / 0.55)
-    # a gait whose feet do not turn it, drifting 0.03 rad/s: past the gate by its drift
-    # over the 0.05 rad/s floor (not "infinitely" past it), as the speed gate does
-    straight = dict(stepped, **{realism.YAW_KEY: -0.03, realism.KINEMATIC_YAW_KEY: 0.0})
-    assert realism.twist_excesses(straight)["yaw_excess"] == pytest.approx(0.03 / 0.05)
+    # a gait whose feet do not turn it: a drift up to 0.1 rad/s passes (tracking's charge,
+    # heading hold's work), a faster one is past the gate by its excess over 0.1 rad/s
+    straight = dict(stepped, **{realism.YAW_KEY: -0.08, realism.KINEMATIC_YAW_KEY: 0.0})
+    assert realism.twist_excesses(straight)["yaw_excess"] == 0.0
+    spun = dict(straight, **{realism.YAW_KEY: -0.25})
+    assert realism.twist_excesses(spun)["yaw_excess"] == pytest.approx((0.25 - 0.1) / 0.1)
     # the straight gates are unchanged: the speed gate reads the same keys as before
     assert realism.excesses(stepped) == {
         k: v for k, v in realism.twist_excesses(stepped).items() if k != "yaw_excess"
