@@ -203,6 +203,33 @@ class EnvCore(gym.Env):
         self.model = self.nominal_model
         self.data = mujoco.MjData(self.model)
         self.dt = float(self.model.opt.timestep)
+        self._calibration_built = calibration
+        self._rough_nominal: Optional[mujoco.MjModel] = None
+
+    def _episode_nominal(
+        self, disturbances: Union[None, str, randomization.DisturbanceRanges]
+    ) -> mujoco.MjModel:
+        """The nominal model an episode is drawn from: the env's, or for disturbances that
+        may draw rough floors the same model with the floor a height field (held flat;
+        built once, on first use, so envs without rough floors never carry one).
+
+        The height field takes the floor geom's place, so every id, size and state layout
+        of :attr:`sim` holds for both.
+        """
+        if not randomization.wants_rough_floor(disturbances):
+            return self.nominal_model
+        if self._rough_nominal is None:
+
+            def extend(spec: mujoco.MjSpec) -> None:
+                randomization.add_payload_body(spec)
+                model_lib.add_rough_floor(spec)
+
+            rough = sim.Simulation(self._calibration_built, extend_spec=extend).model
+            physics.apply(rough, self.physics)
+            n = model_lib.ROUGH_FLOOR_SAMPLES
+            model_lib.set_floor_heights(rough, np.zeros((n, n)))
+            self._rough_nominal = rough
+        return self._rough_nominal
 
     def _draw_target_speed(self, options: Mapping[str, Any]) -> None:
         """This episode's V_ref: ``options["target_speed_mps"]``, drawn from the range, or
@@ -221,7 +248,7 @@ class EnvCore(gym.Env):
         """This episode's model, world and randomisation, and fresh data for the model
         (:func:`randomization.episode_model`: nominal, randomised and/or disturbed)."""
         self.model, self.world, self.episode_randomization = randomization.episode_model(
-            self.nominal_model,
+            self._episode_nominal(disturbances),
             self.np_random,
             disturbances,
             self.randomize,

@@ -27,6 +27,7 @@ armature) and gives the ctrl path its delay, speed limit and deadband.
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import Dict, Optional, Tuple, Union
 
@@ -200,6 +201,123 @@ def lift(spec: mujoco.MjSpec, height_m: float = LIFT_HEIGHT_M) -> None:
     )
     # anchor (3), pose of the world in the base frame (pos 3, quat 4), torque scale.
     weld.data = np.array([0.0, 0.0, 0.0, 0.0, 0.0, -height_m, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0])
+
+
+# ---------------------------------------------------------------------------------------
+# Rough floor
+# ---------------------------------------------------------------------------------------
+ROUGH_FLOOR_HFIELD = "rough_floor"
+ROUGH_FLOOR_SAMPLES = 300  # height samples per side
+ROUGH_FLOOR_CELL_M = 0.02  # between samples: bumps of ~0.1 m width are resolved
+ROUGH_FLOOR_MAX_BUMP_M = 0.030  # the largest peak-to-valley height the field can hold
+ROUGH_FLOOR_CORRELATION_M = 0.03  # Gaussian low-pass radius of the bumps (~0.1 m wide)
+ROUGH_FLOOR_FLAT_RADIUS_M = 0.15  # flat around the start: the feet stand within 0.093 m
+ROUGH_FLOOR_RAMP_M = 0.15  # from flat to fully rough over this distance
+ROUGH_FLOOR_BASE_M = 0.05  # solid thickness below the lowest point
+
+
+def rough_floor_half_size_m() -> float:
+    """Half the side of the square the rough floor covers, m (2.99 m: centred on the start)."""
+    return 0.5 * (ROUGH_FLOOR_SAMPLES - 1) * ROUGH_FLOOR_CELL_M
+
+
+def add_rough_floor(spec: mujoco.MjSpec) -> None:
+    """Turn the scene's floor plane into a height field (in place), flat at z = 0.
+
+    The floor geom keeps its name, material, friction and contact bits (and its id), so
+    everything that looks up the floor finds the field. The field is a square of
+    :func:`rough_floor_half_size_m` around the start; its surface is at
+    ``z = -M + 2M·data`` for the normalised samples ``data`` in [0, 1] (M =
+    :data:`ROUGH_FLOOR_MAX_BUMP_M`), so heights within ±M fit and data 0.5 is the plane
+    z = 0. :func:`set_floor_heights` writes the heights into the compiled model.
+    """
+    n = ROUGH_FLOOR_SAMPLES
+    half = rough_floor_half_size_m()
+    top = ROUGH_FLOOR_MAX_BUMP_M
+    hfield = spec.add_hfield(
+        name=ROUGH_FLOOR_HFIELD, nrow=n, ncol=n, size=[half, half, 2.0 * top, ROUGH_FLOOR_BASE_M]
+    )
+    # The compiler rescales given samples to [0, 1]; the real heights come after it.
+    hfield.userdata = np.linspace(0.0, 1.0, n * n).tolist()
+    floor = spec.geom(consts.FLOOR_GEOM)
+    floor.type = mujoco.mjtGeom.mjGEOM_HFIELD
+    floor.hfieldname = ROUGH_FLOOR_HFIELD
+    floor.pos = [0.0, 0.0, -top]
+
+
+def rough_floor_id(model: mujoco.MjModel) -> int:
+    """Id of the rough floor's height field, -1 if the model's floor is the plane."""
+    return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_HFIELD, ROUGH_FLOOR_HFIELD)
+
+
+@functools.lru_cache(maxsize=4)
+def _low_pass(n: int, cell_m: float, radius_m: float) -> np.ndarray:
+    """The Gaussian low-pass of radius ``radius_m`` on an ``n``-by-``n`` grid, rfft2 layout."""
+    k = 2.0 * np.pi * np.fft.fftfreq(n, d=cell_m)
+    k_half = 2.0 * np.pi * np.fft.rfftfreq(n, d=cell_m)
+    return np.exp(-0.5 * (k[:, None] ** 2 + k_half[None, :] ** 2) * radius_m**2)
+
+
+def rough_floor_heights(bump_m: float, seed: int) -> np.ndarray:
+    """A random bumpy floor whose peak-to-valley height is ``bump_m`` (a pure function).
+
+    White noise on the :data:`ROUGH_FLOOR_SAMPLES`-square grid, low-passed by a Gaussian
+    of radius :data:`ROUGH_FLOOR_CORRELATION_M` (bumps about 0.1 m across), squashed by
+    ``tanh(1.5·f/σ)`` so most of the floor lies near the top or the bottom of the band
+    (the bumps are as high as their name, not only the rare extremes), faded to zero
+    within :data:`ROUGH_FLOOR_FLAT_RADIUS_M` of the start by a smoothstep over
+    :data:`ROUGH_FLOOR_RAMP_M` (the ``home`` stance stands on z = 0), and scaled so
+    max - min = ``bump_m`` exactly. The flat start lies between the lowest and the highest
+    point, so no height is farther than ``bump_m`` from z = 0.
+
+    Args:
+        bump_m: peak-to-valley height, m, in [0, ROUGH_FLOOR_MAX_BUMP_M].
+        seed: seed of the field's own generator (one seed, one floor).
+
+    Returns:
+        ``(n, n)`` heights, m, in the layout of :func:`set_floor_heights`.
+    """
+    n = ROUGH_FLOOR_SAMPLES
+    if not 0.0 <= bump_m <= ROUGH_FLOOR_MAX_BUMP_M:
+        raise ValueError(f"bump_m = {bump_m} is outside [0, {ROUGH_FLOOR_MAX_BUMP_M}] m")
+    if bump_m == 0.0:
+        return np.zeros((n, n))
+    noise = np.random.default_rng(seed).standard_normal((n, n))
+    kernel = _low_pass(n, ROUGH_FLOOR_CELL_M, ROUGH_FLOOR_CORRELATION_M)
+    field = np.fft.irfft2(np.fft.rfft2(noise) * kernel, s=(n, n))
+    field = np.tanh(1.5 * field / field.std())
+    axis = np.linspace(-rough_floor_half_size_m(), rough_floor_half_size_m(), n)
+    r = np.hypot(axis[None, :], axis[:, None])
+    s = np.clip((r - ROUGH_FLOOR_FLAT_RADIUS_M) / ROUGH_FLOOR_RAMP_M, 0.0, 1.0)
+    heights = field * (s * s * (3.0 - 2.0 * s))
+    return heights * (bump_m / (heights.max() - heights.min()))
+
+
+def set_floor_heights(model: mujoco.MjModel, heights_m: np.ndarray) -> None:
+    """Write floor heights into the rough floor's height field (in place).
+
+    The physics reads ``model.hfield_data`` at every collision, so this is all a new floor
+    needs before the episode (a renderer made afterwards shows it; one made before needs
+    ``mujoco.mjr_uploadHField``).
+
+    Args:
+        model: a model built with :func:`add_rough_floor`.
+        heights_m: ``(ROUGH_FLOOR_SAMPLES, ROUGH_FLOOR_SAMPLES)`` heights above z = 0, m,
+            row i at y_i and column j at x_j, both running from -half to +half size.
+
+    Raises:
+        ValueError: the model has no rough floor, or a height leaves ±ROUGH_FLOOR_MAX_BUMP_M.
+    """
+    hfield = rough_floor_id(model)
+    n = ROUGH_FLOOR_SAMPLES
+    heights = np.asarray(heights_m, dtype=float)
+    if hfield < 0 or heights.shape != (n, n):
+        raise ValueError(f"need a model with a rough floor and ({n}, {n}) heights")
+    top = ROUGH_FLOOR_MAX_BUMP_M
+    if heights.size and np.max(np.abs(heights)) > top + 1e-12:
+        raise ValueError(f"floor heights beyond ±{top} m do not fit the height field")
+    start = int(model.hfield_adr[hfield])
+    model.hfield_data[start : start + n * n] = (0.5 + 0.5 * heights / top).reshape(-1)
 
 
 def load_fixed_base_model(

@@ -22,6 +22,12 @@ How each disturbance is made:
   friction, not the larger of floor and foot, is the contact's.
 - battery sag: every actuator's force range shrinks by the drawn fraction.
 - latency: the command latency drawn from its own range (replaces the randomisation's).
+- rough floor: the floor plane becomes a height field (:func:`~.model.add_rough_floor`,
+  built only for disturbances that ask for one) whose heights are redrawn every episode:
+  smooth random bumps about 0.1 m across whose peak-to-valley height is the drawn
+  ``rough_bump_mm``, flat within 0.15 m of the start (:func:`~.model.rough_floor_heights`).
+  Physics reads the heights at every collision, so writing them before the episode is
+  enough. Slopes still tilt gravity, so a rough floor can also be a rough slope.
 """
 
 from __future__ import annotations
@@ -35,6 +41,7 @@ import mujoco
 import numpy as np
 
 from dogzilla_gait.envs import constants
+from dogzilla_gait.envs import model as model_lib
 from dogzilla_gait.envs.physics import check_timestep
 from dogzilla_gait.errors import ConfigError
 
@@ -228,6 +235,10 @@ class DisturbanceRanges:
         floor_friction: sliding friction of the floor, which rules the foot contacts.
         battery_sag: fraction the actuators' force limit drops, in [0, 0.5).
         latency_s: command latency, s.
+        rough_bump_mm: peak-to-valley height of a rough floor's bumps, mm, within 0-30;
+            ``(0, 0)`` (the default) keeps the flat plane. The rough held-out worlds: ``(5, 15)``.
+        rough_probability: chance that an episode's floor is rough when ``rough_bump_mm``
+            is not (0, 0); otherwise it is the height field held flat. A number in [0, 1].
     """
 
     slope_pitch_deg: Range = (-6.0, 6.0)
@@ -241,11 +252,22 @@ class DisturbanceRanges:
     floor_friction: Range = (0.4, 1.2)
     battery_sag: Range = (0.0, 0.15)
     latency_s: Range = (0.040, 0.100)
+    rough_bump_mm: Range = (0.0, 0.0)
+    rough_probability: float = 1.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
+            if f.name == "rough_probability":
+                continue
             pair = check_range_pair("DisturbanceRanges", f.name, getattr(self, f.name))
             object.__setattr__(self, f.name, pair)  # YAML lists become tuples
+        p = self.rough_probability
+        if isinstance(p, bool) or not isinstance(p, (int, float)) or not 0.0 <= p <= 1.0:
+            raise ConfigError(
+                f"DisturbanceRanges.rough_probability = {p!r} is not a number in [0, 1]",
+                "give rough_probability as a probability, e.g. 0.5",
+            )
+        object.__setattr__(self, "rough_probability", float(p))
         limits = {
             "slope_pitch_deg": (-MAX_SLOPE_DEG, MAX_SLOPE_DEG),
             "slope_roll_deg": (-MAX_SLOPE_DEG, MAX_SLOPE_DEG),
@@ -255,6 +277,7 @@ class DisturbanceRanges:
             "floor_friction": (0.05, 3.0),
             "battery_sag": (0.0, MAX_BATTERY_SAG - 1e-9),
             "latency_s": (0.0, 0.5),
+            "rough_bump_mm": (0.0, 1000.0 * model_lib.ROUGH_FLOOR_MAX_BUMP_M),
         }
         for name, (lo, hi) in limits.items():
             low, high = getattr(self, name)
@@ -279,6 +302,11 @@ class DisturbanceRanges:
             battery_sag=(0.0, 0.0),
             latency_s=(0.040, 0.040),
         )
+
+    @property
+    def rough_floor(self) -> bool:
+        """Whether a world drawn from these ranges may have a rough floor."""
+        return self.rough_bump_mm[1] > 0.0 and self.rough_probability > 0.0
 
     def replace(self, **changes: Any) -> DisturbanceRanges:
         """A copy with some ranges changed (validated again)."""
@@ -318,6 +346,9 @@ class World:
         floor_friction: sliding friction of the floor.
         battery_sag: fraction of the actuators' force limit lost.
         latency_s: command latency, s.
+        rough_bump_mm: peak-to-valley height of the floor's bumps, mm; 0 for a height
+            field held flat, None for the plane (ranges without rough floors).
+        rough_seed: seed of the floor's heights (:func:`~.model.rough_floor_heights`).
     """
 
     slope_pitch_deg: float = 0.0
@@ -328,10 +359,12 @@ class World:
     floor_friction: float = 1.0
     battery_sag: float = 0.0
     latency_s: float = 0.040
+    rough_bump_mm: Optional[float] = None
+    rough_seed: int = 0
 
     def to_dict(self) -> Dict[str, Any]:
-        """Plain values, for ``info`` and logs."""
-        return {
+        """Plain values, for ``info`` and logs (the floor's only for a height field)."""
+        values = {
             "slope_pitch_deg": self.slope_pitch_deg,
             "slope_roll_deg": self.slope_roll_deg,
             "pushes": [list(p) for p in self.pushes],
@@ -341,6 +374,9 @@ class World:
             "battery_sag": self.battery_sag,
             "latency_s": self.latency_s,
         }
+        if self.rough_bump_mm is not None:
+            values.update(rough_bump_mm=self.rough_bump_mm, rough_seed=self.rough_seed)
+        return values
 
 
 def draw_world(
@@ -377,7 +413,16 @@ def draw_world(
             tick = int(round(t / tick_s))
             pushes.append((tick, size * math.cos(heading), size * math.sin(heading)))
         t += u(ranges.push_interval_s)
-    return World(pitch, roll, tuple(pushes), payload, offset, friction, sag, latency)
+    bump_mm: Optional[float] = None
+    floor_seed = 0
+    if ranges.rough_floor:  # drawn last and only when asked, so other worlds stay as they were
+        rough = bool(rng.uniform() < ranges.rough_probability)
+        drawn_mm = u(ranges.rough_bump_mm)
+        floor_seed = int(rng.integers(0, 2**31))
+        bump_mm = drawn_mm if rough else 0.0
+    return World(
+        pitch, roll, tuple(pushes), payload, offset, friction, sag, latency, bump_mm, floor_seed
+    )
 
 
 def gravity_vector(slope_pitch_deg: float, slope_roll_deg: float, g_mps2: float) -> np.ndarray:
@@ -406,6 +451,7 @@ class WorldIds:
     floor_geom: int
     foot_geoms: np.ndarray
     gravity_norm: float = field(default=9.81)
+    rough_floor: int = -1  # the floor's height field, -1 for the plane
 
     @classmethod
     def lookup(cls, model: mujoco.MjModel) -> WorldIds:
@@ -413,18 +459,28 @@ class WorldIds:
         body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, PAYLOAD_BODY)
         if body < 0 or ids.floor_geom < 0:
             raise ValueError("the model needs the env_payload body and a floor")
-        return cls(body, ids.floor_geom, ids.foot_geoms, float(np.linalg.norm(model.opt.gravity)))
+        gravity = float(np.linalg.norm(model.opt.gravity))
+        return cls(body, ids.floor_geom, ids.foot_geoms, gravity, model_lib.rough_floor_id(model))
 
 
 def apply_world(
     model: mujoco.MjModel, nominal: mujoco.MjModel, world: World, ids: WorldIds
 ) -> None:
-    """Write a world's slope, payload, floor friction and battery sag into ``model``.
+    """Write a world's slope, payload, floor friction, battery sag and floor into ``model``.
 
     ``nominal`` supplies the force range and gravity magnitude the world is applied to
-    (so applying twice does not compound). Pushes and latency are applied by the env
-    while it runs. Derived constants are refreshed with ``mj_setConst``.
+    (so applying twice does not compound). A model with a rough floor gets the world's
+    heights (flat for a bump of 0). Pushes and latency are applied by the env while it
+    runs. Derived constants are refreshed with ``mj_setConst``.
+
+    Raises:
+        ValueError: the world has a rough floor and the model a plane.
     """
+    bump_m = (world.rough_bump_mm or 0.0) / 1000.0
+    if ids.rough_floor >= 0:
+        model_lib.set_floor_heights(model, model_lib.rough_floor_heights(bump_m, world.rough_seed))
+    elif bump_m > 0.0:
+        raise ValueError("a rough-floor world needs a model built with add_rough_floor")
     model.opt.gravity[:] = gravity_vector(
         world.slope_pitch_deg, world.slope_roll_deg, ids.gravity_norm
     )
@@ -532,6 +588,16 @@ def held_out_world(name: str) -> HeldOutWorld:
         f"no held-out world named {name!r}",
         f"choose one of {', '.join(w.name for w in HELD_OUT_WORLDS)}",
     )
+
+
+def wants_rough_floor(disturbances: Union[None, str, DisturbanceRanges]) -> bool:
+    """Whether an env's checked ``disturbances`` (:func:`disturbances_from`) may draw a
+    rough floor, so its episodes need the height-field model."""
+    if disturbances is None:
+        return False
+    if isinstance(disturbances, str):
+        return held_out_world(disturbances).ranges.rough_floor
+    return disturbances.rough_floor
 
 
 def disturbances_from(value: Any) -> Union[None, str, DisturbanceRanges]:
