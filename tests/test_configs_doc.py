@@ -19,7 +19,8 @@ import pytest
 import yaml
 
 from dogzilla_gait.config import _MISSING, coerce, schema_fields
-from dogzilla_gait.envs import ENV_ID, RESIDUAL_ENV_ID, STEER_ENV_ID
+from dogzilla_gait.envs import COMMAND_ENV_ID, ENV_ID, RESIDUAL_ENV_ID, STEER_ENV_ID
+from dogzilla_gait.envs.command_env import DogzillaCommandEnv
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
 from dogzilla_gait.envs.gait_render import RENDER_QUALITIES
 from dogzilla_gait.envs.gait_spaces import ACTION_RANGES
@@ -41,6 +42,7 @@ ENV_HEADINGS = {
     ENV_ID: "env (DogzillaGait-v1)",
     RESIDUAL_ENV_ID: "env (DogzillaResidual-v0)",
     STEER_ENV_ID: "env (DogzillaSteer-v0)",
+    COMMAND_ENV_ID: "env (DogzillaCommand-v0)",
 }
 RANGES_HEADING = "search.ranges, pareto.ranges"
 SPACE_HEADING = "tune.space"
@@ -59,6 +61,7 @@ DATACLASS_TABLES: Dict[str, type] = {
     TOP_HEADINGS["train"]: config.TrainConfig,
     ENV_HEADINGS[ENV_ID]: config_base.EnvConfig,
     ENV_HEADINGS[RESIDUAL_ENV_ID]: config_base.ResidualEnvConfig,
+    ENV_HEADINGS[COMMAND_ENV_ID]: config_base.CommandEnvConfig,
     "env.randomize_options": SimOptions,
     "env.disturbances": DisturbanceRanges,
     "ppo": config.PPOConfig,
@@ -239,6 +242,7 @@ def test_env_tables_are_the_env_signatures():
     for cls, schema in (
         (DogzillaGaitEnv, config_base.EnvConfig),
         (DogzillaResidualEnv, config_base.ResidualEnvConfig),
+        (DogzillaCommandEnv, config_base.CommandEnvConfig),
     ):
         signature = env_signature(cls)
         fields = schema_fields(schema)

@@ -17,7 +17,7 @@ from dogzilla_gait.errors import ArtifactError, SafetyError
 
 SCHEMA_VERSION = 1
 KIND = "dogzilla-gait/policy"
-ACTS_EVERY: Tuple[str, ...] = ("gait_cycle", "control_tick")
+ACTS_EVERY: Tuple[str, ...] = ("gait_cycle", "control_tick", "half_cycle")
 # SB3's activation modules with their default parameters (torch.nn.ELU alpha = 1,
 # LeakyReLU negative_slope = 0.01); the exporter refuses any other parameter.
 ACTIVATIONS: Tuple[str, ...] = ("tanh", "relu", "elu", "leaky_relu")

@@ -17,9 +17,10 @@ from pathlib import Path
 from typing import Any, Callable, Dict, Literal, Optional, Sequence, Tuple, Union
 
 from dogzilla_gait.config import apply_overrides, load_config, load_yaml
-from dogzilla_gait.envs import ENV_ID, RESIDUAL_ENV_ID
+from dogzilla_gait.envs import COMMAND_ENV_ID, ENV_ID, RESIDUAL_ENV_ID
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.train.config_base import (
+    CommandEnvConfig,
     EnvConfig,
     EvalConfig,
     ResidualEnvConfig,
@@ -209,7 +210,28 @@ def _check_env(config: Any, where: str) -> None:
         raise ConfigError(f"{where}: env: {exc}", "fix the env section") from None
 
 
-TRAIN_SCHEMAS: Dict[str, type] = {ENV_ID: TrainConfig, RESIDUAL_ENV_ID: ResidualTrainConfig}
+@dataclass(frozen=True)
+class CommandTrainConfig(TrainConfig):
+    """A train config whose ``env`` is DogzillaCommand-v0 (``env.id: DogzillaCommand-v0``).
+
+    Its held-out evaluation is the residual one (episodes on ``eval.seed``..., a command
+    drawn per seed); the command env has no target speed, so the evaluator's target-speed
+    override is dropped.
+    """
+
+    env: CommandEnvConfig = CommandEnvConfig()  # type: ignore[valid-type]
+
+    def make_env(self, **overrides: Any) -> Any:
+        """A new DogzillaCommand-v0 (a ``target_speed_range_mps`` override is ignored)."""
+        overrides.pop("target_speed_range_mps", None)
+        return super().make_env(**overrides)
+
+
+TRAIN_SCHEMAS: Dict[str, type] = {
+    ENV_ID: TrainConfig,
+    RESIDUAL_ENV_ID: ResidualTrainConfig,
+    COMMAND_ENV_ID: CommandTrainConfig,
+}
 
 
 def load(schema: type, path: Optional[Union[str, Path]], overrides: Sequence[str] = ()) -> Any:

@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 from typing import Any, Dict, Literal, Tuple
 
 from dogzilla_gait.config import schema_fields
-from dogzilla_gait.envs import ENV_ID, RESIDUAL_ENV_ID
+from dogzilla_gait.envs import COMMAND_ENV_ID, ENV_ID, RESIDUAL_ENV_ID
+from dogzilla_gait.envs.command_env import DogzillaCommandEnv
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
 from dogzilla_gait.envs.gait_spaces import check_target_speed
 from dogzilla_gait.envs.residual_env import DogzillaResidualEnv
@@ -20,7 +21,11 @@ from dogzilla_gait.errors import ConfigError
 
 # The envs a train config can name in ``env.id`` (DogzillaGait-v1 when it names none).
 
-ENV_CLASSES: Dict[str, type] = {ENV_ID: DogzillaGaitEnv, RESIDUAL_ENV_ID: DogzillaResidualEnv}
+ENV_CLASSES: Dict[str, type] = {
+    ENV_ID: DogzillaGaitEnv,
+    RESIDUAL_ENV_ID: DogzillaResidualEnv,
+    COMMAND_ENV_ID: DogzillaCommandEnv,
+}
 
 
 def env_class(env_id: str) -> type:
@@ -56,6 +61,7 @@ EnvConfig = _env_config_class("EnvConfig", ENV_ID)
 
 
 ResidualEnvConfig = _env_config_class("ResidualEnvConfig", RESIDUAL_ENV_ID)
+CommandEnvConfig = _env_config_class("CommandEnvConfig", COMMAND_ENV_ID)
 
 
 def _env_kwargs(env: Any) -> Dict[str, Any]:
