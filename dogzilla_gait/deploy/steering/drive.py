@@ -5,7 +5,12 @@ axis (:data:`~.keys.KEY_STEPS`), and at every cycle boundary the command moves o
 toward the target (with the blend cycles that change needs), so every change the run can
 make is between neighbouring nodes. Before the port opens :func:`check_grid` checks every
 reachable node's gait and every change between neighbouring reachable nodes, both ways
-(the drive's commands are not known in advance). Space sets the target to the zero
+(the drive's commands are not known in advance). Heading hold corrects each cycle's yaw
+rate as in ``deploy`` (:class:`~.corrections.HeadingCorrections`): the reference heading
+is the commanded yaw rate integrated over time (the zero yaw rate holds the heading it
+has), and the IMU yaw read each tick sets the next cycle's correction; the check before
+the port opens then covers every node and every change with every correction the PI can
+ask (``--no-heading-hold`` turns it off). Space sets the target to the zero
 command (the robot marks time, standing); ``q`` ramps out, stops and stands; Ctrl-C stops
 and stands at once. One status line (command, target, battery, heading) is redrawn in
 place. Every way out of ``deploy`` holds (stop and stand on signals, link loss and
@@ -18,13 +23,16 @@ import argparse
 import os
 import signal
 import sys
+from dataclasses import dataclass
 from typing import Any, Dict, List, Optional, Tuple
 
 from dogzilla_gait.arguments import add
 from dogzilla_gait.deploy.replay.on_robot import check_model_hash, deploy_on_robot, say
 from dogzilla_gait.deploy.replay.plan import DEFAULT_RAMP_S
 from dogzilla_gait.deploy.replay.request import DeployRequest
-from dogzilla_gait.deploy.steering.cycles import Changes, CycleGait, describe
+from dogzilla_gait.deploy.steering.corrections import HeadingCorrections, check_changes
+from dogzilla_gait.deploy.steering.cycles import MAX_BLENDS, Changes, CycleGait, describe
+from dogzilla_gait.deploy.steering.heading import HeadingHold
 from dogzilla_gait.deploy.steering.keys import ACTIONS, HELP, KEY_STEPS, key_mode, read_keys
 from dogzilla_gait.deploy.steering.loop import (
     SteeredReport,
@@ -35,7 +43,7 @@ from dogzilla_gait.deploy.steering.loop import (
 from dogzilla_gait.deploy.steering.stream import SteeredStream, require_ramps
 from dogzilla_gait.deploy.wire.frames import DEFAULT_STANCE_MM
 from dogzilla_gait.deploy.wire.link_budget import require_fits
-from dogzilla_gait.errors import ConfigError, ParameterError
+from dogzilla_gait.errors import ConfigError, ParameterError, SafetyError
 from dogzilla_gait.policies.command_table import CommandTable, load_steering
 from dogzilla_gait.policies.steer import Twist
 
@@ -44,9 +52,30 @@ STATUS_TICKS = 5  # the status line is redrawn every this many ticks
 BATTERY_EVERY = 50  # one heartbeat read in this many is of the battery
 
 
-def check_grid(table: CommandTable, changes: Changes) -> Tuple[int, int]:
-    """Check every reachable node and every change between neighbouring reachable nodes;
-    (nodes, changes) checked.
+@dataclass(frozen=True)
+class GridCheck:
+    """What :func:`check_grid` checked.
+
+    Attributes:
+        nodes: reachable commands.
+        changes: changes between neighbouring reachable nodes (each way).
+        checked: changes checked with the heading corrections (0: without heading hold).
+        blends: the blend cycles each change between neighbours takes, by (from, to) node:
+            the fewest that keep every step safe with every correction.
+    """
+
+    nodes: int
+    changes: int
+    checked: int
+    blends: Dict[Tuple[Node, Node], int]
+
+
+def check_grid(
+    table: CommandTable, changes: Changes, heading: Optional[HeadingCorrections] = None
+) -> GridCheck:
+    """Check every reachable node and every change between neighbouring reachable nodes,
+    and with ``heading`` each of them with every heading correction the PI can ask (a
+    change that corrections make too steep takes more blend cycles).
 
     Raises:
         ParameterError: the table has no reachable zero command.
@@ -59,14 +88,42 @@ def check_grid(table: CommandTable, changes: Changes) -> Tuple[int, int]:
             "drive a table whose (0, 0, 0) node has a gait",
         )
     reachable = [node for node, row in sorted(table.rows.items()) if row.reachable]
+    checked = 0
     for node in reachable:
-        changes.gait(table.rows[node].command)
-    n_changes = 0
+        here = table.rows[node].command
+        changes.gait(here)
+        if heading is not None:  # a command held: its correction changes cycle to cycle
+            checked += check_changes(heading, [(here, here)])
+    blends = {}
     for node in reachable:
         for other in neighbours(table, node):
-            changes.chain(table.rows[node].command, table.rows[other].command)
-            n_changes += 1
-    return len(reachable), n_changes
+            a, b = table.rows[node].command, table.rows[other].command
+            blends[(node, other)], n = _change_blends(a, b, changes, heading)
+            checked += n
+    return GridCheck(len(reachable), len(blends), checked, blends)
+
+
+def _change_blends(
+    a: Twist, b: Twist, changes: Changes, heading: Optional[HeadingCorrections]
+) -> Tuple[int, int]:
+    """The fewest blend cycles from ``a`` to ``b`` that keep every step safe with every
+    heading correction, and the changes checked with them.
+
+    Raises:
+        SafetyError: even :data:`~.cycles.MAX_BLENDS` blends leave a step too steep.
+    """
+    least = 0
+    while True:
+        chain = changes.chain(a, b, least)
+        if heading is None:
+            return len(chain) - 1, 0
+        twists = [a] + [c.twist for c in chain]
+        try:
+            return len(chain) - 1, check_changes(heading, zip(twists, twists[1:]))
+        except SafetyError:
+            if len(chain) - 1 >= MAX_BLENDS:
+                raise
+            least = len(chain)
 
 
 def zero_node(table: CommandTable) -> Node:
@@ -106,13 +163,24 @@ class DriveCommands:
     Args:
         table: the steering table.
         changes: its checked gaits and changes.
+        heading: each cycle's command with its heading correction (None: no heading hold).
+        blends: the blend cycles of each change between neighbours (:class:`GridCheck`;
+            missing: the fewest :meth:`~.cycles.Changes.chain` finds).
     """
 
-    def __init__(self, table: CommandTable, changes: Changes) -> None:
+    def __init__(
+        self,
+        table: CommandTable,
+        changes: Changes,
+        heading: Optional[HeadingCorrections] = None,
+        blends: Optional[Dict[Tuple[Node, Node], int]] = None,
+    ) -> None:
         self.table = table
         self.changes = changes
+        self.blends = {} if blends is None else blends
         self.node = self.target = zero_node(table)
-        self.queue: List[CycleGait] = []
+        self.heading = HeadingCorrections(changes, table.box()[2]) if heading is None else heading
+        self.queue: List[Twist] = []
         self.quit = False
         self.note = ""
 
@@ -145,19 +213,24 @@ class DriveCommands:
         return None
 
     def __call__(self, ended: CycleGait) -> Optional[CycleGait]:
-        """The next cycle's gait: a blend under way, one node toward the target, or None
-        after ``q``."""
+        """The next cycle's gait, heading-corrected: a blend under way, one node toward the
+        target, or None after ``q``."""
+        return self.heading.next_gait(ended, self._next_command())
+
+    def _next_command(self) -> Optional[Twist]:
+        """The next cycle's command, uncorrected (None: ramp out)."""
         if self.queue:
             return self.queue.pop(0)
         if self.quit:
             return None
         step = self._step()
         if step is None:
-            return self.changes.gait(self.twist(self.node))
-        chain = self.changes.chain(self.twist(self.node), self.twist(step))
+            return self.twist(self.node)
+        least = self.blends.get((self.node, step), 0)
+        chain = self.changes.chain(self.twist(self.node), self.twist(step), least)
         self.node = step
-        self.queue = list(chain[1:])
-        return chain[0]
+        self.queue = [c.twist for c in chain[1:]]
+        return chain[0].twist
 
     def _step(self) -> Optional[Node]:
         """The neighbour of the current node nearest the target (None: there already)."""
@@ -203,6 +276,13 @@ def configure_drive(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--calibration", metavar="F.json", help="this robot's leg geometry and servo zero"
     )
+    parser.add_argument(
+        "--no-heading-hold",
+        dest="heading_hold",
+        action="store_false",
+        help="do not correct the yaw rate from the IMU yaw (the commanded heading is held by"
+        " default)",
+    )
 
 
 def run_drive(args: argparse.Namespace) -> int:
@@ -211,7 +291,7 @@ def run_drive(args: argparse.Namespace) -> int:
         gait=args.gait, port=args.port, period_s=args.period, ramp_s=args.ramp,
         settle_s=args.settle, min_battery_pct=args.min_battery,
         allow_model_mismatch=args.allow_model_mismatch, link_timeout_s=args.link_timeout,
-        timeout_s=args.timeout, calibration=args.calibration,
+        timeout_s=args.timeout, calibration=args.calibration, heading_hold=args.heading_hold,
     )  # fmt: skip
     return drive(request, sys.stdin.fileno())
 
@@ -241,7 +321,8 @@ def drive(request: DeployRequest, key_fd: int) -> int:
         )
     period = table.sample_period_s if request.period_s is None else float(request.period_s)
     changes = Changes(table.gait_for, period, calibration)
-    nodes, n_changes = check_grid(table, changes)
+    hold_on = bool(request.heading_hold)
+    grid = check_grid(table, changes, _corrections(table, changes, hold_on))
     check_model_hash(
         table.model_hash,
         request.allow_model_mismatch,
@@ -249,14 +330,20 @@ def drive(request: DeployRequest, key_fd: int) -> int:
         table.metadata.get("calibration"),
     )
     n_ramp = int(round(request.ramp_s / period))
-    state: Dict[str, Any] = {}
-    make_plan = _plan_maker(table, changes, period, n_ramp, key_fd, calibration, state)
+    make_plan = _plan_maker(table, changes, period, n_ramp, key_fd, calibration, hold_on, grid)
     first = make_plan()  # the ramps and the tick budget checked from the default stance
     budget = steered_tick_budget(_first_frames(first), period)
     print(
-        f"table {request.gait}: {nodes} reachable commands and {n_changes} changes between"
+        f"table {request.gait}: {grid.nodes} reachable commands and {grid.changes} changes between"
         " neighbours checked; every gait and change within the limits"
     )
+    if hold_on:
+        print(
+            f"heading hold on: {grid.checked} changes checked with every correction the PI can ask"
+            " (--no-heading-hold to turn it off)"
+        )
+    else:
+        print("heading hold off")
     say(budget.summary() + "; the heartbeat reads the IMU yaw (and the battery)")
     require_fits(budget)
     say(HELP)
@@ -273,6 +360,14 @@ def _first_frames(run: SteeredRun) -> List[bytes]:
     return leg_position_frames(np.broadcast_to(run.stream.stance, (4, 3)))
 
 
+def _corrections(
+    table: CommandTable, changes: Changes, hold_on: bool, ramp_in_s: float = 0.0
+) -> HeadingCorrections:
+    """A run's heading corrections: a fresh PI (``hold_on``) inside the table's yaw rates."""
+    hold = HeadingHold() if hold_on else None
+    return HeadingCorrections(changes, table.box()[2], hold, Twist(), ramp_in_s)
+
+
 def _plan_maker(
     table: CommandTable,
     changes: Changes,
@@ -280,12 +375,15 @@ def _plan_maker(
     n_ramp: int,
     key_fd: int,
     calibration: Any,
-    state: Dict[str, Any],
+    hold_on: bool,
+    grid: GridCheck,
 ) -> Any:
-    """The plan from a stance: a fresh key state, the stream, the status line per tick."""
+    """The plan from a stance: a fresh key state and heading PI, the stream, the status
+    line per tick."""
 
     def make_plan(stance_mm: Any = DEFAULT_STANCE_MM) -> SteeredRun:
-        commands = DriveCommands(table, changes)
+        heading = _corrections(table, changes, hold_on, n_ramp * period)
+        commands = DriveCommands(table, changes, heading, grid.blends)
         _check_ramps(commands, period, n_ramp, stance_mm, calibration)
         stream = SteeredStream(commands.first(), commands, period, n_ramp, stance_mm)
 
@@ -299,10 +397,15 @@ def _plan_maker(
             if k % STATUS_TICKS == 0:
                 _redraw(status_line(commands, report))
 
-        state["commands"] = commands
+        def notes(report: SteeredReport) -> None:
+            say("")  # the status line ends
+            if hold_on:
+                report.corrections_radps = list(heading.corrections)
+                report.errors_deg = list(heading.errors_deg)
+
         return SteeredRun(
-            stream, lambda yaw: None, calibration, on_tick=on_tick,
-            battery_every=BATTERY_EVERY, notes=lambda report: say(""),
+            stream, heading.observe, calibration, on_tick=on_tick,
+            battery_every=BATTERY_EVERY, notes=notes,
         )  # fmt: skip
 
     return make_plan
@@ -320,9 +423,10 @@ def _redraw(line: str) -> None:
 def _check_ramps(
     commands: DriveCommands, period: float, n_ramp: int, stance_mm: Any, calibration: Any
 ) -> None:
-    """The ramp in to the zero command and out of every reachable node, from the stance."""
+    """The ramp in to the zero command and out of every reachable node (with every heading
+    correction there), from the stance."""
     rows = sorted(commands.table.rows.items())
-    gaits = [commands.changes.gait(row.command) for _, row in rows if row.reachable]
+    gaits = [g for _, row in rows if row.reachable for g in commands.heading.gaits(row.command)]
     require_ramps(gaits, period, n_ramp, stance_mm, calibration)
 
 

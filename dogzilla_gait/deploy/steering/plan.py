@@ -12,18 +12,13 @@ can ask for; :func:`nominal_plan` is the run without corrections as a replay pla
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
 from dogzilla_gait.deploy.replay.plan import ReplayPlan
-from dogzilla_gait.deploy.steering.cycles import (
-    Changes,
-    CycleGait,
-    change_problems,
-    describe,
-    twist_key,
-)
+from dogzilla_gait.deploy.steering.corrections import HeadingCorrections, check_changes
+from dogzilla_gait.deploy.steering.cycles import Changes, CycleGait
 from dogzilla_gait.deploy.steering.heading import HeadingHold
 from dogzilla_gait.deploy.steering.schedule import Segment
 from dogzilla_gait.deploy.steering.stream import SteeredStream
@@ -199,16 +194,15 @@ def _scaled(segment: Segment, changes: Changes, cycles: int) -> Twist:
 
 
 class ScheduleCycles:
-    """``deploy``'s choice of each cycle: the schedule's, its yaw rate corrected by heading hold.
+    """``deploy``'s choice of each cycle: the schedule's, its yaw rate corrected by heading
+    hold (:class:`~.corrections.HeadingCorrections`).
 
     Args:
         cycles: from :func:`schedule_cycles`.
         changes: the checked gaits.
         wz_box: (low, high) yaw rates the table walks, rad/s.
         hold: the heading PI (None: no heading hold).
-        ramp_in_s: the ramp in's length, s: its amplitude rises from 0 to 1 by a smoothstep
-            (mean 1/2), so it turns half the first command's yaw rate times its length,
-            which the reference heading counts.
+        ramp_in_s: the ramp in's length, s (the reference heading counts its turn).
     """
 
     def __init__(
@@ -220,156 +214,45 @@ class ScheduleCycles:
         ramp_in_s: float = 0.0,
     ) -> None:
         self.cycles = list(cycles)
-        self.ramp_in_s = float(ramp_in_s)
         self.changes = changes
         self.wz_box = wz_box
         self.hold = hold
+        self.heading = HeadingCorrections(changes, wz_box, hold, self.cycles[0].twist, ramp_in_s)
         self.n = 0  # the cycle being played
-        self.yaw_deg: Optional[float] = None
-        self.corrections: List[float] = [0.0]
-        self.errors_deg: List[float] = []
-        self._rooms: Dict[Tuple[float, float, float], Tuple[float, float]] = {}
+        self.observe = self.heading.observe
+        self.room = self.heading.room
+        self.candidates = self.heading.candidates
+
+    @property
+    def corrections(self) -> List[float]:
+        """The heading correction of every cycle so far, rad/s."""
+        return self.heading.corrections
+
+    @property
+    def errors_deg(self) -> List[float]:
+        """The heading error at every cycle boundary so far, deg."""
+        return self.heading.errors_deg
 
     def first(self) -> CycleGait:
         """The gait of the ramp in and the first cycle."""
         return self.changes.gait(self.cycles[0].twist)
 
-    def observe(self, yaw_deg: Optional[float]) -> None:
-        """The IMU yaw read last, deg (None: no reply); the first one starts the hold."""
-        if yaw_deg is None:
-            return
-        if self.hold is not None and self.hold.reference_deg is None:
-            self.hold.start(yaw_deg)
-            self.hold.advance(self.cycles[0].twist.wz_radps, 0.5 * self.ramp_in_s)
-        self.yaw_deg = yaw_deg
-
-    def room(self, twist: Twist) -> Tuple[float, float]:
-        """The corrections the table leaves around ``twist``'s yaw rate, rad/s: inside the
-        box, and out from 0 only as far as every correction level has a gait there."""
-        key = twist_key(twist)
-        found = self._rooms.get(key)
-        if found is not None:
-            return found
-        box = (self.wz_box[0] - twist.wz_radps, self.wz_box[1] - twist.wz_radps)
-        if self.hold is None:
-            return box
-        levels = self.hold.gains.levels(*box)
-        up = [v for v in levels if v >= 0]
-        down = [v for v in reversed(levels) if v <= 0]
-        room = (self._reach(twist, down), self._reach(twist, up))
-        self._rooms[key] = room
-        return room
-
-    def _reach(self, twist: Twist, levels: Sequence[float]) -> float:
-        """The last of ``levels`` (from 0 outward) before one without a gait."""
-        last = 0.0
-        for dw in levels:
-            try:
-                self.changes.gait(_plus_wz(twist, dw))
-            except (ParameterError, SafetyError):
-                break
-            last = dw
-        return last
-
     def __call__(self, ended: CycleGait) -> Optional[CycleGait]:
         """The next cycle's gait after ``ended`` (None: the schedule is done)."""
-        nominal = self.cycles[self.n].twist
         self.n += 1
-        if self.hold is not None:
-            self.hold.advance(nominal.wz_radps, ended.period_s)
-        if self.n >= len(self.cycles):
-            return None
-        twist = self.cycles[self.n].twist
-        if self.hold is None:
-            return self.changes.gait(twist)
-        fresh, self.yaw_deg = self.yaw_deg, None
-        wanted = self.hold.update(fresh, ended.period_s, self.room(twist))
-        correction, gait = self._safe_correction(ended, twist, wanted)
-        self.hold.correction_radps = correction
-        self.corrections.append(correction)
-        self.errors_deg.append(self.hold.last_error_deg)
-        return gait
-
-    def candidates(self, twist: Twist, previous: float) -> List[float]:
-        """The corrections the PI can move to at ``twist`` from ``previous`` in one cycle."""
-        assert self.hold is not None
-        g = self.hold.gains
-        most = g.slew_steps * g.step_radps + 1e-9
-        levels = g.levels(*self.room(twist))
-        return [v for v in levels if abs(v - previous) <= most] or levels
-
-    def _safe_correction(
-        self, ended: CycleGait, twist: Twist, wanted: float
-    ) -> Tuple[float, CycleGait]:
-        """The correction nearest ``wanted`` whose gait the stream can change to from
-        ``ended`` (a change of command and of correction together can jump further than
-        either alone); :func:`precheck` made sure there is one."""
-        previous = self.corrections[-1]
-        options = sorted(self.candidates(twist, previous), key=lambda v: (abs(v - wanted), abs(v)))
-        for value in options:
-            gait = self.changes.gait(_plus_wz(twist, value))
-            if not change_problems(ended, gait, self.changes.sample_period_s):
-                return value, gait
-        raise SafetyError(  # unreachable after precheck; stops the run if it is reached
-            f"no heading correction at {describe(twist)} follows on from the last cycle",
-            "deploy with --no-heading-hold",
-        )
+        twist = self.cycles[self.n].twist if self.n < len(self.cycles) else None
+        return self.heading.next_gait(ended, twist)
 
 
 def precheck(player: ScheduleCycles) -> int:
     """Check every gait and every change the run can ask, before the port opens; how many
-    changes were checked.
-
-    Without heading hold: each cycle and each change of the schedule. With it: each
-    cycle's command with every correction the PI can ask there, and from each of them at
-    least one correction of the next cycle the stream can change to (the run picks the
-    one nearest what the PI asks among those, :meth:`ScheduleCycles._safe_correction`).
+    changes were checked (:func:`~.corrections.check_changes` of each cycle and the next).
 
     Raises:
         SafetyError, ParameterError: the first gait or change that fails.
     """
-    checked = 0
-    seen = set()
-    for a, b in zip(player.cycles, player.cycles[1:]):
-        key = (a.twist, b.twist)
-        if key in seen:
-            continue
-        seen.add(key)
-        for x, options in _correction_options(player, a.twist, b.twist):
-            ga = player.changes.gait(x)
-            problems: List[str] = []
-            for y in options:
-                checked += 1
-                problems = change_problems(
-                    ga, player.changes.gait(y), player.changes.sample_period_s
-                )
-                if not problems:
-                    break
-            if problems:
-                with_hold = " with a heading correction" if player.hold is not None else ""
-                raise SafetyError(
-                    f"the change from {describe(x)} to {describe(y)}{with_hold} jumps further "
-                    f"than the servos can follow, nothing was sent: {problems[0]}",
-                    "deploy with --no-heading-hold, or a path with smaller changes",
-                )
-    return checked
-
-
-def _correction_options(
-    player: ScheduleCycles, a: Twist, b: Twist
-) -> List[Tuple[Twist, List[Twist]]]:
-    """Each gait the run can have at ``a``, with the gaits it can move to at ``b``."""
-    if player.hold is None:
-        return [(a, [b])]
-    out = []
-    for da in player.hold.gains.levels(*player.room(a)):
-        near = player.candidates(b, da)
-        out.append((_plus_wz(a, da), [_plus_wz(b, db) for db in near]))
-    return out
-
-
-def _plus_wz(twist: Twist, dw: float) -> Twist:
-    return Twist(twist.vx_mps, twist.vy_mps, twist.wz_radps + dw)
+    twists = [c.twist for c in player.cycles]
+    return check_changes(player.heading, zip(twists, twists[1:]))
 
 
 def nominal_plan(
@@ -392,8 +275,4 @@ def nominal_plan(
 
 def last_gaits(player: ScheduleCycles) -> List[CycleGait]:
     """Every gait the run's last cycle can have: its command with each correction there."""
-    last = player.cycles[-1].twist
-    if player.hold is None:
-        return [player.changes.gait(last)]
-    levels = player.hold.gains.levels(*player.room(last))
-    return [player.changes.gait(_plus_wz(last, dw)) for dw in levels]
+    return player.heading.gaits(player.cycles[-1].twist)
