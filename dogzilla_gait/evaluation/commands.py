@@ -47,8 +47,9 @@ def configure_evaluate(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--report",
         metavar="DIR",
-        help="write a report folder (report.html, MP4, GIF, plots, JSON); "
-        "default for a run: RUN_DIR/report",
+        help="write a report folder (report.html, MP4, GIF, plots, JSON; with --command or"
+        " --path: the walked path over the commanded one and its numbers); default for a run:"
+        " RUN_DIR/report",
     )
     parser.add_argument(
         "--no-report", action="store_true", help="no report folder (for a run directory)"
@@ -363,7 +364,7 @@ def _print_evaluation(name: str, args: argparse.Namespace, evaluation: Any) -> N
 
 def _evaluate_steering(gait: Optional[str], args: argparse.Namespace) -> int:
     """``--command`` / ``--path`` on a steering table: print the end's errors, write
-    ``--json`` and ``--figure``."""
+    ``--json``, ``--figure`` and ``--report``."""
     from dogzilla_gait.atomic import write_json_atomic
     from dogzilla_gait.evaluation.outputs import check_outputs
     from dogzilla_gait.evaluation.steering import run_steering_evaluation
@@ -376,13 +377,13 @@ def _evaluate_steering(gait: Optional[str], args: argparse.Namespace) -> int:
         raise ConfigError("--command and --path both given", "give one of them")
     if not (math.isfinite(args.duration) and args.duration > 0):
         raise ConfigError(f"--duration {args.duration} is not a duration", "give seconds > 0")
-    check_outputs(args.json, None, None, args.force)
+    check_outputs(args.json, None, args.report, args.force)
     if args.figure and not args.figure.endswith(".png"):
         raise ConfigError(f"--figure {args.figure} is not a .png", "name it e.g. path.png")
     if args.figure and Path(args.figure).exists() and not args.force:
         raise ArtifactError(f"{args.figure} exists already", "choose another name, or --force")
-    result, figure = run_steering_evaluation(
-        gait, args.command, args.path, args.duration, args.figure, args.calibration
+    result, written = run_steering_evaluation(
+        gait, args.command, args.path, args.duration, args.figure, args.calibration, args.report
     )
     print(
         f"walked {len(result['walked']) - 1} cycles: the end is "
@@ -393,6 +394,6 @@ def _evaluate_steering(gait: Optional[str], args: argparse.Namespace) -> int:
     if args.json:
         write_json_atomic(args.json, result, overwrite=args.force)
         print(f"wrote {args.json}")
-    if figure is not None:
-        print(f"wrote {figure}")
+    for path in written:
+        print(f"wrote {path}")
     return 0

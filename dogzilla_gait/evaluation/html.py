@@ -2,12 +2,15 @@
 
 The page itself is ``templates/report.html`` (Jinja2, autoescaping on): markup lives there,
 this module only turns an :class:`~dogzilla_gait.evaluation.report.Evaluation` into the
-numbers and names the page shows, formatted as text.
+numbers and names the page shows, formatted as text. A steering evaluation (a walked path,
+:func:`~dogzilla_gait.evaluation.steering.walk_path`) has its own page,
+``templates/steering_report.html`` (:func:`render_steering_html`).
 """
 
 from __future__ import annotations
 
 import datetime as _dt
+import math
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence
 
@@ -19,6 +22,7 @@ from dogzilla_gait.evaluation.report import (
     RANDOMIZE_RANGES,
     VIDEO_NAME,
     Evaluation,
+    current_model_hash,
 )
 from dogzilla_gait.evaluation.tables import METRIC_COLUMNS, randomised_rows
 from dogzilla_gait.evaluation.trace import EpisodeTrace
@@ -27,6 +31,7 @@ from dogzilla_gait.tables import MISSING
 
 TEMPLATE_DIR = Path(__file__).resolve().parent / "templates"
 TEMPLATE_NAME = "report.html"
+STEERING_TEMPLATE = "steering_report.html"
 MAX_VIDEO_WIDTH_PX = 640  # wider videos are scaled down on the page
 
 
@@ -213,4 +218,75 @@ def render_html(
         template_env()
         .get_template(TEMPLATE_NAME)
         .render(**page_data(evaluation, figures, title, pareto))
+    )
+
+
+def _wrap_deg(angle_deg: float) -> float:
+    return (angle_deg + 180.0) % 360.0 - 180.0
+
+
+def _signed_text(value: float, digits: int) -> str:
+    """``+0.120``; a tiny negative shows as ``+0.000``, not ``-0.000``."""
+    return f"{round(value, digits) + 0.0:+.{digits}f}"
+
+
+def steering_segment_rows(result: Dict[str, Any]) -> List[List[str]]:
+    """The segments table of a walked path: each segment's command and cycles, and where
+    it was commanded to end against where it ended (x, y in m, yaw in deg wrapped to
+    [-180, 180))."""
+    walked, commanded = result["walked"], result["commanded"]
+    rows, end = [], 0
+    for n, segment in enumerate(result["segments"]):
+        end = min(end + int(segment["cycles"]), len(walked) - 1, len(commanded) - 1)
+        w, c = walked[end], commanded[end]
+        vx, vy, wz = segment["command"]
+        rows.append(
+            [
+                f"{n}",
+                f"{vx:g}",
+                f"{vy:g}",
+                f"{wz:g}",
+                f"{segment['cycles']}",
+                f"{_signed_text(c[1], 3)}, {_signed_text(c[2], 3)}",
+                _signed_text(_wrap_deg(c[3]), 1),
+                f"{_signed_text(w[1], 3)}, {_signed_text(w[2], 3)}",
+                _signed_text(_wrap_deg(w[3]), 1),
+                f"{math.hypot(w[1] - c[1], w[2] - c[2]):.3f}",
+                _signed_text(_wrap_deg(w[3] - c[3]), 1),
+            ]
+        )
+    return rows
+
+
+def steering_page_data(
+    result: Dict[str, Any], figure_name: str, title: str, gait: str
+) -> Dict[str, Any]:
+    """Everything the steering page shows, as strings and lists (no markup)."""
+    walked = result["walked"]
+    return {
+        "title": title,
+        "when": _dt.datetime.now().strftime("%Y-%m-%d %H:%M"),
+        "gait": gait,
+        "evaluated_model_hash": current_model_hash(),
+        "cycles": len(walked) - 1,
+        "duration": f"{walked[-1][0]:.2f}",
+        "json_name": JSON_NAME,
+        "figure_name": figure_name,
+        "summary": {
+            "end_position": f"{result['end_position_error_m']:.3f}",
+            "end_heading": f"{result['end_heading_error_deg']:+.1f}",
+            "path_mean": f"{result['path_error_mean_m']:.3f}",
+            "path_max": f"{result['path_error_max_m']:.3f}",
+            "falls": f"{result['falls']}",
+        },
+        "segments": steering_segment_rows(result),
+    }
+
+
+def render_steering_html(result: Dict[str, Any], figure_name: str, title: str, gait: str) -> str:
+    """The static page of a steering evaluation: the path figure and its numbers."""
+    return (
+        template_env()
+        .get_template(STEERING_TEMPLATE)
+        .render(**steering_page_data(result, figure_name, title, gait))
     )

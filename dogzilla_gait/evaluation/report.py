@@ -42,6 +42,7 @@ GIF_NAME = "episode.gif"
 JSON_NAME = "evaluation.json"
 HTML_NAME = "report.html"
 PARETO_FIGURE = "pareto.png"  # with --pareto: the front the gait is compared with
+PATH_FIGURE = "path.png"  # a steering evaluation: the walked path over the commanded one
 DEFAULT_FPS = 30.0
 WARMUP_CYCLES = 1  # as evaluate_params: the step from standing is left out
 

@@ -4,7 +4,7 @@ Each segment of the path (or the one command) is walked as whole cycles of its t
 row on ``DogzillaSteer-v0``, the command set per segment; after every cycle the base pose
 is taken from MuJoCo and the commanded pose integrated (an arc per segment, from where
 the last segment was commanded to end). The figure draws the walked path over the
-commanded one.
+commanded one; the report folder (:func:`write_steering_report`) shows it with its numbers.
 """
 
 from __future__ import annotations
@@ -129,10 +129,13 @@ def plot_path(
     ax.plot(commanded[:, 1], commanded[:, 2], "--", color="0.4", label="commanded")
     ax.plot(walked[:, 1], walked[:, 2], "-", color="tab:blue", label=walked_label)
     step = max(1, len(walked) // 12)
+    # arrows in proportion to the path drawn, so a short walk is not hidden under them
+    span = max(float(np.ptp(walked[:, 1])), float(np.ptp(walked[:, 2])), 0.25)
     for row in walked[::step]:
         yaw = math.radians(row[3])
-        ax.arrow(row[1], row[2], 0.04 * math.cos(yaw), 0.04 * math.sin(yaw), width=0.003,
-                 color="tab:blue", alpha=0.6)  # fmt: skip
+        ax.arrow(row[1], row[2], 0.04 * span * math.cos(yaw), 0.04 * span * math.sin(yaw),
+                 width=0.0025 * span, head_width=0.012 * span, head_length=0.015 * span,
+                 length_includes_head=True, color="tab:blue", alpha=0.6)  # fmt: skip
     ax.plot(*walked[0, 1:3], "ko", label="start")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
@@ -149,6 +152,30 @@ def plot_path(
     return out
 
 
+def write_steering_report(result: Dict[str, Any], report_dir: Path, gait: str) -> Path:
+    """Write ``report_dir``: ``report.html`` (the path figure and its numbers), the figure
+    and ``evaluation.json``, built in a hidden sibling and renamed into place at the end
+    (an old folder is replaced last). Returns the page's path."""
+    import shutil
+
+    from dogzilla_gait.atomic import write_json_atomic, write_text_atomic
+    from dogzilla_gait.evaluation import outputs
+    from dogzilla_gait.evaluation.html import render_steering_html
+    from dogzilla_gait.evaluation.report import HTML_NAME, JSON_NAME, PATH_FIGURE
+
+    work = outputs.make_work_dir(report_dir, None)
+    try:
+        plot_path(result, work / PATH_FIGURE)
+        write_json_atomic(work / JSON_NAME, result, overwrite=True)
+        title = f"Steering evaluation of {gait}"
+        write_text_atomic(work / HTML_NAME, render_steering_html(result, PATH_FIGURE, title, gait))
+        outputs.replace_dir(work, Path(report_dir))
+    finally:
+        if work.exists():
+            shutil.rmtree(work, ignore_errors=True)
+    return Path(report_dir) / HTML_NAME
+
+
 def run_steering_evaluation(
     gait: str,
     command: Optional[str],
@@ -156,8 +183,10 @@ def run_steering_evaluation(
     duration_s: float,
     out: Optional[str],
     calibration: Optional[str] = None,
-) -> Tuple[Dict[str, Any], Optional[Path]]:
-    """Load the table and the segments, walk them, write ``out`` (a PNG) if given."""
+    report_dir: Optional[str] = None,
+) -> Tuple[Dict[str, Any], List[Path]]:
+    """Load the table and the segments, walk them, write ``out`` (a PNG) and the report
+    folder ``report_dir`` if given; (the result, the files written)."""
     from dogzilla_gait.deploy.steering.schedule import Segment, load_path
     from dogzilla_gait.errors import ArtifactError
     from dogzilla_gait.policies.calibration import load_calibration
@@ -174,7 +203,9 @@ def run_steering_evaluation(
         table.check_command(segment.twist)
     cal = load_calibration(calibration) if calibration else None
     result = walk_path(table, segments, cal)
-    written = None
+    written = []
     if out:
-        written = plot_path(result, Path(out))
+        written.append(plot_path(result, Path(out)))
+    if report_dir:
+        written.append(write_steering_report(result, Path(report_dir), gait))
     return result, written

@@ -65,3 +65,59 @@ def test_bad_steering_input_is_one_line_and_writes_nothing(tmp_path, args, says)
     result = evaluate(*args, "--json", str(out))
     assert result.returncode != 0 and "Traceback" not in result.stderr
     assert says in result.stderr and not out.exists()
+
+
+@pytest.fixture(scope="module")
+def steering_report(tmp_path_factory):
+    """One ``evaluate --command --report --json`` run: (report folder, --json file, result)."""
+    root = tmp_path_factory.mktemp("steering")
+    report, out = root / "report", root / "walk.json"
+    result = evaluate("--gait", TABLE, "--command", "0.1,0,0.5", "--duration", "2.4",
+                      "--report", str(report), "--json", str(out))  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    return report, out, result
+
+
+def test_the_report_draws_the_walked_path_over_the_commanded_one(steering_report):
+    """``--report``: report.html with the path figure and its numbers, beside the JSON."""
+    import matplotlib.image
+
+    report, out, result = steering_report
+    page = (report / "report.html").read_text()
+    assert '<img src="path.png"' in page and "over the commanded one" in page
+    png = report / "path.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    pixels = matplotlib.image.imread(png)
+    assert pixels.shape[0] > 300 and pixels.shape[1] > 300 and pixels.std() > 0.05
+    # its numbers are the walk's (the JSON beside it, and --json, hold the same walk)
+    doc = json.loads((report / "evaluation.json").read_text())
+    assert doc == json.loads(out.read_text())
+    assert f"<td>{doc['end_position_error_m']:.3f} m</td>" in page
+    assert f"<td>{doc['end_heading_error_deg']:+.1f} deg</td>" in page
+    assert f"<td>{doc['path_error_max_m']:.3f} m</td>" in page
+    # one segment, an arc: 0.1 m/s and 0.5 rad/s for whole cycles of about 2.4 s
+    cycles = doc["segments"][0]["cycles"]
+    end = doc["commanded"][-1]
+    assert f"<td>0.1</td><td>0</td><td>0.5</td><td>{cycles}</td>" in page
+    assert f"<td>{end[1]:+.3f}, {end[2]:+.3f}</td>" in page  # away from 0: no -0.000 here
+    assert math.degrees(0.5 * end[0]) == pytest.approx(end[3] - doc["commanded"][0][3])
+    assert f"wrote {report / 'report.html'}" in result.stdout
+
+
+def test_a_steering_report_is_not_overwritten_silently(steering_report):
+    report, _, _ = steering_report
+    again = evaluate("--gait", TABLE, "--command", "0.1,0,0", "--report", str(report))
+    assert again.returncode != 0 and "exists already" in again.stderr
+    assert "walked" not in again.stdout  # refused before the walk
+
+
+def test_the_steering_report_opens_in_headless_chromium(steering_report, chromium):
+    report, _, _ = steering_report
+    dom = subprocess.run(
+        [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--enable-logging=stderr",
+         "--virtual-time-budget=3000", "--dump-dom", (report / "report.html").resolve().as_uri()],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    assert "<h2>Segments</h2>" in dom.stdout
+    assert "data-broken" not in dom.stdout, "the path figure did not load"
