@@ -76,11 +76,10 @@ from dogzilla_gait.deploy.replay.on_robot import deploy_on_robot, say, warn
 from dogzilla_gait.deploy.replay.request import DeployRequest
 from dogzilla_gait.deploy.wire.driver import Dogzilla
 from dogzilla_gait.deploy.wire.frames import (
-    continuity_violations,
     feet_of_servo_deg,
     leg_position_frames,
-    sent_targets,
 )
+from dogzilla_gait.deploy.wire.halt import Halt, checked_step
 from dogzilla_gait.errors import ArtifactError, ParameterError, SafetyError
 from dogzilla_gait.policies import residual_obs
 from dogzilla_gait.policies.gait import GaitParams
@@ -160,14 +159,6 @@ class _SensingWatch(_LinkWatch):
         return bool(replies)
 
 
-class _Halt(Exception):
-    """A safety stop inside the loop (kept until stop and stand are out)."""
-
-    def __init__(self, error: SafetyError) -> None:
-        super().__init__(error.cause)
-        self.error = error
-
-
 def run_closed_loop(
     driver: Dogzilla,
     plan: ClosedLoopPlan,
@@ -234,7 +225,7 @@ def run_closed_loop(
             report,
         )
         report.completed = True
-    except _Halt as exc:
+    except Halt as exc:
         halt = exc.error
         report.reason = exc.error.cause
     except ENDS_EARLY as exc:
@@ -397,7 +388,13 @@ def _next_frames(
             step.ramp_out(float(outs[j]), plan.stance_mm), mode, per_byte
         ), None
     except SafetyError as exc:  # NotFiniteError, a limit: nothing of it is sent
-        raise _Halt(exc) from None
+        raise Halt(exc) from None
+
+
+CLOSED_LOOP_FIX = (
+    "retrain with a smaller residual_mm or action_rate_weight higher, or "
+    "deploy the gait without --policy"
+)
 
 
 def _check_step(
@@ -406,25 +403,8 @@ def _check_step(
     plan: ClosedLoopPlan,
     k: int,
 ) -> Tuple[np.ndarray, np.ndarray]:
-    """The servo step from the targets sent last to these (decoded bytes), or _Halt."""
-    joints, feet = sent_targets([frames], plan.calibration)
-    if previous is not None:
-        problems = continuity_violations(
-            np.concatenate([previous[0], joints]),
-            np.concatenate([previous[1], feet]),
-            plan.period_s,
-            first_sample=k - 1,
-        )
-        if problems:
-            raise _Halt(
-                SafetyError(
-                    "a target jumps further than the servos can follow, not sent: "
-                    + "; ".join(problems),
-                    "retrain with a smaller residual_mm or action_rate_weight higher, or "
-                    "deploy the gait without --policy",
-                )
-            )
-    return joints, feet
+    """The servo step from the targets sent last to these (decoded bytes), or Halt."""
+    return checked_step(frames, previous, plan.calibration, plan.period_s, k, CLOSED_LOOP_FIX)
 
 
 def _log(report: ClosedLoopReport, tick: TickResult, t: float) -> None:

@@ -41,11 +41,10 @@ from dogzilla_gait.deploy.steering.stream import SteeredStream
 from dogzilla_gait.deploy.wire import bytemaps, protocol, registers
 from dogzilla_gait.deploy.wire.driver import Dogzilla
 from dogzilla_gait.deploy.wire.frames import (
-    continuity_violations,
     feet_of_servo_deg,
     leg_position_frames,
-    sent_targets,
 )
+from dogzilla_gait.deploy.wire.halt import Halt, checked_step
 from dogzilla_gait.deploy.wire.link_budget import LinkBudget, require_fits
 from dogzilla_gait.errors import SafetyError
 from dogzilla_gait.policies.calibration_data import Calibration
@@ -136,12 +135,6 @@ class YawWatch(_LinkWatch):
         return True
 
 
-class _Halt(Exception):
-    def __init__(self, error: SafetyError) -> None:
-        super().__init__(error.cause)
-        self.error = error
-
-
 @dataclass
 class SteeredRun:
     """What :func:`run_steered` plays: the stream and who is told each yaw read.
@@ -206,7 +199,7 @@ def run_steered(
         dog = _Watchdog(clock, period, watch.resume)
         _ticks(driver, run, watch, dog, previous, lead_s, clock, sleep, report)
         report.completed = True
-    except _Halt as exc:
+    except Halt as exc:
         halt = exc.error
         report.reason = exc.error.cause
     except ENDS_EARLY as exc:
@@ -248,7 +241,7 @@ def _ticks(
             if k == 0:
                 require_fits(steered_tick_budget(frames, period, driver.baudrate))
         except SafetyError as exc:
-            raise _Halt(exc) from None
+            raise Halt(exc) from None
         previous = _check_step(frames, previous, run.calibration, period, k)
         deadline = t0 + k * period
         _wait_for(deadline, watch, dog, sleep)
@@ -283,21 +276,6 @@ def _check_step(
     period_s: float,
     k: int,
 ) -> Tuple[np.ndarray, np.ndarray]:
-    """The servo step from the target sent last to these bytes (decoded), or _Halt."""
-    joints, feet = sent_targets([frames], calibration)
-    if previous is not None:
-        problems = continuity_violations(
-            np.concatenate([previous[0], joints]),
-            np.concatenate([previous[1], feet]),
-            period_s,
-            first_sample=k - 1,
-        )
-        if problems:
-            raise _Halt(
-                SafetyError(
-                    "a target jumps further than the servos can follow, not sent: "
-                    + "; ".join(problems),
-                    "ramp in from the stance read back (--ramp 1), or a smaller change",
-                )
-            )
-    return joints, feet
+    """The servo step from the target sent last to these bytes (decoded), or Halt."""
+    fix = "ramp in from the stance read back (--ramp 1), or a smaller change"
+    return checked_step(frames, previous, calibration, period_s, k, fix)
