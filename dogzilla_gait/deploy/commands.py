@@ -28,7 +28,12 @@ SPEED_MATCH_MPS = 0.025  # a --speed farther than this from every table row is w
 # ---------------------------------------------------------------------------------------
 def configure_deploy(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``deploy``."""
-    parser.add_argument("gait", metavar="GAIT.json", help="gait file to replay")
+    parser.add_argument(
+        "gait",
+        metavar="GAIT.json",
+        nargs="?",
+        help="gait file to replay (none with a command policy's --policy)",
+    )
     add(parser, "--port")
     parser.add_argument(
         "--vx",
@@ -89,7 +94,8 @@ def configure_deploy(parser: argparse.ArgumentParser) -> None:
         "--policy",
         metavar="POLICY.npz",
         help="close the loop: a residual policy (export --policy) corrects the gait's feet"
-        " every tick from the IMU read through the wire",
+        " every tick from the IMU read through the wire; a command policy (DogzillaCommand-v0,"
+        " no GAIT.json) walks --vx/--vy/--yaw-rate or --path, deciding every half cycle",
     )
 
 
@@ -137,7 +143,7 @@ def _add_steering_arguments(parser: argparse.ArgumentParser) -> None:
 def request_of(args: argparse.Namespace) -> DeployRequest:
     """The request ``deploy``'s command line makes (the edge: plain values from here on)."""
     return DeployRequest(
-        gait=args.gait,
+        gait=args.gait or "",
         port=args.port,
         speed_mps=args.speed,
         vy_mps=args.vy,
@@ -180,6 +186,10 @@ def deploy_gait(request: DeployRequest) -> int:
         DogzillaError: a request, gait, policy or link that is refused (before any byte
             when it can be known then).
     """
+    from dogzilla_gait.deploy.command_loop.deploy import (
+        deploy_command_policy,
+        is_command_policy_file,
+    )
     from dogzilla_gait.deploy.replay.plan import plan_replay, require_safe
     from dogzilla_gait.deploy.steering.deploy import asks_steering
     from dogzilla_gait.deploy.wire.frames import DEFAULT_STANCE_MM
@@ -187,6 +197,12 @@ def deploy_gait(request: DeployRequest) -> int:
     from dogzilla_gait.policies.command_table import CommandTable, load_steering
 
     calibration = load_calibration(request.calibration) if request.calibration else None
+    if request.policy and (not request.gait or is_command_policy_file(request.policy)):
+        return deploy_command_policy(request, calibration)
+    if not request.gait:
+        raise ConfigError(
+            "no gait file given", "give GAIT.json, or --policy with a command policy's file"
+        )
     gait = load_steering(request.gait)
     if isinstance(gait, CommandTable) or asks_steering(request):
         return _deploy_steered(request, gait, calibration)

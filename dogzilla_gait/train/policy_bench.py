@@ -13,7 +13,7 @@ import argparse
 import os
 import time
 from pathlib import Path
-from typing import Any, Callable, Dict, List
+from typing import Any, Callable, Dict, List, Tuple
 
 import numpy as np
 
@@ -72,10 +72,14 @@ def run_bench_policy(args: argparse.Namespace) -> int:
         actor = actor_from_run(run)
     # One thread: a tick is one small observation, where extra threads only add overhead.
     torch.set_num_threads(1)
-    space = run.model.observation_space
-    rng = np.random.default_rng(args.seed)
-    observations = rng.uniform(space.low, space.high, size=(args.calls, space.shape[0]))
-    observations = observations.astype(np.float32)
+    half_cycle = actor.metadata.get("acts_every") == "half_cycle"
+    if half_cycle:
+        observations = recorded_command_observations(run, actor, args.calls, args.seed)
+    else:
+        space = run.model.observation_space
+        rng = np.random.default_rng(args.seed)
+        observations = rng.uniform(space.low, space.high, size=(args.calls, space.shape[0]))
+        observations = observations.astype(np.float32)
     max_diff = float(np.max(np.abs(actor.act(observations) - run.predict(observations))))
 
     numpy_s: List[float] = []
@@ -96,6 +100,19 @@ def run_bench_policy(args: argparse.Namespace) -> int:
         "tick_budget_s": TICK_BUDGET_S,
     }
     result["ratio_torch_over_numpy"] = result["torch_median_s"] / result["numpy_median_s"]
+    if half_cycle:
+        decide = command_decision(actor)
+        decide_s = [decide(obs) for obs in observations]
+        result["decision_median_s"] = float(np.median(decide_s))
+        result["decision_p99_s"] = float(np.percentile(decide_s, 99))
+    _print_bench(args, actor, result, max_diff)
+    if args.json:
+        write_json_atomic(args.json, result, overwrite=True)
+    return 0
+
+
+def _print_bench(args: argparse.Namespace, actor: Any, result: Dict[str, Any], max_diff: float):
+    """The bench's lines."""
     sizes = [w.shape[0] for w, _ in actor.hidden]
     print(
         f"policy {actor.metadata['network']['activation']} {sizes}, "
@@ -110,12 +127,75 @@ def run_bench_policy(args: argparse.Namespace) -> int:
         f"torch model.predict  median {result['torch_median_s'] * 1e6:8.1f} us   "
         f"p99 {result['torch_p99_s'] * 1e6:8.1f} us   (with VecNormalize scaling, 1 thread)"
     )
+    if "decision_median_s" in result:
+        fits = "within" if result["decision_median_s"] < TICK_BUDGET_S else "OVER"
+        print(
+            f"one decision (obs + actor + half_cycle_gait) median "
+            f"{result['decision_median_s'] * 1e6:8.1f} us   "
+            f"p99 {result['decision_p99_s'] * 1e6:8.1f} us   ({fits} "
+            f"{TICK_BUDGET_S * 1e3:.0f} ms; {args.calls} recorded observations of its env)"
+        )
     verdict = "within" if result["numpy_p99_s"] < TICK_BUDGET_S else "OVER"
     print(
         f"ratio torch/numpy {result['ratio_torch_over_numpy']:.1f}x; numpy p99 {verdict} the "
         f"{TICK_BUDGET_S * 1e3:.0f} ms tick budget; max |action difference| {max_diff:.2e}; "
         f"load average {result['load_average_1min']:.2f} on {result['cpu_count']} CPUs"
     )
-    if args.json:
-        write_json_atomic(args.json, result, overwrite=True)
-    return 0
+
+
+def recorded_command_observations(run: Any, actor: Any, n: int, seed: int) -> np.ndarray:
+    """``n`` observations a command policy meets: its env walked by the numpy actor from
+    seeded resets (commands and worlds drawn as in training), float32 ``(n, n_obs)``."""
+    env = run.config.make_env()
+    rows: List[np.ndarray] = []
+    try:
+        obs, _ = env.reset(seed=seed)
+        rows.append(obs)
+        while len(rows) < n:
+            obs, _, terminated, truncated, _ = env.step(actor.act(obs))
+            rows.append(obs)
+            if terminated or truncated:
+                obs, _ = env.reset()
+                rows.append(obs)
+    finally:
+        env.close()
+    return np.asarray(rows[:n], dtype=np.float32)
+
+
+def command_readings(obs: np.ndarray) -> Tuple[Any, ...]:
+    """The readings :func:`~dogzilla_gait.policies.command_obs.command_observation` builds
+    ``obs`` from (its scales undone; the yaw change over a half cycle from a yaw of 0)."""
+    from dogzilla_gait.policies import command_gait, command_obs
+
+    o = np.asarray(obs, dtype=float)
+    command = (o[0] * command_obs.VX_SCALE_MPS, o[1] * command_obs.VY_SCALE_MPS,
+               o[2] * command_obs.WZ_SCALE_RADPS)  # fmt: skip
+    roll, pitch = np.degrees(o[3:5] * command_obs.ANGLE_SCALE_RAD)
+    interval = command_gait.HALF_S
+    yaw = float(np.degrees(o[5] * command_obs.RATE_SCALE_RADPS * interval))
+    reference = yaw + float(np.degrees(o[6] * command_obs.ANGLE_SCALE_RAD))
+    phase = float(np.arctan2(o[7], o[8]) / (2 * np.pi))
+    latency = o[9] * command_obs.LATENCY_SCALE_S
+    return command, (roll, pitch, yaw), 0.0, reference, interval, phase, o[10:], latency
+
+
+def command_decision(actor: Any) -> Callable[[np.ndarray], float]:
+    """One decision of the command loop on the readings behind ``obs``: the observation,
+    the actor, the half cycle's gait (slewed from the previous decision's)."""
+    from dogzilla_gait.policies import command_gait, command_obs
+    from dogzilla_gait.policies.steer import Twist
+
+    state: Dict[str, Any] = {"gait": None}
+
+    def decide(obs: np.ndarray) -> float:
+        """The decision's time, s (the readings' reconstruction is not timed)."""
+        readings = command_readings(obs)
+        twist = Twist(*readings[0])  # the robot builds its commands before the run
+        start = time.perf_counter()
+        observation = command_obs.command_observation(*readings)
+        action = actor.act(observation)
+        gait = command_gait.half_cycle_gait(twist, action, state["gait"])
+        state["gait"] = gait
+        return time.perf_counter() - start
+
+    return decide

@@ -23,7 +23,7 @@ class DeployRequest:
     """A replay (or, with ``policy``, a closed loop) ``deploy`` is asked for; plain values.
 
     Attributes:
-        gait: the gait file to replay.
+        gait: the gait file to replay ("" with a command policy, which walks its own).
         port: serial port or pyserial URL (None: only a dry run can go on).
         speed_mps: forward speed (``--vx``, alias ``--speed``), m/s: picks a row of a
             version-1 gait's per-speed table (None: its own parameters), the speed the
@@ -49,7 +49,8 @@ class DeployRequest:
         assume_stance: ramp from the default stance instead of the feet read back.
         calibration: this robot's calibration file (None: the assumed geometry).
         log: a new file to record every tick in (``deploy --log``; None: none).
-        policy: a residual policy file: close the loop (None: replay the gait).
+        policy: a policy file: a residual policy closes the loop on the gait, a command
+            policy (``DogzillaCommand-v0``) walks the commands (None: replay the gait).
     """
 
     gait: str
