@@ -25,9 +25,9 @@ env:
 ppo:
   n_timesteps: 200000         # about 15 min on 2 cores
   policy: MlpPolicy
-  n_envs: 2
-  vec_env: subproc
-  n_steps: 1024
+  n_envs: 4                   # 4 workers on 2 cores (docs/results/train-throughput.md):
+  vec_env: subproc            # one that resets leaves its core to another, and one policy
+  n_steps: 512                # pass serves 4 envs; a rollout still holds 2048 half cycles
   batch_size: 256
   gamma: 0.95                 # 6.7 steps per second: a horizon of about 3 s
   gae_lambda: 0.95

@@ -177,6 +177,8 @@ class DogzillaCommandEnv(DogzillaSteerEnv):
         self._read_s = 0.0
         self._imu_deg = (0.0, 0.0, 0.0)
         self._interval_s = command_gait.HALF_S
+        self._up_key: Optional[Tuple[float, ...]] = None
+        self._up_vector = np.zeros(3)
 
     def _draw_model(self, disturbances: Any, duration_s: float) -> None:
         """The episode's world, its pushes spread over the episode's half cycles."""
@@ -256,11 +258,20 @@ class DogzillaCommandEnv(DogzillaSteerEnv):
     # --- what the robot reads ----------------------------------------------------------
     def _imu_reading(self, sensors: np.ndarray) -> Tuple[float, float, float]:
         """IMU roll and pitch against gravity and yaw, float32 degrees as the registers."""
-        quat = self.sim.unpack(np.asarray(sensors)[None])["quat"][0]
-        up = -np.asarray(self.model.opt.gravity) / np.linalg.norm(self.model.opt.gravity)
-        roll, pitch = gravity_roll_pitch(quat, up)
+        quat = self.sim.quat(np.asarray(sensors))
+        roll, pitch = gravity_roll_pitch(quat, self._up())
         yaw = sim.heading_rad(*quat.tolist())
         return tuple(float(np.float32(math.degrees(v))) for v in (roll, pitch, yaw))
+
+    def _up(self) -> np.ndarray:
+        """Up (-gravity / |g|) of the episode's world, computed once per gravity (read
+        every half cycle; a world's slope sets it at the episode's start)."""
+        gravity = self.model.opt.gravity
+        key = tuple(gravity.tolist())
+        if key != self._up_key:
+            self._up_key = key
+            self._up_vector = -np.asarray(gravity) / np.linalg.norm(gravity)
+        return self._up_vector
 
     def _read_imu(self, read_s: float) -> None:
         """The reading one tick before the half cycle's end (``read_s`` from the gait's

@@ -283,6 +283,11 @@ class Simulation:
         pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
         return roll, pitch
 
+    def quat(self, sensors: np.ndarray) -> np.ndarray:
+        """The IMU's (w, x, y, z) quaternion of one sensordata row, ``(4,)`` (a view: the
+        value :meth:`unpack` gives, without building its other arrays)."""
+        return sensors[self._slices["quat"]]
+
     def unpack(self, sensors: np.ndarray) -> Dict[str, np.ndarray]:
         """Split a ``(n, nsensordata)`` rollout into named arrays."""
         s = self._slices

@@ -1,24 +1,40 @@
 """``dogzilla-gait bench train-throughput``: physics steps/s inside PPO over bare ``mj_step``.
 
-Both sides use the two cores the same way and do the same physics. The bare side is two
-worker processes side by side, each replaying, from ``home``, the joint targets a gait
-env applied over some cycles (``data.ctrl[:] = row; mj_step``, nothing else); its
-throughput is their summed steps over the window they both ran. The PPO side is a real
-training run of a config (its vectorised envs, its learner updates), timed over
-``learn``, its physics steps counted from the simulated time the envs report. The bare
-side is measured before and after the PPO side, and the ratio is PPO's rate over their
-mean, so a drift of the machine's speed during the run shows as the two bare numbers
-differing.
+Two envs are measured, each by its training config: the per-cycle env (``--config``,
+DogzillaGait-v1 of the quickstart) and the command policy's env (``--command-config``,
+DogzillaCommand-v0, one action per half cycle). For each, both sides use the two cores
+the same way and do the same physics. The bare side is two worker processes side by
+side, each replaying, from ``home``, the joint targets the config's env applied over
+BARE_EPISODES episodes of its own worlds (settling included, the initial policy's mean
+action: zero), world after world (``data.ctrl[:] = row; mj_step``, nothing else), in
+whole passes over the worlds; its throughput is their summed rates. The worlds are
+those the env trains in, drawn by the env itself: a config whose worlds mix rough and
+plane floors gets the same mix on the bare side (BARE_EPISODES times the config's
+``rough_probability`` of them rough, the others not), since a height field makes the
+physics itself slower. The PPO side is a real training run of the config (its
+vectorised envs, its learner updates), timed over ``learn``, its physics steps counted
+from the simulated time the envs report (settling included). The bare side is measured
+before and after the PPO side, and an env's ratio is PPO's rate over their mean, so a
+drift of the machine's speed during the run shows as the two bare numbers differing.
+
+The JSON's ``results`` keep the per-cycle env's numbers at the top level (``ratio`` is
+its ratio) and carry every env's under
+``envs``, keyed by env id; ``passed`` counts the envs whose ratio meets GOAL_RATIO.
+Each env also carries the load average around its measurement and its physics steps per
+CPU second over the bare loop's (``cpu_ratio``, PPO's learner and env workers together,
+read from ``/proc``; None elsewhere): other jobs on the cores move the wall-clock ratio
+far more than this one.
 """
 
 from __future__ import annotations
 
 import argparse
 import multiprocessing
+import os
 import tempfile
 import time
 from pathlib import Path
-from typing import Any, Dict, List, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -26,15 +42,30 @@ from dogzilla_gait.arguments import require_positive
 from dogzilla_gait.errors import ParameterError
 
 DEFAULT_CONFIG = "configs/quickstart.yaml"
+DEFAULT_COMMAND_CONFIG = "configs/commands.yaml"
 BARE_WORKERS = 2
+# Episodes of the env's own worlds the bare side replays (a multiple of 2: half rough
+# when the config's rough_probability is 0.5).
+BARE_EPISODES = 8
 # The goal: PPO keeps at least this share of the bare physics rate of the same cores.
 GOAL_RATIO = 0.8
+
+# One world the bare side replays: its model, the full physics state at ``home``, the
+# joint targets of every physics step (n, nu).
+BareWorld = Tuple[Any, np.ndarray, np.ndarray]
 
 
 def configure_bench_train_throughput(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``bench train-throughput``."""
     parser.add_argument(
-        "--config", default=DEFAULT_CONFIG, help=f"the training config (default {DEFAULT_CONFIG})"
+        "--config",
+        default=DEFAULT_CONFIG,
+        help=f"the per-cycle env's training config (default {DEFAULT_CONFIG})",
+    )
+    parser.add_argument(
+        "--command-config",
+        default=DEFAULT_COMMAND_CONFIG,
+        help=f"the command env's training config (default {DEFAULT_COMMAND_CONFIG})",
     )
     parser.add_argument(
         "--timesteps", type=int, default=4096, help="PPO env steps to time (default 4096)"
@@ -42,58 +73,128 @@ def configure_bench_train_throughput(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--bare-s", type=float, default=10.0, help="seconds each bare measurement runs"
     )
-    parser.add_argument("--json", help="write the numbers (ratio, both rates, provenance) here")
+    parser.add_argument(
+        "--short",
+        action="store_true",
+        help="a pipeline check: 256 env steps, 1 s bare sides, rollouts of 128 steps per env",
+    )
+    parser.add_argument("--json", help="write the numbers (ratios, rates, provenance) here")
 
 
-def _bare_worker(
-    job: Tuple[Any, np.ndarray, np.ndarray, np.ndarray, float],
-) -> Tuple[int, float, float]:
-    """Replay ``ctrl`` from the start state for ``seconds``: steps done, start and end time."""
+def _bare_worker(job: Tuple[List[BareWorld], float]) -> Tuple[int, float, float, float]:
+    """Replay every world from its start state, in whole passes, for at least ``seconds``:
+    steps done, start and end time, CPU seconds."""
     import mujoco
 
-    model, qpos, qvel, ctrl, seconds = job
-    data = mujoco.MjData(model)
+    worlds, seconds = job
+    datas = [mujoco.MjData(model) for model, _, _ in worlds]
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     steps = 0
+    cpu = time.process_time()
     start = time.perf_counter()
     deadline = start + seconds
     while time.perf_counter() < deadline:
-        data.qpos[:], data.qvel[:] = qpos, qvel
-        mujoco.mj_forward(model, data)
-        for row in ctrl:
-            data.ctrl[:] = row
-            mujoco.mj_step(model, data)
-        steps += len(ctrl)
-    return steps, start, time.perf_counter()
+        for (model, state, ctrl), data in zip(worlds, datas):
+            mujoco.mj_setState(model, data, state, spec)
+            mujoco.mj_forward(model, data)
+            for row in ctrl:
+                data.ctrl[:] = row
+                mujoco.mj_step(model, data)
+            steps += len(ctrl)
+    return steps, start, time.perf_counter(), time.process_time() - cpu
 
 
-def bare_rate(
-    model: Any, start: Tuple[np.ndarray, np.ndarray], ctrl: np.ndarray, seconds: float
-) -> float:
-    """Physics steps/s of BARE_WORKERS processes replaying ``ctrl`` side by side."""
+def bare_rate(worlds: List[BareWorld], seconds: float) -> Tuple[float, float]:
+    """Physics steps/s of BARE_WORKERS processes replaying ``worlds`` side by side, and
+    their steps per CPU second."""
     context = multiprocessing.get_context("spawn")
-    jobs = [(model, start[0], start[1], ctrl, seconds)] * BARE_WORKERS
+    jobs = [(worlds, seconds)] * BARE_WORKERS
     with context.Pool(BARE_WORKERS) as pool:
         results = pool.map(_bare_worker, jobs)
     # each worker's own rate over its own window; side by side, they add up
-    return float(sum(steps / (end - begin) for steps, begin, end in results))
+    rate = sum(steps / (end - begin) for steps, begin, end, _ in results)
+    cpu_s = sum(cpu for *_, cpu in results)
+    return float(rate), float(sum(r[0] for r in results) / cpu_s)
 
 
-def recorded_ctrl(
-    env_kwargs: Dict[str, Any], cycles: int = 8
-) -> Tuple[Any, Tuple[np.ndarray, np.ndarray], np.ndarray]:
-    """A gait env's model, its start state and the joint targets it applied over ``cycles``."""
-    from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
-
-    env = DogzillaGaitEnv(**dict(env_kwargs, max_cycles=10**6))
+def _cpu_s(pid: int) -> Optional[float]:
+    """CPU seconds (user + system) a live process has used; None where /proc is absent."""
     try:
-        env.reset(seed=0)
-        start = (env.data.qpos.copy(), env.data.qvel.copy())
-        action = np.zeros(env.action_space.shape, dtype=np.float32)
-        rows: List[np.ndarray] = []
-        for _ in range(cycles):
-            env.step(action)
-            rows.append(np.asarray(env.last_rollout["ctrl"], dtype=float))
-        return env.model, start, np.concatenate(rows)
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _worker_pids(venv: Any) -> List[int]:
+    """The env worker processes under a (wrapped) vec env; none for in-process envs."""
+    while not hasattr(venv, "processes") and hasattr(venv, "venv"):
+        venv = venv.venv
+    return [p.pid for p in getattr(venv, "processes", [])]
+
+
+def _workers_cpu_s(pids: Sequence[int]) -> Optional[float]:
+    times = [_cpu_s(pid) for pid in pids]
+    return None if None in times else float(sum(times))  # type: ignore[arg-type]
+
+
+def _is_rough(env: Any) -> bool:
+    """Whether the env's current world has a rough floor (bumps, not a flat height field)."""
+    bump_mm = getattr(env.world, "rough_bump_mm", None)
+    return bool(bump_mm)
+
+
+def _rough_probability(env: Any) -> float:
+    """The share of the env's worlds with a rough floor (0 without rough floors)."""
+    ranges = getattr(env, "disturbances", None)
+    if ranges is None or not getattr(ranges, "rough_floor", False):
+        return 0.0
+    return float(ranges.rough_probability)
+
+
+def _episode(env: Any, seed: int) -> BareWorld:
+    """One episode of zero actions: the world's model, its ``home`` state and every
+    physics step's joint targets (settling included, after latency: what was applied)."""
+    import mujoco
+
+    env.reset(seed=seed)
+    rows = [np.asarray(env.last_rollout["ctrl"], dtype=float)]
+    action = np.zeros(env.action_space.shape, dtype=np.float32)
+    done = False
+    while not done:
+        _, _, terminated, truncated, _ = env.step(action)
+        rows.append(np.asarray(env.last_rollout["ctrl"], dtype=float))
+        done = terminated or truncated
+    model = env.model
+    data = mujoco.MjData(model)
+    env.sim.reset_home(model, data)
+    state = np.empty(mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_FULLPHYSICS))
+    mujoco.mj_getState(model, data, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    return model, state, np.concatenate(rows)
+
+
+def recorded_worlds(config: Any, episodes: int = BARE_EPISODES) -> Tuple[List[BareWorld], int]:
+    """``episodes`` of the config's env in its own worlds, as many rough as its
+    ``rough_probability`` asks (rounded); the worlds and how many are rough."""
+    env = config.make_env()
+    try:
+        n_rough = int(round(_rough_probability(env) * episodes))
+        want = {True: n_rough, False: episodes - n_rough}
+        worlds: List[BareWorld] = []
+        seed = 0
+        while len(worlds) < episodes:
+            if seed > 100 * episodes:
+                raise ParameterError(
+                    f"{config.env_id}: no {episodes} worlds with {n_rough} rough ones drawn",
+                    "check the config's disturbances (rough_probability)",
+                )
+            world = _episode(env, seed)
+            rough = _is_rough(env)
+            if want[rough] > 0:
+                want[rough] -= 1
+                worlds.append(world)
+            seed += 1
+        return worlds, n_rough
     finally:
         env.close()
 
@@ -110,69 +211,122 @@ def ppo_rate(config: Any) -> Dict[str, float]:
         trainer.build(resume=False)
         try:
             timestep = float(trainer.venv.get_attr("dt")[0])
+            pids = _worker_pids(trainer.venv)
+            workers_before, cpu = _workers_cpu_s(pids), time.process_time()
             start = time.perf_counter()
             trainer.learn(resume=False)
             wall = time.perf_counter() - start
+            cpu, workers_after = time.process_time() - cpu, _workers_cpu_s(pids)
         finally:
             trainer.close()
     steps = float(round(trainer.sim_s / timestep))  # sim_s is a sum of whole steps
+    if workers_before is not None and workers_after is not None:
+        cpu += workers_after - workers_before
     return {
         "physics_steps": steps,
         "wall_s": wall,
         "steps_per_s": steps / wall,
         "env_steps": float(trainer.model.num_timesteps),
+        "cpu_s": cpu if workers_before is not None and workers_after is not None else None,
     }
 
 
-def measure(config_path: str, timesteps: int, bare_s: float) -> Dict[str, Any]:
-    """Bare, PPO, bare again; the ratio of PPO's rate to the bare mean."""
+def measure(
+    config_path: str, timesteps: int, bare_s: float, overrides: Sequence[str] = ()
+) -> Dict[str, Any]:
+    """One env's bare rate, PPO rate, bare rate again; the ratio of PPO's to the bare mean."""
     from dogzilla_gait.train.config import TrainConfig, load
 
-    config = load(TrainConfig, config_path, [f"ppo.n_timesteps={timesteps}"])
-    model, start, ctrl = recorded_ctrl(config.env_kwargs())
-    before = bare_rate(model, start, ctrl, bare_s)
+    config = load(TrainConfig, config_path, [f"ppo.n_timesteps={timesteps}", *overrides])
+    worlds, n_rough = recorded_worlds(config)
+    load_before = os.getloadavg()[0]
+    before, before_cpu = bare_rate(worlds, bare_s)
     ppo = ppo_rate(config)
-    after = bare_rate(model, start, ctrl, bare_s)
+    after, after_cpu = bare_rate(worlds, bare_s)
     bare = (before + after) / 2.0
+    cpu_ratio = None
+    if ppo["cpu_s"]:
+        cpu_ratio = ppo["physics_steps"] / ppo["cpu_s"] / ((before_cpu + after_cpu) / 2.0)
     return {
         "config": config_path,
+        "env_id": config.env_id,
         "ratio": ppo["steps_per_s"] / bare,
         "ppo_steps_per_s": ppo["steps_per_s"],
         "bare_steps_per_s": bare,
         "bare_before_steps_per_s": before,
         "bare_after_steps_per_s": after,
         "bare_workers": BARE_WORKERS,
+        "bare_worlds": len(worlds),
+        "bare_rough_worlds": n_rough,
+        "bare_physics_steps_per_pass": int(sum(len(ctrl) for _, _, ctrl in worlds)),
         "n_envs": config.ppo.n_envs,
         "vec_env": config.ppo.vec_env,
+        "n_steps": config.ppo.n_steps,
+        "batch_size": config.ppo.batch_size,
+        "n_epochs": config.ppo.n_epochs,
         "ppo_physics_steps": ppo["physics_steps"],
         "ppo_env_steps": ppo["env_steps"],
         "ppo_wall_s": ppo["wall_s"],
+        # other work on the cores slows both sides, not always alike: the 1-min load
+        # average before and after this env's measurement says how busy they were
+        "load_average_1min": [load_before, os.getloadavg()[0]],
+        # physics steps per CPU second (PPO: learner and env workers) over the bare
+        # loop's, and the share of the two cores PPO's processes used: on cores of its
+        # own (the bare loop then keeps both busy) ratio ~ cpu_ratio x ppo_core_share,
+        # the rest of a core's time spent waiting
+        "cpu_ratio": cpu_ratio,
+        "ppo_core_share": None if ppo["cpu_s"] is None else ppo["cpu_s"] / (2 * ppo["wall_s"]),
     }
 
 
+def measure_all(
+    config_paths: Sequence[str], timesteps: int, bare_s: float, overrides: Sequence[str] = ()
+) -> Dict[str, Any]:
+    """Every config's :func:`measure`; the first one's numbers also at the top level."""
+    envs = {}
+    for path in config_paths:
+        result = measure(path, timesteps, bare_s, overrides)
+        envs[result["env_id"]] = result
+    first = envs[next(iter(envs))]
+    return {**first, "goal_ratio": GOAL_RATIO, "envs": envs}
+
+
+def _print_result(r: Dict[str, Any]) -> None:
+    env = f"{r['env_id']} ({r['config']})"
+    print(f"{env}: {r['n_envs']} envs ({r['vec_env']}), {r['ppo_env_steps']:.0f} env steps")
+    drift = f"before {r['bare_before_steps_per_s']:.0f}, after {r['bare_after_steps_per_s']:.0f}"
+    worlds = f"{r['bare_worlds']} worlds, {r['bare_rough_worlds']} rough"
+    bare = r["bare_steps_per_s"]
+    print(f"  bare mj_step, {BARE_WORKERS} workers  {bare:10.0f} steps/s  ({drift})")
+    print(f"    replaying {worlds}")
+    print(f"  inside PPO                {r['ppo_steps_per_s']:10.0f} physics steps/s")
+    print(f"  ratio                     {r['ratio']:10.3f}")
+    load = ", ".join(f"{v:.2f}" for v in r["load_average_1min"])
+    print(f"  load average (1 min) before, after: {load}")
+    if r["cpu_ratio"] is not None:
+        use = f"PPO used {r['ppo_core_share']:.2f} of the 2 cores"
+        print(f"  per CPU second            {r['cpu_ratio']:10.3f}  ({use})")
+
+
 def run_bench_train_throughput(args: argparse.Namespace) -> int:
-    """Measure and print the ratio; write ``--json`` with the provenance."""
+    """Measure and print each env's ratio; write ``--json`` with the provenance."""
     from dogzilla_gait.atomic import write_json_atomic
     from dogzilla_gait.provenance import bench_record
 
-    require_positive("--timesteps", args.timesteps)
-    if not args.bare_s > 0:
-        raise ParameterError(
-            f"--bare-s {args.bare_s} is not a duration", "give seconds > 0, e.g. 10"
-        )
-    result = measure(args.config, args.timesteps, args.bare_s)
-    r = result
-    print(f"{args.config}: {r['n_envs']} envs ({r['vec_env']}), {r['ppo_env_steps']:.0f} env steps")
-    drift = f"before {r['bare_before_steps_per_s']:.0f}, after {r['bare_after_steps_per_s']:.0f}"
-    print(
-        f"  bare mj_step, {BARE_WORKERS} workers  {r['bare_steps_per_s']:10.0f} steps/s  ({drift})"
-    )
-    print(f"  inside PPO                {result['ppo_steps_per_s']:10.0f} physics steps/s")
-    print(f"  ratio                     {result['ratio']:10.3f}")
+    timesteps, bare_s, overrides = args.timesteps, args.bare_s, []
+    if args.short:
+        timesteps, bare_s, overrides = 256, 1.0, ["ppo.n_steps=128"]
+    require_positive("--timesteps", timesteps)
+    if not bare_s > 0:
+        raise ParameterError(f"--bare-s {bare_s} is not a duration", "give seconds > 0, e.g. 10")
+    result = measure_all([args.config, args.command_config], timesteps, bare_s, overrides)
+    for r in result["envs"].values():
+        _print_result(r)
     if args.json:
-        passed = int(result["ratio"] >= GOAL_RATIO)
-        criterion = f"ratio of physics steps/s inside PPO to the bare loop >= {GOAL_RATIO}"
-        record = bench_record("train-throughput", result, passed, 1, criterion)
+        ratios = [r["ratio"] for r in result["envs"].values()]
+        passed = sum(int(ratio >= GOAL_RATIO) for ratio in ratios)
+        criterion = f"ratio of physics steps/s inside PPO to the bare loop >= {GOAL_RATIO}, per env"
+        record = bench_record("train-throughput", result, passed, len(ratios), criterion)
         write_json_atomic(args.json, record, overwrite=True)
         print(f"wrote {args.json}")
     return 0
