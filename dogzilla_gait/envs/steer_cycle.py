@@ -19,7 +19,7 @@ from dogzilla_gait.errors import ConfigError, ParameterError
 from dogzilla_gait.policies.command_table import GAIN_RANGE, ROW_FIELDS
 from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams, LegStrokes, min_period_s
 from dogzilla_gait.policies.servo_speed import joint_step_limit_rad, max_cycle_joint_step_rad
-from dogzilla_gait.policies.steer import Twist, leg_strokes
+from dogzilla_gait.policies.steer import Twist, leg_strokes, stroke_excess_mm
 
 # Physical range of each row field an action or a search draws ([-1, 1] -> [low, high]);
 # period_s starts at 8 control periods (raised per env).
@@ -132,6 +132,21 @@ def row_strokes(
             f"servos follow (at most {SERVO_HEADROOM:g} x leaves room for changes)"
         )
     return strokes, ""
+
+
+def row_excess(
+    params: GaitParams, command: Twist, values: Mapping[str, float], sample_period_s: float
+) -> float:
+    """How far past deploy's limits a row's strokes for ``command`` are, 0 when
+    :func:`row_strokes` sends them: the farthest stroke end outside LEG_LIMIT in cm, else
+    the share of the servo speed over SERVO_HEADROOM (a search refusing rows can climb back
+    inside along it)."""
+    strokes = leg_strokes(params, scaled_command(command, values), check=False)
+    outside_mm = stroke_excess_mm(strokes)
+    if outside_mm > 0.0:
+        return outside_mm / 10.0
+    step = max_cycle_joint_step_rad(params, sample_period_s, strokes=strokes)
+    return max(step / float(joint_step_limit_rad(sample_period_s)) - SERVO_HEADROOM, 0.0)
 
 
 def row_box(fields: Sequence[str], control_period_s: float) -> Tuple[np.ndarray, np.ndarray]:

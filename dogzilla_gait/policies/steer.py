@@ -111,19 +111,24 @@ def foot_ground_velocity(twist: Twist, points_m: np.ndarray) -> np.ndarray:
 
 
 def leg_strokes(
-    params: GaitParams, twist: Twist, geometry: LegGeometry = DEFAULT_GEOMETRY
+    params: GaitParams,
+    twist: Twist,
+    geometry: LegGeometry = DEFAULT_GEOMETRY,
+    check: bool = True,
 ) -> LegStrokes:
     """Each leg's stroke under ``twist`` (module doc), centred where the gait centres it.
 
     Raises:
-        ParameterError: a stroke end leaves the vendor LEG_LIMIT; the leg and axis are named.
+        ParameterError: (``check``) a stroke end leaves the vendor LEG_LIMIT; the leg and
+            axis are named.
     """
     centres = stroke_centres_body_m(params, geometry)
     half = foot_ground_velocity(twist, centres) * (stroke_time_s(params) * 1000.0 / 2.0)
     cx = (params.xs_mm + params.xg_mm) / 2.0
     cy = (params.ys_mm + params.yg_mm) / 2.0
     strokes = LegStrokes(cx - half[:, 0], cx + half[:, 0], cy - half[:, 1], cy + half[:, 1])
-    check_strokes(strokes, twist)
+    if check:
+        check_strokes(strokes, twist)
     return strokes
 
 

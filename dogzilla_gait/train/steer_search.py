@@ -38,6 +38,7 @@ from dogzilla_gait.envs.steer_cycle import (
     ROW_RANGES,
     check_command_box,
     row_box,
+    row_excess,
     row_gait,
     row_strokes,
 )
@@ -116,7 +117,10 @@ class SteerSettings:
         sigma0: CMA-ES initial step in the normalised [-1, 1] box.
         cycles: cycles of a trial; ``warmup_cycles`` of them are not scored.
         warmup_cycles: first cycles of a trial left out of the value.
-        episode_seed: seed of every trial's episode.
+        episode_seed: seed of every trial's episode, or of the first one's.
+        vary_episode_seed: score trial k on seed episode_seed + k, so a search in
+            randomised or disturbed worlds tunes no row to one world (the best row is
+            scored again on episode_seed).
         workers: processes searching nodes at once (a wave at a time).
         realism: ``reject`` scores a row failing the turning realism gate like a fall;
             ``off`` leaves the value alone (``env.realism_weight`` grades it instead).
@@ -129,6 +133,7 @@ class SteerSettings:
     cycles: int = 4
     warmup_cycles: int = 1
     episode_seed: int = 0
+    vary_episode_seed: bool = False
     workers: int = 2
     realism: Literal["off", "reject"] = "off"
     feasibility_steps: int = 9
@@ -206,11 +211,14 @@ def score_row(
     command: Twist,
     settings: SteerSettings,
     infos: Optional[List[Dict[str, Any]]] = None,
+    trial: int = 0,
 ) -> float:
-    """Mean reward of the scored cycles of one row held on ``command``; a fall charges W
-    for every scored cycle it cuts off (falling never pays), a row that fails the realism
-    gate (``realism: reject``) scores as a fall in its first scored cycle."""
-    env.reset(seed=settings.episode_seed, options={"command": command.as_array().tolist()})
+    """Mean reward of the scored cycles of one row held on ``command`` in trial ``trial``'s
+    world (``settings.vary_episode_seed``); a fall charges W for every scored cycle it cuts off
+    (falling never pays), a row that fails the realism gate (``realism: reject``) scores
+    as a fall in its first scored cycle."""
+    seed = settings.episode_seed + (trial if settings.vary_episode_seed else 0)
+    env.reset(seed=seed, options={"command": command.as_array().tolist()})
     scored = settings.cycles - settings.warmup_cycles
     total, measured = 0.0, []
     for cycle in range(settings.cycles):
@@ -295,9 +303,10 @@ def search_node(job: Dict[str, Any]) -> Dict[str, Any]:
         row = env.action_to_row(np.array([trial.suggest_float(n, -1.0, 1.0) for n in names]))
         refused = refusal(env, row, command)
         trial.set_user_attr("refused", refused)
-        if refused:  # deploy would not send it: below any row that runs, unsimulated
-            return -env.worst_cycle_cost - env.fall_penalty - 1.0
-        return score_row(env, row, command, settings)
+        if refused:  # deploy would not send it: below any row that runs, unsimulated,
+            # and the lower the farther past the limits (a slope back inside for CMA-ES)
+            return -env.worst_cycle_cost - env.fall_penalty - 1.0 - excess(env, row, command)
+        return score_row(env, row, command, settings, trial=trial.number)
 
     study.optimize(objective, n_trials=settings.n_trials)
     runs = [t for t in study.trials if t.value is not None and not t.user_attrs["refused"]]
@@ -316,6 +325,15 @@ def search_node(job: Dict[str, Any]) -> Dict[str, Any]:
         "metrics": node_metrics(infos),
         "wall_s": time.perf_counter() - t0,
     }
+
+
+def excess(env: DogzillaSteerEnv, row: Dict[str, float], command: Twist) -> float:
+    """How far past deploy's limits ``row`` is for ``command`` or its mirror image
+    (:func:`~dogzilla_gait.envs.steer_cycle.row_excess`, the larger), 0 when it is sent."""
+    return max(
+        row_excess(row_gait(values, *env.categorical), twist, values, env.control_period_s)
+        for values, twist in ((row, command), (mirror_row(row), command.mirrored()))
+    )
 
 
 def refusal(env: DogzillaSteerEnv, row: Dict[str, float], command: Twist) -> str:

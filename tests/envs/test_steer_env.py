@@ -168,3 +168,24 @@ def test_a_turn_bought_by_sliding_fails_the_turning_gate():
     assert realism.excesses(stepped) == {
         k: v for k, v in realism.twist_excesses(stepped).items() if k != "yaw_excess"
     }
+
+
+def test_a_refused_rows_excess_grows_with_how_far_past_the_limits_it_is():
+    from dogzilla_gait.envs.steer_cycle import SERVO_HEADROOM, row_excess, row_strokes
+    from dogzilla_gait.policies.servo_speed import joint_step_limit_rad, max_cycle_joint_step_rad
+
+    params = GaitParams(0.0, 0.0, zn_mm=105.0, zm_mm=10.0, beta=0.6, period_s=0.3,
+                        shape="ellipse")  # fmt: skip
+    command = Twist(0.0, 0.0, 1.5)
+    gains = {"gain_vx": 1.0, "gain_vy": 1.0}
+    excesses = []
+    for gain in (0.6, 1.0, 1.4, 1.8):
+        values = dict(gains, gain_wz=gain)
+        strokes, _ = row_strokes(params, command, values, 0.02)
+        excess = row_excess(params, command, values, 0.02)
+        assert (excess == 0.0) == (strokes is not None)  # zero exactly when deploy sends it
+        if strokes is not None:  # inside: the servo share, recomputed, is within the room
+            share = max_cycle_joint_step_rad(params, 0.02, strokes=strokes)
+            assert share / float(joint_step_limit_rad(0.02)) <= SERVO_HEADROOM
+        excesses.append(excess)
+    assert excesses[-1] > 0.0 and excesses == sorted(excesses)  # a slope back inside
