@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
-from typing import Any, Dict, Mapping, Optional, Tuple, Union
+from typing import Any, Dict, Mapping, Optional, Sequence, Tuple, Union
 
 import gymnasium as gym
 import mujoco
@@ -123,6 +123,31 @@ def ended_terms(worst: Mapping[str, float], fall_penalty: float, cut_off: int) -
     terms["fall"] = -fall_penalty
     terms["termination"] = -float(sum(worst.values())) * max(0, cut_off)
     return terms
+
+
+def policy_layout(
+    env: Any,
+    action_layout: Sequence[Tuple[str, float, float]],
+    observation_extra: Optional[Mapping[str, Any]] = None,
+    **extra: Any,
+) -> Dict[str, Any]:
+    """What an exported policy of ``env`` must carry: its env id, sample period and when it
+    acts, its observation layout (plus ``observation_extra``) and its linear action map
+    (``(name, low, high)`` each), and ``extra`` (the gait it stands on)."""
+    return {
+        "env_id": env.env_id,
+        "control_period_s": float(env.control_period_s),
+        "acts_every": env.acts_every,
+        "observation": {
+            "fields": [f._asdict() for f in env.observation_fields],
+            **(observation_extra or {}),
+        },
+        "action": {
+            "map": "linear",
+            "fields": [{"name": n, "low": lo, "high": hi} for n, lo, hi in action_layout],
+        },
+        **extra,
+    }
 
 
 class EnvCore(gym.Env):

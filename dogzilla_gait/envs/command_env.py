@@ -9,7 +9,7 @@ from typing import Any, Dict, Mapping, Optional, Tuple, Union
 import numpy as np
 from gymnasium import spaces
 
-from dogzilla_gait.envs import COMMAND_ENV_ID, randomization, realism, servo_ctrl, sim
+from dogzilla_gait.envs import COMMAND_ENV_ID, base, randomization, realism, servo_ctrl, sim
 from dogzilla_gait.envs.gait_spaces import ObsField
 from dogzilla_gait.envs.randomization import SimOptions
 from dogzilla_gait.envs.residual_env import gravity_roll_pitch
@@ -152,20 +152,12 @@ class DogzillaCommandEnv(DogzillaSteerEnv):
 
     def policy_layout(self) -> Dict[str, Any]:
         """What an exported policy of this env must carry (env id, layouts, the gait)."""
-        return {
-            "env_id": self.env_id,
-            "control_period_s": float(self.control_period_s),
-            "acts_every": self.acts_every,
-            "observation": {"fields": [f._asdict() for f in self.observation_fields]},
-            "action": {
-                "map": "linear",
-                "fields": [
-                    {"name": n, "low": lo, "high": hi} for n, lo, hi in command_gait.action_layout()
-                ],
-            },
-            "base_params": command_gait.base_gait().to_dict(),
-            "command_box": [list(b) for b in self.command_box],
-        }
+        return base.policy_layout(
+            self,
+            command_gait.action_layout(),
+            base_params=command_gait.base_gait().to_dict(),
+            command_box=[list(b) for b in self.command_box],
+        )
 
     # --- episodes ----------------------------------------------------------------------
     def _reset_episode_state(self) -> None:

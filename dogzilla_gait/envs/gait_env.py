@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from dogzilla_gait.envs import ENV_ID, physics, randomization, realism, servo_ctrl, sim
+from dogzilla_gait.envs import ENV_ID, base, physics, randomization, realism, servo_ctrl, sim
 from dogzilla_gait.envs.base import CoreSettings, EnvCore
 from dogzilla_gait.envs.gait_render import RENDER_QUALITIES, TrackingRender
 from dogzilla_gait.envs.gait_reward import CycleReward
@@ -304,20 +304,8 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, EnvCore):
 
     def policy_layout(self) -> Dict[str, Any]:
         """What an exported policy of this env must carry (env id, layouts, period, gait)."""
-        return {
-            "env_id": self.env_id,
-            "control_period_s": float(self.control_period_s),
-            "acts_every": self.acts_every,
-            "observation": {"fields": [f._asdict() for f in self.observation_fields]},
-            "action": {
-                "map": "linear",
-                "fields": [
-                    {"name": f, "low": ACTION_RANGES[f][0], "high": ACTION_RANGES[f][1]}
-                    for f in self.action_fields
-                ],
-            },
-            "base_params": self.base_params.to_dict(),
-        }
+        actions = [(f, *ACTION_RANGES[f]) for f in self.action_fields]
+        return base.policy_layout(self, actions, base_params=self.base_params.to_dict())
 
     # ------------------------------------------------------------------------------------
     # Action <-> parameters

@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from dogzilla_gait.envs import RESIDUAL_ENV_ID, constants, physics, randomization, sim
+from dogzilla_gait.envs import RESIDUAL_ENV_ID, base, constants, physics, randomization, sim
 from dogzilla_gait.envs.base import CoreSettings, EnvCore, ended_terms
 from dogzilla_gait.envs.gait_spaces import ObsField
 from dogzilla_gait.envs.randomization import SimOptions
@@ -310,20 +310,12 @@ class DogzillaResidualEnv(EnvCore):
 
     def policy_layout(self) -> Dict[str, Any]:
         """What an exported policy of this env must carry (env id, layouts, period, TG)."""
-        return {
-            "env_id": self.env_id,
-            "control_period_s": self.control_period_s,
-            "acts_every": self.acts_every,
-            "observation": {
-                "fields": [f._asdict() for f in self.observation_fields],
-                "latency_ticks": self.obs_latency_ticks,
-            },
-            "action": {
-                "map": "linear",
-                "fields": [{"name": n, "low": lo, "high": hi} for n, lo, hi in self.actions.layout],
-            },
-            "trajectory_generator": self.gait.to_dict(),
-        }
+        return base.policy_layout(
+            self,
+            self.actions.layout,
+            {"latency_ticks": self.obs_latency_ticks},
+            trajectory_generator=self.gait.to_dict(),
+        )
 
     @property
     def max_cycle_ticks(self) -> int:
