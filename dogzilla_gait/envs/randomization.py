@@ -35,7 +35,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass, field, fields
-from typing import Any, Dict, Mapping, Optional, Tuple, Union
+from typing import Any, Dict, Mapping, Optional, Sequence, Tuple, Union
 
 import mujoco
 import numpy as np
@@ -575,19 +575,23 @@ HELD_OUT_WORLDS: Tuple[HeldOutWorld, ...] = (
 )
 
 
-def held_out_world(name: str) -> HeldOutWorld:
-    """The held-out world called ``name``.
+def named(items: Sequence[Any], name: str, what: str) -> Any:
+    """The item of ``items`` whose ``name`` is ``name``.
 
     Raises:
-        ConfigError: there is none of that name.
+        ConfigError: there is none of that name (``what`` says what was looked for).
     """
-    for world in HELD_OUT_WORLDS:
-        if world.name == name:
-            return world
+    for item in items:
+        if item.name == name:
+            return item
     raise ConfigError(
-        f"no held-out world named {name!r}",
-        f"choose one of {', '.join(w.name for w in HELD_OUT_WORLDS)}",
+        f"no {what} named {name!r}", f"choose one of {', '.join(i.name for i in items)}"
     )
+
+
+def held_out_world(name: str) -> HeldOutWorld:
+    """The held-out world called ``name`` (ConfigError if there is none)."""
+    return named(HELD_OUT_WORLDS, name, "held-out world")
 
 
 def wants_rough_floor(disturbances: Union[None, str, DisturbanceRanges]) -> bool:

@@ -22,7 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Dict, Optional, Tuple
 
-from dogzilla_gait.envs.randomization import DisturbanceRanges, SimOptions
+from dogzilla_gait.envs.randomization import DisturbanceRanges, SimOptions, named
 from dogzilla_gait.errors import ConfigError
 
 TRAINING_SEED_LIMIT = 900_000
@@ -74,17 +74,8 @@ WORLD_KINDS: Tuple[WorldKind, ...] = (
 
 
 def world_kind(name: str) -> WorldKind:
-    """The world kind called ``name``.
-
-    Raises:
-        ConfigError: there is none of that name.
-    """
-    for kind in WORLD_KINDS:
-        if kind.name == name:
-            return kind
-    raise ConfigError(
-        f"no world kind named {name!r}", f"choose one of {', '.join(k.name for k in WORLD_KINDS)}"
-    )
+    """The world kind called ``name`` (ConfigError if there is none)."""
+    return named(WORLD_KINDS, name, "world kind")
 
 
 def held_out_seeds(name: str, count: int) -> Tuple[int, ...]:
