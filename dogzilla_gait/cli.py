@@ -67,6 +67,11 @@ BENCHES: Dict[str, Tuple[str, str, Optional[str]]] = {
     ),
     "kinematics": (".identify.commands", "kinematic calibration: hidden truths found", "sim"),
     "policy": (".train.policy_bench", "numpy actor per tick against torch predict", "train"),
+    "commands": (
+        ".train.command_bench",
+        "command policy against a grid table at equal budget in held-out worlds",
+        "train",
+    ),
     "top-speed": (".evaluation.top_speed", "highest target a gait table honestly tracks", "sim"),
     "servos": (".identify.commands", "servo calibration: hidden truths found", "sim"),
     "sim2real": (
