@@ -26,6 +26,7 @@ from dogzilla_gait.deploy.command_loop.plan import (
 )
 from dogzilla_gait.deploy.replay.on_robot import deploy_on_robot, say, warn
 from dogzilla_gait.deploy.replay.request import DeployRequest
+from dogzilla_gait.deploy.steering.deploy import refuse_commands_beside_path
 from dogzilla_gait.deploy.steering.schedule import Segment, check_duration, load_path
 from dogzilla_gait.deploy.wire import protocol
 from dogzilla_gait.errors import ArtifactError, ConfigError, ParameterError
@@ -42,22 +43,7 @@ def request_segments(request: DeployRequest) -> List[Segment]:
         ParameterError: a bad path, command or length (the segment named).
     """
     if request.path:
-        given = [
-            flag
-            for flag, value in (
-                ("--vx/--speed", request.speed_mps),
-                ("--vy", request.vy_mps),
-                ("--yaw-rate", request.wz_radps),
-                ("--duration", request.duration_s),
-                ("--cycles", request.cycles),
-            )  # fmt: skip
-            if value is not None
-        ]
-        if given:
-            raise ConfigError(
-                f"--path gives the commands and their durations; {given[0]} cannot go with it",
-                f"drop {given[0]}, or drop --path",
-            )
+        refuse_commands_beside_path(request)
         return load_path(request.path)
     try:
         twist = Twist(request.speed_mps or 0.0, request.vy_mps or 0.0, request.wz_radps or 0.0)

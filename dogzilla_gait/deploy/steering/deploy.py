@@ -47,6 +47,30 @@ def asks_steering(request: DeployRequest) -> bool:
     return bool(request.path) or bool(request.vy_mps) or bool(request.wz_radps)
 
 
+def refuse_commands_beside_path(request: DeployRequest) -> None:
+    """Refuse a command or a length given beside ``--path`` (the path holds both).
+
+    Raises:
+        ConfigError: names the first such flag.
+    """
+    given = [
+        flag
+        for flag, value in (
+            ("--vx/--speed", request.speed_mps),
+            ("--vy", request.vy_mps),
+            ("--yaw-rate", request.wz_radps),
+            ("--duration", request.duration_s),
+            ("--cycles", request.cycles),
+        )  # fmt: skip
+        if value is not None
+    ]
+    if given:
+        raise ConfigError(
+            f"--path gives the commands and their durations; {given[0]} cannot go with it",
+            f"drop {given[0]}, or drop --path",
+        )
+
+
 def request_segments(request: DeployRequest, source: GaitSource, changes: Changes) -> List[Segment]:
     """The schedule the request asks: its path file, or one command for a duration.
 
@@ -55,22 +79,7 @@ def request_segments(request: DeployRequest, source: GaitSource, changes: Change
         ParameterError: a bad path or command (the segment named).
     """
     if request.path:
-        given = [
-            flag
-            for flag, value in (
-                ("--vx/--speed", request.speed_mps),
-                ("--vy", request.vy_mps),
-                ("--yaw-rate", request.wz_radps),
-                ("--duration", request.duration_s),
-                ("--cycles", request.cycles),
-            )  # fmt: skip
-            if value is not None
-        ]
-        if given:
-            raise ConfigError(
-                f"--path gives the commands and their durations; {given[0]} cannot go with it",
-                f"drop {given[0]}, or drop --path",
-            )
+        refuse_commands_beside_path(request)
         segments = load_path(request.path)
     else:
         twist = Twist(request.speed_mps or 0.0, request.vy_mps or 0.0, request.wz_radps or 0.0)
