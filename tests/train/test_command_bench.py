@@ -127,6 +127,7 @@ def test_bench_commands_refuses_bad_input_before_any_folder(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(6 * 3600)
 def test_the_policy_tracks_better_than_the_grid_at_equal_budget(tmp_path):
     # the full bench (hours on 2 cores): in disturbed and rough held-out worlds the
     # policy's mean tracking error is at most 0.8 x the grid's and it falls no more often;
