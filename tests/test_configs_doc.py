@@ -20,12 +20,13 @@ import yaml
 
 from dogzilla_gait.config import _MISSING, coerce, schema_fields
 from dogzilla_gait.envs import COMMAND_ENV_ID, ENV_ID, RESIDUAL_ENV_ID, STEER_ENV_ID
-from dogzilla_gait.envs.command_env import DogzillaCommandEnv
-from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
+from dogzilla_gait.envs.command_env import CommandSettings, DogzillaCommandEnv
+from dogzilla_gait.envs.gait_env import DogzillaGaitEnv, GaitSettings
 from dogzilla_gait.envs.gait_render import RENDER_QUALITIES
 from dogzilla_gait.envs.gait_spaces import ACTION_RANGES
 from dogzilla_gait.envs.randomization import DisturbanceRanges, SimOptions
-from dogzilla_gait.envs.residual_env import DogzillaResidualEnv
+from dogzilla_gait.envs.residual_env import DogzillaResidualEnv, ResidualSettings
+from dogzilla_gait.envs.steer_env import DogzillaSteerEnv, SteerSettings
 from dogzilla_gait.errors import DogzillaError
 from dogzilla_gait.policies import gait_file
 from dogzilla_gait.policies.gait import GAITS, PARAM_RANGES, PHASE_ORDERS, SHAPES, GaitParams
@@ -238,16 +239,20 @@ def test_table_keys_are_the_loader_keys(doc, heading):
 
 
 def test_env_tables_are_the_env_signatures():
-    """The ``env:`` schemas are ``id`` plus exactly each env's keyword arguments."""
-    for cls, schema in (
-        (DogzillaGaitEnv, config_base.EnvConfig),
-        (DogzillaResidualEnv, config_base.ResidualEnvConfig),
-        (DogzillaCommandEnv, config_base.CommandEnvConfig),
+    """The ``env:`` schemas are ``id`` (the steering search's: none) plus exactly each env's
+    keyword arguments, and those are the fields of the env's settings groups."""
+    for cls, settings, schema, extra in (
+        (DogzillaGaitEnv, GaitSettings, config_base.EnvConfig, {"id"}),
+        (DogzillaResidualEnv, ResidualSettings, config_base.ResidualEnvConfig, {"id"}),
+        (DogzillaCommandEnv, CommandSettings, config_base.CommandEnvConfig, {"id"}),
+        (DogzillaSteerEnv, SteerSettings, steer_search.SteerEnvConfig, set()),
     ):
         signature = env_signature(cls)
         fields = schema_fields(schema)
-        assert set(fields) == {"id"} | set(signature)
+        assert set(fields) == extra | set(signature)
         assert {k: fields[k][1] for k in signature} == signature
+        grouped = settings().keywords()
+        assert grouped == signature, f"{cls.__name__}: signature is not its groups"
     assert (
         schema_fields(config.ResidualTrainConfig).keys() == schema_fields(config.TrainConfig).keys()
     )

@@ -1,16 +1,16 @@
-"""The core both DogzillaGait-v1 and DogzillaResidual-v0 stand on.
+"""The core the DOGZILLA envs stand on.
 
-What the envs share lives here, once: the settings of the same names (checked by one
-rule), building the model (calibration, physics settings, the payload body disturbed
-worlds need), each episode's target speed, randomised and disturbed model, the fall test
-and the charge of an episode that ends early (falling never pays), and the reward terms
-in ``info``. A task file adds its reward and its observation over it.
+What the envs share lives here, once: their grouped settings (:mod:`.settings`; the
+core's, flat, as attributes of the same names), building the model (calibration, physics
+settings, the payload body disturbed worlds need), each episode's target speed,
+randomised and disturbed model, the fall test and the charge of an episode that ends
+early (falling never pays), and the reward terms in ``info``. A task file adds its
+reward and its observation over it.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 from pathlib import Path
 from typing import Any, Dict, Mapping, Optional, Sequence, Tuple, Union
 
@@ -20,96 +20,25 @@ import numpy as np
 
 from dogzilla_gait.envs import model as model_lib
 from dogzilla_gait.envs import physics, randomization, sim
-from dogzilla_gait.envs.gait_spaces import check_target_speed, check_target_speed_range
+from dogzilla_gait.envs.gait_spaces import check_target_speed
 from dogzilla_gait.envs.randomization import SimOptions
-from dogzilla_gait.errors import ConfigError
+from dogzilla_gait.envs.settings import EnvSettings, SpeedReward, flat_record
 from dogzilla_gait.policies.calibration import load_calibration
 from dogzilla_gait.policies.calibration_data import NOMINAL_SERVO, Calibration
 
-# The settings of CoreSettings that are plain numbers (taken as floats).
-_FLOATS = (
-    "stability_ref_m",
-    "fall_penalty",
-    "control_period_s",
-    "settle_s",
-    "fall_tilt_deg",
-    "min_base_height_m",
-    "margin_floor_m",
-    "margin_ceiling_m",
-    "speed_error_clip_mps",
-    "latency_s",
-)
-
 
 @dataclasses.dataclass(frozen=True)
-class CoreSettings:
-    """The settings both envs take, under the keyword names of their ``__init__``.
+class CoreGroups(EnvSettings):
+    """The groups the core reads (:class:`EnvSettings`' four and V_ref with the velocity
+    term); an env without a speed target takes their defaults."""
 
-    Attributes:
-        target_speed_mps: V_ref, m/s.
-        target_speed_range_mps: if given, V_ref is drawn uniformly from it every reset.
-        stability_ref_m: S_ref, the reference static stability margin, m.
-        fall_penalty: charged once when an episode ends early, on top of the cut-off.
-        control_period_s: the control tick, s.
-        settle_s: standing time after reset, s.
-        fall_tilt_deg: tilt of the body's up axis that counts as a fall, degrees.
-        min_base_height_m: base height below which the robot has fallen, m.
-        margin_floor_m: stability margins below this are clipped, m.
-        margin_ceiling_m: margins above this are clipped, m.
-        speed_error_clip_mps: |δv| is clipped to this in the reward, m/s.
-        latency_s: command latency of an unrandomised, undisturbed episode, s.
-        randomize: draw friction, masses, servo gains and latency every episode.
-        randomize_options: the ranges ``randomize`` draws from (a SimOptions, a mapping
-            of its fields, or None for the defaults).
+    speed: SpeedReward = SpeedReward()
 
-    Raises:
-        ConfigError: a V_ref outside the accepted range, S_ref outside the margin's clip
-            range, a speed clip that is not positive or a negative latency.
-    """
 
-    target_speed_mps: float
-    target_speed_range_mps: Optional[Tuple[float, float]]
-    stability_ref_m: float
-    fall_penalty: float
-    control_period_s: float
-    settle_s: float
-    fall_tilt_deg: float
-    min_base_height_m: float
-    margin_floor_m: float
-    margin_ceiling_m: float
-    speed_error_clip_mps: float
-    latency_s: float
-    randomize: bool
-    randomize_options: Optional[SimOptions]
-
-    def __post_init__(self) -> None:
-        for name in _FLOATS:
-            object.__setattr__(self, name, float(getattr(self, name)))
-        speed = check_target_speed(self.target_speed_mps, "target_speed_mps")
-        object.__setattr__(self, "target_speed_mps", speed)
-        speeds = check_target_speed_range(self.target_speed_range_mps)
-        object.__setattr__(self, "target_speed_range_mps", speeds)
-        object.__setattr__(self, "randomize", bool(self.randomize))
-        if isinstance(self.randomize_options, Mapping):  # from a config (dataclasses.asdict)
-            object.__setattr__(self, "randomize_options", SimOptions(**self.randomize_options))
-        if not (self.margin_floor_m < self.stability_ref_m < self.margin_ceiling_m):
-            raise ConfigError(
-                f"stability_ref_m {self.stability_ref_m} is not between margin_floor_m "
-                f"{self.margin_floor_m} and margin_ceiling_m {self.margin_ceiling_m}",
-                "give margin_floor_m < stability_ref_m < margin_ceiling_m",
-            )
-        if not self.speed_error_clip_mps > 0.0:
-            raise ConfigError(
-                f"speed_error_clip_mps = {self.speed_error_clip_mps} is not positive",
-                "give a clip such as 0.5 m/s",
-            )
-        if not (math.isfinite(self.latency_s) and self.latency_s >= 0.0):
-            raise ConfigError(f"latency_s = {self.latency_s} is not >= 0 s", "give e.g. 0.04")
-
-    @classmethod
-    def pick(cls, keywords: Mapping[str, Any]) -> CoreSettings:
-        """The settings among an env's keywords (its ``__init__``'s ``locals()``)."""
-        return cls(**{f.name: keywords[f.name] for f in dataclasses.fields(cls)})
+# The core's settings flat, as the attributes of the same names it gives every env, each
+# checked by its group (a V_ref outside the accepted range, S_ref outside the margin's
+# clip range, a speed clip that is not positive or a negative latency: ConfigError).
+CoreSettings = flat_record("CoreSettings", CoreGroups)
 
 
 def ended_terms(worst: Mapping[str, float], fall_penalty: float, cut_off: int) -> Dict[str, float]:
@@ -153,17 +82,20 @@ def policy_layout(
 class EnvCore(gym.Env):
     """The shared core of the DOGZILLA envs: model, episodes, termination (see module).
 
-    :meth:`_init_core` takes the fields of :class:`CoreSettings` as attributes of the
-    same names (each env documents them among its keywords).
+    :meth:`_init_core` keeps an env's grouped settings as :attr:`settings` and the
+    fields of :data:`CoreSettings` as attributes of the same names (each env documents
+    them among its keywords; a calibration moves ``latency_s`` and ``randomize_options``).
     """
 
     latency_s: float  # (the one a calibration adds its servo delay to)
     randomize_options: Optional[SimOptions]
 
-    def _init_core(self, settings: CoreSettings) -> None:
-        """Take the shared settings as attributes of the same names."""
-        for f in dataclasses.fields(settings):
-            setattr(self, f.name, getattr(settings, f.name))
+    def _init_core(self, settings: EnvSettings) -> None:
+        """Keep the grouped settings; the core's, flat, as attributes of the same names."""
+        self.settings = settings
+        core = CoreSettings.pick(settings.keywords())
+        for f in dataclasses.fields(core):
+            setattr(self, f.name, getattr(core, f.name))
         self.target_speed = self.target_speed_mps
         self.episode_randomization: Dict[str, Any] = {}
         self.world = randomization.World(latency_s=self.latency_s)

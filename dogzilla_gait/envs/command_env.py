@@ -2,27 +2,52 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from pathlib import Path
-from typing import Any, Dict, Mapping, Optional, Tuple, Union
+from typing import Any, Dict, Mapping, Optional, Tuple
 
 import numpy as np
 from gymnasium import spaces
 
-from dogzilla_gait.envs import COMMAND_ENV_ID, base, randomization, realism, servo_ctrl, sim
+from dogzilla_gait.envs import COMMAND_ENV_ID, base, randomization, servo_ctrl, sim
 from dogzilla_gait.envs.gait_spaces import ObsField
-from dogzilla_gait.envs.randomization import SimOptions
 from dogzilla_gait.envs.residual_env import gravity_roll_pitch
-from dogzilla_gait.envs.steer_env import STEER_REWARD_TERMS, DogzillaSteerEnv, SteerCycleMetrics
+from dogzilla_gait.envs.settings import CommandBox, CycleEnvSettings, TrackingReward, keyword_init
+from dogzilla_gait.envs.steer_env import (
+    STEER_REWARD_TERMS,
+    DogzillaSteerEnv,
+    SteerCycleMetrics,
+    SteerSettings,
+)
 from dogzilla_gait.errors import ConfigError, ParameterError
 from dogzilla_gait.policies import command_gait, command_obs
-from dogzilla_gait.policies.calibration_data import Calibration
 from dogzilla_gait.policies.kinematics import JOINT_LIMITS_RAD, joint_angles_all, leg_frame_to_body
 from dogzilla_gait.policies.steer import implied_twist
 
-__all__ = ["DogzillaCommandEnv", "COMMAND_REWARD_TERMS"]
+__all__ = ["DogzillaCommandEnv", "COMMAND_REWARD_TERMS", "CommandSettings"]
 
 COMMAND_REWARD_TERMS = STEER_REWARD_TERMS
+
+
+@dataclasses.dataclass(frozen=True)
+class HalfCycles:
+    """The episode length of DogzillaCommand-v0.
+
+    Attributes:
+        max_half_cycles: episode length in half cycles.
+    """
+
+    max_half_cycles: int = 20
+
+
+@dataclasses.dataclass(frozen=True)
+class CommandSettings(CycleEnvSettings):
+    """DogzillaCommand-v0's settings: the cycle envs' groups, the command box and the
+    tracking term, the episode length (the gait is the command gait's, fixed)."""
+
+    command: CommandBox = CommandBox()
+    tracking: TrackingReward = TrackingReward()
+    episode: HalfCycles = HalfCycles()
 
 
 class DogzillaCommandEnv(DogzillaSteerEnv):
@@ -70,6 +95,8 @@ class DogzillaCommandEnv(DogzillaSteerEnv):
     A fall or unstable simulation terminates; ``max_half_cycles`` truncates.
 
     ## Arguments
+    The fields of :class:`CommandSettings`' groups, kept grouped as ``settings``.
+
     Args:
         command: a fixed (vx m/s, vy m/s, wz rad/s), or None to draw one per episode.
         command_vx_range_mps, command_vy_range_mps, command_wz_range_radps: the box.
@@ -84,57 +111,28 @@ class DogzillaCommandEnv(DogzillaSteerEnv):
     env_id = COMMAND_ENV_ID
     acts_every = "half_cycle"
 
-    def __init__(
-        self,
-        command: Optional[Tuple[float, float, float]] = None,
-        command_vx_range_mps: Tuple[float, float] = (-0.15, 0.30),
-        command_vy_range_mps: Tuple[float, float] = (-0.10, 0.10),
-        command_wz_range_radps: Tuple[float, float] = (-1.5, 1.5),
-        max_half_cycles: int = 20,
-        tracking_weight: float = 20.0,
-        tracking_error_clip: float = 2.0,
-        stability_weight: float = 1000.0,
-        stability_ref_m: float = 0.01,
-        realism_weight: float = 0.0,
-        realism_speed_factor: float = 1.1,
-        realism_slip_mm: float = 5.0,
-        realism_cost_clip: float = 3.0,
-        fall_penalty: float = 10.0,
-        control_period_s: float = 0.02,
-        settle_s: float = 0.3,
-        latency_s: float = 0.0,
-        fall_tilt_deg: float = 40.0,
-        min_base_height_m: float = 0.05,
-        margin_floor_m: float = -0.05,
-        margin_ceiling_m: float = 0.10,
-        calibration: Union[str, Path, Calibration, None] = None,
-        servo_speed_limit_radps: Optional[float] = None,
-        randomize: bool = False,
-        randomize_options: Optional[SimOptions] = None,
-        disturbances: Union[None, str, randomization.DisturbanceRanges] = None,
-        physics_timestep_s: Optional[float] = None,
-        impratio: Optional[float] = None,
-        foot_radius_mm: Optional[float] = None,
-    ) -> None:
-        """Create the environment (the keywords: the class docstring's Arguments)."""
-        keywords = dict(locals())
-        if not math.isclose(float(control_period_s), command_gait.SAMPLE_PERIOD_S):
+    @keyword_init(CommandSettings)
+    def __init__(self, s: CommandSettings) -> None:
+        """Create the environment from its settings (:func:`keyword_init` groups the
+        keywords, the class docstring's Arguments)."""
+        control_period_s = s.timing.control_period_s
+        if not math.isclose(control_period_s, command_gait.SAMPLE_PERIOD_S):
             raise ConfigError(
                 f"control_period_s = {control_period_s} s: the command gait's step height "
                 f"caps hold for {command_gait.SAMPLE_PERIOD_S} s samples",
                 f"use control_period_s: {command_gait.SAMPLE_PERIOD_S}",
             )
-        passed = {k: keywords[k] for k in _PASSED_KEYWORDS}
-        super().__init__(
-            **passed,
-            max_cycles=int(max_half_cycles),
-            period_s=command_gait.PERIOD_S,
-            beta=command_gait.BETA,
-            zn_mm=command_gait.ZN_MM,
-            shape=command_gait.SHAPE,
-            phase_order=command_gait.PHASE_ORDER,
-        )
-        self.max_half_cycles = int(max_half_cycles)
+        half_cycles = int(s.episode.max_half_cycles)
+        gait = {  # the command gait's, fixed
+            "period_s": command_gait.PERIOD_S,
+            "beta": command_gait.BETA,
+            "zn_mm": command_gait.ZN_MM,
+            "shape": command_gait.SHAPE,
+            "phase_order": command_gait.PHASE_ORDER,
+        }
+        super().__init__(**s.keywords_for(SteerSettings, max_cycles=half_cycles, **gait))
+        self.settings = s
+        self.max_half_cycles = half_cycles
         self.substeps = int(round(self.control_period_s / self.dt))
         self.action_fields = command_gait.ACTION_NAMES
         self.action_space = spaces.Box(-1.0, 1.0, (command_gait.ACTION_SIZE,), dtype=np.float32)
@@ -232,7 +230,11 @@ class DogzillaCommandEnv(DogzillaSteerEnv):
             info["fell"] = True
             return np.nan_to_num(self._observation()), reward, True, False, info
         self._read_imu(float(ticks[-1]) * self.control_period_s)
-        return self._measured_half(result["metrics"], gait, info)
+        steer: SteerCycleMetrics = result["metrics"]
+        heading_error_deg = command_obs.wrap_deg(self._reference_deg - self._yaw_deg)
+        measured = {"speed_mps": steer.twist.vx_mps, "heading_error_deg": heading_error_deg}
+        kinematic = implied_twist(gait.params, gait.leg_strokes)
+        return self._measured_step(steer, kinematic, info, measured)
 
     def _half_ctrl(self, gait: command_gait.HalfGait, ticks: np.ndarray) -> np.ndarray:
         """Joint targets of the half cycle at every physics step (zero-order hold)."""
@@ -287,69 +289,3 @@ class DogzillaCommandEnv(DogzillaSteerEnv):
             self._prev_action,
             float(self.world.latency_s),
         )
-
-    # --- reward and info ---------------------------------------------------------------
-    def _measured_half(self, steer: SteerCycleMetrics, gait: command_gait.HalfGait, info):
-        """Reward and info of a half cycle that ran (the twist walked and its errors)."""
-        self._last_steer = steer
-        self._last_metrics = steer.cycle
-        m, walked = steer.cycle, steer.twist
-        fell = self._fell(m.tilt_max_deg, m.base_height_min_m)
-        gate = self._gate_metrics(steer, implied_twist(gait.params, gait.leg_strokes))
-        reward = self._reward_into(info, self.steer_terms(steer, gate, ended=fell))
-        errors = self.command.as_array() - walked.as_array()
-        info.update(
-            {
-                "vx_mps": walked.vx_mps,
-                "vy_mps": walked.vy_mps,
-                "wz_radps": walked.wz_radps,
-                "speed_mps": walked.vx_mps,
-                "vx_error_mps": float(errors[0]),
-                "vy_error_mps": float(errors[1]),
-                "wz_error_radps": float(errors[2]),
-                "heading_error_deg": command_obs.wrap_deg(self._reference_deg - self._yaw_deg),
-                "margin_mean_clipped_m": m.margin_mean_clipped_m,
-                "tilt_max_deg": m.tilt_max_deg,
-                "contact_slip_mm": m.contact_slip_mm,
-                "duration_s": m.duration_s,
-                "realism_violations": list(realism.twist_violations(gate, self.realism_limits)),
-                "fell": fell,
-            }
-        )
-        if fell:
-            info["termination_reason"] = "fall"
-        truncated = self._cycle >= self.max_cycles and not fell
-        return self._observation(), reward, bool(fell), bool(truncated), info
-
-
-# DogzillaSteer-v0's keywords this env passes through unchanged.
-_PASSED_KEYWORDS: Tuple[str, ...] = (
-    "command",
-    "command_vx_range_mps",
-    "command_vy_range_mps",
-    "command_wz_range_radps",
-    "tracking_weight",
-    "tracking_error_clip",
-    "stability_weight",
-    "stability_ref_m",
-    "realism_weight",
-    "realism_speed_factor",
-    "realism_slip_mm",
-    "realism_cost_clip",
-    "fall_penalty",
-    "control_period_s",
-    "settle_s",
-    "latency_s",
-    "fall_tilt_deg",
-    "min_base_height_m",
-    "margin_floor_m",
-    "margin_ceiling_m",
-    "calibration",
-    "servo_speed_limit_radps",
-    "randomize",
-    "randomize_options",
-    "disturbances",
-    "physics_timestep_s",
-    "impratio",
-    "foot_radius_mm",
-)

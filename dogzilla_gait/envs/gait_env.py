@@ -3,16 +3,15 @@
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
-from typing import Any, Dict, List, Optional, Tuple, Union
+from typing import Any, Dict, List, Optional, Tuple
 
 import mujoco
 import numpy as np
 from gymnasium import spaces
 
 from dogzilla_gait.envs import ENV_ID, base, physics, randomization, realism, servo_ctrl, sim
-from dogzilla_gait.envs.base import CoreSettings, EnvCore
-from dogzilla_gait.envs.gait_render import RENDER_QUALITIES, TrackingRender
+from dogzilla_gait.envs.base import EnvCore
+from dogzilla_gait.envs.gait_render import TrackingRender
 from dogzilla_gait.envs.gait_reward import CycleReward
 from dogzilla_gait.envs.gait_rollout import CycleMetrics, cycle_joint_targets, cycle_metrics
 from dogzilla_gait.envs.gait_spaces import (
@@ -23,19 +22,39 @@ from dogzilla_gait.envs.gait_spaces import (
     ActionMap,
     ObsField,
 )
-from dogzilla_gait.envs.randomization import SimOptions
-from dogzilla_gait.errors import ConfigError
-from dogzilla_gait.policies.calibration_data import Calibration
-from dogzilla_gait.policies.gait import (
-    GaitParams,
-    check_samples_per_cycle,
+from dogzilla_gait.envs.settings import (
+    CycleEnvSettings,
+    Render,
+    SpeedReward,
+    keyword_init,
 )
+from dogzilla_gait.policies.gait import GaitParams, check_samples_per_cycle
 
-__all__ = ["DogzillaGaitEnv"]
+__all__ = ["DogzillaGaitEnv", "GaitSettings"]
 
 
-# The keywords that make the base gait (the parameters the action does not set).
-BASE_PARAM_KEYWORDS = tuple(f.name for f in dataclasses.fields(GaitParams))
+@dataclasses.dataclass(frozen=True)
+class CycleTask:
+    """What the action of a gait-cycle env sets, and how long its episodes run.
+
+    Attributes:
+        action_fields: the parameters the action sets, in order (see Action Space).
+        max_cycles: episode length in cycles.
+    """
+
+    action_fields: Tuple[str, ...] = DEFAULT_ACTION_FIELDS
+    max_cycles: int = 10
+
+
+@dataclasses.dataclass(frozen=True)
+class GaitSettings(CycleEnvSettings):
+    """DogzillaGait-v1's settings: the cycle envs' groups, V_ref and the velocity term,
+    the base gait (the parameters the action does not set), the action and the frames."""
+
+    speed: SpeedReward = SpeedReward()
+    gait: GaitParams = GaitParams(period_s=0.6)
+    task: CycleTask = CycleTask()
+    render: Render = Render()
 
 
 class DogzillaGaitEnv(CycleReward, TrackingRender, EnvCore):
@@ -115,7 +134,9 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, EnvCore):
 
     ## Arguments
     Every tunable is a typed keyword with a default, so configs and
-    ``gymnasium.make("DogzillaGait-v1", **kwargs)`` take the same keys.
+    ``gymnasium.make("DogzillaGait-v1", **kwargs)`` take the same keys. They are the
+    fields of :class:`GaitSettings`' groups (:mod:`~dogzilla_gait.envs.settings`); the
+    env keeps them grouped as ``settings`` and the core's as attributes of the same names.
 
     Args:
         target_speed_mps: V_ref, forward speed to track, m/s.
@@ -192,72 +213,28 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, EnvCore):
     env_id = ENV_ID
     acts_every = "gait_cycle"
 
-    def __init__(
-        self,
-        target_speed_mps: float = 0.10,
-        target_speed_range_mps: Optional[Tuple[float, float]] = None,
-        stability_ref_m: float = 0.01,
-        velocity_weight: float = 400.0,
-        stability_weight: float = 1000.0,
-        fall_penalty: float = 10.0,
-        realism_weight: float = 0.0,
-        realism_speed_factor: float = 1.1,
-        realism_slip_mm: float = 5.0,
-        realism_cost_clip: float = 3.0,
-        action_fields: Tuple[str, ...] = DEFAULT_ACTION_FIELDS,
-        xs_mm: float = -20.0,
-        xg_mm: float = 20.0,
-        ys_mm: float = 0.0,
-        yg_mm: float = 0.0,
-        zn_mm: float = 105.0,
-        zm_mm: float = 15.0,
-        beta: float = 0.75,
-        period_s: float = 0.6,
-        gait: str = "continuous",
-        shape: str = "rectangle",
-        phase_order: str = "walk",
-        control_period_s: float = 0.02,
-        max_cycles: int = 10,
-        settle_s: float = 0.3,
-        fall_tilt_deg: float = 40.0,
-        min_base_height_m: float = 0.05,
-        margin_floor_m: float = -0.05,
-        margin_ceiling_m: float = 0.10,
-        speed_error_clip_mps: float = 0.5,
-        latency_s: float = 0.0,
-        servo_speed_limit_radps: Optional[float] = None,
-        randomize: bool = False,
-        randomize_options: Optional[SimOptions] = None,
-        physics_timestep_s: Optional[float] = None,
-        impratio: Optional[float] = None,
-        foot_radius_mm: Optional[float] = None,
-        render_mode: Optional[str] = None,
-        render_width: int = 480,
-        render_height: int = 360,
-        render_quality: str = "full",
-        calibration: Union[str, Path, Calibration, None] = None,
-        disturbances: Union[None, str, randomization.DisturbanceRanges] = None,
-    ) -> None:
-        """Create the environment (the keywords: the class docstring's Arguments)."""
-        keywords = dict(locals())
-        core = CoreSettings.pick(keywords)
-        self._init_core(core)
-        self._init_render(render_mode, render_width, render_height, render_quality)
-        self._actions = ActionMap(action_fields, control_period_s)
+    @keyword_init(GaitSettings)
+    def __init__(self, s: GaitSettings) -> None:
+        """Create the environment from its settings (:func:`keyword_init` groups the
+        keywords, the class docstring's Arguments)."""
+        self._init_core(s)
+        self._init_render(s.render)
+        self._actions = ActionMap(s.task.action_fields, self.control_period_s)
         self.action_fields = self._actions.fields
-        self.velocity_weight = float(velocity_weight)
-        self.stability_weight = float(stability_weight)
-        self.realism_weight = float(realism_weight)
-        self.realism_limits = realism.RealismLimits(realism_speed_factor, realism_slip_mm)
-        self.realism_cost_clip = float(realism_cost_clip)
+        gate = s.realism
+        self.realism_weight = gate.realism_weight
+        self.realism_limits = realism.RealismLimits(gate.realism_speed_factor, gate.realism_slip_mm)
+        self.realism_cost_clip = gate.realism_cost_clip
         self.check_reward_settings()
-        self.base_params = GaitParams(**{name: keywords[name] for name in BASE_PARAM_KEYWORDS})
-        self.max_cycles = int(max_cycles)
-        self._calibrate(calibration, servo_speed_limit_radps)
-        self.disturbances = randomization.disturbances_from(disturbances)
-        if physics_timestep_s is None and core.randomize_options is not None:
-            physics_timestep_s = core.randomize_options.physics_timestep_s
-        settings = physics.PhysicsSettings(physics_timestep_s, impratio, foot_radius_mm)
+        self.base_params = s.gait
+        self.max_cycles = int(s.task.max_cycles)
+        self._calibrate(s.robot.calibration, s.robot.servo_speed_limit_radps)
+        self.disturbances = s.disturbances.disturbances
+        timestep_s = s.timing.physics_timestep_s
+        options = s.randomization.randomize_options
+        if timestep_s is None and options is not None:
+            timestep_s = options.physics_timestep_s
+        settings = physics.PhysicsSettings(timestep_s, s.robot.impratio, s.robot.foot_radius_mm)
         self._build_model(settings, self.calibration, payload=self.disturbances is not None)
 
         k = len(self.action_fields)
@@ -266,18 +243,12 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, EnvCore):
         self.last_rollout: Optional[Dict[str, np.ndarray]] = None
         self._reset_episode_state()
 
-    def _init_render(self, mode: Optional[str], width: int, height: int, quality: str) -> None:
-        """The render keywords checked; no renderer until the first frame."""
-        if mode not in (None, "rgb_array"):
-            raise ConfigError(f"render_mode {mode!r} is not supported", "use 'rgb_array'")
-        if quality not in RENDER_QUALITIES:
-            raise ConfigError(
-                f"render_quality {quality!r} is unknown", f"use one of {RENDER_QUALITIES}"
-            )
-        self.render_mode = mode
-        self.render_width = int(width)
-        self.render_height = int(height)
-        self.render_quality = quality
+    def _init_render(self, render: Render) -> None:
+        """The render settings (checked by their group); no renderer until the first frame."""
+        self.render_mode = render.render_mode
+        self.render_width = render.render_width
+        self.render_height = render.render_height
+        self.render_quality = render.render_quality
         self._renderer: Optional[mujoco.Renderer] = None
         self._camera: Optional[mujoco.MjvCamera] = None
         self.record_fps: float = 0.0  # > 0: step() also renders frames at this rate

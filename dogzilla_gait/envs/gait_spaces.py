@@ -36,19 +36,27 @@ DEFAULT_ACTION_FIELDS: Tuple[str, ...] = ("xs_mm", "xg_mm", "zm_mm", "beta")
 # m/s, defined once beside the gait-file schema.
 
 
+def check_number(
+    value: Any, what: str, bounds: Tuple[float, float], unit: str, fix: str, fmt: str = "g"
+) -> float:
+    """``value`` as a float inside ``bounds`` (in ``unit``; the bounds written with
+    ``fmt`` in the message); ConfigError naming ``what`` with ``fix`` otherwise."""
+    lo, hi = bounds
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        number = math.nan
+    if not (math.isfinite(number) and lo <= number <= hi):
+        raise ConfigError(
+            f"{what} = {value!r} {unit} is outside [{lo:{fmt}}, {hi:{fmt}}] {unit}", fix
+        )
+    return number
+
+
 def check_target_speed(value: Any, what: str = "target speed") -> float:
     """``value`` as a float V_ref in m/s; ConfigError when it is outside the accepted range."""
-    lo, hi = TARGET_SPEED_RANGE_MPS
-    try:
-        speed = float(value)
-    except (TypeError, ValueError):
-        speed = math.nan
-    if not (math.isfinite(speed) and lo <= speed <= hi):
-        raise ConfigError(
-            f"{what} = {value!r} m/s is outside [{lo}, {hi}] m/s",
-            "give a forward speed such as 0.1 (the gait walks forward only)",
-        )
-    return speed
+    fix = "give a forward speed such as 0.1 (the gait walks forward only)"
+    return check_number(value, what, TARGET_SPEED_RANGE_MPS, "m/s", fix, fmt="")
 
 
 def check_target_speed_range(

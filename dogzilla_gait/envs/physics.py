@@ -16,6 +16,7 @@ from typing import Any, Dict, Optional
 import mujoco
 
 from dogzilla_gait.envs import constants as consts
+from dogzilla_gait.envs.gait_spaces import check_number
 from dogzilla_gait.errors import ConfigError
 
 # Physics timesteps accepted anywhere (env, SimOptions, evaluate --physics-timestep), s:
@@ -33,17 +34,8 @@ def check_timestep(value: Any, what: str = "physics_timestep_s") -> Optional[flo
     """
     if value is None:
         return None
-    lo, hi = TIMESTEP_RANGE_S
-    try:
-        dt = float(value)
-    except (TypeError, ValueError):
-        dt = math.nan
-    if not (math.isfinite(dt) and lo <= dt <= hi):
-        raise ConfigError(
-            f"{what} = {value!r} s is outside [{lo:g}, {hi:g}] s",
-            "give a physics timestep such as 0.001 (the model's own is 0.002)",
-        )
-    return dt
+    fix = "give a physics timestep such as 0.001 (the model's own is 0.002)"
+    return check_number(value, what, TIMESTEP_RANGE_S, "s", fix)
 
 
 @dataclass(frozen=True)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 from typing import Any, Dict, Optional, Tuple, Union
@@ -11,9 +12,15 @@ import numpy as np
 from gymnasium import spaces
 
 from dogzilla_gait.envs import RESIDUAL_ENV_ID, base, constants, physics, randomization, sim
-from dogzilla_gait.envs.base import CoreSettings, EnvCore, ended_terms
+from dogzilla_gait.envs.base import EnvCore, ended_terms
 from dogzilla_gait.envs.gait_spaces import ObsField
-from dogzilla_gait.envs.randomization import SimOptions
+from dogzilla_gait.envs.settings import (
+    EnvSettings,
+    SpeedReward,
+    StabilityReward,
+    Timing,
+    keyword_init,
+)
 from dogzilla_gait.errors import ConfigError
 from dogzilla_gait.policies import gait_file as gait_file_lib
 from dogzilla_gait.policies import residual as residual_policy
@@ -71,6 +78,81 @@ def gravity_roll_pitch(quat: np.ndarray, up: np.ndarray) -> Tuple[float, float]:
     roll = math.atan2(u[1], u[2])
     pitch = math.atan2(-u[0], math.hypot(u[1], u[2]))
     return roll, pitch
+
+
+@dataclasses.dataclass(frozen=True)
+class ResidualTask:
+    """The trajectory generator, the action on it, what the wire reads, the episode.
+
+    Attributes:
+        gait_file: the TG's gait file (see the env's Arguments).
+        residual_mm: bound of the foot residual on x, y, z, mm (0 drops the axis).
+        phase_rate_range: bound of the phase-rate change (0: no such action).
+        obs_latency_ticks: ticks between a reading and the driver having it.
+        servo_readback: observe the twelve servo angles too.
+        max_duration_s: episode length, s.
+    """
+
+    gait_file: str = "configs/gaits/fast.json"
+    residual_mm: Tuple[float, float, float] = (10.0, 5.0, 10.0)
+    phase_rate_range: float = 0.25
+    obs_latency_ticks: int = 1
+    servo_readback: bool = False
+    max_duration_s: float = 8.0
+
+
+@dataclasses.dataclass(frozen=True)
+class ResidualReward:
+    """The residual env's own reward terms (per tick) and its speed average.
+
+    Attributes:
+        tilt_weight: w_t, 1/rad².
+        action_rate_weight: w_a, per squared action change (mean over k).
+        speed_window_s: time constant of the speed and margin averages, s.
+    """
+
+    tilt_weight: float = 1.0
+    action_rate_weight: float = 0.01
+    speed_window_s: float = 0.6
+
+    def __post_init__(self) -> None:
+        for name in ("tilt_weight", "action_rate_weight", "speed_window_s"):
+            object.__setattr__(self, name, float(getattr(self, name)))
+
+    @property
+    def weights(self) -> Tuple[float, float]:
+        """w_t and w_a."""
+        return self.tilt_weight, self.action_rate_weight
+
+
+@dataclasses.dataclass(frozen=True)
+class DisturbedWorlds:
+    """Whether each episode draws a disturbed world, and from which ranges.
+
+    Attributes:
+        disturb: draw a disturbed world every episode.
+        disturbances: the ranges (DisturbanceRanges or a mapping of its fields; None:
+            the defaults).
+    """
+
+    disturb: bool = False
+    disturbances: Optional[randomization.DisturbanceRanges] = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "disturb", bool(self.disturb))
+
+
+@dataclasses.dataclass(frozen=True)
+class ResidualSettings(EnvSettings):
+    """DogzillaResidual-v0's settings: the shared groups (a 40 ms latency, a per-tick
+    stability weight), V_ref and the velocity term, its task, its reward, its worlds."""
+
+    timing: Timing = Timing(latency_s=0.040)
+    stability: StabilityReward = StabilityReward(stability_weight=50.0)
+    speed: SpeedReward = SpeedReward(velocity_weight=20.0)
+    task: ResidualTask = ResidualTask()
+    reward: ResidualReward = ResidualReward()
+    worlds: DisturbedWorlds = DisturbedWorlds()
 
 
 class DogzillaResidualEnv(EnvCore):
@@ -148,7 +230,8 @@ class DogzillaResidualEnv(EnvCore):
 
     ## Arguments
     Units in the names. Configs and ``gymnasium.make("DogzillaResidual-v0", **kwargs)``
-    take the same keys.
+    take the same keys: the fields of :class:`ResidualSettings`' groups, kept grouped as
+    ``settings``.
 
     Args:
         gait_file: the TG's gait file (a path from the current directory, or else one
@@ -189,67 +272,37 @@ class DogzillaResidualEnv(EnvCore):
     env_id = RESIDUAL_ENV_ID
     acts_every = "control_tick"
 
-    def __init__(
-        self,
-        gait_file: str = "configs/gaits/fast.json",
-        target_speed_mps: float = 0.10,
-        target_speed_range_mps: Optional[Tuple[float, float]] = None,
-        residual_mm: Tuple[float, float, float] = (10.0, 5.0, 10.0),
-        phase_rate_range: float = 0.25,
-        control_period_s: float = 0.02,
-        obs_latency_ticks: int = 1,
-        servo_readback: bool = False,
-        max_duration_s: float = 8.0,
-        settle_s: float = 0.3,
-        stability_ref_m: float = 0.01,
-        velocity_weight: float = 20.0,
-        stability_weight: float = 50.0,
-        tilt_weight: float = 1.0,
-        action_rate_weight: float = 0.01,
-        fall_penalty: float = 10.0,
-        speed_window_s: float = 0.6,
-        speed_error_clip_mps: float = 0.5,
-        margin_floor_m: float = -0.05,
-        margin_ceiling_m: float = 0.10,
-        fall_tilt_deg: float = 40.0,
-        min_base_height_m: float = 0.05,
-        latency_s: float = 0.040,
-        randomize: bool = False,
-        randomize_options: Optional[SimOptions] = None,
-        disturb: bool = False,
-        disturbances: Optional[randomization.DisturbanceRanges] = None,
-        physics_timestep_s: Optional[float] = None,
-    ) -> None:
-        """Create the environment (the keywords: the class docstring's Arguments)."""
-        self._init_core(CoreSettings.pick(locals()))
-        self.gait_path = resolve_gait_path(gait_file)
+    @keyword_init(ResidualSettings)
+    def __init__(self, s: ResidualSettings) -> None:
+        """Load the TG and build the model from the settings (the keywords, grouped)."""
+        self._init_core(s)
+        task, reward = s.task, s.reward
+        self.gait_path = resolve_gait_path(task.gait_file)
         self.gait: GaitFile = load_gait_file(self.gait_path)
-        self._init_actions(residual_mm, phase_rate_range)
+        self._init_actions(task.residual_mm, task.phase_rate_range)
         for _speed, row in self.gait.per_speed or ((None, self.gait.params),):
             check_samples_per_cycle(row, self.control_period_s, f"{self.gait_path} TG")
-        if isinstance(obs_latency_ticks, bool) or obs_latency_ticks < 0:
-            raise ConfigError(f"obs_latency_ticks = {obs_latency_ticks} is negative", "use 0-5")
-        self.obs_latency_ticks = int(obs_latency_ticks)
-        self.servo_readback = bool(servo_readback)
-        self.max_duration_s = float(max_duration_s)
-        self.velocity_weight = float(velocity_weight)
-        self.stability_weight = float(stability_weight)
-        self.tilt_weight = float(tilt_weight)
-        self.action_rate_weight = float(action_rate_weight)
-        self.speed_window_s = float(speed_window_s)
-        weights = (velocity_weight, stability_weight, tilt_weight, action_rate_weight)
+        ticks = task.obs_latency_ticks
+        if isinstance(ticks, bool) or ticks < 0:
+            raise ConfigError(f"obs_latency_ticks = {ticks} is negative", "use 0-5")
+        self.obs_latency_ticks = int(ticks)
+        self.servo_readback = bool(task.servo_readback)
+        self.max_duration_s = float(task.max_duration_s)
+        self.tilt_weight = reward.tilt_weight
+        self.action_rate_weight = reward.action_rate_weight
+        self.speed_window_s = reward.speed_window_s
+        weights = (self.velocity_weight, self.stability_weight, *reward.weights)
         if min(weights) < 0.0 or not self.fall_penalty > 0.0 or not self.speed_window_s > 0.0:
             raise ConfigError(
                 "reward weights must be >= 0, fall_penalty and speed_window_s > 0",
                 "use e.g. the defaults of DogzillaResidualEnv",
             )
-        self.disturb = bool(disturb)
+        self.disturb = s.worlds.disturb
+        drawn = s.worlds.disturbances
         self.disturbances = (
-            randomization.DisturbanceRanges()
-            if disturbances is None
-            else randomization.ranges_from(disturbances)
+            randomization.DisturbanceRanges() if drawn is None else randomization.ranges_from(drawn)
         )
-        self._build_model(physics.PhysicsSettings(physics_timestep_s, None, None))
+        self._build_model(physics.PhysicsSettings(s.timing.physics_timestep_s, None, None))
         self._init_ticks()
         n_obs = len(residual_obs.observation_layout(self.actions.names, self.servo_readback))
         self.observation_space = spaces.Box(

@@ -2,23 +2,28 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from pathlib import Path
-from typing import Any, Dict, Mapping, Optional, Tuple, Union
+from typing import Any, Dict, Mapping, Optional, Tuple
 
 import numpy as np
 from gymnasium import spaces
 
 from dogzilla_gait.envs import STEER_ENV_ID, randomization, realism
 from dogzilla_gait.envs.base import ended_terms
-from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
+from dogzilla_gait.envs.gait_env import DogzillaGaitEnv, GaitSettings
 from dogzilla_gait.envs.gait_rollout import CycleMetrics, SteeredCycle
 from dogzilla_gait.envs.gait_spaces import OBS_BOUND, OBS_FIELDS, ObsField
-from dogzilla_gait.envs.randomization import SimOptions
+from dogzilla_gait.envs.settings import (
+    CommandBox,
+    CycleEnvSettings,
+    Render,
+    TrackingReward,
+    keyword_init,
+)
 from dogzilla_gait.envs.steer_cycle import (
     DEFAULT_STEER_FIELDS,
     body_twist,
-    check_command_box,
     check_steer_fields,
     commanded_pose,
     row_box,
@@ -29,11 +34,10 @@ from dogzilla_gait.envs.steer_cycle import (
 )
 from dogzilla_gait.errors import ConfigError, ParameterError
 from dogzilla_gait.policies.actor_net import action_to_values
-from dogzilla_gait.policies.calibration_data import Calibration
 from dogzilla_gait.policies.command_table import ROW_FIELDS
 from dogzilla_gait.policies.steer import Twist
 
-__all__ = ["DogzillaSteerEnv", "STEER_REWARD_TERMS", "SteerCycleMetrics"]
+__all__ = ["DogzillaSteerEnv", "STEER_REWARD_TERMS", "SteerCycleMetrics", "SteerSettings"]
 
 STEER_REWARD_TERMS: Tuple[str, ...] = ("tracking", "stability", "realism", "fall", "termination")
 # Observation entries 0-5 (command, then the twist walked last cycle), then the gait
@@ -46,6 +50,64 @@ STEER_OBS_FIELDS: Tuple[ObsField, ...] = (
     ObsField("vy_mps", "m/s", 0.1, True),
     ObsField("wz_radps", "rad/s", 1.0, True),
 ) + OBS_FIELDS[2:]
+
+
+@dataclasses.dataclass(frozen=True)
+class SteerRow:
+    """The row fields the action sets, and the others' values.
+
+    Attributes:
+        action_fields: the row fields the action sets, in order.
+        x_centre_mm: stroke centre x, mm.
+        y_centre_mm: stroke centre y, mm.
+        zn_mm: stance height, mm below the thigh joint.
+        zm_mm: step height, mm.
+        beta: duty factor.
+        period_s: cycle period, s.
+        gain_vx: gain on the commanded vx.
+        gain_vy: gain on the commanded vy.
+        gain_wz: gain on the commanded wz.
+    """
+
+    action_fields: Tuple[str, ...] = DEFAULT_STEER_FIELDS
+    x_centre_mm: float = 0.0
+    y_centre_mm: float = 0.0
+    zn_mm: float = 105.0
+    zm_mm: float = 15.0
+    beta: float = 0.6
+    period_s: float = 0.4
+    gain_vx: float = 1.0
+    gain_vy: float = 1.0
+    gain_wz: float = 1.0
+
+
+@dataclasses.dataclass(frozen=True)
+class SteerGait:
+    """The gait every row runs (one per table), and the episode length.
+
+    Attributes:
+        gait: ``"continuous"`` or ``"discontinuous"``.
+        shape: transfer path, ``"rectangle"`` or ``"ellipse"``.
+        phase_order: ``"walk"`` or ``"trot"``.
+        max_cycles: episode length in cycles.
+    """
+
+    gait: str = "continuous"
+    shape: str = "rectangle"
+    phase_order: str = "trot"
+    max_cycles: int = 10
+
+
+@dataclasses.dataclass(frozen=True)
+class SteerSettings(CycleEnvSettings):
+    """DogzillaSteer-v0's settings: the cycle envs' groups, the command box and the
+    tracking term, the row, its gait and the frames."""
+
+    command: CommandBox = CommandBox()
+    tracking: TrackingReward = TrackingReward()
+    row: SteerRow = SteerRow()
+    cycle: SteerGait = SteerGait()
+    render: Render = Render()
 
 
 class SteerCycleMetrics:
@@ -106,6 +168,8 @@ class DogzillaSteerEnv(DogzillaGaitEnv):
     ``realism_violations`` (:data:`~dogzilla_gait.envs.realism.TWIST_GATES` failed).
 
     ## Arguments
+    The fields of :class:`SteerSettings`' groups, kept grouped as ``settings``.
+
     Args:
         command: a fixed (vx m/s, vy m/s, wz rad/s), or None to draw one per episode.
         command_vx_range_mps: the box vx is drawn from, m/s.
@@ -124,75 +188,23 @@ class DogzillaSteerEnv(DogzillaGaitEnv):
 
     env_id = STEER_ENV_ID
 
-    def __init__(
-        self,
-        command: Optional[Tuple[float, float, float]] = None,
-        command_vx_range_mps: Tuple[float, float] = (-0.15, 0.30),
-        command_vy_range_mps: Tuple[float, float] = (-0.10, 0.10),
-        command_wz_range_radps: Tuple[float, float] = (-1.5, 1.5),
-        tracking_weight: float = 20.0,
-        tracking_error_clip: float = 2.0,
-        stability_weight: float = 1000.0,
-        stability_ref_m: float = 0.01,
-        realism_weight: float = 0.0,
-        realism_speed_factor: float = 1.1,
-        realism_slip_mm: float = 5.0,
-        realism_cost_clip: float = 3.0,
-        fall_penalty: float = 10.0,
-        action_fields: Tuple[str, ...] = DEFAULT_STEER_FIELDS,
-        x_centre_mm: float = 0.0,
-        y_centre_mm: float = 0.0,
-        zn_mm: float = 105.0,
-        zm_mm: float = 15.0,
-        beta: float = 0.6,
-        period_s: float = 0.4,
-        gain_vx: float = 1.0,
-        gain_vy: float = 1.0,
-        gain_wz: float = 1.0,
-        control_period_s: float = 0.02,
-        gait: str = "continuous",
-        shape: str = "rectangle",
-        phase_order: str = "trot",
-        max_cycles: int = 10,
-        settle_s: float = 0.3,
-        latency_s: float = 0.0,
-        fall_tilt_deg: float = 40.0,
-        min_base_height_m: float = 0.05,
-        margin_floor_m: float = -0.05,
-        margin_ceiling_m: float = 0.10,
-        calibration: Union[str, Path, Calibration, None] = None,
-        servo_speed_limit_radps: Optional[float] = None,
-        randomize: bool = False,
-        randomize_options: Optional[SimOptions] = None,
-        disturbances: Union[None, str, randomization.DisturbanceRanges] = None,
-        physics_timestep_s: Optional[float] = None,
-        impratio: Optional[float] = None,
-        foot_radius_mm: Optional[float] = None,
-        render_quality: str = "full",
-        render_mode: Optional[str] = None,
-        render_width: int = 480,
-        render_height: int = 360,
-    ) -> None:
-        """Create the environment (the keywords: the class docstring's Arguments)."""
-        keywords = dict(locals())
-        # the command box first: a bad one fails before the model is built
-        self.command_box = check_command_box(
-            (command_vx_range_mps, command_vy_range_mps, command_wz_range_radps), "env"
-        )
-        super().__init__(**{k: keywords[k] for k in _SHARED_KEYWORDS})
-        self.fixed_command = None if command is None else self._checked_command(command)
+    @keyword_init(SteerSettings)
+    def __init__(self, s: SteerSettings) -> None:
+        """Create the environment from its settings (:func:`keyword_init` groups the
+        keywords, the class docstring's Arguments)."""
+        c = s.cycle
+        categorical = {"gait": c.gait, "shape": c.shape, "phase_order": c.phase_order}
+        super().__init__(**s.keywords_for(GaitSettings, max_cycles=c.max_cycles, **categorical))
+        self.settings = s
+        self.command_box = s.command.box
+        fixed = s.command.command
+        self.fixed_command = None if fixed is None else self._checked_command(fixed)
         self.command = self.fixed_command or Twist()
         self.half_ranges = tuple(max((hi - lo) / 2.0, 1e-9) for lo, hi in self.command_box)
-        self.tracking_weight = float(tracking_weight)
-        self.tracking_error_clip = float(tracking_error_clip)
-        if not (self.tracking_weight >= 0.0 and self.tracking_error_clip > 0.0):
-            raise ConfigError(
-                f"tracking_weight {tracking_weight} must be >= 0 and tracking_error_clip "
-                f"{tracking_error_clip} > 0",
-                "use e.g. tracking_weight 20 and tracking_error_clip 2",
-            )
-        self.action_fields = check_steer_fields(action_fields)
-        self.base_row = {name: float(keywords[name]) for name in ROW_FIELDS}
+        self.tracking_weight = s.tracking.tracking_weight
+        self.tracking_error_clip = s.tracking.tracking_error_clip
+        self.action_fields = check_steer_fields(s.row.action_fields)
+        self.base_row = {name: float(getattr(s.row, name)) for name in ROW_FIELDS}
         self._low, self._high = row_box(self.action_fields, self.control_period_s)
         k = len(self.action_fields)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(k,), dtype=np.float32)
@@ -299,7 +311,9 @@ class DogzillaSteerEnv(DogzillaGaitEnv):
             reward = self._reward_into(info, self.steer_terms(None, {}, ended=True))
             info["fell"] = True
             return self._observation(), reward, True, False, info
-        return self._measured_step(result["metrics"], values, info)
+        steer = result["metrics"]
+        kinematic = scaled_command(self.command, values)
+        return self._measured_step(steer, kinematic, info, self._path_measures(steer))
 
     @property
     def categorical(self) -> Tuple[str, str, str]:
@@ -316,17 +330,21 @@ class DogzillaSteerEnv(DogzillaGaitEnv):
         truncated = self._cycle >= self.max_cycles
         return self._observation(), reward, False, truncated, info
 
-    def _measured_step(self, steer: SteerCycleMetrics, values: Dict[str, float], info):
-        """Reward and info of a cycle that ran (errors, drift, path, the realism gate)."""
+    def _measured_step(
+        self,
+        steer: SteerCycleMetrics,
+        kinematic: Twist,
+        info: Dict[str, Any],
+        measured: Mapping[str, Any],
+    ):
+        """Reward and info of a step that ran: the twist walked against the command, the
+        realism gate against the ``kinematic`` twist, the env's own ``measured`` values."""
         self._last_steer = steer
         self._last_metrics = steer.cycle
         m, walked = steer.cycle, steer.twist
         fell = self._fell(m.tilt_max_deg, m.base_height_min_m)
-        gate = self._gate_metrics(steer, scaled_command(self.command, values))
+        gate = self._gate_metrics(steer, kinematic)
         reward = self._reward_into(info, self.steer_terms(steer, gate, ended=fell))
-        pose = self.sim.base_pose(self.last_rollout["state"][-1])
-        elapsed = float(self._data.time) - self._start_time_s
-        x, y, yaw = commanded_pose(self.command, self._start_pose, elapsed)
         errors = self.command.as_array() - walked.as_array()
         info.update(
             {
@@ -336,9 +354,7 @@ class DogzillaSteerEnv(DogzillaGaitEnv):
                 "vx_error_mps": float(errors[0]),
                 "vy_error_mps": float(errors[1]),
                 "wz_error_radps": float(errors[2]),
-                "heading_drift_deg": math.degrees(wrap_angle(pose[2] - yaw)),
-                "path_error_m": math.hypot(pose[0] - x, pose[1] - y),
-                "margin_mean_m": m.margin_mean_m,
+                **measured,
                 "margin_mean_clipped_m": m.margin_mean_clipped_m,
                 "tilt_max_deg": m.tilt_max_deg,
                 "contact_slip_mm": m.contact_slip_mm,
@@ -351,6 +367,18 @@ class DogzillaSteerEnv(DogzillaGaitEnv):
             info["termination_reason"] = "fall"
         truncated = self._cycle >= self.max_cycles and not fell
         return self._observation(), reward, bool(fell), bool(truncated), info
+
+    def _path_measures(self, steer: SteerCycleMetrics) -> Dict[str, float]:
+        """Heading drift (deg) and position error (m) against the commanded path from the
+        first cycle's start, and the cycle's unclipped mean margin (m)."""
+        pose = self.sim.base_pose(self.last_rollout["state"][-1])
+        elapsed = float(self._data.time) - self._start_time_s
+        x, y, yaw = commanded_pose(self.command, self._start_pose, elapsed)
+        return {
+            "heading_drift_deg": math.degrees(wrap_angle(pose[2] - yaw)),
+            "path_error_m": math.hypot(pose[0] - x, pose[1] - y),
+            "margin_mean_m": steer.cycle.margin_mean_m,
+        }
 
     def _metrics(self, state0: np.ndarray, states: np.ndarray, sensors: np.ndarray):
         """The gait env's cycle metrics and the twist walked, from MuJoCo's base pose."""
@@ -428,38 +456,3 @@ class DogzillaSteerEnv(DogzillaGaitEnv):
         scaled = [v / f.scale for v, f in zip(values, STEER_OBS_FIELDS)]
         obs = np.nan_to_num(np.array(scaled + self._prev_action.tolist()), nan=0.0)
         return np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
-
-
-# DogzillaGait-v1's keywords this env passes through unchanged (the cycle machinery).
-_SHARED_KEYWORDS: Tuple[str, ...] = (
-    "stability_ref_m",
-    "stability_weight",
-    "fall_penalty",
-    "realism_weight",
-    "realism_speed_factor",
-    "realism_slip_mm",
-    "realism_cost_clip",
-    "gait",
-    "shape",
-    "phase_order",
-    "control_period_s",
-    "max_cycles",
-    "settle_s",
-    "fall_tilt_deg",
-    "min_base_height_m",
-    "margin_floor_m",
-    "margin_ceiling_m",
-    "latency_s",
-    "servo_speed_limit_radps",
-    "randomize",
-    "randomize_options",
-    "physics_timestep_s",
-    "impratio",
-    "foot_radius_mm",
-    "render_mode",
-    "render_width",
-    "render_height",
-    "render_quality",
-    "calibration",
-    "disturbances",
-)
