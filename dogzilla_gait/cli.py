@@ -100,6 +100,7 @@ EXTRA_MODULES: Dict[str, Tuple[str, ...]] = {
         "scipy",
         "jinja2",
         "rich",
+        "pydantic",
     ),
     "train": ("stable_baselines3", "torch", "optuna", "cmaes", "tensorboard"),
 }

@@ -2,17 +2,37 @@
 
 A config section is checked against a *schema*: a frozen dataclass, or a callable whose
 typed keyword arguments (with defaults) are the allowed keys (the env's ``__init__`` is
-its own schema, so its tunables are written down once). Unknown keys and ill-typed values
-fail with the key, the file and the allowed values; nothing is ever ``eval``-ed.
+its own schema, so its tunables are written down once). pydantic checks the values: each
+dataclass becomes a TypedDict of its keys that refuses others, scalars are strict (a bool
+is no number and a number no string) while YAML lists become tuples where a tuple is asked
+and ints floats where a float is. pydantic's first error becomes one ConfigError line
+naming the file, the dotted key and what was expected; nothing is ever ``eval``-ed.
 """
 
 from __future__ import annotations
 
+import collections.abc
 import dataclasses
+import functools
 import inspect
+import types
 import typing
 from pathlib import Path
-from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any, Callable, Dict, Mapping, Optional, Sequence, Tuple, Union
+
+from pydantic import (
+    ConfigDict,
+    Strict,
+    StrictBool,
+    StrictInt,
+    StrictStr,
+    TypeAdapter,
+    ValidationError,
+    WrapValidator,
+    with_config,
+)
+from pydantic_core import PydanticCustomError
+from typing_extensions import Annotated, NotRequired, Required, TypedDict
 
 from dogzilla_gait.errors import ConfigError, DogzillaError
 from dogzilla_gait.reading import read_text
@@ -45,177 +65,218 @@ def schema_fields(schema: Union[type, Callable[..., Any]]) -> Dict[str, Tuple[An
 
 
 def _type_name(hint: Any) -> str:
-    return getattr(hint, "__name__", None) or str(hint).replace("typing.", "")
+    """How an error names a type: ``null``, ``str``, ``Tuple[float, float]``, ``SimOptions``."""
+    if hint is type(None):
+        return "null"
+    return hint.__name__ if isinstance(hint, type) else str(hint).replace("typing.", "")
+
+
+# The scalar hints pydantic checks strictly (a bool is no number, a number no string, an int
+# is a float where a float is asked), and what an error calls them.
+_SCALARS: Dict[Any, Tuple[Any, str]] = {
+    float: (Annotated[float, Strict()], "a number"),
+    int: (StrictInt, "an integer"),
+    bool: (StrictBool, "true or false"),
+    str: (StrictStr, "a string"),
+}
+_UNIONS = (Union, getattr(types, "UnionType", Union))
+# pydantic's error type of a section the dataclass itself refused (its __post_init__ checks).
+_REFUSED = "section_refused"
+
+
+@functools.lru_cache(maxsize=None)
+def _checked(hint: Any) -> Any:
+    """The hint as pydantic checks it: strict scalars, each dataclass a :func:`_section`.
+
+    Lists, tuples and mappings stay lax, so a YAML list becomes a tuple where the hint is one.
+    """
+    if dataclasses.is_dataclass(hint):
+        return _section(hint)
+    if hint in _SCALARS:
+        return _SCALARS[hint][0]
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if not args or origin is typing.Literal:
+        return hint
+    args = tuple(a if a is Ellipsis else _checked(a) for a in args)
+    return Union[args] if origin in _UNIONS else origin[args]
+
+
+def _section(schema: Any) -> Any:
+    """A dataclass for pydantic: a TypedDict of its keys (no others), built into the dataclass."""
+    keys = {
+        key: (Required if default is _MISSING else NotRequired)[_checked(hint)]
+        for key, (hint, default) in schema_fields(schema).items()
+    }
+    typed = TypedDict(schema.__name__, keys)  # type: ignore[misc]
+    config = ConfigDict(extra="forbid", arbitrary_types_allowed=True)
+    return Annotated[with_config(config)(typed), WrapValidator(functools.partial(_build, schema))]
+
+
+def _build(schema: Any, value: Any, check: Any) -> Any:
+    """An instance of ``schema`` as it is, else one built from the checked mapping ``value``.
+
+    The dataclass's own refusal (its ``__post_init__``) becomes a pydantic error at its key.
+    """
+    if isinstance(value, schema):
+        return value
+    values = check(value)
+    try:
+        return schema(**values)
+    except DogzillaError as exc:  # a check shared with the CLI: keep its fix, add the file
+        cause, fix = exc.cause, exc.fix
+    except (TypeError, ValueError) as exc:
+        cause, fix = str(exc), ""
+    raise PydanticCustomError(_REFUSED, "{cause}", {"cause": cause, "fix": fix})
+
+
+@functools.lru_cache(maxsize=None)
+def _adapter(hint: Any) -> TypeAdapter:
+    return TypeAdapter(_checked(hint))
 
 
 def coerce(value: Any, hint: Any, key: str, where: str) -> Any:
-    """Check ``value`` against a type hint, converting YAML lists to tuples and ints to floats.
+    """Check ``value`` against a type hint with pydantic (YAML lists to tuples, ints to floats).
+
+    Dataclasses are built from mappings (unknown keys refused), Optional, Union and Literal
+    checked; a bool is never a number nor a number a bool.
 
     Raises:
         ConfigError: the value does not fit; the message names the key and the file.
     """
-    if hint is Any:
-        return value
-    origin = typing.get_origin(hint)
-    if origin is Union:
-        return _coerce_union(value, hint, key, where)
-    if origin is typing.Literal:
-        return _coerce_literal(value, hint, key, where)
-    if origin in (tuple, Tuple, list, List, Sequence):
-        return _coerce_sequence(value, hint, key, where)
-    if origin in (dict, Dict, Mapping):
-        return _coerce_mapping(value, hint, key, where)
-    if dataclasses.is_dataclass(hint):
-        return _coerce_dataclass(value, hint, key, where)
-    return _coerce_scalar(value, hint, key, where)
+    try:
+        return _adapter(hint).validate_python(value)
+    except ValidationError as exc:
+        errors = exc.errors(include_url=False)
+        # An unknown key first: a misspelt key is also a missing one, and its error lists the keys.
+        first = next((e for e in errors if e["type"] == "extra_forbidden"), errors[0])
+        raise _config_error(first, value, hint, key, where) from None
 
 
 def _bad(value: Any, key: str, where: str, expected: str) -> ConfigError:
     """The error for a value that is not what its key expects."""
+    key = key or "the config"
     return ConfigError(f"{where}: {key} = {value!r} is not {expected}", f"give {key} as {expected}")
 
 
-def _coerce_union(value: Any, hint: Any, key: str, where: str) -> Any:
-    """A Union (or Optional): None when allowed, else the first option the value fits."""
+def _step(hint: Any, value: Any, key: str, part: Any) -> Tuple[Any, Any, str]:
+    """One step of an error location into a sequence or mapping: (hint, value, dotted key)."""
+    try:
+        value = value[part]
+    except (LookupError, TypeError):
+        value = _MISSING
     args = typing.get_args(hint)
-    if value is None and type(None) in args:
-        return None
-    errors = []
-    for option in args:
-        if option is type(None):
-            continue
+    if isinstance(part, int):
+        fixed = typing.get_origin(hint) is tuple and args and args[-1] is not Ellipsis
+        return (args[part] if fixed else args[0]) if args else Any, value, f"{key}[{part}]"
+    return args[1] if len(args) == 2 else Any, value, f"{key}.{part}" if key else str(part)
+
+
+def _config_error(error: Any, value: Any, hint: Any, key: str, where: str) -> ConfigError:
+    """The ConfigError of pydantic's first error: its ``loc`` followed through the hint."""
+    loc, last = list(error["loc"]), None
+    if error["type"] == "missing":  # the location ends in the missing key (or item)
+        last = loc.pop()
+    elif loc[-1:] == ["[key]"]:  # it ends in a mapping key of the wrong type, then "[key]"
+        last = loc[-2]
+        del loc[-2:]
+    nullable = False  # the hint at the error is an Optional one
+    while True:
+        if typing.get_origin(hint) in _UNIONS:
+            members = [a for a in typing.get_args(hint) if a is not type(None)]
+            if len(members) > 1:
+                return _union_error(value, hint, key, where)
+            hint, nullable = members[0], True
+        if not loc:
+            break
+        part, nullable = loc.pop(0), False
+        if dataclasses.is_dataclass(hint):
+            fields = schema_fields(hint)
+            if part not in fields:
+                return _unknown_key(hint, part, key, where)
+            key = f"{key}.{part}" if key else part
+            value = value.get(part, _MISSING) if isinstance(value, dict) else _MISSING
+            hint = fields[part][0]
+        else:
+            hint, value, key = _step(hint, value, key, part)
+    return _final_error(value, hint, key, where, error, last, nullable)
+
+
+def _final_error(
+    value: Any, hint: Any, key: str, where: str, error: Any, last: Any, nullable: bool
+) -> ConfigError:
+    """The error at the end of the location: ``last`` is a missing key or a bad mapping key."""
+    kind = error["type"]
+    if kind == "missing" and dataclasses.is_dataclass(hint):
+        return ConfigError(f"{where}: missing key {key + '.' if key else ''}{last!r}", "add it")
+    if kind == _REFUSED:
+        ctx = error["ctx"]
+        fix = ctx["fix"] or f"change that value in {where} or its --set override"
+        return ConfigError(f"{where}: {key or 'config'}: {ctx['cause']}", fix)
+    if error["loc"][-1:] == ("[key]",):
+        return ConfigError(f"{where}: {key} has the key {last!r}, not a string", "quote it")
+    return _wrong_value(value, hint, key, where, kind, nullable)
+
+
+def _union_error(value: Any, hint: Any, key: str, where: str) -> ConfigError:
+    """A value no option of a Union fits: a mapping given where one option is a mapping (or a
+    list where one is a list) reports that option's error, naming the bad item inside it."""
+    options = [a for a in typing.get_args(hint) if _yaml_kind(a) == _yaml_kind(type(value))]
+    if isinstance(value, (dict, list)) and len(options) == 1:
         try:
-            return coerce(value, option, key, where)
+            coerce(value, options[0], key, where)
         except ConfigError as exc:
-            errors.append((option, exc))
-    # A mapping given for the one dataclass option: its own error names the bad key.
-    sections = [exc for option, exc in errors if dataclasses.is_dataclass(option)]
-    if isinstance(value, dict) and len(sections) == 1:
-        raise sections[0]
-    raise _bad(value, key, where, " or ".join(_type_name(a) for a in args))
+            return exc
+    return _bad(value, key, where, " or ".join(_type_name(a) for a in typing.get_args(hint)))
 
 
-def _coerce_literal(value: Any, hint: Any, key: str, where: str) -> Any:
-    """A Literal: the value when it is one of the allowed ones."""
-    args = typing.get_args(hint)
-    if value not in args:
-        raise ConfigError(
+def _yaml_kind(hint: Any) -> str:
+    """What a YAML value for ``hint`` is written as: a mapping, a list or a scalar."""
+    origin = typing.get_origin(hint) or hint
+    if dataclasses.is_dataclass(hint) or origin in (dict, collections.abc.Mapping):
+        return "mapping"
+    return "list" if origin in (tuple, list, collections.abc.Sequence) else "scalar"
+
+
+def _unknown_key(schema: Any, name: Any, key: str, where: str) -> ConfigError:
+    """A key the section ``schema`` at ``key`` does not have."""
+    allowed = ", ".join(sorted(schema_fields(schema)))
+    under = f" under {key}" if key else ""
+    prefix = f"{key}." if key else ""
+    return ConfigError(f"{where}: unknown key {prefix}{name!r}", f"allowed keys{under}: {allowed}")
+
+
+def _wrong_value(
+    value: Any, hint: Any, key: str, where: str, kind: str, nullable: bool
+) -> ConfigError:
+    """A value of the wrong type (or length) for ``hint``, said the way the config reads."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin is typing.Literal:
+        return ConfigError(
             f"{where}: {key} = {value!r} is not allowed",
             f"choose one of {', '.join(repr(a) for a in args)}",
         )
-    return value
+    if dataclasses.is_dataclass(hint):
+        expected = f"a mapping of {hint.__name__} keys"
+    elif hint in _SCALARS:
+        expected = _SCALARS[hint][1]
+    elif origin is tuple and args[-1:] != (Ellipsis,) and kind in ("missing", "too_long"):
+        expected = f"a list of {len(args)} items"
+    elif _yaml_kind(hint) == "list":
+        expected = f"a list ({_type_name(hint)})"
+    elif _yaml_kind(hint) == "mapping":
+        expected = "a mapping"
+    else:
+        expected = _type_name(hint)
+    return _bad(value, key, where, expected + (" or null" if nullable else ""))
 
 
-def _coerce_sequence(value: Any, hint: Any, key: str, where: str) -> Any:
-    """A tuple, list or Sequence: a YAML list, each item coerced (tuples become tuples)."""
-    if not isinstance(value, (list, tuple)):
-        raise _bad(value, key, where, f"a list ({_type_name(hint)})")
-    origin = typing.get_origin(hint)
-    args = typing.get_args(hint)
-    if origin in (tuple, Tuple) and args and args[-1] is not Ellipsis:
-        return _coerce_fixed_tuple(value, args, key, where)
-    item = args[0] if args else Any
-    items = [coerce(v, item, f"{key}[{i}]", where) for i, v in enumerate(value)]
-    return tuple(items) if origin in (tuple, Tuple) else items
+def build(schema: type, data: Mapping[str, Any], where: str) -> Any:
+    """Check ``data`` against the dataclass ``schema`` and construct it (frozen).
 
-
-def _coerce_fixed_tuple(value: Any, args: Tuple[Any, ...], key: str, where: str) -> Any:
-    """A fixed-length tuple: as many items as types, each coerced to its own."""
-    if len(args) != len(value):
-        raise _bad(value, key, where, f"a list of {len(args)} items")
-    return tuple(coerce(v, a, f"{key}[{i}]", where) for i, (v, a) in enumerate(zip(value, args)))
-
-
-def _coerce_mapping(value: Any, hint: Any, key: str, where: str) -> Any:
-    """A dict or Mapping: a YAML mapping (its values coerced when they are dataclasses)."""
-    if not isinstance(value, dict):
-        raise _bad(value, key, where, "a mapping")
-    args = typing.get_args(hint)
-    if len(args) == 2 and dataclasses.is_dataclass(args[1]):  # e.g. {name: ParamSpace}
-        return {k: coerce(v, args[1], f"{key}.{k}", where) for k, v in value.items()}
-    return dict(value)
-
-
-def _coerce_dataclass(value: Any, hint: Any, key: str, where: str) -> Any:
-    """A dataclass: an instance of it, or a mapping built into one (its keys checked)."""
-    if isinstance(value, hint):
-        return value
-    if not isinstance(value, dict):
-        raise _bad(value, key, where, f"a mapping of {hint.__name__} keys")
-    return build(hint, value, where, prefix=f"{key}.")
-
-
-def _is_number(value: Any) -> bool:
-    """An int or a float, not a bool."""
-    return not isinstance(value, bool) and isinstance(value, (int, float))
-
-
-def _is_integer(value: Any) -> bool:
-    """An int, not a bool."""
-    return not isinstance(value, bool) and isinstance(value, int)
-
-
-# The scalar types a config value may have: what the error calls them, and their check.
-_SCALARS: Dict[type, Tuple[str, Callable[[Any], bool]]] = {
-    float: ("a number", _is_number),
-    int: ("an integer", _is_integer),
-    bool: ("true or false", lambda value: isinstance(value, bool)),
-    str: ("a string", lambda value: isinstance(value, str)),
-}
-
-
-def _coerce_scalar(value: Any, hint: Any, key: str, where: str) -> Any:
-    """A number, integer, flag or string (ints become floats where a float is asked)."""
-    scalar = _SCALARS.get(hint) if isinstance(hint, type) else None
-    if scalar is not None:
-        expected, fits = scalar
-        if not fits(value):
-            raise _bad(value, key, where, expected)
-        return float(value) if hint is float else value
-    if isinstance(hint, type) and not isinstance(value, hint):
-        raise _bad(value, key, where, _type_name(hint))
-    return value
-
-
-def validate(
-    schema: Union[type, Callable[..., Any]],
-    data: Mapping[str, Any],
-    where: str,
-    prefix: str = "",
-    require_all: bool = False,
-) -> Dict[str, Any]:
-    """Check a mapping against a schema and return the coerced values (given keys only)."""
-    if not isinstance(data, Mapping):
-        raise ConfigError(f"{where}: {prefix or 'the config'} must be a mapping", "fix the YAML")
-    spec = schema_fields(schema)
-    out: Dict[str, Any] = {}
-    for key, value in data.items():
-        if key not in spec:
-            raise ConfigError(
-                f"{where}: unknown key {prefix}{key!r}",
-                f"allowed keys{' under ' + prefix.rstrip('.') if prefix else ''}: "
-                f"{', '.join(sorted(spec))}",
-            )
-        out[key] = coerce(value, spec[key][0], prefix + str(key), where)
-    if require_all:
-        missing = [k for k, (_, default) in spec.items() if default is _MISSING and k not in out]
-        if missing:
-            raise ConfigError(f"{where}: missing key {prefix}{missing[0]!r}", "add it")
-    return out
-
-
-def build(schema: type, data: Mapping[str, Any], where: str, prefix: str = "") -> Any:
-    """Validate ``data`` and construct the dataclass ``schema`` from it."""
-    values = validate(schema, data, where, prefix, require_all=True)
-    section = prefix.rstrip(".") or "config"
-    try:
-        return schema(**values)
-    except DogzillaError as exc:  # a check shared with the CLI: keep its fix, add the file
-        raise ConfigError(f"{where}: {section}: {exc.cause}", exc.fix) from None
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(
-            f"{where}: {section}: {exc}", f"change that value in {where} or its --set override"
-        ) from None
+    Raises:
+        ConfigError: an unknown, missing or ill-typed key, or a value the dataclass refuses.
+    """
+    return coerce(data, schema, "", where)
 
 
 def load_yaml(path: Union[str, Path]) -> Dict[str, Any]:
