@@ -34,7 +34,7 @@ lint: setup
 	$(PY) -m ruff format --check .
 	# The robot side (policies/, every room of deploy/ and the helpers they import) is typed
 	# and kept to Python 3.8; tests/test_robot_side.py checks that these paths cover it.
-	$(PY) -m mypy dogzilla_gait/policies dogzilla_gait/deploy dogzilla_gait/emulator
+	$(PY) -m mypy dogzilla_gait/policies dogzilla_gait/deploy dogzilla_gait/emulator dogzilla_gait/commands/emulate.py
 	$(VENV)/bin/vermin -t=3.8- --violations --no-tips --eval-annotations dogzilla_gait/policies dogzilla_gait/deploy dogzilla_gait/atomic.py dogzilla_gait/errors.py dogzilla_gait/arguments.py dogzilla_gait/reading.py
 	# The layers (pyproject.toml [tool.importlinter]): which part may import which.
 	$(VENV)/bin/lint-imports

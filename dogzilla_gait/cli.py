@@ -1,10 +1,12 @@
 """The ``dogzilla-gait`` command line.
 
-Each sub-command lives in the part of the package it belongs to, in a ``commands`` module
-that exposes ``configure_<name>(parser)`` and ``run_<name>(args) -> int``; every one is
-declared below, and one that cannot be found is an error, not a missing command. Those
-modules import heavy libraries (MuJoCo, torch, ...) inside ``run_*`` only, so ``--help``
-and the robot-side commands start fast and work without them.
+Each sub-command is a module of the command layer, :mod:`dogzilla_gait.commands` (the PC
+side) or :mod:`dogzilla_gait.deploy.commands` (``deploy``, ``calibrate``, ``drive``: the
+robot side), that exposes ``configure_<name>(parser)`` and ``run_<name>(args) -> int``
+and turns the arguments into typed requests for the library; every one is declared
+below, and one that cannot be found is an error, not a missing command. Those modules
+import heavy libraries (MuJoCo, torch, ...) inside ``run_*`` only, so ``--help`` and the
+robot-side commands start fast and work without them.
 
 This module is the top layer: where a lower layer needs something from a higher one (the
 emulator's simulated body), it is built here and handed in (:data:`HANDED_IN`).
@@ -32,55 +34,59 @@ from dogzilla_gait.errors import ConfigError, DogzillaError
 # package's. The module defines configure_<name> and run_<name>.
 # fmt: off
 COMMANDS: Dict[str, Tuple[str, str, Optional[str]]] = {
-    "analyze": (".evaluation.analyze", "reproduce the thesis' design figures", "sim"),
-    "evaluate": (".evaluation.commands", "evaluate a gait file or a trained run", "sim"),
-    "train": (".train.commands", "train a PPO agent", "train"),
-    "search": (".train.commands", "direct parameter search (Optuna)", "train"),
-    "pareto": (".evaluation.pareto", "Pareto front of speed, cost of transport and minimum"
+    "analyze": (".commands.analyze", "reproduce the thesis' design figures", "sim"),
+    "evaluate": (".commands.evaluate", "evaluate a gait file or a trained run", "sim"),
+    "train": (".commands.train", "train a PPO agent", "train"),
+    "search": (".commands.train", "direct parameter search (Optuna)", "train"),
+    "pareto": (".commands.pareto", "Pareto front of speed, cost of transport and minimum"
                " margin (Optuna)", "train"),
-    "tune": (".train.scale_commands", "tune PPO hyperparameters (Optuna)", "train"),
-    "study": (".train.scale_commands", "inspect a shared Optuna study", "train"),
-    "export": (".evaluation.export", "export a run's gait file and/or policy file", "train"),
-    "convergence": (".evaluation.convergence", "re-evaluate a gait at finer timesteps and"
+    "tune": (".commands.tune", "tune PPO hyperparameters (Optuna)", "train"),
+    "study": (".commands.tune", "inspect a shared Optuna study", "train"),
+    "export": (".commands.export", "export a run's gait file and/or policy file", "train"),
+    "convergence": (".commands.convergence", "re-evaluate a gait at finer timesteps and"
                     " varied contacts (is it trustworthy?)", "sim"),
-    "deploy": (".deploy.commands", "replay a gait on the robot", None),
-    "drive": (".deploy.steering.drive", "steer the robot from the keyboard (a steering table)",
-              None),
-    "emulate": (".emulator.commands", "run a virtual DOGZILLA on a pty", None),
-    "calibrate": (".deploy.calibration.commands", "log a session for the robot's calibration",
+    "deploy": (".deploy.commands.deploy", "replay a gait on the robot", None),
+    "drive": (".deploy.commands.drive", "steer the robot from the keyboard (a steering table"
+              " or a command policy)", None),
+    "emulate": (".commands.emulate", "run a virtual DOGZILLA on a pty", None),
+    "calibrate": (".deploy.commands.calibrate", "log a session for the robot's calibration",
                   None),
-    "fit": (".identify.commands", "fit a calibration file to calibrate logs", "sim"),
-    "compare": (".identify.compare_command", "a deploy --log run against the same commands"
+    "fit": (".commands.fit", "fit a calibration file to calibrate logs", "sim"),
+    "compare": (".commands.compare", "a deploy --log run against the same commands"
                 " replayed in the model", "sim"),
 }
 # fmt: on
 
 # bench target -> (module, help, extra); the module defines configure_bench_<t>, run_bench_<t>.
 BENCHES: Dict[str, Tuple[str, str, Optional[str]]] = {
-    "ik": (".evaluation.ik_bench", "vectorised IK against least squares", "sim"),
-    "env": (".envs.commands", "env physics steps/s against raw mj_step", "sim"),
-    "optimizers": (".train.commands", "PPO, CMA-ES, random, baseline", "train"),
+    "ik": (".commands.bench_ik", "vectorised IK against least squares", "sim"),
+    "env": (".commands.bench_env", "env physics steps/s against raw mj_step", "sim"),
+    "optimizers": (".commands.bench_optimizers", "PPO, CMA-ES, random, baseline", "train"),
     "robustness": (
-        ".train.robustness",
+        ".commands.bench_robustness",
         "residual PPO, CMA-ES gait, per-cycle PPO in held-out disturbed worlds",
         "train",
     ),
-    "kinematics": (".identify.commands", "kinematic calibration: hidden truths found", "sim"),
-    "policy": (".train.policy_bench", "numpy actor per tick against torch predict", "train"),
+    "kinematics": (".commands.fit", "kinematic calibration: hidden truths found", "sim"),
+    "policy": (".commands.bench_policy", "numpy actor per tick against torch predict", "train"),
     "commands": (
-        ".train.command_bench",
+        ".commands.bench_commands",
         "command policy against a grid table at equal budget in held-out worlds",
         "train",
     ),
-    "top-speed": (".evaluation.top_speed", "highest target a gait table honestly tracks", "sim"),
-    "servos": (".identify.commands", "servo calibration: hidden truths found", "sim"),
+    "top-speed": (
+        ".commands.bench_top_speed",
+        "highest target a gait table honestly tracks",
+        "sim",
+    ),
+    "servos": (".commands.fit", "servo calibration: hidden truths found", "sim"),
     "sim2real": (
-        ".bench_robot.sim2real",
+        ".commands.bench_sim2real",
         "calibrate, fit, search and walk drawn bench robots through the wire",
         "train",
     ),
     "train-throughput": (
-        ".train.throughput",
+        ".commands.bench_train_throughput",
         "physics steps/s inside PPO against a bare mj_step loop, two workers each",
         "train",
     ),

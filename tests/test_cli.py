@@ -126,7 +126,7 @@ def test_the_deploy_path_needs_no_extra(robot_install):
 
 def test_a_missing_module_found_late_still_names_its_extra(monkeypatch, capsys):
     """An import deeper than the up-front check (a flag's path) gets the same one line."""
-    import dogzilla_gait.emulator.commands as commands
+    import dogzilla_gait.commands.emulate as commands
 
     def run_emulate(args, **handed_in):
         raise ModuleNotFoundError("No module named 'mujoco'", name="mujoco")
@@ -138,7 +138,7 @@ def test_a_missing_module_found_late_still_names_its_extra(monkeypatch, capsys):
 
 
 def test_a_missing_module_of_no_extra_is_a_bug_with_its_traceback(monkeypatch):
-    import dogzilla_gait.emulator.commands as commands
+    import dogzilla_gait.commands.emulate as commands
 
     def run_emulate(args, **handed_in):
         raise ModuleNotFoundError("No module named 'nowhere'", name="nowhere")

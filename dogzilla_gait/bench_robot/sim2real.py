@@ -14,19 +14,18 @@ command against ``emulate --pty --sim --robot random:SEED``:
    sent, the joint error on that gait-like stream.
 
 Only this module knows the drawn robot's truth (to score the kinematics fit); every
-number the pipeline computes comes from the commands' outputs.
+number the pipeline computes comes from the commands' outputs. The command itself is
+:mod:`dogzilla_gait.commands.bench_sim2real`.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import select
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -35,7 +34,7 @@ from typing import Any, Dict, Iterator, List, Sequence, Tuple
 
 import numpy as np
 
-from dogzilla_gait.errors import ArtifactError, ParameterError
+from dogzilla_gait.errors import ArtifactError
 
 # Seeds 0-999 are for developing the fitter; the bench judges on others by default.
 JUDGE_SEED = 1000
@@ -74,22 +73,6 @@ class Plan:
             4,
             3.0,
         )  # fmt: skip
-
-
-def configure_bench_sim2real(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``bench sim2real``."""
-    parser.add_argument("--robots", type=int, default=8, help="bench robots to draw (default 8)")
-    parser.add_argument(
-        "--seed",
-        type=int,
-        default=JUDGE_SEED,
-        help=f"first robot's seed (default {JUDGE_SEED}; seeds 0-999 are for development)",
-    )
-    parser.add_argument(
-        "--short", action="store_true", help="one short pass per robot: checks the pipeline"
-    )
-    parser.add_argument("--json", help="write every robot's numbers and the provenance here")
-    parser.add_argument("--work", help="keep the sessions, fits and logs in this new folder")
 
 
 # ---------------------------------------------------------------------------------------
@@ -307,39 +290,3 @@ def table_lines(robots: Sequence[Dict[str, Any]]) -> List[str]:
                 f"| {s['predicted_fitted_mps']:.3f} | {s['walked_mps']:.3f} |"
             )
     return lines
-
-
-def run_bench_sim2real(args: argparse.Namespace) -> int:
-    """Bench ``--robots`` drawn robots from ``--seed``; print the table, write ``--json``."""
-    from dogzilla_gait.atomic import write_json_atomic
-    from dogzilla_gait.provenance import bench_record
-
-    if args.robots < 1:
-        raise ParameterError(
-            f"--robots {args.robots} must be at least 1", "give --robots 1 or more"
-        )
-    if args.seed < 0:
-        raise ParameterError(f"--seed {args.seed} is negative", "give a seed >= 0")
-    if args.work and Path(args.work).exists():
-        raise ArtifactError(f"{args.work} exists already", "choose a new --work folder")
-    plan = Plan.short() if args.short else Plan.full()
-    with tempfile.TemporaryDirectory() as scratch:
-        root = Path(args.work) if args.work else Path(scratch)
-        robots = []
-        for seed in range(args.seed, args.seed + args.robots):
-            print(f"robot random:{seed} ...", flush=True)
-            robots.append(bench_robot(seed, plan, root / f"robot-{seed}"))
-            print("\n".join(table_lines(robots[-1:])[2:]), flush=True)
-    passed = sum(passes(r) for r in robots)
-    print("\n".join(table_lines(robots)))
-    print(f"{passed} of {len(robots)} robots meet the goal")
-    if args.json:
-        criterion = (
-            "held-out servo RMSE cut 3x (or to 1.5 read-back steps), gait-stream error <= 20 "
-            "mrad, walked speed within 10 % of the fitted prediction at every speed"
-        )
-        doc = bench_record("sim2real", {"short": args.short}, passed, len(robots), criterion)
-        doc["robots"] = robots
-        write_json_atomic(args.json, doc, overwrite=True)
-        print(f"wrote {args.json}")
-    return 0

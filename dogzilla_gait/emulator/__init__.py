@@ -6,8 +6,10 @@
   default; ``--sim`` plugs in :class:`dogzilla_gait.envs.emulated_body.SimBody` (handed in
   by the command line, never imported here);
 - :mod:`.pty_emulator`: :class:`~.pty_emulator.PtyEmulator`, a pty transport on a thread
-  with fault injection and a timestamped record of every frame received;
-- :mod:`.commands`: ``dogzilla-gait emulate``.
+  with fault injection and a timestamped record of every frame received.
+
+``dogzilla-gait emulate`` is :mod:`dogzilla_gait.commands.emulate` (it builds the body and
+hands it in).
 
 Every read the driver and DOGZILLALib make is answered: status, battery, firmware, motor
 angles, IMU roll/pitch/yaw (and the 24-byte raw IMU of library 3.1.9, as zeros). It speaks

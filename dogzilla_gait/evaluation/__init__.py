@@ -3,5 +3,5 @@
 Above :mod:`dogzilla_gait.train` and :mod:`dogzilla_gait.envs`: it scores a gait file or a
 run's policy with the env's evaluator (:mod:`dogzilla_gait.envs.evaluate`), traces the
 episodes, renders video and plots, writes the report, and exports a run's gait file. The
-``evaluate`` and ``export`` commands live here.
+``evaluate`` and ``export`` commands (:mod:`dogzilla_gait.commands`) call it.
 """

@@ -7,21 +7,15 @@ x 10, foot spheres 1 mm smaller and larger), and compares each speed with the ba
 (the gait as it was evaluated). A change above :data:`TOLERANCE` (5 %), or a MuJoCo
 warning in any run, marks the gait as not trustworthy.
 
-Also the ``dogzilla-gait convergence`` command. Heavy imports (MuJoCo) happen inside the
-functions that run the simulator, so ``--help`` stays fast.
+The ``dogzilla-gait convergence`` command (:mod:`dogzilla_gait.commands.convergence`) runs
+it on every row of a gait file. Heavy imports (MuJoCo) happen inside the functions that run
+the simulator.
 """
 
 from __future__ import annotations
 
-import argparse
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
-from dogzilla_gait.arguments import (
-    add,
-    add_json_output,
-    check_episode_args,
-    check_json_output,
-)
 from dogzilla_gait.envs import realism
 
 TOLERANCE = 0.05
@@ -162,51 +156,3 @@ def report_lines(verdict: Mapping[str, Any]) -> List[str]:
             f"  -> NOT trustworthy (a run changed the speed by more than {limit} or warned)"
         )
     return lines
-
-
-# ---------------------------------------------------------------------------------------
-# dogzilla-gait convergence
-# ---------------------------------------------------------------------------------------
-def configure_convergence(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``dogzilla-gait convergence``."""
-    parser.add_argument("gait", help="a gait file (JSON); every row of its table is checked")
-    add(parser, "--target-speed", "check only the row for this speed (m/s); repeat for several")
-    add(parser, "--physics-timestep", "baseline physics timestep, s (default: the model's 0.002)")
-    add(parser, "--cycles", "gait cycles per run (default 8)", default=8)
-    add(parser, "--episodes", "episodes per run")
-    add(parser, "--seed", "first episode seed")
-    add_json_output(parser, "the verdicts")
-
-
-def run_convergence(args: argparse.Namespace) -> int:
-    """Check every row of a gait file; exit 1 when one is not trustworthy."""
-
-    from dogzilla_gait.atomic import write_json_atomic
-    from dogzilla_gait.envs.physics import check_timestep
-    from dogzilla_gait.policies.gait_file import load_gait_file
-
-    check_episode_args(args, example_cycles=8)
-    check_json_output(args)
-    dt = check_timestep(args.physics_timestep, "--physics-timestep")
-    gait = load_gait_file(args.gait)
-    speeds = args.target_speed or gait.speeds or [0.10]
-    env_kwargs = {"control_period_s": gait.sample_period_s, "physics_timestep_s": dt}
-    verdicts = []
-    for speed in speeds:
-        verdict = check_convergence(
-            gait.params_for_speed(speed),
-            speed,
-            env_kwargs,
-            episodes=args.episodes,
-            seed=args.seed,
-            cycles=args.cycles,
-        )
-        for line in report_lines(verdict):
-            print(line)
-        verdicts.append(verdict)
-    trusted = all(v["trustworthy"] for v in verdicts)
-    if args.json:
-        doc = {"gait_file": str(args.gait), "trustworthy": trusted, "per_speed": verdicts}
-        write_json_atomic(args.json, doc, overwrite=args.force)
-        print(f"wrote {args.json}")
-    return 0 if trusted else 1

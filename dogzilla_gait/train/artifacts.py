@@ -1,4 +1,5 @@
-"""Run directories: atomic writes, the resolved config, and ``run.json`` provenance.
+"""Run directories' parts: atomic writes, the resolved config, and ``run.json`` provenance
+(the directory itself, made or resumed: :class:`~dogzilla_gait.train.run_dir.RunDir`).
 
 Every file goes through a temporary file in the same directory and a rename, so a
 reader (or a crash) never sees half a file. A run directory that exists is refused
@@ -14,7 +15,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Dict, Sequence, Union
 
 from dogzilla_gait.atomic import write_json_atomic, write_text_atomic
-from dogzilla_gait.config import to_plain
 from dogzilla_gait.errors import ArtifactError
 from dogzilla_gait.provenance import git_revision, machine, now_iso, versions
 from dogzilla_gait.reading import read_json_object
@@ -131,29 +131,18 @@ def read_json(path: Union[str, Path], what: str) -> Dict[str, Any]:
 
 
 def start_run(config: TrainConfig, run_dir: Path, command: str) -> Dict[str, Any]:
-    """Write config.yaml and run.json of a new run; return the record."""
-    from dogzilla_gait.train import policy  # its file names; it imports the env
+    """Write config.yaml and run.json of a new training run; return the record."""
+    from dogzilla_gait.train.run_dir import RunDir
 
-    new_run_dir(run_dir)
-    write_yaml_atomic(run_dir / policy.CONFIG_FILE, to_plain(config))
-    record = run_record(
-        command, config.seed, status="starting", progress={}, **calibration_record(config)
-    )
-    write_run_json(run_dir, record)
-    return record
+    return RunDir.create(run_dir, config, command, progress={}).record
 
 
 def resume_record(run_dir: Path, command: str) -> Dict[str, Any]:
-    """The record of a run to resume, with this resumption noted."""
-    from dogzilla_gait.train import policy  # its file names; it imports the env
+    """The record of a training run to resume, with this resumption (and the step count it
+    resumes from) noted."""
+    from dogzilla_gait.train.policy import CONFIG_FILE, MODEL_FILE, RUN_FILE
+    from dogzilla_gait.train.run_dir import RunDir
 
-    require_resumable(run_dir, (policy.CONFIG_FILE, policy.RUN_FILE, policy.MODEL_FILE))
-    record = read_json(run_dir / policy.RUN_FILE, "run record")
-    record.setdefault("resumed", []).append(
-        {
-            "command": command,
-            "git": git_revision(),
-            "from_timesteps": record.get("progress", {}).get("timesteps"),
-        }
-    )
-    return record
+    run = RunDir.reopen(run_dir, command, (CONFIG_FILE, RUN_FILE, MODEL_FILE))
+    run.record["resumed"][-1]["from_timesteps"] = run.record.get("progress", {}).get("timesteps")
+    return run.record

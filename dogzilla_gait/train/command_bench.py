@@ -13,7 +13,6 @@ tracking error over the table's.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import math
 import time
@@ -353,59 +352,3 @@ def format_rows(rows: Sequence[Dict[str, Any]]) -> str:
         Column("drift deg", _with_ci("heading_drift_deg", "{:.1f}")),
     ]
     return format_table(rows, columns)
-
-
-# --------------------------------------------------------------------------------- CLI
-def configure_bench_commands(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``dogzilla-gait bench commands``."""
-    parser.add_argument(
-        "--budget",
-        type=float,
-        default=FULL_BUDGET_S,
-        metavar="SIM_S",
-        help=f"simulated seconds per learner and seed (default {FULL_BUDGET_S:.0f})",
-    )
-    parser.add_argument("--seeds", type=int, default=3, help="training seeds (default 3)")
-    parser.add_argument("--commands", type=int, default=50, help="held-out commands (default 50)")
-    parser.add_argument(
-        "--half-cycles", type=int, default=20, help="held-out episode length (default 20: 3 s)"
-    )
-    parser.add_argument(
-        "--worlds", default=",".join(WORLDS), help="comma-separated world kinds scored"
-    )
-    parser.add_argument("--grid-config", default="configs/steer.yaml", help="steering search")
-    parser.add_argument("--policy-config", default="configs/commands.yaml", help="policy config")
-    parser.add_argument("--json", help="write the table, per-seed and per-episode numbers here")
-    parser.add_argument("--out", help="directory for the runs (default runs/commands-bench-<time>)")
-    parser.add_argument(
-        "--short",
-        action="store_true",
-        help="a small grid and PPO batch, 3 commands of 6 half cycles, a 60 s budget, one "
-        "seed: a pipeline check, not a measurement",
-    )
-    parser.add_argument("--no-progress", action="store_true", help="no progress lines")
-
-
-def run_bench_commands(args: argparse.Namespace) -> int:
-    """The command policy against a grid table at equal budget in held-out worlds."""
-    from dogzilla_gait.train.commands import command_line
-
-    short = bool(args.short)
-    given = {"budget_sim_s": args.budget, "seeds": args.seeds, "commands": args.commands}
-    given["half_cycles"] = args.half_cycles
-    if short:  # the short run's sizes, where the flags were left at their defaults
-        defaults = CommandBenchRequest()
-        for key, value in SHORT_SIZES.items():
-            if given[key] == getattr(defaults, key):
-                given[key] = value
-    request = CommandBenchRequest(
-        **given,
-        worlds=tuple(w.strip() for w in args.worlds.split(",") if w.strip()),
-        grid_config=args.grid_config,
-        policy_config=args.policy_config,
-        out=args.out,
-        json_path=args.json,
-        short=short,
-        progress=not args.no_progress,
-    )
-    return run(request, command_line())

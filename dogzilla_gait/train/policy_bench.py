@@ -1,4 +1,4 @@
-"""``dogzilla-gait bench policy RUN_DIR|POLICY.npz``: the numpy actor's time per tick.
+"""The measurement of ``dogzilla-gait bench policy``: the numpy actor's time per tick.
 
 On the robot the exported policy is asked once per decision, one observation at a time, by
 :meth:`~dogzilla_gait.policies.actor_net.ActorPolicy.act`. This bench times exactly that call
@@ -9,7 +9,6 @@ observations that both give the same action.
 
 from __future__ import annotations
 
-import argparse
 import os
 import time
 from pathlib import Path
@@ -17,20 +16,8 @@ from typing import Any, Callable, Dict, List, Tuple
 
 import numpy as np
 
-from dogzilla_gait.arguments import add
-
 # The per-tick budget of the closed loop on the robot, s.
 TICK_BUDGET_S = 1e-3
-
-
-def configure_bench_policy(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``dogzilla-gait bench policy``."""
-    parser.add_argument("target", help="a training run directory, or a policy file (.npz)")
-    parser.add_argument("--calls", type=int, default=10_000, help="calls per side (default 10000)")
-    parser.add_argument("--rounds", type=int, default=5, help="alternating rounds (default 5)")
-    add(parser, "--model", "which saved policy of a run directory (a policy file names its own)")
-    add(parser, "--seed", "seed of the observations")
-    add(parser, "--json", "also write the numbers to this JSON file")
 
 
 def _time_calls(call: Callable[[np.ndarray], Any], observations: np.ndarray) -> List[float]:
@@ -42,22 +29,32 @@ def _time_calls(call: Callable[[np.ndarray], Any], observations: np.ndarray) -> 
     return times
 
 
-def run_bench_policy(args: argparse.Namespace) -> int:
-    """Time the numpy actor and the torch policy per call on the same observations."""
+def bench_policy(
+    target: Path, calls: int, rounds: int, model: str, seed: int
+) -> Tuple[Any, Dict[str, Any]]:
+    """Time the numpy actor and the torch policy per call on the same observations.
+
+    Args:
+        target: a training run directory, or a policy file (.npz) naming its run.
+        calls: observations timed per side (``bench policy`` asks for 100 or more).
+        rounds: alternating rounds the calls are split into, so noise hits both sides.
+        model: which saved policy of a run directory (``auto``, ``best``, ``last``).
+        seed: seed of the observations.
+
+    Returns:
+        The numpy actor and the numbers: median and p99 per call (s), the largest
+        action difference, the load average and the tick budget.
+
+    Raises:
+        ArtifactError: a policy file that names no run directory.
+    """
     import torch
 
-    from dogzilla_gait.atomic import write_json_atomic
-    from dogzilla_gait.errors import ArtifactError, ConfigError
+    from dogzilla_gait.errors import ArtifactError
     from dogzilla_gait.policies.actor import load_policy
     from dogzilla_gait.train.policy import load_run
     from dogzilla_gait.train.policy_export import actor_from_run
 
-    if args.calls < 100 or args.rounds < 1:
-        raise ConfigError(
-            f"--calls {args.calls} / --rounds {args.rounds} is too few for a p99",
-            "use --calls 1000 or more and --rounds 1 or more",
-        )
-    target = Path(args.target)
     if target.suffix.lower() == ".npz":
         actor = load_policy(target)
         source = actor.metadata.get("source") or {}
@@ -68,28 +65,28 @@ def run_bench_policy(args: argparse.Namespace) -> int:
             )
         run = load_run(source["run_dir"], which=source.get("model", "auto"))
     else:
-        run = load_run(target, which=args.model)
+        run = load_run(target, which=model)
         actor = actor_from_run(run)
     # One thread: a tick is one small observation, where extra threads only add overhead.
     torch.set_num_threads(1)
     half_cycle = actor.metadata.get("acts_every") == "half_cycle"
     if half_cycle:
-        observations = recorded_command_observations(run, actor, args.calls, args.seed)
+        observations = recorded_command_observations(run, actor, calls, seed)
     else:
         space = run.model.observation_space
-        rng = np.random.default_rng(args.seed)
-        observations = rng.uniform(space.low, space.high, size=(args.calls, space.shape[0]))
+        rng = np.random.default_rng(seed)
+        observations = rng.uniform(space.low, space.high, size=(calls, space.shape[0]))
         observations = observations.astype(np.float32)
     max_diff = float(np.max(np.abs(actor.act(observations) - run.predict(observations))))
 
     numpy_s: List[float] = []
     torch_s: List[float] = []
-    for chunk in np.array_split(observations, args.rounds):  # alternate: noise hits both
+    for chunk in np.array_split(observations, rounds):  # alternate: noise hits both
         numpy_s += _time_calls(actor.act, chunk)
         torch_s += _time_calls(run.predict, chunk)
     result: Dict[str, Any] = {
         "target": str(target),
-        "calls": args.calls,
+        "calls": calls,
         "numpy_median_s": float(np.median(numpy_s)),
         "numpy_p99_s": float(np.percentile(numpy_s, 99)),
         "torch_median_s": float(np.median(torch_s)),
@@ -105,42 +102,7 @@ def run_bench_policy(args: argparse.Namespace) -> int:
         decide_s = [decide(obs) for obs in observations]
         result["decision_median_s"] = float(np.median(decide_s))
         result["decision_p99_s"] = float(np.percentile(decide_s, 99))
-    _print_bench(args, actor, result, max_diff)
-    if args.json:
-        write_json_atomic(args.json, result, overwrite=True)
-    return 0
-
-
-def _print_bench(args: argparse.Namespace, actor: Any, result: Dict[str, Any], max_diff: float):
-    """The bench's lines."""
-    sizes = [w.shape[0] for w, _ in actor.hidden]
-    print(
-        f"policy {actor.metadata['network']['activation']} {sizes}, "
-        f"{len(actor.obs_fields)} observations -> {len(actor.action_fields)} actions; "
-        f"{args.calls} single-observation calls per side"
-    )
-    print(
-        f"numpy actor.act      median {result['numpy_median_s'] * 1e6:8.1f} us   "
-        f"p99 {result['numpy_p99_s'] * 1e6:8.1f} us"
-    )
-    print(
-        f"torch model.predict  median {result['torch_median_s'] * 1e6:8.1f} us   "
-        f"p99 {result['torch_p99_s'] * 1e6:8.1f} us   (with VecNormalize scaling, 1 thread)"
-    )
-    if "decision_median_s" in result:
-        fits = "within" if result["decision_median_s"] < TICK_BUDGET_S else "OVER"
-        print(
-            f"one decision (obs + actor + half_cycle_gait) median "
-            f"{result['decision_median_s'] * 1e6:8.1f} us   "
-            f"p99 {result['decision_p99_s'] * 1e6:8.1f} us   ({fits} "
-            f"{TICK_BUDGET_S * 1e3:.0f} ms; {args.calls} recorded observations of its env)"
-        )
-    verdict = "within" if result["numpy_p99_s"] < TICK_BUDGET_S else "OVER"
-    print(
-        f"ratio torch/numpy {result['ratio_torch_over_numpy']:.1f}x; numpy p99 {verdict} the "
-        f"{TICK_BUDGET_S * 1e3:.0f} ms tick budget; max |action difference| {max_diff:.2e}; "
-        f"load average {result['load_average_1min']:.2f} on {result['cpu_count']} CPUs"
-    )
+    return actor, result
 
 
 def recorded_command_observations(run: Any, actor: Any, n: int, seed: int) -> np.ndarray:

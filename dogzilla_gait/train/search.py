@@ -22,14 +22,13 @@ from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 from dogzilla_gait.atomic import write_text_atomic
-from dogzilla_gait.config import to_plain
 from dogzilla_gait.envs import realism
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv
 from dogzilla_gait.errors import ConfigError, ParameterError
 from dogzilla_gait.policies.gait import PARAM_RANGES, GaitParams, check_samples_per_cycle
 from dogzilla_gait.policies.servo_speed import joint_step_excess
 from dogzilla_gait.train import policy
-from dogzilla_gait.train.artifacts import write_run_json, write_yaml_atomic
+from dogzilla_gait.train.artifacts import write_run_json
 from dogzilla_gait.train.stop import StopFlag
 from dogzilla_gait.train.storage import make_storage, safe_url
 from dogzilla_gait.train.studies import WORKER, claim_slot, make_sampler, tag_study
@@ -486,27 +485,10 @@ def start_search_dir(
     study_prefix: str,
 ) -> Dict[str, Any]:
     """Create (or reopen with ``resume``) a search directory; return its run record."""
-    from dogzilla_gait.provenance import git_revision
-    from dogzilla_gait.train.artifacts import (
-        calibration_record,
-        new_run_dir,
-        read_json,
-        run_record,
-    )
+    from dogzilla_gait.train.run_dir import RunDir
 
     if resume:
-        record = read_json(out_dir / policy.RUN_FILE, "run record")
-        record.setdefault("resumed", []).append({"command": command, "git": git_revision()})
-        return record
-    new_run_dir(out_dir)
-    write_yaml_atomic(out_dir / policy.CONFIG_FILE, to_plain(config))
-    record = run_record(
-        command,
-        config.seed,
-        status="starting",
-        storage=safe_url(storage_url),
-        study_prefix=study_prefix,
-        **calibration_record(config),
-    )
-    write_run_json(out_dir, record)
-    return record
+        return RunDir.reopen(out_dir, command, needs=()).record
+    return RunDir.create(
+        out_dir, config, command, storage=safe_url(storage_url), study_prefix=study_prefix
+    ).record

@@ -512,17 +512,9 @@ def run_steer_search(
     """Search the grid into a new ``out_dir``: the table, the summary, config and run record."""
     from dogzilla_gait.atomic import write_json_atomic
     from dogzilla_gait.policies.command_table import save_command_table
-    from dogzilla_gait.train.artifacts import (
-        new_run_dir,
-        run_record,
-        write_run_json,
-        write_yaml_atomic,
-    )
+    from dogzilla_gait.train.run_dir import RunDir
 
-    new_run_dir(out_dir)
-    write_yaml_atomic(out_dir / "config.yaml", to_plain(config))
-    record = run_record(command_line, config.seed, status="starting", kind_of_search="steer")
-    write_run_json(out_dir, record)
+    run = RunDir.create(out_dir, config, command_line, kind_of_search="steer")
     solved, wall = search_grid(config, progress)
     table = build_table(config, solved)
     table_path = save_command_table(out_dir / TABLE_FILE, table)
@@ -536,39 +528,5 @@ def run_steer_search(
     }
     summary_path = write_json_atomic(out_dir / SUMMARY_FILE, summary)
     unreachable = sum(1 for row in table.rows.values() if not row.reachable)
-    record.update(status="finished", progress={"wall_s": round(wall, 2)})
-    write_run_json(out_dir, record)
+    run.finish("finished", progress={"wall_s": round(wall, 2)})
     return SteerResult(table_path, summary_path, len(table.rows), len(solved), unreachable, wall)
-
-
-def run_steer_command(
-    config_path: str,
-    overrides: Sequence[str],
-    out: Optional[str],
-    trials: Optional[int],
-    progress: bool,
-    command_line: str,
-) -> int:
-    """``search --config`` with a ``steer:`` section: load, search, write, print a summary.
-
-    Raises:
-        ConfigError: a bad config or ``--trials`` below 1 (before any folder is made).
-    """
-    from dogzilla_gait.atomic import undone_on_error
-    from dogzilla_gait.train.artifacts import default_run_dir
-
-    if trials is not None:
-        if trials < 1:
-            raise ConfigError("--trials must be at least 1", "e.g. --trials 40")
-        overrides = [*overrides, f"steer.n_trials={trials}"]
-    config = load_steer_config(config_path, overrides)
-    out_dir = Path(out) if out else default_run_dir(Path(config_path).stem)
-    with undone_on_error(out_dir):
-        result = run_steer_search(config, out_dir, command_line, progress)
-    print(
-        f"steering table {result.table_path}: {result.nodes} nodes ({result.searched} "
-        f"searched, the rest mirrored), {result.unreachable} unreachable; "
-        f"{result.wall_s:.0f} s wall; summary {result.summary_path}",
-        flush=True,
-    )
-    return 0

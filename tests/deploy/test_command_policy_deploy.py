@@ -265,9 +265,9 @@ def test_the_decisions_are_the_envs(tmp_path):
     twist = Twist(0.15, 0.03, 0.4)
     env = DogzillaCommandEnv(command=(twist.vx_mps, twist.vy_mps, twist.wz_radps))
     obs, _ = env.reset(seed=5)
-    step = command_plan.CommandStep(policy, [twist] * 8)
+    step = command_plan.CommandStep(policy)
     reading = command_plan.ImuReading(env._imu_deg, 0)
-    decision = step.first(reading)
+    decision = step.first(reading, twist)
     for half in range(1, 8):
         np.testing.assert_allclose(decision.observation, obs, atol=1e-6)
         obs, _, terminated, _, info = env.step(decision.action)
@@ -275,8 +275,32 @@ def test_the_decisions_are_the_envs(tmp_path):
         np.testing.assert_allclose(decision.gait.strokes_mm, info["strokes_mm"], atol=1e-9)
         assert decision.gait.zm_mm == pytest.approx(info["zm_mm"])
         last_tick = int(command_gait.half_cycle_ticks(half - 1)[-1])
-        decision = step.next(half, command_plan.ImuReading(env._imu_deg, last_tick))
+        decision = step.next(half, command_plan.ImuReading(env._imu_deg, last_tick), twist)
     env.close()
+
+
+def test_heading_hold_turns_the_policy_back_by_the_pi_s_first_step(tmp_path):
+    """The robot read 10 deg right of the reference: the PI asks kp * e + ki * e * dt
+    = 0.180 rad/s, slewed to 2 quanta of 0.05 (0.10 rad/s), added to the yaw rate the
+    policy sees; at the box's edge there is no room and the command stays as asked."""
+    from dogzilla_gait.deploy.steering.heading import HeadingHold
+
+    policy = load_policy(write_policy(tmp_path / "p.npz", seed=3))
+    wz_index = [name for name, _, _ in command_obs.observation_layout(
+        command_gait.ACTION_NAMES)].index("command_wz_radps")  # fmt: skip
+    for wz, expected in ((0.0, 0.10), (1.5, 1.5)):
+        held = command_plan.CommandStep(policy, hold=HeadingHold(), wz_box=(-1.5, 1.5))
+        free = command_plan.CommandStep(policy)
+        for step in (held, free):
+            step.first(command_plan.ImuReading((0.0, 0.0, 0.0), 0), Twist(0.1, 0.0, wz))
+        turned = 0.0 + np.degrees(wz * command_gait.HALF_S) - 10.0  # 10 deg short
+        seen = [
+            step.next(1, command_plan.ImuReading((0.0, 0.0, turned), 7), Twist(0.1, 0.0, wz))
+            for step in (held, free)
+        ]
+        assert seen[0].observation[wz_index] == pytest.approx(expected / command_obs.WZ_SCALE_RADPS)
+        assert seen[1].observation[wz_index] == pytest.approx(wz / command_obs.WZ_SCALE_RADPS)
+        assert held.command.wz_radps == wz  # the reference follows the command as asked
 
 
 # ---------------------------------------------------------------------------------------

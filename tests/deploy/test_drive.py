@@ -134,25 +134,33 @@ def _leg_x_mm(frame):
     return [bytemaps.LEG_SCALES[0].to_value(data[bytemaps.leg_slot(leg.vendor_id)]) for leg in LEGS]
 
 
-def drive_with_keys(tmp_path, keys, emulator_args=(), drive_args=(), table=None):
-    """``drive`` of ``table`` (default the hand-made one) into ``emulate --pty
-    EMULATOR_ARGS`` with stdin on a pseudo-terminal and ``keys`` typed ((key, seconds to
-    wait after it), ...); (exit code, stdout, stderr, frames written, the terminal's local
-    flags after the exit)."""
+def drive_with_keys(
+    tmp_path, keys, emulator_args=(), drive_args=(), table=None, what=None, env=None
+):
+    """``drive`` of ``what`` (arguments; default ``table``, default the hand-made one) into
+    ``emulate --pty EMULATOR_ARGS`` with stdin on a pseudo-terminal and ``keys`` typed ((key,
+    seconds to wait after it), ...; a callable key is called with the drive's process),
+    drive's environment ``env`` (None: this one's); (exit code, stdout, stderr, frames
+    written, the terminal's local flags after the exit)."""
     tmp_path.mkdir(parents=True, exist_ok=True)
-    table = write_table(tmp_path / "table.json") if table is None else table
+    if what is None:
+        what = [str(write_table(tmp_path / "table.json") if table is None else table)]
     record = tmp_path / "record.jsonl"
     proc, path = start_emulator("--record", str(record), *emulator_args)
     master, slave = os.openpty()
     try:
         drive = subprocess.Popen(
-            [sys.executable, "-m", "dogzilla_gait", "drive", "--port", path, str(table),
+            [sys.executable, "-m", "dogzilla_gait", "drive", "--port", path, *what,
              "--ramp", "0.3", "--settle", "0.2", "--link-timeout", "0.2", *drive_args],
             stdin=slave, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=str(REPO),
+            env=env,
         )  # fmt: skip
         _wait_for_leg_frames(record, 10)
         for key, wait_s in keys:
-            os.write(master, key.encode())
+            if callable(key):  # something else done to the drive (a signal, the link)
+                key(drive)
+            else:
+                os.write(master, key.encode())
             time.sleep(wait_s)
         out, err = drive.communicate(timeout=30)
         lflag = termios.tcgetattr(slave)[3]

@@ -14,9 +14,9 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from dogzilla_gait.envs.commands import _time_env  # noqa: E402
 from dogzilla_gait.envs.gait_env import DogzillaGaitEnv  # noqa: E402
 from dogzilla_gait.envs.residual_env import DogzillaResidualEnv  # noqa: E402
+from dogzilla_gait.envs.step_timing import time_env  # noqa: E402
 
 
 @pytest.mark.parametrize(
@@ -26,7 +26,7 @@ from dogzilla_gait.envs.residual_env import DogzillaResidualEnv  # noqa: E402
 def test_the_bare_loop_replays_the_envs_physics_step_by_step(make, steps):
     env = make()
     action = np.zeros(env.action_space.shape, dtype=np.float32)
-    result = _time_env(env, steps, action, repeats=2)
+    result = time_env(env, steps, action, repeats=2)
     # interleaved step by step, the raw MjData reaches the env's state (to rounding: the
     # env steps in MuJoCo's rollout or in one multi-step call): the same physics was timed
     # on both sides, and a robot that walked, not one standing still

@@ -124,7 +124,7 @@ class Block:
         if name.split(".")[0] in ("matplotlib", "scipy"):
             raise ImportError("blocked " + name)
 sys.meta_path.insert(0, Block())
-import dogzilla_gait.evaluation.analyze, dogzilla_gait.evaluation.figures
+import dogzilla_gait.commands.analyze, dogzilla_gait.evaluation.figures
 import dogzilla_gait.evaluation.ik_numeric, dogzilla_gait.policies.gait_file
 from dogzilla_gait.cli import build_parser
 build_parser().parse_args(["analyze", "--out", "x"])

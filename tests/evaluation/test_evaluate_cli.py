@@ -98,7 +98,7 @@ def test_cli_corrupt_run_is_a_one_line_error(run_dir, tmp_path):
     for name in ("model.zip", "best_model.zip"):
         if (broken / name).exists():
             (broken / name).write_bytes(b"not a zip")
-    # export loads the run through the same function (commands.load_trained_run).
+    # export loads the run through the same function (evaluation.subjects.load_trained_run).
     result = cli("evaluate", broken, "--json", "m.json", cwd=tmp_path)
     assert result.returncode != 0
     assert "corrupt" in result.stderr and "Traceback" not in result.stderr

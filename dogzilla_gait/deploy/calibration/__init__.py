@@ -2,7 +2,8 @@
 
 :mod:`.kinematic_session` (``--kinematics``: foot commands and the servo angles the
 firmware chose), :mod:`.servo_session` (``--stand`` / ``--floor``: servo commands and
-their read-backs) and the command (:mod:`.commands`). Their logs' schemas are in
+their read-backs); the ``calibrate`` command is
+:mod:`dogzilla_gait.deploy.commands.calibrate`. Their logs' schemas are in
 :mod:`dogzilla_gait.deploy.log_schemas`.
 """
 

@@ -57,7 +57,7 @@ def request_segments(request: DeployRequest) -> List[Segment]:
     return [Segment(twist, duration)]
 
 
-def _check_request(request: DeployRequest) -> None:
+def refuse_unrunnable(request: DeployRequest) -> None:
     """Refuse what a command policy cannot run with (one line: cause and fix)."""
     if request.gait:
         raise ConfigError(
@@ -74,12 +74,6 @@ def _check_request(request: DeployRequest) -> None:
             "--log records an open-loop replay; a command policy decides every half cycle",
             "drop --log",
         )
-    if not request.heading_hold:
-        raise ConfigError(
-            "--no-heading-hold is a steering table's: the command policy observes the "
-            "heading error itself",
-            "drop --no-heading-hold",
-        )
     if request.period_s is not None and abs(request.period_s - PERIOD_S) > 1e-9:
         raise ParameterError(
             f"--period {request.period_s:g}: the command policy streams at {PERIOD_S:g} s, "
@@ -88,7 +82,7 @@ def _check_request(request: DeployRequest) -> None:
         )
 
 
-def _check_model(policy: ActorPolicy, calibration: Any, allow_mismatch: bool) -> None:
+def check_model(policy: ActorPolicy, calibration: Any, allow_mismatch: bool) -> None:
     """The policy's model hash against this install's (``--calibration``'s model if given)."""
     from dogzilla_gait.policies.actor import check_model_hash
     from dogzilla_gait.policies.gait_file import model_hash
@@ -125,10 +119,10 @@ def deploy_command_policy(request: DeployRequest, calibration: Any = None) -> in
         raise ConfigError("no policy file given", "pass --policy POLICY.npz")
     policy = load_policy(request.policy)
     box = command_box(policy)
-    _check_request(request)
+    refuse_unrunnable(request)
     segments = request_segments(request)
     require_in_box(segments, box, request.path or "the command")
-    _check_model(policy, calibration, request.allow_model_mismatch)
+    check_model(policy, calibration, request.allow_model_mismatch)
     latency = latency_of(calibration)
 
     def make_plan(stance_mm: Any = (0.0, 0.0, 105.0)) -> CommandPlan:
@@ -139,6 +133,7 @@ def deploy_command_policy(request: DeployRequest, calibration: Any = None) -> in
             stance_mm=stance_mm,
             latency_s=latency,
             calibration=calibration,
+            heading_hold=request.heading_hold,
         )
 
     plan = make_plan()  # checked before any port is opened

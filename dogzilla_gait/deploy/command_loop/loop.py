@@ -19,13 +19,16 @@
    A read that missed its window leaves the decision on the tick before's reading (its
    own time: the yaw rate and the reference stay honest).
 
-The first half cycle's gait is decided before the schedule starts, from the env's reset
-observation on the reading after the stand; the ramp in is that gait's, its amplitude
-rising from the stance by a smoothstep, and the reference heading starts at the yaw read
-on the ramp's last tick. After the last half cycle the ramp out runs the last gait down to
-the stance. Stop and stand on every way out (the replay's machinery); a policy output or
-observation that is not finite (NotFiniteError), or a target that breaks a limit, stops
-the run there (stop and stand sent) and raises SafetyError.
+Each half cycle's command is asked of the plan's source as the half cycle is decided (a
+schedule, or ``drive``'s keys, read after every tick by ``plan.on_tick``). The first half
+cycle's gait is decided before the schedule starts, from the env's reset observation on
+the reading after the stand; the ramp in is that gait's, its amplitude rising from the
+stance by a smoothstep, and the reference heading starts at the yaw read on the ramp's
+last tick. When the source has no command for the next half cycle (the schedule's end,
+``q``), the ramp out runs the last gait down to the stance. Stop and stand on every way
+out (the replay's machinery); a policy output or observation that is not finite
+(NotFiniteError), or a target that breaks a limit, stops the run there (stop and stand
+sent) and raises SafetyError.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Dict, List, Optional, Tuple
+from typing import Callable, List, Optional, Tuple
 
 import numpy as np
 
@@ -54,6 +57,7 @@ from dogzilla_gait.deploy.command_loop.plan import (
     command_tick_budget,
     decode_imu,
     gait_feet,
+    gait_ticks,
     ramp_in_feet,
     ramp_out_feet,
 )
@@ -76,6 +80,7 @@ from dogzilla_gait.deploy.wire.halt import Halt
 from dogzilla_gait.errors import SafetyError
 from dogzilla_gait.policies import command_gait
 from dogzilla_gait.policies.kinematics import servo_to_joint
+from dogzilla_gait.policies.steer import Twist
 
 __all__ = ["CommandReport", "run_command_loop"]
 
@@ -210,11 +215,9 @@ class _Stream:
         self.first = ImuReading((0.0, 0.0, 0.0), -plan.n_ramp)
         self.step: CommandStep = plan.step()
         self.previous = _start_pose(driver, plan)
-        # gait tick of each half cycle's last sample -> the half cycle decided after it
-        self.deciding: Dict[int, int] = {
-            int(command_gait.half_cycle_ticks(h - 1, plan.period_s)[-1]): h
-            for h in range(1, plan.n_halves + 1)
-        }
+        self.half = 1  # the half cycle decided next, on the last tick of the one before
+        self.deciding_tick = int(command_gait.half_cycle_ticks(0, plan.period_s)[-1])
+        self.ended = False  # the ramp out is in the frames
 
     def _extend(self, feet_mm: np.ndarray) -> None:
         try:
@@ -225,15 +228,17 @@ class _Stream:
         except SafetyError as exc:
             raise Halt(exc) from None
         self.frames.extend(frames)
+        if self.plan.n_halves is None:  # open-ended: the samples known so far
+            self.report.planned = len(self.frames)
 
-    def _decide(self, half: int, reading: ImuReading) -> Decision:
+    def _decide(self, half: int, reading: ImuReading, command: Twist) -> Decision:
         """The decision (observation, actor, gait: what a decision costs, timed)."""
         start = self.clock()
         try:
             if half == 0:
-                decision = self.step.first(reading)
+                decision = self.step.first(reading, command)
             else:
-                decision = self.step.next(half, reading)
+                decision = self.step.next(half, reading, command)
         except SafetyError as exc:  # NotFiniteError: nothing derived from it is sent
             raise Halt(exc) from None
         self.report.record(decision, self.clock() - start)
@@ -243,7 +248,8 @@ class _Stream:
     def start(self, first: ImuReading) -> None:
         """The first half cycle's gait, its ramp in and its samples."""
         self.first = first
-        decision = self._decide(0, first)
+        command = self.plan.commands.command(0)
+        decision = self._decide(0, first, Twist() if command is None else command)
         ticks = command_gait.half_cycle_ticks(0, self.plan.period_s)
         plan = self.plan
         self._extend(
@@ -256,22 +262,26 @@ class _Stream:
         )
 
     def after(self, tick: int, reading: ImuReading) -> None:
-        """After gait tick ``tick``'s reads: anchor the heading, or decide the next half."""
+        """After gait tick ``tick``'s reads: anchor the heading, or decide the next half
+        (or, when the commands have ended, append the ramp out)."""
         if tick == -1:
             self.step.anchor(reading)
-        half = self.deciding.get(tick)
-        if half is None:
+        if self.ended or tick != self.deciding_tick:
             return
         if reading.tick != tick:
             self.report.stale_decisions += 1
-        plan = self.plan
-        if half < plan.n_halves:
-            decision = self._decide(half, reading)
-            self._extend(gait_feet(decision.gait, command_gait.half_cycle_ticks(half)))
-        else:
+        plan, half = self.plan, self.half
+        command = plan.commands.command(half)
+        if command is None:
             gait = self.step.gait
             assert gait is not None
-            self._extend(ramp_out_feet(gait, plan.n_gait, plan.n_ramp, plan.stance_mm))
+            self._extend(ramp_out_feet(gait, gait_ticks(half), plan.n_ramp, plan.stance_mm))
+            self.ended = True
+            return
+        decision = self._decide(half, reading, command)
+        ticks = command_gait.half_cycle_ticks(half, plan.period_s)
+        self._extend(gait_feet(decision.gait, ticks))
+        self.half, self.deciding_tick = half + 1, int(ticks[-1])
 
 
 def _start_pose(driver: Dogzilla, plan: CommandPlan) -> Optional[Tuple[np.ndarray, np.ndarray]]:
@@ -301,13 +311,14 @@ def _ticks(
     reading = stream.first
     stale = 0
     t0 = clock() + lead_s
-    for k in range(plan.n_samples):
+    k = 0
+    while True:
         deadline = t0 + k * period
         _wait_for(deadline, watch, dog, sleep)
         report.send_times.append(driver.write_frames(stream.frames[k]))
         report.deadlines.append(deadline)
         report.sent = k + 1
-        if k + 1 == plan.n_samples:
+        if stream.ended and k + 1 == len(stream.frames):
             break
         watch.fresh = None
         watch.beat_by(deadline + period - SEND_MARGIN_S, dog)
@@ -319,3 +330,6 @@ def _ticks(
             if stale > stale_limit:
                 raise _LinkLost(f"the robot left the IMU reads unanswered for {stale} ticks")
         stream.after(tick, reading)
+        if plan.on_tick is not None:
+            plan.on_tick(k, report)
+        k += 1

@@ -13,12 +13,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, List, Optional, Sequence, Tuple
+from typing import Any, Callable, List, Optional, Protocol, Sequence, Tuple
 
 import numpy as np
 
 from dogzilla_gait.deploy.closed_loop.plan import SensorRead, tick_link_budget
 from dogzilla_gait.deploy.replay.plan import PHASE_GAIT, ReplayPlan, require_safe
+from dogzilla_gait.deploy.steering.heading import HeadingHold
 from dogzilla_gait.deploy.steering.schedule import Segment
 from dogzilla_gait.deploy.wire import bytemaps, registers
 from dogzilla_gait.deploy.wire.frames import (
@@ -282,14 +283,22 @@ class CommandStep:
 
     Attributes:
         policy: the exported actor.
-        commands: the command of every half cycle.
         latency_s: the command latency the observation reports, s.
+        gait: the gait decided last (None before the first decision).
+        command: the command of the half cycle decided last.
+        hold: heading hold (None: the policy sees the commands as asked). Its PI on the
+            heading error adds a yaw-rate correction to the command the policy sees,
+            inside ``wz_box``: an outer loop the env never runs, so a heading lost over a
+            path's turns is walked back (the policy tracks yaw rate, not heading).
+        wz_box: the policy's yaw-rate range, rad/s (the correction's room).
     """
 
     policy: ActorPolicy
-    commands: Sequence[Twist]
     latency_s: float = 0.0
+    hold: Optional[HeadingHold] = None
+    wz_box: Tuple[float, float] = (-math.inf, math.inf)
     gait: Optional[command_gait.HalfGait] = None
+    command: Twist = field(default_factory=Twist)
     prev_action: np.ndarray = field(
         default_factory=lambda: np.zeros(command_gait.ACTION_SIZE, np.float32)
     )
@@ -301,27 +310,44 @@ class CommandStep:
         """The heading to hold from here: the reference starts at this reading's yaw."""
         self._yaw_deg = self._reference_deg = float(reading.imu_deg[2])
         self._read_tick = reading.tick
+        if self.hold is not None:
+            self.hold = HeadingHold(self.hold.gains)
+            self.hold.start(self._reference_deg)
 
-    def first(self, reading: ImuReading) -> Decision:
-        """The first half cycle's gait, from the env's reset observation (no yaw change,
-        no heading error, phase 0, no previous action)."""
+    def seen(self, command: Twist, reading: ImuReading, interval_s: float) -> Twist:
+        """The command the policy is given: ``command``, its yaw rate corrected by heading
+        hold (when on) from ``reading``'s yaw against the reference."""
+        if self.hold is None:
+            return command
+        self.hold.reference_deg = self._reference_deg
+        wz = command.wz_radps
+        room = (self.wz_box[0] - wz, self.wz_box[1] - wz)
+        correction = self.hold.update(float(reading.imu_deg[2]), interval_s, room)
+        return Twist(command.vx_mps, command.vy_mps, wz + correction)
+
+    def first(self, reading: ImuReading, command: Twist) -> Decision:
+        """The first half cycle's gait for ``command``, from the env's reset observation
+        (no yaw change, no heading error, phase 0, no previous action)."""
         self.anchor(reading)
-        return self._decide(0, reading, command_gait.HALF_S)
+        return self._decide(0, reading, command_gait.HALF_S, command)
 
-    def next(self, half: int, reading: ImuReading) -> Decision:
-        """Half cycle ``half``'s gait (``half`` >= 1), from ``reading``, taken one tick
-        before the half cycle that ran ends (or earlier when that read was lost)."""
+    def next(self, half: int, reading: ImuReading, command: Twist) -> Decision:
+        """Half cycle ``half``'s gait for ``command`` (``half`` >= 1), from ``reading``,
+        taken one tick before the half cycle that ran ends (or earlier when that read was
+        lost)."""
         interval_s = max((reading.tick - self._read_tick) * PERIOD_S, PERIOD_S)
         # The reference: the yaw rate commanded meanwhile, integrated from the last read.
-        wz = self.commands[half - 1].wz_radps
+        wz = self.command.wz_radps
         self._reference_deg = command_obs.advance_reference_deg(self._reference_deg, wz, interval_s)
-        return self._decide(half, reading, interval_s)
+        return self._decide(half, reading, interval_s, command)
 
-    def _decide(self, half: int, reading: ImuReading, interval_s: float) -> Decision:
-        command = self.commands[half]
+    def _decide(
+        self, half: int, reading: ImuReading, interval_s: float, command: Twist
+    ) -> Decision:
         first_tick = int(command_gait.half_cycle_ticks(half, PERIOD_S)[0])
+        seen = self.seen(command, reading, interval_s) if half > 0 else command
         obs = command_obs.command_observation(
-            (command.vx_mps, command.vy_mps, command.wz_radps),
+            (seen.vx_mps, seen.vy_mps, seen.wz_radps),
             reading.imu_deg,
             self._yaw_deg,
             self._reference_deg,
@@ -333,7 +359,8 @@ class CommandStep:
         with np.errstate(all="ignore"):  # an overflow is a NotFiniteError, not a warning
             action = np.asarray(self.policy.act(obs), dtype=np.float32)  # as the env keeps it
         action = np.minimum(np.maximum(action, -1.0), 1.0)
-        self.gait = command_gait.half_cycle_gait(command, action, self.gait)
+        self.gait = command_gait.half_cycle_gait(seen, action, self.gait)
+        self.command = command
         self.prev_action = action
         self._yaw_deg = float(reading.imu_deg[2])
         self._read_tick = reading.tick
@@ -343,25 +370,58 @@ class CommandStep:
 # ---------------------------------------------------------------------------------------
 # the plan, checked before the port opens
 # ---------------------------------------------------------------------------------------
+class CommandSource(Protocol):
+    """Where each half cycle's command comes from: a schedule, or the keys of ``drive``."""
+
+    @property
+    def n_halves(self) -> Optional[int]:
+        """Half cycles the run decides (None: until :meth:`command` says None)."""
+
+    def command(self, half: int) -> Optional[Twist]:
+        """The command of half cycle ``half``, asked when it is decided (None: ramp out)."""
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """A fixed schedule: the command of every half cycle (:func:`half_commands`)."""
+
+    commands: Tuple[Twist, ...]
+
+    @property
+    def n_halves(self) -> Optional[int]:
+        """Half cycles in the schedule."""
+        return len(self.commands)
+
+    def command(self, half: int) -> Optional[Twist]:
+        """Half cycle ``half``'s command (None after the last)."""
+        return self.commands[half] if half < len(self.commands) else None
+
+
 @dataclass(frozen=True)
 class CommandPlan:
     """A command policy's run: ramp in, the half cycles, ramp out.
 
     Attributes:
         policy: the actor.
-        commands: the command of every half cycle.
+        commands: the command of every half cycle, asked as it is decided.
         n_ramp: samples of each ramp.
         stance_mm: where the ramps start and end, ``(4, 3)`` mm.
         latency_s: the command latency the observation reports, s.
         calibration: the robot's geometry and servo zero (None: the assumed ones).
+        on_tick: called after every tick's reads with (sample index, report): ``drive``'s
+            keys and status line (None: nothing).
+        heading_hold: correct the yaw rate the policy is given from the IMU heading
+            (:class:`CommandStep`'s ``hold``).
     """
 
     policy: ActorPolicy
-    commands: Tuple[Twist, ...]
+    commands: CommandSource
     n_ramp: int
     stance_mm: np.ndarray
     latency_s: float = 0.0
     calibration: Optional[Calibration] = None
+    on_tick: Optional[Callable[[int, Any], None]] = None
+    heading_hold: bool = False
 
     @property
     def period_s(self) -> float:
@@ -369,19 +429,15 @@ class CommandPlan:
         return PERIOD_S
 
     @property
-    def n_halves(self) -> int:
-        """Half cycles the policy decides."""
-        return len(self.commands)
-
-    @property
-    def n_gait(self) -> int:
-        """Samples of the half cycles."""
-        return gait_ticks(self.n_halves)
+    def n_halves(self) -> Optional[int]:
+        """Half cycles the policy decides (None: until the commands end)."""
+        return self.commands.n_halves
 
     @property
     def n_samples(self) -> int:
-        """Every sample the run sends."""
-        return 2 * self.n_ramp + self.n_gait
+        """Every sample the run sends (0: not known in advance)."""
+        n = self.n_halves
+        return 0 if n is None else 2 * self.n_ramp + gait_ticks(n)
 
     def sample_frames(self, mode: int, per_byte: bool) -> List[bytes]:
         """The frames of one sample (the budget's motion part)."""
@@ -389,7 +445,23 @@ class CommandPlan:
 
     def step(self) -> CommandStep:
         """A fresh decision state for this run."""
-        return CommandStep(self.policy, self.commands, self.latency_s)
+        hold = HeadingHold() if self.heading_hold else None
+        wz_box = command_box(self.policy)[2]
+        return CommandStep(self.policy, self.latency_s, hold=hold, wz_box=wz_box)
+
+
+def ramp_samples(ramp_s: float) -> int:
+    """Samples of a ramp of ``ramp_s``.
+
+    Raises:
+        ParameterError: a ramp that is not a time in (0, 10] s.
+    """
+    if not (math.isfinite(ramp_s) and 0.0 < ramp_s <= 10.0):
+        raise ParameterError(
+            f"--ramp {ramp_s:g} s: a command policy starts and ends on a ramp of (0, 10] s",
+            "e.g. --ramp 1",
+        )
+    return max(1, int(round(ramp_s / PERIOD_S)))
 
 
 def plan_command_loop(
@@ -400,9 +472,10 @@ def plan_command_loop(
     stance_mm: Any = (0.0, 0.0, 105.0),
     latency_s: float = 0.0,
     calibration: Optional[Calibration] = None,
+    heading_hold: bool = True,
 ) -> CommandPlan:
     """The run's plan; the ramps of the first and last command's nominal gait (the action
-    at the middle of its box) checked as a replay.
+    at the middle of its box) checked as a replay (:func:`require_ramps`).
 
     The gaits the policy chooses are safe by construction (:mod:`~dogzilla_gait.policies.
     command_gait`); on the robot each half cycle's samples and the ramps of the gaits it
@@ -412,31 +485,43 @@ def plan_command_loop(
         ParameterError: a ramp that is not a positive time.
         SafetyError: a nominal ramp breaks a limit or a servo step.
     """
-    if not (math.isfinite(ramp_s) and 0.0 < ramp_s <= 10.0):
-        raise ParameterError(
-            f"--ramp {ramp_s:g} s: a command policy starts and ends on a ramp of (0, 10] s",
-            "e.g. --ramp 1",
-        )
+    n_ramp = ramp_samples(ramp_s)
     commands = tuple(half_commands(segments))
-    n_ramp = max(1, int(round(ramp_s / PERIOD_S)))
     stance = np.broadcast_to(np.asarray(stance_mm, dtype=float), (4, 3)).copy()
-    plan = CommandPlan(policy, commands, n_ramp, stance, float(latency_s), calibration)
-    middle = np.zeros(command_gait.ACTION_SIZE)
-    first = command_gait.half_cycle_gait(commands[0], middle)
-    last = command_gait.half_cycle_gait(commands[-1], middle)
-    one_cycle = np.arange(int(round(command_gait.PERIOD_S / PERIOD_S)))
-    for feet in (
-        np.concatenate([ramp_in_feet(first, n_ramp, stance), gait_feet(first, one_cycle)]),
-        np.concatenate(
-            [
-                gait_feet(last, plan.n_gait - len(one_cycle) + one_cycle),
-                ramp_out_feet(last, plan.n_gait, n_ramp, stance),
-            ]
-        ),
-    ):
-        phases = np.full(len(feet), PHASE_GAIT)
-        require_safe(ReplayPlan(first.params, PERIOD_S, feet, phases, calibration=calibration))
+    plan = CommandPlan(
+        policy, Schedule(commands), n_ramp, stance, float(latency_s), calibration,
+        heading_hold=heading_hold,
+    )  # fmt: skip
+    end = gait_ticks(len(commands))
+    require_ramps(commands[0], [(commands[-1], end)], n_ramp, stance, calibration)
     return plan
+
+
+def require_ramps(
+    first: Twist,
+    lasts: Sequence[Tuple[Twist, int]],
+    n_ramp: int,
+    stance_mm: np.ndarray,
+    calibration: Optional[Calibration] = None,
+) -> None:
+    """Check, as a replay, the ramp into ``first``'s nominal gait (the action at the middle
+    of its box) with its first cycle, and for each (command, end tick) of ``lasts`` its
+    nominal gait's last cycle before the end tick with the ramp out from there.
+
+    Raises:
+        SafetyError: a nominal ramp breaks a limit or a servo step.
+    """
+    middle = np.zeros(command_gait.ACTION_SIZE)
+    one_cycle = np.arange(int(round(command_gait.PERIOD_S / PERIOD_S)))
+    gait = command_gait.half_cycle_gait(first, middle)
+    runs = [np.concatenate([ramp_in_feet(gait, n_ramp, stance_mm), gait_feet(gait, one_cycle)])]
+    for command, end in lasts:
+        gait = command_gait.half_cycle_gait(command, middle)
+        before = gait_feet(gait, end - len(one_cycle) + one_cycle)
+        runs.append(np.concatenate([before, ramp_out_feet(gait, end, n_ramp, stance_mm)]))
+    for feet in runs:
+        phases = np.full(len(feet), PHASE_GAIT)
+        require_safe(ReplayPlan(gait.params, PERIOD_S, feet, phases, calibration=calibration))
 
 
 def command_tick_budget(plan: CommandPlan, mode: int, per_byte: bool, baudrate: int) -> LinkBudget:

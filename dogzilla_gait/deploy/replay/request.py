@@ -1,8 +1,8 @@
 """What ``deploy`` is asked: :class:`DeployRequest`, plain values.
 
-The command line builds one at the edge (:func:`dogzilla_gait.deploy.commands.request_of`);
+The command line builds one at the edge (:func:`dogzilla_gait.deploy.commands.deploy.request_of`);
 Python callers build their own and hand it to
-:func:`~dogzilla_gait.deploy.commands.deploy_gait`, no ``argparse`` needed.
+:func:`~dogzilla_gait.deploy.commands.deploy.deploy_gait`, no ``argparse`` needed.
 """
 
 from __future__ import annotations

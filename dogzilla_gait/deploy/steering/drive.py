@@ -1,4 +1,4 @@
-"""``dogzilla-gait drive``: steer the robot from the keyboard with a steering table.
+"""``dogzilla-gait drive --table``: steer the robot from the keyboard with a steering table.
 
 The commands are the table's grid nodes: each key moves the *target* one node along an
 axis (:data:`~.keys.KEY_STEPS`), and at every cycle boundary the command moves one node
@@ -19,21 +19,24 @@ exceptions, the port lock), and the terminal is restored on each.
 
 from __future__ import annotations
 
-import argparse
 import os
 import signal
-import sys
 from dataclasses import dataclass
 from typing import Any, Dict, List, Optional, Tuple
 
-from dogzilla_gait.arguments import add
 from dogzilla_gait.deploy.replay.on_robot import check_model_hash, deploy_on_robot, say
-from dogzilla_gait.deploy.replay.plan import DEFAULT_RAMP_S
 from dogzilla_gait.deploy.replay.request import DeployRequest
 from dogzilla_gait.deploy.steering.corrections import HeadingCorrections, check_changes
 from dogzilla_gait.deploy.steering.cycles import MAX_BLENDS, Changes, CycleGait, describe
 from dogzilla_gait.deploy.steering.heading import HeadingHold
-from dogzilla_gait.deploy.steering.keys import ACTIONS, HELP, KEY_STEPS, key_mode, read_keys
+from dogzilla_gait.deploy.steering.keys import (
+    ACTIONS,
+    HELP,
+    KEY_STEPS,
+    key_mode,
+    read_keys,
+    redraw,
+)
 from dogzilla_gait.deploy.steering.loop import (
     SteeredReport,
     SteeredRun,
@@ -255,47 +258,6 @@ def status_line(commands: DriveCommands, report: SteeredReport) -> str:
     return f"command {describe(now)}{aim}  battery {battery} %  heading {heading} deg{note}"
 
 
-def configure_drive(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``drive``."""
-    parser.epilog = HELP
-    parser.add_argument("gait", metavar="TABLE.json", help="steering table (gait file version 2)")
-    add(parser, "--port")
-    parser.add_argument("--period", type=float, help="sample period, s (default: the table's)")
-    parser.add_argument("--ramp", type=float, default=DEFAULT_RAMP_S, help="ramp in/out, s")
-    parser.add_argument(
-        "--settle", type=float, default=DeployRequest.settle_s, help="wait after the stand, s"
-    )
-    add(parser, "--min-battery", default=DeployRequest.min_battery_pct)
-    parser.add_argument(
-        "--allow-model-mismatch", action="store_true", help="drive a table of another model"
-    )
-    parser.add_argument(
-        "--link-timeout", type=float, help="stop when the robot is silent this long, s"
-    )
-    add(parser, "--timeout")
-    parser.add_argument(
-        "--calibration", metavar="F.json", help="this robot's leg geometry and servo zero"
-    )
-    parser.add_argument(
-        "--no-heading-hold",
-        dest="heading_hold",
-        action="store_false",
-        help="do not correct the yaw rate from the IMU yaw (the commanded heading is held by"
-        " default)",
-    )
-
-
-def run_drive(args: argparse.Namespace) -> int:
-    """Check the whole grid, then drive from the keyboard."""
-    request = DeployRequest(
-        gait=args.gait, port=args.port, period_s=args.period, ramp_s=args.ramp,
-        settle_s=args.settle, min_battery_pct=args.min_battery,
-        allow_model_mismatch=args.allow_model_mismatch, link_timeout_s=args.link_timeout,
-        timeout_s=args.timeout, calibration=args.calibration, heading_hold=args.heading_hold,
-    )  # fmt: skip
-    return drive(request, sys.stdin.fileno())
-
-
 def drive(request: DeployRequest, key_fd: int) -> int:
     """Keyboard teleop of ``request.gait`` on ``request.port``, keys read from ``key_fd``.
 
@@ -395,7 +357,7 @@ def _plan_maker(
                 elif action == "interrupt":
                     os.kill(os.getpid(), signal.SIGINT)  # the driver's way out: stop, stand
             if k % STATUS_TICKS == 0:
-                _redraw(status_line(commands, report))
+                redraw(status_line(commands, report))
 
         def notes(report: SteeredReport) -> None:
             say("")  # the status line ends
@@ -409,15 +371,6 @@ def _plan_maker(
         )  # fmt: skip
 
     return make_plan
-
-
-def _redraw(line: str) -> None:
-    """The status line, redrawn in place; a terminal that has gone is not an error."""
-    try:
-        sys.stdout.write("\r" + line + "\x1b[K")
-        sys.stdout.flush()
-    except (OSError, ValueError):
-        pass
 
 
 def _check_ramps(

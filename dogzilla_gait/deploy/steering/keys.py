@@ -1,10 +1,12 @@
-"""``drive``'s keyboard: the keys, what each asks, and the terminal in key-at-a-time mode.
+"""``drive``'s keyboard: the keys, what each asks, the terminal in key-at-a-time mode, and
+the status line.
 
 :func:`parse_keys` turns the bytes a terminal sends into key names (pure: arrow keys come
 as the escape sequences ``ESC [ A`` .. ``ESC [ D``). :func:`key_mode` puts the terminal
 in a mode that hands over every key at once, without echo, and with Ctrl-C a key rather
 than a signal (so it stops the robot through the same way out as ``q``, only without the
-ramp), and restores the terminal on every way out of the ``with``.
+ramp), and restores the terminal on every way out of the ``with``. :func:`redraw` writes
+the one status line in place.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import os
 import select
+import sys
 import termios
 from typing import Dict, Iterator, List, Tuple
 
@@ -25,9 +28,9 @@ ACTIONS: Dict[str, str] = {" ": "stop", "q": "quit", "Q": "quit", "\x03": "inter
 ARROWS = {"A": "up", "B": "down", "C": "right", "D": "left"}
 HELP = (
     "keys: w / up and s / down step vx forward and back, a / left and d / right step the"
-    " yaw rate left and right, z and c side-step left and right (one table node per key),"
-    " space stops (zero command, still standing), q ramps out, stops and stands, Ctrl-C"
-    " stops and stands at once"
+    " yaw rate left and right, z and c side-step left and right (one table node, or one"
+    " step of the policy's command box, per key), space stops (zero command, still"
+    " standing), q ramps out, stops and stands, Ctrl-C stops and stands at once"
 )
 
 
@@ -80,3 +83,12 @@ def key_mode(fd: int) -> Iterator[None]:
         yield
     finally:
         termios.tcsetattr(fd, termios.TCSANOW, saved)
+
+
+def redraw(line: str) -> None:
+    """The status line, redrawn in place; a terminal that has gone is not an error."""
+    try:
+        sys.stdout.write("\r" + line + "\x1b[K")
+        sys.stdout.flush()
+    except (OSError, ValueError):
+        pass

@@ -1,4 +1,5 @@
-"""Sub-commands for studies shared by many machines: ``tune`` and ``study show``.
+"""``dogzilla-gait tune`` (PPO hyperparameters on short runs) and ``study show`` (what a
+shared Optuna study holds).
 
 Workers on any machine join one Optuna study by storage URL (PostgreSQL for several
 machines; an SQLite file for one)::
@@ -12,21 +13,18 @@ from __future__ import annotations
 
 import argparse
 import os
-import shlex
-import sys
 import time
 from pathlib import Path
 
 from dogzilla_gait.arguments import add
 from dogzilla_gait.atomic import undone_on_error
+from dogzilla_gait.commands.shared import EXIT_INTERRUPTED, add_set_argument, command_line
 from dogzilla_gait.errors import ConfigError
 
 
 def configure_tune(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``dogzilla-gait tune``."""
     parser.add_argument("--config", default="configs/tune.yaml", help="tune config (YAML)")
-    from dogzilla_gait.train.commands import add_set_argument
-
     add_set_argument(parser, "tune.n_timesteps=2000")
     parser.add_argument("--out", help="this worker's directory (default runs/tune-<time>-<pid>)")
     parser.add_argument("--storage", help="Optuna RDB URL (default: SQLite in --out)")
@@ -36,9 +34,7 @@ def configure_tune(parser: argparse.ArgumentParser) -> None:
 
 def run_tune(args: argparse.Namespace) -> int:
     """Tune PPO hyperparameters on short runs; write best_ppo.yaml."""
-    from dogzilla_gait.train.artifacts import new_run_dir
-    from dogzilla_gait.train.commands import EXIT_INTERRUPTED
-    from dogzilla_gait.train.stop import StopFlag, stop_on_sigint
+    from dogzilla_gait.train.run_dir import RunDir
     from dogzilla_gait.train.storage import safe_url
     from dogzilla_gait.train.tune import BEST_CONFIG_FILE, load_tune_config, open_tune_study
     from dogzilla_gait.train.tune import run_tune as tune
@@ -51,13 +47,14 @@ def run_tune(args: argparse.Namespace) -> int:
     name = args.study or config.tune.study
     n_trials = args.trials or config.tune.n_trials
     with undone_on_error(out):  # a storage or study that refuses the worker leaves no folder
-        new_run_dir(out)
+        run = RunDir.create(
+            out, config, command_line(), calibration=False, storage=safe_url(storage), study=name
+        )
         study = open_tune_study(config, storage, name)
     print(f"tune: study {name} on {safe_url(storage)}, {n_trials} trials, worker dir {out}")
-    stop = StopFlag()
-    command = " ".join(shlex.quote(a) for a in ["dogzilla-gait", *sys.argv[1:]])
-    with stop_on_sigint(stop, "stopping after the current trial"):
-        summary = tune(config, out, study, n_trials, command, stop=stop)
+    with run.stopping("stopping after the current trial") as stop:
+        summary = tune(config, out, study, n_trials, command_line(), stop=stop)
+    run.finish(summary["status"], summary={k: v for k, v in summary.items() if k != "status"})
     if "best_trial" in summary:
         print(
             f"tune: best trial {summary['best_trial']} score {summary['best_value']:.4f}: "

@@ -22,9 +22,6 @@ DEFAULT_GAIT = SHIPPED_GAITS / "thesis.json"
 SUMMARY_NAME = "summary.json"
 
 
-# ---------------------------------------------------------------------------------------
-# analyze
-# ---------------------------------------------------------------------------------------
 def configure_analyze(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``dogzilla-gait analyze``."""
     parser.add_argument("--out", required=True, help="directory for the PNGs and summary.json")

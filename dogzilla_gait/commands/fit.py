@@ -6,6 +6,10 @@ file's ``kinematics`` section (:mod:`dogzilla_gait.identify.kinematics`), servo 
 (:mod:`dogzilla_gait.identify.servos`, replayed on the geometry of ``--out``'s kinematics
 section if it has one). The section is merged into ``--out`` atomically: other sections
 of an existing file are kept.
+
+``bench kinematics`` and ``bench servos`` share fit's fitters: they fit hidden truths from
+simulated sessions, or from calibrate's sessions on a pty emulator of each truth
+(:mod:`dogzilla_gait.identify.recovery`), and print what was found.
 """
 
 from __future__ import annotations
@@ -218,9 +222,6 @@ def _fit_servos(request: ServoFitRequest) -> int:
     return 0
 
 
-# ---------------------------------------------------------------------------------------
-# bench kinematics: recovery of hidden truths
-# ---------------------------------------------------------------------------------------
 def configure_bench_kinematics(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``bench kinematics``."""
     add(
@@ -246,6 +247,7 @@ def run_bench_kinematics(args: argparse.Namespace) -> int:
         fit_kinematics,
         simulate_pairs,
     )
+    from dogzilla_gait.identify.recovery import kinematic_session_pairs
 
     if args.sim and not args.wire:
         raise ConfigError("--sim needs --wire", "add --wire, or drop --sim")
@@ -257,7 +259,7 @@ def run_bench_kinematics(args: argparse.Namespace) -> int:
     print("|---|---|---|---|---|---|---|---|")
     worst = [0.0, 0.0]
     for name, truth in BENCH_TRUTHS:
-        pairs = _session_pairs(truth, plan, args.sim) if args.wire else None
+        pairs = kinematic_session_pairs(truth, plan, args.sim) if args.wire else None
         if pairs is None:
             pairs = simulate_pairs(truth, plan.poses_mm)
         k = fit_kinematics(pairs).kinematics
@@ -281,38 +283,6 @@ def run_bench_kinematics(args: argparse.Namespace) -> int:
         )
     print(f"worst error: {worst[0]:.2f} mm, {worst[1]:.2f} deg")
     return 0
-
-
-def _session_pairs(truth: Any, plan: Any, sim: bool) -> Any:
-    """Run calibrate's session on a pty emulator of ``truth``; the pairs of its log."""
-    import io
-    import tempfile
-    from pathlib import Path
-
-    from dogzilla_gait.deploy.calibration import kinematic_session as session
-    from dogzilla_gait.deploy.log_schemas import KINEMATICS_LOG
-    from dogzilla_gait.identify.kinematics import load_kinematic_logs
-    from dogzilla_gait.policies.calibration_data import Calibration
-
-    header = {"type": "header", "schema_version": KINEMATICS_LOG.version,
-              "kind": KINEMATICS_LOG.kind}  # fmt: skip
-    with tempfile.TemporaryDirectory() as folder:
-        buffer = io.StringIO()
-        _on_emulator(Calibration(truth), sim, session.run_kinematics, plan, buffer, header)
-        (Path(folder) / KINEMATICS_LOG.file_name).write_text(buffer.getvalue())
-        return load_kinematic_logs([folder])
-
-
-# ---------------------------------------------------------------------------------------
-# bench servos: recovery of hidden servo truths
-# ---------------------------------------------------------------------------------------
-# What a recovered servo must meet, per session mode: delay error (s), kp and kv + damping
-# relative error, held-out RMSE cut. On the floor the body loads the legs and the steps
-# are smaller, so the bounds are looser.
-SERVO_TOLERANCES: Dict[str, Tuple[float, float, float]] = {
-    "stand": (0.008, 0.15, 3.0),
-    "floor": (0.015, 0.30, 2.0),
-}
 
 
 def configure_bench_servos(parser: argparse.ArgumentParser) -> None:
@@ -353,44 +323,6 @@ def configure_bench_servos(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def servo_criterion(mode: str) -> str:
-    """The requirement a recovered servo meets in ``mode``, in words (SERVO_TOLERANCES)."""
-    delay_s, gain, cut = SERVO_TOLERANCES[mode]
-    return (
-        f"{mode}: delay within {1000 * delay_s:g} ms, kp and kv + damping within "
-        f"{100 * gain:g} %, held-out RMSE cut at least {cut:g}x"
-    )
-
-
-def servo_row(name: str, seed: int, truth: Any, fit: Any, mode: str) -> Dict[str, Any]:
-    """One bench case: the thigh's truth, fit and errors, and whether it meets the
-    requirement of ``mode`` (:func:`servo_criterion`) on every joint kind's delay."""
-    from dogzilla_gait.identify.servos import gain_errors
-
-    delay_tol_s, gain_tol, cut_min = SERVO_TOLERANCES[mode]
-    t, f = truth.thigh, fit.servos.thigh
-    err = gain_errors(f, t)
-    delay_err = max(abs(k.delay_s - t.delay_s) for k in fit.servos.kinds())
-    cut = fit.rmse_before_rad / max(fit.rmse_after_rad, 1e-12)
-    return {
-        "truth": name,
-        "seed": seed,
-        "kp": [t.kp, f.kp, err["kp"]],
-        "kv": [t.kv, f.kv, err["kv"]],
-        "kv_plus_damping_err": err["kv+damping"],
-        "armature": [t.armature, f.armature, f.armature / t.armature - 1.0],
-        "delay_s": [t.delay_s, f.delay_s, delay_err],
-        "deadband_rad": [t.deadband_rad, f.deadband_rad],
-        "rmse_before_rad": fit.rmse_before_rad,
-        "rmse_after_rad": fit.rmse_after_rad,
-        "passed": bool(
-            delay_err <= delay_tol_s
-            and max(abs(err["kp"]), abs(err["kv+damping"])) <= gain_tol
-            and cut >= cut_min
-        ),
-    }
-
-
 def _servo_line(row: Dict[str, Any]) -> str:
     kp, kv, arm, delay = row["kp"], row["kv"], row["armature"], row["delay_s"]
     before, after = row["rmse_before_rad"], row["rmse_after_rad"]
@@ -408,7 +340,8 @@ def _servo_line(row: Dict[str, Any]) -> str:
 
 def run_bench_servos(args: argparse.Namespace) -> int:
     """Fit every bench truth (and seed), print truth, recovered value, error and RMSE, and
-    the pass rate against :func:`servo_criterion`; ``--json`` keeps them with provenance."""
+    the pass rate against :func:`~dogzilla_gait.identify.recovery.servo_criterion`;
+    ``--json`` keeps them with provenance."""
     import tempfile
     from pathlib import Path
 
@@ -417,6 +350,7 @@ def run_bench_servos(args: argparse.Namespace) -> int:
     from dogzilla_gait.deploy.wire.firmware import stand_servo_deg
     from dogzilla_gait.errors import ArtifactError
     from dogzilla_gait.identify import servo_logs, servo_sim, servos
+    from dogzilla_gait.identify.recovery import servo_criterion, servo_row, servo_session_log
     from dogzilla_gait.provenance import bench_record
 
     for flag in ("generations", "restarts", "seeds"):
@@ -441,7 +375,7 @@ def run_bench_servos(args: argparse.Namespace) -> int:
         for seed in seeds:
             with tempfile.TemporaryDirectory() as folder:
                 if args.wire:
-                    _servo_session(truth, plan, Path(folder))
+                    servo_session_log(truth, plan, Path(folder))
                 else:
                     servo_sim.simulate_session(
                         truth, plan, Path(folder) / "servos.jsonl", seed=seed
@@ -464,33 +398,3 @@ def run_bench_servos(args: argparse.Namespace) -> int:
         write_json_atomic(args.json, record)
         print(f"wrote {args.json}")
     return 0
-
-
-def _servo_session(truth: Any, plan: Any, folder: Any) -> None:
-    """Run calibrate's servo session (``plan.mode``: stand lifted, floor standing) on a pty
-    emulator whose servos are ``truth``."""
-    from dogzilla_gait.deploy.calibration import servo_session as session
-    from dogzilla_gait.deploy.log_schemas import SERVO_LOG
-    from dogzilla_gait.policies.calibration_data import Calibration
-
-    header = {"type": "header", "schema_version": SERVO_LOG.version,
-              "kind": SERVO_LOG.kind, "mode": plan.mode, "plan": plan.describe()}  # fmt: skip
-    with open(folder / SERVO_LOG.file_name, "w", encoding="utf-8") as log:
-        _on_emulator(Calibration(servos=truth), True, session.run_servos, plan, log, header,
-                     lifted=plan.mode == "stand")  # fmt: skip
-
-
-def _on_emulator(
-    truth: Any, sim: bool, run: Any, plan: Any, log: Any, header: Any, lifted: bool = True
-) -> None:
-    """Run one of calibrate's sessions (``run``) through a pty emulator of a robot (lifted,
-    or standing on the floor) whose calibration is ``truth``: its MuJoCo body (handed in, as
-    ``emulate --sim`` does) or, without ``sim``, its firmware kinematics alone."""
-    from dogzilla_gait.deploy.wire.driver import Dogzilla
-    from dogzilla_gait.emulator.pty_emulator import PtyEmulator
-    from dogzilla_gait.emulator.virtual_robot import VirtualDogzilla, make_body
-    from dogzilla_gait.envs.emulated_body import SimBody
-
-    body = make_body("sim" if sim else "kinematic", truth, lifted=lifted, sim_body=SimBody)
-    with PtyEmulator(VirtualDogzilla(body)) as emu, Dogzilla(emu.path) as dog:
-        run(dog, plan, log, header)

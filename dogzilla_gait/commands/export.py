@@ -1,4 +1,5 @@
-"""``dogzilla-gait export RUN_DIR --out gait.json``: a run's deployable gait file.
+"""``dogzilla-gait export RUN_DIR --out gait.json``: a run's deployable gait file (and,
+with ``--policy``, its policy file: :mod:`dogzilla_gait.train.policy_export`).
 
 A policy chooses the gait parameters every cycle; the robot replays one fixed gait per
 target speed. The export is the computation training already uses for the run's
@@ -59,7 +60,7 @@ SUMMARY_COLUMNS = (
 def run_export(args: argparse.Namespace) -> int:
     """Write the deployable gait file (``configs/gaits/*.json``) and/or policy file of a run."""
     from dogzilla_gait.atomic import write_json_atomic
-    from dogzilla_gait.evaluation.commands import load_trained_run
+    from dogzilla_gait.evaluation.subjects import load_trained_run
     from dogzilla_gait.policies.gait_file import gait_file_from_dict
 
     if args.out is None and args.policy is None:
@@ -81,7 +82,7 @@ def run_export(args: argparse.Namespace) -> int:
         run_dir, which=args.model, fix="pass a directory made by `dogzilla-gait train`"
     )
     if args.out is not None:  # before anything is written
-        from dogzilla_gait.evaluation.commands import require_cycle_policy
+        from dogzilla_gait.evaluation.subjects import require_cycle_policy
 
         require_cycle_policy(run, "export --out")
     if args.policy is not None:  # seconds, before the gait export's evaluations

@@ -1,8 +1,9 @@
-"""``dogzilla-gait emulate``: a virtual DOGZILLA speaking the wire protocol on a pty.
+"""``dogzilla-gait emulate``: a virtual DOGZILLA (:mod:`dogzilla_gait.emulator`) speaking
+the wire protocol on a pty.
 
-Only numpy, :mod:`dogzilla_gait.policies` and deploy's wire are imported here; ``--sim``'s
-MuJoCo body is built by the CLI and handed in (``sim_body``), so the emulator never
-imports a simulator.
+Only numpy, :mod:`dogzilla_gait.policies`, deploy's wire and the emulator are imported
+here; ``--sim``'s MuJoCo body is built by the CLI and handed in (``sim_body``), so the
+command runs on an install without the simulator.
 """
 
 from __future__ import annotations
@@ -20,9 +21,6 @@ from dogzilla_gait.arguments import add
 from dogzilla_gait.errors import ArtifactError, ConfigError
 
 
-# ---------------------------------------------------------------------------------------
-# emulate
-# ---------------------------------------------------------------------------------------
 def configure_emulate(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``emulate``."""
     from dogzilla_gait.emulator.pty_emulator import FAULT_DIRECTIONS

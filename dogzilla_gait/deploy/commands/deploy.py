@@ -4,7 +4,7 @@
 :class:`~dogzilla_gait.deploy.replay.request.DeployRequest` and hands it to
 :func:`deploy_gait`, which Python callers may call as well. Only numpy, pyserial and
 :mod:`dogzilla_gait.policies` are imported: it runs on the robot's Raspberry Pi without
-MuJoCo, gymnasium or torch (``emulate`` is :mod:`dogzilla_gait.emulator.commands`, on the
+MuJoCo, gymnasium or torch (``emulate`` is :mod:`dogzilla_gait.commands.emulate`, on the
 PC).
 """
 
