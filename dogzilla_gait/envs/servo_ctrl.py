@@ -82,16 +82,25 @@ def step_mean_ctrl(
     at_knots = np.concatenate(
         [np.zeros((1, excess.shape[1])), np.cumsum(excess[:-1] * np.diff(cmd_t)[:, None], axis=0)]
     )
-    columns = np.arange(excess.shape[1])[None, :]
+    delays, column_delay = np.unique(
+        np.broadcast_to(np.asarray(delay_s, dtype=float), (excess.shape[1],)), return_inverse=True
+    )
+    step_t = np.asarray(step_t, dtype=float)
 
-    def integral(x: np.ndarray) -> np.ndarray:
+    def integral(x: np.ndarray, cols: np.ndarray) -> np.ndarray:
         i = np.searchsorted(cmd_t, x, "right") - 1
         j = np.maximum(i, 0)
-        inside = at_knots[j, columns] + excess[j, columns] * (x - cmd_t[j])
-        return np.where(i >= 0, inside, 0.0)
+        inside = at_knots[j][:, cols] + excess[j][:, cols] * (x - cmd_t[j])[:, None]
+        return np.where(i[:, None] >= 0, inside, 0.0)
 
-    start = np.asarray(step_t, dtype=float)[:, None] - np.asarray(delay_s, dtype=float)[None, :]
-    return np.asarray(prior, dtype=float)[None, :] + (integral(start + dt) - integral(start)) / dt
+    out = np.empty((step_t.size, excess.shape[1]))
+    # Columns of one delay share their lookups into cmd_t (one delay per candidate in a
+    # batch of shared fits): each distinct delay is searched once, whole rows gathered.
+    for d, delay in enumerate(delays):
+        cols = np.flatnonzero(column_delay.reshape(-1) == d)
+        start = step_t - delay
+        out[:, cols] = (integral(start + dt, cols) - integral(start, cols)) / dt
+    return np.asarray(prior, dtype=float)[None, :] + out
 
 
 def rate_limit_ctrl(

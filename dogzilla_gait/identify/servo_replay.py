@@ -1,6 +1,6 @@
 """Replaying logged servo commands in MuJoCo, for a batch of servo parameter sets.
 
-The model (base held in the air for ``--stand``: ``load_model(lifted=True)``; on the
+The model (:func:`replay_model`: the base fixed in the air for ``--stand``; on the
 floor for ``--floor``) is sent the logged commands at their logged send times through
 the servo model of :mod:`dogzilla_gait.envs.model` (native kp, kv, damping,
 frictionloss, armature; delay, slew limit and deadband on the ctrl path, the pieces of
@@ -34,6 +34,31 @@ def servo_overrides(servos: Servos) -> Dict[str, np.ndarray]:
     return {key: model_lib.servo_arrays(servos, key) for key in SERVO_KEYS}
 
 
+def replay_model(mode: str, kinematics: Kinematics) -> mujoco.MjModel:
+    """The model a session is replayed in: the robot of ``kinematics``, its sensors off.
+
+    On a stand (``mode == "stand"``) the base is fixed in the air at
+    :data:`~dogzilla_gait.envs.model.LIFT_HEIGHT_M` with no free joint and no contacts:
+    a stand is rigid and the hanging legs touch nothing, and without the weld's six
+    constraint rows and the collision pass a step costs half. The replay reads joint
+    angles only, so the sensors are not computed (that changes no state).
+    """
+    calibration = Calibration(kinematics)
+    if mode == "stand":
+        spec = model_lib.load_spec()
+        model_lib.prepare_spec(spec, calibration)
+        spec.delete(spec.joint(consts.ROOT_JOINT))
+        spec.body(consts.ROOT_BODY).pos = [0.0, 0.0, model_lib.LIFT_HEIGHT_M]
+        for key in spec.keys:  # the keyframes keep their joint part
+            key.qpos, key.qvel = list(key.qpos)[7:], list(key.qvel)[6:]
+        model = spec.compile()
+        model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    else:
+        model = model_lib.load_model(calibration=calibration)
+    model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_SENSOR
+    return model
+
+
 class Replay:
     """The model that replays logged segments, for a batch of servo parameter sets.
 
@@ -43,13 +68,19 @@ class Replay:
         batch: parameter sets rolled out at once.
         threads: rollouts run in parallel (one ``MjData`` each); the results do not
             depend on it, nor on a candidate's place in the batch (a test checks).
+        model: the model to replay in (default :func:`replay_model`).
     """
 
-    def __init__(self, mode: str, kinematics: Kinematics, batch: int, threads: int = 1) -> None:
+    def __init__(
+        self,
+        mode: str,
+        kinematics: Kinematics,
+        batch: int,
+        threads: int = 1,
+        model: Optional[mujoco.MjModel] = None,
+    ) -> None:
         self.kinematics = kinematics
-        self.model = model_lib.load_model(
-            calibration=Calibration(kinematics), lifted=mode == "stand"
-        )
+        self.model = replay_model(mode, kinematics) if model is None else model
         self.ids = consts.lookup_ids(self.model)
         self.models = [copy.deepcopy(self.model) for _ in range(batch)]
         self.data = mujoco.MjData(self.model)

@@ -25,7 +25,10 @@ deadband linear), one set shared by every joint or one per joint kind. The searc
    apart along those two axes than a local step crosses.
 
 The lowest of the polished points is the fit. All candidates of a generation are rolled
-out at once (``mujoco.rollout`` over one model copy each, on every CPU).
+out at once (``mujoco.rollout`` over one model copy each), and the runs that do not
+depend on each other (the short runs of both passes, the two refinements, the polishes,
+the bootstrap refits) run side by side, one on each CPU (:func:`side_by_side`), so the
+work between rollouts does not leave a CPU idle.
 
 kp, kv + damping and friction are searched relative to the armature (:func:`_scaled`):
 scaled together they leave a servo's response almost unchanged. Each session is replayed
@@ -47,8 +50,9 @@ from __future__ import annotations
 import datetime
 import logging
 import os
+import threading
 from dataclasses import dataclass, field
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -304,7 +308,7 @@ def hops(point: np.ndarray) -> List[np.ndarray]:
 
 
 def _restarts(
-    replay: Replay,
+    replays: Sequence[Replay],
     windows: Sequence[Window],
     weights: np.ndarray,
     sharing: str,
@@ -318,7 +322,7 @@ def _restarts(
     (``generations // 2``) from ``start`` and from ``restarts - 1`` copies of it moved
     along the armature axis (:func:`valley_starts`), then the pass's best run on for
     ``generations`` at a third of the step size. Returns the best point, its cost, the
-    evaluations and every run's end.
+    evaluations and every run's end (each pass's short runs, then its refined run).
 
     The cost has a second valley, stiffer, more damped and faster servos: above about
     10 rad/s a large step is held to the same speed by the torque limit and the joint
@@ -326,46 +330,143 @@ def _restarts(
     friction. Short runs find the valleys; only the best is refined. Which valley a
     run ends in depends on its population as well as on its start, and neither
     population reaches the truth's narrow basin on every log, so both passes run.
+    The runs are independent but for each refinement, which waits for its pass's short
+    runs: they run side by side on ``replays`` (:func:`side_by_side`), the larger
+    population's pass first, so that its longer refinement starts while the other
+    pass's short runs go on.
     """
+    sizes = populations(population)
+    starts = valley_starts(start, restarts)
+    order = sorted(range(len(sizes)), key=lambda p: -sizes[p])  # the larger pass first
+    jobs: List[Callable[[Replay, List[Any]], Any]] = []
+    after: List[Tuple[int, ...]] = []
+    short_jobs: Dict[int, List[int]] = {}
+    for p in order:
+        short_jobs[p] = list(range(len(jobs), len(jobs) + restarts))
+        for r, mean in enumerate(starts):
+            stage = f"CMA-ES population {sizes[p]}, run {r + 1}/{restarts}"
+            short = (mean, DEFAULT_SIGMA, short_generations(generations), sizes[p], seed + r)
+            jobs.append(_cma_job(windows, weights, sharing, short, stage))
+            after.append(())
+    refine_jobs: Dict[int, int] = {}
+    for p in order:
+        refine_jobs[p] = len(jobs)
+        stage = f"CMA-ES population {sizes[p]}, refining the best run"
+        jobs.append(_refine_job(windows, weights, sharing, short_jobs[p], generations,
+                                sizes[p], seed + restarts, stage))  # fmt: skip
+        after.append(tuple(short_jobs[p]))
+    done = side_by_side(replays, jobs, after)
     best, best_cost, evaluations = start, np.inf, 0
     ends: List[np.ndarray] = []
-    for size in populations(population):
-        pass_best, pass_cost = start, np.inf
-        for r, mean in enumerate(valley_starts(start, restarts)):
-            point, cost, n = _cma(
-                replay,
-                windows,
-                weights,
-                sharing,
-                mean,
-                DEFAULT_SIGMA,
-                short_generations(generations),
-                size,
-                seed + r,
-                f"CMA-ES population {size}, run {r + 1}/{restarts}",
-            )
-            evaluations += n
-            ends.append(point)
-            if cost < pass_cost:
-                pass_best, pass_cost = point, cost
-        point, cost, n = _cma(
-            replay,
-            windows,
-            weights,
-            sharing,
-            pass_best,
-            DEFAULT_SIGMA / 3,
-            generations,
-            size,
-            seed + restarts,
-            f"CMA-ES population {size}, refining the best run",
-        )
-        evaluations += n
-        ends.append(point)
-        for p, c in ((pass_best, pass_cost), (point, cost)):
-            if c < best_cost:
-                best, best_cost = p, c
+    for p in range(len(sizes)):
+        runs, last = [done[i] for i in short_jobs[p]], done[refine_jobs[p]]
+        pass_best = _best_run(runs)
+        ends.extend([point for point, _, _ in runs] + [last[0]])
+        evaluations += sum(n for _, _, n in runs) + last[2]
+        for point, cost in ((pass_best[0], pass_best[1]), (last[0], last[1])):
+            if cost < best_cost:
+                best, best_cost = point, cost
     return best, best_cost, evaluations, ends
+
+
+def _best_run(runs: Sequence[Tuple[np.ndarray, float, int]]) -> Tuple[np.ndarray, float, int]:
+    """The run of lowest cost (the first of equal costs)."""
+    return min(runs, key=lambda run: run[1])
+
+
+def _cma_job(
+    windows: Sequence[Window],
+    weights: np.ndarray,
+    sharing: str,
+    run: Tuple[np.ndarray, float, int, int, int],
+    stage: str,
+) -> Callable[[Replay, List[Any]], Tuple[np.ndarray, float, int]]:
+    """A :func:`side_by_side` job: one CMA-ES run (mean, sigma, generations, population,
+    seed)."""
+    mean, sigma, gens, size, run_seed = run
+    return lambda replay, _: _cma(
+        replay, windows, weights, sharing, mean, sigma, gens, size, run_seed, stage
+    )
+
+
+def _refine_job(
+    windows: Sequence[Window],
+    weights: np.ndarray,
+    sharing: str,
+    short: Sequence[int],
+    generations: int,
+    size: int,
+    run_seed: int,
+    stage: str,
+) -> Callable[[Replay, List[Any]], Tuple[np.ndarray, float, int]]:
+    """A :func:`side_by_side` job: CMA-ES from the best of the jobs ``short`` at a third
+    of the step size."""
+
+    def run(replay: Replay, done: List[Any]) -> Tuple[np.ndarray, float, int]:
+        point = _best_run([done[i] for i in short])[0]
+        return _cma(replay, windows, weights, sharing, point, DEFAULT_SIGMA / 3, generations,
+                    size, run_seed, stage)  # fmt: skip
+
+    return run
+
+
+def side_by_side(
+    replays: Sequence[Replay],
+    jobs: Sequence[Callable[[Replay, List[Any]], Any]],
+    after: Optional[Sequence[Tuple[int, ...]]] = None,
+) -> List[Any]:
+    """Each job's result, in order, the jobs run as many at once as there are ``replays``.
+
+    A job is called with a replay no other job uses meanwhile and the list of results so
+    far; it starts once the jobs ``after[i]`` have ended (a free replay takes the first
+    job whose wait is over). Rollouts and most of numpy run without Python's lock, so
+    searches side by side, each on a replay of one thread, keep every CPU busy through
+    the work between rollouts that a single search does on one CPU (its control paths,
+    its byte rounding, least squares' single-point scores). A replay does not depend on
+    its threads, so the results do not depend on how many run at once.
+    """
+    waits = [set(a) for a in after] if after is not None else [set() for _ in jobs]
+    out: List[Any] = [None] * len(jobs)
+    pending = list(range(len(jobs)))
+    ended: set = set()
+    failed: List[BaseException] = []
+    change = threading.Condition()
+
+    def work(replay: Replay) -> None:
+        while True:
+            with change:
+                while not failed and pending:
+                    ready = [i for i in pending if waits[i] <= ended]
+                    if ready:
+                        break
+                    change.wait()
+                if failed or not pending:
+                    return
+                i = ready[0]
+                pending.remove(i)
+            try:
+                result = jobs[i](replay, out)
+            except BaseException as exc:  # re-raised in the caller's thread below
+                with change:
+                    failed.append(exc)
+                    change.notify_all()
+                return
+            with change:
+                out[i] = result
+                ended.add(i)
+                change.notify_all()
+
+    workers = [threading.Thread(target=work, args=(r,)) for r in replays[1 : len(jobs)]]
+    for worker in workers:
+        worker.start()
+    try:
+        work(replays[0])
+    finally:
+        for worker in workers:
+            worker.join()
+    if failed:
+        raise failed[0]
+    return out
 
 
 def polish(
@@ -490,15 +591,40 @@ def split(windows: Sequence[Window]) -> Tuple[List[int], List[int]]:
     return [i for i in range(len(windows)) if i not in held], held
 
 
+def polish_all(
+    replays: Sequence[Replay],
+    windows: Sequence[Window],
+    weights: np.ndarray,
+    sharing: str,
+    starts: Sequence[np.ndarray],
+    evaluations: int = POLISH_EVALUATIONS,
+) -> List[Tuple[np.ndarray, float, int]]:
+    """:func:`polish` from every start, side by side on ``replays`` (:func:`side_by_side`):
+    each polish scores one point at a time between its Jacobians, a rollout that keeps
+    one CPU busy."""
+
+    def job(i: int, u: np.ndarray) -> Callable[[Replay, List[Any]], Tuple[np.ndarray, float, int]]:
+        def run(replay: Replay, _: List[Any]) -> Tuple[np.ndarray, float, int]:
+            done = polish(replay, windows, weights, sharing, u, evaluations)
+            LOG.info("polish %d/%d: %.2f mrad outside the bins", i + 1, len(starts),
+                     1e3 * done[1])  # fmt: skip
+            return done
+
+        return run
+
+    return side_by_side(replays, [job(i, u) for i, u in enumerate(starts)])
+
+
 def _polish_and_hop(
-    replay: Replay,
+    replays: Sequence[Replay],
     windows: Sequence[Window],
     train_weights: np.ndarray,
     sharing: str,
     ends: Sequence[np.ndarray],
 ) -> Tuple[np.ndarray, int, Dict[str, Any]]:
-    """Polish every CMA-ES run's end (:func:`polish`) and hop from the best (:func:`hops`)
-    while a hop lands lower: the point, the rollouts spent, the polish report.
+    """Polish every CMA-ES run's end (:func:`polish_all`) and hop from the best
+    (:func:`hops`) while a hop lands lower: the point, the rollouts spent, the polish
+    report.
 
     Every end is polished because the continuous cost has local minima along the valley
     too; the lowest distance outside the bins wins, not the lowest rounded cost, since a
@@ -510,13 +636,9 @@ def _polish_and_hop(
 
     def polished_from(starts: Sequence[np.ndarray]) -> List[Tuple[float, np.ndarray]]:
         nonlocal evaluations
-        out = []
-        for i, u in enumerate(starts):
-            point, outside, n = polish(replay, windows, train_weights, sharing, u)
-            out.append((outside, point))
-            evaluations += n
-            LOG.info("polish %d/%d: %.2f mrad outside the bins", i + 1, len(starts), 1e3 * outside)
-        return out
+        done = polish_all(replays, windows, train_weights, sharing, starts)
+        evaluations += sum(n for _, _, n in done)
+        return [(outside, point) for point, outside, _ in done]
 
     polished = polished_from(ends)
     best_cost, best = min(polished, key=lambda item: item[0])
@@ -565,11 +687,12 @@ def fit_servos(
     # The search starts at the nominal servo, its deadband just off the box's edge.
     off_edge = ServoParams(deadband_rad=0.0025)
     start = to_unit(Servos(off_edge, off_edge, off_edge), sharing)
-    # One replay for the larger CMA-ES population and the polish's Jacobian batch.
+    # One replay per thread, for the larger CMA-ES population and the polish's Jacobian
+    # batch: independent runs go side by side, one on each (:func:`side_by_side`).
     batch = max(max(populations(population)), len(start) + 1)
-    replay = Replay(logs.mode, kinematics, batch, threads)
+    replays = [Replay(logs.mode, kinematics, batch) for _ in range(threads)]
     best, evaluations, polish_report = _search(
-        replay,
+        replays,
         windows,
         train_weights,
         sharing,
@@ -581,11 +704,11 @@ def fit_servos(
         polish_ends,
     )
     servos = from_unit(best, sharing)
-    before_after = window_errors(replay, [Servos(), servos], logs.windows)
+    before_after = window_errors(replays[0], [Servos(), servos], logs.windows)
     rmse_train = float(rmse(before_after[1:, fitted])[0])
     before_after = before_after[:, held]
     spread, n = _bootstrap_spread(
-        replay, windows, fitted, sharing, best, generations, population, seed, bootstrap
+        replays, windows, fitted, sharing, best, generations, population, seed, bootstrap
     )
     evaluations += n
     rmse_before, rmse_after = rmse(before_after)
@@ -630,7 +753,7 @@ def _check_budget(
 
 
 def _search(
-    replay: Replay,
+    replays: Sequence[Replay],
     windows: Sequence[Window],
     train_weights: np.ndarray,
     sharing: str,
@@ -643,14 +766,14 @@ def _search(
 ) -> Tuple[np.ndarray, int, Dict[str, Any]]:
     """CMA-ES restarts, then polish and hops: best point, evaluations, the polish report."""
     cma_best, _, evaluations, ends = _restarts(
-        replay, windows, train_weights, sharing, start, generations, population, restarts, seed
+        replays, windows, train_weights, sharing, start, generations, population, restarts, seed
     )
     if polish_ends:
-        best, n, polish_report = _polish_and_hop(replay, windows, train_weights, sharing, ends)
+        best, n, polish_report = _polish_and_hop(replays, windows, train_weights, sharing, ends)
         evaluations += n
     else:
         best, polish_report = cma_best, {}
-    costs = rmse(window_errors(replay, [from_unit(u, sharing) for u in (cma_best, best)],
+    costs = rmse(window_errors(replays[0], [from_unit(u, sharing) for u in (cma_best, best)],
                                windows), train_weights)  # fmt: skip
     evaluations += 2
     polish_report.update(
@@ -660,7 +783,7 @@ def _search(
 
 
 def _bootstrap_spread(
-    replay: Replay,
+    replays: Sequence[Replay],
     windows: Sequence[Window],
     fitted: List[int],
     sharing: str,
@@ -670,29 +793,32 @@ def _bootstrap_spread(
     seed: int,
     bootstrap: int,
 ) -> Tuple[Dict[str, Dict[str, Optional[float]]], int]:
-    """Short CMA-ES refits on resampled fitted windows: each parameter's spread, evaluations."""
+    """Short CMA-ES refits on resampled fitted windows, side by side
+    (:func:`side_by_side`): each parameter's spread, evaluations."""
     rng = np.random.default_rng(seed)
-    draws: List[Servos] = []
-    evaluations = 0
+    jobs = []
     for b in range(bootstrap):
         counts = np.zeros(len(windows))
         counts[fitted] = np.bincount(
             rng.integers(0, len(fitted), len(fitted)), minlength=len(fitted)
         )
-        point, _, n = _cma(
-            replay,
-            windows,
-            counts,
-            sharing,
-            best,
-            DEFAULT_SIGMA / 4,
-            max(3, generations // 5),
-            population,
-            seed + 1 + b,
-            f"bootstrap {b + 1}/{bootstrap}",
+        jobs.append(
+            lambda replay, _, counts=counts, b=b: _cma(
+                replay,
+                windows,
+                counts,
+                sharing,
+                best,
+                DEFAULT_SIGMA / 4,
+                max(3, generations // 5),
+                population,
+                seed + 1 + b,
+                f"bootstrap {b + 1}/{bootstrap}",
+            )
         )
-        evaluations += n
-        draws.append(from_unit(point, sharing))
+    refits = side_by_side(replays, jobs)
+    evaluations = sum(n for _, _, n in refits)
+    draws = [from_unit(point, sharing) for point, _, _ in refits]
     # Sample standard deviation over the refits (none from fewer than two).
     spread: Dict[str, Dict[str, Optional[float]]] = {
         name: {

@@ -153,35 +153,48 @@ def test_hops_move_the_delay_3_ms_and_kp_by_a_factor_1_58_either_way(sharing):
                 assert getattr(g, key) == pytest.approx(getattr(was, key), rel=1e-9)
 
 
-def test_the_restarts_run_at_population_10_then_16_and_every_end_is_kept(monkeypatch):
+@pytest.mark.parametrize("n_replays", [1, 2])
+def test_the_restarts_run_at_population_10_then_16_and_every_end_is_kept(monkeypatch, n_replays):
     # Each pass: short runs from the valley starts, then its own best refined at a third of
     # the step; the lowest of all the runs is the best. CMA-ES is stood in for by a record
-    # of its calls, each ending at a point whose cost the test chose.
-    calls = []
-    costs = iter([5.0, 4.0, 3.0, 2.5, 1.0, 2.0])  # pass 10: 5, 4, refined 3; pass 16: ...
+    # of its calls, each ending at a point and a cost the test chose for its run; the runs
+    # go side by side on the replays, so their order of calls is not the test's business.
+    calls = {}
+    chosen = {"10 run 1": 5.0, "10 run 2": 4.0, "10 refining": 3.0,
+              "16 run 1": 2.5, "16 run 2": 1.0, "16 refining": 2.0}  # fmt: skip
+    ends = {name: 0.1 * (i + 1) for i, name in enumerate(chosen)}
 
     def cma(replay, windows, weights, sharing, mean, sigma, generations, population, seed,
             stage):  # fmt: skip
         assert stage.startswith("CMA-ES population")  # what the progress lines name
-        calls.append((population, sigma, generations, seed, np.array(mean)))
-        return np.full(len(mean), 0.1 * len(calls)), next(costs), population * generations
+        name = stage.replace("CMA-ES population ", "").replace(", ", " ").split("/")[0]
+        name = name.replace(" the best run", "")
+        calls[name] = (population, sigma, generations, seed, np.array(mean), replay)
+        return np.full(len(mean), ends[name]), chosen[name], population * generations
 
     monkeypatch.setattr(servos, "_cma", cma)
     start = np.full(len(servos.FITTED), 0.5)
-    best, cost, evaluations, ends = servos._restarts(
-        None, [], np.ones(1), "shared", start, 50, 10, 2, 7
+    replays = [f"replay {i}" for i in range(n_replays)]
+    best, cost, evaluations, got_ends = servos._restarts(
+        replays, [], np.ones(1), "shared", start, 50, 10, 2, 7
     )
-    assert [c[0] for c in calls] == [10, 10, 10, 16, 16, 16]
-    assert [c[1] for c in calls] == pytest.approx([0.3, 0.3, 0.1] * 2)
-    assert [c[2] for c in calls] == [25, 25, 50] * 2
-    assert [c[3] for c in calls] == [7, 8, 9] * 2
+    assert sorted(calls) == sorted(chosen)
+    for name, (population, sigma, generations, seed, _mean, replay) in calls.items():
+        assert population == int(name[:2]) and replay in replays
+        refining = name.endswith("refining")
+        assert sigma == pytest.approx(0.1 if refining else 0.3)
+        assert generations == (50 if refining else 25)
+        assert seed == (9 if refining else 6 + int(name[-1]))
     armature = servos.FITTED.index("armature")
-    for c, a in zip(calls, (0.5, 0.75, None, 0.5, 0.75, None)):
-        if a is not None:  # the valley starts, each pass the same
-            assert c[4][armature] == pytest.approx(a)
-    assert calls[2][4] == pytest.approx(0.2)  # pass 10 refines its best short run (cost 4)
-    assert calls[5][4] == pytest.approx(0.5)  # pass 16 refines its own (cost 1), not pass 10's
-    assert len(ends) == 6 and best == pytest.approx(0.5) and cost == 1.0
+    for run, a in (("run 1", 0.5), ("run 2", 0.75)):  # the valley starts, each pass the same
+        assert calls[f"10 {run}"][4][armature] == pytest.approx(a)
+        assert calls[f"16 {run}"][4][armature] == pytest.approx(a)
+    assert calls["10 refining"][4] == pytest.approx(ends["10 run 2"])  # its best short run
+    assert calls["16 refining"][4] == pytest.approx(ends["16 run 2"])  # its own, not pass 10's
+    # Every end, each pass's short runs then its refined run; the best is 16's run 2.
+    order = ["10 run 1", "10 run 2", "10 refining", "16 run 1", "16 run 2", "16 refining"]
+    assert [e[0] for e in got_ends] == pytest.approx([ends[n] for n in order])
+    assert best == pytest.approx(ends["16 run 2"]) and cost == 1.0
     assert evaluations == 10 * (25 + 25 + 50) + 16 * (25 + 25 + 50)
 
 
