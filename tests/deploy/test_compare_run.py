@@ -63,20 +63,26 @@ def wire_run(tmp_path_factory):
     gait.write_text(json.dumps(dict(doc, **WALKING)))
     truth = folder / "TRUTH.json"
     truth.write_text(json.dumps(TRUTH))
-    sim_log = folder / "sim.json"
-    log = folder / "run.jsonl"
-    proc, port = start_emulator(
-        "--sim", "--calibration", str(truth), "--sim-log", str(sim_log), env=_env(lock)
-    )
-    try:
-        result = run_cli(*_deploy_args(gait, port, log), env=_env(lock))
-    finally:
-        code, _, err = stop_process(proc)
-    assert result.returncode == 0, result.stderr
-    assert code == 0, err
+    for attempt in range(3):  # a busy machine skips simulated time: walk again
+        sim_log = folder / f"sim-{attempt}.json"
+        log = folder / f"run-{attempt}.jsonl"
+        proc, port = start_emulator(
+            "--sim", "--calibration", str(truth), "--sim-log", str(sim_log), env=_env(lock)
+        )
+        try:
+            result = run_cli(*_deploy_args(gait, port, log), env=_env(lock))
+        finally:
+            code, _, err = stop_process(proc)
+        assert result.returncode == 0, result.stderr
+        assert code == 0, err
+        sim = json.loads(sim_log.read_text())
+        if sim["skipped_commanded_s"] == 0:
+            break
+    else:
+        pytest.fail("the emulator skipped simulated time in 3 walks: the tape is not judged")
     return {
         "folder": folder, "log": log, "truth": truth, "gait": gait, "lock": lock,
-        "sim": json.loads(sim_log.read_text()), "deploy": result,
+        "sim": sim, "deploy": result,
     }  # fmt: skip
 
 
