@@ -40,7 +40,8 @@ def action_to_values(action: np.ndarray, low: np.ndarray, high: np.ndarray) -> n
     return low + (a + 1.0) * 0.5 * (high - low)
 
 
-def _activation(name: str, x: np.ndarray) -> np.ndarray:
+def activate(name: str, x: np.ndarray) -> np.ndarray:
+    """One of ACTIVATIONS applied elementwise, as its torch module computes it."""
     if name == "tanh":
         return np.tanh(x)
     if name == "relu":
@@ -148,7 +149,7 @@ class ActorPolicy:
         h = self.normalize(x).astype(np.float64)
         activation = self.metadata["network"]["activation"]
         for w_t, b in self._cache["layers"]:
-            h = _activation(activation, h @ w_t + b)
+            h = activate(activation, h @ w_t + b)
         w_t, b = self._cache["out"]
         return h @ w_t + b
 

@@ -111,7 +111,7 @@ class PPOConfig:
     n_timesteps: int = 50_000
     policy: Literal["MlpPolicy"] = "MlpPolicy"
     n_envs: int = 2
-    vec_env: Literal["subproc", "dummy"] = "subproc"
+    vec_env: Literal["subproc", "workers", "dummy"] = "subproc"
     n_steps: int = 256
     batch_size: int = 64
     gamma: float = 0.9

@@ -88,6 +88,19 @@ def actor_layers(policy: Any) -> Tuple[List[Tuple[np.ndarray, np.ndarray]], str,
     return hidden, activation, _linear(policy.action_net)
 
 
+def critic_layers(policy: Any) -> Tuple[List[Tuple[np.ndarray, np.ndarray]], Any]:
+    """The value net's hidden layers and its value layer (after :func:`actor_layers` has
+    checked the policy); the activation is the actor's (SB3 builds both nets with one).
+
+    Raises:
+        ArtifactError: the value net is not Linear/activation pairs.
+    """
+    modules = list(policy.mlp_extractor.value_net)
+    if len(modules) % 2:
+        raise ArtifactError("the value net is not Linear/activation pairs", _UNSUPPORTED)
+    return [_linear(m) for m in modules[0::2]], _linear(policy.value_net)
+
+
 def actor_from_model(
     model: Any, normalizer: Optional[ObsNormalizer], metadata: Dict[str, Any]
 ) -> ActorPolicy:

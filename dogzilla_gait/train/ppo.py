@@ -265,8 +265,9 @@ class Trainer:
 
     # ---------------------------------------------------------------- the run
     def build(self, resume: bool) -> None:
-        from stable_baselines3 import PPO
         from stable_baselines3.common.vec_env import VecNormalize
+
+        from dogzilla_gait.train.rollout_workers import WorkerPPO as PPO
 
         cfg = self.config
         ppo = cfg.ppo

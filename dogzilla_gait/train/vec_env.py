@@ -79,12 +79,17 @@ def pin_threads(n: int) -> None:
 
 
 def make_vec_env(config: TrainConfig) -> Any:
-    """The training envs: ``n_envs`` of them, vectorised as configured."""
+    """The training envs: ``n_envs`` of them, vectorised as configured (``workers``: each
+    process collects whole rollouts itself, :mod:`~dogzilla_gait.train.rollout_workers`)."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     ppo = config.ppo
     kwargs = config.env_kwargs()
     env_id = config.env_id
+    if ppo.vec_env == "workers":
+        from dogzilla_gait.train.rollout_workers import RolloutWorkers
+
+        return RolloutWorkers([EnvFactory(kwargs, True, env_id) for _ in range(ppo.n_envs)])
     if ppo.vec_env == "subproc":
         fns = [EnvFactory(kwargs, True, env_id) for _ in range(ppo.n_envs)]
         return SubprocVecEnv(fns, start_method="forkserver")

@@ -175,10 +175,12 @@ def test_the_progress_bar_total_is_the_steps_ppo_runs(trained_run, tmp_path):
     assert json.loads((run / "run.json").read_text())["progress"]["timesteps"] == 384
 
 
-def test_sigint_leaves_a_resumable_run(tiny_train_config, tmp_path):
+@pytest.mark.parametrize("vec_env", ["subproc", "workers"])
+def test_sigint_leaves_a_resumable_run(tiny_train_config, tmp_path, vec_env):
     out = tmp_path / "interrupted"
     cmd = [sys.executable, "-m", "dogzilla_gait", "train", "--config", str(tiny_train_config)]
     cmd += ["--out", str(out), "--set", "ppo.n_timesteps=100000", "--set", "eval_freq_timesteps=0"]
+    cmd += ["--set", f"ppo.vec_env={vec_env}"]
     # its own process group, so the signal reaches main process and env workers alike, as
     # a terminal's Ctrl-C does
     proc = subprocess.Popen(
