@@ -185,7 +185,11 @@ def stroke_x_limit_mm(dy_mm: np.ndarray) -> np.ndarray:
     """
     shape = np.shape(dy_mm)
     y = np.minimum(np.abs(np.asarray(dy_mm, dtype=float)), CAP_DY_MM[-1]).reshape(-1)
-    column = zm_cap_mm(np.stack(np.broadcast_arrays(CAP_DX_MM[:, None], y[None, :]), -1))
+    # The cap at the dx nodes: there the bilinear weights in x are 0 and 1, so it is the
+    # table's columns interpolated in y alone (what zm_cap_mm gives at those points).
+    j = np.clip(np.searchsorted(CAP_DY_MM, y, side="right") - 1, 0, len(CAP_DY_MM) - 2)
+    v = (y - CAP_DY_MM[j]) / (CAP_DY_MM[j + 1] - CAP_DY_MM[j])
+    column = ZM_CAP_MM[:, j] * (1 - v) + ZM_CAP_MM[:, j + 1] * v  # (n_dx, n)
     above = column >= ZM_MIN_MM  # (n_dx, ...): True up to the crossing
     last = np.maximum(np.sum(above, axis=0) - 1, 0)  # the last node at or above the floor
     nxt = np.minimum(last + 1, len(CAP_DX_MM) - 1)
