@@ -25,9 +25,9 @@ env:
 ppo:
   n_timesteps: 200000         # about 15 min on 2 cores
   policy: MlpPolicy
-  n_envs: 4                   # 4 workers on 2 cores (docs/results/train-throughput.md):
-  vec_env: subproc            # one that resets leaves its core to another, and one policy
-  n_steps: 512                # pass serves 4 envs; a rollout still holds 2048 half cycles
+  n_envs: 4                   # 2 envs on each of 2 workers, each collecting its envs'
+  vec_env: workers            # whole rollouts with a copy of the policy: no env waits for
+  n_steps: 512                # another (docs/results/train-throughput.md); 2048 half cycles
   batch_size: 256
   gamma: 0.95                 # 6.7 steps per second: a horizon of about 3 s
   gae_lambda: 0.95

@@ -16,7 +16,8 @@ ppo:
   n_timesteps: 20000
   policy: MlpPolicy
   n_envs: 2
-  vec_env: subproc          # the envs take the time: one worker process each (see ppo.yaml)
+  vec_env: workers          # one process per core collects its envs' whole rollouts with a
+                            # copy of the policy: no env waits for another (train-throughput.md)
   n_steps: 256
   batch_size: 64
   gamma: 0.9                # one step is one whole gait cycle: a short horizon suffices

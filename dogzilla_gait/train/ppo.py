@@ -1,8 +1,10 @@
 """PPO training on the CPU (Stable-Baselines3) into a run directory.
 
 One process holds the policy (``torch_threads`` threads, 1 by default, so a run
-reproduces); the envs run in ``SubprocVecEnv`` workers or in-process (``DummyVecEnv``),
-wrapped by ``VecNormalize``. One callback does the bookkeeping: counting simulated
+reproduces); the envs run in ``SubprocVecEnv`` workers, in rollout workers that collect
+whole rollouts with a copy of the policy (:mod:`~dogzilla_gait.train.rollout_workers`,
+whose :class:`~dogzilla_gait.train.rollout_workers.WorkerPPO` this module trains with) or
+in-process (``DummyVecEnv``), wrapped by ``VecNormalize``. One callback does the bookkeeping: counting simulated
 seconds, periodic evaluation with :func:`~dogzilla_gait.envs.evaluate.evaluate_params` on
 fixed held-out seeds and target speeds, best model, checkpoints, the progress bar, and
 stopping on a budget or a Ctrl-C (the caller's :class:`~dogzilla_gait.train.stop.StopFlag`).

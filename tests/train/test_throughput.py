@@ -22,7 +22,7 @@ def test_train_throughput_measures_both_envs_and_writes_their_ratios(tmp_path):
     assert r["config"] == "configs/quickstart.yaml" and r["ratio"] == gait["ratio"]
     assert command["config"] == "configs/commands.yaml"
     for e in (gait, command):
-        assert e["bare_workers"] == 2 and e["n_envs"] >= 2 and e["vec_env"] == "subproc"
+        assert e["bare_workers"] == 2 and e["n_envs"] >= 2 and e["vec_env"] == "workers"
         assert e["bare_before_steps_per_s"] > 0 and e["bare_after_steps_per_s"] > 0
         mean = (e["bare_before_steps_per_s"] + e["bare_after_steps_per_s"]) / 2
         assert e["ratio"] == pytest.approx(e["ppo_steps_per_s"] / mean)
