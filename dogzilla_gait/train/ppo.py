@@ -4,10 +4,11 @@ One process holds the policy (``torch_threads`` threads, 1 by default, so a run
 reproduces); the envs run in ``SubprocVecEnv`` workers, in rollout workers that collect
 whole rollouts with a copy of the policy (:mod:`~dogzilla_gait.train.rollout_workers`,
 whose :class:`~dogzilla_gait.train.rollout_workers.WorkerPPO` this module trains with) or
-in-process (``DummyVecEnv``), wrapped by ``VecNormalize``. One callback does the bookkeeping: counting simulated
-seconds, periodic evaluation with :func:`~dogzilla_gait.envs.evaluate.evaluate_params` on
-fixed held-out seeds and target speeds, best model, checkpoints, the progress bar, and
-stopping on a budget or a Ctrl-C (the caller's :class:`~dogzilla_gait.train.stop.StopFlag`).
+in-process (``DummyVecEnv``), wrapped by ``VecNormalize``. One callback does the
+bookkeeping: counting simulated seconds, periodic evaluation with
+:func:`~dogzilla_gait.envs.evaluate.evaluate_params` on fixed held-out seeds and target
+speeds, best model, checkpoints, the progress bar, and stopping on a budget or a Ctrl-C
+(the caller's :class:`~dogzilla_gait.train.stop.StopFlag`).
 The training envs are built by :mod:`~dogzilla_gait.train.vec_env`, ``metrics.csv`` and the
 curve written by :mod:`~dogzilla_gait.train.learning_curve`, ``best_gait.json`` by
 :mod:`~dogzilla_gait.train.gait_export`.
