@@ -162,6 +162,7 @@ class EnvCore(gym.Env):
         self.dt = float(self.model.opt.timestep)
         self._calibration_built = calibration
         self._rough_nominal: Optional[mujoco.MjModel] = None
+        self._shared: Dict[int, Tuple[mujoco.MjModel, randomization.NominalShared]] = {}
 
     def _episode_nominal(
         self, disturbances: Union[None, str, randomization.DisturbanceRanges]
@@ -204,8 +205,9 @@ class EnvCore(gym.Env):
     ) -> None:
         """This episode's model, world and randomisation, and fresh data for the model
         (:func:`randomization.episode_model`: nominal, randomised and/or disturbed)."""
+        nominal = self._episode_nominal(disturbances)
         self.model, self.world, self.episode_randomization = randomization.episode_model(
-            self._episode_nominal(disturbances),
+            nominal,
             self.np_random,
             disturbances,
             self.randomize,
@@ -213,8 +215,17 @@ class EnvCore(gym.Env):
             self.control_period_s,
             duration_s,
             self.latency_s,
+            self._nominal_shared(nominal),
         )
         self.data = mujoco.MjData(self.model)
+
+    def _nominal_shared(self, nominal: mujoco.MjModel) -> randomization.NominalShared:
+        """What the episodes drawn from ``nominal`` share (made on first use, kept)."""
+        kept = self._shared.get(id(nominal))
+        if kept is None or kept[0] is not nominal:
+            kept = (nominal, randomization.NominalShared(nominal))
+            self._shared[id(nominal)] = kept
+        return kept[1]
 
     def _fell(self, tilt_deg: float, base_height_m: float) -> bool:
         """Whether the robot has fallen: tilted past ``fall_tilt_deg`` or its base below

@@ -27,6 +27,7 @@ from dogzilla_gait.policies.steer import implied_twist
 __all__ = ["DogzillaCommandEnv", "COMMAND_REWARD_TERMS", "CommandSettings"]
 
 COMMAND_REWARD_TERMS = STEER_REWARD_TERMS
+_JOINT_LOW_RAD, _JOINT_HIGH_RAD = JOINT_LIMITS_RAD[:, 0].copy(), JOINT_LIMITS_RAD[:, 1].copy()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -240,7 +241,8 @@ class DogzillaCommandEnv(DogzillaSteerEnv):
         """Joint targets of the half cycle at every physics step (zero-order hold)."""
         feet, _ = command_gait.half_cycle_feet(gait, ticks, self.control_period_s)
         q = joint_angles_all(leg_frame_to_body(feet), return_mask=True)[0]
-        q = np.clip(q, JOINT_LIMITS_RAD[:, 0], JOINT_LIMITS_RAD[:, 1]).reshape(len(ticks), -1)
+        # np.minimum/np.maximum is np.clip without its Python overhead (the same numbers)
+        q = np.minimum(np.maximum(q, _JOINT_LOW_RAD), _JOINT_HIGH_RAD).reshape(len(ticks), -1)
         ctrl = np.repeat(q, self.substeps, axis=0)
         start = self._pending_ctrl[-1] if len(self._pending_ctrl) else self._data.ctrl
         if self.servo_speed_limit_radps is not None:

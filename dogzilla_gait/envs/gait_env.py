@@ -317,7 +317,7 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, EnvCore):
         home = self.sim.home_ctrl
         self._pending_ctrl = np.repeat(home[None], self._latency_steps, axis=0)
         settle = np.repeat(home[None], max(1, int(round(self.settle_s / self.dt))), axis=0)
-        self._run(settle)
+        self._run(settle, measure=False)
         self.frames = []
         info = {"target_speed_mps": self.target_speed, "randomization": self.episode_randomization}
         return self._observation(), info
@@ -401,8 +401,11 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, EnvCore):
             ctrl = servo_ctrl.deadband_ctrl(ctrl, self._deadband_rad, start)
         return ctrl, contacts
 
-    def _run(self, ctrl: np.ndarray) -> Dict[str, Any]:
-        """Roll out ``ctrl`` (after latency) from the current state; update the state."""
+    def _run(self, ctrl: np.ndarray, measure: bool = True) -> Dict[str, Any]:
+        """Roll out ``ctrl`` (after latency) from the current state; update the state.
+
+        ``measure``: compute the cycle's metrics (the settle at reset needs none).
+        """
         n = len(ctrl)
         if self._latency_steps:
             queue = np.concatenate([self._pending_ctrl, ctrl])
@@ -419,7 +422,7 @@ class DogzillaGaitEnv(CycleReward, TrackingRender, EnvCore):
         self.last_rollout = {"state": states, "sensordata": sensors, "ctrl": ctrl}
         if self.record_fps > 0:
             self._record_frames(states)
-        metrics = None if unstable else self._metrics(state0, states, sensors)
+        metrics = None if unstable or not measure else self._metrics(state0, states, sensors)
         return {"unstable": unstable, "metrics": metrics}
 
     def _metrics(self, state0: np.ndarray, states: np.ndarray, sensors: np.ndarray) -> CycleMetrics:

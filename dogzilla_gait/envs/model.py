@@ -286,11 +286,20 @@ def rough_floor_heights(bump_m: float, seed: int) -> np.ndarray:
     kernel = _low_pass(n, ROUGH_FLOOR_CELL_M, ROUGH_FLOOR_CORRELATION_M)
     field = np.fft.irfft2(np.fft.rfft2(noise) * kernel, s=(n, n))
     field = np.tanh(1.5 * field / field.std())
-    axis = np.linspace(-rough_floor_half_size_m(), rough_floor_half_size_m(), n)
+    heights = field * _flat_start_fade(n, rough_floor_half_size_m())
+    return heights * (bump_m / (heights.max() - heights.min()))
+
+
+@functools.lru_cache(maxsize=4)
+def _flat_start_fade(n: int, half_size_m: float) -> np.ndarray:
+    """The factor 0 within ROUGH_FLOOR_FLAT_RADIUS_M of the start, rising by a smoothstep
+    over ROUGH_FLOOR_RAMP_M to 1, on the ``n``-square grid (read-only: shared)."""
+    axis = np.linspace(-half_size_m, half_size_m, n)
     r = np.hypot(axis[None, :], axis[:, None])
     s = np.clip((r - ROUGH_FLOOR_FLAT_RADIUS_M) / ROUGH_FLOOR_RAMP_M, 0.0, 1.0)
-    heights = field * (s * s * (3.0 - 2.0 * s))
-    return heights * (bump_m / (heights.max() - heights.min()))
+    fade = s * s * (3.0 - 2.0 * s)
+    fade.setflags(write=False)
+    return fade
 
 
 def set_floor_heights(model: mujoco.MjModel, heights_m: np.ndarray) -> None:

@@ -159,6 +159,7 @@ def randomize_model(
     rng: np.random.Generator,
     options: SimOptions,
     nominal: Optional[mujoco.MjModel] = None,
+    shared: Optional[NominalShared] = None,
 ) -> Dict[str, Any]:
     """Draw a randomised world and write it into ``model`` in place.
 
@@ -175,6 +176,8 @@ def randomize_model(
         nominal: where the nominal values are read from; by default ``model`` itself, in
             which case calling this twice on the same model compounds the factors. Pass the
             nominal model to re-randomise one working copy every episode.
+        shared: the ids and ``mj_setConst`` scratch of ``model``'s nominal model (None:
+            looked up and made here).
 
     Returns:
         What was drawn (plain values, ready for ``info`` or a log):
@@ -185,7 +188,7 @@ def randomize_model(
         ``latency_s`` command latency, s; ``latency_steps`` the same in physics steps
         (rounded), for :func:`delay_ctrl`.
     """
-    ids = constants.lookup_ids(model)
+    ids = shared.ids if shared is not None else constants.lookup_ids(model)
     base = nominal if nominal is not None else model
     nominal_mass = base.body_mass.copy()
     nominal_inertia = base.body_inertia.copy()
@@ -205,7 +208,7 @@ def randomize_model(
     model.actuator_gainprm[ids.actuators, 0] = kp
     model.actuator_biasprm[ids.actuators, 1] = -kp
     model.actuator_biasprm[ids.actuators, 2] = -kv
-    mujoco.mj_setConst(model, mujoco.MjData(model))
+    set_const(model, shared)
     return {
         "foot_friction": friction,
         "mass_scale": mass_scale,
@@ -464,14 +467,19 @@ class WorldIds:
 
 
 def apply_world(
-    model: mujoco.MjModel, nominal: mujoco.MjModel, world: World, ids: WorldIds
+    model: mujoco.MjModel,
+    nominal: mujoco.MjModel,
+    world: World,
+    ids: WorldIds,
+    shared: Optional[NominalShared] = None,
 ) -> None:
     """Write a world's slope, payload, floor friction, battery sag and floor into ``model``.
 
     ``nominal`` supplies the force range and gravity magnitude the world is applied to
     (so applying twice does not compound). A model with a rough floor gets the world's
     heights (flat for a bump of 0). Pushes and latency are applied by the env while it
-    runs. Derived constants are refreshed with ``mj_setConst``.
+    runs. Derived constants are refreshed with ``mj_setConst`` (in ``shared``'s scratch,
+    if given).
 
     Raises:
         ValueError: the world has a rough floor and the model a plane.
@@ -492,7 +500,39 @@ def apply_world(
     model.geom_priority[ids.floor_geom] = int(np.max(model.geom_priority[ids.foot_geoms])) + 1
     model.geom_friction[ids.floor_geom, 0] = world.floor_friction
     model.actuator_forcerange[:] = nominal.actuator_forcerange * (1.0 - world.battery_sag)
-    mujoco.mj_setConst(model, mujoco.MjData(model))
+    set_const(model, shared)
+
+
+class NominalShared:
+    """What every episode model copied from one nominal model shares: the ids
+    :func:`randomize_model` and :func:`apply_world` write to, and a scratch ``MjData``
+    for ``mj_setConst`` (making an ``MjData`` costs about half a millisecond, twice per
+    episode otherwise).
+
+    ``mj_setConst`` sets the scratch's positions to ``qpos0`` and computes every constant
+    from the model alone, so one scratch serves every copy (the copies have the
+    nominal's sizes).
+    """
+
+    def __init__(self, nominal: mujoco.MjModel) -> None:
+        self.ids = constants.lookup_ids(nominal)
+        self._nominal = nominal
+        self._world_ids: Optional[WorldIds] = None
+        self.scratch = mujoco.MjData(nominal)
+
+    @property
+    def world_ids(self) -> WorldIds:
+        """:meth:`WorldIds.lookup` of the nominal (looked up on first use: a model
+        without the payload body has none)."""
+        if self._world_ids is None:
+            self._world_ids = WorldIds.lookup(self._nominal)
+        return self._world_ids
+
+
+def set_const(model: mujoco.MjModel, shared: Optional[NominalShared] = None) -> None:
+    """``mj_setConst`` on ``model``, in ``shared``'s scratch data (None: fresh data)."""
+    data = shared.scratch if shared is not None else mujoco.MjData(model)
+    mujoco.mj_setConst(model, data)
 
 
 @dataclass(frozen=True)
@@ -621,6 +661,7 @@ def episode_model(
     tick_s: float,
     duration_s: float,
     latency_s: float,
+    shared: Optional[NominalShared] = None,
 ) -> Tuple[mujoco.MjModel, World, Dict[str, Any]]:
     """One episode's model, world and model randomisation (both envs draw through here).
 
@@ -635,6 +676,8 @@ def episode_model(
         tick_s: the control period (pushes fall on ticks), s.
         duration_s: the longest the episode may last, s.
         latency_s: the command latency of an undisturbed, unrandomised episode, s.
+        shared: :class:`NominalShared` of ``nominal``, kept by the caller across episodes
+            (None: looked up and made here).
 
     Returns:
         ``(model, world, randomization)``; ``world.latency_s`` is the episode's latency.
@@ -653,12 +696,13 @@ def episode_model(
     randomization: Dict[str, Any] = {}
     if randomize:
         randomization = randomize_model(
-            model, rng, randomize_options or SimOptions(randomize=True), nominal
+            model, rng, randomize_options or SimOptions(randomize=True), nominal, shared
         )
         world = World(latency_s=randomization["latency_s"])
     if ranges is not None:
         world = draw_world(ranges, rng, tick_s, duration_s)
-        apply_world(model, nominal, world, WorldIds.lookup(model))
+        ids = shared.world_ids if shared is not None else WorldIds.lookup(model)
+        apply_world(model, nominal, world, ids, shared)
     return model, world, randomization
 
 

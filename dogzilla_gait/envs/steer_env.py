@@ -345,15 +345,15 @@ class DogzillaSteerEnv(DogzillaGaitEnv):
         fell = self._fell(m.tilt_max_deg, m.base_height_min_m)
         gate = self._gate_metrics(steer, kinematic)
         reward = self._reward_into(info, self.steer_terms(steer, gate, ended=fell))
-        errors = self.command.as_array() - walked.as_array()
+        errors = _twist_errors(self.command, walked)
         info.update(
             {
                 "vx_mps": walked.vx_mps,
                 "vy_mps": walked.vy_mps,
                 "wz_radps": walked.wz_radps,
-                "vx_error_mps": float(errors[0]),
-                "vy_error_mps": float(errors[1]),
-                "wz_error_radps": float(errors[2]),
+                "vx_error_mps": errors[0],
+                "vy_error_mps": errors[1],
+                "wz_error_radps": errors[2],
                 **measured,
                 "margin_mean_clipped_m": m.margin_mean_clipped_m,
                 "tilt_max_deg": m.tilt_max_deg,
@@ -403,8 +403,13 @@ class DogzillaSteerEnv(DogzillaGaitEnv):
 
     def _cost_tracking(self, walked: Twist) -> float:
         """Σ over vx, vy, wz of the squared error / half-range, each clipped to c²."""
-        errors = (self.command.as_array() - walked.as_array()) / np.array(self.half_ranges)
-        return float(np.minimum(errors * errors, self.tracking_error_clip**2).sum())
+        clip2 = self.tracking_error_clip**2
+        # three numbers: plain floats (numpy's per-call cost would be most of the price)
+        cost = 0.0
+        for error, half in zip(_twist_errors(self.command, walked), self.half_ranges):
+            e = error / half
+            cost += min(e * e, clip2)
+        return cost
 
     def _worst_steer_costs(self) -> Dict[str, float]:
         return {
@@ -456,3 +461,12 @@ class DogzillaSteerEnv(DogzillaGaitEnv):
         scaled = [v / f.scale for v, f in zip(values, STEER_OBS_FIELDS)]
         obs = np.nan_to_num(np.array(scaled + self._prev_action.tolist()), nan=0.0)
         return np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
+
+
+def _twist_errors(command: Twist, walked: Twist) -> Tuple[float, float, float]:
+    """The command minus the twist walked, per axis (vx, vy m/s, wz rad/s)."""
+    return (
+        float(command.vx_mps) - float(walked.vx_mps),
+        float(command.vy_mps) - float(walked.vy_mps),
+        float(command.wz_radps) - float(walked.wz_radps),
+    )

@@ -36,13 +36,21 @@ The strokes stay inside LEG_LIMIT (``|dx| / 2 <= 31 mm``, ``|dy| / 2 <= 17 mm``)
 
 from __future__ import annotations
 
+import bisect
+import functools
 import math
-from typing import List, NamedTuple, Optional, Tuple
+from typing import List, NamedTuple, Optional, Sequence, Tuple
 
 import numpy as np
 
 from dogzilla_gait.errors import ParameterError
-from dogzilla_gait.policies.gait import GaitParams, LegStrokes, leg_frame_targets
+from dogzilla_gait.policies.gait import (
+    GaitParams,
+    LegStrokes,
+    StepProfile,
+    profile_targets,
+    step_profile,
+)
 from dogzilla_gait.policies.kinematics import LEG_NAMES
 from dogzilla_gait.policies.steer import Twist, foot_ground_velocity, stroke_centres_body_m
 
@@ -120,11 +128,18 @@ class HalfGait(NamedTuple):
 
 def base_gait(zm_mm: float = 15.0) -> GaitParams:
     """The fixed-timing trot every half cycle runs (module doc), at step height ``zm_mm``."""
+    return _base_gait(float(zm_mm))
+
+
+@functools.lru_cache(maxsize=16)
+def _base_gait(zm_mm: float) -> GaitParams:
+    """:func:`base_gait`, made (and checked) once per step height: a half cycle asks for
+    its gait several times, and the parameters are frozen."""
     return GaitParams(
         xs_mm=0.0,
         xg_mm=0.0,
         zn_mm=ZN_MM,
-        zm_mm=float(zm_mm),
+        zm_mm=zm_mm,
         beta=BETA,
         period_s=PERIOD_S,
         shape=SHAPE,
@@ -155,26 +170,22 @@ def nominal_strokes_mm(command: Twist) -> np.ndarray:
 
     Not checked against LEG_LIMIT: :func:`half_cycle_gait` limits what it runs.
     """
+    return foot_ground_velocity(command, _stroke_centres_m()) * (BETA * PERIOD_S * 1000.0)
+
+
+@functools.lru_cache(maxsize=1)
+def _stroke_centres_m() -> np.ndarray:
+    """Every leg's stroke centre of the gait, body frame, ``(4, 2)`` m (read-only)."""
     centres = stroke_centres_body_m(base_gait())
-    return foot_ground_velocity(command, centres) * (BETA * PERIOD_S * 1000.0)
+    centres.setflags(write=False)
+    return centres
 
 
 def zm_cap_mm(strokes_mm: np.ndarray) -> np.ndarray:
     """The step height cap (bilinear in :data:`ZM_CAP_MM`) of strokes ``(..., 2)``, mm."""
-    s = np.abs(np.asarray(strokes_mm, dtype=float))
-    x = np.minimum(s[..., 0], CAP_DX_MM[-1])
-    y = np.minimum(s[..., 1], CAP_DY_MM[-1])
-    i = np.clip(np.searchsorted(CAP_DX_MM, x, side="right") - 1, 0, len(CAP_DX_MM) - 2)
-    j = np.clip(np.searchsorted(CAP_DY_MM, y, side="right") - 1, 0, len(CAP_DY_MM) - 2)
-    u = (x - CAP_DX_MM[i]) / (CAP_DX_MM[i + 1] - CAP_DX_MM[i])
-    v = (y - CAP_DY_MM[j]) / (CAP_DY_MM[j + 1] - CAP_DY_MM[j])
-    z = ZM_CAP_MM
-    return (
-        z[i, j] * (1 - u) * (1 - v)
-        + z[i + 1, j] * u * (1 - v)
-        + z[i, j + 1] * (1 - u) * v
-        + z[i + 1, j + 1] * u * v
-    )
+    s = np.asarray(strokes_mm, dtype=float)
+    caps = [_cap_mm(dx, dy) for dx, dy in s.reshape(-1, 2).tolist()]
+    return np.array(caps).reshape(s.shape[:-1])
 
 
 def stroke_x_limit_mm(dy_mm: np.ndarray) -> np.ndarray:
@@ -183,31 +194,65 @@ def stroke_x_limit_mm(dy_mm: np.ndarray) -> np.ndarray:
     Along x at a fixed ``|dy|`` the cap is piecewise linear and falls; the limit is where
     it crosses ZM_MIN_MM (vectorised over ``dy_mm``).
     """
-    shape = np.shape(dy_mm)
-    y = np.minimum(np.abs(np.asarray(dy_mm, dtype=float)), CAP_DY_MM[-1]).reshape(-1)
+    dy = np.asarray(dy_mm, dtype=float)
+    return np.array([_x_limit_mm(v) for v in dy.reshape(-1).tolist()]).reshape(dy.shape)
+
+
+# The cap table as plain floats: the gait runs on four legs, where numpy's per-call cost
+# would be most of the price (the robot computes every half cycle's gait too).
+_CAP_DX: Tuple[float, ...] = tuple(CAP_DX_MM.tolist())
+_CAP_DY: Tuple[float, ...] = tuple(CAP_DY_MM.tolist())
+_CAP_ROWS: Tuple[Tuple[float, ...], ...] = tuple(tuple(row) for row in ZM_CAP_MM.tolist())
+
+
+def _cell(nodes: Tuple[float, ...], value: float) -> Tuple[int, float]:
+    """The table interval ``value`` falls in (the end ones beyond the nodes) and its
+    linear weight there."""
+    i = min(max(bisect.bisect_right(nodes, value) - 1, 0), len(nodes) - 2)
+    return i, (value - nodes[i]) / (nodes[i + 1] - nodes[i])
+
+
+def _cap_mm(dx_mm: float, dy_mm: float) -> float:
+    """:func:`zm_cap_mm` of one stroke, mm."""
+    i, u = _cell(_CAP_DX, min(abs(dx_mm), _CAP_DX[-1]))
+    j, v = _cell(_CAP_DY, min(abs(dy_mm), _CAP_DY[-1]))
+    z0, z1 = _CAP_ROWS[i], _CAP_ROWS[i + 1]
+    return (
+        z0[j] * (1 - u) * (1 - v)
+        + z1[j] * u * (1 - v)
+        + z0[j + 1] * (1 - u) * v
+        + z1[j + 1] * u * v
+    )
+
+
+def _x_limit_mm(dy_mm: float) -> float:
+    """:func:`stroke_x_limit_mm` of one ``dy``, mm."""
     # The cap at the dx nodes: there the bilinear weights in x are 0 and 1, so it is the
     # table's columns interpolated in y alone (what zm_cap_mm gives at those points).
-    j = np.clip(np.searchsorted(CAP_DY_MM, y, side="right") - 1, 0, len(CAP_DY_MM) - 2)
-    v = (y - CAP_DY_MM[j]) / (CAP_DY_MM[j + 1] - CAP_DY_MM[j])
-    column = ZM_CAP_MM[:, j] * (1 - v) + ZM_CAP_MM[:, j + 1] * v  # (n_dx, n)
-    above = column >= ZM_MIN_MM  # (n_dx, ...): True up to the crossing
-    last = np.maximum(np.sum(above, axis=0) - 1, 0)  # the last node at or above the floor
-    nxt = np.minimum(last + 1, len(CAP_DX_MM) - 1)
-    take = np.take_along_axis
-    c0, c1 = take(column, last[None], 0)[0], take(column, nxt[None], 0)[0]
-    x0, x1 = CAP_DX_MM[last], CAP_DX_MM[nxt]
-    fall = np.where(c0 > c1, (c0 - ZM_MIN_MM) / np.where(c0 > c1, c0 - c1, 1.0), 0.0)
-    return (x0 + np.clip(fall, 0.0, 1.0) * (x1 - x0)).reshape(shape)
+    j, v = _cell(_CAP_DY, min(abs(dy_mm), _CAP_DY[-1]))
+    column = [row[j] * (1 - v) + row[j + 1] * v for row in _CAP_ROWS]
+    last = max(sum(c >= ZM_MIN_MM for c in column) - 1, 0)  # the last node at or above
+    nxt = min(last + 1, len(column) - 1)
+    c0, c1 = column[last], column[nxt]
+    fall = (c0 - ZM_MIN_MM) / (c0 - c1) if c0 > c1 else 0.0
+    x0, x1 = _CAP_DX[last], _CAP_DX[nxt]
+    return x0 + min(max(fall, 0.0), 1.0) * (x1 - x0)
 
 
 def safe_gait(strokes_mm: np.ndarray, zm_mm: float) -> HalfGait:
     """``strokes_mm`` ``(4, 2)`` and ``zm_mm`` limited as the module doc's steps 2 and 3."""
-    s = np.array(strokes_mm, dtype=float).reshape(4, 2)
-    s[:, 1] = np.clip(s[:, 1], -DY_MAX_MM, DY_MAX_MM)
-    limit = stroke_x_limit_mm(s[:, 1])
-    s[:, 0] = np.clip(s[:, 0], -limit, limit)
-    cap = float(np.min(zm_cap_mm(s)))
-    return HalfGait(s, float(min(max(zm_mm, ZM_MIN_MM), max(cap, ZM_MIN_MM))))
+    return _limited(np.asarray(strokes_mm, dtype=float).reshape(4, 2).tolist(), zm_mm)
+
+
+def _limited(strokes_mm: Sequence[Sequence[float]], zm_mm: float) -> HalfGait:
+    """:func:`safe_gait` of four ``(dx, dy)`` pairs in plain floats."""
+    legs = []
+    for dx, dy in strokes_mm:
+        dy = min(max(dy, -DY_MAX_MM), DY_MAX_MM)
+        limit = _x_limit_mm(dy)
+        legs.append((min(max(dx, -limit), limit), dy))
+    cap = min(_cap_mm(dx, dy) for dx, dy in legs)
+    return HalfGait(np.array(legs), float(min(max(zm_mm, ZM_MIN_MM), max(cap, ZM_MIN_MM))))
 
 
 def half_cycle_gait(
@@ -222,21 +267,28 @@ def half_cycle_gait(
         previous: the gait of the half cycle that ran last (None: the first half cycle,
             taken as asked: the start from standing is deploy's ramp, not a change).
     """
-    values = action_values(action)
-    target = nominal_strokes_mm(command) + np.stack([values[0:4], values[4:8]], axis=-1)
-    zm = float(values[8])
+    # four legs: plain floats from here (numpy's per-call cost would be most of the price)
+    values = action_values(action).tolist()
+    nominal = nominal_strokes_mm(command).tolist()
+    target = [(x + dx, y + dy) for (x, y), dx, dy in zip(nominal, values[0:4], values[4:8])]
+    zm = values[8]
     if previous is not None:
         target, zm = _slewed(previous, target, zm)
-    return safe_gait(target, zm)
+    return _limited(target, zm)
 
 
-def _slewed(previous: HalfGait, strokes_mm: np.ndarray, zm_mm: float) -> Tuple[np.ndarray, float]:
+def _slewed(
+    previous: HalfGait, strokes_mm: Sequence[Tuple[float, float]], zm_mm: float
+) -> Tuple[List[Tuple[float, float]], float]:
     """The step from ``previous`` to the target, scaled as a whole into the slew limits."""
-    d_stroke = strokes_mm - previous.strokes_mm
+    before = previous.strokes_mm.tolist()
+    d_stroke = [(x - x0, y - y0) for (x, y), (x0, y0) in zip(strokes_mm, before)]
     d_zm = zm_mm - previous.zm_mm
-    worst = max(float(np.max(np.abs(d_stroke))) / STROKE_SLEW_MM, abs(d_zm) / ZM_SLEW_MM)
+    largest = max(max(abs(dx), abs(dy)) for dx, dy in d_stroke)
+    worst = max(largest / STROKE_SLEW_MM, abs(d_zm) / ZM_SLEW_MM)
     scale = 1.0 / worst if worst > 1.0 else 1.0
-    return previous.strokes_mm + scale * d_stroke, previous.zm_mm + scale * d_zm
+    slewed = [(x0 + scale * dx, y0 + scale * dy) for (x0, y0), (dx, dy) in zip(before, d_stroke)]
+    return slewed, previous.zm_mm + scale * d_zm
 
 
 def row_action(command: Twist, row: dict) -> np.ndarray:
@@ -283,6 +335,17 @@ def half_cycle_ticks(half_index: int, tick_s: float = SAMPLE_PERIOD_S) -> np.nda
 
 def half_cycle_feet(gait: HalfGait, ticks: np.ndarray, tick_s: float = SAMPLE_PERIOD_S):
     """The foot targets of ``gait`` at ``ticks``: ``(n, 4, 3)`` mm, leg frame (z down),
-    and the planned support ``(n, 4)`` (thesis eqs. 29-31 per leg)."""
-    times = np.asarray(ticks, dtype=float) * float(tick_s)
-    return leg_frame_targets(gait.params, times, gait.leg_strokes)
+    and the planned support ``(n, 4)``, read-only (thesis eqs. 29-31 per leg; the step
+    profile of each set of ticks is computed once)."""
+    profile = _half_cycle_profile(tuple(np.asarray(ticks).tolist()), float(tick_s))
+    return profile_targets(gait.params, profile, gait.leg_strokes)
+
+
+@functools.lru_cache(maxsize=64)
+def _half_cycle_profile(ticks: Tuple[int, ...], tick_s: float) -> StepProfile:
+    """The step profile of the fixed timing at ``ticks`` (the same for every half gait:
+    their timing is one; read-only, shared)."""
+    profile = step_profile(base_gait(), np.asarray(ticks, dtype=float) * tick_s)
+    for array in profile:
+        array.setflags(write=False)
+    return profile

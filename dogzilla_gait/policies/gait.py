@@ -344,6 +344,45 @@ def _transfer_profile(s: np.ndarray, shape: str) -> Tuple[np.ndarray, np.ndarray
     return horizontal, lift
 
 
+class StepProfile(NamedTuple):
+    """Where every leg is along its step function at some times: what a gait's timing
+    alone decides (period, duty factor, gait, shape, phase order), whatever its strokes,
+    stance and step height.
+
+    Attributes:
+        progress: ``(..., 4)`` 0 at the lift-off end (xs, ys), 1 at touch-down (xg, yg).
+        lift: ``(..., 4)`` the transfer's lift profile (0 -> 1 -> 0), 0 in support.
+        support: ``(..., 4)`` True on the ground.
+    """
+
+    progress: np.ndarray
+    lift: np.ndarray
+    support: np.ndarray
+
+
+def step_profile(params: GaitParams, t_s: np.ndarray) -> StepProfile:
+    """Every leg's place along its step function at times ``t_s`` (any shape), s.
+
+    In transfer a foot follows the step function (thesis eqs. 29-31); in support it
+    returns along the ground in step with the body's progress. Only the gait's timing is
+    read (see :class:`StepProfile`).
+    """
+    t = np.asarray(t_s, dtype=float)[..., None]
+    period = params.period_s
+    a = 1.0 - params.beta
+    s_cycle = np.mod(t / period - lift_phases(params), 1.0)  # cycles since lift-off
+    transfer = s_cycle < a
+    # Support: body progress since touch-down over body progress during the whole support.
+    since_touchdown = np.where(transfer, 0.0, s_cycle - a) * period
+    u_now = body_progress(params, t)
+    u_touchdown = body_progress(params, t - since_touchdown)
+    support_span = params.beta if params.gait == "continuous" else 1.0
+    back = np.clip((u_now - u_touchdown) / support_span, 0.0, 1.0)
+    forward, lift = _transfer_profile(np.where(transfer, s_cycle / a, 0.0), params.shape)
+    progress = np.where(transfer, forward, 1.0 - back)
+    return StepProfile(progress, np.where(transfer, lift, 0.0), ~transfer)
+
+
 def leg_frame_targets(
     params: GaitParams, t_s: np.ndarray, strokes: Optional[LegStrokes] = None
 ) -> Tuple[np.ndarray, np.ndarray]:
@@ -362,28 +401,24 @@ def leg_frame_targets(
         ``(feet_mm, contacts)``: positions ``t_s.shape + (4, 3)`` in mm (LEGS order; x, y,
         z down) and support flags ``t_s.shape + (4,)`` (True on the ground).
     """
-    t = np.asarray(t_s, dtype=float)[..., None]
-    period = params.period_s
-    a = 1.0 - params.beta
-    s_cycle = np.mod(t / period - lift_phases(params), 1.0)  # cycles since lift-off
-    transfer = s_cycle < a
-    # Support: body progress since touch-down over body progress during the whole support.
-    since_touchdown = np.where(transfer, 0.0, s_cycle - a) * period
-    u_now = body_progress(params, t)
-    u_touchdown = body_progress(params, t - since_touchdown)
-    support_span = params.beta if params.gait == "continuous" else 1.0
-    back = np.clip((u_now - u_touchdown) / support_span, 0.0, 1.0)
-    forward, lift = _transfer_profile(np.where(transfer, s_cycle / a, 0.0), params.shape)
-    progress = np.where(transfer, forward, 1.0 - back)  # 0 at (xs, ys), 1 at (xg, yg)
-    feet = np.empty(t.shape[:-1] + (4, 3))
+    return profile_targets(params, step_profile(params, t_s), strokes)
+
+
+def profile_targets(
+    params: GaitParams, profile: StepProfile, strokes: Optional[LegStrokes] = None
+) -> Tuple[np.ndarray, np.ndarray]:
+    """:func:`leg_frame_targets` from the :func:`step_profile` of ``params``' timing (the
+    strokes, stance and step height are read here)."""
+    progress = profile.progress
+    feet = np.empty(progress.shape + (3,))
     if strokes is None:
         feet[..., 0] = params.xs_mm + (params.xg_mm - params.xs_mm) * progress
         feet[..., 1] = params.ys_mm + (params.yg_mm - params.ys_mm) * progress
     else:
         feet[..., 0] = strokes.xs_mm + (strokes.xg_mm - strokes.xs_mm) * progress
         feet[..., 1] = strokes.ys_mm + (strokes.yg_mm - strokes.ys_mm) * progress
-    feet[..., 2] = params.zn_mm - np.where(transfer, params.zm_mm * lift, 0.0)
-    return feet, ~transfer
+    feet[..., 2] = params.zn_mm - params.zm_mm * profile.lift
+    return feet, profile.support
 
 
 def held_sample_times(n_steps: int, step_s: float, hold_s: float) -> Tuple[np.ndarray, np.ndarray]:

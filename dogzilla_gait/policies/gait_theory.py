@@ -215,6 +215,15 @@ def _pair_tables(n: int) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     return i, j, np.array(others, dtype=int).reshape(len(pairs), max(n - 2, 0)).T.copy()
 
 
+@lru_cache(maxsize=None)
+def _pair_rows(n: int) -> np.ndarray:
+    """:func:`_pair_tables` stacked, ``(n, P)``: each pair's two feet, then its others."""
+    i, j, others = _pair_tables(n)
+    rows = np.concatenate([i[None], j[None], others])
+    rows.setflags(write=False)
+    return rows
+
+
 def static_stability_margin(com_xy, feet_xy, contacts=None):
     """Static stability margin S_SM (thesis §2.2), metres, vectorised over samples.
 
@@ -275,9 +284,12 @@ def _margin_from_com(z: np.ndarray, down: np.ndarray) -> np.ndarray:
     both the dot (real part) and the cross product (imaginary part) of u and w, and with
     the COM at the origin an edge's distance needs no q. ``down`` is ``(n, m)``.
     """
-    i, j, others = _pair_tables(len(z))
-    a = z[i]  # every pair at once, (P, m): edge from a to b
-    back = a - z[j]  # minus the edge
+    # every pair's feet in one gather, (2 + n - 2, P, m): a and b of each edge, then the
+    # pair's other feet (one fancy index instead of three, for z and for down alike)
+    rows = _pair_rows(len(z))
+    feet, feet_down = z[rows], down[rows]
+    a = feet[0]  # every pair at once, (P, m): edge from a to b
+    back = a - feet[1]  # minus the edge
     back_conj = back.conj()
     # conj(back)·a: the real part is dot(edge, COM - a), which places the COM along the
     # edge; the imaginary part cross(edge, COM - a), > 0 with the COM on the edge's left
@@ -287,10 +299,10 @@ def _margin_from_com(z: np.ndarray, down: np.ndarray) -> np.ndarray:
     length = np.sqrt(length2)
     # minus the other feet's sides, cross(back, foot - a), (n - 2, P, m): taken from a (not
     # from the COM) so that their rounding scales with the edge, as the tolerance does
-    other = z[others]
+    other = feet[2:]
     other -= a
     other *= back_conj
-    minus_side = other.imag * down[others]  # a foot in the air constrains nothing: 0
+    minus_side = other.imag * feet_down[2:]  # a foot in the air constrains nothing: 0
     tol = 1e-12 * length
     if len(minus_side) == 2:  # four feet: two others, whose max and min are one call each
         left = np.maximum(minus_side[0], minus_side[1]) <= tol  # all left or on (tol >= 0)
@@ -298,7 +310,7 @@ def _margin_from_com(z: np.ndarray, down: np.ndarray) -> np.ndarray:
     else:
         left = np.maximum.reduce(minus_side, axis=0, initial=0.0) <= tol
         right = np.minimum.reduce(minus_side, axis=0, initial=0.0) >= -tol
-    valid = down[i] & down[j] & (length > 1e-12)
+    valid = feet_down[0] & feet_down[1] & (length > 1e-12)
     is_edge = valid & (left | right)
     has_area = np.logical_or.reduce(valid > (left & right), axis=0)  # a contact off a line
     # The COM beyond an edge: on its right with the others on its left, or the reverse

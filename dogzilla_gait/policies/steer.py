@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Sequence, Tuple
 
 import numpy as np
@@ -191,22 +192,29 @@ def twist_residual_mps(
 def _twist_equations(
     params: GaitParams, strokes: LegStrokes, geometry: LegGeometry
 ) -> Tuple[np.ndarray, np.ndarray]:
-    centres_mm = np.stack(
-        [
-            (strokes.xs_mm + strokes.xg_mm) / 2.0,
-            (strokes.ys_mm + strokes.yg_mm) / 2.0,
-            np.full(4, params.zn_mm),
-        ],
-        axis=-1,
-    )
-    r = leg_frame_to_body(centres_mm, None, geometry)[:, :2]
+    cx = ((strokes.xs_mm + strokes.xg_mm) / 2.0).tolist()
+    cy = ((strokes.ys_mm + strokes.yg_mm) / 2.0).tolist()
+    a = _twist_design(tuple(cx), tuple(cy), float(params.zn_mm), geometry)
     s = stroke_time_s(params) * 1000.0
+    b = np.empty(8)
+    b[0::2] = (strokes.xg_mm - strokes.xs_mm) / s
+    b[1::2] = (strokes.yg_mm - strokes.ys_mm) / s
+    return a, b
+
+
+@lru_cache(maxsize=64)
+def _twist_design(
+    cx_mm: Tuple[float, ...], cy_mm: Tuple[float, ...], zn_mm: float, geometry: LegGeometry
+) -> np.ndarray:
+    """The ``(8, 3)`` equations' matrix of strokes centred at ``(cx, cy)`` (leg frame, mm)
+    at stance ``zn_mm``: the same for every stroke of a gait centred where it centres
+    them (read-only, shared)."""
+    centres_mm = np.stack([np.array(cx_mm), np.array(cy_mm), np.full(4, zn_mm)], axis=-1)
+    r = leg_frame_to_body(centres_mm, None, geometry)[:, :2]
     a = np.zeros((8, 3))
     a[0::2, 0] = 1.0
     a[0::2, 2] = -r[:, 1]
     a[1::2, 1] = 1.0
     a[1::2, 2] = r[:, 0]
-    b = np.empty(8)
-    b[0::2] = (strokes.xg_mm - strokes.xs_mm) / s
-    b[1::2] = (strokes.yg_mm - strokes.ys_mm) / s
-    return a, b
+    a.setflags(write=False)
+    return a
