@@ -19,7 +19,8 @@ deadband linear), one set shared by every joint or one per joint kind. The searc
    ends in depends on its population as well as on its start.
 3. The end of every run polished by least squares on the distance outside the byte bins
    (:func:`polish`): the rounded cost is flat in patches, the distance is continuous,
-   and its robust loss keeps a few reads the link delayed from pulling the gains.
+   and its robust loss keeps a few reads the link delayed from pulling the gains. Every
+   end gets a short polish, the lowest two a full one (:func:`polish_screened`).
 4. The best polished point polished again from hops of 3 ms either way along the delay
    and x1.58 either way along kp (:func:`hops`): the continuous cost has minima further
    apart along those two axes than a local step crosses.
@@ -96,6 +97,10 @@ STALL_TOL = 0.002
 DEFAULT_BOOTSTRAP = 3
 DEFAULT_SIGMA = 0.3
 POLISH_EVALUATIONS = 40  # least-squares steps after CMA-ES (each a Jacobian's batch)
+# Every start is polished for POLISH_SCREEN evaluations, the POLISH_KEEP lowest of them on
+# to POLISH_EVALUATIONS (:func:`polish_screened`): two, one for each CPU.
+POLISH_SCREEN = 8
+POLISH_KEEP = 2
 POLISH_STEP = 2e-3  # forward-difference step of that Jacobian, in box units
 # The polish's loss: Cauchy, quadratic up to about POLISH_F_SCALE outside the bin and
 # flat beyond. A read the link delayed (a descheduled process: 10-45 mrad on a few
@@ -598,21 +603,49 @@ def polish_all(
     sharing: str,
     starts: Sequence[np.ndarray],
     evaluations: int = POLISH_EVALUATIONS,
+    stage: str = "polish",
 ) -> List[Tuple[np.ndarray, float, int]]:
     """:func:`polish` from every start, side by side on ``replays`` (:func:`side_by_side`):
     each polish scores one point at a time between its Jacobians, a rollout that keeps
-    one CPU busy."""
+    one CPU busy. ``stage`` names the polishes in the progress lines."""
 
     def job(i: int, u: np.ndarray) -> Callable[[Replay, List[Any]], Tuple[np.ndarray, float, int]]:
         def run(replay: Replay, _: List[Any]) -> Tuple[np.ndarray, float, int]:
             done = polish(replay, windows, weights, sharing, u, evaluations)
-            LOG.info("polish %d/%d: %.2f mrad outside the bins", i + 1, len(starts),
+            LOG.info("%s %d/%d: %.2f mrad outside the bins", stage, i + 1, len(starts),
                      1e3 * done[1])  # fmt: skip
             return done
 
         return run
 
     return side_by_side(replays, [job(i, u) for i, u in enumerate(starts)])
+
+
+def polish_screened(
+    replays: Sequence[Replay],
+    windows: Sequence[Window],
+    weights: np.ndarray,
+    sharing: str,
+    starts: Sequence[np.ndarray],
+    stage: str = "polish",
+) -> Tuple[List[Tuple[np.ndarray, float, int]], List[int]]:
+    """Every start polished for POLISH_SCREEN evaluations (:func:`polish_all`), then the
+    POLISH_KEEP lowest of those on from where they stopped, to POLISH_EVALUATIONS in all:
+    (point, cost, rollouts) of every start, and the starts polished on.
+
+    The ends that come out lowest after a short polish are, at the top of the ranking
+    where the fit is chosen, the ones that come out lowest after a full one, for a
+    third of the rollouts (``docs/results/servo-identification.md``, fit time).
+    """
+    short = polish_all(replays, windows, weights, sharing, starts, POLISH_SCREEN,
+                       f"{stage} (short)")  # fmt: skip
+    kept = sorted(range(len(short)), key=lambda i: short[i][1])[:POLISH_KEEP]
+    more = polish_all(replays, windows, weights, sharing, [short[i][0] for i in kept],
+                      POLISH_EVALUATIONS - POLISH_SCREEN, f"{stage} (on)")  # fmt: skip
+    done = list(short)
+    for i, (point, cost, n) in zip(kept, more):
+        done[i] = (point, cost, short[i][2] + n)
+    return done, kept
 
 
 def _polish_and_hop(
@@ -622,7 +655,7 @@ def _polish_and_hop(
     sharing: str,
     ends: Sequence[np.ndarray],
 ) -> Tuple[np.ndarray, int, Dict[str, Any]]:
-    """Polish every CMA-ES run's end (:func:`polish_all`) and hop from the best
+    """Polish every CMA-ES run's end (:func:`polish_screened`) and hop from the best
     (:func:`hops`) while a hop lands lower: the point, the rollouts spent, the polish
     report.
 
@@ -634,23 +667,26 @@ def _polish_and_hop(
     """
     evaluations = 0
 
-    def polished_from(starts: Sequence[np.ndarray]) -> List[Tuple[float, np.ndarray]]:
+    def polished_from(
+        starts: Sequence[np.ndarray], stage: str
+    ) -> Tuple[List[Tuple[float, np.ndarray]], List[int]]:
         nonlocal evaluations
-        done = polish_all(replays, windows, train_weights, sharing, starts)
+        done, kept = polish_screened(replays, windows, train_weights, sharing, starts, stage)
         evaluations += sum(n for _, _, n in done)
-        return [(outside, point) for point, outside, _ in done]
+        return [(outside, point) for point, outside, _ in done], kept
 
-    polished = polished_from(ends)
+    polished, kept = polished_from(ends, "polish")
     best_cost, best = min(polished, key=lambda item: item[0])
     hopped: List[float] = []
     for _ in range(HOP_ROUNDS):
-        outside, point = min(polished_from(hops(best)), key=lambda item: item[0])
+        outside, point = min(polished_from(hops(best), "hop")[0], key=lambda item: item[0])
         hopped.append(outside)
         if outside >= best_cost:
             break
         best_cost, best = outside, point
     report = {
         "rmse_outside_bins_rad": [float(o) for o, _ in polished],
+        "polished_on": kept,
         "hops_rad": [float(o) for o in hopped],
     }
     return best, evaluations, report

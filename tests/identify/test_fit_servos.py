@@ -198,6 +198,36 @@ def test_the_restarts_run_at_population_10_then_16_and_every_end_is_kept(monkeyp
     assert evaluations == 10 * (25 + 25 + 50) + 16 * (25 + 25 + 50)
 
 
+@pytest.mark.parametrize("n_replays", [1, 2])
+def test_every_start_gets_a_short_polish_and_the_lowest_two_polish_on(monkeypatch, n_replays):
+    # polish is stood in for by a record of its calls: a short polish moves a start by 1
+    # and ends at the cost the test chose for it; polishing on moves it by 10 more and
+    # halves its cost. The two lowest short costs (starts 3 and 1) go on from where they
+    # stopped, with the rest of the budget; every start's rollouts are counted.
+    short_cost = {0.0: 5.0, 1.0: 2.0, 2.0: 4.0, 3.0: 1.0, 4.0: 3.0}
+    calls = []
+
+    def polish(replay, windows, weights, sharing, start, evaluations):
+        calls.append((float(start[0]), evaluations, replay))
+        if evaluations == servos.POLISH_SCREEN:
+            return start + 1.0, short_cost[float(start[0])], 7
+        return start + 10.0, short_cost[float(start[0]) - 1.0] / 2, 11
+
+    monkeypatch.setattr(servos, "polish", polish)
+    starts = [np.full(3, float(i)) for i in range(5)]
+    replays = [f"replay {i}" for i in range(n_replays)]
+    done, kept = servos.polish_screened(replays, [], np.ones(1), "shared", starts)
+    assert servos.POLISH_KEEP == 2 and kept == [3, 1]
+    rest = servos.POLISH_EVALUATIONS - servos.POLISH_SCREEN
+    assert sorted(c[:2] for c in calls) == sorted(
+        [(float(i), servos.POLISH_SCREEN) for i in range(5)] + [(4.0, rest), (2.0, rest)]
+    )
+    assert all(c[2] in replays for c in calls)
+    assert [d[0][0] for d in done] == [1.0, 12.0, 3.0, 14.0, 5.0]
+    assert [d[1] for d in done] == [5.0, 1.0, 4.0, 0.5, 3.0]
+    assert [d[2] for d in done] == [7, 18, 7, 18, 7]
+
+
 def test_outside_bin_residuals_measure_the_distance_from_each_read_backs_byte_bin(tmp_path):
     # A jitter-free session of the first hidden robot: its own replay lies inside almost
     # every read-back's bin (the replay starts at the rounded read-back, the robot at the
