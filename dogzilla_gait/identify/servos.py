@@ -12,7 +12,7 @@ friction, armature and speed limit on a log scale around the nominal servo; dela
 deadband linear), one set shared by every joint or one per joint kind. The search:
 
 1. CMA-ES (the ``cmaes`` package), short runs from the nominal servo and from copies of
-   it moved along the armature axis, the best run refined (:func:`_restarts`): the cost
+   it moved along the armature axis, the best run refined (:func:`_restart_jobs`): the cost
    has more than one valley, and a run ends in the one it starts near
    (:func:`valley_starts`).
 2. The same again at 1.6 times the population (:func:`populations`): which valley a run
@@ -89,7 +89,7 @@ DEFAULT_GENERATIONS = 50  # per restart
 DEFAULT_POPULATION = 10
 DEFAULT_RESTARTS = 3
 # The restarts run twice: at the population given, then at POPULATION_GROWTH times it
-# (the growing population of IPOP-CMA-ES, Auger and Hansen 2005). :func:`_restarts`
+# (the growing population of IPOP-CMA-ES, Auger and Hansen 2005). :func:`_restart_jobs`
 # says why.
 POPULATION_GROWTH = 1.6
 STALL_GENERATIONS = 10  # stop a run whose best improved less than STALL_TOL in this many
@@ -110,10 +110,11 @@ POLISH_F_SCALE = 0.002  # rad: a read 0.2 ms off on a joint turning 10 rad/s
 # The best polished point is polished again from copies of it moved along the two axes
 # the cost's minima lie apart on (:func:`hops`): the delay by DELAY_HOP_S either way and
 # kp (relative to the armature: the servo's natural frequency) by the factor KP_HOP
-# either way; up to HOP_ROUNDS times while that lowers its cost.
+# either way, HOP_ROUNDS times while that lowers its cost (one: a second round lowered
+# it by at most 0.001 mrad on the sessions of docs/results/servo-identification.md).
 DELAY_HOP_S = 0.003
 KP_HOP = 10**0.2  # x1.58: a fifth of the kp axis, which spans a decade
-HOP_ROUNDS = 2
+HOP_ROUNDS = 1
 # Progress (stage, generation, best cost) goes to this logger; `fit` prints it.
 LOG = logging.getLogger(__name__)
 # A CMA-ES run reports its best cost every this many generations (and when it ends).
@@ -257,7 +258,7 @@ def populations(population: int) -> Tuple[int, int]:
 
 
 def short_generations(generations: int) -> int:
-    """The generations of each short run of :func:`_restarts`."""
+    """The generations of each short run of :func:`_restart_jobs`."""
     return max(3, generations // 2)
 
 
@@ -312,8 +313,31 @@ def hops(point: np.ndarray) -> List[np.ndarray]:
     return out
 
 
-def _restarts(
-    replays: Sequence[Replay],
+class _Jobs:
+    """Jobs for :func:`side_by_side` and what each waits for, added one at a time."""
+
+    def __init__(self) -> None:
+        self.jobs: List[Callable[[Replay, List[Any]], Any]] = []
+        self.after: List[Tuple[int, ...]] = []
+
+    def add(self, job: Callable[[Replay, List[Any]], Any], after: Sequence[int] = ()) -> int:
+        """Add ``job``, to start once the jobs ``after`` have ended: its index."""
+        self.jobs.append(job)
+        self.after.append(tuple(after))
+        return len(self.jobs) - 1
+
+    def run(self, replays: Sequence[Replay]) -> List[Any]:
+        """Every job's result, side by side on ``replays``."""
+        return side_by_side(replays, self.jobs, self.after)
+
+
+# The jobs of :func:`_restart_jobs`: per pass (by population index), its short runs and
+# its refined run.
+RestartJobs = Tuple[Tuple[int, ...], Dict[int, List[int]], Dict[int, int]]
+
+
+def _restart_jobs(
+    graph: _Jobs,
     windows: Sequence[Window],
     weights: np.ndarray,
     sharing: str,
@@ -322,12 +346,12 @@ def _restarts(
     population: int,
     restarts: int,
     seed: int,
-) -> Tuple[np.ndarray, float, int, List[np.ndarray]]:
-    """Two passes, at each of :func:`populations`: short CMA-ES runs
+) -> RestartJobs:
+    """Add to ``graph`` two passes of CMA-ES, at each of :func:`populations`: short runs
     (``generations // 2``) from ``start`` and from ``restarts - 1`` copies of it moved
     along the armature axis (:func:`valley_starts`), then the pass's best run on for
-    ``generations`` at a third of the step size. Returns the best point, its cost, the
-    evaluations and every run's end (each pass's short runs, then its refined run).
+    ``generations`` at a third of the step size. Returns the populations and each pass's
+    jobs (:func:`_restart_results` reads their results).
 
     The cost has a second valley, stiffer, more damped and faster servos: above about
     10 rad/s a large step is held to the same speed by the torque limit and the joint
@@ -336,42 +360,50 @@ def _restarts(
     run ends in depends on its population as well as on its start, and neither
     population reaches the truth's narrow basin on every log, so both passes run.
     The runs are independent but for each refinement, which waits for its pass's short
-    runs: they run side by side on ``replays`` (:func:`side_by_side`), the larger
-    population's pass first, so that its longer refinement starts while the other
-    pass's short runs go on.
+    runs; the larger population's pass comes first, so that its longer refinement
+    starts while the other pass's short runs go on.
     """
     sizes = populations(population)
     starts = valley_starts(start, restarts)
     order = sorted(range(len(sizes)), key=lambda p: -sizes[p])  # the larger pass first
-    jobs: List[Callable[[Replay, List[Any]], Any]] = []
-    after: List[Tuple[int, ...]] = []
     short_jobs: Dict[int, List[int]] = {}
     for p in order:
-        short_jobs[p] = list(range(len(jobs), len(jobs) + restarts))
+        short_jobs[p] = []
         for r, mean in enumerate(starts):
             stage = f"CMA-ES population {sizes[p]}, run {r + 1}/{restarts}"
             short = (mean, DEFAULT_SIGMA, short_generations(generations), sizes[p], seed + r)
-            jobs.append(_cma_job(windows, weights, sharing, short, stage))
-            after.append(())
+            short_jobs[p].append(graph.add(_cma_job(windows, weights, sharing, short, stage)))
     refine_jobs: Dict[int, int] = {}
     for p in order:
-        refine_jobs[p] = len(jobs)
         stage = f"CMA-ES population {sizes[p]}, refining the best run"
-        jobs.append(_refine_job(windows, weights, sharing, short_jobs[p], generations,
-                                sizes[p], seed + restarts, stage))  # fmt: skip
-        after.append(tuple(short_jobs[p]))
-    done = side_by_side(replays, jobs, after)
-    best, best_cost, evaluations = start, np.inf, 0
-    ends: List[np.ndarray] = []
+        job = _refine_job(windows, weights, sharing, short_jobs[p], generations, sizes[p],
+                          seed + restarts, stage)  # fmt: skip
+        refine_jobs[p] = graph.add(job, short_jobs[p])
+    return sizes, short_jobs, refine_jobs
+
+
+def _end_jobs(runs: RestartJobs) -> List[int]:
+    """The jobs of every run's end: each pass's short runs, then its refined run."""
+    sizes, short_jobs, refine_jobs = runs
+    return [j for p in range(len(sizes)) for j in short_jobs[p] + [refine_jobs[p]]]
+
+
+def _restart_results(
+    done: List[Any], runs: RestartJobs
+) -> Tuple[np.ndarray, float, int, List[np.ndarray], List[int]]:
+    """From the results of :func:`_restart_jobs`: the best point, its cost, the
+    evaluations, every run's end (:func:`_end_jobs`' order) and the jobs of the ends."""
+    sizes, short_jobs, refine_jobs = runs
+    jobs = _end_jobs(runs)
+    best, best_cost, evaluations = done[jobs[0]][0], np.inf, 0
     for p in range(len(sizes)):
-        runs, last = [done[i] for i in short_jobs[p]], done[refine_jobs[p]]
-        pass_best = _best_run(runs)
-        ends.extend([point for point, _, _ in runs] + [last[0]])
-        evaluations += sum(n for _, _, n in runs) + last[2]
+        short, last = [done[i] for i in short_jobs[p]], done[refine_jobs[p]]
+        pass_best = _best_run(short)
+        evaluations += sum(n for _, _, n in short) + last[2]
         for point, cost in ((pass_best[0], pass_best[1]), (last[0], last[1])):
             if cost < best_cost:
                 best, best_cost = point, cost
-    return best, best_cost, evaluations, ends
+    return best, best_cost, evaluations, [done[j][0] for j in jobs], jobs
 
 
 def _best_run(runs: Sequence[Tuple[np.ndarray, float, int]]) -> Tuple[np.ndarray, float, int]:
@@ -629,35 +661,105 @@ def polish_screened(
     starts: Sequence[np.ndarray],
     stage: str = "polish",
 ) -> Tuple[List[Tuple[np.ndarray, float, int]], List[int]]:
-    """Every start polished for POLISH_SCREEN evaluations (:func:`polish_all`), then the
-    POLISH_KEEP lowest of those on from where they stopped, to POLISH_EVALUATIONS in all:
-    (point, cost, rollouts) of every start, and the starts polished on.
+    """Every start polished for POLISH_SCREEN evaluations, then the POLISH_KEEP lowest
+    of those on from where they stopped, to POLISH_EVALUATIONS in all, side by side
+    (:func:`_screen_jobs`): (point, cost, rollouts) of every start, and the starts
+    polished on."""
+    graph = _Jobs()
+    fixed = [(lambda _, u=u: u, ()) for u in starts]
+    screen = _screen_jobs(graph, windows, weights, sharing, fixed, stage)
+    return _screen_results(graph.run(replays), screen)
+
+
+# The jobs of :func:`_screen_jobs`: the short polishes, then the polishes on.
+ScreenJobs = Tuple[List[int], List[int]]
+
+
+def _screen_jobs(
+    graph: _Jobs,
+    windows: Sequence[Window],
+    weights: np.ndarray,
+    sharing: str,
+    starts: Sequence[Tuple[Callable[[List[Any]], np.ndarray], Tuple[int, ...]]],
+    stage: str,
+) -> ScreenJobs:
+    """Add to ``graph`` a short polish (POLISH_SCREEN evaluations) of every start, each
+    ``(start from the results so far, the jobs it waits for)``, then POLISH_KEEP
+    polishes on from the lowest of them, which wait for them all.
 
     The ends that come out lowest after a short polish are, at the top of the ranking
-    where the fit is chosen, the ones that come out lowest after a full one, for a
-    third of the rollouts (``docs/results/servo-identification.md``, fit time).
+    where the fit is chosen, the ones that come out lowest after a full one, and every
+    end is polished still (``docs/results/servo-identification.md``, fewer full
+    polishes). As jobs of the same graph as the runs they start from, the short
+    polishes fill a CPU the last CMA-ES run leaves idle.
     """
-    short = polish_all(replays, windows, weights, sharing, starts, POLISH_SCREEN,
-                       f"{stage} (short)")  # fmt: skip
-    kept = sorted(range(len(short)), key=lambda i: short[i][1])[:POLISH_KEEP]
-    more = polish_all(replays, windows, weights, sharing, [short[i][0] for i in kept],
-                      POLISH_EVALUATIONS - POLISH_SCREEN, f"{stage} (on)")  # fmt: skip
-    done = list(short)
-    for i, (point, cost, n) in zip(kept, more):
-        done[i] = (point, cost, short[i][2] + n)
-    return done, kept
+    n, keep = len(starts), min(POLISH_KEEP, len(starts))
+    short = []
+    for k, (start_of, wait) in enumerate(starts):
+        stage_k = f"{stage} (short) {k + 1}/{n}"
+        job = _polish_job(windows, weights, sharing, start_of, POLISH_SCREEN, stage_k)
+        short.append(graph.add(job, wait))
+    on = []
+    for m in range(keep):
+
+        def lowest(done: List[Any], m: int = m) -> np.ndarray:
+            return done[_ranked(done, short)[m]][0]
+
+        rest = POLISH_EVALUATIONS - POLISH_SCREEN
+        job = _polish_job(windows, weights, sharing, lowest, rest, f"{stage} (on) {m + 1}/{keep}")
+        on.append(graph.add(job, short))
+    return short, on
 
 
-def _polish_and_hop(
+def _ranked(done: List[Any], jobs: Sequence[int]) -> List[int]:
+    """``jobs`` by their result's cost, lowest first (the first of equal costs first)."""
+    return sorted(jobs, key=lambda i: done[i][1])
+
+
+def _polish_job(
+    windows: Sequence[Window],
+    weights: np.ndarray,
+    sharing: str,
+    start_of: Callable[[List[Any]], np.ndarray],
+    evaluations: int,
+    stage: str,
+) -> Callable[[Replay, List[Any]], Tuple[np.ndarray, float, int]]:
+    """A :func:`side_by_side` job: :func:`polish` from ``start_of(results so far)``."""
+
+    def run(replay: Replay, done: List[Any]) -> Tuple[np.ndarray, float, int]:
+        result = polish(replay, windows, weights, sharing, start_of(done), evaluations)
+        LOG.info("%s: %.2f mrad outside the bins", stage, 1e3 * result[1])
+        return result
+
+    return run
+
+
+def _screen_results(
+    done: List[Any], screen: ScreenJobs
+) -> Tuple[List[Tuple[np.ndarray, float, int]], List[int]]:
+    """:func:`polish_screened`'s results from those of :func:`_screen_jobs`."""
+    short, on = screen
+    results = [done[i] for i in short]
+    kept = []
+    for i, j in zip(_ranked(done, short), on):
+        k = short.index(i)
+        point, cost, n = done[j]
+        results[k] = (point, cost, done[i][2] + n)
+        kept.append(k)
+    return results, kept
+
+
+def _polished_and_hopped(
     replays: Sequence[Replay],
     windows: Sequence[Window],
     train_weights: np.ndarray,
     sharing: str,
-    ends: Sequence[np.ndarray],
+    polished: Sequence[Tuple[np.ndarray, float, int]],
+    kept: List[int],
 ) -> Tuple[np.ndarray, int, Dict[str, Any]]:
-    """Polish every CMA-ES run's end (:func:`polish_screened`) and hop from the best
-    (:func:`hops`) while a hop lands lower: the point, the rollouts spent, the polish
-    report.
+    """Hop from the best of the polished ends (:func:`hops`, each hop polished as
+    :func:`polish_screened`) while a hop lands lower: the point, the rollouts of the
+    polishes and hops, the polish report.
 
     Every end is polished because the continuous cost has local minima along the valley
     too; the lowest distance outside the bins wins, not the lowest rounded cost, since a
@@ -665,27 +767,19 @@ def _polish_and_hop(
     outside the bins. Minima along the delay and along kp lie further apart than a local
     step crosses, hence the hops.
     """
-    evaluations = 0
-
-    def polished_from(
-        starts: Sequence[np.ndarray], stage: str
-    ) -> Tuple[List[Tuple[float, np.ndarray]], List[int]]:
-        nonlocal evaluations
-        done, kept = polish_screened(replays, windows, train_weights, sharing, starts, stage)
-        evaluations += sum(n for _, _, n in done)
-        return [(outside, point) for point, outside, _ in done], kept
-
-    polished, kept = polished_from(ends, "polish")
-    best_cost, best = min(polished, key=lambda item: item[0])
+    evaluations = sum(n for _, _, n in polished)
+    best, best_cost, _ = min(polished, key=lambda item: item[1])
     hopped: List[float] = []
     for _ in range(HOP_ROUNDS):
-        outside, point = min(polished_from(hops(best), "hop")[0], key=lambda item: item[0])
+        done, _kept = polish_screened(replays, windows, train_weights, sharing, hops(best), "hop")
+        evaluations += sum(n for _, _, n in done)
+        point, outside, _ = min(done, key=lambda item: item[1])
         hopped.append(outside)
         if outside >= best_cost:
             break
         best_cost, best = outside, point
     report = {
-        "rmse_outside_bins_rad": [float(o) for o, _ in polished],
+        "rmse_outside_bins_rad": [float(o) for _, o, _ in polished],
         "polished_on": kept,
         "hops_rad": [float(o) for o in hopped],
     }
@@ -800,12 +894,22 @@ def _search(
     seed: int,
     polish_ends: bool,
 ) -> Tuple[np.ndarray, int, Dict[str, Any]]:
-    """CMA-ES restarts, then polish and hops: best point, evaluations, the polish report."""
-    cma_best, _, evaluations, ends = _restarts(
-        replays, windows, train_weights, sharing, start, generations, population, restarts, seed
-    )
+    """CMA-ES restarts (:func:`_restart_jobs`), every run's end polished as soon as the
+    run ends (:func:`_screen_jobs`), then the hops: best point, evaluations, the polish
+    report."""
+    graph = _Jobs()
+    runs = _restart_jobs(graph, windows, train_weights, sharing, start, generations,
+                         population, restarts, seed)  # fmt: skip
     if polish_ends:
-        best, n, polish_report = _polish_and_hop(replays, windows, train_weights, sharing, ends)
+        ends = [(lambda done, j=j: done[j][0], (j,)) for j in _end_jobs(runs)]
+        screen = _screen_jobs(graph, windows, train_weights, sharing, ends, "polish")
+    done = graph.run(replays)
+    cma_best, _, evaluations, _, _ = _restart_results(done, runs)
+    if polish_ends:
+        polished, kept = _screen_results(done, screen)
+        best, n, polish_report = _polished_and_hopped(
+            replays, windows, train_weights, sharing, polished, kept
+        )
         evaluations += n
     else:
         best, polish_report = cma_best, {}

@@ -175,9 +175,9 @@ def test_the_restarts_run_at_population_10_then_16_and_every_end_is_kept(monkeyp
     monkeypatch.setattr(servos, "_cma", cma)
     start = np.full(len(servos.FITTED), 0.5)
     replays = [f"replay {i}" for i in range(n_replays)]
-    best, cost, evaluations, got_ends = servos._restarts(
-        replays, [], np.ones(1), "shared", start, 50, 10, 2, 7
-    )
+    graph = servos._Jobs()
+    runs = servos._restart_jobs(graph, [], np.ones(1), "shared", start, 50, 10, 2, 7)
+    best, cost, evaluations, got_ends, _ = servos._restart_results(graph.run(replays), runs)
     assert sorted(calls) == sorted(chosen)
     for name, (population, sigma, generations, seed, _mean, replay) in calls.items():
         assert population == int(name[:2]) and replay in replays
@@ -226,6 +226,58 @@ def test_every_start_gets_a_short_polish_and_the_lowest_two_polish_on(monkeypatc
     assert [d[0][0] for d in done] == [1.0, 12.0, 3.0, 14.0, 5.0]
     assert [d[1] for d in done] == [5.0, 1.0, 4.0, 0.5, 3.0]
     assert [d[2] for d in done] == [7, 18, 7, 18, 7]
+
+
+@pytest.mark.parametrize("n_replays", [1, 2])
+def test_each_end_is_polished_once_its_own_run_ends_and_the_fit_is_the_lowest(
+    monkeypatch, n_replays
+):
+    # CMA-ES and polish are stood in for. The eight runs end at points 0.1 ... 0.8 (each
+    # pass's three short runs, then its refined run); a short polish of an end moves it
+    # by 0.001 and costs what the test chose, polishing on moves it 0.002 more and halves
+    # that; a hop lands higher. Each short polish waits for its own run only, the two
+    # polishes on for every short one; the fit is the lowest polished on, whatever the
+    # number of replays.
+    dim = len(servos.FITTED)
+    names = ["10 run 1", "10 run 2", "10 run 3", "10 refining",
+             "16 run 1", "16 run 2", "16 run 3", "16 refining"]  # fmt: skip
+    end_of = {name: 0.1 * (i + 1) for i, name in enumerate(names)}
+    short_cost = {0.1: 5.0, 0.2: 2.0, 0.3: 6.0, 0.4: 4.0, 0.5: 1.5, 0.6: 7.0, 0.7: 3.0, 0.8: 8.0}
+
+    def cma(replay, windows, weights, sharing, mean, sigma, generations, population, seed,
+            stage):  # fmt: skip
+        name = stage.replace("CMA-ES population ", "").replace(", ", " ").split("/")[0]
+        name = name.replace(" the best run", "")
+        return np.full(dim, end_of[name]), 10.0 - end_of[name], 1
+
+    def polish(replay, windows, weights, sharing, start, evaluations):
+        key = round(float(start[-1]), 3)
+        if evaluations == servos.POLISH_SCREEN:
+            return start + 0.001, short_cost.get(key, 100.0), 10
+        return start + 0.002, short_cost.get(round(key - 0.001, 3), 200.0) / 2, 100
+
+    monkeypatch.setattr(servos, "_cma", cma)
+    monkeypatch.setattr(servos, "polish", polish)
+    monkeypatch.setattr(servos, "window_errors", lambda *a: np.zeros((2, 1)))
+    monkeypatch.setattr(servos, "rmse", lambda *a: np.zeros(2))
+    graph = servos._Jobs()
+    start = np.full(dim, 0.5)
+    runs = servos._restart_jobs(graph, [], np.ones(1), "shared", start, 50, 10, 3, 0)
+    ends = [(lambda done, j=j: done[j][0], (j,)) for j in servos._end_jobs(runs)]
+    short, on = servos._screen_jobs(graph, [], np.ones(1), "shared", ends, "polish")
+    assert [graph.after[i] for i in short] == [(j,) for j in servos._end_jobs(runs)]
+    assert [graph.after[i] for i in on] == [tuple(short)] * servos.POLISH_KEEP
+    replays = [f"replay {i}" for i in range(n_replays)]
+    best, evaluations, report = servos._search(
+        replays, [], np.ones(1), "shared", start, 50, 10, 3, 0, True
+    )
+    # The lowest short costs are 16 run 1 (1.5) and 10 run 2 (2.0): polished on, 0.75 and 1.
+    assert report["polished_on"] == [4, 1]
+    assert report["rmse_outside_bins_rad"] == [5.0, 1.0, 6.0, 4.0, 0.75, 7.0, 3.0, 8.0]
+    assert best == pytest.approx(np.full(dim, 0.503))
+    assert report["hops_rad"] == [100.0]  # one round: the hop lands higher
+    hop_rollouts = 4 * 10 + 2 * 100
+    assert evaluations == 8 + 8 * 10 + 2 * 100 + hop_rollouts + 2
 
 
 def test_outside_bin_residuals_measure_the_distance_from_each_read_backs_byte_bin(tmp_path):
