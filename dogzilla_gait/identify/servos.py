@@ -20,7 +20,8 @@ deadband linear), one set shared by every joint or one per joint kind. The searc
 3. The end of every run polished by least squares on the distance outside the byte bins
    (:func:`polish`): the rounded cost is flat in patches, the distance is continuous,
    and its robust loss keeps a few reads the link delayed from pulling the gains. Every
-   end gets a short polish, the lowest two a full one (:func:`polish_screened`).
+   end gets a short polish as soon as its run ends, the lowest two a full one
+   (:func:`_screen_jobs`).
 4. The best polished point polished again from hops of 3 ms either way along the delay
    and x1.58 either way along kp (:func:`hops`): the continuous cost has minima further
    apart along those two axes than a local step crosses.
