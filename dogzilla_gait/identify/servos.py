@@ -629,31 +629,6 @@ def split(windows: Sequence[Window]) -> Tuple[List[int], List[int]]:
     return [i for i in range(len(windows)) if i not in held], held
 
 
-def polish_all(
-    replays: Sequence[Replay],
-    windows: Sequence[Window],
-    weights: np.ndarray,
-    sharing: str,
-    starts: Sequence[np.ndarray],
-    evaluations: int = POLISH_EVALUATIONS,
-    stage: str = "polish",
-) -> List[Tuple[np.ndarray, float, int]]:
-    """:func:`polish` from every start, side by side on ``replays`` (:func:`side_by_side`):
-    each polish scores one point at a time between its Jacobians, a rollout that keeps
-    one CPU busy. ``stage`` names the polishes in the progress lines."""
-
-    def job(i: int, u: np.ndarray) -> Callable[[Replay, List[Any]], Tuple[np.ndarray, float, int]]:
-        def run(replay: Replay, _: List[Any]) -> Tuple[np.ndarray, float, int]:
-            done = polish(replay, windows, weights, sharing, u, evaluations)
-            LOG.info("%s %d/%d: %.2f mrad outside the bins", stage, i + 1, len(starts),
-                     1e3 * done[1])  # fmt: skip
-            return done
-
-        return run
-
-    return side_by_side(replays, [job(i, u) for i, u in enumerate(starts)])
-
-
 def polish_screened(
     replays: Sequence[Replay],
     windows: Sequence[Window],

@@ -74,7 +74,9 @@ def test_the_stand_replay_holds_the_base_fixed_and_follows_the_welded_robot(sess
     assert gap.max() < 3e-3 and np.sqrt(np.mean(gap**2)) < 5e-4
 
 
-def test_polishes_side_by_side_end_where_they_end_one_after_another(session):
+def test_polishes_side_by_side_end_where_they_end_one_after_another(session, monkeypatch):
+    monkeypatch.setattr(servos, "POLISH_SCREEN", 2)
+    monkeypatch.setattr(servos, "POLISH_EVALUATIONS", 3)
     fitted, _ = servos.split(session.windows)
     windows = session.windows[: max(fitted) + 1]
     weights = np.zeros(len(windows))
@@ -86,10 +88,10 @@ def test_polishes_side_by_side_end_where_they_end_one_after_another(session):
     def run(n_replays):
         replays = [servo_replay.Replay("stand", servos.DEFAULT_KINEMATICS, dim + 1)
                    for _ in range(n_replays)]  # fmt: skip
-        return servos.polish_all(replays, windows, weights, "shared", starts, evaluations=3)
+        return servos.polish_screened(replays, windows, weights, "shared", starts)
 
-    alone, side_by_side = run(1), run(2)
-    assert len(side_by_side) == 3
+    (alone, kept_alone), (side_by_side, kept) = run(1), run(2)
+    assert len(side_by_side) == 3 and kept == kept_alone
     for (u1, c1, n1), (u2, c2, n2) in zip(alone, side_by_side):
         assert np.array_equal(u1, u2) and c1 == c2 and n1 == n2
 
