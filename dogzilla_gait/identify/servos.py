@@ -391,9 +391,9 @@ def _end_jobs(runs: RestartJobs) -> List[int]:
 
 def _restart_results(
     done: List[Any], runs: RestartJobs
-) -> Tuple[np.ndarray, float, int, List[np.ndarray], List[int]]:
+) -> Tuple[np.ndarray, float, int, List[np.ndarray]]:
     """From the results of :func:`_restart_jobs`: the best point, its cost, the
-    evaluations, every run's end (:func:`_end_jobs`' order) and the jobs of the ends."""
+    evaluations and every run's end (:func:`_end_jobs`' order)."""
     sizes, short_jobs, refine_jobs = runs
     jobs = _end_jobs(runs)
     best, best_cost, evaluations = done[jobs[0]][0], np.inf, 0
@@ -404,7 +404,7 @@ def _restart_results(
         for point, cost in ((pass_best[0], pass_best[1]), (last[0], last[1])):
             if cost < best_cost:
                 best, best_cost = point, cost
-    return best, best_cost, evaluations, [done[j][0] for j in jobs], jobs
+    return best, best_cost, evaluations, [done[j][0] for j in jobs]
 
 
 def _best_run(runs: Sequence[Tuple[np.ndarray, float, int]]) -> Tuple[np.ndarray, float, int]:
@@ -880,7 +880,7 @@ def _search(
         ends = [(lambda done, j=j: done[j][0], (j,)) for j in _end_jobs(runs)]
         screen = _screen_jobs(graph, windows, train_weights, sharing, ends, "polish")
     done = graph.run(replays)
-    cma_best, _, evaluations, _, _ = _restart_results(done, runs)
+    cma_best, _, evaluations, _ = _restart_results(done, runs)
     if polish_ends:
         polished, kept = _screen_results(done, screen)
         best, n, polish_report = _polished_and_hopped(

@@ -171,7 +171,7 @@ class EnvRollout:
     last_raw: np.ndarray
 
 
-def _env_step(env: Any, action: np.ndarray) -> Tuple[np.ndarray, float, bool, Dict[str, Any], Any]:
+def _env_step(env: Any, action: np.ndarray) -> Tuple[np.ndarray, float, bool, Dict[str, Any]]:
     """One step in SB3's VecEnv convention: reset after the episode's end, the last
     observation kept in ``info["terminal_observation"]``."""
     obs, reward, terminated, truncated, info = env.step(action)
@@ -180,7 +180,7 @@ def _env_step(env: Any, action: np.ndarray) -> Tuple[np.ndarray, float, bool, Di
     if done:
         info["terminal_observation"] = obs
         obs, _ = env.reset()
-    return obs, float(reward), done, info, None
+    return obs, float(reward), done, info
 
 
 def collect_env(
@@ -217,7 +217,7 @@ def collect_env(
         action, out.log_probs[t], out.values[t] = policy.sample(x, rng)
         clipped = np.minimum(np.maximum(action, policy.low), policy.high)
         out.obs[t], out.actions[t] = x, action
-        obs, out.rewards[t], done, info, _ = _env_step(env, clipped)
+        obs, out.rewards[t], done, info = _env_step(env, clipped)
         out.next_raw[t], out.dones[t] = obs, done
         if stats is not None:
             stats.update(obs)
@@ -250,7 +250,7 @@ class _Envs:
     def do_step(self, actions: Sequence[np.ndarray]) -> List[Any]:
         answer = []
         for j, action in enumerate(actions):
-            self.obs[j], reward, done, info, _ = _env_step(self.envs[j], action)
+            self.obs[j], reward, done, info = _env_step(self.envs[j], action)
             answer.append((self.obs[j], reward, done, info))
         return answer
 

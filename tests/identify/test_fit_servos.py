@@ -177,7 +177,7 @@ def test_the_restarts_run_at_population_10_then_16_and_every_end_is_kept(monkeyp
     replays = [f"replay {i}" for i in range(n_replays)]
     graph = servos._Jobs()
     runs = servos._restart_jobs(graph, [], np.ones(1), "shared", start, 50, 10, 2, 7)
-    best, cost, evaluations, got_ends, _ = servos._restart_results(graph.run(replays), runs)
+    best, cost, evaluations, got_ends = servos._restart_results(graph.run(replays), runs)
     assert sorted(calls) == sorted(chosen)
     for name, (population, sigma, generations, seed, _mean, replay) in calls.items():
         assert population == int(name[:2]) and replay in replays
