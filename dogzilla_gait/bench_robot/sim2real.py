@@ -9,9 +9,12 @@ command against ``emulate --pty --sim --robot random:SEED``:
    against the nominal servo's;
 3. ``search --calibration``: a forward gait table on the fitted model;
 4. ``deploy --log`` of each row on the robot standing on the floor, the walked distance
-   from the emulator's own sim log (the tape measure), and ``compare`` of that log in
-   the fitted model and in the nominal one: the speed each predicts for the commands
-   sent, the joint error on that gait-like stream.
+   from the emulator's own sim log (the tape measure), and ``compare`` of the first
+   walk's log in the fitted model and in the nominal one: the speed each predicts for
+   the commands sent, the joint error on that gait-like stream. Each row is walked
+   ``Plan.walks`` times from a fresh emulator: the walked speed is their mean, and their
+   spread says how closely any prediction can meet one walk (the tick times jitter
+   from walk to walk, and a gait near its edge walks differently each time).
 
 Only this module knows the drawn robot's truth (to score the kinematics fit); every
 number the pipeline computes comes from the commands' outputs. The command itself is
@@ -45,6 +48,22 @@ KINEMATIC_MAX_RMS_STEPS = 3.0
 # The walks stream at the thesis' 34 ms, where the logged tick has room for the servo
 # read-back (at 20 ms only the IMU fits the 115200-baud line): the gait-like stream.
 WALK_PERIOD_S = 0.034
+# The drawn robot's physics in groups, for ``--ablate``: each group set back to the spec's
+# defaults (BenchSpec()) while the rest stays drawn; "all" is the default robot itself.
+PHYSICS_GROUPS: Dict[str, Tuple[str, ...]] = {
+    "zeros": ("zero_offset_deg",),
+    "geometry": ("body_length_m", "body_width_m", "l1_m", "l2_m", "l3_m"),
+    "body": ("base_mass_kg", "leg_mass_scale", "inertia_scale", "com_offset_x_m",
+             "com_offset_y_m", "com_offset_z_m"),
+    "contact": ("foot_radius_m", "foot_friction", "contact_timeconst_s", "contact_dampratio",
+                "contact_dmin", "contact_dmax", "contact_width_m"),
+    "gears": ("backlash_rad", "coulomb_nm", "stribeck_nm", "stribeck_speed_radps",
+              "viscous_nms"),
+    "supply": ("supply_v", "sag_ohm"),
+    "servo loop": ("kp_nm_per_rad", "kd_nms_per_rad", "deadband_rad", "pwm_deadband",
+                   "rotor_inertia_kgm2", "stall_torque_nm", "no_load_speed_radps",
+                   "stall_current_a", "command_delay_s"),
+}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -57,10 +76,11 @@ class Plan:
     fit_args: Tuple[str, ...]
     search_trials: int
     walk_s: float
+    walks: int
 
     @classmethod
     def full(cls) -> Plan:
-        return cls(SPEEDS_MPS, (4, 3, 4), (), (), 60, 8.0)
+        return cls(SPEEDS_MPS, (4, 3, 4), (), (), 60, 8.0, 3)
 
     @classmethod
     def short(cls) -> Plan:
@@ -72,6 +92,7 @@ class Plan:
              "--no-polish", "--max-rms-steps", "100"),
             4,
             3.0,
+            1,
         )  # fmt: skip
 
 
@@ -176,15 +197,16 @@ def search_table(calibration: Path, plan: Plan, work: Path) -> Path:
     return out / "best_gait.json"
 
 
-def walk(
-    robot: str, gait: Path, calibration: Path, speed: float, plan: Plan, work: Path
+def walk_once(
+    robot: str, gait: Path, calibration: Path, speed: float, plan: Plan, stem: Path
 ) -> Dict[str, Any]:
-    """Deploy one row on the floor, measure the walk, compare it in both models."""
-    tag = f"{speed:.2f}"
-    sim_log, run_log = work / f"walk-{tag}.sim.json", work / f"walk-{tag}.jsonl"
+    """Deploy one row on the floor once, logged to ``STEM.jsonl``; the emulator's sim log
+    (``STEM.sim.json``, its tape measure) as a dict."""
+    sim_log = stem.with_name(stem.name + ".sim.json")
     with emulator(robot, "--sim-log", str(sim_log)) as port:
         cli("deploy", str(gait), "--port", port, "--speed", f"{speed:g}", "--duration",
-            f"{plan.walk_s:g}", "--calibration", str(calibration), "--log", str(run_log),
+            f"{plan.walk_s:g}", "--calibration", str(calibration),
+            "--log", str(stem.with_name(stem.name + ".jsonl")),
             "--period", str(WALK_PERIOD_S))  # fmt: skip
     summary = json.loads(sim_log.read_text())
     if summary.get("skipped_commanded_s", 0.0) > 0:
@@ -193,22 +215,65 @@ def walk(
             "simulated time (the machine was too busy): it is not judged",
             "run the bench again on a less loaded machine",
         )
-    distance = float(summary["commanded_distance_x_m"])
+    return summary
+
+
+def walk(
+    robot: str, gait: Path, calibration: Path, speed: float, plan: Plan, work: Path
+) -> Dict[str, Any]:
+    """Deploy one row ``plan.walks`` times, measure the walks, compare the first in both
+    models (the commands sent are the gait's own, the same in every walk)."""
+    tag = f"{speed:.2f}"
+    stems = [work / f"walk-{tag}"] + [work / f"walk-{tag}-{k}" for k in range(2, plan.walks + 1)]
+    walks = [walk_once(robot, gait, calibration, speed, plan, stem) for stem in stems]
+    distance = float(walks[0]["commanded_distance_x_m"])
     predicted = {}
     for name, extra in (("fitted", ("--calibration", str(calibration))), ("nominal", ())):
         cmp_dir = work / f"compare-{tag}-{name}"
-        cli("compare", str(run_log), "--distance-m", f"{max(distance, 0.0):.6f}",
-            "--out", str(cmp_dir), *extra)  # fmt: skip
+        cli("compare", str(stems[0].with_name(stems[0].name + ".jsonl")), "--distance-m",
+            f"{max(distance, 0.0):.6f}", "--out", str(cmp_dir), *extra)  # fmt: skip
         predicted[name] = json.loads((cmp_dir / "compare.json").read_text())
+    runs = [float(w["mean_speed_mps"]) for w in walks]
     return {
         "target_mps": speed,
-        "walked_mps": float(summary["mean_speed_mps"]),
+        "walked_mps": float(np.mean(runs)),
+        "walked_runs_mps": runs,
         "predicted_fitted_mps": predicted["fitted"]["speed"]["model_speed_mps"],
         "predicted_nominal_mps": predicted["nominal"]["speed"]["model_speed_mps"],
         "stream_error_fitted_mrad": _stream_mrad(predicted["fitted"]),
         "stream_error_nominal_mrad": _stream_mrad(predicted["nominal"]),
-        "falls": summary.get("falls", 0),
+        "falls": int(sum(w.get("falls", 0) for w in walks)),
     }
+
+
+def variant_spec(seed: int, group: str) -> Dict[str, Any]:
+    """Robot ``random:SEED``'s spec (JSON object) with one physics group at the defaults."""
+    from dogzilla_gait.bench_robot.spec import BenchSpec, draw_spec
+
+    drawn, default = draw_spec(seed).to_json(), BenchSpec(seed=seed).to_json()
+    keys = [k for k in default if k != "seed"] if group == "all" else PHYSICS_GROUPS[group]
+    return dict(drawn, **{k: default[k] for k in keys})
+
+
+def ablate(
+    seed: int, gait: Path, calibration: Path, plan: Plan, work: Path
+) -> Dict[str, List[Dict[str, Any]]]:
+    """Walk every row once on the robot with each physics group set to the defaults: how
+    much of the walk each unmodelled group sets. Group -> rows of target, walked, falls."""
+    out: Dict[str, List[Dict[str, Any]]] = {}
+    for group in (*PHYSICS_GROUPS, "all"):
+        name = group.replace(" ", "-")
+        spec = work / f"ablate-{name}.json"
+        spec.write_text(json.dumps(variant_spec(seed, group)))
+        out[group] = []
+        for speed in plan.speeds_mps:
+            stem = work / f"ablate-{name}-{speed:.2f}"
+            walked = walk_once(str(spec), gait, calibration, speed, plan, stem)
+            out[group].append(
+                {"target_mps": speed, "walked_mps": float(walked["mean_speed_mps"]),
+                 "falls": int(walked.get("falls", 0))}
+            )  # fmt: skip
+    return out
 
 
 def _stream_mrad(compared: Dict[str, Any]) -> float:
@@ -222,8 +287,9 @@ def _stream_mrad(compared: Dict[str, Any]) -> float:
     return math.radians(joints["rmse_deg"]) * 1e3
 
 
-def bench_robot(seed: int, plan: Plan, work: Path) -> Dict[str, Any]:
-    """Every number of one drawn robot: errors of the fits, predicted and walked speeds."""
+def bench_robot(seed: int, plan: Plan, work: Path, ablation: bool = False) -> Dict[str, Any]:
+    """Every number of one drawn robot: errors of the fits, predicted and walked speeds;
+    with ``ablation``, the walks with each physics group at the defaults (:func:`ablate`)."""
     from dogzilla_gait.bench_robot.spec import draw_spec
 
     robot = f"random:{seed}"
@@ -235,6 +301,7 @@ def bench_robot(seed: int, plan: Plan, work: Path) -> Dict[str, Any]:
     mm, deg = kinematics_error(doc["kinematics"], draw_spec(seed))
     gait = search_table(calibration, plan, work)
     speeds = [walk(robot, gait, calibration, v, plan, work) for v in plan.speeds_mps]
+    ablated = ablate(seed, gait, calibration, plan, work) if ablation else None
     return {
         "seed": seed,
         "rmse_nominal_rad": servo_fit["rmse_before_rad"],
@@ -246,6 +313,7 @@ def bench_robot(seed: int, plan: Plan, work: Path) -> Dict[str, Any]:
         "kinematics_error_mm": mm,
         "kinematics_error_deg": deg,
         "speeds": speeds,
+        **({"ablation": ablated} if ablated is not None else {}),
         "wall_s": time.monotonic() - start,
     }
 
@@ -262,7 +330,8 @@ def byte_step_rad() -> float:
 
 def passes(robot: Dict[str, Any]) -> bool:
     """The bench's goal for one robot: RMSE cut 3x (or to 1.5 byte steps), stream error at
-    most 20 mrad, the walked speed within 10 % of the fitted prediction at every speed."""
+    most 20 mrad, the walked speed (the walks' mean) within 10 % of the fitted prediction
+    at every speed."""
     cut = robot["rmse_fitted_rad"] <= max(robot["rmse_nominal_rad"] / 3.0, 1.5 * byte_step_rad())
     stream = robot["stream_error_mrad"] <= 20.0
     speeds = all(
@@ -276,8 +345,9 @@ def table_lines(robots: Sequence[Dict[str, Any]]) -> List[str]:
     """The markdown table the results page carries, one row per robot and speed."""
     lines = [
         "| robot | RMSE nominal / fitted (mrad) | stream error fitted / nominal (mrad) | "
-        "kinematics (mm, deg) | target (m/s) | predicted nominal | predicted fitted | walked |",
-        "|---|---|---|---|---|---|---|---|",
+        "kinematics (mm, deg) | target (m/s) | predicted nominal | predicted fitted | walked "
+        "(mean) | each walk | falls |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in robots:
         rmse = f"{r['rmse_nominal_rad'] * 1e3:.1f} / {r['rmse_fitted_rad'] * 1e3:.1f}"
@@ -287,6 +357,29 @@ def table_lines(robots: Sequence[Dict[str, Any]]) -> List[str]:
                 f"| {r['stream_error_mrad']:.1f} / {r['stream_error_nominal_mrad']:.1f} "
                 f"| {r['kinematics_error_mm']:.2f}, {r['kinematics_error_deg']:.2f} "
                 f"| {s['target_mps']:.2f} | {s['predicted_nominal_mps']:.3f} "
-                f"| {s['predicted_fitted_mps']:.3f} | {s['walked_mps']:.3f} |"
+                f"| {s['predicted_fitted_mps']:.3f} | {s['walked_mps']:.3f} "
+                f"| {', '.join(f'{v:.3f}' for v in s.get('walked_runs_mps', [s['walked_mps']]))} "
+                f"| {s.get('falls', 0)} |"
             )
+    return lines
+
+
+def ablation_lines(robots: Sequence[Dict[str, Any]]) -> List[str]:
+    """The ablation's markdown table: walked speed (m/s, F: it fell) per robot, physics
+    group set to the defaults, and target; the drawn robot's mean walk first."""
+    lines = []
+    for r in robots:
+        if "ablation" not in r:
+            continue
+        targets = [f"{s['target_mps']:.2f}" for s in r["speeds"]]
+        if not lines:
+            lines = [
+                "| robot | set to the defaults | " + " | ".join(f"at {t}" for t in targets) + " |",
+                "|---|---|" + "---|" * len(targets),
+            ]
+        drawn = [f"{s['walked_mps']:.3f}" for s in r["speeds"]]
+        lines.append(f"| {r['seed']} | nothing (the walks' mean) | " + " | ".join(drawn) + " |")
+        for group, rows in r["ablation"].items():
+            cells = [f"{w['walked_mps']:.3f}{' F' if w['falls'] else ''}" for w in rows]
+            lines.append(f"| {r['seed']} | {group} | " + " | ".join(cells) + " |")
     return lines

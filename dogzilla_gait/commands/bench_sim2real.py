@@ -9,7 +9,14 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from dogzilla_gait.bench_robot.sim2real import JUDGE_SEED, Plan, bench_robot, passes, table_lines
+from dogzilla_gait.bench_robot.sim2real import (
+    JUDGE_SEED,
+    Plan,
+    ablation_lines,
+    bench_robot,
+    passes,
+    table_lines,
+)
 from dogzilla_gait.errors import ArtifactError, ParameterError
 
 
@@ -24,6 +31,12 @@ def configure_bench_sim2real(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--short", action="store_true", help="one short pass per robot: checks the pipeline"
+    )
+    parser.add_argument(
+        "--ablate",
+        action="store_true",
+        help="also walk each row once with each group of the robot's physics at the"
+        " defaults (what sets the walk)",
     )
     parser.add_argument("--json", help="write every robot's numbers and the provenance here")
     parser.add_argument("--work", help="keep the sessions, fits and logs in this new folder")
@@ -48,17 +61,21 @@ def run_bench_sim2real(args: argparse.Namespace) -> int:
         robots = []
         for seed in range(args.seed, args.seed + args.robots):
             print(f"robot random:{seed} ...", flush=True)
-            robots.append(bench_robot(seed, plan, root / f"robot-{seed}"))
+            robots.append(bench_robot(seed, plan, root / f"robot-{seed}", args.ablate))
             print("\n".join(table_lines(robots[-1:])[2:]), flush=True)
     passed = sum(passes(r) for r in robots)
     print("\n".join(table_lines(robots)))
+    if args.ablate:
+        print("\n".join(ablation_lines(robots)))
     print(f"{passed} of {len(robots)} robots meet the goal")
     if args.json:
         criterion = (
             "held-out servo RMSE cut 3x (or to 1.5 read-back steps), gait-stream error <= 20 "
             "mrad, walked speed within 10 % of the fitted prediction at every speed"
         )
-        doc = bench_record("sim2real", {"short": args.short}, passed, len(robots), criterion)
+        doc = bench_record(
+            "sim2real", {"short": args.short, "ablate": args.ablate}, passed, len(robots), criterion
+        )
         doc["robots"] = robots
         write_json_atomic(args.json, doc, overwrite=True)
         print(f"wrote {args.json}")
