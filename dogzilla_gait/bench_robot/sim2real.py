@@ -48,6 +48,8 @@ KINEMATIC_MAX_RMS_STEPS = 3.0
 # The walks stream at the thesis' 34 ms, where the logged tick has room for the servo
 # read-back (at 20 ms only the IMU fits the 115200-baud line): the gait-like stream.
 WALK_PERIOD_S = 0.034
+# A walk that fell behind real time is not judged; it is walked again this many times in all.
+WALK_ATTEMPTS = 2
 # The drawn robot's physics in groups, for ``--ablate``: each group set back to the spec's
 # defaults (BenchSpec()) while the rest stays drawn; "all" is the default robot itself.
 PHYSICS_GROUPS: Dict[str, Tuple[str, ...]] = {
@@ -201,21 +203,26 @@ def walk_once(
     robot: str, gait: Path, calibration: Path, speed: float, plan: Plan, stem: Path
 ) -> Dict[str, Any]:
     """Deploy one row on the floor once, logged to ``STEM.jsonl``; the emulator's sim log
-    (``STEM.sim.json``, its tape measure) as a dict."""
+    (``STEM.sim.json``, its tape measure) as a dict. A walk during which the machine fell
+    behind real time (skipped simulated time) is walked once more before it fails."""
     sim_log = stem.with_name(stem.name + ".sim.json")
-    with emulator(robot, "--sim-log", str(sim_log)) as port:
-        cli("deploy", str(gait), "--port", port, "--speed", f"{speed:g}", "--duration",
-            f"{plan.walk_s:g}", "--calibration", str(calibration),
-            "--log", str(stem.with_name(stem.name + ".jsonl")),
-            "--period", str(WALK_PERIOD_S))  # fmt: skip
-    summary = json.loads(sim_log.read_text())
-    if summary.get("skipped_commanded_s", 0.0) > 0:
-        raise ArtifactError(
-            f"the walk at {speed:g} m/s skipped {summary['skipped_commanded_s']:.2f} s of "
-            "simulated time (the machine was too busy): it is not judged",
-            "run the bench again on a less loaded machine",
-        )
-    return summary
+    for attempt in range(WALK_ATTEMPTS):
+        with emulator(robot, "--sim-log", str(sim_log)) as port:
+            cli("deploy", str(gait), "--port", port, "--speed", f"{speed:g}", "--duration",
+                f"{plan.walk_s:g}", "--calibration", str(calibration),
+                "--log", str(stem.with_name(stem.name + ".jsonl")),
+                "--period", str(WALK_PERIOD_S))  # fmt: skip
+        summary = json.loads(sim_log.read_text())
+        skipped = float(summary.get("skipped_commanded_s", 0.0))
+        if skipped == 0:
+            return summary
+        print(f"  the walk at {speed:g} m/s skipped {skipped:.2f} s of simulated time "
+              f"(attempt {attempt + 1} of {WALK_ATTEMPTS})", flush=True)  # fmt: skip
+    raise ArtifactError(
+        f"the walk at {speed:g} m/s skipped {skipped:.2f} s of simulated time in each of "
+        f"{WALK_ATTEMPTS} attempts (the machine was too busy): it is not judged",
+        "run the bench again on a less loaded machine",
+    )
 
 
 def walk(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -162,3 +163,29 @@ def test_the_ablation_walks_every_row_on_every_variant(tmp_path, monkeypatch):
         {"target_mps": v, "walked_mps": 0.05} for v in (0.10, 0.20, 0.25)]}])  # fmt: skip
     assert lines[0] == "| robot | set to the defaults | at 0.10 | at 0.20 | at 0.25 |"
     assert "| 1007 | supply | 0.050 | 0.100 | 0.125 F |" in lines
+
+
+def test_a_walk_that_fell_behind_real_time_is_walked_again_then_fails(tmp_path, monkeypatch):
+    import contextlib
+
+    from dogzilla_gait.bench_robot import sim2real
+    from dogzilla_gait.errors import ArtifactError
+
+    skipped = []  # what each emulator run writes as its skipped time
+
+    @contextlib.contextmanager
+    def emulator(robot, flag, sim_log):
+        yield "/dev/null"
+        Path(sim_log).write_text(json.dumps({"skipped_commanded_s": skipped.pop(0)}))
+
+    monkeypatch.setattr(sim2real, "emulator", emulator)
+    monkeypatch.setattr(sim2real, "cli", lambda *args: "")
+    plan, stem = sim2real.Plan.short(), tmp_path / "walk-0.10"
+    skipped[:] = [0.01, 0.0]
+    assert sim2real.walk_once("random:0", stem, stem, 0.1, plan, stem) == {
+        "skipped_commanded_s": 0.0
+    }
+    skipped[:] = [0.01, 0.02, 0.0]
+    with pytest.raises(ArtifactError, match=r"skipped 0\.02 s .* in each of 2 attempts"):
+        sim2real.walk_once("random:0", stem, stem, 0.1, plan, stem)
+    assert skipped == [0.0]  # two attempts, no third
