@@ -205,19 +205,23 @@ def walk_once(
     """Deploy one row on the floor once, logged to ``STEM.jsonl``; the emulator's sim log
     (``STEM.sim.json``, its tape measure) as a dict. A walk during which the machine fell
     behind real time (skipped simulated time) is walked once more before it fails."""
-    sim_log = stem.with_name(stem.name + ".sim.json")
-    for attempt in range(WALK_ATTEMPTS):
+    sim_log, run_log = (stem.with_name(stem.name + ext) for ext in (".sim.json", ".jsonl"))
+    for attempt in range(1, WALK_ATTEMPTS + 1):
         with emulator(robot, "--sim-log", str(sim_log)) as port:
             cli("deploy", str(gait), "--port", port, "--speed", f"{speed:g}", "--duration",
-                f"{plan.walk_s:g}", "--calibration", str(calibration),
-                "--log", str(stem.with_name(stem.name + ".jsonl")),
+                f"{plan.walk_s:g}", "--calibration", str(calibration), "--log", str(run_log),
                 "--period", str(WALK_PERIOD_S))  # fmt: skip
         summary = json.loads(sim_log.read_text())
         skipped = float(summary.get("skipped_commanded_s", 0.0))
         if skipped == 0:
             return summary
         print(f"  the walk at {speed:g} m/s skipped {skipped:.2f} s of simulated time "
-              f"(attempt {attempt + 1} of {WALK_ATTEMPTS})", flush=True)  # fmt: skip
+              f"(attempt {attempt} of {WALK_ATTEMPTS})", flush=True)  # fmt: skip
+        for log in (sim_log, run_log):  # kept beside the next attempt's, which is judged
+            if log.exists():
+                log.rename(
+                    log.with_name(f"{stem.name}-behind-{attempt}{log.name[len(stem.name) :]}")
+                )
     raise ArtifactError(
         f"the walk at {speed:g} m/s skipped {skipped:.2f} s of simulated time in each of "
         f"{WALK_ATTEMPTS} attempts (the machine was too busy): it is not judged",

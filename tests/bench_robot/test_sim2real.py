@@ -175,6 +175,7 @@ def test_a_walk_that_fell_behind_real_time_is_walked_again_then_fails(tmp_path, 
 
     @contextlib.contextmanager
     def emulator(robot, flag, sim_log):
+        assert not Path(sim_log).exists()  # the emulator refuses to overwrite a sim log
         yield "/dev/null"
         Path(sim_log).write_text(json.dumps({"skipped_commanded_s": skipped.pop(0)}))
 
@@ -186,6 +187,12 @@ def test_a_walk_that_fell_behind_real_time_is_walked_again_then_fails(tmp_path, 
         "skipped_commanded_s": 0.0
     }
     skipped[:] = [0.01, 0.02, 0.0]
+    stem = tmp_path / "walk-0.20"
     with pytest.raises(ArtifactError, match=r"skipped 0\.02 s .* in each of 2 attempts"):
-        sim2real.walk_once("random:0", stem, stem, 0.1, plan, stem)
+        sim2real.walk_once("random:0", stem, stem, 0.2, plan, stem)
     assert skipped == [0.0]  # two attempts, no third
+    # the walks that fell behind are kept aside, the judged one under the stem
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "walk-0.10-behind-1.sim.json", "walk-0.10.sim.json",
+        "walk-0.20-behind-1.sim.json", "walk-0.20-behind-2.sim.json",
+    ]  # fmt: skip
