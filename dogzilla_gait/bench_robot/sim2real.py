@@ -7,7 +7,8 @@ command against ``emulate --pty --sim --robot random:SEED``:
 1. ``calibrate --kinematics`` (lifted) and ``fit``: the leg geometry and servo zero;
 2. ``calibrate --stand`` (lifted) and ``fit``: the servo section, its held-out RMSE
    against the nominal servo's;
-3. ``search --calibration``: a forward gait table on the fitted model;
+3. ``search --calibration``: a forward gait table on the fitted model, each trial in
+   another randomised world around it;
 4. ``deploy --log`` of each row on the robot standing on the floor, the walked distance
    from the emulator's own sim log (the tape measure), and ``compare`` of the first
    walk's log in the fitted model and in the nominal one: the speed each predicts for
@@ -190,11 +191,14 @@ def calibrate(robot: str, plan: Plan, work: Path) -> Path:
 
 
 def search_table(calibration: Path, plan: Plan, work: Path) -> Path:
-    """A forward gait table at the plan's speeds, searched on the fitted model."""
+    """A forward gait table at the plan's speeds, searched on the fitted model with each
+    trial in another randomised world around it (friction, masses, servo gains, latency):
+    a gait tuned to the one fitted world sits where a small difference tips it over."""
     speeds = "[" + ", ".join(f"{v:g}" for v in plan.speeds_mps) + "]"
     out = work / "search"
     cli("search", "--config", "configs/search.yaml", "--calibration", str(calibration),
         "--set", f"eval.target_speeds_mps={speeds}", "--trials", str(plan.search_trials),
+        "--set", "env.randomize=true", "--set", "search.vary_episode_seed=true",
         "--out", str(out), "--no-progress")  # fmt: skip
     return out / "best_gait.json"
 
