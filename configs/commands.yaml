@@ -23,7 +23,7 @@ env:
     rough_probability: 0.5
 
 ppo:
-  n_timesteps: 200000         # about 15 min on 2 cores
+  n_timesteps: 200000         # about 13 min on 2 cores
   policy: MlpPolicy
   n_envs: 4                   # 2 envs on each of 2 workers, each collecting its envs'
   vec_env: workers            # whole rollouts with a copy of the policy: no env waits for
