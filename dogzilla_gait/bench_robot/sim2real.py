@@ -203,13 +203,19 @@ def search_table(calibration: Path, plan: Plan, work: Path) -> Path:
     return out / "best_gait.json"
 
 
+def walk_logs(stem: Path) -> Tuple[Path, Path]:
+    """A walk's two logs: the emulator's sim log (``STEM.sim.json``) and deploy's run log
+    (``STEM.jsonl``)."""
+    return stem.with_name(stem.name + ".sim.json"), stem.with_name(stem.name + ".jsonl")
+
+
 def walk_once(
     robot: str, gait: Path, calibration: Path, speed: float, plan: Plan, stem: Path
 ) -> Dict[str, Any]:
     """Deploy one row on the floor once, logged to ``STEM.jsonl``; the emulator's sim log
     (``STEM.sim.json``, its tape measure) as a dict. A walk during which the machine fell
     behind real time (skipped simulated time) is walked once more before it fails."""
-    sim_log, run_log = (stem.with_name(stem.name + ext) for ext in (".sim.json", ".jsonl"))
+    sim_log, run_log = walk_logs(stem)
     for attempt in range(1, WALK_ATTEMPTS + 1):
         with emulator(robot, "--sim-log", str(sim_log)) as port:
             cli("deploy", str(gait), "--port", port, "--speed", f"{speed:g}", "--duration",
@@ -245,7 +251,7 @@ def walk(
     predicted = {}
     for name, extra in (("fitted", ("--calibration", str(calibration))), ("nominal", ())):
         cmp_dir = work / f"compare-{tag}-{name}"
-        cli("compare", str(stems[0].with_name(stems[0].name + ".jsonl")), "--distance-m",
+        cli("compare", str(walk_logs(stems[0])[1]), "--distance-m",
             f"{max(distance, 0.0):.6f}", "--out", str(cmp_dir), *extra)  # fmt: skip
         predicted[name] = json.loads((cmp_dir / "compare.json").read_text())
     runs = [float(w["mean_speed_mps"]) for w in walks]
