@@ -36,9 +36,20 @@ class HalfCycles:
 
     Attributes:
         max_half_cycles: episode length in half cycles.
+        command_every_half_cycles: a drawn command is drawn again every this many half
+            cycles (0: one command per episode; a given or fixed command is kept).
     """
 
     max_half_cycles: int = 20
+    command_every_half_cycles: int = 0
+
+    def __post_init__(self) -> None:
+        if self.max_half_cycles < 1 or self.command_every_half_cycles < 0:
+            raise ConfigError(
+                f"max_half_cycles = {self.max_half_cycles}, command_every_half_cycles = "
+                f"{self.command_every_half_cycles}: need at least 1 and at least 0",
+                "e.g. max_half_cycles: 40, command_every_half_cycles: 10",
+            )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,8 +79,8 @@ class DogzillaCommandEnv(DogzillaSteerEnv):
     ``Box(-1, 1, (9,))`` mapped linearly: ``<leg>_dx_mm`` in ±16 mm and ``<leg>_dy_mm``
     in ±12 mm for FL, FR, RL, RR (the correction of the leg's stroke, touch-down minus
     lift-off, from the command's ``(v + w x r) * beta * T``), ``zm_mm`` in [5, 16] mm.
-    The gait then slews from the last half cycle's (at most 4 mm of stroke and 2 mm of
-    step height per half cycle), clips the strokes and caps the step height
+    The gait then clips the strokes, caps the step height and takes of the change from
+    the last half cycle's gait the largest share whose joints follow across the boundary
     (:mod:`~dogzilla_gait.policies.command_gait`); at the command box's corners the
     clipped strokes walk less than asked.
 
@@ -90,7 +101,9 @@ class DogzillaCommandEnv(DogzillaSteerEnv):
 
     ## Starting State
     The ``home`` keyframe held for ``settle_s``; the command drawn after it; the reference
-    heading is the heading then.
+    heading is the heading then. With ``command_every_half_cycles`` > 0 a drawn command is
+    drawn again every that many half cycles (the reference integrates each in turn), so
+    the policy learns changes of command, as a path or the keys ask on the robot.
 
     ## Episode End
     A fall or unstable simulation terminates; ``max_half_cycles`` truncates.
@@ -102,6 +115,8 @@ class DogzillaCommandEnv(DogzillaSteerEnv):
         command: a fixed (vx m/s, vy m/s, wz rad/s), or None to draw one per episode.
         command_vx_range_mps, command_vy_range_mps, command_wz_range_radps: the box.
         max_half_cycles: episode length in half cycles.
+        command_every_half_cycles: redraw a drawn command every this many half cycles
+            (0: never).
         control_period_s: the sample period, s (0.02: the step height caps hold for it).
         The others: as DogzillaSteer-v0's keywords of the same names.
 
@@ -134,6 +149,8 @@ class DogzillaCommandEnv(DogzillaSteerEnv):
         super().__init__(**s.keywords_for(SteerSettings, max_cycles=half_cycles, **gait))
         self.settings = s
         self.max_half_cycles = half_cycles
+        self.command_every = int(s.episode.command_every_half_cycles)
+        self._redraws = False
         self.substeps = int(round(self.control_period_s / self.dt))
         self.action_fields = command_gait.ACTION_NAMES
         self.action_space = spaces.Box(-1.0, 1.0, (command_gait.ACTION_SIZE,), dtype=np.float32)
@@ -183,13 +200,15 @@ class DogzillaCommandEnv(DogzillaSteerEnv):
         self._imu_deg = self._imu_reading(self.data.sensordata)
         yaw = self._imu_deg[2]
         self._yaw_deg = self._prev_yaw_deg = self._reference_deg = self._start_yaw_deg = yaw
+        given = "command" in (options or {}) or self.fixed_command is not None
+        self._redraws = self.command_every > 0 and not given
         info["latency_s"] = float(self.world.latency_s)
         return self._observation(), info
 
     # --- the action --------------------------------------------------------------------
     def half_gait(self, action: np.ndarray) -> command_gait.HalfGait:
         """The gait the action sets for the next half cycle (after the one that ran)."""
-        return command_gait.half_cycle_gait(self.command, action, self._gait)
+        return command_gait.half_cycle_gait(self.command, action, self._gait, self._cycle)
 
     def row_to_action(self, row: Mapping[str, float]) -> np.ndarray:
         """The action reproducing a steering-table row for this episode's command."""
@@ -235,7 +254,16 @@ class DogzillaCommandEnv(DogzillaSteerEnv):
         heading_error_deg = command_obs.wrap_deg(self._reference_deg - self._yaw_deg)
         measured = {"speed_mps": steer.twist.vx_mps, "heading_error_deg": heading_error_deg}
         kinematic = implied_twist(gait.params, gait.leg_strokes)
-        return self._measured_step(steer, kinematic, info, measured)
+        obs, reward, terminated, truncated, info = self._measured_step(
+            steer, kinematic, info, measured
+        )
+        ended = terminated or truncated
+        if self._redraws and self._cycle % self.command_every == 0 and not ended:
+            # judged against the command it ran; the next half cycle's is a new draw
+            self.command = self._draw_command({})
+            info["next_command"] = self.command.as_array().tolist()
+            obs = self._observation()
+        return obs, reward, terminated, truncated, info
 
     def _half_ctrl(self, gait: command_gait.HalfGait, ticks: np.ndarray) -> np.ndarray:
         """Joint targets of the half cycle at every physics step (zero-order hold)."""
@@ -276,9 +304,11 @@ class DogzillaCommandEnv(DogzillaSteerEnv):
         self._imu_deg = self._imu_reading(rows[max(len(rows) - 1 - self.substeps, 0)])
         self._prev_yaw_deg, self._yaw_deg = self._yaw_deg, self._imu_deg[2]
         self._interval_s = max(read_s - self._read_s, self.control_period_s)
-        self._read_s = read_s
+        # the reference integrates the commanded yaw rate from read to read, as on the robot
         wz = self.command.wz_radps
-        self._reference_deg = command_obs.advance_reference_deg(self._start_yaw_deg, wz, read_s)
+        interval_s = read_s - self._read_s
+        self._reference_deg = command_obs.advance_reference_deg(self._reference_deg, wz, interval_s)
+        self._read_s = read_s
 
     def _observation(self) -> np.ndarray:
         return command_obs.command_observation(

@@ -15,10 +15,12 @@ command, ``(v + w x r) * beta * T`` (thesis eq. 13, module
 :mod:`~dogzilla_gait.policies.steer`), plus the action's bounded correction. Three steps
 then make it safe by construction:
 
-1. *Slew*: from the previous half cycle's gait the whole change is scaled so that no
-   stroke component moves more than :data:`STROKE_SLEW_MM` and the step height no more
-   than :data:`ZM_SLEW_MM` (a foot at a boundary then jumps at most half a stroke's
-   change): every half-cycle change stays inside what the servos follow.
+1. *Boundary*: the whole change from the previous half cycle's gait is scaled (by a share
+   in :data:`CHANGE_SHARES`, then limited as below) to the largest whose joints, from the
+   last sample of the previous half cycle to the first of this one, turn at most
+   :data:`BOUNDARY_SHARE` of what the servos follow between two samples (nominal
+   geometry). Share 0 keeps the previous gait, whose own cycle is within the cap of step 3,
+   so a safe share always exists; a change the boundary allows is taken at once.
 2. *Stroke limit*: ``|dy| <= DY_MAX_MM`` and ``|dx|`` at most where the step height cap
    below still allows :data:`ZM_MIN_MM` (:func:`stroke_x_limit_mm`). The command box's
    corners ask more (vx 0.3 m/s with wz 1.5 rad/s wants a 69 mm stroke): there the stroke
@@ -51,7 +53,8 @@ from dogzilla_gait.policies.gait import (
     profile_targets,
     step_profile,
 )
-from dogzilla_gait.policies.kinematics import LEG_NAMES
+from dogzilla_gait.policies.kinematics import LEG_NAMES, joint_angles_all, leg_frame_to_body
+from dogzilla_gait.policies.servo_speed import joint_step_limit_rad
 from dogzilla_gait.policies.steer import Twist, foot_ground_velocity, stroke_centres_body_m
 
 PERIOD_S = 0.3
@@ -67,8 +70,11 @@ DX_CORRECTION_MM = 16.0
 DY_CORRECTION_MM = 12.0
 ZM_RANGE_MM = (5.0, 16.0)
 ZM_MIN_MM = ZM_RANGE_MM[0]
-STROKE_SLEW_MM = 4.0
-ZM_SLEW_MM = 2.0
+# The joint step across a half-cycle boundary, as a share of the servo limit: below deploy's
+# CHANGE_MARGIN (0.95), whose stream check at the limit itself must never be what stops a run.
+BOUNDARY_SHARE = 0.9
+CHANGE_SHARES: Tuple[float, ...] = (1.0, 0.875, 0.75, 0.625, 0.5, 0.375, 0.25, 0.125)
+_STEP_LIMIT_RAD = float(joint_step_limit_rad(SAMPLE_PERIOD_S))
 DY_MAX_MM = 34.0
 
 # ZM_CAP_MM[i, j]: the largest step height at |dx| = CAP_DX_MM[i], |dy| = CAP_DY_MM[j]
@@ -256,39 +262,84 @@ def _limited(strokes_mm: Sequence[Sequence[float]], zm_mm: float) -> HalfGait:
 
 
 def half_cycle_gait(
-    command: Twist, action: np.ndarray, previous: Optional[HalfGait] = None
+    command: Twist,
+    action: np.ndarray,
+    previous: Optional[HalfGait] = None,
+    half_index: Optional[int] = None,
 ) -> HalfGait:
     """The gait of the half cycle about to run (module doc): the command's nominal strokes
-    plus the action's corrections, slewed from ``previous`` and limited.
+    plus the action's corrections, limited, and scaled from ``previous`` into what the
+    servos follow across the boundary.
 
     Args:
         command: the body twist (vx, vy m/s, wz rad/s).
         action: the policy's action in [-1, 1]^9 (:data:`ACTION_NAMES`; clipped).
         previous: the gait of the half cycle that ran last (None: the first half cycle,
             taken as asked: the start from standing is deploy's ramp, not a change).
+        half_index: the index of the half cycle about to run (where its boundary falls in
+            the sample schedule; needed with ``previous``).
+
+    Raises:
+        ParameterError: ``previous`` without ``half_index``.
     """
     # four legs: plain floats from here (numpy's per-call cost would be most of the price)
     values = action_values(action).tolist()
     nominal = nominal_strokes_mm(command).tolist()
     target = [(x + dx, y + dy) for (x, y), dx, dy in zip(nominal, values[0:4], values[4:8])]
-    zm = values[8]
-    if previous is not None:
-        target, zm = _slewed(previous, target, zm)
-    return _limited(target, zm)
+    asked = _limited(target, values[8])
+    if previous is None:
+        return asked
+    if half_index is None or half_index < 1:
+        raise ParameterError(
+            f"a change from a previous half gait needs the half cycle's index >= 1, "
+            f"got {half_index}",
+            "pass half_index, the index of the half cycle about to run",
+        )
+    return _boundary_safe(previous, target, values[8], asked, int(half_index))
 
 
-def _slewed(
-    previous: HalfGait, strokes_mm: Sequence[Tuple[float, float]], zm_mm: float
-) -> Tuple[List[Tuple[float, float]], float]:
-    """The step from ``previous`` to the target, scaled as a whole into the slew limits."""
+def _boundary_safe(
+    previous: HalfGait,
+    target: Sequence[Tuple[float, float]],
+    zm_mm: float,
+    asked: HalfGait,
+    half_index: int,
+) -> HalfGait:
+    """The largest share of the change from ``previous`` to ``target`` (the asked gait
+    first) whose joint step across half cycle ``half_index``'s boundary is within
+    :data:`BOUNDARY_SHARE` of the limit; ``previous`` itself when none is."""
+    first = int(half_cycle_ticks(half_index)[0])
+    candidates = [asked]
     before = previous.strokes_mm.tolist()
-    d_stroke = [(x - x0, y - y0) for (x, y), (x0, y0) in zip(strokes_mm, before)]
-    d_zm = zm_mm - previous.zm_mm
-    largest = max(max(abs(dx), abs(dy)) for dx, dy in d_stroke)
-    worst = max(largest / STROKE_SLEW_MM, abs(d_zm) / ZM_SLEW_MM)
-    scale = 1.0 / worst if worst > 1.0 else 1.0
-    slewed = [(x0 + scale * dx, y0 + scale * dy) for (x0, y0), (dx, dy) in zip(before, d_stroke)]
-    return slewed, previous.zm_mm + scale * d_zm
+    for share in CHANGE_SHARES[1:]:
+        strokes = [
+            (x0 + share * (x - x0), y0 + share * (y - y0))
+            for (x, y), (x0, y0) in zip(target, before)
+        ]
+        candidates.append(_limited(strokes, previous.zm_mm + share * (zm_mm - previous.zm_mm)))
+    # the foot at one tick is linear in the strokes and the step height (thesis eqs. 29-31)
+    (p_end, p_start), (l_end, l_start) = _boundary_profile(first)
+    strokes = np.array([previous.strokes_mm] + [c.strokes_mm for c in candidates])
+    zm = np.array([previous.zm_mm] + [c.zm_mm for c in candidates])
+    progress = np.concatenate([p_end[None], np.broadcast_to(p_start, (len(candidates), 4))])
+    lift = np.concatenate([l_end[None], np.broadcast_to(l_start, (len(candidates), 4))])
+    feet = np.empty((len(zm), 4, 3))
+    feet[..., :2] = strokes * (progress - 0.5)[..., None]
+    feet[..., 2] = ZN_MM - zm[:, None] * lift
+    joints, reachable = joint_angles_all(leg_frame_to_body(feet), return_mask=True)
+    step = np.abs(joints[1:] - joints[0]).reshape(len(candidates), -1).max(axis=1)
+    safe = reachable[1:].all(axis=1) & (step <= BOUNDARY_SHARE * _STEP_LIMIT_RAD)
+    return candidates[int(np.argmax(safe))] if safe.any() else previous
+
+
+@functools.lru_cache(maxsize=8)
+def _boundary_profile(first_tick: int) -> Tuple[Tuple[np.ndarray, np.ndarray], ...]:
+    """The step profile's ``progress`` and ``lift`` ``(4,)`` at the last sample before the
+    boundary at ``first_tick`` and at the first after it (the timing repeats every cycle)."""
+    per_cycle = int(round(PERIOD_S / SAMPLE_PERIOD_S))
+    tick = first_tick % per_cycle + per_cycle
+    profile = _half_cycle_profile((tick - 1, tick), SAMPLE_PERIOD_S)
+    return (profile.progress[0], profile.progress[1]), (profile.lift[0], profile.lift[1])
 
 
 def row_action(command: Twist, row: dict) -> np.ndarray:

@@ -143,11 +143,11 @@ def command_readings(obs: np.ndarray) -> Tuple[Any, ...]:
 
 def command_decision(actor: Any) -> Callable[[np.ndarray], float]:
     """One decision of the command loop on the readings behind ``obs``: the observation,
-    the actor, the half cycle's gait (slewed from the previous decision's)."""
+    the actor, the half cycle's gait (changed from the previous decision's)."""
     from dogzilla_gait.policies import command_gait, command_obs
     from dogzilla_gait.policies.steer import Twist
 
-    state: Dict[str, Any] = {"gait": None}
+    state: Dict[str, Any] = {"gait": None, "half": 0}
 
     def decide(obs: np.ndarray) -> float:
         """The decision's time, s (the readings' reconstruction is not timed)."""
@@ -156,8 +156,9 @@ def command_decision(actor: Any) -> Callable[[np.ndarray], float]:
         start = time.perf_counter()
         observation = command_obs.command_observation(*readings)
         action = actor.act(observation)
-        gait = command_gait.half_cycle_gait(twist, action, state["gait"])
-        state["gait"] = gait
+        half = state["half"]
+        gait = command_gait.half_cycle_gait(twist, action, state["gait"], half)
+        state["gait"], state["half"] = gait, half + 1
         return time.perf_counter() - start
 
     return decide

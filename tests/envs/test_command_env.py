@@ -58,9 +58,9 @@ def test_the_reward_is_the_sum_of_its_terms_and_the_gait_the_pure_maps(env):
     obs, _ = env.reset(seed=3)
     previous = None
     rng = np.random.default_rng(3)
-    for _ in range(4):
+    for half in range(4):
         action = rng.uniform(-1, 1, 9).astype(np.float32)
-        expected = command_gait.half_cycle_gait(env.command, action, previous)
+        expected = command_gait.half_cycle_gait(env.command, action, previous, half)
         obs, reward, terminated, truncated, info = env.step(action)
         previous = expected
         assert reward == pytest.approx(sum(info[f"reward_{t}"] for t in COMMAND_REWARD_TERMS))
@@ -98,6 +98,34 @@ def test_the_observation_is_the_pure_builders_on_the_same_readings(env):
     )
     np.testing.assert_allclose(obs, expected, atol=1e-4)
     assert not any(f.privileged for f in env.observation_fields)
+
+
+def test_a_drawn_command_is_drawn_again_and_each_half_is_judged_on_its_own():
+    e = DogzillaCommandEnv(max_half_cycles=6, command_every_half_cycles=2)
+    try:
+        obs, _ = e.reset(seed=11)
+        ran, seen, scale = [], [], np.array([0.2, 0.1, 1.0])  # command_obs's scales
+        zero = np.zeros(9, dtype=np.float32)
+        for _ in range(5):
+            seen.append(np.round(obs[:3] * scale, 6))
+            obs, _, _, _, info = e.step(zero)
+            ran.append(np.round(info["command"], 6))
+            # the tracking error is the walked twist against the command that ran
+            assert info["vx_error_mps"] == pytest.approx(info["command"][0] - info["vx_mps"])
+        np.testing.assert_allclose(ran, seen, atol=1e-6)  # each half runs what it saw
+        assert (ran[0] == ran[1]).all() and (ran[2] == ran[3]).all() and (ran[4] != ran[3]).any()
+        assert (ran[1] != ran[2]).any()
+        # a given command is kept
+        e.reset(seed=11, options={"command": (0.1, 0.0, 0.5)})
+        kept = [e.step(zero)[4]["command"] for _ in range(4)]
+        assert all(c == pytest.approx([0.1, 0.0, 0.5]) for c in kept)
+    finally:
+        e.close()
+
+
+def test_a_negative_command_interval_is_refused():
+    with pytest.raises(ConfigError, match="command_every_half_cycles = -1"):
+        DogzillaCommandEnv(command_every_half_cycles=-1)
 
 
 def test_a_table_row_runs_through_the_same_step(env):

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from dogzilla_gait.errors import ParameterError
 from dogzilla_gait.policies import command_gait as cg
 from dogzilla_gait.policies import command_obs
 from dogzilla_gait.policies.gait import GaitParams
@@ -36,23 +37,37 @@ def _commands(rng, n):
     return out
 
 
-def _stream(command, actions):
-    """The gaits and the streamed feet ``(n, 4, 3)`` of a run of half cycles."""
+def _stream(commands, actions):
+    """The gaits and the streamed feet ``(n, 4, 3)`` of a run of half cycles, one command
+    per half cycle."""
     gaits, feet, previous = [], [], None
-    for h, action in enumerate(actions):
-        previous = cg.half_cycle_gait(command, action, previous)
+    for h, (command, action) in enumerate(zip(commands, actions)):
+        previous = cg.half_cycle_gait(command, action, previous, h)
         gaits.append(previous)
         feet.append(cg.half_cycle_feet(previous, cg.half_cycle_ticks(h))[0])
     return gaits, np.concatenate(feet)
 
 
-def test_every_action_passes_leg_limit_and_servo_speed_over_the_box():
+def _joint_step_share(before, after, half):
+    """The largest joint step from ``before``'s last sample ahead of half cycle ``half`` to
+    ``after``'s first sample of it, over the servo limit (full IK of generated feet)."""
+    first = int(cg.half_cycle_ticks(half)[0])
+    feet = np.concatenate([
+        cg.half_cycle_feet(before, np.array([first - 1]))[0],
+        cg.half_cycle_feet(after, np.array([first]))[0],
+    ])  # fmt: skip
+    return float(joint_steps(joint_angles_all(leg_frame_to_body(feet)))[0].max()) / LIMIT_RAD
+
+
+@pytest.mark.parametrize("switching", [False, True], ids=["one-command", "a-command-a-half"])
+def test_every_action_passes_leg_limit_and_servo_speed_over_the_box(switching):
     rng = np.random.default_rng(0)
     worst_within, worst_stream = 0.0, 0.0
-    for i, command in enumerate(_commands(rng, 60)):
+    for i in range(90):
+        commands = _commands(rng, 12) if switching else _commands(rng, 1) * 12
         shape = (12, cg.ACTION_SIZE)
         actions = rng.uniform(-1, 1, shape) if i % 2 else rng.choice([-1.0, 1.0], shape)
-        gaits, feet = _stream(command, actions)
+        gaits, feet = _stream(commands, actions)
         for axis in range(3):
             assert feet[..., axis].min() >= LEG_LIMIT_MM[axis, 0] - 1e-9
             assert feet[..., axis].max() <= LEG_LIMIT_MM[axis, 1] + 1e-9
@@ -67,7 +82,7 @@ def test_every_action_passes_leg_limit_and_servo_speed_over_the_box():
         first = len(cg.half_cycle_ticks(0)) - 1
         worst_stream = max(worst_stream, float(joint_steps(q)[first:].max()) / LIMIT_RAD)
     assert worst_within <= HEADROOM
-    assert worst_stream <= CHANGE_MARGIN
+    assert worst_stream <= cg.BOUNDARY_SHARE + 1e-9 < CHANGE_MARGIN
 
 
 def test_step_height_caps_hold_between_the_nodes():
@@ -135,12 +150,34 @@ def test_a_row_of_another_timing_is_refused():
         cg.row_action(Twist(0.1), {**_row(1, 1, 1, 10), "period_s": 0.4})
 
 
-def test_a_change_is_slewed():
-    command = Twist(0.1, 0.0, 0.0)
-    low = cg.half_cycle_gait(command, -np.ones(cg.ACTION_SIZE))
-    high = cg.half_cycle_gait(command, np.ones(cg.ACTION_SIZE), low)
-    assert np.abs(high.strokes_mm - low.strokes_mm).max() <= cg.STROKE_SLEW_MM + 1e-9
-    assert abs(high.zm_mm - low.zm_mm) <= cg.ZM_SLEW_MM + 1e-9
+def test_a_change_the_servos_follow_is_taken_at_once():
+    # turning in place, then forward: a 4 mm-per-half-cycle slew would need 9 half cycles
+    # for the 36 mm stroke of 0.2 m/s; the boundary allows the change within 3
+    turn, forward, zero = Twist(0.0, 0.0, 0.75), Twist(0.2, 0.0, 0.0), np.zeros(cg.ACTION_SIZE)
+    gait = cg.half_cycle_gait(turn, zero)
+    goal = cg.half_cycle_gait(forward, zero)
+    for half in range(1, 4):
+        previous, gait = gait, cg.half_cycle_gait(forward, zero, gait, half)
+        assert _joint_step_share(previous, gait, half) <= cg.BOUNDARY_SHARE + 1e-9
+    np.testing.assert_allclose(gait.strokes_mm, goal.strokes_mm)
+
+
+def test_a_change_the_servos_cannot_follow_is_scaled_into_the_boundary():
+    fast, back = Twist(0.3, -0.1, -1.5), Twist(-0.15, 0.1, 1.5)
+    previous = cg.half_cycle_gait(fast, np.ones(cg.ACTION_SIZE))
+    asked = cg.half_cycle_gait(back, -np.ones(cg.ACTION_SIZE))
+    assert _joint_step_share(previous, asked, 1) > 1.0  # the asked change would trip the stop
+    gait = cg.half_cycle_gait(back, -np.ones(cg.ACTION_SIZE), previous, 1)
+    assert 0.5 * cg.BOUNDARY_SHARE < _joint_step_share(previous, gait, 1)
+    assert _joint_step_share(previous, gait, 1) <= cg.BOUNDARY_SHARE + 1e-9
+    moved = np.abs(gait.strokes_mm - previous.strokes_mm).max()
+    assert 0 < moved < np.abs(asked.strokes_mm - previous.strokes_mm).max()
+
+
+def test_a_change_needs_the_half_cycle_it_runs_in():
+    command, action = Twist(0.1, 0.0, 0.0), np.zeros(cg.ACTION_SIZE)
+    with pytest.raises(ParameterError, match="half cycle's index"):
+        cg.half_cycle_gait(command, action, cg.half_cycle_gait(command, action))
 
 
 def test_the_observation_follows_its_table():

@@ -63,11 +63,9 @@ def test_a_safe_gait_keeps_every_stroke_inside_its_limits():
 
 def test_the_cached_half_cycle_profile_gives_the_generators_feet():
     rng = np.random.default_rng(2)
-    previous = None
     for half in list(range(12)) + [3, 0, 7]:  # repeats come from the cache
         command = Twist(*rng.uniform([-0.15, -0.1, -1.5], [0.3, 0.1, 1.5]))
-        gait = cg.half_cycle_gait(command, rng.uniform(-1, 1, cg.ACTION_SIZE), previous)
-        previous = gait
+        gait = cg.half_cycle_gait(command, rng.uniform(-1, 1, cg.ACTION_SIZE))
         ticks = cg.half_cycle_ticks(half)
         feet, support = cg.half_cycle_feet(gait, ticks)
         want_feet, want_support = leg_frame_targets(

@@ -5,7 +5,8 @@ move one axis of the command one level (:func:`command_levels`: multiples of
 :data:`LEVEL_STEPS`, the searched steering grid's spacing, and the ends of the policy's
 command box), and the policy decides every half cycle on the command set then
 (:func:`~.loop.run_command_loop`); its gait is safe by construction
-(:mod:`~dogzilla_gait.policies.command_gait` slews every change), so a key may change the
+(:mod:`~dogzilla_gait.policies.command_gait` scales every change into what the servos
+follow across the boundary), so a key may change the
 command at any half cycle. Space sets the zero command (marking time), ``q`` ends the
 commands (the ramp out, stop and stand), Ctrl-C stops and stands at once; a signal, link
 loss or a step the servos cannot follow stops and stands as in ``deploy --policy``.

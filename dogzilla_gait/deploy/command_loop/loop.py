@@ -14,10 +14,10 @@
    env, which reads the IMU one tick before the half cycle ends: the observation
    (:func:`~dogzilla_gait.policies.command_obs.command_observation`), the numpy actor, the
    next half cycle's gait (:func:`~dogzilla_gait.policies.command_gait.half_cycle_gait`,
-   slewed from the last) and all its samples are computed, and checked (LEG_LIMIT, every
-   joint step from the last target) before the next deadline, the first of that half.
-   A read that missed its window leaves the decision on the tick before's reading (its
-   own time: the yaw rate and the reference stay honest).
+   changed from the last within what the servos follow) and all its samples are computed,
+   and checked (LEG_LIMIT, every joint step from the last target) before the next
+   deadline, the first of that half. A read that missed its window leaves the decision on
+   the tick before's reading (its own time: the yaw rate and the reference stay honest).
 
 Each half cycle's command is asked of the plan's source as the half cycle is decided (a
 schedule, or ``drive``'s keys, read after every tick by ``plan.on_tick``). The first half

@@ -359,7 +359,7 @@ class CommandStep:
         with np.errstate(all="ignore"):  # an overflow is a NotFiniteError, not a warning
             action = np.asarray(self.policy.act(obs), dtype=np.float32)  # as the env keeps it
         action = np.minimum(np.maximum(action, -1.0), 1.0)
-        self.gait = command_gait.half_cycle_gait(seen, action, self.gait)
+        self.gait = command_gait.half_cycle_gait(seen, action, self.gait, half)
         self.command = command
         self.prev_action = action
         self._yaw_deg = float(reading.imu_deg[2])
