@@ -306,30 +306,43 @@ def _boundary_safe(
     half_index: int,
 ) -> HalfGait:
     """The largest share of the change from ``previous`` to ``target`` (the asked gait
-    first) whose joint step across half cycle ``half_index``'s boundary is within
-    :data:`BOUNDARY_SHARE` of the limit; ``previous`` itself when none is."""
+    first, alone: the common case) whose joint step across half cycle ``half_index``'s
+    boundary is within :data:`BOUNDARY_SHARE` of the limit; ``previous`` itself when none
+    is."""
     first = int(half_cycle_ticks(half_index)[0])
-    candidates = [asked]
+    if _boundary_steps_safe(previous, [asked], first)[0]:
+        return asked
     before = previous.strokes_mm.tolist()
+    candidates = []
     for share in CHANGE_SHARES[1:]:
         strokes = [
             (x0 + share * (x - x0), y0 + share * (y - y0))
             for (x, y), (x0, y0) in zip(target, before)
         ]
         candidates.append(_limited(strokes, previous.zm_mm + share * (zm_mm - previous.zm_mm)))
+    safe = _boundary_steps_safe(previous, candidates, first)
+    return candidates[int(np.argmax(safe))] if safe.any() else previous
+
+
+def _boundary_steps_safe(
+    previous: HalfGait, candidates: Sequence[HalfGait], first_tick: int
+) -> np.ndarray:
+    """For each candidate, whether every joint, from ``previous``'s last sample before
+    ``first_tick`` to the candidate's first, turns at most :data:`BOUNDARY_SHARE` of the
+    servo limit (nominal geometry)."""
     # the foot at one tick is linear in the strokes and the step height (thesis eqs. 29-31)
-    (p_end, p_start), (l_end, l_start) = _boundary_profile(first)
+    (p_end, p_start), (l_end, l_start) = _boundary_profile(first_tick)
+    n = len(candidates)
     strokes = np.array([previous.strokes_mm] + [c.strokes_mm for c in candidates])
     zm = np.array([previous.zm_mm] + [c.zm_mm for c in candidates])
-    progress = np.concatenate([p_end[None], np.broadcast_to(p_start, (len(candidates), 4))])
-    lift = np.concatenate([l_end[None], np.broadcast_to(l_start, (len(candidates), 4))])
-    feet = np.empty((len(zm), 4, 3))
+    progress = np.concatenate([p_end[None], np.broadcast_to(p_start, (n, 4))])
+    lift = np.concatenate([l_end[None], np.broadcast_to(l_start, (n, 4))])
+    feet = np.empty((n + 1, 4, 3))
     feet[..., :2] = strokes * (progress - 0.5)[..., None]
     feet[..., 2] = ZN_MM - zm[:, None] * lift
     joints, reachable = joint_angles_all(leg_frame_to_body(feet), return_mask=True)
-    step = np.abs(joints[1:] - joints[0]).reshape(len(candidates), -1).max(axis=1)
-    safe = reachable[1:].all(axis=1) & (step <= BOUNDARY_SHARE * _STEP_LIMIT_RAD)
-    return candidates[int(np.argmax(safe))] if safe.any() else previous
+    step = np.abs(joints[1:] - joints[0]).reshape(n, -1).max(axis=1)
+    return reachable[1:].all(axis=1) & (step <= BOUNDARY_SHARE * _STEP_LIMIT_RAD)
 
 
 @functools.lru_cache(maxsize=8)
