@@ -175,39 +175,40 @@ def implied_twist(
     ``r_i``; with four legs the three unknowns are overdetermined, so a set of strokes that
     no rigid twist makes shows as a residual (not returned; see :func:`twist_residual_mps`).
     """
-    a, b = _twist_equations(params, strokes, geometry)
-    solution, *_ = np.linalg.lstsq(a, b, rcond=None)
-    return Twist.from_sequence(solution)
+    _, solver, b = _twist_equations(params, strokes, geometry)
+    return Twist.from_sequence(solver @ b)
 
 
 def twist_residual_mps(
     params: GaitParams, strokes: LegStrokes, geometry: LegGeometry = DEFAULT_GEOMETRY
 ) -> float:
     """The largest foot-velocity error of the best-fitting rigid twist, m/s."""
-    a, b = _twist_equations(params, strokes, geometry)
-    solution, *_ = np.linalg.lstsq(a, b, rcond=None)
-    return float(np.max(np.abs(a @ solution - b)))
+    a, solver, b = _twist_equations(params, strokes, geometry)
+    return float(np.max(np.abs(a @ (solver @ b) - b)))
 
 
 def _twist_equations(
     params: GaitParams, strokes: LegStrokes, geometry: LegGeometry
-) -> Tuple[np.ndarray, np.ndarray]:
+) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The equations' matrix ``(8, 3)``, its least-squares solver ``(3, 8)`` and the foot
+    velocities ``(8,)`` of the strokes."""
     cx = ((strokes.xs_mm + strokes.xg_mm) / 2.0).tolist()
     cy = ((strokes.ys_mm + strokes.yg_mm) / 2.0).tolist()
-    a = _twist_design(tuple(cx), tuple(cy), float(params.zn_mm), geometry)
+    a, solver = _twist_design(tuple(cx), tuple(cy), float(params.zn_mm), geometry)
     s = stroke_time_s(params) * 1000.0
     b = np.empty(8)
     b[0::2] = (strokes.xg_mm - strokes.xs_mm) / s
     b[1::2] = (strokes.yg_mm - strokes.ys_mm) / s
-    return a, b
+    return a, solver, b
 
 
 @lru_cache(maxsize=64)
 def _twist_design(
     cx_mm: Tuple[float, ...], cy_mm: Tuple[float, ...], zn_mm: float, geometry: LegGeometry
-) -> np.ndarray:
+) -> Tuple[np.ndarray, np.ndarray]:
     """The ``(8, 3)`` equations' matrix of strokes centred at ``(cx, cy)`` (leg frame, mm)
-    at stance ``zn_mm``: the same for every stroke of a gait centred where it centres
+    at stance ``zn_mm`` and its pseudo-inverse, the least-squares solver (full column rank:
+    the legs are apart): the same for every stroke of a gait centred where it centres
     them (read-only, shared)."""
     centres_mm = np.stack([np.array(cx_mm), np.array(cy_mm), np.full(4, zn_mm)], axis=-1)
     r = leg_frame_to_body(centres_mm, None, geometry)[:, :2]
@@ -216,5 +217,7 @@ def _twist_design(
     a[0::2, 2] = -r[:, 1]
     a[1::2, 1] = 1.0
     a[1::2, 2] = r[:, 0]
-    a.setflags(write=False)
-    return a
+    solver = np.linalg.pinv(a)
+    for array in (a, solver):
+        array.setflags(write=False)
+    return a, solver
