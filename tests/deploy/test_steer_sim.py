@@ -24,25 +24,29 @@ WALK_TRIES = 3
 SEARCHED_TABLE = "configs/gaits/steer.json"
 
 
-def steered_walk(tmp_path, deploy_args, emulator_args=(), table=None):
-    """``emulate --pty --sim --sim-log`` and one steered deploy into it (of the hand-made
-    table unless ``table`` is given), walked again while the emulator skipped simulated
-    time; (deploy, sim log)."""
+def steered_walk(tmp_path, deploy_args, emulator_args=(), table=None, source=None):
+    """``emulate --pty --sim --sim-log`` and one steered deploy into it (of ``source``, the
+    deploy arguments naming what walks, else ``table``, else the hand-made table), walked
+    again while the emulator skipped simulated time; (deploy, sim log)."""
     for attempt in range(WALK_TRIES):
-        result, summary = _walk_once(tmp_path / f"try-{attempt}", deploy_args, emulator_args, table)
+        result, summary = _walk_once(
+            tmp_path / f"try-{attempt}", deploy_args, emulator_args, table, source
+        )
         if summary["skipped_commanded_s"] == 0:
             return result, summary
     pytest.fail(f"the emulator skipped simulated time in {WALK_TRIES} walks: not judged")
 
 
-def _walk_once(tmp_path, deploy_args, emulator_args, table):
+def _walk_once(tmp_path, deploy_args, emulator_args, table, source):
     tmp_path.mkdir(parents=True, exist_ok=True)
-    table = write_table(tmp_path / "table.json") if table is None else table
+    if source is None:
+        table = write_table(tmp_path / "table.json") if table is None else table
+        source = (str(table),)
     log = tmp_path / "sim.json"
     proc, path = start_emulator("--sim", "--sim-log", str(log), *emulator_args)
     try:
         result = run_cli(
-            "deploy", str(table), *deploy_args, "--port", path, "--ramp", "0.5",
+            "deploy", *source, *deploy_args, "--port", path, "--ramp", "0.5",
             "--settle", "0.3", "--link-timeout", LINK_TIMEOUT_S,
         )  # fmt: skip
     finally:
@@ -153,16 +157,26 @@ def test_side_stepping_is_within_15_percent(tmp_path, searched_table):
 
 @pytest.mark.slow
 @pytest.mark.realtime
-def test_a_one_metre_square_ends_near_where_it_started(tmp_path, searched_table):
+def square_ends(tmp_path, emulator_args=(), table=None, source=None):
+    """The 1 m square (forward 1 m, turn 90 deg in place, four times) walked through the
+    wire; (deploy, sim log, metres and degrees from the start)."""
     side = [{"vx": 0.2, "duration_s": 5.0}, {"yaw_rate": 0.75, "duration_s": math.pi / 2 / 0.75}]
     path = tmp_path / "square.json"
+    tmp_path.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(side * 4))
-    result, summary = steered_walk(tmp_path, ("--path", str(path)), table=searched_table)
-    judged(result, summary)
+    result, summary = steered_walk(
+        tmp_path, ("--path", str(path)), emulator_args, table=table, source=source
+    )
     x, y, _ = summary["base_position_m"]
     yaw_miss = abs((walked_yaw_deg(summary) - 360 + 180) % 360 - 180)
-    print(f"1 m square: ends {math.hypot(x, y):.3f} m and {yaw_miss:.1f} deg from its start")
-    assert math.hypot(x, y) < 0.15
+    return result, summary, math.hypot(x, y), yaw_miss
+
+
+def test_a_one_metre_square_ends_near_where_it_started(tmp_path, searched_table):
+    result, summary, ends_m, yaw_miss = square_ends(tmp_path, table=searched_table)
+    judged(result, summary)
+    print(f"1 m square: ends {ends_m:.3f} m and {yaw_miss:.1f} deg from its start")
+    assert ends_m < 0.15
     assert yaw_miss < 15
 
 
