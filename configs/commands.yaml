@@ -17,6 +17,7 @@ env:
   command_vy_range_mps: [-0.10, 0.10]
   command_wz_range_radps: [-1.5, 1.5]
   max_half_cycles: 20                    # 3 s
+  command_every_half_cycles: 10          # a new command at 1.5 s: changes are trained on
   randomize: true                        # friction, masses, servo gains, latency
   disturbances:                          # and a disturbed world per episode (defaults,
     rough_bump_mm: [5.0, 15.0]           # plus rough floors in half of them)
