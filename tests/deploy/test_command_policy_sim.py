@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 from test_steer_sim import SEARCHED_TABLE, judged, square_ends
 
@@ -18,6 +19,7 @@ from tests.train.conftest import cli
 pytest.importorskip("mujoco")
 
 SQUARE_SLACK_M = 0.05  # the policy's square may end this much farther out than the table's
+SQUARE_WALKS = 3
 
 
 @pytest.fixture(scope="module")
@@ -37,14 +39,20 @@ def command_policy(tmp_path_factory):
 @pytest.mark.realtime
 @pytest.mark.timeout(3 * 3600)
 def test_the_policys_square_ends_as_near_its_start_as_the_tables(tmp_path, command_policy):
-    _, table_summary, table_m, _ = square_ends(tmp_path / "table", table=SEARCHED_TABLE)
-    result, summary, policy_m, yaw_miss = square_ends(
-        tmp_path / "policy", source=("--policy", str(command_policy))
-    )
-    judged(result, summary)
-    print(f"1 m square: the policy ends {policy_m:.3f} m and {yaw_miss:.1f} deg from its "
-          f"start, the table {table_m:.3f} m")  # fmt: skip
-    assert table_summary["falls"] == 0
+    # one walk of either ends 0.015 m or so from another: the means of a few are compared
+    ends = {"table": [], "policy": []}
+    for k in range(SQUARE_WALKS):
+        _, table_summary, table_m, _ = square_ends(tmp_path / f"table-{k}", table=SEARCHED_TABLE)
+        result, summary, policy_m, _ = square_ends(
+            tmp_path / f"policy-{k}", source=("--policy", str(command_policy))
+        )
+        judged(result, summary)
+        assert table_summary["falls"] == 0
+        ends["table"].append(table_m)
+        ends["policy"].append(policy_m)
+    table_m, policy_m = (float(np.mean(v)) for v in (ends["table"], ends["policy"]))
+    print(f"1 m square, mean of {SQUARE_WALKS} walks: the policy ends {policy_m:.3f} m from "
+          f"its start ({ends['policy']}), the table {table_m:.3f} m ({ends['table']})")  # fmt: skip
     assert policy_m <= table_m + SQUARE_SLACK_M
 
 
