@@ -181,7 +181,7 @@ class DogzillaCommandEnv(DogzillaSteerEnv):
         self._prev_action = np.zeros(command_gait.ACTION_SIZE, dtype=np.float32)
         self._gait: Optional[command_gait.HalfGait] = None
         self._tick = 0
-        self._yaw_deg = self._prev_yaw_deg = self._reference_deg = self._start_yaw_deg = 0.0
+        self._yaw_deg = self._prev_yaw_deg = self._reference_deg = 0.0
         self._read_s = 0.0
         self._imu_deg = (0.0, 0.0, 0.0)
         self._interval_s = command_gait.HALF_S
@@ -199,7 +199,7 @@ class DogzillaCommandEnv(DogzillaSteerEnv):
         _, info = super().reset(seed=seed, options=options)
         self._imu_deg = self._imu_reading(self.data.sensordata)
         yaw = self._imu_deg[2]
-        self._yaw_deg = self._prev_yaw_deg = self._reference_deg = self._start_yaw_deg = yaw
+        self._yaw_deg = self._prev_yaw_deg = self._reference_deg = yaw
         given = "command" in (options or {}) or self.fixed_command is not None
         self._redraws = self.command_every > 0 and not given
         info["latency_s"] = float(self.world.latency_s)
@@ -303,10 +303,10 @@ class DogzillaCommandEnv(DogzillaSteerEnv):
         rows = self.last_rollout["sensordata"]
         self._imu_deg = self._imu_reading(rows[max(len(rows) - 1 - self.substeps, 0)])
         self._prev_yaw_deg, self._yaw_deg = self._yaw_deg, self._imu_deg[2]
-        self._interval_s = max(read_s - self._read_s, self.control_period_s)
+        interval_s = read_s - self._read_s
+        self._interval_s = max(interval_s, self.control_period_s)
         # the reference integrates the commanded yaw rate from read to read, as on the robot
         wz = self.command.wz_radps
-        interval_s = read_s - self._read_s
         self._reference_deg = command_obs.advance_reference_deg(self._reference_deg, wz, interval_s)
         self._read_s = read_s
 

@@ -74,6 +74,7 @@ def test_the_reward_is_the_sum_of_its_terms_and_the_gait_the_pure_maps(env):
 
 def test_the_observation_is_the_pure_builders_on_the_same_readings(env):
     env.reset(seed=5, options={"command": (0.1, 0.05, 0.8)})
+    start_yaw = env._yaw_deg  # the heading at the reset, the reference's start
     action = np.full(9, 0.3, dtype=np.float32)
     obs, *_ = env.step(action)
     rows = env.last_rollout["sensordata"]
@@ -83,7 +84,6 @@ def test_the_observation_is_the_pure_builders_on_the_same_readings(env):
     yaw = np.degrees(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
     roll, pitch = (np.degrees(v) for v in env.sim.roll_pitch(quat))
     read_s = (len(command_gait.half_cycle_ticks(0)) - 1) * 0.02
-    start_yaw = env._start_yaw_deg
     reference = command_obs.advance_reference_deg(start_yaw, 0.8, read_s)
     tick = len(command_gait.half_cycle_ticks(0))
     expected = command_obs.command_observation(
