@@ -155,8 +155,6 @@ def test_side_stepping_is_within_15_percent(tmp_path, searched_table):
     assert summary["base_position_m"][1] == pytest.approx(0.1 * 6, rel=0.15)
 
 
-@pytest.mark.slow
-@pytest.mark.realtime
 def square_ends(tmp_path, emulator_args=(), table=None, source=None):
     """The 1 m square (forward 1 m, turn 90 deg in place, four times) walked through the
     wire; (deploy, sim log, metres and degrees from the start)."""
@@ -172,6 +170,8 @@ def square_ends(tmp_path, emulator_args=(), table=None, source=None):
     return result, summary, math.hypot(x, y), yaw_miss
 
 
+@pytest.mark.slow
+@pytest.mark.realtime
 def test_a_one_metre_square_ends_near_where_it_started(tmp_path, searched_table):
     result, summary, ends_m, yaw_miss = square_ends(tmp_path, table=searched_table)
     judged(result, summary)
